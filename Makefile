@@ -1,0 +1,48 @@
+# ReachAssist. The README's two commands: `make run` and `make test`.
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+export UV_PYTHON_DOWNLOADS := never
+export PATH := $(HOME)/.local/bin:$(PATH)
+UV ?= uv
+HOST ?= 127.0.0.1
+PORT ?= 8000
+PYTEST_ARGS ?=
+
+.PHONY: help uv install run test lint format bench migrate clean
+
+help:  ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-8s %s\n", $$1, $$2}'
+
+uv:  ## bootstrap uv if it is missing (from PyPI, with the machine's Python)
+	@command -v $(UV) >/dev/null 2>&1 || { \
+	  echo "uv not found: installing it with pip --user"; \
+	  python3 -m pip install --user --quiet uv; }
+	@$(UV) --version
+
+install: uv  ## create .venv exactly as uv.lock says
+	$(UV) sync --frozen
+
+migrate: install  ## apply database migrations
+	$(UV) run --frozen reachassist db upgrade
+
+run: install  ## install, migrate and serve on http://$(HOST):$(PORT) (SQLite default)
+	$(UV) run --frozen reachassist serve --host $(HOST) --port $(PORT)
+
+test: install  ## install test needs and run the whole suite
+	bash scripts/test.sh $(PYTEST_ARGS)
+
+lint: install  ## ruff check, ruff format --check, mypy
+	$(UV) run --frozen ruff check .
+	$(UV) run --frozen ruff format --check .
+	$(UV) run --frozen mypy
+
+format: install  ## apply ruff's formatting and fixes
+	$(UV) run --frozen ruff format .
+	$(UV) run --frozen ruff check --fix .
+
+bench: install  ## controller tick benchmarks (figures in bench/README.md)
+	$(UV) run --frozen python -m bench.controller_ticks
+
+clean:  ## remove caches (keeps .venv and data/)
+	rm -rf .pytest_cache .mypy_cache .ruff_cache .hypothesis

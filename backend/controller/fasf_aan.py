@@ -1,0 +1,163 @@
+"""The FASF-AAN controller of seed 1: automaton + FA-to-torque map + LQGi torque loops.
+
+One tick (1 ms): the automaton follows the task joint; while assistance is engaged, the task
+joint's torque reference is ``direction * tau_AAN + tau_f(q, qdot)`` (eqs. 1, 7), otherwise 0; an
+LQGi loop per actuated joint (shoulder, elbow) turns each reference into a motor command
+(eqs. 13-18). The other joint is held transparent (reference 0 Nm). At each trial's end the
+caller scores the trial (it owns the recorded trajectory) and hands the FA to :meth:`end_trial`,
+which sets the next trial's tau_AAN ("FA ... is used to compute the assistive torque in the next
+task"). Plain floats throughout the tick.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+from backend.controller.automaton import AutomatonOutput, AutomatonParams, TaskAutomaton
+from backend.controller.errors import ControllerParameterError
+from backend.controller.fasf import FAScore, FASFParams, ranked_level
+from backend.controller.lqgi import (
+    ELBOW_PLANT,
+    SHOULDER_PLANT,
+    LQGiController,
+    LQGiGains,
+    design_lqgi,
+)
+from backend.controller.torque_map import FrictionModel, assist_torque
+
+__all__ = ["JOINTS", "FasfAanCommand", "FasfAanController", "FasfAanParams"]
+
+JOINTS = ("shoulder", "elbow")
+Method = Literal["fasf", "ranked"]
+
+
+@dataclass(frozen=True, slots=True)
+class FasfAanParams:
+    """Settings of the FASF-AAN controller (seed 1).
+
+    Attributes
+    ----------
+    tau0 : float
+        Nm. Torque at FA = 0 (eq. 7; 3.5 Nm).
+    k : float
+        Resistance factor of eq. 7 (1 = assistance only, 2 = resistance allowed).
+    method : str
+        ``fasf``: eq. 7 on the FA itself; ``ranked``: eq. 7 on the ranked level (section V.B.4).
+    friction_feedforward : bool
+        Add the friction model's torque (eq. 1) to the reference while assisting.
+    fasf : FASFParams
+        FA thresholds and N.
+    automaton : AutomatonParams
+        Protocol settings (range of motion, beta, onset, trials).
+    """
+
+    tau0: float = 3.5
+    k: float = 1.0
+    method: Method = "fasf"
+    friction_feedforward: bool = True
+    fasf: FASFParams = field(default_factory=FASFParams)
+    automaton: AutomatonParams = field(default_factory=AutomatonParams)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.tau0) and self.tau0 > 0.0):
+            raise ControllerParameterError(f"tau0 must be > 0 Nm, got {self.tau0!r}")
+        if not (math.isfinite(self.k) and self.k > 0.0):
+            raise ControllerParameterError(f"k must be > 0, got {self.k!r}")
+        if self.method not in ("fasf", "ranked"):
+            raise ControllerParameterError(f"method must be fasf or ranked, got {self.method!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class FasfAanCommand:
+    """One tick's output: motor commands and torque references per joint, and the automaton's."""
+
+    u_shoulder: float
+    u_elbow: float
+    tau_ref_shoulder: float
+    tau_ref_elbow: float
+    automaton: AutomatonOutput
+
+
+def default_lqgi(joint: str, ts: float = 1e-3) -> LQGiGains:
+    """The LQGi design of controllers.md section 3 for ``"shoulder"`` or ``"elbow"``."""
+    plant = {"shoulder": SHOULDER_PLANT, "elbow": ELBOW_PLANT}[joint]
+    return design_lqgi(*plant, ts=ts)
+
+
+class FasfAanController:
+    """FASF-AAN for one task on the 2-actuator exoskeleton.
+
+    Parameters
+    ----------
+    task : str
+        ``pick_and_place`` (shoulder) or ``table_to_mouth`` (elbow).
+    params : FasfAanParams
+    gains : dict joint -> LQGiGains, optional
+        Per-joint designs; default :func:`default_lqgi`.
+    u_max : float
+        Motor command limit (command units) for both joints.
+    friction : dict joint -> FrictionModel, optional
+        Default: Table 1's elbow and shoulder models.
+    """
+
+    def __init__(
+        self,
+        task: str,
+        params: FasfAanParams | None = None,
+        *,
+        gains: dict[str, LQGiGains] | None = None,
+        u_max: float = 30.0,
+        friction: dict[str, FrictionModel] | None = None,
+    ) -> None:
+        self.params = params if params is not None else FasfAanParams()
+        self.automaton = TaskAutomaton(task, self.params.automaton)
+        g = gains if gains is not None else {j: default_lqgi(j) for j in JOINTS}
+        self._shoulder = LQGiController(g["shoulder"], u_max)
+        self._elbow = LQGiController(g["elbow"], u_max)
+        fr = friction if friction is not None else {
+            "shoulder": FrictionModel.shoulder(), "elbow": FrictionModel.elbow()}
+        self._friction = fr[self.automaton.joint]
+        self._task_is_shoulder = self.automaton.joint == "shoulder"
+        self.fa_history: list[float] = []
+        self.tau_aan = self._torque_for(0.0)  # FA = 0 until a trial has been scored
+
+    def _torque_for(self, fa: float) -> float:
+        p = self.params
+        n = p.fasf.n_levels
+        effective = float(ranked_level(fa)) if p.method == "ranked" else fa
+        return assist_torque(min(effective, n), p.tau0, p.k, n)  # eq. 7, seed 1
+
+    def end_trial(self, score: FAScore) -> float:
+        """Take the FA of the trial just finished; return the next trial's tau_AAN (Nm)."""
+        self.fa_history.append(score.fa)
+        self.automaton.set_fa(score.fa)
+        self.tau_aan = self._torque_for(score.fa)
+        return self.tau_aan
+
+    def reset(self) -> None:
+        self._shoulder.reset()
+        self._elbow.reset()
+
+    def step(
+        self,
+        t: float,
+        q_shoulder: float,
+        q_elbow: float,
+        qd_task: float,
+        tau_shoulder: float,
+        tau_elbow: float,
+    ) -> FasfAanCommand:
+        """One tick: time (s), joint angles (rad), task-joint speed (rad/s), measured torques (Nm)."""
+        q_task = q_shoulder if self._task_is_shoulder else q_elbow
+        out = self.automaton.update(t, q_task)
+        ref = 0.0
+        if out.assist:
+            ref = out.direction * self.tau_aan
+            if self.params.friction_feedforward:
+                ref += self._friction.torque(q_task, qd_task)  # eq. 1, seed 1
+        ref_s, ref_e = (ref, 0.0) if self._task_is_shoulder else (0.0, ref)
+        u_s = self._shoulder.step(ref_s, tau_shoulder)
+        u_e = self._elbow.step(ref_e, tau_elbow)
+        return FasfAanCommand(u_s, u_e, ref_s, ref_e, out)

@@ -1,0 +1,1 @@
+"""Configuration, database engine, security, audit, logging."""

@@ -1,0 +1,1 @@
+"""SQLAlchemy 2 ORM models (issue 5)."""

@@ -1,0 +1,1 @@
+"""PDF / CSV / FHIR builders: rows in, bytes out (issue 7)."""

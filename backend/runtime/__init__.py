@@ -1,0 +1,1 @@
+"""Session manager, runner threads, pacing, sample writer (issue 5)."""

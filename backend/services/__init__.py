@@ -1,0 +1,1 @@
+"""DB-facing logic used by routes and the runtime (issue 5)."""

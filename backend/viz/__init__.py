@@ -1,0 +1,1 @@
+"""Rerun logging: entity paths, blueprint, arm geometry (issue 5)."""

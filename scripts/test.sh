@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Run the whole suite. Installs what the tests need first; fails on any failure and on
+# "no tests collected" (pytest exit code 5), so nothing can pass silently.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export UV_PYTHON_DOWNLOADS=never
+export PATH="$HOME/.local/bin:$PATH"
+
+uv sync --frozen
+
+# Lint is part of the suite: a change that breaks style or types fails CI.
+uv run --frozen ruff check .
+uv run --frozen ruff format --check .
+uv run --frozen mypy
+
+set +e
+uv run --frozen pytest "$@"
+rc=$?
+set -e
+if [ "$rc" -eq 5 ]; then
+  echo "pytest collected no tests: failing" >&2
+  exit 1
+fi
+exit "$rc"
