@@ -60,8 +60,12 @@ class AdmittanceModel:
         k_theta: float = 10.0,
         d_theta: float = 0.3,
     ) -> None:
-        for name, value in (("mass", mass), ("damping", damping), ("k_theta", k_theta),
-                            ("d_theta", d_theta)):
+        for name, value in (
+            ("mass", mass),
+            ("damping", damping),
+            ("k_theta", k_theta),
+            ("d_theta", d_theta),
+        ):
             if not (math.isfinite(value) and value > 0.0):
                 raise ControllerParameterError(f"{name} must be finite and > 0, got {value!r}")
         self.mass = float(mass)

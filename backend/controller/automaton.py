@@ -5,11 +5,12 @@ States (Table 6): Q0 rest; Q1 partial shoulder adduction (pick); Q2 full shoulde
 extension (mouth to table); Q6 end of therapy.
 
 Pick-and-place runs Q0 -> Q1 -> Q2 -> Q3 -> Q0, table-to-mouth Q0 -> Q4 -> Q5 -> Q0, and after the
-last trial Q0 -> Q6. A phase is complete once the joint has moved its range lambda_i from the angle
-on entry, in the phase's direction (Table 5: ``q - q_Qi > lambda``; the paper's guard is signed, so a
-movement the wrong way does not complete a phase). If the phase is not complete after beta seconds
-the intra-state jump (eps2, eps4, eps7, eps11, eps13) engages assistance for the rest of it; after the
-hard limit (default 2 beta) an incomplete phase fails, which ends the trial as not completed.
+last trial Q0 -> Q6. A phase is complete once the joint has moved its range lambda_i from the
+angle on entry, in the phase's direction (Table 5: ``q - q_Qi > lambda``; the paper's guard is
+signed, so a movement the wrong way does not complete a phase). If the phase is not complete
+after beta seconds the intra-state jump (eps2, eps4, eps7, eps11, eps13) engages assistance for
+the rest of it; after the hard limit (default 2 beta) an incomplete phase fails, which ends the
+trial as not completed.
 
 Event labels follow Table 5: eps0 rest -> first phase of a trial is written eps1 (pick-and-place) or
 eps10 (table-to-mouth); eps3 Q1->Q2, eps5 Q2->Q3, eps8 Q3->Q0, eps12 Q4->Q5, eps14 Q5->Q0;
@@ -81,13 +82,21 @@ class PhaseSpec:
 
 TASKS: Final[dict[str, tuple[PhaseSpec, ...]]] = {
     "pick_and_place": (
-        PhaseSpec("Q1", "partial shoulder adduction (pick)", "shoulder", +1, 0.5, 30.0, "eps1", "eps2"),
-        PhaseSpec("Q2", "full shoulder abduction (carry)", "shoulder", -1, 1.0, 60.0, "eps3", "eps4"),
-        PhaseSpec("Q3", "full shoulder adduction (return)", "shoulder", +1, 1.0, 60.0, "eps5", "eps7"),
+        PhaseSpec(
+            "Q1", "partial shoulder adduction (pick)", "shoulder", +1, 0.5, 30.0, "eps1", "eps2"
+        ),
+        PhaseSpec(
+            "Q2", "full shoulder abduction (carry)", "shoulder", -1, 1.0, 60.0, "eps3", "eps4"
+        ),
+        PhaseSpec(
+            "Q3", "full shoulder adduction (return)", "shoulder", +1, 1.0, 60.0, "eps5", "eps7"
+        ),
     ),
     "table_to_mouth": (
         PhaseSpec("Q4", "elbow flexion, table to mouth", "elbow", +1, 1.0, 60.0, "eps10", "eps11"),
-        PhaseSpec("Q5", "elbow extension, mouth to table", "elbow", -1, 1.0, 60.0, "eps12", "eps13"),
+        PhaseSpec(
+            "Q5", "elbow extension, mouth to table", "elbow", -1, 1.0, 60.0, "eps12", "eps13"
+        ),
     ),
 }
 _EPS_RETURN: Final = {"pick_and_place": "eps8", "table_to_mouth": "eps14"}
@@ -135,9 +144,7 @@ class AutomatonParams:
     def __post_init__(self) -> None:
         rom = self.range_of_motion
         if rom is not None and not (math.isfinite(rom) and 0.0 < rom <= math.pi):
-            raise ControllerParameterError(
-                f"range_of_motion must be in (0, pi] rad, got {rom!r}"
-            )
+            raise ControllerParameterError(f"range_of_motion must be in (0, pi] rad, got {rom!r}")
         if self.beta is not None and not all(math.isfinite(b) and b > 0.0 for b in self.beta):
             raise ControllerParameterError(f"every beta must be > 0 s, got {self.beta!r}")
         if not (math.isfinite(self.hard_limit_factor) and self.hard_limit_factor > 1.0):
@@ -276,8 +283,16 @@ class TaskAutomaton:
                     f"{task} has {len(phases)} phases; beta has {len(betas)} values"
                 )
             phases = tuple(
-                PhaseSpec(p.state, p.description, p.joint, p.direction, p.range_fraction, b,
-                          p.eps_enter, p.eps_assist)
+                PhaseSpec(
+                    p.state,
+                    p.description,
+                    p.joint,
+                    p.direction,
+                    p.range_fraction,
+                    b,
+                    p.eps_enter,
+                    p.eps_assist,
+                )
                 for p, b in zip(phases, betas, strict=True)
             )
         self.phases: tuple[PhaseSpec, ...] = phases
@@ -310,7 +325,7 @@ class TaskAutomaton:
         return self.phases[0].joint
 
     def set_fa(self, fa: float) -> None:
-        """Record the FA of the trial just finished (dimensionless, >= 0), for the ``auto`` onset."""
+        """Record the FA (dimensionless, >= 0) of the trial just finished, for ``auto`` onset."""
         if not (math.isfinite(fa) and fa >= 0.0):
             raise ControllerInputError(f"fa must be finite and >= 0, got {fa!r}")
         self._previous_fa = fa
@@ -328,8 +343,9 @@ class TaskAutomaton:
         return self.params.evaluation_trial and self._p.trial == 1
 
     def _transition(self, t: float, to_state: str, eps: str) -> TransitionEvent:
-        ev = TransitionEvent(t=t, from_state=self.state, to_state=to_state, eps=eps,
-                             trial=self._p.trial)
+        ev = TransitionEvent(
+            t=t, from_state=self.state, to_state=to_state, eps=eps, trial=self._p.trial
+        )
         self.events.append(ev)
         self.state = to_state
         return ev
@@ -417,11 +433,19 @@ class TaskAutomaton:
         p = self._p
         if p.phase_index < 0:
             t_in = 0.0 if self._t_rest is None else t - self._t_rest
-            return AutomatonOutput(self.state, None, p.trial, False, 0, t_in, phase_done,
-                                   trial_done, events)
+            return AutomatonOutput(
+                self.state, None, p.trial, False, 0, t_in, phase_done, trial_done, events
+            )
         spec = self.phases[p.phase_index]
         assist = p.assist_from is not None
         return AutomatonOutput(
-            self.state, spec, p.trial, assist, spec.direction if assist else 0, t - p.t_entry,
-            phase_done, trial_done, events,
+            self.state,
+            spec,
+            p.trial,
+            assist,
+            spec.direction if assist else 0,
+            t - p.t_entry,
+            phase_done,
+            trial_done,
+            events,
         )

@@ -18,8 +18,8 @@ from numpy.typing import ArrayLike, NDArray
 from backend.controller.errors import ControllerInputError, ControllerParameterError
 
 __all__ = [
-    "FAScore",
     "FASFParams",
+    "FAScore",
     "arat_qom_level",
     "arat_time_level",
     "functional_ability",
@@ -172,7 +172,7 @@ def _check_nonnegative(name: str, value: float) -> float:
 def functional_ability(
     t: float,
     q_rms: float,
-    params: FASFParams = FASFParams(),  # noqa: B008 - frozen, immutable default
+    params: FASFParams = FASFParams(),
     *,
     completed: bool = True,
 ) -> FAScore:
@@ -247,7 +247,9 @@ def quality_of_movement(
     if not (np.all(np.isfinite(qa)) and np.all(np.isfinite(qr))):
         raise ControllerInputError("trajectories must be finite")
     s = np.linspace(0.0, 1.0, n_samples)
-    q_s = np.interp(s, np.linspace(0.0, 1.0, qa.size), qa) if qa.size > 1 else np.full_like(s, qa[0])
+    q_s = (
+        np.interp(s, np.linspace(0.0, 1.0, qa.size), qa) if qa.size > 1 else np.full_like(s, qa[0])
+    )
     r_s = np.interp(s, np.linspace(0.0, 1.0, qr.size), qr)
     return float(np.sqrt(np.mean((q_s - r_s) ** 2)) / range_of_motion)
 

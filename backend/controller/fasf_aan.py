@@ -116,8 +116,11 @@ class FasfAanController:
         g = gains if gains is not None else {j: default_lqgi(j) for j in JOINTS}
         self._shoulder = LQGiController(g["shoulder"], u_max)
         self._elbow = LQGiController(g["elbow"], u_max)
-        fr = friction if friction is not None else {
-            "shoulder": FrictionModel.shoulder(), "elbow": FrictionModel.elbow()}
+        fr = (
+            friction
+            if friction is not None
+            else {"shoulder": FrictionModel.shoulder(), "elbow": FrictionModel.elbow()}
+        )
         self._friction = fr[self.automaton.joint]
         self._task_is_shoulder = self.automaton.joint == "shoulder"
         self.fa_history: list[float] = []
@@ -149,7 +152,7 @@ class FasfAanController:
         tau_shoulder: float,
         tau_elbow: float,
     ) -> FasfAanCommand:
-        """One tick: time (s), joint angles (rad), task-joint speed (rad/s), measured torques (Nm)."""
+        """One tick: time (s), joint angles (rad), task-joint speed (rad/s), torques (Nm)."""
         q_task = q_shoulder if self._task_is_shoulder else q_elbow
         out = self.automaton.update(t, q_task)
         ref = 0.0

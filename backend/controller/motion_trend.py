@@ -88,14 +88,24 @@ class WeightedMovingMean:
         K_w_min, K_w_max; 0 <= w_min <= w_max, w_max > 0.
     """
 
-    __slots__ = ("_buf", "_c", "_count_since_sync", "_s", "_sync_every", "_t", "w_max", "w_min",
-                 "window")
+    __slots__ = (
+        "_buf",
+        "_c",
+        "_count_since_sync",
+        "_s",
+        "_sync_every",
+        "_t",
+        "w_max",
+        "w_min",
+        "window",
+    )
 
     def __init__(self, window: int, w_min: float = 0.4, w_max: float = 1.0) -> None:
         if isinstance(window, bool) or not isinstance(window, int) or window < 1:
             raise ControllerParameterError(f"window must be an int >= 1, got {window!r}")
-        if not (math.isfinite(w_min) and math.isfinite(w_max) and 0.0 <= w_min <= w_max
-                and w_max > 0.0):
+        if not (
+            math.isfinite(w_min) and math.isfinite(w_max) and 0.0 <= w_min <= w_max and w_max > 0.0
+        ):
             raise ControllerParameterError(
                 f"weights need 0 <= w_min <= w_max and w_max > 0, got {w_min!r}, {w_max!r}"
             )
@@ -203,7 +213,7 @@ class Trajectory(Protocol):
 
 
 class CircleTrajectory:
-    """A circle: ``center`` (m), ``radius`` (m), plane ``normal``; travel counter-clockwise about it.
+    """A circle: ``center`` (m), ``radius`` (m), plane ``normal``; travel counter-clockwise.
 
     Seed 2's target is the horizontal circle centred at (0, 0.500, -0.050) m, radius 0.120 m.
     """
@@ -286,9 +296,11 @@ class PolylineTrajectory:
         self._a = starts
         self._ab = seg[keep]
         self._len2 = seg_len[keep] ** 2
-        self._pts = [tuple(map(float, a)) for a in starts]
-        self._dirs = [tuple(map(float, v / math.sqrt(l2))) for v, l2 in zip(self._ab, self._len2)]
-        self._abf = [tuple(map(float, v)) for v in self._ab]
+        self._pts: list[Vec3] = [(float(a[0]), float(a[1]), float(a[2])) for a in starts]
+        self._dirs: list[Vec3] = [
+            _unit((float(v[0]), float(v[1]), float(v[2])), "segment") for v in self._ab
+        ]
+        self._abf: list[Vec3] = [(float(v[0]), float(v[1]), float(v[2])) for v in self._ab]
         self._len2f = [float(x) for x in self._len2]
         self._cum = np.concatenate([[0.0], np.cumsum(np.sqrt(self._len2))])
         self._last: int | None = None
@@ -345,8 +357,7 @@ class PolylineTrajectory:
                     break
                 i, best, q = j, dj, qj
         if self._last is not None and self._last_p is not None:
-            moved = _norm((p[0] - self._last_p[0], p[1] - self._last_p[1],
-                           p[2] - self._last_p[2]))
+            moved = _norm((p[0] - self._last_p[0], p[1] - self._last_p[1], p[2] - self._last_p[2]))
             if math.sqrt(best) > self._last_d + moved + 1e-9:
                 # lost track (the walk stopped in a local minimum): re-acquire once
                 i = self._full_scan(p)
@@ -580,8 +591,20 @@ class MotionTrendController:
         f_at = np.array((f_t * v_n[0], f_t * v_n[1], f_t * v_n[2]))  # eq. 14
 
         diag = MotionTrendDiagnostics(
-            d=d, K_ani=k_ani, K_ati=k_ati, E_w=e_w, I_nmt=i_nmt, I_ncm=i_ncm, beta=beta,
-            I_tcm=i_tcm, g=g, d_dot=self._d_dot, F_ha=f_ha, F_ht=f_ht, F_htd=self._f_htd,
-            P_N=p_n, V_N=v_n,
+            d=d,
+            K_ani=k_ani,
+            K_ati=k_ati,
+            E_w=e_w,
+            I_nmt=i_nmt,
+            I_ncm=i_ncm,
+            beta=beta,
+            I_tcm=i_tcm,
+            g=g,
+            d_dot=self._d_dot,
+            F_ha=f_ha,
+            F_ht=f_ht,
+            F_htd=self._f_htd,
+            P_N=p_n,
+            V_N=v_n,
         )
         return f_an, f_at, diag

@@ -9,7 +9,7 @@ from typing import Literal
 from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-DEV_SECRET = "development-only-secret-change-me"  # noqa: S105 - refused outside development
+DEV_SECRET = "development-only-secret-change-me"
 
 
 class Settings(BaseSettings):

@@ -1,1 +1,4 @@
-"""MuJoCo devices, virtual patients, tasks, cohorts and the closed loop (issue 3). The only package that imports mujoco."""
+"""MuJoCo devices, virtual patients, tasks, cohorts and the closed loop (issue 3).
+
+The only package that imports mujoco.
+"""
