@@ -3,6 +3,8 @@ SHELL := /bin/bash
 .DEFAULT_GOAL := help
 
 export UV_PYTHON_DOWNLOADS := never
+# trust the machine's certificate store (sites that inspect TLS add their CA there)
+export UV_SYSTEM_CERTS ?= 1
 export PATH := $(HOME)/.local/bin:$(PATH)
 UV ?= uv
 HOST ?= 127.0.0.1

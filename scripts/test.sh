@@ -4,6 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export UV_PYTHON_DOWNLOADS=never
+export UV_SYSTEM_CERTS="${UV_SYSTEM_CERTS:-1}"
 export PATH="$HOME/.local/bin:$PATH"
 
 uv sync --frozen
