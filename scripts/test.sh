@@ -9,6 +9,9 @@ export PATH="$HOME/.local/bin:$PATH"
 
 uv sync --frozen
 
+# A real PostgreSQL for the DB-backed tests (they run on SQLite and on PostgreSQL).
+bash scripts/ensure-postgres.sh
+
 # Lint is part of the suite: a change that breaks style or types fails CI.
 uv run --frozen ruff check .
 uv run --frozen ruff format --check .

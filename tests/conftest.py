@@ -6,6 +6,8 @@ import os
 
 from hypothesis import HealthCheck, settings
 
+from tests.db import database_url  # noqa: F401 - fixture
+
 # CI runs the same properties with more examples; the default profile keeps local runs quick.
 settings.register_profile(
     "ci", max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow]

@@ -52,16 +52,25 @@ def test_production_refuses_default_secret(monkeypatch: pytest.MonkeyPatch) -> N
         Settings()
 
 
-def test_migrations_apply_on_sqlite_with_pragmas(tmp_path: Path) -> None:
+def test_migrations_apply(database_url: str) -> None:
+    settings = Settings(DATABASE_URL=database_url)
+    upgrade_database(settings)
+    upgrade_database(settings)  # idempotent
+    engine = make_engine(settings)
+    with engine.connect() as conn:
+        assert conn.execute(text("select version_num from alembic_version")).scalar() == "0001"
+    assert "alembic_version" in inspect(engine).get_table_names()
+    engine.dispose()
+
+
+def test_sqlite_pragmas_and_parent_folder(tmp_path: Path) -> None:
     settings = Settings(DATABASE_URL=f"sqlite:///{tmp_path / 'sub' / 'ra.db'}")
     upgrade_database(settings)
     engine = make_engine(settings)
     with engine.connect() as conn:
-        assert conn.execute(text("select version_num from alembic_version")).scalar() == "0001"
         assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
         assert conn.execute(text("PRAGMA synchronous")).scalar() == 2  # FULL
         assert conn.execute(text("PRAGMA foreign_keys")).scalar() == 1
-    assert "alembic_version" in inspect(engine).get_table_names()
     engine.dispose()
 
 
