@@ -13,7 +13,11 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from backend.controller.errors import ControllerInputError, ControllerParameterError
+from backend.controller.errors import (
+    ControllerInputError,
+    require_nonnegative,
+    require_positive,
+)
 
 __all__ = ["AdmittanceModel", "joint_velocities"]
 
@@ -66,8 +70,7 @@ class AdmittanceModel:
             ("k_theta", k_theta),
             ("d_theta", d_theta),
         ):
-            if not (math.isfinite(value) and value > 0.0):
-                raise ControllerParameterError(f"{name} must be finite and > 0, got {value!r}")
+            require_positive(name, value)
         self.mass = float(mass)
         self.damping = float(damping)
         self.k_theta = float(k_theta)
@@ -84,8 +87,7 @@ class AdmittanceModel:
 
     def step(self, force: ArrayLike, dt: float) -> NDArray[np.float64]:
         """Advance eq. 6 by ``dt`` (s) under ``force`` = F_ah (N, 3-vector); return xdot (m/s)."""
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ControllerInputError(f"dt must be finite and > 0 s, got {dt!r}")
+        require_positive("dt", dt, "s", error=ControllerInputError)
         f = _floats3(force, "force")
         decay = math.exp(-self.damping * dt / self.mass)
         gain = (1.0 - decay) / self.damping
@@ -137,7 +139,6 @@ def joint_velocities(
         raise ControllerInputError(f"jacobian {j.shape} and twist {x.shape} do not match")
     if not (np.all(np.isfinite(j)) and np.all(np.isfinite(x))):
         raise ControllerInputError("non-finite jacobian or twist")
-    if not (math.isfinite(damping) and damping >= 0.0):
-        raise ControllerParameterError(f"damping must be >= 0, got {damping!r}")
+    require_nonnegative("damping", damping)
     jjt = j @ j.T + (damping * damping) * np.eye(j.shape[0])
     return np.asarray(j.T @ np.linalg.lstsq(jjt, x, rcond=None)[0], dtype=np.float64)

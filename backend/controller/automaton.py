@@ -23,7 +23,12 @@ import math
 from dataclasses import dataclass, field
 from typing import Final, Literal
 
-from backend.controller.errors import ControllerInputError, ControllerParameterError
+from backend.controller.errors import (
+    ControllerInputError,
+    ControllerParameterError,
+    require_count,
+    require_nonnegative,
+)
 from backend.controller.fasf import ranked_level
 
 __all__ = [
@@ -155,10 +160,8 @@ class AutomatonParams:
             raise ControllerParameterError(
                 f"onset must be one of {', '.join(ONSET_POLICIES)}, got {self.onset!r}"
             )
-        if isinstance(self.ntrials, bool) or not isinstance(self.ntrials, int) or self.ntrials < 1:
-            raise ControllerParameterError(f"ntrials must be an int >= 1, got {self.ntrials!r}")
-        if not (math.isfinite(self.rest_s) and self.rest_s >= 0.0):
-            raise ControllerParameterError(f"rest_s must be >= 0 s, got {self.rest_s!r}")
+        require_count("ntrials", self.ntrials)
+        require_nonnegative("rest_s", self.rest_s, "s")
 
 
 @dataclass(frozen=True, slots=True)
@@ -326,8 +329,7 @@ class TaskAutomaton:
 
     def set_fa(self, fa: float) -> None:
         """Record the FA (dimensionless, >= 0) of the trial just finished, for ``auto`` onset."""
-        if not (math.isfinite(fa) and fa >= 0.0):
-            raise ControllerInputError(f"fa must be finite and >= 0, got {fa!r}")
+        require_nonnegative("fa", fa, error=ControllerInputError)
         self._previous_fa = fa
 
     def _onset_immediate(self) -> bool:

@@ -15,7 +15,13 @@ from typing import overload
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from backend.controller.errors import ControllerInputError, ControllerParameterError
+from backend.controller.errors import (
+    ControllerInputError,
+    ControllerParameterError,
+    require_count,
+    require_nonnegative,
+    require_positive,
+)
 
 __all__ = [
     "FASFParams",
@@ -121,8 +127,7 @@ class FASFParams:
     def __post_init__(self) -> None:
         for name in ("t_healthy", "t_limit", "q_healthy", "q_limit"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ControllerParameterError(f"{name} must be finite and >= 0, got {value!r}")
+            require_nonnegative(name, value)
         if self.t_healthy >= self.t_limit:
             raise ControllerParameterError(
                 f"t_healthy ({self.t_healthy} s) must be below t_limit ({self.t_limit} s)"
@@ -131,10 +136,7 @@ class FASFParams:
             raise ControllerParameterError(
                 f"q_healthy ({self.q_healthy}) must be below q_limit ({self.q_limit})"
             )
-        if isinstance(self.n_levels, bool) or not isinstance(self.n_levels, int):
-            raise ControllerParameterError(f"n_levels must be an int, got {self.n_levels!r}")
-        if self.n_levels < 1:
-            raise ControllerParameterError(f"n_levels must be >= 1, got {self.n_levels}")
+        require_count("n_levels", self.n_levels)
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,11 +164,8 @@ class FAScore:
     q_rms: float
 
 
-def _check_nonnegative(name: str, value: float) -> float:
-    v = float(value)
-    if not math.isfinite(v) or v < 0.0:
-        raise ControllerInputError(f"{name} must be finite and >= 0, got {value!r}")
-    return v
+def _input_nonnegative(name: str, value: float) -> float:
+    return require_nonnegative(name, value, error=ControllerInputError)
 
 
 def functional_ability(
@@ -199,8 +198,8 @@ def functional_ability(
     ControllerInputError (a ValueError)
         If ``t`` or ``q_rms`` is negative or not finite.
     """
-    t = _check_nonnegative("t", t)
-    q_rms = _check_nonnegative("q_rms", q_rms)
+    t = _input_nonnegative("t", t)
+    q_rms = _input_nonnegative("q_rms", q_rms)
     if not completed:
         t = max(t, params.t_limit)
     theta_t = _zmf_scalar(t, params.t_healthy, params.t_limit)  # eq. 3, seed 1
@@ -242,8 +241,7 @@ def quality_of_movement(
     qr = np.asarray(q_ref, dtype=np.float64).ravel()
     if qa.size < 1 or qr.size < 2:
         raise ControllerInputError("need at least 1 patient sample and 2 reference samples")
-    if not (math.isfinite(range_of_motion) and range_of_motion > 0.0):
-        raise ControllerParameterError(f"range_of_motion must be > 0, got {range_of_motion!r}")
+    require_positive("range_of_motion", range_of_motion)
     if not (np.all(np.isfinite(qa)) and np.all(np.isfinite(qr))):
         raise ControllerInputError("trajectories must be finite")
     s = np.linspace(0.0, 1.0, n_samples)
@@ -264,7 +262,7 @@ def arat_time_level(t: float) -> int:
 
     ``t`` in s: 3 if t <= 5; 2 if 5 < t <= 60; 1 if 60 < t < 120; 0 if t >= 120.
     """
-    t = _check_nonnegative("t", t)
+    t = _input_nonnegative("t", t)
     t3, t2, t0 = ARAT_TIME_BANDS_S
     if t <= t3:
         return 3
@@ -280,7 +278,7 @@ def arat_qom_level(q_rms: float) -> int:
 
     ``q_rms`` dimensionless: 3 if < 0.1; 2 if 0.1 <= q < 0.4; 1 if 0.4 <= q < 0.7; 0 if >= 0.7.
     """
-    q = _check_nonnegative("q_rms", q_rms)
+    q = _input_nonnegative("q_rms", q_rms)
     q3, q2, q1 = ARAT_QOM_BANDS
     if q < q3:
         return 3
@@ -297,5 +295,5 @@ def ranked_level(fa: float) -> int:
     ``fa`` is dimensionless, >= 0. FA 1.8 and 2.1 both rank 2, which is why the ranked method
     gives them the same torque while FASF separates them.
     """
-    fa = _check_nonnegative("fa", fa)
+    fa = _input_nonnegative("fa", fa)
     return min(3, math.floor(fa + 0.5))

@@ -11,12 +11,11 @@ task"). Plain floats throughout the tick.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Literal
 
 from backend.controller.automaton import AutomatonOutput, AutomatonParams, TaskAutomaton
-from backend.controller.errors import ControllerParameterError
+from backend.controller.errors import ControllerParameterError, require_positive
 from backend.controller.fasf import FAScore, FASFParams, ranked_level
 from backend.controller.lqgi import (
     ELBOW_PLANT,
@@ -61,10 +60,8 @@ class FasfAanParams:
     automaton: AutomatonParams = field(default_factory=AutomatonParams)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.tau0) and self.tau0 > 0.0):
-            raise ControllerParameterError(f"tau0 must be > 0 Nm, got {self.tau0!r}")
-        if not (math.isfinite(self.k) and self.k > 0.0):
-            raise ControllerParameterError(f"k must be > 0, got {self.k!r}")
+        require_positive("tau0", self.tau0, "Nm")
+        require_positive("k", self.k)
         if self.method not in ("fasf", "ranked"):
             raise ControllerParameterError(f"method must be fasf or ranked, got {self.method!r}")
 

@@ -17,7 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg, signal
 
-from backend.controller.errors import ControllerInputError, ControllerParameterError
+from backend.controller.errors import (
+    ControllerInputError,
+    ControllerParameterError,
+    require_positive,
+)
 
 __all__ = [
     "ELBOW_PLANT",
@@ -85,8 +89,7 @@ def discretize_plant(num: Sequence[float], den: Sequence[float], ts: float = 1e-
     ts : float
         s. Sample period (> 0), 1 ms for the exoskeleton.
     """
-    if not (math.isfinite(ts) and ts > 0.0):
-        raise ControllerParameterError(f"ts must be > 0 s, got {ts!r}")
+    require_positive("ts", ts, "s")
     if len(num) > len(den) or len(den) < 2 or den[0] == 0:
         raise ControllerParameterError("the plant num/den must be a proper transfer function")
     a, b, c, d = signal.tf2ss(np.asarray(num, float), np.asarray(den, float))
@@ -165,8 +168,7 @@ def design_lqgi(
         ("process_noise", process_noise),
         ("measurement_noise", measurement_noise),
     ):
-        if not (math.isfinite(value) and value > 0.0):
-            raise ControllerParameterError(f"{name} must be finite and > 0, got {value!r}")
+        require_positive(name, value)
     plant = discretize_plant(num, den, ts)
     if plant.D != 0.0:
         raise ControllerParameterError("the torque plant must be strictly proper (no feedthrough)")
@@ -213,8 +215,7 @@ class LQGiController:
     __slots__ = ("_a", "_b", "_c", "_gains", "_ki", "_kx", "_l", "_n", "_ts", "_u_max", "_x", "_xi")
 
     def __init__(self, gains: LQGiGains, u_max: float) -> None:
-        if not (math.isfinite(u_max) and u_max > 0.0):
-            raise ControllerParameterError(f"u_max must be finite and > 0, got {u_max!r}")
+        require_positive("u_max", u_max)
         self._gains = gains
         self._u_max = float(u_max)
         self._n = gains.plant.order
@@ -323,8 +324,7 @@ class LinearActuator:
     __slots__ = ("_a", "_b", "_c", "_d", "_gain", "_n", "_x", "plant")
 
     def __init__(self, plant: DiscretePlant, gain: float = 1.0) -> None:
-        if not (math.isfinite(gain) and gain > 0.0):
-            raise ControllerParameterError(f"gain must be finite and > 0, got {gain!r}")
+        require_positive("gain", gain)
         self.plant = plant
         self._a = plant.A
         self._b = plant.B

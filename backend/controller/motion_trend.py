@@ -20,7 +20,13 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from backend.controller.errors import ControllerInputError, ControllerParameterError
+from backend.controller.errors import (
+    ControllerInputError,
+    ControllerParameterError,
+    require_count,
+    require_nonnegative,
+    require_positive,
+)
 
 __all__ = [
     "CircleTrajectory",
@@ -101,8 +107,7 @@ class WeightedMovingMean:
     )
 
     def __init__(self, window: int, w_min: float = 0.4, w_max: float = 1.0) -> None:
-        if isinstance(window, bool) or not isinstance(window, int) or window < 1:
-            raise ControllerParameterError(f"window must be an int >= 1, got {window!r}")
+        require_count("window", window)
         if not (
             math.isfinite(w_min) and math.isfinite(w_max) and 0.0 <= w_min <= w_max and w_max > 0.0
         ):
@@ -225,8 +230,7 @@ class CircleTrajectory:
         normal: ArrayLike = (0.0, 0.0, 1.0),
     ) -> None:
         self.center = _vec3(center, "center")
-        if not (math.isfinite(radius) and radius > 0.0):
-            raise ControllerParameterError(f"radius must be > 0 m, got {radius!r}")
+        require_positive("radius", radius, "m")
         self.radius = float(radius)
         self.normal = _unit(_vec3(normal, "normal"), "normal")
         # a fixed in-plane direction for the degenerate case of a hand on the axis
@@ -433,12 +437,10 @@ class MotionTrendParams:
         nonneg = ("k_an_min", "r_s", "a", "k_d", "w_min", "rate_filter_s")
         for name in positive:
             v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0.0):
-                raise ControllerParameterError(f"{name} must be finite and > 0, got {v!r}")
+            require_positive(name, v)
         for name in nonneg:
             v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ControllerParameterError(f"{name} must be finite and >= 0, got {v!r}")
+            require_nonnegative(name, v)
         if self.k_an_min > self.k_an_max:
             raise ControllerParameterError("k_an_min must not exceed k_an_max")
         if self.r_s >= self.r_m:
@@ -447,8 +449,7 @@ class MotionTrendParams:
             raise ControllerParameterError("w_min must not exceed w_max")
         for name in ("window_m", "window_n"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ControllerParameterError(f"{name} must be an int >= 1, got {v!r}")
+            require_count(name, v)
 
     @property
     def f_htd_max_rate(self) -> float:
@@ -531,8 +532,7 @@ class MotionTrendController:
         self, p_act: ArrayLike, f_h: ArrayLike, dt: float
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], MotionTrendDiagnostics]:
         """One control period; see the class docstring. Raises ControllerInputError on bad input."""
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ControllerInputError(f"dt must be finite and > 0 s, got {dt!r}")
+        require_positive("dt", dt, "s", error=ControllerInputError)
         p = _vec3(p_act, "p_act")
         fh = _vec3(f_h, "f_h")
         if not all(math.isfinite(v) for v in (*p, *fh)):

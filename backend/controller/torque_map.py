@@ -9,7 +9,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from backend.controller.errors import ControllerInputError, ControllerParameterError
+from backend.controller.errors import (
+    ControllerInputError,
+    ControllerParameterError,
+    require_count,
+    require_nonnegative,
+    require_positive,
+)
 
 __all__ = ["FrictionModel", "assist_torque"]
 
@@ -46,12 +52,9 @@ def assist_torque(
     float
         Nm, along the direction of the current movement phase. Not clamped to device limits.
     """
-    if not (math.isfinite(tau0) and tau0 > 0.0):
-        raise ControllerParameterError(f"tau0 must be finite and > 0 Nm, got {tau0!r}")
-    if not (math.isfinite(k) and k > 0.0):
-        raise ControllerParameterError(f"k must be finite and > 0, got {k!r}")
-    if isinstance(n_levels, bool) or not isinstance(n_levels, int) or n_levels < 1:
-        raise ControllerParameterError(f"n_levels must be an int >= 1, got {n_levels!r}")
+    require_positive("tau0", tau0, "Nm")
+    require_positive("k", k)
+    require_count("n_levels", n_levels)
     if not (math.isfinite(fa) and 0.0 <= fa <= n_levels):
         raise ControllerInputError(f"fa must lie in [0, {n_levels}], got {fa!r}")
     if not math.isfinite(friction):
@@ -96,8 +99,7 @@ class FrictionModel:
     def __post_init__(self) -> None:
         for name in ("b0", "b1", "b2", "ks", "v_eps"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ControllerParameterError(f"{name} must be finite and >= 0, got {value!r}")
+            require_nonnegative(name, value)
         for name in ("c_stiff", "c_dyn"):
             if not math.isfinite(getattr(self, name)):
                 raise ControllerParameterError(f"{name} must be finite")
