@@ -134,7 +134,25 @@ class SafetyLimits:
 
 
 def _finite_all(values: Sequence[float]) -> bool:
-    return all(v - v == 0.0 for v in values)  # False for NaN and +-inf
+    for v in values:
+        if v - v != 0.0:  # NaN and +-inf
+            return False
+    return True
+
+
+def _magnitude(values: Sequence[float], vector: bool) -> float:
+    """Euclidean norm (vector) or largest absolute value (per-channel)."""
+    if vector:
+        acc = 0.0
+        for v in values:
+            acc += v * v
+        return math.sqrt(acc)
+    m = 0.0
+    for v in values:
+        a = -v if v < 0.0 else v
+        if a > m:
+            m = a
+    return m
 
 
 class SafetyEnvelope:
@@ -282,7 +300,7 @@ class SafetyEnvelope:
         margin = lim.fade_margin
         out = list(command)
         if lim.vector:
-            norm = math.sqrt(sum(c * c for c in out))
+            norm = _magnitude(out, True)
             if norm > cap:
                 scale = cap / norm
                 out = [c * scale for c in out]

@@ -23,6 +23,7 @@ from collections.abc import Callable
 
 from backend.controller.automaton import AutomatonParams
 from backend.controller.fasf_aan import FasfAanController, FasfAanParams
+from backend.controller.lqgi import ELBOW_PLANT, SHOULDER_PLANT, LQGiController, design_lqgi
 from backend.controller.motion_trend import (
     CircleTrajectory,
     MotionTrendController,
@@ -43,12 +44,16 @@ def fasf_aan_round(ticks: int) -> float:
     ctrl = FasfAanController("table_to_mouth", params)
     ctrl.tau_aan = 2.0
     step = ctrl.step
+    shoulder = LQGiController(design_lqgi(*SHOULDER_PLANT), 30.0).step
+    elbow = LQGiController(design_lqgi(*ELBOW_PLANT), 30.0).step
     dt = 1e-3
     start = time.perf_counter()
     for k in range(ticks):
         t = k * dt
         q = 0.2 * math.sin(t)  # the arm moves: the friction model's moving branch
-        step(t, 0.1, q, 0.2, 0.05, 1.9)
+        cmd = step(t, 0.1, q, 0.2)
+        shoulder(cmd.tau_ref_shoulder, 0.05)
+        elbow(cmd.tau_ref_elbow, 1.9)
     elapsed = time.perf_counter() - start
     assert ctrl.automaton.update(ticks * dt, 0.0).assist  # it was assisting throughout
     return elapsed / ticks * 1e6

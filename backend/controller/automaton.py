@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Final, Literal
+from typing import Final, Literal, NamedTuple
 
 from backend.controller.errors import (
     ControllerInputError,
@@ -202,8 +202,7 @@ class TrialResult:
     phases: tuple[PhaseResult, ...]
 
 
-@dataclass(frozen=True, slots=True)
-class AutomatonOutput:
+class AutomatonOutput(NamedTuple):
     """What the automaton says after one update.
 
     Attributes

@@ -1,9 +1,10 @@
-"""The FASF-AAN controller of seed 1: automaton + FA-to-torque map + LQGi torque loops.
+"""The FASF-AAN controller of seed 1: automaton + FA-to-torque map + friction feed-forward.
 
 One tick (1 ms): the automaton follows the task joint; while assistance is engaged, the task
-joint's torque reference is ``direction * tau_AAN + tau_f(q, qdot)`` (eqs. 1, 7), otherwise 0; an
-LQGi loop per actuated joint (shoulder, elbow) turns each reference into a motor command
-(eqs. 13-18). The other joint is held transparent (reference 0 Nm). At each trial's end the
+joint's torque reference is ``direction * tau_AAN + tau_f(q, qdot)`` (eqs. 1, 7), otherwise 0. The
+other joint is held transparent (reference 0 Nm). The references go through the safety envelope to
+each joint's LQGi torque servo (``backend.controller.lqgi``, eqs. 13-18), which belongs to the
+device's torque-controlled actuators. At each trial's end the
 caller scores the trial (it owns the recorded trajectory) and hands the FA to :meth:`end_trial`,
 which sets the next trial's tau_AAN ("FA ... is used to compute the assistive torque in the next
 task"). Plain floats throughout the tick.
@@ -12,18 +13,11 @@ task"). Plain floats throughout the tick.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 from backend.controller.automaton import AutomatonOutput, AutomatonParams, TaskAutomaton
 from backend.controller.errors import ControllerParameterError, require_positive
 from backend.controller.fasf import FAScore, FASFParams, ranked_level
-from backend.controller.lqgi import (
-    ELBOW_PLANT,
-    SHOULDER_PLANT,
-    LQGiController,
-    LQGiGains,
-    design_lqgi,
-)
 from backend.controller.torque_map import FrictionModel, assist_torque
 
 __all__ = ["JOINTS", "FasfAanCommand", "FasfAanController", "FasfAanParams"]
@@ -66,21 +60,12 @@ class FasfAanParams:
             raise ControllerParameterError(f"method must be fasf or ranked, got {self.method!r}")
 
 
-@dataclass(frozen=True, slots=True)
-class FasfAanCommand:
-    """One tick's output: motor commands and torque references per joint, and the automaton's."""
+class FasfAanCommand(NamedTuple):
+    """One tick's output: torque references (Nm) per joint, and the automaton's output."""
 
-    u_shoulder: float
-    u_elbow: float
     tau_ref_shoulder: float
     tau_ref_elbow: float
     automaton: AutomatonOutput
-
-
-def default_lqgi(joint: str, ts: float = 1e-3) -> LQGiGains:
-    """The LQGi design of controllers.md section 3 for ``"shoulder"`` or ``"elbow"``."""
-    plant = {"shoulder": SHOULDER_PLANT, "elbow": ELBOW_PLANT}[joint]
-    return design_lqgi(*plant, ts=ts)
 
 
 class FasfAanController:
@@ -91,10 +76,6 @@ class FasfAanController:
     task : str
         ``pick_and_place`` (shoulder) or ``table_to_mouth`` (elbow).
     params : FasfAanParams
-    gains : dict joint -> LQGiGains, optional
-        Per-joint designs; default :func:`default_lqgi`.
-    u_max : float
-        Motor command limit (command units) for both joints.
     friction : dict joint -> FrictionModel, optional
         Default: Table 1's elbow and shoulder models.
     """
@@ -104,15 +85,10 @@ class FasfAanController:
         task: str,
         params: FasfAanParams | None = None,
         *,
-        gains: dict[str, LQGiGains] | None = None,
-        u_max: float = 30.0,
         friction: dict[str, FrictionModel] | None = None,
     ) -> None:
         self.params = params if params is not None else FasfAanParams()
         self.automaton = TaskAutomaton(task, self.params.automaton)
-        g = gains if gains is not None else {j: default_lqgi(j) for j in JOINTS}
-        self._shoulder = LQGiController(g["shoulder"], u_max)
-        self._elbow = LQGiController(g["elbow"], u_max)
         fr = (
             friction
             if friction is not None
@@ -121,9 +97,10 @@ class FasfAanController:
         self._friction = fr[self.automaton.joint]
         self._task_is_shoulder = self.automaton.joint == "shoulder"
         self.fa_history: list[float] = []
-        self.tau_aan = self._torque_for(0.0)  # FA = 0 until a trial has been scored
+        self.tau_aan = self.torque_for(0.0)  # FA = 0 until a trial has been scored
 
-    def _torque_for(self, fa: float) -> float:
+    def torque_for(self, fa: float) -> float:
+        """tau_AAN (Nm) for a trial after one scored ``fa`` (eq. 7; ranked level if ranked)."""
         p = self.params
         n = p.fasf.n_levels
         effective = float(ranked_level(fa)) if p.method == "ranked" else fa
@@ -133,23 +110,11 @@ class FasfAanController:
         """Take the FA of the trial just finished; return the next trial's tau_AAN (Nm)."""
         self.fa_history.append(score.fa)
         self.automaton.set_fa(score.fa)
-        self.tau_aan = self._torque_for(score.fa)
+        self.tau_aan = self.torque_for(score.fa)
         return self.tau_aan
 
-    def reset(self) -> None:
-        self._shoulder.reset()
-        self._elbow.reset()
-
-    def step(
-        self,
-        t: float,
-        q_shoulder: float,
-        q_elbow: float,
-        qd_task: float,
-        tau_shoulder: float,
-        tau_elbow: float,
-    ) -> FasfAanCommand:
-        """One tick: time (s), joint angles (rad), task-joint speed (rad/s), torques (Nm)."""
+    def step(self, t: float, q_shoulder: float, q_elbow: float, qd_task: float) -> FasfAanCommand:
+        """One tick: time (s), joint angles (rad), task-joint speed (rad/s)."""
         q_task = q_shoulder if self._task_is_shoulder else q_elbow
         out = self.automaton.update(t, q_task)
         ref = 0.0
@@ -157,7 +122,6 @@ class FasfAanController:
             ref = out.direction * self.tau_aan
             if self.params.friction_feedforward:
                 ref += self._friction.torque(q_task, qd_task)  # eq. 1, seed 1
-        ref_s, ref_e = (ref, 0.0) if self._task_is_shoulder else (0.0, ref)
-        u_s = self._shoulder.step(ref_s, tau_shoulder)
-        u_e = self._elbow.step(ref_e, tau_elbow)
-        return FasfAanCommand(u_s, u_e, ref_s, ref_e, out)
+        if self._task_is_shoulder:
+            return FasfAanCommand(ref, 0.0, out)
+        return FasfAanCommand(0.0, ref, out)

@@ -337,7 +337,10 @@ class LinearActuator:
     @property
     def output(self) -> float:
         """Nm. The current output torque y[k] (before this tick's input)."""
-        return self._gain * sum(ci * xi for ci, xi in zip(self._c, self._x, strict=True))
+        x, c = self._x, self._c
+        if self._n == 2:
+            return self._gain * (c[0] * x[0] + c[1] * x[1])
+        return self._gain * sum(ci * xi for ci, xi in zip(c, x, strict=True))
 
     def reset(self) -> None:
         self._x = [0.0] * self._n
@@ -347,6 +350,14 @@ class LinearActuator:
         if not math.isfinite(u):
             raise ControllerInputError(f"non-finite actuator command {u!r}")
         x = self._x
+        if self._n == 2:
+            a, b, c = self._a, self._b, self._c
+            y = self._gain * (c[0] * x[0] + c[1] * x[1] + self._d * u)
+            self._x = [
+                a[0][0] * x[0] + a[0][1] * x[1] + b[0] * u,
+                a[1][0] * x[0] + a[1][1] * x[1] + b[1] * u,
+            ]
+            return y
         y = self._gain * (sum(ci * xi for ci, xi in zip(self._c, x, strict=True)) + self._d * u)
         self._x = [
             sum(aij * xj for aij, xj in zip(row, x, strict=True)) + bi * u

@@ -1,0 +1,381 @@
+"""The simulated devices behind the :class:`Plant` protocol: ``measure()``, ``apply(command)``,
+``advance(dt)``. The runner does not know whether it drives MuJoCo, a test's linear plant or,
+later, hardware.
+
+- :class:`ExoskeletonPlant`: the 5-DOF exoskeleton on the patient's arm. ``apply`` takes the
+  assistance torque references (Nm) of the shoulder and elbow, which each joint's LQGi torque servo
+  realises through its motor-joint-sensor chain (controllers.md section 3). The virtual patient's
+  own torque is applied at the task joint every physics step.
+- :class:`EndEffectorPlant`: the UR5-like robot. ``apply`` takes the assistance force (N, 3-vector)
+  which the admittance law (controllers.md section 5) sums with the measured hand force and turns
+  into joint velocities. The subject's hand force acts on the handle.
+
+Sensor noise comes from a seeded generator; faults from a :class:`FaultInjector`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple, Protocol
+
+import mujoco
+import numpy as np
+
+from backend.controller.admittance import AdmittanceModel, joint_velocities
+from backend.controller.lqgi import ELBOW_PLANT, SHOULDER_PLANT, LQGiGains, design_lqgi
+from backend.sim.actuators import FaultInjector, NoiseSource, TorqueServo
+from backend.sim.models import end_effector as ee_model
+from backend.sim.models import exoskeleton as exo_model
+from backend.sim.patient import EndEffectorPatient, ExoPatient, VirtualPatient
+
+
+class Plant(Protocol):
+    """What the closed loop needs of a device."""
+
+    @property
+    def t(self) -> float: ...
+
+    def measure(self) -> object: ...
+
+    def apply(self, command: tuple[float, ...]) -> None: ...
+
+    def advance(self, dt: float) -> None: ...
+
+
+class ExoMeasurement(NamedTuple):
+    """One reading of the exoskeleton's sensors: time and sample stamp (s), joint angles (rad),
+    speeds (rad/s) and output torques (Nm) of (shoulder, elbow)."""
+
+    t: float
+    stamp: float
+    q: tuple[float, float]
+    qd: tuple[float, float]
+    tau: tuple[float, float]
+
+
+class EEMeasurement(NamedTuple):
+    """One reading of the end effector: time, stamp (s), hand position (m), velocity (m/s) and the
+    hand force from the handle's force/torque sensor (N), all in the robot base frame."""
+
+    t: float
+    stamp: float
+    p: tuple[float, float, float]
+    v: tuple[float, float, float]
+    f_h: tuple[float, float, float]
+
+
+#: the command limit of the exoskeleton motors (command units of the section-3 plants)
+EXO_U_MAX = 30.0
+EXO_JOINTS = ("shoulder", "elbow")
+
+
+def default_exo_gains() -> dict[str, LQGiGains]:
+    return {"shoulder": design_lqgi(*SHOULDER_PLANT), "elbow": design_lqgi(*ELBOW_PLANT)}
+
+
+class ExoskeletonPlant:
+    """The exoskeleton in MuJoCo with its torque servos, sensors and the patient inside.
+
+    Parameters
+    ----------
+    patient : VirtualPatient
+        Sets the arm's anthropometry and the human torque.
+    task_joint : str
+        ``"shoulder"`` (pick-and-place) or ``"elbow"`` (table-to-mouth): the joint the patient moves.
+    seed : int
+        Seeds the sensor noise and the patient.
+    actuator_gain : float
+        Gain of the simulated actuators relative to the nominal models (robustness).
+    torque_noise_nm, angle_noise_rad : float
+        Sensor noise standard deviations.
+    faults : FaultInjector, optional
+        Channels: ``shoulder_angle``, ``elbow_angle``, ``shoulder_torque``, ``elbow_torque``.
+    """
+
+    model_version = exo_model.MODEL_VERSION
+
+    def __init__(
+        self,
+        patient: VirtualPatient,
+        task_joint: str = "elbow",
+        *,
+        seed: int = 0,
+        gains: dict[str, LQGiGains] | None = None,
+        actuator_gain: float = 1.0,
+        torque_noise_nm: float = 0.02,
+        angle_noise_rad: float = 0.0005,
+        faults: FaultInjector | None = None,
+    ) -> None:
+        if task_joint not in EXO_JOINTS:
+            raise ValueError(f"task_joint must be shoulder or elbow, got {task_joint!r}")
+        self.patient = patient
+        self.model = mujoco.MjModel.from_xml_string(
+            exo_model.exoskeleton_mjcf(patient.weight_kg, patient.height_m)
+        )
+        self.data = mujoco.MjData(self.model)
+        self.dt = float(self.model.opt.timestep)
+        m = self.model
+        self._dof = tuple(int(m.jnt_dofadr[m.joint(j).id]) for j in EXO_JOINTS)
+        self._qadr = tuple(int(m.jnt_qposadr[m.joint(j).id]) for j in EXO_JOINTS)
+        self.ranges = tuple(
+            (float(m.jnt_range[m.joint(j).id][0]), float(m.jnt_range[m.joint(j).id][1]))
+            for j in EXO_JOINTS
+        )
+        self.task_index = EXO_JOINTS.index(task_joint)
+        ss = np.random.SeedSequence(seed)
+        noise_seed, patient_seed = ss.spawn(2)
+        rng = np.random.default_rng(noise_seed)
+        self._tau_noise = NoiseSource(rng, torque_noise_nm)
+        self._angle_noise = NoiseSource(rng, angle_noise_rad)
+        self.faults = faults if faults is not None else FaultInjector()
+        g = gains if gains is not None else default_exo_gains()
+        self.servos = tuple(TorqueServo(g[j], EXO_U_MAX, actuator_gain) for j in EXO_JOINTS)
+        self.human = ExoPatient(patient, np.random.default_rng(patient_seed))
+        self.reset()
+
+    def reset(self) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        # the forearm rests on the table: start at the elbow's lower limit
+        self.data.qpos[self._qadr[1]] = self.ranges[1][0]
+        mujoco.mj_forward(self.model, self.data)
+        for s in self.servos:
+            s.reset()
+        self._command = (0.0, 0.0)
+        self._last = ExoMeasurement(0.0, 0.0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+        self.human_torque = 0.0
+        self.applied = (0.0, 0.0)
+        self.assistance_hint = 0.0  # the current assistance (Nm), for the patient's slacking
+        self.tau0 = 3.5
+
+    @property
+    def t(self) -> float:
+        return float(self.data.time)
+
+    def angles(self) -> tuple[float, ...]:
+        """All five joint angles (rad), true values (for display)."""
+        return tuple(self.data.qpos.tolist())
+
+    def true_state(self) -> tuple[float, float]:
+        """The task joint's true angle (rad) and speed (rad/s)."""
+        i = self.task_index
+        return float(self.data.qpos[self._qadr[i]]), float(self.data.qvel[self._dof[i]])
+
+    def measure(self) -> ExoMeasurement:
+        d = self.data
+        t = d.time
+        faults = self.faults
+        last = self._last
+        if faults and faults.dropped(t):
+            return ExoMeasurement(t, last.stamp, last.q, last.qd, last.tau)
+        qpos = d.qpos
+        qvel = d.qvel
+        an = self._angle_noise
+        tn = self._tau_noise
+        qa, va = self._qadr, self._dof
+        qs = qpos.item(qa[0]) + an()
+        qe = qpos.item(qa[1]) + an()
+        servos = self.servos
+        ts = servos[0].torque + tn()
+        te = servos[1].torque + tn()
+        if faults:
+            qs = faults.apply(t, "shoulder_angle", qs)
+            qe = faults.apply(t, "elbow_angle", qe)
+            ts = faults.apply(t, "shoulder_torque", ts)
+            te = faults.apply(t, "elbow_torque", te)
+        meas = ExoMeasurement(t, t, (qs, qe), (qvel.item(va[0]), qvel.item(va[1])), (ts, te))
+        self._last = meas
+        return meas
+
+    def apply(self, command: tuple[float, ...]) -> None:
+        """Torque references (Nm) for (shoulder, elbow), already limited by the safety envelope."""
+        self._command = (float(command[0]), float(command[1]))
+
+    def advance(self, dt: float) -> None:
+        n = max(1, round(dt / self.dt))
+        m, d = self.model, self.data
+        qpos, qvel, bias, applied, ctrl = d.qpos, d.qvel, d.qfrc_bias, d.qfrc_applied, d.ctrl
+        i = self.task_index
+        other = 1 - i
+        dof_i, dof_o = self._dof[i], self._dof[other]
+        qa_i, qa_o = self._qadr[i], self._qadr[other]
+        servo0, servo1 = self.servos
+        human = self.human
+        tone = self.patient.tone_nm_per_rad
+        for k in range(n):
+            meas_tau = self._last.tau
+            y0 = servo0.step(self._command[0], meas_tau[0])
+            y1 = servo1.step(self._command[1], meas_tau[1])
+            ctrl[0] = y0
+            ctrl[1] = y1
+            self.applied = (y0, y1)
+            self.human_torque = h = human.torque(
+                d.time,
+                qpos.item(qa_i),
+                qvel.item(dof_i),
+                bias.item(dof_i),
+                self.assistance_hint,
+                self.tau0,
+            )
+            applied[dof_i] = h
+            # the other joint: the patient's tone holds it near rest
+            applied[dof_o] = -tone * qpos.item(qa_o) - 0.3 * qvel.item(dof_o)
+            mujoco.mj_step(m, d)
+            if k + 1 < n:
+                self.measure()
+
+
+class EndEffectorPlant:
+    """The end-effector robot in MuJoCo, admittance-controlled, with the subject's hand on it.
+
+    Parameters
+    ----------
+    patient : VirtualPatient
+    center, radius : the task circle (m), for the subject's intention and the start pose
+    seed : int
+    control_period : float
+        s. The admittance period (8 ms); ``advance`` runs this many 1 ms physics steps.
+    force_noise_n : float
+        Standard deviation of the force sensor's noise.
+    faults : FaultInjector, optional
+        Channels ``force_x``, ``force_y``, ``force_z``, ``pos_x``, ``pos_y``, ``pos_z``.
+    """
+
+    model_version = ee_model.MODEL_VERSION
+
+    def __init__(
+        self,
+        patient: VirtualPatient,
+        center: tuple[float, float, float] = (0.0, 0.5, -0.05),
+        radius: float = 0.12,
+        *,
+        seed: int = 0,
+        control_period: float = 0.008,
+        admittance: AdmittanceModel | None = None,
+        force_noise_n: float = 0.1,
+        faults: FaultInjector | None = None,
+    ) -> None:
+        self.patient = patient
+        self.center = center
+        self.radius = radius
+        self.model = mujoco.MjModel.from_xml_string(ee_model.end_effector_mjcf())
+        self.data = mujoco.MjData(self.model)
+        self.dt = float(self.model.opt.timestep)
+        self.control_period = control_period
+        self.admittance = admittance if admittance is not None else AdmittanceModel()
+        m = self.model
+        self._handle = m.body("handle").id
+        self._site = m.site("hand_site").id
+        self._ft_site = m.site("ft_site").id
+        ss = np.random.SeedSequence(seed)
+        noise_seed, patient_seed = ss.spawn(2)
+        self._force_noise = NoiseSource(np.random.default_rng(noise_seed), force_noise_n)
+        self.faults = faults if faults is not None else FaultInjector()
+        self.human = EndEffectorPatient(
+            patient, np.random.default_rng(patient_seed), center, radius
+        )
+        self._jacp = np.zeros((3, m.nv))
+        self._jacr = np.zeros((3, m.nv))
+        self.reset()
+
+    def _solve_start_pose(self) -> None:
+        m, d = self.model, self.data
+        target = np.array([self.center[0] + self.radius, self.center[1], self.center[2]])
+        d.qpos[:] = [math.pi / 2, -1.9, 1.9, -1.57, -1.57, 0.0]
+        for _ in range(300):
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            err_p = target - d.site_xpos[self._site]
+            zaxis = d.site_xmat[self._site].reshape(3, 3)[:, 2]
+            err_r = np.cross(zaxis, np.array([0.0, 0.0, -1.0]))  # handle axis pointing down
+            mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self._site)
+            jac = np.vstack([self._jacp, self._jacr])
+            dq = joint_velocities(jac, np.concatenate([err_p, err_r]), damping=0.05)
+            d.qpos[:] += dq
+            if np.linalg.norm(err_p) < 1e-6 and np.linalg.norm(err_r) < 1e-6:
+                break
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(m, d)
+
+    def reset(self) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        self._solve_start_pose()
+        self.admittance.reset()
+        self._quat_d = self.data.xquat[self._handle].copy()
+        self._tare = self._raw_force()  # a force sensor is zeroed before use
+        self._command: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._last = EEMeasurement(0.0, 0.0, self.hand_position(), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        self.human_force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def t(self) -> float:
+        return float(self.data.time)
+
+    def hand_position(self) -> tuple[float, float, float]:
+        x = self.data.site_xpos[self._site]
+        return (float(x[0]), float(x[1]), float(x[2]))
+
+    def joint_angles(self) -> tuple[float, ...]:
+        return tuple(self.data.qpos.tolist())
+
+    def _raw_force(self) -> np.ndarray:
+        d = self.data
+        rot = d.site_xmat[self._ft_site].reshape(3, 3)
+        return np.asarray(rot @ d.sensor("ft_force").data, dtype=float)
+
+    def measure(self) -> EEMeasurement:
+        d = self.data
+        t = float(d.time)
+        faults = self.faults
+        if faults and faults.dropped(t):
+            last = self._last
+            return EEMeasurement(t, last.stamp, last.p, last.v, last.f_h)
+        # the sensor sees the handle's weight and the parent's force on it: human = tare - R f
+        f = self._tare - self._raw_force()
+        n = self._force_noise
+        fh = (float(f[0]) + n(), float(f[1]) + n(), float(f[2]) + n())
+        p = self.hand_position()
+        vel = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_SITE, self._site, vel, 0)
+        v = (float(vel[3]), float(vel[4]), float(vel[5]))
+        if faults:
+            fh = (
+                faults.apply(t, "force_x", fh[0]),
+                faults.apply(t, "force_y", fh[1]),
+                faults.apply(t, "force_z", fh[2]),
+            )
+            p = (
+                faults.apply(t, "pos_x", p[0]),
+                faults.apply(t, "pos_y", p[1]),
+                faults.apply(t, "pos_z", p[2]),
+            )
+        meas = EEMeasurement(t, t, p, v, fh)
+        self._last = meas
+        return meas
+
+    def apply(self, command: tuple[float, ...]) -> None:
+        """Assistance force (N, 3-vector), already limited by the safety envelope."""
+        self._command = (float(command[0]), float(command[1]), float(command[2]))
+
+    def advance(self, dt: float) -> None:
+        m, d = self.model, self.data
+        meas = self._last
+        c = self._command
+        f_ah = (c[0] + meas.f_h[0], c[1] + meas.f_h[1], c[2] + meas.f_h[2])  # eq. 5, seed 2
+        xdot = self.admittance.step(f_ah, dt)  # eq. 6
+        # orientation error as a rotation vector in the world frame (Euler-angle differences are
+        # singular with the handle pointing down, where the robot works)
+        res = np.zeros(3)
+        mujoco.mju_subQuat(res, self._quat_d, d.xquat[self._handle])
+        err = d.xmat[self._handle].reshape(3, 3) @ res
+        omega = self.admittance.orientation_rate((0.0, 0.0, 0.0), tuple(err), (0.0, 0.0, 0.0))
+        mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self._site)
+        jac = np.vstack([self._jacp, self._jacr])
+        qd = joint_velocities(jac, np.concatenate([xdot, omega]), damping=0.02)  # eq. 9
+        d.ctrl[:] = np.clip(qd, -3.0, 3.0)
+        n = max(1, round(dt / self.dt))
+        # the hand force is updated at the control rate (125 Hz, far above human bandwidth)
+        f = self.human.force(float(d.time), self.hand_position(), meas.v, dt)
+        self.human_force = f
+        xf = d.xfrc_applied[self._handle]
+        xf[0], xf[1], xf[2] = f
+        mujoco.mj_step(m, d, nstep=n)

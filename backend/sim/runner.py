@@ -1,0 +1,962 @@
+"""The one closed loop of the code base: it plays a whole protocol on a simulated device.
+
+Per control period: read the sensors from the :class:`~backend.sim.plant.Plant` -> safety checks ->
+controller -> safety limit -> apply -> advance the plant (architecture.md, "Data flow"). The
+service's session runtime drives this same loop through :class:`LoopHooks` (pacing, a stop /
+e-stop flag, a sample sink, events and trial results as they happen).
+
+Public entry point: :func:`run_protocol`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from array import array
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from backend.controller.automaton import AutomatonOutput, AutomatonParams, TaskAutomaton
+from backend.controller.fasf import (
+    FASFParams,
+    arat_qom_level,
+    arat_time_level,
+    functional_ability,
+    ranked_level,
+)
+from backend.controller.fasf_aan import FasfAanController, FasfAanParams
+from backend.controller.motion_trend import MotionTrendController, MotionTrendParams
+from backend.safety import SafetyEnvelope, SafetyLimits, SafetyStop
+from backend.sim import cohort
+from backend.sim.actuators import FaultInjector
+from backend.sim.patient import VirtualPatient
+from backend.sim.plant import EndEffectorPlant, ExoskeletonPlant
+from backend.sim.tasks import ALL_TASKS, EXO_TASKS, CircleTask, ExoTask, exo_task
+
+CONTROLLERS = ("fasf_aan", "ranked", "motion_trend", "passive", "none")
+EXO_CONTROLLERS = ("fasf_aan", "ranked", "passive", "none")
+EE_CONTROLLERS = ("motion_trend", "passive", "none")
+CONTROLLER_VERSION = "1"
+EXO_DEVICE_LIMIT_NM = 10.0
+EE_DEVICE_LIMIT_N = 40.0
+EXO_RANGE_TOLERANCE = math.radians(2.0)
+STATE_CODE = {f"Q{i}": i for i in range(7)}
+
+
+class ProtocolError(ValueError):
+    """A protocol request that cannot be played (unknown task, controller or parameter)."""
+
+
+class StopFlag:
+    """Set from another thread to stop the loop: ``"stop"`` or ``"estop"`` (read every tick)."""
+
+    __slots__ = ("kind", "who")
+
+    def __init__(self) -> None:
+        self.kind: str | None = None
+        self.who = "operator"
+
+    def stop(self) -> None:
+        self.kind = self.kind or "stop"
+
+    def estop(self, who: str = "operator") -> None:
+        self.kind = "estop"
+        self.who = who
+
+
+@dataclass
+class LoopHooks:
+    """How the caller takes part in the loop; every hook is optional.
+
+    - ``pace(t)``: called every control period with the simulated time (s); may sleep to follow
+      the wall clock. ``None``: as fast as possible.
+    - ``stop``: a :class:`StopFlag`, checked every period.
+    - ``sink(trial_index, block)``: receives about every ``sink_period_s`` the new samples of the
+      trial in progress as numpy arrays; returning False (e.g. a full queue) is a protective stop.
+    - ``on_event(event_dict)``, ``on_trial(trial)``, ``on_lap(lap)``: as they happen.
+    - ``on_progress(done, total)``: trials or laps finished.
+    """
+
+    pace: Callable[[float], None] | None = None
+    stop: StopFlag | None = None
+    sink: Callable[[int, dict[str, NDArray[np.float64]]], bool] | None = None
+    sink_period_s: float = 0.1
+    on_event: Callable[[dict[str, Any]], None] | None = None
+    on_trial: Callable[[TrialRecord], None] | None = None
+    on_lap: Callable[[LapRecord], None] | None = None
+    on_progress: Callable[[int, int], None] | None = None
+    tick_budget_s: float | None = None
+
+
+@dataclass
+class TrialRecord:
+    """One trial's result (names as the API's)."""
+
+    index: int
+    kind: str
+    completed: bool
+    completion_time_s: float
+    q_rms: float
+    theta_t: float
+    theta_p: float
+    fa: float
+    time_level: int
+    qom_level: int
+    ranked_level: int
+    tau_aan_nm: float | None
+    mean_torque_nm: float | None
+    peak_torque_nm: float | None
+    torque_pct: float | None
+    mean_torque_trial_nm: float | None
+    assisted_time_s: float
+    t_start: float
+    events: list[dict[str, Any]] = field(default_factory=list)
+    phases: list[dict[str, Any]] = field(default_factory=list)
+    signals: dict[str, NDArray[np.float64]] = field(default_factory=dict, repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "signals"}
+
+
+@dataclass
+class LapRecord:
+    """One lap of circle tracking: mean-norm metrics (mm, N) and the paper's mean-squared ones."""
+
+    index: int
+    mode: str
+    duration_s: float
+    completed: bool
+    mae_mm: float
+    anaf_n: float
+    ataf_n: float
+    mean_k_ani: float
+    mean_k_ati: float
+    mse_mm2: float
+    anaf_sq_n2: float
+    ataf_sq_n2: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class ProtocolResult:
+    """The outcome of :func:`run_protocol`."""
+
+    task: str
+    device: str
+    patient_id: str
+    controller: str
+    params: dict[str, Any]
+    seed: int
+    status: str  # completed | stopped | e_stopped | protective_stop
+    stop_reason: str | None
+    provenance: dict[str, Any]
+    trials: list[TrialRecord] = field(default_factory=list)
+    laps: list[LapRecord] = field(default_factory=list)
+    sim_time_s: float = 0.0
+    wall_time_s: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "task": self.task,
+            "device": self.device,
+            "patient_id": self.patient_id,
+            "controller": self.controller,
+            "params": self.params,
+            "seed": self.seed,
+            "status": self.status,
+            "stop_reason": self.stop_reason,
+            "provenance": self.provenance,
+            "sim_time_s": self.sim_time_s,
+            "wall_time_s": self.wall_time_s,
+            "trials": [t.to_dict() for t in self.trials],
+            "laps": [lap.to_dict() for lap in self.laps],
+        }
+
+
+# ---------------------------------------------------------------------------------------------
+# parameters
+
+EXO_PARAM_DEFAULTS: dict[str, Any] = {
+    "tau0": 3.5,
+    "k": 1.0,
+    "onset": "auto",
+    "t_healthy": 5.0,
+    "t_limit": 120.0,
+    "q_healthy": 0.1,
+    "q_limit": 1.0,
+    "n_levels": 4,
+    "range_of_motion": None,
+    "beta": None,
+    "hard_limit_factor": 2.0,
+    "friction_feedforward": True,
+    "rest_s": 1.0,
+    "passive_kp": 40.0,
+    "passive_kd": 4.0,
+    "actuator_gain": 1.0,
+    "torque_noise_nm": 0.02,
+    "angle_noise_rad": 0.0005,
+}
+EE_PARAM_DEFAULTS: dict[str, Any] = {
+    **{f.name: f.default for f in fields(MotionTrendParams)},
+    "force_limit_n": EE_DEVICE_LIMIT_N,
+    "lap_modes": None,
+    "lap_time_limit_s": 60.0,
+    "passive_stiffness_n_per_m": 300.0,
+    "passive_speed_mps": 0.1,
+    "force_noise_n": 0.1,
+    "t_healthy": 5.0,
+    "t_limit": 120.0,
+    "q_healthy": 0.1,
+    "q_limit": 1.0,
+    "n_levels": 4,
+}
+
+
+def resolve_params(task: str, overrides: dict[str, Any]) -> dict[str, Any]:
+    """Defaults filled in; unknown keys refused with a message naming the known ones."""
+    defaults = EE_PARAM_DEFAULTS if task == "circle_tracking" else EXO_PARAM_DEFAULTS
+    unknown = sorted(set(overrides) - set(defaults))
+    if unknown:
+        raise ProtocolError(
+            f"unknown parameter(s) for {task}: {', '.join(unknown)}; known: "
+            f"{', '.join(sorted(defaults))}"
+        )
+    out = dict(defaults)
+    out.update(overrides)
+    return out
+
+
+def params_hash(params: dict[str, Any]) -> str:
+    blob = json.dumps(params, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def _resolve_patient(patient: VirtualPatient | str) -> VirtualPatient:
+    if isinstance(patient, VirtualPatient):
+        return patient
+    try:
+        return cohort.by_id(patient)
+    except KeyError as exc:
+        raise ProtocolError(str(exc.args[0])) from exc
+
+
+# ---------------------------------------------------------------------------------------------
+# controllers of the exoskeleton protocol (FASF-AAN and ranked come from backend.controller)
+
+
+class _ExoController:
+    """What the exoskeleton loop needs of a controller."""
+
+    automaton: TaskAutomaton
+    tau_aan: float
+
+    def step(
+        self, t: float, qs: float, qe: float, qd: float
+    ) -> tuple[float, float, AutomatonOutput]:
+        raise NotImplementedError
+
+    def end_trial(self, score: Any) -> None:
+        raise NotImplementedError
+
+
+class _FasfAdapter(_ExoController):
+    def __init__(self, task: str, params: FasfAanParams) -> None:
+        self.inner = FasfAanController(task, params)
+        self.automaton = self.inner.automaton
+
+    @property  # type: ignore[override]
+    def tau_aan(self) -> float:
+        return self.inner.tau_aan
+
+    def step(
+        self, t: float, qs: float, qe: float, qd: float
+    ) -> tuple[float, float, AutomatonOutput]:
+        c = self.inner.step(t, qs, qe, qd)
+        return c.tau_ref_shoulder, c.tau_ref_elbow, c.automaton
+
+    def end_trial(self, score: Any) -> None:
+        self.inner.end_trial(score)
+
+
+class _PassiveController(_ExoController):
+    """The robot drives the healthy reference of each phase (PD + the model's gravity)."""
+
+    def __init__(
+        self,
+        task: ExoTask,
+        automaton: AutomatonParams,
+        kp: float,
+        kd: float,
+        movement_time_s: float,
+        gravity: Callable[[], float],
+    ) -> None:
+        self.automaton = TaskAutomaton(task.name, automaton)
+        self.task = task
+        self.kp, self.kd = kp, kd
+        self.mt = movement_time_s
+        self.gravity = gravity
+        self.tau_aan = 0.0
+        self._start = (0.0, 0.0, 0.0, 0)  # t0, q0, amplitude, direction
+        self._shoulder = task.joint == "shoulder"
+
+    def step(
+        self, t: float, qs: float, qe: float, qd: float
+    ) -> tuple[float, float, AutomatonOutput]:
+        q = qs if self._shoulder else qe
+        out = self.automaton.update(t, q)
+        for ev in out.events:
+            if ev.to_state != ev.from_state and out.phase is not None:
+                spec = out.phase
+                self._start = (
+                    t,
+                    q,
+                    spec.direction * spec.range_fraction * self.automaton.range_of_motion,
+                    spec.direction,
+                )
+        ref = 0.0
+        if out.phase is not None:
+            t0, q0, amp, _ = self._start
+            s = min(max((t - t0) / self.mt, 0.0), 1.0)
+            pos = s * s * s * (10 - 15 * s + 6 * s * s)
+            vel = 30 * s * s * (1 - s) ** 2 / self.mt if s < 1.0 else 0.0
+            ref = self.kp * (q0 + amp * pos - q) + self.kd * (amp * vel - qd) + self.gravity()
+        return (ref, 0.0, out) if self._shoulder else (0.0, ref, out)
+
+    def end_trial(self, score: Any) -> None:
+        self.automaton.set_fa(score.fa)
+
+
+class _NoController(_ExoController):
+    def __init__(self, task: str, automaton: AutomatonParams) -> None:
+        self.automaton = TaskAutomaton(task, automaton)
+        self.tau_aan = 0.0
+
+    def step(
+        self, t: float, qs: float, qe: float, qd: float
+    ) -> tuple[float, float, AutomatonOutput]:
+        q = qs if self.automaton.joint == "shoulder" else qe
+        return 0.0, 0.0, self.automaton.update(t, q)
+
+    def end_trial(self, score: Any) -> None:
+        self.automaton.set_fa(score.fa)
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def _event_dict(ev: Any) -> dict[str, Any]:
+    return {
+        "t": ev.t,
+        "from_state": ev.from_state,
+        "to_state": ev.to_state,
+        "eps": ev.eps,
+        "trial": ev.trial,
+    }
+
+
+def _stop_status(stop: SafetyStop | None, flag: StopFlag | None) -> tuple[str, str | None]:
+    if stop is not None:
+        if stop.emergency:
+            return "e_stopped", stop.message
+        return "protective_stop", f"{stop.kind.value}: {stop.message}"
+    if flag is not None and flag.kind == "stop":
+        return "stopped", "stopped by operator"
+    return "completed", None
+
+
+def run_protocol(
+    task: str,
+    patient: VirtualPatient | str,
+    controller: str,
+    trials: int = 10,
+    seed: int = 0,
+    *,
+    hooks: LoopHooks | None = None,
+    faults: FaultInjector | None = None,
+    **params: Any,
+) -> ProtocolResult:
+    """Play a whole protocol headless, as fast as the machine allows (or paced by ``hooks``).
+
+    Parameters
+    ----------
+    task : ``pick_and_place`` | ``table_to_mouth`` | ``circle_tracking``
+    patient : a :class:`VirtualPatient` or a cohort id (``"P07"``, ``"S01"``, ``"H00"``)
+    controller : ``fasf_aan`` | ``ranked`` | ``motion_trend`` | ``passive`` | ``none``
+    trials : int
+        Exoskeleton: trials including the unassisted evaluation trial (controllers.md section 4).
+        Circle tracking: laps (default six: 2 active, 2 poor, 2 slacking).
+    seed : int
+        Seeds sensor noise and the patient: the same seed gives identical results.
+    hooks : LoopHooks
+        Pacing, stop flag, sample sink, callbacks.
+    faults : FaultInjector
+        Sensor faults to inject.
+    **params
+        Controller and protocol parameters (``tau0``, ``k``, ``onset``, ``t_healthy``, ...); defaults
+        fill what is absent; unknown names raise :class:`ProtocolError`.
+    """
+    if task not in ALL_TASKS:
+        raise ProtocolError(f"unknown task {task!r}; expected one of {', '.join(ALL_TASKS)}")
+    if controller not in CONTROLLERS:
+        raise ProtocolError(
+            f"unknown controller {controller!r}; expected one of {', '.join(CONTROLLERS)}"
+        )
+    allowed = EE_CONTROLLERS if task == "circle_tracking" else EXO_CONTROLLERS
+    if controller not in allowed:
+        raise ProtocolError(
+            f"controller {controller!r} does not run {task}; use one of {', '.join(allowed)}"
+        )
+    if isinstance(trials, bool) or not isinstance(trials, int) or not 1 <= trials <= 100:
+        raise ProtocolError(f"trials must be an integer from 1 to 100, got {trials!r}")
+    vp = _resolve_patient(patient)
+    full = resolve_params(task, params)
+    hooks = hooks or LoopHooks()
+    try:
+        if task in EXO_TASKS:
+            return _run_exo(task, vp, controller, trials, seed, full, hooks, faults)
+        return _run_circle(vp, controller, trials, seed, full, hooks, faults)
+    except ValueError as exc:
+        if isinstance(exc, ProtocolError):
+            raise
+        raise ProtocolError(str(exc)) from exc
+
+
+def _fasf_params(p: dict[str, Any]) -> FASFParams:
+    return FASFParams(
+        t_healthy=float(p["t_healthy"]),
+        t_limit=float(p["t_limit"]),
+        q_healthy=float(p["q_healthy"]),
+        q_limit=float(p["q_limit"]),
+        n_levels=int(p["n_levels"]),
+    )
+
+
+def _score(fasf: FASFParams, t: float, q_rms: float, completed: bool) -> dict[str, Any]:
+    s = functional_ability(t, q_rms, fasf, completed=completed)
+    return {
+        "score": s,
+        "q_rms": q_rms,
+        "theta_t": s.theta_t,
+        "theta_p": s.theta_p,
+        "fa": s.fa,
+        "time_level": arat_time_level(s.t),
+        "qom_level": arat_qom_level(q_rms),
+        "ranked_level": ranked_level(s.fa),
+    }
+
+
+def _run_exo(
+    task_name: str,
+    vp: VirtualPatient,
+    controller: str,
+    trials: int,
+    seed: int,
+    p: dict[str, Any],
+    hooks: LoopHooks,
+    faults: FaultInjector | None,
+) -> ProtocolResult:
+    wall0 = time.perf_counter()
+    task = exo_task(task_name, p["range_of_motion"])
+    beta = tuple(float(b) for b in p["beta"]) if p["beta"] is not None else None
+    tau0 = float(p["tau0"])
+    if not (math.isfinite(tau0) and 0.0 < tau0 <= EXO_DEVICE_LIMIT_NM):
+        raise ProtocolError(f"tau0 must be in (0, {EXO_DEVICE_LIMIT_NM}] Nm, got {tau0!r}")
+    fasf = _fasf_params(p)
+    evaluation = controller in ("fasf_aan", "ranked")
+    autom = AutomatonParams(
+        range_of_motion=task.range_of_motion,
+        beta=beta,
+        hard_limit_factor=float(p["hard_limit_factor"]),
+        onset="immediate" if controller == "passive" else p["onset"],
+        ntrials=trials,
+        evaluation_trial=evaluation or controller == "none",
+        rest_s=float(p["rest_s"]),
+    )
+    plant = ExoskeletonPlant(
+        vp,
+        task.joint,
+        seed=seed,
+        actuator_gain=float(p["actuator_gain"]),
+        torque_noise_nm=float(p["torque_noise_nm"]),
+        angle_noise_rad=float(p["angle_noise_rad"]),
+        faults=faults,
+    )
+    plant.tau0 = tau0
+    i = plant.task_index
+    dof_i = plant._dof[i]
+    ctrl: _ExoController
+    if controller in ("fasf_aan", "ranked"):
+        ctrl = _FasfAdapter(
+            task_name,
+            FasfAanParams(
+                tau0=tau0,
+                k=float(p["k"]),
+                method="ranked" if controller == "ranked" else "fasf",
+                friction_feedforward=bool(p["friction_feedforward"]),
+                fasf=fasf,
+                automaton=autom,
+            ),
+        )
+    elif controller == "passive":
+        ctrl = _PassiveController(
+            task,
+            autom,
+            float(p["passive_kp"]),
+            float(p["passive_kd"]),
+            2.0,
+            lambda: float(plant.data.qfrc_bias[dof_i]),
+        )
+    else:
+        ctrl = _NoController(task_name, autom)
+    limits = SafetyLimits(
+        command_limit=tau0,
+        device_limit=EXO_DEVICE_LIMIT_NM,
+        # the mechanical stops (the elbow's lower one is the table) plus 2 deg of compliance
+        position_ranges=tuple(
+            (lo - EXO_RANGE_TOLERANCE, hi + EXO_RANGE_TOLERANCE) for lo, hi in plant.ranges
+        ),
+        max_speed=6.0,
+        max_effort=EXO_DEVICE_LIMIT_NM * 1.3,
+        effort_sensor_range=50.0,
+        stale_after=0.02,
+        frozen_ticks=200 if p["torque_noise_nm"] > 0 else 0,
+        tick_budget=hooks.tick_budget_s or 1.0,
+    )
+    env = SafetyEnvelope(limits)
+    provenance = {
+        "controller": controller,
+        "controller_version": CONTROLLER_VERSION,
+        "params_hash": params_hash(p),
+        "sim_model_version": plant.model_version,
+        "seed": seed,
+        "patient": vp.to_dict(),
+    }
+    result = ProtocolResult(
+        task_name, "exoskeleton", vp.id, controller, p, seed, "completed", None, provenance
+    )
+
+    dt = plant.dt
+    max_t = trials * (
+        sum(2 * ph.beta for ph in ctrl.automaton.phases) * autom.hard_limit_factor
+        + autom.rest_s
+        + 5.0
+    )
+    flag = hooks.stop
+    pace = hooks.pace
+    sink = hooks.sink
+    sink_every = max(1, round(hooks.sink_period_s / dt))
+    tick_budget = hooks.tick_budget_s
+
+    # per-trial buffers (array('d') costs 8 bytes a sample)
+    names = ("t", "q", "qd", "tau_ref", "tau_applied", "tau_patient", "state", "assist")
+    buf = {n: array("d") for n in names}
+    phase_q: list[array] = []
+    trial_events: list[dict[str, Any]] = []
+    trial_index = 0
+    tau_for_trial = 0.0
+    sent = 0
+    state_code = 0
+    assist_now = False
+
+    def flush_sink() -> bool:
+        nonlocal sent
+        if sink is None or len(buf["t"]) == sent:
+            return True
+        block = {n: np.frombuffer(buf[n], dtype=np.float64)[sent:].copy() for n in names}
+        sent = len(buf["t"])
+        return bool(sink(trial_index, block))
+
+    human = plant.human
+    stop: SafetyStop | None = None
+    while True:
+        tick_start = time.perf_counter() if tick_budget else 0.0
+        meas = plant.measure()
+        t = meas.t
+        if flag is not None and flag.kind == "estop":
+            stop = env.emergency_stop(t, flag.who)
+        stop = env.check(t, meas.stamp, meas.q, meas.qd, meas.tau) or stop
+        q = meas.q
+        qd_task = meas.qd[i]
+        if stop is None:
+            try:
+                ref_s, ref_e, out = ctrl.step(t, q[0], q[1], qd_task)
+            except ValueError as exc:  # a controller refusing its input is a protective stop
+                stop = env.protective_stop(t, f"controller: {exc}")
+                ref_s = ref_e = 0.0
+                out = None
+        else:
+            ref_s = ref_e = 0.0
+            out = None
+        cmd = env.limit(t, (ref_s, ref_e), q)
+        plant.apply(cmd)
+        plant.assistance_hint = cmd[i]
+        plant.advance(dt)
+        if out is not None:
+            state_code = STATE_CODE[out.state]
+            assist_now = out.assist
+            for ev in out.events:
+                d_ev = _event_dict(ev)
+                trial_events.append(d_ev)
+                if hooks.on_event:
+                    hooks.on_event(d_ev)
+                if ev.from_state == "Q0" and ev.to_state != "Q6":  # a trial starts
+                    trial_index = ev.trial
+                    human.start_trial(trial_index)
+                    tau_for_trial = (
+                        0.0 if (autom.evaluation_trial and trial_index == 1) else ctrl.tau_aan
+                    )
+                    for n in names:
+                        buf[n] = array("d")
+                    sent = 0
+                    phase_q = []
+                    trial_events = [d_ev]
+                if ev.to_state not in ("Q0", "Q6") and ev.to_state != ev.from_state:
+                    spec = out.phase
+                    assert spec is not None
+                    human.cue(
+                        t,
+                        q[i],
+                        spec.direction,
+                        spec.range_fraction * task.range_of_motion,
+                        task.range_of_motion,
+                    )
+                    phase_q.append(array("d"))
+                elif ev.to_state == "Q0":
+                    human.rest()
+            if out.phase is not None and phase_q:
+                phase_q[-1].append(q[i])
+        if trial_index:
+            buf["t"].append(t)
+            buf["q"].append(q[i])
+            buf["qd"].append(qd_task)
+            buf["tau_ref"].append(cmd[i])
+            buf["tau_applied"].append(plant.applied[i])
+            buf["tau_patient"].append(plant.human_torque)
+            buf["state"].append(state_code)
+            buf["assist"].append(1.0 if assist_now else 0.0)
+            if sink is not None and len(buf["t"]) - sent >= sink_every and not flush_sink():
+                stop = env.protective_stop(t, "the sample writer fell behind (queue full)")
+        if out is not None and out.trial_completed is not None:
+            flush_sink()
+            rec = _exo_trial_record(
+                out, task, fasf, buf, phase_q, trial_events, tau_for_trial, tau0, autom
+            )
+            ctrl.end_trial(rec.pop_score())  # type: ignore[attr-defined]
+            result.trials.append(rec)
+            if hooks.on_trial:
+                hooks.on_trial(rec)
+            if hooks.on_progress:
+                hooks.on_progress(len(result.trials), trials)
+        if pace is not None:
+            pace(t)
+        if tick_budget:
+            env.report_tick(t, time.perf_counter() - tick_start)
+        if (out is not None and out.done) or stop is not None:
+            break
+        if flag is not None and flag.kind == "stop":
+            break
+        if t > max_t:
+            stop = env.protective_stop(t, "the protocol ran past its time limit")
+            break
+    flush_sink()
+    result.status, result.stop_reason = _stop_status(stop, flag)
+    result.sim_time_s = plant.t
+    result.wall_time_s = time.perf_counter() - wall0
+    return result
+
+
+class _ExoTrial(TrialRecord):
+    _score: Any = None
+
+    def pop_score(self) -> Any:
+        s = self._score
+        self._score = None
+        return s
+
+
+def _exo_trial_record(
+    out: AutomatonOutput,
+    task: ExoTask,
+    fasf: FASFParams,
+    buf: dict[str, array],
+    phase_q: list[array],
+    events: list[dict[str, Any]],
+    tau_for_trial: float,
+    tau0: float,
+    autom: AutomatonParams,
+) -> _ExoTrial:
+    tr = out.trial_completed
+    assert tr is not None
+    phases_q = [np.frombuffer(a, dtype=np.float64).copy() for a in phase_q]
+    q0 = float(phases_q[0][0]) if phases_q and phases_q[0].size else float(buf["q"][0])
+    q_rms = task.q_rms(phases_q, q0)
+    sc = _score(fasf, tr.time, q_rms, tr.completed)
+    signals = {n: np.frombuffer(a, dtype=np.float64).copy() for n, a in buf.items()}
+    applied = (
+        np.abs(signals["tau_applied"][signals["state"] > 0]) if signals["t"].size else np.zeros(0)
+    )
+    engaged = signals["assist"] > 0.5
+    dt = float(np.median(np.diff(signals["t"]))) if signals["t"].size > 1 else 1e-3
+    mean_engaged = float(np.mean(np.abs(signals["tau_applied"][engaged]))) if engaged.any() else 0.0
+    evaluation = autom.evaluation_trial and tr.trial == 1
+    rec = _ExoTrial(
+        index=tr.trial,
+        kind="evaluation"
+        if (evaluation or (tau_for_trial == 0.0 and not engaged.any()))
+        else "assisted",
+        completed=tr.completed,
+        completion_time_s=tr.time,
+        q_rms=q_rms,
+        theta_t=sc["theta_t"],
+        theta_p=sc["theta_p"],
+        fa=sc["fa"],
+        time_level=sc["time_level"],
+        qom_level=sc["qom_level"],
+        ranked_level=sc["ranked_level"],
+        tau_aan_nm=tau_for_trial,
+        mean_torque_nm=mean_engaged,
+        peak_torque_nm=float(applied.max()) if applied.size else 0.0,
+        torque_pct=100.0 * mean_engaged / tau0,
+        mean_torque_trial_nm=float(applied.mean()) if applied.size else 0.0,
+        assisted_time_s=float(engaged.sum()) * dt,
+        t_start=tr.t_start,
+        events=list(events),
+        phases=[
+            {
+                "state": ph.state,
+                "completed": ph.completed,
+                "t_start": ph.t_start,
+                "duration_s": ph.duration,
+                "assist_from": ph.assist_from,
+            }
+            for ph in tr.phases
+        ],
+        signals=signals,
+    )
+    rec._score = sc["score"]
+    return rec
+
+
+def _run_circle(
+    vp: VirtualPatient,
+    controller: str,
+    laps: int,
+    seed: int,
+    p: dict[str, Any],
+    hooks: LoopHooks,
+    faults: FaultInjector | None,
+) -> ProtocolResult:
+    wall0 = time.perf_counter()
+    modes = tuple(p["lap_modes"]) if p["lap_modes"] is not None else CircleTask().lap_modes
+    if laps != len(modes):
+        modes = (
+            tuple(modes[k % len(modes)] for k in range(laps)) if laps > len(modes) else modes[:laps]
+        )
+    task = CircleTask(lap_modes=modes, lap_time_limit_s=float(p["lap_time_limit_s"]))
+    mt_params = MotionTrendParams(**{f.name: p[f.name] for f in fields(MotionTrendParams)})
+    force_limit = float(p["force_limit_n"])
+    if not (math.isfinite(force_limit) and 0.0 < force_limit <= EE_DEVICE_LIMIT_N):
+        raise ProtocolError(f"force_limit_n must be in (0, {EE_DEVICE_LIMIT_N}] N")
+    plant = EndEffectorPlant(
+        vp,
+        task.center,
+        task.radius,
+        seed=seed,
+        control_period=mt_params.period,
+        force_noise_n=float(p["force_noise_n"]),
+        faults=faults,
+    )
+    traj = task.trajectory()
+    mt = MotionTrendController(traj, mt_params) if controller == "motion_trend" else None
+    fasf = _fasf_params(p)
+    cx, cy, cz = task.center
+    limits = SafetyLimits(
+        command_limit=force_limit,
+        device_limit=EE_DEVICE_LIMIT_N,
+        position_ranges=((cx - 0.4, cx + 0.4), (cy - 0.4, cy + 0.4), (cz - 0.3, cz + 0.3)),
+        fade_margin=0.02,
+        max_speed=1.0,
+        max_effort=60.0,
+        effort_sensor_range=200.0,
+        stale_after=0.05,
+        frozen_ticks=100 if p["force_noise_n"] > 0 else 0,
+        tick_budget=hooks.tick_budget_s or 1.0,
+        vector=True,
+    )
+    env = SafetyEnvelope(limits)
+    provenance = {
+        "controller": controller,
+        "controller_version": CONTROLLER_VERSION,
+        "params_hash": params_hash(p),
+        "sim_model_version": plant.model_version,
+        "seed": seed,
+        "patient": vp.to_dict(),
+    }
+    result = ProtocolResult(
+        "circle_tracking", "end_effector", vp.id, controller, p, seed, "completed", None, provenance
+    )
+    dt = mt_params.period
+    flag, pace, sink = hooks.stop, hooks.pace, hooks.sink
+    sink_every = max(1, round(hooks.sink_period_s / dt))
+    names = ("t", "x", "y", "z", "d", "f_an", "f_at", "k_ani", "k_ati", "fh_x", "fh_y", "fh_z")
+    lap = 0
+    plant.human.set_mode(modes[0])
+    angle0 = math.atan2(plant.hand_position()[1] - cy, plant.hand_position()[0] - cx)
+    prev_angle = angle0
+    travelled = 0.0
+    lap_start = 0.0
+    buf = {n: array("d") for n in names}
+    sent = 0
+    stop: SafetyStop | None = None
+    ref_angle = angle0
+    while lap < laps:
+        meas = plant.measure()
+        t = meas.t
+        if flag is not None and flag.kind == "estop":
+            stop = env.emergency_stop(t, flag.who)
+        stop = env.check(t, meas.stamp, meas.p, meas.v, meas.f_h) or stop
+        f_an = f_at = (0.0, 0.0, 0.0)
+        k_ani = k_ati = 0.0
+        if stop is None:
+            try:
+                if mt is not None:
+                    an, at, diag = mt.step(meas.p, meas.f_h, dt)
+                    f_an, f_at = tuple(an.tolist()), tuple(at.tolist())
+                    k_ani, k_ati = diag.K_ani, diag.K_ati
+                elif controller == "passive":
+                    ref_angle += float(p["passive_speed_mps"]) / task.radius * dt
+                    target = (
+                        cx + task.radius * math.cos(ref_angle),
+                        cy + task.radius * math.sin(ref_angle),
+                        cz,
+                    )
+                    kk = float(p["passive_stiffness_n_per_m"])
+                    f_at = tuple(kk * (a - b) for a, b in zip(target, meas.p, strict=True))
+            except ValueError as exc:
+                stop = env.protective_stop(t, f"controller: {exc}")
+        total = (f_an[0] + f_at[0], f_an[1] + f_at[1], f_an[2] + f_at[2])
+        cmd = env.limit(t, total, meas.p)
+        norm_total = math.sqrt(sum(c * c for c in total))
+        scale = (math.sqrt(sum(c * c for c in cmd)) / norm_total) if norm_total > 0 else 0.0
+        plant.apply(cmd)
+        plant.advance(dt)
+        pos = plant.hand_position()
+        p_n, _ = traj.closest_floats(pos)
+        dist = math.dist(p_n, pos)
+        row = (
+            t,
+            pos[0],
+            pos[1],
+            pos[2],
+            dist,
+            scale * math.sqrt(sum(c * c for c in f_an)),
+            scale * math.sqrt(sum(c * c for c in f_at)),
+            k_ani,
+            k_ati,
+            *meas.f_h,
+        )
+        for n, v in zip(names, row, strict=True):
+            buf[n].append(v)
+        if sink is not None and len(buf["t"]) - sent >= sink_every:
+            block = {n: np.frombuffer(buf[n], dtype=np.float64)[sent:].copy() for n in names}
+            sent = len(buf["t"])
+            if not sink(lap + 1, block):
+                stop = env.protective_stop(t, "the sample writer fell behind (queue full)")
+        ang = math.atan2(pos[1] - cy, pos[0] - cx)
+        step_ang = (ang - prev_angle + math.pi) % (2 * math.pi) - math.pi
+        prev_angle = ang
+        travelled += step_ang
+        lap_done = travelled >= 2 * math.pi * (lap + 1)
+        timed_out = plant.t - lap_start >= task.lap_time_limit_s
+        if lap_done or timed_out:
+            rec_lap, rec_trial = _lap_records(
+                lap + 1, modes[lap], buf, lap_done, lap_start, plant.t, task, fasf
+            )
+            result.laps.append(rec_lap)
+            result.trials.append(rec_trial)
+            if hooks.on_lap:
+                hooks.on_lap(rec_lap)
+            if hooks.on_trial:
+                hooks.on_trial(rec_trial)
+            lap += 1
+            if hooks.on_progress:
+                hooks.on_progress(lap, laps)
+            if timed_out and not lap_done:
+                travelled = 2 * math.pi * lap
+            if lap < laps:
+                plant.human.set_mode(modes[lap])
+            lap_start = plant.t
+            buf = {n: array("d") for n in names}
+            sent = 0
+        if pace is not None:
+            pace(t)
+        if stop is not None or (flag is not None and flag.kind == "stop"):
+            break
+    result.status, result.stop_reason = _stop_status(stop, flag)
+    result.sim_time_s = plant.t
+    result.wall_time_s = time.perf_counter() - wall0
+    return result
+
+
+def _lap_records(
+    index: int,
+    mode: str,
+    buf: dict[str, array],
+    completed: bool,
+    t0: float,
+    t1: float,
+    task: CircleTask,
+    fasf: FASFParams,
+) -> tuple[LapRecord, TrialRecord]:
+    sig = {n: np.frombuffer(a, dtype=np.float64).copy() for n, a in buf.items()}
+    d = sig["d"]
+    f_an, f_at = sig["f_an"], sig["f_at"]
+    lap = LapRecord(
+        index=index,
+        mode=mode,
+        duration_s=t1 - t0,
+        completed=completed,
+        mae_mm=float(d.mean() * 1e3),
+        anaf_n=float(f_an.mean()),
+        ataf_n=float(f_at.mean()),
+        mean_k_ani=float(sig["k_ani"].mean()),
+        mean_k_ati=float(sig["k_ati"].mean()),
+        mse_mm2=float(np.mean((d * 1e3) ** 2)),
+        anaf_sq_n2=float(np.mean(f_an**2)),
+        ataf_sq_n2=float(np.mean(f_at**2)),
+    )
+    q_rms = float(np.sqrt(np.mean(d**2)) / task.path_length)  # Cartesian QoM (section 1)
+    sc = _score(fasf, t1 - t0, q_rms, completed)
+    total = np.sqrt(f_an**2 + f_at**2)
+    trial = TrialRecord(
+        index=index,
+        kind="assisted",
+        completed=completed,
+        completion_time_s=t1 - t0,
+        q_rms=q_rms,
+        theta_t=sc["theta_t"],
+        theta_p=sc["theta_p"],
+        fa=sc["fa"],
+        time_level=sc["time_level"],
+        qom_level=sc["qom_level"],
+        ranked_level=sc["ranked_level"],
+        tau_aan_nm=None,
+        mean_torque_nm=None,
+        peak_torque_nm=None,
+        torque_pct=None,
+        mean_torque_trial_nm=None,
+        assisted_time_s=float(np.count_nonzero(total > 0.0)) * 0.008,
+        t_start=t0,
+        events=[{"t": t0, "lap": index, "mode": mode}],
+        phases=[],
+        signals=sig,
+    )
+    return lap, trial
