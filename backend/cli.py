@@ -3,8 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from backend.sim import ProtocolResult
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -33,6 +39,138 @@ def _db_upgrade(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_param(text: str) -> tuple[str, object]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    name, raw = text.split("=", 1)
+    try:
+        value: object = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw
+    return name.strip(), value
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from backend.sim import LoopHooks, ProtocolError, run_protocol
+    from backend.sim.anthropometry import arm_segments
+    from backend.sim.cohort import by_id
+
+    params = dict(args.param or [])
+    try:
+        patient = by_id(args.patient)
+    except KeyError as exc:
+        print(f"error: {exc.args[0]}", file=sys.stderr)
+        return 2
+    total = args.trials
+    unit = "lap" if args.task == "circle_tracking" else "trial"
+    with tqdm(
+        total=total,
+        unit=unit,
+        desc=f"{args.task} {patient.id} {args.controller}",
+        file=sys.stderr,
+        disable=args.quiet,
+    ) as bar:
+        hooks = LoopHooks(on_progress=lambda done, _n: bar.update(done - bar.n))
+        try:
+            result = run_protocol(
+                args.task,
+                patient,
+                args.controller,
+                trials=args.trials,
+                seed=args.seed,
+                hooks=hooks,
+                **params,
+            )
+        except ProtocolError as exc:
+            bar.close()
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    _print_result(result)
+    if args.json:
+        Path(args.json).write_text(json.dumps(result.to_dict(), indent=2, default=float))
+        print(f"results written to {args.json}")
+    if args.rrd:
+        from backend.viz.recording import ArmGeometry, TrialTrace, write_circle_rrd, write_exo_rrd
+
+        traces = [TrialTrace(t.index, t.fa, t.signals, t.events) for t in result.trials]
+        rid = f"{args.task}-{patient.id}-{args.controller}-{args.seed}"
+        if args.task == "circle_tracking":
+            write_circle_rrd(args.rrd, rid, (0.0, 0.5, -0.05), 0.12, traces)
+        else:
+            seg = arm_segments(patient.weight_kg, patient.height_m)
+            geom = ArmGeometry(
+                seg["upper_arm"].length,
+                seg["forearm"].length,
+                seg["hand"].length,
+                (0.0, 0.0, 0.72 + seg["upper_arm"].length),
+            )
+            write_exo_rrd(args.rrd, rid, geom, traces)
+        print(f"Rerun recording written to {args.rrd}")
+    return 0 if result.status == "completed" else 1
+
+
+def _fmt(v: object, spec: str) -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def _print_result(r: ProtocolResult) -> None:
+    print(
+        f"{r.task} | patient {r.patient_id} | controller {r.controller} | seed {r.seed} | "
+        f"status {r.status}" + (f" ({r.stop_reason})" if r.stop_reason else "")
+    )
+    head = (
+        f"{'trial':>5} {'kind':<10} {'done':<4} {'time s':>7} {'q_rms':>6} {'th_t':>5} "
+        f"{'th_p':>5} {'FA':>5} {'T/Q/R':>6} {'tau Nm':>6} {'mean Nm':>7} {'% max':>6}"
+    )
+    print(head)
+    for t in r.trials:
+        print(
+            f"{t.index:>5} {t.kind:<10} {'yes' if t.completed else 'no':<4} "
+            f"{t.completion_time_s:7.1f} {t.q_rms:6.3f} {t.theta_t:5.2f} {t.theta_p:5.2f} "
+            f"{t.fa:5.2f} {t.time_level}/{t.qom_level}/{t.ranked_level:<2} "
+            f"{_fmt(t.tau_aan_nm, '6.2f'):>6} {_fmt(t.mean_torque_nm, '7.2f'):>7} "
+            f"{_fmt(t.torque_pct, '6.1f'):>6}"
+        )
+    if r.laps:
+        print(
+            f"{'lap':>4} {'mode':<9} {'MAE mm':>7} {'ANAF N':>7} {'ATAF N':>7} "
+            f"{'K_ani':>6} {'K_ati':>5}"
+        )
+        for lap in r.laps:
+            print(
+                f"{lap.index:>4} {lap.mode:<9} {lap.mae_mm:7.1f} {lap.anaf_n:7.2f} "
+                f"{lap.ataf_n:7.2f} {lap.mean_k_ani:6.0f} {lap.mean_k_ati:5.2f}"
+            )
+    print(
+        f"simulated {r.sim_time_s:.1f} s in {r.wall_time_s:.1f} s wall "
+        f"({r.sim_time_s / max(r.wall_time_s, 1e-9):.0f}x real time)"
+    )
+
+
+def _cohort_list(args: argparse.Namespace) -> int:
+    from backend.sim.cohort import seed1, seed2
+
+    groups = {"seed1": seed1, "seed2": seed2}
+    chosen = [args.cohort] if args.cohort else list(groups)
+    for name in chosen:
+        patients = groups[name]()
+        print(f"{name}: {len(patients)} virtual patients")
+        print(
+            f"  {'id':<4} {'age':>3} {'sex':<3} {'kg':>5} {'m':>5} {'rating':>6}  "
+            f"{'strength Nm':>11} {'active ROM':>10} {'move s':>6}  note"
+        )
+        for p in patients:
+            rating = "-" if p.clinical_rating is None else str(p.clinical_rating)
+            print(
+                f"  {p.id:<4} {p.age:>3} {p.sex:<3} {p.weight_kg:5.0f} {p.height_m:5.2f} "
+                f"{rating:>6}  {p.strength_nm:11.2f} {p.active_rom:10.2f} "
+                f"{p.movement_time_s:6.1f}  {p.rating_note or p.description}"
+            )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="reachassist", description="ReachAssist rehabilitation session service"
@@ -53,6 +191,41 @@ def build_parser() -> argparse.ArgumentParser:
     up = db_sub.add_parser("upgrade", help="apply migrations")
     up.add_argument("revision", nargs="?", default="head")
     up.set_defaults(func=_db_upgrade)
+
+    sim = sub.add_parser("simulate", help="play a whole protocol on a simulated device")
+    sim.add_argument(
+        "--task", required=True, choices=["pick_and_place", "table_to_mouth", "circle_tracking"]
+    )
+    sim.add_argument("--patient", required=True, help="cohort id: P01-P15, S01-S08, H00")
+    sim.add_argument(
+        "--controller",
+        required=True,
+        choices=["fasf_aan", "ranked", "motion_trend", "passive", "none"],
+    )
+    sim.add_argument(
+        "--trials",
+        type=int,
+        default=10,
+        help="trials, evaluation included (laps for circle_tracking)",
+    )
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument(
+        "--param",
+        action="append",
+        type=_parse_param,
+        metavar="NAME=VALUE",
+        help="controller or protocol parameter, e.g. tau0=3.0 (repeatable)",
+    )
+    sim.add_argument("--json", metavar="FILE", help="write the results as JSON")
+    sim.add_argument("--rrd", metavar="FILE", help="write a Rerun recording")
+    sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    sim.set_defaults(func=_simulate)
+
+    coh = sub.add_parser("cohort", help="the virtual cohorts")
+    coh_sub = coh.add_subparsers(dest="cohort_command", required=True)
+    ls = coh_sub.add_parser("list", help="print the virtual patients")
+    ls.add_argument("cohort", nargs="?", choices=["seed1", "seed2"])
+    ls.set_defaults(func=_cohort_list)
     return parser
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 
@@ -75,7 +75,7 @@ class NoiseSource:
         return self._buf.pop()
 
 
-class FaultKind(str, Enum):
+class FaultKind(StrEnum):
     NAN = "nan"
     FROZEN = "frozen"
     SPIKE = "spike"

@@ -1,14 +1,15 @@
 """The virtual cohorts of the two papers.
 
-``seed1()``: P01-P15 with the ages and weights of seed 1, Table 7 (sex and height are not reported
-there: sex ``U``, height from a body-mass index of 26 kg/m^2, clipped to 1.55-1.85 m). Each patient's
-impairment is set from an impairment class, and the reference clinical rating (ARAT-adapted 0-3)
-follows from that class with the sentence in ``rating_note``; nothing is fitted to the paper's
-results. Strength is expressed against the torque the patient needs to hold their own forearm,
-hand and the 340 g bottle level (from the anthropometric model), so "cannot lift the forearm" means
-the same for a 55 kg and a 120 kg patient. Which patient gets which class: the paper names
-patients 1 and 3 as rated 3 and patients 2 and 4 as rated 1, and patients 5 and 6 as severely
-impaired (section V.B); the others are spread so that each class has three or four patients.
+``seed1()``: P01-P15 with the ages and weights of seed 1, Table 7. Sex and height are not
+reported there: sex ``U``, height from a body-mass index of 26 kg/m^2, clipped to 1.55-1.85 m.
+Each patient's impairment is set from an impairment class, and the reference clinical rating
+(ARAT-adapted 0-3) follows from that class with the sentence in ``rating_note``; nothing is
+fitted to the paper's results. Strength is expressed against the torque the patient needs to
+hold their own forearm, hand and the 340 g bottle level in the device (anthropometric model, less
+the exoskeleton's spring balancer), so "cannot lift the forearm" means the same for a 55 kg and a
+120 kg patient. Which patient gets which class: the paper names patients 1 and 3 as rated 3,
+patients 2 and 4 as rated 1, and patients 5 and 6 as severely impaired (section V.B); the others
+are spread so that each class has three or four patients.
 
 ``seed2()``: the eight healthy subjects of seed 2, Table 2 (sex, age, weight, height).
 """
@@ -18,7 +19,7 @@ from __future__ import annotations
 import math
 
 from backend.sim.anthropometry import arm_segments
-from backend.sim.models.exoskeleton import BOTTLE_MASS, EXO_FORE_MASS
+from backend.sim.models.exoskeleton import holding_torque_nm
 from backend.sim.patient import VirtualPatient
 
 G = 9.81
@@ -116,18 +117,6 @@ RATING_NOTE = {
 }
 
 
-def holding_torque_nm(weight_kg: float, height_m: float) -> float:
-    """Nm. Torque at the elbow that holds the forearm, hand, exoskeleton link and bottle level."""
-    seg = arm_segments(weight_kg, height_m)
-    fa, hd = seg["forearm"], seg["hand"]
-    return G * (
-        fa.mass * fa.com
-        + EXO_FORE_MASS * fa.length / 2
-        + hd.mass * (fa.length + hd.com)
-        + BOTTLE_MASS * (fa.length + hd.com)
-    )
-
-
 def _height_from_weight(weight_kg: float) -> float:
     return round(min(1.85, max(1.55, math.sqrt(weight_kg / 26.0))), 2)
 
@@ -190,7 +179,7 @@ def seed2() -> list[VirtualPatient]:
             VirtualPatient(
                 id=f"S{i:02d}",
                 age=age,
-                sex=sex,
+                sex=sex,  # type: ignore[arg-type]
                 weight_kg=float(weight),
                 height_m=height,
                 description=f"seed 2 Table 2 subject {i}: able-bodied",

@@ -8,7 +8,7 @@ deterministic for a given seed.
 | parameter | unit | meaning |
 |---|---|---|
 | `strength_nm` | Nm | maximum voluntary torque at the task joint (shoulder and elbow alike) |
-| `active_rom` | fraction | share of the task's range of motion the patient reaches by their own effort |
+| `active_rom` | fraction | share of the task's range the patient reaches by their own effort |
 | `movement_time_s` | s | duration of a minimum-jerk reach over a full-range phase |
 | `reaction_delay_s` | s | delay between a phase's cue and the start of the reach |
 | `spasticity_nms` | Nm s/rad | velocity-dependent resistance above `spasticity_threshold` rad/s |
@@ -227,7 +227,7 @@ class ExoPatient:
         if p.slacking > 0.0 and tau0 > 0.0:
             effort *= max(0.0, 1.0 - p.slacking * min(abs(assistance) / tau0, 1.0))
         if r.direction == 0:
-            tau = gravity  # hold the limb where it is
+            tau = 0.0  # at rest between trials: relaxed, the forearm on the table
         else:
             q_i, qd_i = self.intended(t)
             err = q_i - q
@@ -265,9 +265,11 @@ class EndEffectorPatient:
     radius: float
     mode: str = "active"
     max_force_n: float = 25.0
+    force_time_constant_s: float = 0.05  # muscles do not switch force instantly
     _angle: float | None = None
     _noise: NoiseSource | None = None
     _deviation_phase: float = 0.0
+    _f: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         if self.mode not in EE_MODES:

@@ -67,6 +67,8 @@ class EEMeasurement(NamedTuple):
 #: the command limit of the exoskeleton motors (command units of the section-3 plants)
 EXO_U_MAX = 30.0
 EXO_JOINTS = ("shoulder", "elbow")
+JOINT_SPEED_LIMIT = 3.0  # rad/s, end effector
+JOINT_ACCEL_LIMIT = 40.0  # rad/s^2, end effector
 
 
 def default_exo_gains() -> dict[str, LQGiGains]:
@@ -81,7 +83,7 @@ class ExoskeletonPlant:
     patient : VirtualPatient
         Sets the arm's anthropometry and the human torque.
     task_joint : str
-        ``"shoulder"`` (pick-and-place) or ``"elbow"`` (table-to-mouth): the joint the patient moves.
+        ``"shoulder"`` (pick-and-place) or ``"elbow"`` (table-to-mouth): the joint moved.
     seed : int
         Seeds the sensor noise and the patient.
     actuator_gain : float
@@ -131,6 +133,7 @@ class ExoskeletonPlant:
         g = gains if gains is not None else default_exo_gains()
         self.servos = tuple(TorqueServo(g[j], EXO_U_MAX, actuator_gain) for j in EXO_JOINTS)
         self.human = ExoPatient(patient, np.random.default_rng(patient_seed))
+        self.balancer_nm = exo_model.balancer_torque_nm(patient.weight_kg, patient.height_m)
         self.reset()
 
     def reset(self) -> None:
@@ -201,6 +204,8 @@ class ExoskeletonPlant:
         servo0, servo1 = self.servos
         human = self.human
         tone = self.patient.tone_nm_per_rad
+        qa_e, dof_e = self._qadr[1], self._dof[1]
+        balancer = self.balancer_nm
         for k in range(n):
             meas_tau = self._last.tau
             y0 = servo0.step(self._command[0], meas_tau[0])
@@ -208,17 +213,17 @@ class ExoskeletonPlant:
             ctrl[0] = y0
             ctrl[1] = y1
             self.applied = (y0, y1)
+            support = balancer * math.cos(qpos.item(qa_e))
+            # the patient's internal model: the load left after the balancer
+            load = bias.item(dof_i) - (support if i == 1 else 0.0)
             self.human_torque = h = human.torque(
-                d.time,
-                qpos.item(qa_i),
-                qvel.item(dof_i),
-                bias.item(dof_i),
-                self.assistance_hint,
-                self.tau0,
+                d.time, qpos.item(qa_i), qvel.item(dof_i), load, self.assistance_hint, self.tau0
             )
             applied[dof_i] = h
             # the other joint: the patient's tone holds it near rest
             applied[dof_o] = -tone * qpos.item(qa_o) - 0.3 * qvel.item(dof_o)
+            # the passive spring balancer of the forearm (not a motor: outside the envelope)
+            applied[dof_e] += support
             mujoco.mj_step(m, d)
             if k + 1 < n:
                 self.measure()
@@ -305,6 +310,7 @@ class EndEffectorPlant:
         self._command: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._last = EEMeasurement(0.0, 0.0, self.hand_position(), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         self.human_force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._qd_cmd = np.zeros(self.model.nu)
 
     @property
     def t(self) -> float:
@@ -371,7 +377,12 @@ class EndEffectorPlant:
         mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self._site)
         jac = np.vstack([self._jacp, self._jacr])
         qd = joint_velocities(jac, np.concatenate([xdot, omega]), damping=0.02)  # eq. 9
-        d.ctrl[:] = np.clip(qd, -3.0, 3.0)
+        # the robot's joint speed and acceleration limits (as a UR5's speedj)
+        step = JOINT_ACCEL_LIMIT * dt
+        prev = self._qd_cmd
+        qd = np.clip(np.clip(qd, prev - step, prev + step), -JOINT_SPEED_LIMIT, JOINT_SPEED_LIMIT)
+        self._qd_cmd = qd
+        d.ctrl[:] = qd
         n = max(1, round(dt / self.dt))
         # the hand force is updated at the control rate (125 Hz, far above human bandwidth)
         f = self.human.force(float(d.time), self.hand_position(), meas.v, dt)

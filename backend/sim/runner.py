@@ -47,6 +47,8 @@ EXO_DEVICE_LIMIT_NM = 10.0
 EE_DEVICE_LIMIT_N = 40.0
 EXO_RANGE_TOLERANCE = math.radians(2.0)
 STATE_CODE = {f"Q{i}": i for i in range(7)}
+REST_KP = 8.0  # Nm/rad, the device's return to the start pose between trials
+REST_KD = 2.0  # Nm s/rad
 
 
 class ProtocolError(ValueError):
@@ -271,10 +273,7 @@ class _FasfAdapter(_ExoController):
     def __init__(self, task: str, params: FasfAanParams) -> None:
         self.inner = FasfAanController(task, params)
         self.automaton = self.inner.automaton
-
-    @property  # type: ignore[override]
-    def tau_aan(self) -> float:
-        return self.inner.tau_aan
+        self.tau_aan = self.inner.tau_aan
 
     def step(
         self, t: float, qs: float, qe: float, qd: float
@@ -283,7 +282,7 @@ class _FasfAdapter(_ExoController):
         return c.tau_ref_shoulder, c.tau_ref_elbow, c.automaton
 
     def end_trial(self, score: Any) -> None:
-        self.inner.end_trial(score)
+        self.tau_aan = self.inner.end_trial(score)
 
 
 class _PassiveController(_ExoController):
@@ -400,7 +399,7 @@ def run_protocol(
     faults : FaultInjector
         Sensor faults to inject.
     **params
-        Controller and protocol parameters (``tau0``, ``k``, ``onset``, ``t_healthy``, ...); defaults
+        Controller and protocol parameters (``tau0``, ``k``, ``onset``, ``t_healthy``...); defaults
         fill what is absent; unknown names raise :class:`ProtocolError`.
     """
     if task not in ALL_TASKS:
@@ -556,9 +555,20 @@ def _run_exo(
     tick_budget = hooks.tick_budget_s
 
     # per-trial buffers (array('d') costs 8 bytes a sample)
-    names = ("t", "q", "qd", "tau_ref", "tau_applied", "tau_patient", "state", "assist")
+    names = (
+        "t",
+        "q",
+        "qd",
+        "tau_ref",
+        "tau_applied",
+        "tau_patient",
+        "state",
+        "assist",
+        "q_shoulder",
+        "q_elbow",
+    )
     buf = {n: array("d") for n in names}
-    phase_q: list[array] = []
+    phase_q: list[array[float]] = []
     trial_events: list[dict[str, Any]] = []
     trial_index = 0
     tau_for_trial = 0.0
@@ -575,6 +585,7 @@ def _run_exo(
         return bool(sink(trial_index, block))
 
     human = plant.human
+    q_rest = plant.measure().q[i]
     stop: SafetyStop | None = None
     while True:
         tick_start = time.perf_counter() if tick_budget else 0.0
@@ -595,6 +606,11 @@ def _run_exo(
         else:
             ref_s = ref_e = 0.0
             out = None
+        if out is not None and out.state == "Q0" and out.trial >= 1:
+            # between trials the device brings the arm back to the start pose (not assistance;
+            # the envelope limits it like any command)
+            back = REST_KP * (q_rest - q[i]) - REST_KD * qd_task
+            ref_s, ref_e = (back, 0.0) if i == 0 else (0.0, back)
         cmd = env.limit(t, (ref_s, ref_e), q)
         plant.apply(cmd)
         plant.assistance_hint = cmd[i]
@@ -642,6 +658,8 @@ def _run_exo(
             buf["tau_patient"].append(plant.human_torque)
             buf["state"].append(state_code)
             buf["assist"].append(1.0 if assist_now else 0.0)
+            buf["q_shoulder"].append(q[0])
+            buf["q_elbow"].append(q[1])
             if sink is not None and len(buf["t"]) - sent >= sink_every and not flush_sink():
                 stop = env.protective_stop(t, "the sample writer fell behind (queue full)")
         if out is not None and out.trial_completed is not None:
@@ -649,7 +667,7 @@ def _run_exo(
             rec = _exo_trial_record(
                 out, task, fasf, buf, phase_q, trial_events, tau_for_trial, tau0, autom
             )
-            ctrl.end_trial(rec.pop_score())  # type: ignore[attr-defined]
+            ctrl.end_trial(rec.pop_score())
             result.trials.append(rec)
             if hooks.on_trial:
                 hooks.on_trial(rec)
@@ -686,8 +704,8 @@ def _exo_trial_record(
     out: AutomatonOutput,
     task: ExoTask,
     fasf: FASFParams,
-    buf: dict[str, array],
-    phase_q: list[array],
+    buf: dict[str, array[float]],
+    phase_q: list[array[float]],
     events: list[dict[str, Any]],
     tau_for_trial: float,
     tau0: float,
@@ -839,7 +857,11 @@ def _run_circle(
                         cz,
                     )
                     kk = float(p["passive_stiffness_n_per_m"])
-                    f_at = tuple(kk * (a - b) for a, b in zip(target, meas.p, strict=True))
+                    f_at = (
+                        kk * (target[0] - meas.p[0]),
+                        kk * (target[1] - meas.p[1]),
+                        kk * (target[2] - meas.p[2]),
+                    )
             except ValueError as exc:
                 stop = env.protective_stop(t, f"controller: {exc}")
         total = (f_an[0] + f_at[0], f_an[1] + f_at[1], f_an[2] + f_at[2])
@@ -909,7 +931,7 @@ def _run_circle(
 def _lap_records(
     index: int,
     mode: str,
-    buf: dict[str, array],
+    buf: dict[str, array[float]],
     completed: bool,
     t0: float,
     t1: float,

@@ -35,6 +35,11 @@ TABLE_HEIGHT = 0.72
 EXO_UPPER_MASS = 0.9
 EXO_FORE_MASS = 0.4
 
+#: share of the forearm and hand's weight carried by the exoskeleton's passive spring balancer
+#: (as arm-weight-support devices do); its own forearm link is balanced fully; the bottle is not.
+WEIGHT_SUPPORT = 0.5
+G = 9.81
+
 JOINT_RANGES_DEG = {
     "shoulder": (-70.0, 70.0),
     "elbow": (-3.0, 135.0),
@@ -43,6 +48,29 @@ JOINT_RANGES_DEG = {
     "wrist_abduction": (-20.0, 30.0),
 }
 ACTUATED = ("shoulder", "elbow")
+
+
+def balancer_torque_nm(weight_kg: float, height_m: float, support: float = WEIGHT_SUPPORT) -> float:
+    """Nm. Peak torque of the elbow's spring balancer (forearm level); it acts as C cos(q)."""
+    seg = arm_segments(weight_kg, height_m)
+    fa, hd = seg["forearm"], seg["hand"]
+    return G * (
+        EXO_FORE_MASS * fa.length / 2
+        + support * (fa.mass * fa.com + hd.mass * (fa.length + hd.com))
+    )
+
+
+def holding_torque_nm(weight_kg: float, height_m: float, support: float = WEIGHT_SUPPORT) -> float:
+    """Nm. The elbow torque a patient needs to hold forearm, hand and bottle level in the device
+    (the load left after the balancer)."""
+    seg = arm_segments(weight_kg, height_m)
+    fa, hd = seg["forearm"], seg["hand"]
+    load = G * (
+        fa.mass * fa.com
+        + EXO_FORE_MASS * fa.length / 2
+        + (hd.mass + BOTTLE_MASS) * (fa.length + hd.com)
+    )
+    return load - balancer_torque_nm(weight_kg, height_m, support)
 
 
 def _inertial(mass: float, pos: str, diag: tuple[float, float, float]) -> str:
