@@ -43,8 +43,9 @@ format: install  ## apply ruff's formatting and fixes
 	$(UV) run --frozen ruff format .
 	$(UV) run --frozen ruff check --fix .
 
-bench: install  ## controller tick benchmarks (figures in bench/README.md)
+bench: install  ## controller and simulator benchmarks (figures in bench/README.md)
 	$(UV) run --frozen python -m bench.controller_ticks
+	$(UV) run --frozen python -m bench.sim_loop
 
 clean:  ## remove caches (keeps .venv and data/)
 	rm -rf .pytest_cache .mypy_cache .ruff_cache .hypothesis

@@ -167,9 +167,10 @@ class SafetyEnvelope:
         self.limits = limits
         self._n = len(limits.position_ranges)
         self._zero = (0.0,) * self._n
+        self._cap = limits.limit
         self.stop: SafetyStop | None = None
         self._last_effort: tuple[float, ...] | None = None
-        self._same_count = 0
+        self._same = [0] * self._n
 
     @property
     def stopped(self) -> bool:
@@ -181,7 +182,7 @@ class SafetyEnvelope:
             raise RuntimeError("an emergency stop ends the session; it cannot be reset")
         self.stop = None
         self._last_effort = None
-        self._same_count = 0
+        self._same = [0] * self._n
 
     def _trip(self, t: float, kind: StopKind, message: str) -> SafetyStop:
         if self.stop is None or (kind is StopKind.EMERGENCY_STOP and not self.stop.emergency):
@@ -224,38 +225,34 @@ class SafetyEnvelope:
             return self._trip(
                 t, StopKind.SENSOR_OUT_OF_RANGE, f"expected {n} channels from the sensors"
             )
-        if not (
-            _finite_all(positions)
-            and _finite_all(velocities)
-            and _finite_all(efforts)
-            and stamp - stamp == 0.0
-            and t - t == 0.0
-        ):
+        # one sum is NaN if any input is NaN or infinite (inf - inf = NaN): the common, all-good
+        # case costs a handful of float operations
+        total = t + stamp
+        for seq in (positions, velocities, efforts):
+            for v in seq:
+                total += v
+        if total - total != 0.0:
             return self._trip(t, StopKind.NON_FINITE_SENSOR, "a sensor reported a non-finite value")
         if t - stamp > lim.stale_after:
             return self._trip(
                 t, StopKind.SENSOR_STALE, f"no new sensor data for {(t - stamp) * 1e3:.0f} ms"
             )
-        for i, (lo, hi) in enumerate(lim.position_ranges):
+        ranges = lim.position_ranges
+        for i in range(n):
             q = positions[i]
+            lo, hi = ranges[i]
             if q < lo or q > hi:
                 return self._trip(
                     t,
                     StopKind.POSITION_LIMIT,
                     f"channel {i} at {q:.4f} is outside its range [{lo}, {hi}]",
                 )
-        speed = (
-            math.sqrt(sum(v * v for v in velocities))
-            if lim.vector
-            else max(abs(v) for v in velocities)
-        )
+        speed = _magnitude(velocities, lim.vector)
         if speed > lim.max_speed:
             return self._trip(
                 t, StopKind.OVERSPEED, f"speed {speed:.2f} above the limit {lim.max_speed}"
             )
-        effort = (
-            math.sqrt(sum(e * e for e in efforts)) if lim.vector else max(abs(e) for e in efforts)
-        )
+        effort = _magnitude(efforts, lim.vector)
         if effort > lim.effort_sensor_range:
             return self._trip(
                 t,
@@ -269,18 +266,21 @@ class SafetyEnvelope:
                 f"interaction {effort:.1f} above the limit {lim.max_effort}",
             )
         if lim.frozen_ticks:
-            eff = tuple(efforts)
-            if eff == self._last_effort:
-                self._same_count += 1
-                if self._same_count >= lim.frozen_ticks:
-                    return self._trip(
-                        t,
-                        StopKind.SENSOR_FROZEN,
-                        f"effort sensor frozen for {self._same_count} ticks",
-                    )
-            else:
-                self._same_count = 1
-            self._last_effort = eff
+            last = self._last_effort
+            counts = self._same
+            for j in range(n):
+                e = efforts[j]
+                if last is not None and e == last[j]:
+                    counts[j] += 1
+                    if counts[j] >= lim.frozen_ticks:
+                        return self._trip(
+                            t,
+                            StopKind.SENSOR_FROZEN,
+                            f"effort sensor {j} frozen for {counts[j]} ticks",
+                        )
+                else:
+                    counts[j] = 1
+            self._last_effort = tuple(efforts)
         return None
 
     def limit(
@@ -296,7 +296,7 @@ class SafetyEnvelope:
             )
             return self._zero
         lim = self.limits
-        cap = lim.limit
+        cap = self._cap
         margin = lim.fade_margin
         out = list(command)
         if lim.vector:

@@ -377,7 +377,7 @@ class TaskAutomaton:
         if self.state == REST:
             if self._t_rest is None:
                 self._t_rest = t
-            if t - self._t_rest >= self.params.rest_s:
+            if p.trial == 0 or t - self._t_rest >= self.params.rest_s:  # rest between trials
                 if p.trial >= self.params.ntrials:
                     events.append(self._transition(t, END, _EPS_END))
                 else:

@@ -52,7 +52,15 @@ class TorqueServo:
         self.u = 0.0
 
     def step(self, reference: float, measured: float) -> float:
-        """One period: LQGi on (reference, measured torque), then the actuator; returns y (Nm)."""
+        """One period: LQGi on (reference, measured torque), then the actuator; returns y (Nm).
+
+        A non-finite reading (a failed sensor) faults the drive: zero command and the loop is
+        reset, as a real drive disables itself (the safety envelope stops the session too).
+        """
+        if not (measured - measured == 0.0 and reference - reference == 0.0):
+            self.controller.reset()
+            self.u = 0.0
+            return self.actuator.step(0.0)
         self.u = u = self.controller.step(reference, measured)
         return self.actuator.step(u)
 

@@ -166,9 +166,11 @@ class ExoPatient:
     _strength: float = 0.0
     _mt: float = 1.0
     _path_error: float = 0.0
+    _rom: float = 1.0
 
     def __post_init__(self) -> None:
         self._noise = NoiseSource(self.rng, self.patient.noise_nm)
+        self._rom = max(self.patient.active_rom, 1e-3)
         self.start_trial(1)
 
     def start_trial(self, trial: int) -> None:
@@ -208,7 +210,7 @@ class ExoPatient:
         q = r.q0 + r.amplitude * pos
         qd = r.amplitude * vel / r.duration
         if 0.0 < s < 1.0 and self._path_error > 0.0:
-            w = self._path_error * abs(r.amplitude) / max(self.patient.active_rom, 1e-3)
+            w = self._path_error * abs(r.amplitude) / self._rom
             q += w * math.sin(math.pi * s) * math.sin(2.0 * math.pi * 1.5 * s + r.wobble_phase)
         return q, qd
 
@@ -225,7 +227,8 @@ class ExoPatient:
         r = self.reach
         effort = self._strength
         if p.slacking > 0.0 and tau0 > 0.0:
-            effort *= max(0.0, 1.0 - p.slacking * min(abs(assistance) / tau0, 1.0))
+            share = abs(assistance) / tau0
+            effort *= 1.0 - p.slacking * (share if share < 1.0 else 1.0)
         if r.direction == 0:
             tau = 0.0  # at rest between trials: relaxed, the forearm on the table
         else:

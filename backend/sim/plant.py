@@ -194,7 +194,7 @@ class ExoskeletonPlant:
         self._command = (float(command[0]), float(command[1]))
 
     def advance(self, dt: float) -> None:
-        n = max(1, round(dt / self.dt))
+        n = 1 if dt == self.dt else max(1, round(dt / self.dt))
         m, d = self.model, self.data
         qpos, qvel, bias, applied, ctrl = d.qpos, d.qvel, d.qfrc_bias, d.qfrc_applied, d.ctrl
         i = self.task_index

@@ -49,6 +49,9 @@ EXO_RANGE_TOLERANCE = math.radians(2.0)
 STATE_CODE = {f"Q{i}": i for i in range(7)}
 REST_KP = 8.0  # Nm/rad, the device's return to the start pose between trials
 REST_KD = 2.0  # Nm s/rad
+REST_SETTLE_S = (
+    1.0  # the last second of the rest the device is idle, so the next trial starts clean
+)
 
 
 class ProtocolError(ValueError):
@@ -199,7 +202,7 @@ EXO_PARAM_DEFAULTS: dict[str, Any] = {
     "beta": None,
     "hard_limit_factor": 2.0,
     "friction_feedforward": True,
-    "rest_s": 1.0,
+    "rest_s": 3.0,
     "passive_kp": 40.0,
     "passive_kd": 4.0,
     "actuator_gain": 1.0,
@@ -526,7 +529,7 @@ def _run_exo(
         max_effort=EXO_DEVICE_LIMIT_NM * 1.3,
         effort_sensor_range=50.0,
         stale_after=0.02,
-        frozen_ticks=200 if p["torque_noise_nm"] > 0 else 0,
+        frozen_ticks=50 if p["torque_noise_nm"] > 0 else 0,
         tick_budget=hooks.tick_budget_s or 1.0,
     )
     env = SafetyEnvelope(limits)
@@ -587,18 +590,24 @@ def _run_exo(
     human = plant.human
     q_rest = plant.measure().q[i]
     stop: SafetyStop | None = None
+    # the hot loop: bound methods and locals (this runs 1000 times a simulated second)
+    measure, check, limit = plant.measure, env.check, env.limit
+    ctrl_step, apply, advance = ctrl.step, plant.apply, plant.advance
+    appenders = tuple(buf[n].append for n in names)
+    rest_until = autom.rest_s - REST_SETTLE_S
+    assisting = controller != "none"
     while True:
         tick_start = time.perf_counter() if tick_budget else 0.0
-        meas = plant.measure()
+        meas = measure()
         t = meas.t
         if flag is not None and flag.kind == "estop":
             stop = env.emergency_stop(t, flag.who)
-        stop = env.check(t, meas.stamp, meas.q, meas.qd, meas.tau) or stop
+        stop = check(t, meas.stamp, meas.q, meas.qd, meas.tau) or stop
         q = meas.q
         qd_task = meas.qd[i]
         if stop is None:
             try:
-                ref_s, ref_e, out = ctrl.step(t, q[0], q[1], qd_task)
+                ref_s, ref_e, out = ctrl_step(t, q[0], q[1], qd_task)
             except ValueError as exc:  # a controller refusing its input is a protective stop
                 stop = env.protective_stop(t, f"controller: {exc}")
                 ref_s = ref_e = 0.0
@@ -606,18 +615,23 @@ def _run_exo(
         else:
             ref_s = ref_e = 0.0
             out = None
-        if out is not None and out.state == "Q0" and out.trial >= 1:
+        if (
+            out is not None
+            and out.state == "Q0"
+            and out.trial >= 1
+            and out.time_in_state < rest_until
+        ):
             # between trials the device brings the arm back to the start pose (not assistance;
             # the envelope limits it like any command)
             back = REST_KP * (q_rest - q[i]) - REST_KD * qd_task
             ref_s, ref_e = (back, 0.0) if i == 0 else (0.0, back)
-        cmd = env.limit(t, (ref_s, ref_e), q)
-        plant.apply(cmd)
+        cmd = limit(t, (ref_s, ref_e), q)
+        apply(cmd)
         plant.assistance_hint = cmd[i]
-        plant.advance(dt)
+        advance(dt)
         if out is not None:
             state_code = STATE_CODE[out.state]
-            assist_now = out.assist
+            assist_now = out.assist and assisting
             for ev in out.events:
                 d_ev = _event_dict(ev)
                 trial_events.append(d_ev)
@@ -631,6 +645,7 @@ def _run_exo(
                     )
                     for n in names:
                         buf[n] = array("d")
+                    appenders = tuple(buf[n].append for n in names)
                     sent = 0
                     phase_q = []
                     trial_events = [d_ev]
@@ -650,16 +665,17 @@ def _run_exo(
             if out.phase is not None and phase_q:
                 phase_q[-1].append(q[i])
         if trial_index:
-            buf["t"].append(t)
-            buf["q"].append(q[i])
-            buf["qd"].append(qd_task)
-            buf["tau_ref"].append(cmd[i])
-            buf["tau_applied"].append(plant.applied[i])
-            buf["tau_patient"].append(plant.human_torque)
-            buf["state"].append(state_code)
-            buf["assist"].append(1.0 if assist_now else 0.0)
-            buf["q_shoulder"].append(q[0])
-            buf["q_elbow"].append(q[1])
+            a_t, a_q, a_qd, a_ref, a_app, a_pat, a_state, a_assist, a_qs, a_qe = appenders
+            a_t(t)
+            a_q(q[i])
+            a_qd(qd_task)
+            a_ref(cmd[i])
+            a_app(plant.applied[i])
+            a_pat(plant.human_torque)
+            a_state(state_code)
+            a_assist(1.0 if assist_now else 0.0)
+            a_qs(q[0])
+            a_qe(q[1])
             if sink is not None and len(buf["t"]) - sent >= sink_every and not flush_sink():
                 stop = env.protective_stop(t, "the sample writer fell behind (queue full)")
         if out is not None and out.trial_completed is not None:
