@@ -171,6 +171,19 @@ def _cohort_list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _study(args: argparse.Namespace) -> int:
+    from backend.studies import seed1, seed2
+
+    module = {"seed1": seed1, "seed2": seed2}[args.which]
+    out = Path(args.out)
+    summary = module.run_study(out, quick=args.quick, seed=args.seed, workers=args.workers,
+                               quiet=args.quiet)
+    print(f"{args.which}: report, figures, CSV and summary.json written to {out}")
+    for name, ok in summary["targets_met"].items():
+        print(f"  {'met    ' if ok else 'NOT MET'}  {name} = {summary[name]:.3f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="reachassist", description="ReachAssist rehabilitation session service"
@@ -220,6 +233,15 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--rrd", metavar="FILE", help="write a Rerun recording")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(func=_simulate)
+
+    st = sub.add_parser("study", help="reproduce a seed paper's experiment in simulation")
+    st.add_argument("which", choices=["seed1", "seed2"])
+    st.add_argument("--out", required=True, help="folder for the report, figures and data")
+    st.add_argument("--quick", action="store_true", help="a representative subset (<= 60 s)")
+    st.add_argument("--seed", type=int, default=0)
+    st.add_argument("--workers", type=int, default=None, help="processes (default: one a core)")
+    st.add_argument("--quiet", action="store_true", help="no progress bar")
+    st.set_defaults(func=_study)
 
     coh = sub.add_parser("cohort", help="the virtual cohorts")
     coh_sub = coh.add_subparsers(dest="cohort_command", required=True)

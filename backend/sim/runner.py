@@ -840,7 +840,8 @@ def _run_circle(
     dt = mt_params.period
     flag, pace, sink = hooks.stop, hooks.pace, hooks.sink
     sink_every = max(1, round(hooks.sink_period_s / dt))
-    names = ("t", "x", "y", "z", "d", "f_an", "f_at", "k_ani", "k_ati", "fh_x", "fh_y", "fh_z")
+    names = ("t", "x", "y", "z", "d", "f_an", "f_at", "k_ani", "k_ati", "fh_x", "fh_y", "fh_z",
+             "f_ha", "f_ht", "f_htd")
     lap = 0
     plant.human.set_mode(modes[0])
     angle0 = math.atan2(plant.hand_position()[1] - cy, plant.hand_position()[0] - cx)
@@ -858,13 +859,14 @@ def _run_circle(
             stop = env.emergency_stop(t, flag.who)
         stop = env.check(t, meas.stamp, meas.p, meas.v, meas.f_h) or stop
         f_an = f_at = (0.0, 0.0, 0.0)
-        k_ani = k_ati = 0.0
+        k_ani = k_ati = f_ha = f_ht = f_htd = 0.0
         if stop is None:
             try:
                 if mt is not None:
                     an, at, diag = mt.step(meas.p, meas.f_h, dt)
                     f_an, f_at = tuple(an.tolist()), tuple(at.tolist())
                     k_ani, k_ati = diag.K_ani, diag.K_ati
+                    f_ha, f_ht, f_htd = diag.F_ha, diag.F_ht, diag.F_htd
                 elif controller == "passive":
                     ref_angle += float(p["passive_speed_mps"]) / task.radius * dt
                     target = (
@@ -900,6 +902,9 @@ def _run_circle(
             k_ani,
             k_ati,
             *meas.f_h,
+            f_ha,
+            f_ht,
+            f_htd,
         )
         for n, v in zip(names, row, strict=True):
             buf[n].append(v)
