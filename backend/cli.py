@@ -176,8 +176,9 @@ def _study(args: argparse.Namespace) -> int:
 
     module = {"seed1": seed1, "seed2": seed2}[args.which]
     out = Path(args.out)
-    summary = module.run_study(out, quick=args.quick, seed=args.seed, workers=args.workers,
-                               quiet=args.quiet)
+    summary = module.run_study(
+        out, quick=args.quick, seed=args.seed, workers=args.workers, quiet=args.quiet
+    )
     print(f"{args.which}: report, figures, CSV and summary.json written to {out}")
     for name, ok in summary["targets_met"].items():
         print(f"  {'met    ' if ok else 'NOT MET'}  {name} = {summary[name]:.3f}")

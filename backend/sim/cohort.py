@@ -186,7 +186,7 @@ def seed2() -> list[VirtualPatient]:
                 strength_nm=40.0,
                 active_rom=1.2,
                 movement_time_s=1.2,
-                hand_speed_mps=0.10 + 0.005 * (i % 4),
+                hand_speed_mps=0.12 + 0.005 * (i % 4),
                 hand_stiffness_n_per_m=300.0,
                 arm_weight_n=round(arm_weight, 2),
                 poor_push_n=14.0,

@@ -23,6 +23,8 @@ deterministic for a given seed.
 | `hand_stiffness_n_per_m` | N/m | end effector: how firmly the subject steers the handle |
 | `arm_weight_n` | N | end effector: the arm's weight hanging on the handle when relaxed |
 | `poor_push_n` | N | end effector: force away from the path in `poor` laps |
+| `deviation_m` | m | end effector, active: an outward excursion past R_m once a period |
+| `deviation_period_s` | s | end effector, active: the period of those excursions |
 
 The reach controller of the exoskeleton patient is a PD toward a minimum-jerk trajectory with a
 feed-forward of their own limb's weight (an internal model), saturated at the strength: a patient
@@ -80,6 +82,8 @@ class VirtualPatient:
     hand_stiffness_n_per_m: float = 300.0
     arm_weight_n: float = 8.0
     poor_push_n: float = 14.0
+    deviation_m: float = 0.06
+    deviation_period_s: float = 6.0
 
     def __post_init__(self) -> None:
         if self.sex not in ("F", "M", "U"):
@@ -311,8 +315,9 @@ class EndEffectorPatient:
         a = self._angle
         if self.mode == "poor":
             r = self.radius + 0.050
-        else:  # occasional larger deviations, as the paper's active laps
-            r = self.radius + 0.012 * math.sin(0.5 * t + self._deviation_phase) ** 3
+        else:  # active, "occasionally with appropriately large deviations" (seed 2, 4.1)
+            bump = math.sin(2.0 * math.pi * t / pat.deviation_period_s + self._deviation_phase)
+            r = self.radius + (pat.deviation_m * bump**3 if bump > 0.0 else 0.0)
         tx, ty = cx + r * math.cos(a), cy + r * math.sin(a)
         k = pat.hand_stiffness_n_per_m
         d = 2.0 * math.sqrt(k * 0.5)  # critically damped for a 0.5 kg handle

@@ -840,8 +840,23 @@ def _run_circle(
     dt = mt_params.period
     flag, pace, sink = hooks.stop, hooks.pace, hooks.sink
     sink_every = max(1, round(hooks.sink_period_s / dt))
-    names = ("t", "x", "y", "z", "d", "f_an", "f_at", "k_ani", "k_ati", "fh_x", "fh_y", "fh_z",
-             "f_ha", "f_ht", "f_htd")
+    names = (
+        "t",
+        "x",
+        "y",
+        "z",
+        "d",
+        "f_an",
+        "f_at",
+        "k_ani",
+        "k_ati",
+        "fh_x",
+        "fh_y",
+        "fh_z",
+        "f_ha",
+        "f_ht",
+        "f_htd",
+    )
     lap = 0
     plant.human.set_mode(modes[0])
     angle0 = math.atan2(plant.hand_position()[1] - cy, plant.hand_position()[0] - cx)

@@ -19,8 +19,14 @@ J = TypeVar("J")
 R = TypeVar("R")
 
 
-def run_parallel(fn: Callable[[J], R], jobs: Sequence[J], *, workers: int | None = None,
-                 desc: str = "", quiet: bool = False) -> list[R]:
+def run_parallel(
+    fn: Callable[[J], R],
+    jobs: Sequence[J],
+    *,
+    workers: int | None = None,
+    desc: str = "",
+    quiet: bool = False,
+) -> list[R]:
     """``fn`` over ``jobs`` in one process per core (results in job order), with a progress bar."""
     from tqdm import tqdm
 

@@ -18,23 +18,52 @@ from scipy.stats import spearmanr
 from backend.studies.common import md_table, run_parallel, write_csv, write_json
 
 TASKS = ("pick_and_place", "table_to_mouth")
-TASK_LABEL = {"pick_and_place": "Task 1, pick-and-place", "table_to_mouth": "Task 2, table-to-mouth"}
+TASK_LABEL = {
+    "pick_and_place": "Task 1, pick-and-place",
+    "table_to_mouth": "Task 2, table-to-mouth",
+}
 TRIALS = 10  # the unassisted evaluation T1 + 9 assisted trials
 QUICK_PATIENTS = ("P05", "P06", "P01", "P03", "P07", "P02")
 QUICK_TRIALS = 4
 TRACE_DECIMATE = 20
 
 PAPER = {
-    "fa_rated_3_task1": 2.96, "fa_rated_1_task1": 0.78, "fa_rated_3_task2": 3.20,
-    "fa_rated_1_task2": 0.34, "severe_torque_pct": (75.14, 97.14),
+    "fa_rated_3_task1": 2.96,
+    "fa_rated_1_task1": 0.78,
+    "fa_rated_3_task2": 3.20,
+    "fa_rated_1_task2": 0.34,
+    "severe_torque_pct": (75.14, 97.14),
     "mild_torque_pct": (5.43, 24.85),
 }
-TARGETS = {"fa_within_one_level": 0.90, "fa_spearman": 0.85, "severe_torque_pct": 70.0,
-           "mild_torque_pct": 30.0, "inverse_relation_fraction": 0.80}
-TRIAL_COLUMNS = ("task", "patient", "rating", "method", "index", "kind", "completed",
-                 "completion_time_s", "q_rms", "theta_t", "theta_p", "fa", "time_level",
-                 "qom_level", "ranked_level", "tau_aan_nm", "mean_torque_nm", "peak_torque_nm",
-                 "torque_pct", "mean_torque_trial_nm")
+TARGETS = {
+    "fa_within_one_level": 0.90,
+    "fa_spearman": 0.85,
+    "severe_torque_pct": 70.0,
+    "mild_torque_pct": 30.0,
+    "inverse_relation_fraction": 0.80,
+}
+TRIAL_COLUMNS = (
+    "task",
+    "patient",
+    "rating",
+    "method",
+    "index",
+    "kind",
+    "completed",
+    "completion_time_s",
+    "q_rms",
+    "theta_t",
+    "theta_p",
+    "fa",
+    "time_level",
+    "qom_level",
+    "ranked_level",
+    "tau_aan_nm",
+    "mean_torque_nm",
+    "peak_torque_nm",
+    "torque_pct",
+    "mean_torque_trial_nm",
+)
 
 
 @dataclass(frozen=True)
@@ -61,8 +90,10 @@ def _run(job: Job) -> dict[str, Any]:
         row.update(task=job.task, patient=job.patient, rating=rating, method=job.method)
         if job.traces:
             s = t.signals
-            row["trace"] = {k: s[k][::TRACE_DECIMATE].tolist() for k in ("t", "q", "tau_applied",
-                                                                          "tau_patient", "state")}
+            row["trace"] = {
+                k: s[k][::TRACE_DECIMATE].tolist()
+                for k in ("t", "q", "tau_applied", "tau_patient", "state")
+            }
         trials.append(row)
     return {"job": job, "status": r.status, "trials": trials, "wall_s": r.wall_time_s}
 
@@ -75,8 +106,12 @@ def _jobs(quick: bool, seed: int) -> list[Job]:
         patients = list(QUICK_PATIENTS)
     trials = QUICK_TRIALS if quick else TRIALS
     methods = ("fasf_aan",) if quick else ("fasf_aan", "ranked")
-    jobs = [Job(task, pid, m, trials, seed, traces=(m == "fasf_aan"))
-            for task in TASKS for pid in patients for m in methods]
+    jobs = [
+        Job(task, pid, m, trials, seed, traces=(m == "fasf_aan"))
+        for task in TASKS
+        for pid in patients
+        for m in methods
+    ]
     # long runs first so the pool stays busy
     order = {0: 0, 1: 1, 2: 2, 3: 3}
     from backend.sim.cohort import by_id
@@ -113,8 +148,10 @@ def analyse(results: list[dict[str, Any]]) -> dict[str, Any]:
     opposite = counted = 0
     for task in TASKS:
         for pid in sorted({t["patient"] for t in fasf}):
-            seq = sorted((t for t in fasf if t["task"] == task and t["patient"] == pid),
-                         key=lambda t: t["index"])
+            seq = sorted(
+                (t for t in fasf if t["task"] == task and t["patient"] == pid),
+                key=lambda t: t["index"],
+            )
             fa = [t["fa"] for t in seq[:-1]]
             tau = [t["tau_aan_nm"] for t in seq[1:]]
             o, c = inverse_relation_pairs(fa, tau)
@@ -145,8 +182,9 @@ def _figures(results: list[dict[str, Any]], out: Path) -> list[str]:
     rows = [t for r in results for t in r["trials"] if t["method"] == "fasf_aan"]
     for task in TASKS:
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
-        for rating, color in zip((0, 1, 2, 3), ("#b2182b", "#ef8a62", "#67a9cf", "#2166ac"),
-                                 strict=True):
+        for rating, color in zip(
+            (0, 1, 2, 3), ("#b2182b", "#ef8a62", "#67a9cf", "#2166ac"), strict=True
+        ):
             sel = [t for t in rows if t["task"] == task and t["rating"] == rating]
             if not sel:
                 continue
@@ -155,11 +193,15 @@ def _figures(results: list[dict[str, Any]], out: Path) -> list[str]:
                 vals = [[t[key] for t in sel if t["index"] == i] for i in idx]
                 mean = [np.mean(v) for v in vals]
                 se = [np.std(v, ddof=1) / math.sqrt(len(v)) if len(v) > 1 else 0.0 for v in vals]
-                ax.errorbar(idx, mean, yerr=se, marker="o", capsize=3, color=color,
-                            label=f"rating {rating}")
+                ax.errorbar(
+                    idx, mean, yerr=se, marker="o", capsize=3, color=color, label=f"rating {rating}"
+                )
         ax1.set(xlabel="trial", ylabel="FA (0-4)", title=f"{TASK_LABEL[task]}: FA per trial")
-        ax2.set(xlabel="trial", ylabel="assistance (% of tau0)",
-                title="torque assistance per trial (engaged time)")
+        ax2.set(
+            xlabel="trial",
+            ylabel="assistance (% of tau0)",
+            title="torque assistance per trial (engaged time)",
+        )
         ax1.legend()
         fig.tight_layout()
         name = f"fig_fa_torque_across_trials_{task}.png"
@@ -168,8 +210,9 @@ def _figures(results: list[dict[str, Any]], out: Path) -> list[str]:
         names.append(name)
         # traces of two severe and two mild patients, their second (first assisted) trial
         traced = [t for t in rows if t["task"] == task and t["index"] == 2 and "trace" in t]
-        pick = ([t for t in traced if t["rating"] == 0][:2]
-                + [t for t in traced if t["rating"] == 3][:2])
+        pick = [t for t in traced if t["rating"] == 0][:2] + [
+            t for t in traced if t["rating"] == 3
+        ][:2]
         if pick:
             fig, axes = plt.subplots(len(pick), 1, figsize=(10, 2.4 * len(pick)), squeeze=False)
             for ax, t in zip(axes[:, 0], pick, strict=True):
@@ -180,8 +223,11 @@ def _figures(results: list[dict[str, Any]], out: Path) -> list[str]:
                 ax_t = ax.twinx()
                 ax_t.plot(tt, tr["tau_applied"], "--", color="#c0392b", label="assistance (Nm)")
                 ax_t.set_ylabel("torque (Nm)")
-                ax.set_title(f"{t['patient']} (rating {t['rating']}), trial 2: "
-                             f"FA {t['fa']:.2f}, tau_AAN {t['tau_aan_nm']:.2f} Nm", fontsize=9)
+                ax.set_title(
+                    f"{t['patient']} (rating {t['rating']}), trial 2: "
+                    f"FA {t['fa']:.2f}, tau_AAN {t['tau_aan_nm']:.2f} Nm",
+                    fontsize=9,
+                )
             axes[-1, 0].set_xlabel("time in trial (s)")
             fig.tight_layout()
             name = f"fig_traces_{task}.png"
@@ -192,11 +238,18 @@ def _figures(results: list[dict[str, Any]], out: Path) -> list[str]:
     fig, ax = plt.subplots(figsize=(5, 4))
     for task, marker in zip(TASKS, ("o", "s"), strict=True):
         sel = [t for t in evals if t["task"] == task]
-        jitter = np.linspace(-0.12, 0.12, len(sel)) if sel else []
-        ax.scatter([t["rating"] + j for t, j in zip(sel, jitter, strict=True)],
-                   [t["fa"] for t in sel], marker=marker, label=TASK_LABEL[task])
-    ax.set(xlabel="reference clinical rating (ARAT-adapted)", ylabel="FA of the evaluation trial",
-           xticks=[0, 1, 2, 3])
+        jitter = np.linspace(-0.12, 0.12, len(sel))
+        ax.scatter(
+            [t["rating"] + j for t, j in zip(sel, jitter, strict=True)],
+            [t["fa"] for t in sel],
+            marker=marker,
+            label=TASK_LABEL[task],
+        )
+    ax.set(
+        xlabel="reference clinical rating (ARAT-adapted)",
+        ylabel="FA of the evaluation trial",
+        xticks=[0, 1, 2, 3],
+    )
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "fig_fa_vs_rating.png", dpi=110)
@@ -220,14 +273,29 @@ def _ranked_vs_fasf(results: list[dict[str, Any]], out: Path) -> tuple[str | Non
         chosen.append(best)
     fig, ax = plt.subplots(figsize=(6, 4))
     for t in chosen:
-        nxt_f = [u for u in rows if u["method"] == "fasf_aan" and u["task"] == t["task"]
-                 and u["patient"] == t["patient"] and u["index"] == t["index"] + 1]
+        nxt_f = [
+            u
+            for u in rows
+            if u["method"] == "fasf_aan"
+            and u["task"] == t["task"]
+            and u["patient"] == t["patient"]
+            and u["index"] == t["index"] + 1
+        ]
         from backend.controller.fasf_aan import FasfAanController, FasfAanParams
 
         tau_f = FasfAanController(t["task"], FasfAanParams(method="fasf")).torque_for(t["fa"])
         tau_r = FasfAanController(t["task"], FasfAanParams(method="ranked")).torque_for(t["fa"])
-        table.append((t["patient"], t["task"], t["index"], t["fa"], tau_f, tau_r,
-                      nxt_f[0]["tau_aan_nm"] if nxt_f else math.nan))
+        table.append(
+            (
+                t["patient"],
+                t["task"],
+                t["index"],
+                t["fa"],
+                tau_f,
+                tau_r,
+                nxt_f[0]["tau_aan_nm"] if nxt_f else math.nan,
+            )
+        )
     fas = np.linspace(0, 4, 161)
     ff = FasfAanController("table_to_mouth", FasfAanParams(method="fasf"))
     fr = FasfAanController("table_to_mouth", FasfAanParams(method="ranked"))
@@ -236,8 +304,11 @@ def _ranked_vs_fasf(results: list[dict[str, Any]], out: Path) -> tuple[str | Non
     for row in table:
         ax.axvline(row[3], color="grey", lw=0.8, ls=":")
         ax.annotate(f"{row[0]} FA {row[3]:.2f}", (row[3], row[4]), fontsize=8)
-    ax.set(xlabel="FA of the previous trial", ylabel="next trial's tau_AAN (Nm)",
-           title="ranked method vs FASF")
+    ax.set(
+        xlabel="FA of the previous trial",
+        ylabel="next trial's tau_AAN (Nm)",
+        title="ranked method vs FASF",
+    )
     ax.legend()
     fig.tight_layout()
     fig.savefig(out / "fig_ranked_vs_fasf.png", dpi=110)
@@ -250,37 +321,54 @@ def _table8(results: list[dict[str, Any]]) -> list[tuple[Any, ...]]:
     out = []
     for task in TASKS:
         for rating, label in ((0, "severe"), (3, "mild")):
-            pids = sorted({t["patient"] for t in rows if t["task"] == task
-                           and t["rating"] == rating})[:2]
+            pids = sorted(
+                {t["patient"] for t in rows if t["task"] == task and t["rating"] == rating}
+            )[:2]
             for pid in pids:
-                sel = [t for t in rows if t["task"] == task and t["patient"] == pid
-                       and t["kind"] == "assisted"]
+                sel = [
+                    t
+                    for t in rows
+                    if t["task"] == task and t["patient"] == pid and t["kind"] == "assisted"
+                ]
                 if not sel:
                     continue
-                out.append((TASK_LABEL[task], pid, label,
-                            float(np.mean([t["fa"] for t in sel])),
-                            float(np.mean([t["mean_torque_nm"] for t in sel])),
-                            float(np.mean([t["torque_pct"] for t in sel])),
-                            float(np.mean([t["completion_time_s"] for t in sel]))))
+                out.append(
+                    (
+                        TASK_LABEL[task],
+                        pid,
+                        label,
+                        float(np.mean([t["fa"] for t in sel])),
+                        float(np.mean([t["mean_torque_nm"] for t in sel])),
+                        float(np.mean([t["torque_pct"] for t in sel])),
+                        float(np.mean([t["completion_time_s"] for t in sel])),
+                    )
+                )
     return out
 
 
-def run_study(out: Path, *, quick: bool = False, seed: int = 0, workers: int | None = None,
-              quiet: bool = False) -> dict[str, Any]:
+def run_study(
+    out: Path,
+    *,
+    quick: bool = False,
+    seed: int = 0,
+    workers: int | None = None,
+    quiet: bool = False,
+) -> dict[str, Any]:
     """Run the study, write everything into ``out``; return the summary."""
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     results = run_parallel(_run, _jobs(quick, seed), workers=workers, desc="seed1", quiet=quiet)
     summary = analyse(results)
-    summary.update(quick=quick, seed=seed, wall_time_s=time.perf_counter() - t0,
-                   targets=TARGETS, paper=PAPER)
+    summary.update(
+        quick=quick, seed=seed, wall_time_s=time.perf_counter() - t0, targets=TARGETS, paper=PAPER
+    )
     summary["targets_met"] = {
         "fa_within_one_level": summary["fa_within_one_level"] >= TARGETS["fa_within_one_level"],
         "fa_spearman": summary["fa_spearman"] >= TARGETS["fa_spearman"],
         "severe_torque_pct": summary["severe_torque_pct"] >= TARGETS["severe_torque_pct"],
         "mild_torque_pct": summary["mild_torque_pct"] <= TARGETS["mild_torque_pct"],
-        "inverse_relation_fraction":
-            summary["inverse_relation_fraction"] >= TARGETS["inverse_relation_fraction"],
+        "inverse_relation_fraction": summary["inverse_relation_fraction"]
+        >= TARGETS["inverse_relation_fraction"],
     }
     rows = [t for r in results for t in r["trials"]]
     write_csv(out / "trials.csv", rows, TRIAL_COLUMNS)
@@ -293,8 +381,12 @@ def run_study(out: Path, *, quick: bool = False, seed: int = 0, workers: int | N
     return summary
 
 
-def _report(summary: dict[str, Any], results: list[dict[str, Any]], figures: list[str],
-            ranked_rows: list[Any]) -> str:
+def _report(
+    summary: dict[str, Any],
+    results: list[dict[str, Any]],
+    figures: list[str],
+    ranked_rows: list[Any],
+) -> str:
     s = summary
     met = s["targets_met"]
     lines = [
@@ -308,16 +400,41 @@ def _report(summary: dict[str, Any], results: list[dict[str, Any]], figures: lis
         md_table(
             ["measure", "simulation", "target", "met", "paper"],
             [
-                ("FA ranked level within 1 of the rating", s["fa_within_one_level"], ">= 0.90",
-                 met["fa_within_one_level"], "agreement reported, no fraction"),
-                ("Spearman (evaluation FA vs rating)", s["fa_spearman"], ">= 0.85",
-                 met["fa_spearman"], "-"),
-                ("severe (rating 0) torque, % of tau0", s["severe_torque_pct"], ">= 70",
-                 met["severe_torque_pct"], "75.14-97.14"),
-                ("mild (rating 3) torque, % of tau0", s["mild_torque_pct"], "<= 30",
-                 met["mild_torque_pct"], "5.43-24.85"),
-                ("next torque opposite to the FA change", s["inverse_relation_fraction"],
-                 ">= 0.80", met["inverse_relation_fraction"], "Figs. 8-9: inverse relation"),
+                (
+                    "FA ranked level within 1 of the rating",
+                    s["fa_within_one_level"],
+                    ">= 0.90",
+                    met["fa_within_one_level"],
+                    "agreement reported, no fraction",
+                ),
+                (
+                    "Spearman (evaluation FA vs rating)",
+                    s["fa_spearman"],
+                    ">= 0.85",
+                    met["fa_spearman"],
+                    "-",
+                ),
+                (
+                    "severe (rating 0) torque, % of tau0",
+                    s["severe_torque_pct"],
+                    ">= 70",
+                    met["severe_torque_pct"],
+                    "75.14-97.14",
+                ),
+                (
+                    "mild (rating 3) torque, % of tau0",
+                    s["mild_torque_pct"],
+                    "<= 30",
+                    met["mild_torque_pct"],
+                    "5.43-24.85",
+                ),
+                (
+                    "next torque opposite to the FA change",
+                    s["inverse_relation_fraction"],
+                    ">= 0.80",
+                    met["inverse_relation_fraction"],
+                    "Figs. 8-9: inverse relation",
+                ),
             ],
         ),
         "",
@@ -329,16 +446,28 @@ def _report(summary: dict[str, Any], results: list[dict[str, Any]], figures: lis
         "",
         "## Table 8-style summary (assisted trials)",
         "",
-        md_table(["task", "patient", "class", "mean FA", "avg torque Nm", "% of 3.5 Nm",
-                  "avg time s"], _table8(results)),
+        md_table(
+            ["task", "patient", "class", "mean FA", "avg torque Nm", "% of 3.5 Nm", "avg time s"],
+            _table8(results),
+        ),
         "",
     ]
     if ranked_rows:
         lines += [
             "## Ranked method vs FASF",
             "",
-            md_table(["patient", "task", "trial", "FA", "FASF tau next (Nm)",
-                      "ranked tau next (Nm)", "simulated next tau"], ranked_rows),
+            md_table(
+                [
+                    "patient",
+                    "task",
+                    "trial",
+                    "FA",
+                    "FASF tau next (Nm)",
+                    "ranked tau next (Nm)",
+                    "simulated next tau",
+                ],
+                ranked_rows,
+            ),
             "",
             "FA near 1.8 and 2.1 rank to the same level 2 and so the same torque (1.75 Nm) under",
             "the ranked method; FASF separates them, as in the paper's Figs. 14-15.",

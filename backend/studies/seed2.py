@@ -19,16 +19,34 @@ from backend.studies.common import md_table, run_parallel, write_csv, write_json
 
 MODES = ("active", "poor", "slacking")
 QUICK_SUBJECTS = ("S01", "S07", "S04")
-PAPER = {"mae_mm": {"active": 19.3, "poor": 46.3, "slacking": 34.9},
-         "anaf_n": {"active": 1.21, "poor": 16.10, "slacking": 5.65},
-         "ataf_n": {"active": 0.14, "poor": 0.17, "slacking": 4.32},
-         "anaf_active_vs_poor_reduction_pct": 92.48,
-         "ataf_active_vs_slacking_reduction_pct": 90.0, "fall_to_zero_s": 0.2}
-TARGETS = {"anaf_active_vs_poor_reduction_pct": 85.0,
-           "ataf_active_vs_slacking_reduction_pct": 85.0,
-           "fall_to_zero_within_0_25s_fraction": 0.90}
-LAP_COLUMNS = ("subject", "index", "mode", "duration_s", "completed", "mae_mm", "anaf_n",
-               "ataf_n", "mean_k_ani", "mean_k_ati", "mse_mm2", "anaf_sq_n2", "ataf_sq_n2")
+PAPER: dict[str, Any] = {
+    "mae_mm": {"active": 19.3, "poor": 46.3, "slacking": 34.9},
+    "anaf_n": {"active": 1.21, "poor": 16.10, "slacking": 5.65},
+    "ataf_n": {"active": 0.14, "poor": 0.17, "slacking": 4.32},
+    "anaf_active_vs_poor_reduction_pct": 92.48,
+    "ataf_active_vs_slacking_reduction_pct": 90.0,
+    "fall_to_zero_s": 0.2,
+}
+TARGETS = {
+    "anaf_active_vs_poor_reduction_pct": 85.0,
+    "ataf_active_vs_slacking_reduction_pct": 85.0,
+    "fall_to_zero_within_0_25s_fraction": 0.90,
+}
+LAP_COLUMNS = (
+    "subject",
+    "index",
+    "mode",
+    "duration_s",
+    "completed",
+    "mae_mm",
+    "anaf_n",
+    "ataf_n",
+    "mean_k_ani",
+    "mean_k_ati",
+    "mse_mm2",
+    "anaf_sq_n2",
+    "ataf_sq_n2",
+)
 TRACE_DECIMATE = 2
 
 
@@ -39,8 +57,9 @@ class Job:
     traces: bool
 
 
-def normal_fall_events(sig: dict[str, np.ndarray], *, f_ha_max: float = 10.0,
-                       r_s: float = 0.015, dt: float = 0.008) -> list[float]:
+def normal_fall_events(
+    sig: dict[str, np.ndarray], *, f_ha_max: float = 10.0, r_s: float = 0.015, dt: float = 0.008
+) -> list[float]:
     """Fall times (s) of the normal assistance after the onset of a good normal trend.
 
     controllers.md section 6: an onset is the hand, outside R_s, turning its normal force toward
@@ -50,27 +69,29 @@ def normal_fall_events(sig: dict[str, np.ndarray], *, f_ha_max: float = 10.0,
     """
     f_ha, f_an, d = sig["f_ha"], sig["f_an"], sig["d"]
     need = round(0.5 / dt)
-    out = []
+    out: list[float] = []
     run = 0
-    i = 0
+    armed = False  # after >= 0.5 s of F_ha >= 0, until the trend turns
     n = len(f_ha)
-    while i < n:
+    for i in range(n):
         if f_ha[i] >= 0.0:
             run += 1
-            i += 1
+            armed = armed or run >= need
             continue
-        if run >= need and d[i] > r_s and -f_ha[i] >= 0.2 * f_ha_max and f_an[i] >= 0.2:
-            j = i
-            while j < n and f_an[j] >= 0.2:
-                j += 1
-            out.append((j - i) * dt if j < n else math.inf)
         run = 0
-        i += 1
+        if armed and -f_ha[i] >= 0.2 * f_ha_max:
+            armed = False
+            if d[i] > r_s and f_an[i] >= 0.2:
+                j = i
+                while j < n and f_an[j] >= 0.2:
+                    j += 1
+                out.append((j - i) * dt if j < n else math.inf)
     return out
 
 
-def tangential_fall_times(sig: dict[str, np.ndarray], *, f_htd_max_rate: float = 25.0,
-                          dt: float = 0.008) -> list[float]:
+def tangential_fall_times(
+    sig: dict[str, np.ndarray], *, f_htd_max_rate: float = 25.0, dt: float = 0.008
+) -> list[float]:
     """Fall times (s) of the tangential assistance after the tangential force starts rising
     (F_htd >= F_htd_max) while |F_at| >= 0.2 N, until |F_at| < 0.2 N (no target, section 6)."""
     f_htd, f_at = sig["f_htd"], sig["f_at"]
@@ -99,11 +120,23 @@ def _run(job: Job) -> dict[str, Any]:
         tangential += tangential_fall_times(trial.signals)
         if job.traces:
             s = trial.signals
-            traces.append({"mode": lap.mode, **{k: s[k][::TRACE_DECIMATE].tolist()
-                                                for k in ("t", "d", "f_an", "f_at", "k_ani",
-                                                          "k_ati", "x", "y")}})
-    return {"job": job, "status": r.status, "laps": laps, "normal_falls": normal,
-            "tangential_falls": tangential, "traces": traces}
+            traces.append(
+                {
+                    "mode": lap.mode,
+                    **{
+                        k: s[k][::TRACE_DECIMATE].tolist()
+                        for k in ("t", "d", "f_an", "f_at", "k_ani", "k_ati", "x", "y")
+                    },
+                }
+            )
+    return {
+        "job": job,
+        "status": r.status,
+        "laps": laps,
+        "normal_falls": normal,
+        "tangential_falls": tangential,
+        "traces": traces,
+    }
 
 
 def analyse(results: list[dict[str, Any]]) -> dict[str, Any]:
@@ -112,11 +145,14 @@ def analyse(results: list[dict[str, Any]]) -> dict[str, Any]:
     def per_mode(key: str) -> dict[str, dict[str, float]]:
         out = {}
         for m in MODES:
-            per_subject = [np.mean([lap[key] for lap in laps
-                                    if lap["mode"] == m and lap["subject"] == s])
-                           for s in sorted({lap["subject"] for lap in laps})]
-            out[m] = {"mean": float(np.mean(per_subject)),
-                      "sd": float(np.std(per_subject, ddof=1)) if len(per_subject) > 1 else 0.0}
+            per_subject = [
+                np.mean([lap[key] for lap in laps if lap["mode"] == m and lap["subject"] == s])
+                for s in sorted({lap["subject"] for lap in laps})
+            ]
+            out[m] = {
+                "mean": float(np.mean(per_subject)),
+                "sd": float(np.std(per_subject, ddof=1)) if len(per_subject) > 1 else 0.0,
+            }
         return out
 
     mae, anaf, ataf = per_mode("mae_mm"), per_mode("anaf_n"), per_mode("ataf_n")
@@ -126,18 +162,22 @@ def analyse(results: list[dict[str, Any]]) -> dict[str, Any]:
         "mae_mm": {m: v["mean"] for m, v in mae.items()},
         "anaf_n": {m: v["mean"] for m, v in anaf.items()},
         "ataf_n": {m: v["mean"] for m, v in ataf.items()},
-        "sd": {"mae_mm": {m: v["sd"] for m, v in mae.items()},
-               "anaf_n": {m: v["sd"] for m, v in anaf.items()},
-               "ataf_n": {m: v["sd"] for m, v in ataf.items()}},
+        "sd": {
+            "mae_mm": {m: v["sd"] for m, v in mae.items()},
+            "anaf_n": {m: v["sd"] for m, v in anaf.items()},
+            "ataf_n": {m: v["sd"] for m, v in ataf.items()},
+        },
         "mean_squared": {
-            key: {m: float(np.mean([lap[key] for lap in laps if lap["mode"] == m]))
-                  for m in MODES} for key in ("mse_mm2", "anaf_sq_n2", "ataf_sq_n2")},
-        "anaf_active_vs_poor_reduction_pct":
-            100.0 * (1.0 - anaf["active"]["mean"] / anaf["poor"]["mean"]),
-        "ataf_active_vs_slacking_reduction_pct":
-            100.0 * (1.0 - ataf["active"]["mean"] / ataf["slacking"]["mean"]),
-        "fall_to_zero_within_0_25s_fraction":
-            float(np.mean([f <= 0.25 for f in falls])) if falls else math.nan,
+            key: {m: float(np.mean([lap[key] for lap in laps if lap["mode"] == m])) for m in MODES}
+            for key in ("mse_mm2", "anaf_sq_n2", "ataf_sq_n2")
+        },
+        "anaf_active_vs_poor_reduction_pct": 100.0
+        * (1.0 - anaf["active"]["mean"] / anaf["poor"]["mean"]),
+        "ataf_active_vs_slacking_reduction_pct": 100.0
+        * (1.0 - ataf["active"]["mean"] / ataf["slacking"]["mean"]),
+        "fall_to_zero_within_0_25s_fraction": float(np.mean([f <= 0.25 for f in falls]))
+        if falls
+        else math.nan,
         "fall_events": len(falls),
         "median_normal_fall_time_s": float(np.median(falls)) if falls else math.nan,
         "tangential_fall_time_s": float(np.median(tang)) if tang else math.nan,
@@ -151,8 +191,9 @@ def _figures(results: list[dict[str, Any]], summary: dict[str, Any], out: Path) 
 
     names = []
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
-    for ax, key, label in zip(axes, ("mae_mm", "anaf_n", "ataf_n"),
-                              ("MAE (mm)", "ANAF (N)", "ATAF (N)"), strict=True):
+    for ax, key, label in zip(
+        axes, ("mae_mm", "anaf_n", "ataf_n"), ("MAE (mm)", "ANAF (N)", "ATAF (N)"), strict=True
+    ):
         sim = [summary[key][m] for m in MODES]
         sd = [summary["sd"][key][m] for m in MODES]
         paper = [PAPER[key][m] for m in MODES]
@@ -175,8 +216,12 @@ def _figures(results: list[dict[str, Any]], summary: dict[str, Any], out: Path) 
             axes[1].plot(t, tr["f_an"], color="#c0392b")
             axes[1].plot(t, tr["f_at"], color="#27ae60")
             axes[2].plot(t, tr["k_ani"], color="#8e44ad")
-            axes[0].axvspan(t[0], t[-1], alpha=0.08,
-                            color={"active": "g", "poor": "r", "slacking": "b"}[tr["mode"]])
+            axes[0].axvspan(
+                t[0],
+                t[-1],
+                alpha=0.08,
+                color={"active": "g", "poor": "r", "slacking": "b"}[tr["mode"]],
+            )
         axes[0].set_ylabel("deviation d (mm)")
         axes[1].set_ylabel("F_an (red), F_at (green) N")
         axes[2].set_ylabel("K_ani (N/m)")
@@ -200,8 +245,14 @@ def _figures(results: list[dict[str, Any]], summary: dict[str, Any], out: Path) 
     return names
 
 
-def run_study(out: Path, *, quick: bool = False, seed: int = 0, workers: int | None = None,
-              quiet: bool = False) -> dict[str, Any]:
+def run_study(
+    out: Path,
+    *,
+    quick: bool = False,
+    seed: int = 0,
+    workers: int | None = None,
+    quiet: bool = False,
+) -> dict[str, Any]:
     from backend.sim.cohort import seed2
 
     out.mkdir(parents=True, exist_ok=True)
@@ -210,8 +261,9 @@ def run_study(out: Path, *, quick: bool = False, seed: int = 0, workers: int | N
     jobs = [Job(s, seed, traces=(k == 0)) for k, s in enumerate(subjects)]
     results = run_parallel(_run, jobs, workers=workers, desc="seed2", quiet=quiet)
     summary = analyse(results)
-    summary.update(quick=quick, seed=seed, wall_time_s=time.perf_counter() - t0,
-                   targets=TARGETS, paper=PAPER)
+    summary.update(
+        quick=quick, seed=seed, wall_time_s=time.perf_counter() - t0, targets=TARGETS, paper=PAPER
+    )
     summary["targets_met"] = {k: summary[k] >= v for k, v in TARGETS.items()}
     write_csv(out / "laps.csv", [lap for r in results for lap in r["laps"]], LAP_COLUMNS)
     figures = _figures(results, summary, out)
@@ -239,21 +291,39 @@ def _report(s: dict[str, Any], figures: list[str]) -> str:
         md_table(
             ["measure", "simulation", "target", "met", "paper"],
             [
-                ("ANAF active vs poor, reduction %", s["anaf_active_vs_poor_reduction_pct"],
-                 ">= 85", met["anaf_active_vs_poor_reduction_pct"], 92.48),
-                ("ATAF active vs slacking, reduction %",
-                 s["ataf_active_vs_slacking_reduction_pct"], ">= 85",
-                 met["ataf_active_vs_slacking_reduction_pct"], "about 90"),
-                (f"normal assistance to zero within 0.25 s ({s['fall_events']} events)",
-                 s["fall_to_zero_within_0_25s_fraction"], ">= 0.90",
-                 met["fall_to_zero_within_0_25s_fraction"], "within 0.2 s"),
-                (f"median tangential fall time, s ({s['tangential_events']} events)",
-                 s["tangential_fall_time_s"], "none", "-", "-"),
+                (
+                    "ANAF active vs poor, reduction %",
+                    s["anaf_active_vs_poor_reduction_pct"],
+                    ">= 85",
+                    met["anaf_active_vs_poor_reduction_pct"],
+                    92.48,
+                ),
+                (
+                    "ATAF active vs slacking, reduction %",
+                    s["ataf_active_vs_slacking_reduction_pct"],
+                    ">= 85",
+                    met["ataf_active_vs_slacking_reduction_pct"],
+                    "about 90",
+                ),
+                (
+                    f"normal assistance to zero within 0.25 s ({s['fall_events']} events)",
+                    s["fall_to_zero_within_0_25s_fraction"],
+                    ">= 0.90",
+                    met["fall_to_zero_within_0_25s_fraction"],
+                    "within 0.2 s",
+                ),
+                (
+                    f"median tangential fall time, s ({s['tangential_events']} events)",
+                    s["tangential_fall_time_s"],
+                    "none",
+                    "-",
+                    "-",
+                ),
             ],
         ),
         "",
         "The tangential fall cannot reach 0.2 s with the published filters: g is a weighted mean",
-        "over the n window (0.4 s) and I_tcm over the m window (3 s); see controllers.md section 6.",
+        "over the n window (0.4 s) and I_tcm over the m window (3 s): controllers.md section 6.",
         "",
         "## Figures",
         "",

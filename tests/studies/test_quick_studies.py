@@ -1,0 +1,97 @@
+"""The quick variants of both studies, with the targets they cover checked (issue 4).
+
+The severe-torque target (>= 70 % of tau0) is not met yet and is reported, not asserted: see
+docs/validation.md and the report's "Why the simulation differs from the paper".
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from backend.studies import seed1, seed2
+
+
+@pytest.fixture(scope="module")
+def seed1_quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("seed1")
+    summary = seed1.run_study(out, quick=True, workers=2, quiet=True)
+    return out, summary
+
+
+@pytest.fixture(scope="module")
+def seed2_quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("seed2")
+    summary = seed2.run_study(out, quick=True, workers=2, quiet=True)
+    return out, summary
+
+
+def test_seed1_outputs(seed1_quick: tuple[Path, dict]) -> None:
+    out, summary = seed1_quick
+    for name in (
+        "report.md",
+        "summary.json",
+        "trials.csv",
+        "fig_fa_vs_rating.png",
+        "fig_fa_torque_across_trials_table_to_mouth.png",
+        "fig_traces_pick_and_place.png",
+    ):
+        assert (out / name).stat().st_size > 0, name
+    data = json.loads((out / "summary.json").read_text())
+    for key in (
+        "fa_within_one_level",
+        "fa_spearman",
+        "severe_torque_pct",
+        "mild_torque_pct",
+        "inverse_relation_fraction",
+    ):
+        assert isinstance(data[key], float)
+    report = (out / "report.md").read_text()
+    assert "75.14-97.14" in report and "2.96 / 0.78" in report
+    assert summary["wall_time_s"] <= 60.0
+
+
+def test_seed1_targets_covered(seed1_quick: tuple[Path, dict]) -> None:
+    _, s = seed1_quick
+    assert s["fa_within_one_level"] >= 0.90
+    assert s["fa_spearman"] >= 0.85
+    assert s["mild_torque_pct"] <= 30.0
+    assert s["inverse_relation_fraction"] >= 0.80
+    assert s["severe_torque_pct"] > s["mild_torque_pct"]  # the ordering holds; the band does not
+
+
+def test_seed2_outputs_and_targets(seed2_quick: tuple[Path, dict]) -> None:
+    out, s = seed2_quick
+    for name in (
+        "report.md",
+        "summary.json",
+        "laps.csv",
+        "fig_metrics_by_mode.png",
+        "fig_traces.png",
+        "fig_paths.png",
+    ):
+        assert (out / name).stat().st_size > 0, name
+    data = json.loads((out / "summary.json").read_text())
+    for key in ("mae_mm", "anaf_n", "ataf_n"):
+        assert set(data[key]) == {"active", "poor", "slacking"}
+    assert s["anaf_active_vs_poor_reduction_pct"] >= 85.0
+    assert s["ataf_active_vs_slacking_reduction_pct"] >= 85.0
+    assert s["fall_events"] > 0
+    assert s["fall_to_zero_within_0_25s_fraction"] >= 0.90
+    assert s["mae_mm"]["active"] < s["mae_mm"]["poor"]
+    assert s["wall_time_s"] <= 60.0
+
+
+def test_fall_event_detection_on_a_made_up_signal() -> None:
+    import numpy as np
+
+    dt = 0.008
+    n = 400
+    f_ha = np.where(np.arange(n) < 200, 3.0, -5.0)  # away for 1.6 s, then toward the path
+    f_an = np.where(np.arange(n) < 210, 4.0, 0.0)  # the field falls 10 frames later
+    d = np.full(n, 0.03)
+    falls = seed2.normal_fall_events({"f_ha": f_ha, "f_an": f_an, "d": d}, dt=dt)
+    assert falls == [pytest.approx(10 * dt)]
+    assert seed2.normal_fall_events({"f_ha": f_ha, "f_an": f_an, "d": d * 0.1}, dt=dt) == []
