@@ -265,12 +265,13 @@ def _ranked_vs_fasf(results: list[dict[str, Any]], out: Path) -> tuple[str | Non
     ranked = [t for t in rows if t["method"] == "ranked"]
     if not ranked:
         return None, []
-    fasf = [t for t in rows if t["method"] == "fasf_aan" and t["kind"] == "assisted"]
+    fasf = [t for t in rows if t["method"] == "fasf_aan" and t["index"] < max(
+        u["index"] for u in rows)]
     table = []
-    chosen = []
-    for target in (1.8, 2.1):
-        best = min(fasf, key=lambda t: abs(t["fa"] - target))
-        chosen.append(best)
+    chosen: list[dict[str, Any]] = []
+    for target in (1.8, 2.1):  # two different patients, as in the paper's Figs. 14-15
+        pool = [t for t in fasf if all(t["patient"] != c["patient"] for c in chosen)] or fasf
+        chosen.append(min(pool, key=lambda t: abs(t["fa"] - target)))
     fig, ax = plt.subplots(figsize=(6, 4))
     for t in chosen:
         nxt_f = [
