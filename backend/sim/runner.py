@@ -37,7 +37,14 @@ from backend.sim import cohort
 from backend.sim.actuators import FaultInjector
 from backend.sim.patient import VirtualPatient
 from backend.sim.plant import EndEffectorPlant, ExoskeletonPlant
-from backend.sim.tasks import ALL_TASKS, EXO_TASKS, CircleTask, ExoTask, exo_task
+from backend.sim.tasks import (
+    ALL_TASKS,
+    EXO_TASKS,
+    QOM_TIME_BASES,
+    CircleTask,
+    ExoTask,
+    exo_task,
+)
 
 CONTROLLERS = ("fasf_aan", "ranked", "motion_trend", "passive", "none")
 EXO_CONTROLLERS = ("fasf_aan", "ranked", "passive", "none")
@@ -206,6 +213,7 @@ EXO_PARAM_DEFAULTS: dict[str, Any] = {
     "passive_kp": 40.0,
     "passive_kd": 4.0,
     "actuator_gain": 1.0,
+    "qom_time_base": "absolute",
     "torque_noise_nm": 0.02,
     "angle_noise_rad": 0.0005,
 }
@@ -472,6 +480,11 @@ def _run_exo(
     if not (math.isfinite(tau0) and 0.0 < tau0 <= EXO_DEVICE_LIMIT_NM):
         raise ProtocolError(f"tau0 must be in (0, {EXO_DEVICE_LIMIT_NM}] Nm, got {tau0!r}")
     fasf = _fasf_params(p)
+    time_base = p["qom_time_base"]
+    if time_base not in QOM_TIME_BASES:
+        raise ProtocolError(
+            f"qom_time_base must be one of {', '.join(QOM_TIME_BASES)}, got {time_base!r}"
+        )
     evaluation = controller in ("fasf_aan", "ranked")
     autom = AutomatonParams(
         range_of_motion=task.range_of_motion,
@@ -681,7 +694,16 @@ def _run_exo(
         if out is not None and out.trial_completed is not None:
             flush_sink()
             rec = _exo_trial_record(
-                out, task, fasf, buf, phase_q, trial_events, tau_for_trial, tau0, autom
+                out,
+                task,
+                fasf,
+                buf,
+                phase_q,
+                trial_events,
+                tau_for_trial,
+                tau0,
+                autom,
+                time_base,
             )
             ctrl.end_trial(rec.pop_score())
             result.trials.append(rec)
@@ -726,12 +748,13 @@ def _exo_trial_record(
     tau_for_trial: float,
     tau0: float,
     autom: AutomatonParams,
+    time_base: str,
 ) -> _ExoTrial:
     tr = out.trial_completed
     assert tr is not None
     phases_q = [np.frombuffer(a, dtype=np.float64).copy() for a in phase_q]
     q0 = float(phases_q[0][0]) if phases_q and phases_q[0].size else float(buf["q"][0])
-    q_rms = task.q_rms(phases_q, q0)
+    q_rms = task.q_rms(phases_q, q0, time_base=time_base)
     sc = _score(fasf, tr.time, q_rms, tr.completed)
     signals = {n: np.frombuffer(a, dtype=np.float64).copy() for n, a in buf.items()}
     applied = (

@@ -72,60 +72,100 @@ class ExoTask:
             out.append(a + (b - a) * healthy_phase_shape(duration))
         return np.array(out)
 
-    def q_rms(self, phase_trajectories: list[NDArray[np.float64]], q_start: float) -> float:
-        """QoM of a trial (dimensionless): each recorded phase against the healthy reference.
+    def q_rms(
+        self,
+        phase_trajectories: list[NDArray[np.float64]],
+        q_start: float = 0.0,
+        *,
+        time_base: str = "absolute",
+        dt: float = 0.001,
+    ) -> float:
+        """QoM of a trial (dimensionless): each phase against the healthy movement of that phase.
 
-        Each phase (angles in time order from its entry) is resampled on normalised time and
-        compared with the healthy movement of that phase from the same entry angle, in units of
+        Each phase (angles in time order from its entry, one sample per ``dt`` s) is compared
+        with the able-bodied movement of the same phase from the same entry angle, in units of
         the phase's own range lambda_i (so the half-range pick phase Q1 counts as much as the
-        others). Where the patient stopped short, the missing part counts as deviation; a phase
-        the trial never reached (it ended at a failed phase) counts as no movement at all
-        (controllers.md section 1). ``q_start`` is the trial's start angle (used only when no
-        phase was recorded).
+        others); phases weigh equally; the result is the RMS over all.
+
+        ``time_base``:
+
+        - ``"absolute"`` (default, the paper's reading): on the time since the phase began; the
+          healthy movement is over in about 1.3 s and then stays at the goal, so a slow movement
+          is a large error. A phase the trial never reached (it ended at a failed phase) counts
+          as the whole range missed (error 1).
+        - ``"normalised"`` (controllers.md section 1): both resampled on normalised time, so
+          slowness is not counted twice; an incomplete phase is compared up to where progress
+          stopped (98 % of the furthest progress); a phase never reached counts as no movement.
+
+        ``q_start`` is unused (phases are compared from their own entry angles).
         """
-        idx = np.linspace(0.0, 1.0, PHASE_SAMPLES)
-        sq = []
+        if time_base not in QOM_TIME_BASES:
+            raise ValueError(f"qom_time_base must be one of {QOM_TIME_BASES}, got {time_base!r}")
+        del q_start
+        msq = []
         for i, spec in enumerate(self.phases):
             lam_i = spec.range_fraction * self.range_of_motion
-            shape = healthy_phase_shape(HEALTHY_MOVEMENT_TIME_S * math.sqrt(spec.range_fraction))
-            if i < len(phase_trajectories) and len(phase_trajectories[i]) > 0:
-                traj = np.asarray(phase_trajectories[i], dtype=float)
-                q0 = float(traj[0])
-                progress = spec.direction * (traj - q0)
-                best = float(progress.max())
-                if best < lam_i and best > 0.0:  # incomplete: up to where progress stopped
-                    stop = int(np.argmax(progress >= 0.98 * best))
-                    traj = traj[: max(stop + 1, 2)]
-                q = (
-                    np.interp(idx, np.linspace(0.0, 1.0, traj.size), traj)
-                    if traj.size > 1
-                    else np.full(PHASE_SAMPLES, q0)
-                )
-                moved = spec.direction * (q - q0)
+            mt = HEALTHY_MOVEMENT_TIME_S * math.sqrt(spec.range_fraction)
+            reached = i < len(phase_trajectories) and len(phase_trajectories[i]) > 0
+            traj = np.asarray(phase_trajectories[i], dtype=float) if reached else np.zeros(1)
+            progress = spec.direction * (traj - traj[0]) / lam_i
+            if time_base == "absolute":
+                if not reached:
+                    msq.append(1.0)
+                    continue
+                t_ref = healthy_crossing_time(mt)
+                duration = max(progress.size * dt, t_ref)
+                t = np.linspace(0.0, duration, 2 * PHASE_SAMPLES)
+                pat = np.interp(t, np.arange(progress.size) * dt, progress)  # holds its end
+                ref = healthy_progress(t, mt)
             else:
-                moved = np.zeros(PHASE_SAMPLES)
-            sq.append(((moved - lam_i * shape) / lam_i) ** 2)
-        del q_start
-        return float(np.sqrt(np.mean(np.concatenate(sq))))
+                best = float(progress.max())
+                if 0.0 < best < 1.0:  # incomplete: up to where progress stopped
+                    stop = int(np.argmax(progress >= 0.98 * best))
+                    progress = progress[: max(stop + 1, 2)]
+                idx = np.linspace(0.0, 1.0, PHASE_SAMPLES)
+                pat = (
+                    np.interp(idx, np.linspace(0.0, 1.0, progress.size), progress)
+                    if progress.size > 1
+                    else np.zeros(PHASE_SAMPLES)
+                )
+                ref = healthy_phase_shape(mt)
+            msq.append(float(np.mean((pat - ref) ** 2)))
+        return float(math.sqrt(sum(msq) / len(msq)))
+
+
+QOM_TIME_BASES = ("absolute", "normalised")
+
+
+def healthy_progress(
+    t: NDArray[np.float64], movement_time_s: float, delay_s: float = HEALTHY_REACTION_DELAY_S
+) -> NDArray[np.float64]:
+    """Share of a phase's range covered by the able-bodied movement at times ``t`` (s)."""
+    s = np.clip((t - delay_s) / movement_time_s, 0.0, 1.0)
+    return np.minimum(OVERREACH * (10 * s**3 - 15 * s**4 + 6 * s**5), 1.0)
+
+
+def healthy_crossing_time(
+    movement_time_s: float, delay_s: float = HEALTHY_REACTION_DELAY_S
+) -> float:
+    """s. When the able-bodied movement crosses the full range (the guard completes the phase)."""
+    lo, hi = 0.0, 1.0  # where OVERREACH * min_jerk(s) = 1: bisection (min_jerk is increasing)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if OVERREACH * min_jerk(mid)[0] < 1.0 else (lo, mid)
+    return delay_s + hi * movement_time_s
 
 
 def healthy_phase_shape(
     movement_time_s: float, delay_s: float = HEALTHY_REACTION_DELAY_S
 ) -> NDArray[np.float64]:
-    """Fraction of the phase's range covered on normalised phase time, PHASE_SAMPLES points.
+    """Share of the phase's range covered on normalised phase time, PHASE_SAMPLES points.
 
     A delay, then a minimum-jerk reach of ``OVERREACH`` times the range over ``movement_time_s``,
     ending where it crosses the full range (the guard completes the phase there).
     """
-    # where OVERREACH * min_jerk(s) = 1: bisection (min_jerk is increasing)
-    lo, hi = 0.0, 1.0
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if OVERREACH * min_jerk(mid)[0] < 1.0 else (lo, mid)
-    total = delay_s + hi * movement_time_s
-    tau = np.linspace(0.0, total, PHASE_SAMPLES)
-    s = np.clip((tau - delay_s) / movement_time_s, 0.0, 1.0)
-    return np.minimum(OVERREACH * (10 * s**3 - 15 * s**4 + 6 * s**5), 1.0)
+    total = healthy_crossing_time(movement_time_s, delay_s)
+    return healthy_progress(np.linspace(0.0, total, PHASE_SAMPLES), movement_time_s, delay_s)
 
 
 def exo_task(name: str, range_of_motion: float | None = None) -> ExoTask:

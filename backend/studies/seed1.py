@@ -265,8 +265,9 @@ def _ranked_vs_fasf(results: list[dict[str, Any]], out: Path) -> tuple[str | Non
     ranked = [t for t in rows if t["method"] == "ranked"]
     if not ranked:
         return None, []
-    fasf = [t for t in rows if t["method"] == "fasf_aan" and t["index"] < max(
-        u["index"] for u in rows)]
+    fasf = [
+        t for t in rows if t["method"] == "fasf_aan" and t["index"] < max(u["index"] for u in rows)
+    ]
     table = []
     chosen: list[dict[str, Any]] = []
     for target in (1.8, 2.1):  # two different patients, as in the paper's Figs. 14-15
@@ -477,13 +478,16 @@ def _report(
     lines += [
         "## Why the simulation differs from the paper",
         "",
-        "- The QoM error compares movements on normalised time (controllers.md section 1), so a",
-        "  patient who does not move at all scores q_rms ~ 0.5 and FA ~ 1.2, above the paper's",
-        "  0.34-0.78 for its weakest patients; its lower values suggest absolute-time comparison.",
-        "- FA from an assisted trial drives the next trial's torque (eq. 7): a severe patient who",
-        "  completes with assistance scores a higher FA and gets less torque next, fails again and",
-        "  alternates. The paper reports torque bands, not per-trial series, so this cannot be",
-        "  checked against it; the torque figures above average over such alternation.",
+        "- The quality of movement is compared on absolute time (the paper's reading, the",
+        "  simulator's default `qom_time_base`): with controllers.md's normalised time a patient who",
+        "  does not move at all still scores q_rms ~ 0.5 and FA ~ 1.2, which cannot give the",
+        "  paper's FA of 0.34 or its 75-97 % torque for severe patients (docs/validation.md).",
+        "- The mildest virtual patients complete in 4-7 s with small errors, which the default",
+        "  thresholds (t_h = 5 s, q_h = 0.1) score near the top of the 0-4 FA scale, above the",
+        "  paper's ~3 for its mild patients; the 0-4 FA scale runs above the 0-3 rating.",
+        "- Severe patients' assistance alternates between trials: a completed assisted trial scores",
+        "  a higher FA, so the next trial gets less torque (eq. 7). The paper reports bands, not",
+        "  per-trial series, so the alternation itself cannot be compared.",
         "",
         "## Figures",
         "",
