@@ -25,7 +25,7 @@ def seed2_quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
 
 
 def test_seed1_outputs(seed1_quick: tuple[Path, dict]) -> None:
-    out, summary = seed1_quick
+    out, _summary = seed1_quick
     for name in (
         "report.md",
         "summary.json",
