@@ -9,13 +9,13 @@ from sqlalchemy import MetaData
 
 from backend.core.config import get_settings
 from backend.core.db import make_engine
+from backend.models import Base
 
 config = context.config
 if config.config_file_name is not None and config.attributes.get("configure_logger", True):
     fileConfig(config.config_file_name, disable_existing_loggers=False)
 
-# The ORM metadata joins here with issue 5 (backend.models.Base.metadata).
-target_metadata: MetaData | None = None
+target_metadata: MetaData = Base.metadata
 
 
 def _url() -> str:

@@ -6,7 +6,7 @@ import os
 
 from hypothesis import HealthCheck, settings
 
-from tests.db import database_url  # noqa: F401 - fixture
+from tests.databases import database_url  # noqa: F401 - fixture
 
 # CI runs the same properties with more examples; the default profile keeps local runs quick.
 settings.register_profile(

@@ -1,1 +1,265 @@
-"""SQLAlchemy 2 ORM models (issue 5)."""
+"""SQLAlchemy 2 ORM models (singular snake_case tables, ``_at`` timestamps, named constraints).
+
+Tables: ``user``, ``patient``, ``sim_profile``, ``clinical_assessment``, ``session``, ``trial``,
+``trial_event``, ``signal_chunk``, ``audit_event`` (architecture.md, "Persistence"). Stored results
+carry provenance: controller name and version, a hash of its parameters, the simulator model
+version and the random seed.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any, ClassVar
+
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    CheckConstraint,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    MetaData,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+NAMING_CONVENTION = {
+    "ix": "%(column_0_label)s_idx",
+    "uq": "%(table_name)s_%(column_0_name)s_key",
+    "ck": "%(table_name)s_%(constraint_name)s_check",
+    "fk": "%(table_name)s_%(column_0_name)s_fkey",
+    "pk": "%(table_name)s_pkey",
+}
+
+ROLES = ("therapist", "admin")
+SEXES = ("female", "male", "other", "unknown")
+SIDES = ("left", "right", "both")
+ASSESSMENTS = ("ARAT", "WMFT")
+DEVICES = ("exoskeleton", "end_effector")
+SESSION_STATUSES = (
+    "configured",
+    "running",
+    "paused",
+    "completed",
+    "stopped",
+    "e_stopped",
+    "failed",
+    "interrupted",
+)
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC)
+
+
+def _in(column: str, values: tuple[str, ...]) -> str:
+    return f"{column} IN ({', '.join(repr(v) for v in values)})"
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING_CONVENTION)
+    type_annotation_map: ClassVar[dict[Any, Any]] = {
+        dict[str, Any]: JSON,
+        datetime: DateTime(timezone=True),
+    }
+
+
+class User(Base):
+    __tablename__ = "user"
+    __table_args__ = (CheckConstraint(_in("role", ROLES), name="role"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    email: Mapped[str] = mapped_column(String(254), unique=True)
+    full_name: Mapped[str] = mapped_column(String(200))
+    role: Mapped[str] = mapped_column(String(20))
+    hashed_password: Mapped[str] = mapped_column(String(255))
+    is_active: Mapped[bool] = mapped_column(Boolean, default=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Patient(Base):
+    __tablename__ = "patient"
+    __table_args__ = (
+        CheckConstraint(_in("sex", SEXES), name="sex"),
+        CheckConstraint(_in("affected_side", SIDES), name="affected_side"),
+        CheckConstraint("birth_year BETWEEN 1900 AND 2100", name="birth_year"),
+        CheckConstraint("weight_kg > 0 AND weight_kg < 400", name="weight_kg"),
+        CheckConstraint("height_cm > 0 AND height_cm < 260", name="height_cm"),
+        CheckConstraint("onset_months >= 0", name="onset_months"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    mrn: Mapped[str] = mapped_column(String(64), unique=True)
+    display_name: Mapped[str] = mapped_column(String(200))
+    birth_year: Mapped[int] = mapped_column(Integer)
+    sex: Mapped[str] = mapped_column(String(10))
+    weight_kg: Mapped[float] = mapped_column(Float)
+    height_cm: Mapped[float] = mapped_column(Float)
+    affected_side: Mapped[str] = mapped_column(String(10))
+    diagnosis: Mapped[str] = mapped_column(Text, default="")
+    onset_months: Mapped[int] = mapped_column(Integer, default=0)
+    therapist_id: Mapped[int] = mapped_column(ForeignKey("user.id"), index=True)
+    archived_at: Mapped[datetime | None] = mapped_column(default=None)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+
+    therapist: Mapped[User] = relationship()
+    assessments: Mapped[list[ClinicalAssessment]] = relationship(back_populates="patient")
+    sessions: Mapped[list[Session]] = relationship(back_populates="patient")
+
+
+class SimProfile(Base):
+    """A virtual patient's impairment parameters (a cohort entry such as ``P07``)."""
+
+    __tablename__ = "sim_profile"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    cohort_id: Mapped[str] = mapped_column(String(16), unique=True)
+    parameters: Mapped[dict[str, Any]] = mapped_column(JSON)
+    description: Mapped[str] = mapped_column(Text, default="")
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class ClinicalAssessment(Base):
+    __tablename__ = "clinical_assessment"
+    __table_args__ = (
+        CheckConstraint(_in("instrument", ASSESSMENTS), name="instrument"),
+        CheckConstraint("score >= 0", name="score"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    patient_id: Mapped[int] = mapped_column(ForeignKey("patient.id"), index=True)
+    instrument: Mapped[str] = mapped_column(String(10))
+    score: Mapped[float] = mapped_column(Float)
+    assessed_at: Mapped[datetime]
+    assessor_id: Mapped[int] = mapped_column(ForeignKey("user.id"))
+    notes: Mapped[str] = mapped_column(Text, default="")
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+    patient: Mapped[Patient] = relationship(back_populates="assessments")
+
+
+class Session(Base):
+    """A configured or played therapy session, with the provenance of what produced it."""
+
+    __tablename__ = "session"
+    __table_args__ = (
+        CheckConstraint(_in("status", SESSION_STATUSES), name="status"),
+        CheckConstraint(_in("device", DEVICES), name="device"),
+        CheckConstraint("trials >= 1", name="trials"),
+        Index("session_patient_created_idx", "patient_id", "created_at"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    patient_id: Mapped[int] = mapped_column(ForeignKey("patient.id"))
+    therapist_id: Mapped[int] = mapped_column(ForeignKey("user.id"))
+    device: Mapped[str] = mapped_column(String(20))
+    task: Mapped[str] = mapped_column(String(30))
+    controller: Mapped[str] = mapped_column(String(20))
+    params: Mapped[dict[str, Any]] = mapped_column(JSON)
+    trials: Mapped[int] = mapped_column(Integer)
+    speed: Mapped[str] = mapped_column(String(30))
+    sim_profile_id: Mapped[int | None] = mapped_column(ForeignKey("sim_profile.id"))
+    status: Mapped[str] = mapped_column(String(20), default="configured")
+    status_reason: Mapped[str | None] = mapped_column(Text, default=None)
+    seed: Mapped[int] = mapped_column(Integer, default=0)
+    controller_version: Mapped[str] = mapped_column(String(20))
+    params_hash: Mapped[str] = mapped_column(String(64))
+    sim_model_version: Mapped[str] = mapped_column(String(20))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column(default=None)
+    ended_at: Mapped[datetime | None] = mapped_column(default=None)
+
+    patient: Mapped[Patient] = relationship(back_populates="sessions")
+    trial_rows: Mapped[list[Trial]] = relationship(back_populates="session", order_by="Trial.index")
+
+
+class Trial(Base):
+    """One trial's result (names as the simulator's ``TrialRecord``), with provenance."""
+
+    __tablename__ = "trial"
+    __table_args__ = (UniqueConstraint("session_id", "index", name="trial_session_index_key"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("session.id", ondelete="CASCADE"))
+    index: Mapped[int] = mapped_column(Integer)
+    kind: Mapped[str] = mapped_column(String(20))
+    completed: Mapped[bool] = mapped_column(Boolean)
+    completion_time_s: Mapped[float] = mapped_column(Float)
+    q_rms: Mapped[float] = mapped_column(Float)
+    theta_t: Mapped[float] = mapped_column(Float)
+    theta_p: Mapped[float] = mapped_column(Float)
+    fa: Mapped[float] = mapped_column(Float)
+    time_level: Mapped[int] = mapped_column(Integer)
+    qom_level: Mapped[int] = mapped_column(Integer)
+    ranked_level: Mapped[int] = mapped_column(Integer)
+    tau_aan_nm: Mapped[float | None] = mapped_column(Float)
+    mean_torque_nm: Mapped[float | None] = mapped_column(Float)
+    peak_torque_nm: Mapped[float | None] = mapped_column(Float)
+    torque_pct: Mapped[float | None] = mapped_column(Float)
+    mean_torque_trial_nm: Mapped[float | None] = mapped_column(Float)
+    assisted_time_s: Mapped[float] = mapped_column(Float, default=0.0)
+    t_start_s: Mapped[float] = mapped_column(Float)
+    controller: Mapped[str] = mapped_column(String(20))
+    controller_version: Mapped[str] = mapped_column(String(20))
+    params_hash: Mapped[str] = mapped_column(String(64))
+    sim_model_version: Mapped[str] = mapped_column(String(20))
+    seed: Mapped[int] = mapped_column(Integer)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+    session: Mapped[Session] = relationship(back_populates="trial_rows")
+    events: Mapped[list[TrialEvent]] = relationship(back_populates="trial", order_by="TrialEvent.t")
+
+
+class TrialEvent(Base):
+    """An automaton transition (time in session seconds, the Table 5 guard label)."""
+
+    __tablename__ = "trial_event"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    trial_id: Mapped[int] = mapped_column(ForeignKey("trial.id", ondelete="CASCADE"), index=True)
+    t: Mapped[float] = mapped_column(Float)
+    from_state: Mapped[str] = mapped_column(String(4))
+    to_state: Mapped[str] = mapped_column(String(4))
+    eps: Mapped[str] = mapped_column(String(10))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+    trial: Mapped[Trial] = relationship(back_populates="events")
+
+
+class SignalChunk(Base):
+    """~100 ms of full-rate signals of one trial, columnar and compressed (``signal_codec``)."""
+
+    __tablename__ = "signal_chunk"
+    __table_args__ = (UniqueConstraint("trial_id", "seq", name="signal_chunk_trial_seq_key"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    trial_id: Mapped[int] = mapped_column(ForeignKey("trial.id", ondelete="CASCADE"))
+    seq: Mapped[int] = mapped_column(Integer)
+    t_start: Mapped[float] = mapped_column(Float)
+    t_end: Mapped[float] = mapped_column(Float)
+    n_samples: Mapped[int] = mapped_column(Integer)
+    columns: Mapped[str] = mapped_column(Text)
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class AuditEvent(Base):
+    """Who did what, when, with which outcome and from where. Append-only (database triggers)."""
+
+    __tablename__ = "audit_event"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    at: Mapped[datetime] = mapped_column(default=utcnow, index=True)
+    user_id: Mapped[int | None] = mapped_column(ForeignKey("user.id"))
+    action: Mapped[str] = mapped_column(String(50))
+    resource_type: Mapped[str] = mapped_column(String(30))
+    resource_id: Mapped[str | None] = mapped_column(String(64))
+    outcome: Mapped[str] = mapped_column(String(20))
+    client_addr: Mapped[str | None] = mapped_column(String(64))
+    detail: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)

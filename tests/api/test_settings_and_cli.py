@@ -18,6 +18,7 @@ from backend.core.config import Settings
 from backend.core.db import make_engine, upgrade_database
 
 ROOT = Path(__file__).resolve().parents[2]
+HEAD = "0002"
 
 
 def test_defaults_use_embedded_sqlite(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
@@ -58,7 +59,7 @@ def test_migrations_apply(database_url: str) -> None:
     upgrade_database(settings)  # idempotent
     engine = make_engine(settings)
     with engine.connect() as conn:
-        assert conn.execute(text("select version_num from alembic_version")).scalar() == "0001"
+        assert conn.execute(text("select version_num from alembic_version")).scalar() == HEAD
     assert "alembic_version" in inspect(engine).get_table_names()
     engine.dispose()
 
