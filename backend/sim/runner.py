@@ -252,6 +252,20 @@ def params_hash(params: dict[str, Any]) -> str:
     return hashlib.sha256(blob).hexdigest()[:16]
 
 
+def _provenance(
+    controller: str, params: dict[str, Any], model_version: str, seed: int, patient: VirtualPatient
+) -> dict[str, Any]:
+    """What produced a result, so that any trial can be re-run offline and compared."""
+    return {
+        "controller": controller,
+        "controller_version": CONTROLLER_VERSION,
+        "params_hash": params_hash(params),
+        "sim_model_version": model_version,
+        "seed": seed,
+        "patient": patient.to_dict(),
+    }
+
+
 def _resolve_patient(patient: VirtualPatient | str) -> VirtualPatient:
     if isinstance(patient, VirtualPatient):
         return patient
@@ -546,14 +560,7 @@ def _run_exo(
         tick_budget=hooks.tick_budget_s or 1.0,
     )
     env = SafetyEnvelope(limits)
-    provenance = {
-        "controller": controller,
-        "controller_version": CONTROLLER_VERSION,
-        "params_hash": params_hash(p),
-        "sim_model_version": plant.model_version,
-        "seed": seed,
-        "patient": vp.to_dict(),
-    }
+    provenance = _provenance(controller, p, plant.model_version, seed, vp)
     result = ProtocolResult(
         task_name, "exoskeleton", vp.id, controller, p, seed, "completed", None, provenance
     )
@@ -849,14 +856,7 @@ def _run_circle(
         vector=True,
     )
     env = SafetyEnvelope(limits)
-    provenance = {
-        "controller": controller,
-        "controller_version": CONTROLLER_VERSION,
-        "params_hash": params_hash(p),
-        "sim_model_version": plant.model_version,
-        "seed": seed,
-        "patient": vp.to_dict(),
-    }
+    provenance = _provenance(controller, p, plant.model_version, seed, vp)
     result = ProtocolResult(
         "circle_tracking", "end_effector", vp.id, controller, p, seed, "completed", None, provenance
     )
