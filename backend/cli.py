@@ -185,6 +185,33 @@ def _study(args: argparse.Namespace) -> int:
     return 0
 
 
+def _users_create(args: argparse.Namespace) -> int:
+    from sqlalchemy.orm import Session
+
+    from backend.core.config import get_settings
+    from backend.core.db import make_engine, upgrade_database
+    from backend.services.users import create_user
+
+    password = sys.stdin.readline().rstrip("\n")
+    if not password:
+        print("error: give the password on standard input", file=sys.stderr)
+        return 2
+    settings = get_settings()
+    upgrade_database(settings)
+    engine = make_engine(settings)
+    try:
+        with Session(engine) as db:
+            user = create_user(db, args.email, password, args.role, args.name or "")
+            db.commit()
+            print(f"created {user.role} {user.email} (id {user.id})")
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        engine.dispose()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="reachassist", description="ReachAssist rehabilitation session service"
@@ -234,6 +261,14 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--rrd", metavar="FILE", help="write a Rerun recording")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(func=_simulate)
+
+    users = sub.add_parser("users", help="user accounts")
+    users_sub = users.add_subparsers(dest="users_command", required=True)
+    uc = users_sub.add_parser("create", help="create a user; the password is read from stdin")
+    uc.add_argument("email")
+    uc.add_argument("--role", required=True, choices=["therapist", "admin"])
+    uc.add_argument("--name", default=None, help="full name (default: the address)")
+    uc.set_defaults(func=_users_create)
 
     st = sub.add_parser("study", help="reproduce a seed paper's experiment in simulation")
     st.add_argument("which", choices=["seed1", "seed2"])

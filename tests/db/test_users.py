@@ -1,0 +1,105 @@
+"""Users, passwords and tokens on both databases; the `reachassist users create` command."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import jwt
+import pytest
+from sqlalchemy import Engine, select
+from sqlalchemy.orm import Session
+
+from backend.core.config import Settings
+from backend.core.db import make_engine, upgrade_database
+from backend.core.security import (
+    WeakPasswordError,
+    create_access_token,
+    decode_access_token,
+    hash_password,
+    verify_password,
+)
+from backend.models import User
+from backend.services.users import UserExistsError, authenticate, create_user
+
+SECRET = "s" * 40
+
+
+@pytest.fixture
+def engine(database_url: str) -> Iterator[Engine]:
+    settings = Settings(DATABASE_URL=database_url)
+    upgrade_database(settings)
+    eng = make_engine(settings)
+    yield eng
+    eng.dispose()
+
+
+def test_argon2_hashes() -> None:
+    h = hash_password("correct horse 7")
+    assert h.startswith("$argon2id$")
+    assert verify_password("correct horse 7", h)
+    assert not verify_password("correct horse 8", h)
+    assert not verify_password("x", "not a hash")
+
+
+def test_tokens_expire_and_cannot_be_forged() -> None:
+    token = create_access_token("42", SECRET, minutes=1)
+    assert decode_access_token(token, SECRET)["sub"] == "42"
+    with pytest.raises(jwt.InvalidSignatureError):
+        decode_access_token(token, "t" * 40)
+    expired = create_access_token("42", SECRET, minutes=-1)
+    with pytest.raises(jwt.ExpiredSignatureError):
+        decode_access_token(expired, SECRET)
+
+
+def test_create_and_authenticate(engine: Engine) -> None:
+    with Session(engine) as db:
+        u = create_user(db, " Ther@Clinic.example ", "long-enough-1", "therapist", "A. B.")
+        db.commit()
+        assert u.email == "ther@clinic.example"
+        assert u.hashed_password != "long-enough-1"
+    with Session(engine) as db:
+        assert authenticate(db, "ther@clinic.example", "long-enough-1") is not None
+        assert authenticate(db, "ther@clinic.example", "wrong-password-1") is None
+        assert authenticate(db, "nobody@clinic.example", "long-enough-1") is None
+        with pytest.raises(UserExistsError):
+            create_user(db, "THER@clinic.example", "long-enough-2", "admin")
+        with pytest.raises(WeakPasswordError):
+            create_user(db, "b@clinic.example", "short", "admin")
+        with pytest.raises(ValueError, match="role"):
+            create_user(db, "c@clinic.example", "long-enough-3", "janitor")
+
+
+def test_cli_users_create_reads_the_password_from_stdin(tmp_path: Path) -> None:
+    db = tmp_path / "ra.db"
+    env = {**os.environ, "DATABASE_URL": f"sqlite:///{db}"}
+    exe = str(Path(sys.executable).with_name("reachassist"))
+    p = subprocess.run(
+        [exe, "users", "create", "admin@clinic.example", "--role", "admin"],
+        input="first-admin-pass-1\n",
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=False,
+    )
+    assert p.returncode == 0, p.stderr
+    assert "created admin admin@clinic.example" in p.stdout
+    assert "first-admin-pass-1" not in p.stdout + p.stderr
+    again = subprocess.run(
+        [exe, "users", "create", "admin@clinic.example", "--role", "admin"],
+        input="first-admin-pass-1\n",
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=False,
+    )
+    assert again.returncode == 2 and "exists already" in again.stderr
+    eng = make_engine(Settings(DATABASE_URL=f"sqlite:///{db}"))
+    with Session(eng) as s:
+        assert s.scalars(select(User.role)).all() == ["admin"]
+    eng.dispose()
