@@ -3,7 +3,7 @@ signal_chunk, audit_event (append-only through triggers on both SQLite and Postg
 
 Revision ID: 0002
 Revises: 0001
-Create Date: 2026-12-12 23:44:50.033379
+Create Date: 2026-12-12 23:56:54.078559
 """
 
 from collections.abc import Sequence
@@ -181,21 +181,21 @@ def upgrade() -> None:
         sa.Column("session_id", sa.Integer(), nullable=False),
         sa.Column("index", sa.Integer(), nullable=False),
         sa.Column("kind", sa.String(length=20), nullable=False),
-        sa.Column("completed", sa.Boolean(), nullable=False),
-        sa.Column("completion_time_s", sa.Float(), nullable=False),
-        sa.Column("q_rms", sa.Float(), nullable=False),
-        sa.Column("theta_t", sa.Float(), nullable=False),
-        sa.Column("theta_p", sa.Float(), nullable=False),
-        sa.Column("fa", sa.Float(), nullable=False),
-        sa.Column("time_level", sa.Integer(), nullable=False),
-        sa.Column("qom_level", sa.Integer(), nullable=False),
-        sa.Column("ranked_level", sa.Integer(), nullable=False),
+        sa.Column("completed", sa.Boolean(), nullable=True),
+        sa.Column("completion_time_s", sa.Float(), nullable=True),
+        sa.Column("q_rms", sa.Float(), nullable=True),
+        sa.Column("theta_t", sa.Float(), nullable=True),
+        sa.Column("theta_p", sa.Float(), nullable=True),
+        sa.Column("fa", sa.Float(), nullable=True),
+        sa.Column("time_level", sa.Integer(), nullable=True),
+        sa.Column("qom_level", sa.Integer(), nullable=True),
+        sa.Column("ranked_level", sa.Integer(), nullable=True),
         sa.Column("tau_aan_nm", sa.Float(), nullable=True),
         sa.Column("mean_torque_nm", sa.Float(), nullable=True),
         sa.Column("peak_torque_nm", sa.Float(), nullable=True),
         sa.Column("torque_pct", sa.Float(), nullable=True),
         sa.Column("mean_torque_trial_nm", sa.Float(), nullable=True),
-        sa.Column("assisted_time_s", sa.Float(), nullable=False),
+        sa.Column("assisted_time_s", sa.Float(), nullable=True),
         sa.Column("t_start_s", sa.Float(), nullable=False),
         sa.Column("controller", sa.String(length=20), nullable=False),
         sa.Column("controller_version", sa.String(length=20), nullable=False),
