@@ -66,13 +66,15 @@ class ProtocolError(ValueError):
 
 
 class StopFlag:
-    """Set from another thread to stop the loop: ``"stop"`` or ``"estop"`` (read every tick)."""
+    """Set from another thread to stop the loop, read every tick: ``"stop"``, ``"estop"``, or
+    ``"protective"`` (a protective stop asked for by the caller, e.g. its writer fell behind)."""
 
-    __slots__ = ("kind", "who")
+    __slots__ = ("kind", "reason", "who")
 
     def __init__(self) -> None:
         self.kind: str | None = None
         self.who = "operator"
+        self.reason = ""
 
     def stop(self) -> None:
         self.kind = self.kind or "stop"
@@ -80,6 +82,11 @@ class StopFlag:
     def estop(self, who: str = "operator") -> None:
         self.kind = "estop"
         self.who = who
+
+    def protective(self, reason: str) -> None:
+        if self.kind != "estop":
+            self.kind = "protective"
+            self.reason = reason
 
 
 @dataclass
@@ -620,8 +627,11 @@ def _run_exo(
         tick_start = time.perf_counter() if tick_budget else 0.0
         meas = measure()
         t = meas.t
-        if flag is not None and flag.kind == "estop":
-            stop = env.emergency_stop(t, flag.who)
+        if flag is not None and flag.kind is not None:
+            if flag.kind == "estop":
+                stop = env.emergency_stop(t, flag.who)
+            elif flag.kind == "protective":
+                stop = env.protective_stop(t, flag.reason)
         stop = check(t, meas.stamp, meas.q, meas.qd, meas.tau) or stop
         q = meas.q
         qd_task = meas.qd[i]
@@ -893,8 +903,11 @@ def _run_circle(
     while lap < laps:
         meas = plant.measure()
         t = meas.t
-        if flag is not None and flag.kind == "estop":
-            stop = env.emergency_stop(t, flag.who)
+        if flag is not None and flag.kind is not None:
+            if flag.kind == "estop":
+                stop = env.emergency_stop(t, flag.who)
+            elif flag.kind == "protective":
+                stop = env.protective_stop(t, flag.reason)
         stop = env.check(t, meas.stamp, meas.p, meas.v, meas.f_h) or stop
         f_an = f_at = (0.0, 0.0, 0.0)
         k_ani = k_ati = f_ha = f_ht = f_htd = 0.0

@@ -1,0 +1,428 @@
+"""Session runtime: one runner thread per running session, driving the simulator's one closed
+loop (``backend.sim.run_protocol``), and one writer thread that stores what it produces.
+
+The control loop never waits on the database: samples, automaton events and trial results go
+into a bounded queue; the writer commits ~100 ms signal chunks, events and results as they come.
+A full queue is a protective stop, never a silent drop. Pausing holds the loop in its pacing hook
+(simulated time stands still); realtime or a speed factor is paced to the wall clock,
+``as_fast_as_possible`` is not paced.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session as OrmSession
+from sqlalchemy.orm import sessionmaker
+
+from backend.models import Session, SignalChunk, Trial, TrialEvent, signal_codec, utcnow
+from backend.sim import LoopHooks, StopFlag, TrialRecord, run_protocol
+
+ACTIVE = ("running", "paused")
+TERMINAL = ("completed", "stopped", "e_stopped", "failed", "interrupted")
+QUEUE_SIZE = 256  # ~25 s of 100 ms chunks: far more than a healthy writer ever lags
+
+
+class SessionStateError(ValueError):
+    """The session is not in a state that allows the action."""
+
+
+class SessionNotFoundError(LookupError):
+    """No session with that id."""
+
+
+def speed_factor(speed: str) -> float | None:
+    """``realtime`` -> 1.0, ``as_fast_as_possible`` -> None, a number -> that factor (> 0)."""
+    if speed == "realtime":
+        return 1.0
+    if speed == "as_fast_as_possible":
+        return None
+    try:
+        factor = float(speed)
+    except ValueError:
+        raise ValueError(
+            f"speed must be realtime, as_fast_as_possible or a number, got {speed!r}"
+        ) from None
+    if not (math.isfinite(factor) and 0.1 <= factor <= 1000.0):
+        raise ValueError(f"a speed factor must lie in [0.1, 1000], got {factor}")
+    return factor
+
+
+class Pacer:
+    """The loop's pacing hook: follows the wall clock at ``factor`` and holds while paused."""
+
+    def __init__(self, factor: float | None) -> None:
+        self.factor = factor
+        self._resume = threading.Event()
+        self._resume.set()
+        self._t0: float | None = None
+        self._held = 0.0
+        self._next_check = 0.0
+
+    def pause(self) -> None:
+        self._resume.clear()
+
+    def resume(self) -> None:
+        self._resume.set()
+
+    @property
+    def paused(self) -> bool:
+        return not self._resume.is_set()
+
+    def __call__(self, t_sim: float) -> None:
+        if not self._resume.is_set():
+            start = time.monotonic()
+            while not self._resume.wait(0.05):
+                pass
+            self._held += time.monotonic() - start
+        if self.factor is None or t_sim < self._next_check:
+            return
+        self._next_check = t_sim + 0.005  # look at the clock every 5 ms of simulated time
+        now = time.monotonic()
+        if self._t0 is None:
+            self._t0 = now - t_sim / self.factor
+        ahead = self._t0 + self._held + t_sim / self.factor - now
+        if ahead > 0.0:
+            time.sleep(ahead)
+
+
+@dataclass
+class LiveStatus:
+    """What the live view shows: status, automaton state, trial, latest torque, FA."""
+
+    status: str = "running"
+    state: str = "Q0"
+    trial: int = 0
+    latest_torque_nm: float = 0.0
+    last_fa: float | None = None
+    queue_depth: int = 0
+    reason: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class SessionRun:
+    """One running session: the loop thread and its writer thread."""
+
+    def __init__(
+        self,
+        session_id: int,
+        config: dict[str, Any],
+        factory: sessionmaker[OrmSession],
+        queue_size: int = QUEUE_SIZE,
+    ) -> None:
+        self.session_id = session_id
+        self.config = config
+        self.factory = factory
+        self.flag = StopFlag()
+        self.pacer = Pacer(speed_factor(config["speed"]))
+        self.queue: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=queue_size)
+        self.live = LiveStatus()
+        self._loop = threading.Thread(
+            target=self._run_loop, name=f"session-{session_id}", daemon=True
+        )
+        self._writer = threading.Thread(
+            target=self._run_writer, name=f"session-{session_id}-writer", daemon=True
+        )
+
+    def start(self) -> None:
+        self._writer.start()
+        self._loop.start()
+
+    def join(self, timeout: float | None = None) -> None:
+        self._loop.join(timeout)
+        self._writer.join(timeout)
+
+    @property
+    def alive(self) -> bool:
+        return self._loop.is_alive() or self._writer.is_alive()
+
+    # -- the control loop's side: never blocks ------------------------------------------------
+
+    def _offer(self, item: tuple[Any, ...]) -> bool:
+        try:
+            self.queue.put_nowait(item)
+        except queue.Full:
+            self.flag.protective("the sample writer fell behind (queue full)")
+            return False
+        return True
+
+    def _sink(self, trial_index: int, block: dict[str, Any]) -> bool:
+        if "tau_applied" in block and len(block["tau_applied"]):
+            self.live.latest_torque_nm = float(block["tau_applied"][-1])
+        return self._offer(("chunk", trial_index, block))
+
+    def _on_event(self, ev: dict[str, Any]) -> None:
+        self.live.state = str(ev.get("to_state", self.live.state))
+        self.live.trial = int(ev.get("trial", self.live.trial) or 0)
+        self._offer(("event", ev))
+
+    def _on_trial(self, rec: TrialRecord) -> None:
+        self.live.last_fa = rec.fa
+        self._offer(("trial", rec.to_dict()))
+
+    def _run_loop(self) -> None:
+        c = self.config
+        try:
+            result = run_protocol(
+                c["task"],
+                c["sim_profile"],
+                c["controller"],
+                trials=c["trials"],
+                seed=c["seed"],
+                hooks=LoopHooks(
+                    pace=self.pacer,
+                    stop=self.flag,
+                    sink=self._sink,
+                    on_event=self._on_event,
+                    on_trial=self._on_trial,
+                ),
+                **c["params"],
+            )
+            status, reason = result.status, result.stop_reason
+            if status == "protective_stop":
+                status, reason = "stopped", f"protective stop: {reason}"
+        except Exception as exc:  # a failure of the loop ends the session as failed
+            status, reason = "failed", f"{type(exc).__name__}: {exc}"
+        self.live.status, self.live.reason = status, reason
+        self.queue.put(("end", status, reason))  # the one blocking put, after the loop
+
+    # -- the writer's side ---------------------------------------------------------------------
+
+    def _run_writer(self) -> None:
+        trial_ids: dict[int, int] = {}
+        seqs: dict[int, int] = {}
+        with self.factory() as db:
+            while True:
+                item = self.queue.get()
+                self.live.queue_depth = self.queue.qsize()
+                kind = item[0]
+                if kind == "event":
+                    ev = item[1]
+                    idx = int(ev.get("trial") or 0)
+                    if idx:
+                        tid = self._trial_id(db, trial_ids, idx, float(ev["t"]))
+                        db.add(
+                            TrialEvent(
+                                trial_id=tid,
+                                t=float(ev["t"]),
+                                from_state=ev["from_state"],
+                                to_state=ev["to_state"],
+                                eps=ev["eps"],
+                            )
+                        )
+                        db.commit()
+                elif kind == "chunk":
+                    _, idx, block = item
+                    t = block["t"]
+                    tid = self._trial_id(db, trial_ids, idx, float(t[0]))
+                    seq = seqs.get(idx, 0)
+                    seqs[idx] = seq + 1
+                    db.add(
+                        SignalChunk(
+                            trial_id=tid,
+                            seq=seq,
+                            t_start=float(t[0]),
+                            t_end=float(t[-1]),
+                            n_samples=len(t),
+                            columns=",".join(block),
+                            data=signal_codec.encode(block),
+                        )
+                    )
+                    db.commit()
+                elif kind == "trial":
+                    rec = item[1]
+                    tid = self._trial_id(db, trial_ids, rec["index"], rec["t_start"])
+                    row = db.get(Trial, tid)
+                    assert row is not None
+                    for name in (
+                        "kind",
+                        "completed",
+                        "completion_time_s",
+                        "q_rms",
+                        "theta_t",
+                        "theta_p",
+                        "fa",
+                        "time_level",
+                        "qom_level",
+                        "ranked_level",
+                        "tau_aan_nm",
+                        "mean_torque_nm",
+                        "peak_torque_nm",
+                        "torque_pct",
+                        "mean_torque_trial_nm",
+                        "assisted_time_s",
+                    ):
+                        setattr(row, name, rec[name])
+                    db.commit()
+                elif kind == "end":
+                    _, status, reason = item
+                    db.execute(
+                        update(Session)
+                        .where(Session.id == self.session_id)
+                        .values(status=status, status_reason=reason, ended_at=utcnow())
+                    )
+                    db.commit()
+                    return
+
+    def _trial_id(self, db: OrmSession, ids: dict[int, int], index: int, t0: float) -> int:
+        if index in ids:
+            return ids[index]
+        c = self.config
+        row = Trial(
+            session_id=self.session_id,
+            index=index,
+            kind="in_progress",
+            t_start_s=t0,
+            controller=c["controller"],
+            controller_version=c["controller_version"],
+            params_hash=c["params_hash"],
+            sim_model_version=c["sim_model_version"],
+            seed=c["seed"],
+        )
+        db.add(row)
+        db.commit()
+        ids[index] = row.id
+        return row.id
+
+    # -- commands from the service -------------------------------------------------------------
+
+    def pause(self) -> None:
+        self.pacer.pause()
+        self.live.status = "paused"
+
+    def resume(self) -> None:
+        self.pacer.resume()
+        self.live.status = "running"
+
+    def stop(self) -> None:
+        self.flag.stop()
+        self.pacer.resume()
+
+    def estop(self, who: str) -> None:
+        self.flag.estop(who)  # zero assistance at the next control tick
+        self.pacer.resume()
+
+
+class SessionManager:
+    """Owns the running sessions of the service (built in the app's lifespan)."""
+
+    def __init__(self, factory: sessionmaker[OrmSession], queue_size: int = QUEUE_SIZE) -> None:
+        self.factory = factory
+        self.queue_size = queue_size
+        self._runs: dict[int, SessionRun] = {}
+        self._lock = threading.Lock()
+
+    def recover(self) -> int:
+        """Sessions left running or paused by a crash become ``interrupted`` (data kept)."""
+        with self.factory() as db:
+            res = db.execute(
+                update(Session)
+                .where(Session.status.in_(ACTIVE))
+                .values(
+                    status="interrupted",
+                    status_reason="the service stopped while it ran",
+                    ended_at=utcnow(),
+                )
+            )
+            db.commit()
+            return int(getattr(res, "rowcount", 0) or 0)
+
+    def _row(self, db: OrmSession, session_id: int) -> Session:
+        row = db.get(Session, session_id)
+        if row is None:
+            raise SessionNotFoundError(f"no session {session_id}")
+        return row
+
+    def start(self, session_id: int) -> SessionRun:
+        with self._lock, self.factory() as db:
+            row = self._row(db, session_id)
+            if row.status != "configured":
+                raise SessionStateError(
+                    f"session {session_id} is {row.status}; only a configured session can start"
+                )
+            if any(r.alive and r.config["device"] == row.device for r in self._runs.values()):
+                raise SessionStateError(f"the simulated {row.device} is in use by another session")
+            config = {
+                "task": row.task,
+                "controller": row.controller,
+                "trials": row.trials,
+                "seed": row.seed,
+                "speed": row.speed,
+                "device": row.device,
+                "params": dict(row.params),
+                "sim_profile": self._profile_id(db, row),
+                "controller_version": row.controller_version,
+                "params_hash": row.params_hash,
+                "sim_model_version": row.sim_model_version,
+            }
+            row.status = "running"
+            row.started_at = utcnow()
+            db.commit()
+            run = SessionRun(session_id, config, self.factory, self.queue_size)
+            self._runs[session_id] = run
+            run.start()
+            return run
+
+    def _profile_id(self, db: OrmSession, row: Session) -> str:
+        from backend.models import SimProfile
+
+        prof = db.scalar(select(SimProfile).where(SimProfile.id == row.sim_profile_id))
+        if prof is None:
+            raise SessionStateError("the session has no virtual patient profile")
+        return prof.cohort_id
+
+    def run(self, session_id: int) -> SessionRun:
+        run = self._runs.get(session_id)
+        if run is None or not run.alive:
+            raise SessionStateError(f"session {session_id} is not running")
+        return run
+
+    def _set_status(self, session_id: int, status: str) -> None:
+        with self.factory() as db:
+            db.execute(update(Session).where(Session.id == session_id).values(status=status))
+            db.commit()
+
+    def pause(self, session_id: int) -> None:
+        run = self.run(session_id)
+        if run.pacer.paused:
+            raise SessionStateError(f"session {session_id} is paused already")
+        run.pause()
+        self._set_status(session_id, "paused")
+
+    def resume(self, session_id: int) -> None:
+        run = self.run(session_id)
+        if not run.pacer.paused:
+            raise SessionStateError(f"session {session_id} is not paused")
+        self._set_status(session_id, "running")
+        run.resume()
+
+    def stop(self, session_id: int) -> None:
+        self.run(session_id).stop()
+
+    def estop(self, session_id: int, who: str = "operator") -> None:
+        self.run(session_id).estop(who)
+
+    def live(self, session_id: int) -> LiveStatus:
+        run = self._runs.get(session_id)
+        if run is None:
+            raise SessionNotFoundError(f"session {session_id} has not run in this service")
+        return run.live
+
+    def wait(self, session_id: int, timeout: float | None = None) -> None:
+        run = self._runs.get(session_id)
+        if run is not None:
+            run.join(timeout)
+
+    def shutdown(self, timeout: float = 10.0) -> None:
+        """Stop every running session and wait for its data to be stored."""
+        for run in list(self._runs.values()):
+            if run.alive:
+                run.stop()
+        for run in list(self._runs.values()):
+            run.join(timeout)

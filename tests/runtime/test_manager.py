@@ -1,0 +1,216 @@
+"""The session runtime on the real simulator and both databases."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from sqlalchemy import Engine, func, select
+from sqlalchemy.orm import Session as OrmSession
+from sqlalchemy.orm import sessionmaker
+
+from backend.core.config import Settings
+from backend.core.db import make_engine, upgrade_database
+from backend.models import (
+    Patient,
+    Session,
+    SignalChunk,
+    SimProfile,
+    Trial,
+    TrialEvent,
+    User,
+    signal_codec,
+)
+from backend.runtime.manager import (
+    Pacer,
+    SessionManager,
+    SessionStateError,
+    speed_factor,
+)
+from backend.sim.runner import CONTROLLER_VERSION, params_hash
+
+
+@pytest.fixture
+def factory(database_url: str) -> Iterator[sessionmaker[OrmSession]]:
+    settings = Settings(DATABASE_URL=database_url)
+    upgrade_database(settings)
+    eng: Engine = make_engine(settings)
+    yield sessionmaker(eng, expire_on_commit=False)
+    eng.dispose()
+
+
+def configure(
+    factory: sessionmaker[OrmSession],
+    *,
+    cohort: str = "P01",
+    trials: int = 2,
+    speed: str = "as_fast_as_possible",
+    task: str = "table_to_mouth",
+    device: str = "exoskeleton",
+    controller: str = "fasf_aan",
+    mrn: str = "M1",
+) -> int:
+    with factory() as db:
+        user = db.scalar(select(User)) or User(
+            email="t@x.org", full_name="T", role="therapist", hashed_password="x"
+        )
+        db.add(user)
+        db.flush()
+        prof = db.scalar(select(SimProfile).where(SimProfile.cohort_id == cohort))
+        if prof is None:
+            prof = SimProfile(cohort_id=cohort, parameters={})
+            db.add(prof)
+        pat = Patient(
+            mrn=mrn,
+            display_name="X",
+            birth_year=1960,
+            sex="female",
+            weight_kg=70,
+            height_cm=165,
+            affected_side="right",
+            therapist_id=user.id,
+        )
+        db.add(pat)
+        db.flush()
+        params: dict[str, object] = {}
+        s = Session(
+            patient_id=pat.id,
+            therapist_id=user.id,
+            device=device,
+            task=task,
+            controller=controller,
+            params=params,
+            trials=trials,
+            speed=speed,
+            sim_profile_id=prof.id,
+            seed=1,
+            controller_version=CONTROLLER_VERSION,
+            params_hash=params_hash(params),
+            sim_model_version="exo-1",
+        )
+        db.add(s)
+        db.commit()
+        return s.id
+
+
+def status(factory: sessionmaker[OrmSession], sid: int) -> tuple[str, str | None]:
+    with factory() as db:
+        row = db.get(Session, sid)
+        assert row is not None
+        return row.status, row.status_reason
+
+
+def test_as_fast_as_possible_session_stores_trials_events_and_signals(
+    factory: sessionmaker[OrmSession],
+) -> None:
+    sid = configure(factory)
+    mgr = SessionManager(factory)
+    mgr.start(sid)
+    mgr.wait(sid, timeout=120)
+    assert status(factory, sid)[0] == "completed"
+    with factory() as db:
+        trials = db.scalars(
+            select(Trial).where(Trial.session_id == sid).order_by(Trial.index)
+        ).all()
+        assert [t.index for t in trials] == [1, 2]
+        assert trials[0].kind == "evaluation" and trials[1].kind == "assisted"
+        assert all(t.fa is not None and t.completed for t in trials)
+        assert trials[1].tau_aan_nm is not None
+        assert trials[0].params_hash == params_hash({}) and trials[0].sim_model_version == "exo-1"
+        n_events = db.scalar(
+            select(func.count()).select_from(TrialEvent).where(TrialEvent.trial_id == trials[0].id)
+        )
+        assert n_events and n_events >= 3
+        chunks = db.scalars(
+            select(SignalChunk)
+            .where(SignalChunk.trial_id == trials[0].id)
+            .order_by(SignalChunk.seq)
+        ).all()
+        assert [c.seq for c in chunks] == list(range(len(chunks)))
+        t = np.concatenate([signal_codec.decode(c.data)["t"] for c in chunks])
+        assert np.all(np.diff(t) > 0)  # in order, no gaps or repeats
+        # a trial's chunks cover the trial and the rest after it, until the next one starts
+        assert t[0] == pytest.approx(trials[0].t_start_s, abs=0.002)
+        span = t[-1] - t[0]
+        assert trials[0].completion_time_s <= span + 0.002 <= trials[0].completion_time_s + 3.2
+    with pytest.raises(SessionStateError, match="configured"):
+        mgr.start(sid)
+
+
+def test_estop_mid_trial_ends_e_stopped_with_data_kept(factory: sessionmaker[OrmSession]) -> None:
+    sid = configure(factory, cohort="P05", speed="20")
+    mgr = SessionManager(factory)
+    run = mgr.start(sid)
+    time.sleep(1.0)  # about 20 s of simulated time: the evaluation trial is running
+    assert run.live.state.startswith("Q")
+    mgr.estop(sid, "therapist")
+    mgr.wait(sid, timeout=60)
+    st, reason = status(factory, sid)
+    assert st == "e_stopped" and "therapist" in (reason or "")
+    with factory() as db:
+        n = db.scalar(select(func.count()).select_from(SignalChunk))
+        assert n and n > 50  # the chunks up to the stop are there
+
+
+def test_pause_holds_simulated_time_and_resume_continues(
+    factory: sessionmaker[OrmSession],
+) -> None:
+    sid = configure(factory, cohort="P05", speed="10")
+    mgr = SessionManager(factory)
+    run = mgr.start(sid)
+    time.sleep(0.6)
+    mgr.pause(sid)
+    assert status(factory, sid)[0] == "paused"
+    time.sleep(0.3)
+    with factory() as db:
+        before = db.scalar(select(func.count()).select_from(SignalChunk))
+    time.sleep(0.6)
+    with factory() as db:
+        after = db.scalar(select(func.count()).select_from(SignalChunk))
+    assert after == before  # nothing produced while paused
+    with pytest.raises(SessionStateError, match="paused already"):
+        mgr.pause(sid)
+    mgr.resume(sid)
+    time.sleep(0.4)
+    mgr.stop(sid)
+    mgr.wait(sid, timeout=60)
+    assert status(factory, sid)[0] == "stopped"
+    assert run.live.status == "stopped"
+
+
+def test_a_full_queue_is_a_protective_stop(factory: sessionmaker[OrmSession]) -> None:
+    sid = configure(factory, cohort="P05")
+    mgr = SessionManager(factory, queue_size=1)  # a writer that cannot keep up
+    mgr.start(sid)
+    mgr.wait(sid, timeout=120)
+    st, reason = status(factory, sid)
+    assert st == "stopped" and "protective stop" in (reason or "")
+    assert "queue full" in (reason or "")
+
+
+def test_recover_marks_running_sessions_interrupted(factory: sessionmaker[OrmSession]) -> None:
+    sid = configure(factory)
+    with factory() as db:
+        row = db.get(Session, sid)
+        assert row is not None
+        row.status = "running"
+        db.commit()
+    assert SessionManager(factory).recover() == 1
+    assert status(factory, sid)[0] == "interrupted"
+
+
+def test_speed_and_pacer() -> None:
+    assert speed_factor("realtime") == 1.0
+    assert speed_factor("as_fast_as_possible") is None
+    assert speed_factor("2.5") == 2.5
+    with pytest.raises(ValueError, match="speed"):
+        speed_factor("fast")
+    with pytest.raises(ValueError, match="factor"):
+        speed_factor("0")
+    p = Pacer(50.0)
+    start = time.monotonic()
+    for k in range(1001):
+        p(k * 1e-3)  # 1 s of simulated time at 50x: ~20 ms of wall time
+    assert 0.015 < time.monotonic() - start < 0.5
