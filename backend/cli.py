@@ -25,7 +25,8 @@ def _serve(args: argparse.Namespace) -> int:
         upgrade_database(settings)
     host = args.host or settings.host
     port = args.port or settings.port
-    uvicorn.run(create_app(settings), host=host, port=port, log_level=args.log_level)
+    # migrated above (or deliberately not, with --no-migrate)
+    uvicorn.run(create_app(settings, migrate=False), host=host, port=port, log_level=args.log_level)
     return 0
 
 

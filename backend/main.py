@@ -6,22 +6,44 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
+from sqlalchemy.orm import sessionmaker
 
 from backend import __version__
-from backend.api.routes import health
+from backend.api.routes import auth, health
 from backend.core.config import Settings, get_settings
+from backend.core.db import make_engine, upgrade_database
 
 API_PREFIX = "/api/v1"
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
-    """Build the ReachAssist API (``settings`` default: from the environment / ``.env``)."""
+def create_app(settings: Settings | None = None, *, migrate: bool = True) -> FastAPI:
+    """Build the ReachAssist API (``settings`` default: from the environment / ``.env``).
+
+    On start-up the database is migrated (unless ``migrate`` is False), the session manager is
+    built and sessions left running by a crash are marked interrupted; on shutdown every running
+    session is stopped and its data stored.
+    """
+    from backend.api.routes.auth import _FailedLogins
+    from backend.runtime.manager import SessionManager
+
     settings = settings or get_settings()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        # the session manager joins here in issue 5
-        yield
+        if migrate:
+            upgrade_database(settings)
+        engine = make_engine(settings)
+        factory = sessionmaker(engine, expire_on_commit=False)
+        manager = SessionManager(factory)
+        manager.recover()
+        app.state.sessionmaker = factory
+        app.state.sessions = manager
+        app.state.failed_logins = _FailedLogins()
+        try:
+            yield
+        finally:
+            manager.shutdown()
+            engine.dispose()
 
     app = FastAPI(
         title="ReachAssist",
@@ -33,4 +55,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     app.include_router(health.router, prefix=API_PREFIX)
+    app.include_router(auth.router, prefix=API_PREFIX)
     return app

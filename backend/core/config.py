@@ -29,6 +29,12 @@ class Settings(BaseSettings):
     secret_key: str = Field(default=DEV_SECRET, validation_alias="SECRET_KEY")
     host: str = Field(default="127.0.0.1", validation_alias="HOST")
     port: int = Field(default=8000, ge=1, le=65535, validation_alias="PORT")
+    access_token_minutes: int = Field(
+        default=30, ge=1, le=720, validation_alias="ACCESS_TOKEN_MINUTES"
+    )
+    login_attempts_per_5_min: int = Field(
+        default=5, ge=1, le=100, validation_alias="LOGIN_ATTEMPTS_PER_5_MIN"
+    )
 
     @model_validator(mode="after")
     def _refuse_default_secret(self) -> Settings:

@@ -1,0 +1,57 @@
+"""Dependencies of the routes: the database session and the authenticated user."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Annotated
+
+import jwt
+from fastapi import Depends, HTTPException, Request, status
+from fastapi.security import OAuth2PasswordBearer
+from sqlalchemy.orm import Session
+
+from backend.core.config import Settings
+from backend.core.security import decode_access_token
+from backend.models import User
+
+oauth2_scheme = OAuth2PasswordBearer(tokenUrl="/api/v1/auth/token")
+
+
+def get_settings_dep(request: Request) -> Settings:
+    settings: Settings = request.app.state.settings
+    return settings
+
+
+def get_db(request: Request) -> Iterator[Session]:
+    with request.app.state.sessionmaker() as db:
+        yield db
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
+SessionDep = Annotated[Session, Depends(get_db)]
+TokenDep = Annotated[str, Depends(oauth2_scheme)]
+
+_UNAUTHORISED = HTTPException(
+    status_code=status.HTTP_401_UNAUTHORIZED,
+    detail="Not authenticated: log in again",
+    headers={"WWW-Authenticate": "Bearer"},
+)
+
+
+def get_current_user(db: SessionDep, token: TokenDep, settings: SettingsDep) -> User:
+    try:
+        claims = decode_access_token(token, settings.secret_key)
+        user_id = int(claims["sub"])
+    except (jwt.InvalidTokenError, KeyError, ValueError):
+        raise _UNAUTHORISED from None
+    user = db.get(User, user_id)
+    if user is None or not user.is_active:
+        raise _UNAUTHORISED
+    return user
+
+
+CurrentUser = Annotated[User, Depends(get_current_user)]
+
+
+def client_addr(request: Request) -> str | None:
+    return request.client.host if request.client else None
