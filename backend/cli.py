@@ -64,7 +64,7 @@ def _simulate(args: argparse.Namespace) -> int:
     except KeyError as exc:
         print(f"error: {exc.args[0]}", file=sys.stderr)
         return 2
-    total = args.trials
+    total = args.trials or (6 if args.task == "circle_tracking" else 10)
     unit = "lap" if args.task == "circle_tracking" else "trial"
     with tqdm(
         total=total,
@@ -247,8 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--trials",
         type=int,
-        default=10,
-        help="trials, evaluation included (laps for circle_tracking)",
+        default=None,
+        help="trials, evaluation included (default 10); laps for circle_tracking (default 6)",
     )
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument(

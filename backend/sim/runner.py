@@ -407,7 +407,7 @@ def run_protocol(
     task: str,
     patient: VirtualPatient | str,
     controller: str,
-    trials: int = 10,
+    trials: int | None = None,
     seed: int = 0,
     *,
     hooks: LoopHooks | None = None,
@@ -421,9 +421,9 @@ def run_protocol(
     task : ``pick_and_place`` | ``table_to_mouth`` | ``circle_tracking``
     patient : a :class:`VirtualPatient` or a cohort id (``"P07"``, ``"S01"``, ``"H00"``)
     controller : ``fasf_aan`` | ``ranked`` | ``motion_trend`` | ``passive`` | ``none``
-    trials : int
-        Exoskeleton: trials including the unassisted evaluation trial (controllers.md section 4).
-        Circle tracking: laps (default six: 2 active, 2 poor, 2 slacking).
+    trials : int, optional
+        Exoskeleton: trials including the unassisted evaluation trial (default 10: T1 + 9).
+        Circle tracking: laps (default 6: 2 active, 2 poor, 2 slacking).
     seed : int
         Seeds sensor noise and the patient: the same seed gives identical results.
     hooks : LoopHooks
@@ -445,6 +445,8 @@ def run_protocol(
         raise ProtocolError(
             f"controller {controller!r} does not run {task}; use one of {', '.join(allowed)}"
         )
+    if trials is None:  # the papers' protocols: T1 + 9 trials; six laps (seed 2, 4.1)
+        trials = 6 if task == "circle_tracking" else 10
     if isinstance(trials, bool) or not isinstance(trials, int) or not 1 <= trials <= 100:
         raise ProtocolError(f"trials must be an integer from 1 to 100, got {trials!r}")
     vp = _resolve_patient(patient)

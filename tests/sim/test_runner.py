@@ -107,7 +107,7 @@ def test_applied_torque_never_exceeds_the_limits(controller: str) -> None:
 
 
 def test_circle_tracking_assistance_by_mode() -> None:
-    r = run_protocol("circle_tracking", "S01", "motion_trend", trials=6, seed=0)
+    r = run_protocol("circle_tracking", "S01", "motion_trend", seed=0)  # six laps by default
     assert r.status == "completed"
     assert [lap.mode for lap in r.laps] == [
         "active",
