@@ -1,0 +1,107 @@
+"""Patients: list and search, create, read, change, archive. Every access is audited."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Request, status
+
+from backend.api.deps import CurrentUser, SessionDep, client_addr
+from backend.core.audit import audit
+from backend.schemas.patient import PatientCreate, PatientList, PatientPublic, PatientUpdate
+from backend.services import patients as svc
+
+router = APIRouter(prefix="/patients", tags=["patients"])
+
+
+@router.get("", response_model=PatientList)
+def read_patients(
+    request: Request,
+    db: SessionDep,
+    user: CurrentUser,
+    q: Annotated[str | None, Query(max_length=100, description="MRN or name contains")] = None,
+    limit: Annotated[int, Query(ge=1, le=200)] = 50,
+    offset: Annotated[int, Query(ge=0)] = 0,
+    include_archived: bool = False,
+) -> PatientList:
+    rows, total = svc.list_patients(db, user, q, limit, offset, include_archived)
+    audit(
+        db,
+        user_id=user.id,
+        action="list",
+        resource_type="patient",
+        client_addr=client_addr(request),
+        detail={"count": len(rows)},
+    )
+    db.commit()
+    return PatientList(items=[svc.public(p) for p in rows], total=total, limit=limit, offset=offset)
+
+
+@router.post("", response_model=PatientPublic, status_code=status.HTTP_201_CREATED)
+def create_patient(
+    request: Request, db: SessionDep, user: CurrentUser, body: PatientCreate
+) -> PatientPublic:
+    p = svc.create_patient(db, user, body)
+    audit(
+        db,
+        user_id=user.id,
+        action="create",
+        resource_type="patient",
+        resource_id=str(p.id),
+        client_addr=client_addr(request),
+    )
+    db.commit()
+    return svc.public(p)
+
+
+@router.get("/{patient_id}", response_model=PatientPublic)
+def read_patient(
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: int
+) -> PatientPublic:
+    p = svc.get_patient(db, user, patient_id)
+    audit(
+        db,
+        user_id=user.id,
+        action="read",
+        resource_type="patient",
+        resource_id=str(p.id),
+        client_addr=client_addr(request),
+    )
+    db.commit()
+    return svc.public(p)
+
+
+@router.patch("/{patient_id}", response_model=PatientPublic)
+def update_patient(
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: int, body: PatientUpdate
+) -> PatientPublic:
+    p = svc.update_patient(db, user, patient_id, body)
+    audit(
+        db,
+        user_id=user.id,
+        action="update",
+        resource_type="patient",
+        resource_id=str(p.id),
+        client_addr=client_addr(request),
+        detail={"fields": sorted(body.model_dump(exclude_unset=True))},
+    )
+    db.commit()
+    return svc.public(p)
+
+
+@router.delete("/{patient_id}", response_model=PatientPublic)
+def archive_patient(
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: int
+) -> PatientPublic:
+    """Archive (patients are never deleted: their records stay for the clinic's files)."""
+    p = svc.archive_patient(db, user, patient_id)
+    audit(
+        db,
+        user_id=user.id,
+        action="archive",
+        resource_type="patient",
+        resource_id=str(p.id),
+        client_addr=client_addr(request),
+    )
+    db.commit()
+    return svc.public(p)

@@ -1,0 +1,70 @@
+"""Patient schemas (pydantic v2): create, update, public."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+Sex = Literal["female", "male", "other", "unknown"]
+Side = Literal["left", "right", "both"]
+
+
+class PatientBase(BaseModel):
+    model_config = ConfigDict(extra="forbid", str_strip_whitespace=True)
+
+    mrn: str = Field(
+        min_length=3,
+        max_length=64,
+        pattern=r"^[A-Za-z0-9][A-Za-z0-9\-_/.]*$",
+        description="medical record number",
+    )
+    display_name: str = Field(min_length=1, max_length=200, description="name or initials")
+    birth_year: int = Field(ge=1900, description="year of birth")
+    sex: Sex
+    weight_kg: float = Field(ge=20, le=300, description="kg")
+    height_cm: float = Field(ge=100, le=230, description="cm")
+    affected_side: Side
+    diagnosis: str = Field(default="", max_length=2000)
+    onset_months: int = Field(default=0, ge=0, le=600, description="months since onset")
+
+    @field_validator("birth_year")
+    @classmethod
+    def _not_in_future(cls, v: int) -> int:
+        if v > datetime.now(UTC).year:
+            raise ValueError("birth_year is in the future")
+        return v
+
+
+class PatientCreate(PatientBase):
+    therapist_id: int | None = Field(default=None, description="default: the creating therapist")
+
+
+class PatientUpdate(BaseModel):
+    model_config = ConfigDict(extra="forbid", str_strip_whitespace=True)
+
+    display_name: str | None = Field(default=None, min_length=1, max_length=200)
+    birth_year: int | None = Field(default=None, ge=1900)
+    sex: Sex | None = None
+    weight_kg: float | None = Field(default=None, ge=20, le=300)
+    height_cm: float | None = Field(default=None, ge=100, le=230)
+    affected_side: Side | None = None
+    diagnosis: str | None = Field(default=None, max_length=2000)
+    onset_months: int | None = Field(default=None, ge=0, le=600)
+    therapist_id: int | None = None
+
+
+class PatientPublic(PatientBase):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    therapist_id: int
+    archived: bool
+
+
+class PatientList(BaseModel):
+    items: list[PatientPublic]
+    total: int
+    limit: int
+    offset: int

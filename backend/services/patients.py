@@ -1,0 +1,114 @@
+"""Patients: visibility per therapist (admins see all), search, create, update, archive."""
+
+from __future__ import annotations
+
+from sqlalchemy import Select, func, or_, select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session as Db
+
+from backend.models import Patient, Session, User, utcnow
+from backend.schemas.patient import PatientCreate, PatientPublic, PatientUpdate
+from backend.services.errors import ConflictError, NotFoundError
+
+_FIELDS = (
+    "id",
+    "mrn",
+    "display_name",
+    "birth_year",
+    "sex",
+    "weight_kg",
+    "height_cm",
+    "affected_side",
+    "diagnosis",
+    "onset_months",
+    "therapist_id",
+)
+
+
+def public(p: Patient) -> PatientPublic:
+    data = {f: getattr(p, f) for f in _FIELDS}
+    return PatientPublic.model_validate({**data, "archived": p.archived_at is not None})
+
+
+def _visible(user: User) -> Select[Patient]:
+    stmt = select(Patient)
+    if user.role != "admin":
+        stmt = stmt.where(Patient.therapist_id == user.id)
+    return stmt
+
+
+def get_patient(db: Db, user: User, patient_id: int) -> Patient:
+    p = db.scalar(_visible(user).where(Patient.id == patient_id))
+    if p is None:  # another therapist's patient answers exactly like a missing one
+        raise NotFoundError(f"no patient {patient_id}")
+    return p
+
+
+def list_patients(
+    db: Db, user: User, q: str | None, limit: int, offset: int, include_archived: bool = False
+) -> tuple[list[Patient], int]:
+    stmt = _visible(user)
+    if not include_archived:
+        stmt = stmt.where(Patient.archived_at.is_(None))
+    if q:
+        like = f"%{q.strip().lower()}%"
+        stmt = stmt.where(
+            or_(func.lower(Patient.mrn).like(like), func.lower(Patient.display_name).like(like))
+        )
+    total = db.scalar(select(func.count()).select_from(stmt.subquery())) or 0
+    rows = db.scalars(
+        stmt.order_by(Patient.display_name, Patient.id).limit(limit).offset(offset)
+    ).all()
+    return list(rows), int(total)
+
+
+def _check_therapist(db: Db, user: User, therapist_id: int) -> None:
+    if user.role != "admin" and therapist_id != user.id:
+        raise ConflictError("a therapist can only assign patients to themself")
+    t = db.get(User, therapist_id)
+    if t is None or not t.is_active:
+        raise ConflictError(f"no active user {therapist_id} to assign the patient to")
+
+
+def create_patient(db: Db, user: User, data: PatientCreate) -> Patient:
+    therapist_id = data.therapist_id or user.id
+    _check_therapist(db, user, therapist_id)
+    fields = data.model_dump(exclude={"therapist_id"})
+    p = Patient(**fields, therapist_id=therapist_id)
+    db.add(p)
+    try:
+        db.flush()
+    except IntegrityError:
+        db.rollback()
+        raise ConflictError(f"a patient with MRN {data.mrn} exists already") from None
+    return p
+
+
+def update_patient(db: Db, user: User, patient_id: int, data: PatientUpdate) -> Patient:
+    p = get_patient(db, user, patient_id)
+    changes = data.model_dump(exclude_unset=True)
+    if "therapist_id" in changes:
+        if changes["therapist_id"] is None:
+            raise ConflictError("therapist_id cannot be empty")
+        _check_therapist(db, user, changes["therapist_id"])
+    for k, v in changes.items():
+        if v is None:
+            raise ConflictError(f"{k} cannot be empty")
+        setattr(p, k, v)
+    db.flush()
+    return p
+
+
+def archive_patient(db: Db, user: User, patient_id: int) -> Patient:
+    p = get_patient(db, user, patient_id)
+    running = db.scalar(
+        select(func.count())
+        .select_from(Session)
+        .where(Session.patient_id == p.id, Session.status.in_(("running", "paused")))
+    )
+    if running:
+        raise ConflictError("the patient has a running session: stop it first")
+    if p.archived_at is None:
+        p.archived_at = utcnow()
+    db.flush()
+    return p

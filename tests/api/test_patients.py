@@ -1,0 +1,170 @@
+"""Patients through the real app on both databases: CRUD, validation, visibility, audit."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import select
+
+from backend.core.config import Settings
+from backend.main import create_app
+from backend.models import AuditEvent, Patient, Session
+from backend.services.users import create_user
+
+SECRET = "p" * 40
+GOOD: dict[str, Any] = {
+    "mrn": "MRN-0001",
+    "display_name": "A. B.",
+    "birth_year": 1958,
+    "sex": "male",
+    "weight_kg": 70.0,
+    "height_cm": 164.0,
+    "affected_side": "right",
+    "diagnosis": "ischaemic stroke, right hemiplegia",
+    "onset_months": 11,
+}
+
+
+@pytest.fixture
+def app_client(database_url: str) -> Iterator[tuple[TestClient, dict[str, dict[str, str]]]]:
+    app = create_app(Settings(DATABASE_URL=database_url, SECRET_KEY=SECRET))
+    with TestClient(app) as c:
+        with app.state.sessionmaker() as db:
+            for email, role in (
+                ("t1@c.example", "therapist"),
+                ("t2@c.example", "therapist"),
+                ("admin@c.example", "admin"),
+            ):
+                create_user(db, email, "a-good-password-1", role)
+            db.commit()
+        headers = {}
+        for name in ("t1", "t2", "admin"):
+            r = c.post(
+                "/api/v1/auth/token",
+                data={"username": f"{name}@c.example", "password": "a-good-password-1"},
+            )
+            headers[name] = {"Authorization": f"Bearer {r.json()['access_token']}"}
+        yield c, headers
+
+
+def test_create_read_update_archive(app_client: tuple[TestClient, dict]) -> None:
+    c, h = app_client
+    r = c.post("/api/v1/patients", json=GOOD, headers=h["t1"])
+    assert r.status_code == 201, r.text
+    p = r.json()
+    assert {k: p[k] for k in GOOD} == GOOD and p["archived"] is False
+    pid = p["id"]
+    assert c.get(f"/api/v1/patients/{pid}", headers=h["t1"]).json()["mrn"] == "MRN-0001"
+    r = c.patch(f"/api/v1/patients/{pid}", json={"weight_kg": 72.5}, headers=h["t1"])
+    assert r.status_code == 200 and r.json()["weight_kg"] == 72.5
+    r = c.delete(f"/api/v1/patients/{pid}", headers=h["t1"])
+    assert r.status_code == 200 and r.json()["archived"] is True
+    listed = c.get("/api/v1/patients", headers=h["t1"]).json()
+    assert listed["total"] == 0
+    assert c.get("/api/v1/patients?include_archived=true", headers=h["t1"]).json()["total"] == 1
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "where"),
+    [
+        ("mrn", "x", "mrn"),
+        ("birth_year", 2999, "birth_year"),
+        ("sex", "robot", "sex"),
+        ("weight_kg", 5, "weight_kg"),
+        ("height_cm", 400, "height_cm"),
+        ("affected_side", "up", "affected_side"),
+        ("onset_months", -1, "onset_months"),
+        ("nickname", "Bob", "nickname"),
+    ],
+)
+def test_bad_input_is_a_422_with_the_field_named(
+    app_client: tuple[TestClient, dict], field: str, value: Any, where: str
+) -> None:
+    c, h = app_client
+    r = c.post("/api/v1/patients", json={**GOOD, field: value}, headers=h["t1"])
+    assert r.status_code == 422
+    assert any(where in err["loc"] for err in r.json()["detail"])
+    assert c.get("/api/v1/patients", headers=h["t1"]).json()["total"] == 0  # nothing stored
+
+
+def test_duplicate_mrn_is_a_409(app_client: tuple[TestClient, dict]) -> None:
+    c, h = app_client
+    assert c.post("/api/v1/patients", json=GOOD, headers=h["t1"]).status_code == 201
+    r = c.post("/api/v1/patients", json=GOOD, headers=h["t1"])
+    assert r.status_code == 409 and "exists already" in r.json()["detail"]
+
+
+def test_another_therapists_patient_is_404_and_admin_sees_all(
+    app_client: tuple[TestClient, dict],
+) -> None:
+    c, h = app_client
+    pid = c.post("/api/v1/patients", json=GOOD, headers=h["t1"]).json()["id"]
+    for method in ("get", "delete"):
+        r = getattr(c, method)(f"/api/v1/patients/{pid}", headers=h["t2"])
+        assert r.status_code == 404 and r.json() == {"detail": f"no patient {pid}"}
+    assert (
+        c.patch(f"/api/v1/patients/{pid}", json={"weight_kg": 80}, headers=h["t2"]).status_code
+        == 404
+    )
+    assert c.get("/api/v1/patients", headers=h["t2"]).json()["total"] == 0
+    assert c.get("/api/v1/patients", headers=h["admin"]).json()["total"] == 1
+    assert c.get(f"/api/v1/patients/{pid}", headers=h["admin"]).status_code == 200
+
+
+def test_search_and_paging(app_client: tuple[TestClient, dict]) -> None:
+    c, h = app_client
+    for i in range(7):
+        body = {**GOOD, "mrn": f"MRN-{i:04d}", "display_name": f"Patient {i}"}
+        assert c.post("/api/v1/patients", json=body, headers=h["t1"]).status_code == 201
+    page = c.get("/api/v1/patients?limit=3&offset=3", headers=h["t1"]).json()
+    assert page["total"] == 7 and len(page["items"]) == 3 and page["offset"] == 3
+    found = c.get("/api/v1/patients?q=mrn-0005", headers=h["t1"]).json()
+    assert [p["mrn"] for p in found["items"]] == ["MRN-0005"]
+    assert c.get("/api/v1/patients?limit=0", headers=h["t1"]).status_code == 422
+
+
+def test_no_token_is_401_and_every_access_is_audited(app_client: tuple[TestClient, dict]) -> None:
+    c, h = app_client
+    assert c.get("/api/v1/patients").status_code == 401
+    pid = c.post("/api/v1/patients", json=GOOD, headers=h["t1"]).json()["id"]
+    c.get(f"/api/v1/patients/{pid}", headers=h["t1"])
+    c.get("/api/v1/patients", headers=h["t1"])
+    with c.app.state.sessionmaker() as db:  # type: ignore[attr-defined]
+        actions = db.scalars(
+            select(AuditEvent.action)
+            .where(AuditEvent.resource_type == "patient")
+            .order_by(AuditEvent.id)
+        ).all()
+    assert actions == ["create", "read", "list"]
+
+
+def test_archiving_a_patient_with_a_running_session_is_refused(
+    app_client: tuple[TestClient, dict],
+) -> None:
+    c, h = app_client
+    pid = c.post("/api/v1/patients", json=GOOD, headers=h["t1"]).json()["id"]
+    with c.app.state.sessionmaker() as db:  # type: ignore[attr-defined]
+        p = db.get(Patient, pid)
+        assert p is not None
+        db.add(
+            Session(
+                patient_id=pid,
+                therapist_id=p.therapist_id,
+                device="exoskeleton",
+                task="table_to_mouth",
+                controller="fasf_aan",
+                params={},
+                trials=2,
+                speed="realtime",
+                status="running",
+                controller_version="1",
+                params_hash="x",
+                sim_model_version="exo-1",
+            )
+        )
+        db.commit()
+    r = c.delete(f"/api/v1/patients/{pid}", headers=h["t1"])
+    assert r.status_code == 409 and "running session" in r.json()["detail"]
