@@ -168,3 +168,28 @@ def test_archiving_a_patient_with_a_running_session_is_refused(
         db.commit()
     r = c.delete(f"/api/v1/patients/{pid}", headers=h["t1"])
     assert r.status_code == 409 and "running session" in r.json()["detail"]
+
+
+def test_assessments(app_client: tuple[TestClient, dict]) -> None:
+    c, h = app_client
+    pid = c.post("/api/v1/patients", json=GOOD, headers=h["t1"]).json()["id"]
+    url = f"/api/v1/patients/{pid}/assessments"
+    r = c.post(
+        url,
+        json={"instrument": "ARAT", "score": 21, "assessed_at": "2026-11-30T10:00:00Z"},
+        headers=h["t1"],
+    )
+    assert r.status_code == 201, r.text
+    assert r.json()["max_score"] == 57 and r.json()["assessor_id"]
+    bad = [
+        {"instrument": "ARAT", "score": 58, "assessed_at": "2026-11-30T10:00:00Z"},
+        {"instrument": "FMA", "score": 10, "assessed_at": "2026-11-30T10:00:00Z"},
+        {"instrument": "WMFT", "score": 10, "assessed_at": "2999-01-01T00:00:00Z"},
+    ]
+    for body in bad:
+        r = c.post(url, json=body, headers=h["t1"])
+        assert r.status_code == 422, body
+        assert r.json()["detail"]
+    listed = c.get(url, headers=h["t1"]).json()
+    assert [a["score"] for a in listed] == [21]
+    assert c.get(url, headers=h["t2"]).status_code == 404

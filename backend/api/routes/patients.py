@@ -5,9 +5,12 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Request, status
+from sqlalchemy import select
 
 from backend.api.deps import CurrentUser, SessionDep, client_addr
 from backend.core.audit import audit
+from backend.models import ClinicalAssessment
+from backend.schemas.assessment import MAX_SCORE, AssessmentCreate, AssessmentPublic
 from backend.schemas.patient import PatientCreate, PatientList, PatientPublic, PatientUpdate
 from backend.services import patients as svc
 
@@ -105,3 +108,69 @@ def archive_patient(
     )
     db.commit()
     return svc.public(p)
+
+
+@router.get("/{patient_id}/assessments", response_model=list[AssessmentPublic])
+def read_assessments(
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: int
+) -> list[AssessmentPublic]:
+    p = svc.get_patient(db, user, patient_id)
+    rows = db.scalars(
+        select(ClinicalAssessment)
+        .where(ClinicalAssessment.patient_id == p.id)
+        .order_by(ClinicalAssessment.assessed_at, ClinicalAssessment.id)
+    ).all()
+    audit(
+        db,
+        user_id=user.id,
+        action="read",
+        resource_type="clinical_assessment",
+        resource_id=str(p.id),
+        client_addr=client_addr(request),
+    )
+    db.commit()
+    return [_assessment(a) for a in rows]
+
+
+@router.post(
+    "/{patient_id}/assessments",
+    response_model=AssessmentPublic,
+    status_code=status.HTTP_201_CREATED,
+)
+def create_assessment(
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: int, body: AssessmentCreate
+) -> AssessmentPublic:
+    p = svc.get_patient(db, user, patient_id)
+    a = ClinicalAssessment(
+        patient_id=p.id,
+        instrument=body.instrument,
+        score=body.score,
+        assessed_at=body.assessed_at,
+        assessor_id=user.id,
+        notes=body.notes,
+    )
+    db.add(a)
+    db.flush()
+    audit(
+        db,
+        user_id=user.id,
+        action="create",
+        resource_type="clinical_assessment",
+        resource_id=str(a.id),
+        client_addr=client_addr(request),
+    )
+    db.commit()
+    return _assessment(a)
+
+
+def _assessment(a: ClinicalAssessment) -> AssessmentPublic:
+    return AssessmentPublic(
+        id=a.id,
+        patient_id=a.patient_id,
+        instrument=a.instrument,
+        score=a.score,
+        max_score=MAX_SCORE[a.instrument],
+        assessed_at=a.assessed_at,
+        assessor_id=a.assessor_id,
+        notes=a.notes,
+    )
