@@ -35,7 +35,7 @@ from backend.controller.motion_trend import MotionTrendController, MotionTrendPa
 from backend.safety import SafetyEnvelope, SafetyLimits, SafetyStop
 from backend.sim import cohort
 from backend.sim.actuators import FaultInjector
-from backend.sim.patient import VirtualPatient
+from backend.sim.patient import EE_MODES, VirtualPatient
 from backend.sim.plant import EndEffectorPlant, ExoskeletonPlant
 from backend.sim.tasks import (
     ALL_TASKS,
@@ -254,6 +254,74 @@ def resolve_params(task: str, overrides: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def check_protocol(
+    task: str, controller: str, trials: int | None, params: dict[str, Any]
+) -> tuple[int, dict[str, Any]]:
+    """Validate a protocol request without running it: (trials, params with defaults).
+
+    Raises :class:`ProtocolError` with a message naming the bad setting; values outside their
+    range are refused, never clamped.
+    """
+    if task not in ALL_TASKS:
+        raise ProtocolError(f"unknown task {task!r}; expected one of {', '.join(ALL_TASKS)}")
+    if controller not in CONTROLLERS:
+        raise ProtocolError(
+            f"unknown controller {controller!r}; expected one of {', '.join(CONTROLLERS)}"
+        )
+    allowed = EE_CONTROLLERS if task == "circle_tracking" else EXO_CONTROLLERS
+    if controller not in allowed:
+        raise ProtocolError(
+            f"controller {controller!r} does not run {task}; use one of {', '.join(allowed)}"
+        )
+    if trials is None:  # the papers' protocols: T1 + 9 trials; six laps (seed 2, 4.1)
+        trials = 6 if task == "circle_tracking" else 10
+    if isinstance(trials, bool) or not isinstance(trials, int) or not 1 <= trials <= 100:
+        raise ProtocolError(f"trials must be an integer from 1 to 100, got {trials!r}")
+    p = resolve_params(task, params)
+    try:
+        if task == "circle_tracking":
+            MotionTrendParams(**{f.name: p[f.name] for f in fields(MotionTrendParams)})
+            limit = float(p["force_limit_n"])
+            if not (math.isfinite(limit) and 0.0 < limit <= EE_DEVICE_LIMIT_N):
+                raise ProtocolError(f"force_limit_n must be in (0, {EE_DEVICE_LIMIT_N}] N")
+            modes = p["lap_modes"]
+            if modes is not None and (not modes or any(m not in EE_MODES for m in modes)):
+                raise ProtocolError(f"lap_modes must be a list of {', '.join(EE_MODES)}")
+        else:
+            tau0 = float(p["tau0"])
+            if not (math.isfinite(tau0) and 0.0 < tau0 <= EXO_DEVICE_LIMIT_NM):
+                raise ProtocolError(f"tau0 must be in (0, {EXO_DEVICE_LIMIT_NM}] Nm, got {tau0!r}")
+            if p["qom_time_base"] not in QOM_TIME_BASES:
+                raise ProtocolError(f"qom_time_base must be one of {', '.join(QOM_TIME_BASES)}")
+            exo_task(task, p["range_of_motion"])
+            beta = tuple(float(b) for b in p["beta"]) if p["beta"] is not None else None
+            FasfAanParams(
+                tau0=tau0,
+                k=float(p["k"]),
+                fasf=_fasf_params(p),
+                automaton=AutomatonParams(
+                    range_of_motion=p["range_of_motion"],
+                    beta=beta,
+                    hard_limit_factor=float(p["hard_limit_factor"]),
+                    onset=p["onset"],
+                    ntrials=trials,
+                    rest_s=float(p["rest_s"]),
+                ),
+            )
+            TaskAutomaton(task, AutomatonParams(beta=beta))
+            for name in ("actuator_gain", "passive_kp", "passive_kd"):
+                if not (math.isfinite(float(p[name])) and float(p[name]) > 0.0):
+                    raise ProtocolError(f"{name} must be > 0, got {p[name]!r}")
+            for name in ("torque_noise_nm", "angle_noise_rad"):
+                if not (math.isfinite(float(p[name])) and float(p[name]) >= 0.0):
+                    raise ProtocolError(f"{name} must be >= 0, got {p[name]!r}")
+    except ProtocolError:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise ProtocolError(str(exc)) from exc
+    return trials, p
+
+
 def params_hash(params: dict[str, Any]) -> str:
     blob = json.dumps(params, sort_keys=True, default=str).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
@@ -434,23 +502,8 @@ def run_protocol(
         Controller and protocol parameters (``tau0``, ``k``, ``onset``, ``t_healthy``...); defaults
         fill what is absent; unknown names raise :class:`ProtocolError`.
     """
-    if task not in ALL_TASKS:
-        raise ProtocolError(f"unknown task {task!r}; expected one of {', '.join(ALL_TASKS)}")
-    if controller not in CONTROLLERS:
-        raise ProtocolError(
-            f"unknown controller {controller!r}; expected one of {', '.join(CONTROLLERS)}"
-        )
-    allowed = EE_CONTROLLERS if task == "circle_tracking" else EXO_CONTROLLERS
-    if controller not in allowed:
-        raise ProtocolError(
-            f"controller {controller!r} does not run {task}; use one of {', '.join(allowed)}"
-        )
-    if trials is None:  # the papers' protocols: T1 + 9 trials; six laps (seed 2, 4.1)
-        trials = 6 if task == "circle_tracking" else 10
-    if isinstance(trials, bool) or not isinstance(trials, int) or not 1 <= trials <= 100:
-        raise ProtocolError(f"trials must be an integer from 1 to 100, got {trials!r}")
+    trials, full = check_protocol(task, controller, trials, params)
     vp = _resolve_patient(patient)
-    full = resolve_params(task, params)
     hooks = hooks or LoopHooks()
     try:
         if task in EXO_TASKS:

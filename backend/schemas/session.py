@@ -1,0 +1,61 @@
+"""Session schemas: the validated configuration a therapist submits, and what the API returns."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+Device = Literal["exoskeleton", "end_effector"]
+Task = Literal["pick_and_place", "table_to_mouth", "circle_tracking"]
+Controller = Literal["fasf_aan", "ranked", "motion_trend", "passive", "none"]
+
+
+class SessionCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    patient_id: int
+    device: Device
+    task: Task
+    controller: Controller
+    params: dict[str, Any] = Field(
+        default_factory=dict,
+        description="controller and protocol settings; defaults "
+        "fill what is absent, unknown keys are refused",
+    )
+    trials: int | None = Field(
+        default=None, ge=1, le=100, description="default 10 (T1 + 9); six laps for circle_tracking"
+    )
+    speed: Literal["realtime", "as_fast_as_possible"] | float = "realtime"
+    sim_profile: str = Field(min_length=2, max_length=16, description="a cohort id: P07, S01")
+    seed: int = Field(default=0, ge=0, le=2**31 - 1)
+
+    @field_validator("speed")
+    @classmethod
+    def _factor(cls, v: str | float) -> str | float:
+        if isinstance(v, float | int) and not 0.1 <= float(v) <= 1000.0:
+            raise ValueError("a speed factor must lie in [0.1, 1000]")
+        return v
+
+
+class SessionPublic(BaseModel):
+    id: int
+    patient_id: int
+    therapist_id: int
+    device: str
+    task: str
+    controller: str
+    params: dict[str, Any]
+    trials: int
+    speed: str
+    sim_profile: str | None
+    seed: int
+    status: str
+    status_reason: str | None
+    controller_version: str
+    params_hash: str
+    sim_model_version: str
+    created_at: datetime
+    started_at: datetime | None
+    ended_at: datetime | None

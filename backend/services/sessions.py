@@ -1,0 +1,121 @@
+"""Sessions: validated creation (device, task, controller, parameters), listing, access."""
+
+from __future__ import annotations
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session as Db
+
+from backend.models import Session, SimProfile, User
+from backend.schemas.session import SessionCreate, SessionPublic
+from backend.services.errors import NotFoundError
+from backend.services.patients import get_patient
+
+DEVICE_OF_TASK = {
+    "pick_and_place": "exoskeleton",
+    "table_to_mouth": "exoskeleton",
+    "circle_tracking": "end_effector",
+}
+MODEL_VERSION = {"exoskeleton": "exo-1", "end_effector": "ee-1"}
+
+
+class InvalidSessionError(ValueError):
+    """The configuration cannot be played (its message names the setting)."""
+
+
+def _profile(db: Db, cohort_id: str) -> SimProfile:
+    from backend.sim.cohort import by_id
+
+    try:
+        vp = by_id(cohort_id)
+    except KeyError as exc:
+        raise InvalidSessionError(str(exc.args[0])) from None
+    prof = db.scalar(select(SimProfile).where(SimProfile.cohort_id == vp.id))
+    if prof is None:
+        prof = SimProfile(cohort_id=vp.id, parameters=vp.to_dict(), description=vp.description)
+        db.add(prof)
+        db.flush()
+    return prof
+
+
+def create_session(db: Db, user: User, data: SessionCreate) -> Session:
+    from backend.sim import ProtocolError
+    from backend.sim.runner import CONTROLLER_VERSION, check_protocol, params_hash
+
+    patient = get_patient(db, user, data.patient_id)
+    if DEVICE_OF_TASK[data.task] != data.device:
+        raise InvalidSessionError(
+            f"{data.task} runs on the {DEVICE_OF_TASK[data.task]}, not the {data.device}"
+        )
+    try:
+        trials, params = check_protocol(data.task, data.controller, data.trials, data.params)
+    except ProtocolError as exc:
+        raise InvalidSessionError(str(exc)) from None
+    prof = _profile(db, data.sim_profile)
+    row = Session(
+        patient_id=patient.id,
+        therapist_id=user.id,
+        device=data.device,
+        task=data.task,
+        controller=data.controller,
+        params=params,
+        trials=trials,
+        speed=str(data.speed),
+        sim_profile_id=prof.id,
+        seed=data.seed,
+        controller_version=CONTROLLER_VERSION,
+        params_hash=params_hash(params),
+        sim_model_version=MODEL_VERSION[data.device],
+    )
+    db.add(row)
+    db.flush()
+    return row
+
+
+def get_session(db: Db, user: User, session_id: int) -> Session:
+    row = db.get(Session, session_id)
+    if row is None:
+        raise NotFoundError(f"no session {session_id}")
+    try:
+        get_patient(db, user, row.patient_id)
+    except NotFoundError:
+        raise NotFoundError(f"no session {session_id}") from None
+    return row
+
+
+def list_sessions(db: Db, user: User, patient_id: int | None) -> list[Session]:
+    stmt = select(Session).order_by(Session.created_at.desc(), Session.id.desc())
+    if patient_id is not None:
+        get_patient(db, user, patient_id)
+        stmt = stmt.where(Session.patient_id == patient_id)
+    elif user.role != "admin":
+        from backend.models import Patient
+
+        stmt = stmt.join(Patient, Patient.id == Session.patient_id).where(
+            Patient.therapist_id == user.id
+        )
+    return list(db.scalars(stmt).all())
+
+
+def public(db: Db, row: Session) -> SessionPublic:
+    prof = db.get(SimProfile, row.sim_profile_id) if row.sim_profile_id else None
+    return SessionPublic(
+        id=row.id,
+        patient_id=row.patient_id,
+        therapist_id=row.therapist_id,
+        device=row.device,
+        task=row.task,
+        controller=row.controller,
+        params=row.params,
+        trials=row.trials,
+        speed=row.speed,
+        sim_profile=prof.cohort_id if prof else None,
+        seed=row.seed,
+        status=row.status,
+        status_reason=row.status_reason,
+        controller_version=row.controller_version,
+        params_hash=row.params_hash,
+        sim_model_version=row.sim_model_version,
+        created_at=row.created_at,
+        started_at=row.started_at,
+        ended_at=row.ended_at,
+    )

@@ -1,0 +1,145 @@
+"""Sessions through the real app on both databases: validated creation, commands, access."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import select
+
+from backend.core.config import Settings
+from backend.main import create_app
+from backend.models import Trial
+from backend.services.users import create_user
+
+SECRET = "q" * 40
+PATIENT = {
+    "mrn": "MRN-7",
+    "display_name": "C. D.",
+    "birth_year": 1955,
+    "sex": "female",
+    "weight_kg": 63.0,
+    "height_cm": 158.0,
+    "affected_side": "right",
+}
+
+
+@pytest.fixture
+def ctx(database_url: str) -> Iterator[tuple[TestClient, dict[str, dict[str, str]], int]]:
+    app = create_app(Settings(DATABASE_URL=database_url, SECRET_KEY=SECRET))
+    with TestClient(app) as c:
+        with app.state.sessionmaker() as db:
+            for email in ("t1@c.example", "t2@c.example"):
+                create_user(db, email, "a-good-password-1", "therapist")
+            db.commit()
+        h = {}
+        for name in ("t1", "t2"):
+            tok = c.post(
+                "/api/v1/auth/token",
+                data={"username": f"{name}@c.example", "password": "a-good-password-1"},
+            )
+            h[name] = {"Authorization": f"Bearer {tok.json()['access_token']}"}
+        pid = c.post("/api/v1/patients", json=PATIENT, headers=h["t1"]).json()["id"]
+        yield c, h, pid
+
+
+def body(pid: int, **kw: Any) -> dict[str, Any]:
+    base: dict[str, Any] = {
+        "patient_id": pid,
+        "device": "exoskeleton",
+        "task": "table_to_mouth",
+        "controller": "fasf_aan",
+        "trials": 2,
+        "speed": "as_fast_as_possible",
+        "sim_profile": "P01",
+    }
+    base.update(kw)
+    return base
+
+
+def wait_for(
+    c: TestClient, h: dict[str, str], sid: int, statuses: set[str], timeout: float = 120.0
+) -> dict[str, Any]:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        s = c.get(f"/api/v1/sessions/{sid}", headers=h).json()
+        if s["status"] in statuses:
+            return s
+        time.sleep(0.2)
+    raise AssertionError(f"session {sid} did not reach {statuses}")
+
+
+def test_create_with_defaults_and_run_to_completion(ctx: tuple) -> None:
+    c, h, pid = ctx
+    r = c.post("/api/v1/sessions", json=body(pid, params={"tau0": 3.0}), headers=h["t1"])
+    assert r.status_code == 201, r.text
+    s = r.json()
+    assert s["status"] == "configured" and s["params"]["tau0"] == 3.0
+    assert s["params"]["t_limit"] == 120.0  # defaults filled in
+    assert s["sim_model_version"] == "exo-1" and len(s["params_hash"]) == 16
+    r = c.post(f"/api/v1/sessions/{s['id']}/start", headers=h["t1"])
+    assert r.status_code == 202 and r.json()["status"] == "running"
+    done = wait_for(c, h["t1"], s["id"], {"completed"})
+    assert done["ended_at"] is not None
+    with c.app.state.sessionmaker() as db:  # type: ignore[attr-defined]
+        trials = db.scalars(select(Trial).where(Trial.session_id == s["id"])).all()
+    assert sorted(t.index for t in trials) == [1, 2] and all(t.fa is not None for t in trials)
+    again = c.post(f"/api/v1/sessions/{s['id']}/start", headers=h["t1"])
+    assert again.status_code == 409 and "configured" in again.json()["detail"]
+    listed = c.get(f"/api/v1/sessions?patient_id={pid}", headers=h["t1"]).json()
+    assert [x["id"] for x in listed] == [s["id"]]
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"params": {"tau0": 25}}, "tau0 must be"),
+        ({"params": {"tau_0": 3}}, "unknown parameter"),
+        ({"params": {"onset": "sometimes"}}, "onset"),
+        ({"device": "end_effector"}, "runs on the exoskeleton"),
+        ({"controller": "motion_trend"}, "does not run"),
+        ({"sim_profile": "P99"}, "unknown virtual patient"),
+    ],
+)
+def test_settings_out_of_range_are_refused_not_clamped(
+    ctx: tuple, changes: dict[str, Any], message: str
+) -> None:
+    c, h, pid = ctx
+    r = c.post("/api/v1/sessions", json=body(pid, **changes), headers=h["t1"])
+    assert r.status_code == 422, r.text
+    assert message in str(r.json()["detail"])
+    assert c.get("/api/v1/sessions", headers=h["t1"]).json() == []
+
+
+def test_schema_errors_are_422(ctx: tuple) -> None:
+    c, h, pid = ctx
+    for bad in ({"speed": 0.0}, {"trials": 0}, {"task": "juggling"}, {"extra": 1}):
+        r = c.post("/api/v1/sessions", json=body(pid, **bad), headers=h["t1"])
+        assert r.status_code == 422, bad
+
+
+def test_estop_of_a_realtime_session(ctx: tuple) -> None:
+    c, h, pid = ctx
+    sid = c.post(
+        "/api/v1/sessions", json=body(pid, speed="realtime", sim_profile="P05"), headers=h["t1"]
+    ).json()["id"]
+    assert c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"]).status_code == 202
+    time.sleep(0.5)
+    r = c.post(f"/api/v1/sessions/{sid}/estop", headers=h["t1"])
+    assert r.status_code == 202
+    s = wait_for(c, h["t1"], sid, {"e_stopped"}, timeout=30)
+    assert "t1@c.example" in (s["status_reason"] or "")
+
+
+def test_another_therapists_session_is_404(ctx: tuple) -> None:
+    c, h, pid = ctx
+    sid = c.post("/api/v1/sessions", json=body(pid), headers=h["t1"]).json()["id"]
+    assert c.get(f"/api/v1/sessions/{sid}", headers=h["t2"]).status_code == 404
+    assert c.post(f"/api/v1/sessions/{sid}/start", headers=h["t2"]).status_code == 404
+    assert c.get("/api/v1/sessions", headers=h["t2"]).json() == []
+    r = c.post("/api/v1/sessions", json=body(pid), headers=h["t2"])
+    assert r.status_code == 404  # nor can they configure one for that patient
+    assert c.post(f"/api/v1/sessions/{sid}/pause", headers=h["t1"]).status_code == 409
