@@ -143,3 +143,41 @@ def test_another_therapists_session_is_404(ctx: tuple) -> None:
     r = c.post("/api/v1/sessions", json=body(pid), headers=h["t2"])
     assert r.status_code == 404  # nor can they configure one for that patient
     assert c.post(f"/api/v1/sessions/{sid}/pause", headers=h["t1"]).status_code == 409
+
+
+def test_trials_events_and_signals_in_every_format(ctx: tuple) -> None:
+    import csv as csvmod
+    import io
+
+    import pyarrow.parquet as pq
+
+    c, h, pid = ctx
+    sid = c.post("/api/v1/sessions", json=body(pid), headers=h["t1"]).json()["id"]
+    c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"])
+    wait_for(c, h["t1"], sid, {"completed"})
+    trials = c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json()
+    assert [t["index"] for t in trials] == [1, 2]
+    first = trials[0]
+    for key in ("fa", "time_level", "qom_level", "ranked_level", "tau_aan_nm", "q_rms"):
+        assert first[key] is not None
+    one = c.get(f"/api/v1/trials/{first['id']}", headers=h["t1"]).json()
+    assert one == first
+    events = c.get(f"/api/v1/trials/{first['id']}/events", headers=h["t1"]).json()
+    assert events[0]["from_state"] == "Q0" and events[0]["eps"] == "eps10"
+    js = c.get(f"/api/v1/trials/{first['id']}/signals?format=json", headers=h["t1"]).json()
+    assert js["units"]["q"] == "rad" and len(js["columns"]["t"]) > 1000
+    r = c.get(f"/api/v1/trials/{first['id']}/signals?format=csv", headers=h["t1"])
+    assert r.headers["content-type"].startswith("text/csv")
+    rows = list(csvmod.reader(io.StringIO(r.text)))
+    assert "q [rad]" in rows[0] and "tau_applied [Nm]" in rows[0]
+    qi = rows[0].index("q [rad]")
+    assert [float(x[qi]) for x in rows[1:]] == js["columns"]["q"]  # CSV round-trips exactly
+    r = c.get(f"/api/v1/trials/{first['id']}/signals?format=parquet", headers=h["t1"])
+    table = pq.read_table(io.BytesIO(r.content))
+    assert table.column("q").to_pylist() == js["columns"]["q"]
+    assert (
+        c.get(f"/api/v1/trials/{first['id']}/signals?format=xls", headers=h["t1"]).status_code
+        == 422
+    )
+    assert c.get(f"/api/v1/trials/{first['id']}", headers=h["t2"]).status_code == 404
+    assert c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t2"]).status_code == 404

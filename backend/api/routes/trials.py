@@ -1,0 +1,163 @@
+"""Trial results, automaton events and signals (JSON, CSV with units, Parquet)."""
+
+from __future__ import annotations
+
+import csv
+import io
+from typing import Any, Literal
+
+from fastapi import APIRouter, Request
+from fastapi.responses import Response
+from pydantic import BaseModel
+
+from backend.api.deps import CurrentUser, SessionDep, client_addr
+from backend.core.audit import audit
+from backend.models import Trial
+from backend.services import trials as svc
+
+router = APIRouter(tags=["trials"])
+
+
+class TrialPublic(BaseModel):
+    id: int
+    session_id: int
+    index: int
+    kind: str
+    completed: bool | None
+    completion_time_s: float | None
+    q_rms: float | None
+    theta_t: float | None
+    theta_p: float | None
+    fa: float | None
+    time_level: int | None
+    qom_level: int | None
+    ranked_level: int | None
+    tau_aan_nm: float | None
+    mean_torque_nm: float | None
+    peak_torque_nm: float | None
+    torque_pct: float | None
+    mean_torque_trial_nm: float | None
+    assisted_time_s: float | None
+    t_start_s: float
+    controller: str
+    controller_version: str
+    params_hash: str
+    sim_model_version: str
+    seed: int
+
+
+class EventPublic(BaseModel):
+    t: float
+    from_state: str
+    to_state: str
+    eps: str
+
+
+def _public(t: Trial) -> TrialPublic:
+    return TrialPublic.model_validate({f: getattr(t, f) for f in TrialPublic.model_fields})
+
+
+@router.get("/sessions/{session_id}/trials", response_model=list[TrialPublic])
+def read_session_trials(
+    request: Request, db: SessionDep, user: CurrentUser, session_id: int
+) -> list[TrialPublic]:
+    rows = svc.session_trials(db, user, session_id)
+    audit(
+        db,
+        user_id=user.id,
+        action="list",
+        resource_type="trial",
+        resource_id=str(session_id),
+        client_addr=client_addr(request),
+    )
+    db.commit()
+    return [_public(t) for t in rows]
+
+
+@router.get("/trials/{trial_id}", response_model=TrialPublic)
+def read_trial(request: Request, db: SessionDep, user: CurrentUser, trial_id: int) -> TrialPublic:
+    t = svc.get_trial(db, user, trial_id)
+    audit(
+        db,
+        user_id=user.id,
+        action="read",
+        resource_type="trial",
+        resource_id=str(t.id),
+        client_addr=client_addr(request),
+    )
+    db.commit()
+    return _public(t)
+
+
+@router.get("/trials/{trial_id}/events", response_model=list[EventPublic])
+def read_trial_events(
+    request: Request, db: SessionDep, user: CurrentUser, trial_id: int
+) -> list[EventPublic]:
+    t = svc.get_trial(db, user, trial_id)
+    rows = svc.trial_events(db, t)
+    audit(
+        db,
+        user_id=user.id,
+        action="read",
+        resource_type="trial_event",
+        resource_id=str(t.id),
+        client_addr=client_addr(request),
+    )
+    db.commit()
+    return [
+        EventPublic(t=e.t, from_state=e.from_state, to_state=e.to_state, eps=e.eps) for e in rows
+    ]
+
+
+@router.get("/trials/{trial_id}/signals", response_model=None)
+def read_trial_signals(
+    request: Request,
+    db: SessionDep,
+    user: CurrentUser,
+    trial_id: int,
+    format: Literal["json", "csv", "parquet"] = "json",
+) -> Response | dict[str, Any]:
+    """Full-rate signals of a trial; CSV headers carry units (``q [rad]``)."""
+    t = svc.get_trial(db, user, trial_id)
+    cols = svc.trial_signals(db, t)
+    audit(
+        db,
+        user_id=user.id,
+        action="export",
+        resource_type="signals",
+        resource_id=str(t.id),
+        client_addr=client_addr(request),
+        detail={"format": format},
+    )
+    db.commit()
+    names = list(cols)
+    if format == "json":
+        return {
+            "trial_id": t.id,
+            "units": {n: svc.UNITS.get(n, "") for n in names},
+            "columns": {n: cols[n].tolist() for n in names},
+        }
+    if format == "csv":
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        w.writerow([f"{n} [{svc.UNITS.get(n, '')}]" for n in names])
+        if names:
+            for row in zip(*(cols[n] for n in names), strict=True):
+                w.writerow([repr(float(v)) for v in row])
+        return Response(
+            buf.getvalue(),
+            media_type="text/csv",
+            headers={"Content-Disposition": f'attachment; filename="trial-{t.id}-signals.csv"'},
+        )
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.table({n: cols[n] for n in names})
+    table = table.replace_schema_metadata({f"unit:{n}": svc.UNITS.get(n, "") for n in names})
+    out = io.BytesIO()
+    pq.write_table(table, out)
+    return Response(
+        out.getvalue(),
+        media_type="application/vnd.apache.parquet",
+        headers={"Content-Disposition": f'attachment; filename="trial-{t.id}-signals.parquet"'},
+    )

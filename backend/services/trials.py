@@ -1,0 +1,76 @@
+"""Trials, their automaton events and their full-rate signals (access follows the patient)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from sqlalchemy import select
+from sqlalchemy.orm import Session as Db
+
+from backend.models import SignalChunk, Trial, TrialEvent, User, signal_codec
+from backend.services.errors import NotFoundError
+from backend.services.sessions import get_session
+
+UNITS = {
+    "t": "s",
+    "q": "rad",
+    "qd": "rad/s",
+    "tau_ref": "Nm",
+    "tau_applied": "Nm",
+    "tau_patient": "Nm",
+    "state": "1",
+    "assist": "1",
+    "q_shoulder": "rad",
+    "q_elbow": "rad",
+    "x": "m",
+    "y": "m",
+    "z": "m",
+    "d": "m",
+    "f_an": "N",
+    "f_at": "N",
+    "k_ani": "N/m",
+    "k_ati": "1",
+    "fh_x": "N",
+    "fh_y": "N",
+    "fh_z": "N",
+    "f_ha": "N",
+    "f_ht": "N",
+    "f_htd": "N/s",
+}
+
+
+def get_trial(db: Db, user: User, trial_id: int) -> Trial:
+    row = db.get(Trial, trial_id)
+    if row is None:
+        raise NotFoundError(f"no trial {trial_id}")
+    try:
+        get_session(db, user, row.session_id)
+    except NotFoundError:
+        raise NotFoundError(f"no trial {trial_id}") from None
+    return row
+
+
+def session_trials(db: Db, user: User, session_id: int) -> list[Trial]:
+    s = get_session(db, user, session_id)
+    return list(db.scalars(select(Trial).where(Trial.session_id == s.id).order_by(Trial.index)))
+
+
+def trial_events(db: Db, trial: Trial) -> list[TrialEvent]:
+    return list(
+        db.scalars(
+            select(TrialEvent)
+            .where(TrialEvent.trial_id == trial.id)
+            .order_by(TrialEvent.t, TrialEvent.id)
+        )
+    )
+
+
+def trial_signals(db: Db, trial: Trial) -> dict[str, NDArray[np.float64]]:
+    """The trial's chunks in sequence order, joined column by column."""
+    chunks = db.scalars(
+        select(SignalChunk).where(SignalChunk.trial_id == trial.id).order_by(SignalChunk.seq)
+    ).all()
+    parts = [signal_codec.decode(c.data) for c in chunks]
+    if not parts:
+        return {}
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
