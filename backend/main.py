@@ -10,7 +10,7 @@ from fastapi.responses import JSONResponse
 from sqlalchemy.orm import sessionmaker
 
 from backend import __version__
-from backend.api.routes import auth, health, patients, sessions, trials
+from backend.api.routes import auth, devices, health, patients, sessions, trials
 from backend.core.config import Settings, get_settings
 from backend.core.db import make_engine, upgrade_database
 
@@ -60,6 +60,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.include_router(patients.router, prefix=API_PREFIX)
     app.include_router(sessions.router, prefix=API_PREFIX)
     app.include_router(trials.router, prefix=API_PREFIX)
+    app.include_router(devices.router, prefix=API_PREFIX)
 
     from backend.services.errors import ConflictError, NotFoundError
 

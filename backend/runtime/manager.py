@@ -414,6 +414,10 @@ class SessionManager:
             raise SessionNotFoundError(f"session {session_id} has not run in this service")
         return run.live
 
+    def busy_devices(self) -> dict[str, int]:
+        """Device -> the id of the session running on it."""
+        return {r.config["device"]: sid for sid, r in self._runs.items() if r.alive}
+
     def wait(self, session_id: int, timeout: float | None = None) -> None:
         run = self._runs.get(session_id)
         if run is not None:

@@ -181,3 +181,23 @@ def test_trials_events_and_signals_in_every_format(ctx: tuple) -> None:
     )
     assert c.get(f"/api/v1/trials/{first['id']}", headers=h["t2"]).status_code == 404
     assert c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t2"]).status_code == 404
+
+
+def test_devices_show_which_session_uses_them(ctx: tuple) -> None:
+    c, h, pid = ctx
+    assert c.get("/api/v1/devices").status_code == 401
+    devs = {d["id"]: d for d in c.get("/api/v1/devices", headers=h["t1"]).json()}
+    assert set(devs) == {"exoskeleton", "end_effector"}
+    assert devs["exoskeleton"]["hard_limit"] == 10.0 and devs["end_effector"]["hard_limit"] == 40
+    assert devs["exoskeleton"]["in_use_by_session"] is None
+    sid = c.post(
+        "/api/v1/sessions", json=body(pid, speed="realtime", sim_profile="P05"), headers=h["t1"]
+    ).json()["id"]
+    c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"])
+    devs = {d["id"]: d for d in c.get("/api/v1/devices", headers=h["t1"]).json()}
+    assert devs["exoskeleton"]["in_use_by_session"] == sid
+    second = c.post("/api/v1/sessions", json=body(pid, speed="realtime"), headers=h["t1"]).json()
+    r = c.post(f"/api/v1/sessions/{second['id']}/start", headers=h["t1"])
+    assert r.status_code == 409 and "in use" in r.json()["detail"]
+    c.post(f"/api/v1/sessions/{sid}/stop", headers=h["t1"])
+    wait_for(c, h["t1"], sid, {"stopped"}, timeout=30)
