@@ -23,6 +23,7 @@ from sqlalchemy.orm import sessionmaker
 
 from backend.models import Session, SignalChunk, Trial, TrialEvent, signal_codec, utcnow
 from backend.sim import LoopHooks, StopFlag, TrialRecord, run_protocol
+from backend.sim.runner import RESULT_FIELDS
 
 ACTIVE = ("running", "paused")
 TERMINAL = ("completed", "stopped", "e_stopped", "failed", "interrupted")
@@ -240,24 +241,7 @@ class SessionRun:
                     tid = self._trial_id(db, trial_ids, rec["index"], rec["t_start"])
                     row = db.get(Trial, tid)
                     assert row is not None
-                    for name in (
-                        "kind",
-                        "completed",
-                        "completion_time_s",
-                        "q_rms",
-                        "theta_t",
-                        "theta_p",
-                        "fa",
-                        "time_level",
-                        "qom_level",
-                        "ranked_level",
-                        "tau_aan_nm",
-                        "mean_torque_nm",
-                        "peak_torque_nm",
-                        "torque_pct",
-                        "mean_torque_trial_nm",
-                        "assisted_time_s",
-                    ):
+                    for name in RESULT_FIELDS:
                         setattr(row, name, rec[name])
                     db.commit()
                 elif kind == "end":

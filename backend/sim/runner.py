@@ -113,6 +113,27 @@ class LoopHooks:
     tick_budget_s: float | None = None
 
 
+#: the per-trial results (the stored and exported names), in order
+RESULT_FIELDS = (
+    "kind",
+    "completed",
+    "completion_time_s",
+    "q_rms",
+    "theta_t",
+    "theta_p",
+    "fa",
+    "time_level",
+    "qom_level",
+    "ranked_level",
+    "tau_aan_nm",
+    "mean_torque_nm",
+    "peak_torque_nm",
+    "torque_pct",
+    "mean_torque_trial_nm",
+    "assisted_time_s",
+)
+
+
 @dataclass
 class TrialRecord:
     """One trial's result (names as the API's)."""

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from scipy.stats import spearmanr
 
+from backend.sim.runner import RESULT_FIELDS
 from backend.studies.common import md_table, run_parallel, write_csv, write_json
 
 TASKS = ("pick_and_place", "table_to_mouth")
@@ -42,28 +43,7 @@ TARGETS = {
     "mild_torque_pct": 30.0,
     "inverse_relation_fraction": 0.80,
 }
-TRIAL_COLUMNS = (
-    "task",
-    "patient",
-    "rating",
-    "method",
-    "index",
-    "kind",
-    "completed",
-    "completion_time_s",
-    "q_rms",
-    "theta_t",
-    "theta_p",
-    "fa",
-    "time_level",
-    "qom_level",
-    "ranked_level",
-    "tau_aan_nm",
-    "mean_torque_nm",
-    "peak_torque_nm",
-    "torque_pct",
-    "mean_torque_trial_nm",
-)
+TRIAL_COLUMNS = ("task", "patient", "rating", "method", "index", *RESULT_FIELDS)
 
 
 @dataclass(frozen=True)
