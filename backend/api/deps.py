@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import Annotated
+from typing import Annotated, Any
 
 import jwt
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import OAuth2PasswordBearer
 from sqlalchemy.orm import Session
 
+from backend.core.audit import audit
 from backend.core.config import Settings
 from backend.core.security import decode_access_token
 from backend.models import User
@@ -55,3 +56,28 @@ CurrentUser = Annotated[User, Depends(get_current_user)]
 
 def client_addr(request: Request) -> str | None:
     return request.client.host if request.client else None
+
+
+def record(
+    request: Request,
+    db: Session,
+    user: User,
+    *,
+    action: str,
+    resource_type: str,
+    resource_id: str | None = None,
+    outcome: str = "ok",
+    detail: dict[str, Any] | None = None,
+) -> None:
+    """Audit what ``user`` did from this request's address, and commit the transaction."""
+    audit(
+        db,
+        user_id=user.id,
+        action=action,
+        resource_type=resource_type,
+        resource_id=resource_id,
+        outcome=outcome,
+        client_addr=client_addr(request),
+        detail=detail,
+    )
+    db.commit()

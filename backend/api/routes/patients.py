@@ -7,8 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Request, status
 from sqlalchemy import select
 
-from backend.api.deps import CurrentUser, SessionDep, client_addr
-from backend.core.audit import audit
+from backend.api.deps import CurrentUser, SessionDep, record
 from backend.models import ClinicalAssessment
 from backend.schemas.assessment import MAX_SCORE, AssessmentCreate, AssessmentPublic
 from backend.schemas.patient import PatientCreate, PatientList, PatientPublic, PatientUpdate
@@ -28,15 +27,14 @@ def read_patients(
     include_archived: bool = False,
 ) -> PatientList:
     rows, total = svc.list_patients(db, user, q, limit, offset, include_archived)
-    audit(
+    record(
+        request,
         db,
-        user_id=user.id,
+        user,
         action="list",
         resource_type="patient",
-        client_addr=client_addr(request),
         detail={"count": len(rows)},
     )
-    db.commit()
     return PatientList(items=[svc.public(p) for p in rows], total=total, limit=limit, offset=offset)
 
 
@@ -45,15 +43,14 @@ def create_patient(
     request: Request, db: SessionDep, user: CurrentUser, body: PatientCreate
 ) -> PatientPublic:
     p = svc.create_patient(db, user, body)
-    audit(
+    record(
+        request,
         db,
-        user_id=user.id,
+        user,
         action="create",
         resource_type="patient",
         resource_id=str(p.id),
-        client_addr=client_addr(request),
     )
-    db.commit()
     return svc.public(p)
 
 
@@ -62,15 +59,14 @@ def read_patient(
     request: Request, db: SessionDep, user: CurrentUser, patient_id: int
 ) -> PatientPublic:
     p = svc.get_patient(db, user, patient_id)
-    audit(
+    record(
+        request,
         db,
-        user_id=user.id,
+        user,
         action="read",
         resource_type="patient",
         resource_id=str(p.id),
-        client_addr=client_addr(request),
     )
-    db.commit()
     return svc.public(p)
 
 
@@ -79,16 +75,15 @@ def update_patient(
     request: Request, db: SessionDep, user: CurrentUser, patient_id: int, body: PatientUpdate
 ) -> PatientPublic:
     p = svc.update_patient(db, user, patient_id, body)
-    audit(
+    record(
+        request,
         db,
-        user_id=user.id,
+        user,
         action="update",
         resource_type="patient",
         resource_id=str(p.id),
-        client_addr=client_addr(request),
         detail={"fields": sorted(body.model_dump(exclude_unset=True))},
     )
-    db.commit()
     return svc.public(p)
 
 
@@ -98,15 +93,14 @@ def archive_patient(
 ) -> PatientPublic:
     """Archive (patients are never deleted: their records stay for the clinic's files)."""
     p = svc.archive_patient(db, user, patient_id)
-    audit(
+    record(
+        request,
         db,
-        user_id=user.id,
+        user,
         action="archive",
         resource_type="patient",
         resource_id=str(p.id),
-        client_addr=client_addr(request),
     )
-    db.commit()
     return svc.public(p)
 
 
@@ -120,15 +114,14 @@ def read_assessments(
         .where(ClinicalAssessment.patient_id == p.id)
         .order_by(ClinicalAssessment.assessed_at, ClinicalAssessment.id)
     ).all()
-    audit(
+    record(
+        request,
         db,
-        user_id=user.id,
+        user,
         action="read",
         resource_type="clinical_assessment",
         resource_id=str(p.id),
-        client_addr=client_addr(request),
     )
-    db.commit()
     return [_assessment(a) for a in rows]
 
 
@@ -151,15 +144,14 @@ def create_assessment(
     )
     db.add(a)
     db.flush()
-    audit(
+    record(
+        request,
         db,
-        user_id=user.id,
+        user,
         action="create",
         resource_type="clinical_assessment",
         resource_id=str(a.id),
-        client_addr=client_addr(request),
     )
-    db.commit()
     return _assessment(a)
 
 

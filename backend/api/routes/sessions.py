@@ -6,8 +6,7 @@ from typing import Literal
 
 from fastapi import APIRouter, HTTPException, Request, status
 
-from backend.api.deps import CurrentUser, SessionDep, client_addr
-from backend.core.audit import audit
+from backend.api.deps import CurrentUser, SessionDep, record
 from backend.schemas.session import SessionCreate, SessionPublic
 from backend.services import sessions as svc
 
@@ -24,15 +23,14 @@ def create_session(
         row = svc.create_session(db, user, body)
     except svc.InvalidSessionError as exc:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=str(exc)) from None
-    audit(
+    record(
+        request,
         db,
-        user_id=user.id,
+        user,
         action="create",
         resource_type="session",
         resource_id=str(row.id),
-        client_addr=client_addr(request),
     )
-    db.commit()
     return svc.public(db, row)
 
 
@@ -41,15 +39,14 @@ def read_sessions(
     request: Request, db: SessionDep, user: CurrentUser, patient_id: int | None = None
 ) -> list[SessionPublic]:
     rows = svc.list_sessions(db, user, patient_id)
-    audit(
+    record(
+        request,
         db,
-        user_id=user.id,
+        user,
         action="list",
         resource_type="session",
-        client_addr=client_addr(request),
         detail={"patient_id": patient_id},
     )
-    db.commit()
     return [svc.public(db, r) for r in rows]
 
 
@@ -58,15 +55,14 @@ def read_session(
     request: Request, db: SessionDep, user: CurrentUser, session_id: int
 ) -> SessionPublic:
     row = svc.get_session(db, user, session_id)
-    audit(
+    record(
+        request,
         db,
-        user_id=user.id,
+        user,
         action="read",
         resource_type="session",
         resource_id=str(row.id),
-        client_addr=client_addr(request),
     )
-    db.commit()
     return svc.public(db, row)
 
 
@@ -89,25 +85,23 @@ def command_session(
         else:
             getattr(manager, action)(row.id)
     except SessionStateError as exc:
-        audit(
+        record(
+            request,
             db,
-            user_id=user.id,
+            user,
             action=action,
             resource_type="session",
             resource_id=str(row.id),
             outcome="refused",
-            client_addr=client_addr(request),
         )
-        db.commit()
         raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
-    audit(
+    record(
+        request,
         db,
-        user_id=user.id,
+        user,
         action=action,
         resource_type="session",
         resource_id=str(row.id),
-        client_addr=client_addr(request),
     )
-    db.commit()
     db.refresh(row)
     return svc.public(db, row)

@@ -10,8 +10,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from pydantic import BaseModel
 
-from backend.api.deps import CurrentUser, SessionDep, client_addr
-from backend.core.audit import audit
+from backend.api.deps import CurrentUser, SessionDep, record
 from backend.models import Trial
 from backend.services import trials as svc
 
@@ -62,30 +61,28 @@ def read_session_trials(
     request: Request, db: SessionDep, user: CurrentUser, session_id: int
 ) -> list[TrialPublic]:
     rows = svc.session_trials(db, user, session_id)
-    audit(
+    record(
+        request,
         db,
-        user_id=user.id,
+        user,
         action="list",
         resource_type="trial",
         resource_id=str(session_id),
-        client_addr=client_addr(request),
     )
-    db.commit()
     return [_public(t) for t in rows]
 
 
 @router.get("/trials/{trial_id}", response_model=TrialPublic)
 def read_trial(request: Request, db: SessionDep, user: CurrentUser, trial_id: int) -> TrialPublic:
     t = svc.get_trial(db, user, trial_id)
-    audit(
+    record(
+        request,
         db,
-        user_id=user.id,
+        user,
         action="read",
         resource_type="trial",
         resource_id=str(t.id),
-        client_addr=client_addr(request),
     )
-    db.commit()
     return _public(t)
 
 
@@ -95,15 +92,14 @@ def read_trial_events(
 ) -> list[EventPublic]:
     t = svc.get_trial(db, user, trial_id)
     rows = svc.trial_events(db, t)
-    audit(
+    record(
+        request,
         db,
-        user_id=user.id,
+        user,
         action="read",
         resource_type="trial_event",
         resource_id=str(t.id),
-        client_addr=client_addr(request),
     )
-    db.commit()
     return [
         EventPublic(t=e.t, from_state=e.from_state, to_state=e.to_state, eps=e.eps) for e in rows
     ]
@@ -120,16 +116,15 @@ def read_trial_signals(
     """Full-rate signals of a trial; CSV headers carry units (``q [rad]``)."""
     t = svc.get_trial(db, user, trial_id)
     cols = svc.trial_signals(db, t)
-    audit(
+    record(
+        request,
         db,
-        user_id=user.id,
+        user,
         action="export",
         resource_type="signals",
         resource_id=str(t.id),
-        client_addr=client_addr(request),
         detail={"format": format},
     )
-    db.commit()
     names = list(cols)
     if format == "json":
         return {
