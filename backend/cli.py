@@ -55,7 +55,6 @@ def _simulate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from backend.sim import LoopHooks, ProtocolError, run_protocol
-    from backend.sim.anthropometry import arm_segments
     from backend.sim.cohort import by_id
 
     params = dict(args.param or [])
@@ -93,20 +92,20 @@ def _simulate(args: argparse.Namespace) -> int:
         Path(args.json).write_text(json.dumps(result.to_dict(), indent=2, default=float))
         print(f"results written to {args.json}")
     if args.rrd:
-        from backend.viz.recording import ArmGeometry, TrialTrace, write_circle_rrd, write_exo_rrd
+        from backend.runtime.live import geometry_for
+        from backend.viz.recording import (
+            CircleGeometry,
+            TrialTrace,
+            write_circle_rrd,
+            write_exo_rrd,
+        )
 
         traces = [TrialTrace(t.index, t.fa, t.signals, t.events) for t in result.trials]
         rid = f"{args.task}-{patient.id}-{args.controller}-{args.seed}"
-        if args.task == "circle_tracking":
-            write_circle_rrd(args.rrd, rid, (0.0, 0.5, -0.05), 0.12, traces)
+        geom = geometry_for(args.task, patient.id)
+        if isinstance(geom, CircleGeometry):
+            write_circle_rrd(args.rrd, rid, geom, traces)
         else:
-            seg = arm_segments(patient.weight_kg, patient.height_m)
-            geom = ArmGeometry(
-                seg["upper_arm"].length,
-                seg["forearm"].length,
-                seg["hand"].length,
-                (0.0, 0.0, 0.72 + seg["upper_arm"].length),
-            )
             write_exo_rrd(args.rrd, rid, geom, traces)
         print(f"Rerun recording written to {args.rrd}")
     return 0 if result.status == "completed" else 1

@@ -10,7 +10,7 @@ from fastapi.responses import JSONResponse
 from sqlalchemy.orm import sessionmaker
 
 from backend import __version__
-from backend.api.routes import auth, devices, health, patients, sessions, trials
+from backend.api.routes import auth, devices, health, live, patients, sessions, trials
 from backend.core.config import Settings, get_settings
 from backend.core.db import make_engine, upgrade_database
 
@@ -25,6 +25,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     session is stopped and its data stored.
     """
     from backend.api.routes.auth import _FailedLogins
+    from backend.runtime.live import LiveSettings, LiveViews, parse_ports
     from backend.runtime.manager import SessionManager
 
     settings = settings or get_settings()
@@ -35,7 +36,19 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             upgrade_database(settings)
         engine = make_engine(settings)
         factory = sessionmaker(engine, expire_on_commit=False)
-        manager = SessionManager(factory)
+        views = LiveViews(
+            LiveSettings(
+                data_dir=settings.data_dir,
+                ports=parse_ports(settings.rerun_grpc_ports),
+                web_port=settings.rerun_web_port,
+                memory_limit=settings.rerun_memory_limit,
+                cors_origins=tuple(
+                    o.strip() for o in settings.rerun_cors_origins.split(",") if o.strip()
+                ),
+                enabled=settings.live_view,
+            )
+        )
+        manager = SessionManager(factory, views=views)
         manager.recover()
         app.state.sessionmaker = factory
         app.state.sessions = manager
@@ -59,6 +72,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.include_router(auth.router, prefix=API_PREFIX)
     app.include_router(patients.router, prefix=API_PREFIX)
     app.include_router(sessions.router, prefix=API_PREFIX)
+    app.include_router(live.router, prefix=API_PREFIX)
     app.include_router(trials.router, prefix=API_PREFIX)
     app.include_router(devices.router, prefix=API_PREFIX)
 

@@ -9,6 +9,7 @@ import jwt
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import OAuth2PasswordBearer
 from sqlalchemy.orm import Session
+from starlette.requests import HTTPConnection
 
 from backend.core.audit import audit
 from backend.core.config import Settings
@@ -39,14 +40,22 @@ _UNAUTHORISED = HTTPException(
 )
 
 
-def get_current_user(db: SessionDep, token: TokenDep, settings: SettingsDep) -> User:
+def user_for_token(db: Session, token: str, secret_key: str) -> User | None:
+    """The active user a bearer token belongs to, or None (invalid, expired, unknown, inactive)."""
     try:
-        claims = decode_access_token(token, settings.secret_key)
+        claims = decode_access_token(token, secret_key)
         user_id = int(claims["sub"])
     except (jwt.InvalidTokenError, KeyError, ValueError):
-        raise _UNAUTHORISED from None
+        return None
     user = db.get(User, user_id)
     if user is None or not user.is_active:
+        return None
+    return user
+
+
+def get_current_user(db: SessionDep, token: TokenDep, settings: SettingsDep) -> User:
+    user = user_for_token(db, token, settings.secret_key)
+    if user is None:
         raise _UNAUTHORISED
     return user
 
@@ -54,12 +63,12 @@ def get_current_user(db: SessionDep, token: TokenDep, settings: SettingsDep) -> 
 CurrentUser = Annotated[User, Depends(get_current_user)]
 
 
-def client_addr(request: Request) -> str | None:
+def client_addr(request: HTTPConnection) -> str | None:
     return request.client.host if request.client else None
 
 
 def record(
-    request: Request,
+    request: HTTPConnection,
     db: Session,
     user: User,
     *,

@@ -36,6 +36,15 @@ class Settings(BaseSettings):
         default=5, ge=1, le=100, validation_alias="LOGIN_ATTEMPTS_PER_5_MIN"
     )
 
+    live_view: bool = Field(default=True, validation_alias="LIVE_VIEW")
+    rerun_web_port: int = Field(default=9090, ge=1024, le=65535, validation_alias="RERUN_WEB_PORT")
+    rerun_grpc_ports: str = Field(
+        default="9876-9899", pattern=r"^\d{4,5}(-\d{4,5})?$", validation_alias="RERUN_GRPC_PORTS"
+    )
+    rerun_memory_limit: str = Field(default="128MiB", validation_alias="RERUN_MEMORY_LIMIT")
+    rerun_cors_origins: str = Field(default="", validation_alias="RERUN_CORS_ORIGINS")
+    metrics_token: str | None = Field(default=None, validation_alias="METRICS_TOKEN")
+
     @model_validator(mode="after")
     def _refuse_default_secret(self) -> Settings:
         if self.environment != "development" and (

@@ -10,6 +10,7 @@ A full queue is a protective stop, never a silent drop. Pausing holds the loop i
 
 from __future__ import annotations
 
+import logging
 import math
 import queue
 import threading
@@ -22,8 +23,12 @@ from sqlalchemy.orm import Session as OrmSession
 from sqlalchemy.orm import sessionmaker
 
 from backend.models import Session, SignalChunk, Trial, TrialEvent, signal_codec, utcnow
+from backend.runtime.live import LiveViews, SessionRecording
 from backend.sim import LoopHooks, StopFlag, TrialRecord, run_protocol
 from backend.sim.runner import RESULT_FIELDS
+from backend.viz.recording import STATE_NAMES
+
+log = logging.getLogger(__name__)
 
 ACTIVE = ("running", "paused")
 TERMINAL = ("completed", "stopped", "e_stopped", "failed", "interrupted")
@@ -56,7 +61,14 @@ def speed_factor(speed: str) -> float | None:
 
 
 class Pacer:
-    """The loop's pacing hook: follows the wall clock at ``factor`` and holds while paused."""
+    """The loop's pacing hook: follows the wall clock at ``factor`` and holds while paused.
+
+    It looks at the clock every 5 ms of simulated time. A look that finds the loop behind its
+    wall-clock schedule by more than one control period counts as a tick-deadline miss
+    (``misses``; ``max_lag_s`` is the worst lag seen)."""
+
+    CHECK_S = 0.005
+    MISS_AFTER_S = 0.001
 
     def __init__(self, factor: float | None) -> None:
         self.factor = factor
@@ -65,6 +77,8 @@ class Pacer:
         self._t0: float | None = None
         self._held = 0.0
         self._next_check = 0.0
+        self.misses = 0
+        self.max_lag_s = 0.0
 
     def pause(self) -> None:
         self._resume.clear()
@@ -76,35 +90,71 @@ class Pacer:
     def paused(self) -> bool:
         return not self._resume.is_set()
 
+    def hold(self) -> None:
+        """Wait while paused; the time held does not count against the schedule."""
+        if self._resume.is_set():
+            return
+        start = time.monotonic()
+        while not self._resume.wait(0.05):
+            pass
+        self._held += time.monotonic() - start
+
     def __call__(self, t_sim: float) -> None:
-        if not self._resume.is_set():
-            start = time.monotonic()
-            while not self._resume.wait(0.05):
-                pass
-            self._held += time.monotonic() - start
+        self.hold()
         if self.factor is None or t_sim < self._next_check:
             return
-        self._next_check = t_sim + 0.005  # look at the clock every 5 ms of simulated time
+        self._next_check = t_sim + self.CHECK_S
         now = time.monotonic()
         if self._t0 is None:
             self._t0 = now - t_sim / self.factor
         ahead = self._t0 + self._held + t_sim / self.factor - now
         if ahead > 0.0:
             time.sleep(ahead)
+        elif -ahead > self.MISS_AFTER_S:
+            self.misses += 1
+            self.max_lag_s = max(self.max_lag_s, -ahead)
 
 
 @dataclass
 class LiveStatus:
-    """What the live view shows: status, automaton state, trial, latest torque, FA."""
+    """What the live view shows: status, automaton state, trial, latest torque, FA.
+
+    Written by the loop's hooks (plain attribute writes), read by the service's threads."""
 
     status: str = "running"
     state: str = "Q0"
+    state_since_s: float = 0.0
+    t_s: float = 0.0
     trial: int = 0
+    trials: int = 0
+    assist: bool = False
     latest_torque_nm: float = 0.0
+    latest_force_n: float | None = None
+    tau_aan_nm: float | None = None
     last_fa: float | None = None
+    last_trial: dict[str, Any] | None = None
     queue_depth: int = 0
     reason: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+
+    def snapshot(self) -> dict[str, Any]:
+        return {
+            "status": self.status,
+            "state": self.state,
+            "state_name": STATE_NAMES.get(int(self.state[1:]) if self.state[1:].isdigit() else -1),
+            "time_in_state_s": max(0.0, self.t_s - self.state_since_s),
+            "t_s": self.t_s,
+            "trial": self.trial,
+            "trials": self.trials,
+            "assist": self.assist,
+            "latest_torque_nm": self.latest_torque_nm,
+            "latest_force_n": self.latest_force_n,
+            "tau_aan_nm": self.tau_aan_nm,
+            "last_fa": self.last_fa,
+            "last_trial": self.last_trial,
+            "queue_depth": self.queue_depth,
+            "reason": self.reason,
+        }
 
 
 class SessionRun:
@@ -116,6 +166,8 @@ class SessionRun:
         config: dict[str, Any],
         factory: sessionmaker[OrmSession],
         queue_size: int = QUEUE_SIZE,
+        recording: SessionRecording | None = None,
+        views: LiveViews | None = None,
     ) -> None:
         self.session_id = session_id
         self.config = config
@@ -123,7 +175,10 @@ class SessionRun:
         self.flag = StopFlag()
         self.pacer = Pacer(speed_factor(config["speed"]))
         self.queue: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=queue_size)
-        self.live = LiveStatus()
+        self.live = LiveStatus(trials=int(config["trials"]))
+        self.recording = recording
+        self._views = views
+        self.ended = threading.Event()
         self._loop = threading.Thread(
             target=self._run_loop, name=f"session-{session_id}", daemon=True
         )
@@ -154,18 +209,49 @@ class SessionRun:
         return True
 
     def _sink(self, trial_index: int, block: dict[str, Any]) -> bool:
+        live = self.live
+        if len(block["t"]):
+            live.t_s = float(block["t"][-1])
         if "tau_applied" in block and len(block["tau_applied"]):
-            self.live.latest_torque_nm = float(block["tau_applied"][-1])
+            live.latest_torque_nm = float(block["tau_applied"][-1])
+            live.assist = bool(block["assist"][-1])
+        elif "f_at" in block and len(block["f_at"]):  # end effector: the force field's size (N)
+            live.latest_force_n = float(block["f_an"][-1] + block["f_at"][-1])
+            live.assist = live.latest_force_n > 0.0
+            live.trial = trial_index
         return self._offer(("chunk", trial_index, block))
 
     def _on_event(self, ev: dict[str, Any]) -> None:
-        self.live.state = str(ev.get("to_state", self.live.state))
-        self.live.trial = int(ev.get("trial", self.live.trial) or 0)
+        live = self.live
+        live.state = str(ev.get("to_state", live.state))
+        live.state_since_s = live.t_s = float(ev["t"])
+        live.trial = int(ev.get("trial", live.trial) or 0)
+        if "tau_aan_nm" in ev:
+            live.tau_aan_nm = ev["tau_aan_nm"]
         self._offer(("event", ev))
 
     def _on_trial(self, rec: TrialRecord) -> None:
+        d = rec.to_dict()
         self.live.last_fa = rec.fa
-        self._offer(("trial", rec.to_dict()))
+        self.live.last_trial = {"index": d["index"], **{k: d[k] for k in RESULT_FIELDS}}
+        self._offer(("trial", d))
+
+    def _on_protective_stop(self, reason: str) -> bool:
+        """The device holds (simulated time stands still) until the operator resumes or ends."""
+        self.pacer.pause()
+        self.live.status, self.live.reason = "paused", f"protective stop: {reason}"
+        item = ("status", "paused", self.live.reason)
+        while self.flag.kind not in ("stop", "estop"):
+            try:
+                self.queue.put(item, timeout=0.1)  # the loop holds anyway: waiting is safe here
+                break
+            except queue.Full:
+                continue
+        self.pacer.hold()
+        if self.flag.kind in ("stop", "estop"):
+            return False
+        self.live.status, self.live.reason = "running", None
+        return True
 
     def _run_loop(self) -> None:
         c = self.config
@@ -182,6 +268,7 @@ class SessionRun:
                     sink=self._sink,
                     on_event=self._on_event,
                     on_trial=self._on_trial,
+                    on_protective_stop=self._on_protective_stop,
                 ),
                 **c["params"],
             )
@@ -196,6 +283,29 @@ class SessionRun:
     # -- the writer's side ---------------------------------------------------------------------
 
     def _run_writer(self) -> None:
+        try:
+            self._write()
+        except Exception as exc:  # the database failed: hold the device, keep the loop unblocked
+            reason = f"storing the session's data failed: {type(exc).__name__}: {exc}"
+            log.error("session %s: %s", self.session_id, reason)
+            self.flag.protective(reason)
+            while self.queue.get()[0] != "end":
+                pass
+            try:
+                with self.factory() as db:
+                    db.execute(
+                        update(Session)
+                        .where(Session.id == self.session_id)
+                        .values(status="failed", status_reason=reason, ended_at=utcnow())
+                    )
+                    db.commit()
+            except Exception:
+                log.exception("session %s: its end could not be stored", self.session_id)
+            self.live.status, self.live.reason = "failed", reason
+            self._close_recording()
+            self.ended.set()
+
+    def _write(self) -> None:
         trial_ids: dict[int, int] = {}
         seqs: dict[int, int] = {}
         with self.factory() as db:
@@ -218,6 +328,8 @@ class SessionRun:
                             )
                         )
                         db.commit()
+                    if self.recording is not None:
+                        self.recording.event(ev)
                 elif kind == "chunk":
                     _, idx, block = item
                     t = block["t"]
@@ -236,6 +348,8 @@ class SessionRun:
                         )
                     )
                     db.commit()
+                    if self.recording is not None:
+                        self.recording.block(idx, block)
                 elif kind == "trial":
                     rec = item[1]
                     tid = self._trial_id(db, trial_ids, rec["index"], rec["t_start"])
@@ -243,6 +357,16 @@ class SessionRun:
                     assert row is not None
                     for name in RESULT_FIELDS:
                         setattr(row, name, rec[name])
+                    db.commit()
+                    if self.recording is not None:
+                        self.recording.trial(rec["index"], rec["fa"])
+                elif kind == "status":
+                    _, status, reason = item
+                    db.execute(
+                        update(Session)
+                        .where(Session.id == self.session_id)
+                        .values(status=status, status_reason=reason)
+                    )
                     db.commit()
                 elif kind == "end":
                     _, status, reason = item
@@ -252,7 +376,15 @@ class SessionRun:
                         .values(status=status, status_reason=reason, ended_at=utcnow())
                     )
                     db.commit()
+                    self._close_recording()
+                    self.ended.set()
                     return
+
+    def _close_recording(self) -> None:
+        if self.recording is not None and self._views is not None:
+            self._views.close(self.recording)
+        elif self.recording is not None:
+            self.recording.close()
 
     def _trial_id(self, db: OrmSession, ids: dict[int, int], index: int, t0: float) -> int:
         if index in ids:
@@ -296,9 +428,15 @@ class SessionRun:
 class SessionManager:
     """Owns the running sessions of the service (built in the app's lifespan)."""
 
-    def __init__(self, factory: sessionmaker[OrmSession], queue_size: int = QUEUE_SIZE) -> None:
+    def __init__(
+        self,
+        factory: sessionmaker[OrmSession],
+        queue_size: int = QUEUE_SIZE,
+        views: LiveViews | None = None,
+    ) -> None:
         self.factory = factory
         self.queue_size = queue_size
+        self.views = views
         self._runs: dict[int, SessionRun] = {}
         self._lock = threading.Lock()
 
@@ -348,7 +486,14 @@ class SessionManager:
             row.status = "running"
             row.started_at = utcnow()
             db.commit()
-            run = SessionRun(session_id, config, self.factory, self.queue_size)
+            recording = (
+                self.views.open(session_id, row.task, str(config["sim_profile"]))
+                if self.views is not None
+                else None
+            )
+            run = SessionRun(
+                session_id, config, self.factory, self.queue_size, recording, self.views
+            )
             self._runs[session_id] = run
             run.start()
             return run
@@ -398,6 +543,10 @@ class SessionManager:
             raise SessionNotFoundError(f"session {session_id} has not run in this service")
         return run.live
 
+    def running(self) -> list[SessionRun]:
+        """The sessions whose threads are alive."""
+        return [r for r in list(self._runs.values()) if r.alive]
+
     def busy_devices(self) -> dict[str, int]:
         """Device -> the id of the session running on it."""
         return {r.config["device"]: sid for sid, r in self._runs.items() if r.alive}
@@ -414,3 +563,5 @@ class SessionManager:
                 run.stop()
         for run in list(self._runs.values()):
             run.join(timeout)
+        if self.views is not None:
+            self.views.shutdown()

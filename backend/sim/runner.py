@@ -77,16 +77,23 @@ class StopFlag:
         self.reason = ""
 
     def stop(self) -> None:
-        self.kind = self.kind or "stop"
+        if self.kind != "estop":
+            self.kind = "stop"
 
     def estop(self, who: str = "operator") -> None:
         self.kind = "estop"
         self.who = who
 
     def protective(self, reason: str) -> None:
-        if self.kind != "estop":
+        if self.kind is None:
             self.kind = "protective"
             self.reason = reason
+
+    def clear_protective(self) -> None:
+        """Forget a protective request once the operator has resumed (stop and e-stop stay)."""
+        if self.kind == "protective":
+            self.kind = None
+            self.reason = ""
 
 
 @dataclass
@@ -100,6 +107,10 @@ class LoopHooks:
       trial in progress as numpy arrays; returning False (e.g. a full queue) is a protective stop.
     - ``on_event(event_dict)``, ``on_trial(trial)``, ``on_lap(lap)``: as they happen.
     - ``on_progress(done, total)``: trials or laps finished.
+    - ``on_protective_stop(reason)``: after a protective stop the device holds (zero assistance,
+      simulated time stands still) and the loop calls this from its own thread; it may block
+      until the operator decides and returns True to go on (the stop is cleared) or False to end.
+      Without it a protective stop ends the protocol. An emergency stop always ends it.
     """
 
     pace: Callable[[float], None] | None = None
@@ -110,6 +121,7 @@ class LoopHooks:
     on_trial: Callable[[TrialRecord], None] | None = None
     on_lap: Callable[[LapRecord], None] | None = None
     on_progress: Callable[[int, int], None] | None = None
+    on_protective_stop: Callable[[str], bool] | None = None
     tick_budget_s: float | None = None
 
 
@@ -482,6 +494,29 @@ def _event_dict(ev: Any) -> dict[str, Any]:
     }
 
 
+def _hold(
+    stop: SafetyStop | None,
+    env: SafetyEnvelope,
+    flag: StopFlag | None,
+    hooks: LoopHooks,
+    t: float,
+) -> SafetyStop | None:
+    """A protective stop holds the device while the caller decides (``on_protective_stop``):
+    resuming clears it, anything else keeps it and ends the loop. An emergency stop asked for
+    during the hold is latched over the protective one."""
+    if stop is None or stop.emergency or hooks.on_protective_stop is None:
+        return stop
+    go_on = hooks.on_protective_stop(f"{stop.kind.value}: {stop.message}")
+    if flag is not None and flag.kind == "estop":
+        return env.emergency_stop(t, flag.who)
+    if not go_on or (flag is not None and flag.kind == "stop"):
+        return stop
+    env.reset()
+    if flag is not None:
+        flag.clear_protective()
+    return None
+
+
 def _stop_status(stop: SafetyStop | None, flag: StopFlag | None) -> tuple[str, str | None]:
     if stop is not None:
         if stop.emergency:
@@ -741,20 +776,21 @@ def _run_exo(
             for ev in out.events:
                 d_ev = _event_dict(ev)
                 trial_events.append(d_ev)
-                if hooks.on_event:
-                    hooks.on_event(d_ev)
                 if ev.from_state == "Q0" and ev.to_state != "Q6":  # a trial starts
                     trial_index = ev.trial
                     human.start_trial(trial_index)
                     tau_for_trial = (
                         0.0 if (autom.evaluation_trial and trial_index == 1) else ctrl.tau_aan
                     )
+                    d_ev["tau_aan_nm"] = tau_for_trial
                     for n in names:
                         buf[n] = array("d")
                     appenders = tuple(buf[n].append for n in names)
                     sent = 0
                     phase_q = []
                     trial_events = [d_ev]
+                if hooks.on_event:
+                    hooks.on_event(d_ev)
                 if ev.to_state not in ("Q0", "Q6") and ev.to_state != ev.from_state:
                     spec = out.phase
                     assert spec is not None
@@ -807,7 +843,8 @@ def _run_exo(
         if pace is not None:
             pace(t)
         if tick_budget:
-            env.report_tick(t, time.perf_counter() - tick_start)
+            stop = env.report_tick(t, time.perf_counter() - tick_start) or stop
+        stop = _hold(stop, env, flag, hooks, t)
         if (out is not None and out.done) or stop is not None:
             break
         if flag is not None and flag.kind == "stop":
@@ -1068,6 +1105,7 @@ def _run_circle(
             sent = 0
         if pace is not None:
             pace(t)
+        stop = _hold(stop, env, flag, hooks, t)
         if stop is not None or (flag is not None and flag.kind == "stop"):
             break
     result.status, result.stop_reason = _stop_status(stop, flag)

@@ -49,19 +49,27 @@ class TrialTrace:
     events: Sequence[Mapping[str, object]] = ()
 
 
-def exo_blueprint() -> rrb.Blueprint:
+def _blueprint(scene: str, plots: Sequence[tuple[str, str]]) -> rrb.Blueprint:
+    """The 3D scene on the left, time series (origin, title) stacked on the right."""
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(origin="world", name="Arm"),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="signals/torque", name="Torque (Nm)"),
-                rrb.TimeSeriesView(origin="signals/angle", name="Joint angle (deg)"),
-                rrb.TimeSeriesView(origin="signals/state", name="Automaton state"),
-                rrb.TimeSeriesView(origin="trials", name="FA per trial"),
-            ),
+            rrb.Spatial3DView(origin="world", name=scene),
+            rrb.Vertical(*(rrb.TimeSeriesView(origin=o, name=n) for o, n in plots)),
             column_shares=[2, 3],
         ),
         collapse_panels=True,
+    )
+
+
+def exo_blueprint() -> rrb.Blueprint:
+    return _blueprint(
+        "Arm",
+        [
+            ("signals/torque", "Torque (Nm)"),
+            ("signals/angle", "Joint angle (deg)"),
+            ("signals/state", "Automaton state"),
+            ("trials", "FA per trial"),
+        ],
     )
 
 
@@ -115,64 +123,109 @@ def log_static_arm(rec: rr.RecordingStream, geom: ArmGeometry) -> None:
     )
 
 
+def _every(n: int, offset: int, step: int) -> slice:
+    """The samples of a block whose index in the trial (``offset`` + i) is a multiple of ``step``,
+    so that blocks sent one after another decimate like the whole trial at once."""
+    return slice((-offset) % step, n, step)
+
+
+def log_exo_block(
+    rec: rr.RecordingStream,
+    s: Mapping[str, NDArray[np.float64]],
+    offset: int = 0,
+    decimate_3d: int = 40,
+    decimate_plots: int = 10,
+) -> None:
+    """Send a block of one trial's signals as columns (time line ``time``, seconds of session
+    time); ``offset`` is the number of samples of the trial sent before this block."""
+    t = np.asarray(s["t"], dtype=np.float64)
+    if t.size == 0:
+        return
+    k = _every(t.size, offset, decimate_plots)
+    times = rr.TimeColumn("time", duration=t[k])
+    series = {
+        "signals/angle/task_joint": np.degrees(s["q"][k]),
+        "signals/torque/reference": s["tau_ref"][k],
+        "signals/torque/applied": s["tau_applied"][k],
+        "signals/torque/patient": s["tau_patient"][k],
+        "signals/state/code": s["state"][k],
+        "signals/state/assist": s["assist"][k],
+    }
+    for path, values in series.items():
+        rec.send_columns(path, indexes=[times], columns=rr.Scalars.columns(scalars=values))
+    j = _every(t.size, offset, decimate_3d)
+    if t[j].size == 0:
+        return
+    t3 = rr.TimeColumn("time", duration=t[j])
+    qs = np.asarray(s.get("q_shoulder", np.zeros_like(t)), dtype=np.float64)[j]
+    qe = np.asarray(s.get("q_elbow", np.zeros_like(t)), dtype=np.float64)[j]
+    rec.send_columns(
+        "world/shoulder/upper_arm",
+        indexes=[t3],
+        columns=rr.Transform3D.columns(quaternion=_axis_angle_quats((0.0, 0.0, 1.0), qs)),
+    )
+    rec.send_columns(
+        "world/shoulder/upper_arm/elbow/forearm",
+        indexes=[t3],
+        columns=rr.Transform3D.columns(quaternion=_axis_angle_quats((0.0, -1.0, 0.0), qe)),
+    )
+
+
+def log_event(rec: rr.RecordingStream, ev: Mapping[str, object]) -> None:
+    """An automaton transition as a text line at its time."""
+    rec.set_time("time", duration=float(ev["t"]))  # type: ignore[arg-type]
+    rec.log(
+        "events",
+        rr.TextLog(
+            f"trial {ev.get('trial')}: {ev.get('from_state')} -> {ev.get('to_state')} "
+            f"({ev.get('eps')})"
+        ),
+    )
+
+
+def log_fa(rec: rr.RecordingStream, times_s: Sequence[float], fa: Sequence[float]) -> None:
+    """FA per trial, each at its trial's end."""
+    if len(times_s):
+        rec.send_columns(
+            "trials/fa",
+            indexes=[rr.TimeColumn("time", duration=list(times_s))],
+            columns=rr.Scalars.columns(scalars=list(fa)),
+        )
+
+
 def log_exo_trials(
     rec: rr.RecordingStream,
     trials: Iterable[TrialTrace],
     decimate_3d: int = 40,
     decimate_plots: int = 10,
 ) -> None:
-    """Send each trial's signals as columns (time line ``time``, seconds of session time)."""
+    """Send each trial's signals, events and FA."""
     fa_t: list[float] = []
     fa_v: list[float] = []
     for tr in trials:
-        s = tr.signals
-        t = np.asarray(s["t"], dtype=np.float64)
+        t = np.asarray(tr.signals["t"], dtype=np.float64)
         if t.size == 0:
             continue
-        k = slice(None, None, decimate_plots)
-        times = rr.TimeColumn("time", duration=t[k])
-        series = {
-            "signals/angle/task_joint": np.degrees(s["q"][k]),
-            "signals/torque/reference": s["tau_ref"][k],
-            "signals/torque/applied": s["tau_applied"][k],
-            "signals/torque/patient": s["tau_patient"][k],
-            "signals/state/code": s["state"][k],
-            "signals/state/assist": s["assist"][k],
-        }
-        for path, values in series.items():
-            rec.send_columns(path, indexes=[times], columns=rr.Scalars.columns(scalars=values))
-        j = slice(None, None, decimate_3d)
-        t3 = rr.TimeColumn("time", duration=t[j])
-        qs = np.asarray(s.get("q_shoulder", np.zeros_like(t)), dtype=np.float64)[j]
-        qe = np.asarray(s.get("q_elbow", np.zeros_like(t)), dtype=np.float64)[j]
-        rec.send_columns(
-            "world/shoulder/upper_arm",
-            indexes=[t3],
-            columns=rr.Transform3D.columns(quaternion=_axis_angle_quats((0.0, 0.0, 1.0), qs)),
-        )
-        rec.send_columns(
-            "world/shoulder/upper_arm/elbow/forearm",
-            indexes=[t3],
-            columns=rr.Transform3D.columns(quaternion=_axis_angle_quats((0.0, -1.0, 0.0), qe)),
-        )
+        log_exo_block(rec, tr.signals, 0, decimate_3d, decimate_plots)
         for ev in tr.events:
-            rec.set_time("time", duration=float(ev["t"]))  # type: ignore[arg-type]
-            rec.log(
-                "events",
-                rr.TextLog(
-                    f"trial {ev.get('trial')}: {ev.get('from_state')} -> {ev.get('to_state')} "
-                    f"({ev.get('eps')})"
-                ),
-            )
+            log_event(rec, ev)
         if tr.fa is not None:
             fa_t.append(float(t[-1]))
             fa_v.append(float(tr.fa))
-    if fa_t:
-        rec.send_columns(
-            "trials/fa",
-            indexes=[rr.TimeColumn("time", duration=fa_t)],
-            columns=rr.Scalars.columns(scalars=fa_v),
-        )
+    log_fa(rec, fa_t, fa_v)
+
+
+def open_stream(recording_id: str, *sinks: object) -> rr.RecordingStream:
+    """A recording stream of this application with the given sinks."""
+    rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
+    rec.set_sinks(*sinks)  # type: ignore[arg-type]
+    return rec
+
+
+def start_exo_recording(rec: rr.RecordingStream, geom: ArmGeometry) -> None:
+    """Blueprint and the static scene of an exoskeleton recording."""
+    rec.send_blueprint(exo_blueprint())
+    log_static_arm(rec, geom)
 
 
 def write_exo_rrd(
@@ -181,59 +234,78 @@ def write_exo_rrd(
     """Write an .rrd file of an exoskeleton protocol; returns its path."""
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
-    rec.set_sinks(rr.FileSink(str(out)))
+    rec = open_stream(recording_id, rr.FileSink(str(out)))
     try:
-        rec.send_blueprint(exo_blueprint())
-        log_static_arm(rec, geom)
+        start_exo_recording(rec, geom)
         log_exo_trials(rec, trials)
-        rec.flush()
     finally:
         close_stream(rec)
     return out
 
 
+@dataclass(frozen=True)
+class CircleGeometry:
+    """The circle to track: centre (m) and radius (m)."""
+
+    center: tuple[float, float, float]
+    radius: float
+
+
+def circle_blueprint() -> rrb.Blueprint:
+    return _blueprint(
+        "Hand and path",
+        [("signals/d", "Distance to the path (mm)"), ("signals", "Forces (N) and gains")],
+    )
+
+
+def start_circle_recording(rec: rr.RecordingStream, geom: CircleGeometry) -> None:
+    """Blueprint and the target path of a circle-tracking recording."""
+    rec.send_blueprint(circle_blueprint())
+    cx, cy, cz = geom.center
+    a = np.linspace(0.0, 2 * math.pi, 181)
+    circle = np.stack(
+        [cx + geom.radius * np.cos(a), cy + geom.radius * np.sin(a), np.full_like(a, cz)],
+        axis=1,
+    )
+    rec.log("world/target", rr.LineStrips3D([circle], colors=[[220, 40, 40]]), static=True)
+
+
+def log_circle_block(
+    rec: rr.RecordingStream,
+    s: Mapping[str, NDArray[np.float64]],
+    offset: int = 0,
+    decimate: int = 4,
+) -> None:
+    """Send a block of one lap's signals: the hand, its distance to the path, the forces."""
+    t = np.asarray(s["t"], dtype=np.float64)
+    k = _every(t.size, offset, decimate)
+    if t[k].size == 0:
+        return
+    times = rr.TimeColumn("time", duration=t[k])
+    pts = np.stack([s["x"][k], s["y"][k], s["z"][k]], axis=1)
+    rec.send_columns("world/hand", indexes=[times], columns=rr.Points3D.columns(positions=pts))
+    for name in ("d", "f_an", "f_at", "k_ani", "k_ati"):
+        values = s[name][k] * (1e3 if name == "d" else 1.0)
+        rec.send_columns(
+            f"signals/{name}", indexes=[times], columns=rr.Scalars.columns(scalars=values)
+        )
+
+
 def write_circle_rrd(
     path: str | Path,
     recording_id: str,
-    center: tuple[float, float, float],
-    radius: float,
+    geom: CircleGeometry,
     laps: Iterable[TrialTrace],
     decimate: int = 4,
 ) -> Path:
     """Write an .rrd file of a circle-tracking protocol: the path, the hand, the forces."""
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
-    rec.set_sinks(rr.FileSink(str(out)))
+    rec = open_stream(recording_id, rr.FileSink(str(out)))
     try:
-        a = np.linspace(0.0, 2 * math.pi, 181)
-        circle = np.stack(
-            [
-                center[0] + radius * np.cos(a),
-                center[1] + radius * np.sin(a),
-                np.full_like(a, center[2]),
-            ],
-            axis=1,
-        )
-        rec.log("world/target", rr.LineStrips3D([circle], colors=[[220, 40, 40]]), static=True)
+        start_circle_recording(rec, geom)
         for lap in laps:
-            s = lap.signals
-            t = np.asarray(s["t"], dtype=np.float64)
-            if t.size == 0:
-                continue
-            k = slice(None, None, decimate)
-            times = rr.TimeColumn("time", duration=t[k])
-            pts = np.stack([s["x"][k], s["y"][k], s["z"][k]], axis=1)
-            rec.send_columns(
-                "world/hand", indexes=[times], columns=rr.Points3D.columns(positions=pts)
-            )
-            for name in ("d", "f_an", "f_at", "k_ani", "k_ati"):
-                values = s[name][k] * (1e3 if name == "d" else 1.0)
-                rec.send_columns(
-                    f"signals/{name}", indexes=[times], columns=rr.Scalars.columns(scalars=values)
-                )
-        rec.flush()
+            log_circle_block(rec, lap.signals, 0, decimate)
     finally:
         close_stream(rec)
     return out

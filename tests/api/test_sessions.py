@@ -3,73 +3,13 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
 from typing import Any
 
 import pytest
-from fastapi.testclient import TestClient
 from sqlalchemy import select
 
-from backend.core.config import Settings
-from backend.main import create_app
 from backend.models import Trial
-from backend.services.users import create_user
-
-SECRET = "q" * 40
-PATIENT = {
-    "mrn": "MRN-7",
-    "display_name": "C. D.",
-    "birth_year": 1955,
-    "sex": "female",
-    "weight_kg": 63.0,
-    "height_cm": 158.0,
-    "affected_side": "right",
-}
-
-
-@pytest.fixture
-def ctx(database_url: str) -> Iterator[tuple[TestClient, dict[str, dict[str, str]], int]]:
-    app = create_app(Settings(DATABASE_URL=database_url, SECRET_KEY=SECRET))
-    with TestClient(app) as c:
-        with app.state.sessionmaker() as db:
-            for email in ("t1@c.example", "t2@c.example"):
-                create_user(db, email, "a-good-password-1", "therapist")
-            db.commit()
-        h = {}
-        for name in ("t1", "t2"):
-            tok = c.post(
-                "/api/v1/auth/token",
-                data={"username": f"{name}@c.example", "password": "a-good-password-1"},
-            )
-            h[name] = {"Authorization": f"Bearer {tok.json()['access_token']}"}
-        pid = c.post("/api/v1/patients", json=PATIENT, headers=h["t1"]).json()["id"]
-        yield c, h, pid
-
-
-def body(pid: int, **kw: Any) -> dict[str, Any]:
-    base: dict[str, Any] = {
-        "patient_id": pid,
-        "device": "exoskeleton",
-        "task": "table_to_mouth",
-        "controller": "fasf_aan",
-        "trials": 2,
-        "speed": "as_fast_as_possible",
-        "sim_profile": "P01",
-    }
-    base.update(kw)
-    return base
-
-
-def wait_for(
-    c: TestClient, h: dict[str, str], sid: int, statuses: set[str], timeout: float = 120.0
-) -> dict[str, Any]:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        s = c.get(f"/api/v1/sessions/{sid}", headers=h).json()
-        if s["status"] in statuses:
-            return s
-        time.sleep(0.2)
-    raise AssertionError(f"session {sid} did not reach {statuses}")
+from tests.api.helpers import body, wait_for
 
 
 def test_create_with_defaults_and_run_to_completion(ctx: tuple) -> None:

@@ -180,14 +180,67 @@ def test_pause_holds_simulated_time_and_resume_continues(
     assert run.live.status == "stopped"
 
 
-def test_a_full_queue_is_a_protective_stop(factory: sessionmaker[OrmSession]) -> None:
+def wait_status(
+    factory: sessionmaker[OrmSession], sid: int, want: str, timeout: float = 60.0
+) -> str:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        st, reason = status(factory, sid)
+        if st == want:
+            return reason or ""
+        time.sleep(0.05)
+    raise AssertionError(f"session {sid} is {status(factory, sid)}, not {want}")
+
+
+def test_a_full_queue_is_a_protective_stop_that_pauses(factory: sessionmaker[OrmSession]) -> None:
     sid = configure(factory, cohort="P05")
     mgr = SessionManager(factory, queue_size=1)  # a writer that cannot keep up
-    mgr.start(sid)
+    run = mgr.start(sid)
+    reason = wait_status(factory, sid, "paused")
+    assert "protective stop" in reason and "queue full" in reason
+    assert run.live.status == "paused" and run.alive  # held, not ended
+    mgr.stop(sid)
     mgr.wait(sid, timeout=120)
+    st, reason2 = status(factory, sid)
+    assert st == "stopped" and "protective stop" in (reason2 or "")
+
+
+def test_resume_after_a_protective_stop_continues_the_protocol(
+    factory: sessionmaker[OrmSession],
+) -> None:
+    sid = configure(factory, cohort="P01", speed="10")
+    mgr = SessionManager(factory)
+    run = mgr.start(sid)
+    time.sleep(0.5)
+    run.flag.protective("injected: torque sensor fault")
+    reason = wait_status(factory, sid, "paused")
+    assert "injected: torque sensor fault" in reason
+    t_held = run.live.t_s
+    time.sleep(0.5)
+    assert run.live.t_s == t_held  # the device holds: simulated time stands still
+    with pytest.raises(SessionStateError, match="paused already"):
+        mgr.pause(sid)
+    mgr.resume(sid)
+    wait_status(factory, sid, "running")
+    run.pacer.factor = None  # finish quickly
+    mgr.wait(sid, timeout=120)
+    assert status(factory, sid)[0] == "completed"
+    with factory() as db:
+        fas = db.scalars(select(Trial.fa).where(Trial.session_id == sid)).all()
+    assert len(fas) == 2 and all(f is not None for f in fas)
+
+
+def test_estop_during_a_protective_hold_ends_e_stopped(factory: sessionmaker[OrmSession]) -> None:
+    sid = configure(factory, cohort="P01", speed="10")
+    mgr = SessionManager(factory)
+    run = mgr.start(sid)
+    time.sleep(0.3)
+    run.flag.protective("injected")
+    wait_status(factory, sid, "paused")
+    mgr.estop(sid, "therapist")
+    mgr.wait(sid, timeout=60)
     st, reason = status(factory, sid)
-    assert st == "stopped" and "protective stop" in (reason or "")
-    assert "queue full" in (reason or "")
+    assert st == "e_stopped" and "therapist" in (reason or "")
 
 
 def test_recover_marks_running_sessions_interrupted(factory: sessionmaker[OrmSession]) -> None:

@@ -1,0 +1,238 @@
+"""Watching a session: the live status WebSocket, the embedded Rerun viewer, the saved recording.
+
+``WS /sessions/{id}/live`` pushes the status panel's data 10-20 times a second. A browser cannot
+set headers on a WebSocket and tokens never go into URLs, so the token comes in one of three ways:
+an ``Authorization: Bearer`` header (scripts), the subprotocols ``["bearer", TOKEN]`` (browsers),
+or a first message ``{"token": TOKEN}`` within 5 s. Refusals close the socket with a code:
+4401 not authenticated, 4404 no such session (or not yours), 4422 a bad ``hz``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import rerun as rr
+from fastapi import APIRouter, Query, Request, WebSocket, WebSocketDisconnect
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import FileResponse
+from pydantic import BaseModel
+from sqlalchemy import select
+
+from backend.api.deps import CurrentUser, SessionDep, record, user_for_token
+from backend.models import Session, Trial
+from backend.runtime.live import NoPortError, recording_path
+from backend.services import sessions as svc
+from backend.services.errors import NotFoundError
+
+router = APIRouter(prefix="/sessions", tags=["live"])
+
+AUTH_TIMEOUT_S = 5.0
+
+
+class ViewerInfo(BaseModel):
+    """What the session page needs to embed the Rerun viewer."""
+
+    session_id: int
+    mode: Literal["live", "recording", "unavailable"]
+    viewer_url: str | None
+    source_url: str | None
+    recording_url: str | None
+    sdk_version: str
+    message: str | None = None
+
+
+def _chunked_sha256(path: Any) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@router.get(
+    "/{session_id}/recording.rrd",
+    response_class=FileResponse,
+    responses={200: {"content": {"application/octet-stream": {}}}},
+)
+def download_recording(
+    request: Request, db: SessionDep, user: CurrentUser, session_id: int
+) -> FileResponse:
+    """The session's Rerun recording (.rrd; open it with the Rerun viewer of the same version)."""
+    row = svc.get_session(db, user, session_id)
+    path = recording_path(request.app.state.settings.data_dir, row.id)
+    if not path.is_file():
+        raise NotFoundError(f"session {row.id} has no recording (it has not run)")
+    record(
+        request,
+        db,
+        user,
+        action="export",
+        resource_type="session",
+        resource_id=str(row.id),
+        detail={"format": "rrd", "sha256": _chunked_sha256(path)},
+    )
+    return FileResponse(
+        path, media_type="application/octet-stream", filename=f"session-{row.id}.rrd"
+    )
+
+
+@router.get("/{session_id}/viewer", response_model=ViewerInfo)
+def viewer(request: Request, db: SessionDep, user: CurrentUser, session_id: int) -> ViewerInfo:
+    """Where the page points its Rerun viewer: the live stream of a running session, or a replay
+    of the saved recording of a finished one (each on the session's own gRPC server)."""
+    row = svc.get_session(db, user, session_id)
+    manager = request.app.state.sessions
+    views = manager.views
+    host = request.url.hostname or "127.0.0.1"
+    rec_url = (
+        f"/api/v1/sessions/{row.id}/recording.rrd"
+        if recording_path(request.app.state.settings.data_dir, row.id).is_file()
+        else None
+    )
+    info = ViewerInfo(
+        session_id=row.id,
+        mode="unavailable",
+        viewer_url=None,
+        source_url=None,
+        recording_url=rec_url,
+        sdk_version=rr.__version__,
+    )
+    run = next((r for r in manager.running() if r.session_id == row.id), None)
+    if views is None or not views.settings.enabled:
+        info.message = "the live view is switched off on this server (LIVE_VIEW=false)"
+    elif not views.ensure_web_viewer():
+        info.message = (
+            f"the viewer's port {views.settings.web_port} is taken by another program; "
+            "set RERUN_WEB_PORT"
+        )
+    elif run is not None and run.recording is not None and run.recording.port is not None:
+        info.mode = "live"
+        port = run.recording.port
+        info.source_url = f"rerun+http://{host}:{port}/proxy"
+        info.viewer_url = views.viewer_url(host, port)
+        info.message = run.recording.error
+    elif rec_url is not None and row.status not in ("running", "paused"):
+        try:
+            port = views.replay(row.id)
+        except (NoPortError, OSError) as exc:
+            info.message = f"the saved recording cannot be shown now: {exc}"
+        else:
+            info.mode = "recording"
+            info.source_url = f"rerun+http://{host}:{port}/proxy"
+            info.viewer_url = views.viewer_url(host, port)
+    elif run is not None and run.recording is not None:
+        info.message = run.recording.error or "the session is recorded but not shown live"
+    else:
+        info.message = "nothing to show yet: the session has not run"
+    record(
+        request,
+        db,
+        user,
+        action="view",
+        resource_type="session",
+        resource_id=str(row.id),
+        detail={"mode": info.mode},
+    )
+    return info
+
+
+# -- the live status socket ---------------------------------------------------------------------
+
+
+@dataclass
+class _RefusedError(Exception):
+    code: int
+    reason: str
+
+
+def _token_from_handshake(ws: WebSocket) -> tuple[str | None, str | None]:
+    """(token, subprotocol to accept) from the header or the ``bearer`` subprotocol."""
+    auth = ws.headers.get("authorization", "")
+    if auth.lower().startswith("bearer "):
+        return auth[7:].strip(), None
+    protos = [p.strip() for p in ws.headers.get("sec-websocket-protocol", "").split(",")]
+    if "bearer" in protos:
+        i = protos.index("bearer")
+        if i + 1 < len(protos):
+            return protos[i + 1], "bearer"
+    return None, None
+
+
+def _authorise(ws: WebSocket, token: str, session_id: int) -> None:
+    app = ws.app
+    with app.state.sessionmaker() as db:
+        user = user_for_token(db, token, app.state.settings.secret_key)
+        if user is None:
+            raise _RefusedError(4401, "not authenticated: log in again")
+        try:
+            row = svc.get_session(db, user, session_id)
+        except NotFoundError as exc:
+            raise _RefusedError(4404, str(exc)) from None
+        record(
+            ws,
+            db,
+            user,
+            action="watch",
+            resource_type="session",
+            resource_id=str(row.id),
+        )
+
+
+def stored_status(ws: WebSocket, session_id: int) -> dict[str, Any]:
+    """The status message of a session that is not running here, from the database."""
+    with ws.app.state.sessionmaker() as db:
+        row = db.get(Session, session_id)
+        assert row is not None
+        trials = db.scalars(
+            select(Trial)
+            .where(Trial.session_id == session_id, Trial.fa.is_not(None))
+            .order_by(Trial.index)
+        ).all()
+        last = trials[-1] if trials else None
+        return {
+            "session_id": session_id,
+            "status": row.status,
+            "reason": row.status_reason,
+            "trial": last.index if last else 0,
+            "trials": row.trials,
+            "trials_done": len(trials),
+            "last_fa": last.fa if last else None,
+            "live": False,
+        }
+
+
+@router.websocket("/{session_id}/live")
+async def live(ws: WebSocket, session_id: int, hz: float = Query(10.0)) -> None:
+    """Status, automaton state, trial, latest torque and FA of a session, ``hz`` times a second."""
+    token, subprotocol = _token_from_handshake(ws)
+    await ws.accept(subprotocol=subprotocol)
+    try:
+        if not 10.0 <= hz <= 20.0:
+            raise _RefusedError(4422, f"hz must lie in [10, 20], got {hz}")
+        if token is None:
+            try:
+                first = await asyncio.wait_for(ws.receive_text(), AUTH_TIMEOUT_S)
+                token = str(json.loads(first)["token"])
+            except (TimeoutError, ValueError, KeyError, TypeError):
+                raise _RefusedError(
+                    4401, 'not authenticated: send {"token": ...} first or a bearer header'
+                ) from None
+        await run_in_threadpool(_authorise, ws, token, session_id)
+        manager = ws.app.state.sessions
+        run = next((r for r in manager.running() if r.session_id == session_id), None)
+        while run is not None and not run.ended.is_set():
+            msg = {"session_id": session_id, "live": True, **run.live.snapshot()}
+            msg["tick_misses"] = run.pacer.misses
+            await ws.send_json(msg)
+            await asyncio.sleep(1.0 / hz)
+        await ws.send_json(await run_in_threadpool(stored_status, ws, session_id))
+        await ws.close(code=1000)
+    except _RefusedError as refusal:
+        await ws.send_json({"error": refusal.reason, "code": refusal.code})
+        await ws.close(code=refusal.code, reason=refusal.reason[:120])
+    except WebSocketDisconnect:
+        return

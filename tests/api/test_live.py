@@ -1,0 +1,151 @@
+"""Watching sessions through the real app: the live status socket, the Rerun viewer (live and
+replayed) and the saved recording, on both databases."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import time
+import urllib.request
+from typing import Any
+from urllib.parse import parse_qs, unquote, urlparse
+
+import pytest
+from starlette.websockets import WebSocketDisconnect
+
+from backend.runtime.live import port_is_free, port_listens
+from tests.api.helpers import body, wait_for
+
+
+def grpc_port(source_url: str) -> int:
+    port = urlparse(source_url.replace("rerun+http", "http")).port
+    assert port is not None
+    return port
+
+
+def test_finished_session_has_a_recording_and_a_replay_viewer(ctx: tuple) -> None:
+    c, h, pid = ctx
+    sid = c.post("/api/v1/sessions", json=body(pid), headers=h["t1"]).json()["id"]
+    v0 = c.get(f"/api/v1/sessions/{sid}/viewer", headers=h["t1"]).json()
+    assert v0["mode"] == "unavailable" and "not run" in v0["message"]
+    assert c.get(f"/api/v1/sessions/{sid}/recording.rrd", headers=h["t1"]).status_code == 404
+    c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"])
+    wait_for(c, h["t1"], sid, {"completed"})
+
+    r = c.get(f"/api/v1/sessions/{sid}/recording.rrd", headers=h["t1"])
+    assert r.status_code == 200 and r.content[:4] == b"RRF2" and len(r.content) > 10_000
+    rerun_cli = shutil.which("rerun")  # the SDK's own checker, installed with rerun-sdk
+    assert rerun_cli is not None
+    path = c.app.state.settings.data_dir / "recordings" / f"session-{sid}.rrd"
+    out = subprocess.run([rerun_cli, "rrd", "verify", str(path)], capture_output=True)
+    assert out.returncode == 0, out.stderr.decode()[-2000:]
+    assert c.get(f"/api/v1/sessions/{sid}/recording.rrd").status_code == 401
+    assert c.get(f"/api/v1/sessions/{sid}/recording.rrd", headers=h["t2"]).status_code == 404
+
+    v = c.get(f"/api/v1/sessions/{sid}/viewer", headers=h["t1"]).json()
+    assert v["mode"] == "recording", v
+    assert v["recording_url"] == f"/api/v1/sessions/{sid}/recording.rrd"
+    assert v["sdk_version"] == __import__("rerun").__version__
+    port = grpc_port(v["source_url"])
+    assert port_listens(port)
+    q = parse_qs(urlparse(v["viewer_url"]).query)
+    assert unquote(q["url"][0]) == v["source_url"]
+    web = urlparse(v["viewer_url"])
+    with urllib.request.urlopen(f"http://127.0.0.1:{web.port}/", timeout=5) as page:
+        assert b"Rerun" in page.read()
+    # asking again reuses the same replay server
+    assert (
+        c.get(f"/api/v1/sessions/{sid}/viewer", headers=h["t1"]).json()["source_url"]
+        == (v["source_url"])
+    )
+    assert c.get(f"/api/v1/sessions/{sid}/viewer", headers=h["t2"]).status_code == 404
+
+
+def _messages(ws: Any, until: set[str], limit: int = 400) -> list[dict[str, Any]]:
+    out: list[dict[str, Any]] = []
+    for _ in range(limit):
+        msg = ws.receive_json()
+        out.append(msg)
+        if msg.get("status") in until and not msg.get("live", True):
+            break
+    return out
+
+
+def test_live_session_streams_status_and_a_live_viewer_then_estop(ctx: tuple) -> None:
+    c, h, pid = ctx
+    sid = c.post(
+        "/api/v1/sessions", json=body(pid, speed="realtime", trials=3), headers=h["t1"]
+    ).json()["id"]
+    c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"])
+    v = c.get(f"/api/v1/sessions/{sid}/viewer", headers=h["t1"]).json()
+    assert v["mode"] == "live", v
+    port = grpc_port(v["source_url"])
+    assert port_listens(port)
+
+    with c.websocket_connect(f"/api/v1/sessions/{sid}/live?hz=20", headers=h["t1"]) as ws:
+        first = [ws.receive_json() for _ in range(25)]  # ~1.25 s at 20 Hz
+        assert all(m["live"] and m["status"] == "running" for m in first)
+        last = first[-1]
+        for key in (
+            "state",
+            "state_name",
+            "trial",
+            "trials",
+            "time_in_state_s",
+            "assist",
+            "latest_torque_nm",
+            "tau_aan_nm",
+            "last_fa",
+            "tick_misses",
+        ):
+            assert key in last
+        assert last["trials"] == 3 and last["trial"] == 1 and last["state"] in ("Q4", "Q5")
+        assert last["t_s"] > first[0]["t_s"]  # simulated time moves in real time
+        c.post(f"/api/v1/sessions/{sid}/estop", headers=h["t1"])
+        tail = _messages(ws, {"e_stopped"})
+        assert tail[-1]["status"] == "e_stopped" and not tail[-1]["live"]
+        with pytest.raises(WebSocketDisconnect) as closed:
+            ws.receive_json()
+        assert closed.value.code == 1000
+    # the session's gRPC server is closed and its port back in the pool
+    end = time.monotonic() + 10
+    while not port_is_free(port) and time.monotonic() < end:
+        time.sleep(0.1)
+    assert port_is_free(port)
+    # the finished session now shows its saved recording
+    assert c.get(f"/api/v1/sessions/{sid}/viewer", headers=h["t1"]).json()["mode"] == "recording"
+
+
+def test_live_socket_authentication_and_refusals(ctx: tuple) -> None:
+    c, h, pid = ctx
+    sid = c.post("/api/v1/sessions", json=body(pid), headers=h["t1"]).json()["id"]
+    token = h["t1"]["Authorization"].split()[1]
+
+    # a browser: the token as the subprotocol after "bearer"; a configured session answers once
+    with c.websocket_connect(f"/api/v1/sessions/{sid}/live", subprotocols=["bearer", token]) as ws:
+        assert ws.accepted_subprotocol == "bearer"
+        msg = ws.receive_json()
+        assert msg["status"] == "configured" and msg["live"] is False
+
+    # or as the first message
+    with c.websocket_connect(f"/api/v1/sessions/{sid}/live") as ws:
+        ws.send_json({"token": token})
+        assert ws.receive_json()["status"] == "configured"
+
+    def refused(url: str, code: int, **kw: Any) -> str:
+        with c.websocket_connect(url, **kw) as ws:
+            err = ws.receive_json()
+            with pytest.raises(WebSocketDisconnect) as closed:
+                ws.receive_json()
+            assert closed.value.code == code
+            return str(err["error"])
+
+    assert "log in" in refused(
+        f"/api/v1/sessions/{sid}/live", 4401, headers={"Authorization": "Bearer nonsense"}
+    )
+    assert "no session" in refused(f"/api/v1/sessions/{sid}/live", 4404, headers=h["t2"])
+    assert "no session" in refused("/api/v1/sessions/999999/live", 4404, headers=h["t1"])
+    assert "hz" in refused(f"/api/v1/sessions/{sid}/live?hz=50", 4422, headers=h["t1"])
+    with c.websocket_connect(f"/api/v1/sessions/{sid}/live") as ws:
+        ws.send_text("not json")
+        assert "not authenticated" in ws.receive_json()["error"]
