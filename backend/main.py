@@ -10,7 +10,8 @@ from fastapi.responses import JSONResponse
 from sqlalchemy.orm import sessionmaker
 
 from backend import __version__
-from backend.api.routes import auth, devices, health, live, patients, sessions, trials
+from backend.api.metrics import ServiceMetrics
+from backend.api.routes import auth, devices, health, live, metrics, patients, sessions, trials
 from backend.core.config import Settings, get_settings
 from backend.core.db import make_engine, upgrade_database
 
@@ -68,6 +69,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         docs_url="/docs",
     )
     app.state.settings = settings
+    app.state.metrics = ServiceMetrics(app)
+    app.state.metrics.install(app, API_PREFIX)
     app.include_router(health.router, prefix=API_PREFIX)
     app.include_router(auth.router, prefix=API_PREFIX)
     app.include_router(patients.router, prefix=API_PREFIX)
@@ -75,6 +78,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.include_router(live.router, prefix=API_PREFIX)
     app.include_router(trials.router, prefix=API_PREFIX)
     app.include_router(devices.router, prefix=API_PREFIX)
+    app.include_router(metrics.router, prefix=API_PREFIX)
 
     from backend.services.errors import ConflictError, NotFoundError
 

@@ -547,6 +547,10 @@ class SessionManager:
         """The sessions whose threads are alive."""
         return [r for r in list(self._runs.values()) if r.alive]
 
+    def all_runs(self) -> list[SessionRun]:
+        """Every session this process has run (for counters)."""
+        return list(self._runs.values())
+
     def busy_devices(self) -> dict[str, int]:
         """Device -> the id of the session running on it."""
         return {r.config["device"]: sid for sid, r in self._runs.items() if r.alive}

@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import uuid
+from pathlib import Path
+
 from fastapi.testclient import TestClient
+from sqlalchemy import create_engine, text
+from sqlalchemy.engine import make_url
 
 from backend import __version__
 from backend.core.config import Settings
 from backend.main import create_app
+from tests.databases import POSTGRES_ADMIN_URL
 
 
 def test_health_reports_status_and_version(database_url: str) -> None:
@@ -32,3 +38,23 @@ def test_unknown_route_is_a_clear_404(database_url: str) -> None:
         r = client.get("/api/v1/nope")
     assert r.status_code == 404
     assert r.json() == {"detail": "Not Found"}
+
+
+def test_health_is_503_when_the_database_goes_away(tmp_path: Path) -> None:
+    admin = create_engine(POSTGRES_ADMIN_URL, isolation_level="AUTOCOMMIT")
+    name = f"reachassist_gone_{uuid.uuid4().hex[:8]}"
+    with admin.connect() as conn:
+        conn.execute(text(f'CREATE DATABASE "{name}"'))
+    url = make_url(POSTGRES_ADMIN_URL).set(database=name).render_as_string(hide_password=False)
+    try:
+        with TestClient(create_app(Settings(DATABASE_URL=url, DATA_DIR=tmp_path))) as client:
+            assert client.get("/api/v1/health").status_code == 200
+            with admin.connect() as conn:
+                conn.execute(text(f'DROP DATABASE "{name}" WITH (FORCE)'))
+            r = client.get("/api/v1/health")
+            assert r.status_code == 503
+            assert r.json()["status"] == "unavailable" and "database" in r.json()["detail"]
+    finally:
+        with admin.connect() as conn:
+            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+        admin.dispose()

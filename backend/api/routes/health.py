@@ -1,7 +1,10 @@
-"""Liveness of the service."""
+"""Liveness of the service (and that its database answers, for the compose health check)."""
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
+from fastapi.responses import JSONResponse
 from pydantic import BaseModel
+from sqlalchemy import text
+from sqlalchemy.exc import SQLAlchemyError
 
 from backend import __version__
 
@@ -13,7 +16,23 @@ class HealthPublic(BaseModel):
     version: str
 
 
-@router.get("/health", response_model=HealthPublic)
-def read_health() -> HealthPublic:
-    """The service answers and reports its version."""
+@router.get(
+    "/health",
+    response_model=HealthPublic,
+    responses={503: {"description": "the database does not answer"}},
+)
+def read_health(request: Request) -> HealthPublic | JSONResponse:
+    """The service answers, reports its version, and its database answers (else 503)."""
+    try:
+        with request.app.state.sessionmaker() as db:
+            db.execute(text("SELECT 1"))
+    except SQLAlchemyError as exc:
+        return JSONResponse(
+            status_code=503,
+            content={
+                "status": "unavailable",
+                "version": __version__,
+                "detail": f"the database does not answer: {type(exc).__name__}",
+            },
+        )
     return HealthPublic(status="ok", version=__version__)

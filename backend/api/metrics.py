@@ -1,0 +1,95 @@
+"""Prometheus metrics of the service: running sessions, tick-deadline misses, writer queue depth,
+live-view ports, and request latency per route (the route's template, never its ids).
+
+Each app has its own registry, so several apps in one process (the tests) do not collide.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Awaitable, Callable, Iterator
+from typing import TYPE_CHECKING
+
+from fastapi import FastAPI, Request, Response
+from prometheus_client import CollectorRegistry, Histogram
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
+from prometheus_client.registry import Collector
+
+if TYPE_CHECKING:
+    from backend.runtime.manager import SessionManager
+
+LATENCY_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
+
+
+class _SessionCollector(Collector):
+    """Read from the session manager at scrape time (nothing is updated on the control path)."""
+
+    def __init__(self, app: FastAPI) -> None:
+        self.app = app
+
+    def collect(self) -> Iterator[Metric]:
+        manager: SessionManager | None = getattr(self.app.state, "sessions", None)
+        running = GaugeMetricFamily(
+            "reachassist_sessions_running", "Sessions whose control loop is running or paused"
+        )
+        depth = GaugeMetricFamily(
+            "reachassist_session_queue_depth",
+            "Items waiting in a running session's sample queue (a full queue is a protective stop)",
+            labels=["session_id"],
+        )
+        misses = CounterMetricFamily(
+            "reachassist_tick_deadline_misses",
+            "5 ms pacing windows that ended more than one control period late, per session "
+            "run by this process",
+            labels=["session_id"],
+        )
+        lag = GaugeMetricFamily(
+            "reachassist_session_max_lag_seconds",
+            "The worst lag behind the wall-clock schedule seen by a session",
+            labels=["session_id"],
+        )
+        ports = GaugeMetricFamily(
+            "reachassist_live_view_ports_in_use", "gRPC ports of the live-view pool in use"
+        )
+        if manager is not None:
+            alive = manager.running()
+            running.add_metric([], len(alive))
+            for run in alive:
+                depth.add_metric([str(run.session_id)], run.queue.qsize())
+            for run in manager.all_runs():
+                misses.add_metric([str(run.session_id)], run.pacer.misses)
+                lag.add_metric([str(run.session_id)], run.pacer.max_lag_s)
+            ports.add_metric([], manager.views.pool.in_use if manager.views else 0)
+        yield from (running, depth, misses, lag, ports)
+
+
+class ServiceMetrics:
+    def __init__(self, app: FastAPI) -> None:
+        self.registry = CollectorRegistry()
+        self.latency = Histogram(
+            "reachassist_http_request_duration_seconds",
+            "Time to answer an HTTP request, by method, route template and status",
+            ["method", "route", "status"],
+            buckets=LATENCY_BUCKETS,
+            registry=self.registry,
+        )
+        self.registry.register(_SessionCollector(app))
+
+    def install(self, app: FastAPI, prefix: str) -> None:
+        @app.middleware("http")
+        async def _time_requests(
+            request: Request, call_next: Callable[[Request], Awaitable[Response]]
+        ) -> Response:
+            start = time.perf_counter()
+            response = await call_next(request)
+            route_path = getattr(request.scope.get("route"), "path", None)
+            if route_path is None:
+                template = "unmatched"
+            elif request.url.path.startswith(prefix) and not route_path.startswith(prefix):
+                template = prefix + route_path  # routers are mounted under the API prefix
+            else:
+                template = route_path
+            self.latency.labels(request.method, template, str(response.status_code)).observe(
+                time.perf_counter() - start
+            )
+            return response
