@@ -29,7 +29,7 @@ migrate: install  ## apply database migrations
 	$(UV) run --frozen reachassist db upgrade
 
 run: install  ## install, migrate and serve on http://$(HOST):$(PORT) (SQLite default)
-	$(UV) run --frozen reachassist serve --host $(HOST) --port $(PORT)
+	$(UV) run --frozen reachassist serve --demo --host $(HOST) --port $(PORT)
 
 test: install  ## install test needs and run the whole suite
 	bash scripts/test.sh $(PYTEST_ARGS)

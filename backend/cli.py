@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from backend.core.config import Settings
     from backend.sim import ProtocolResult
 
 
@@ -23,6 +24,8 @@ def _serve(args: argparse.Namespace) -> int:
     settings = get_settings()
     if not args.no_migrate:
         upgrade_database(settings)
+    if args.demo:
+        _demo_data(settings, refuse_quietly=True)
     host = args.host or settings.host
     port = args.port or settings.port
     # migrated above (or deliberately not, with --no-migrate)
@@ -38,6 +41,44 @@ def _db_upgrade(args: argparse.Namespace) -> int:
     upgrade_database(settings, args.revision)
     print(f"database at {settings.sqlalchemy_url.split('@')[-1]} upgraded to {args.revision}")
     return 0
+
+
+def _demo_data(settings: Settings, refuse_quietly: bool = False) -> int:
+    """Demo therapist and the seed-1 cohort on an empty database (development only)."""
+    from sqlalchemy.orm import Session
+
+    from backend.core.db import make_engine
+    from backend.services.demo import DemoRefusedError, seed_demo
+
+    engine = make_engine(settings)
+    try:
+        with Session(engine) as db:
+            demo = seed_demo(db, settings)
+    except DemoRefusedError as exc:
+        print(f"{'note' if refuse_quietly else 'error'}: {exc}", file=sys.stderr)
+        return 0 if refuse_quietly else 2
+    finally:
+        engine.dispose()
+    if demo is None:
+        print("the database has users already: no demo data added")
+    else:
+        print(
+            f"demo data: {demo.patients} virtual patients (seed-1 cohort) assigned to the demo "
+            f"therapist\n  log in as {demo.email} with the password {demo.password}"
+        )
+    return 0
+
+
+def _db_demo(args: argparse.Namespace) -> int:
+    from backend.core.config import get_settings
+    from backend.core.db import upgrade_database
+
+    settings = get_settings()
+    if settings.environment == "production":
+        print("error: demo data is not created when ENVIRONMENT=production", file=sys.stderr)
+        return 2
+    upgrade_database(settings)
+    return _demo_data(settings)
 
 
 def _parse_param(text: str) -> tuple[str, object]:
@@ -223,6 +264,11 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--port", type=int, default=None, help="port (default 8000)")
     serve.add_argument("--no-migrate", action="store_true", help="do not apply migrations")
     serve.add_argument(
+        "--demo",
+        action="store_true",
+        help="on an empty database, add a demo therapist and demo patients (not in production)",
+    )
+    serve.add_argument(
         "--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"]
     )
     serve.set_defaults(func=_serve)
@@ -232,6 +278,10 @@ def build_parser() -> argparse.ArgumentParser:
     up = db_sub.add_parser("upgrade", help="apply migrations")
     up.add_argument("revision", nargs="?", default="head")
     up.set_defaults(func=_db_upgrade)
+    demo = db_sub.add_parser(
+        "demo", help="add a demo therapist and the seed-1 cohort to an empty database"
+    )
+    demo.set_defaults(func=_db_demo)
 
     sim = sub.add_parser("simulate", help="play a whole protocol on a simulated device")
     sim.add_argument(

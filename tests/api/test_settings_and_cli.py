@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx
@@ -16,6 +14,8 @@ from sqlalchemy import inspect, text
 
 from backend.core.config import Settings
 from backend.core.db import make_engine, upgrade_database
+from backend.services.demo import DEMO_EMAIL, DEMO_PASSWORD
+from tests.serving import Server
 
 ROOT = Path(__file__).resolve().parents[2]
 HEAD = "0002"
@@ -75,39 +75,58 @@ def test_sqlite_pragmas_and_parent_folder(tmp_path: Path) -> None:
     engine.dispose()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def test_reachassist_serve_runs_the_service(tmp_path: Path) -> None:
-    port = _free_port()
-    env = {**os.environ, "DATA_DIR": str(tmp_path), "ENVIRONMENT": "development"}
+    server = Server(tmp_path, {"DATA_DIR": str(tmp_path)})
+    try:
+        assert server.wait_healthy().json()["status"] == "ok"
+        assert (tmp_path / "reachassist.db").exists()  # migrated on start
+        # without --demo there are no users
+        r = httpx.post(
+            f"{server.base}/api/v1/auth/token",
+            data={"username": DEMO_EMAIL, "password": DEMO_PASSWORD},
+        )
+        assert r.status_code == 401
+    finally:
+        server.stop()
+
+
+def test_serve_demo_creates_the_demo_therapist_and_cohort_once(tmp_path: Path) -> None:
+    env = {"DATA_DIR": str(tmp_path), "RERUN_GRPC_PORTS": "19910-19912", "RERUN_WEB_PORT": "19092"}
+    server = Server(tmp_path, env, ["--demo"])
+    try:
+        server.wait_healthy()
+        h = server.login(DEMO_EMAIL, DEMO_PASSWORD)
+        page = httpx.get(f"{server.base}/api/v1/patients?limit=100", headers=h).json()
+        mrns = sorted(p["mrn"] for p in page["items"])
+        assert mrns == [f"DEMO-P{i:02d}" for i in range(1, 16)]
+    finally:
+        out = server.output()
+    assert DEMO_EMAIL in out and DEMO_PASSWORD in out  # the credentials are printed
+    again = Server(tmp_path, env, ["--demo"])
+    try:
+        again.wait_healthy()
+    finally:
+        out2 = again.output()
+    assert "users already" in out2 and DEMO_PASSWORD not in out2
+
+
+def test_demo_data_is_refused_in_production(tmp_path: Path) -> None:
+    env = {
+        **os.environ,
+        "DATA_DIR": str(tmp_path),
+        "ENVIRONMENT": "production",
+        "SECRET_KEY": "p" * 40,
+    }
     env.pop("DATABASE_URL", None)
-    exe = Path(sys.executable).with_name("reachassist")
-    proc = subprocess.Popen(
-        [str(exe), "serve", "--host", "127.0.0.1", "--port", str(port)],
+    out = subprocess.run(
+        [sys.executable, "-m", "backend.cli", "db", "demo"],
+        capture_output=True,
+        text=True,
         cwd=tmp_path,
         env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
     )
-    try:
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                r = httpx.get(f"http://127.0.0.1:{port}/api/v1/health", timeout=1)
-                break
-            except httpx.TransportError:
-                assert proc.poll() is None, proc.stdout.read().decode() if proc.stdout else ""
-                assert time.monotonic() < deadline, "service did not start in 30 s"
-                time.sleep(0.2)
-        assert r.json()["status"] == "ok"
-        assert (tmp_path / "reachassist.db").exists()  # migrated on start
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
+    assert out.returncode == 2 and "production" in out.stderr
+    assert not (tmp_path / "reachassist.db").exists()  # refused before touching a database
 
 
 def test_cli_help_lists_commands() -> None:

@@ -1,0 +1,35 @@
+"""Demo data on both databases: once, on an empty database only, never in production."""
+
+from __future__ import annotations
+
+import pytest
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from backend.core.config import Settings
+from backend.core.db import make_engine, upgrade_database
+from backend.models import Patient, User
+from backend.services.demo import DEMO_EMAIL, DemoRefusedError, seed_demo
+from backend.services.users import authenticate
+
+
+def test_seed_demo_once(database_url: str) -> None:
+    settings = Settings(DATABASE_URL=database_url)
+    upgrade_database(settings)
+    engine = make_engine(settings)
+    try:
+        with Session(engine) as db:
+            demo = seed_demo(db, settings)
+            assert demo is not None and demo.patients == 15
+            user = authenticate(db, demo.email, demo.password)
+            assert user is not None and user.role == "therapist" and user.email == DEMO_EMAIL
+            pts = db.scalars(select(Patient).order_by(Patient.mrn)).all()
+            assert [p.mrn for p in pts][:2] == ["DEMO-P01", "DEMO-P02"]
+            assert all(p.therapist_id == user.id for p in pts)
+            assert seed_demo(db, settings) is None  # not twice
+            assert db.scalar(select(func.count()).select_from(User)) == 1
+        prod = Settings(DATABASE_URL=database_url, ENVIRONMENT="production", SECRET_KEY="s" * 40)
+        with Session(engine) as db, pytest.raises(DemoRefusedError, match="production"):
+            seed_demo(db, prod)
+    finally:
+        engine.dispose()
