@@ -49,7 +49,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
                 enabled=settings.live_view,
             )
         )
-        manager = SessionManager(factory, views=views)
+        manager = SessionManager(factory, views=views, units=settings.sim_device_units)
         manager.recover()
         app.state.sessionmaker = factory
         app.state.sessions = manager

@@ -433,10 +433,12 @@ class SessionManager:
         factory: sessionmaker[OrmSession],
         queue_size: int = QUEUE_SIZE,
         views: LiveViews | None = None,
+        units: int = 1,
     ) -> None:
         self.factory = factory
         self.queue_size = queue_size
         self.views = views
+        self.units = units  # simulated devices of each kind: one session on each at a time
         self._runs: dict[int, SessionRun] = {}
         self._lock = threading.Lock()
 
@@ -468,8 +470,12 @@ class SessionManager:
                 raise SessionStateError(
                     f"session {session_id} is {row.status}; only a configured session can start"
                 )
-            if any(r.alive and r.config["device"] == row.device for r in self._runs.values()):
-                raise SessionStateError(f"the simulated {row.device} is in use by another session")
+            busy = self.busy_devices().get(row.device, [])
+            if len(busy) >= self.units:
+                raise SessionStateError(
+                    f"every simulated {row.device} ({self.units}) is in use, by session"
+                    f"{'s' if len(busy) > 1 else ''} {', '.join(map(str, busy))}"
+                )
             config = {
                 "task": row.task,
                 "controller": row.controller,
@@ -551,9 +557,13 @@ class SessionManager:
         """Every session this process has run (for counters)."""
         return list(self._runs.values())
 
-    def busy_devices(self) -> dict[str, int]:
-        """Device -> the id of the session running on it."""
-        return {r.config["device"]: sid for sid, r in self._runs.items() if r.alive}
+    def busy_devices(self) -> dict[str, list[int]]:
+        """Device kind -> the ids of the sessions running on its units."""
+        out: dict[str, list[int]] = {}
+        for sid, r in sorted(self._runs.items()):
+            if r.alive:
+                out.setdefault(r.config["device"], []).append(sid)
+        return out
 
     def wait(self, session_id: int, timeout: float | None = None) -> None:
         run = self._runs.get(session_id)

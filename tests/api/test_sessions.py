@@ -136,8 +136,18 @@ def test_devices_show_which_session_uses_them(ctx: tuple) -> None:
     c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"])
     devs = {d["id"]: d for d in c.get("/api/v1/devices", headers=h["t1"]).json()}
     assert devs["exoskeleton"]["in_use_by_session"] == sid
+    assert devs["exoskeleton"]["units"] == 2  # the default SIM_DEVICE_UNITS
     second = c.post("/api/v1/sessions", json=body(pid, speed="realtime"), headers=h["t1"]).json()
-    r = c.post(f"/api/v1/sessions/{second['id']}/start", headers=h["t1"])
+    assert c.post(f"/api/v1/sessions/{second['id']}/start", headers=h["t1"]).status_code == 202
+    devs = {d["id"]: d for d in c.get("/api/v1/devices", headers=h["t1"]).json()}
+    assert devs["exoskeleton"]["in_use_by_sessions"] == [sid, second["id"]]
+    assert devs["end_effector"]["in_use_by_sessions"] == []
+    third = c.post("/api/v1/sessions", json=body(pid, speed="realtime"), headers=h["t1"]).json()
+    r = c.post(f"/api/v1/sessions/{third['id']}/start", headers=h["t1"])
     assert r.status_code == 409 and "in use" in r.json()["detail"]
+    assert c.get(f"/api/v1/sessions/{third['id']}", headers=h["t1"]).json()["status"] == (
+        "configured"
+    )  # refused, nothing lost
+    c.post(f"/api/v1/sessions/{second['id']}/stop", headers=h["t1"])
     c.post(f"/api/v1/sessions/{sid}/stop", headers=h["t1"])
     wait_for(c, h["t1"], sid, {"stopped"}, timeout=30)

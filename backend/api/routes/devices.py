@@ -18,6 +18,8 @@ class DevicePublic(BaseModel):
     hard_limit: float
     hard_limit_unit: str
     model_version: str
+    units: int
+    in_use_by_sessions: list[int]
     in_use_by_session: int | None
 
 
@@ -45,7 +47,9 @@ DEVICES = (
 
 @router.get("", response_model=list[DevicePublic])
 def read_devices(request: Request, user: CurrentUser) -> list[DevicePublic]:
-    """One simulated device of each kind; one session at a time on each."""
+    """Each kind of simulated device: ``units`` of it (``SIM_DEVICE_UNITS``), one session at a
+    time on each; ``in_use_by_sessions`` lists the sessions running on them and
+    ``in_use_by_session`` is the first of those (None when every unit is free)."""
     del user
     manager = request.app.state.sessions
     busy = manager.busy_devices()
@@ -58,7 +62,9 @@ def read_devices(request: Request, user: CurrentUser) -> list[DevicePublic]:
             hard_limit=lim,
             hard_limit_unit=u,
             model_version=v,
-            in_use_by_session=busy.get(d),
+            units=manager.units,
+            in_use_by_sessions=busy.get(d, []),
+            in_use_by_session=(busy.get(d) or [None])[0],
         )
         for d, n, t, c, lim, u, v in DEVICES
     ]

@@ -1,0 +1,49 @@
+"""docker-compose.yml: the parts that can be checked without a Docker engine (none runs on these
+machines): its structure, and the app's health check run for real against a served app."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+from tests.serving import Server
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def compose() -> dict:  # type: ignore[type-arg]
+    return yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+
+
+def test_compose_has_postgres_the_app_health_checks_and_volumes() -> None:
+    c = compose()
+    db, app = c["services"]["db"], c["services"]["app"]
+    assert db["image"].startswith("postgres:") and "pg_isready" in str(db["healthcheck"])
+    assert app["depends_on"]["db"]["condition"] == "service_healthy"
+    assert app["environment"]["ENVIRONMENT"] == "production"
+    assert app["environment"]["DATABASE_URL"].startswith("postgresql+psycopg://")
+    assert "${SECRET_KEY:?" in app["environment"]["SECRET_KEY"]  # no default secret
+    assert any(v.startswith("appdata:") for v in app["volumes"]) and "appdata" in c["volumes"]
+    assert any(v.startswith("pgdata:") for v in db["volumes"])
+    ports = " ".join(app["ports"])
+    grpc = app["environment"]["RERUN_GRPC_PORTS"]
+    assert ":8000:8000" in ports and ":9090:9090" in ports and f"{grpc}:{grpc}" in ports
+    assert "serve" in app["command"]
+
+
+def test_the_app_health_check_passes_against_a_served_app_and_fails_without(
+    tmp_path: Path,
+) -> None:
+    cmd = compose()["services"]["app"]["healthcheck"]["test"]
+    assert cmd[:3] == ["CMD", "python", "-c"]
+    server = Server(tmp_path, {"DATA_DIR": str(tmp_path)})
+    try:
+        server.wait_healthy()
+        code = cmd[3].replace("127.0.0.1:8000", f"127.0.0.1:{server.port}")
+        assert subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0
+    finally:
+        server.stop()
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True).returncode != 0
