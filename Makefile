@@ -46,6 +46,7 @@ format: install  ## apply ruff's formatting and fixes
 bench: install  ## controller and simulator benchmarks (figures in bench/README.md)
 	$(UV) run --frozen python -m bench.controller_ticks
 	$(UV) run --frozen python -m bench.sim_loop
+	$(UV) run --frozen --group bench python -m bench.api_latency --seconds 30
 
 clean:  ## remove caches (keeps .venv and data/)
 	rm -rf .pytest_cache .mypy_cache .ruff_cache .hypothesis

@@ -29,11 +29,14 @@ class Server:
         if "DATABASE_URL" not in env:
             full_env.pop("DATABASE_URL", None)
         exe = Path(sys.executable).with_name("reachassist")
+        # the log goes to a file: a pipe nobody reads fills up and blocks the server
+        self.log_path = cwd / f"server-{self.port}.log"
+        self._log = open(self.log_path, "w")  # noqa: SIM115 - closed in output()/stop()
         self.proc = subprocess.Popen(
             [str(exe), "serve", "--host", "127.0.0.1", "--port", str(self.port), *args],
             cwd=cwd,
             env=full_env,
-            stdout=subprocess.PIPE,
+            stdout=self._log,
             stderr=subprocess.STDOUT,
             text=True,
         )
@@ -50,10 +53,9 @@ class Server:
                 time.sleep(0.2)
 
     def output(self) -> str:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            self.proc.wait(timeout=20)
-        return self.proc.stdout.read() if self.proc.stdout else ""
+        """Stop the server; its whole log."""
+        self.stop()
+        return self.log_path.read_text()
 
     def login(self, email: str, password: str) -> dict[str, str]:
         """The bearer header of a user."""
@@ -66,8 +68,10 @@ class Server:
     def stop(self) -> None:
         if self.proc.poll() is None:
             self.proc.terminate()
-            self.proc.wait(timeout=20)
+            self.proc.wait(timeout=30)
+        self._log.close()
 
     def kill(self) -> None:
         self.proc.kill()  # SIGKILL: no shutdown code runs
         self.proc.wait(timeout=10)
+        self._log.close()

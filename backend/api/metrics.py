@@ -7,13 +7,14 @@ Each app has its own registry, so several apps in one process (the tests) do not
 from __future__ import annotations
 
 import time
-from collections.abc import Awaitable, Callable, Iterator
+from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
-from fastapi import FastAPI, Request, Response
+from fastapi import FastAPI
 from prometheus_client import CollectorRegistry, Histogram
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
 from prometheus_client.registry import Collector
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 if TYPE_CHECKING:
     from backend.runtime.manager import SessionManager
@@ -76,20 +77,38 @@ class ServiceMetrics:
         self.registry.register(_SessionCollector(app))
 
     def install(self, app: FastAPI, prefix: str) -> None:
-        @app.middleware("http")
-        async def _time_requests(
-            request: Request, call_next: Callable[[Request], Awaitable[Response]]
-        ) -> Response:
-            start = time.perf_counter()
-            response = await call_next(request)
-            route_path = getattr(request.scope.get("route"), "path", None)
-            if route_path is None:
-                template = "unmatched"
-            elif request.url.path.startswith(prefix) and not route_path.startswith(prefix):
-                template = prefix + route_path  # routers are mounted under the API prefix
-            else:
-                template = route_path
-            self.latency.labels(request.method, template, str(response.status_code)).observe(
-                time.perf_counter() - start
-            )
-            return response
+        """Time every HTTP request (a plain ASGI middleware: no per-request task or copy)."""
+        app.add_middleware(_RequestTimer, metrics=self, prefix=prefix)
+
+    def observe(self, scope: Scope, status: int, seconds: float, prefix: str) -> None:
+        route_path = getattr(scope.get("route"), "path", None)
+        if route_path is None:
+            template = "unmatched"
+        elif scope["path"].startswith(prefix) and not route_path.startswith(prefix):
+            template = prefix + route_path  # routers are mounted under the API prefix
+        else:
+            template = route_path
+        self.latency.labels(scope["method"], template, str(status)).observe(seconds)
+
+
+class _RequestTimer:
+    def __init__(self, app: ASGIApp, metrics: ServiceMetrics, prefix: str) -> None:
+        self.app, self.metrics, self.prefix = app, metrics, prefix
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        start = time.perf_counter()
+        status = 500
+
+        async def timed_send(message: Message) -> None:
+            nonlocal status
+            if message["type"] == "http.response.start":
+                status = int(message["status"])
+            await send(message)
+
+        try:
+            await self.app(scope, receive, timed_send)
+        finally:
+            self.metrics.observe(scope, status, time.perf_counter() - start, self.prefix)

@@ -33,6 +33,7 @@ log = logging.getLogger(__name__)
 ACTIVE = ("running", "paused")
 TERMINAL = ("completed", "stopped", "e_stopped", "failed", "interrupted")
 QUEUE_SIZE = 256  # ~25 s of 100 ms chunks: far more than a healthy writer ever lags
+WRITER_WAIT_S = 10.0  # as fast as possible: how long the loop may wait for a slow writer
 
 
 class SessionStateError(ValueError):
@@ -173,8 +174,8 @@ class SessionRun:
         self.config = config
         self.factory = factory
         self.flag = StopFlag()
-        self.pacer = Pacer(speed_factor(config["speed"]))
         self.queue: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=queue_size)
+        self.pacer = Pacer(speed_factor(config["speed"]))
         self.live = LiveStatus(trials=int(config["trials"]))
         self.recording = recording
         self._views = views
@@ -196,13 +197,28 @@ class SessionRun:
 
     @property
     def alive(self) -> bool:
+        """Until its end is stored (a loop that has finished counts until then)."""
+        if self.ended.is_set():
+            return False
+        if self.live.status in TERMINAL:  # the loop has finished: its end is being stored
+            self.ended.wait(5.0)
+            return not self.ended.is_set()
         return self._loop.is_alive() or self._writer.is_alive()
 
     # -- the control loop's side: never blocks ------------------------------------------------
 
     def _offer(self, item: tuple[Any, ...]) -> bool:
+        """Hand an item to the writer; a full queue is a protective stop.
+
+        In real time (or at a speed factor) the loop never waits. As fast as possible no wall
+        clock is kept and the simulated world may wait for the writer, as it waits for nothing
+        else: up to WRITER_WAIT_S, after which the writer counts as stuck.
+        """
         try:
-            self.queue.put_nowait(item)
+            if self.pacer.factor is None:
+                self.queue.put(item, timeout=WRITER_WAIT_S)
+            else:
+                self.queue.put_nowait(item)
         except queue.Full:
             self.flag.protective("the sample writer fell behind (queue full)")
             return False
@@ -370,13 +386,13 @@ class SessionRun:
                     db.commit()
                 elif kind == "end":
                     _, status, reason = item
+                    self._close_recording()  # the device and its port are free once it ends
                     db.execute(
                         update(Session)
                         .where(Session.id == self.session_id)
                         .values(status=status, status_reason=reason, ended_at=utcnow())
                     )
                     db.commit()
-                    self._close_recording()
                     self.ended.set()
                     return
 

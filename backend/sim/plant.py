@@ -27,6 +27,7 @@ from backend.sim.actuators import FaultInjector, NoiseSource, TorqueServo
 from backend.sim.models import end_effector as ee_model
 from backend.sim.models import exoskeleton as exo_model
 from backend.sim.patient import EndEffectorPatient, ExoPatient, VirtualPatient
+from backend.sim.stepping import gil_holding_step
 
 
 class Plant(Protocol):
@@ -115,6 +116,7 @@ class ExoskeletonPlant:
             exo_model.exoskeleton_mjcf(patient.weight_kg, patient.height_m)
         )
         self.data = mujoco.MjData(self.model)
+        self._step = gil_holding_step(self.model, self.data)
         self.dt = float(self.model.opt.timestep)
         m = self.model
         self._dof = tuple(int(m.jnt_dofadr[m.joint(j).id]) for j in EXO_JOINTS)
@@ -195,7 +197,7 @@ class ExoskeletonPlant:
 
     def advance(self, dt: float) -> None:
         n = 1 if dt == self.dt else max(1, round(dt / self.dt))
-        m, d = self.model, self.data
+        d = self.data
         qpos, qvel, bias, applied, ctrl = d.qpos, d.qvel, d.qfrc_bias, d.qfrc_applied, d.ctrl
         i = self.task_index
         other = 1 - i
@@ -206,6 +208,7 @@ class ExoskeletonPlant:
         tone = self.patient.tone_nm_per_rad
         qa_e, dof_e = self._qadr[1], self._dof[1]
         balancer = self.balancer_nm
+        step = self._step
         for k in range(n):
             meas_tau = self._last.tau
             y0 = servo0.step(self._command[0], meas_tau[0])
@@ -224,7 +227,7 @@ class ExoskeletonPlant:
             applied[dof_o] = -tone * qpos.item(qa_o) - 0.3 * qvel.item(dof_o)
             # the passive spring balancer of the forearm (not a motor: outside the envelope)
             applied[dof_e] += support
-            mujoco.mj_step(m, d)
+            step()
             if k + 1 < n:
                 self.measure()
 
@@ -264,6 +267,7 @@ class EndEffectorPlant:
         self.radius = radius
         self.model = mujoco.MjModel.from_xml_string(ee_model.end_effector_mjcf())
         self.data = mujoco.MjData(self.model)
+        self._step = gil_holding_step(self.model, self.data)
         self.dt = float(self.model.opt.timestep)
         self.control_period = control_period
         self.admittance = admittance if admittance is not None else AdmittanceModel()
@@ -389,4 +393,5 @@ class EndEffectorPlant:
         self.human_force = f
         xf = d.xfrc_applied[self._handle]
         xf[0], xf[1], xf[2] = f
-        mujoco.mj_step(m, d, nstep=n)
+        for _ in range(n):
+            self._step()

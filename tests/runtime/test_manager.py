@@ -193,7 +193,7 @@ def wait_status(
 
 
 def test_a_full_queue_is_a_protective_stop_that_pauses(factory: sessionmaker[OrmSession]) -> None:
-    sid = configure(factory, cohort="P05")
+    sid = configure(factory, cohort="P05", speed="1000")
     mgr = SessionManager(factory, queue_size=1)  # a writer that cannot keep up
     run = mgr.start(sid)
     reason = wait_status(factory, sid, "paused")
@@ -267,3 +267,14 @@ def test_speed_and_pacer() -> None:
     for k in range(1001):
         p(k * 1e-3)  # 1 s of simulated time at 50x: ~20 ms of wall time
     assert 0.015 < time.monotonic() - start < 0.5
+
+
+def test_as_fast_as_possible_waits_for_a_slow_writer_instead_of_stopping(
+    factory: sessionmaker[OrmSession],
+) -> None:
+    sid = configure(factory, cohort="P07", trials=2)
+    mgr = SessionManager(factory, queue_size=4)  # the loop outruns the writer many times over
+    run = mgr.start(sid)
+    mgr.wait(sid, timeout=120)
+    assert status(factory, sid) == ("completed", None)
+    assert run.pacer.misses == 0
