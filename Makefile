@@ -11,7 +11,7 @@ HOST ?= 127.0.0.1
 PORT ?= 8000
 PYTEST_ARGS ?=
 
-.PHONY: help uv install run test lint format bench migrate clean
+.PHONY: help uv install frontend client run test lint format bench migrate clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-8s %s\n", $$1, $$2}'
@@ -25,10 +25,17 @@ uv:  ## bootstrap uv if it is missing (from PyPI, with the machine's Python)
 install: uv  ## create .venv exactly as uv.lock says
 	$(UV) sync --frozen
 
+frontend: install  ## install the dashboard's locked npm packages and build it (frontend/dist)
+	cd frontend && npm ci --no-audit --no-fund && npm run build
+
+client: install  ## regenerate the dashboard's API client from the OpenAPI schema
+	$(UV) run --frozen reachassist openapi --out frontend/openapi.json
+	cd frontend && { test -d node_modules || npm ci --no-audit --no-fund; } && npm run client
+
 migrate: install  ## apply database migrations
 	$(UV) run --frozen reachassist db upgrade
 
-run: install  ## install, migrate and serve on http://$(HOST):$(PORT) (SQLite default)
+run: frontend  ## install, build the dashboard, migrate and serve on http://$(HOST):$(PORT) (SQLite default)
 	$(UV) run --frozen reachassist serve --demo --host $(HOST) --port $(PORT)
 
 test: install  ## install test needs and run the whole suite

@@ -14,6 +14,23 @@ if TYPE_CHECKING:
     from backend.sim import ProtocolResult
 
 
+def openapi_schema() -> dict[str, object]:
+    """The API's OpenAPI document, built without a database or a running server."""
+    from backend.core.config import Settings
+    from backend.main import create_app
+
+    return create_app(Settings(), migrate=False).openapi()
+
+
+def _openapi(args: argparse.Namespace) -> int:
+    text = json.dumps(openapi_schema(), indent=2, sort_keys=True) + "\n"
+    if args.out:
+        args.out.write_text(text)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
 def _serve(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -328,6 +345,10 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--workers", type=int, default=None, help="processes (default: one a core)")
     st.add_argument("--quiet", action="store_true", help="no progress bar")
     st.set_defaults(func=_study)
+
+    oa = sub.add_parser("openapi", help="print the API's OpenAPI schema (JSON)")
+    oa.add_argument("--out", type=Path, help="write to FILE instead of standard output")
+    oa.set_defaults(func=_openapi)
 
     coh = sub.add_parser("cohort", help="the virtual cohorts")
     coh_sub = coh.add_subparsers(dest="cohort_command", required=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
@@ -11,7 +12,17 @@ from sqlalchemy.orm import sessionmaker
 
 from backend import __version__
 from backend.api.metrics import ServiceMetrics
-from backend.api.routes import auth, devices, health, live, metrics, patients, sessions, trials
+from backend.api.routes import (
+    auth,
+    devices,
+    health,
+    live,
+    metrics,
+    patients,
+    protocols,
+    sessions,
+    trials,
+)
 from backend.core.config import Settings, get_settings
 from backend.core.db import make_engine, upgrade_database
 
@@ -78,6 +89,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.include_router(live.router, prefix=API_PREFIX)
     app.include_router(trials.router, prefix=API_PREFIX)
     app.include_router(devices.router, prefix=API_PREFIX)
+    app.include_router(protocols.router, prefix=API_PREFIX)
     app.include_router(metrics.router, prefix=API_PREFIX)
 
     from backend.services.errors import ConflictError, NotFoundError
@@ -90,4 +102,33 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     async def _conflict(_request: Request, exc: ConflictError) -> JSONResponse:
         return JSONResponse(status_code=409, content={"detail": str(exc)})
 
+    _serve_dashboard(app, settings.frontend_dist)
     return app
+
+
+def _serve_dashboard(app: FastAPI, dist: Path) -> None:
+    """The built dashboard (frontend/dist) at ``/``: files as they are, index.html for the
+    app's own paths (client-side routes), JSON 404 under the API prefix."""
+    from fastapi.responses import FileResponse, HTMLResponse, Response
+
+    root = dist.resolve()
+    index = root / "index.html"
+
+    @app.get("/{path:path}", include_in_schema=False, response_model=None)
+    def dashboard(path: str) -> Response:
+        if path == "api" or path.startswith("api/"):
+            return JSONResponse(status_code=404, content={"detail": f"no route /{path}"})
+        if not index.is_file():
+            return HTMLResponse(
+                "<!doctype html><title>ReachAssist</title><p>The dashboard is not built: "
+                "run <code>make run</code> (it builds <code>frontend/</code>). The API is at "
+                '<a href="/docs">/docs</a>.</p>',
+                status_code=503,
+            )
+        target = (root / path).resolve()
+        if path and target.is_file() and target.is_relative_to(root):
+            cache = (
+                "public, max-age=31536000, immutable" if path.startswith("assets/") else "no-cache"
+            )
+            return FileResponse(target, headers={"Cache-Control": cache})
+        return FileResponse(index, headers={"Cache-Control": "no-cache"})

@@ -12,6 +12,11 @@ uv sync --frozen
 # A real PostgreSQL for the DB-backed tests (they run on SQLite and on PostgreSQL).
 bash scripts/ensure-postgres.sh
 
+# The browser tests' Chromium, and the dashboard: locked npm packages, built (the browser tests
+# use the build; the suite runs vitest and checks the generated API client).
+bash scripts/ensure-chromium.sh
+(cd frontend && npm ci --no-audit --no-fund --loglevel=error && npm run build --silent)
+
 # Lint is part of the suite: a change that breaks style or types fails CI.
 uv run --frozen ruff check .
 uv run --frozen ruff format --check .

@@ -45,6 +45,10 @@ class Settings(BaseSettings):
     rerun_memory_limit: str = Field(default="128MiB", validation_alias="RERUN_MEMORY_LIMIT")
     rerun_cors_origins: str = Field(default="", validation_alias="RERUN_CORS_ORIGINS")
     metrics_token: str | None = Field(default=None, validation_alias="METRICS_TOKEN")
+    frontend_dist: Path = Field(
+        default=Path(__file__).resolve().parents[2] / "frontend" / "dist",
+        validation_alias="FRONTEND_DIST",
+    )
 
     @model_validator(mode="after")
     def _refuse_default_secret(self) -> Settings:

@@ -320,6 +320,10 @@ def check_protocol(
             modes = p["lap_modes"]
             if modes is not None and (not modes or any(m not in EE_MODES for m in modes)):
                 raise ProtocolError(f"lap_modes must be a list of {', '.join(EE_MODES)}")
+            _fasf_params(p)  # a lap is scored like a trial (time and movement quality)
+            for name in ("lap_time_limit_s", "passive_stiffness_n_per_m", "passive_speed_mps"):
+                _require_positive_param(name, p[name])
+            _require_nonnegative_param("force_noise_n", p["force_noise_n"])
         else:
             tau0 = float(p["tau0"])
             if not (math.isfinite(tau0) and 0.0 < tau0 <= EXO_DEVICE_LIMIT_NM):
@@ -343,16 +347,24 @@ def check_protocol(
             )
             TaskAutomaton(task, AutomatonParams(beta=beta))
             for name in ("actuator_gain", "passive_kp", "passive_kd"):
-                if not (math.isfinite(float(p[name])) and float(p[name]) > 0.0):
-                    raise ProtocolError(f"{name} must be > 0, got {p[name]!r}")
+                _require_positive_param(name, p[name])
             for name in ("torque_noise_nm", "angle_noise_rad"):
-                if not (math.isfinite(float(p[name])) and float(p[name]) >= 0.0):
-                    raise ProtocolError(f"{name} must be >= 0, got {p[name]!r}")
+                _require_nonnegative_param(name, p[name])
     except ProtocolError:
         raise
     except (ValueError, TypeError) as exc:
         raise ProtocolError(str(exc)) from exc
     return trials, p
+
+
+def _require_positive_param(name: str, value: Any) -> None:
+    if not (math.isfinite(float(value)) and float(value) > 0.0):
+        raise ProtocolError(f"{name} must be > 0, got {value!r}")
+
+
+def _require_nonnegative_param(name: str, value: Any) -> None:
+    if not (math.isfinite(float(value)) and float(value) >= 0.0):
+        raise ProtocolError(f"{name} must be >= 0, got {value!r}")
 
 
 def params_hash(params: dict[str, Any]) -> str:

@@ -119,3 +119,19 @@ def login_access_token(
 def read_me(user: CurrentUser) -> UserPublic:
     """The logged-in user."""
     return UserPublic(id=user.id, email=user.email, full_name=user.full_name, role=user.role)
+
+
+@router.get("/therapists", response_model=list[UserPublic])
+def read_therapists(db: SessionDep, user: CurrentUser) -> list[UserPublic]:
+    """Who a patient may be assigned to: every active therapist for an admin; a therapist
+    assigns their own patients only, so they get themselves."""
+    from sqlalchemy import select
+
+    from backend.models import User
+
+    if user.role != "admin":
+        return [read_me(user)]
+    rows = db.scalars(
+        select(User).where(User.role == "therapist", User.is_active.is_(True)).order_by(User.email)
+    ).all()
+    return [UserPublic(id=u.id, email=u.email, full_name=u.full_name, role=u.role) for u in rows]

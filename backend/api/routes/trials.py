@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import csv
 import io
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel
 
@@ -112,10 +112,16 @@ def read_trial_signals(
     user: CurrentUser,
     trial_id: int,
     format: Literal["json", "csv", "parquet"] = "json",
+    every: Annotated[
+        int, Query(ge=1, le=1000, description="keep every n-th sample (1 = full rate)")
+    ] = 1,
 ) -> Response | dict[str, Any]:
-    """Full-rate signals of a trial; CSV headers carry units (``q [rad]``)."""
+    """Full-rate signals of a trial (or every n-th sample, for plots); CSV headers carry units
+    (``q [rad]``)."""
     t = svc.get_trial(db, user, trial_id)
     cols = svc.trial_signals(db, t)
+    if every > 1:
+        cols = {n: c[::every] for n, c in cols.items()}
     record(
         request,
         db,
@@ -123,7 +129,7 @@ def read_trial_signals(
         action="export",
         resource_type="signals",
         resource_id=str(t.id),
-        detail={"format": format},
+        detail={"format": format, "every": every},
     )
     names = list(cols)
     if format == "json":

@@ -1,0 +1,65 @@
+"""The settings a new session offers per task, with the papers' defaults and allowed ranges."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from fastapi import APIRouter
+from pydantic import BaseModel
+
+from backend.api.deps import CurrentUser
+from backend.services.protocols import protocol_options
+
+router = APIRouter(prefix="/protocols", tags=["sessions"])
+
+
+class ParamField(BaseModel):
+    name: str
+    label: str
+    kind: Literal["number", "integer", "boolean", "choice", "numbers", "choices"]
+    group: Literal["assistance", "scoring", "protocol", "simulation"]
+    help: str
+    unit: str
+    minimum: float | None
+    maximum: float | None
+    exclusive_minimum: bool
+    exclusive_maximum: bool
+    choices: list[str]
+    nullable: bool
+    length: int | None
+    default: Any
+
+
+class ControllerOption(BaseModel):
+    name: str
+    label: str
+
+
+class ProfileOption(BaseModel):
+    id: str
+    description: str
+    clinical_rating: int | None
+    age: int
+    sex: str
+    weight_kg: float
+    height_m: float
+
+
+class ProtocolOption(BaseModel):
+    task: str
+    label: str
+    device: str
+    controllers: list[ControllerOption]
+    trials_default: int
+    trials_min: int
+    trials_max: int
+    fields: list[ParamField]
+    profiles: list[ProfileOption]
+
+
+@router.get("", response_model=list[ProtocolOption])
+def read_protocols(user: CurrentUser) -> list[dict[str, Any]]:
+    """Per task: its device, controllers, trials, each parameter (default, unit, range exactly
+    as ``POST /sessions`` enforces it, a sentence in plain words) and the virtual patients."""
+    del user
+    return protocol_options()

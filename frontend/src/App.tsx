@@ -1,0 +1,53 @@
+import { Link, Navigate, NavLink, Route, Routes, useLocation } from "react-router-dom";
+import { AuthProvider, rememberPage, useAuth } from "./auth";
+import { LoginPage } from "./pages/Login";
+import { PatientsPage } from "./pages/Patients";
+import { PatientFormPage } from "./pages/PatientForm";
+import { PatientPage } from "./pages/Patient";
+import { NewSessionPage } from "./pages/NewSession";
+import { LiveSessionPage } from "./pages/LiveSession";
+import { ResultsPage } from "./pages/Results";
+import type { ReactNode } from "react";
+
+function Shell({ children }: { children: ReactNode }) {
+  const { user, loading, logout } = useAuth();
+  const location = useLocation();
+  if (loading) return <p className="page muted" role="status">Loading…</p>;
+  if (!user) {
+    rememberPage(location.pathname + location.search);
+    return <Navigate to="/login" replace />;
+  }
+  return (
+    <>
+      <header className="topbar">
+        <Link to="/patients" className="brand">ReachAssist</Link>
+        <nav aria-label="Main">
+          <NavLink to="/patients">Patients</NavLink>
+          <a href="/docs">API</a>
+        </nav>
+        <span className="who">{user.full_name || user.email} ({user.role})</span>
+        <button type="button" className="secondary" onClick={logout}>Log out</button>
+      </header>
+      <main className="page">{children}</main>
+    </>
+  );
+}
+
+export function App() {
+  return (
+    <AuthProvider>
+      <Routes>
+        <Route path="/login" element={<LoginPage />} />
+        <Route path="/" element={<Navigate to="/patients" replace />} />
+        <Route path="/patients" element={<Shell><PatientsPage /></Shell>} />
+        <Route path="/patients/new" element={<Shell><PatientFormPage /></Shell>} />
+        <Route path="/patients/:id" element={<Shell><PatientPage /></Shell>} />
+        <Route path="/patients/:id/edit" element={<Shell><PatientFormPage /></Shell>} />
+        <Route path="/patients/:id/sessions/new" element={<Shell><NewSessionPage /></Shell>} />
+        <Route path="/sessions/:id/live" element={<Shell><LiveSessionPage /></Shell>} />
+        <Route path="/sessions/:id" element={<Shell><ResultsPage /></Shell>} />
+        <Route path="*" element={<Shell><p>No such page. <Link to="/patients">Patients</Link></p></Shell>} />
+      </Routes>
+    </AuthProvider>
+  );
+}

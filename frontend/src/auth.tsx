@@ -1,0 +1,86 @@
+// Who is logged in. An expired token (any 401) sends the user to the login page and back to the
+// page they were on afterwards.
+import { createContext, useCallback, useContext, useEffect, useState, type ReactNode } from "react";
+import { useLocation, useNavigate } from "react-router-dom";
+import { api, errorMessage, setExpiredListener, tokenStore, type Schemas } from "./api/client";
+
+type User = Schemas["UserPublic"];
+type Auth = {
+  user: User | null;
+  loading: boolean;
+  login: (email: string, password: string) => Promise<string | null>;
+  logout: () => void;
+};
+
+const Ctx = createContext<Auth | null>(null);
+const NEXT_KEY = "reachassist.next";
+
+export function AuthProvider({ children }: { children: ReactNode }) {
+  const [user, setUser] = useState<User | null>(null);
+  const [loading, setLoading] = useState(Boolean(tokenStore.get()));
+  const navigate = useNavigate();
+  const location = useLocation();
+
+  useEffect(() => {
+    setExpiredListener(() => {
+      setUser(null);
+      const here = window.location.pathname + window.location.search;
+      if (!here.startsWith("/login")) {
+        sessionStorage.setItem(NEXT_KEY, here);
+        navigate("/login?expired=1", { replace: true });
+      }
+    });
+  }, [navigate]);
+
+  useEffect(() => {
+    if (!tokenStore.get()) return;
+    api.GET("/api/v1/auth/me").then(({ data }) => {
+      if (data) setUser(data);
+      setLoading(false);
+    });
+  }, []);
+
+  const login = useCallback(
+    async (email: string, password: string) => {
+      const body = new URLSearchParams({ username: email, password });
+      const r = await fetch("/api/v1/auth/token", {
+        method: "POST",
+        headers: { "Content-Type": "application/x-www-form-urlencoded" },
+        body,
+      });
+      const payload = await r.json().catch(() => undefined);
+      if (!r.ok) {
+        if (r.status === 401) return "Wrong e-mail or password.";
+        return errorMessage(payload, `Log-in failed (${r.status})`);
+      }
+      tokenStore.set(payload.access_token);
+      const me = await api.GET("/api/v1/auth/me");
+      if (!me.data) return "Logged in, but the account could not be read.";
+      setUser(me.data);
+      const next = sessionStorage.getItem(NEXT_KEY);
+      sessionStorage.removeItem(NEXT_KEY);
+      navigate(next && next.startsWith("/") ? next : "/patients", { replace: true });
+      return null;
+    },
+    [navigate],
+  );
+
+  const logout = useCallback(() => {
+    tokenStore.clear();
+    setUser(null);
+    navigate("/login", { replace: true });
+  }, [navigate]);
+
+  void location;
+  return <Ctx.Provider value={{ user, loading, login, logout }}>{children}</Ctx.Provider>;
+}
+
+export function useAuth(): Auth {
+  const a = useContext(Ctx);
+  if (!a) throw new Error("useAuth outside AuthProvider");
+  return a;
+}
+
+export function rememberPage(path: string) {
+  sessionStorage.setItem(NEXT_KEY, path);
+}

@@ -1,0 +1,60 @@
+// A uPlot line chart that follows its container's width.
+import { useEffect, useRef } from "react";
+import uPlot from "uplot";
+import "uplot/dist/uPlot.min.css";
+
+export type Series = { label: string; values: (number | null)[]; color: string; unit?: string; axis?: 0 | 1; dash?: boolean; points?: boolean };
+
+type Props = {
+  title: string;
+  x: number[];
+  xLabel: string;
+  series: Series[];
+  yLabel: string;
+  y2Label?: string;
+  height?: number;
+  testId?: string;
+  integerX?: boolean;
+};
+
+export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240, testId, integerX = false }: Props) {
+  const box = useRef<HTMLDivElement>(null);
+  useEffect(() => {
+    const el = box.current;
+    if (!el) return;
+    const opts: uPlot.Options = {
+      width: Math.max(300, el.clientWidth),
+      height,
+      scales: { x: { time: false } },
+      axes: [
+        { label: xLabel, ...(integerX ? { incrs: [1, 2, 5, 10, 20, 50, 100] } : {}) },
+        { label: yLabel, scale: "y" },
+        ...(y2Label ? [{ label: y2Label, scale: "y2", side: 1 as const, grid: { show: false } }] : []),
+      ],
+      series: [
+        { label: xLabel },
+        ...series.map((s) => ({
+          label: s.unit ? `${s.label} (${s.unit})` : s.label,
+          stroke: s.color,
+          width: 2,
+          scale: s.axis === 1 ? "y2" : "y",
+          dash: s.dash ? [6, 4] : undefined,
+          points: { show: s.points ?? x.length < 40 },
+        })),
+      ],
+    };
+    const plot = new uPlot(opts, [x, ...series.map((s) => s.values)] as uPlot.AlignedData, el);
+    const ro = new ResizeObserver(() => plot.setSize({ width: Math.max(300, el.clientWidth), height }));
+    ro.observe(el);
+    return () => {
+      ro.disconnect();
+      plot.destroy();
+    };
+  }, [x, series, xLabel, yLabel, y2Label, height, integerX]);
+  return (
+    <figure className="chart" data-testid={testId}>
+      <figcaption>{title}</figcaption>
+      {x.length === 0 ? <p className="muted">No data yet.</p> : <div ref={box} role="img" aria-label={title} />}
+    </figure>
+  );
+}

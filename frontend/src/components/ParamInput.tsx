@@ -1,0 +1,54 @@
+// One controller/protocol parameter: its input, unit, default and a plain-words explanation.
+import type { ParamField } from "../api/client";
+
+type Props = {
+  field: ParamField;
+  value: string | boolean | string[];
+  error: string | null;
+  onChange: (v: string | boolean | string[]) => void;
+};
+
+function rangeText(f: ParamField): string {
+  const lo = f.minimum, hi = f.maximum;
+  if (lo == null && hi == null) return "";
+  const l = lo == null ? "" : `${f.exclusive_minimum ? ">" : "≥"} ${lo}`;
+  const h = hi == null ? "" : `${f.exclusive_maximum ? "<" : "≤"} ${hi}`;
+  return [l, h].filter(Boolean).join(" and ");
+}
+
+export function ParamInput({ field: f, value, error, onChange }: Props) {
+  const id = `param-${f.name}`;
+  const hint = `${id}-hint`;
+  const def = f.default == null ? "task default" : Array.isArray(f.default) ? f.default.join(", ") : String(f.default);
+  const describedBy = error ? `${hint} ${id}-error` : hint;
+  let input;
+  if (f.kind === "boolean") {
+    input = <input id={id} name={f.name} type="checkbox" checked={Boolean(value)} onChange={(e) => onChange(e.target.checked)} aria-describedby={describedBy} />;
+  } else if (f.kind === "choice") {
+    input = (
+      <select id={id} name={f.name} value={String(value)} onChange={(e) => onChange(e.target.value)} aria-describedby={describedBy} aria-invalid={Boolean(error)}>
+        {f.choices.map((c) => <option key={c} value={c}>{c}</option>)}
+      </select>
+    );
+  } else if (f.kind === "choices") {
+    const list = Array.isArray(value) ? value : [];
+    input = (
+      <input id={id} name={f.name} value={list.join(", ")} placeholder={f.choices.join(", ")}
+        onChange={(e) => onChange(e.target.value.split(/[\s,;]+/).filter(Boolean))} aria-describedby={describedBy} aria-invalid={Boolean(error)} />
+    );
+  } else {
+    input = (
+      <input id={id} name={f.name} inputMode={f.kind === "integer" ? "numeric" : "decimal"} value={String(value)}
+        placeholder={f.nullable ? "task default" : undefined} onChange={(e) => onChange(e.target.value)} aria-describedby={describedBy} aria-invalid={Boolean(error)} />
+    );
+  }
+  const range = rangeText(f);
+  return (
+    <div className={`field param ${error ? "invalid" : ""}`} data-testid={id}>
+      <label htmlFor={id}>{f.label}{f.unit ? <span className="unit"> ({f.unit})</span> : null}</label>
+      <div className="with-unit">{input}{f.unit && f.kind !== "boolean" ? <span className="unit" aria-hidden="true">{f.unit}</span> : null}</div>
+      <p className="hint" id={hint}>{f.help} Default {def}{f.unit && f.default != null ? ` ${f.unit}` : ""}{range ? `; allowed ${range}` : ""}.</p>
+      {error ? <p className="error" id={`${id}-error`} role="alert">{error}</p> : null}
+    </div>
+  );
+}

@@ -1,0 +1,39 @@
+// Numbers with units, states in words.
+export function num(x: number | null | undefined, digits = 2, unit = ""): string {
+  if (x == null || !Number.isFinite(x)) return "—";
+  const s = x.toFixed(digits);
+  return unit ? `${s} ${unit}` : s;
+}
+
+export const STATE_WORDS: Record<string, string> = {
+  Q0: "Rest",
+  Q1: "Reaching to the bottle (partial shoulder adduction)",
+  Q2: "Carrying the bottle (full shoulder abduction)",
+  Q3: "Returning (full shoulder adduction)",
+  Q4: "Bringing the bottle to the mouth (elbow flexion)",
+  Q5: "Back to the table (elbow extension)",
+  Q6: "End of therapy",
+};
+
+export function stateInWords(state: string, name?: string | null): string {
+  return STATE_WORDS[state] ?? name ?? state;
+}
+
+export const STATUS_WORDS: Record<string, string> = {
+  configured: "Ready to start",
+  running: "Running",
+  paused: "Paused",
+  completed: "Completed",
+  stopped: "Stopped",
+  e_stopped: "Emergency-stopped",
+  failed: "Failed",
+  interrupted: "Interrupted",
+};
+
+export const TERMINAL = new Set(["completed", "stopped", "e_stopped", "failed", "interrupted"]);
+
+export function dateTime(iso: string | null | undefined): string {
+  if (!iso) return "—";
+  const d = new Date(iso);
+  return Number.isNaN(d.getTime()) ? iso : d.toLocaleString();
+}

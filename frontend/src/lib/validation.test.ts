@@ -1,0 +1,67 @@
+import { describe, expect, it } from "vitest";
+import type { ParamField } from "../api/client";
+import { emptyPatient, initialText, parseParam, validatePatient } from "./validation";
+
+const tau0: ParamField = {
+  name: "tau0", label: "Maximum assistance tau0", kind: "number", group: "assistance", help: "", unit: "N·m",
+  minimum: 0, maximum: 10, exclusive_minimum: true, exclusive_maximum: false, choices: [], nullable: false, length: null, default: 3.5,
+};
+const beta: ParamField = { ...tau0, name: "beta", label: "Phase time limits beta", kind: "numbers", unit: "s", maximum: null, nullable: true, length: 2, default: null };
+const levels: ParamField = { ...tau0, name: "n_levels", label: "Levels N", kind: "integer", unit: "", minimum: 1, maximum: null, exclusive_minimum: false, default: 4 };
+const onset: ParamField = { ...tau0, name: "onset", label: "Onset", kind: "choice", choices: ["after_timeout", "immediate", "auto"], default: "auto" };
+
+describe("parseParam", () => {
+  it("accepts tau0 inside (0, 10] N·m and keeps the number", () => {
+    expect(parseParam(tau0, "3.5")).toEqual({ value: 3.5, error: null });
+    expect(parseParam(tau0, "10").error).toBeNull();
+  });
+  it("refuses tau0 out of range with a message naming the range, never clamps", () => {
+    const r = parseParam(tau0, "25");
+    expect(r.value).toBe(25);
+    expect(r.error).toMatch(/tau0 must be \(0, 10\] N·m/);
+    expect(parseParam(tau0, "0").error).toMatch(/outside/);
+    expect(parseParam(tau0, "-1").error).not.toBeNull();
+  });
+  it("refuses text, empty and NaN", () => {
+    expect(parseParam(tau0, "abc").error).toMatch(/must be a number/);
+    expect(parseParam(tau0, "").error).toMatch(/required/);
+    expect(parseParam(tau0, "NaN").error).toMatch(/must be a number/);
+  });
+  it("integers must be whole", () => {
+    expect(parseParam(levels, "2.5").error).toMatch(/whole number/);
+    expect(parseParam(levels, "0").error).toMatch(/>= 1/);
+    expect(parseParam(levels, "4")).toEqual({ value: 4, error: null });
+  });
+  it("a list needs one value per phase; empty means the task default", () => {
+    expect(parseParam(beta, "")).toEqual({ value: null, error: null });
+    expect(parseParam(beta, "30, 60")).toEqual({ value: [30, 60], error: null });
+    expect(parseParam(beta, "30").error).toMatch(/needs 2 values/);
+    expect(parseParam(beta, "30, -1").error).toMatch(/outside/);
+  });
+  it("choices must be offered ones", () => {
+    expect(parseParam(onset, "immediate").error).toBeNull();
+    expect(parseParam(onset, "never").error).toMatch(/one of/);
+  });
+  it("pre-fills the paper's defaults", () => {
+    expect(initialText(tau0)).toBe("3.5");
+    expect(initialText(beta)).toBe("");
+    expect(initialText({ ...beta, default: [30, 60, 60] })).toBe("30, 60, 60");
+  });
+});
+
+describe("validatePatient", () => {
+  const ok = { ...emptyPatient, mrn: "MRN-001", display_name: "J. D.", birth_year: "1958", sex: "male", weight_kg: "82", height_cm: "176", affected_side: "right", onset_months: "6" };
+  it("passes a complete patient", () => {
+    expect(validatePatient(ok, new Date("2026-12-13"))).toEqual({});
+  });
+  it("names every bad field", () => {
+    const e = validatePatient({ ...ok, mrn: "x", birth_year: "2100", weight_kg: "5", height_cm: "", sex: "", onset_months: "-2" }, new Date("2026-12-13"));
+    expect(Object.keys(e).sort()).toEqual(["birth_year", "height_cm", "mrn", "onset_months", "sex", "weight_kg"]);
+    expect(e.weight_kg).toMatch(/20 to 300 kg/);
+    expect(e.height_cm).toMatch(/required/);
+  });
+  it("refuses MRN characters the API refuses", () => {
+    expect(validatePatient({ ...ok, mrn: "-abc" }).mrn).toBeDefined();
+    expect(validatePatient({ ...ok, mrn: "AB C" }).mrn).toBeDefined();
+  });
+});

@@ -1,0 +1,131 @@
+// Form validation, the same rules as the API's (the API checks again on submit).
+import type { ParamField } from "../api/client";
+
+export type Parsed = { value: unknown; error: string | null };
+
+function describeRange(f: ParamField): string {
+  const unit = f.unit ? ` ${f.unit}` : "";
+  const lo = f.minimum;
+  const hi = f.maximum;
+  if (lo != null && hi != null) {
+    const l = f.exclusive_minimum ? "(" : "[";
+    const h = f.exclusive_maximum ? ")" : "]";
+    return `${l}${lo}, ${hi}${h}${unit}`;
+  }
+  if (lo != null) return `${f.exclusive_minimum ? ">" : ">="} ${lo}${unit}`;
+  if (hi != null) return `${f.exclusive_maximum ? "<" : "<="} ${hi}${unit}`;
+  return "";
+}
+
+export function checkNumber(f: ParamField, x: number): string | null {
+  if (!Number.isFinite(x)) return `${f.label} must be a number`;
+  if (f.kind === "integer" && !Number.isInteger(x)) return `${f.label} must be a whole number`;
+  const lo = f.minimum;
+  const hi = f.maximum;
+  const below = lo != null && (f.exclusive_minimum ? x <= lo : x < lo);
+  const above = hi != null && (f.exclusive_maximum ? x >= hi : x > hi);
+  if (below || above) return `${f.label} must be ${describeRange(f)}; ${x} is outside`;
+  return null;
+}
+
+/** Parse the text of one parameter field: its value for the API, or a message. */
+export function parseParam(f: ParamField, raw: string | boolean | string[]): Parsed {
+  if (f.kind === "boolean") return { value: Boolean(raw), error: null };
+  if (f.kind === "choice") {
+    const v = String(raw);
+    return f.choices.includes(v)
+      ? { value: v, error: null }
+      : { value: v, error: `${f.label} must be one of ${f.choices.join(", ")}` };
+  }
+  if (f.kind === "choices") {
+    const list = Array.isArray(raw) ? raw : [];
+    if (list.length === 0) return f.nullable ? { value: null, error: null } : { value: [], error: `${f.label} needs at least one value` };
+    const bad = list.find((v) => !f.choices.includes(v));
+    return bad ? { value: list, error: `${f.label}: ${bad} is not one of ${f.choices.join(", ")}` } : { value: list, error: null };
+  }
+  const text = String(raw).trim();
+  if (text === "") {
+    return f.nullable ? { value: null, error: null } : { value: null, error: `${f.label} is required` };
+  }
+  if (f.kind === "numbers") {
+    const parts = text.split(/[\s,;]+/).filter(Boolean);
+    const values = parts.map(Number);
+    if (f.length != null && values.length !== f.length) {
+      return { value: values, error: `${f.label} needs ${f.length} values (one per phase), got ${values.length}` };
+    }
+    for (const x of values) {
+      const e = checkNumber(f, x);
+      if (e) return { value: values, error: e };
+    }
+    return { value: values, error: null };
+  }
+  const x = Number(text);
+  return { value: x, error: checkNumber(f, x) };
+}
+
+/** The form's text for a default value. */
+export function initialText(f: ParamField): string | boolean | string[] {
+  const d = f.default as unknown;
+  if (f.kind === "boolean") return Boolean(d);
+  if (f.kind === "choices") return Array.isArray(d) ? (d as string[]) : [];
+  if (d == null) return "";
+  if (Array.isArray(d)) return d.join(", ");
+  return String(d);
+}
+
+export type PatientForm = {
+  mrn: string;
+  display_name: string;
+  birth_year: string;
+  sex: string;
+  weight_kg: string;
+  height_cm: string;
+  affected_side: string;
+  diagnosis: string;
+  onset_months: string;
+  therapist_id: string;
+};
+
+export const emptyPatient: PatientForm = {
+  mrn: "",
+  display_name: "",
+  birth_year: "",
+  sex: "",
+  weight_kg: "",
+  height_cm: "",
+  affected_side: "",
+  diagnosis: "",
+  onset_months: "0",
+  therapist_id: "",
+};
+
+function numberIn(text: string, lo: number, hi: number, label: string, unit: string, integer = false): string | null {
+  if (text.trim() === "") return `${label} is required`;
+  const x = Number(text);
+  if (!Number.isFinite(x)) return `${label} must be a number`;
+  if (integer && !Number.isInteger(x)) return `${label} must be a whole number`;
+  if (x < lo || x > hi) return `${label} must be from ${lo} to ${hi}${unit ? " " + unit : ""}`;
+  return null;
+}
+
+/** Messages per field of the patient form (empty when it can be sent); the API's ranges. */
+export function validatePatient(p: PatientForm, now: Date = new Date()): Partial<Record<keyof PatientForm, string>> {
+  const e: Partial<Record<keyof PatientForm, string>> = {};
+  const mrn = p.mrn.trim();
+  if (mrn.length < 3 || mrn.length > 64) e.mrn = "MRN must be 3 to 64 characters";
+  else if (!/^[A-Za-z0-9][A-Za-z0-9\-_/.]*$/.test(mrn)) e.mrn = "MRN may hold letters, digits and - _ / . only, starting with a letter or digit";
+  if (!p.display_name.trim()) e.display_name = "Name or initials are required";
+  else if (p.display_name.length > 200) e.display_name = "Name is at most 200 characters";
+  const by = numberIn(p.birth_year, 1900, now.getFullYear(), "Birth year", "", true);
+  if (by) e.birth_year = by;
+  if (!["female", "male", "other", "unknown"].includes(p.sex)) e.sex = "Choose the sex";
+  const w = numberIn(p.weight_kg, 20, 300, "Weight", "kg");
+  if (w) e.weight_kg = w;
+  const h = numberIn(p.height_cm, 100, 230, "Height", "cm");
+  if (h) e.height_cm = h;
+  if (!["left", "right", "both"].includes(p.affected_side)) e.affected_side = "Choose the affected side";
+  if (p.diagnosis.length > 2000) e.diagnosis = "Diagnosis is at most 2000 characters";
+  const o = numberIn(p.onset_months, 0, 600, "Time since onset", "months", true);
+  if (o) e.onset_months = o;
+  return e;
+}

@@ -1,0 +1,119 @@
+import { useCallback, useEffect, useRef, useState } from "react";
+import { Link, useParams } from "react-router-dom";
+import { api, errorMessage, tokenStore, type Schemas, type Session } from "../api/client";
+import { StatusPanel, type LiveMessage } from "../components/StatusPanel";
+import { STATUS_WORDS, TERMINAL } from "../lib/format";
+
+type Viewer = Schemas["ViewerInfo"];
+type Action = "start" | "pause" | "resume" | "stop" | "estop";
+
+export function LiveSessionPage() {
+  const id = Number(useParams().id);
+  const [session, setSession] = useState<Session | null>(null);
+  const [viewer, setViewer] = useState<Viewer | null>(null);
+  const [msg, setMsg] = useState<LiveMessage | null>(null);
+  const [error, setError] = useState<string | null>(null);
+  const [notice, setNotice] = useState<string | null>(null);
+  const [viewerLoaded, setViewerLoaded] = useState(false);
+  const ws = useRef<WebSocket | null>(null);
+
+  const refresh = useCallback(async () => {
+    const s = await api.GET("/api/v1/sessions/{session_id}", { params: { path: { session_id: id } } });
+    if (s.data) setSession(s.data);
+    else setError(errorMessage(s.error, "The session could not be loaded"));
+    const v = await api.GET("/api/v1/sessions/{session_id}/viewer", { params: { path: { session_id: id } } });
+    if (v.data) {
+      setViewer((old) => (old?.viewer_url === v.data.viewer_url && old?.mode === v.data.mode ? old : v.data));
+    }
+    return s.data ?? null;
+  }, [id]);
+
+  // the status stream: token as a subprotocol (never in the URL); reconnects while running
+  useEffect(() => {
+    let closed = false;
+    let retry: ReturnType<typeof setTimeout> | undefined;
+    const connect = () => {
+      const t = tokenStore.get();
+      if (!t || closed) return;
+      const proto = window.location.protocol === "https:" ? "wss" : "ws";
+      const sock = new WebSocket(`${proto}://${window.location.host}/api/v1/sessions/${id}/live?hz=10`, ["bearer", t]);
+      ws.current = sock;
+      sock.onmessage = (ev) => {
+        const m = JSON.parse(ev.data) as LiveMessage;
+        setMsg(m);
+        if (TERMINAL.has(m.status)) refresh();
+      };
+      sock.onclose = (ev) => {
+        if (closed) return;
+        if (ev.code === 4401) { tokenStore.clear(); window.location.assign("/login?expired=1"); return; }
+        retry = setTimeout(connect, 2000);
+      };
+    };
+    refresh().then(connect);
+    return () => {
+      closed = true;
+      clearTimeout(retry);
+      ws.current?.close();
+    };
+  }, [id, refresh]);
+
+  const act = useCallback(async (a: Action) => {
+    setError(null);
+    const r = await api.POST("/api/v1/sessions/{session_id}/{action}", { params: { path: { session_id: id, action: a } } });
+    if (r.error) setError(errorMessage(r.error, `${a} failed`));
+    else setNotice(a === "estop" ? "Emergency stop sent." : null);
+    await refresh();
+  }, [id, refresh]);
+
+  // Emergency stop from the keyboard: Escape or Ctrl+Shift+E, wherever the page has focus
+  useEffect(() => {
+    const onKey = (e: KeyboardEvent) => {
+      if (e.key === "Escape" || (e.ctrlKey && e.shiftKey && e.key.toLowerCase() === "e")) {
+        e.preventDefault();
+        act("estop");
+      }
+    };
+    window.addEventListener("keydown", onKey);
+    return () => window.removeEventListener("keydown", onKey);
+  }, [act]);
+
+  const status = msg?.status && session && !TERMINAL.has(session.status) ? msg.status : session?.status;
+  const done = status != null && TERMINAL.has(status);
+  const shown: LiveMessage | null = msg ?? (session ? { status: session.status, state: "Q0", time_in_state_s: 0, trial: 0, trials: session.trials, assist: false, latest_torque_nm: 0 } : null);
+
+  return (
+    <div className="live">
+      <div className="title-row">
+        <h1>Session {id}{session ? <span className="muted"> — {session.task}, {session.controller}, {session.sim_profile}</span> : null}</h1>
+        <span className={`badge status-${status}`} data-testid="session-status">{status ? STATUS_WORDS[status] ?? status : "…"}</span>
+      </div>
+      <div className="controls" role="group" aria-label="Session controls">
+        <button type="button" className="estop" onClick={() => act("estop")} disabled={done} aria-keyshortcuts="Escape Control+Shift+E" data-testid="estop">
+          EMERGENCY STOP <small>(Esc)</small>
+        </button>
+        {status === "configured" ? <button type="button" onClick={() => act("start")}>Start</button> : null}
+        {status === "running" ? <button type="button" className="secondary" onClick={() => act("pause")}>Pause</button> : null}
+        {status === "paused" ? <button type="button" onClick={() => act("resume")}>Resume</button> : null}
+        <button type="button" className="secondary" onClick={() => act("stop")} disabled={done || status === "configured"}>Stop</button>
+        {done ? <Link className="button" to={`/sessions/${id}`}>Results</Link> : null}
+        {session ? <Link to={`/patients/${session.patient_id}`}>Back to the patient</Link> : null}
+      </div>
+      {error ? <p className="error" role="alert">{error}</p> : null}
+      {notice ? <p className="notice" role="status">{notice}</p> : null}
+      <div className="live-grid">
+        <StatusPanel msg={shown ? { ...shown, status: status ?? shown.status } : null} device={session?.device ?? "exoskeleton"} />
+        <section className="viewer" aria-label="Rerun viewer">
+          {viewer?.viewer_url ? (
+            <>
+              {!viewerLoaded ? <p className="muted" role="status">Loading the Rerun viewer…</p> : null}
+              <iframe key={viewer.viewer_url} title={viewer.mode === "live" ? "Live Rerun view" : "Recorded Rerun view"} src={viewer.viewer_url} onLoad={() => setViewerLoaded(true)} data-testid="rerun-viewer" />
+              <p className="hint">{viewer.mode === "live" ? "Live view: 3D arm, joint angle, reference/applied/patient torque, automaton state, FA per trial." : "The session's saved recording."} Rerun {viewer.sdk_version}.</p>
+            </>
+          ) : (
+            <p className="muted">{viewer?.message ?? "No Rerun view for this session."}</p>
+          )}
+        </section>
+      </div>
+    </div>
+  );
+}

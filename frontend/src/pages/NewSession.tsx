@@ -1,0 +1,161 @@
+import { useEffect, useMemo, useState, type FormEvent } from "react";
+import { useNavigate, useParams } from "react-router-dom";
+import { api, errorMessage, type ProtocolOption } from "../api/client";
+import { ParamInput } from "../components/ParamInput";
+import { initialText, parseParam } from "../lib/validation";
+
+type Values = Record<string, string | boolean | string[]>;
+const GROUPS: [string, string][] = [
+  ["assistance", "Assistance"],
+  ["scoring", "Functional-ability scoring"],
+  ["protocol", "Protocol"],
+  ["simulation", "Simulation (advanced)"],
+];
+
+export function NewSessionPage() {
+  const patientId = Number(useParams().id);
+  const navigate = useNavigate();
+  const [options, setOptions] = useState<ProtocolOption[] | null>(null);
+  const [task, setTask] = useState("table_to_mouth");
+  const [controller, setController] = useState("fasf_aan");
+  const [values, setValues] = useState<Values>({});
+  const [errors, setErrors] = useState<Record<string, string | null>>({});
+  const [trials, setTrials] = useState("10");
+  const [profile, setProfile] = useState("P07");
+  const [speedMode, setSpeedMode] = useState<"realtime" | "factor" | "as_fast_as_possible">("realtime");
+  const [factor, setFactor] = useState("10");
+  const [seed, setSeed] = useState("0");
+  const [serverError, setServerError] = useState<string | null>(null);
+  const [loadError, setLoadError] = useState<string | null>(null);
+  const [busy, setBusy] = useState(false);
+
+  useEffect(() => {
+    api.GET("/api/v1/protocols").then(({ data, error }) => {
+      if (data) setOptions(data);
+      else setLoadError(errorMessage(error, "The session options could not be loaded"));
+    });
+  }, []);
+
+  const option = useMemo(() => options?.find((o) => o.task === task) ?? null, [options, task]);
+
+  useEffect(() => {
+    if (!option) return;
+    const v: Values = {};
+    for (const f of option.fields) v[f.name] = initialText(f);
+    setValues(v);
+    setErrors({});
+    setTrials(String(option.trials_default));
+    if (!option.controllers.some((c) => c.name === controller)) setController(option.controllers[0].name);
+    if (!option.profiles.some((p) => p.id === profile)) setProfile(option.profiles[0].id);
+    // eslint-disable-next-line react-hooks/exhaustive-deps
+  }, [option]);
+
+  function change(name: string, v: string | boolean | string[]) {
+    setValues({ ...values, [name]: v });
+    const f = option?.fields.find((x) => x.name === name);
+    if (f) setErrors({ ...errors, [name]: parseParam(f, v).error });
+  }
+
+  async function submit(e: FormEvent, start: boolean) {
+    e.preventDefault();
+    if (!option) return;
+    const params: Record<string, unknown> = {};
+    const found: Record<string, string | null> = {};
+    for (const f of option.fields) {
+      const p = parseParam(f, values[f.name]);
+      found[f.name] = p.error;
+      params[f.name] = p.value;
+    }
+    const n = Number(trials);
+    if (!Number.isInteger(n) || n < option.trials_min || n > option.trials_max) found.trials = `Trials must be a whole number from ${option.trials_min} to ${option.trials_max}`;
+    const fx = Number(factor);
+    if (speedMode === "factor" && !(Number.isFinite(fx) && fx >= 0.1 && fx <= 1000)) found.speed = "The speed factor must be from 0.1 to 1000";
+    const sd = Number(seed);
+    if (!Number.isInteger(sd) || sd < 0) found.seed = "The seed must be a whole number ≥ 0";
+    setErrors(found);
+    setServerError(null);
+    const first = Object.entries(found).find(([, m]) => m);
+    if (first) {
+      const el = document.getElementById(first[0] in values ? `param-${first[0]}` : first[0]);
+      el?.focus();
+      return;
+    }
+    setBusy(true);
+    const speed = speedMode === "factor" ? fx : speedMode;
+    const r = await api.POST("/api/v1/sessions", {
+      body: { patient_id: patientId, device: option.device as "exoskeleton" | "end_effector", task: task as "table_to_mouth", controller: controller as "fasf_aan", params, trials: n, speed, sim_profile: profile, seed: sd },
+    });
+    if (!r.data) {
+      setBusy(false);
+      setServerError(errorMessage(r.error, "The session could not be created"));
+      return;
+    }
+    if (start) {
+      const s = await api.POST("/api/v1/sessions/{session_id}/{action}", { params: { path: { session_id: r.data.id, action: "start" } } });
+      if (s.error) {
+        setBusy(false);
+        setServerError(`Created as session ${r.data.id}, but it could not start: ${errorMessage(s.error)}`);
+        return;
+      }
+    }
+    navigate(`/sessions/${r.data.id}/live`);
+  }
+
+  if (loadError) return <p className="error" role="alert">{loadError}</p>;
+  if (!options || !option) return <p role="status" className="muted">Loading session options…</p>;
+  return (
+    <>
+      <h1>New session</h1>
+      <form onSubmit={(e) => submit(e, true)} noValidate aria-label="New session">
+        <fieldset className="grid-form">
+          <legend>Task and device</legend>
+          <div className="field"><label htmlFor="task">Task</label>
+            <select id="task" value={task} onChange={(e) => setTask(e.target.value)}>
+              {options.map((o) => <option key={o.task} value={o.task}>{o.label}</option>)}
+            </select>
+            <p className="hint">Device: {option.device === "exoskeleton" ? "5-DOF exoskeleton (seed 1)" : "UR5 end-effector robot (seed 2)"}</p></div>
+          <div className="field"><label htmlFor="controller">Controller</label>
+            <select id="controller" value={controller} onChange={(e) => setController(e.target.value)}>
+              {option.controllers.map((c) => <option key={c.name} value={c.name}>{c.label}</option>)}
+            </select></div>
+          <div className="field"><label htmlFor="profile">Virtual patient</label>
+            <select id="profile" value={profile} onChange={(e) => setProfile(e.target.value)}>
+              {option.profiles.map((p) => <option key={p.id} value={p.id}>{p.id} — {p.description}{p.clinical_rating != null ? `, rating ${p.clinical_rating}` : ""}</option>)}
+            </select>
+            <p className="hint">The simulated person in the device (seed-1 cohort P01–P15, healthy H00; seed-2 subjects S01–S08).</p></div>
+          <div className={`field ${errors.trials ? "invalid" : ""}`}><label htmlFor="trials">Number of trials</label>
+            <input id="trials" inputMode="numeric" value={trials} onChange={(e) => setTrials(e.target.value)} aria-invalid={Boolean(errors.trials)} aria-describedby="trials-hint" />
+            <p className="hint" id="trials-hint">{option.device === "exoskeleton" ? "The first is the unassisted evaluation (T1), then assisted trials; the paper uses 10." : "Laps of the circle; the paper uses six."}</p>
+            {errors.trials ? <p className="error" role="alert">{errors.trials}</p> : null}</div>
+          <div className={`field ${errors.speed ? "invalid" : ""}`}><label htmlFor="speed">Speed</label>
+            <select id="speed" value={speedMode} onChange={(e) => setSpeedMode(e.target.value as typeof speedMode)}>
+              <option value="realtime">Real time</option><option value="factor">Faster than real time (factor)</option><option value="as_fast_as_possible">As fast as possible</option>
+            </select>
+            {speedMode === "factor" ? <><label htmlFor="factor">Speed factor <span className="unit">(× real time)</span></label>
+              <input id="factor" inputMode="decimal" value={factor} onChange={(e) => setFactor(e.target.value)} aria-invalid={Boolean(errors.speed)} /></> : null}
+            {errors.speed ? <p className="error" role="alert">{errors.speed}</p> : null}</div>
+          <div className={`field ${errors.seed ? "invalid" : ""}`}><label htmlFor="seed">Random seed</label>
+            <input id="seed" inputMode="numeric" value={seed} onChange={(e) => setSeed(e.target.value)} />
+            <p className="hint">The same seed plays the same session again.</p>
+            {errors.seed ? <p className="error" role="alert">{errors.seed}</p> : null}</div>
+        </fieldset>
+        {GROUPS.map(([g, title]) => {
+          const fs = option.fields.filter((f) => f.group === g);
+          if (!fs.length) return null;
+          const body = <div className="grid-form">{fs.map((f) => <ParamInput key={f.name} field={f} value={values[f.name] ?? ""} error={errors[f.name] ?? null} onChange={(v) => change(f.name, v)} />)}</div>;
+          return g === "simulation" ? (
+            <details key={g}><summary>{title}</summary>{body}</details>
+          ) : (
+            <fieldset key={g}><legend>{title}</legend>{body}</fieldset>
+          );
+        })}
+        {serverError ? <p className="error" role="alert" data-testid="server-error">{serverError}</p> : null}
+        <div className="actions">
+          <button type="submit" disabled={busy}>{busy ? "Starting…" : "Create and start"}</button>
+          <button type="button" className="secondary" disabled={busy} onClick={(e) => submit(e as unknown as FormEvent, false)}>Create only</button>
+          <button type="button" className="secondary" onClick={() => navigate(`/patients/${patientId}`)}>Cancel</button>
+        </div>
+      </form>
+    </>
+  );
+}

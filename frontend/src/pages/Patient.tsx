@@ -1,0 +1,169 @@
+import { useEffect, useMemo, useState, type FormEvent } from "react";
+import { Link, useParams } from "react-router-dom";
+import { api, download, errorMessage, type Assessment, type Patient, type Session, type Trial } from "../api/client";
+import { Chart } from "../components/Chart";
+import { dateTime, num, STATUS_WORDS, TERMINAL } from "../lib/format";
+
+function AssessmentForm({ patientId, onSaved }: { patientId: number; onSaved: () => void }) {
+  const [instrument, setInstrument] = useState<"ARAT" | "WMFT">("ARAT");
+  const [score, setScore] = useState("");
+  const [date, setDate] = useState(new Date().toISOString().slice(0, 10));
+  const [notes, setNotes] = useState("");
+  const [error, setError] = useState<string | null>(null);
+  const max = instrument === "ARAT" ? 57 : 75;
+
+  async function submit(e: FormEvent) {
+    e.preventDefault();
+    const x = Number(score);
+    if (score.trim() === "" || !Number.isFinite(x) || x < 0 || x > max) {
+      setError(`${instrument} score must be from 0 to ${max}`);
+      return;
+    }
+    if (!date || new Date(date) > new Date()) {
+      setError("The assessment date must not be in the future");
+      return;
+    }
+    const { error } = await api.POST("/api/v1/patients/{patient_id}/assessments", {
+      params: { path: { patient_id: patientId } },
+      body: { instrument, score: x, assessed_at: `${date}T12:00:00Z`, notes },
+    });
+    if (error) setError(errorMessage(error));
+    else {
+      setError(null);
+      setScore("");
+      setNotes("");
+      onSaved();
+    }
+  }
+  return (
+    <form onSubmit={submit} noValidate className="inline-form" aria-label="New assessment">
+      <div className="field"><label htmlFor="instrument">Instrument</label>
+        <select id="instrument" value={instrument} onChange={(e) => setInstrument(e.target.value as "ARAT" | "WMFT")}>
+          <option value="ARAT">ARAT (0–57)</option><option value="WMFT">WMFT functional ability (0–75)</option>
+        </select></div>
+      <div className="field"><label htmlFor="score">Score <span className="unit">(points, 0–{max})</span></label>
+        <input id="score" inputMode="decimal" value={score} onChange={(e) => setScore(e.target.value)} aria-invalid={Boolean(error)} /></div>
+      <div className="field"><label htmlFor="assessed">Date</label>
+        <input id="assessed" type="date" value={date} onChange={(e) => setDate(e.target.value)} /></div>
+      <div className="field grow"><label htmlFor="notes">Notes</label>
+        <input id="notes" value={notes} onChange={(e) => setNotes(e.target.value)} /></div>
+      <button type="submit">Add assessment</button>
+      {error ? <p className="error wide" role="alert">{error}</p> : null}
+    </form>
+  );
+}
+
+export function PatientPage() {
+  const id = Number(useParams().id);
+  const [patient, setPatient] = useState<Patient | null>(null);
+  const [sessions, setSessions] = useState<Session[]>([]);
+  const [assessments, setAssessments] = useState<Assessment[]>([]);
+  const [trials, setTrials] = useState<Record<number, Trial[]>>({});
+  const [error, setError] = useState<string | null>(null);
+
+  const loadAssessments = () =>
+    api.GET("/api/v1/patients/{patient_id}/assessments", { params: { path: { patient_id: id } } }).then(({ data }) => data && setAssessments(data));
+
+  useEffect(() => {
+    api.GET("/api/v1/patients/{patient_id}", { params: { path: { patient_id: id } } }).then(({ data, error }) => {
+      if (data) setPatient(data);
+      else setError(errorMessage(error, "The patient could not be loaded"));
+    });
+    loadAssessments();
+    api.GET("/api/v1/sessions", { params: { query: { patient_id: id } } }).then(async ({ data }) => {
+      if (!data) return;
+      setSessions(data);
+      const done = data.filter((s) => TERMINAL.has(s.status)).slice(0, 30);
+      const out: Record<number, Trial[]> = {};
+      await Promise.all(done.map(async (s) => {
+        const r = await api.GET("/api/v1/sessions/{session_id}/trials", { params: { path: { session_id: s.id } } });
+        if (r.data) out[s.id] = r.data;
+      }));
+      setTrials(out);
+    });
+    // eslint-disable-next-line react-hooks/exhaustive-deps
+  }, [id]);
+
+  const across = useMemo(() => {
+    const ordered = [...sessions].filter((s) => trials[s.id]).sort((a, b) => a.created_at.localeCompare(b.created_at));
+    const x: number[] = [], fa: (number | null)[] = [], tau: (number | null)[] = [], pct: (number | null)[] = [];
+    let k = 0;
+    for (const s of ordered) for (const t of trials[s.id]) {
+      x.push(++k); fa.push(t.fa ?? null); tau.push(t.tau_aan_nm ?? null); pct.push(t.torque_pct ?? null);
+    }
+    const perSession = ordered.map((s) => {
+      const ts = trials[s.id].filter((t) => t.fa != null);
+      return { s, meanFa: ts.length ? ts.reduce((a, t) => a + (t.fa ?? 0), 0) / ts.length : null };
+    });
+    return { x, fa, tau, pct, perSession };
+  }, [sessions, trials]);
+
+  if (error) return <p className="error" role="alert">{error}</p>;
+  if (!patient) return <p role="status" className="muted">Loading patient…</p>;
+  return (
+    <>
+      <div className="title-row">
+        <h1>{patient.display_name} <span className="muted">{patient.mrn}</span></h1>
+        <div className="actions">
+          <Link className="button" to={`/patients/${id}/sessions/new`}>New session</Link>
+          <Link className="button secondary" to={`/patients/${id}/edit`}>Edit</Link>
+        </div>
+      </div>
+      <dl className="facts">
+        <div><dt>Born</dt><dd>{patient.birth_year}</dd></div>
+        <div><dt>Sex</dt><dd>{patient.sex}</dd></div>
+        <div><dt>Weight</dt><dd>{num(patient.weight_kg, 1, "kg")}</dd></div>
+        <div><dt>Height</dt><dd>{num(patient.height_cm, 0, "cm")}</dd></div>
+        <div><dt>Affected side</dt><dd>{patient.affected_side}</dd></div>
+        <div><dt>Since onset</dt><dd>{patient.onset_months} months</dd></div>
+        <div className="wide"><dt>Diagnosis</dt><dd>{patient.diagnosis || "—"}</dd></div>
+      </dl>
+      <div className="actions">
+        <button type="button" className="secondary" onClick={() => download(`/api/v1/patients/${id}/report.pdf`, `patient-${patient.mrn}.pdf`).catch((e) => setError(String(e.message)))}>Progress report (PDF)</button>
+        <button type="button" className="secondary" onClick={() => download(`/api/v1/patients/${id}/fhir`, `patient-${patient.mrn}-fhir.json`).catch((e) => setError(String(e.message)))}>FHIR bundle</button>
+      </div>
+
+      <section aria-labelledby="progress-h">
+        <h2 id="progress-h">Progress across sessions</h2>
+        <div className="charts">
+          <Chart testId="patient-fa-chart" title="Functional ability per trial, all sessions" x={across.x} xLabel="trial (all sessions)" integerX yLabel="FA (0–4)"
+            series={[{ label: "FA", values: across.fa, color: "#1565c0" }]} />
+          <Chart testId="patient-assist-chart" title="Assistance per trial, all sessions" x={across.x} xLabel="trial (all sessions)" integerX yLabel="tau_AAN (N·m)" y2Label="% of max"
+            series={[{ label: "tau_AAN", values: across.tau, color: "#c62828", unit: "N·m" }, { label: "mean torque", values: across.pct, color: "#6a1b9a", unit: "%", axis: 1, dash: true }]} />
+        </div>
+      </section>
+
+      <section aria-labelledby="sessions-h">
+        <h2 id="sessions-h">Sessions</h2>
+        {sessions.length === 0 ? <p className="muted">No sessions yet.</p> : (
+          <div className="table-wrap"><table data-testid="sessions-table">
+            <thead><tr><th>Created</th><th>Task</th><th>Controller</th><th>Trials</th><th>Status</th><th>Mean FA</th><th></th></tr></thead>
+            <tbody>{sessions.map((s) => {
+              const m = across.perSession.find((p) => p.s.id === s.id)?.meanFa;
+              return (
+                <tr key={s.id}>
+                  <td>{dateTime(s.created_at)}</td><td>{s.task}</td><td>{s.controller}</td><td className="num">{s.trials}</td>
+                  <td>{STATUS_WORDS[s.status] ?? s.status}</td><td className="num">{num(m, 2)}</td>
+                  <td>{TERMINAL.has(s.status) ? <Link to={`/sessions/${s.id}`}>Results</Link> : <Link to={`/sessions/${s.id}/live`}>Open live</Link>}</td>
+                </tr>
+              );
+            })}</tbody>
+          </table></div>
+        )}
+      </section>
+
+      <section aria-labelledby="assess-h">
+        <h2 id="assess-h">Clinical assessments</h2>
+        <AssessmentForm patientId={id} onSaved={loadAssessments} />
+        {assessments.length === 0 ? <p className="muted">No assessments entered.</p> : (
+          <div className="table-wrap"><table data-testid="assessments-table">
+            <thead><tr><th>Date</th><th>Instrument</th><th>Score</th><th>Notes</th></tr></thead>
+            <tbody>{assessments.map((a) => (
+              <tr key={a.id}><td>{dateTime(a.assessed_at)}</td><td>{a.instrument}</td><td className="num">{a.score} / {a.max_score}</td><td>{a.notes}</td></tr>
+            ))}</tbody>
+          </table></div>
+        )}
+      </section>
+    </>
+  );
+}

@@ -1,0 +1,130 @@
+"""GET /protocols: the form's fields carry exactly the ranges POST /sessions enforces."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from backend.services.protocols import protocol_options
+from backend.sim import ProtocolError
+from backend.sim.runner import check_protocol
+
+OPTIONS = protocol_options()
+NUMERIC = [
+    (o["task"], o["controllers"][0]["name"], f)
+    for o in OPTIONS
+    for f in o["fields"]
+    if f["kind"] in ("number", "integer", "numbers")
+]
+
+
+def _value(f: dict[str, Any], x: float) -> Any:
+    if f["kind"] == "integer":
+        return int(x)
+    if f["kind"] == "numbers":
+        return [x] * int(f["length"])
+    return x
+
+
+#: a field bounded below by a partner too: the partner set to its own lowest value
+PARTNER = {
+    "t_limit": {"t_healthy": 0.0},
+    "q_limit": {"q_healthy": 0.0},
+    "k_an_max": {"k_an_min": 0.0},
+    "r_m": {"r_s": 0.0},
+    "w_max": {"w_min": 0.0},
+}
+
+
+def _ok(task: str, controller: str, params: dict[str, Any]) -> bool:
+    (name,) = params
+    try:
+        check_protocol(task, controller, None, {**PARTNER.get(name, {}), **params})
+    except (ProtocolError, ValueError):
+        return False
+    return True
+
+
+@pytest.mark.parametrize(("task", "controller", "field"), NUMERIC, ids=lambda v: str(v)[:40])
+def test_every_numeric_bound_is_the_api_bound(
+    task: str, controller: str, field: dict[str, Any]
+) -> None:
+    name, lo, hi = field["name"], field["minimum"], field["maximum"]
+    step = 1.0 if field["kind"] == "integer" else 1e-3
+    default = field["default"]
+    if default is not None:
+        assert _ok(task, controller, {name: default}), f"{name}: its default is refused"
+    if lo is not None:
+        # just outside the lower bound is refused, just inside accepted
+        assert not _ok(task, controller, {name: _value(field, lo - step)}), name
+        inside = lo + step if field["exclusive_minimum"] else lo
+        at = _ok(task, controller, {name: _value(field, lo)})
+        assert at is not field["exclusive_minimum"], f"{name}: exclusivity of {lo} is wrong"
+        assert _ok(task, controller, {name: _value(field, inside)}), f"{name}={inside}"
+    if hi is not None:
+        assert not _ok(task, controller, {name: _value(field, hi + step)}), name
+        assert _ok(task, controller, {name: _value(field, hi)}) is not field["exclusive_maximum"]
+
+
+def test_choice_fields_accept_each_choice_and_refuse_others() -> None:
+    for o in OPTIONS:
+        ctrl = o["controllers"][0]["name"]
+        for f in o["fields"]:
+            if f["kind"] == "choice":
+                for c in f["choices"]:
+                    assert _ok(o["task"], ctrl, {f["name"]: c})
+                assert not _ok(o["task"], ctrl, {f["name"]: "no-such-choice"})
+            if f["kind"] == "choices":
+                assert _ok(o["task"], ctrl, {f["name"]: list(f["choices"])})
+                assert not _ok(o["task"], ctrl, {f["name"]: ["no-such-mode"]})
+
+
+def test_the_fields_are_the_params_keys_and_carry_units_and_words() -> None:
+    from backend.sim.runner import EE_PARAM_DEFAULTS, EXO_PARAM_DEFAULTS
+
+    for o in OPTIONS:
+        defaults = EE_PARAM_DEFAULTS if o["task"] == "circle_tracking" else EXO_PARAM_DEFAULTS
+        for f in o["fields"]:
+            assert f["name"] in defaults
+            assert f["default"] == (
+                list(defaults[f["name"]])
+                if isinstance(defaults[f["name"]], tuple)
+                else defaults[f["name"]]
+            )
+            assert len(f["help"]) > 20
+        names = {f["name"] for f in o["fields"]}
+        if o["device"] == "exoskeleton":
+            # the issue's list: tau0, k, N, beta, lambda, t_healthy, t_limit, q thresholds, onset
+            assert {"tau0", "k", "n_levels", "beta", "range_of_motion", "t_healthy"} <= names
+            assert {"t_limit", "q_healthy", "q_limit", "onset"} <= names
+        else:
+            assert {"k_an_min", "k_an_max", "r_s", "r_m", "f_at_max"} <= names
+        assert o["profiles"] and o["controllers"]
+    tau0 = next(f for f in OPTIONS[1]["fields"] if f["name"] == "tau0")
+    assert tau0["unit"] == "N·m" and tau0["default"] == 3.5 and math.isclose(tau0["maximum"], 10)
+
+
+def test_get_protocols_needs_a_token_and_answers_the_options(
+    ctx: tuple[TestClient, dict[str, dict[str, str]], int],
+) -> None:
+    c, h, _ = ctx
+    assert c.get("/api/v1/protocols").status_code == 401
+    r = c.get("/api/v1/protocols", headers=h["t1"])
+    assert r.status_code == 200
+    body = r.json()
+    assert [o["task"] for o in body] == ["pick_and_place", "table_to_mouth", "circle_tracking"]
+    assert body[1]["trials_default"] == 10 and body[2]["trials_default"] == 6
+    assert any(p["id"] == "P07" for p in body[1]["profiles"])
+
+
+def test_therapists_list_a_therapist_sees_only_themselves(
+    ctx: tuple[TestClient, dict[str, dict[str, str]], int],
+) -> None:
+    c, h, _ = ctx
+    r = c.get("/api/v1/auth/therapists", headers=h["t1"])
+    assert r.status_code == 200
+    assert [u["email"] for u in r.json()] == ["t1@c.example"]
+    assert c.get("/api/v1/auth/therapists").status_code == 401

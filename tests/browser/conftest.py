@@ -1,0 +1,92 @@
+"""Browser tests: the real server (``reachassist serve --demo``, its own process) and Debian's
+Chromium driven by Playwright (no ``playwright install``). Screenshots of every page go to
+``test-artifacts/screenshots/``."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+from playwright.sync_api import Browser, Page, expect, sync_playwright
+
+from tests.serving import Server
+
+ROOT = Path(__file__).resolve().parents[2]
+SHOTS = ROOT / "test-artifacts" / "screenshots"
+CHROMIUM = "/usr/bin/chromium"
+DEMO_EMAIL, DEMO_PASSWORD = "demo.therapist@reachassist.example", "reachassist-demo"
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--enable-unsafe-swiftshader",
+]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    dist = ROOT / "frontend" / "dist" / "index.html"
+    assert dist.exists(), "frontend/dist is not built: make test builds it (npm run build)"
+    tmp = tmp_path_factory.mktemp("browser")
+    s = Server(
+        tmp,
+        {"DATA_DIR": str(tmp), "RERUN_GRPC_PORTS": "19950-19959", "RERUN_WEB_PORT": "19095"},
+        args=["--demo"],
+    )
+    try:
+        s.wait_healthy()
+        yield s
+    finally:
+        s.stop()
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Browser]:
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+@pytest.fixture
+def page(browser: Browser, server: Server) -> Iterator[Page]:
+    ctx = browser.new_context(viewport={"width": 1280, "height": 800}, base_url=server.base)
+    pg = ctx.new_page()
+    pg.set_default_timeout(20_000)
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    try:
+        yield pg
+    finally:
+        ctx.close()
+    assert not errors, f"JavaScript errors on the page: {errors}"
+
+
+def shot(page: Page, name: str) -> None:
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=True)
+
+
+def login(page: Page, email: str = DEMO_EMAIL, password: str = DEMO_PASSWORD) -> None:
+    page.goto("/login")
+    page.get_by_label("E-mail").fill(email)
+    page.get_by_label("Password").fill(password)
+    page.get_by_role("button", name="Log in").click()
+    expect(page).not_to_have_url(re.compile(r"/login"))  # logged in and moved on
+
+
+def api_headers(server: Server) -> dict[str, str]:
+    return server.login(DEMO_EMAIL, DEMO_PASSWORD)
+
+
+def api(server: Server) -> httpx.Client:
+    return httpx.Client(base_url=f"{server.base}/api/v1", headers=api_headers(server), timeout=30)

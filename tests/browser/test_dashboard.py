@@ -1,0 +1,206 @@
+"""The therapist's dashboard in real Chromium against the real server."""
+
+from __future__ import annotations
+
+import re
+import time
+
+from playwright.sync_api import Page, expect
+
+from tests.browser.conftest import DEMO_EMAIL, DEMO_PASSWORD, api, login, shot
+from tests.serving import Server
+
+
+def no_horizontal_overflow(page: Page) -> None:
+    over = page.evaluate("document.documentElement.scrollWidth - window.innerWidth")
+    assert over <= 1, f"the page is {over} px wider than the window at {page.viewport_size}"
+
+
+def test_a_wrong_password_shows_an_error_and_the_form_works_by_keyboard(page: Page) -> None:
+    page.goto("/patients")  # not logged in: the login page
+    expect(page).to_have_url(re.compile(r"/login"))
+    page.keyboard.type(DEMO_EMAIL)  # the e-mail field has the focus
+    page.keyboard.press("Tab")
+    page.keyboard.type("not-the-password")
+    page.keyboard.press("Enter")
+    expect(page.get_by_test_id("login-error")).to_have_text("Wrong e-mail or password.")
+    shot(page, "login-error")
+    page.get_by_label("Password").fill("")
+    page.get_by_role("button", name="Log in").click()
+    expect(page.get_by_test_id("login-error")).to_contain_text("Enter your e-mail and password")
+
+
+def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, server: Server) -> None:
+    login(page)
+    expect(page.get_by_role("heading", name="Patients")).to_be_visible()
+    expect(page.get_by_test_id("patients-table")).to_contain_text("DEMO-P07")
+    page.get_by_label("Search by MRN or name").fill("DEMO-P1")
+    expect(page.get_by_test_id("patients-table")).not_to_contain_text("DEMO-P07")
+    shot(page, "patients")
+
+    page.get_by_role("link", name="New patient").click()
+    page.get_by_label("Medical record number (MRN)").fill("BR-0001")
+    page.get_by_label("Name or initials").fill("A. B.")
+    page.get_by_label("Birth year").fill("1957")
+    page.get_by_label("Sex").select_option("female")
+    page.get_by_label("Weight").fill("500")  # out of range: refused in the form
+    page.get_by_label("Height").fill("165")
+    page.get_by_label("Affected side").select_option("right")
+    page.get_by_label("Time since onset").fill("7")
+    page.get_by_label("Diagnosis").fill("ischaemic stroke, right hemiparesis")
+    page.get_by_role("button", name="Create patient").click()
+    expect(page.locator("#weight_kg-error")).to_have_text("Weight must be from 20 to 300 kg")
+    expect(page.get_by_label("Weight")).to_be_focused()
+    shot(page, "patient-form-error")
+    page.get_by_label("Weight").fill("64.5")
+    page.get_by_role("button", name="Create patient").click()
+    expect(page.get_by_role("heading", name=re.compile("A. B."))).to_be_visible()
+    expect(page.get_by_text("64.5 kg")).to_be_visible()
+
+    # a clinical assessment
+    page.get_by_label("Score").fill("31")
+    page.get_by_role("button", name="Add assessment").click()
+    expect(page.get_by_test_id("assessments-table")).to_contain_text("31 / 57")
+    shot(page, "patient")
+
+    page.get_by_role("link", name="New session").click()
+    page.get_by_label("Task").select_option("table_to_mouth")
+    expect(page.get_by_label("Maximum assistance tau0")).to_have_value("3.5")  # paper default
+    expect(page.get_by_test_id("param-tau0")).to_contain_text("at functional ability 0")
+    page.get_by_label("Virtual patient").select_option("P07")
+    page.get_by_label("Number of trials").fill("3")
+    page.get_by_label("Speed").select_option("as_fast_as_possible")
+    shot(page, "new-session")
+    page.get_by_role("button", name="Create and start").click()
+
+    expect(page).to_have_url(re.compile(r"/sessions/\d+/live"))
+    expect(page.get_by_test_id("session-status")).to_have_text("Completed", timeout=120_000)
+    shot(page, "live-finished")
+    page.get_by_role("link", name="Results").click()
+    table = page.get_by_test_id("trials-table")
+    expect(table.locator("tbody tr")).to_have_count(3)
+    expect(table).to_contain_text("evaluation")
+    for chart in ("fa-chart", "assist-chart", "trial-angle-chart", "trial-torque-chart"):
+        expect(page.get_by_test_id(chart).locator("canvas")).to_be_visible(timeout=30_000)
+    shot(page, "results")
+
+    # the numbers on the page are the API's
+    sid = int(page.url.rstrip("/").split("/")[-1])
+    with api(server) as c:
+        trials = c.get(f"/sessions/{sid}/trials").json()
+    assert len(trials) == 3
+    for t in trials:
+        if t["fa"] is not None:
+            expect(table).to_contain_text(f"{t['fa']:.2f}")
+    # back on the patient page the session and the progress plots are there
+    page.get_by_role("link", name="Back to the patient").click()
+    expect(page.get_by_test_id("sessions-table")).to_contain_text("Completed")
+    expect(page.get_by_test_id("patient-fa-chart").locator("canvas")).to_be_visible()
+
+
+def test_an_invalid_tau0_is_refused_in_the_form(page: Page, server: Server) -> None:
+    with api(server) as c:
+        pid = c.get("/patients", params={"q": "DEMO-P05"}).json()["items"][0]["id"]
+        before = len(c.get("/sessions", params={"patient_id": pid}).json())
+    login(page)
+    page.goto(f"/patients/{pid}/sessions/new")
+    page.get_by_label("Task").select_option("table_to_mouth")
+    page.get_by_label("Maximum assistance tau0").fill("25")
+    err = page.locator("#param-tau0-error")
+    expect(err).to_contain_text("tau0 must be (0, 10] N·m")
+    page.get_by_role("button", name="Create and start").click()
+    expect(page).to_have_url(re.compile(r"/sessions/new$"))
+    expect(page.get_by_label("Maximum assistance tau0")).to_be_focused()
+    shot(page, "new-session-invalid-tau0")
+    page.get_by_label("Maximum assistance tau0").fill("abc")
+    expect(err).to_contain_text("must be a number")
+    with api(server) as c:
+        assert len(c.get("/sessions", params={"patient_id": pid}).json()) == before
+
+
+def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
+    page: Page, server: Server
+) -> None:
+    page.set_viewport_size({"width": 1024, "height": 768})  # the tablet size
+    with api(server) as c:
+        pid = c.get("/patients", params={"q": "DEMO-P05"}).json()["items"][0]["id"]
+        sid = c.post(
+            "/sessions",
+            json={
+                "patient_id": pid,
+                "device": "exoskeleton",
+                "task": "table_to_mouth",
+                "controller": "fasf_aan",
+                "trials": 10,
+                "speed": "realtime",
+                "sim_profile": "P05",
+            },
+        ).json()["id"]
+        assert c.post(f"/sessions/{sid}/start").status_code == 202
+    login(page)
+    page.goto(f"/sessions/{sid}/live")
+    expect(page.get_by_test_id("session-status")).to_have_text("Running")
+    expect(page.get_by_test_id("estop")).to_be_enabled()  # before the viewer has loaded
+    expect(page.get_by_test_id("state")).to_contain_text(re.compile(r"Q[0-6] — "))
+    expect(page.get_by_test_id("trial")).to_contain_text("of 10")
+    # the Rerun web viewer renders (WebGL through SwiftShader) inside its frame
+    viewer = page.frame_locator("[data-testid=rerun-viewer]")
+    expect(viewer.locator("canvas").first).to_be_visible(timeout=90_000)
+    time.sleep(3.0)  # let it draw a few frames of the live stream
+    shot(page, "live-running")
+    no_horizontal_overflow(page)
+
+    page.reload()  # a reload keeps the page
+    expect(page.get_by_test_id("session-status")).to_have_text("Running")
+    page.locator("h1").click()  # the focus on the page, not in the viewer's frame
+    page.keyboard.press("Escape")  # the emergency-stop shortcut
+    expect(page.get_by_test_id("session-status")).to_have_text("Emergency-stopped", timeout=15_000)
+    shot(page, "live-e-stopped")
+    with api(server) as c:
+        s = c.get(f"/sessions/{sid}").json()
+        assert s["status"] == "e_stopped"
+        viewer_info = c.get(f"/sessions/{sid}/viewer").json()
+    assert viewer_info["mode"] == "recording"  # a finished session shows its saved recording
+    page.reload()
+    expect(page.get_by_text("The session's saved recording.")).to_be_visible()
+
+
+def test_an_expired_token_returns_to_the_same_page_after_login(page: Page, server: Server) -> None:
+    with api(server) as c:
+        pid = c.get("/patients", params={"q": "DEMO-P03"}).json()["items"][0]["id"]
+    login(page)
+    page.goto(f"/patients/{pid}")
+    expect(page.get_by_role("heading", name=re.compile("DEMO-P03"))).to_be_visible()
+    page.evaluate("sessionStorage.setItem('reachassist.token', 'expired.or.forged')")
+    page.reload()
+    expect(page).to_have_url(re.compile(r"/login\?expired=1"))
+    expect(page.get_by_text("Your session expired")).to_be_visible()
+    page.get_by_label("E-mail").fill(DEMO_EMAIL)
+    page.get_by_label("Password").fill(DEMO_PASSWORD)
+    page.get_by_role("button", name="Log in").click()
+    expect(page).to_have_url(re.compile(rf"/patients/{pid}$"))
+    page.get_by_role("button", name="Log out").click()
+    expect(page).to_have_url(re.compile(r"/login$"))
+
+
+def test_no_layout_break_at_1280x800_and_1024x768(page: Page, server: Server) -> None:
+    with api(server) as c:
+        pid = c.get("/patients", params={"q": "DEMO-P07"}).json()["items"][0]["id"]
+        done = [s for s in c.get("/sessions").json() if s["status"] in ("completed", "e_stopped")]
+    login(page)
+    expect(page.get_by_role("heading", name="Patients")).to_be_visible()
+    pages = ["/patients", "/patients/new", f"/patients/{pid}", f"/patients/{pid}/sessions/new"]
+    pages += [f"/sessions/{s['id']}" for s in done[:1]]
+    for w, h in ((1280, 800), (1024, 768)):
+        page.set_viewport_size({"width": w, "height": h})
+        for path in pages:
+            page.goto(path)
+            page.wait_for_load_state("networkidle")
+            no_horizontal_overflow(page)
+            name = path.strip("/").replace("/", "-") or "root"
+            shot(page, f"{w}x{h}-{name}")
+    # visible focus: a focused control has an outline
+    page.goto("/patients")
+    page.get_by_label("Search by MRN or name").focus()
+    outline = page.evaluate("getComputedStyle(document.activeElement).outlineStyle")
+    assert outline != "none"
