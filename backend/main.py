@@ -20,6 +20,7 @@ from backend.api.routes import (
     metrics,
     patients,
     protocols,
+    reports,
     sessions,
     trials,
 )
@@ -90,6 +91,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.include_router(trials.router, prefix=API_PREFIX)
     app.include_router(devices.router, prefix=API_PREFIX)
     app.include_router(protocols.router, prefix=API_PREFIX)
+    app.include_router(reports.router, prefix=API_PREFIX)
     app.include_router(metrics.router, prefix=API_PREFIX)
 
     from backend.services.errors import ConflictError, NotFoundError

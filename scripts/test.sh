@@ -12,9 +12,9 @@ uv sync --frozen
 # A real PostgreSQL for the DB-backed tests (they run on SQLite and on PostgreSQL).
 bash scripts/ensure-postgres.sh
 
-# The browser tests' Chromium, and the dashboard: locked npm packages, built (the browser tests
+# Chromium and poppler for the tests, and the dashboard: locked npm packages, built (the browser tests
 # use the build; the suite runs vitest and checks the generated API client).
-bash scripts/ensure-chromium.sh
+bash scripts/ensure-test-tools.sh
 (cd frontend && npm ci --no-audit --no-fund --loglevel=error && npm run build --silent)
 
 # Lint is part of the suite: a change that breaks style or types fails CI.

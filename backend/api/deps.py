@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Iterator
 from typing import Annotated, Any
 
@@ -10,6 +11,7 @@ from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import OAuth2PasswordBearer
 from sqlalchemy.orm import Session
 from starlette.requests import HTTPConnection
+from starlette.responses import Response
 
 from backend.core.audit import audit
 from backend.core.config import Settings
@@ -90,3 +92,34 @@ def record(
         detail=detail,
     )
     db.commit()
+
+
+def export(
+    request: HTTPConnection,
+    db: Session,
+    user: User,
+    *,
+    body: bytes,
+    media_type: str,
+    filename: str | None,
+    resource_type: str,
+    resource_id: str,
+    fmt: str,
+    detail: dict[str, Any] | None = None,
+) -> Response:
+    """An export's response: audited with its SHA-256 (also sent as ``X-Content-SHA256``), so
+    a file that left the system can be matched to the audit trail."""
+    digest = hashlib.sha256(body).hexdigest()
+    record(
+        request,
+        db,
+        user,
+        action="export",
+        resource_type=resource_type,
+        resource_id=resource_id,
+        detail={"format": fmt, "sha256": digest, "bytes": len(body), **(detail or {})},
+    )
+    headers = {"X-Content-SHA256": digest}
+    if filename:
+        headers["Content-Disposition"] = f'attachment; filename="{filename}"'
+    return Response(body, media_type=media_type, headers=headers)

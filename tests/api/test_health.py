@@ -37,7 +37,7 @@ def test_unknown_route_is_a_clear_404(database_url: str) -> None:
     with TestClient(create_app(Settings(DATABASE_URL=database_url))) as client:
         r = client.get("/api/v1/nope")
     assert r.status_code == 404
-    assert r.json() == {"detail": "Not Found"}
+    assert r.json() == {"detail": "no route /api/v1/nope"}
 
 
 def test_health_is_503_when_the_database_goes_away(tmp_path: Path) -> None:

@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-import csv
-import io
-from typing import Annotated, Any, Literal
+import json
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel
 
-from backend.api.deps import CurrentUser, SessionDep, record
+from backend.api.deps import CurrentUser, SessionDep, export, record
 from backend.models import Trial
+from backend.reports import tables
 from backend.services import trials as svc
 
 router = APIRouter(tags=["trials"])
@@ -105,7 +105,19 @@ def read_trial_events(
     ]
 
 
-@router.get("/trials/{trial_id}/signals", response_model=None)
+@router.get(
+    "/trials/{trial_id}/signals",
+    response_model=None,
+    responses={
+        200: {
+            "content": {
+                "application/json": {},
+                "text/csv": {},
+                "application/vnd.apache.parquet": {},
+            }
+        }
+    },
+)
 def read_trial_signals(
     request: Request,
     db: SessionDep,
@@ -115,50 +127,38 @@ def read_trial_signals(
     every: Annotated[
         int, Query(ge=1, le=1000, description="keep every n-th sample (1 = full rate)")
     ] = 1,
-) -> Response | dict[str, Any]:
-    """Full-rate signals of a trial (or every n-th sample, for plots); CSV headers carry units
-    (``q [rad]``)."""
+) -> Response:
+    """Full-rate signals of a trial (or every n-th sample, for plots). JSON: ``{trial_id,
+    units, columns}``; CSV headers carry units (``q [rad]``); Parquet keeps each unit in the
+    schema metadata (``unit:q``). Audited with the SHA-256 of what was sent."""
     t = svc.get_trial(db, user, trial_id)
     cols = svc.trial_signals(db, t)
     if every > 1:
         cols = {n: c[::every] for n, c in cols.items()}
-    record(
+    if format == "json":
+        body = json.dumps(
+            {
+                "trial_id": t.id,
+                "units": {n: svc.UNITS.get(n, "") for n in cols},
+                "columns": {n: cols[n].tolist() for n in cols},
+            }
+        ).encode()
+        media, name = "application/json", None
+    elif format == "csv":
+        body, media = tables.signals_csv(cols, svc.UNITS), "text/csv"
+        name = f"trial-{t.id}-signals.csv"
+    else:
+        body, media = tables.signals_parquet(cols, svc.UNITS), "application/vnd.apache.parquet"
+        name = f"trial-{t.id}-signals.parquet"
+    return export(
         request,
         db,
         user,
-        action="export",
+        body=body,
+        media_type=media,
+        filename=name,
         resource_type="signals",
         resource_id=str(t.id),
-        detail={"format": format, "every": every},
-    )
-    names = list(cols)
-    if format == "json":
-        return {
-            "trial_id": t.id,
-            "units": {n: svc.UNITS.get(n, "") for n in names},
-            "columns": {n: cols[n].tolist() for n in names},
-        }
-    if format == "csv":
-        buf = io.StringIO()
-        w = csv.writer(buf)
-        w.writerow([f"{n} [{svc.UNITS.get(n, '')}]" for n in names])
-        if names:
-            for row in zip(*(cols[n] for n in names), strict=True):
-                w.writerow([repr(float(v)) for v in row])
-        return Response(
-            buf.getvalue(),
-            media_type="text/csv",
-            headers={"Content-Disposition": f'attachment; filename="trial-{t.id}-signals.csv"'},
-        )
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    table = pa.table({n: cols[n] for n in names})
-    table = table.replace_schema_metadata({f"unit:{n}": svc.UNITS.get(n, "") for n in names})
-    out = io.BytesIO()
-    pq.write_table(table, out)
-    return Response(
-        out.getvalue(),
-        media_type="application/vnd.apache.parquet",
-        headers={"Content-Disposition": f'attachment; filename="trial-{t.id}-signals.parquet"'},
+        fmt=format,
+        detail={"every": every},
     )

@@ -69,10 +69,12 @@ export async function download(path: string, filename: string): Promise<void> {
     return;
   }
   if (!r.ok) throw new Error(errorMessage(await r.json().catch(() => undefined), r.statusText));
+  // the server's name for the file (Content-Disposition), else the one given
+  const named = /filename="([^"]+)"/.exec(r.headers.get("Content-Disposition") ?? "");
   const url = URL.createObjectURL(await r.blob());
   const a = document.createElement("a");
   a.href = url;
-  a.download = filename;
+  a.download = named ? named[1] : filename;
   document.body.appendChild(a);
   a.click();
   a.remove();

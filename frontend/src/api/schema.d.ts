@@ -182,6 +182,47 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/patients/{patient_id}/fhir": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Patient Fhir
+         * @description A FHIR R4 Bundle (``collection``): Patient, Device, a Procedure per session and an
+         *     Observation per scored trial, coded with the project's CodeSystem (docs/fhir.md).
+         */
+        get: operations["patient_fhir_api_v1_patients__patient_id__fhir_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/patients/{patient_id}/report.pdf": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Patient Report
+         * @description Progress across all the patient's sessions beside the therapist-entered ARAT / WMFT.
+         */
+        get: operations["patient_report_api_v1_patients__patient_id__report_pdf_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/protocols": {
         parameters: {
             query?: never;
@@ -258,6 +299,27 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/sessions/{session_id}/report.pdf": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Session Report
+         * @description The session's clinical report (A4): patient, date, therapist, device, task, controller
+         *     and parameters, the per-trial table, plots, a summary in words and a signature line.
+         */
+        get: operations["session_report_api_v1_sessions__session_id__report_pdf_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/sessions/{session_id}/trials": {
         parameters: {
             query?: never;
@@ -267,6 +329,26 @@ export interface paths {
         };
         /** Read Session Trials */
         get: operations["read_session_trials_api_v1_sessions__session_id__trials_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/sessions/{session_id}/trials.csv": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Session Trials Csv
+         * @description The per-trial table, one row per trial, units in the headers (``time [s]``).
+         */
+        get: operations["session_trials_csv_api_v1_sessions__session_id__trials_csv_get"];
         put?: never;
         post?: never;
         delete?: never;
@@ -359,8 +441,9 @@ export interface paths {
         };
         /**
          * Read Trial Signals
-         * @description Full-rate signals of a trial (or every n-th sample, for plots); CSV headers carry units
-         *     (``q [rad]``).
+         * @description Full-rate signals of a trial (or every n-th sample, for plots). JSON: ``{trial_id,
+         *     units, columns}``; CSV headers carry units (``q [rad]``); Parquet keeps each unit in the
+         *     schema metadata (``unit:q``). Audited with the SHA-256 of what was sent.
          */
         get: operations["read_trial_signals_api_v1_trials__trial_id__signals_get"];
         put?: never;
@@ -1298,6 +1381,68 @@ export interface operations {
             };
         };
     };
+    patient_fhir_api_v1_patients__patient_id__fhir_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/fhir+json": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    patient_report_api_v1_patients__patient_id__report_pdf_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/pdf": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
     read_protocols_api_v1_protocols_get: {
         parameters: {
             query?: never;
@@ -1444,6 +1589,37 @@ export interface operations {
             };
         };
     };
+    session_report_api_v1_sessions__session_id__report_pdf_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/pdf": unknown;
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
     read_session_trials_api_v1_sessions__session_id__trials_get: {
         parameters: {
             query?: never;
@@ -1462,6 +1638,37 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["TrialPublic"][];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    session_trials_csv_api_v1_sessions__session_id__trials_csv_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "text/csv": unknown;
                 };
             };
             /** @description Validation Error */
@@ -1622,6 +1829,8 @@ export interface operations {
                 };
                 content: {
                     "application/json": unknown;
+                    "application/vnd.apache.parquet": unknown;
+                    "text/csv": unknown;
                 };
             };
             /** @description Validation Error */

@@ -7,13 +7,23 @@ import time
 
 from playwright.sync_api import Page, expect
 
-from tests.browser.conftest import DEMO_EMAIL, DEMO_PASSWORD, api, login, shot
+from tests.e2e.conftest import DEMO_EMAIL, DEMO_PASSWORD, api, login, shot
 from tests.serving import Server
 
 
 def no_horizontal_overflow(page: Page) -> None:
     over = page.evaluate("document.documentElement.scrollWidth - window.innerWidth")
     assert over <= 1, f"the page is {over} px wider than the window at {page.viewport_size}"
+
+
+def downloads(page: Page, *buttons: tuple[str, str, bytes]) -> None:
+    """Each button downloads a file named ``...suffix`` that starts with ``magic``."""
+    for button, suffix, magic in buttons:
+        with page.expect_download() as dl:
+            page.get_by_role("button", name=button).click()
+        path = dl.value.path()
+        assert dl.value.suggested_filename.endswith(suffix), dl.value.suggested_filename
+        assert path is not None and path.read_bytes().startswith(magic), button
 
 
 def test_a_wrong_password_shows_an_error_and_the_form_works_by_keyboard(page: Page) -> None:
@@ -83,6 +93,15 @@ def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, serv
     for chart in ("fa-chart", "assist-chart", "trial-angle-chart", "trial-torque-chart"):
         expect(page.get_by_test_id(chart).locator("canvas")).to_be_visible(timeout=30_000)
     shot(page, "results")
+    # every export of the session page downloads (the token goes in a header, not the URL)
+    downloads(
+        page,
+        ("Report (PDF)", "-report.pdf", b"%PDF-"),
+        ("Trials (CSV)", "-trials.csv", b"session_id,trial_id"),
+        ("Rerun recording (.rrd)", ".rrd", b"RRF"),
+        ("Trial 3 signals (CSV)", "-signals.csv", b"t [s]"),
+        ("Trial 3 signals (Parquet)", "-signals.parquet", b"PAR1"),
+    )
 
     # the numbers on the page are the API's
     sid = int(page.url.rstrip("/").split("/")[-1])
@@ -96,6 +115,11 @@ def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, serv
     page.get_by_role("link", name="Back to the patient").click()
     expect(page.get_by_test_id("sessions-table")).to_contain_text("Completed")
     expect(page.get_by_test_id("patient-fa-chart").locator("canvas")).to_be_visible()
+    downloads(
+        page,
+        ("Progress report (PDF)", "-progress.pdf", b"%PDF-"),
+        ("FHIR bundle", "-fhir.json", b"{"),
+    )
 
 
 def test_an_invalid_tau0_is_refused_in_the_form(page: Page, server: Server) -> None:

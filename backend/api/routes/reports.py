@@ -1,0 +1,104 @@
+"""Clinical reports and exports: session and patient PDF, the trial table as CSV, FHIR R4.
+
+Every export is audited with the SHA-256 of the bytes sent (``X-Content-SHA256``)."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from fastapi import APIRouter, Request
+from fastapi.responses import Response
+
+from backend.api.deps import CurrentUser, SessionDep, export
+from backend.reports import fhir, pdf, tables
+from backend.services import reports as svc
+
+router = APIRouter(tags=["reports"])
+
+PDF: dict[int | str, dict[str, Any]] = {200: {"content": {"application/pdf": {}}}}
+
+
+@router.get("/sessions/{session_id}/report.pdf", response_class=Response, responses=PDF)
+def session_report(
+    request: Request, db: SessionDep, user: CurrentUser, session_id: int
+) -> Response:
+    """The session's clinical report (A4): patient, date, therapist, device, task, controller
+    and parameters, the per-trial table, plots, a summary in words and a signature line."""
+    data = svc.session_data(db, user, session_id)
+    return export(
+        request,
+        db,
+        user,
+        body=pdf.session_report(data),
+        media_type="application/pdf",
+        filename=f"session-{data.session.id}-report.pdf",
+        resource_type="session",
+        resource_id=str(data.session.id),
+        fmt="pdf",
+    )
+
+
+@router.get(
+    "/sessions/{session_id}/trials.csv",
+    response_class=Response,
+    responses={200: {"content": {"text/csv": {}}}},
+)
+def session_trials_csv(
+    request: Request, db: SessionDep, user: CurrentUser, session_id: int
+) -> Response:
+    """The per-trial table, one row per trial, units in the headers (``time [s]``)."""
+    data = svc.session_data(db, user, session_id, signals=False)
+    return export(
+        request,
+        db,
+        user,
+        body=tables.trials_csv(data.trials, data.session.id),
+        media_type="text/csv",
+        filename=f"session-{data.session.id}-trials.csv",
+        resource_type="session",
+        resource_id=str(data.session.id),
+        fmt="csv",
+    )
+
+
+@router.get("/patients/{patient_id}/report.pdf", response_class=Response, responses=PDF)
+def patient_report(
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: int
+) -> Response:
+    """Progress across all the patient's sessions beside the therapist-entered ARAT / WMFT."""
+    data = svc.patient_progress(db, user, patient_id)
+    return export(
+        request,
+        db,
+        user,
+        body=pdf.patient_report(data),
+        media_type="application/pdf",
+        filename=f"patient-{data.patient.mrn}-progress.pdf",
+        resource_type="patient",
+        resource_id=str(data.patient.id),
+        fmt="pdf",
+    )
+
+
+@router.get(
+    "/patients/{patient_id}/fhir",
+    response_class=Response,
+    responses={200: {"content": {"application/fhir+json": {}}}},
+)
+def patient_fhir(request: Request, db: SessionDep, user: CurrentUser, patient_id: int) -> Response:
+    """A FHIR R4 Bundle (``collection``): Patient, Device, a Procedure per session and an
+    Observation per scored trial, coded with the project's CodeSystem (docs/fhir.md)."""
+    data = svc.patient_progress(db, user, patient_id)
+    body = json.dumps(fhir.patient_bundle(data), indent=2).encode()
+    return export(
+        request,
+        db,
+        user,
+        body=body,
+        media_type="application/fhir+json; fhirVersion=4.0",
+        filename=f"patient-{data.patient.mrn}-fhir.json",
+        resource_type="patient",
+        resource_id=str(data.patient.id),
+        fmt="fhir",
+    )

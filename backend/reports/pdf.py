@@ -1,0 +1,381 @@
+"""The PDF reports (ReportLab): A4, embedded fonts (DejaVu Sans, TrueType), the patient's
+identification and "page i of n" on every page, a signature line."""
+
+from __future__ import annotations
+
+import functools
+import io
+import json
+from collections.abc import Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from reportlab.lib import colors
+from reportlab.lib.pagesizes import A4
+from reportlab.lib.styles import ParagraphStyle
+from reportlab.lib.units import mm
+from reportlab.pdfbase import pdfmetrics
+from reportlab.pdfbase.ttfonts import TTFont
+from reportlab.pdfgen.canvas import Canvas
+from reportlab.platypus import (
+    Image,
+    KeepTogether,
+    Paragraph,
+    SimpleDocTemplate,
+    Spacer,
+    Table,
+    TableStyle,
+)
+
+from backend.reports import plots
+from backend.reports.data import TRIAL_COLUMNS, PatientInfo, PatientProgress, SessionData
+from backend.reports.summary import summarise
+
+FONT, BOLD = "DejaVuSans", "DejaVuSans-Bold"
+MARGIN = 16 * mm
+WIDTH = A4[0] - 2 * MARGIN
+
+
+@functools.cache
+def _fonts() -> None:
+    """DejaVu Sans from matplotlib's own font files (always installed beside it): a TrueType
+    font is embedded (subset) in the PDF, unlike the 14 standard PDF fonts."""
+    import matplotlib
+
+    ttf = Path(matplotlib.get_data_path()) / "fonts" / "ttf"
+    pdfmetrics.registerFont(TTFont(FONT, str(ttf / "DejaVuSans.ttf")))
+    pdfmetrics.registerFont(TTFont(BOLD, str(ttf / "DejaVuSans-Bold.ttf")))
+
+
+def _styles() -> dict[str, ParagraphStyle]:
+    _fonts()
+    base = ParagraphStyle("body", fontName=FONT, fontSize=9.5, leading=12.5)
+    return {
+        "body": base,
+        "small": ParagraphStyle("small", parent=base, fontSize=8, leading=10),
+        "h1": ParagraphStyle("h1", parent=base, fontName=BOLD, fontSize=15, leading=19),
+        "h2": ParagraphStyle(
+            "h2", parent=base, fontName=BOLD, fontSize=11.5, leading=15, spaceBefore=8
+        ),
+        "cell": ParagraphStyle("cell", parent=base, fontSize=7, leading=8.5),
+        "head": ParagraphStyle("head", parent=base, fontName=BOLD, fontSize=7, leading=8.5),
+    }
+
+
+def _esc(s: object) -> str:
+    return str(s).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def _when(d: datetime | None) -> str:
+    if d is None:
+        return "-"
+    d = d if d.tzinfo else d.replace(tzinfo=UTC)
+    return d.strftime("%Y-%m-%d %H:%M UTC")
+
+
+class _NumberedCanvas(Canvas):  # type: ignore[misc]  # ReportLab ships no types
+    """Draws "page i of n" and the running header once every page is known."""
+
+    def __init__(self, *args: Any, header: str = "", **kwargs: Any) -> None:
+        # the canvas's own starting font too, or Helvetica (not embedded) enters every page
+        if kwargs.get("initialFontName") is None:
+            kwargs["initialFontName"] = FONT
+        super().__init__(*args, **kwargs)
+        self._pages: list[dict[str, Any]] = []
+        self._header = header
+
+    def showPage(self) -> None:  # noqa: N802 - ReportLab's name
+        self._pages.append(dict(self.__dict__))
+        self._startPage()
+
+    def save(self) -> None:
+        n = len(self._pages)
+        for i, state in enumerate(self._pages, start=1):
+            self.__dict__.update(state)
+            self.setFont(FONT, 7.5)
+            self.setFillColor(colors.grey)
+            self.drawString(MARGIN, A4[1] - 10 * mm, self._header)
+            self.drawRightString(A4[0] - MARGIN, 9 * mm, f"Page {i} of {n}")
+            self.drawString(MARGIN, 9 * mm, "ReachAssist - from sessions on simulated devices")
+            super().showPage()
+        super().save()
+
+
+def _build(story: list[Any], header: str, title: str) -> bytes:
+    out = io.BytesIO()
+    doc = SimpleDocTemplate(
+        out,
+        pagesize=A4,
+        leftMargin=MARGIN,
+        rightMargin=MARGIN,
+        topMargin=16 * mm,
+        bottomMargin=16 * mm,
+        title=title,
+        author="ReachAssist",
+        subject=header,
+    )
+    doc.build(story, canvasmaker=functools.partial(_NumberedCanvas, header=header))
+    return out.getvalue()
+
+
+def _patient_block(p: PatientInfo, st: dict[str, ParagraphStyle]) -> Table:
+    rows = [
+        ["Patient", p.display_name, "MRN", p.mrn],
+        ["Born", str(p.birth_year), "Sex", p.sex],
+        ["Weight", f"{p.weight_kg:.1f} kg", "Height", f"{p.height_cm:.0f} cm"],
+        ["Affected side", p.affected_side, "Since onset", f"{p.onset_months} months"],
+        ["Diagnosis", p.diagnosis or "-", "Therapist", p.therapist],
+    ]
+    return _kv_table(rows, st)
+
+
+def _kv_table(rows: list[list[str]], st: dict[str, ParagraphStyle]) -> Table:
+    cells = [
+        [Paragraph(_esc(c), st["head"] if j % 2 == 0 else st["small"]) for j, c in enumerate(r)]
+        for r in rows
+    ]
+    t = Table(cells, colWidths=[24 * mm, WIDTH / 2 - 24 * mm, 24 * mm, WIDTH / 2 - 24 * mm])
+    t.setStyle(
+        TableStyle(
+            [
+                ("FONT", (0, 0), (-1, -1), FONT, 8),  # Table's default is Helvetica
+                ("GRID", (0, 0), (-1, -1), 0.3, colors.lightgrey),
+                ("VALIGN", (0, 0), (-1, -1), "TOP"),
+                ("BACKGROUND", (0, 0), (0, -1), colors.whitesmoke),
+                ("BACKGROUND", (2, 0), (2, -1), colors.whitesmoke),
+            ]
+        )
+    )
+    return t
+
+
+def _cell(v: object, fmt: str) -> str:
+    if v is None:
+        return "-"
+    if fmt == "b":
+        return "yes" if v else "no"
+    if fmt == "s":
+        return str(v)
+    if fmt == "d":
+        return str(int(v))  # type: ignore[call-overload]
+    return format(float(v), fmt)  # type: ignore[arg-type]
+
+
+def _trial_table(data: SessionData, st: dict[str, ParagraphStyle]) -> Table:
+    cols = [
+        c
+        for c in TRIAL_COLUMNS
+        if not (c[0] == "tau_aan_nm" and data.session.device != "exoskeleton")
+    ]
+    head = [
+        Paragraph(_esc(h) + (f"<br/>({_esc(u)})" if u else ""), st["head"]) for _, h, u, _ in cols
+    ]
+    body = [
+        [Paragraph(_cell(t.value(f), fmt), st["cell"]) for f, _, _, fmt in cols]
+        for t in data.trials
+    ]
+    wide = {"kind": 17 * mm, "index": 9 * mm}
+    rest = (WIDTH - sum(wide.get(c[0], 0) for c in cols)) / sum(c[0] not in wide for c in cols)
+    widths = [wide.get(c[0], rest) for c in cols]
+    table = Table([head, *body], repeatRows=1, colWidths=widths)
+    table.setStyle(
+        TableStyle(
+            [
+                ("FONT", (0, 0), (-1, -1), FONT, 8),  # Table's default is Helvetica
+                ("GRID", (0, 0), (-1, -1), 0.3, colors.lightgrey),
+                ("BACKGROUND", (0, 0), (-1, 0), colors.HexColor("#e3e8ee")),
+                ("ROWBACKGROUNDS", (0, 1), (-1, -1), [colors.white, colors.HexColor("#f6f7f9")]),
+                ("VALIGN", (0, 0), (-1, -1), "MIDDLE"),
+            ]
+        )
+    )
+    return table
+
+
+def _image(png: bytes, width: float) -> Image:
+    img = Image(io.BytesIO(png))
+    ratio = img.imageHeight / img.imageWidth
+    img.drawWidth, img.drawHeight = width, width * ratio
+    return img
+
+
+def _params_text(params: dict[str, Any]) -> str:
+    return ", ".join(f"{k} = {json.dumps(v)}" for k, v in sorted(params.items()))
+
+
+def _signature(st: dict[str, ParagraphStyle]) -> KeepTogether:
+    t = Table(
+        [["", "", ""], ["Therapist's signature", "", "Date"]],
+        colWidths=[WIDTH * 0.55, WIDTH * 0.1, WIDTH * 0.35],
+        rowHeights=[14 * mm, 6 * mm],
+    )
+    t.setStyle(
+        TableStyle(
+            [
+                ("FONT", (0, 0), (-1, -1), FONT, 8),  # Table's default is Helvetica
+                ("LINEABOVE", (0, 1), (0, 1), 0.8, colors.black),
+                ("LINEABOVE", (2, 1), (2, 1), 0.8, colors.black),
+                ("FONT", (0, 0), (-1, -1), FONT, 8),
+            ]
+        )
+    )
+    return KeepTogether([Spacer(1, 6 * mm), t])
+
+
+def session_report(data: SessionData) -> bytes:
+    """The report of one session: who, what, the trial table, plots, summary, signature."""
+    st = _styles()
+    s, p = data.session, data.patient
+    summary = summarise(data)
+    generated = data.generated_at or datetime.now(UTC)
+    story: list[Any] = [
+        Paragraph(f"Rehabilitation session report - session {s.id}", st["h1"]),
+        Paragraph(
+            f"Session date {_when(s.started_at or s.created_at)}; "
+            f"report generated {_when(generated)}",
+            st["small"],
+        ),
+        Spacer(1, 3 * mm),
+        _patient_block(p, st),
+        Paragraph("Session", st["h2"]),
+        _kv_table(
+            [
+                ["Device", f"{s.device} (model {s.device_model_version})", "Task", s.task],
+                [
+                    "Controller",
+                    f"{s.controller} v{s.controller_version}",
+                    "Status",
+                    s.status + (f": {s.status_reason}" if s.status_reason else ""),
+                ],
+                ["Started", _when(s.started_at), "Ended", _when(s.ended_at)],
+                [
+                    "Trials",
+                    f"{len(data.trials)} of {s.trials_planned}",
+                    "Virtual patient",
+                    f"{s.sim_profile or '-'} (seed {s.seed})",
+                ],
+            ],
+            st,
+        ),
+        Spacer(1, 2 * mm),
+        Paragraph(
+            f"<b>Parameters</b> (hash {s.params_hash}): {_esc(_params_text(s.params))}", st["small"]
+        ),
+        Paragraph("Summary", st["h2"]),
+        *[Paragraph(_esc(x), st["body"]) for x in summary.sentences],
+        Paragraph("Trials", st["h2"]),
+        Paragraph(
+            "Trial 1 is the unassisted evaluation. FA: functional ability (seed 1 eqs. 3-6); "
+            "levels: ARAT-adapted 0-3; tau_AAN: the assistance set for the trial (eq. 7); "
+            f"torque % of max: mean |assistance| as % of {s.torque_limit:g} {s.torque_unit}.",
+            st["small"],
+        ),
+        Spacer(1, 2 * mm),
+        _trial_table(data, st) if data.trials else Paragraph("No trial was stored.", st["body"]),
+    ]
+    if data.trials:
+        story += [
+            Paragraph("Across trials", st["h2"]),
+            _image(plots.across_trials(data.trials, s.torque_unit), WIDTH),
+        ]
+    if data.representative is not None:
+        story += [
+            KeepTogether(
+                [
+                    Paragraph(
+                        f"A representative trial: trial {data.representative.trial_index}", st["h2"]
+                    ),
+                    Paragraph(_esc(data.representative.why), st["small"]),
+                    _image(plots.trial_over_time(data.representative), WIDTH),
+                ]
+            )
+        ]
+    story.append(_signature(st))
+    header = (
+        f"{p.display_name} - MRN {p.mrn} - session {s.id} - {_when(s.started_at or s.created_at)}"
+    )
+    return _build(story, header, f"Session {s.id} report")
+
+
+def patient_report(progress: PatientProgress) -> bytes:
+    """Progress across all of a patient's sessions, beside the therapist-entered scores."""
+    st = _styles()
+    p = progress.patient
+    generated = progress.generated_at or datetime.now(UTC)
+    story: list[Any] = [
+        Paragraph("Rehabilitation progress report", st["h1"]),
+        Paragraph(f"Report generated {_when(generated)}", st["small"]),
+        Spacer(1, 3 * mm),
+        _patient_block(p, st),
+        Paragraph("Sessions", st["h2"]),
+    ]
+    rows = [
+        [
+            "session",
+            "date",
+            "task",
+            "controller",
+            "status",
+            "trials",
+            "mean FA",
+            "assist. (% max)",
+            "level",
+        ]
+    ]
+    for sd in progress.sessions:
+        sm = summarise(sd)
+        rows.append(
+            [
+                str(sd.session.id),
+                _when(sd.session.started_at or sd.session.created_at),
+                sd.session.task,
+                sd.session.controller,
+                sd.session.status,
+                str(len(sd.trials)),
+                _cell(sm.mean_fa, ".2f"),
+                _cell(sm.mean_torque_pct, ".1f"),
+                _cell(sm.level, "d"),
+            ]
+        )
+    story.append(
+        _grid(rows, st) if progress.sessions else Paragraph("No sessions yet.", st["body"])
+    )
+    story.append(Paragraph("Clinical assessments (therapist-entered)", st["h2"]))
+    arows = [["date", "instrument", "score", "of", "notes"]] + [
+        [_when(a.assessed_at), a.instrument, f"{a.score:g}", f"{a.max_score:g}", a.notes]
+        for a in progress.assessments
+    ]
+    story.append(
+        _grid(arows, st)
+        if progress.assessments
+        else Paragraph("No assessments entered.", st["body"])
+    )
+    if progress.sessions or progress.assessments:
+        story += [
+            Paragraph("Progress over time", st["h2"]),
+            _image(plots.progress(progress.sessions, progress.assessments), WIDTH),
+        ]
+    story.append(_signature(st))
+    return _build(
+        story, f"{p.display_name} - MRN {p.mrn} - progress report", f"Progress of {p.mrn}"
+    )
+
+
+def _grid(rows: Sequence[Sequence[str]], st: dict[str, ParagraphStyle]) -> Table:
+    cells = [
+        [Paragraph(_esc(c), st["head"] if i == 0 else st["cell"]) for c in r]
+        for i, r in enumerate(rows)
+    ]
+    t = Table(cells, repeatRows=1, colWidths=[WIDTH / len(rows[0])] * len(rows[0]))
+    t.setStyle(
+        TableStyle(
+            [
+                ("FONT", (0, 0), (-1, -1), FONT, 8),  # Table's default is Helvetica
+                ("GRID", (0, 0), (-1, -1), 0.3, colors.lightgrey),
+                ("BACKGROUND", (0, 0), (-1, 0), colors.HexColor("#e3e8ee")),
+                ("VALIGN", (0, 0), (-1, -1), "MIDDLE"),
+            ]
+        )
+    )
+    return t

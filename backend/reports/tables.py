@@ -1,0 +1,60 @@
+"""CSV and Parquet: the per-trial table and a trial's signals, units in every header."""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from backend.reports.data import TRIAL_COLUMNS, TrialRow
+
+
+def header(name: str, unit: str) -> str:
+    """``time [s]``; a column without a unit keeps its bare name."""
+    return f"{name} [{unit}]" if unit else name
+
+
+def _cell(v: object) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v)  # round-trips exactly
+    return str(v)
+
+
+def trials_csv(trials: Sequence[TrialRow], session_id: int) -> bytes:
+    """One row per trial; ``session_id`` and ``trial_id`` first, then TRIAL_COLUMNS."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["session_id", "trial_id", *(header(f, u) for f, _, u, _ in TRIAL_COLUMNS)])
+    for t in trials:
+        w.writerow([session_id, t.id, *(_cell(t.value(f)) for f, _, _, _ in TRIAL_COLUMNS)])
+    return buf.getvalue().encode()
+
+
+def signals_csv(cols: Mapping[str, NDArray[np.float64]], units: Mapping[str, str]) -> bytes:
+    names = list(cols)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow([f"{n} [{units.get(n, '')}]" for n in names])
+    if names:
+        for row in zip(*(cols[n] for n in names), strict=True):
+            w.writerow([repr(float(v)) for v in row])
+    return buf.getvalue().encode()
+
+
+def signals_parquet(cols: Mapping[str, NDArray[np.float64]], units: Mapping[str, str]) -> bytes:
+    """Columns as float64; each column's unit in the schema metadata (``unit:q`` = ``rad``)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.table({n: cols[n] for n in cols})
+    table = table.replace_schema_metadata({f"unit:{n}": units.get(n, "") for n in cols})
+    out = io.BytesIO()
+    pq.write_table(table, out)
+    return out.getvalue()

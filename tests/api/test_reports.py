@@ -1,0 +1,242 @@
+"""Reports and exports through the real app on both databases: the session and patient PDFs
+(parsed with pdftotext, rendered with pdftoppm, fonts checked with pdffonts), the trial CSV
+(round-trips to the API's numbers), the FHIR Bundle (validated; its values are the API's), and
+the audit trail with each export's SHA-256."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import select
+
+from backend.models import AuditEvent
+from backend.reports.data import TRIAL_COLUMNS
+from backend.reports.fhir import CODE_SYSTEM, validate_bundle
+from backend.reports.tables import header
+from tests.api.helpers import PATIENT, body, wait_for
+
+Ctx = tuple[TestClient, dict[str, dict[str, str]], int]
+
+
+def run(*cmd: str) -> str:
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, f"{cmd[0]} failed: {r.stderr}"
+    return r.stdout
+
+
+@pytest.fixture
+def done(ctx: Ctx) -> tuple[Ctx, list[int]]:
+    """Two finished table-to-mouth sessions of the patient (the second is compared with the
+    first) and one assessment."""
+    c, h, pid = ctx
+    sids = []
+    for seed in (0, 1):
+        sid = c.post(
+            "/api/v1/sessions",
+            json=body(pid, trials=3, seed=seed, sim_profile="P01"),
+            headers=h["t1"],
+        ).json()["id"]
+        assert c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"]).status_code == 202
+        wait_for(c, h["t1"], sid, {"completed"})
+        sids.append(sid)
+    r = c.post(
+        f"/api/v1/patients/{pid}/assessments",
+        json={"instrument": "ARAT", "score": 33, "assessed_at": "2026-11-02T10:00:00Z"},
+        headers=h["t1"],
+    )
+    assert r.status_code == 201, r.text
+    return ctx, sids
+
+
+def audited_sha(c: TestClient, resource_type: str, resource_id: str, fmt: str) -> str:
+    with c.app.state.sessionmaker() as db:  # type: ignore[attr-defined]
+        rows = db.scalars(
+            select(AuditEvent)
+            .where(
+                AuditEvent.action == "export",
+                AuditEvent.resource_type == resource_type,
+                AuditEvent.resource_id == resource_id,
+            )
+            .order_by(AuditEvent.id)
+        ).all()
+    mine = [r for r in rows if (r.detail or {}).get("format") == fmt]
+    assert mine, f"no audit row for the {fmt} export of {resource_type} {resource_id}"
+    assert mine[-1].outcome == "ok" and mine[-1].user_id is not None
+    return str(mine[-1].detail["sha256"])
+
+
+def check_sha(c: TestClient, r: Any, resource_type: str, resource_id: str, fmt: str) -> None:
+    digest = hashlib.sha256(r.content).hexdigest()
+    assert r.headers["x-content-sha256"] == digest
+    assert audited_sha(c, resource_type, resource_id, fmt) == digest
+
+
+def test_session_report_pdf(done: tuple[Ctx, list[int]], tmp_path: Path) -> None:
+    (c, h, _), sids = done
+    sid = sids[1]
+    r = c.get(f"/api/v1/sessions/{sid}/report.pdf", headers=h["t1"])
+    assert r.status_code == 200 and r.headers["content-type"] == "application/pdf"
+    assert r.content.startswith(b"%PDF-")
+    check_sha(c, r, "session", str(sid), "pdf")
+    path = tmp_path / "report.pdf"
+    path.write_bytes(r.content)
+    text = run("pdftotext", "-layout", str(path), "-")
+    trials = c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json()
+    assert PATIENT["mrn"] in text and PATIENT["display_name"] in text
+    for t in trials:
+        assert f"{t['fa']:.2f}" in text, f"trial {t['index']}'s FA {t['fa']:.2f} not in the PDF"
+    for words in ("fasf_aan", "table_to_mouth", "exoskeleton", "tau0", "signature", "Summary"):
+        assert words in text, words
+    assert "Mean functional ability" in text and "Since the previous session" in text
+    assert "A representative trial" in text
+    pages = int(
+        next(
+            line for line in run("pdfinfo", str(path)).splitlines() if line.startswith("Pages:")
+        ).split()[1]
+    )
+    assert f"Page 1 of {pages}" in text and f"Page {pages} of {pages}" in text
+    info = run("pdfinfo", str(path))
+    assert "(A4)" in info, info
+    fonts = run("pdffonts", str(path)).splitlines()[2:]
+    assert fonts and all(line.split()[-5] == "yes" for line in fonts), "a font is not embedded"
+    run("pdftoppm", "-png", "-r", "60", str(path), str(tmp_path / "page"))
+    pngs = sorted(tmp_path.glob("page-*.png"))
+    assert len(pngs) == pages and all(p.stat().st_size > 5_000 for p in pngs)
+
+
+def test_patient_report_pdf(done: tuple[Ctx, list[int]], tmp_path: Path) -> None:
+    (c, h, pid), sids = done
+    r = c.get(f"/api/v1/patients/{pid}/report.pdf", headers=h["t1"])
+    assert r.status_code == 200 and r.content.startswith(b"%PDF-")
+    check_sha(c, r, "patient", str(pid), "pdf")
+    path = tmp_path / "progress.pdf"
+    path.write_bytes(r.content)
+    text = run("pdftotext", "-layout", str(path), "-")
+    assert PATIENT["mrn"] in text and "Progress" in text
+    assert "ARAT" in text and "33" in text
+    for sid in sids:
+        assert str(sid) in text
+    run("pdftoppm", "-png", "-r", "50", str(path), str(tmp_path / "p"))
+    assert list(tmp_path.glob("p-*.png"))
+
+
+def test_trials_csv_round_trips_to_the_api(done: tuple[Ctx, list[int]]) -> None:
+    (c, h, _), sids = done
+    sid = sids[0]
+    r = c.get(f"/api/v1/sessions/{sid}/trials.csv", headers=h["t1"])
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
+    check_sha(c, r, "session", str(sid), "csv")
+    rows = list(csv.DictReader(io.StringIO(r.text)))
+    api = c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json()
+    assert len(rows) == len(api) == 3
+    # the API's field names, each with its unit
+    assert {"completion_time_s [s]", "tau_aan_nm [N.m]", "fa [0-4]", "kind"} <= set(rows[0])
+    for row, t in zip(rows, api, strict=True):
+        assert int(row["trial_id"]) == t["id"]
+        for field, _, unit, _ in TRIAL_COLUMNS:
+            cell, want = row[header(field, unit)], t[field]
+            if want is None:
+                assert cell == ""
+            elif isinstance(want, bool):
+                assert cell == ("true" if want else "false")
+            elif isinstance(want, float):
+                assert float(cell) == want, (field, cell, want)  # exact: repr round-trips
+            else:
+                assert cell == str(want)
+
+
+def test_signal_exports_are_audited_with_their_sha256(done: tuple[Ctx, list[int]]) -> None:
+    (c, h, _), sids = done
+    tid = c.get(f"/api/v1/sessions/{sids[0]}/trials", headers=h["t1"]).json()[0]["id"]
+    for fmt in ("json", "csv", "parquet"):
+        r = c.get(f"/api/v1/trials/{tid}/signals", params={"format": fmt}, headers=h["t1"])
+        assert r.status_code == 200
+        check_sha(c, r, "signals", str(tid), fmt)
+    r = c.get(f"/api/v1/trials/{tid}/signals", params={"format": "csv"}, headers=h["t1"])
+    assert r.text.splitlines()[0].startswith("t [s],")
+
+
+def test_fhir_bundle_validates_and_holds_the_apis_values(done: tuple[Ctx, list[int]]) -> None:
+    (c, h, pid), sids = done
+    r = c.get(f"/api/v1/patients/{pid}/fhir", headers=h["t1"])
+    assert r.status_code == 200 and r.headers["content-type"].startswith("application/fhir+json")
+    check_sha(c, r, "patient", str(pid), "fhir")
+    bundle = r.json()
+    validate_bundle(bundle)
+    assert bundle["resourceType"] == "Bundle" and bundle["type"] == "collection"
+    by_type: dict[str, list[dict[str, Any]]] = {}
+    for e in bundle["entry"]:
+        assert e["fullUrl"].startswith("urn:uuid:")
+        by_type.setdefault(e["resource"]["resourceType"], []).append(e["resource"])
+    (patient,) = by_type["Patient"]
+    assert patient["identifier"][0]["value"] == PATIENT["mrn"] and patient["gender"] == "female"
+    assert len(by_type["Device"]) == 1 and len(by_type["Procedure"]) == 2
+    assert {p["status"] for p in by_type["Procedure"]} == {"completed"}
+    (cs,) = by_type["CodeSystem"]
+    assert cs["url"] == CODE_SYSTEM
+    codes = {cc["code"] for cc in cs["concept"]}
+    trial_obs = {
+        o["identifier"][0]["value"]: o
+        for o in by_type["Observation"]
+        if o["code"]["coding"][0]["system"] == CODE_SYSTEM
+    }
+    n = 0
+    for sid in sids:
+        for t in c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json():
+            o = trial_obs[str(t["id"])]
+            n += 1
+            assert o["code"]["coding"][0]["code"] == "fa-score"
+            assert o["valueQuantity"]["value"] == t["fa"]
+            assert o["valueQuantity"]["system"] == "http://unitsofmeasure.org"
+            comp = {x["code"]["coding"][0]["code"]: x for x in o["component"]}
+            assert set(comp) <= codes
+            assert comp["theta-t"]["valueQuantity"]["value"] == t["theta_t"]
+            assert comp["theta-p"]["valueQuantity"]["value"] == t["theta_p"]
+            assert comp["q-rms"]["valueQuantity"]["value"] == t["q_rms"]
+            assert comp["completion-time"]["valueQuantity"] == {
+                "value": t["completion_time_s"],
+                "unit": "s",
+                "system": "http://unitsofmeasure.org",
+                "code": "s",
+            }
+            assert comp["time-level"]["valueInteger"] == t["time_level"]
+            assert comp["qom-level"]["valueInteger"] == t["qom_level"]
+            assert comp["ranked-level"]["valueInteger"] == t["ranked_level"]
+    assert n == len(trial_obs) == 6
+
+
+def test_exports_of_another_therapists_patient_are_404_and_need_a_token(
+    done: tuple[Ctx, list[int]],
+) -> None:
+    (c, h, pid), sids = done
+    paths = [
+        f"/api/v1/sessions/{sids[0]}/report.pdf",
+        f"/api/v1/sessions/{sids[0]}/trials.csv",
+        f"/api/v1/patients/{pid}/report.pdf",
+        f"/api/v1/patients/{pid}/fhir",
+    ]
+    for p in paths:
+        assert c.get(p).status_code == 401, p
+        r = c.get(p, headers=h["t2"])
+        assert r.status_code == 404 and r.json()["detail"], p
+    assert c.get("/api/v1/sessions/999999/report.pdf", headers=h["t1"]).status_code == 404
+
+
+def test_reports_of_a_session_without_trials(ctx: Ctx, tmp_path: Path) -> None:
+    c, h, pid = ctx
+    sid = c.post("/api/v1/sessions", json=body(pid), headers=h["t1"]).json()["id"]
+    r = c.get(f"/api/v1/sessions/{sid}/report.pdf", headers=h["t1"])
+    assert r.status_code == 200
+    (tmp_path / "e.pdf").write_bytes(r.content)
+    text = run("pdftotext", str(tmp_path / "e.pdf"), "-")
+    assert "No trial was stored" in text and "No trial was scored" in text
+    csv_text = c.get(f"/api/v1/sessions/{sid}/trials.csv", headers=h["t1"]).text
+    assert len(csv_text.splitlines()) == 1  # the header alone
+    validate_bundle(c.get(f"/api/v1/patients/{pid}/fhir", headers=h["t1"]).json())
