@@ -1,5 +1,14 @@
+# The dashboard, built with the same Node major as the development machines (20).
+FROM node:20-slim AS dashboard
+WORKDIR /frontend
+COPY frontend/package.json frontend/package-lock.json ./
+RUN npm ci --no-audit --no-fund
+COPY frontend/ ./
+RUN npm run build
+
 FROM python:3.11-slim
-ENV UV_PYTHON_DOWNLOADS=never UV_COMPILE_BYTECODE=1 PATH=/app/.venv/bin:$PATH
+ENV UV_PYTHON_DOWNLOADS=never UV_COMPILE_BYTECODE=1 PATH=/app/.venv/bin:$PATH \
+    FRONTEND_DIST=/app/frontend/dist
 RUN pip install --no-cache-dir uv
 WORKDIR /app
 COPY pyproject.toml uv.lock README.md ./
@@ -8,5 +17,9 @@ COPY backend backend
 COPY migrations migrations
 COPY alembic.ini ./
 RUN uv sync --frozen --no-dev
-EXPOSE 8000
+COPY --from=dashboard /frontend/dist frontend/dist
+# an unprivileged user owns the data volume
+RUN useradd --system --uid 10001 reachassist && mkdir -p /data && chown reachassist /data
+USER reachassist
+EXPOSE 8000 9090 9876-9883
 CMD ["reachassist", "serve", "--host", "0.0.0.0", "--port", "8000"]

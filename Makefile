@@ -26,7 +26,7 @@ install: uv  ## create .venv exactly as uv.lock says
 	$(UV) sync --frozen
 
 frontend: install  ## install the dashboard's locked npm packages and build it (frontend/dist)
-	cd frontend && npm ci --no-audit --no-fund && npm run build
+	cd frontend && { [ node_modules/.package-lock.json -nt package-lock.json ] || npm ci --no-audit --no-fund; } && npm run build
 
 client: install  ## regenerate the dashboard's API client from the OpenAPI schema
 	$(UV) run --frozen reachassist openapi --out frontend/openapi.json

@@ -67,6 +67,13 @@ def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, serv
     expect(page.get_by_role("heading", name=re.compile("A. B."))).to_be_visible()
     expect(page.get_by_text("64.5 kg")).to_be_visible()
 
+    # edit: the MRN is fixed, the weight changes
+    page.get_by_role("link", name="Edit").click()
+    expect(page.get_by_label("Medical record number (MRN)")).to_be_disabled()
+    page.get_by_label("Weight").fill("66")
+    page.get_by_role("button", name="Save changes").click()
+    expect(page.get_by_text("66.0 kg")).to_be_visible()
+
     # a clinical assessment
     page.get_by_label("Score").fill("31")
     page.get_by_role("button", name="Add assessment").click()
@@ -215,11 +222,15 @@ def test_no_layout_break_at_1280x800_and_1024x768(page: Page, server: Server) ->
     expect(page.get_by_role("heading", name="Patients")).to_be_visible()
     pages = ["/patients", "/patients/new", f"/patients/{pid}", f"/patients/{pid}/sessions/new"]
     pages += [f"/sessions/{s['id']}" for s in done[:1]]
+    pages += [f"/sessions/{s['id']}/live" for s in done[:1]]  # the recorded view
     for w, h in ((1280, 800), (1024, 768)):
         page.set_viewport_size({"width": w, "height": h})
         for path in pages:
             page.goto(path)
-            page.wait_for_load_state("networkidle")
+            if path.endswith("/live"):  # the viewer streams: the network never idles
+                expect(page.get_by_test_id("rerun-viewer")).to_be_visible()
+            else:
+                page.wait_for_load_state("networkidle")
             no_horizontal_overflow(page)
             name = path.strip("/").replace("/", "-") or "root"
             shot(page, f"{w}x{h}-{name}")

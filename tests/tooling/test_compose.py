@@ -47,3 +47,17 @@ def test_the_app_health_check_passes_against_a_served_app_and_fails_without(
     finally:
         server.stop()
     assert subprocess.run([sys.executable, "-c", code], capture_output=True).returncode != 0
+
+
+def test_the_dockerfile_builds_the_dashboard_and_runs_unprivileged() -> None:
+    text = (ROOT / "Dockerfile").read_text()
+    stages = [line.split() for line in text.splitlines() if line.startswith("FROM ")]
+    assert stages[0][1].startswith("node:20") and stages[0][-1] == "dashboard"
+    assert stages[-1][1].startswith("python:3.11")
+    assert "npm ci" in text and "npm run build" in text
+    assert "COPY --from=dashboard /frontend/dist frontend/dist" in text
+    assert "FRONTEND_DIST=/app/frontend/dist" in text
+    assert "USER reachassist" in text
+    # what the image copies exists in the repository
+    for path in ("frontend/package-lock.json", "backend", "migrations", "alembic.ini", "uv.lock"):
+        assert (ROOT / path).exists(), path
