@@ -108,6 +108,19 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     return app
 
 
+#: the dashboard page's security headers: its own scripts only, no framing of it; the Rerun
+#: viewer it embeds is served by the SDK on its own port (any host the clinic uses)
+PAGE_HEADERS = {
+    "Content-Security-Policy": (
+        "default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; "
+        "img-src 'self' data: blob:; connect-src 'self' ws: wss:; frame-src http: https:; "
+        "object-src 'none'; base-uri 'none'; form-action 'self'; frame-ancestors 'none'"
+    ),
+    "X-Content-Type-Options": "nosniff",
+    "Referrer-Policy": "no-referrer",
+}
+
+
 def _serve_dashboard(app: FastAPI, dist: Path) -> None:
     """The built dashboard (frontend/dist) at ``/``: files as they are, index.html for the
     app's own paths (client-side routes), JSON 404 under the API prefix."""
@@ -133,4 +146,4 @@ def _serve_dashboard(app: FastAPI, dist: Path) -> None:
                 "public, max-age=31536000, immutable" if path.startswith("assets/") else "no-cache"
             )
             return FileResponse(target, headers={"Cache-Control": cache})
-        return FileResponse(index, headers={"Cache-Control": "no-cache"})
+        return FileResponse(index, headers={"Cache-Control": "no-cache", **PAGE_HEADERS})

@@ -59,6 +59,9 @@ def test_the_app_serves_the_dashboard_and_its_client_routes(dashboard: TestClien
         r = c.get("/")
         assert r.status_code == 200 and "id=root" in r.text
         assert c.get("/patients/12/edit").text == r.text  # a client-side route: index.html
+        csp = r.headers["content-security-policy"]
+        assert "script-src 'self'" in csp and "frame-ancestors 'none'" in csp
+        assert r.headers["x-content-type-options"] == "nosniff"
         a = c.get("/assets/app-1.js")
         assert a.status_code == 200 and "immutable" in a.headers["cache-control"]
         assert c.get("/../secret.txt").status_code in (200, 404)
