@@ -36,6 +36,7 @@ def _serve(args: argparse.Namespace) -> int:
 
     from backend.core.config import get_settings
     from backend.core.db import upgrade_database
+    from backend.core.logs import uvicorn_log_config
     from backend.main import create_app
 
     settings = get_settings()
@@ -46,7 +47,13 @@ def _serve(args: argparse.Namespace) -> int:
     host = args.host or settings.host
     port = args.port or settings.port
     # migrated above (or deliberately not, with --no-migrate)
-    uvicorn.run(create_app(settings, migrate=False), host=host, port=port, log_level=args.log_level)
+    uvicorn.run(
+        create_app(settings, migrate=False),
+        host=host,
+        port=port,
+        log_level=args.log_level,
+        log_config=uvicorn_log_config(),
+    )
     return 0
 
 

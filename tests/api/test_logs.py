@@ -1,0 +1,32 @@
+"""No patient data or tokens in the server's log, with the real server (its own process)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import httpx
+
+from tests.serving import Server
+
+DEMO = ("demo.therapist@reachassist.example", "reachassist-demo")
+
+
+def test_the_access_log_holds_no_query_strings_and_no_tokens(tmp_path: Path) -> None:
+    server = Server(
+        tmp_path,
+        {"DATA_DIR": str(tmp_path), "LIVE_VIEW": "false"},
+        args=["--demo", "--log-level", "info"],
+    )
+    try:
+        server.wait_healthy()
+        h = server.login(*DEMO)
+        token = h["Authorization"].split()[1]
+        r = httpx.get(f"{server.base}/api/v1/patients", params={"q": "DEMO-P07"}, headers=h)
+        assert r.status_code == 200 and r.json()["items"][0]["mrn"] == "DEMO-P07"
+        pid = r.json()["items"][0]["id"]
+        httpx.get(f"{server.base}/api/v1/patients/{pid}", headers=h).raise_for_status()
+    finally:
+        log = server.output()
+    assert "GET /api/v1/patients?…" in log  # the request is logged, its query is not
+    assert "DEMO-P07" not in log and "Demo patient" not in log
+    assert token not in log  # (the demo password is printed on purpose: demo mode only)
