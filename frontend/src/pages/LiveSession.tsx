@@ -98,6 +98,7 @@ export function LiveSessionPage() {
         {done ? <Link className="button" to={`/sessions/${id}`}>Results</Link> : null}
         {session ? <Link to={`/patients/${session.patient_id}`}>Back to the patient</Link> : null}
       </div>
+      <p className="hint">Emergency stop from the keyboard: Esc or Ctrl+Shift+E while this page has the focus (the viewer's frame keeps its own keys: click beside it first). It zeroes the assistance at the next control tick.</p>
       {error ? <p className="error" role="alert">{error}</p> : null}
       {notice ? <p className="notice" role="status">{notice}</p> : null}
       <div className="live-grid">
