@@ -110,6 +110,10 @@ def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, serv
         ("Trial 3 signals (Parquet)", "-signals.parquet", b"PAR1"),
     )
 
+    # another trial's signals on demand
+    table.locator("tbody tr").first.get_by_role("button", name="Show signals").click()
+    expect(page.get_by_role("heading", name="Trial 1 over time")).to_be_visible()
+    expect(page.get_by_test_id("trial-angle-chart").locator("canvas")).to_be_visible()
     # the numbers on the page are the API's
     sid = int(page.url.rstrip("/").split("/")[-1])
     with api(server) as c:
@@ -183,7 +187,13 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
 
     page.reload()  # a reload keeps the page
     expect(page.get_by_test_id("session-status")).to_have_text("Running")
-    page.locator("h1").click()  # the focus on the page, not in the viewer's frame
+    page.get_by_role("button", name="Pause").click()
+    expect(page.get_by_test_id("session-status")).to_have_text("Paused")
+    page.get_by_role("button", name="Resume").click()
+    expect(page.get_by_test_id("session-status")).to_have_text("Running")
+    expect(viewer.locator("canvas").first).to_be_visible(timeout=90_000)
+    time.sleep(3.0)  # the viewer takes the focus as it loads: the page takes it back
+    expect(page.get_by_test_id("estop")).to_be_focused()
     page.keyboard.press("Escape")  # the emergency-stop shortcut
     expect(page.get_by_test_id("session-status")).to_have_text("Emergency-stopped", timeout=15_000)
     shot(page, "live-e-stopped")

@@ -1,5 +1,6 @@
 // One controller/protocol parameter: its input, unit, default and a plain-words explanation.
 import type { ParamField } from "../api/client";
+import { bound } from "../lib/format";
 
 type Props = {
   field: ParamField;
@@ -11,15 +12,15 @@ type Props = {
 function rangeText(f: ParamField): string {
   const lo = f.minimum, hi = f.maximum;
   if (lo == null && hi == null) return "";
-  const l = lo == null ? "" : `${f.exclusive_minimum ? ">" : "≥"} ${lo}`;
-  const h = hi == null ? "" : `${f.exclusive_maximum ? "<" : "≤"} ${hi}`;
+  const l = lo == null ? "" : `${f.exclusive_minimum ? ">" : "≥"} ${bound(lo)}`;
+  const h = hi == null ? "" : `${f.exclusive_maximum ? "<" : "≤"} ${bound(hi)}`;
   return [l, h].filter(Boolean).join(" and ");
 }
 
 export function ParamInput({ field: f, value, error, onChange }: Props) {
   const id = `param-${f.name}`;
   const hint = `${id}-hint`;
-  const def = f.default == null ? "task default" : Array.isArray(f.default) ? f.default.join(", ") : String(f.default);
+  const def = f.default == null ? "task default" : f.kind === "boolean" ? (f.default ? "on" : "off") : Array.isArray(f.default) ? f.default.join(", ") : String(f.default);
   const describedBy = error ? `${hint} ${id}-error` : hint;
   let input;
   if (f.kind === "boolean") {

@@ -37,3 +37,6 @@ export function dateTime(iso: string | null | undefined): string {
   const d = new Date(iso);
   return Number.isNaN(d.getTime()) ? iso : d.toLocaleString();
 }
+
+/** A range bound as people read it: 4 significant digits (pi -> 3.142). */
+export const bound = (x: number): string => String(Number(x.toPrecision(4)));

@@ -1,5 +1,6 @@
 // Form validation, the same rules as the API's (the API checks again on submit).
 import type { ParamField } from "../api/client";
+import { bound } from "./format";
 
 export type Parsed = { value: unknown; error: string | null };
 
@@ -10,10 +11,10 @@ function describeRange(f: ParamField): string {
   if (lo != null && hi != null) {
     const l = f.exclusive_minimum ? "(" : "[";
     const h = f.exclusive_maximum ? ")" : "]";
-    return `${l}${lo}, ${hi}${h}${unit}`;
+    return `${l}${bound(lo)}, ${bound(hi)}${h}${unit}`;
   }
-  if (lo != null) return `${f.exclusive_minimum ? ">" : ">="} ${lo}${unit}`;
-  if (hi != null) return `${f.exclusive_maximum ? "<" : "<="} ${hi}${unit}`;
+  if (lo != null) return `${f.exclusive_minimum ? ">" : ">="} ${bound(lo)}${unit}`;
+  if (hi != null) return `${f.exclusive_maximum ? "<" : "<="} ${bound(hi)}${unit}`;
   return "";
 }
 

@@ -16,6 +16,8 @@ export function LiveSessionPage() {
   const [notice, setNotice] = useState<string | null>(null);
   const [viewerLoaded, setViewerLoaded] = useState(false);
   const ws = useRef<WebSocket | null>(null);
+  const estopButton = useRef<HTMLButtonElement>(null);
+  const pointerOverViewer = useRef(false);
 
   const refresh = useCallback(async () => {
     const s = await api.GET("/api/v1/sessions/{session_id}", { params: { path: { session_id: id } } });
@@ -77,6 +79,20 @@ export function LiveSessionPage() {
     return () => window.removeEventListener("keydown", onKey);
   }, [act]);
 
+  // The embedded viewer takes the keyboard focus by itself when it loads and as data arrive;
+  // in its frame the page hears no keys, so Esc would do nothing. Focus that moves into the
+  // frame without the pointer over it was taken, not given: it goes back to the e-stop button.
+  useEffect(() => {
+    const onBlur = () =>
+      setTimeout(() => {
+        if (document.activeElement?.tagName === "IFRAME" && !pointerOverViewer.current) {
+          estopButton.current?.focus();
+        }
+      }, 0);
+    window.addEventListener("blur", onBlur);
+    return () => window.removeEventListener("blur", onBlur);
+  }, []);
+
   const status = msg?.status && session && !TERMINAL.has(session.status) ? msg.status : session?.status;
   const done = status != null && TERMINAL.has(status);
   const shown: LiveMessage | null = msg ?? (session ? { status: session.status, state: "Q0", time_in_state_s: 0, trial: 0, trials: session.trials, assist: false, latest_torque_nm: 0 } : null);
@@ -88,7 +104,7 @@ export function LiveSessionPage() {
         <span className={`badge status-${status}`} data-testid="session-status">{status ? STATUS_WORDS[status] ?? status : "…"}</span>
       </div>
       <div className="controls" role="group" aria-label="Session controls">
-        <button type="button" className="estop" onClick={() => act("estop")} disabled={done} aria-keyshortcuts="Escape Control+Shift+E" data-testid="estop">
+        <button type="button" ref={estopButton} className="estop" onClick={() => act("estop")} disabled={done} aria-keyshortcuts="Escape Control+Shift+E" data-testid="estop">
           EMERGENCY STOP <small>(Esc)</small>
         </button>
         {status === "configured" ? <button type="button" onClick={() => act("start")}>Start</button> : null}
@@ -98,7 +114,7 @@ export function LiveSessionPage() {
         {done ? <Link className="button" to={`/sessions/${id}`}>Results</Link> : null}
         {session ? <Link to={`/patients/${session.patient_id}`}>Back to the patient</Link> : null}
       </div>
-      <p className="hint">Emergency stop from the keyboard: Esc or Ctrl+Shift+E while this page has the focus (the viewer's frame keeps its own keys: click beside it first). It zeroes the assistance at the next control tick.</p>
+      <p className="hint">Emergency stop from the keyboard: Esc or Ctrl+Shift+E while this page has the focus (after working in the viewer's frame, click beside it first: the frame keeps its own keys). It zeroes the assistance at the next control tick.</p>
       {error ? <p className="error" role="alert">{error}</p> : null}
       {notice ? <p className="notice" role="status">{notice}</p> : null}
       <div className="live-grid">
@@ -107,7 +123,8 @@ export function LiveSessionPage() {
           {viewer?.viewer_url ? (
             <>
               {!viewerLoaded ? <p className="muted" role="status">Loading the Rerun viewer…</p> : null}
-              <iframe key={viewer.viewer_url} title={viewer.mode === "live" ? "Live Rerun view" : "Recorded Rerun view"} src={viewer.viewer_url} onLoad={() => setViewerLoaded(true)} data-testid="rerun-viewer" />
+              <iframe key={viewer.viewer_url} title={viewer.mode === "live" ? "Live Rerun view" : "Recorded Rerun view"} src={viewer.viewer_url} onLoad={() => setViewerLoaded(true)} data-testid="rerun-viewer"
+                onMouseEnter={() => { pointerOverViewer.current = true; }} onMouseLeave={() => { pointerOverViewer.current = false; }} />
               <p className="hint">{viewer.mode === "live" ? "Live view: 3D arm, joint angle, reference/applied/patient torque, automaton state, FA per trial." : "The session's saved recording."} Rerun {viewer.sdk_version}.</p>
             </>
           ) : (
