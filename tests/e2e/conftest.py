@@ -12,6 +12,7 @@ import httpx
 import pytest
 from playwright.sync_api import Browser, Page, expect, sync_playwright
 
+from tests.databases import fresh_database
 from tests.serving import Server
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -30,21 +31,27 @@ ARGS = [
 ]
 
 
-@pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def server(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[Server]:
+    """The real server on each database (the whole browser suite runs on both)."""
     dist = ROOT / "frontend" / "dist" / "index.html"
     assert dist.exists(), "frontend/dist is not built: make test builds it (npm run build)"
     tmp = tmp_path_factory.mktemp("browser")
-    s = Server(
-        tmp,
-        {"DATA_DIR": str(tmp), "RERUN_GRPC_PORTS": "19950-19959", "RERUN_WEB_PORT": "19095"},
-        args=["--demo"],
-    )
-    try:
-        s.wait_healthy()
-        yield s
-    finally:
-        s.stop()
+    with fresh_database(request.param, tmp) as url:
+        env = {
+            "DATA_DIR": str(tmp),
+            "DATABASE_URL": url,
+            "RERUN_GRPC_PORTS": "19950-19959",
+            "RERUN_WEB_PORT": "19095",
+        }
+        s = Server(tmp, env, args=["--demo"])
+        try:
+            s.wait_healthy()
+            yield s
+        finally:
+            s.stop()
 
 
 @pytest.fixture(scope="module")
