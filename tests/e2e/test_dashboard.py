@@ -196,6 +196,8 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     expect(page.get_by_test_id("estop")).to_be_focused()
     page.keyboard.press("Escape")  # the emergency-stop shortcut
     expect(page.get_by_test_id("session-status")).to_have_text("Emergency-stopped", timeout=15_000)
+    expect(page.get_by_test_id("state")).to_contain_text(re.compile(r"Q[0-6] — "))  # kept
+    expect(page.get_by_test_id("reason")).to_contain_text("emergency stop by")
     shot(page, "live-e-stopped")
     with api(server) as c:
         s = c.get(f"/sessions/{sid}").json()
@@ -204,6 +206,9 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     assert viewer_info["mode"] == "recording"  # a finished session shows its saved recording
     page.reload()
     expect(page.get_by_text("The session's saved recording.")).to_be_visible()
+    expect(viewer.locator("canvas").first).to_be_visible(timeout=90_000)
+    time.sleep(2.0)
+    shot(page, "live-recording")
 
 
 def test_an_expired_token_returns_to_the_same_page_after_login(page: Page, server: Server) -> None:

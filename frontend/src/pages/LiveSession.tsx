@@ -41,9 +41,11 @@ export function LiveSessionPage() {
       const sock = new WebSocket(`${proto}://${window.location.host}/api/v1/sessions/${id}/live?hz=10`, ["bearer", t]);
       ws.current = sock;
       sock.onmessage = (ev) => {
-        const m = JSON.parse(ev.data) as LiveMessage;
-        setMsg(m);
-        if (TERMINAL.has(m.status)) refresh();
+        const m = JSON.parse(ev.data) as Partial<LiveMessage>;
+        // the last message of a finished session carries its stored status only: keep the
+        // last state, trial and FA seen beside it
+        setMsg((prev) => ({ ...(prev ?? {}), ...Object.fromEntries(Object.entries(m).filter(([, v]) => v !== undefined)) }) as LiveMessage);
+        if (m.status && TERMINAL.has(m.status)) refresh();
       };
       sock.onclose = (ev) => {
         if (closed) return;
