@@ -174,8 +174,8 @@ class SessionRun:
         self.config = config
         self.factory = factory
         self.flag = StopFlag()
-        self.queue: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=queue_size)
         self.pacer = Pacer(speed_factor(config["speed"]))
+        self.queue: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=queue_size)
         self.live = LiveStatus(trials=int(config["trials"]))
         self.recording = recording
         self._views = views

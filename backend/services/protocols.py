@@ -9,12 +9,14 @@ t_limit, r_s below r_m) are checked by the API when the form is submitted.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
 from backend.controller.automaton import DEFAULT_RANGE_OF_MOTION, ONSET_POLICIES
 from backend.controller.automaton import TASKS as PHASES_OF_TASK
+from backend.services.sessions import DEVICE_OF_TASK
 from backend.sim.cohort import healthy, seed1, seed2
 from backend.sim.patient import EE_MODES
 from backend.sim.runner import (
@@ -24,6 +26,8 @@ from backend.sim.runner import (
     EXO_CONTROLLERS,
     EXO_DEVICE_LIMIT_NM,
     EXO_PARAM_DEFAULTS,
+    TRIALS_RANGE,
+    default_trials,
 )
 from backend.sim.tasks import QOM_TIME_BASES
 
@@ -429,8 +433,10 @@ CONTROLLER_LABEL = {
 }
 
 
+@functools.cache
 def protocol_options() -> list[dict[str, Any]]:
-    """Per task: device, controllers, trials, the parameter fields and the virtual patients."""
+    """Per task: device, controllers, trials, the parameter fields and the virtual patients
+    (built once: it is fixed for a release; callers must not change it)."""
     out = []
     for task, label in TASK_LABEL.items():
         ee = task == "circle_tracking"
@@ -441,14 +447,14 @@ def protocol_options() -> list[dict[str, Any]]:
             {
                 "task": task,
                 "label": label,
-                "device": "end_effector" if ee else "exoskeleton",
+                "device": DEVICE_OF_TASK[task],
                 "controllers": [
                     {"name": c, "label": CONTROLLER_LABEL[c]}
                     for c in (EE_CONTROLLERS if ee else EXO_CONTROLLERS)
                 ],
-                "trials_default": 6 if ee else 10,
-                "trials_min": 1,
-                "trials_max": 100,
+                "trials_default": default_trials(task),
+                "trials_min": TRIALS_RANGE[0],
+                "trials_max": TRIALS_RANGE[1],
                 "fields": [{**asdict(f), "default": _jsonable(defaults[f.name])} for f in fields],
                 "profiles": [
                     {

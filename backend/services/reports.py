@@ -24,7 +24,7 @@ from backend.reports.data import (
 from backend.schemas.assessment import MAX_SCORE
 from backend.services.patients import get_patient
 from backend.services.sessions import get_session
-from backend.services.trials import trial_signals
+from backend.services.trials import trial_signals, trials_of
 
 PLOT_POINTS = 3000  # the representative trial's signals are decimated to about this many
 
@@ -81,10 +81,6 @@ def _info(db: Db, s: Session) -> SessionInfo:
     )
 
 
-def _trials(db: Db, s: Session) -> list[Trial]:
-    return list(db.scalars(select(Trial).where(Trial.session_id == s.id).order_by(Trial.index)))
-
-
 def _representative(db: Db, s: Session, trials: list[Trial]) -> TrialSignals | None:
     """The assisted trial whose FA is nearest the session's median FA (the unassisted
     evaluation when nothing was assisted): a typical trial, not the best or the worst."""
@@ -127,7 +123,7 @@ def _mean_fa(trials: list[Trial]) -> float | None:
 def session_data(db: Db, user: User, session_id: int, *, signals: bool = True) -> SessionData:
     s = get_session(db, user, session_id)
     p = get_patient(db, user, s.patient_id)
-    trials = _trials(db, s)
+    trials = trials_of(db, s)
     previous = db.scalars(
         select(Session)
         .where(
@@ -140,7 +136,7 @@ def session_data(db: Db, user: User, session_id: int, *, signals: bool = True) -
     ).all()
     prev_fa, prev_id = None, None
     for prev in previous:
-        prev_fa = _mean_fa(_trials(db, prev))
+        prev_fa = _mean_fa(trials_of(db, prev))
         if prev_fa is not None:
             prev_id = prev.id
             break
@@ -172,7 +168,7 @@ def patient_progress(db: Db, user: User, patient_id: int) -> PatientProgress:
             SessionData(
                 patient=info,
                 session=_info(db, s),
-                trials=[_trial(t) for t in _trials(db, s)],
+                trials=[_trial(t) for t in trials_of(db, s)],
                 generated_at=None,
             )
         )

@@ -7,7 +7,7 @@ from numpy.typing import NDArray
 from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
-from backend.models import SignalChunk, Trial, TrialEvent, User, signal_codec
+from backend.models import Session, SignalChunk, Trial, TrialEvent, User, signal_codec
 from backend.services.errors import NotFoundError
 from backend.services.sessions import get_session
 
@@ -50,9 +50,15 @@ def get_trial(db: Db, user: User, trial_id: int) -> Trial:
     return row
 
 
+def trials_of(db: Db, session: Session) -> list[Trial]:
+    """A session's trials in order (access already checked by the caller)."""
+    return list(
+        db.scalars(select(Trial).where(Trial.session_id == session.id).order_by(Trial.index))
+    )
+
+
 def session_trials(db: Db, user: User, session_id: int) -> list[Trial]:
-    s = get_session(db, user, session_id)
-    return list(db.scalars(select(Trial).where(Trial.session_id == s.id).order_by(Trial.index)))
+    return trials_of(db, get_session(db, user, session_id))
 
 
 def trial_events(db: Db, trial: Trial) -> list[TrialEvent]:

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.controller.automaton import AutomatonOutput, AutomatonParams, TaskAutomaton
+from backend.controller.errors import require_nonnegative, require_positive
 from backend.controller.fasf import (
     FASFParams,
     arat_qom_level,
@@ -287,6 +288,14 @@ def resolve_params(task: str, overrides: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+TRIALS_RANGE = (1, 100)
+
+
+def default_trials(task: str) -> int:
+    """The papers' protocols: T1 + 9 trials (seed 1); six laps of the circle (seed 2, 4.1)."""
+    return 6 if task == "circle_tracking" else 10
+
+
 def check_protocol(
     task: str, controller: str, trials: int | None, params: dict[str, Any]
 ) -> tuple[int, dict[str, Any]]:
@@ -306,10 +315,11 @@ def check_protocol(
         raise ProtocolError(
             f"controller {controller!r} does not run {task}; use one of {', '.join(allowed)}"
         )
-    if trials is None:  # the papers' protocols: T1 + 9 trials; six laps (seed 2, 4.1)
-        trials = 6 if task == "circle_tracking" else 10
-    if isinstance(trials, bool) or not isinstance(trials, int) or not 1 <= trials <= 100:
-        raise ProtocolError(f"trials must be an integer from 1 to 100, got {trials!r}")
+    if trials is None:
+        trials = default_trials(task)
+    lo, hi = TRIALS_RANGE
+    if isinstance(trials, bool) or not isinstance(trials, int) or not lo <= trials <= hi:
+        raise ProtocolError(f"trials must be an integer from {lo} to {hi}, got {trials!r}")
     p = resolve_params(task, params)
     try:
         if task == "circle_tracking":
@@ -322,8 +332,8 @@ def check_protocol(
                 raise ProtocolError(f"lap_modes must be a list of {', '.join(EE_MODES)}")
             _fasf_params(p)  # a lap is scored like a trial (time and movement quality)
             for name in ("lap_time_limit_s", "passive_stiffness_n_per_m", "passive_speed_mps"):
-                _require_positive_param(name, p[name])
-            _require_nonnegative_param("force_noise_n", p["force_noise_n"])
+                require_positive(name, p[name], error=ProtocolError)
+            require_nonnegative("force_noise_n", p["force_noise_n"], error=ProtocolError)
         else:
             tau0 = float(p["tau0"])
             if not (math.isfinite(tau0) and 0.0 < tau0 <= EXO_DEVICE_LIMIT_NM):
@@ -347,24 +357,14 @@ def check_protocol(
             )
             TaskAutomaton(task, AutomatonParams(beta=beta))
             for name in ("actuator_gain", "passive_kp", "passive_kd"):
-                _require_positive_param(name, p[name])
+                require_positive(name, p[name], error=ProtocolError)
             for name in ("torque_noise_nm", "angle_noise_rad"):
-                _require_nonnegative_param(name, p[name])
+                require_nonnegative(name, p[name], error=ProtocolError)
     except ProtocolError:
         raise
     except (ValueError, TypeError) as exc:
         raise ProtocolError(str(exc)) from exc
     return trials, p
-
-
-def _require_positive_param(name: str, value: Any) -> None:
-    if not (math.isfinite(float(value)) and float(value) > 0.0):
-        raise ProtocolError(f"{name} must be > 0, got {value!r}")
-
-
-def _require_nonnegative_param(name: str, value: Any) -> None:
-    if not (math.isfinite(float(value)) and float(value) >= 0.0):
-        raise ProtocolError(f"{name} must be >= 0, got {value!r}")
 
 
 def params_hash(params: dict[str, Any]) -> str:

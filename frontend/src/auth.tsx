@@ -1,7 +1,7 @@
 // Who is logged in. An expired token (any 401) sends the user to the login page and back to the
 // page they were on afterwards.
 import { createContext, useCallback, useContext, useEffect, useState, type ReactNode } from "react";
-import { useLocation, useNavigate } from "react-router-dom";
+import { useNavigate } from "react-router-dom";
 import { api, errorMessage, setExpiredListener, tokenStore, type Schemas } from "./api/client";
 
 type User = Schemas["UserPublic"];
@@ -19,7 +19,6 @@ export function AuthProvider({ children }: { children: ReactNode }) {
   const [user, setUser] = useState<User | null>(null);
   const [loading, setLoading] = useState(Boolean(tokenStore.get()));
   const navigate = useNavigate();
-  const location = useLocation();
 
   useEffect(() => {
     setExpiredListener(() => {
@@ -71,7 +70,6 @@ export function AuthProvider({ children }: { children: ReactNode }) {
     navigate("/login", { replace: true });
   }, [navigate]);
 
-  void location;
   return <Ctx.Provider value={{ user, loading, login, logout }}>{children}</Ctx.Provider>;
 }
 

@@ -14,6 +14,7 @@ from pydantic import BaseModel
 from backend.api.deps import CurrentUser, SessionDep, SettingsDep, client_addr
 from backend.core.audit import audit
 from backend.core.security import create_access_token
+from backend.models import User
 from backend.services.users import authenticate
 
 router = APIRouter(prefix="/auth", tags=["auth"])
@@ -118,7 +119,7 @@ def login_access_token(
 @router.get("/me", response_model=UserPublic)
 def read_me(user: CurrentUser) -> UserPublic:
     """The logged-in user."""
-    return UserPublic(id=user.id, email=user.email, full_name=user.full_name, role=user.role)
+    return _public(user)
 
 
 @router.get("/therapists", response_model=list[UserPublic])
@@ -127,11 +128,13 @@ def read_therapists(db: SessionDep, user: CurrentUser) -> list[UserPublic]:
     assigns their own patients only, so they get themselves."""
     from sqlalchemy import select
 
-    from backend.models import User
-
     if user.role != "admin":
-        return [read_me(user)]
+        return [_public(user)]
     rows = db.scalars(
         select(User).where(User.role == "therapist", User.is_active.is_(True)).order_by(User.email)
     ).all()
-    return [UserPublic(id=u.id, email=u.email, full_name=u.full_name, role=u.role) for u in rows]
+    return [_public(u) for u in rows]
+
+
+def _public(u: User) -> UserPublic:
+    return UserPublic(id=u.id, email=u.email, full_name=u.full_name, role=u.role)
