@@ -11,7 +11,7 @@ HOST ?= 127.0.0.1
 PORT ?= 8000
 PYTEST_ARGS ?=
 
-.PHONY: help uv install frontend client run test lint format bench migrate clean
+.PHONY: help uv install native frontend client run test lint format bench migrate clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-8s %s\n", $$1, $$2}'
@@ -25,6 +25,9 @@ uv:  ## bootstrap uv if it is missing (from PyPI, with the machine's Python)
 install: uv  ## create .venv exactly as uv.lock says
 	$(UV) sync --frozen
 
+native: install  ## compile the 1 kHz loop with mypyc (build/native; skipped when current)
+	$(UV) run --frozen python scripts/build_native.py
+
 frontend: install  ## install the dashboard's locked npm packages and build it (frontend/dist)
 	cd frontend && { [ node_modules/.package-lock.json -nt package-lock.json ] || npm ci --no-audit --no-fund; } && npm run build
 
@@ -35,7 +38,7 @@ client: install  ## regenerate the dashboard's API client from the OpenAPI schem
 migrate: install  ## apply database migrations
 	$(UV) run --frozen reachassist db upgrade
 
-run: frontend  ## install, build the dashboard, migrate and serve on http://$(HOST):$(PORT) (SQLite default)
+run: native frontend  ## install, build the dashboard, migrate and serve on http://$(HOST):$(PORT) (SQLite default)
 	$(UV) run --frozen reachassist serve --demo --host $(HOST) --port $(PORT)
 
 test: install  ## install test needs and run the whole suite
@@ -50,10 +53,10 @@ format: install  ## apply ruff's formatting and fixes
 	$(UV) run --frozen ruff format .
 	$(UV) run --frozen ruff check --fix .
 
-bench: install  ## controller and simulator benchmarks (figures in bench/README.md)
+bench: native  ## controller and simulator benchmarks (figures in bench/README.md)
 	$(UV) run --frozen python -m bench.controller_ticks
 	$(UV) run --frozen python -m bench.sim_loop
 	$(UV) run --frozen --group bench python -m bench.api_latency --seconds 30
 
-clean:  ## remove caches (keeps .venv and data/)
-	rm -rf .pytest_cache .mypy_cache .ruff_cache .hypothesis
+clean:  ## remove caches and the compiled loop (keeps .venv and data/)
+	rm -rf .pytest_cache .mypy_cache .ruff_cache .hypothesis build

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -10,7 +11,7 @@ from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 from sqlalchemy.orm import sessionmaker
 
-from backend import __version__
+from backend import __version__, native
 from backend.api.metrics import ServiceMetrics
 from backend.api.routes import (
     auth,
@@ -47,6 +48,12 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         if migrate:
             upgrade_database(settings)
+        loop = native.status()
+        # the Python loop is correct but slower: real-time sessions miss more pacing windows
+        # (uvicorn's logger: the one `reachassist serve` prints)
+        logging.getLogger("uvicorn.error").log(
+            logging.INFO if loop.active else logging.WARNING, loop.describe()
+        )
         engine = make_engine(settings)
         factory = sessionmaker(engine, expire_on_commit=False)
         views = LiveViews(

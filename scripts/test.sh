@@ -9,6 +9,10 @@ export PATH="$HOME/.local/bin:$PATH"
 
 uv sync --frozen
 
+# The compiled 1 kHz loop (mypyc): the suite tests what `make run` serves, and requires it
+uv run --frozen python scripts/build_native.py
+export REACHASSIST_REQUIRE_NATIVE=1
+
 # A real PostgreSQL for the DB-backed tests (they run on SQLite and on PostgreSQL).
 bash scripts/ensure-postgres.sh
 

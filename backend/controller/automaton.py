@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Final, Literal, NamedTuple
+from typing import Final, Literal
 
 from backend.controller.errors import (
     ControllerInputError,
@@ -202,8 +202,8 @@ class TrialResult:
     phases: tuple[PhaseResult, ...]
 
 
-class AutomatonOutput(NamedTuple):
-    """What the automaton says after one update.
+class AutomatonOutput:
+    """What the automaton says after one update. Read-only (a plain class: one is made a tick).
 
     Attributes
     ----------
@@ -227,15 +227,48 @@ class AutomatonOutput(NamedTuple):
         Transitions taken during this update (usually empty).
     """
 
-    state: str
-    phase: PhaseSpec | None
-    trial: int
-    assist: bool
-    direction: int
-    time_in_state: float
-    phase_completed: PhaseResult | None = None
-    trial_completed: TrialResult | None = None
-    events: tuple[TransitionEvent, ...] = ()
+    __slots__ = (
+        "assist",
+        "direction",
+        "events",
+        "phase",
+        "phase_completed",
+        "state",
+        "time_in_state",
+        "trial",
+        "trial_completed",
+    )
+    state: Final[str]
+    phase: Final[PhaseSpec | None]
+    trial: Final[int]
+    assist: Final[bool]
+    direction: Final[int]
+    time_in_state: Final[float]
+    phase_completed: Final[PhaseResult | None]
+    trial_completed: Final[TrialResult | None]
+    events: Final[tuple[TransitionEvent, ...]]
+
+    def __init__(
+        self,
+        state: str,
+        phase: PhaseSpec | None,
+        trial: int,
+        assist: bool,
+        direction: int,
+        time_in_state: float,
+        phase_completed: PhaseResult | None = None,
+        trial_completed: TrialResult | None = None,
+        events: tuple[TransitionEvent, ...] = (),
+    ) -> None:
+        self.state = state
+        self.phase = phase
+        self.trial = trial
+        self.assist = assist
+        self.direction = direction
+        self.time_in_state = time_in_state
+        self.phase_completed = phase_completed
+        self.trial_completed = trial_completed
+        self.events = events
 
     @property
     def done(self) -> bool:

@@ -13,7 +13,7 @@ task"). Plain floats throughout the tick.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Final, Literal
 
 from backend.controller.automaton import AutomatonOutput, AutomatonParams, TaskAutomaton
 from backend.controller.errors import ControllerParameterError, require_positive
@@ -60,12 +60,21 @@ class FasfAanParams:
             raise ControllerParameterError(f"method must be fasf or ranked, got {self.method!r}")
 
 
-class FasfAanCommand(NamedTuple):
-    """One tick's output: torque references (Nm) per joint, and the automaton's output."""
+class FasfAanCommand:
+    """One tick's output: torque references (Nm) per joint, and the automaton's output.
+    Read-only (a plain class: one is made every tick)."""
 
-    tau_ref_shoulder: float
-    tau_ref_elbow: float
-    automaton: AutomatonOutput
+    __slots__ = ("automaton", "tau_ref_elbow", "tau_ref_shoulder")
+    tau_ref_shoulder: Final[float]
+    tau_ref_elbow: Final[float]
+    automaton: Final[AutomatonOutput]
+
+    def __init__(
+        self, tau_ref_shoulder: float, tau_ref_elbow: float, automaton: AutomatonOutput
+    ) -> None:
+        self.tau_ref_shoulder = tau_ref_shoulder
+        self.tau_ref_elbow = tau_ref_elbow
+        self.automaton = automaton
 
 
 class FasfAanController:

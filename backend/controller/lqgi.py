@@ -30,6 +30,7 @@ __all__ = [
     "LQGiController",
     "LQGiGains",
     "LinearActuator",
+    "StateSpace",
     "design_lqgi",
     "discretize_plant",
 ]
@@ -196,6 +197,81 @@ def design_lqgi(
     return LQGiGains(plant=plant, K_x=_as_vector(k[:n]), K_i=float(k[n]), L=_as_vector(m))
 
 
+class StateSpace:
+    """The state of a :class:`DiscretePlant`, stepped with plain floats: ``y = C x`` and
+    ``x <- A x + B u``. The LQGi estimator (eq. 17) and the simulated actuator both advance
+    their plant through it, so the plant equation exists once.
+
+    A second-order plant (both seed-1 joints) runs on scalars ``x0``, ``x1`` (compiled: plain
+    doubles, no list a tick); other orders on the list ``x``.
+    """
+
+    __slots__ = (
+        "_a",
+        "_a00",
+        "_a01",
+        "_a10",
+        "_a11",
+        "_b",
+        "_b0",
+        "_b1",
+        "_c",
+        "_c0",
+        "_c1",
+        "n",
+        "second",
+        "x",
+        "x0",
+        "x1",
+    )
+
+    def __init__(self, plant: DiscretePlant) -> None:
+        self.n = plant.order
+        self.second = self.n == 2
+        self._a, self._b, self._c = plant.A, plant.B, plant.C
+        (self._a00, self._a01), (self._a10, self._a11) = _second_order(plant.A)
+        self._b0, self._b1 = _pair(plant.B)
+        self._c0, self._c1 = _pair(plant.C)
+        self.reset()
+
+    def reset(self) -> None:
+        self.x = [0.0] * self.n
+        self.x0 = self.x1 = 0.0
+
+    def output(self) -> float:
+        """``C x`` (without feedthrough)."""
+        if self.second:
+            return self._c0 * self.x0 + self._c1 * self.x1
+        return sum(ci * xi for ci, xi in zip(self._c, self.x, strict=True))
+
+    def dot(self, k: Vector, k0: float, k1: float) -> float:
+        """``k . x`` for a gain ``k`` (its entries ``k0``, ``k1`` when second order)."""
+        if self.second:
+            return k0 * self.x0 + k1 * self.x1
+        return sum(ki * xi for ki, xi in zip(k, self.x, strict=True))
+
+    def correct(self, gain: Vector, g0: float, g1: float, innovation: float) -> None:
+        """``x <- x + gain * innovation`` (entries ``g0``, ``g1`` when second order)."""
+        if self.second:
+            self.x0 += g0 * innovation
+            self.x1 += g1 * innovation
+        else:
+            self.x = [xi + gi * innovation for xi, gi in zip(self.x, gain, strict=True)]
+
+    def advance(self, u: float) -> None:
+        """``x <- A x + B u``: one sample period with input ``u``."""
+        if self.second:
+            x0, x1 = self.x0, self.x1
+            self.x0 = self._a00 * x0 + self._a01 * x1 + self._b0 * u
+            self.x1 = self._a10 * x0 + self._a11 * x1 + self._b1 * u
+        else:
+            x = self.x
+            self.x = [
+                sum(aij * xj for aij, xj in zip(row, x, strict=True)) + bi * u
+                for row, bi in zip(self._a, self._b, strict=True)
+            ]
+
+
 class LQGiController:
     """Discrete LQGi torque controller for one joint (seed 1, eqs. 13-18).
 
@@ -212,21 +288,29 @@ class LQGiController:
         The actuator's command limit, in command units (> 0).
     """
 
-    __slots__ = ("_a", "_b", "_c", "_gains", "_ki", "_kx", "_l", "_n", "_ts", "_u_max", "_x", "_xi")
+    __slots__ = (
+        "_est",
+        "_gains",
+        "_k0",
+        "_k1",
+        "_ki",
+        "_kx",
+        "_l",
+        "_l0",
+        "_l1",
+        "_ts",
+        "_u_max",
+        "_xi",
+    )
 
     def __init__(self, gains: LQGiGains, u_max: float) -> None:
         require_positive("u_max", u_max)
         self._gains = gains
         self._u_max = float(u_max)
-        self._n = gains.plant.order
-        self._a = gains.plant.A
-        self._b = gains.plant.B
-        self._c = gains.plant.C
-        self._kx = gains.K_x
-        self._ki = gains.K_i
-        self._l = gains.L
-        self._ts = gains.ts
-        self._x = [0.0] * self._n  # predicted plant state x_hat[k|k-1]
+        self._est = StateSpace(gains.plant)  # x_hat[k|k-1], the predicted plant state
+        self._kx, self._ki, self._l, self._ts = gains.K_x, gains.K_i, gains.L, gains.ts
+        self._k0, self._k1 = _pair(gains.K_x)
+        self._l0, self._l1 = _pair(gains.L)
         self._xi = 0.0  # integral of the torque error, Nm s
 
     @property
@@ -244,7 +328,7 @@ class LQGiController:
 
     def reset(self) -> None:
         """Zero the state estimate and the integrator (e.g. at a trial start or after a stop)."""
-        self._x = [0.0] * self._n
+        self._est.reset()
         self._xi = 0.0
 
     def step(self, reference: float, measured: float) -> float:
@@ -272,20 +356,10 @@ class LQGiController:
             raise ControllerInputError(
                 f"non-finite torque reference or measurement ({reference!r}, {measured!r})"
             )
-        x = self._x
-        c = self._c
-        l_gain = self._l
-        kx = self._kx
-        if self._n == 2:
-            # eqs. 15-16: measurement update of the estimate
-            innov = measured - (c[0] * x[0] + c[1] * x[1])
-            x0 = x[0] + l_gain[0] * innov
-            x1 = x[1] + l_gain[1] * innov
-            u_free = -(kx[0] * x0 + kx[1] * x1) - self._ki * self._xi  # eq. 13
-        else:
-            innov = measured - sum(ci * xi for ci, xi in zip(c, x, strict=True))
-            xs = [xi + li * innov for xi, li in zip(x, l_gain, strict=True)]
-            u_free = -sum(ki * xi for ki, xi in zip(kx, xs, strict=True)) - self._ki * self._xi
+        est = self._est
+        # eqs. 15-16: measurement update of the estimate
+        est.correct(self._l, self._l0, self._l1, measured - est.output())
+        u_free = -est.dot(self._kx, self._k0, self._k1) - self._ki * self._xi  # eq. 13
         u_max = self._u_max
         u = u_max if u_free > u_max else (-u_max if u_free < -u_max else u_free)
 
@@ -297,20 +371,7 @@ class LQGiController:
         )
         if not saturated_out:
             self._xi += self._ts * error  # eq. 14
-
-        a = self._a
-        b = self._b
-        if self._n == 2:
-            # eq. 17: time update with the command actually applied
-            self._x = [
-                a[0][0] * x0 + a[0][1] * x1 + b[0] * u,
-                a[1][0] * x0 + a[1][1] * x1 + b[1] * u,
-            ]
-        else:
-            self._x = [
-                sum(aij * xj for aij, xj in zip(row, xs, strict=True)) + bi * u
-                for row, bi in zip(a, b, strict=True)
-            ]
+        est.advance(u)  # eq. 17: time update with the command actually applied
         return u
 
 
@@ -321,46 +382,40 @@ class LinearActuator:
     robustness (0.7x and 1.3x in the design targets).
     """
 
-    __slots__ = ("_a", "_b", "_c", "_d", "_gain", "_n", "_x", "plant")
+    __slots__ = ("_d", "_gain", "_state", "plant")
 
     def __init__(self, plant: DiscretePlant, gain: float = 1.0) -> None:
         require_positive("gain", gain)
         self.plant = plant
-        self._a = plant.A
-        self._b = plant.B
-        self._c = plant.C
         self._d = plant.D
         self._gain = float(gain)
-        self._n = plant.order
-        self._x = [0.0] * self._n
+        self._state = StateSpace(plant)
 
     @property
     def output(self) -> float:
         """Nm. The current output torque y[k] (before this tick's input)."""
-        x, c = self._x, self._c
-        if self._n == 2:
-            return self._gain * (c[0] * x[0] + c[1] * x[1])
-        return self._gain * sum(ci * xi for ci, xi in zip(c, x, strict=True))
+        return self._gain * self._state.output()
 
     def reset(self) -> None:
-        self._x = [0.0] * self._n
+        self._state.reset()
 
     def step(self, u: float) -> float:
         """Apply command ``u`` for one period; return the output torque y[k] in Nm."""
         if not math.isfinite(u):
             raise ControllerInputError(f"non-finite actuator command {u!r}")
-        x = self._x
-        if self._n == 2:
-            a, b, c = self._a, self._b, self._c
-            y = self._gain * (c[0] * x[0] + c[1] * x[1] + self._d * u)
-            self._x = [
-                a[0][0] * x[0] + a[0][1] * x[1] + b[0] * u,
-                a[1][0] * x[0] + a[1][1] * x[1] + b[1] * u,
-            ]
-            return y
-        y = self._gain * (sum(ci * xi for ci, xi in zip(self._c, x, strict=True)) + self._d * u)
-        self._x = [
-            sum(aij * xj for aij, xj in zip(row, x, strict=True)) + bi * u
-            for row, bi in zip(self._a, self._b, strict=True)
-        ]
+        state = self._state
+        y = self._gain * (state.output() + self._d * u)
+        state.advance(u)
         return y
+
+
+def _pair(v: Vector) -> tuple[float, float]:
+    """A 2-vector's entries (zeros for another size: only second-order plants use them)."""
+    return (v[0], v[1]) if len(v) == 2 else (0.0, 0.0)
+
+
+def _second_order(a: Matrix) -> tuple[tuple[float, float], tuple[float, float]]:
+    """A 2x2 matrix's entries by row (zeros for another size)."""
+    if len(a) != 2:
+        return (0.0, 0.0), (0.0, 0.0)
+    return _pair(a[0]), _pair(a[1])

@@ -16,7 +16,7 @@ Sensor noise comes from a seeded generator; faults from a :class:`FaultInjector`
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Protocol
+from typing import Final, Protocol
 
 import mujoco
 import numpy as np
@@ -43,26 +43,70 @@ class Plant(Protocol):
     def advance(self, dt: float) -> None: ...
 
 
-class ExoMeasurement(NamedTuple):
+class HandForceModel(Protocol):
+    """The subject at the end effector's handle (``EndEffectorPatient``, or a test's own)."""
+
+    def force(
+        self, t: float, p: tuple[float, float, float], v: tuple[float, float, float], dt: float
+    ) -> tuple[float, float, float]: ...
+
+    def set_mode(self, mode: str) -> None: ...
+
+
+class ExoMeasurement:
     """One reading of the exoskeleton's sensors: time and sample stamp (s), joint angles (rad),
-    speeds (rad/s) and output torques (Nm) of (shoulder, elbow)."""
+    speeds (rad/s) and output torques (Nm) of (shoulder, elbow). Read-only.
 
-    t: float
-    stamp: float
-    q: tuple[float, float]
-    qd: tuple[float, float]
-    tau: tuple[float, float]
+    (A plain class, not a dataclass or NamedTuple: the loop makes one a tick, and compiled, a plain
+    class is built ~10x faster than either.)
+    """
+
+    __slots__ = ("q", "qd", "stamp", "t", "tau")
+    t: Final[float]
+    stamp: Final[float]
+    q: Final[tuple[float, float]]
+    qd: Final[tuple[float, float]]
+    tau: Final[tuple[float, float]]
+
+    def __init__(
+        self,
+        t: float,
+        stamp: float,
+        q: tuple[float, float],
+        qd: tuple[float, float],
+        tau: tuple[float, float],
+    ) -> None:
+        self.t = t
+        self.stamp = stamp
+        self.q = q
+        self.qd = qd
+        self.tau = tau
 
 
-class EEMeasurement(NamedTuple):
+class EEMeasurement:
     """One reading of the end effector: time, stamp (s), hand position (m), velocity (m/s) and the
-    hand force from the handle's force/torque sensor (N), all in the robot base frame."""
+    hand force from the handle's force/torque sensor (N), all in the robot base frame. Read-only."""
 
-    t: float
-    stamp: float
-    p: tuple[float, float, float]
-    v: tuple[float, float, float]
-    f_h: tuple[float, float, float]
+    __slots__ = ("f_h", "p", "stamp", "t", "v")
+    t: Final[float]
+    stamp: Final[float]
+    p: Final[tuple[float, float, float]]
+    v: Final[tuple[float, float, float]]
+    f_h: Final[tuple[float, float, float]]
+
+    def __init__(
+        self,
+        t: float,
+        stamp: float,
+        p: tuple[float, float, float],
+        v: tuple[float, float, float],
+        f_h: tuple[float, float, float],
+    ) -> None:
+        self.t = t
+        self.stamp = stamp
+        self.p = p
+        self.v = v
+        self.f_h = f_h
 
 
 #: the command limit of the exoskeleton motors (command units of the section-3 plants)
@@ -115,8 +159,15 @@ class ExoskeletonPlant:
         self.model = mujoco.MjModel.from_xml_string(
             exo_model.exoskeleton_mjcf(patient.weight_kg, patient.height_m)
         )
-        self.data = mujoco.MjData(self.model)
+        self.data = d = mujoco.MjData(self.model)
         self._step = gil_holding_step(self.model, self.data)
+        # views of MjData's buffers, fixed for its lifetime (each attribute access makes a new
+        # array); memoryviews, because indexing one costs half of ndarray.item() per element
+        self._qpos: memoryview[float] = memoryview(d.qpos)
+        self._qvel: memoryview[float] = memoryview(d.qvel)
+        self._ctrl: memoryview[float] = memoryview(d.ctrl)
+        self._bias: memoryview[float] = memoryview(d.qfrc_bias)
+        self._applied: memoryview[float] = memoryview(d.qfrc_applied)
         self.dt = float(self.model.opt.timestep)
         m = self.model
         self._dof = tuple(int(m.jnt_dofadr[m.joint(j).id]) for j in EXO_JOINTS)
@@ -172,13 +223,13 @@ class ExoskeletonPlant:
         last = self._last
         if faults and faults.dropped(t):
             return ExoMeasurement(t, last.stamp, last.q, last.qd, last.tau)
-        qpos = d.qpos
-        qvel = d.qvel
+        qpos = self._qpos
+        qvel = self._qvel
         an = self._angle_noise
         tn = self._tau_noise
         qa, va = self._qadr, self._dof
-        qs = qpos.item(qa[0]) + an()
-        qe = qpos.item(qa[1]) + an()
+        qs = qpos[qa[0]] + an()
+        qe = qpos[qa[1]] + an()
         servos = self.servos
         ts = servos[0].torque + tn()
         te = servos[1].torque + tn()
@@ -187,7 +238,7 @@ class ExoskeletonPlant:
             qe = faults.apply(t, "elbow_angle", qe)
             ts = faults.apply(t, "shoulder_torque", ts)
             te = faults.apply(t, "elbow_torque", te)
-        meas = ExoMeasurement(t, t, (qs, qe), (qvel.item(va[0]), qvel.item(va[1])), (ts, te))
+        meas = ExoMeasurement(t, t, (qs, qe), (qvel[va[0]], qvel[va[1]]), (ts, te))
         self._last = meas
         return meas
 
@@ -198,7 +249,13 @@ class ExoskeletonPlant:
     def advance(self, dt: float) -> None:
         n = 1 if dt == self.dt else max(1, round(dt / self.dt))
         d = self.data
-        qpos, qvel, bias, applied, ctrl = d.qpos, d.qvel, d.qfrc_bias, d.qfrc_applied, d.ctrl
+        qpos, qvel, bias, applied, ctrl = (
+            self._qpos,
+            self._qvel,
+            self._bias,
+            self._applied,
+            self._ctrl,
+        )
         i = self.task_index
         other = 1 - i
         dof_i, dof_o = self._dof[i], self._dof[other]
@@ -216,15 +273,15 @@ class ExoskeletonPlant:
             ctrl[0] = y0
             ctrl[1] = y1
             self.applied = (y0, y1)
-            support = balancer * math.cos(qpos.item(qa_e))
+            support = balancer * math.cos(qpos[qa_e])
             # the patient's internal model: the load left after the balancer
-            load = bias.item(dof_i) - (support if i == 1 else 0.0)
+            load = bias[dof_i] - (support if i == 1 else 0.0)
             self.human_torque = h = human.torque(
-                d.time, qpos.item(qa_i), qvel.item(dof_i), load, self.assistance_hint, self.tau0
+                d.time, qpos[qa_i], qvel[dof_i], load, self.assistance_hint, self.tau0
             )
             applied[dof_i] = h
             # the other joint: the patient's tone holds it near rest
-            applied[dof_o] = -tone * qpos.item(qa_o) - 0.3 * qvel.item(dof_o)
+            applied[dof_o] = -tone * qpos[qa_o] - 0.3 * qvel[dof_o]
             # the passive spring balancer of the forearm (not a motor: outside the envelope)
             applied[dof_e] += support
             step()
@@ -279,7 +336,7 @@ class EndEffectorPlant:
         noise_seed, patient_seed = ss.spawn(2)
         self._force_noise = NoiseSource(np.random.default_rng(noise_seed), force_noise_n)
         self.faults = faults if faults is not None else FaultInjector()
-        self.human = EndEffectorPatient(
+        self.human: HandForceModel = EndEffectorPatient(
             patient, np.random.default_rng(patient_seed), center, radius
         )
         self._jacp = np.zeros((3, m.nv))

@@ -720,7 +720,9 @@ def _run_exo(
         "q_shoulder",
         "q_elbow",
     )
-    buf = {n: array("d") for n in names}
+    width = len(names)
+    # one row a tick, interleaved (one call to extend instead of one append per signal)
+    rows: array[float] = array("d")
     phase_q: list[array[float]] = []
     trial_events: list[dict[str, Any]] = []
     trial_index = 0
@@ -731,10 +733,10 @@ def _run_exo(
 
     def flush_sink() -> bool:
         nonlocal sent
-        if sink is None or len(buf["t"]) == sent:
+        if sink is None or len(rows) == sent * width:
             return True
-        block = {n: np.frombuffer(buf[n], dtype=np.float64)[sent:].copy() for n in names}
-        sent = len(buf["t"])
+        block = _columns(rows, names, sent)
+        sent = len(rows) // width
         return bool(sink(trial_index, block))
 
     human = plant.human
@@ -743,7 +745,7 @@ def _run_exo(
     # the hot loop: bound methods and locals (this runs 1000 times a simulated second)
     measure, check, limit = plant.measure, env.check, env.limit
     ctrl_step, apply, advance = ctrl.step, plant.apply, plant.advance
-    appenders = tuple(buf[n].append for n in names)
+    extend = rows.extend
     rest_until = autom.rest_s - REST_SETTLE_S
     assisting = controller != "none"
     while True:
@@ -795,9 +797,8 @@ def _run_exo(
                         0.0 if (autom.evaluation_trial and trial_index == 1) else ctrl.tau_aan
                     )
                     d_ev["tau_aan_nm"] = tau_for_trial
-                    for n in names:
-                        buf[n] = array("d")
-                    appenders = tuple(buf[n].append for n in names)
+                    rows = array("d")
+                    extend = rows.extend
                     sent = 0
                     phase_q = []
                     trial_events = [d_ev]
@@ -819,18 +820,21 @@ def _run_exo(
             if out.phase is not None and phase_q:
                 phase_q[-1].append(q[i])
         if trial_index:
-            a_t, a_q, a_qd, a_ref, a_app, a_pat, a_state, a_assist, a_qs, a_qe = appenders
-            a_t(t)
-            a_q(q[i])
-            a_qd(qd_task)
-            a_ref(cmd[i])
-            a_app(plant.applied[i])
-            a_pat(plant.human_torque)
-            a_state(state_code)
-            a_assist(1.0 if assist_now else 0.0)
-            a_qs(q[0])
-            a_qe(q[1])
-            if sink is not None and len(buf["t"]) - sent >= sink_every and not flush_sink():
+            extend(
+                (
+                    t,
+                    q[i],
+                    qd_task,
+                    cmd[i],
+                    plant.applied[i],
+                    plant.human_torque,
+                    state_code,
+                    1.0 if assist_now else 0.0,
+                    q[0],
+                    q[1],
+                )
+            )
+            if sink is not None and len(rows) // width - sent >= sink_every and not flush_sink():
                 stop = env.protective_stop(t, "the sample writer fell behind (queue full)")
         if out is not None and out.trial_completed is not None:
             flush_sink()
@@ -838,7 +842,7 @@ def _run_exo(
                 out,
                 task,
                 fasf,
-                buf,
+                _columns(rows, names, 0),
                 phase_q,
                 trial_events,
                 tau_for_trial,
@@ -871,6 +875,14 @@ def _run_exo(
     return result
 
 
+def _columns(
+    rows: array[float], names: tuple[str, ...], start: int
+) -> dict[str, NDArray[np.float64]]:
+    """The signals of interleaved rows (one a tick, a column per name), from row ``start`` on."""
+    table = np.frombuffer(rows, dtype=np.float64).reshape(-1, len(names))[start:]
+    return {n: table[:, k].copy() for k, n in enumerate(names)}
+
+
 class _ExoTrial(TrialRecord):
     _score: Any = None
 
@@ -884,7 +896,7 @@ def _exo_trial_record(
     out: AutomatonOutput,
     task: ExoTask,
     fasf: FASFParams,
-    buf: dict[str, array[float]],
+    signals: dict[str, NDArray[np.float64]],
     phase_q: list[array[float]],
     events: list[dict[str, Any]],
     tau_for_trial: float,
@@ -895,10 +907,9 @@ def _exo_trial_record(
     tr = out.trial_completed
     assert tr is not None
     phases_q = [np.frombuffer(a, dtype=np.float64).copy() for a in phase_q]
-    q0 = float(phases_q[0][0]) if phases_q and phases_q[0].size else float(buf["q"][0])
+    q0 = float(phases_q[0][0]) if phases_q and phases_q[0].size else float(signals["q"][0])
     q_rms = task.q_rms(phases_q, q0, time_base=time_base)
     sc = _score(fasf, tr.time, q_rms, tr.completed)
-    signals = {n: np.frombuffer(a, dtype=np.float64).copy() for n, a in buf.items()}
     applied = (
         np.abs(signals["tau_applied"][signals["state"] > 0]) if signals["t"].size else np.zeros(0)
     )
@@ -1021,7 +1032,8 @@ def _run_circle(
     prev_angle = angle0
     travelled = 0.0
     lap_start = 0.0
-    buf = {n: array("d") for n in names}
+    width = len(names)
+    rows: array[float] = array("d")  # interleaved, a row a control period
     sent = 0
     stop: SafetyStop | None = None
     ref_angle = angle0
@@ -1082,11 +1094,10 @@ def _run_circle(
             f_ht,
             f_htd,
         )
-        for n, v in zip(names, row, strict=True):
-            buf[n].append(v)
-        if sink is not None and len(buf["t"]) - sent >= sink_every:
-            block = {n: np.frombuffer(buf[n], dtype=np.float64)[sent:].copy() for n in names}
-            sent = len(buf["t"])
+        rows.extend(row)
+        if sink is not None and len(rows) // width - sent >= sink_every:
+            block = _columns(rows, names, sent)
+            sent = len(rows) // width
             if not sink(lap + 1, block):
                 stop = env.protective_stop(t, "the sample writer fell behind (queue full)")
         ang = math.atan2(pos[1] - cy, pos[0] - cx)
@@ -1097,7 +1108,14 @@ def _run_circle(
         timed_out = plant.t - lap_start >= task.lap_time_limit_s
         if lap_done or timed_out:
             rec_lap, rec_trial = _lap_records(
-                lap + 1, modes[lap], buf, lap_done, lap_start, plant.t, task, fasf
+                lap + 1,
+                modes[lap],
+                _columns(rows, names, 0),
+                lap_done,
+                lap_start,
+                plant.t,
+                task,
+                fasf,
             )
             result.laps.append(rec_lap)
             result.trials.append(rec_trial)
@@ -1113,7 +1131,7 @@ def _run_circle(
             if lap < laps:
                 plant.human.set_mode(modes[lap])
             lap_start = plant.t
-            buf = {n: array("d") for n in names}
+            rows = array("d")
             sent = 0
         if pace is not None:
             pace(t)
@@ -1129,14 +1147,13 @@ def _run_circle(
 def _lap_records(
     index: int,
     mode: str,
-    buf: dict[str, array[float]],
+    sig: dict[str, NDArray[np.float64]],
     completed: bool,
     t0: float,
     t1: float,
     task: CircleTask,
     fasf: FASFParams,
 ) -> tuple[LapRecord, TrialRecord]:
-    sig = {n: np.frombuffer(a, dtype=np.float64).copy() for n, a in buf.items()}
     d = sig["d"]
     f_an, f_at = sig["f_an"], sig["f_at"]
     lap = LapRecord(

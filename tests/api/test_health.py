@@ -9,7 +9,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 
-from backend import __version__
+from backend import __version__, native
 from backend.core.config import Settings
 from backend.main import create_app
 from tests.databases import POSTGRES_ADMIN_URL
@@ -19,7 +19,11 @@ def test_health_reports_status_and_version(database_url: str) -> None:
     with TestClient(create_app(Settings(DATABASE_URL=database_url))) as client:
         r = client.get("/api/v1/health")
     assert r.status_code == 200
-    assert r.json() == {"status": "ok", "version": __version__}
+    assert r.json() == {
+        "status": "ok",
+        "version": __version__,
+        "compiled_loop": native.status().active,
+    }
     assert __version__ == "0.1.0"
 
 

@@ -142,3 +142,52 @@ def test_design_rejects_bad_weights() -> None:
         design_lqgi(*ELBOW_PLANT, q_integral=0.0)
     with pytest.raises(ValueError, match="proper"):
         design_lqgi((1.0, 2.0, 3.0), (1.0, 2.0))
+
+
+def _reference_lqgi(gains, u_max: float, refs, meas) -> list[float]:  # type: ignore[no-untyped-def]
+    """Eqs. 13-17 with numpy matrices, written from the equations (a check of the float step)."""
+    a, b, c = (np.array(m, dtype=float) for m in (gains.plant.A, gains.plant.B, gains.plant.C))
+    kx, ki, gl = np.array(gains.K_x), gains.K_i, np.array(gains.L)
+    x, xi, out = np.zeros(len(b)), 0.0, []
+    for r, y in zip(refs, meas, strict=True):
+        x = x + gl * (y - c @ x)  # eqs. 15-16
+        u_free = -(kx @ x) - ki * xi  # eq. 13
+        u = float(np.clip(u_free, -u_max, u_max))
+        e = r - y
+        if not ((u_free > u_max and -ki * e > 0) or (u_free < -u_max and -ki * e < 0)):
+            xi += gains.ts * e  # eq. 14
+        x = a @ x + b * u  # eq. 17
+        out.append(u)
+    return out
+
+
+@pytest.mark.parametrize(
+    "plant", [ELBOW_PLANT, SHOULDER_PLANT, ((659.3, 1240.0), (1.0, 0.96, 1399.0, 1140.0))]
+)
+def test_float_step_equals_the_matrix_equations(plant) -> None:  # type: ignore[no-untyped-def]
+    # the second-order scalar path and the general path against the same numpy reference,
+    # including saturation (a large reference) and sign changes
+    gains = design_lqgi(*plant, ts=TS)
+    rng = np.random.default_rng(4)
+    refs = np.repeat(rng.uniform(-12.0, 12.0, 20), 50)
+    meas = np.cumsum(rng.normal(0.0, 0.05, refs.size))
+    ctrl = LQGiController(gains, u_max=U_MAX)
+    got = [ctrl.step(float(r), float(y)) for r, y in zip(refs, meas, strict=True)]
+    assert_allclose(got, _reference_lqgi(gains, U_MAX, refs, meas), rtol=1e-9, atol=1e-9)
+    assert max(abs(u) for u in got) == pytest.approx(U_MAX)  # saturation was exercised
+    # the actuator: y[k] = C x[k] + D u[k], x[k+1] = A x[k] + B u[k], against scipy
+    dp = discretize_plant(*plant, ts=TS)
+    act = LinearActuator(dp, gain=1.3)
+    u = rng.uniform(-5.0, 5.0, 300)
+    ys = [act.step(float(v)) for v in u]
+    _, ref_y, _ = signal.dlsim(
+        (
+            np.array(dp.A),
+            np.array(dp.B).reshape(-1, 1),
+            np.array(dp.C).reshape(1, -1),
+            np.array([[dp.D]]),
+            TS,
+        ),
+        u,
+    )
+    assert_allclose(ys, 1.3 * ref_y.ravel(), rtol=1e-9, atol=1e-12)

@@ -58,6 +58,17 @@ def test_the_dockerfile_builds_the_dashboard_and_runs_unprivileged() -> None:
     assert "COPY --from=dashboard /frontend/dist frontend/dist" in text
     assert "FRONTEND_DIST=/app/frontend/dist" in text
     assert "USER reachassist" in text
+    # the compiled loop is built in its own stage, from the same sources, and copied in
+    assert ["FROM", "python:3.11", "AS", "native"] in stages
+    assert "scripts/build_native.py" in text
+    assert "COPY --from=native /app/build/native build/native" in text
     # what the image copies exists in the repository
-    for path in ("frontend/package-lock.json", "backend", "migrations", "alembic.ini", "uv.lock"):
+    for path in (
+        "frontend/package-lock.json",
+        "backend",
+        "migrations",
+        "alembic.ini",
+        "uv.lock",
+        "scripts/build_native.py",
+    ):
         assert (ROOT / path).exists(), path

@@ -2,11 +2,11 @@
 
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 from sqlalchemy import text
 from sqlalchemy.exc import SQLAlchemyError
 
-from backend import __version__
+from backend import __version__, native
 
 router = APIRouter(tags=["health"])
 
@@ -14,6 +14,9 @@ router = APIRouter(tags=["health"])
 class HealthPublic(BaseModel):
     status: str
     version: str
+    compiled_loop: bool = Field(
+        description="the 1 kHz loop runs compiled (make native); false: as Python, slower"
+    )
 
 
 @router.get(
@@ -32,7 +35,8 @@ def read_health(request: Request) -> HealthPublic | JSONResponse:
             content={
                 "status": "unavailable",
                 "version": __version__,
+                "compiled_loop": native.status().active,
                 "detail": f"the database does not answer: {type(exc).__name__}",
             },
         )
-    return HealthPublic(status="ok", version=__version__)
+    return HealthPublic(status="ok", version=__version__, compiled_loop=native.status().active)

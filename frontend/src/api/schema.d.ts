@@ -575,6 +575,11 @@ export interface components {
         };
         /** HealthPublic */
         HealthPublic: {
+            /**
+             * Compiled Loop
+             * @description the 1 kHz loop runs compiled (make native); false: as Python, slower
+             */
+            compiled_loop: boolean;
             /** Status */
             status: string;
             /** Version */
