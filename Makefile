@@ -11,7 +11,7 @@ HOST ?= 127.0.0.1
 PORT ?= 8000
 PYTEST_ARGS ?=
 
-.PHONY: help uv install native frontend client run test lint format bench migrate clean
+.PHONY: help uv install native native-optional frontend client run test lint format bench migrate clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-8s %s\n", $$1, $$2}'
@@ -28,6 +28,9 @@ install: uv  ## create .venv exactly as uv.lock says
 native: install  ## compile the 1 kHz loop with mypyc (build/native; skipped when current)
 	$(UV) run --frozen python scripts/build_native.py
 
+native-optional: install
+	$(UV) run --frozen python scripts/build_native.py --optional
+
 frontend: install  ## install the dashboard's locked npm packages and build it (frontend/dist)
 	cd frontend && { [ node_modules/.package-lock.json -nt package-lock.json ] || npm ci --no-audit --no-fund; } && npm run build
 
@@ -38,7 +41,7 @@ client: install  ## regenerate the dashboard's API client from the OpenAPI schem
 migrate: install  ## apply database migrations
 	$(UV) run --frozen reachassist db upgrade
 
-run: native frontend  ## install, build the dashboard, migrate and serve on http://$(HOST):$(PORT) (SQLite default)
+run: native-optional frontend  ## install, build the dashboard, migrate and serve on http://$(HOST):$(PORT) (SQLite default)
 	$(UV) run --frozen reachassist serve --demo --host $(HOST) --port $(PORT)
 
 test: install  ## install test needs and run the whole suite

@@ -81,6 +81,11 @@ def build(out: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--force", action="store_true", help="rebuild even if the build is current")
+    ap.add_argument(
+        "--optional",
+        action="store_true",
+        help="a failed build is a warning (the loop then runs as Python), not an error",
+    )
     args = ap.parse_args(argv)
     out = native.native_dir()
     files, reason = native.check(out)
@@ -89,10 +94,18 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"compiling the 1 kHz loop with mypyc into {out} ({reason}) ...", flush=True)
     start = time.perf_counter()
-    build(out)
-    files, reason = native.check(out)
-    if files is None:
-        print(f"build_native: the new build is not usable: {reason}", file=sys.stderr)
+    try:
+        build(out)
+        files, reason = native.check(out)
+        if files is None:
+            raise RuntimeError(f"the new build is not usable: {reason}")
+    except (Exception, SystemExit) as exc:  # a compiler missing, a mypyc error, ...
+        print(f"build_native: {exc}", file=sys.stderr)
+        if args.optional:
+            print(
+                "build_native: WARNING the 1 kHz loop will run as Python (slower)", file=sys.stderr
+            )
+            return 0
         return 1
     print(f"compiled {len(native.MODULES)} modules in {time.perf_counter() - start:.0f} s")
     return 0

@@ -163,7 +163,7 @@ class WeightedMovingMean:
     def _resync(self) -> None:
         n = len(self._buf)
         self._s = math.fsum(self._buf)
-        self._t = math.fsum((n - 1 - i) * x for i, x in enumerate(self._buf))
+        self._t = math.fsum([(n - 1 - i) * x for i, x in enumerate(self._buf)])
         self._count_since_sync = 0
 
 

@@ -16,7 +16,7 @@ Sensor noise comes from a seeded generator; faults from a :class:`FaultInjector`
 from __future__ import annotations
 
 import math
-from typing import Final, Protocol
+from typing import ClassVar, Final, Protocol
 
 import mujoco
 import numpy as np
@@ -139,7 +139,7 @@ class ExoskeletonPlant:
         Channels: ``shoulder_angle``, ``elbow_angle``, ``shoulder_torque``, ``elbow_torque``.
     """
 
-    model_version = exo_model.MODEL_VERSION
+    model_version: ClassVar[str] = exo_model.MODEL_VERSION
 
     def __init__(
         self,
@@ -305,7 +305,7 @@ class EndEffectorPlant:
         Channels ``force_x``, ``force_y``, ``force_z``, ``pos_x``, ``pos_y``, ``pos_z``.
     """
 
-    model_version = ee_model.MODEL_VERSION
+    model_version: ClassVar[str] = ee_model.MODEL_VERSION
 
     def __init__(
         self,

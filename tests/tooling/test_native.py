@@ -121,3 +121,30 @@ def test_compiled_and_interpreted_loops_compute_the_same(
     )
     there = _python(code, REACHASSIST_NATIVE="0").strip()
     assert json.loads(here) == json.loads(there)
+
+
+def _build(out: Path, *flags: str) -> subprocess.CompletedProcess[str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("REACHASSIST_NATIVE")}
+    # a compiler that always fails: mypyc runs, the C build does not
+    env.update(REACHASSIST_NATIVE_DIR=str(out), CC="/bin/false", LDSHARED="/bin/false")
+    return subprocess.run(
+        [sys.executable, "scripts/build_native.py", *flags],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+
+
+def test_a_failed_build_fails_make_test_and_leaves_no_build(tmp_path: Path) -> None:
+    out = tmp_path / "native"
+    strict = _build(out)
+    assert strict.returncode == 1, strict.stdout + strict.stderr
+    assert not out.exists() and not list(tmp_path.iterdir())  # nothing half-written
+    # `make run` uses --optional: the service still starts, with the loop as Python
+    optional = _build(out, "--optional")
+    assert optional.returncode == 0
+    assert "will run as Python" in optional.stderr
+    assert not out.exists()
