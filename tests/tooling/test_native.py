@@ -25,19 +25,18 @@ ROOT = Path(__file__).resolve().parents[2]
 REQUIRED = os.environ.get("REACHASSIST_REQUIRE_NATIVE") == "1"
 
 
-def _python(code: str, **env: str) -> str:
-    """Run ``code`` in a fresh interpreter (the finder is installed at the first import)."""
+def _run(args: list[str], **env: str) -> subprocess.CompletedProcess[str]:
+    """Run ``args`` in the project root with ``env`` (no REACHASSIST_NATIVE* of this process)."""
     full = {k: v for k, v in os.environ.items() if not k.startswith("REACHASSIST_NATIVE")}
     full.update(env)
-    done = subprocess.run(
-        [sys.executable, "-c", code],
-        cwd=ROOT,
-        env=full,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
+    return subprocess.run(
+        args, cwd=ROOT, env=full, capture_output=True, text=True, timeout=600, check=False
     )
+
+
+def _python(code: str, **env: str) -> str:
+    """Run ``code`` in a fresh interpreter (the finder is installed at the first import)."""
+    done = _run([sys.executable, "-c", code], **env)
     assert done.returncode == 0, done.stderr
     return done.stdout
 
@@ -124,17 +123,12 @@ def test_compiled_and_interpreted_loops_compute_the_same(
 
 
 def _build(out: Path, *flags: str) -> subprocess.CompletedProcess[str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("REACHASSIST_NATIVE")}
     # a compiler that always fails: mypyc runs, the C build does not
-    env.update(REACHASSIST_NATIVE_DIR=str(out), CC="/bin/false", LDSHARED="/bin/false")
-    return subprocess.run(
+    return _run(
         [sys.executable, "scripts/build_native.py", *flags],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
+        REACHASSIST_NATIVE_DIR=str(out),
+        CC="/bin/false",
+        LDSHARED="/bin/false",
     )
 
 
