@@ -21,6 +21,7 @@ import sys
 import time
 from collections.abc import Callable
 
+from backend import native
 from backend.controller.automaton import AutomatonParams
 from backend.controller.fasf_aan import FasfAanController, FasfAanParams
 from backend.controller.lqgi import ELBOW_PLANT, SHOULDER_PLANT, LQGiController, design_lqgi
@@ -104,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     res = interleaved(args.rounds, cases)
     print(f"python {platform.python_version()} on {platform.machine()}, {args.rounds} rounds")
+    print(native.status().describe())
     print(f"{'case':30s} {'median µs':>10s} {'min':>8s} {'max':>8s}")
     med = {}
     for name, xs in res.items():
