@@ -13,10 +13,10 @@ ENV UV_PYTHON_DOWNLOADS=never
 RUN pip install --no-cache-dir uv
 WORKDIR /app
 COPY pyproject.toml uv.lock README.md ./
-RUN uv sync --frozen --no-dev --group native --no-install-project
+RUN uv sync --frozen --no-default-groups --group native --no-install-project
 COPY backend backend
 COPY scripts/build_native.py scripts/build_native.py
-RUN uv sync --frozen --no-dev --group native && .venv/bin/python scripts/build_native.py
+RUN uv sync --frozen --no-default-groups --group native && .venv/bin/python scripts/build_native.py
 
 FROM python:3.11-slim
 ENV UV_PYTHON_DOWNLOADS=never UV_COMPILE_BYTECODE=1 PATH=/app/.venv/bin:$PATH \
@@ -24,11 +24,11 @@ ENV UV_PYTHON_DOWNLOADS=never UV_COMPILE_BYTECODE=1 PATH=/app/.venv/bin:$PATH \
 RUN pip install --no-cache-dir uv
 WORKDIR /app
 COPY pyproject.toml uv.lock README.md ./
-RUN uv sync --frozen --no-dev --no-install-project
+RUN uv sync --frozen --no-default-groups --no-install-project
 COPY backend backend
 COPY migrations migrations
 COPY alembic.ini ./
-RUN uv sync --frozen --no-dev
+RUN uv sync --frozen --no-default-groups
 COPY --from=dashboard /frontend/dist frontend/dist
 # loaded only if made from these very sources (the manifest's SHA-256), else the loop runs as Python
 COPY --from=native /app/build/native build/native

@@ -1,6 +1,6 @@
-"""What the service imports is installed without the dev group (the Docker image runs
-``uv sync --frozen --no-dev``): every third-party import of backend/ maps to a distribution in
-``uv export --no-dev``."""
+"""What the service imports is installed without the dev and native groups (the Docker image
+runs ``uv sync --frozen --no-default-groups``): every third-party import of backend/ maps to a
+distribution in ``uv export --no-default-groups``."""
 
 from __future__ import annotations
 
@@ -23,7 +23,15 @@ def test_backend_imports_only_runtime_dependencies() -> None:
     uv = shutil.which("uv")
     assert uv, "uv is missing (make test bootstraps it)"
     out = subprocess.run(
-        [uv, "export", "--frozen", "--no-dev", "--no-hashes", "--no-header", "--no-emit-project"],
+        [
+            uv,
+            "export",
+            "--frozen",
+            "--no-default-groups",
+            "--no-hashes",
+            "--no-header",
+            "--no-emit-project",
+        ],
         cwd=ROOT,
         capture_output=True,
         text=True,
