@@ -26,12 +26,21 @@ uv run --frozen ruff check .
 uv run --frozen ruff format --check .
 uv run --frozen mypy
 
-set +e
-uv run --frozen pytest "$@"
-rc=$?
-set -e
-if [ "$rc" -eq 5 ]; then
-  echo "pytest collected no tests: failing" >&2
-  exit 1
+run_pytest() {
+  set +e
+  uv run --frozen pytest "$@"
+  local rc=$?
+  set -e
+  if [ "$rc" -eq 5 ]; then
+    echo "pytest collected no tests: failing" >&2
+    exit 1
+  fi
+  [ "$rc" -eq 0 ] || exit "$rc"
+}
+
+run_pytest "$@"
+# the controllers and the safety envelope (property tests included) once more as Python: the
+# loop runs so whenever the compiled build is missing or stale
+if [ "$#" -eq 0 ]; then
+  REACHASSIST_NATIVE=0 REACHASSIST_REQUIRE_NATIVE=0 run_pytest -q tests/controller tests/safety
 fi
-exit "$rc"
