@@ -24,7 +24,7 @@ from backend.reports.data import (
 from backend.schemas.assessment import MAX_SCORE
 from backend.services.patients import get_patient
 from backend.services.sessions import get_session
-from backend.services.trials import trial_signals, trials_of
+from backend.services.trials import trial_signals, trials_of, trials_of_patient
 
 PLOT_POINTS = 3000  # the representative trial's signals are decimated to about this many
 
@@ -162,16 +162,18 @@ def patient_progress(db: Db, user: User, patient_id: int) -> PatientProgress:
         .order_by(ClinicalAssessment.assessed_at)
     ).all()
     info = _patient(db, p)
-    data: list[SessionData] = []
-    for s in sessions:
-        data.append(
-            SessionData(
-                patient=info,
-                session=_info(db, s),
-                trials=[_trial(t) for t in trials_of(db, s)],
-                generated_at=None,
-            )
+    by_session: dict[int, list[Trial]] = {}
+    for t in trials_of_patient(db, p):
+        by_session.setdefault(t.session_id, []).append(t)
+    data = [
+        SessionData(
+            patient=info,
+            session=_info(db, s),
+            trials=[_trial(t) for t in by_session.get(s.id, [])],
+            generated_at=None,
         )
+        for s in sessions
+    ]
     return PatientProgress(
         patient=info,
         sessions=data,

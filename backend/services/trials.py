@@ -7,8 +7,9 @@ from numpy.typing import NDArray
 from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
-from backend.models import Session, SignalChunk, Trial, TrialEvent, User, signal_codec
+from backend.models import Patient, Session, SignalChunk, Trial, TrialEvent, User, signal_codec
 from backend.services.errors import NotFoundError
+from backend.services.patients import get_patient
 from backend.services.sessions import get_session
 
 UNITS = {
@@ -59,6 +60,23 @@ def trials_of(db: Db, session: Session) -> list[Trial]:
 
 def session_trials(db: Db, user: User, session_id: int) -> list[Trial]:
     return trials_of(db, get_session(db, user, session_id))
+
+
+def trials_of_patient(db: Db, patient: Patient) -> list[Trial]:
+    """Every trial of a patient's sessions in one query: oldest session first, then by index
+    (access already checked by the caller)."""
+    return list(
+        db.scalars(
+            select(Trial)
+            .join(Session, Session.id == Trial.session_id)
+            .where(Session.patient_id == patient.id)
+            .order_by(Session.created_at, Session.id, Trial.index)
+        )
+    )
+
+
+def patient_trials(db: Db, user: User, patient_id: int) -> list[Trial]:
+    return trials_of_patient(db, get_patient(db, user, patient_id))
 
 
 def trial_events(db: Db, trial: Trial) -> list[TrialEvent]:

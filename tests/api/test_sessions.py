@@ -123,6 +123,32 @@ def test_trials_events_and_signals_in_every_format(ctx: tuple) -> None:
     assert c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t2"]).status_code == 404
 
 
+def test_a_patients_trials_across_sessions_in_one_request(ctx: tuple) -> None:
+    c, h, pid = ctx
+    assert c.get(f"/api/v1/patients/{pid}/trials", headers=h["t1"]).json() == []
+    sids = []
+    for n in (2, 1):
+        sid = c.post("/api/v1/sessions", json=body(pid, trials=n), headers=h["t1"]).json()["id"]
+        c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"])
+        wait_for(c, h["t1"], sid, {"completed"})
+        sids.append(sid)
+    r = c.get(f"/api/v1/patients/{pid}/trials", headers=h["t1"])
+    assert r.status_code == 200
+    # oldest session first, each in trial order: the per-session lists one after the other
+    per_session = [
+        t for sid in sids for t in c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json()
+    ]
+    assert r.json() == per_session
+    assert [(t["session_id"], t["index"]) for t in r.json()] == [
+        (sids[0], 1),
+        (sids[0], 2),
+        (sids[1], 1),
+    ]
+    assert c.get(f"/api/v1/patients/{pid}/trials", headers=h["t2"]).status_code == 404
+    assert c.get(f"/api/v1/patients/{pid}/trials").status_code == 401
+    assert c.get("/api/v1/patients/999999/trials", headers=h["t1"]).status_code == 404
+
+
 def test_devices_show_which_session_uses_them(ctx: tuple) -> None:
     c, h, pid = ctx
     assert c.get("/api/v1/devices").status_code == 401

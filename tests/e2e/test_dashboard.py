@@ -125,6 +125,9 @@ def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, serv
     # back on the patient page the session and the progress plots are there
     page.get_by_role("link", name="Back to the patient").click()
     expect(page.get_by_test_id("sessions-table")).to_contain_text("Completed")
+    # the session's mean FA, from the patient's trials (GET /patients/{id}/trials)
+    fas = [t["fa"] for t in trials if t["fa"] is not None]
+    expect(page.get_by_test_id("sessions-table")).to_contain_text(f"{sum(fas) / len(fas):.2f}")
     expect(page.get_by_test_id("patient-fa-chart").locator("canvas")).to_be_visible()
     downloads(
         page,

@@ -56,20 +56,30 @@ def _public(t: Trial) -> TrialPublic:
     return TrialPublic.model_validate({f: getattr(t, f) for f in TrialPublic.model_fields})
 
 
+def _listed(
+    request: Request, db: SessionDep, user: CurrentUser, rows: list[Trial], resource_id: str
+) -> list[TrialPublic]:
+    """A list of trials for the client, its reading audited."""
+    record(request, db, user, action="list", resource_type="trial", resource_id=resource_id)
+    return [_public(t) for t in rows]
+
+
 @router.get("/sessions/{session_id}/trials", response_model=list[TrialPublic])
 def read_session_trials(
     request: Request, db: SessionDep, user: CurrentUser, session_id: int
 ) -> list[TrialPublic]:
     rows = svc.session_trials(db, user, session_id)
-    record(
-        request,
-        db,
-        user,
-        action="list",
-        resource_type="trial",
-        resource_id=str(session_id),
-    )
-    return [_public(t) for t in rows]
+    return _listed(request, db, user, rows, str(session_id))
+
+
+@router.get("/patients/{patient_id}/trials", response_model=list[TrialPublic])
+def read_patient_trials(
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: int
+) -> list[TrialPublic]:
+    """Every trial of the patient's sessions, oldest session first (the progress across
+    sessions, in one request)."""
+    rows = svc.patient_trials(db, user, patient_id)
+    return _listed(request, db, user, rows, f"patient:{patient_id}")
 
 
 @router.get("/trials/{trial_id}", response_model=TrialPublic)

@@ -70,15 +70,12 @@ export function PatientPage() {
       else setError(errorMessage(error, "The patient could not be loaded"));
     });
     loadAssessments();
-    api.GET("/api/v1/sessions", { params: { query: { patient_id: id } } }).then(async ({ data }) => {
+    api.GET("/api/v1/sessions", { params: { query: { patient_id: id } } }).then(({ data }) => data && setSessions(data));
+    // every trial of every session in one request, grouped by session for the progress plots
+    api.GET("/api/v1/patients/{patient_id}/trials", { params: { path: { patient_id: id } } }).then(({ data }) => {
       if (!data) return;
-      setSessions(data);
-      const done = data.filter((s) => TERMINAL.has(s.status)).slice(0, 30);
       const out: Record<number, Trial[]> = {};
-      await Promise.all(done.map(async (s) => {
-        const r = await api.GET("/api/v1/sessions/{session_id}/trials", { params: { path: { session_id: s.id } } });
-        if (r.data) out[s.id] = r.data;
-      }));
+      for (const t of data) (out[t.session_id] ??= []).push(t);
       setTrials(out);
     });
     // eslint-disable-next-line react-hooks/exhaustive-deps
