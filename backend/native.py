@@ -16,6 +16,8 @@ edited source is never shadowed by an older build, it runs as Python until the n
 
 from __future__ import annotations
 
+import copyreg
+import dataclasses
 import hashlib
 import importlib.machinery
 import importlib.util
@@ -27,6 +29,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 #: the modules of the 1 kHz loop, compiled together (one mypyc group, so calls between them are C)
 MODULES: tuple[str, ...] = (
@@ -101,6 +104,39 @@ class NativeStatus:
         return f"compiled loop: {'on' if self.active else 'off'} ({self.reason})"
 
 
+def _rebuild(cls: type[Any], fields: dict[str, Any]) -> Any:
+    return cls(**fields)
+
+
+def _reduce_frozen(obj: Any) -> tuple[Any, ...]:
+    return _rebuild, (type(obj), {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)})
+
+
+def _register_pickling(module: ModuleType) -> None:
+    """Frozen dataclasses compiled by mypyc do not unpickle (their ``__setattr__`` refuses the
+    state; mypyc/mypyc#1213): rebuild them through their constructor instead, as pickle and
+    ``copy.deepcopy`` do for the Python ones. (Every one here has only ``init`` fields.)"""
+    for obj in vars(module).values():
+        if (
+            isinstance(obj, type)
+            and obj.__module__ == module.__name__
+            and dataclasses.is_dataclass(obj)
+            and obj.__dataclass_params__.frozen  # type: ignore[attr-defined]
+        ):
+            copyreg.pickle(obj, _reduce_frozen)
+
+
+class _CompiledLoader(importlib.machinery.ExtensionFileLoader):
+    def exec_module(self, module: ModuleType) -> None:
+        super().exec_module(module)
+        # a compiled module's own imports of the group's modules are initialised by mypyc
+        # directly, without this loader: take every group module loaded so far
+        for name in MODULES:
+            loaded = sys.modules.get(name)
+            if loaded is not None:
+                _register_pickling(loaded)
+
+
 class _CompiledFinder:
     """Serves the compiled modules of one build, ahead of the source tree."""
 
@@ -113,7 +149,7 @@ class _CompiledFinder:
         so = self.files.get(fullname)
         if so is None:
             return None
-        loader = importlib.machinery.ExtensionFileLoader(fullname, str(so))
+        loader = _CompiledLoader(fullname, str(so))
         return importlib.util.spec_from_file_location(fullname, so, loader=loader)
 
 

@@ -142,3 +142,39 @@ def test_a_failed_build_fails_make_test_and_leaves_no_build(tmp_path: Path) -> N
     assert optional.returncode == 0
     assert "will run as Python" in optional.stderr
     assert not out.exists()
+
+
+def test_the_loops_value_objects_pickle_and_copy_as_in_python() -> None:
+    # compiled frozen dataclasses do not unpickle by themselves (mypyc/mypyc#1213); a study's
+    # worker process receives patients and parameters this way
+    import copy
+    import pickle
+
+    from backend.controller.automaton import AutomatonParams, TaskAutomaton
+    from backend.controller.fasf_aan import FasfAanParams
+    from backend.safety import SafetyLimits
+    from backend.sim.actuators import Fault, FaultKind
+    from backend.sim.cohort import by_id
+
+    a = TaskAutomaton("table_to_mouth", AutomatonParams(range_of_motion=1.0, ntrials=1))
+    t = 0.0
+    while not a.trials and t < 60.0:  # one trial, moved by hand: the TrialResult and its phases
+        t += 0.01
+        a.update(t, t if t < 1.5 else max(0.0, 3.0 - t))  # up to the mouth and back
+    values = [
+        by_id("P07"),
+        by_id("S03"),
+        FasfAanParams(tau0=4.0),
+        AutomatonParams(range_of_motion=1.2),
+        SafetyLimits(command_limit=3.0, device_limit=10.0, position_ranges=((0.0, 1.0),)),
+        Fault(FaultKind.NAN, "elbow_torque", 1.0, 2.0),
+        a.trials[0],
+        a.events[0],
+        *a.phases,
+    ]
+    for v in values:
+        assert pickle.loads(pickle.dumps(v)) == v, type(v)
+        assert copy.deepcopy(v) == v, type(v)
+    if native.status().active:
+        assert str(type(values[0]).__module__) == "backend.sim.patient"
+        assert str(sys.modules["backend.sim.patient"].__file__).endswith((".so", ".pyd"))
