@@ -141,4 +141,6 @@ def joint_velocities(
         raise ControllerInputError("non-finite jacobian or twist")
     require_nonnegative("damping", damping)
     jjt = j @ j.T + (damping * damping) * np.eye(j.shape[0])
+    if damping > 0.0:  # J J^T + lambda^2 I is positive definite: a plain solve
+        return np.asarray(j.T @ np.linalg.solve(jjt, x), dtype=np.float64)
     return np.asarray(j.T @ np.linalg.lstsq(jjt, x, rcond=None)[0], dtype=np.float64)

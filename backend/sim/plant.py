@@ -339,8 +339,10 @@ class EndEffectorPlant:
         self.human: HandForceModel = EndEffectorPatient(
             patient, np.random.default_rng(patient_seed), center, radius
         )
-        self._jacp = np.zeros((3, m.nv))
-        self._jacr = np.zeros((3, m.nv))
+        # the Jacobian's rows written in place by mj_jacSite: linear (0-2) and angular (3-5)
+        self._jac = np.zeros((6, m.nv))
+        self._jacp, self._jacr = self._jac[:3], self._jac[3:]
+        self._ft = self.data.sensor("ft_force").data  # a view, looked up once
         self.reset()
 
     def _solve_start_pose(self) -> None:
@@ -354,8 +356,7 @@ class EndEffectorPlant:
             zaxis = d.site_xmat[self._site].reshape(3, 3)[:, 2]
             err_r = np.cross(zaxis, np.array([0.0, 0.0, -1.0]))  # handle axis pointing down
             mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self._site)
-            jac = np.vstack([self._jacp, self._jacr])
-            dq = joint_velocities(jac, np.concatenate([err_p, err_r]), damping=0.05)
+            dq = joint_velocities(self._jac, np.concatenate([err_p, err_r]), damping=0.05)
             d.qpos[:] += dq
             if np.linalg.norm(err_p) < 1e-6 and np.linalg.norm(err_r) < 1e-6:
                 break
@@ -387,7 +388,7 @@ class EndEffectorPlant:
     def _raw_force(self) -> np.ndarray:
         d = self.data
         rot = d.site_xmat[self._ft_site].reshape(3, 3)
-        return np.asarray(rot @ d.sensor("ft_force").data, dtype=float)
+        return np.asarray(rot @ self._ft, dtype=float)
 
     def measure(self) -> EEMeasurement:
         d = self.data
@@ -436,12 +437,13 @@ class EndEffectorPlant:
         err = d.xmat[self._handle].reshape(3, 3) @ res
         omega = self.admittance.orientation_rate((0.0, 0.0, 0.0), tuple(err), (0.0, 0.0, 0.0))
         mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self._site)
-        jac = np.vstack([self._jacp, self._jacr])
-        qd = joint_velocities(jac, np.concatenate([xdot, omega]), damping=0.02)  # eq. 9
+        qd = joint_velocities(self._jac, np.concatenate([xdot, omega]), damping=0.02)  # eq. 9
         # the robot's joint speed and acceleration limits (as a UR5's speedj)
         step = JOINT_ACCEL_LIMIT * dt
         prev = self._qd_cmd
-        qd = np.clip(np.clip(qd, prev - step, prev + step), -JOINT_SPEED_LIMIT, JOINT_SPEED_LIMIT)
+        # (the ufuncs themselves: np.clip's Python wrapper costs more than the clipping here)
+        qd = np.minimum(np.maximum(qd, prev - step), prev + step)
+        qd = np.minimum(np.maximum(qd, -JOINT_SPEED_LIMIT), JOINT_SPEED_LIMIT)
         self._qd_cmd = qd
         d.ctrl[:] = qd
         n = max(1, round(dt / self.dt))
