@@ -97,6 +97,10 @@ class StopFlag:
             self.reason = ""
 
 
+#: receives a trial's (or lap's) new samples, by trial or lap number; False if it cannot keep up
+Sink = Callable[[int, dict[str, NDArray[np.float64]]], bool]
+
+
 @dataclass
 class LoopHooks:
     """How the caller takes part in the loop; every hook is optional.
@@ -116,7 +120,7 @@ class LoopHooks:
 
     pace: Callable[[float], None] | None = None
     stop: StopFlag | None = None
-    sink: Callable[[int, dict[str, NDArray[np.float64]]], bool] | None = None
+    sink: Sink | None = None
     sink_period_s: float = 0.1
     on_event: Callable[[dict[str, Any]], None] | None = None
     on_trial: Callable[[TrialRecord], None] | None = None
@@ -720,24 +724,13 @@ def _run_exo(
         "q_shoulder",
         "q_elbow",
     )
-    width = len(names)
-    # one row a tick, interleaved (one call to extend instead of one append per signal)
-    rows: array[float] = array("d")
+    samples = _SampleRows(names)
     phase_q: list[array[float]] = []
     trial_events: list[dict[str, Any]] = []
     trial_index = 0
     tau_for_trial = 0.0
-    sent = 0
     state_code = 0
     assist_now = False
-
-    def flush_sink() -> bool:
-        nonlocal sent
-        if sink is None or len(rows) == sent * width:
-            return True
-        block = _columns(rows, names, sent)
-        sent = len(rows) // width
-        return bool(sink(trial_index, block))
 
     human = plant.human
     q_rest = plant.measure().q[i]
@@ -745,7 +738,6 @@ def _run_exo(
     # the hot loop: bound methods and locals (this runs 1000 times a simulated second)
     measure, check, limit = plant.measure, env.check, env.limit
     ctrl_step, apply, advance = ctrl.step, plant.apply, plant.advance
-    extend = rows.extend
     rest_until = autom.rest_s - REST_SETTLE_S
     assisting = controller != "none"
     while True:
@@ -797,9 +789,7 @@ def _run_exo(
                         0.0 if (autom.evaluation_trial and trial_index == 1) else ctrl.tau_aan
                     )
                     d_ev["tau_aan_nm"] = tau_for_trial
-                    rows = array("d")
-                    extend = rows.extend
-                    sent = 0
+                    samples.reset()
                     phase_q = []
                     trial_events = [d_ev]
                 if hooks.on_event:
@@ -820,7 +810,7 @@ def _run_exo(
             if out.phase is not None and phase_q:
                 phase_q[-1].append(q[i])
         if trial_index:
-            extend(
+            samples.add(
                 (
                     t,
                     q[i],
@@ -834,15 +824,19 @@ def _run_exo(
                     q[1],
                 )
             )
-            if sink is not None and len(rows) // width - sent >= sink_every and not flush_sink():
+            if (
+                sink is not None
+                and samples.unsent >= sink_every
+                and not samples.send(sink, trial_index)
+            ):
                 stop = env.protective_stop(t, "the sample writer fell behind (queue full)")
         if out is not None and out.trial_completed is not None:
-            flush_sink()
+            samples.send(sink, trial_index)
             rec = _exo_trial_record(
                 out,
                 task,
                 fasf,
-                _columns(rows, names, 0),
+                samples.columns(),
                 phase_q,
                 trial_events,
                 tau_for_trial,
@@ -868,19 +862,48 @@ def _run_exo(
         if t > max_t:
             stop = env.protective_stop(t, "the protocol ran past its time limit")
             break
-    flush_sink()
+    samples.send(sink, trial_index)
     result.status, result.stop_reason = _stop_status(stop, flag)
     result.sim_time_s = plant.t
     result.wall_time_s = time.perf_counter() - wall0
     return result
 
 
-def _columns(
-    rows: array[float], names: tuple[str, ...], start: int
-) -> dict[str, NDArray[np.float64]]:
-    """The signals of interleaved rows (one a tick, a column per name), from row ``start`` on."""
-    table = np.frombuffer(rows, dtype=np.float64).reshape(-1, len(names))[start:]
-    return {n: table[:, k].copy() for k, n in enumerate(names)}
+class _SampleRows:
+    """A trial's (or lap's) samples: one interleaved row a tick, a column per name (one call to
+    ``extend`` a tick instead of one ``append`` per signal), and how many the sink has had."""
+
+    __slots__ = ("_rows", "_sent", "names", "width")
+
+    def __init__(self, names: tuple[str, ...]) -> None:
+        self.names = names
+        self.width = len(names)
+        self.reset()
+
+    def reset(self) -> None:
+        self._rows: array[float] = array("d")
+        self._sent = 0
+
+    def add(self, row: tuple[float, ...]) -> None:
+        self._rows.extend(row)
+
+    @property
+    def unsent(self) -> int:
+        """Rows the sink has not had yet."""
+        return len(self._rows) // self.width - self._sent
+
+    def columns(self, start: int = 0) -> dict[str, NDArray[np.float64]]:
+        """The signals from row ``start`` on, a contiguous copy per name."""
+        table = np.frombuffer(self._rows, dtype=np.float64).reshape(-1, self.width)[start:]
+        return {n: table[:, k].copy() for k, n in enumerate(self.names)}
+
+    def send(self, sink: Sink | None, key: int) -> bool:
+        """Give the sink the rows it has not had (under ``key``); False if it refused them."""
+        if sink is None or self.unsent == 0:
+            return True
+        block = self.columns(self._sent)
+        self._sent = len(self._rows) // self.width
+        return bool(sink(key, block))
 
 
 class _ExoTrial(TrialRecord):
@@ -1032,9 +1055,7 @@ def _run_circle(
     prev_angle = angle0
     travelled = 0.0
     lap_start = 0.0
-    width = len(names)
-    rows: array[float] = array("d")  # interleaved, a row a control period
-    sent = 0
+    samples = _SampleRows(names)  # a row a control period
     stop: SafetyStop | None = None
     ref_angle = angle0
     while lap < laps:
@@ -1094,12 +1115,9 @@ def _run_circle(
             f_ht,
             f_htd,
         )
-        rows.extend(row)
-        if sink is not None and len(rows) // width - sent >= sink_every:
-            block = _columns(rows, names, sent)
-            sent = len(rows) // width
-            if not sink(lap + 1, block):
-                stop = env.protective_stop(t, "the sample writer fell behind (queue full)")
+        samples.add(row)
+        if sink is not None and samples.unsent >= sink_every and not samples.send(sink, lap + 1):
+            stop = env.protective_stop(t, "the sample writer fell behind (queue full)")
         ang = math.atan2(pos[1] - cy, pos[0] - cx)
         step_ang = (ang - prev_angle + math.pi) % (2 * math.pi) - math.pi
         prev_angle = ang
@@ -1110,7 +1128,7 @@ def _run_circle(
             rec_lap, rec_trial = _lap_records(
                 lap + 1,
                 modes[lap],
-                _columns(rows, names, 0),
+                samples.columns(),
                 lap_done,
                 lap_start,
                 plant.t,
@@ -1131,8 +1149,7 @@ def _run_circle(
             if lap < laps:
                 plant.human.set_mode(modes[lap])
             lap_start = plant.t
-            rows = array("d")
-            sent = 0
+            samples.reset()
         if pace is not None:
             pace(t)
         stop = _hold(stop, env, flag, hooks, t)
