@@ -1125,6 +1125,7 @@ def _run_circle(
         lap_done = travelled >= 2 * math.pi * (lap + 1)
         timed_out = plant.t - lap_start >= task.lap_time_limit_s
         if lap_done or timed_out:
+            samples.send(sink, lap + 1)  # the lap's last samples, before its record
             rec_lap, rec_trial = _lap_records(
                 lap + 1,
                 modes[lap],
@@ -1155,6 +1156,8 @@ def _run_circle(
         stop = _hold(stop, env, flag, hooks, t)
         if stop is not None or (flag is not None and flag.kind == "stop"):
             break
+    if lap < laps:  # stopped during a lap: what it recorded so far
+        samples.send(sink, lap + 1)
     result.status, result.stop_reason = _stop_status(stop, flag)
     result.sim_time_s = plant.t
     result.wall_time_s = time.perf_counter() - wall0

@@ -164,6 +164,32 @@ def test_sink_receives_blocks_and_a_full_queue_is_a_protective_stop() -> None:
 
 
 @pytest.mark.parametrize(
+    ("task", "patient", "controller", "trials"),
+    [("table_to_mouth", "P01", "fasf_aan", 2), ("circle_tracking", "S01", "motion_trend", 2)],
+)
+def test_the_sink_gets_every_sample_of_every_trial(
+    task: str, patient: str, controller: str, trials: int
+) -> None:
+    got: dict[int, list[np.ndarray]] = {}
+
+    def sink(trial: int, block: dict[str, np.ndarray]) -> bool:
+        got.setdefault(trial, []).append(block["t"])
+        return True
+
+    r = run_protocol(task, patient, controller, trials=trials, seed=0, hooks=LoopHooks(sink=sink))
+    assert r.status == "completed"
+    assert sorted(got) == [t.index for t in r.trials]
+    for t in r.trials:  # the blocks, joined, start with the trial's own signal: none held back
+        joined = np.concatenate(got[t.index])
+        own = t.signals["t"]
+        np.testing.assert_array_equal(joined[: own.size], own)
+        if task == "circle_tracking":  # laps follow each other: exactly the lap
+            assert joined.size == own.size
+        else:  # the exoskeleton streams the rest after a trial under that trial too
+            assert joined.size > own.size
+
+
+@pytest.mark.parametrize(
     ("fault", "reason"),
     [
         (Fault(FaultKind.NAN, "elbow_torque", 1.0, 1.1), "non_finite_sensor"),
