@@ -11,7 +11,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
-from backend.models import ClinicalAssessment, Patient, Session, SimProfile, Trial, User
+from backend.models import ClinicalAssessment, Patient, Session, Trial, User
 from backend.reports.data import (
     AssessmentRow,
     PatientInfo,
@@ -23,7 +23,7 @@ from backend.reports.data import (
 )
 from backend.schemas.assessment import MAX_SCORE
 from backend.services.patients import get_patient
-from backend.services.sessions import get_session
+from backend.services.sessions import get_session, virtual_patient_of
 from backend.services.trials import trial_signals, trials_of, trials_of_patient
 
 PLOT_POINTS = 3000  # the representative trial's signals are decimated to about this many
@@ -55,7 +55,6 @@ def _trial(t: Trial) -> TrialRow:
 
 
 def _info(db: Db, s: Session) -> SessionInfo:
-    prof = db.get(SimProfile, s.sim_profile_id) if s.sim_profile_id else None
     exo = s.device == "exoskeleton"
     limit = float(s.params.get("tau0" if exo else "force_limit_n", 0.0))
     return SessionInfo(
@@ -70,7 +69,7 @@ def _info(db: Db, s: Session) -> SessionInfo:
         trials_planned=s.trials,
         status=s.status,
         status_reason=s.status_reason,
-        sim_profile=prof.cohort_id if prof else None,
+        sim_profile=virtual_patient_of(db, s),
         seed=s.seed,
         therapist=_name(db, s.therapist_id),
         created_at=s.created_at,

@@ -96,8 +96,13 @@ def list_sessions(db: Db, user: User, patient_id: int | None) -> list[Session]:
     return list(db.scalars(stmt).all())
 
 
-def public(db: Db, row: Session) -> SessionPublic:
+def virtual_patient_of(db: Db, row: Session) -> str | None:
+    """The cohort id (e.g. ``P07``) of the session's virtual patient, if it has one."""
     prof = db.get(SimProfile, row.sim_profile_id) if row.sim_profile_id else None
+    return prof.cohort_id if prof else None
+
+
+def public(db: Db, row: Session) -> SessionPublic:
     return SessionPublic(
         id=row.id,
         patient_id=row.patient_id,
@@ -108,7 +113,7 @@ def public(db: Db, row: Session) -> SessionPublic:
         params=row.params,
         trials=row.trials,
         speed=row.speed,
-        sim_profile=prof.cohort_id if prof else None,
+        sim_profile=virtual_patient_of(db, row),
         seed=row.seed,
         status=row.status,
         status_reason=row.status_reason,
