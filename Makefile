@@ -2,10 +2,12 @@
 SHELL := /bin/bash
 .DEFAULT_GOAL := help
 
-export UV_PYTHON_DOWNLOADS := never
+# uv may fetch a managed Python when the machine has none in requires-python's range; set
+# UV_PYTHON_DOWNLOADS=never (or manual) yourself to forbid it.
 # trust the machine's certificate store (sites that inspect TLS add their CA there)
 export UV_SYSTEM_CERTS ?= 1
-export PATH := $(HOME)/.local/bin:$(PATH)
+# scripts/bootstrap-uv.sh links uv here when the machine has none (PEP 668 systems included)
+export PATH := $(CURDIR)/.bootstrap/bin:$(HOME)/.local/bin:$(PATH)
 UV ?= uv
 HOST ?= 127.0.0.1
 PORT ?= 8000
@@ -16,11 +18,8 @@ PYTEST_ARGS ?=
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-8s %s\n", $$1, $$2}'
 
-uv:  ## bootstrap uv if it is missing (from PyPI, with the machine's Python)
-	@command -v $(UV) >/dev/null 2>&1 || { \
-	  echo "uv not found: installing it with pip --user"; \
-	  python3 -m pip install --user --quiet uv; }
-	@$(UV) --version
+uv:  ## use the machine's uv, or install it (pipx, else a private venv in .bootstrap/)
+	@bash scripts/bootstrap-uv.sh
 
 install: uv  ## create .venv exactly as uv.lock says
 	$(UV) sync --frozen

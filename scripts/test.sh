@@ -3,10 +3,10 @@
 # "no tests collected" (pytest exit code 5), so nothing can pass silently.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-export UV_PYTHON_DOWNLOADS=never
 export UV_SYSTEM_CERTS="${UV_SYSTEM_CERTS:-1}"
-export PATH="$HOME/.local/bin:$PATH"
+export PATH="$PWD/.bootstrap/bin:$HOME/.local/bin:$PATH"
 
+bash scripts/bootstrap-uv.sh
 uv sync --frozen
 
 # The compiled 1 kHz loop (mypyc): the suite tests what `make run` serves, and requires it
