@@ -9,6 +9,7 @@ from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import TimeoutError as SQLAlchemyTimeoutError
 from sqlalchemy.orm import sessionmaker
 
 from backend import __version__, native
@@ -26,7 +27,7 @@ from backend.api.routes import (
     trials,
 )
 from backend.core.config import Settings, get_settings
-from backend.core.db import make_engine, upgrade_database
+from backend.core.db import WRITER_POOL, make_engine, upgrade_database
 
 API_PREFIX = "/api/v1"
 
@@ -56,6 +57,9 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         )
         engine = make_engine(settings)
         factory = sessionmaker(engine, expire_on_commit=False)
+        # the session runtime's own engine: its writers never wait for a request's connection
+        runtime_engine = make_engine(settings, WRITER_POOL)
+        runtime_factory = sessionmaker(runtime_engine, expire_on_commit=False)
         views = LiveViews(
             LiveSettings(
                 data_dir=settings.data_dir,
@@ -68,7 +72,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
                 enabled=settings.live_view,
             )
         )
-        manager = SessionManager(factory, views=views, units=settings.sim_device_units)
+        manager = SessionManager(runtime_factory, views=views, units=settings.sim_device_units)
         manager.recover()
         app.state.sessionmaker = factory
         app.state.sessions = manager
@@ -77,6 +81,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             yield
         finally:
             manager.shutdown()
+            runtime_engine.dispose()
             engine.dispose()
 
     app = FastAPI(
@@ -101,7 +106,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.include_router(reports.router, prefix=API_PREFIX)
     app.include_router(metrics.router, prefix=API_PREFIX)
 
-    from backend.services.errors import ConflictError, NotFoundError
+    from backend.api import hardening
+    from backend.services.errors import ConflictError, ForbiddenError, NotFoundError
 
     @app.exception_handler(NotFoundError)
     async def _not_found(_request: Request, exc: NotFoundError) -> JSONResponse:
@@ -110,6 +116,20 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     @app.exception_handler(ConflictError)
     async def _conflict(_request: Request, exc: ConflictError) -> JSONResponse:
         return JSONResponse(status_code=409, content={"detail": str(exc)})
+
+    @app.exception_handler(ForbiddenError)
+    async def _forbidden(_request: Request, exc: ForbiddenError) -> JSONResponse:
+        return JSONResponse(status_code=403, content={"detail": str(exc)})
+
+    @app.exception_handler(SQLAlchemyTimeoutError)
+    async def _busy(_request: Request, _exc: SQLAlchemyTimeoutError) -> JSONResponse:
+        return JSONResponse(
+            status_code=503,
+            content={"detail": "the service is busy: try again in a moment"},
+            headers={"Retry-After": "1"},
+        )
+
+    hardening.install(app, API_PREFIX, settings.max_body_bytes)
 
     _serve_dashboard(app, settings.frontend_dist)
     return app
@@ -136,10 +156,18 @@ def _serve_dashboard(app: FastAPI, dist: Path) -> None:
     root = dist.resolve()
     index = root / "index.html"
 
-    @app.get("/{path:path}", include_in_schema=False, response_model=None)
-    def dashboard(path: str) -> Response:
+    from starlette.exceptions import HTTPException as StarletteHTTPException
+
+    from backend.api.hardening import allowed_methods
+
+    @app.get("/{path:path}", include_in_schema=False, response_model=None, name="dashboard")
+    def dashboard(request: Request, path: str) -> Response:
         if path == "api" or path.startswith("api/"):
-            return JSONResponse(status_code=404, content={"detail": f"no route /{path}"})
+            if allowed_methods(app, request.scope):  # the path exists, for other methods
+                raise StarletteHTTPException(405)
+            return JSONResponse(status_code=404, content={"detail": f"no route /{path[:120]}"})
+        if "\x00" in path or len(path) > 1024:
+            return JSONResponse(status_code=404, content={"detail": "no such page"})
         if not index.is_file():
             return HTMLResponse(
                 "<!doctype html><title>ReachAssist</title><p>The dashboard is not built: "

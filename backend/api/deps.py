@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import re
 from collections.abc import Iterator
 from typing import Annotated, Any
 
@@ -94,6 +95,20 @@ def record(
     db.commit()
 
 
+_UNSAFE = re.compile(r"[^A-Za-z0-9_-]+")
+
+
+def safe_filename(name: str) -> str:
+    """A download name from a safe alphabet (letters, digits, ``-``, ``_``; one dot before the
+    extension): an MRN such as ``a/../../x`` or a quote cannot reach the header or a path."""
+    stem, dot, ext = name.rpartition(".")
+    if not dot:
+        stem, ext = name, ""
+    clean = _UNSAFE.sub("_", stem).strip("_")[:120] or "download"
+    ext = _UNSAFE.sub("", ext)[:10]
+    return f"{clean}.{ext}" if ext else clean
+
+
 def export(
     request: HTTPConnection,
     db: Session,
@@ -121,5 +136,5 @@ def export(
     )
     headers = {"X-Content-SHA256": digest}
     if filename:
-        headers["Content-Disposition"] = f'attachment; filename="{filename}"'
+        headers["Content-Disposition"] = f'attachment; filename="{safe_filename(filename)}"'
     return Response(body, media_type=media_type, headers=headers)

@@ -36,6 +36,9 @@ class Settings(BaseSettings):
         default=5, ge=1, le=100, validation_alias="LOGIN_ATTEMPTS_PER_5_MIN"
     )
 
+    max_body_bytes: int = Field(
+        default=1024 * 1024, ge=1024, le=64 * 1024 * 1024, validation_alias="MAX_BODY_BYTES"
+    )
     sim_device_units: int = Field(default=2, ge=1, le=16, validation_alias="SIM_DEVICE_UNITS")
     live_view: bool = Field(default=True, validation_alias="LIVE_VIEW")
     rerun_web_port: int = Field(default=9090, ge=1024, le=65535, validation_alias="RERUN_WEB_PORT")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
 from sqlalchemy import Engine, create_engine, event
@@ -12,13 +13,26 @@ from backend.core.config import Settings
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def make_engine(settings: Settings) -> Engine:
-    """Create the engine; SQLite gets WAL, ``synchronous=FULL`` and foreign keys on."""
+#: the request engine's pool: one connection for each of the server's worker threads (anyio's
+#: default limit, 40), so a request never waits for a connection another holds
+REQUEST_POOL = {"pool_size": 10, "max_overflow": 30, "pool_timeout": 10.0}
+#: the session writers' own engine: never shared with requests
+WRITER_POOL = {"pool_size": 4, "max_overflow": 28, "pool_timeout": 30.0}
+
+
+def make_engine(settings: Settings, pool: Mapping[str, float] | None = None) -> Engine:
+    """Create an engine; SQLite gets WAL, ``synchronous=FULL`` and foreign keys on. Bound
+    parameters never appear in its errors or logs (they hold patient data)."""
+    pool = dict(REQUEST_POOL if pool is None else pool)
     url = make_url(settings.sqlalchemy_url)
     if url.get_backend_name() == "sqlite":
+        if not url.database or url.database == ":memory:":
+            pool = {}  # one connection, shared (SQLAlchemy's pool for an in-memory database)
         if url.database and url.database != ":memory:":
             Path(url.database).parent.mkdir(parents=True, exist_ok=True)
-        engine = create_engine(url, connect_args={"check_same_thread": False})
+        engine = create_engine(
+            url, connect_args={"check_same_thread": False}, hide_parameters=True, **pool
+        )
 
         @event.listens_for(engine, "connect")
         def _sqlite_pragmas(dbapi_conn, _record):  # type: ignore[no-untyped-def]
@@ -29,7 +43,7 @@ def make_engine(settings: Settings) -> Engine:
             cur.close()
 
         return engine
-    return create_engine(url, pool_pre_ping=True)
+    return create_engine(url, pool_pre_ping=True, hide_parameters=True, **pool)
 
 
 def upgrade_database(settings: Settings, revision: str = "head") -> None:

@@ -44,6 +44,10 @@ class SessionNotFoundError(LookupError):
     """No session with that id."""
 
 
+class ManagerBusyError(RuntimeError):
+    """The manager could not take the request now (another start holds it): try again."""
+
+
 def speed_factor(speed: str) -> float | None:
     """``realtime`` -> 1.0, ``as_fast_as_possible`` -> None, a number -> that factor (> 0)."""
     if speed == "realtime":
@@ -479,8 +483,21 @@ class SessionManager:
             raise SessionNotFoundError(f"no session {session_id}")
         return row
 
+    #: how long a start waits for another start to finish before it answers "busy"
+    LOCK_WAIT_S = 2.0
+
     def start(self, session_id: int) -> SessionRun:
-        with self._lock, self.factory() as db:
+        """Start a configured session. The database says ``running`` only once its threads
+        exist and are started; anything failing on the way leaves it ``configured``."""
+        if not self._lock.acquire(timeout=self.LOCK_WAIT_S):
+            raise ManagerBusyError("the device service is busy starting sessions: try again")
+        try:
+            return self._start(session_id)
+        finally:
+            self._lock.release()
+
+    def _start(self, session_id: int) -> SessionRun:
+        with self.factory() as db:
             row = self._row(db, session_id)
             if row.status != "configured":
                 raise SessionStateError(
@@ -489,8 +506,8 @@ class SessionManager:
             busy = self.busy_devices().get(row.device, [])
             if len(busy) >= self.units:
                 raise SessionStateError(
-                    f"every simulated {row.device} ({self.units}) is in use, by session"
-                    f"{'s' if len(busy) > 1 else ''} {', '.join(map(str, busy))}"
+                    f"every simulated {row.device} ({self.units}) is in use: wait until a "
+                    "session ends"
                 )
             config = {
                 "task": row.task,
@@ -505,20 +522,41 @@ class SessionManager:
                 "params_hash": row.params_hash,
                 "sim_model_version": row.sim_model_version,
             }
-            row.status = "running"
-            row.started_at = utcnow()
-            db.commit()
             recording = (
                 self.views.open(session_id, row.task, str(config["sim_profile"]))
                 if self.views is not None
                 else None
             )
-            run = SessionRun(
-                session_id, config, self.factory, self.queue_size, recording, self.views
-            )
+            try:
+                run = SessionRun(
+                    session_id, config, self.factory, self.queue_size, recording, self.views
+                )
+                row.status = "running"
+                row.started_at = utcnow()
+                db.commit()
+            except BaseException:
+                db.rollback()
+                if recording is not None:
+                    (self.views.close(recording) if self.views else recording.close())
+                raise
             self._runs[session_id] = run
-            run.start()
+            try:
+                run.start()
+            except BaseException as exc:  # no thread: the database must not say running
+                run.live.status = "failed"
+                run.ended.set()
+                self._end_in_database(session_id, "failed", f"could not start: {exc}")
+                raise
             return run
+
+    def _end_in_database(self, session_id: int, status: str, reason: str) -> None:
+        with self.factory() as db:
+            db.execute(
+                update(Session)
+                .where(Session.id == session_id, Session.status.in_(ACTIVE))
+                .values(status=status, status_reason=reason, ended_at=utcnow())
+            )
+            db.commit()
 
     def _profile_id(self, db: OrmSession, row: Session) -> str:
         from backend.models import SimProfile
@@ -531,6 +569,12 @@ class SessionManager:
     def run(self, session_id: int) -> SessionRun:
         run = self._runs.get(session_id)
         if run is None or not run.alive:
+            if run is not None:
+                # its threads are gone: if its end was never stored, store it now, so the
+                # database never shows a running session that nothing runs
+                self._end_in_database(
+                    session_id, "failed", "the session's runtime ended without storing its end"
+                )
             raise SessionStateError(f"session {session_id} is not running")
         return run
 

@@ -5,16 +5,16 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, Field, model_validator
+
+from backend.schemas.common import InputModel
 
 MAX_SCORE = {"ARAT": 57.0, "WMFT": 75.0}
 
 
-class AssessmentCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class AssessmentCreate(InputModel):
     instrument: Literal["ARAT", "WMFT"]
-    score: float = Field(ge=0, description="ARAT 0-57; WMFT functional ability scale 0-75")
+    score: float = Field(ge=0, le=75, description="ARAT 0-57; WMFT functional ability scale 0-75")
     assessed_at: datetime
     notes: str = Field(default="", max_length=2000)
 

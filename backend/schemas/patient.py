@@ -7,13 +7,23 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from backend.schemas.common import InputModel
+
 Sex = Literal["female", "male", "other", "unknown"]
 Side = Literal["left", "right", "both"]
 
 
-class PatientBase(BaseModel):
-    model_config = ConfigDict(extra="forbid", str_strip_whitespace=True)
+#: the schema's bound (a service running across New Year still refuses a future year below)
+_THIS_YEAR = datetime.now(UTC).year
 
+
+def _past_year(v: int) -> int:
+    if v > datetime.now(UTC).year:
+        raise ValueError("birth_year is in the future")
+    return v
+
+
+class PatientBase(InputModel):
     mrn: str = Field(
         min_length=3,
         max_length=64,
@@ -21,7 +31,7 @@ class PatientBase(BaseModel):
         description="medical record number",
     )
     display_name: str = Field(min_length=1, max_length=200, description="name or initials")
-    birth_year: int = Field(ge=1900, description="year of birth")
+    birth_year: int = Field(ge=1900, le=_THIS_YEAR, description="year of birth")
     sex: Sex
     weight_kg: float = Field(ge=20, le=300, description="kg")
     height_cm: float = Field(ge=100, le=230, description="cm")
@@ -32,27 +42,30 @@ class PatientBase(BaseModel):
     @field_validator("birth_year")
     @classmethod
     def _not_in_future(cls, v: int) -> int:
-        if v > datetime.now(UTC).year:
-            raise ValueError("birth_year is in the future")
-        return v
+        return _past_year(v)
 
 
 class PatientCreate(PatientBase):
-    therapist_id: int | None = Field(default=None, description="default: the creating therapist")
+    therapist_id: int | None = Field(
+        default=None, ge=1, le=2**63 - 1, description="default: the creating therapist"
+    )
 
 
-class PatientUpdate(BaseModel):
-    model_config = ConfigDict(extra="forbid", str_strip_whitespace=True)
-
+class PatientUpdate(InputModel):
     display_name: str | None = Field(default=None, min_length=1, max_length=200)
-    birth_year: int | None = Field(default=None, ge=1900)
+    birth_year: int | None = Field(default=None, ge=1900, le=_THIS_YEAR)
     sex: Sex | None = None
     weight_kg: float | None = Field(default=None, ge=20, le=300)
     height_cm: float | None = Field(default=None, ge=100, le=230)
     affected_side: Side | None = None
     diagnosis: str | None = Field(default=None, max_length=2000)
     onset_months: int | None = Field(default=None, ge=0, le=600)
-    therapist_id: int | None = None
+    therapist_id: int | None = Field(default=None, ge=1, le=2**63 - 1)
+
+    @field_validator("birth_year")
+    @classmethod
+    def _not_in_future(cls, v: int | None) -> int | None:
+        return None if v is None else _past_year(v)
 
 
 class PatientPublic(PatientBase):

@@ -5,17 +5,17 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, Field, field_validator
+
+from backend.schemas.common import InputModel
 
 Device = Literal["exoskeleton", "end_effector"]
 Task = Literal["pick_and_place", "table_to_mouth", "circle_tracking"]
 Controller = Literal["fasf_aan", "ranked", "motion_trend", "passive", "none"]
 
 
-class SessionCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    patient_id: int
+class SessionCreate(InputModel):
+    patient_id: int = Field(ge=1, le=2**63 - 1)
     device: Device
     task: Task
     controller: Controller

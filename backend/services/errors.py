@@ -7,3 +7,7 @@ class NotFoundError(LookupError):
 
 class ConflictError(ValueError):
     """The request conflicts with the stored state (duplicate MRN, a running session...)."""
+
+
+class ForbiddenError(PermissionError):
+    """The user may see the record but not do this to it (403)."""

@@ -8,7 +8,7 @@ from sqlalchemy.orm import Session as Db
 
 from backend.models import Patient, Session, User, utcnow
 from backend.schemas.patient import PatientCreate, PatientPublic, PatientUpdate
-from backend.services.errors import ConflictError, NotFoundError
+from backend.services.errors import ConflictError, ForbiddenError, NotFoundError
 
 _FIELDS = (
     "id",
@@ -44,16 +44,29 @@ def get_patient(db: Db, user: User, patient_id: int) -> Patient:
     return p
 
 
+def get_writable_patient(db: Db, user: User, patient_id: int) -> Patient:
+    """The patient, for a change: an archived record is read-only until an admin restores it."""
+    p = get_patient(db, user, patient_id)
+    if p.archived_at is not None:
+        raise ConflictError(
+            f"patient {p.mrn} is archived: its record is read-only until an admin restores it"
+        )
+    return p
+
+
 def list_patients(
     db: Db, user: User, q: str | None, limit: int, offset: int, include_archived: bool = False
 ) -> tuple[list[Patient], int]:
     stmt = _visible(user)
     if not include_archived:
         stmt = stmt.where(Patient.archived_at.is_(None))
-    if q:
-        like = f"%{q.strip().lower()}%"
+    if q and q.strip():
+        text = q.strip().lower()  # % and _ are matched as themselves, not as wildcards
         stmt = stmt.where(
-            or_(func.lower(Patient.mrn).like(like), func.lower(Patient.display_name).like(like))
+            or_(
+                func.lower(Patient.mrn).contains(text, autoescape=True),
+                func.lower(Patient.display_name).contains(text, autoescape=True),
+            )
         )
     total = db.scalar(select(func.count()).select_from(stmt.subquery())) or 0
     rows = db.scalars(
@@ -85,7 +98,7 @@ def create_patient(db: Db, user: User, data: PatientCreate) -> Patient:
 
 
 def update_patient(db: Db, user: User, patient_id: int, data: PatientUpdate) -> Patient:
-    p = get_patient(db, user, patient_id)
+    p = get_writable_patient(db, user, patient_id)
     changes = data.model_dump(exclude_unset=True)
     if "therapist_id" in changes:
         if changes["therapist_id"] is None:
@@ -110,5 +123,15 @@ def archive_patient(db: Db, user: User, patient_id: int) -> Patient:
         raise ConflictError("the patient has a running session: stop it first")
     if p.archived_at is None:
         p.archived_at = utcnow()
+    db.flush()
+    return p
+
+
+def restore_patient(db: Db, user: User, patient_id: int) -> Patient:
+    """An archived record made active again (admins only)."""
+    p = get_patient(db, user, patient_id)
+    if user.role != "admin":
+        raise ForbiddenError("only an admin can restore an archived patient")
+    p.archived_at = None
     db.flush()
     return p

@@ -27,9 +27,25 @@ from backend.sim.runner import (
     EXO_DEVICE_LIMIT_NM,
     EXO_PARAM_DEFAULTS,
     TRIALS_RANGE,
+    ProtocolError,
     default_trials,
 )
 from backend.sim.tasks import QOM_TIME_BASES
+
+#: the longest a phase limit, a time limit or a lap limit may be (10 min)
+MAX_PHASE_S = 600.0
+
+
+@dataclass(frozen=True)
+class SessionLimits:
+    """What one session may cost at most, whatever its settings: refused at creation when the
+    configuration could exceed either (the loop's own time bound, ``session_time_bound_s``)."""
+
+    max_simulated_s: float = 4 * 3600.0
+    max_stored_bytes: int = 1024**3  # the signals as recorded, before compression
+
+
+SESSION_LIMITS = SessionLimits()
 
 Kind = Literal["number", "integer", "boolean", "choice", "numbers", "choices"]
 Group = Literal["assistance", "scoring", "protocol", "simulation"]
@@ -63,6 +79,7 @@ def _scoring_fields(what: str, healthy_note: str, limit_note: str) -> list[Field
             f"{what} that scores full marks {healthy_note}".rstrip() + ".",
             "s",
             0.0,
+            maximum=MAX_PHASE_S / 2,
         ),
         Field(
             "t_limit",
@@ -73,6 +90,7 @@ def _scoring_fields(what: str, healthy_note: str, limit_note: str) -> list[Field
             "s",
             0.0,
             exclusive_minimum=True,
+            maximum=MAX_PHASE_S,
         ),
         Field(
             "q_healthy",
@@ -82,6 +100,7 @@ def _scoring_fields(what: str, healthy_note: str, limit_note: str) -> list[Field
             "Movement-quality error (q_rms) that scores full marks (0.1).",
             "",
             0.0,
+            maximum=5.0,
         ),
         Field(
             "q_limit",
@@ -92,6 +111,7 @@ def _scoring_fields(what: str, healthy_note: str, limit_note: str) -> list[Field
             "",
             0.0,
             exclusive_minimum=True,
+            maximum=10.0,
         ),
         Field(
             "n_levels",
@@ -101,6 +121,7 @@ def _scoring_fields(what: str, healthy_note: str, limit_note: str) -> list[Field
             "Number of functional levels; functional ability runs from 0 to N (ARAT: 4).",
             "",
             1.0,
+            maximum=10.0,
         ),
     ]
 
@@ -131,7 +152,7 @@ def _exo_fields(task: str) -> list[Field]:
             "half the scale (eq. 7).",
             "",
             0.0,
-            None,
+            2.0,
             exclusive_minimum=True,
         ),
         Field(
@@ -174,7 +195,7 @@ def _exo_fields(task: str) -> list[Field]:
             f"Table 5: {betas} s).",
             "s",
             0.0,
-            None,
+            MAX_PHASE_S,
             exclusive_minimum=True,
             nullable=True,
             length=len(phases),
@@ -188,6 +209,7 @@ def _exo_fields(task: str) -> list[Field]:
             "x beta",
             1.0,
             exclusive_minimum=True,
+            maximum=10.0,
         ),
         Field(
             "rest_s",
@@ -197,6 +219,7 @@ def _exo_fields(task: str) -> list[Field]:
             "Seconds in the rest state between trials.",
             "s",
             0.0,
+            maximum=300.0,
         ),
         Field(
             "qom_time_base",
@@ -216,6 +239,7 @@ def _exo_fields(task: str) -> list[Field]:
             "N·m/rad",
             0.0,
             exclusive_minimum=True,
+            maximum=500.0,
         ),
         Field(
             "passive_kd",
@@ -226,6 +250,7 @@ def _exo_fields(task: str) -> list[Field]:
             "N·m·s/rad",
             0.0,
             exclusive_minimum=True,
+            maximum=50.0,
         ),
         Field(
             "actuator_gain",
@@ -236,6 +261,7 @@ def _exo_fields(task: str) -> list[Field]:
             "",
             0.0,
             exclusive_minimum=True,
+            maximum=2.0,
         ),
         Field(
             "torque_noise_nm",
@@ -245,6 +271,7 @@ def _exo_fields(task: str) -> list[Field]:
             "Standard deviation of the simulated torque sensor's noise.",
             "N·m",
             0.0,
+            maximum=1.0,
         ),
         Field(
             "angle_noise_rad",
@@ -254,6 +281,7 @@ def _exo_fields(task: str) -> list[Field]:
             "Standard deviation of the simulated angle sensor's noise.",
             "rad",
             0.0,
+            maximum=0.05,
         ),
     ]
 
@@ -269,6 +297,7 @@ def _ee_fields() -> list[Field]:
             "(seed 2 eq. 26: 50 N/m).",
             "N/m",
             0.0,
+            maximum=2000.0,
         ),
         Field(
             "k_an_max",
@@ -279,6 +308,7 @@ def _ee_fields() -> list[Field]:
             "N/m",
             0.0,
             exclusive_minimum=True,
+            maximum=2000.0,
         ),
         Field(
             "r_s",
@@ -288,6 +318,7 @@ def _ee_fields() -> list[Field]:
             "Distance from the circle within which no normal force acts (15 mm).",
             "m",
             0.0,
+            maximum=0.1,
         ),
         Field(
             "r_m",
@@ -298,6 +329,7 @@ def _ee_fields() -> list[Field]:
             "m",
             0.0,
             exclusive_minimum=True,
+            maximum=0.2,
         ),
         Field(
             "a",
@@ -307,6 +339,7 @@ def _ee_fields() -> list[Field]:
             "How fast stiffness grows beyond r_m (eq. 12: 50 1/m).",
             "1/m",
             0.0,
+            maximum=500.0,
         ),
         Field(
             "k_d",
@@ -316,6 +349,7 @@ def _ee_fields() -> list[Field]:
             "Damping of the normal field (eq. 13: 15 N·s/m).",
             "N·s/m",
             0.0,
+            maximum=200.0,
         ),
         Field(
             "f_at_max",
@@ -326,6 +360,7 @@ def _ee_fields() -> list[Field]:
             "N",
             0.0,
             exclusive_minimum=True,
+            maximum=EE_DEVICE_LIMIT_N,
         ),
         Field(
             "f_ha_max",
@@ -336,6 +371,7 @@ def _ee_fields() -> list[Field]:
             "N",
             0.0,
             exclusive_minimum=True,
+            maximum=100.0,
         ),
         Field(
             "f_htd_max",
@@ -346,6 +382,7 @@ def _ee_fields() -> list[Field]:
             "N",
             0.0,
             exclusive_minimum=True,
+            maximum=5.0,
         ),
         Field(
             "w_min",
@@ -355,6 +392,7 @@ def _ee_fields() -> list[Field]:
             "Weight of the oldest sample in the moving weighted mean (0.4).",
             "",
             0.0,
+            maximum=1.0,
         ),
         Field(
             "w_max",
@@ -365,6 +403,7 @@ def _ee_fields() -> list[Field]:
             "",
             0.0,
             exclusive_minimum=True,
+            maximum=1.0,
         ),
         Field(
             "window_m",
@@ -374,6 +413,7 @@ def _ee_fields() -> list[Field]:
             "Samples (8 ms each) over which performance is judged (375 = 3 s).",
             "samples",
             1.0,
+            maximum=3750.0,
         ),
         Field(
             "window_n",
@@ -383,6 +423,7 @@ def _ee_fields() -> list[Field]:
             "Samples over which the motion trend is judged (50 = 0.4 s).",
             "samples",
             1.0,
+            maximum=1250.0,
         ),
         Field(
             "force_limit_n",
@@ -414,6 +455,59 @@ def _ee_fields() -> list[Field]:
             "s",
             0.0,
             exclusive_minimum=True,
+            maximum=MAX_PHASE_S,
+        ),
+        Field(
+            "period",
+            "Control period",
+            "number",
+            "simulation",
+            "The force field's control period Delta T (seed 2: 8 ms).",
+            "s",
+            0.001,
+            0.05,
+        ),
+        Field(
+            "rate_filter_s",
+            "Rate filter time constant",
+            "number",
+            "simulation",
+            "Low-pass time constant on the finite differences of distance and force (16 ms).",
+            "s",
+            0.0,
+            1.0,
+        ),
+        Field(
+            "passive_stiffness_n_per_m",
+            "Passive stiffness",
+            "number",
+            "simulation",
+            "Stiffness of the 'passive' controller that drives the hand round the circle.",
+            "N/m",
+            0.0,
+            2000.0,
+            exclusive_minimum=True,
+        ),
+        Field(
+            "passive_speed_mps",
+            "Passive speed",
+            "number",
+            "simulation",
+            "Speed at which the 'passive' controller drives the hand along the circle.",
+            "m/s",
+            0.0,
+            0.5,
+            exclusive_minimum=True,
+        ),
+        Field(
+            "force_noise_n",
+            "Force sensor noise",
+            "number",
+            "simulation",
+            "Standard deviation of the simulated force sensor's noise.",
+            "N",
+            0.0,
+            5.0,
         ),
         *_scoring_fields("Lap time", "", ""),
     ]
@@ -441,7 +535,7 @@ def protocol_options() -> list[dict[str, Any]]:
     for task, label in TASK_LABEL.items():
         ee = task == "circle_tracking"
         defaults = EE_PARAM_DEFAULTS if ee else EXO_PARAM_DEFAULTS
-        fields = _ee_fields() if ee else _exo_fields(task)
+        fields = list(fields_of(task).values())
         cohort = seed2() if ee else [*seed1(), healthy()]
         out.append(
             {
@@ -468,6 +562,8 @@ def protocol_options() -> list[dict[str, Any]]:
                     }
                     for p in cohort
                 ],
+                "max_simulated_s": SESSION_LIMITS.max_simulated_s,
+                "max_stored_bytes": SESSION_LIMITS.max_stored_bytes,
             }
         )
     return out
@@ -475,3 +571,98 @@ def protocol_options() -> list[dict[str, Any]]:
 
 def _jsonable(v: Any) -> Any:
     return list(v) if isinstance(v, tuple) else v
+
+
+@functools.cache
+def fields_of(task: str) -> dict[str, Field]:
+    """The settable fields of ``task`` by name (every key of its ``params``)."""
+    fs = _ee_fields() if task == "circle_tracking" else _exo_fields(task)
+    return {f.name: f for f in fs}
+
+
+def _excerpt(v: Any) -> str:
+    text = repr(v)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _check_number(f: Field, v: Any, what: str) -> None:
+    """``v`` is a finite number within ``f``'s bounds (an integer for integer fields)."""
+    integer = f.kind == "integer"
+    ok_type = _is_number(v) and (not integer or float(v).is_integer())
+    if not ok_type or not math.isfinite(float(v)):
+        kind = "an integer" if integer else "a finite number"
+        raise ProtocolError(f"{what} must be {kind}, got {_excerpt(v)}")
+    x = float(v)
+    lo, hi = f.minimum, f.maximum
+    below = lo is not None and (x <= lo if f.exclusive_minimum else x < lo)
+    above = hi is not None and (x >= hi if f.exclusive_maximum else x > hi)
+    if below or above:
+        lo_s = f"{lo:g}" + (" (exclusive)" if f.exclusive_minimum else "")
+        hi_s = f"{hi:g}" + (" (exclusive)" if f.exclusive_maximum else "")
+        unit = f" {f.unit}" if f.unit else ""
+        raise ProtocolError(f"{what} must lie from {lo_s} to {hi_s}{unit}, got {_excerpt(v)}")
+
+
+def check_fields(task: str, params: dict[str, Any]) -> None:
+    """Every given parameter has its field's type and lies within its bounds (never clamped)."""
+    known = fields_of(task)
+    for name, v in params.items():
+        f = known.get(name)
+        if f is None:
+            continue  # unknown keys: check_protocol names the known ones
+        if v is None and f.nullable:
+            continue
+        if f.kind in ("number", "integer"):
+            _check_number(f, v, name)
+        elif f.kind == "numbers":
+            if not isinstance(v, list | tuple) or len(v) != f.length:
+                raise ProtocolError(f"{name} must be a list of {f.length} numbers")
+            for k, x in enumerate(v):
+                _check_number(f, x, f"{name}[{k}]")
+        elif f.kind == "boolean":
+            if not isinstance(v, bool):
+                raise ProtocolError(f"{name} must be true or false, got {_excerpt(v)}")
+        elif f.kind == "choice":
+            if v not in f.choices:
+                raise ProtocolError(f"{name} must be one of {', '.join(f.choices)}")
+        elif f.kind == "choices" and (
+            not isinstance(v, list | tuple)
+            or not v
+            or len(v) > TRIALS_RANGE[1]
+            or any(m not in f.choices for m in v)
+        ):
+            raise ProtocolError(
+                f"{name} must be a list of 1 to {TRIALS_RANGE[1]} of {', '.join(f.choices)}"
+            )
+
+
+def validate_protocol(
+    task: str, controller: str, trials: int | None, params: dict[str, Any]
+) -> tuple[int, dict[str, Any]]:
+    """A session's protocol as the API accepts it: each field within its bounds, the
+    controller's own checks (``check_protocol``), and the session's worst-case simulated time
+    and stored size within ``SESSION_LIMITS``. Raises ProtocolError naming the setting."""
+    from backend.sim.runner import check_protocol, session_bytes_bound, session_time_bound_s
+
+    if task in TASK_LABEL:
+        check_fields(task, params)
+    n, p = check_protocol(task, controller, trials, params)
+    seconds = session_time_bound_s(task, n, p)
+    if seconds > SESSION_LIMITS.max_simulated_s:
+        raise ProtocolError(
+            f"this session could run for up to {seconds / 3600:.1f} h of simulated time; a "
+            f"session may last at most {SESSION_LIMITS.max_simulated_s / 3600:g} h: fewer "
+            "trials, shorter phase or lap limits, or a shorter rest"
+        )
+    size = session_bytes_bound(task, n, p)
+    if size > SESSION_LIMITS.max_stored_bytes:
+        raise ProtocolError(
+            f"this session could store up to {size / 1024**3:.1f} GiB of signals; at most "
+            f"{SESSION_LIMITS.max_stored_bytes / 1024**3:g} GiB: fewer trials or a longer "
+            "control period"
+        )
+    return n, p

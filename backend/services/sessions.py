@@ -8,7 +8,7 @@ from sqlalchemy.orm import Session as Db
 from backend.models import Session, SimProfile, User
 from backend.schemas.session import SessionCreate, SessionPublic
 from backend.services.errors import NotFoundError
-from backend.services.patients import get_patient
+from backend.services.patients import get_patient, get_writable_patient
 
 DEVICE_OF_TASK = {
     "pick_and_place": "exoskeleton",
@@ -38,16 +38,17 @@ def _profile(db: Db, cohort_id: str) -> SimProfile:
 
 
 def create_session(db: Db, user: User, data: SessionCreate) -> Session:
+    from backend.services.protocols import validate_protocol
     from backend.sim import ProtocolError
-    from backend.sim.runner import CONTROLLER_VERSION, check_protocol, params_hash
+    from backend.sim.runner import CONTROLLER_VERSION, params_hash
 
-    patient = get_patient(db, user, data.patient_id)
+    patient = get_writable_patient(db, user, data.patient_id)
     if DEVICE_OF_TASK[data.task] != data.device:
         raise InvalidSessionError(
             f"{data.task} runs on the {DEVICE_OF_TASK[data.task]}, not the {data.device}"
         )
     try:
-        trials, params = check_protocol(data.task, data.controller, data.trials, data.params)
+        trials, params = validate_protocol(data.task, data.controller, data.trials, data.params)
     except ProtocolError as exc:
         raise InvalidSessionError(str(exc)) from None
     prof = _profile(db, data.sim_profile)

@@ -22,7 +22,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from backend.controller.automaton import AutomatonOutput, AutomatonParams, TaskAutomaton
+from backend.controller.automaton import (
+    AutomatonOutput,
+    AutomatonParams,
+    PhaseSpec,
+    TaskAutomaton,
+)
 from backend.controller.errors import require_nonnegative, require_positive
 from backend.controller.fasf import (
     FASFParams,
@@ -371,6 +376,64 @@ def check_protocol(
     return trials, p
 
 
+def exo_time_bound_s(
+    trials: int, phases: tuple[PhaseSpec, ...], hard_limit_factor: float, rest_s: float
+) -> float:
+    """The simulated time after which the exoskeleton loop ends a protocol whatever happens:
+    every phase at twice its hard limit (``hard_limit_factor * beta``), the rest, and 5 s."""
+    return trials * (sum(2.0 * ph.beta for ph in phases) * hard_limit_factor + rest_s + 5.0)
+
+
+#: the signals each loop records, a row a control period (stored as float64 columns)
+EXO_SIGNALS = (
+    "t",
+    "q",
+    "qd",
+    "tau_ref",
+    "tau_applied",
+    "tau_patient",
+    "state",
+    "assist",
+    "q_shoulder",
+    "q_elbow",
+)
+EE_SIGNALS = (
+    "t",
+    "x",
+    "y",
+    "z",
+    "d",
+    "f_an",
+    "f_at",
+    "k_ani",
+    "k_ati",
+    "fh_x",
+    "fh_y",
+    "fh_z",
+    "f_ha",
+    "f_ht",
+    "f_htd",
+)
+
+
+def session_time_bound_s(task: str, trials: int, p: dict[str, Any]) -> float:
+    """The longest a checked protocol can run in simulated time (the loops stop there)."""
+    if task == "circle_tracking":
+        return trials * float(p["lap_time_limit_s"])
+    beta = tuple(float(b) for b in p["beta"]) if p["beta"] is not None else None
+    phases = TaskAutomaton(task, AutomatonParams(beta=beta)).phases
+    return exo_time_bound_s(trials, phases, float(p["hard_limit_factor"]), float(p["rest_s"]))
+
+
+def session_bytes_bound(task: str, trials: int, p: dict[str, Any]) -> int:
+    """The most signal data (bytes, uncompressed) a checked protocol can store."""
+    if task == "circle_tracking":
+        rows_per_s, width = 1.0 / float(p["period"]), len(EE_SIGNALS)
+    else:
+        rows_per_s, width = 1000.0, len(EXO_SIGNALS)  # the exoskeleton's 1 ms tick
+    return math.ceil(session_time_bound_s(task, trials, p) * rows_per_s * width * 8)
+
+
 def params_hash(params: dict[str, Any]) -> str:
     blob = json.dumps(params, sort_keys=True, default=str).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
@@ -700,11 +763,7 @@ def _run_exo(
     )
 
     dt = plant.dt
-    max_t = trials * (
-        sum(2 * ph.beta for ph in ctrl.automaton.phases) * autom.hard_limit_factor
-        + autom.rest_s
-        + 5.0
-    )
+    max_t = exo_time_bound_s(trials, ctrl.automaton.phases, autom.hard_limit_factor, autom.rest_s)
     flag = hooks.stop
     pace = hooks.pace
     sink = hooks.sink
@@ -712,19 +771,7 @@ def _run_exo(
     tick_budget = hooks.tick_budget_s
 
     # per-trial buffers (array('d') costs 8 bytes a sample)
-    names = (
-        "t",
-        "q",
-        "qd",
-        "tau_ref",
-        "tau_applied",
-        "tau_patient",
-        "state",
-        "assist",
-        "q_shoulder",
-        "q_elbow",
-    )
-    samples = _SampleRows(names)
+    samples = _SampleRows(EXO_SIGNALS)
     phase_q: list[array[float]] = []
     trial_events: list[dict[str, Any]] = []
     trial_index = 0
@@ -1032,30 +1079,13 @@ def _run_circle(
     dt = mt_params.period
     flag, pace, sink = hooks.stop, hooks.pace, hooks.sink
     sink_every = max(1, round(hooks.sink_period_s / dt))
-    names = (
-        "t",
-        "x",
-        "y",
-        "z",
-        "d",
-        "f_an",
-        "f_at",
-        "k_ani",
-        "k_ati",
-        "fh_x",
-        "fh_y",
-        "fh_z",
-        "f_ha",
-        "f_ht",
-        "f_htd",
-    )
     lap = 0
     plant.human.set_mode(modes[0])
     angle0 = math.atan2(plant.hand_position()[1] - cy, plant.hand_position()[0] - cx)
     prev_angle = angle0
     travelled = 0.0
     lap_start = 0.0
-    samples = _SampleRows(names)  # a row a control period
+    samples = _SampleRows(EE_SIGNALS)  # a row a control period
     stop: SafetyStop | None = None
     ref_angle = angle0
     while lap < laps:

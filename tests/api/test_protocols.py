@@ -8,9 +8,8 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from backend.services.protocols import protocol_options
+from backend.services.protocols import SESSION_LIMITS, protocol_options, validate_protocol
 from backend.sim import ProtocolError
-from backend.sim.runner import check_protocol
 
 OPTIONS = protocol_options()
 NUMERIC = [
@@ -39,10 +38,23 @@ PARTNER = {
 }
 
 
-def _ok(task: str, controller: str, params: dict[str, Any]) -> bool:
+#: a field bounded above by a partner too: the partner set to its own highest value
+UPPER_PARTNER = {
+    "t_healthy": {"t_limit": 600.0},  # below t_limit
+    "q_healthy": {"q_limit": 10.0},
+    "k_an_min": {"k_an_max": 2000.0},
+    "r_s": {"r_m": 0.2},
+    "w_min": {"w_max": 1.0},
+}
+
+
+def _ok(task: str, controller: str, params: dict[str, Any], upper: bool = False) -> bool:
+    """Accepted alone (with its partner); at an upper bound with one trial, so that the
+    session's total time and size (checked too) do not decide."""
     (name,) = params
+    partner = (UPPER_PARTNER if upper else PARTNER).get(name, {})
     try:
-        check_protocol(task, controller, None, {**PARTNER.get(name, {}), **params})
+        validate_protocol(task, controller, 1 if upper else None, {**partner, **params})
     except (ProtocolError, ValueError):
         return False
     return True
@@ -64,9 +76,49 @@ def test_every_numeric_bound_is_the_api_bound(
         at = _ok(task, controller, {name: _value(field, lo)})
         assert at is not field["exclusive_minimum"], f"{name}: exclusivity of {lo} is wrong"
         assert _ok(task, controller, {name: _value(field, inside)}), f"{name}={inside}"
+    assert hi is not None, f"{name} has no upper bound"
+    assert math.isfinite(hi), name
     if hi is not None:
-        assert not _ok(task, controller, {name: _value(field, hi + step)}), name
-        assert _ok(task, controller, {name: _value(field, hi)}) is not field["exclusive_maximum"]
+        assert not _ok(task, controller, {name: _value(field, hi + step)}, upper=True), name
+        at_top = _ok(task, controller, {name: _value(field, hi)}, upper=True)
+        assert at_top is not field["exclusive_maximum"], f"{name}={hi}"
+
+
+@pytest.mark.parametrize(
+    ("task", "params", "field"),
+    [
+        ("table_to_mouth", {"torque_noise_nm": 1e308}, "torque_noise_nm"),
+        ("table_to_mouth", {"n_levels": 10**19}, "n_levels"),
+        ("table_to_mouth", {"n_levels": 4.5}, "n_levels"),
+        ("table_to_mouth", {"rest_s": 1e308}, "rest_s"),
+        ("table_to_mouth", {"k": float("nan")}, "k"),
+        ("table_to_mouth", {"beta": [1.0, float("inf")]}, "beta[1]"),
+        ("table_to_mouth", {"tau0": True}, "tau0"),
+        ("circle_tracking", {"lap_modes": ["active"] * 1000}, "lap_modes"),
+        ("circle_tracking", {"period": 1e-9}, "period"),
+    ],
+)
+def test_absurd_values_are_refused_naming_the_field(
+    task: str, params: dict[str, Any], field: str
+) -> None:
+    ctrl = "motion_trend" if task == "circle_tracking" else "fasf_aan"
+    with pytest.raises(ProtocolError, match=field.replace("[", r"\[")) as err:
+        validate_protocol(task, ctrl, None, params)
+    assert len(str(err.value)) < 200
+
+
+def test_a_session_that_could_run_too_long_is_refused() -> None:
+    # each setting in range, together over the limit: 100 trials of long phases
+    params = {"beta": [600.0, 600.0], "hard_limit_factor": 10.0}
+    with pytest.raises(ProtocolError, match="simulated time"):
+        validate_protocol("table_to_mouth", "fasf_aan", 100, params)
+    n, _ = validate_protocol("table_to_mouth", "fasf_aan", 10, {})  # the paper's protocol fits
+    assert n == 10
+    assert SESSION_LIMITS.max_simulated_s == OPTIONS[0]["max_simulated_s"]
+    with pytest.raises(ProtocolError, match="GiB"):
+        validate_protocol(
+            "circle_tracking", "motion_trend", 100, {"period": 0.001, "lap_time_limit_s": 140.0}
+        )
 
 
 def test_choice_fields_accept_each_choice_and_refuse_others() -> None:
@@ -96,6 +148,7 @@ def test_the_fields_are_the_params_keys_and_carry_units_and_words() -> None:
             )
             assert len(f["help"]) > 20
         names = {f["name"] for f in o["fields"]}
+        assert names == set(defaults), "every parameter is a field, with its bounds"
         if o["device"] == "exoskeleton":
             # the issue's list: tau0, k, N, beta, lambda, t_healthy, t_limit, q thresholds, onset
             assert {"tau0", "k", "n_levels", "beta", "range_of_motion", "t_healthy"} <= names

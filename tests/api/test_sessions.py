@@ -36,7 +36,7 @@ def test_create_with_defaults_and_run_to_completion(ctx: tuple) -> None:
 @pytest.mark.parametrize(
     ("changes", "message"),
     [
-        ({"params": {"tau0": 25}}, "tau0 must be"),
+        ({"params": {"tau0": 25}}, "tau0 must lie"),
         ({"params": {"tau_0": 3}}, "unknown parameter"),
         ({"params": {"onset": "sometimes"}}, "onset"),
         ({"device": "end_effector"}, "runs on the exoskeleton"),

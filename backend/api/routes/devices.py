@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Request
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
+from sqlalchemy import select
+from sqlalchemy.orm import Session as Db
 
-from backend.api.deps import CurrentUser
+from backend.api.deps import CurrentUser, SessionDep
+from backend.models import Patient, Session, User
 
 router = APIRouter(prefix="/devices", tags=["devices"])
 
@@ -19,8 +22,11 @@ class DevicePublic(BaseModel):
     hard_limit_unit: str
     model_version: str
     units: int
-    in_use_by_sessions: list[int]
-    in_use_by_session: int | None
+    units_in_use: int = Field(description="how many units run a session now (anyone's)")
+    in_use_by_sessions: list[int] = Field(
+        description="the caller's own sessions running on these units (an admin: every one)"
+    )
+    in_use_by_session: int | None = Field(description="the first of in_use_by_sessions")
 
 
 DEVICES = (
@@ -45,14 +51,27 @@ DEVICES = (
 )
 
 
+def _own(db: Db, user: User, ids: list[int]) -> list[int]:
+    """The sessions among ``ids`` that ``user`` may see (another therapist's are not named)."""
+    if user.role == "admin" or not ids:
+        return ids
+    stmt = (
+        select(Session.id)
+        .join(Patient, Patient.id == Session.patient_id)
+        .where(Session.id.in_(ids), Patient.therapist_id == user.id)
+    )
+    mine = set(db.scalars(stmt))
+    return [i for i in ids if i in mine]
+
+
 @router.get("", response_model=list[DevicePublic])
-def read_devices(request: Request, user: CurrentUser) -> list[DevicePublic]:
+def read_devices(request: Request, db: SessionDep, user: CurrentUser) -> list[DevicePublic]:
     """Each kind of simulated device: ``units`` of it (``SIM_DEVICE_UNITS``), one session at a
-    time on each; ``in_use_by_sessions`` lists the sessions running on them and
-    ``in_use_by_session`` is the first of those (None when every unit is free)."""
-    del user
+    time on each; ``units_in_use`` says how many are busy; ``in_use_by_sessions`` names those
+    running the caller's own sessions (an admin's: all), ``in_use_by_session`` the first."""
     manager = request.app.state.sessions
-    busy = manager.busy_devices()
+    running = manager.busy_devices()
+    busy = {d: _own(db, user, ids) for d, ids in running.items()}
     return [
         DevicePublic(
             id=d,
@@ -63,8 +82,9 @@ def read_devices(request: Request, user: CurrentUser) -> list[DevicePublic]:
             hard_limit_unit=u,
             model_version=v,
             units=manager.units,
+            units_in_use=len(running.get(d, [])),
             in_use_by_sessions=busy.get(d, []),
-            in_use_by_session=(busy.get(d) or [None])[0],
+            in_use_by_session=next(iter(busy.get(d, [])), None),
         )
         for d, n, t, c, lim, u, v in DEVICES
     ]

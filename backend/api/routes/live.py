@@ -23,6 +23,7 @@ from pydantic import BaseModel
 from sqlalchemy import select
 
 from backend.api.deps import CurrentUser, SessionDep, record, user_for_token
+from backend.api.params import SessionId
 from backend.models import Session, Trial
 from backend.runtime.live import NoPortError, recording_path
 from backend.services import sessions as svc
@@ -59,7 +60,7 @@ def _chunked_sha256(path: Any) -> str:
     responses={200: {"content": {"application/octet-stream": {}}}},
 )
 def download_recording(
-    request: Request, db: SessionDep, user: CurrentUser, session_id: int
+    request: Request, db: SessionDep, user: CurrentUser, session_id: SessionId
 ) -> FileResponse:
     """The session's Rerun recording (.rrd; open it with the Rerun viewer of the same version)."""
     row = svc.get_session(db, user, session_id)
@@ -81,7 +82,9 @@ def download_recording(
 
 
 @router.get("/{session_id}/viewer", response_model=ViewerInfo)
-def viewer(request: Request, db: SessionDep, user: CurrentUser, session_id: int) -> ViewerInfo:
+def viewer(
+    request: Request, db: SessionDep, user: CurrentUser, session_id: SessionId
+) -> ViewerInfo:
     """Where the page points its Rerun viewer: the live stream of a running session, or a replay
     of the saved recording of a finished one (each on the session's own gRPC server)."""
     row = svc.get_session(db, user, session_id)
@@ -206,7 +209,7 @@ def stored_status(ws: WebSocket, session_id: int) -> dict[str, Any]:
 
 
 @router.websocket("/{session_id}/live")
-async def live(ws: WebSocket, session_id: int, hz: float = Query(10.0)) -> None:
+async def live(ws: WebSocket, session_id: SessionId, hz: float = Query(10.0)) -> None:
     """Status, automaton state, trial, latest torque and FA of a session, ``hz`` times a second."""
     token, subprotocol = _token_from_handshake(ws)
     await ws.accept(subprotocol=subprotocol)

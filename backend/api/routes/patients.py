@@ -8,6 +8,7 @@ from fastapi import APIRouter, Query, Request, status
 from sqlalchemy import select
 
 from backend.api.deps import CurrentUser, SessionDep, record
+from backend.api.params import Offset, PatientId
 from backend.models import ClinicalAssessment
 from backend.schemas.assessment import MAX_SCORE, AssessmentCreate, AssessmentPublic
 from backend.schemas.patient import PatientCreate, PatientList, PatientPublic, PatientUpdate
@@ -23,7 +24,7 @@ def read_patients(
     user: CurrentUser,
     q: Annotated[str | None, Query(max_length=100, description="MRN or name contains")] = None,
     limit: Annotated[int, Query(ge=1, le=200)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Offset = 0,
     include_archived: bool = False,
 ) -> PatientList:
     rows, total = svc.list_patients(db, user, q, limit, offset, include_archived)
@@ -56,7 +57,7 @@ def create_patient(
 
 @router.get("/{patient_id}", response_model=PatientPublic)
 def read_patient(
-    request: Request, db: SessionDep, user: CurrentUser, patient_id: int
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: PatientId
 ) -> PatientPublic:
     p = svc.get_patient(db, user, patient_id)
     record(
@@ -72,7 +73,7 @@ def read_patient(
 
 @router.patch("/{patient_id}", response_model=PatientPublic)
 def update_patient(
-    request: Request, db: SessionDep, user: CurrentUser, patient_id: int, body: PatientUpdate
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: PatientId, body: PatientUpdate
 ) -> PatientPublic:
     p = svc.update_patient(db, user, patient_id, body)
     record(
@@ -89,7 +90,7 @@ def update_patient(
 
 @router.delete("/{patient_id}", response_model=PatientPublic)
 def archive_patient(
-    request: Request, db: SessionDep, user: CurrentUser, patient_id: int
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: PatientId
 ) -> PatientPublic:
     """Archive (patients are never deleted: their records stay for the clinic's files)."""
     p = svc.archive_patient(db, user, patient_id)
@@ -104,9 +105,26 @@ def archive_patient(
     return svc.public(p)
 
 
+@router.post("/{patient_id}/restore", response_model=PatientPublic)
+def restore_patient(
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: PatientId
+) -> PatientPublic:
+    """Make an archived patient's record active again (admins only; 403 for a therapist)."""
+    p = svc.restore_patient(db, user, patient_id)
+    record(
+        request,
+        db,
+        user,
+        action="restore",
+        resource_type="patient",
+        resource_id=str(p.id),
+    )
+    return svc.public(p)
+
+
 @router.get("/{patient_id}/assessments", response_model=list[AssessmentPublic])
 def read_assessments(
-    request: Request, db: SessionDep, user: CurrentUser, patient_id: int
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: PatientId
 ) -> list[AssessmentPublic]:
     p = svc.get_patient(db, user, patient_id)
     rows = db.scalars(
@@ -131,9 +149,13 @@ def read_assessments(
     status_code=status.HTTP_201_CREATED,
 )
 def create_assessment(
-    request: Request, db: SessionDep, user: CurrentUser, patient_id: int, body: AssessmentCreate
+    request: Request,
+    db: SessionDep,
+    user: CurrentUser,
+    patient_id: PatientId,
+    body: AssessmentCreate,
 ) -> AssessmentPublic:
-    p = svc.get_patient(db, user, patient_id)
+    p = svc.get_writable_patient(db, user, patient_id)
     a = ClinicalAssessment(
         patient_id=p.id,
         instrument=body.instrument,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any, Literal
 
 from fastapi import APIRouter
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 
 from backend.api.deps import CurrentUser
 from backend.services.protocols import protocol_options
@@ -55,6 +55,12 @@ class ProtocolOption(BaseModel):
     trials_max: int
     fields: list[ParamField]
     profiles: list[ProfileOption]
+    max_simulated_s: float = Field(
+        description="a session's worst-case simulated time must stay within this (s)"
+    )
+    max_stored_bytes: int = Field(
+        description="a session's worst-case signal data (uncompressed) must stay within this"
+    )
 
 
 @router.get("", response_model=list[ProtocolOption])

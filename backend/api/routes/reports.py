@@ -11,6 +11,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
 from backend.api.deps import CurrentUser, SessionDep, export
+from backend.api.params import PatientId, SessionId
 from backend.reports import fhir, pdf, tables
 from backend.services import reports as svc
 
@@ -21,7 +22,7 @@ PDF: dict[int | str, dict[str, Any]] = {200: {"content": {"application/pdf": {}}
 
 @router.get("/sessions/{session_id}/report.pdf", response_class=Response, responses=PDF)
 def session_report(
-    request: Request, db: SessionDep, user: CurrentUser, session_id: int
+    request: Request, db: SessionDep, user: CurrentUser, session_id: SessionId
 ) -> Response:
     """The session's clinical report (A4): patient, date, therapist, device, task, controller
     and parameters, the per-trial table, plots, a summary in words and a signature line."""
@@ -45,7 +46,7 @@ def session_report(
     responses={200: {"content": {"text/csv": {}}}},
 )
 def session_trials_csv(
-    request: Request, db: SessionDep, user: CurrentUser, session_id: int
+    request: Request, db: SessionDep, user: CurrentUser, session_id: SessionId
 ) -> Response:
     """The per-trial table, one row per trial, units in the headers (``time [s]``)."""
     data = svc.session_data(db, user, session_id, signals=False)
@@ -64,7 +65,7 @@ def session_trials_csv(
 
 @router.get("/patients/{patient_id}/report.pdf", response_class=Response, responses=PDF)
 def patient_report(
-    request: Request, db: SessionDep, user: CurrentUser, patient_id: int
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: PatientId
 ) -> Response:
     """Progress across all the patient's sessions beside the therapist-entered ARAT / WMFT."""
     data = svc.patient_progress(db, user, patient_id)
@@ -86,7 +87,9 @@ def patient_report(
     response_class=Response,
     responses={200: {"content": {"application/fhir+json": {}}}},
 )
-def patient_fhir(request: Request, db: SessionDep, user: CurrentUser, patient_id: int) -> Response:
+def patient_fhir(
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: PatientId
+) -> Response:
     """A FHIR R4 Bundle (``collection``): Patient, Device, a Procedure per session and an
     Observation per scored trial, coded with the project's CodeSystem (docs/fhir.md)."""
     data = svc.patient_progress(db, user, patient_id)

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, get_args
 
 from fastapi import APIRouter, HTTPException, Request, status
+from sqlalchemy.orm import Session as Db
 
 from backend.api.deps import CurrentUser, SessionDep, record
+from backend.api.params import PatientFilter, SessionId
+from backend.models import User
 from backend.schemas.session import SessionCreate, SessionPublic
 from backend.services import sessions as svc
 
@@ -36,7 +39,7 @@ def create_session(
 
 @router.get("", response_model=list[SessionPublic])
 def read_sessions(
-    request: Request, db: SessionDep, user: CurrentUser, patient_id: int | None = None
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: PatientFilter = None
 ) -> list[SessionPublic]:
     rows = svc.list_sessions(db, user, patient_id)
     record(
@@ -52,7 +55,7 @@ def read_sessions(
 
 @router.get("/{session_id}", response_model=SessionPublic)
 def read_session(
-    request: Request, db: SessionDep, user: CurrentUser, session_id: int
+    request: Request, db: SessionDep, user: CurrentUser, session_id: SessionId
 ) -> SessionPublic:
     row = svc.get_session(db, user, session_id)
     record(
@@ -66,16 +69,14 @@ def read_session(
     return svc.public(db, row)
 
 
-@router.post(
-    "/{session_id}/{action}", response_model=SessionPublic, status_code=status.HTTP_202_ACCEPTED
-)
-def command_session(
-    request: Request, db: SessionDep, user: CurrentUser, session_id: int, action: Action
+def _command(
+    request: Request, db: Db, user: User, session_id: int, action: Action
 ) -> SessionPublic:
     """Start, pause, resume, stop or e-stop (zero assistance at the next control tick)."""
-    from backend.runtime.manager import SessionStateError
+    from backend.runtime.manager import ManagerBusyError, SessionStateError
 
     row = svc.get_session(db, user, session_id)
+    db.commit()  # the connection goes back to the pool while the session manager works
     manager = request.app.state.sessions
     try:
         if action == "start":
@@ -84,7 +85,8 @@ def command_session(
             manager.estop(row.id, who=user.email)
         else:
             getattr(manager, action)(row.id)
-    except SessionStateError as exc:
+    except (SessionStateError, ManagerBusyError) as exc:
+        busy = isinstance(exc, ManagerBusyError)
         record(
             request,
             db,
@@ -92,8 +94,12 @@ def command_session(
             action=action,
             resource_type="session",
             resource_id=str(row.id),
-            outcome="refused",
+            outcome="busy" if busy else "refused",
         )
+        if busy:
+            raise HTTPException(
+                status.HTTP_429_TOO_MANY_REQUESTS, detail=str(exc), headers={"Retry-After": "1"}
+            ) from None
         raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
     record(
         request,
@@ -105,3 +111,39 @@ def command_session(
     )
     db.refresh(row)
     return svc.public(db, row)
+
+
+_COMMAND_WORDS = {
+    "start": "Start a configured session on a free device unit.",
+    "pause": "Pause a running session (simulated time stands still).",
+    "resume": "Resume a paused session.",
+    "stop": "Stop a running or paused session; its data so far is kept.",
+    "estop": "Emergency stop: zero assistance at the next control tick, the session ends.",
+}
+
+
+def _command_route(action: Action) -> None:
+    def handler(
+        request: Request, db: SessionDep, user: CurrentUser, session_id: SessionId
+    ) -> SessionPublic:
+        return _command(request, db, user, session_id, action)
+
+    handler.__name__ = f"{action}_session"
+    router.add_api_route(
+        f"/{{session_id}}/{action}",
+        handler,
+        methods=["POST"],
+        response_model=SessionPublic,
+        status_code=status.HTTP_202_ACCEPTED,
+        summary=_COMMAND_WORDS[action].split(":")[0].rstrip("."),
+        description=_COMMAND_WORDS[action],
+        responses={
+            404: {"description": "no such session, or not one of yours"},
+            409: {"description": "the session is not in a state that allows this"},
+            429: {"description": "the device service is busy: retry after the given seconds"},
+        },
+    )
+
+
+for _action in get_args(Action):
+    _command_route(_action)

@@ -10,6 +10,7 @@ from fastapi.responses import Response
 from pydantic import BaseModel
 
 from backend.api.deps import CurrentUser, SessionDep, export, record
+from backend.api.params import PatientId, SessionId, TrialId
 from backend.models import Trial
 from backend.reports import tables
 from backend.services import trials as svc
@@ -66,7 +67,7 @@ def _listed(
 
 @router.get("/sessions/{session_id}/trials", response_model=list[TrialPublic])
 def read_session_trials(
-    request: Request, db: SessionDep, user: CurrentUser, session_id: int
+    request: Request, db: SessionDep, user: CurrentUser, session_id: SessionId
 ) -> list[TrialPublic]:
     rows = svc.session_trials(db, user, session_id)
     return _listed(request, db, user, rows, str(session_id))
@@ -74,7 +75,7 @@ def read_session_trials(
 
 @router.get("/patients/{patient_id}/trials", response_model=list[TrialPublic])
 def read_patient_trials(
-    request: Request, db: SessionDep, user: CurrentUser, patient_id: int
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: PatientId
 ) -> list[TrialPublic]:
     """Every trial of the patient's sessions, oldest session first (the progress across
     sessions, in one request)."""
@@ -83,7 +84,9 @@ def read_patient_trials(
 
 
 @router.get("/trials/{trial_id}", response_model=TrialPublic)
-def read_trial(request: Request, db: SessionDep, user: CurrentUser, trial_id: int) -> TrialPublic:
+def read_trial(
+    request: Request, db: SessionDep, user: CurrentUser, trial_id: TrialId
+) -> TrialPublic:
     t = svc.get_trial(db, user, trial_id)
     record(
         request,
@@ -98,7 +101,7 @@ def read_trial(request: Request, db: SessionDep, user: CurrentUser, trial_id: in
 
 @router.get("/trials/{trial_id}/events", response_model=list[EventPublic])
 def read_trial_events(
-    request: Request, db: SessionDep, user: CurrentUser, trial_id: int
+    request: Request, db: SessionDep, user: CurrentUser, trial_id: TrialId
 ) -> list[EventPublic]:
     t = svc.get_trial(db, user, trial_id)
     rows = svc.trial_events(db, t)
@@ -132,7 +135,7 @@ def read_trial_signals(
     request: Request,
     db: SessionDep,
     user: CurrentUser,
-    trial_id: int,
+    trial_id: TrialId,
     format: Literal["json", "csv", "parquet"] = "json",
     every: Annotated[
         int, Query(ge=1, le=1000, description="keep every n-th sample (1 = full rate)")

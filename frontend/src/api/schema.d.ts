@@ -75,8 +75,8 @@ export interface paths {
         /**
          * Read Devices
          * @description Each kind of simulated device: ``units`` of it (``SIM_DEVICE_UNITS``), one session at a
-         *     time on each; ``in_use_by_sessions`` lists the sessions running on them and
-         *     ``in_use_by_session`` is the first of those (None when every unit is free).
+         *     time on each; ``units_in_use`` says how many are busy; ``in_use_by_sessions`` names those
+         *     running the caller's own sessions (an admin's: all), ``in_use_by_session`` the first.
          */
         get: operations["read_devices_api_v1_devices_get"];
         put?: never;
@@ -223,6 +223,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/patients/{patient_id}/restore": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Restore Patient
+         * @description Make an archived patient's record active again (admins only; 403 for a therapist).
+         */
+        post: operations["restore_patient_api_v1_patients__patient_id__restore_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/patients/{patient_id}/trials": {
         parameters: {
             query?: never;
@@ -300,6 +320,46 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/sessions/{session_id}/estop": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Emergency stop
+         * @description Emergency stop: zero assistance at the next control tick, the session ends.
+         */
+        post: operations["estop_session_api_v1_sessions__session_id__estop_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/sessions/{session_id}/pause": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Pause a running session (simulated time stands still)
+         * @description Pause a running session (simulated time stands still).
+         */
+        post: operations["pause_session_api_v1_sessions__session_id__pause_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/sessions/{session_id}/recording.rrd": {
         parameters: {
             query?: never;
@@ -335,6 +395,66 @@ export interface paths {
         get: operations["session_report_api_v1_sessions__session_id__report_pdf_get"];
         put?: never;
         post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/sessions/{session_id}/resume": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Resume a paused session
+         * @description Resume a paused session.
+         */
+        post: operations["resume_session_api_v1_sessions__session_id__resume_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/sessions/{session_id}/start": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Start a configured session on a free device unit
+         * @description Start a configured session on a free device unit.
+         */
+        post: operations["start_session_api_v1_sessions__session_id__start_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/sessions/{session_id}/stop": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Stop a running or paused session; its data so far is kept
+         * @description Stop a running or paused session; its data so far is kept.
+         */
+        post: operations["stop_session_api_v1_sessions__session_id__stop_post"];
         delete?: never;
         options?: never;
         head?: never;
@@ -393,26 +513,6 @@ export interface paths {
         get: operations["viewer_api_v1_sessions__session_id__viewer_get"];
         put?: never;
         post?: never;
-        delete?: never;
-        options?: never;
-        head?: never;
-        patch?: never;
-        trace?: never;
-    };
-    "/api/v1/sessions/{session_id}/{action}": {
-        parameters: {
-            query?: never;
-            header?: never;
-            path?: never;
-            cookie?: never;
-        };
-        get?: never;
-        put?: never;
-        /**
-         * Command Session
-         * @description Start, pause, resume, stop or e-stop (zero assistance at the next control tick).
-         */
-        post: operations["command_session_api_v1_sessions__session_id___action__post"];
         delete?: never;
         options?: never;
         head?: never;
@@ -565,9 +665,15 @@ export interface components {
             hard_limit_unit: string;
             /** Id */
             id: string;
-            /** In Use By Session */
+            /**
+             * In Use By Session
+             * @description the first of in_use_by_sessions
+             */
             in_use_by_session: number | null;
-            /** In Use By Sessions */
+            /**
+             * In Use By Sessions
+             * @description the caller's own sessions running on these units (an admin: every one)
+             */
             in_use_by_sessions: number[];
             /** Model Version */
             model_version: string;
@@ -577,6 +683,11 @@ export interface components {
             tasks: string[];
             /** Units */
             units: number;
+            /**
+             * Units In Use
+             * @description how many units run a session now (anyone's)
+             */
+            units_in_use: number;
         };
         /** EventPublic */
         EventPublic: {
@@ -811,6 +922,16 @@ export interface components {
             fields: components["schemas"]["ParamField"][];
             /** Label */
             label: string;
+            /**
+             * Max Simulated S
+             * @description a session's worst-case simulated time must stay within this (s)
+             */
+            max_simulated_s: number;
+            /**
+             * Max Stored Bytes
+             * @description a session's worst-case signal data (uncompressed) must stay within this
+             */
+            max_stored_bytes: number;
             /** Profiles */
             profiles: components["schemas"]["ProfileOption"][];
             /** Task */
@@ -1182,6 +1303,7 @@ export interface operations {
                 /** @description MRN or name contains */
                 q?: string | null;
                 limit?: number;
+                /** @description items to skip */
                 offset?: number;
                 include_archived?: boolean;
             };
@@ -1249,6 +1371,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description a patient's id */
                 patient_id: number;
             };
             cookie?: never;
@@ -1280,6 +1403,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description a patient's id */
                 patient_id: number;
             };
             cookie?: never;
@@ -1311,6 +1435,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description a patient's id */
                 patient_id: number;
             };
             cookie?: never;
@@ -1346,6 +1471,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description a patient's id */
                 patient_id: number;
             };
             cookie?: never;
@@ -1377,6 +1503,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description a patient's id */
                 patient_id: number;
             };
             cookie?: never;
@@ -1412,6 +1539,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description a patient's id */
                 patient_id: number;
             };
             cookie?: never;
@@ -1443,6 +1571,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description a patient's id */
                 patient_id: number;
             };
             cookie?: never;
@@ -1469,11 +1598,44 @@ export interface operations {
             };
         };
     };
+    restore_patient_api_v1_patients__patient_id__restore_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description a patient's id */
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["PatientPublic"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
     read_patient_trials_api_v1_patients__patient_id__trials_get: {
         parameters: {
             query?: never;
             header?: never;
             path: {
+                /** @description a patient's id */
                 patient_id: number;
             };
             cookie?: never;
@@ -1523,6 +1685,7 @@ export interface operations {
     read_sessions_api_v1_sessions_get: {
         parameters: {
             query?: {
+                /** @description only this patient's sessions */
                 patient_id?: number | null;
             };
             header?: never;
@@ -1589,6 +1752,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description a session's id */
                 session_id: number;
             };
             cookie?: never;
@@ -1615,11 +1779,118 @@ export interface operations {
             };
         };
     };
+    estop_session_api_v1_sessions__session_id__estop_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description a session's id */
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            202: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SessionPublic"];
+                };
+            };
+            /** @description no such session, or not one of yours */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description the session is not in a state that allows this */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+            /** @description the device service is busy: retry after the given seconds */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+        };
+    };
+    pause_session_api_v1_sessions__session_id__pause_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description a session's id */
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            202: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SessionPublic"];
+                };
+            };
+            /** @description no such session, or not one of yours */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description the session is not in a state that allows this */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+            /** @description the device service is busy: retry after the given seconds */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+        };
+    };
     download_recording_api_v1_sessions__session_id__recording_rrd_get: {
         parameters: {
             query?: never;
             header?: never;
             path: {
+                /** @description a session's id */
                 session_id: number;
             };
             cookie?: never;
@@ -1651,6 +1922,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description a session's id */
                 session_id: number;
             };
             cookie?: never;
@@ -1677,11 +1949,171 @@ export interface operations {
             };
         };
     };
+    resume_session_api_v1_sessions__session_id__resume_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description a session's id */
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            202: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SessionPublic"];
+                };
+            };
+            /** @description no such session, or not one of yours */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description the session is not in a state that allows this */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+            /** @description the device service is busy: retry after the given seconds */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+        };
+    };
+    start_session_api_v1_sessions__session_id__start_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description a session's id */
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            202: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SessionPublic"];
+                };
+            };
+            /** @description no such session, or not one of yours */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description the session is not in a state that allows this */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+            /** @description the device service is busy: retry after the given seconds */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+        };
+    };
+    stop_session_api_v1_sessions__session_id__stop_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description a session's id */
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            202: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SessionPublic"];
+                };
+            };
+            /** @description no such session, or not one of yours */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description the session is not in a state that allows this */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+            /** @description the device service is busy: retry after the given seconds */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+        };
+    };
     read_session_trials_api_v1_sessions__session_id__trials_get: {
         parameters: {
             query?: never;
             header?: never;
             path: {
+                /** @description a session's id */
                 session_id: number;
             };
             cookie?: never;
@@ -1713,6 +2145,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description a session's id */
                 session_id: number;
             };
             cookie?: never;
@@ -1744,6 +2177,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description a session's id */
                 session_id: number;
             };
             cookie?: never;
@@ -1770,43 +2204,12 @@ export interface operations {
             };
         };
     };
-    command_session_api_v1_sessions__session_id___action__post: {
-        parameters: {
-            query?: never;
-            header?: never;
-            path: {
-                session_id: number;
-                action: "start" | "pause" | "resume" | "stop" | "estop";
-            };
-            cookie?: never;
-        };
-        requestBody?: never;
-        responses: {
-            /** @description Successful Response */
-            202: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["SessionPublic"];
-                };
-            };
-            /** @description Validation Error */
-            422: {
-                headers: {
-                    [name: string]: unknown;
-                };
-                content: {
-                    "application/json": components["schemas"]["HTTPValidationError"];
-                };
-            };
-        };
-    };
     read_trial_api_v1_trials__trial_id__get: {
         parameters: {
             query?: never;
             header?: never;
             path: {
+                /** @description a trial's id */
                 trial_id: number;
             };
             cookie?: never;
@@ -1838,6 +2241,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description a trial's id */
                 trial_id: number;
             };
             cookie?: never;
@@ -1873,6 +2277,7 @@ export interface operations {
             };
             header?: never;
             path: {
+                /** @description a trial's id */
                 trial_id: number;
             };
             cookie?: never;

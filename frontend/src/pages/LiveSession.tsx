@@ -6,6 +6,14 @@ import { STATUS_WORDS, TERMINAL } from "../lib/format";
 
 type Viewer = Schemas["ViewerInfo"];
 type Action = "start" | "pause" | "resume" | "stop" | "estop";
+/** each command is its own route (POST /sessions/{id}/start, ...) */
+const COMMAND = {
+  start: "/api/v1/sessions/{session_id}/start",
+  pause: "/api/v1/sessions/{session_id}/pause",
+  resume: "/api/v1/sessions/{session_id}/resume",
+  stop: "/api/v1/sessions/{session_id}/stop",
+  estop: "/api/v1/sessions/{session_id}/estop",
+} as const satisfies Record<Action, string>;
 
 export function LiveSessionPage() {
   const id = Number(useParams().id);
@@ -63,7 +71,7 @@ export function LiveSessionPage() {
 
   const act = useCallback(async (a: Action) => {
     setError(null);
-    const r = await api.POST("/api/v1/sessions/{session_id}/{action}", { params: { path: { session_id: id, action: a } } });
+    const r = await api.POST(COMMAND[a], { params: { path: { session_id: id } } });
     if (r.error) setError(errorMessage(r.error, `${a} failed`));
     else setNotice(a === "estop" ? "Emergency stop sent." : null);
     await refresh();

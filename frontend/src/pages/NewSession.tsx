@@ -91,7 +91,7 @@ export function NewSessionPage() {
       return;
     }
     if (start) {
-      const s = await api.POST("/api/v1/sessions/{session_id}/{action}", { params: { path: { session_id: r.data.id, action: "start" } } });
+      const s = await api.POST("/api/v1/sessions/{session_id}/start", { params: { path: { session_id: r.data.id } } });
       if (s.error) {
         setBusy(false);
         setServerError(`Created as session ${r.data.id}, but it could not start: ${errorMessage(s.error)}`);

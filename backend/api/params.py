@@ -1,0 +1,21 @@
+"""Path and query parameters shared by the routes, each bounded (a database integer is 64-bit:
+an id beyond it is refused with 422 before any query, never a 500)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import Path, Query
+
+#: the largest id a table holds (a signed 64-bit integer)
+MAX_ID = 2**63 - 1
+#: the furthest a list may be paged (far beyond any clinic's records)
+MAX_OFFSET = 10**9
+
+PatientId = Annotated[int, Path(ge=1, le=MAX_ID, description="a patient's id")]
+SessionId = Annotated[int, Path(ge=1, le=MAX_ID, description="a session's id")]
+TrialId = Annotated[int, Path(ge=1, le=MAX_ID, description="a trial's id")]
+Offset = Annotated[int, Query(ge=0, le=MAX_OFFSET, description="items to skip")]
+PatientFilter = Annotated[
+    int | None, Query(ge=1, le=MAX_ID, description="only this patient's sessions")
+]
