@@ -277,6 +277,36 @@ def _users_create(args: argparse.Namespace) -> int:
     return 0
 
 
+def _audit_verify(args: argparse.Namespace) -> int:
+    """Recompute the audit trail's hash chain; exit 1 at the first broken link."""
+    from sqlalchemy.exc import SQLAlchemyError
+    from sqlalchemy.orm import Session
+
+    from backend.core.config import get_settings
+    from backend.core.db import make_engine
+    from backend.models.audit_chain import verify
+
+    engine = make_engine(get_settings())
+    try:
+        with Session(engine) as db:
+            verdict = verify(db)
+    except SQLAlchemyError as exc:
+        print(f"error: cannot read the audit trail: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        engine.dispose()
+    if verdict.broken is not None:
+        b = verdict.broken
+        print(f"audit trail BROKEN at row {b.row_id}: {b.problem}")
+        if verdict.last_id is not None:
+            print(f"rows up to id {verdict.last_id} verify (row_hash {verdict.last_hash})")
+        return 1
+    print(f"audit trail intact: {verdict.rows} rows")
+    if verdict.last_id is not None:
+        print(f"last row: id {verdict.last_id}, row_hash {verdict.last_hash}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="reachassist", description="ReachAssist rehabilitation session service"
@@ -343,6 +373,13 @@ def build_parser() -> argparse.ArgumentParser:
     uc.add_argument("--role", required=True, choices=["therapist", "admin"])
     uc.add_argument("--name", default=None, help="full name (default: the address)")
     uc.set_defaults(func=_users_create)
+
+    au = sub.add_parser("audit", help="the audit trail")
+    au_sub = au.add_subparsers(dest="audit_command", required=True)
+    av = au_sub.add_parser(
+        "verify", help="recompute the hash chain (DATABASE_URL); exit 1 at the first broken link"
+    )
+    av.set_defaults(func=_audit_verify)
 
     st = sub.add_parser("study", help="reproduce a seed paper's experiment in simulation")
     st.add_argument("which", choices=["seed1", "seed2"])

@@ -1,4 +1,4 @@
-"""Writing the append-only audit log."""
+"""Writing the append-only, hash-chained audit log (the chain: backend.models.audit_chain)."""
 
 from __future__ import annotations
 
@@ -20,7 +20,12 @@ def audit(
     client_addr: str | None = None,
     detail: dict[str, Any] | None = None,
 ) -> None:
-    """Add an audit row to ``db`` (committed with the caller's transaction)."""
+    """Add an audit row to ``db`` (committed with the caller's transaction).
+
+    The caller's pending changes are flushed first, so that at commit the audit row is the only
+    thing left to write: the append lock it takes (PostgreSQL) is then held only from that row's
+    insert to the commit, and never while waiting for another row's lock."""
+    db.flush()
     db.add(
         AuditEvent(
             user_id=user_id,

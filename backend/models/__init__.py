@@ -252,7 +252,8 @@ class SignalChunk(Base):
 
 
 class AuditEvent(Base):
-    """Who did what, when, with which outcome and from where. Append-only (database triggers)."""
+    """Who did what, when, with which outcome and from where. Append-only (database triggers)
+    and hash-chained: ids, times and hashes are given when the row is flushed."""
 
     __tablename__ = "audit_event"
 
@@ -265,3 +266,11 @@ class AuditEvent(Base):
     outcome: Mapped[str] = mapped_column(String(20))
     client_addr: Mapped[str | None] = mapped_column(String(64))
     detail: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    #: the hash chain (backend.models.audit_chain): the previous row's row_hash (64 zeros for
+    #: the first row) and the SHA-256 of this row's fields and prev_hash
+    prev_hash: Mapped[str] = mapped_column(String(64))
+    row_hash: Mapped[str] = mapped_column(String(64))
+
+
+# registers the before_flush hook that numbers and chains new audit rows in every ORM session
+from backend.models import audit_chain as audit_chain  # noqa: E402

@@ -1,0 +1,140 @@
+"""The audit trail's hash chain: each ``audit_event`` row carries ``prev_hash`` (the previous
+row's ``row_hash``; 64 zeros for the first row) and ``row_hash``, the SHA-256 of the row's fields
+and ``prev_hash`` serialised as sorted-key JSON. Editing, removing or inserting a row behind the
+application's back breaks the chain, and :func:`verify` names the first broken link.
+
+Rows get their id, time and hashes in a ``before_flush`` hook, for every ORM session: under a lock
+that serialises appends (PostgreSQL: a transaction-level advisory lock; SQLite: the database's
+write lock, taken before the last row is read) the last row is read and the new rows numbered
+``last id + 1, + 2, ...``. The primary key makes a fork impossible even without the lock: two rows
+claiming the same predecessor would have the same id.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import event, select, text
+from sqlalchemy import inspect as orm_inspect
+from sqlalchemy.orm import Session, UOWTransaction
+
+from backend.models import AuditEvent, utcnow
+
+GENESIS = "0" * 64
+#: the key of PostgreSQL's transaction-level advisory lock that serialises appends
+PG_APPEND_LOCK = 0x5241_4155_4449_54  # "RAAUDIT"
+FIELDS = (
+    "id",
+    "at",
+    "user_id",
+    "action",
+    "resource_type",
+    "resource_id",
+    "outcome",
+    "client_addr",
+    "detail",
+)
+
+
+def _iso_utc(at: datetime) -> str:
+    """``at`` in UTC, ISO 8601 with microseconds (SQLite gives back naive UTC datetimes)."""
+    aware = at.replace(tzinfo=UTC) if at.tzinfo is None else at.astimezone(UTC)
+    return aware.isoformat(timespec="microseconds")
+
+
+def row_hash(fields: Mapping[str, Any], prev_hash: str) -> str:
+    """SHA-256 (hex) of a row's fields (:data:`FIELDS`) and ``prev_hash``, as sorted-key JSON."""
+    doc = {name: fields[name] for name in FIELDS}
+    doc["at"] = _iso_utc(doc["at"])
+    doc["prev_hash"] = prev_hash
+    blob = json.dumps(doc, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def _fields(ev: Any) -> dict[str, Any]:
+    return {name: getattr(ev, name) for name in FIELDS}
+
+
+def _take_append_lock(db: Session) -> None:
+    conn = db.connection()
+    if conn.dialect.name == "postgresql":
+        conn.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": PG_APPEND_LOCK})
+    elif conn.dialect.name == "sqlite":
+        # a write statement (matching no row) makes this transaction the writer now, before
+        # the last row is read; the write lock is held until commit or rollback
+        conn.execute(text("UPDATE audit_event SET id = id WHERE id = -1"))
+
+
+@event.listens_for(Session, "before_flush")
+def _chain_new_events(db: Session, _flush: UOWTransaction, _instances: object) -> None:
+    new = [o for o in db.new if isinstance(o, AuditEvent)]
+    if not new:
+        return
+    new.sort(key=lambda o: orm_inspect(o).insert_order or 0)
+    _take_append_lock(db)
+    last = db.connection().execute(
+        select(AuditEvent.id, AuditEvent.row_hash).order_by(AuditEvent.id.desc()).limit(1)
+    )
+    row = last.first()
+    next_id, prev = (row.id + 1, row.row_hash) if row is not None else (1, GENESIS)
+    for ev in new:
+        ev.id = next_id
+        ev.at = utcnow() if ev.at is None else ev.at.astimezone(UTC)
+        # what the database gives back: JSON types, string keys
+        ev.detail = json.loads(json.dumps(ev.detail or {}))
+        ev.prev_hash = prev
+        ev.row_hash = row_hash(_fields(ev), prev)
+        prev = ev.row_hash
+        next_id += 1
+
+
+@dataclass(frozen=True)
+class Break:
+    """The first broken link: the row's id and what is wrong with it."""
+
+    row_id: int
+    problem: str
+
+
+@dataclass(frozen=True)
+class Verdict:
+    rows: int
+    last_id: int | None
+    last_hash: str | None
+    broken: Break | None
+
+
+def check(rows: Iterable[Any]) -> Verdict:
+    """Walk rows (objects with :data:`FIELDS`, ``prev_hash``, ``row_hash``) in id order."""
+    n = 0
+    prev_id: int | None = None
+    prev_hash = GENESIS
+    for r in rows:
+        n += 1
+        if r.prev_hash != prev_hash:
+            expected_id = 1 if prev_id is None else prev_id + 1
+            if r.id != expected_id:
+                first = "the start" if prev_id is None else f"row {prev_id}"
+                what = f"row missing: the chain is broken between {first} and row {r.id}"
+            elif prev_id is None:
+                what = "link broken: the first row does not start the chain"
+            else:
+                what = f"link broken: prev_hash is not row {prev_id}'s row_hash"
+            return Verdict(n, prev_id, prev_hash, Break(r.id, what))
+        if r.row_hash != row_hash(_fields(r), r.prev_hash):
+            return Verdict(n, prev_id, prev_hash, Break(r.id, "content changed"))
+        prev_id, prev_hash = r.id, r.row_hash
+    return Verdict(n, prev_id, prev_hash if prev_id is not None else None, None)
+
+
+def verify(db: Session) -> Verdict:
+    """Recompute every row's hash and link, in id order (streamed)."""
+    rows = db.execute(
+        select(AuditEvent.__table__).order_by(AuditEvent.id).execution_options(yield_per=500)
+    )
+    return check(rows)
