@@ -8,6 +8,7 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import FastAPI, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 from sqlalchemy.orm import sessionmaker
 
@@ -101,10 +102,24 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.include_router(reports.router, prefix=API_PREFIX)
     app.include_router(metrics.router, prefix=API_PREFIX)
 
-    from backend.services.errors import ConflictError, NotFoundError
+    from backend.services.errors import ConflictError, NotFoundError, Refusal
+
+    def _audit_refusal(request: Request, refusal: Refusal) -> None:
+        from backend.api.denied import audit_denied
+
+        audit_denied(
+            request,
+            user_id=refusal.user_id,
+            action="read" if request.method in ("GET", "HEAD") else "write",
+            resource_type=refusal.resource_type,
+            resource_id=refusal.resource_id,
+            detail=refusal.detail,
+        )
 
     @app.exception_handler(NotFoundError)
-    async def _not_found(_request: Request, exc: NotFoundError) -> JSONResponse:
+    async def _not_found(request: Request, exc: NotFoundError) -> JSONResponse:
+        if exc.refusal is not None:  # an access check refused the record: audit it
+            await run_in_threadpool(_audit_refusal, request, exc.refusal)
         return JSONResponse(status_code=404, content={"detail": str(exc.args[0])})
 
     @app.exception_handler(ConflictError)

@@ -13,6 +13,7 @@ from sqlalchemy.orm import Session
 from starlette.requests import HTTPConnection
 from starlette.responses import Response
 
+from backend.api.denied import audit_bad_token
 from backend.core.audit import audit
 from backend.core.config import Settings
 from backend.core.security import decode_access_token
@@ -55,9 +56,12 @@ def user_for_token(db: Session, token: str, secret_key: str) -> User | None:
     return user
 
 
-def get_current_user(db: SessionDep, token: TokenDep, settings: SettingsDep) -> User:
+def get_current_user(
+    request: Request, db: SessionDep, token: TokenDep, settings: SettingsDep
+) -> User:
     user = user_for_token(db, token, settings.secret_key)
     if user is None:
+        audit_bad_token(request)
         raise _UNAUTHORISED
     return user
 

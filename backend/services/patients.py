@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import hashlib
+
 from sqlalchemy import Select, func, or_, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session as Db
 
 from backend.models import Patient, Session, User, utcnow
 from backend.schemas.patient import PatientCreate, PatientPublic, PatientUpdate
-from backend.services.errors import ConflictError, NotFoundError
+from backend.services.errors import ConflictError, NotFoundError, Refusal
 
 _FIELDS = (
     "id",
@@ -40,8 +42,22 @@ def _visible(user: User) -> Select[Patient]:
 def get_patient(db: Db, user: User, patient_id: int) -> Patient:
     p = db.scalar(_visible(user).where(Patient.id == patient_id))
     if p is None:  # another therapist's patient answers exactly like a missing one
-        raise NotFoundError(f"no patient {patient_id}")
+        exists = db.get(Patient, patient_id) is not None
+        refusal = Refusal(
+            user.id, "patient", str(patient_id), {"patient_id": patient_id, "exists": exists}
+        )
+        raise NotFoundError(f"no patient {patient_id}", refusal)
     return p
+
+
+def search_term(q: str) -> str:
+    """What a search for ``q`` looks for (in MRNs and names, case-insensitively)."""
+    return q.strip().lower()
+
+
+def search_hash(q: str) -> str:
+    """The SHA-256 (hex) of :func:`search_term`: what the audit trail keeps of a search."""
+    return hashlib.sha256(search_term(q).encode()).hexdigest()
 
 
 def list_patients(
@@ -51,7 +67,7 @@ def list_patients(
     if not include_archived:
         stmt = stmt.where(Patient.archived_at.is_(None))
     if q:
-        like = f"%{q.strip().lower()}%"
+        like = f"%{search_term(q)}%"
         stmt = stmt.where(
             or_(func.lower(Patient.mrn).like(like), func.lower(Patient.display_name).like(like))
         )

@@ -7,7 +7,7 @@ from sqlalchemy.orm import Session as Db
 
 from backend.models import Session, SimProfile, User
 from backend.schemas.session import SessionCreate, SessionPublic
-from backend.services.errors import NotFoundError
+from backend.services.errors import NotFoundError, Refusal
 from backend.services.patients import get_patient
 
 DEVICE_OF_TASK = {
@@ -74,11 +74,14 @@ def create_session(db: Db, user: User, data: SessionCreate) -> Session:
 def get_session(db: Db, user: User, session_id: int) -> Session:
     row = db.get(Session, session_id)
     if row is None:
-        raise NotFoundError(f"no session {session_id}")
+        refusal = Refusal(user.id, "session", str(session_id), {"exists": False})
+        raise NotFoundError(f"no session {session_id}", refusal)
     try:
         get_patient(db, user, row.patient_id)
     except NotFoundError:
-        raise NotFoundError(f"no session {session_id}") from None
+        detail = {"patient_id": row.patient_id, "exists": True}
+        refusal = Refusal(user.id, "session", str(session_id), detail)
+        raise NotFoundError(f"no session {session_id}", refusal) from None
     return row
 
 

@@ -8,7 +8,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
 from backend.models import Patient, Session, SignalChunk, Trial, TrialEvent, User, signal_codec
-from backend.services.errors import NotFoundError
+from backend.services.errors import NotFoundError, Refusal
 from backend.services.patients import get_patient
 from backend.services.sessions import get_session
 
@@ -43,11 +43,15 @@ UNITS = {
 def get_trial(db: Db, user: User, trial_id: int) -> Trial:
     row = db.get(Trial, trial_id)
     if row is None:
-        raise NotFoundError(f"no trial {trial_id}")
+        refusal = Refusal(user.id, "trial", str(trial_id), {"exists": False})
+        raise NotFoundError(f"no trial {trial_id}", refusal)
     try:
         get_session(db, user, row.session_id)
-    except NotFoundError:
-        raise NotFoundError(f"no trial {trial_id}") from None
+    except NotFoundError as exc:
+        known = exc.refusal.detail if exc.refusal else {}
+        detail = {"session_id": row.session_id, **known, "exists": True}
+        refusal = Refusal(user.id, "trial", str(trial_id), detail)
+        raise NotFoundError(f"no trial {trial_id}", refusal) from None
     return row
 
 

@@ -22,6 +22,7 @@ from fastapi.responses import FileResponse
 from pydantic import BaseModel
 from sqlalchemy import select
 
+from backend.api.denied import audit_bad_token, audit_denied
 from backend.api.deps import CurrentUser, SessionDep, record, user_for_token
 from backend.models import Session, Trial
 from backend.runtime.live import NoPortError, recording_path
@@ -167,10 +168,21 @@ def _authorise(ws: WebSocket, token: str, session_id: int) -> None:
     with app.state.sessionmaker() as db:
         user = user_for_token(db, token, app.state.settings.secret_key)
         if user is None:
+            audit_bad_token(ws)
             raise _RefusedError(4401, "not authenticated: log in again")
         try:
             row = svc.get_session(db, user, session_id)
         except NotFoundError as exc:
+            if exc.refusal is not None:
+                r = exc.refusal
+                audit_denied(
+                    ws,
+                    user_id=r.user_id,
+                    action="watch",
+                    resource_type=r.resource_type,
+                    resource_id=r.resource_id,
+                    detail=r.detail,
+                )
             raise _RefusedError(4404, str(exc)) from None
         record(
             ws,

@@ -27,14 +27,10 @@ def read_patients(
     include_archived: bool = False,
 ) -> PatientList:
     rows, total = svc.list_patients(db, user, q, limit, offset, include_archived)
-    record(
-        request,
-        db,
-        user,
-        action="list",
-        resource_type="patient",
-        detail={"count": len(rows)},
-    )
+    detail: dict[str, object] = {"count": len(rows), "patient_ids": [p.id for p in rows]}
+    if q:  # a name or an MRN: its hash only (of the search as run: trimmed, lower case)
+        detail["q_sha256"] = svc.search_hash(q)
+    record(request, db, user, action="list", resource_type="patient", detail=detail)
     return PatientList(items=[svc.public(p) for p in rows], total=total, limit=limit, offset=offset)
 
 

@@ -45,7 +45,11 @@ def read_sessions(
         user,
         action="list",
         resource_type="session",
-        detail={"patient_id": patient_id},
+        detail={
+            "patient_id": patient_id,
+            "count": len(rows),
+            "patient_ids": sorted({r.patient_id for r in rows}),
+        },
     )
     return [svc.public(db, r) for r in rows]
 

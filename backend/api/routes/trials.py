@@ -13,6 +13,7 @@ from backend.api.deps import CurrentUser, SessionDep, export, record
 from backend.models import Trial
 from backend.reports import tables
 from backend.services import trials as svc
+from backend.services.sessions import get_session
 
 router = APIRouter(tags=["trials"])
 
@@ -57,10 +58,24 @@ def _public(t: Trial) -> TrialPublic:
 
 
 def _listed(
-    request: Request, db: SessionDep, user: CurrentUser, rows: list[Trial], resource_id: str
+    request: Request,
+    db: SessionDep,
+    user: CurrentUser,
+    rows: list[Trial],
+    resource_id: str,
+    patient_id: int,
 ) -> list[TrialPublic]:
-    """A list of trials for the client, its reading audited."""
-    record(request, db, user, action="list", resource_type="trial", resource_id=resource_id)
+    """A list of trials (all of one patient) for the client, its reading audited."""
+    detail = {"count": len(rows), "patient_ids": [patient_id]}
+    record(
+        request,
+        db,
+        user,
+        action="list",
+        resource_type="trial",
+        resource_id=resource_id,
+        detail=detail,
+    )
     return [_public(t) for t in rows]
 
 
@@ -68,8 +83,9 @@ def _listed(
 def read_session_trials(
     request: Request, db: SessionDep, user: CurrentUser, session_id: int
 ) -> list[TrialPublic]:
-    rows = svc.session_trials(db, user, session_id)
-    return _listed(request, db, user, rows, str(session_id))
+    session = get_session(db, user, session_id)
+    rows = svc.trials_of(db, session)
+    return _listed(request, db, user, rows, str(session_id), session.patient_id)
 
 
 @router.get("/patients/{patient_id}/trials", response_model=list[TrialPublic])
@@ -79,7 +95,7 @@ def read_patient_trials(
     """Every trial of the patient's sessions, oldest session first (the progress across
     sessions, in one request)."""
     rows = svc.patient_trials(db, user, patient_id)
-    return _listed(request, db, user, rows, f"patient:{patient_id}")
+    return _listed(request, db, user, rows, f"patient:{patient_id}", patient_id)
 
 
 @router.get("/trials/{trial_id}", response_model=TrialPublic)
