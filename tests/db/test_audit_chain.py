@@ -225,3 +225,29 @@ def test_verify_names_a_missing_row_and_a_broken_link(engine: Engine, database_u
     rows[2].prev_hash = rows[0].row_hash  # a forged link on a contiguous id
     forged = check(rows[:3]).broken
     assert forged is not None and forged.row_id == 3 and "link broken" in forged.problem
+
+
+WRITER = """
+import sys
+from sqlalchemy.orm import Session
+from backend.core.audit import audit
+from backend.core.config import Settings
+from backend.core.db import make_engine
+
+engine = make_engine(Settings(DATABASE_URL=sys.argv[1]))
+for i in range(int(sys.argv[2])):
+    with Session(engine) as db:
+        audit(db, user_id=None, action="p", resource_type="patient", resource_id=str(i))
+        db.commit()
+"""
+
+
+def test_concurrent_processes_do_not_fork_the_chain(engine: Engine, database_url: str) -> None:
+    procs, each = 4, 15
+    running = [
+        subprocess.Popen([sys.executable, "-c", WRITER, database_url, str(each)])
+        for _ in range(procs)
+    ]
+    assert [p.wait(timeout=120) for p in running] == [0] * procs
+    assert [r.id for r in _rows(engine)] == list(range(1, procs * each + 1))
+    assert _verify(engine) == (procs * each, None)
