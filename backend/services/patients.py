@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import hashlib
+
 from sqlalchemy import Select, func, or_, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session as Db
 
 from backend.models import Patient, Session, User, utcnow
 from backend.schemas.patient import PatientCreate, PatientPublic, PatientUpdate
-from backend.services.errors import ConflictError, ForbiddenError, NotFoundError
+from backend.services.errors import ConflictError, ForbiddenError, NotFoundError, Refusal
 
 _FIELDS = (
     "id",
@@ -40,7 +42,11 @@ def _visible(user: User) -> Select[Patient]:
 def get_patient(db: Db, user: User, patient_id: int) -> Patient:
     p = db.scalar(_visible(user).where(Patient.id == patient_id))
     if p is None:  # another therapist's patient answers exactly like a missing one
-        raise NotFoundError(f"no patient {patient_id}")
+        exists = db.get(Patient, patient_id) is not None
+        refusal = Refusal(
+            user.id, "patient", str(patient_id), {"patient_id": patient_id, "exists": exists}
+        )
+        raise NotFoundError(f"no patient {patient_id}", refusal)
     return p
 
 
@@ -54,6 +60,16 @@ def get_writable_patient(db: Db, user: User, patient_id: int) -> Patient:
     return p
 
 
+def search_term(q: str) -> str:
+    """What a search for ``q`` looks for (in MRNs and names, case-insensitively)."""
+    return q.strip().lower()
+
+
+def search_hash(q: str) -> str:
+    """The SHA-256 (hex) of :func:`search_term`: what the audit trail keeps of a search."""
+    return hashlib.sha256(search_term(q).encode()).hexdigest()
+
+
 def list_patients(
     db: Db, user: User, q: str | None, limit: int, offset: int, include_archived: bool = False
 ) -> tuple[list[Patient], int]:
@@ -61,7 +77,7 @@ def list_patients(
     if not include_archived:
         stmt = stmt.where(Patient.archived_at.is_(None))
     if q and q.strip():
-        text = q.strip().lower()  # % and _ are matched as themselves, not as wildcards
+        text = search_term(q)  # % and _ are matched as themselves, not as wildcards
         stmt = stmt.where(
             or_(
                 func.lower(Patient.mrn).contains(text, autoescape=True),
