@@ -65,7 +65,8 @@ def distro_path() -> str:
 
 
 def test_distribution_python_is_externally_managed() -> None:
-    """The premise: the distribution's Python refuses user installs (the bootstrap must not use them)."""
+    """The premise: the distribution's Python refuses user installs (the bootstrap must not
+    use them)."""
     marker = subprocess.run(
         [str(DISTRO_PYTHON), "-c", "import sysconfig; print(sysconfig.get_path('stdlib'))"],
         capture_output=True,
@@ -75,7 +76,9 @@ def test_distribution_python_is_externally_managed() -> None:
     assert (Path(marker) / "EXTERNALLY-MANAGED").exists()
 
 
-def test_make_uv_bootstraps_uv_and_uv_sync_frozen_succeeds(tmp_path: Path, distro_path: str) -> None:
+def test_make_uv_bootstraps_uv_and_uv_sync_frozen_succeeds(
+    tmp_path: Path, distro_path: str
+) -> None:
     project = _tracked_copy(tmp_path / "project")
     home = tmp_path / "home"
     home.mkdir()
