@@ -46,6 +46,9 @@ def _serve(args: argparse.Namespace) -> int:
         _demo_data(settings, refuse_quietly=True)
     host = args.host or settings.host
     port = args.port or settings.port
+    # X-Forwarded-For / -Proto are believed only from the proxies TRUSTED_PROXIES names; without
+    # it the socket's peer is the client (uvicorn would otherwise trust them from 127.0.0.1)
+    proxies = settings.trusted_proxy_list
     # migrated above (or deliberately not, with --no-migrate)
     uvicorn.run(
         create_app(settings, migrate=False),
@@ -53,6 +56,8 @@ def _serve(args: argparse.Namespace) -> int:
         port=port,
         log_level=args.log_level,
         log_config=uvicorn_log_config(),
+        proxy_headers=bool(proxies),
+        forwarded_allow_ips=proxies or None,
     )
     return 0
 
@@ -277,6 +282,50 @@ def _users_create(args: argparse.Namespace) -> int:
     return 0
 
 
+def _users_change(args: argparse.Namespace) -> int:
+    """``users deactivate|reactivate|set-role|set-password``: each revokes the user's tokens."""
+    from sqlalchemy.orm import Session
+
+    from backend.core.config import get_settings
+    from backend.core.db import make_engine, upgrade_database
+    from backend.services.users import (
+        UnknownUserError,
+        get_user_by_email,
+        set_active,
+        set_password,
+        set_role,
+    )
+
+    password = ""
+    if args.users_command == "set-password":
+        password = sys.stdin.readline().rstrip("\n")
+        if not password:
+            print("error: give the new password on standard input", file=sys.stderr)
+            return 2
+    settings = get_settings()
+    upgrade_database(settings)
+    engine = make_engine(settings)
+    try:
+        with Session(engine) as db:
+            user = get_user_by_email(db, args.email)
+            if args.users_command == "deactivate":
+                revoked, done = set_active(db, user, False), "deactivated"
+            elif args.users_command == "reactivate":
+                revoked, done = set_active(db, user, True), "reactivated"
+            elif args.users_command == "set-role":
+                revoked, done = set_role(db, user, args.role), f"made {args.role}"
+            else:
+                revoked, done = set_password(db, user, password), "given a new password"
+            db.commit()
+            print(f"{user.email} {done}; {revoked} token(s) revoked")
+    except (ValueError, UnknownUserError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        engine.dispose()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="reachassist", description="ReachAssist rehabilitation session service"
@@ -343,6 +392,17 @@ def build_parser() -> argparse.ArgumentParser:
     uc.add_argument("--role", required=True, choices=["therapist", "admin"])
     uc.add_argument("--name", default=None, help="full name (default: the address)")
     uc.set_defaults(func=_users_create)
+    for name, text in (
+        ("deactivate", "deactivate a user (their tokens stop working at once)"),
+        ("reactivate", "let a deactivated user log in again"),
+        ("set-role", "change a user's role (their tokens are revoked)"),
+        ("set-password", "set a user's password, read from stdin (their tokens are revoked)"),
+    ):
+        cmd = users_sub.add_parser(name, help=text)
+        cmd.add_argument("email")
+        if name == "set-role":
+            cmd.add_argument("--role", required=True, choices=["therapist", "admin"])
+        cmd.set_defaults(func=_users_change)
 
     st = sub.add_parser("study", help="reproduce a seed paper's experiment in simulation")
     st.add_argument("which", choices=["seed1", "seed2"])

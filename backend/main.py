@@ -38,7 +38,9 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     built and sessions left running by a crash are marked interrupted; on shutdown every running
     session is stopped and its data stored.
     """
-    from backend.api.routes.auth import _FailedLogins
+    from backend.api.routes.auth import LoginLimiter, LoginLimits
+    from backend.core.secret import resolve_secret_key
+    from backend.core.security import warm_dummy_hash
     from backend.runtime.live import LiveSettings, LiveViews, parse_ports
     from backend.runtime.manager import SessionManager
 
@@ -46,6 +48,9 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # the one signing key, for the API and the live socket alike (never logged)
+        app.state.secret_key = resolve_secret_key(settings)
+        warm_dummy_hash()
         if migrate:
             upgrade_database(settings)
         loop = native.status()
@@ -72,7 +77,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         manager.recover()
         app.state.sessionmaker = factory
         app.state.sessions = manager
-        app.state.failed_logins = _FailedLogins()
+        app.state.login_limiter = LoginLimiter(LoginLimits.of(settings))
         try:
             yield
         finally:

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import hashlib
+import ipaddress
 from collections.abc import Iterator
 from typing import Annotated, Any
 
-import jwt
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import OAuth2PasswordBearer
 from sqlalchemy.orm import Session
@@ -15,8 +15,8 @@ from starlette.responses import Response
 
 from backend.core.audit import audit
 from backend.core.config import Settings
-from backend.core.security import decode_access_token
-from backend.models import User
+from backend.models import AuthToken, User
+from backend.services.tokens import active_token
 
 oauth2_scheme = OAuth2PasswordBearer(tokenUrl="/api/v1/auth/token")
 
@@ -42,21 +42,33 @@ _UNAUTHORISED = HTTPException(
 )
 
 
+def signing_key(conn: HTTPConnection) -> str:
+    """The app's one token signing key (``SECRET_KEY`` or ``DATA_DIR/secret_key``, resolved at
+    start-up by ``backend.core.secret``)."""
+    key: str = conn.app.state.secret_key
+    return key
+
+
 def user_for_token(db: Session, token: str, secret_key: str) -> User | None:
-    """The active user a bearer token belongs to, or None (invalid, expired, unknown, inactive)."""
-    try:
-        claims = decode_access_token(token, secret_key)
-        user_id = int(claims["sub"])
-    except (jwt.InvalidTokenError, KeyError, ValueError):
-        return None
-    user = db.get(User, user_id)
-    if user is None or not user.is_active:
-        return None
-    return user
+    """The active user a bearer token belongs to, or None (invalid, expired, revoked, unknown,
+    inactive)."""
+    found = active_token(db, token, secret_key)
+    return found[1] if found else None
 
 
-def get_current_user(db: SessionDep, token: TokenDep, settings: SettingsDep) -> User:
-    user = user_for_token(db, token, settings.secret_key)
+def get_current_token(request: Request, db: SessionDep, token: TokenDep) -> AuthToken:
+    """The record of the caller's token, valid now (401 otherwise)."""
+    found = active_token(db, token, signing_key(request))
+    if found is None:
+        raise _UNAUTHORISED
+    return found[0]
+
+
+CurrentToken = Annotated[AuthToken, Depends(get_current_token)]
+
+
+def get_current_user(db: SessionDep, record: CurrentToken) -> User:
+    user = db.get(User, record.user_id)  # loaded by the token's lookup: no second query
     if user is None:
         raise _UNAUTHORISED
     return user
@@ -64,9 +76,21 @@ def get_current_user(db: SessionDep, token: TokenDep, settings: SettingsDep) -> 
 
 CurrentUser = Annotated[User, Depends(get_current_user)]
 
+#: the ``audit_event.client_addr`` column's width
+CLIENT_ADDR_MAX = 64
+
 
 def client_addr(request: HTTPConnection) -> str | None:
-    return request.client.host if request.client else None
+    """The client's IP address, validated: the socket's peer, or with ``TRUSTED_PROXIES`` the
+    address a trusted proxy forwarded. Anything that is not an IP address is None."""
+    host = request.client.host if request.client else None
+    if not host:
+        return None
+    try:
+        text = str(ipaddress.ip_address(host))
+    except ValueError:
+        return None
+    return text if len(text) <= CLIENT_ADDR_MAX else None
 
 
 def record(

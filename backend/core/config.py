@@ -2,38 +2,69 @@
 
 from __future__ import annotations
 
+import ipaddress
 from functools import lru_cache
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import AliasChoices, Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-DEV_SECRET = "development-only-secret-change-me"
+#: keys published in this project's history: refused wherever they are set
+PUBLIC_SECRETS = frozenset({"development-only-secret-change-me"})
+MIN_SECRET_LENGTH = 32
 
 
 class Settings(BaseSettings):
     """Service settings.
 
-    ``DATABASE_URL`` defaults to a SQLite file under ``DATA_DIR``; ``SECRET_KEY`` must be set to a
-    non-default value of at least 32 characters outside development.
+    ``DATABASE_URL`` defaults to a SQLite file under ``DATA_DIR``. ``SECRET_KEY`` must be set to
+    at least 32 random characters in production; in development, when it is unset, a random key
+    is generated on first start and kept in ``DATA_DIR/secret_key`` (``backend.core.secret``).
     """
 
-    model_config = SettingsConfigDict(env_file=".env", env_file_encoding="utf-8", extra="ignore")
+    # hide_input_in_errors: a validation error never prints the values (the key among them)
+    model_config = SettingsConfigDict(
+        env_file=".env", env_file_encoding="utf-8", extra="ignore", hide_input_in_errors=True
+    )
 
     environment: Literal["development", "production"] = Field(
         default="development", validation_alias="ENVIRONMENT"
     )
     data_dir: Path = Field(default=Path("data"), validation_alias="DATA_DIR")
     database_url: str | None = Field(default=None, validation_alias="DATABASE_URL")
-    secret_key: str = Field(default=DEV_SECRET, validation_alias="SECRET_KEY")
+    secret_key: str | None = Field(default=None, validation_alias="SECRET_KEY", repr=False)
     host: str = Field(default="127.0.0.1", validation_alias="HOST")
     port: int = Field(default=8000, ge=1, le=65535, validation_alias="PORT")
     access_token_minutes: int = Field(
         default=30, ge=1, le=720, validation_alias="ACCESS_TOKEN_MINUTES"
     )
-    login_attempts_per_5_min: int = Field(
-        default=5, ge=1, le=100, validation_alias="LOGIN_ATTEMPTS_PER_5_MIN"
+    #: proxies whose X-Forwarded-For is believed (IP addresses or networks, comma-separated);
+    #: empty: the socket's peer is the client address, forwarded headers are ignored
+    trusted_proxies: str = Field(default="", validation_alias="TRUSTED_PROXIES")
+    # failed log-ins within LOGIN_WINDOW_SECONDS that lock a key (see api/routes/auth.py)
+    login_failures_per_address_account: int = Field(
+        default=5,
+        ge=1,
+        le=100,
+        validation_alias=AliasChoices(
+            "LOGIN_FAILURES_PER_ADDRESS_ACCOUNT", "LOGIN_ATTEMPTS_PER_5_MIN"
+        ),
+    )
+    login_failures_per_account: int = Field(
+        default=20, ge=1, le=1000, validation_alias="LOGIN_FAILURES_PER_ACCOUNT"
+    )
+    login_failures_per_address: int = Field(
+        default=50, ge=1, le=10000, validation_alias="LOGIN_FAILURES_PER_ADDRESS"
+    )
+    login_window_seconds: int = Field(
+        default=300, ge=1, le=86400, validation_alias="LOGIN_WINDOW_SECONDS"
+    )
+    login_lockout_seconds: int = Field(
+        default=60, ge=1, le=3600, validation_alias="LOGIN_LOCKOUT_SECONDS"
+    )
+    login_lockout_max_seconds: int = Field(
+        default=900, ge=1, le=86400, validation_alias="LOGIN_LOCKOUT_MAX_SECONDS"
     )
 
     sim_device_units: int = Field(default=2, ge=1, le=16, validation_alias="SIM_DEVICE_UNITS")
@@ -50,15 +81,43 @@ class Settings(BaseSettings):
         validation_alias="FRONTEND_DIST",
     )
 
+    @field_validator("trusted_proxies")
+    @classmethod
+    def _proxy_addresses(cls, value: str) -> str:
+        for entry in (e.strip() for e in value.split(",")):
+            if not entry:
+                continue
+            try:
+                ipaddress.ip_network(entry, strict=False)
+            except ValueError:
+                raise ValueError(
+                    "TRUSTED_PROXIES must list IP addresses or networks (e.g. 10.0.0.2,"
+                    "192.168.1.0/24), comma-separated"
+                ) from None
+        return value
+
+    @property
+    def trusted_proxy_list(self) -> list[str]:
+        """TRUSTED_PROXIES as a list (empty: forwarded headers are not believed)."""
+        return [e.strip() for e in self.trusted_proxies.split(",") if e.strip()]
+
     @model_validator(mode="after")
-    def _refuse_default_secret(self) -> Settings:
+    def _refuse_weak_secret(self) -> Settings:
+        # the messages never contain the key itself
+        if self.secret_key is not None and self.secret_key in PUBLIC_SECRETS:
+            raise ValueError(
+                "SECRET_KEY is a value published in ReachAssist's source: unset it (development) "
+                "or set a random one"
+            )
         if self.environment != "development" and (
-            self.secret_key == DEV_SECRET or len(self.secret_key) < 32
+            self.secret_key is None or len(self.secret_key) < MIN_SECRET_LENGTH
         ):
             raise ValueError(
-                "SECRET_KEY must be set to a random value of at least 32 characters when "
-                "ENVIRONMENT is not development"
+                f"SECRET_KEY must be set to a random value of at least {MIN_SECRET_LENGTH} "
+                "characters when ENVIRONMENT is not development"
             )
+        if self.login_lockout_max_seconds < self.login_lockout_seconds:
+            raise ValueError("LOGIN_LOCKOUT_MAX_SECONDS must be >= LOGIN_LOCKOUT_SECONDS")
         return self
 
     @property

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import secrets
 from datetime import UTC, datetime, timedelta
+from functools import cache
 from typing import Any
 
 import jwt
@@ -37,12 +39,44 @@ def verify_password(password: str, hashed: str) -> bool:
         return False
 
 
+@cache
+def _dummy_hash() -> str:
+    """A hash of a random password nobody knows, made with the same parameters as real ones."""
+    return _hasher.hash(secrets.token_urlsafe(32))
+
+
+def warm_dummy_hash() -> None:
+    """Compute the dummy hash now (at start-up), not during the first log-in."""
+    _dummy_hash()
+
+
+def verify_dummy(password: str) -> bool:
+    """Spend what a real verification costs, for an account that does not exist or is inactive,
+    so that the answer's timing does not tell whether it does. Always False."""
+    verify_password(password, _dummy_hash())
+    return False
+
+
+def new_token_id() -> str:
+    """A token's ``jti``: 128 random bits, URL-safe."""
+    return secrets.token_urlsafe(16)
+
+
 def create_access_token(
-    subject: str, secret: str, minutes: int = 30, extra: dict[str, Any] | None = None
+    subject: str,
+    secret: str,
+    minutes: int = 30,
+    extra: dict[str, Any] | None = None,
+    *,
+    jti: str | None = None,
+    now: datetime | None = None,
 ) -> str:
-    """A bearer token for ``subject`` that expires after ``minutes``."""
-    now = datetime.now(UTC)
+    """A bearer token for ``subject`` that expires after ``minutes`` (``jti``: its id, which the
+    server records to revoke it; a token without one is refused by the API)."""
+    now = now or datetime.now(UTC)
     claims: dict[str, Any] = {"sub": subject, "iat": now, "exp": now + timedelta(minutes=minutes)}
+    if jti is not None:
+        claims["jti"] = jti
     if extra:
         claims.update(extra)
     return jwt.encode(claims, secret, algorithm=ALGORITHM)

@@ -1,9 +1,10 @@
 """SQLAlchemy 2 ORM models (singular snake_case tables, ``_at`` timestamps, named constraints).
 
 Tables: ``user``, ``patient``, ``sim_profile``, ``clinical_assessment``, ``session``, ``trial``,
-``trial_event``, ``signal_chunk``, ``audit_event`` (architecture.md, "Persistence"). Stored results
-carry provenance: controller name and version, a hash of its parameters, the simulator model
-version and the random seed.
+``trial_event``, ``signal_chunk``, ``audit_event`` (architecture.md, "Persistence") and
+``auth_token`` (the issued bearer tokens, for revocation). Stored results carry provenance:
+controller name and version, a hash of its parameters, the simulator model version and the
+random seed.
 """
 
 from __future__ import annotations
@@ -265,3 +266,20 @@ class AuditEvent(Base):
     outcome: Mapped[str] = mapped_column(String(20))
     client_addr: Mapped[str | None] = mapped_column(String(64))
     detail: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+
+
+class AuthToken(Base):
+    """A bearer token issued at log-in, by its ``jti``: the API accepts a token only while its
+    row exists, is not revoked and has not expired (one lookup on the unique ``jti``). Logging
+    out revokes one; deactivating a user or changing their role or password revokes all theirs.
+    Expired rows are purged at log-in."""
+
+    __tablename__ = "auth_token"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    jti: Mapped[str] = mapped_column(String(64), unique=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("user.id", ondelete="CASCADE"), index=True)
+    issued_at: Mapped[datetime] = mapped_column(default=utcnow)
+    expires_at: Mapped[datetime] = mapped_column(index=True)
+    revoked_at: Mapped[datetime | None] = mapped_column(default=None)
+    revoked_reason: Mapped[str | None] = mapped_column(String(30), default=None)

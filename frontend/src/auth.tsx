@@ -65,6 +65,14 @@ export function AuthProvider({ children }: { children: ReactNode }) {
   );
 
   const logout = useCallback(() => {
+    // the server revokes the token (it answers 401 from then on); the page forgets it either way
+    const t = tokenStore.get();
+    if (t) {
+      void fetch("/api/v1/auth/logout", {
+        method: "POST",
+        headers: { Authorization: `Bearer ${t}` },
+      }).catch(() => undefined);
+    }
     tokenStore.clear();
     setUser(null);
     navigate("/login", { replace: true });

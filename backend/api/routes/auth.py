@@ -1,20 +1,31 @@
-"""Log in (OAuth2 password flow) and who am I."""
+"""Log in (OAuth2 password flow, limited against guessing), log out, and who am I."""
 
 from __future__ import annotations
 
+import math
 import threading
 import time
-from collections import defaultdict, deque
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Request, status
+from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
 from fastapi.security import OAuth2PasswordRequestForm
 from pydantic import BaseModel
 
-from backend.api.deps import CurrentUser, SessionDep, SettingsDep, client_addr
+from backend.api.deps import (
+    CurrentToken,
+    CurrentUser,
+    SessionDep,
+    SettingsDep,
+    client_addr,
+    signing_key,
+)
 from backend.core.audit import audit
-from backend.core.security import create_access_token
+from backend.core.config import Settings
 from backend.models import User
+from backend.services.tokens import issue_token, revoke_token
 from backend.services.users import authenticate
 
 router = APIRouter(prefix="/auth", tags=["auth"])
@@ -33,31 +44,120 @@ class UserPublic(BaseModel):
     role: str
 
 
-class _FailedLogins:
-    """Failed attempts per (client address, e-mail) in a sliding 5-minute window."""
+@dataclass
+class _Key:
+    """Failures of one key within the window, and its lockout (``strikes``: lockouts in a row,
+    each twice as long as the last, up to the cap)."""
 
-    def __init__(self) -> None:
+    failures: deque[float] = field(default_factory=deque)
+    locked_until: float = 0.0
+    strikes: int = 0
+
+
+@dataclass(frozen=True)
+class LoginLimits:
+    per_address_account: int = 5
+    per_account: int = 20
+    per_address: int = 50
+    window_s: float = 300.0
+    lockout_s: float = 60.0
+    lockout_max_s: float = 900.0
+
+    @classmethod
+    def of(cls, settings: Settings) -> LoginLimits:
+        return cls(
+            per_address_account=settings.login_failures_per_address_account,
+            per_account=settings.login_failures_per_account,
+            per_address=settings.login_failures_per_address,
+            window_s=float(settings.login_window_seconds),
+            lockout_s=float(settings.login_lockout_seconds),
+            lockout_max_s=float(settings.login_lockout_max_seconds),
+        )
+
+
+class LoginLimiter:
+    """Failed log-ins under three keys: (address, account), the account from any address, and
+    the address across accounts (spraying user names). ``limit`` failures of a key within the
+    window lock it for ``lockout_s * 2**k`` seconds (capped; ``k`` lockouts of the key in a
+    row), after which it is free again: a stranger can delay the real user but never lock them
+    out for good. Attempts refused while locked do not count. A success clears the (address,
+    account) key only. In process memory, bounded (``max_keys``, the idlest dropped first)."""
+
+    def __init__(
+        self,
+        limits: LoginLimits | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        max_keys: int = 100_000,
+    ) -> None:
+        self.limits = limits or LoginLimits()
+        self._clock = clock
+        self._max_keys = max_keys
         self._lock = threading.Lock()
-        self._seen: dict[tuple[str, str], deque[float]] = defaultdict(deque)
+        self._keys: dict[tuple[str, ...], _Key] = {}
 
-    def count(self, key: tuple[str, str]) -> int:
-        now = time.monotonic()
+    def _of(self, addr: str, account: str) -> list[tuple[tuple[str, ...], int]]:
+        lim = self.limits
+        return [
+            (("address+account", addr, account), lim.per_address_account),
+            (("account", account), lim.per_account),
+            (("address", addr), lim.per_address),
+        ]
+
+    def retry_after(self, addr: str, account: str) -> float:
+        """Seconds until a log-in of ``account`` from ``addr`` is accepted again (0: now)."""
+        now = self._clock()
         with self._lock:
-            q = self._seen[key]
-            while q and now - q[0] > 300.0:
-                q.popleft()
-            return len(q)
+            waits = [
+                k.locked_until - now
+                for key, _ in self._of(addr, account)
+                if (k := self._keys.get(key)) is not None
+            ]
+        return max([0.0, *waits])
 
-    def add(self, key: tuple[str, str]) -> None:
+    def failed(self, addr: str, account: str) -> None:
+        now = self._clock()
+        lim = self.limits
         with self._lock:
-            self._seen[key].append(time.monotonic())
+            for key, limit in self._of(addr, account):
+                k = self._keys.pop(key, None) or _Key()
+                self._keys[key] = k  # most recently used last (dicts keep insertion order)
+                if k.strikes and now - k.locked_until > lim.lockout_max_s:
+                    k.strikes = 0  # quiet for a whole cap since the last lockout: forgiven
+                while k.failures and now - k.failures[0] > lim.window_s:
+                    k.failures.popleft()
+                k.failures.append(now)
+                if len(k.failures) >= limit:
+                    k.locked_until = now + min(lim.lockout_s * 2**k.strikes, lim.lockout_max_s)
+                    k.strikes += 1
+                    k.failures.clear()
+            self._forget_idle(now)
 
-    def clear(self, key: tuple[str, str]) -> None:
+    def succeeded(self, addr: str, account: str) -> None:
         with self._lock:
-            self._seen.pop(key, None)
+            self._keys.pop(("address+account", addr, account), None)
+
+    def _forget_idle(self, now: float) -> None:
+        lim = self.limits
+        while len(self._keys) > self._max_keys:
+            self._keys.pop(next(iter(self._keys)))
+        # the oldest keys first: stop at the first one still in use
+        for key in list(self._keys)[:64]:
+            k = self._keys[key]
+            last = max(k.failures[-1] if k.failures else 0.0, k.locked_until)
+            if now - last <= lim.window_s + lim.lockout_max_s:
+                break
+            del self._keys[key]
 
 
-@router.post("/token", response_model=Token)
+#: the part of a user name that keys the limiter (an e-mail address is at most 254 characters)
+_ACCOUNT_MAX = 254
+
+
+@router.post(
+    "/token",
+    response_model=Token,
+    responses={429: {"description": "Too many failed log-ins: retry after `Retry-After` s"}},
+)
 def login_access_token(
     request: Request,
     form: Annotated[OAuth2PasswordRequestForm, Depends()],
@@ -65,10 +165,12 @@ def login_access_token(
     settings: SettingsDep,
 ) -> Token:
     """Exchange an e-mail address and password for a bearer token."""
-    failed: _FailedLogins = request.app.state.failed_logins
-    addr = client_addr(request) or "?"
-    key = (addr, form.username.strip().lower())
-    if failed.count(key) >= settings.login_attempts_per_5_min:
+    limiter: LoginLimiter = request.app.state.login_limiter
+    addr = client_addr(request)
+    key_addr = addr or "unknown"
+    account = form.username.strip().lower()[:_ACCOUNT_MAX]
+    wait = limiter.retry_after(key_addr, account)
+    if wait > 0:
         audit(
             db,
             user_id=None,
@@ -78,13 +180,15 @@ def login_access_token(
             client_addr=addr,
         )
         db.commit()
+        seconds = max(1, math.ceil(wait))
         raise HTTPException(
             status.HTTP_429_TOO_MANY_REQUESTS,
-            detail="Too many failed log-in attempts: wait a few minutes",
+            detail=f"Too many failed log-in attempts: try again in {seconds} s",
+            headers={"Retry-After": str(seconds)},
         )
     user = authenticate(db, form.username, form.password)
     if user is None:
-        failed.add(key)
+        limiter.failed(key_addr, account)
         audit(
             db,
             user_id=None,
@@ -99,7 +203,9 @@ def login_access_token(
             detail="Incorrect e-mail or password",
             headers={"WWW-Authenticate": "Bearer"},
         )
-    failed.clear(key)
+    limiter.succeeded(key_addr, account)
+    minutes = settings.access_token_minutes
+    token = issue_token(db, user, signing_key(request), minutes)
     audit(
         db,
         user_id=user.id,
@@ -109,11 +215,23 @@ def login_access_token(
         client_addr=addr,
     )
     db.commit()
-    minutes = settings.access_token_minutes
-    return Token(
-        access_token=create_access_token(str(user.id), settings.secret_key, minutes),
-        expires_in=minutes * 60,
+    return Token(access_token=token, expires_in=minutes * 60)
+
+
+@router.post("/logout", status_code=status.HTTP_204_NO_CONTENT)
+def logout(request: Request, db: SessionDep, record: CurrentToken) -> Response:
+    """End the caller's token: from now on it answers 401 everywhere."""
+    revoke_token(db, record, "logout")
+    audit(
+        db,
+        user_id=record.user_id,
+        action="logout",
+        resource_type="user",
+        resource_id=str(record.user_id),
+        client_addr=client_addr(request),
     )
+    db.commit()
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
 @router.get("/me", response_model=UserPublic)

@@ -22,7 +22,7 @@ from fastapi.responses import FileResponse
 from pydantic import BaseModel
 from sqlalchemy import select
 
-from backend.api.deps import CurrentUser, SessionDep, record, user_for_token
+from backend.api.deps import CurrentUser, SessionDep, record, signing_key, user_for_token
 from backend.models import Session, Trial
 from backend.runtime.live import NoPortError, recording_path
 from backend.services import sessions as svc
@@ -165,7 +165,7 @@ def _token_from_handshake(ws: WebSocket) -> tuple[str | None, str | None]:
 def _authorise(ws: WebSocket, token: str, session_id: int) -> None:
     app = ws.app
     with app.state.sessionmaker() as db:
-        user = user_for_token(db, token, app.state.settings.secret_key)
+        user = user_for_token(db, token, signing_key(ws))
         if user is None:
             raise _RefusedError(4401, "not authenticated: log in again")
         try:

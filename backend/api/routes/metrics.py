@@ -8,7 +8,7 @@ import hmac
 from fastapi import APIRouter, HTTPException, Request, Response, status
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
-from backend.api.deps import SessionDep, SettingsDep, TokenDep, user_for_token
+from backend.api.deps import SessionDep, SettingsDep, TokenDep, signing_key, user_for_token
 
 router = APIRouter(tags=["operations"])
 
@@ -18,7 +18,7 @@ def metrics(request: Request, db: SessionDep, settings: SettingsDep, token: Toke
     scraper = settings.metrics_token is not None and hmac.compare_digest(
         token.encode(), settings.metrics_token.encode()
     )
-    if not scraper and user_for_token(db, token, settings.secret_key) is None:
+    if not scraper and user_for_token(db, token, signing_key(request)) is None:
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,
             detail="Not authenticated: a user token or the METRICS_TOKEN is needed",

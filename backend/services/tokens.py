@@ -1,0 +1,86 @@
+"""Issued bearer tokens, recorded by ``jti`` so that they can be revoked before they expire."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime, timedelta
+from typing import Any
+
+import jwt
+from sqlalchemy import delete, select, update
+from sqlalchemy.orm import Session
+
+from backend.core.security import create_access_token, decode_access_token, new_token_id
+from backend.models import AuthToken, User
+
+#: why a token stopped working (``auth_token.revoked_reason``)
+REASONS = ("logout", "deactivated", "reactivated", "role_changed", "password_changed")
+
+
+def issue_token(db: Session, user: User, secret: str, minutes: int) -> str:
+    """A new bearer token for ``user``, recorded (the caller commits). Expired records are
+    purged on the way (one indexed delete)."""
+    now = datetime.now(UTC)
+    purge_expired(db, now)
+    jti = new_token_id()
+    db.add(
+        AuthToken(
+            jti=jti, user_id=user.id, issued_at=now, expires_at=now + timedelta(minutes=minutes)
+        )
+    )
+    db.flush()
+    return create_access_token(str(user.id), secret, minutes, jti=jti, now=now)
+
+
+def purge_expired(db: Session, now: datetime | None = None) -> None:
+    db.execute(delete(AuthToken).where(AuthToken.expires_at < (now or datetime.now(UTC))))
+
+
+def token_claims(token: str, secret: str) -> dict[str, Any] | None:
+    """The claims of a well-signed, unexpired token that carries a subject and a ``jti``."""
+    try:
+        claims = decode_access_token(token, secret)
+        int(claims["sub"])
+        if not isinstance(claims["jti"], str):
+            return None
+    except (jwt.InvalidTokenError, KeyError, ValueError, TypeError):
+        return None
+    return claims
+
+
+def active_token(db: Session, token: str, secret: str) -> tuple[AuthToken, User] | None:
+    """The record and the active user of a token that is valid now, or None (bad signature,
+    expired, no ``jti``, never issued, revoked, another user's id, user inactive). One indexed
+    lookup on ``auth_token.jti`` joined to the user."""
+    claims = token_claims(token, secret)
+    if claims is None:
+        return None
+    row = db.execute(
+        select(AuthToken, User)
+        .join(User, User.id == AuthToken.user_id)
+        .where(AuthToken.jti == claims["jti"])
+    ).first()
+    if row is None:
+        return None
+    record, user = row[0], row[1]
+    if record.revoked_at is not None or user.id != int(claims["sub"]) or not user.is_active:
+        return None
+    return record, user
+
+
+def revoke_token(db: Session, record: AuthToken, reason: str = "logout") -> None:
+    """Revoke one token (the caller commits)."""
+    if record.revoked_at is None:
+        record.revoked_at = datetime.now(UTC)
+        record.revoked_reason = reason
+        db.flush()
+
+
+def revoke_user_tokens(db: Session, user_id: int, reason: str) -> int:
+    """Revoke every token of a user that is still in force; how many (the caller commits)."""
+    result = db.execute(
+        update(AuthToken)
+        .where(AuthToken.user_id == user_id, AuthToken.revoked_at.is_(None))
+        .values(revoked_at=datetime.now(UTC), revoked_reason=reason)
+        .execution_options(synchronize_session="fetch")
+    )
+    return int(getattr(result, "rowcount", 0) or 0)
