@@ -103,3 +103,48 @@ def test_cli_users_create_reads_the_password_from_stdin(tmp_path: Path) -> None:
     with Session(eng) as s:
         assert s.scalars(select(User.role)).all() == ["admin"]
     eng.dispose()
+
+
+def test_cli_account_changes_revoke_the_users_tokens(tmp_path: Path) -> None:
+    from backend.models import AuthToken
+    from backend.services.tokens import issue_token
+
+    url = f"sqlite:///{tmp_path / 'ra.db'}"
+    settings = Settings(DATABASE_URL=url)
+    upgrade_database(settings)
+    eng = make_engine(settings)
+    with Session(eng) as s:
+        user = create_user(s, "t@clinic.example", "first-pass-word-1", "therapist")
+        issue_token(s, user, SECRET, 30)
+        s.commit()
+    env = {**os.environ, "DATABASE_URL": url}
+    exe = str(Path(sys.executable).with_name("reachassist"))
+
+    def run(*args: str, stdin: str = "") -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [exe, "users", *args], input=stdin, capture_output=True, text=True, env=env, timeout=120
+        )
+
+    def state() -> tuple[bool, str, list[str | None]]:
+        with Session(eng) as s:
+            u = s.scalars(select(User)).one()
+            reasons = s.scalars(select(AuthToken.revoked_reason).order_by(AuthToken.id)).all()
+            return u.is_active, u.role, list(reasons)
+
+    p = run("deactivate", "t@clinic.example")
+    assert p.returncode == 0 and "1 token(s) revoked" in p.stdout, p.stderr
+    assert state() == (False, "therapist", ["deactivated"])
+    assert run("reactivate", "t@clinic.example").returncode == 0
+    with Session(eng) as s:
+        issue_token(s, s.scalars(select(User)).one(), SECRET, 30)
+        s.commit()
+    assert run("set-role", "t@clinic.example", "--role", "admin").returncode == 0
+    assert state() == (True, "admin", ["deactivated", "role_changed"])
+    p = run("set-password", "t@clinic.example", stdin="second-pass-word-2\n")
+    assert p.returncode == 0 and "second-pass-word-2" not in p.stdout + p.stderr
+    with Session(eng) as s:
+        assert authenticate(s, "t@clinic.example", "second-pass-word-2") is not None
+    assert run("set-password", "t@clinic.example", stdin="short\n").returncode == 2
+    unknown = run("deactivate", "nobody@clinic.example")
+    assert unknown.returncode == 2 and "no user" in unknown.stderr
+    eng.dispose()
