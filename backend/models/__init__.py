@@ -1,9 +1,10 @@
 """SQLAlchemy 2 ORM models (singular snake_case tables, ``_at`` timestamps, named constraints).
 
 Tables: ``user``, ``patient``, ``sim_profile``, ``clinical_assessment``, ``session``, ``trial``,
-``trial_event``, ``signal_chunk``, ``audit_event`` (architecture.md, "Persistence"). Stored results
-carry provenance: controller name and version, a hash of its parameters, the simulator model
-version and the random seed.
+``trial_event``, ``signal_chunk``, ``audit_event`` (architecture.md, "Persistence") and
+``auth_token`` (the issued bearer tokens, for revocation). Stored results carry provenance:
+controller name and version, a hash of its parameters, the simulator model version and the
+random seed.
 """
 
 from __future__ import annotations
@@ -289,6 +290,23 @@ class AuditEvent(Base):
     #: the first row) and the SHA-256 of this row's fields and prev_hash
     prev_hash: Mapped[str] = mapped_column(String(64))
     row_hash: Mapped[str] = mapped_column(String(64))
+
+
+class AuthToken(Base):
+    """A bearer token issued at log-in, by its ``jti``: the API accepts a token only while its
+    row exists, is not revoked and has not expired (one lookup on the unique ``jti``). Logging
+    out revokes one; deactivating a user or changing their role or password revokes all theirs.
+    Expired rows are purged at log-in."""
+
+    __tablename__ = "auth_token"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    jti: Mapped[str] = mapped_column(String(64), unique=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("user.id", ondelete="CASCADE"), index=True)
+    issued_at: Mapped[datetime] = mapped_column(default=utcnow)
+    expires_at: Mapped[datetime] = mapped_column(index=True)
+    revoked_at: Mapped[datetime | None] = mapped_column(default=None)
+    revoked_reason: Mapped[str | None] = mapped_column(String(30), default=None)
 
 
 # registers the before_flush hook that numbers and chains new audit rows in every ORM session

@@ -23,7 +23,7 @@ from pydantic import BaseModel
 from sqlalchemy import select
 
 from backend.api.denied import audit_bad_token, audit_denied
-from backend.api.deps import CurrentUser, SessionDep, record, user_for_token
+from backend.api.deps import CurrentUser, SessionDep, record, signing_key, user_for_token
 from backend.api.params import SessionId
 from backend.models import Session, Trial
 from backend.runtime.live import NoPortError, recording_path
@@ -169,7 +169,7 @@ def _token_from_handshake(ws: WebSocket) -> tuple[str | None, str | None]:
 def _authorise(ws: WebSocket, token: str, session_id: int) -> None:
     app = ws.app
     with app.state.sessionmaker() as db:
-        user = user_for_token(db, token, app.state.settings.secret_key)
+        user = user_for_token(db, token, signing_key(ws))
         if user is None:
             audit_bad_token(ws)
             raise _RefusedError(4401, "not authenticated: log in again")
