@@ -14,6 +14,7 @@ from sqlalchemy.exc import TimeoutError as SQLAlchemyTimeoutError
 from sqlalchemy.orm import sessionmaker
 
 from backend import __version__, native
+from backend.api.hardening import ERROR_RESPONSES
 from backend.api.metrics import ServiceMetrics
 from backend.api.routes import (
     auth,
@@ -101,16 +102,16 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.state.settings = settings
     app.state.metrics = ServiceMetrics(app)
     app.state.metrics.install(app, API_PREFIX)
-    app.include_router(health.router, prefix=API_PREFIX)
-    app.include_router(auth.router, prefix=API_PREFIX)
-    app.include_router(patients.router, prefix=API_PREFIX)
-    app.include_router(sessions.router, prefix=API_PREFIX)
-    app.include_router(live.router, prefix=API_PREFIX)
-    app.include_router(trials.router, prefix=API_PREFIX)
-    app.include_router(devices.router, prefix=API_PREFIX)
-    app.include_router(protocols.router, prefix=API_PREFIX)
-    app.include_router(reports.router, prefix=API_PREFIX)
-    app.include_router(metrics.router, prefix=API_PREFIX)
+    app.include_router(health.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
+    app.include_router(auth.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
+    app.include_router(patients.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
+    app.include_router(sessions.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
+    app.include_router(live.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
+    app.include_router(trials.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
+    app.include_router(devices.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
+    app.include_router(protocols.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
+    app.include_router(reports.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
+    app.include_router(metrics.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
 
     from backend.api import hardening
     from backend.services.errors import ConflictError, ForbiddenError, NotFoundError, Refusal

@@ -11,6 +11,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from pydantic import BaseModel
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -179,3 +180,36 @@ def install(app: FastAPI, prefix: str, max_body_bytes: int) -> None:
 
     app.add_middleware(BodyLimit, max_bytes=max_body_bytes)
     app.add_middleware(ApiHeaders, prefix=prefix)
+
+
+class Issue(BaseModel):
+    """One thing wrong with a request: where (``loc``), what (``msg``) and its kind."""
+
+    loc: list[str | int]
+    msg: str
+    type: str
+
+
+class ErrorBody(BaseModel):
+    """Every error answer: a short message, or the list of what was wrong (422)."""
+
+    detail: str | list[Issue]
+
+
+def _error(description: str) -> dict[str, Any]:
+    return {"model": ErrorBody, "description": description}
+
+
+#: the error answers any API route may give (documented on every route: the fuzzer checks that
+#: each status a route answers is in its schema)
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    400: _error("the request body could not be parsed"),
+    401: _error("no valid token: log in again"),
+    403: _error("the user may see the record but not do this"),
+    404: _error("no such record, or not one the user may see"),
+    409: _error("the request conflicts with the record's state"),
+    413: _error("the request body is over the size limit"),
+    422: _error("the request is invalid: the message names the field"),
+    429: _error("too many requests: retry after the Retry-After header's seconds"),
+    503: _error("the service is busy or its database unreachable: retry"),
+}

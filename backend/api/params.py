@@ -7,8 +7,8 @@ from typing import Annotated
 
 from fastapi import Path, Query
 
-#: the largest id a table holds (a signed 64-bit integer)
-MAX_ID = 2**63 - 1
+from backend.schemas.common import MAX_ID  # 2^53 - 1, far below what a table holds
+
 #: the furthest a list may be paged (far beyond any clinic's records)
 MAX_OFFSET = 10**9
 

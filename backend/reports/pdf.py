@@ -362,9 +362,17 @@ def patient_report(progress: PatientProgress) -> bytes:
     )
 
 
+#: the most text a table cell shows (a row must fit on a page: a longer note is in the record)
+CELL_CHARS = 300
+
+
+def _excerpt(text: str) -> str:
+    return text if len(text) <= CELL_CHARS else text[: CELL_CHARS - 1].rstrip() + "…"
+
+
 def _grid(rows: Sequence[Sequence[str]], st: dict[str, ParagraphStyle]) -> Table:
     cells = [
-        [Paragraph(_esc(c), st["head"] if i == 0 else st["cell"]) for c in r]
+        [Paragraph(_esc(_excerpt(c)), st["head"] if i == 0 else st["cell"]) for c in r]
         for i, r in enumerate(rows)
     ]
     t = Table(cells, repeatRows=1, colWidths=[WIDTH / len(rows[0])] * len(rows[0]))

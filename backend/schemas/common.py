@@ -3,9 +3,12 @@ no text a database cannot store (a lone UTF-16 surrogate such as ``"\\ud800"``).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, get_args
 
 from pydantic import BaseModel, ConfigDict, model_validator
+
+#: the largest id a request may name: the largest integer a browser represents exactly
+MAX_ID = 2**53 - 1
 
 
 def _check_text(value: Any, depth: int = 0) -> None:
@@ -36,4 +39,10 @@ class InputModel(BaseModel):
     @classmethod
     def _storable_text(cls, data: Any) -> Any:
         _check_text(data)
+        if isinstance(data, dict):  # JSON true/false is not a number (pydantic would take it)
+            for name, field in cls.model_fields.items():
+                value = data.get(name)
+                allowed = {field.annotation, *get_args(field.annotation)}
+                if isinstance(value, bool) and bool not in allowed:
+                    raise ValueError(f"{name} must not be {str(value).lower()}")
         return data

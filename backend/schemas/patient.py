@@ -7,7 +7,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from backend.schemas.common import InputModel
+from backend.schemas.common import MAX_ID, InputModel
 
 Sex = Literal["female", "male", "other", "unknown"]
 Side = Literal["left", "right", "both"]
@@ -47,7 +47,7 @@ class PatientBase(InputModel):
 
 class PatientCreate(PatientBase):
     therapist_id: int | None = Field(
-        default=None, ge=1, le=2**63 - 1, description="default: the creating therapist"
+        default=None, ge=1, le=MAX_ID, description="default: the creating therapist"
     )
 
 
@@ -60,7 +60,7 @@ class PatientUpdate(InputModel):
     affected_side: Side | None = None
     diagnosis: str | None = Field(default=None, max_length=2000)
     onset_months: int | None = Field(default=None, ge=0, le=600)
-    therapist_id: int | None = Field(default=None, ge=1, le=2**63 - 1)
+    therapist_id: int | None = Field(default=None, ge=1, le=MAX_ID)
 
     @field_validator("birth_year")
     @classmethod

@@ -7,7 +7,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field, field_validator
 
-from backend.schemas.common import InputModel
+from backend.schemas.common import MAX_ID, InputModel
 
 Device = Literal["exoskeleton", "end_effector"]
 Task = Literal["pick_and_place", "table_to_mouth", "circle_tracking"]
@@ -15,7 +15,7 @@ Controller = Literal["fasf_aan", "ranked", "motion_trend", "passive", "none"]
 
 
 class SessionCreate(InputModel):
-    patient_id: int = Field(ge=1, le=2**63 - 1)
+    patient_id: int = Field(ge=1, le=MAX_ID)
     device: Device
     task: Task
     controller: Controller

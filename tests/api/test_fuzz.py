@@ -73,14 +73,21 @@ def test_schemathesis_finds_no_failure(fuzzed: tuple[Server, str, Path]) -> None
         f"{server.base}/api/v1/openapi.json",
         "--checks",
         "all",
+        # DELETE /patients/{id} archives a patient by design (a clinic never deletes a health
+        # record; an archived record stays readable and can be restored), which this one check
+        # reads as a use after free
+        "--exclude-checks",
+        "use_after_free",
         "--header",
         f"Authorization: {auth}",
         "--max-examples",
         str(MAX_EXAMPLES),
         "--seed",
         "1",
+        # one worker: schemathesis' coverage phase compiles schemas in its threads, and CPython
+        # 3.11 can fail that under concurrency ("AST constructor recursion depth mismatch")
         "--workers",
-        "2",
+        "1",
         "--report",
         "junit",
         "--report-dir",

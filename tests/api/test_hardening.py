@@ -366,3 +366,22 @@ def test_database_errors_never_carry_bound_parameters(tmp_path: Path) -> None:
         assert "hidden" in str(err.value)
     finally:
         engine.dispose()
+
+
+def test_a_report_with_very_long_notes_and_names_still_builds(served: Served) -> None:
+    p = served.patient(display_name="N" * 200)
+    for notes in ("word " * 400, "x" * 2000):
+        r = served.http.post(
+            f"/patients/{p['id']}/assessments",
+            json={
+                "instrument": "WMFT",
+                "score": 40,
+                "assessed_at": "2026-01-05T10:00:00Z",
+                "notes": notes,
+            },
+            headers=served.h["t1"],
+        )
+        assert r.status_code == 201, r.text
+    r = served.http.get(f"/patients/{p['id']}/report.pdf", headers=served.h["t1"])
+    assert r.status_code == 200
+    assert r.content.startswith(b"%PDF")
