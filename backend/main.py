@@ -98,6 +98,10 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         lifespan=lifespan,
         openapi_url=f"{API_PREFIX}/openapi.json",
         docs_url="/docs",
+        # FastAPI's own OpenTelemetry (spans, metrics, logs of validation errors with their
+        # messages) off, whatever the environment says: nothing about a request leaves the
+        # service but through its own routes (its metrics are GET /metrics)
+        telemetry={"tracing": False, "metrics": False, "logs": False, "auto_configure": False},
     )
     app.state.settings = settings
     app.state.metrics = ServiceMetrics(app)
