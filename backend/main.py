@@ -42,9 +42,10 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     session is stopped and its data stored.
     """
     from backend.api.routes.auth import LoginLimiter, LoginLimits
+    from backend.api.routes.live import LiveStreams
     from backend.core.secret import resolve_secret_key
     from backend.core.security import warm_dummy_hash
-    from backend.runtime.live import LiveSettings, LiveViews, parse_ports
+    from backend.runtime.live import LiveSettings, LiveViews
     from backend.runtime.manager import SessionManager
 
     settings = settings or get_settings()
@@ -67,22 +68,12 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         # the session runtime's own engine: its writers never wait for a request's connection
         runtime_engine = make_engine(settings, WRITER_POOL)
         runtime_factory = sessionmaker(runtime_engine, expire_on_commit=False)
-        views = LiveViews(
-            LiveSettings(
-                data_dir=settings.data_dir,
-                ports=parse_ports(settings.rerun_grpc_ports),
-                web_port=settings.rerun_web_port,
-                memory_limit=settings.rerun_memory_limit,
-                cors_origins=tuple(
-                    o.strip() for o in settings.rerun_cors_origins.split(",") if o.strip()
-                ),
-                enabled=settings.live_view,
-            )
-        )
+        views = LiveViews(LiveSettings(data_dir=settings.data_dir, enabled=settings.live_view))
         manager = SessionManager(runtime_factory, views=views, units=settings.sim_device_units)
         manager.recover()
         app.state.sessionmaker = factory
         app.state.sessions = manager
+        app.state.live_streams = LiveStreams()
         app.state.login_limiter = LoginLimiter(LoginLimits.of(settings))
         try:
             yield
@@ -156,17 +147,21 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
 
     hardening.install(app, API_PREFIX, settings.max_body_bytes)
 
+    from backend.api import viewer
+
+    viewer.install(app)  # ahead of the dashboard's catch-all page route
     _serve_dashboard(app, settings.frontend_dist)
     return app
 
 
-#: the dashboard page's security headers: its own scripts only, no framing of it; the Rerun
-#: viewer it embeds is served by the SDK on its own port (any host the clinic uses)
+#: the dashboard page's security headers: its own scripts only (and the Rerun viewer's
+#: WebAssembly, served from here too), connections to this origin only, no frames either way
 PAGE_HEADERS = {
     "Content-Security-Policy": (
-        "default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; "
-        "img-src 'self' data: blob:; connect-src 'self' ws: wss:; frame-src http: https:; "
-        "object-src 'none'; base-uri 'none'; form-action 'self'; frame-ancestors 'none'"
+        "default-src 'self'; script-src 'self' 'wasm-unsafe-eval'; "
+        "style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; font-src 'self' data:; "
+        "connect-src 'self'; worker-src 'self' blob:; frame-src 'none'; object-src 'none'; "
+        "base-uri 'none'; form-action 'self'; frame-ancestors 'none'"
     ),
     "X-Content-Type-Options": "nosniff",
     "Referrer-Policy": "no-referrer",

@@ -118,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     out = HERE / "out"
     out.mkdir(exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
-        env = {"DATA_DIR": tmp, "RERUN_GRPC_PORTS": "19930-19939", "RERUN_WEB_PORT": "19094"}
+        env = {"DATA_DIR": tmp}
         if args.database_url:
             env["DATABASE_URL"] = args.database_url
         settings = Settings(DATA_DIR=Path(tmp), DATABASE_URL=args.database_url)

@@ -49,8 +49,8 @@ class _SessionCollector(Collector):
             "The worst lag behind the wall-clock schedule seen by a session",
             labels=["session_id"],
         )
-        ports = GaugeMetricFamily(
-            "reachassist_live_view_ports_in_use", "gRPC ports of the live-view pool in use"
+        streams = GaugeMetricFamily(
+            "reachassist_live_view_streams_open", "recording streams open to viewers"
         )
         if manager is not None:
             alive = manager.running()
@@ -60,8 +60,9 @@ class _SessionCollector(Collector):
             for run in manager.all_runs():
                 misses.add_metric([str(run.session_id)], run.pacer.misses)
                 lag.add_metric([str(run.session_id)], run.pacer.max_lag_s)
-            ports.add_metric([], manager.views.pool.in_use if manager.views else 0)
-        yield from (running, depth, misses, lag, ports)
+        live_streams = getattr(self.app.state, "live_streams", None)
+        streams.add_metric([], live_streams.open if live_streams is not None else 0)
+        yield from (running, depth, misses, lag, streams)
 
 
 class ServiceMetrics:

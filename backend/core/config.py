@@ -72,12 +72,6 @@ class Settings(BaseSettings):
     )
     sim_device_units: int = Field(default=2, ge=1, le=16, validation_alias="SIM_DEVICE_UNITS")
     live_view: bool = Field(default=True, validation_alias="LIVE_VIEW")
-    rerun_web_port: int = Field(default=9090, ge=1024, le=65535, validation_alias="RERUN_WEB_PORT")
-    rerun_grpc_ports: str = Field(
-        default="9876-9899", pattern=r"^\d{4,5}(-\d{4,5})?$", validation_alias="RERUN_GRPC_PORTS"
-    )
-    rerun_memory_limit: str = Field(default="128MiB", validation_alias="RERUN_MEMORY_LIMIT")
-    rerun_cors_origins: str = Field(default="", validation_alias="RERUN_CORS_ORIGINS")
     metrics_token: str | None = Field(default=None, validation_alias="METRICS_TOKEN")
     frontend_dist: Path = Field(
         default=Path(__file__).resolve().parents[2] / "frontend" / "dist",

@@ -13,8 +13,8 @@ from backend.main import create_app
 from backend.services.users import create_user
 from tests.api.helpers import PASSWORD, PATIENT, SECRET
 
-#: ports of the live view in tests, away from a service running on the defaults
-TEST_SETTINGS = {"RERUN_GRPC_PORTS": "19876-19899", "RERUN_WEB_PORT": 19090}
+#: settings every in-process test app shares (none today: the live view needs no ports)
+TEST_SETTINGS: dict[str, object] = {}
 
 
 @pytest.fixture

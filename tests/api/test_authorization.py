@@ -137,8 +137,6 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> Iterator[World]:
     env = {
         "DATABASE_URL": url,
         "DATA_DIR": str(tmp),
-        "RERUN_GRPC_PORTS": "19940-19947",
-        "RERUN_WEB_PORT": "19095",
         "SIM_DEVICE_UNITS": "8",
     }
     server = Server(tmp, env)

@@ -5,25 +5,15 @@ from __future__ import annotations
 
 import shutil
 import subprocess
-import time
-import urllib.request
 from typing import Any
-from urllib.parse import parse_qs, unquote, urlparse
 
 import pytest
 from starlette.websockets import WebSocketDisconnect
 
-from backend.runtime.live import port_is_free, port_listens
 from tests.api.helpers import body, wait_for
 
 
-def grpc_port(source_url: str) -> int:
-    port = urlparse(source_url.replace("rerun+http", "http")).port
-    assert port is not None
-    return port
-
-
-def test_finished_session_has_a_recording_and_a_replay_viewer(ctx: tuple) -> None:
+def test_finished_session_has_a_recording_and_shows_it(ctx: tuple) -> None:
     c, h, pid = ctx
     sid = c.post("/api/v1/sessions", json=body(pid), headers=h["t1"]).json()["id"]
     v0 = c.get(f"/api/v1/sessions/{sid}/viewer", headers=h["t1"]).json()
@@ -46,18 +36,11 @@ def test_finished_session_has_a_recording_and_a_replay_viewer(ctx: tuple) -> Non
     assert v["mode"] == "recording", v
     assert v["recording_url"] == f"/api/v1/sessions/{sid}/recording.rrd"
     assert v["sdk_version"] == __import__("rerun").__version__
-    port = grpc_port(v["source_url"])
-    assert port_listens(port)
-    q = parse_qs(urlparse(v["viewer_url"]).query)
-    assert unquote(q["url"][0]) == v["source_url"]
-    web = urlparse(v["viewer_url"])
-    with urllib.request.urlopen(f"http://127.0.0.1:{web.port}/", timeout=5) as page:
-        assert b"Rerun" in page.read()
-    # asking again reuses the same replay server
-    assert (
-        c.get(f"/api/v1/sessions/{sid}/viewer", headers=h["t1"]).json()["source_url"]
-        == (v["source_url"])
-    )
+    assert v["source_url"] == f"/api/v1/sessions/{sid}/recording/stream"
+    assert v["viewer_url"] == f"/viewer/rerun-{v['sdk_version']}"
+    # a finished session's stream is its whole file, and it ends
+    streamed = c.get(v["source_url"], headers=h["t1"])
+    assert streamed.status_code == 200 and streamed.content == path.read_bytes()
     assert c.get(f"/api/v1/sessions/{sid}/viewer", headers=h["t2"]).status_code == 404
 
 
@@ -79,8 +62,6 @@ def test_live_session_streams_status_and_a_live_viewer_then_estop(ctx: tuple) ->
     c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"])
     v = c.get(f"/api/v1/sessions/{sid}/viewer", headers=h["t1"]).json()
     assert v["mode"] == "live", v
-    port = grpc_port(v["source_url"])
-    assert port_listens(port)
 
     with c.websocket_connect(f"/api/v1/sessions/{sid}/live?hz=20", headers=h["t1"]) as ws:
         first = [ws.receive_json() for _ in range(25)]  # ~1.25 s at 20 Hz
@@ -107,11 +88,6 @@ def test_live_session_streams_status_and_a_live_viewer_then_estop(ctx: tuple) ->
         with pytest.raises(WebSocketDisconnect) as closed:
             ws.receive_json()
         assert closed.value.code == 1000
-    # the session's gRPC server is closed and its port back in the pool
-    end = time.monotonic() + 10
-    while not port_is_free(port) and time.monotonic() < end:
-        time.sleep(0.1)
-    assert port_is_free(port)
     # the finished session now shows its saved recording
     assert c.get(f"/api/v1/sessions/{sid}/viewer", headers=h["t1"]).json()["mode"] == "recording"
 

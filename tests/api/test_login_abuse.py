@@ -165,8 +165,6 @@ def _env(tmp_path: Path, **kw: str) -> dict[str, str]:
     return {
         "DATA_DIR": str(tmp_path),
         "LIVE_VIEW": "false",
-        "RERUN_GRPC_PORTS": "19930-19932",
-        "RERUN_WEB_PORT": "19094",
         **kw,
     }
 

@@ -48,7 +48,7 @@ def test_metrics_need_a_token_and_report_sessions_and_latency(ctx: tuple) -> Non
     m = samples(c.get("/api/v1/metrics", headers=h["t1"]).text)
     assert m["reachassist_sessions_running"] == [({}, 1.0)]
     assert [lab["session_id"] for lab, _ in m["reachassist_session_queue_depth"]] == [str(sid)]
-    assert m["reachassist_live_view_ports_in_use"] == [({}, 1.0)]
+    assert m["reachassist_live_view_streams_open"] == [({}, 0.0)]  # no viewer open
     c.post(f"/api/v1/sessions/{sid}/stop", headers=h["t1"])
     wait_for(c, h["t1"], sid, {"stopped"})
     time.sleep(0.3)

@@ -91,7 +91,7 @@ def test_reachassist_serve_runs_the_service(tmp_path: Path) -> None:
 
 
 def test_serve_demo_creates_the_demo_therapist_and_cohort_once(tmp_path: Path) -> None:
-    env = {"DATA_DIR": str(tmp_path), "RERUN_GRPC_PORTS": "19910-19912", "RERUN_WEB_PORT": "19092"}
+    env = {"DATA_DIR": str(tmp_path)}
     server = Server(tmp_path, env, ["--demo"])
     try:
         server.wait_healthy()

@@ -43,8 +43,6 @@ def server(
         env = {
             "DATA_DIR": str(tmp),
             "DATABASE_URL": url,
-            "RERUN_GRPC_PORTS": "19950-19959",
-            "RERUN_WEB_PORT": "19095",
         }
         s = Server(tmp, env, args=["--demo"])
         try:

@@ -46,8 +46,6 @@ def test_kill_9_mid_session_then_restart(database_url: str, tmp_path: Path) -> N
     env = {
         "DATABASE_URL": database_url,
         "DATA_DIR": str(tmp_path),
-        "RERUN_GRPC_PORTS": "19920-19923",
-        "RERUN_WEB_PORT": "19093",
     }
 
     server = Server(tmp_path, env)

@@ -1,65 +1,210 @@
-"""The live-view port pool and recordings: busy ports skipped, exhaustion reported, ports freed."""
+"""The live view through the app's own door: recordings are files, no Rerun server listens, and
+the browser reads a session's recording only through the authorized, read-only stream route,
+which follows the file while the session runs and ends when it ends (or its viewer leaves)."""
 
 from __future__ import annotations
 
-import socket
+import os
+import re
+import threading
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
+import httpx
 import numpy as np
 import pytest
+from sqlalchemy.orm import Session as OrmSession
 
-from backend.runtime.live import (
-    LiveSettings,
-    LiveViews,
-    NoPortError,
-    PortPool,
-    parse_ports,
-    port_is_free,
-    port_listens,
-)
+from backend.core.config import Settings
+from backend.core.db import make_engine, upgrade_database
+from backend.runtime.live import LiveSettings, LiveViews
+from backend.services.users import create_user
+from tests.api.helpers import PASSWORD, PATIENT, body
+from tests.serving import Server
 
-
-def test_parse_ports() -> None:
-    assert parse_ports("9876-9878") == range(9876, 9879)
-    assert parse_ports("9876") == range(9876, 9877)
-    with pytest.raises(ValueError, match="port range"):
-        parse_ports("9900-9800")
+API = "/api/v1"
 
 
-def test_pool_skips_a_port_another_program_listens_on_and_reports_exhaustion() -> None:
-    with socket.socket() as other:
-        other.bind(("0.0.0.0", 19950))
-        other.listen()
-        pool = PortPool(range(19950, 19952))
-        assert pool.acquire() == 19951  # 19950 is taken by "another program"
-        with pytest.raises(NoPortError, match="in use"):
-            pool.acquire()
-        pool.release(19951)
-        assert pool.acquire() == 19951
-
-
-def test_a_recording_without_a_free_port_is_saved_but_not_live(tmp_path: Path) -> None:
-    with socket.socket() as other:
-        other.bind(("0.0.0.0", 19960))
-        other.listen()
-        views = LiveViews(LiveSettings(tmp_path, range(19960, 19961), 19961))
-        rec = views.open(1, "table_to_mouth", "P03")
-    assert rec.port is None and rec.error is not None and "not shown live" in rec.error
-    t = np.arange(100) * 1e-3
+def _exo_block(n: int = 100, t0: float = 0.0) -> dict[str, np.ndarray]:
     block = {
-        n: np.zeros(100)
-        for n in ("q", "qd", "tau_ref", "tau_applied", "tau_patient", "state", "assist")
+        k: np.zeros(n)
+        for k in ("q", "qd", "tau_ref", "tau_applied", "tau_patient", "state", "assist")
     }
-    block["t"] = t
-    rec.block(1, block)
-    views.close(rec)
-    assert rec.path.stat().st_size > 1000 and rec.path.read_bytes()[:4] == b"RRF2"
+    block["t"] = t0 + np.arange(n) * 1e-3
+    return block
 
 
-def test_a_live_recording_listens_and_frees_its_port_when_closed(tmp_path: Path) -> None:
-    views = LiveViews(LiveSettings(tmp_path, range(19970, 19972), 19973))
-    rec = views.open(2, "circle_tracking", "S01")
-    assert rec.port is not None and rec.error is None and port_listens(rec.port)
-    port = rec.port
+def test_a_recording_is_a_file_written_as_the_session_runs(tmp_path: Path) -> None:
+    views = LiveViews(LiveSettings(tmp_path))
+    rec = views.open(1, "table_to_mouth", "P03")
+    assert rec.error is None and views.is_recording(1)
+    sizes = []
+    for k in range(5):
+        rec.block(1, _exo_block(t0=k * 0.1))
+        time.sleep(0.05)
+        sizes.append(rec.path.stat().st_size)
+    assert sizes == sorted(sizes) and sizes[-1] > sizes[0]  # it grows as it is written
     views.close(rec)
-    assert views.pool.in_use == 0 and port_is_free(port)
+    assert not views.is_recording(1)
+    assert rec.path.read_bytes()[:4] == b"RRF2"
+
+
+def _listening_sockets(pid: int) -> list[str]:
+    """Local addresses of the TCP sockets process ``pid`` listens on (from /proc)."""
+    inodes = set()
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        try:
+            target = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue
+        m = re.match(r"socket:\[(\d+)\]", target)
+        if m:
+            inodes.add(m.group(1))
+    out = []
+    for table, v6 in (("tcp", False), ("tcp6", True)):
+        with open(f"/proc/{pid}/net/{table}") as f:
+            next(f)
+            for line in f:
+                cols = line.split()
+                local, state, inode = cols[1], cols[3], cols[9]
+                if state == "0A" and inode in inodes:  # LISTEN
+                    addr_hex, port_hex = local.split(":")
+                    port = int(port_hex, 16)
+                    if v6:
+                        addr = (
+                            "::1"
+                            if addr_hex.endswith("01000000") and addr_hex.startswith("0000")
+                            else addr_hex
+                        )
+                    else:
+                        raw = bytes.fromhex(addr_hex)[::-1]
+                        addr = ".".join(str(b) for b in raw)
+                    out.append(f"{addr}:{port}")
+    return sorted(out)
+
+
+@pytest.fixture
+def served(tmp_path: Path) -> Iterator[tuple[Server, dict[str, dict[str, str]], int]]:
+    url = f"sqlite:///{tmp_path / 'reachassist.db'}"
+    settings = Settings(DATABASE_URL=url, DATA_DIR=tmp_path)
+    upgrade_database(settings)
+    engine = make_engine(settings)
+    with OrmSession(engine) as db:
+        for email in ("owner@c.example", "other@c.example"):
+            create_user(db, email, PASSWORD, "therapist")
+        db.commit()
+    engine.dispose()
+    server = Server(tmp_path, {"DATABASE_URL": url, "DATA_DIR": str(tmp_path)})
+    try:
+        server.wait_healthy()
+        h = {w: server.login(f"{w}@c.example", PASSWORD) for w in ("owner", "other")}
+        pid = httpx.post(f"{server.base}{API}/patients", json=PATIENT, headers=h["owner"]).json()[
+            "id"
+        ]
+        yield server, h, pid
+    finally:
+        server.stop()
+
+
+def test_no_socket_listens_but_the_api_while_sessions_run_and_replay(
+    served: tuple[Server, dict[str, dict[str, str]], int],
+) -> None:
+    server, h, pid = served
+    http = httpx.Client(base_url=server.base + API, headers=h["owner"], timeout=30)
+    live = http.post("/sessions", json=body(pid, speed="realtime", trials=3)).json()["id"]
+    assert http.post(f"/sessions/{live}/start").status_code == 202
+    info = http.get(f"/sessions/{live}/viewer").json()
+    assert info["mode"] == "live"
+    assert info["source_url"] == f"{API}/sessions/{live}/recording/stream"
+    assert info["viewer_url"].startswith("/viewer/rerun-")
+    # a viewer of the running session and a replay of nothing else: still only the API's port
+    with http.stream("GET", server.base + info["source_url"]) as r:
+        assert r.status_code == 200
+        chunks = r.iter_bytes()
+        assert next(chunks)[:4] == b"RRF2"
+        assert _listening_sockets(server.proc.pid) == [f"127.0.0.1:{server.port}"]
+    # the viewer's own files come from the app's origin
+    for name, media in (
+        ("widget.js", "text/javascript"),
+        ("re_viewer_bg.wasm", "application/wasm"),
+    ):
+        r = httpx.get(f"{server.base}{info['viewer_url']}/{name}", timeout=30)
+        assert r.status_code == 200 and r.headers["content-type"].startswith(media)
+        assert "immutable" in r.headers["cache-control"]
+    assert httpx.get(f"{server.base}{info['viewer_url']}/__init__.py").status_code == 404
+    http.post(f"/sessions/{live}/stop")
+    http.close()
+
+
+def test_the_stream_follows_a_running_session_and_ends_with_it(
+    served: tuple[Server, dict[str, dict[str, str]], int],
+) -> None:
+    server, h, pid = served
+    http = httpx.Client(base_url=server.base + API, headers=h["owner"], timeout=60)
+    sid = http.post("/sessions", json=body(pid, speed="realtime", trials=2)).json()["id"]
+    assert http.post(f"/sessions/{sid}/start").status_code == 202
+    received: list[tuple[float, int]] = []
+    done = threading.Event()
+
+    def read() -> None:
+        with http.stream("GET", f"/sessions/{sid}/recording/stream") as r:
+            assert r.status_code == 200
+            for chunk in r.iter_bytes():
+                received.append((time.monotonic(), len(chunk)))
+        done.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    time.sleep(2.0)
+    assert len(received) >= 2, received  # bytes keep coming while it runs
+    assert not done.is_set()
+    assert http.post(f"/sessions/{sid}/stop").status_code == 202
+    assert done.wait(20), "the stream did not end with the session"
+    streamed = sum(n for _, n in received)
+    size = (Path(server.log_path).parent / "recordings" / f"session-{sid}.rrd").stat().st_size
+    assert streamed == size  # the whole file, nothing lost at the end
+    # the audit says who viewed it
+    http.close()
+
+
+def test_others_get_nothing_and_nobody_can_write(
+    served: tuple[Server, dict[str, dict[str, str]], int],
+) -> None:
+    server, h, pid = served
+    http = httpx.Client(base_url=server.base + API, timeout=30)
+    sid = http.post("/sessions", json=body(pid, trials=1), headers=h["owner"]).json()["id"]
+    http.post(f"/sessions/{sid}/start", headers=h["owner"])
+    path = f"/sessions/{sid}/recording/stream"
+    assert http.get(path).status_code == 401
+    assert http.get(path, headers=h["other"]).status_code == 404
+    assert http.get(f"/sessions/{sid}/viewer", headers=h["other"]).status_code == 404
+    for method in ("POST", "PUT", "PATCH", "DELETE"):
+        assert http.request(method, path, headers=h["owner"]).status_code == 405
+    http.close()
+
+
+def test_a_viewer_that_leaves_closes_its_stream(
+    served: tuple[Server, dict[str, dict[str, str]], int],
+) -> None:
+    server, h, pid = served
+    http = httpx.Client(base_url=server.base + API, headers=h["owner"], timeout=30)
+    sid = http.post("/sessions", json=body(pid, speed="realtime", trials=3)).json()["id"]
+    http.post(f"/sessions/{sid}/start")
+
+    def open_streams() -> float:
+        text = http.get("/metrics").text
+        m = re.search(r"^reachassist_live_view_streams_open (\S+)$", text, re.M)
+        assert m, text
+        return float(m.group(1))
+
+    with http.stream("GET", f"/sessions/{sid}/recording/stream") as r:
+        chunks = r.iter_bytes()  # kept: dropping the iterator would close the response
+        next(chunks)
+        assert open_streams() == 1.0
+    end = time.monotonic() + 10
+    while open_streams() != 0.0:
+        assert time.monotonic() < end, "the stream stayed open after its viewer left"
+        time.sleep(0.2)
+    http.post(f"/sessions/{sid}/stop")
+    http.close()

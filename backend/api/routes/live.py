@@ -1,4 +1,8 @@
-"""Watching a session: the live status WebSocket, the embedded Rerun viewer, the saved recording.
+"""Watching a session: the live status WebSocket, the Rerun viewer's data, the saved recording.
+
+The viewer's data: ``GET /sessions/{id}/recording/stream`` answers the session's ``.rrd`` from its
+start and follows it as the session runs (the dashboard's viewer reads it with ``fetch`` and the
+bearer header); ``GET /sessions/{id}/recording.rrd`` downloads the file. No Rerun server runs.
 
 ``WS /sessions/{id}/live`` pushes the status panel's data 10-20 times a second. A browser cannot
 set headers on a WebSocket and tokens never go into URLs, so the token comes in one of three ways:
@@ -12,21 +16,33 @@ from __future__ import annotations
 import asyncio
 import hashlib
 import json
+import threading
+from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from typing import Any, Literal
 
+import anyio
 import rerun as rr
-from fastapi import APIRouter, Query, Request, WebSocket, WebSocketDisconnect
+from fastapi import (
+    APIRouter,
+    HTTPException,
+    Query,
+    Request,
+    WebSocket,
+    WebSocketDisconnect,
+    status,
+)
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import FileResponse
-from pydantic import BaseModel
+from fastapi.responses import FileResponse, StreamingResponse
+from pydantic import BaseModel, Field
 from sqlalchemy import select
 
 from backend.api.denied import audit_bad_token, audit_denied
 from backend.api.deps import CurrentUser, SessionDep, record, signing_key, user_for_token
 from backend.api.params import SessionId
+from backend.api.viewer import VIEWER_PATH
 from backend.models import Session, Trial
-from backend.runtime.live import NoPortError, recording_path
+from backend.runtime.live import recording_path
 from backend.services import sessions as svc
 from backend.services.errors import NotFoundError
 
@@ -36,12 +52,16 @@ AUTH_TIMEOUT_S = 5.0
 
 
 class ViewerInfo(BaseModel):
-    """What the session page needs to embed the Rerun viewer."""
+    """What the session page needs to show the Rerun viewer (all of it from this service)."""
 
     session_id: int
     mode: Literal["live", "recording", "unavailable"]
-    viewer_url: str | None
-    source_url: str | None
+    viewer_url: str | None = Field(
+        description="where the Rerun web viewer's files are served (this service's origin)"
+    )
+    source_url: str | None = Field(
+        description="the session's recording as it grows: GET it with the bearer header"
+    )
     recording_url: str | None
     sdk_version: str
     message: str | None = None
@@ -86,52 +106,99 @@ def download_recording(
 def viewer(
     request: Request, db: SessionDep, user: CurrentUser, session_id: SessionId
 ) -> ViewerInfo:
-    """Where the page points its Rerun viewer: the live stream of a running session, or a replay
-    of the saved recording of a finished one (each on the session's own gRPC server)."""
+    """What the page shows in its Rerun viewer: the running session as it is recorded, or the
+    saved recording of a finished one; the viewer's files and the data both come from here."""
     row = svc.get_session(db, user, session_id)
-    manager = request.app.state.sessions
-    views = manager.views
-    host = request.url.hostname or "127.0.0.1"
-    rec_url = (
-        f"/api/v1/sessions/{row.id}/recording.rrd"
-        if recording_path(request.app.state.settings.data_dir, row.id).is_file()
-        else None
-    )
+    views = request.app.state.sessions.views
+    has_file = recording_path(request.app.state.settings.data_dir, row.id).is_file()
     info = ViewerInfo(
         session_id=row.id,
         mode="unavailable",
-        viewer_url=None,
+        viewer_url=VIEWER_PATH,
         source_url=None,
-        recording_url=rec_url,
+        recording_url=f"/api/v1/sessions/{row.id}/recording.rrd" if has_file else None,
         sdk_version=rr.__version__,
     )
-    run = next((r for r in manager.running() if r.session_id == row.id), None)
     if views is None or not views.settings.enabled:
+        info.viewer_url = None
         info.message = "the live view is switched off on this server (LIVE_VIEW=false)"
-    elif not views.ensure_web_viewer():
-        info.message = (
-            f"the viewer's port {views.settings.web_port} is taken by another program; "
-            "set RERUN_WEB_PORT"
-        )
-    elif run is not None and run.recording is not None and run.recording.port is not None:
+    elif views.is_recording(row.id):
         info.mode = "live"
-        port = run.recording.port
-        info.source_url = f"rerun+http://{host}:{port}/proxy"
-        info.viewer_url = views.viewer_url(host, port)
-        info.message = run.recording.error
-    elif rec_url is not None and row.status not in ("running", "paused"):
-        try:
-            port = views.replay(row.id)
-        except (NoPortError, OSError) as exc:
-            info.message = f"the saved recording cannot be shown now: {exc}"
-        else:
-            info.mode = "recording"
-            info.source_url = f"rerun+http://{host}:{port}/proxy"
-            info.viewer_url = views.viewer_url(host, port)
-    elif run is not None and run.recording is not None:
-        info.message = run.recording.error or "the session is recorded but not shown live"
+        info.source_url = f"/api/v1/sessions/{row.id}/recording/stream"
+    elif has_file:
+        info.mode = "recording"
+        info.source_url = f"/api/v1/sessions/{row.id}/recording/stream"
+        info.message = views.error(row.id)
+    elif row.status in ("running", "paused"):
+        info.message = views.error(row.id) or "the session runs, but its recording is not written"
     else:
         info.message = "nothing to show yet: the session has not run"
+    return info
+
+
+#: how often a live stream looks for new bytes in the session's file
+STREAM_POLL_S = 0.1
+#: how long a stream of a session that just started waits for its file to appear
+STREAM_WAIT_FOR_FILE_S = 5.0
+STREAM_CHUNK = 256 * 1024
+
+
+async def _follow(path: Any, growing: Any, streams: Any) -> AsyncIterator[bytes]:
+    """The file's bytes from the start, then what is appended while ``growing()`` says the
+    recording is written; ends when it is closed (or the client leaves)."""
+    waited = 0.0
+    while not path.is_file():
+        if not growing() or waited >= STREAM_WAIT_FOR_FILE_S:
+            return
+        await asyncio.sleep(STREAM_POLL_S)
+        waited += STREAM_POLL_S
+    streams.opened()
+    try:
+        with open(path, "rb") as f:
+            while True:
+                data = await anyio.to_thread.run_sync(f.read, STREAM_CHUNK)
+                if data:
+                    yield data
+                    continue
+                if not growing():
+                    rest = await anyio.to_thread.run_sync(f.read)
+                    if rest:
+                        yield rest
+                    return
+                await asyncio.sleep(STREAM_POLL_S)
+    finally:
+        streams.closed()
+
+
+@router.get(
+    "/{session_id}/recording/stream",
+    response_class=StreamingResponse,
+    responses={
+        200: {
+            "content": {"application/octet-stream": {}},
+            "description": "the session's Rerun recording from its start, followed as it grows "
+            "while the session runs; it ends when the session's recording ends",
+        }
+    },
+)
+def stream_recording(
+    request: Request, db: SessionDep, user: CurrentUser, session_id: SessionId
+) -> StreamingResponse:
+    """The session's recording for the dashboard's viewer (read-only, same access rule as the
+    rest of the API); every viewing is audited."""
+    row = svc.get_session(db, user, session_id)
+    views = request.app.state.sessions.views
+    streams: LiveStreams = request.app.state.live_streams
+    path = recording_path(request.app.state.settings.data_dir, row.id)
+    live = views is not None and views.is_recording(row.id)
+    if not live and not path.is_file():
+        raise NotFoundError(f"session {row.id} has no recording (it has not run)")
+    if not streams.has_room():
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS,
+            detail=f"{streams.limit} viewers are open on this service: close one and retry",
+            headers={"Retry-After": "5"},
+        )
     record(
         request,
         db,
@@ -139,9 +206,38 @@ def viewer(
         action="view",
         resource_type="session",
         resource_id=str(row.id),
-        detail={"mode": info.mode},
+        detail={"mode": "live" if live else "recording", "patient_id": row.patient_id},
     )
-    return info
+
+    def growing() -> bool:
+        return views is not None and views.is_recording(row.id)
+
+    return StreamingResponse(
+        _follow(path, growing, streams),
+        media_type="application/octet-stream",
+        headers={"X-Accel-Buffering": "no"},  # a proxy must pass it on as it comes
+    )
+
+
+class LiveStreams:
+    """How many recording streams are open (bounded: each holds a file and a connection)."""
+
+    def __init__(self, limit: int = 32) -> None:
+        self.limit = limit
+        self.open = 0
+        self._lock = threading.Lock()
+
+    def has_room(self) -> bool:
+        with self._lock:
+            return self.open < self.limit
+
+    def opened(self) -> None:
+        with self._lock:
+            self.open += 1
+
+    def closed(self) -> None:
+        with self._lock:
+            self.open -= 1
 
 
 # -- the live status socket ---------------------------------------------------------------------

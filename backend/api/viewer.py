@@ -1,0 +1,67 @@
+"""The Rerun web viewer's files, served by this service (same origin as the dashboard, under its
+Content-Security-Policy): the ``rerun-notebook`` package of the SDK's own version ships them
+(``widget.js``, ``widget.css``, ``re_viewer_bg.wasm``). The path carries the version, so the
+files are cached for good and a new SDK never meets an old viewer."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import importlib.util
+from pathlib import Path
+
+import rerun as rr
+from fastapi import FastAPI
+from fastapi.responses import FileResponse, JSONResponse, Response
+
+#: the viewer's files and their media types (nothing else under the path is served)
+FILES = {
+    "widget.js": "text/javascript",
+    "widget.css": "text/css",
+    "re_viewer_bg.wasm": "application/wasm",
+}
+VIEWER_PATH = f"/viewer/rerun-{rr.__version__}"
+
+
+def static_dir() -> Path | None:
+    """Where the installed rerun-notebook keeps the viewer (found without importing it: its
+    ``__init__`` starts Jupyter machinery the service has no use for)."""
+    spec = importlib.util.find_spec("rerun_notebook")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    return Path(next(iter(spec.submodule_search_locations))) / "static"
+
+
+def check_versions() -> str | None:
+    """Why the viewer cannot be served, or None: it must be the SDK's own version."""
+    try:
+        have = importlib.metadata.version("rerun-notebook")
+    except importlib.metadata.PackageNotFoundError:
+        return "rerun-notebook is not installed"
+    if have != rr.__version__:
+        return f"rerun-notebook {have} does not match rerun-sdk {rr.__version__}"
+    folder = static_dir()
+    if folder is None or not all((folder / name).is_file() for name in FILES):
+        return "rerun-notebook's viewer files are missing"
+    return None
+
+
+def install(app: FastAPI) -> None:
+    """``GET /viewer/rerun-<version>/<file>`` for the three files, immutable."""
+    folder = static_dir()
+    problem = check_versions()
+
+    @app.get(f"{VIEWER_PATH}/{{name}}", include_in_schema=False, response_model=None)
+    def viewer_file(name: str) -> Response:
+        if problem is not None or folder is None:
+            return JSONResponse(status_code=503, content={"detail": problem})
+        media = FILES.get(name)
+        if media is None:
+            return JSONResponse(status_code=404, content={"detail": "no such viewer file"})
+        return FileResponse(
+            folder / name,
+            media_type=media,
+            headers={
+                "Cache-Control": "public, max-age=31536000, immutable",
+                "X-Content-Type-Options": "nosniff",
+            },
+        )
