@@ -156,6 +156,18 @@ def test_an_invalid_tau0_is_refused_in_the_form(page: Page, server: Server) -> N
         assert len(c.get("/sessions", params={"patient_id": pid}).json()) == before
 
 
+def _viewer_timing(page: Page, timeout_s: float = 90.0) -> dict[str, float]:
+    """What the viewer reported of its start (ms since the page opened), once its recording is
+    open. Polled: the page's CSP allows no eval, which Playwright's wait_for_function needs."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        t = page.evaluate("() => window.__viewerTiming || null")
+        if t and t.get("recording_open_ms"):
+            return dict(t)
+        time.sleep(0.1)
+    raise AssertionError("the viewer did not open the recording")
+
+
 def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     page: Page, server: Server
 ) -> None:
@@ -176,28 +188,39 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
         ).json()["id"]
         assert c.post(f"/sessions/{sid}/start").status_code == 202
     login(page)
+    # every request the page makes, and what the viewer reports of its start
+    requests: list[str] = []
+    page.on("request", lambda r: requests.append(r.url))
     page.goto(f"/sessions/{sid}/live")
     expect(page.get_by_test_id("session-status")).to_have_text("Running")
     expect(page.get_by_test_id("estop")).to_be_enabled()  # before the viewer has loaded
     expect(page.get_by_test_id("state")).to_contain_text(re.compile(r"Q[0-6] — "))
     expect(page.get_by_test_id("trial")).to_contain_text("of 10")
-    # the Rerun web viewer renders (WebGL through SwiftShader) inside its frame
-    viewer = page.frame_locator("[data-testid=rerun-viewer]")
+    # the Rerun web viewer renders (WebGL through SwiftShader) in the page itself: same origin
+    viewer = page.get_by_test_id("rerun-viewer")
     expect(viewer.locator("canvas").first).to_be_visible(timeout=90_000)
+    timing = _viewer_timing(page)
+    print(f"live viewer (first open, cold cache): {timing}")
     time.sleep(3.0)  # let it draw a few frames of the live stream
     shot(page, "live-running")
     no_horizontal_overflow(page)
+    assert page.locator("iframe").count() == 0
+    foreign = sorted({u for u in requests if not u.startswith(server.base)})
+    assert foreign == [], f"requests to other hosts: {foreign}"
 
-    page.reload()  # a reload keeps the page
+    page.reload()  # a reload keeps the page, and the viewer comes from the cache
     expect(page.get_by_test_id("session-status")).to_have_text("Running")
+    warm = _viewer_timing(page)
+    print(f"live viewer (reopened): {warm}")
     page.get_by_role("button", name="Pause").click()
     expect(page.get_by_test_id("session-status")).to_have_text("Paused")
     page.get_by_role("button", name="Resume").click()
     expect(page.get_by_test_id("session-status")).to_have_text("Running")
-    expect(viewer.locator("canvas").first).to_be_visible(timeout=90_000)
-    time.sleep(3.0)  # the viewer takes the focus as it loads: the page takes it back
-    expect(page.get_by_test_id("estop")).to_be_focused()
-    page.keyboard.press("Escape")  # the emergency-stop shortcut
+    canvas = viewer.locator("canvas").first
+    expect(canvas).to_be_visible(timeout=90_000)
+    time.sleep(2.0)
+    canvas.click(position={"x": 200, "y": 150})  # the keyboard focus is inside the viewer now
+    page.keyboard.press("Escape")  # the emergency-stop shortcut, heard from inside the viewer
     expect(page.get_by_test_id("session-status")).to_have_text("Emergency-stopped", timeout=15_000)
     expect(page.get_by_test_id("state")).to_contain_text(re.compile(r"Q[0-6] — "))  # kept
     expect(page.get_by_test_id("reason")).to_contain_text("emergency stop by")
@@ -212,6 +235,11 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     expect(viewer.locator("canvas").first).to_be_visible(timeout=90_000)
     time.sleep(2.0)
     shot(page, "live-recording")
+    foreign = sorted({u for u in requests if not u.startswith(server.base)})
+    assert foreign == [], f"requests to other hosts: {foreign}"
+    # the first frame of a live session within 2 s of opening the page, once the viewer's
+    # files are in the browser's cache (the first open of all fetches 64 MB of WebAssembly)
+    assert warm["recording_open_ms"] < 2000, warm
 
 
 def test_an_expired_token_returns_to_the_same_page_after_login(page: Page, server: Server) -> None:

@@ -400,6 +400,27 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/sessions/{session_id}/recording/stream": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Stream Recording
+         * @description The session's recording for the dashboard's viewer (read-only, same access rule as the
+         *     rest of the API); every viewing is audited.
+         */
+        get: operations["stream_recording_api_v1_sessions__session_id__recording_stream_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/sessions/{session_id}/report.pdf": {
         parameters: {
             query?: never;
@@ -527,8 +548,8 @@ export interface paths {
         };
         /**
          * Viewer
-         * @description Where the page points its Rerun viewer: the live stream of a running session, or a replay
-         *     of the saved recording of a finished one (each on the session's own gRPC server).
+         * @description What the page shows in its Rerun viewer: the running session as it is recorded, or the
+         *     saved recording of a finished one; the viewer's files and the data both come from here.
          */
         get: operations["viewer_api_v1_sessions__session_id__viewer_get"];
         put?: never;
@@ -1150,7 +1171,7 @@ export interface components {
         };
         /**
          * ViewerInfo
-         * @description What the session page needs to embed the Rerun viewer.
+         * @description What the session page needs to show the Rerun viewer (all of it from this service).
          */
         ViewerInfo: {
             /** Message */
@@ -1166,9 +1187,15 @@ export interface components {
             sdk_version: string;
             /** Session Id */
             session_id: number;
-            /** Source Url */
+            /**
+             * Source Url
+             * @description the session's recording as it grows: GET it with the bearer header
+             */
             source_url: string | null;
-            /** Viewer Url */
+            /**
+             * Viewer Url
+             * @description where the Rerun web viewer's files are served (this service's origin)
+             */
             viewer_url: string | null;
         };
         /** WmftCreate */
@@ -3689,6 +3716,110 @@ export interface operations {
         requestBody?: never;
         responses: {
             /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/octet-stream": unknown;
+                };
+            };
+            /** @description the request body could not be parsed */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description no valid token: log in again */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the user may see the record but not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description no such record, or not one the user may see */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request conflicts with the record's state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request body is over the size limit */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request is invalid: the message names the field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description too many requests: retry after the Retry-After header's seconds */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the service is busy or its database unreachable: retry */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    stream_recording_api_v1_sessions__session_id__recording_stream_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description a session's id */
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description the session's Rerun recording from its start, followed as it grows while the session runs; it ends when the session's recording ends */
             200: {
                 headers: {
                     [name: string]: unknown;

@@ -1,6 +1,7 @@
 import { useCallback, useEffect, useRef, useState } from "react";
 import { Link, useParams } from "react-router-dom";
 import { api, errorMessage, tokenStore, type Schemas, type Session } from "../api/client";
+import { RerunViewer } from "../components/RerunViewer";
 import { StatusPanel, type LiveMessage } from "../components/StatusPanel";
 import { STATUS_WORDS, TERMINAL } from "../lib/format";
 
@@ -22,10 +23,8 @@ export function LiveSessionPage() {
   const [msg, setMsg] = useState<LiveMessage | null>(null);
   const [error, setError] = useState<string | null>(null);
   const [notice, setNotice] = useState<string | null>(null);
-  const [viewerLoaded, setViewerLoaded] = useState(false);
   const ws = useRef<WebSocket | null>(null);
   const estopButton = useRef<HTMLButtonElement>(null);
-  const pointerOverViewer = useRef(false);
 
   const refresh = useCallback(async () => {
     const s = await api.GET("/api/v1/sessions/{session_id}", { params: { path: { session_id: id } } });
@@ -33,7 +32,7 @@ export function LiveSessionPage() {
     else setError(errorMessage(s.error, "The session could not be loaded"));
     const v = await api.GET("/api/v1/sessions/{session_id}/viewer", { params: { path: { session_id: id } } });
     if (v.data) {
-      setViewer((old) => (old?.viewer_url === v.data.viewer_url && old?.mode === v.data.mode ? old : v.data));
+      setViewer((old) => (old?.source_url === v.data.source_url && old?.mode === v.data.mode ? old : v.data));
     }
     return s.data ?? null;
   }, [id]);
@@ -89,20 +88,6 @@ export function LiveSessionPage() {
     return () => window.removeEventListener("keydown", onKey);
   }, [act]);
 
-  // The embedded viewer takes the keyboard focus by itself when it loads and as data arrive;
-  // in its frame the page hears no keys, so Esc would do nothing. Focus that moves into the
-  // frame without the pointer over it was taken, not given: it goes back to the e-stop button.
-  useEffect(() => {
-    const onBlur = () =>
-      setTimeout(() => {
-        if (document.activeElement?.tagName === "IFRAME" && !pointerOverViewer.current) {
-          estopButton.current?.focus();
-        }
-      }, 0);
-    window.addEventListener("blur", onBlur);
-    return () => window.removeEventListener("blur", onBlur);
-  }, []);
-
   const status = msg?.status && session && !TERMINAL.has(session.status) ? msg.status : session?.status;
   const done = status != null && TERMINAL.has(status);
   const shown: LiveMessage | null = msg ?? (session ? { status: session.status, state: "Q0", time_in_state_s: 0, trial: 0, trials: session.trials, assist: false, latest_torque_nm: 0 } : null);
@@ -130,12 +115,10 @@ export function LiveSessionPage() {
       <div className="live-grid">
         <StatusPanel msg={shown ? { ...shown, status: status ?? shown.status } : null} device={session?.device ?? "exoskeleton"} />
         <section className="viewer" aria-label="Rerun viewer">
-          {viewer?.viewer_url ? (
+          {viewer?.viewer_url && viewer.source_url ? (
             <>
-              {!viewerLoaded ? <p className="muted" role="status">Loading the Rerun viewer…</p> : null}
-              <iframe key={viewer.viewer_url} title={viewer.mode === "live" ? "Live Rerun view" : "Recorded Rerun view"} src={viewer.viewer_url} onLoad={() => setViewerLoaded(true)} data-testid="rerun-viewer"
-                onMouseEnter={() => { pointerOverViewer.current = true; }} onMouseLeave={() => { pointerOverViewer.current = false; }} />
-              <p className="hint">{viewer.mode === "live" ? "Live view: 3D arm, joint angle, reference/applied/patient torque, automaton state, FA per trial." : "The session's saved recording."} Rerun {viewer.sdk_version}.</p>
+              <RerunViewer key={`${viewer.mode}:${viewer.source_url}`} assetsUrl={viewer.viewer_url} sourceUrl={viewer.source_url} live={viewer.mode === "live"} />
+              <p className="hint">{viewer.mode === "live" ? "Live view: the arm, the assistance the device gives and the patient's own torque, the task's phase, FA per trial." : "The session's saved recording."} Rerun {viewer.sdk_version}, served by this service.</p>
             </>
           ) : (
             <p className="muted">{viewer?.message ?? "No Rerun view for this session."}</p>
