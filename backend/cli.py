@@ -174,9 +174,16 @@ def _simulate(args: argparse.Namespace) -> int:
         rid = f"{args.task}-{patient.id}-{args.controller}-{args.seed}"
         geom = geometry_for(args.task, patient.id)
         if isinstance(geom, CircleGeometry):
-            write_circle_rrd(args.rrd, rid, geom, traces)
+            write_circle_rrd(
+                args.rrd,
+                rid,
+                geom,
+                traces,
+                force_limit_n=result.params.get("force_limit_n"),
+                r_s_m=result.params.get("r_s"),
+            )
         else:
-            write_exo_rrd(args.rrd, rid, geom, traces)
+            write_exo_rrd(args.rrd, rid, geom, traces, tau0=result.params.get("tau0"))
         print(f"Rerun recording written to {args.rrd}")
     return 0 if result.status == "completed" else 1
 

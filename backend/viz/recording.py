@@ -1,6 +1,9 @@
-"""Rerun recordings of a protocol: the 3D arm, joint angle, reference / applied / patient torque,
-automaton state and FA per trial. Logged in columns (``send_columns``), never per control tick
-(rerun-notes.md: ~0.4 µs a sample in columns against ~40 µs a ``log`` call).
+"""Rerun recordings of a protocol, laid out for a therapist: the device's assistance against the
+patient's own torque with the limit drawn (N·m; forces in N and the distance from the path in mm
+for the circle), the phase of the task in words, the arm (or hand) in frame, the joint angle in
+degrees and FA per trial (0-4); colour-blind safe colours and legends logged as static styles.
+Logged in columns (``send_columns``), never per control tick (rerun-notes.md: ~0.4 µs a sample in
+columns against ~40 µs a ``log`` call).
 
 This module takes plain arrays; it imports neither mujoco nor the simulator.
 """
@@ -49,27 +52,132 @@ class TrialTrace:
     events: Sequence[Mapping[str, object]] = ()
 
 
-def _blueprint(scene: str, plots: Sequence[tuple[str, str]]) -> rrb.Blueprint:
-    """The 3D scene on the left, time series (origin, title) stacked on the right."""
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(origin="world", name=scene),
-            rrb.Vertical(*(rrb.TimeSeriesView(origin=o, name=n) for o, n in plots)),
-            column_shares=[2, 3],
-        ),
-        collapse_panels=True,
+#: what a therapist reads for each automaton state (the words of frontend/src/lib/format.ts)
+PHASE_WORDS = {
+    "Q0": "Rest",
+    "Q1": "Reaching to the bottle",
+    "Q2": "Carrying the bottle",
+    "Q3": "Returning",
+    "Q4": "Bringing the bottle to the mouth",
+    "Q5": "Back to the table",
+    "Q6": "End of therapy",
+}
+
+# colour-blind safe (Okabe-Ito): blue and orange never look alike, grey is the limit
+DEVICE_BLUE = (0, 114, 178)
+PATIENT_ORANGE = (230, 159, 0)
+LIMIT_GREY = (128, 128, 128)
+FA_GREEN = (0, 158, 115)
+NORMAL_VERMILION = (213, 94, 0)
+
+#: the static series styles of each recording (entity path -> colour, legend name, width in points)
+EXO_STYLES: dict[str, tuple[tuple[int, int, int], str, float]] = {
+    "assistance/device": (DEVICE_BLUE, "Device assistance", 2.5),
+    "assistance/patient": (PATIENT_ORANGE, "Patient's own torque", 1.5),
+    "assistance/limit_upper": (LIMIT_GREY, "Limit", 0.75),
+    "assistance/limit_lower": (LIMIT_GREY, "Limit", 0.75),
+    "angle/task_joint": (DEVICE_BLUE, "Task joint", 2.0),
+}
+CIRCLE_STYLES: dict[str, tuple[tuple[int, int, int], str, float]] = {
+    "forces/normal": (NORMAL_VERMILION, "Normal (back to the path)", 2.5),
+    "forces/tangential": (DEVICE_BLUE, "Tangential (along the path)", 2.5),
+    "forces/limit": (LIMIT_GREY, "Limit", 0.75),
+    "distance/d": (DEVICE_BLUE, "Distance from the path", 2.0),
+    "distance/free_band": (LIMIT_GREY, "Free band r_s", 0.75),
+}
+
+
+def phase_in_words(state: object) -> str:
+    """The words of an automaton state (``"Q4"``), else the state as given."""
+    return PHASE_WORDS.get(str(state), str(state))
+
+
+def _legend() -> rrb.PlotLegend:
+    return rrb.PlotLegend(corner=rrb.Corner2D.LeftBottom, visible=True)
+
+
+def _panels() -> tuple[rrb.BlueprintPanel, rrb.SelectionPanel, rrb.TimePanel]:
+    """Side panels collapsed and the time panel hidden, so the plots get the height their axis
+    ticks need at 800x450; the viewer's toolbar opens them again."""
+    return (
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="hidden"),
     )
 
 
-def exo_blueprint() -> rrb.Blueprint:
-    return _blueprint(
-        "Arm",
-        [
-            ("signals/torque", "Torque (Nm)"),
-            ("signals/angle", "Joint angle (deg)"),
-            ("signals/state", "Automaton state"),
-            ("trials", "FA per trial"),
-        ],
+def _phase_view(name: str) -> rrb.StateTimelineView:
+    return rrb.StateTimelineView(origin="phase", name=name)
+
+
+def arm_eye(geom: ArmGeometry | None = None) -> rrb.EyeControls3D:
+    """A camera in front of the patient, a little to the right and above, that keeps the whole
+    arm (hanging, flexed or swung) and the table in frame."""
+    g = geom or ArmGeometry(0.30, 0.26, 0.08, (0.0, 0.0, 1.05))
+    sx, sy, sz = g.shoulder
+    reach = g.upper_arm_m + g.forearm_m + g.hand_m
+    target = (sx + 0.45 * reach, sy - 0.05, sz - 0.6 * g.upper_arm_m)
+    d = 2.0 * reach
+    return rrb.EyeControls3D(
+        kind=rrb.Eye3DKind.Orbital,
+        position=(target[0] + 0.45 * d, target[1] - 0.85 * d, target[2] + 0.45 * d),
+        look_target=target,
+        eye_up=(0.0, 0.0, 1.0),
+    )
+
+
+def exo_blueprint(tau0: float | None = None, geom: ArmGeometry | None = None) -> rrb.Blueprint:
+    """Assistance on top (device and patient torque, the limit +-``tau0`` N·m, a fixed axis
+    around it), the phase in words, then the arm, the joint angle (°) and FA per trial (0-4)."""
+    span = 1.2 * tau0 if tau0 else None
+    assistance = rrb.TimeSeriesView(
+        origin="assistance",
+        name="Assistance: torque (N·m)",
+        axis_y=rrb.ScalarAxis(range=(-span, span)) if span else None,
+        plot_legend=_legend(),
+    )
+    angle = rrb.TimeSeriesView(
+        origin="angle", name="Joint angle (°)", plot_legend=rrb.PlotLegend(visible=False)
+    )
+    fa = rrb.TimeSeriesView(
+        origin="trials",
+        name="FA (0-4)",
+        axis_y=rrb.ScalarAxis(range=(0.0, 4.0)),
+        plot_legend=rrb.PlotLegend(visible=False),
+    )
+    return rrb.Blueprint(
+        rrb.Vertical(
+            assistance,
+            rrb.Horizontal(
+                rrb.Spatial3DView(origin="world", name="Arm", eye_controls=arm_eye(geom)),
+                rrb.Vertical(
+                    _phase_view("Phase of the task"),
+                    rrb.Horizontal(angle, fa, column_shares=[3, 2]),
+                    row_shares=[5, 6],
+                ),
+                column_shares=[3, 5],
+            ),
+            row_shares=[9, 8],
+        ),
+        *_panels(),
+    )
+
+
+def log_styles(
+    rec: rr.RecordingStream, styles: Mapping[str, tuple[tuple[int, int, int], str, float]]
+) -> None:
+    """Colour, legend name and width of each series (static: they hold for the whole session)."""
+    for path, (color, name, width) in styles.items():
+        rec.log(path, rr.SeriesLines(colors=[color], names=[name], widths=[width]), static=True)
+
+
+def log_exo_styles(rec: rr.RecordingStream) -> None:
+    """The exoskeleton recording's series styles and the FA markers."""
+    log_styles(rec, EXO_STYLES)
+    rec.log(
+        "trials/fa",
+        rr.SeriesPoints(colors=[FA_GREEN], names=["FA"], markers=["circle"], marker_sizes=[6.0]),
+        static=True,
     )
 
 
@@ -129,30 +237,48 @@ def _every(n: int, offset: int, step: int) -> slice:
     return slice((-offset) % step, n, step)
 
 
+def _log_limits(
+    rec: rr.RecordingStream, times: NDArray[np.float64], paths: Mapping[str, float]
+) -> None:
+    """Constant lines (a limit) over a block: the value at the block's first and last time."""
+    if times.size == 0:
+        return
+    ends = np.array([times[0], times[-1]], dtype=np.float64)
+    col = [rr.TimeColumn("time", duration=ends)]
+    for path, value in paths.items():
+        rec.send_columns(path, indexes=col, columns=rr.Scalars.columns(scalars=np.full(2, value)))
+
+
 def log_exo_block(
     rec: rr.RecordingStream,
     s: Mapping[str, NDArray[np.float64]],
     offset: int = 0,
     decimate_3d: int = 40,
     decimate_plots: int = 10,
+    tau0: float | None = None,
 ) -> None:
     """Send a block of one trial's signals as columns (time line ``time``, seconds of session
-    time); ``offset`` is the number of samples of the trial sent before this block."""
+    time); ``offset`` is the number of samples of the trial sent before this block; ``tau0``
+    (N·m), the session's assistance limit, is drawn as +-``tau0`` over the block when given."""
     t = np.asarray(s["t"], dtype=np.float64)
     if t.size == 0:
         return
     k = _every(t.size, offset, decimate_plots)
     times = rr.TimeColumn("time", duration=t[k])
     series = {
-        "signals/angle/task_joint": np.degrees(s["q"][k]),
-        "signals/torque/reference": s["tau_ref"][k],
-        "signals/torque/applied": s["tau_applied"][k],
-        "signals/torque/patient": s["tau_patient"][k],
-        "signals/state/code": s["state"][k],
-        "signals/state/assist": s["assist"][k],
+        "assistance/device": s["tau_applied"][k],
+        "assistance/patient": s["tau_patient"][k],
+        "angle/task_joint": np.degrees(s["q"][k]),
+        "signals/reference_torque": s["tau_ref"][k],
+        "signals/state_code": s["state"][k],
+        "signals/assist": s["assist"][k],
     }
     for path, values in series.items():
         rec.send_columns(path, indexes=[times], columns=rr.Scalars.columns(scalars=values))
+    if tau0:
+        _log_limits(
+            rec, t, {"assistance/limit_upper": abs(tau0), "assistance/limit_lower": -abs(tau0)}
+        )
     j = _every(t.size, offset, decimate_3d)
     if t[j].size == 0:
         return
@@ -171,20 +297,35 @@ def log_exo_block(
     )
 
 
+def event_in_words(ev: Mapping[str, object]) -> str:
+    """The phase an event starts, in words: an automaton transition or a lap of the circle."""
+    if "to_state" in ev:
+        words = phase_in_words(ev["to_state"])
+        return f"{words} (trial {ev['trial']})" if ev.get("trial") else words
+    if "lap" in ev:
+        mode = ev.get("mode")
+        return f"Lap {ev['lap']}" + (f" ({mode})" if mode else "")
+    return str(dict(ev))
+
+
 def log_event(rec: rr.RecordingStream, ev: Mapping[str, object]) -> None:
-    """An automaton transition as a text line at its time."""
+    """An event at its time: the phase it starts in words (the phase timeline) and a text line
+    with the automaton's codes."""
     rec.set_time("time", duration=float(ev["t"]))  # type: ignore[arg-type]
-    rec.log(
-        "events",
-        rr.TextLog(
+    words = event_in_words(ev)
+    rec.log("phase", rr.StateChange(state=[words]))
+    if "to_state" in ev:
+        line = (
             f"trial {ev.get('trial')}: {ev.get('from_state')} -> {ev.get('to_state')} "
-            f"({ev.get('eps')})"
-        ),
-    )
+            f"({ev.get('eps')}): {words}"
+        )
+    else:
+        line = words
+    rec.log("events", rr.TextLog(line))
 
 
 def log_fa(rec: rr.RecordingStream, times_s: Sequence[float], fa: Sequence[float]) -> None:
-    """FA per trial, each at its trial's end."""
+    """FA per trial (0-4), a point at each trial's end."""
     if len(times_s):
         rec.send_columns(
             "trials/fa",
@@ -198,15 +339,16 @@ def log_exo_trials(
     trials: Iterable[TrialTrace],
     decimate_3d: int = 40,
     decimate_plots: int = 10,
+    tau0: float | None = None,
 ) -> None:
-    """Send each trial's signals, events and FA."""
+    """Send each trial's signals, events and FA (``tau0``: see :func:`log_exo_block`)."""
     fa_t: list[float] = []
     fa_v: list[float] = []
     for tr in trials:
         t = np.asarray(tr.signals["t"], dtype=np.float64)
         if t.size == 0:
             continue
-        log_exo_block(rec, tr.signals, 0, decimate_3d, decimate_plots)
+        log_exo_block(rec, tr.signals, 0, decimate_3d, decimate_plots, tau0)
         for ev in tr.events:
             log_event(rec, ev)
         if tr.fa is not None:
@@ -222,22 +364,30 @@ def open_stream(recording_id: str, *sinks: object) -> rr.RecordingStream:
     return rec
 
 
-def start_exo_recording(rec: rr.RecordingStream, geom: ArmGeometry) -> None:
-    """Blueprint and the static scene of an exoskeleton recording."""
-    rec.send_blueprint(exo_blueprint())
+def start_exo_recording(
+    rec: rr.RecordingStream, geom: ArmGeometry, tau0: float | None = None
+) -> None:
+    """Blueprint, series styles and the static scene of an exoskeleton recording; ``tau0`` (N·m)
+    fixes the assistance axis around the session's limit."""
+    rec.send_blueprint(exo_blueprint(tau0, geom))
+    log_exo_styles(rec)
     log_static_arm(rec, geom)
 
 
 def write_exo_rrd(
-    path: str | Path, recording_id: str, geom: ArmGeometry, trials: Iterable[TrialTrace]
+    path: str | Path,
+    recording_id: str,
+    geom: ArmGeometry,
+    trials: Iterable[TrialTrace],
+    tau0: float | None = None,
 ) -> Path:
-    """Write an .rrd file of an exoskeleton protocol; returns its path."""
+    """Write an .rrd file of an exoskeleton protocol (``tau0``: the session's limit, N·m)."""
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     rec = open_stream(recording_id, rr.FileSink(str(out)))
     try:
-        start_exo_recording(rec, geom)
-        log_exo_trials(rec, trials)
+        start_exo_recording(rec, geom, tau0)
+        log_exo_trials(rec, trials, tau0=tau0)
     finally:
         close_stream(rec)
     return out
@@ -251,23 +401,98 @@ class CircleGeometry:
     radius: float
 
 
-def circle_blueprint() -> rrb.Blueprint:
-    return _blueprint(
-        "Hand and path",
-        [("signals/d", "Distance to the path (mm)"), ("signals", "Forces (N) and gains")],
-    )
-
-
-def start_circle_recording(rec: rr.RecordingStream, geom: CircleGeometry) -> None:
-    """Blueprint and the target path of a circle-tracking recording."""
-    rec.send_blueprint(circle_blueprint())
+def circle_eye(geom: CircleGeometry) -> rrb.EyeControls3D:
+    """From above the circle, slightly in front, so the whole circle and its band are in frame."""
     cx, cy, cz = geom.center
-    a = np.linspace(0.0, 2 * math.pi, 181)
-    circle = np.stack(
-        [cx + geom.radius * np.cos(a), cy + geom.radius * np.sin(a), np.full_like(a, cz)],
-        axis=1,
+    h = 4.2 * geom.radius
+    return rrb.EyeControls3D(
+        kind=rrb.Eye3DKind.Orbital,
+        position=(cx, cy - 0.35 * h, cz + h),
+        look_target=(cx, cy, cz),
+        eye_up=(0.0, 0.0, 1.0),
     )
-    rec.log("world/target", rr.LineStrips3D([circle], colors=[[220, 40, 40]]), static=True)
+
+
+def circle_blueprint(
+    geom: CircleGeometry | None = None,
+    force_limit_n: float | None = None,
+    r_s_m: float | None = None,
+) -> rrb.Blueprint:
+    """The hand on the circle (its last 2 s as a trail) beside the assistance forces (N, the limit
+    drawn), the distance from the path (mm, the free band ``r_s`` drawn) and the lap."""
+    g = geom or CircleGeometry((0.0, 0.5, 0.0), 0.13)
+    d_top = max(50.0, 4.0 * r_s_m * 1e3) if r_s_m else None
+    trail = rrb.VisibleTimeRange(
+        "time",
+        start=rrb.TimeRangeBoundary.cursor_relative(seconds=-2.0),
+        end=rrb.TimeRangeBoundary.cursor_relative(),
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(
+                origin="world",
+                name="Hand on the circle",
+                eye_controls=circle_eye(g),
+                time_ranges=[trail],
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(
+                    origin="forces",
+                    name="Assistance: forces (N)",
+                    axis_y=rrb.ScalarAxis(range=(0.0, 1.1 * force_limit_n))
+                    if force_limit_n
+                    else None,
+                    plot_legend=_legend(),
+                ),
+                rrb.TimeSeriesView(
+                    origin="distance",
+                    name="Distance from the path (mm)",
+                    axis_y=rrb.ScalarAxis(range=(0.0, d_top)) if d_top else None,
+                    plot_legend=_legend(),
+                ),
+                _phase_view("Lap"),
+                row_shares=[4, 4, 2],
+            ),
+            column_shares=[2, 3],
+        ),
+        *_panels(),
+    )
+
+
+def _ring(center: tuple[float, float, float], radius: float, n: int = 181) -> NDArray[np.float64]:
+    cx, cy, cz = center
+    a = np.linspace(0.0, 2 * math.pi, n)
+    return np.stack([cx + radius * np.cos(a), cy + radius * np.sin(a), np.full_like(a, cz)], axis=1)
+
+
+def start_circle_recording(
+    rec: rr.RecordingStream,
+    geom: CircleGeometry,
+    force_limit_n: float | None = None,
+    r_s_m: float | None = None,
+) -> None:
+    """Blueprint, series styles and the target path of a circle-tracking recording;
+    ``force_limit_n`` (N) and ``r_s_m`` (m, the free band) fix the plots' axes and draw the band
+    around the path."""
+    rec.send_blueprint(circle_blueprint(geom, force_limit_n, r_s_m))
+    log_styles(rec, CIRCLE_STYLES)
+    rec.log(
+        "world/target",
+        rr.LineStrips3D([_ring(geom.center, geom.radius)], colors=[[220, 40, 40]], radii=[0.002]),
+        static=True,
+    )
+    if r_s_m:
+        rings = [_ring(geom.center, geom.radius + r_s_m), _ring(geom.center, geom.radius - r_s_m)]
+        rec.log(
+            "world/free_band",
+            rr.LineStrips3D(rings, colors=[LIMIT_GREY], radii=[0.001]),
+            static=True,
+        )
+    rec.log(
+        "world/hand",
+        rr.Points3D.from_fields(radii=[0.005], colors=[DEVICE_BLUE]),
+        static=True,
+    )
 
 
 def log_circle_block(
@@ -275,8 +500,11 @@ def log_circle_block(
     s: Mapping[str, NDArray[np.float64]],
     offset: int = 0,
     decimate: int = 4,
+    force_limit_n: float | None = None,
+    r_s_m: float | None = None,
 ) -> None:
-    """Send a block of one lap's signals: the hand, its distance to the path, the forces."""
+    """Send a block of one lap's signals: the hand, its distance to the path (mm), the normal and
+    tangential assistance forces (N); the force limit and the free band when given."""
     t = np.asarray(s["t"], dtype=np.float64)
     k = _every(t.size, offset, decimate)
     if t[k].size == 0:
@@ -284,11 +512,21 @@ def log_circle_block(
     times = rr.TimeColumn("time", duration=t[k])
     pts = np.stack([s["x"][k], s["y"][k], s["z"][k]], axis=1)
     rec.send_columns("world/hand", indexes=[times], columns=rr.Points3D.columns(positions=pts))
-    for name in ("d", "f_an", "f_at", "k_ani", "k_ati"):
-        values = s[name][k] * (1e3 if name == "d" else 1.0)
-        rec.send_columns(
-            f"signals/{name}", indexes=[times], columns=rr.Scalars.columns(scalars=values)
-        )
+    series = {
+        "distance/d": s["d"][k] * 1e3,
+        "forces/normal": s["f_an"][k],
+        "forces/tangential": s["f_at"][k],
+        "signals/k_ani": s["k_ani"][k],
+        "signals/k_ati": s["k_ati"][k],
+    }
+    for path, values in series.items():
+        rec.send_columns(path, indexes=[times], columns=rr.Scalars.columns(scalars=values))
+    limits = {}
+    if force_limit_n:
+        limits["forces/limit"] = float(force_limit_n)
+    if r_s_m:
+        limits["distance/free_band"] = float(r_s_m) * 1e3
+    _log_limits(rec, t, limits)
 
 
 def write_circle_rrd(
@@ -297,15 +535,20 @@ def write_circle_rrd(
     geom: CircleGeometry,
     laps: Iterable[TrialTrace],
     decimate: int = 4,
+    force_limit_n: float | None = None,
+    r_s_m: float | None = None,
 ) -> Path:
-    """Write an .rrd file of a circle-tracking protocol: the path, the hand, the forces."""
+    """Write an .rrd file of a circle-tracking protocol: the path, the hand, the forces, each
+    lap's start (``force_limit_n``, N, and ``r_s_m``, m: see :func:`log_circle_block`)."""
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     rec = open_stream(recording_id, rr.FileSink(str(out)))
     try:
-        start_circle_recording(rec, geom)
+        start_circle_recording(rec, geom, force_limit_n, r_s_m)
         for lap in laps:
-            log_circle_block(rec, lap.signals, 0, decimate)
+            log_circle_block(rec, lap.signals, 0, decimate, force_limit_n, r_s_m)
+            for ev in lap.events:
+                log_event(rec, ev)
     finally:
         close_stream(rec)
     return out
