@@ -142,7 +142,17 @@ class LiveStatus:
     reason: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
+    def assistance(self) -> str:
+        """What the device gives now: ``off`` (paused, ended, or no assistance engaged), ``on``, or
+        ``resisting`` (the trial's tau_AAN is negative, k > 1: the torque opposes the movement)."""
+        if self.status != "running" or not self.assist:
+            return "off"
+        if self.latest_force_n is None and self.tau_aan_nm is not None and self.tau_aan_nm < 0.0:
+            return "resisting"
+        return "on"
+
     def snapshot(self) -> dict[str, Any]:
+        mode = self.assistance()
         return {
             "status": self.status,
             "state": self.state,
@@ -151,7 +161,8 @@ class LiveStatus:
             "t_s": self.t_s,
             "trial": self.trial,
             "trials": self.trials,
-            "assist": self.assist,
+            "assist": mode != "off",
+            "assistance": mode,
             "latest_torque_nm": self.latest_torque_nm,
             "latest_force_n": self.latest_force_n,
             "tau_aan_nm": self.tau_aan_nm,

@@ -30,7 +30,31 @@ describe("StatusPanel", () => {
     render(<StatusPanel msg={{ ...base, trial: 0, last_fa: null, last_trial: null, assist: false }} device="exoskeleton" />);
     expect(screen.getByTestId("trial").textContent).toBe("Trial 1 of 10");
     expect(screen.getByTestId("last-fa").textContent).toBe("—");
-    expect(screen.getByTestId("assist").textContent).toMatch(/^Off/);
+    expect(screen.getByTestId("assist").textContent).toBe("Off");
+  });
+  it("assistance is Off while paused, whatever the last torque was", () => {
+    render(<StatusPanel msg={{ ...base, status: "paused", assist: true, latest_torque_nm: 0.25 }} device="exoskeleton" />);
+    expect(screen.getByTestId("assist").textContent).toBe("Off");
+  });
+  it("assistance is Off when the device gives none, even with a torque on the joint", () => {
+    render(<StatusPanel msg={{ ...base, assist: false, assistance: "off", latest_torque_nm: 0.14 }} device="exoskeleton" />);
+    expect(screen.getByTestId("assist").textContent).toBe("Off");
+  });
+  it("a torque against the direction of the phase is shown as its size, never a negative On", () => {
+    render(<StatusPanel msg={{ ...base, assist: true, assistance: "on", latest_torque_nm: -0.29 }} device="exoskeleton" />);
+    expect(screen.getByTestId("assist").textContent).toBe("On, 0.29 N·m");
+  });
+  it("a resisting torque (negative tau_AAN, k > 1) says Resisting", () => {
+    render(<StatusPanel msg={{ ...base, assistance: "resisting", tau_aan_nm: -0.7, latest_torque_nm: -0.7 }} device="exoskeleton" />);
+    expect(screen.getByTestId("assist").textContent).toBe("Resisting, 0.70 N·m");
+  });
+  it("without the server's assistance field it is derived the same way", () => {
+    render(<StatusPanel msg={{ ...base, tau_aan_nm: -0.7, latest_torque_nm: 0.7 }} device="exoskeleton" />);
+    expect(screen.getByTestId("assist").textContent).toBe("Resisting, 0.70 N·m");
+  });
+  it("the end effector is Off while paused and shows no force", () => {
+    render(<StatusPanel msg={{ ...base, status: "paused", latest_force_n: 3.21 }} device="end_effector" />);
+    expect(screen.getByTestId("assist").textContent).toBe("Off");
   });
   it("the end effector shows force in N", () => {
     render(<StatusPanel msg={{ ...base, state: "Q0", latest_force_n: 3.21 }} device="end_effector" />);

@@ -12,6 +12,7 @@ export type LiveMessage = {
   trial: number;
   trials: number;
   assist: boolean;
+  assistance?: "off" | "on" | "resisting" | null;
   latest_torque_nm: number;
   latest_force_n?: number | null;
   tau_aan_nm?: number | null;
@@ -20,6 +21,19 @@ export type LiveMessage = {
   reason?: string | null;
   live?: boolean;
 };
+
+// What the device gives now, as the device does: Off while paused or ended or with no assistance
+// engaged; else the size of the torque (N·m) or force (N), "Resisting" when the torque opposes
+// the movement (a negative tau_AAN, k > 1). Older messages without `assistance` are read the same.
+export function assistanceText(msg: LiveMessage, endEffector: boolean): string {
+  const mode = msg.assistance ?? (
+    msg.status !== "running" || !msg.assist ? "off"
+      : !endEffector && msg.tau_aan_nm != null && msg.tau_aan_nm < 0 ? "resisting" : "on"
+  );
+  if (mode === "off" || msg.status !== "running") return "Off";
+  const size = endEffector ? num(Math.abs(msg.latest_force_n ?? NaN), 1, "N") : num(Math.abs(msg.latest_torque_nm), 2, "N·m");
+  return `${mode === "resisting" ? "Resisting" : "On"}, ${size}`;
+}
 
 export function StatusPanel({ msg, device }: { msg: LiveMessage | null; device: string }) {
   if (!msg) return <section className="status-panel" aria-live="polite"><p className="muted">Waiting for the session's status…</p></section>;
@@ -36,10 +50,7 @@ export function StatusPanel({ msg, device }: { msg: LiveMessage | null; device: 
         <div><dt>Time in state</dt><dd>{num(msg.time_in_state_s, 1, "s")}</dd></div>
         <div>
           <dt>Assistance</dt>
-          <dd data-testid="assist">
-            {msg.assist ? "On" : "Off"}
-            {ee ? `, ${num(msg.latest_force_n, 1, "N")}` : `, ${num(msg.latest_torque_nm, 2, "N·m")}`}
-          </dd>
+          <dd data-testid="assist">{assistanceText(msg, ee)}</dd>
         </div>
         {!ee ? <div><dt>Assistance level tau_AAN</dt><dd>{num(msg.tau_aan_nm, 2, "N·m")}</dd></div> : null}
         <div><dt>Last FA</dt><dd data-testid="last-fa">{num(msg.last_fa, 2)}{msg.last_fa != null ? " / 4" : ""}</dd></div>
