@@ -59,11 +59,29 @@ def geometry_for(task: str, patient_id: str) -> viz.ArmGeometry | viz.CircleGeom
     )
 
 
-def start_recording(rec: rr.RecordingStream, geom: viz.ArmGeometry | viz.CircleGeometry) -> None:
+@dataclass(frozen=True)
+class ViewLimits:
+    """What the view draws as limits, from the session's settings: the exoskeleton's maximum
+    assistance tau0 (N·m); the end effector's force limit (N) and free band r_s (m)."""
+
+    tau0: float | None = None
+    force_limit_n: float | None = None
+    r_s_m: float | None = None
+
+    @classmethod
+    def of(cls, task: str, params: dict[str, Any]) -> ViewLimits:
+        if task == "circle_tracking":
+            return cls(force_limit_n=float(params["force_limit_n"]), r_s_m=float(params["r_s"]))
+        return cls(tau0=float(params["tau0"]))
+
+
+def start_recording(
+    rec: rr.RecordingStream, geom: viz.ArmGeometry | viz.CircleGeometry, limits: ViewLimits
+) -> None:
     if isinstance(geom, viz.CircleGeometry):
-        viz.start_circle_recording(rec, geom)
+        viz.start_circle_recording(rec, geom, limits.force_limit_n, limits.r_s_m)
     else:
-        viz.start_exo_recording(rec, geom)
+        viz.start_exo_recording(rec, geom, tau0=limits.tau0)
 
 
 @dataclass
@@ -73,6 +91,7 @@ class SessionRecording:
     session_id: int
     path: Path
     geom: viz.ArmGeometry | viz.CircleGeometry
+    limits: ViewLimits = field(default_factory=ViewLimits)
     stream: rr.RecordingStream | None = None
     error: str | None = None
     _sent: dict[int, int] = field(default_factory=dict)
@@ -82,11 +101,11 @@ class SessionRecording:
     def circle(self) -> bool:
         return isinstance(self.geom, viz.CircleGeometry)
 
-    def _guard(self, what: str, fn: Any, *args: Any) -> None:
+    def _guard(self, what: str, fn: Any, *args: Any, **kwargs: Any) -> None:
         if self.stream is None:
             return
         try:
-            fn(self.stream, *args)
+            fn(self.stream, *args, **kwargs)
         except Exception as exc:  # the recording must never stop a session
             self.error = f"the recording failed while logging {what}: {exc}"
             log.warning("session %s: %s", self.session_id, self.error)
@@ -97,10 +116,18 @@ class SessionRecording:
         self._sent[trial_index] = offset + len(block["t"])
         if len(block["t"]):
             self._t_last[trial_index] = float(block["t"][-1])
+        lim = self.limits
         if self.circle:
-            self._guard("signals", viz.log_circle_block, block, offset)
+            self._guard(
+                "signals",
+                viz.log_circle_block,
+                block,
+                offset,
+                force_limit_n=lim.force_limit_n,
+                r_s_m=lim.r_s_m,
+            )
         else:
-            self._guard("signals", viz.log_exo_block, block, offset)
+            self._guard("signals", viz.log_exo_block, block, offset, tau0=lim.tau0)
 
     def event(self, ev: dict[str, Any]) -> None:
         self._guard("an event", viz.log_event, ev)
@@ -124,15 +151,18 @@ class LiveViews:
         self._open: dict[int, SessionRecording] = {}
         self._lock = threading.Lock()
 
-    def open(self, session_id: int, task: str, patient_id: str) -> SessionRecording:
-        """Start a session's recording (its ``.rrd`` file)."""
+    def open(
+        self, session_id: int, task: str, patient_id: str, params: dict[str, Any] | None = None
+    ) -> SessionRecording:
+        """Start a session's recording (its ``.rrd`` file); ``params`` give the limits drawn."""
         path = recording_path(self.settings.data_dir, session_id)
         path.parent.mkdir(parents=True, exist_ok=True)
         geom = geometry_for(task, patient_id)
-        out = SessionRecording(session_id, path, geom)
+        limits = ViewLimits.of(task, params) if params else ViewLimits()
+        out = SessionRecording(session_id, path, geom, limits)
         try:
             out.stream = viz.open_stream(f"session-{session_id}", rr.FileSink(str(path)))
-            start_recording(out.stream, geom)
+            start_recording(out.stream, geom, limits)
         except Exception as exc:
             out.error = f"the recording could not start: {exc}"
             out.close()

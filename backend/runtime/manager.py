@@ -534,7 +534,7 @@ class SessionManager:
                 "sim_model_version": row.sim_model_version,
             }
             recording = (
-                self.views.open(session_id, row.task, str(config["sim_profile"]))
+                self.views.open(session_id, row.task, str(config["sim_profile"]), dict(row.params))
                 if self.views is not None
                 else None
             )

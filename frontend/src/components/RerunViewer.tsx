@@ -50,7 +50,8 @@ export function RerunViewer({ assetsUrl, sourceUrl, live, onTiming }: {
     };
 
     const model = {
-      get: (key: string) => ({ _width: "100%", _height: "100%", _url: null, _panel_states: null, _fallback_token: null, _theme: "light" } as Record<string, unknown>)[key],
+      // the widget's own sizes: "auto" is the host's full width; the height, the host's (CSS)
+      get: (key: string) => ({ _width: "auto", _height: el.clientHeight || 520, _url: null, _panel_states: null, _fallback_token: null, _theme: "light" } as Record<string, unknown>)[key],
       on: (event: string, handler: Handler) => { (handlers[event] ??= []).push(handler); },
       send: (message: unknown) => {
         if (message === "ready") {

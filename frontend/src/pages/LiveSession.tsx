@@ -27,10 +27,13 @@ export function LiveSessionPage() {
   const estopButton = useRef<HTMLButtonElement>(null);
 
   const refresh = useCallback(async () => {
-    const s = await api.GET("/api/v1/sessions/{session_id}", { params: { path: { session_id: id } } });
+    // both at once: the viewer starts loading without waiting for the session's record
+    const [s, v] = await Promise.all([
+      api.GET("/api/v1/sessions/{session_id}", { params: { path: { session_id: id } } }),
+      api.GET("/api/v1/sessions/{session_id}/viewer", { params: { path: { session_id: id } } }),
+    ]);
     if (s.data) setSession(s.data);
     else setError(errorMessage(s.error, "The session could not be loaded"));
-    const v = await api.GET("/api/v1/sessions/{session_id}/viewer", { params: { path: { session_id: id } } });
     if (v.data) {
       setViewer((old) => (old?.source_url === v.data.source_url && old?.mode === v.data.mode ? old : v.data));
     }
