@@ -29,17 +29,11 @@ services:
       DATABASE_URL: postgresql+psycopg://reachassist:${POSTGRES_PASSWORD:-reachassist}@db:5432/reachassist
       DATA_DIR: /data
       METRICS_TOKEN: ${METRICS_TOKEN:-}
-      # the live Rerun view: the viewer page and one gRPC server per running session
-      RERUN_WEB_PORT: "9090"
-      RERUN_GRPC_PORTS: "9876-9883"
-      # origins of the viewer page other than localhost, e.g. "http://10.1.2.3:*"
-      RERUN_CORS_ORIGINS: ${RERUN_CORS_ORIGINS:-}
     volumes:
       - appdata:/data   # recordings (.rrd); the records themselves are in PostgreSQL
     ports:
+      # the only port: the API, the dashboard and the live view (its viewer and data) are all here
       - "${BIND_ADDRESS:-127.0.0.1}:8000:8000"
-      - "${BIND_ADDRESS:-127.0.0.1}:9090:9090"
-      - "${BIND_ADDRESS:-127.0.0.1}:9876-9883:9876-9883"
     # `serve` applies the migrations before it answers
     command: ["reachassist", "serve", "--host", "0.0.0.0", "--port", "8000"]
     healthcheck:

@@ -28,9 +28,9 @@ def test_compose_has_postgres_the_app_health_checks_and_volumes() -> None:
     assert "${SECRET_KEY:?" in app["environment"]["SECRET_KEY"]  # no default secret
     assert any(v.startswith("appdata:") for v in app["volumes"]) and "appdata" in c["volumes"]
     assert any(v.startswith("pgdata:") for v in db["volumes"])
-    ports = " ".join(app["ports"])
-    grpc = app["environment"]["RERUN_GRPC_PORTS"]
-    assert ":8000:8000" in ports and ":9090:9090" in ports and f"{grpc}:{grpc}" in ports
+    # one published port: the live view needs none of its own
+    assert [p.rsplit(":", 2)[-2:] for p in app["ports"]] == [["8000", "8000"]]
+    assert not any(k.startswith("RERUN_") for k in app["environment"])
     assert "serve" in app["command"]
 
 
