@@ -19,3 +19,10 @@ Offset = Annotated[int, Query(ge=0, le=MAX_OFFSET, description="items to skip")]
 PatientFilter = Annotated[
     int | None, Query(ge=1, le=MAX_ID, description="only this patient's sessions")
 ]
+ActiveFilter = Annotated[
+    bool,
+    Query(
+        description="true: only the sessions running or paused now (the dashboard's emergency-stop "
+        "banner polls this); false or absent: every session"
+    ),
+]

@@ -42,6 +42,8 @@ class SessionCreate(InputModel):
 class SessionPublic(BaseModel):
     id: int
     patient_id: int
+    patient_mrn: str = Field(description="the patient's medical record number")
+    patient_display_name: str = Field(description="the patient's name or initials")
     therapist_id: int
     device: str
     task: str

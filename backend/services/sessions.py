@@ -5,7 +5,7 @@ from __future__ import annotations
 from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
-from backend.models import Session, SimProfile, User
+from backend.models import Patient, Session, SimProfile, User
 from backend.schemas.session import SessionCreate, SessionPublic
 from backend.services.errors import NotFoundError, Refusal
 from backend.services.patients import get_patient, get_writable_patient
@@ -16,6 +16,8 @@ DEVICE_OF_TASK = {
     "circle_tracking": "end_effector",
 }
 MODEL_VERSION = {"exoskeleton": "exo-1", "end_effector": "ee-1"}
+#: a session in one of these can still move the arm: what an emergency stop is for
+ACTIVE_STATUSES = ("running", "paused")
 
 
 class InvalidSessionError(ValueError):
@@ -86,14 +88,18 @@ def get_session(db: Db, user: User, session_id: int) -> Session:
     return row
 
 
-def list_sessions(db: Db, user: User, patient_id: int | None) -> list[Session]:
+def list_sessions(
+    db: Db, user: User, patient_id: int | None, *, active: bool = False
+) -> list[Session]:
+    """The sessions the user may see (of their patients; an admin: all), newest first; with
+    ``active`` only those running or paused."""
     stmt = select(Session).order_by(Session.created_at.desc(), Session.id.desc())
+    if active:
+        stmt = stmt.where(Session.status.in_(ACTIVE_STATUSES))
     if patient_id is not None:
         get_patient(db, user, patient_id)
         stmt = stmt.where(Session.patient_id == patient_id)
     elif user.role != "admin":
-        from backend.models import Patient
-
         stmt = stmt.join(Patient, Patient.id == Session.patient_id).where(
             Patient.therapist_id == user.id
         )
@@ -107,9 +113,12 @@ def virtual_patient_of(db: Db, row: Session) -> str | None:
 
 
 def public(db: Db, row: Session) -> SessionPublic:
+    patient = db.get(Patient, row.patient_id)  # from the identity map after the first
     return SessionPublic(
         id=row.id,
         patient_id=row.patient_id,
+        patient_mrn=patient.mrn if patient else "",
+        patient_display_name=patient.display_name if patient else "",
         therapist_id=row.therapist_id,
         device=row.device,
         task=row.task,

@@ -8,8 +8,9 @@ from typing import Any
 import pytest
 from sqlalchemy import select
 
-from backend.models import Trial
-from tests.api.helpers import body, wait_for
+from backend.models import AuditEvent, Trial
+from backend.services.users import create_user
+from tests.api.helpers import PASSWORD, PATIENT, body, wait_for
 
 
 def test_create_with_defaults_and_run_to_completion(ctx: tuple) -> None:
@@ -177,3 +178,74 @@ def test_devices_show_which_session_uses_them(ctx: tuple) -> None:
     c.post(f"/api/v1/sessions/{second['id']}/stop", headers=h["t1"])
     c.post(f"/api/v1/sessions/{sid}/stop", headers=h["t1"])
     wait_for(c, h["t1"], sid, {"stopped"}, timeout=30)
+
+
+def test_active_sessions_are_only_the_callers_running_or_paused_ones(ctx: tuple) -> None:
+    c, h, pid = ctx
+    with c.app.state.sessionmaker() as db:  # type: ignore[attr-defined]
+        create_user(db, "admin@c.example", PASSWORD, "admin")
+        db.commit()
+    tok = c.post(
+        "/api/v1/auth/token", data={"username": "admin@c.example", "password": PASSWORD}
+    ).json()["access_token"]
+    admin = {"Authorization": f"Bearer {tok}"}
+    other = {**PATIENT, "mrn": "MRN-8", "display_name": "E. F."}
+    pid2 = c.post("/api/v1/patients", json=other, headers=h["t2"]).json()["id"]
+
+    def active(who: dict[str, str]) -> list[dict[str, Any]]:
+        r = c.get("/api/v1/sessions", params={"active": "true"}, headers=who)
+        assert r.status_code == 200, r.text
+        return list(r.json())
+
+    assert active(h["t1"]) == [] and active(h["t2"]) == []
+    finished = c.post("/api/v1/sessions", json=body(pid), headers=h["t1"]).json()["id"]
+    c.post(f"/api/v1/sessions/{finished}/start", headers=h["t1"])
+    wait_for(c, h["t1"], finished, {"completed"})
+    configured = c.post("/api/v1/sessions", json=body(pid), headers=h["t1"]).json()["id"]
+    realtime = body(pid, speed="realtime", trials=10, sim_profile="P05")
+    mine = c.post("/api/v1/sessions", json=realtime, headers=h["t1"]).json()["id"]
+    assert c.post(f"/api/v1/sessions/{mine}/start", headers=h["t1"]).status_code == 202
+    theirs = c.post(
+        "/api/v1/sessions", json={**realtime, "patient_id": pid2}, headers=h["t2"]
+    ).json()["id"]
+    assert c.post(f"/api/v1/sessions/{theirs}/start", headers=h["t2"]).status_code == 202
+    try:
+        got = active(h["t1"])
+        assert [s["id"] for s in got] == [mine]  # not t2's, not the finished or configured one
+        assert got[0]["status"] == "running" and got[0]["patient_id"] == pid
+        assert got[0]["patient_mrn"] == "MRN-7" and got[0]["patient_display_name"] == "C. D."
+        assert got[0]["task"] == "table_to_mouth"  # every field of a session item is there
+        assert set(got[0]) >= {"trials", "controller", "created_at", "started_at", "therapist_id"}
+        assert [s["id"] for s in active(h["t2"])] == [theirs]
+        assert active(h["t2"])[0]["patient_mrn"] == "MRN-8"
+        assert {s["id"] for s in active(admin)} == {mine, theirs}  # an admin sees everyone's
+        # paused is still active; the filter combines with patient_id and its access rule
+        assert c.post(f"/api/v1/sessions/{mine}/pause", headers=h["t1"]).status_code == 202
+        assert [s["status"] for s in active(h["t1"])] == ["paused"]
+        one = c.get(
+            "/api/v1/sessions", params={"active": "true", "patient_id": pid}, headers=h["t1"]
+        )
+        assert [s["id"] for s in one.json()] == [mine]
+        r = c.get("/api/v1/sessions", params={"active": "true", "patient_id": pid}, headers=h["t2"])
+        assert r.status_code == 404
+        # every session without the filter, each with its patient's MRN and name
+        everything = c.get("/api/v1/sessions", headers=h["t1"]).json()
+        assert {s["id"] for s in everything} == {finished, configured, mine}
+        assert {s["patient_mrn"] for s in everything} == {"MRN-7"}
+        assert (
+            c.get("/api/v1/sessions", params={"active": "maybe"}, headers=h["t1"]).status_code
+            == 422
+        )
+    finally:
+        c.post(f"/api/v1/sessions/{mine}/estop", headers=h["t1"])
+        c.post(f"/api/v1/sessions/{theirs}/estop", headers=h["t2"])
+    wait_for(c, h["t1"], mine, {"e_stopped"}, timeout=30)
+    wait_for(c, h["t2"], theirs, {"e_stopped"}, timeout=30)
+    assert active(h["t1"]) == [] and active(h["t2"]) == [] and active(admin) == []
+    with c.app.state.sessionmaker() as db:  # type: ignore[attr-defined]
+        listed = db.scalars(
+            select(AuditEvent).where(
+                AuditEvent.action == "list", AuditEvent.resource_type == "session"
+            )
+        ).all()
+    assert any((e.detail or {}).get("active") is True for e in listed)  # the access is audited

@@ -8,7 +8,7 @@ from fastapi import APIRouter, HTTPException, Request, status
 from sqlalchemy.orm import Session as Db
 
 from backend.api.deps import CurrentUser, SessionDep, record
-from backend.api.params import PatientFilter, SessionId
+from backend.api.params import ActiveFilter, PatientFilter, SessionId
 from backend.models import User
 from backend.schemas.session import SessionCreate, SessionPublic
 from backend.services import sessions as svc
@@ -39,9 +39,16 @@ def create_session(
 
 @router.get("", response_model=list[SessionPublic])
 def read_sessions(
-    request: Request, db: SessionDep, user: CurrentUser, patient_id: PatientFilter = None
+    request: Request,
+    db: SessionDep,
+    user: CurrentUser,
+    patient_id: PatientFilter = None,
+    active: ActiveFilter = False,
 ) -> list[SessionPublic]:
-    rows = svc.list_sessions(db, user, patient_id)
+    """The sessions of your patients (an admin: everyone's), newest first; ``active=true``: only
+    those running or paused, each naming its patient (``patient_mrn``,
+    ``patient_display_name``) so that an emergency-stop banner needs no further request."""
+    rows = svc.list_sessions(db, user, patient_id, active=active)
     record(
         request,
         db,
@@ -50,6 +57,7 @@ def read_sessions(
         resource_type="session",
         detail={
             "patient_id": patient_id,
+            "active": active,
             "count": len(rows),
             "patient_ids": sorted({r.patient_id for r in rows}),
         },

@@ -312,7 +312,12 @@ export interface paths {
             path?: never;
             cookie?: never;
         };
-        /** Read Sessions */
+        /**
+         * Read Sessions
+         * @description The sessions of your patients (an admin: everyone's), newest first; ``active=true``: only
+         *     those running or paused, each naming its patient (``patient_mrn``,
+         *     ``patient_display_name``) so that an emergency-stop banner needs no further request.
+         */
         get: operations["read_sessions_api_v1_sessions_get"];
         put?: never;
         /** Create Session */
@@ -1049,8 +1054,18 @@ export interface components {
             };
             /** Params Hash */
             params_hash: string;
+            /**
+             * Patient Display Name
+             * @description the patient's name or initials
+             */
+            patient_display_name: string;
             /** Patient Id */
             patient_id: number;
+            /**
+             * Patient Mrn
+             * @description the patient's medical record number
+             */
+            patient_mrn: string;
             /** Seed */
             seed: number;
             /** Sim Model Version */
@@ -3172,6 +3187,8 @@ export interface operations {
             query?: {
                 /** @description only this patient's sessions */
                 patient_id?: number | null;
+                /** @description true: only the sessions running or paused now (the dashboard's emergency-stop banner polls this); false or absent: every session */
+                active?: boolean;
             };
             header?: never;
             path?: never;
