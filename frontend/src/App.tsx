@@ -7,6 +7,7 @@ import { PatientPage } from "./pages/Patient";
 import { NewSessionPage } from "./pages/NewSession";
 import { LiveSessionPage } from "./pages/LiveSession";
 import { ResultsPage } from "./pages/Results";
+import { EmergencyBanner } from "./components/EmergencyBanner";
 import type { ReactNode } from "react";
 
 function Shell({ children }: { children: ReactNode }) {
@@ -36,6 +37,8 @@ function Shell({ children }: { children: ReactNode }) {
 export function App() {
   return (
     <AuthProvider>
+      {/* once for every signed-in page, above each page's header */}
+      <EmergencyBanner />
       <Routes>
         <Route path="/login" element={<LoginPage />} />
         <Route path="/" element={<Navigate to="/patients" replace />} />

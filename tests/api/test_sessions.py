@@ -73,6 +73,14 @@ def test_estop_of_a_realtime_session(ctx: tuple) -> None:
     assert r.status_code == 202
     s = wait_for(c, h["t1"], sid, {"e_stopped"}, timeout=30)
     assert "t1@c.example" in (s["status_reason"] or "")
+    with c.app.state.sessionmaker() as db:  # type: ignore[attr-defined]
+        rows = db.scalars(
+            select(AuditEvent).where(
+                AuditEvent.action == "estop", AuditEvent.resource_id == str(sid)
+            )
+        ).all()
+    # audited just after the answer (its own transaction), with the caller and the outcome
+    assert [(e.user_id, e.outcome) for e in rows] == [(s["therapist_id"], "ok")]
 
 
 def test_another_therapists_session_is_404(ctx: tuple) -> None:

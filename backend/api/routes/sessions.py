@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal, get_args
 
-from fastapi import APIRouter, HTTPException, Request, status
+from fastapi import APIRouter, BackgroundTasks, HTTPException, Request, status
 from sqlalchemy.orm import Session as Db
 
 from backend.api.deps import CurrentUser, SessionDep, record
@@ -57,9 +57,9 @@ def read_sessions(
         resource_type="session",
         detail={
             "patient_id": patient_id,
-            "active": active,
             "count": len(rows),
             "patient_ids": sorted({r.patient_id for r in rows}),
+            **({"active": True} if active else {}),  # the plain list's detail as before
         },
     )
     return [svc.public(db, r) for r in rows]
@@ -81,10 +81,36 @@ def read_session(
     return svc.public(db, row)
 
 
+def _audit_after_response(request: Request, user_id: int, session_id: int) -> None:
+    """The audit row of an e-stop, in its own transaction just after the answer has gone."""
+    with request.app.state.sessionmaker() as db:
+        user = db.get(User, user_id)
+        if user is not None:
+            record(
+                request,
+                db,
+                user,
+                action="estop",
+                resource_type="session",
+                resource_id=str(session_id),
+            )
+
+
 def _command(
-    request: Request, db: Db, user: User, session_id: int, action: Action
+    request: Request,
+    db: Db,
+    user: User,
+    session_id: int,
+    action: Action,
+    background: BackgroundTasks | None = None,
 ) -> SessionPublic:
-    """Start, pause, resume, stop or e-stop (zero assistance at the next control tick)."""
+    """Start, pause, resume, stop or e-stop (zero assistance at the next control tick).
+
+    An e-stop in force is answered at once: its audit row (same fields as any command's) is
+    committed right after the response, as a background task with its own transaction, since
+    the audit's append lock and commit wait behind the running sessions' writes (tens to
+    hundreds of milliseconds on a busy SQLite file) and must not delay the answer. Who stopped
+    the session is also in its ``status_reason``."""
     from backend.runtime.manager import ManagerBusyError, SessionStateError
 
     row = svc.get_session(db, user, session_id)
@@ -113,14 +139,17 @@ def _command(
                 status.HTTP_429_TOO_MANY_REQUESTS, detail=str(exc), headers={"Retry-After": "1"}
             ) from None
         raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
-    record(
-        request,
-        db,
-        user,
-        action=action,
-        resource_type="session",
-        resource_id=str(row.id),
-    )
+    if action == "estop" and background is not None:
+        background.add_task(_audit_after_response, request, user.id, row.id)
+    else:
+        record(
+            request,
+            db,
+            user,
+            action=action,
+            resource_type="session",
+            resource_id=str(row.id),
+        )
     db.refresh(row)
     return svc.public(db, row)
 
@@ -136,9 +165,13 @@ _COMMAND_WORDS = {
 
 def _command_route(action: Action) -> None:
     def handler(
-        request: Request, db: SessionDep, user: CurrentUser, session_id: SessionId
+        request: Request,
+        db: SessionDep,
+        user: CurrentUser,
+        session_id: SessionId,
+        background: BackgroundTasks,
     ) -> SessionPublic:
-        return _command(request, db, user, session_id, action)
+        return _command(request, db, user, session_id, action, background)
 
     handler.__name__ = f"{action}_session"
     router.add_api_route(

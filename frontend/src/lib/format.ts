@@ -40,3 +40,9 @@ export function dateTime(iso: string | null | undefined): string {
 
 /** A range bound as people read it: 4 significant digits (pi -> 3.142). */
 export const bound = (x: number): string => String(Number(x.toPrecision(4)));
+
+export const TASK_WORDS: Record<string, string> = {
+  pick_and_place: "Pick and place (shoulder)",
+  table_to_mouth: "Table to mouth (elbow)",
+  circle_tracking: "Circle tracking (end effector)",
+};

@@ -77,17 +77,7 @@ export function LiveSessionPage() {
     await refresh();
   }, [id, refresh]);
 
-  // Emergency stop from the keyboard: Escape or Ctrl+Shift+E, wherever the page has focus
-  useEffect(() => {
-    const onKey = (e: KeyboardEvent) => {
-      if (e.key === "Escape" || (e.ctrlKey && e.shiftKey && e.key.toLowerCase() === "e")) {
-        e.preventDefault();
-        act("estop");
-      }
-    };
-    window.addEventListener("keydown", onKey);
-    return () => window.removeEventListener("keydown", onKey);
-  }, [act]);
+  // Esc and Ctrl+Shift+E: the app's EmergencyBanner listens on every page, this one included
 
   // The embedded viewer takes the keyboard focus by itself when it loads and as data arrive;
   // in its frame the page hears no keys, so Esc would do nothing. Focus that moves into the
@@ -124,7 +114,7 @@ export function LiveSessionPage() {
         {done ? <Link className="button" to={`/sessions/${id}`}>Results</Link> : null}
         {session ? <Link to={`/patients/${session.patient_id}`}>Back to the patient</Link> : null}
       </div>
-      <p className="hint">Emergency stop from the keyboard: Esc or Ctrl+Shift+E while this page has the focus (after working in the viewer's frame, click beside it first: the frame keeps its own keys). It zeroes the assistance at the next control tick.</p>
+      <p className="hint">Esc or Ctrl+Shift+E stops the session from any page of the dashboard; the assistance is zero at the next control tick.</p>
       {error ? <p className="error" role="alert">{error}</p> : null}
       {notice ? <p className="notice" role="status">{notice}</p> : null}
       <div className="live-grid">
