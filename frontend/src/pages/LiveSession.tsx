@@ -79,17 +79,7 @@ export function LiveSessionPage() {
     await refresh();
   }, [id, refresh]);
 
-  // Emergency stop from the keyboard: Escape or Ctrl+Shift+E, wherever the page has focus
-  useEffect(() => {
-    const onKey = (e: KeyboardEvent) => {
-      if (e.key === "Escape" || (e.ctrlKey && e.shiftKey && e.key.toLowerCase() === "e")) {
-        e.preventDefault();
-        act("estop");
-      }
-    };
-    window.addEventListener("keydown", onKey);
-    return () => window.removeEventListener("keydown", onKey);
-  }, [act]);
+  // Esc and Ctrl+Shift+E: the app's EmergencyBanner listens on every page, this one included
 
   const status = msg?.status && session && !TERMINAL.has(session.status) ? msg.status : session?.status;
   const done = status != null && TERMINAL.has(status);
@@ -112,7 +102,7 @@ export function LiveSessionPage() {
         {done ? <Link className="button" to={`/sessions/${id}`}>Results</Link> : null}
         {session ? <Link to={`/patients/${session.patient_id}`}>Back to the patient</Link> : null}
       </div>
-      <p className="hint">Emergency stop from the keyboard: Esc or Ctrl+Shift+E while this page has the focus (after working in the viewer's frame, click beside it first: the frame keeps its own keys). It zeroes the assistance at the next control tick.</p>
+      <p className="hint">Esc or Ctrl+Shift+E stops the session from any page of the dashboard; the assistance is zero at the next control tick.</p>
       {error ? <p className="error" role="alert">{error}</p> : null}
       {notice ? <p className="notice" role="status">{notice}</p> : null}
       <div className="live-grid">
