@@ -8,11 +8,23 @@ import { NewSessionPage } from "./pages/NewSession";
 import { LiveSessionPage } from "./pages/LiveSession";
 import { ResultsPage } from "./pages/Results";
 import { EmergencyBanner } from "./components/EmergencyBanner";
-import type { ReactNode } from "react";
+import { useEffect, type ReactNode } from "react";
+import { prewarmViewer } from "./components/RerunViewer";
 
 function Shell({ children }: { children: ReactNode }) {
   const { user, loading, logout } = useAuth();
   const location = useLocation();
+  // once signed in, the live viewer's WebAssembly is made ready in the background (a second
+  // after the page settles), so that opening a session's live page shows it at once
+  useEffect(() => {
+    if (!user) return;
+    const timer = setTimeout(() => {
+      fetch("/api/v1/health").then((r) => r.json()).then((h: { viewer_url?: string | null }) => {
+        if (h.viewer_url) void prewarmViewer(h.viewer_url);
+      }).catch(() => undefined);
+    }, 1000);
+    return () => clearTimeout(timer);
+  }, [user]);
   if (loading) return <p className="page muted" role="status">Loading…</p>;
   if (!user) {
     rememberPage(location.pathname + location.search);

@@ -191,6 +191,8 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     # every request the page makes, and what the viewer reports of its start
     requests: list[str] = []
     page.on("request", lambda r: requests.append(r.url))
+    console: list[str] = []
+    page.on("console", lambda m: console.append(f"{m.type}: {m.text}"))
     page.goto(f"/sessions/{sid}/live")
     expect(page.get_by_test_id("session-status")).to_have_text("Running")
     expect(page.get_by_test_id("estop")).to_be_enabled()  # before the viewer has loaded
@@ -207,11 +209,27 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     assert page.locator("iframe").count() == 0
     foreign = sorted({u for u in requests if not u.startswith(server.base)})
     assert foreign == [], f"requests to other hosts: {foreign}"
+    # the viewer decoded every piece of the stream it was given
+    undecoded = [m for m in console if "Failed to decode" in m or "Not an RRD file" in m]
+    assert undecoded == [], undecoded[:3]
 
-    page.reload()  # a reload keeps the page, and the viewer comes from the cache
+    # the way a therapist opens it: from the patients list (the dashboard has made the viewer
+    # ready in the background meanwhile), through the banner's link to the running session
+    page.get_by_role("navigation", name="Main").get_by_role("link", name="Patients").click()
+    expect(page.get_by_role("heading", name="Patients")).to_be_visible()
+    end = time.monotonic() + 60
+    while not page.evaluate("() => window.__viewerWarm === true"):
+        assert time.monotonic() < end, "the viewer was not made ready in the background"
+        time.sleep(0.1)
+    t_open = page.evaluate("() => { window.__viewerTiming = null; return performance.now(); }")
+    page.get_by_role("region", name=re.compile("emergency", re.I)).get_by_role(
+        "link", name=f"Session {sid}"
+    ).click()
+    opened = _viewer_timing(page)
+    warm = {k: v - t_open for k, v in opened.items()}
+    print(f"live viewer (opened from the patients list, ms after the click): {warm}")
+    page.reload()  # a reload keeps the page
     expect(page.get_by_test_id("session-status")).to_have_text("Running")
-    warm = _viewer_timing(page)
-    print(f"live viewer (reopened): {warm}")
     page.get_by_role("button", name="Pause").click()
     expect(page.get_by_test_id("session-status")).to_have_text("Paused")
     page.get_by_role("button", name="Resume").click()
@@ -237,8 +255,8 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     shot(page, "live-recording")
     foreign = sorted({u for u in requests if not u.startswith(server.base)})
     assert foreign == [], f"requests to other hosts: {foreign}"
-    # the first frame of a live session within 2 s of opening the page, once the viewer's
-    # files are in the browser's cache (the first open of all fetches 64 MB of WebAssembly)
+    # the first frame of a live session within 2 s of opening its page from the dashboard
+    # (the first load of all, before the dashboard has made the viewer ready, is printed above)
     assert warm["recording_open_ms"] < 2000, warm
 
 

@@ -17,6 +17,10 @@ class HealthPublic(BaseModel):
     compiled_loop: bool = Field(
         description="the 1 kHz loop runs compiled (make native); false: as Python, slower"
     )
+    viewer_url: str | None = Field(
+        default=None,
+        description="where this service serves the Rerun web viewer (None: it cannot)",
+    )
 
 
 @router.get(
@@ -39,4 +43,11 @@ def read_health(request: Request) -> HealthPublic | JSONResponse:
                 "detail": f"the database does not answer: {type(exc).__name__}",
             },
         )
-    return HealthPublic(status="ok", version=__version__, compiled_loop=native.status().active)
+    from backend.api.viewer import VIEWER_PATH, check_versions
+
+    return HealthPublic(
+        status="ok",
+        version=__version__,
+        compiled_loop=native.status().active,
+        viewer_url=VIEWER_PATH if check_versions() is None else None,
+    )

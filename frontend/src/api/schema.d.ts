@@ -766,6 +766,11 @@ export interface components {
             status: string;
             /** Version */
             version: string;
+            /**
+             * Viewer Url
+             * @description where this service serves the Rerun web viewer (None: it cannot)
+             */
+            viewer_url?: string | null;
         };
         /**
          * Issue

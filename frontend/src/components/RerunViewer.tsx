@@ -1,5 +1,6 @@
 import { useEffect, useRef, useState } from "react";
 import { tokenStore } from "../api/client";
+import { RrdFramer } from "../lib/rrd";
 
 /**
  * The Rerun web viewer, from this service (same origin, under the page's CSP), fed with the
@@ -12,6 +13,42 @@ type Handler = (...args: unknown[]) => void;
 interface WidgetModule { default: { render: (p: { model: unknown; el: HTMLElement }) => (() => void) | undefined } }
 
 /** milliseconds since the page was opened (performance.now()) */
+let warming: Promise<void> | null = null;
+
+/**
+ * Load and compile the viewer's WebAssembly once, in the background, so that the live page's
+ * viewer starts at once: the viewer keeps the compiled module for the life of the page (a
+ * single-page app). A hidden instance starts and is stopped as soon as it is ready; the keyboard
+ * focus is given back if it took it.
+ */
+export function prewarmViewer(assetsUrl: string): Promise<void> {
+  if (warming) return warming;
+  warming = new Promise<void>((resolve) => {
+    const el = document.createElement("div");
+    el.setAttribute("aria-hidden", "true");
+    el.style.cssText = "position:fixed;left:-10000px;top:0;width:320px;height:200px;overflow:hidden;";
+    document.body.append(el);
+    const focused = document.activeElement as HTMLElement | null;
+    let stop: (() => void) | undefined;
+    const done = () => {
+      stop?.();
+      el.remove();
+      if (focused && document.activeElement !== focused && document.body.contains(focused)) focused.focus();
+      (window as unknown as { __viewerWarm?: boolean }).__viewerWarm = true;
+      resolve();
+    };
+    const model = {
+      get: (key: string) => ({ _width: 320, _height: 200, _url: null, _panel_states: null, _fallback_token: null, _theme: "light" } as Record<string, unknown>)[key],
+      on: () => undefined,
+      send: (message: unknown) => { if (message === "ready") setTimeout(done, 0); },
+    };
+    import(/* @vite-ignore */ `${assetsUrl}/widget.js`)
+      .then((mod: WidgetModule) => { stop = mod.default.render({ model, el }) ?? undefined; })
+      .catch(() => { el.remove(); resolve(); });
+  });
+  return warming;
+}
+
 export type ViewerTiming = { ready_ms?: number; first_data_ms?: number; recording_open_ms?: number };
 
 export function RerunViewer({ assetsUrl, sourceUrl, live, onTiming }: {
@@ -39,12 +76,15 @@ export function RerunViewer({ assetsUrl, sourceUrl, live, onTiming }: {
       const r = await fetch(sourceUrl, { headers: token ? { Authorization: `Bearer ${token}` } : {}, signal: abort.signal, cache: "no-store" });
       if (!r.ok || !r.body) throw new Error(`the recording could not be read (HTTP ${r.status})`);
       const reader = r.body.getReader();
+      const framer = new RrdFramer();
       for (;;) {
         const { done, value } = await reader.read();
         if (done || cancelled) return;
+        const piece = framer.push(value);
+        if (!piece) continue;
         if (timing.first_data_ms === undefined) { timing.first_data_ms = performance.now(); report(); }
-        // the widget reads `buffers[0].buffer`: give it a buffer of exactly this chunk
-        const chunk = { buffer: value.slice().buffer };
+        // the widget reads `buffers[0].buffer`: a buffer of exactly this piece
+        const chunk = { buffer: piece.buffer };
         for (const h of handlers["msg:custom"] ?? []) h({ type: "rrd" }, [chunk]);
       }
     };
