@@ -77,6 +77,10 @@ def get_current_user(request: Request, db: SessionDep, record: CurrentToken) -> 
     if user is None:
         audit_bad_token(request)
         raise _UNAUTHORISED
+    # the connection goes back to the pool between the dependencies and the route: FastAPI
+    # runs them in separate worker-thread calls, and a request that held its connection while
+    # waiting for a thread could exhaust the pool under a burst (the objects stay loaded)
+    db.commit()
     return user
 
 

@@ -23,6 +23,7 @@ def test_health_reports_status_and_version(database_url: str) -> None:
         "status": "ok",
         "version": __version__,
         "compiled_loop": native.status().active,
+        "viewer_url": f"/viewer/rerun-{__import__('rerun').__version__}",
     }
     assert __version__ == "0.1.0"
 
