@@ -4,6 +4,7 @@ which follows the file while the session runs and ends when it ends (or its view
 
 from __future__ import annotations
 
+import ipaddress
 import os
 import re
 import threading
@@ -50,8 +51,15 @@ def test_a_recording_is_a_file_written_as_the_session_runs(tmp_path: Path) -> No
     assert rec.path.read_bytes()[:4] == b"RRF2"
 
 
+def _proc_address(hex_addr: str) -> str:
+    """An address as /proc/net writes it: hex, each 32-bit word in little-endian order."""
+    raw = bytes.fromhex(hex_addr)
+    return str(ipaddress.ip_address(b"".join(raw[i : i + 4][::-1] for i in range(0, len(raw), 4))))
+
+
 def _listening_sockets(pid: int) -> list[str]:
-    """Local addresses of the TCP sockets process ``pid`` listens on (from /proc)."""
+    """``address:port`` of every socket process ``pid`` listens on: TCP in LISTEN and UDP bound
+    without a peer (from /proc: its open file descriptors and the kernel's socket tables)."""
     inodes = set()
     for fd in os.listdir(f"/proc/{pid}/fd"):
         try:
@@ -62,25 +70,15 @@ def _listening_sockets(pid: int) -> list[str]:
         if m:
             inodes.add(m.group(1))
     out = []
-    for table, v6 in (("tcp", False), ("tcp6", True)):
+    for table, listening in (("tcp", "0A"), ("tcp6", "0A"), ("udp", "07"), ("udp6", "07")):
         with open(f"/proc/{pid}/net/{table}") as f:
             next(f)
             for line in f:
                 cols = line.split()
                 local, state, inode = cols[1], cols[3], cols[9]
-                if state == "0A" and inode in inodes:  # LISTEN
+                if state == listening and inode in inodes:
                     addr_hex, port_hex = local.split(":")
-                    port = int(port_hex, 16)
-                    if v6:
-                        addr = (
-                            "::1"
-                            if addr_hex.endswith("01000000") and addr_hex.startswith("0000")
-                            else addr_hex
-                        )
-                    else:
-                        raw = bytes.fromhex(addr_hex)[::-1]
-                        addr = ".".join(str(b) for b in raw)
-                    out.append(f"{addr}:{port}")
+                    out.append(f"{_proc_address(addr_hex)}:{int(port_hex, 16)}")
     return sorted(out)
 
 
