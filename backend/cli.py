@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -39,6 +40,8 @@ def _serve(args: argparse.Namespace) -> int:
     from backend.core.logs import uvicorn_log_config
     from backend.main import create_app
 
+    # what the service writes (the SQLite file, recordings, the key) is its user's alone
+    os.umask(0o077)
     settings = get_settings()
     if not args.no_migrate:
         upgrade_database(settings)

@@ -200,5 +200,9 @@ def _serve_dashboard(app: FastAPI, dist: Path) -> None:
             cache = (
                 "public, max-age=31536000, immutable" if path.startswith("assets/") else "no-cache"
             )
-            return FileResponse(target, headers={"Cache-Control": cache})
+            return FileResponse(
+                target, headers={"Cache-Control": cache, "X-Content-Type-Options": "nosniff"}
+            )
+        if path.startswith("assets/"):  # a build file that is not there is not a page
+            return JSONResponse(status_code=404, content={"detail": "no such file"})
         return FileResponse(index, headers={"Cache-Control": "no-cache", **PAGE_HEADERS})

@@ -50,7 +50,12 @@ def install(app: FastAPI) -> None:
     folder = static_dir()
     problem = check_versions()
 
-    @app.get(f"{VIEWER_PATH}/{{name}}", include_in_schema=False, response_model=None)
+    @app.api_route(
+        f"{VIEWER_PATH}/{{name}}",
+        methods=["GET", "HEAD"],
+        include_in_schema=False,
+        response_model=None,
+    )
     def viewer_file(name: str) -> Response:
         if problem is not None or folder is None:
             return JSONResponse(status_code=503, content={"detail": problem})

@@ -11,23 +11,32 @@ import logging
 from typing import Any
 
 
+def _cut(path: str) -> str:
+    return path.split("?", 1)[0] + "?…" if "?" in path else path
+
+
 class DropQueryString(logging.Filter):
-    """Cut the query string from uvicorn's access-log record (its third argument is the path)."""
+    """Cut the query string from uvicorn's records: the access log's (its third argument is the
+    path) and the WebSocket handshake lines of its error log (``'%s - "WebSocket %s" ...'``, the
+    path second), where a client could have put a token or a name."""
 
     def filter(self, record: logging.LogRecord) -> bool:
         args = record.args
-        if isinstance(args, tuple) and len(args) >= 3 and isinstance(args[2], str):
-            path = args[2]
-            if "?" in path:
-                record.args = (*args[:2], path.split("?", 1)[0] + "?…", *args[3:])
+        if not isinstance(args, tuple):
+            return True
+        if "WebSocket %s" in str(record.msg) and len(args) >= 2 and isinstance(args[1], str):
+            record.args = (args[0], _cut(args[1]), *args[2:])
+        elif len(args) >= 3 and isinstance(args[2], str):
+            record.args = (*args[:2], _cut(args[2]), *args[3:])
         return True
 
 
 def uvicorn_log_config() -> dict[str, Any]:
-    """uvicorn's own logging configuration with the access log's query strings cut."""
+    """uvicorn's own logging configuration with the query strings cut from every line."""
     from uvicorn.config import LOGGING_CONFIG
 
     config = copy.deepcopy(LOGGING_CONFIG)
     config.setdefault("filters", {})["drop_query"] = {"()": DropQueryString}
-    config["handlers"]["access"].setdefault("filters", []).append("drop_query")
+    for handler in config["handlers"].values():
+        handler.setdefault("filters", []).append("drop_query")
     return config

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
+import stat
 from pathlib import Path
 
 import httpx
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
 
 from tests.serving import Server
 
@@ -25,8 +29,18 @@ def test_the_access_log_holds_no_query_strings_and_no_tokens(tmp_path: Path) -> 
         assert r.status_code == 200 and r.json()["items"][0]["mrn"] == "DEMO-P07"
         pid = r.json()["items"][0]["id"]
         httpx.get(f"{server.base}/api/v1/patients/{pid}", headers=h).raise_for_status()
+        # a careless client puts its token in a WebSocket address: refused, and not logged
+        ws_url = server.base.replace("http://", "ws://") + f"/api/v1/sessions/1/live?token={token}"
+        with connect(ws_url, open_timeout=10) as ws, contextlib.suppress(ConnectionClosed):
+            ws.recv(timeout=10)
+            ws.recv(timeout=10)
+        files = [tmp_path / "reachassist.db", tmp_path / "secret_key"]
+        modes = {f.name: stat.S_IMODE(f.stat().st_mode) for f in files}
     finally:
         log = server.output()
+    # what the service wrote is its user's alone
+    assert modes == {"reachassist.db": 0o600, "secret_key": 0o600}, modes
+    assert "WebSocket /api/v1/sessions/1/live?…" in log
     assert "GET /api/v1/patients?…" in log  # the request is logged, its query is not
     assert "DEMO-P07" not in log and "Demo patient" not in log
     assert token not in log  # (the demo password is printed on purpose: demo mode only)

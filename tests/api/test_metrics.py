@@ -22,13 +22,29 @@ def samples(text: str) -> dict[str, list[tuple[dict[str, str], float]]]:
     return out
 
 
-def test_metrics_need_a_token_and_report_sessions_and_latency(ctx: tuple) -> None:
+def _admin(c: TestClient) -> dict[str, str]:
+    from backend.services.users import create_user
+    from tests.api.helpers import PASSWORD
+
+    with c.app.state.sessionmaker() as db:
+        create_user(db, "ops@c.example", PASSWORD, "admin")
+        db.commit()
+    tok = c.post(
+        "/api/v1/auth/token", data={"username": "ops@c.example", "password": PASSWORD}
+    ).json()["access_token"]
+    return {"Authorization": f"Bearer {tok}"}
+
+
+def test_metrics_need_an_admin_or_the_scraper_and_report_sessions_and_latency(ctx: tuple) -> None:
     c, h, pid = ctx
     assert c.get("/api/v1/metrics").status_code == 401
     assert c.get("/api/v1/metrics", headers={"Authorization": "Bearer x"}).status_code == 401
+    # a therapist sees session ids of their own sessions only: not the service's metrics
+    assert c.get("/api/v1/metrics", headers=h["t1"]).status_code == 403
+    ops = _admin(c)
     for _ in range(3):
         c.get(f"/api/v1/patients/{pid}", headers=h["t1"])
-    r = c.get("/api/v1/metrics", headers=h["t1"])
+    r = c.get("/api/v1/metrics", headers=ops)
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/plain")
     m = samples(r.text)
     assert m["reachassist_sessions_running"] == [({}, 0.0)]
@@ -45,14 +61,14 @@ def test_metrics_need_a_token_and_report_sessions_and_latency(ctx: tuple) -> Non
     sid = c.post("/api/v1/sessions", json=body(pid, speed="realtime"), headers=h["t1"]).json()["id"]
     c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"])
     time.sleep(0.5)
-    m = samples(c.get("/api/v1/metrics", headers=h["t1"]).text)
+    m = samples(c.get("/api/v1/metrics", headers=ops).text)
     assert m["reachassist_sessions_running"] == [({}, 1.0)]
     assert [lab["session_id"] for lab, _ in m["reachassist_session_queue_depth"]] == [str(sid)]
     assert m["reachassist_live_view_streams_open"] == [({}, 0.0)]  # no viewer open
     c.post(f"/api/v1/sessions/{sid}/stop", headers=h["t1"])
     wait_for(c, h["t1"], sid, {"stopped"})
     time.sleep(0.3)
-    m = samples(c.get("/api/v1/metrics", headers=h["t1"]).text)
+    m = samples(c.get("/api/v1/metrics", headers=ops).text)
     assert m["reachassist_sessions_running"] == [({}, 0.0)]
     assert "reachassist_session_queue_depth" not in m
     assert [lab["session_id"] for lab, _ in m["reachassist_tick_deadline_misses_total"]] == [

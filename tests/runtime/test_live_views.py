@@ -91,12 +91,13 @@ def served(tmp_path: Path) -> Iterator[tuple[Server, dict[str, dict[str, str]], 
     with OrmSession(engine) as db:
         for email in ("owner@c.example", "other@c.example"):
             create_user(db, email, PASSWORD, "therapist")
+        create_user(db, "ops@c.example", PASSWORD, "admin")
         db.commit()
     engine.dispose()
     server = Server(tmp_path, {"DATABASE_URL": url, "DATA_DIR": str(tmp_path)})
     try:
         server.wait_healthy()
-        h = {w: server.login(f"{w}@c.example", PASSWORD) for w in ("owner", "other")}
+        h = {w: server.login(f"{w}@c.example", PASSWORD) for w in ("owner", "other", "ops")}
         pid = httpx.post(f"{server.base}{API}/patients", json=PATIENT, headers=h["owner"]).json()[
             "id"
         ]
@@ -191,7 +192,7 @@ def test_a_viewer_that_leaves_closes_its_stream(
     http.post(f"/sessions/{sid}/start")
 
     def open_streams() -> float:
-        text = http.get("/metrics").text
+        text = http.get("/metrics", headers=h["ops"]).text
         m = re.search(r"^reachassist_live_view_streams_open (\S+)$", text, re.M)
         assert m, text
         return float(m.group(1))
@@ -206,3 +207,49 @@ def test_a_viewer_that_leaves_closes_its_stream(
         time.sleep(0.2)
     http.post(f"/sessions/{sid}/stop")
     http.close()
+
+
+def test_a_burst_of_viewers_cannot_pass_the_bound(
+    served: tuple[Server, dict[str, dict[str, str]], int],
+) -> None:
+    """40 streams asked for at the same moment: at most the bound (32) are served, the rest get
+    429 with Retry-After, and every place is given back when they close."""
+    import http.client
+    from concurrent.futures import ThreadPoolExecutor
+
+    server, h, pid = served
+    http_ = httpx.Client(base_url=server.base + API, headers=h["owner"], timeout=30)
+    sid = http_.post("/sessions", json=body(pid, speed="realtime", trials=3)).json()["id"]
+    http_.post(f"/sessions/{sid}/start")
+    conns: list[http.client.HTTPConnection] = []
+    lock = threading.Lock()
+    barrier = threading.Barrier(40)
+
+    def ask(_: int) -> int:
+        c = http.client.HTTPConnection("127.0.0.1", server.port, timeout=30)
+        barrier.wait()
+        c.request("GET", f"{API}/sessions/{sid}/recording/stream", headers=h["owner"])
+        r = c.getresponse()
+        if r.status == 200:
+            r.read(16)
+        else:
+            assert r.getheader("Retry-After") == "5"
+            r.read()
+        with lock:
+            conns.append(c)
+        return r.status
+
+    with ThreadPoolExecutor(40) as pool:
+        codes = list(pool.map(ask, range(40)))
+    assert codes.count(200) <= 32 and codes.count(429) >= 8, sorted(codes)
+    for c in conns:
+        c.close()
+    end = time.monotonic() + 15
+    while True:
+        text = http_.get("/metrics", headers=h["ops"]).text
+        if re.search(r"^reachassist_live_view_streams_open 0\.0$", text, re.M):
+            break
+        assert time.monotonic() < end, "places were not given back"
+        time.sleep(0.2)
+    http_.post(f"/sessions/{sid}/stop")
+    http_.close()

@@ -36,6 +36,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, StreamingResponse
 from pydantic import BaseModel, Field
 from sqlalchemy import select
+from starlette.background import BackgroundTask
 
 from backend.api.denied import audit_bad_token, audit_denied
 from backend.api.deps import CurrentUser, SessionDep, record, signing_key, user_for_token
@@ -143,17 +144,16 @@ STREAM_WAIT_FOR_FILE_S = 5.0
 STREAM_CHUNK = 256 * 1024
 
 
-async def _follow(path: Any, growing: Any, streams: Any) -> AsyncIterator[bytes]:
+async def _follow(path: Any, growing: Any, slot: StreamSlot) -> AsyncIterator[bytes]:
     """The file's bytes from the start, then what is appended while ``growing()`` says the
     recording is written; ends when it is closed (or the client leaves)."""
-    waited = 0.0
-    while not path.is_file():
-        if not growing() or waited >= STREAM_WAIT_FOR_FILE_S:
-            return
-        await asyncio.sleep(STREAM_POLL_S)
-        waited += STREAM_POLL_S
-    streams.opened()
     try:
+        waited = 0.0
+        while not path.is_file():
+            if not growing() or waited >= STREAM_WAIT_FOR_FILE_S:
+                return
+            await asyncio.sleep(STREAM_POLL_S)
+            waited += STREAM_POLL_S
         with open(path, "rb") as f:
             while True:
                 data = await anyio.to_thread.run_sync(f.read, STREAM_CHUNK)
@@ -167,7 +167,7 @@ async def _follow(path: Any, growing: Any, streams: Any) -> AsyncIterator[bytes]
                     return
                 await asyncio.sleep(STREAM_POLL_S)
     finally:
-        streams.closed()
+        slot.release()
 
 
 @router.get(
@@ -193,47 +193,67 @@ def stream_recording(
     live = views is not None and views.is_recording(row.id)
     if not live and not path.is_file():
         raise NotFoundError(f"session {row.id} has no recording (it has not run)")
-    if not streams.has_room():
+    slot = streams.reserve()
+    if slot is None:
         raise HTTPException(
             status.HTTP_429_TOO_MANY_REQUESTS,
             detail=f"{streams.limit} viewers are open on this service: close one and retry",
             headers={"Retry-After": "5"},
         )
-    record(
-        request,
-        db,
-        user,
-        action="view",
-        resource_type="session",
-        resource_id=str(row.id),
-        detail={"mode": "live" if live else "recording", "patient_id": row.patient_id},
-    )
+    try:
+        record(
+            request,
+            db,
+            user,
+            action="view",
+            resource_type="session",
+            resource_id=str(row.id),
+            detail={"mode": "live" if live else "recording", "patient_id": row.patient_id},
+        )
+    except BaseException:
+        slot.release()
+        raise
 
     def growing() -> bool:
         return views is not None and views.is_recording(row.id)
 
     return StreamingResponse(
-        _follow(path, growing, streams),
+        _follow(path, growing, slot),
         media_type="application/octet-stream",
         headers={"X-Accel-Buffering": "no"},  # a proxy must pass it on as it comes
+        # a viewer gone before the stream began: its slot is freed all the same
+        background=BackgroundTask(slot.release),
     )
 
 
+class StreamSlot:
+    """One viewer's place among the open streams, given back once (by whichever comes first:
+    the stream's end or the response's end)."""
+
+    def __init__(self, streams: LiveStreams) -> None:
+        self._streams: LiveStreams | None = streams
+
+    def release(self) -> None:
+        streams, self._streams = self._streams, None
+        if streams is not None:
+            streams.closed()
+
+
 class LiveStreams:
-    """How many recording streams are open (bounded: each holds a file and a connection)."""
+    """How many recording streams are open (bounded: each holds a file and a connection; a
+    place is taken when the request is accepted, so a burst cannot pass the bound)."""
 
     def __init__(self, limit: int = 32) -> None:
         self.limit = limit
         self.open = 0
         self._lock = threading.Lock()
 
-    def has_room(self) -> bool:
+    def reserve(self) -> StreamSlot | None:
         with self._lock:
-            return self.open < self.limit
-
-    def opened(self) -> None:
-        with self._lock:
+            if self.open >= self.limit:
+                return None
             self.open += 1
+        return StreamSlot(self)
 
     def closed(self) -> None:
         with self._lock:

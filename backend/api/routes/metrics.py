@@ -1,5 +1,6 @@
-"""``GET /metrics``: Prometheus text. Needs a valid user token, or ``METRICS_TOKEN`` for a
-scraper (``Authorization: Bearer <METRICS_TOKEN>``); the figures hold no patient data."""
+"""``GET /metrics``: Prometheus text, for operators: an admin's token, or ``METRICS_TOKEN`` for a
+scraper (``Authorization: Bearer <METRICS_TOKEN>``). The figures hold no patient data, but they
+are labelled by session id, which a therapist sees of their own sessions only (403)."""
 
 from __future__ import annotations
 
@@ -19,11 +20,18 @@ def metrics(request: Request, db: SessionDep, settings: SettingsDep, token: Toke
     scraper = settings.metrics_token is not None and hmac.compare_digest(
         given.encode(), settings.metrics_token.encode()
     )
-    if not scraper and (not given or user_for_token(db, given, signing_key(request)) is None):
-        raise HTTPException(
-            status.HTTP_401_UNAUTHORIZED,
-            detail="Not authenticated: a user token or the METRICS_TOKEN is needed",
-            headers={"WWW-Authenticate": "Bearer"},
-        )
+    if not scraper:
+        user = user_for_token(db, given, signing_key(request)) if given else None
+        if user is None:
+            raise HTTPException(
+                status.HTTP_401_UNAUTHORIZED,
+                detail="Not authenticated: an admin's token or the METRICS_TOKEN is needed",
+                headers={"WWW-Authenticate": "Bearer"},
+            )
+        if user.role != "admin":
+            raise HTTPException(
+                status.HTTP_403_FORBIDDEN,
+                detail="the service's metrics are for admins and the metrics scraper",
+            )
     body = generate_latest(request.app.state.metrics.registry)
     return Response(content=body, media_type=CONTENT_TYPE_LATEST)

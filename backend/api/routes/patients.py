@@ -22,7 +22,10 @@ def read_patients(
     request: Request,
     db: SessionDep,
     user: CurrentUser,
-    q: Annotated[str | None, Query(max_length=100, description="MRN or name contains")] = None,
+    q: Annotated[
+        str | None,
+        Query(max_length=100, pattern=r"^[^\x00-\x1f]*$", description="MRN or name contains"),
+    ] = None,
     limit: Annotated[int, Query(ge=1, le=200)] = 50,
     offset: Offset = 0,
     include_archived: bool = False,
