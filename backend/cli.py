@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from sqlalchemy.orm import Session as OrmSession
+
     from backend.core.config import Settings
     from backend.sim import ProtocolResult
 
@@ -265,30 +268,48 @@ def _study(args: argparse.Namespace) -> int:
     return 0
 
 
-def _users_create(args: argparse.Namespace) -> int:
+def _password_from_stdin(what: str) -> str | None:
+    """A password read from standard input (never from the command line), or None (with a
+    message) when none was given."""
+    password = sys.stdin.readline().rstrip("\n")
+    if not password:
+        print(f"error: give {what} on standard input", file=sys.stderr)
+        return None
+    return password
+
+
+@contextlib.contextmanager
+def _migrated_db() -> Iterator[OrmSession]:
+    """A session on the settings' database, migrated to the head first."""
     from sqlalchemy.orm import Session
 
     from backend.core.config import get_settings
     from backend.core.db import make_engine, upgrade_database
-    from backend.services.users import create_user
 
-    password = sys.stdin.readline().rstrip("\n")
-    if not password:
-        print("error: give the password on standard input", file=sys.stderr)
-        return 2
     settings = get_settings()
     upgrade_database(settings)
     engine = make_engine(settings)
     try:
         with Session(engine) as db:
+            yield db
+    finally:
+        engine.dispose()
+
+
+def _users_create(args: argparse.Namespace) -> int:
+    from backend.services.users import create_user
+
+    password = _password_from_stdin("the password")
+    if password is None:
+        return 2
+    try:
+        with _migrated_db() as db:
             user = create_user(db, args.email, password, args.role, args.name or "")
             db.commit()
             print(f"created {user.role} {user.email} (id {user.id})")
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    finally:
-        engine.dispose()
     return 0
 
 
@@ -324,10 +345,6 @@ def _audit_verify(args: argparse.Namespace) -> int:
 
 def _users_change(args: argparse.Namespace) -> int:
     """``users deactivate|reactivate|set-role|set-password``: each revokes the user's tokens."""
-    from sqlalchemy.orm import Session
-
-    from backend.core.config import get_settings
-    from backend.core.db import make_engine, upgrade_database
     from backend.services.users import (
         UnknownUserError,
         get_user_by_email,
@@ -338,15 +355,12 @@ def _users_change(args: argparse.Namespace) -> int:
 
     password = ""
     if args.users_command == "set-password":
-        password = sys.stdin.readline().rstrip("\n")
-        if not password:
-            print("error: give the new password on standard input", file=sys.stderr)
+        given = _password_from_stdin("the new password")
+        if given is None:
             return 2
-    settings = get_settings()
-    upgrade_database(settings)
-    engine = make_engine(settings)
+        password = given
     try:
-        with Session(engine) as db:
+        with _migrated_db() as db:
             user = get_user_by_email(db, args.email)
             if args.users_command == "deactivate":
                 revoked, done = set_active(db, user, False), "deactivated"
@@ -361,8 +375,6 @@ def _users_change(args: argparse.Namespace) -> int:
     except (ValueError, UnknownUserError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    finally:
-        engine.dispose()
     return 0
 
 

@@ -7,10 +7,32 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import httpx
+
+
+def database_with_users(url: str, data_dir: Path, users: Mapping[str, str]) -> None:
+    """Migrate the database at ``url`` and create ``users`` (e-mail -> role), each with the
+    tests' password, before a server is started on it."""
+    from sqlalchemy.orm import Session as OrmSession
+
+    from backend.core.config import Settings
+    from backend.core.db import make_engine, upgrade_database
+    from backend.services.users import create_user
+    from tests.api.helpers import PASSWORD
+
+    settings = Settings(DATABASE_URL=url, DATA_DIR=data_dir)
+    upgrade_database(settings)
+    engine = make_engine(settings)
+    try:
+        with OrmSession(engine) as db:
+            for email, role in users.items():
+                create_user(db, email, PASSWORD, role)
+            db.commit()
+    finally:
+        engine.dispose()
 
 
 def free_port() -> int:

@@ -25,18 +25,16 @@ from typing import Any
 import httpx
 import pytest
 from fastapi.routing import APIRoute, APIWebSocketRoute, iter_route_contexts
-from sqlalchemy.orm import Session as OrmSession
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 from backend.api.deps import CurrentUser, SessionDep
 from backend.core.config import Settings
-from backend.core.db import make_engine, upgrade_database
 from backend.main import API_PREFIX, create_app
 from backend.models import Patient
 from backend.services.users import create_user
 from tests.api.helpers import PASSWORD, PATIENT, body
-from tests.serving import Server
+from tests.serving import Server, database_with_users
 
 ROLES = ("none", "other", "owner", "admin")
 
@@ -125,15 +123,15 @@ class World:
 def world(tmp_path_factory: pytest.TempPathFactory) -> Iterator[World]:
     tmp = tmp_path_factory.mktemp("authz")
     url = f"sqlite:///{tmp / 'reachassist.db'}"
-    settings = Settings(DATABASE_URL=url, DATA_DIR=tmp)
-    upgrade_database(settings)
-    engine = make_engine(settings)
-    with OrmSession(engine) as db:
-        create_user(db, "owner@c.example", PASSWORD, "therapist")
-        create_user(db, "other@c.example", PASSWORD, "therapist")
-        create_user(db, "admin@c.example", PASSWORD, "admin")
-        db.commit()
-    engine.dispose()
+    database_with_users(
+        url,
+        tmp,
+        {
+            "owner@c.example": "therapist",
+            "other@c.example": "therapist",
+            "admin@c.example": "admin",
+        },
+    )
     env = {
         "DATABASE_URL": url,
         "DATA_DIR": str(tmp),

@@ -12,13 +12,9 @@ from pathlib import Path
 
 import httpx
 import pytest
-from sqlalchemy.orm import Session as OrmSession
 
-from backend.core.config import Settings
-from backend.core.db import make_engine, upgrade_database
-from backend.services.users import create_user
 from tests.api.helpers import PASSWORD, PATIENT, body
-from tests.serving import Server
+from tests.serving import Server, database_with_users
 
 CONFIG = Path(__file__).with_name("schemathesis.toml")
 #: examples per operation and phase: bounded, so the run takes a few minutes on this machine
@@ -29,13 +25,7 @@ MAX_EXAMPLES = int(os.environ.get("FUZZ_MAX_EXAMPLES", "25"))
 def fuzzed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Server, str, Path]]:
     tmp = tmp_path_factory.mktemp("fuzz")
     url = f"sqlite:///{tmp / 'reachassist.db'}"
-    settings = Settings(DATABASE_URL=url, DATA_DIR=tmp)
-    upgrade_database(settings)
-    engine = make_engine(settings)
-    with OrmSession(engine) as db:
-        create_user(db, "fuzz@c.example", PASSWORD, "therapist")
-        db.commit()
-    engine.dispose()
+    database_with_users(url, tmp, {"fuzz@c.example": "therapist"})
     env = {
         "DATABASE_URL": url,
         "DATA_DIR": str(tmp),

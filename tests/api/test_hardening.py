@@ -13,13 +13,11 @@ import httpx
 import pytest
 from sqlalchemy import text
 from sqlalchemy.exc import DBAPIError
-from sqlalchemy.orm import Session as OrmSession
 
 from backend.core.config import Settings
 from backend.core.db import make_engine, upgrade_database
-from backend.services.users import create_user
 from tests.api.helpers import PASSWORD, PATIENT, body
-from tests.serving import Server
+from tests.serving import Server, database_with_users
 
 API = "/api/v1"
 BIG = 2**63
@@ -44,15 +42,11 @@ class Served:
 def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
     tmp = tmp_path_factory.mktemp("hardening")
     url = f"sqlite:///{tmp / 'reachassist.db'}"
-    settings = Settings(DATABASE_URL=url, DATA_DIR=tmp)
-    upgrade_database(settings)
-    engine = make_engine(settings)
-    with OrmSession(engine) as db:
-        for email, role in (("t1@c.example", "therapist"), ("t2@c.example", "therapist")):
-            create_user(db, email, PASSWORD, role)
-        create_user(db, "admin@c.example", PASSWORD, "admin")
-        db.commit()
-    engine.dispose()
+    database_with_users(
+        url,
+        tmp,
+        {"t1@c.example": "therapist", "t2@c.example": "therapist", "admin@c.example": "admin"},
+    )
     server = Server(tmp, {"DATABASE_URL": url, "DATA_DIR": str(tmp), "LIVE_VIEW": "false"})
     try:
         server.wait_healthy()

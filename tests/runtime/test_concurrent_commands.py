@@ -15,11 +15,10 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session as OrmSession
 
 from backend.core.config import Settings
-from backend.core.db import make_engine, upgrade_database
+from backend.core.db import make_engine
 from backend.models import Session
-from backend.services.users import create_user
 from tests.api.helpers import PASSWORD, PATIENT, body
-from tests.serving import Server
+from tests.serving import Server, database_with_users
 
 API = "/api/v1"
 STORM = 100
@@ -39,13 +38,10 @@ def _wait(http: httpx.Client, h: dict[str, str], sid: int, timeout: float = 240.
 def test_a_storm_of_starts_and_stops_breaks_no_other_session(
     database_url: str, tmp_path: Path
 ) -> None:
-    settings = Settings(DATABASE_URL=database_url, DATA_DIR=tmp_path)
-    upgrade_database(settings)
-    engine = make_engine(settings)
-    with OrmSession(engine) as db:
-        for who in ("storm", "calm"):
-            create_user(db, f"{who}@c.example", PASSWORD, "therapist")
-        db.commit()
+    database_with_users(
+        database_url, tmp_path, {"storm@c.example": "therapist", "calm@c.example": "therapist"}
+    )
+    engine = make_engine(Settings(DATABASE_URL=database_url, DATA_DIR=tmp_path))
     env = {"DATABASE_URL": database_url, "DATA_DIR": str(tmp_path), "LIVE_VIEW": "false"}
     server = Server(tmp_path, env)
     try:

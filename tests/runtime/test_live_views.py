@@ -15,14 +15,10 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from sqlalchemy.orm import Session as OrmSession
 
-from backend.core.config import Settings
-from backend.core.db import make_engine, upgrade_database
 from backend.runtime.live import LiveSettings, LiveViews
-from backend.services.users import create_user
 from tests.api.helpers import PASSWORD, PATIENT, body
-from tests.serving import Server
+from tests.serving import Server, database_with_users
 
 API = "/api/v1"
 
@@ -85,15 +81,11 @@ def _listening_sockets(pid: int) -> list[str]:
 @pytest.fixture
 def served(tmp_path: Path) -> Iterator[tuple[Server, dict[str, dict[str, str]], int]]:
     url = f"sqlite:///{tmp_path / 'reachassist.db'}"
-    settings = Settings(DATABASE_URL=url, DATA_DIR=tmp_path)
-    upgrade_database(settings)
-    engine = make_engine(settings)
-    with OrmSession(engine) as db:
-        for email in ("owner@c.example", "other@c.example"):
-            create_user(db, email, PASSWORD, "therapist")
-        create_user(db, "ops@c.example", PASSWORD, "admin")
-        db.commit()
-    engine.dispose()
+    database_with_users(
+        url,
+        tmp_path,
+        {"owner@c.example": "therapist", "other@c.example": "therapist", "ops@c.example": "admin"},
+    )
     server = Server(tmp_path, {"DATABASE_URL": url, "DATA_DIR": str(tmp_path)})
     try:
         server.wait_healthy()
