@@ -38,6 +38,16 @@ def resolve_secret_key(settings: Settings) -> str:
     return _read(path)
 
 
+def _write_exclusive(path: Path, key: bytes) -> None:
+    """``key`` into a file that must not exist yet, private to this user (0600), on disk."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    try:
+        os.write(fd, key + b"\n")
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def _create(path: Path) -> None:
     """Write a new key to ``path`` unless another process did first: the key goes to a private
     temporary file (O_CREAT | O_EXCL, 0600) that is then hard-linked into place, so a reader
@@ -45,24 +55,14 @@ def _create(path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     key = secrets.token_urlsafe(48).encode()
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    try:
-        os.write(fd, key + b"\n")
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+    _write_exclusive(tmp, key)
     try:
         os.link(tmp, path)
     except FileExistsError:
         pass  # another process made it first: use theirs
     except OSError:  # no hard links on this file system: create the file itself exclusively
         with contextlib.suppress(FileExistsError):
-            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-            try:
-                os.write(fd, key + b"\n")
-                os.fsync(fd)
-            finally:
-                os.close(fd)
+            _write_exclusive(path, key)
     finally:
         tmp.unlink(missing_ok=True)
     _log.info("generated a new token signing key in %s (mode 0600)", path)
