@@ -15,7 +15,8 @@ if TYPE_CHECKING:
     from sqlalchemy.orm import Session as OrmSession
 
     from backend.core.config import Settings
-    from backend.sim import ProtocolResult
+    from backend.devices.play import ProtocolResult
+    from backend.sim.results import TrialRecord
 
 
 def openapi_schema() -> dict[str, object]:
@@ -130,7 +131,9 @@ def _parse_param(text: str) -> tuple[str, object]:
 def _simulate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from backend.sim import LoopHooks, ProtocolError, run_protocol
+    from backend.devices.declare import ProtocolError
+    from backend.devices.play import run_protocol
+    from backend.sim.loop import LoopHooks
     from backend.sim.cohort import by_id
 
     params = dict(args.param or [])
@@ -176,7 +179,10 @@ def _simulate(args: argparse.Namespace) -> int:
             write_exo_rrd,
         )
 
-        traces = [TrialTrace(t.index, t.fa, t.signals, t.events) for t in result.trials]
+        traces = [
+            TrialTrace(t.index, getattr(t.result, "fa", None), t.signals, _trace_events(t))
+            for t in result.trials
+        ]
         rid = f"{args.task}-{patient.id}-{args.controller}-{args.seed}"
         geom = geometry_for(args.task, patient.id)
         if isinstance(geom, CircleGeometry):
@@ -194,38 +200,38 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0 if result.status == "completed" else 1
 
 
+def _trace_events(t: TrialRecord) -> list[dict[str, object]]:
+    """A trial's automaton events for the recording; a lap's start with the subject's mode."""
+    from dataclasses import asdict
+
+    if t.events:
+        return [asdict(e) for e in t.events]
+    mode = getattr(t.result, "subject_mode", None)
+    return [{"t": t.t_start, "lap": t.index, "mode": mode}] if mode else []
+
+
 def _fmt(v: object, spec: str) -> str:
     return "-" if v is None else format(v, spec)
 
 
 def _print_result(r: ProtocolResult) -> None:
+    from backend.devices.declare import measures_of
+
     print(
         f"{r.task} | patient {r.patient_id} | controller {r.controller} | seed {r.seed} | "
         f"status {r.status}" + (f" ({r.stop_reason})" if r.stop_reason else "")
     )
-    head = (
-        f"{'trial':>5} {'kind':<10} {'done':<4} {'time s':>7} {'q_rms':>6} {'th_t':>5} "
-        f"{'th_p':>5} {'FA':>5} {'T/Q/R':>6} {'tau Nm':>6} {'mean Nm':>7} {'% max':>6}"
-    )
-    print(head)
-    for t in r.trials:
-        print(
-            f"{t.index:>5} {t.kind:<10} {'yes' if t.completed else 'no':<4} "
-            f"{t.completion_time_s:7.1f} {t.q_rms:6.3f} {t.theta_t:5.2f} {t.theta_p:5.2f} "
-            f"{t.fa:5.2f} {t.time_level}/{t.qom_level}/{t.ranked_level:<2} "
-            f"{_fmt(t.tau_aan_nm, '6.2f'):>6} {_fmt(t.mean_torque_nm, '7.2f'):>7} "
-            f"{_fmt(t.torque_pct, '6.1f'):>6}"
-        )
-    if r.laps:
-        print(
-            f"{'lap':>4} {'mode':<9} {'MAE mm':>7} {'ANAF N':>7} {'ATAF N':>7} "
-            f"{'K_ani':>6} {'K_ati':>5}"
-        )
-        for lap in r.laps:
-            print(
-                f"{lap.index:>4} {lap.mode:<9} {lap.mae_mm:7.1f} {lap.anaf_n:7.2f} "
-                f"{lap.ataf_n:7.2f} {lap.mean_k_ani:6.0f} {lap.mean_k_ati:5.2f}"
-            )
+    if r.trials:
+        cols = [m for m in measures_of(type(r.trials[0].result)) if m.info.level == "clinical"]
+        widths = [max(len(m.name), 7) for m in cols]
+        print(" ".join(f"{m.name:>{w}}" for m, w in zip(cols, widths, strict=True)))
+        for t in r.trials:
+            cells = []
+            for m, w in zip(cols, widths, strict=True):
+                v = getattr(t.result, m.name)
+                text = ("yes" if v else "no") if m.info.fmt == "b" else _fmt(v, m.info.fmt)
+                cells.append(f"{text:>{w}}")
+            print(" ".join(cells))
     print(
         f"simulated {r.sim_time_s:.1f} s in {r.wall_time_s:.1f} s wall "
         f"({r.sim_time_s / max(r.wall_time_s, 1e-9):.0f}x real time)"

@@ -44,8 +44,10 @@ MODULES: tuple[str, ...] = (
     "backend.safety",
     "backend.sim.actuators",
     "backend.sim.patient",
+    "backend.sim.loop",
+    "backend.sim.exo_trials",
+    "backend.sim.circle_laps",
     "backend.sim.plant",
-    "backend.sim.runner",
 )
 #: the mypyc group: its shared library is the module ``reachassist_loop__mypyc``
 GROUP = "reachassist_loop"
@@ -72,6 +74,7 @@ def source_files() -> list[Path]:
     against in the controller library, the simulator and the safety envelope."""
     files = [*(_BACKEND / "controller").glob("*.py"), *(_BACKEND / "sim").rglob("*.py")]
     files.append(_BACKEND / "safety.py")
+    files += [_BACKEND / "devices" / "declare.py", _BACKEND / "devices" / "kinds.py"]
     return sorted(files)
 
 

@@ -25,7 +25,7 @@ import time
 import mujoco
 
 from backend import native
-from backend.sim import run_protocol
+from backend.devices.play import run_protocol
 from backend.sim.cohort import by_id
 from backend.sim.plant import EndEffectorPlant, ExoskeletonPlant
 

@@ -30,6 +30,8 @@ from sqlalchemy import (
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 from sqlalchemy.types import TypeDecorator
 
+from backend.devices.kinds import Device, SessionStatus, values
+
 NAMING_CONVENTION = {
     "ix": "%(column_0_label)s_idx",
     "uq": "%(table_name)s_%(column_0_name)s_key",
@@ -42,17 +44,8 @@ ROLES = ("therapist", "admin")
 SEXES = ("female", "male", "other", "unknown")
 SIDES = ("left", "right", "both")
 ASSESSMENTS = ("ARAT", "WMFT")
-DEVICES = ("exoskeleton", "end_effector")
-SESSION_STATUSES = (
-    "configured",
-    "running",
-    "paused",
-    "completed",
-    "stopped",
-    "e_stopped",
-    "failed",
-    "interrupted",
-)
+DEVICES = values(Device)
+SESSION_STATUSES = values(SessionStatus)
 
 
 def utcnow() -> datetime:
@@ -200,32 +193,25 @@ class Session(Base):
 
 
 class Trial(Base):
-    """One trial's result (names as the simulator's ``TrialRecord``), with provenance."""
+    """One trial (or lap) and its device's result, with provenance.
+
+    ``measures`` holds the fields of the device's result class (``backend.sim.results``: the
+    registry's ``DeviceSpec.result``), under the same names; it stays empty while the trial is in
+    progress (its signals are stored as they come, so a crash keeps them)."""
 
     __tablename__ = "trial"
-    __table_args__ = (UniqueConstraint("session_id", "index", name="trial_session_index_key"),)
+    __table_args__ = (
+        UniqueConstraint("session_id", "index", name="trial_session_index_key"),
+        CheckConstraint(_in("device", DEVICES), name="device"),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     session_id: Mapped[int] = mapped_column(ForeignKey("session.id", ondelete="CASCADE"))
     index: Mapped[int] = mapped_column(Integer)
+    device: Mapped[str] = mapped_column(String(20))
     kind: Mapped[str] = mapped_column(String(20))
-    # the result columns stay empty while the trial is in progress (its signals are stored as
-    # they come, so a crash keeps them)
     completed: Mapped[bool | None] = mapped_column(Boolean)
-    completion_time_s: Mapped[float | None] = mapped_column(Float)
-    q_rms: Mapped[float | None] = mapped_column(Float)
-    theta_t: Mapped[float | None] = mapped_column(Float)
-    theta_p: Mapped[float | None] = mapped_column(Float)
-    fa: Mapped[float | None] = mapped_column(Float)
-    time_level: Mapped[int | None] = mapped_column(Integer)
-    qom_level: Mapped[int | None] = mapped_column(Integer)
-    ranked_level: Mapped[int | None] = mapped_column(Integer)
-    tau_aan_nm: Mapped[float | None] = mapped_column(Float)
-    mean_torque_nm: Mapped[float | None] = mapped_column(Float)
-    peak_torque_nm: Mapped[float | None] = mapped_column(Float)
-    torque_pct: Mapped[float | None] = mapped_column(Float)
-    mean_torque_trial_nm: Mapped[float | None] = mapped_column(Float)
-    assisted_time_s: Mapped[float | None] = mapped_column(Float)
+    measures: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     t_start_s: Mapped[float] = mapped_column(Float)
     controller: Mapped[str] = mapped_column(String(20))
     controller_version: Mapped[str] = mapped_column(String(20))

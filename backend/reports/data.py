@@ -43,26 +43,25 @@ class PatientInfo:
 
 @dataclass(frozen=True)
 class TrialRow:
+    """One stored trial (or lap): the common columns and the device's measures by name."""
+
     id: int
     index: int
+    device: str
     kind: str
     completed: bool | None
-    completion_time_s: float | None
-    q_rms: float | None
-    theta_t: float | None
-    theta_p: float | None
-    fa: float | None
-    time_level: int | None
-    qom_level: int | None
-    ranked_level: int | None
-    tau_aan_nm: float | None
-    mean_torque_nm: float | None
-    peak_torque_nm: float | None
-    torque_pct: float | None
     t_start_s: float
+    measures: dict[str, Any] = field(default_factory=dict)
 
     def value(self, name: str) -> Any:
-        return getattr(self, name)
+        if name in ("id", "index", "device", "kind", "completed", "t_start_s"):
+            return getattr(self, name)
+        return self.measures.get(name)
+
+    def __getattr__(self, name: str) -> Any:  # TEMPORARY: the reports read measures by name
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return self.__dict__.get("measures", {}).get(name)
 
 
 @dataclass(frozen=True)

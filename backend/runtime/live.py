@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import logging
 import threading
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +26,8 @@ import rerun as rr
 
 from backend.sim.anthropometry import arm_segments
 from backend.sim.cohort import by_id
+from backend.sim.messages import Event
+from backend.sim.results import TrialRecord
 from backend.sim.tasks import CIRCLE_CENTER, CIRCLE_RADIUS
 from backend.viz import recording as viz
 
@@ -129,13 +131,14 @@ class SessionRecording:
         else:
             self._guard("signals", viz.log_exo_block, block, offset, tau0=lim.tau0)
 
-    def event(self, ev: dict[str, Any]) -> None:
-        self._guard("an event", viz.log_event, ev)
+    def event(self, ev: Event) -> None:
+        self._guard("an event", viz.log_event, asdict(ev))
 
-    def trial(self, index: int, fa: float | None) -> None:
-        """A trial's FA, at the time of its last sample."""
-        if fa is not None and index in self._t_last:
-            self._guard("FA", viz.log_fa, [self._t_last[index]], [fa])
+    def trial(self, rec: TrialRecord) -> None:
+        """A trial's FA (a device whose results have one), at the time of its last sample."""
+        fa = getattr(rec.result, "fa", None)
+        if isinstance(fa, float) and rec.index in self._t_last:
+            self._guard("FA", viz.log_fa, [self._t_last[rec.index]], [fa])
 
     def close(self) -> None:
         rec, self.stream = self.stream, None

@@ -1,5 +1,5 @@
-"""Session runtime: one runner thread per running session, driving the simulator's one closed
-loop (``backend.sim.run_protocol``), and one writer thread that stores what it produces.
+"""Session runtime: one runner thread per running session, driving the one closed loop
+(``backend.devices.play.run_protocol``), and one writer thread that stores what it produces.
 
 The control loop never waits on the database: samples, automaton events and trial results go
 into a bounded queue; the writer commits ~100 ms signal chunks, events and results as they come.
@@ -22,16 +22,21 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session as OrmSession
 from sqlalchemy.orm import sessionmaker
 
+from backend.devices.declare import result_values
+from backend.devices.kinds import SessionStatus
+from backend.devices.play import run_protocol
+from backend.devices.registry import device
 from backend.models import Session, SignalChunk, Trial, TrialEvent, signal_codec, utcnow
 from backend.runtime.live import LiveViews, SessionRecording
-from backend.sim import LoopHooks, StopFlag, TrialRecord, run_protocol
-from backend.sim.runner import RESULT_FIELDS
+from backend.sim.loop import LoopHooks, StopFlag
+from backend.sim.messages import Chunk, End, Event, Message, StatusChange, TrialDone
+from backend.sim.results import TrialRecord
 from backend.viz.recording import STATE_NAMES
 
 log = logging.getLogger(__name__)
 
-ACTIVE = ("running", "paused")
-TERMINAL = ("completed", "stopped", "e_stopped", "failed", "interrupted")
+ACTIVE = tuple(s.value for s in SessionStatus if s.active)
+TERMINAL = tuple(s.value for s in SessionStatus if s.terminal)
 QUEUE_SIZE = 256  # ~25 s of 100 ms chunks: far more than a healthy writer ever lags
 WRITER_WAIT_S = 10.0  # as fast as possible: how long the loop may wait for a slow writer
 
@@ -190,7 +195,7 @@ class SessionRun:
         self.factory = factory
         self.flag = StopFlag()
         self.pacer = Pacer(speed_factor(config["speed"]))
-        self.queue: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=queue_size)
+        self.queue: queue.Queue[Message] = queue.Queue(maxsize=queue_size)
         self.live = LiveStatus(trials=int(config["trials"]))
         self.recording = recording
         self._views = views
@@ -222,7 +227,7 @@ class SessionRun:
 
     # -- the control loop's side: never blocks ------------------------------------------------
 
-    def _offer(self, item: tuple[Any, ...]) -> bool:
+    def _offer(self, item: Message) -> bool:
         """Hand an item to the writer; a full queue is a protective stop.
 
         In real time (or at a speed factor) the loop never waits. As fast as possible no wall
@@ -241,37 +246,43 @@ class SessionRun:
 
     def _sink(self, trial_index: int, block: dict[str, Any]) -> bool:
         live = self.live
+        live.trial = trial_index
         if len(block["t"]):
             live.t_s = float(block["t"][-1])
-        if "tau_applied" in block and len(block["tau_applied"]):
+            self._live_signals(block)
+        return self._offer(Chunk(trial_index, block))
+
+    def _live_signals(self, block: dict[str, Any]) -> None:
+        """The live status's latest assistance, from the device's own signals."""
+        live = self.live
+        if "tau_applied" in block:  # a joint torque (N·m)
             live.latest_torque_nm = float(block["tau_applied"][-1])
             live.assist = bool(block["assist"][-1])
-        elif "f_at" in block and len(block["f_at"]):  # end effector: the force field's size (N)
+        elif "f_at" in block:  # a force field's size (N)
             live.latest_force_n = float(block["f_an"][-1] + block["f_at"][-1])
             live.assist = live.latest_force_n > 0.0
-            live.trial = trial_index
-        return self._offer(("chunk", trial_index, block))
 
-    def _on_event(self, ev: dict[str, Any]) -> None:
+    def _on_event(self, ev: Event) -> None:
         live = self.live
-        live.state = str(ev.get("to_state", live.state))
-        live.state_since_s = live.t_s = float(ev["t"])
-        live.trial = int(ev.get("trial", live.trial) or 0)
-        if "tau_aan_nm" in ev:
-            live.tau_aan_nm = ev["tau_aan_nm"]
-        self._offer(("event", ev))
+        live.state = ev.to_state
+        live.state_since_s = live.t_s = ev.t
+        live.trial = ev.trial
+        if ev.tau_aan_nm is not None:
+            live.tau_aan_nm = ev.tau_aan_nm
+        self._offer(ev)
 
     def _on_trial(self, rec: TrialRecord) -> None:
-        d = rec.to_dict()
-        self.live.last_fa = rec.fa
-        self.live.last_trial = {"index": d["index"], **{k: d[k] for k in RESULT_FIELDS}}
-        self._offer(("trial", d))
+        values = result_values(rec.result)
+        fa = values.get("fa")
+        self.live.last_fa = float(fa) if isinstance(fa, float) else None
+        self.live.last_trial = values
+        self._offer(TrialDone(rec))
 
     def _on_protective_stop(self, reason: str) -> bool:
         """The device holds (simulated time stands still) until the operator resumes or ends."""
         self.pacer.pause()
         self.live.status, self.live.reason = "paused", f"protective stop: {reason}"
-        item = ("status", "paused", self.live.reason)
+        item = StatusChange("paused", self.live.reason)
         while self.flag.kind not in ("stop", "estop"):
             try:
                 self.queue.put(item, timeout=0.1)  # the loop holds anyway: waiting is safe here
@@ -309,7 +320,7 @@ class SessionRun:
         except Exception as exc:  # a failure of the loop ends the session as failed
             status, reason = "failed", f"{type(exc).__name__}: {exc}"
         self.live.status, self.live.reason = status, reason
-        self.queue.put(("end", status, reason))  # the one blocking put, after the loop
+        self.queue.put(End(status, reason))  # the one blocking put, after the loop
 
     # -- the writer's side ---------------------------------------------------------------------
 
@@ -320,7 +331,7 @@ class SessionRun:
             reason = f"storing the session's data failed: {type(exc).__name__}: {exc}"
             log.error("session %s: %s", self.session_id, reason)
             self.flag.protective(reason)
-            while self.queue.get()[0] != "end":
+            while not isinstance(self.queue.get(), End):
                 pass
             try:
                 with self.factory() as db:
@@ -343,73 +354,69 @@ class SessionRun:
             while True:
                 item = self.queue.get()
                 self.live.queue_depth = self.queue.qsize()
-                kind = item[0]
-                if kind == "event":
-                    ev = item[1]
-                    idx = int(ev.get("trial") or 0)
-                    if idx:
-                        tid = self._trial_id(db, trial_ids, idx, float(ev["t"]))
+                match item:
+                    case Event():
+                        if item.trial:
+                            tid = self._trial_id(db, trial_ids, item.trial, item.t)
+                            db.add(
+                                TrialEvent(
+                                    trial_id=tid,
+                                    t=item.t,
+                                    from_state=item.from_state,
+                                    to_state=item.to_state,
+                                    eps=item.eps,
+                                )
+                            )
+                            db.commit()
+                        if self.recording is not None:
+                            self.recording.event(item)
+                    case Chunk(trial=idx, block=block):
+                        t = block["t"]
+                        tid = self._trial_id(db, trial_ids, idx, float(t[0]))
+                        seq = seqs.get(idx, 0)
+                        seqs[idx] = seq + 1
                         db.add(
-                            TrialEvent(
+                            SignalChunk(
                                 trial_id=tid,
-                                t=float(ev["t"]),
-                                from_state=ev["from_state"],
-                                to_state=ev["to_state"],
-                                eps=ev["eps"],
+                                seq=seq,
+                                t_start=float(t[0]),
+                                t_end=float(t[-1]),
+                                n_samples=len(t),
+                                columns=",".join(block),
+                                data=signal_codec.encode(block),
                             )
                         )
                         db.commit()
-                    if self.recording is not None:
-                        self.recording.event(ev)
-                elif kind == "chunk":
-                    _, idx, block = item
-                    t = block["t"]
-                    tid = self._trial_id(db, trial_ids, idx, float(t[0]))
-                    seq = seqs.get(idx, 0)
-                    seqs[idx] = seq + 1
-                    db.add(
-                        SignalChunk(
-                            trial_id=tid,
-                            seq=seq,
-                            t_start=float(t[0]),
-                            t_end=float(t[-1]),
-                            n_samples=len(t),
-                            columns=",".join(block),
-                            data=signal_codec.encode(block),
+                        if self.recording is not None:
+                            self.recording.block(idx, block)
+                    case TrialDone(record=rec):
+                        tid = self._trial_id(db, trial_ids, rec.index, rec.t_start)
+                        row = db.get(Trial, tid)
+                        assert row is not None
+                        values = result_values(rec.result)
+                        row.kind = str(values["kind"])
+                        row.completed = bool(values["completed"])
+                        row.measures = values
+                        db.commit()
+                        if self.recording is not None:
+                            self.recording.trial(rec)
+                    case StatusChange(status=status, reason=reason):
+                        db.execute(
+                            update(Session)
+                            .where(Session.id == self.session_id)
+                            .values(status=status, status_reason=reason)
                         )
-                    )
-                    db.commit()
-                    if self.recording is not None:
-                        self.recording.block(idx, block)
-                elif kind == "trial":
-                    rec = item[1]
-                    tid = self._trial_id(db, trial_ids, rec["index"], rec["t_start"])
-                    row = db.get(Trial, tid)
-                    assert row is not None
-                    for name in RESULT_FIELDS:
-                        setattr(row, name, rec[name])
-                    db.commit()
-                    if self.recording is not None:
-                        self.recording.trial(rec["index"], rec["fa"])
-                elif kind == "status":
-                    _, status, reason = item
-                    db.execute(
-                        update(Session)
-                        .where(Session.id == self.session_id)
-                        .values(status=status, status_reason=reason)
-                    )
-                    db.commit()
-                elif kind == "end":
-                    _, status, reason = item
-                    self._close_recording()  # the device and its port are free once it ends
-                    db.execute(
-                        update(Session)
-                        .where(Session.id == self.session_id)
-                        .values(status=status, status_reason=reason, ended_at=utcnow())
-                    )
-                    db.commit()
-                    self.ended.set()
-                    return
+                        db.commit()
+                    case End(status=status, reason=reason):
+                        self._close_recording()  # the device and its port are free once it ends
+                        db.execute(
+                            update(Session)
+                            .where(Session.id == self.session_id)
+                            .values(status=status, status_reason=reason, ended_at=utcnow())
+                        )
+                        db.commit()
+                        self.ended.set()
+                        return
 
     def _close_recording(self) -> None:
         if self.recording is not None and self._views is not None:
@@ -424,7 +431,9 @@ class SessionRun:
         row = Trial(
             session_id=self.session_id,
             index=index,
+            device=device(c["device"]).kind,
             kind="in_progress",
+            measures={},
             t_start_s=t0,
             controller=c["controller"],
             controller_version=c["controller_version"],

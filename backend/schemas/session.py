@@ -7,11 +7,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field, field_validator
 
+from backend.devices.kinds import Controller, Device, SessionStatus, Task
 from backend.schemas.common import MAX_ID, InputModel
-
-Device = Literal["exoskeleton", "end_effector"]
-Task = Literal["pick_and_place", "table_to_mouth", "circle_tracking"]
-Controller = Literal["fasf_aan", "ranked", "motion_trend", "passive", "none"]
 
 
 class SessionCreate(InputModel):
@@ -45,15 +42,15 @@ class SessionPublic(BaseModel):
     patient_mrn: str = Field(description="the patient's medical record number")
     patient_display_name: str = Field(description="the patient's name or initials")
     therapist_id: int
-    device: str
-    task: str
-    controller: str
+    device: Device
+    task: Task
+    controller: Controller
     params: dict[str, Any]
     trials: int
     speed: str
     sim_profile: str | None
     seed: int
-    status: str
+    status: SessionStatus
     status_reason: str | None
     controller_version: str
     params_hash: str

@@ -4,7 +4,6 @@ backend.reports."""
 from __future__ import annotations
 
 import statistics
-from dataclasses import fields
 from datetime import UTC, datetime
 
 import numpy as np
@@ -51,7 +50,7 @@ def _patient(db: Db, p: Patient) -> PatientInfo:
 
 
 def _trial(t: Trial) -> TrialRow:
-    return TrialRow(**{f.name: getattr(t, f.name) for f in fields(TrialRow)})
+    return TrialRow(t.id, t.index, t.device, t.kind, t.completed, t.t_start_s, dict(t.measures or {}))
 
 
 def _info(db: Db, s: Session) -> SessionInfo:

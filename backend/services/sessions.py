@@ -5,19 +5,14 @@ from __future__ import annotations
 from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
+from backend.devices.kinds import SessionStatus
 from backend.models import Patient, Session, SimProfile, User
 from backend.schemas.session import SessionCreate, SessionPublic
 from backend.services.errors import NotFoundError, Refusal
 from backend.services.patients import get_patient, get_writable_patient
 
-DEVICE_OF_TASK = {
-    "pick_and_place": "exoskeleton",
-    "table_to_mouth": "exoskeleton",
-    "circle_tracking": "end_effector",
-}
-MODEL_VERSION = {"exoskeleton": "exo-1", "end_effector": "ee-1"}
 #: a session in one of these can still move the arm: what an emergency stop is for
-ACTIVE_STATUSES = ("running", "paused")
+ACTIVE_STATUSES = tuple(s.value for s in SessionStatus if s.active)
 
 
 class InvalidSessionError(ValueError):
@@ -40,19 +35,20 @@ def _profile(db: Db, cohort_id: str) -> SimProfile:
 
 
 def create_session(db: Db, user: User, data: SessionCreate) -> Session:
+    from backend.devices.declare import ProtocolError
+    from backend.devices.play import params_hash
+    from backend.devices.registry import device_of_task
     from backend.services.protocols import validate_protocol
-    from backend.sim import ProtocolError
-    from backend.sim.runner import CONTROLLER_VERSION, params_hash
 
     patient = get_writable_patient(db, user, data.patient_id)
-    if DEVICE_OF_TASK[data.task] != data.device:
-        raise InvalidSessionError(
-            f"{data.task} runs on the {DEVICE_OF_TASK[data.task]}, not the {data.device}"
-        )
     try:
-        trials, params = validate_protocol(data.task, data.controller, data.trials, data.params)
+        spec = device_of_task(data.task)
+        if spec.kind != data.device:
+            raise InvalidSessionError(f"{data.task} runs on the {spec.kind}, not the {data.device}")
+        proto = validate_protocol(data.task, data.controller, data.trials, data.params)
     except ProtocolError as exc:
         raise InvalidSessionError(str(exc)) from None
+    trials, params = proto.trials, proto.params_dict()
     prof = _profile(db, data.sim_profile)
     row = Session(
         patient_id=patient.id,
@@ -65,9 +61,9 @@ def create_session(db: Db, user: User, data: SessionCreate) -> Session:
         speed=str(data.speed),
         sim_profile_id=prof.id,
         seed=data.seed,
-        controller_version=CONTROLLER_VERSION,
+        controller_version=spec.controller(data.controller).version,
         params_hash=params_hash(params),
-        sim_model_version=MODEL_VERSION[data.device],
+        sim_model_version=spec.model_version,
     )
     db.add(row)
     db.flush()

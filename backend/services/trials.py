@@ -7,37 +7,15 @@ from numpy.typing import NDArray
 from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
+from backend.devices.registry import device
 from backend.models import Patient, Session, SignalChunk, Trial, TrialEvent, User, signal_codec
 from backend.services.errors import NotFoundError, Refusal
 from backend.services.patients import get_patient
 from backend.services.sessions import get_session
 
-UNITS = {
-    "t": "s",
-    "q": "rad",
-    "qd": "rad/s",
-    "tau_ref": "Nm",
-    "tau_applied": "Nm",
-    "tau_patient": "Nm",
-    "state": "1",
-    "assist": "1",
-    "q_shoulder": "rad",
-    "q_elbow": "rad",
-    "x": "m",
-    "y": "m",
-    "z": "m",
-    "d": "m",
-    "f_an": "N",
-    "f_at": "N",
-    "k_ani": "N/m",
-    "k_ati": "1",
-    "fh_x": "N",
-    "fh_y": "N",
-    "fh_z": "N",
-    "f_ha": "N",
-    "f_ht": "N",
-    "f_htd": "N/s",
-}
+def signal_units(device_kind: str) -> dict[str, str]:
+    """The unit of each signal a device records (its registry entry's ``SignalSpec``)."""
+    return {sig.name: sig.unit for sig in device(device_kind).signals}
 
 
 def get_trial(db: Db, user: User, trial_id: int) -> Trial:

@@ -1,6 +1,7 @@
-"""The simulated devices behind the :class:`Plant` protocol: ``measure()``, ``apply(command)``,
-``advance(dt)``. The runner does not know whether it drives MuJoCo, a test's linear plant or,
-later, hardware.
+"""The simulated devices behind the loop's plant seams (``backend.sim.loop.Plant``, with
+:class:`~backend.sim.exo_trials.ExoPlant` and :class:`~backend.sim.circle_laps.EEPlant`):
+``measure()``, ``apply(command)``, ``advance(dt)``, ``gravity_torque()``. The loop does not know
+whether it drives MuJoCo, a test's linear plant or, later, hardware.
 
 - :class:`ExoskeletonPlant`: the 5-DOF exoskeleton on the patient's arm. ``apply`` takes the
   assistance torque references (Nm) of the shoulder and elbow, which each joint's LQGi torque servo
@@ -16,7 +17,7 @@ Sensor noise comes from a seeded generator; faults from a :class:`FaultInjector`
 from __future__ import annotations
 
 import math
-from typing import ClassVar, Final, Protocol
+from typing import ClassVar, Protocol
 
 import mujoco
 import numpy as np
@@ -24,23 +25,13 @@ import numpy as np
 from backend.controller.admittance import AdmittanceModel, joint_velocities
 from backend.controller.lqgi import ELBOW_PLANT, SHOULDER_PLANT, LQGiGains, design_lqgi
 from backend.sim.actuators import FaultInjector, NoiseSource, TorqueServo
+from backend.sim.circle_laps import EEPlant
+from backend.sim.exo_trials import ExoPatientCue, ExoPlant
+from backend.sim.loop import Measurement
 from backend.sim.models import end_effector as ee_model
 from backend.sim.models import exoskeleton as exo_model
 from backend.sim.patient import EndEffectorPatient, ExoPatient, VirtualPatient
 from backend.sim.stepping import gil_holding_step
-
-
-class Plant(Protocol):
-    """What the closed loop needs of a device."""
-
-    @property
-    def t(self) -> float: ...
-
-    def measure(self) -> object: ...
-
-    def apply(self, command: tuple[float, ...]) -> None: ...
-
-    def advance(self, dt: float) -> None: ...
 
 
 class HandForceModel(Protocol):
@@ -51,62 +42,6 @@ class HandForceModel(Protocol):
     ) -> tuple[float, float, float]: ...
 
     def set_mode(self, mode: str) -> None: ...
-
-
-class ExoMeasurement:
-    """One reading of the exoskeleton's sensors: time and sample stamp (s), joint angles (rad),
-    speeds (rad/s) and output torques (Nm) of (shoulder, elbow). Read-only.
-
-    (A plain class, not a dataclass or NamedTuple: the loop makes one a tick, and compiled, a plain
-    class is built ~10x faster than either.)
-    """
-
-    __slots__ = ("q", "qd", "stamp", "t", "tau")
-    t: Final[float]
-    stamp: Final[float]
-    q: Final[tuple[float, float]]
-    qd: Final[tuple[float, float]]
-    tau: Final[tuple[float, float]]
-
-    def __init__(
-        self,
-        t: float,
-        stamp: float,
-        q: tuple[float, float],
-        qd: tuple[float, float],
-        tau: tuple[float, float],
-    ) -> None:
-        self.t = t
-        self.stamp = stamp
-        self.q = q
-        self.qd = qd
-        self.tau = tau
-
-
-class EEMeasurement:
-    """One reading of the end effector: time, stamp (s), hand position (m), velocity (m/s) and the
-    hand force from the handle's force/torque sensor (N), all in the robot base frame. Read-only."""
-
-    __slots__ = ("f_h", "p", "stamp", "t", "v")
-    t: Final[float]
-    stamp: Final[float]
-    p: Final[tuple[float, float, float]]
-    v: Final[tuple[float, float, float]]
-    f_h: Final[tuple[float, float, float]]
-
-    def __init__(
-        self,
-        t: float,
-        stamp: float,
-        p: tuple[float, float, float],
-        v: tuple[float, float, float],
-        f_h: tuple[float, float, float],
-    ) -> None:
-        self.t = t
-        self.stamp = stamp
-        self.p = p
-        self.v = v
-        self.f_h = f_h
 
 
 #: the command limit of the exoskeleton motors (command units of the section-3 plants)
@@ -120,7 +55,7 @@ def default_exo_gains() -> dict[str, LQGiGains]:
     return {"shoulder": design_lqgi(*SHOULDER_PLANT), "elbow": design_lqgi(*ELBOW_PLANT)}
 
 
-class ExoskeletonPlant:
+class ExoskeletonPlant(ExoPlant):
     """The exoskeleton in MuJoCo with its torque servos, sensors and the patient inside.
 
     Parameters
@@ -197,7 +132,7 @@ class ExoskeletonPlant:
         for s in self.servos:
             s.reset()
         self._command = (0.0, 0.0)
-        self._last = ExoMeasurement(0.0, 0.0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+        self._last = Measurement(0.0, 0.0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
         self.human_torque = 0.0
         self.applied = (0.0, 0.0)
         self.assistance_hint = 0.0  # the current assistance (Nm), for the patient's slacking
@@ -216,13 +151,13 @@ class ExoskeletonPlant:
         i = self.task_index
         return float(self.data.qpos[self._qadr[i]]), float(self.data.qvel[self._dof[i]])
 
-    def measure(self) -> ExoMeasurement:
+    def measure(self) -> Measurement:
         d = self.data
         t = d.time
         faults = self.faults
         last = self._last
         if faults and faults.dropped(t):
-            return ExoMeasurement(t, last.stamp, last.q, last.qd, last.tau)
+            return Measurement(t, last.stamp, last.position, last.velocity, last.effort)
         qpos = self._qpos
         qvel = self._qvel
         an = self._angle_noise
@@ -238,13 +173,31 @@ class ExoskeletonPlant:
             qe = faults.apply(t, "elbow_angle", qe)
             ts = faults.apply(t, "shoulder_torque", ts)
             te = faults.apply(t, "elbow_torque", te)
-        meas = ExoMeasurement(t, t, (qs, qe), (qvel[va[0]], qvel[va[1]]), (ts, te))
+        meas = Measurement(t, t, (qs, qe), (qvel[va[0]], qvel[va[1]]), (ts, te))
         self._last = meas
         return meas
 
     def apply(self, command: tuple[float, ...]) -> None:
-        """Torque references (Nm) for (shoulder, elbow), already limited by the safety envelope."""
+        """Torque references (Nm) for (shoulder, elbow), already limited by the safety envelope.
+        The task joint's is also the assistance the patient feels (their slacking follows it)."""
         self._command = (float(command[0]), float(command[1]))
+        self.assistance_hint = command[self.task_index]
+
+    def gravity_torque(self) -> tuple[float, ...]:
+        """The bias torque (gravity and velocity terms, N·m) at the shoulder and elbow now."""
+        bias, dof = self._bias, self._dof
+        return (float(bias[dof[0]]), float(bias[dof[1]]))
+
+    def applied_torque(self) -> tuple[float, ...]:
+        """What each joint's servo delivered in the last physics step (N·m)."""
+        return self.applied
+
+    def patient_torque(self) -> float:
+        """The virtual patient's own torque at the task joint in the last step (N·m)."""
+        return self.human_torque
+
+    def patient_cue(self) -> ExoPatientCue:
+        return self.human
 
     def advance(self, dt: float) -> None:
         n = 1 if dt == self.dt else max(1, round(dt / self.dt))
@@ -267,7 +220,7 @@ class ExoskeletonPlant:
         balancer = self.balancer_nm
         step = self._step
         for k in range(n):
-            meas_tau = self._last.tau
+            meas_tau = self._last.effort
             y0 = servo0.step(self._command[0], meas_tau[0])
             y1 = servo1.step(self._command[1], meas_tau[1])
             ctrl[0] = y0
@@ -289,7 +242,7 @@ class ExoskeletonPlant:
                 self.measure()
 
 
-class EndEffectorPlant:
+class EndEffectorPlant(EEPlant):
     """The end-effector robot in MuJoCo, admittance-controlled, with the subject's hand on it.
 
     Parameters
@@ -370,7 +323,7 @@ class EndEffectorPlant:
         self._quat_d = self.data.xquat[self._handle].copy()
         self._tare = self._raw_force()  # a force sensor is zeroed before use
         self._command: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        self._last = EEMeasurement(0.0, 0.0, self.hand_position(), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        self._last = Measurement(0.0, 0.0, self.hand_position(), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         self.human_force: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._qd_cmd = np.zeros(self.model.nu)
 
@@ -390,13 +343,13 @@ class EndEffectorPlant:
         rot = d.site_xmat[self._ft_site].reshape(3, 3)
         return np.asarray(rot @ self._ft, dtype=float)
 
-    def measure(self) -> EEMeasurement:
+    def measure(self) -> Measurement:
         d = self.data
         t = float(d.time)
         faults = self.faults
         if faults and faults.dropped(t):
             last = self._last
-            return EEMeasurement(t, last.stamp, last.p, last.v, last.f_h)
+            return Measurement(t, last.stamp, last.position, last.velocity, last.effort)
         # the sensor sees the handle's weight and the parent's force on it: human = tare - R f
         f = self._tare - self._raw_force()
         n = self._force_noise
@@ -416,7 +369,7 @@ class EndEffectorPlant:
                 faults.apply(t, "pos_y", p[1]),
                 faults.apply(t, "pos_z", p[2]),
             )
-        meas = EEMeasurement(t, t, p, v, fh)
+        meas = Measurement(t, t, p, v, fh)
         self._last = meas
         return meas
 
@@ -424,11 +377,19 @@ class EndEffectorPlant:
         """Assistance force (N, 3-vector), already limited by the safety envelope."""
         self._command = (float(command[0]), float(command[1]), float(command[2]))
 
+    def gravity_torque(self) -> tuple[float, ...]:
+        """The bias torque of the robot's joints (N·m; its own controller compensates it)."""
+        return tuple(float(x) for x in self.data.qfrc_bias)
+
+    def subject(self) -> HandForceModel:
+        return self.human
+
     def advance(self, dt: float) -> None:
         m, d = self.model, self.data
         meas = self._last
         c = self._command
-        f_ah = (c[0] + meas.f_h[0], c[1] + meas.f_h[1], c[2] + meas.f_h[2])  # eq. 5, seed 2
+        fh = meas.effort
+        f_ah = (c[0] + fh[0], c[1] + fh[1], c[2] + fh[2])  # eq. 5, seed 2
         xdot = self.admittance.step(f_ah, dt)  # eq. 6
         # orientation error as a rotation vector in the world frame (Euler-angle differences are
         # singular with the handle pointing down, where the robot works)
@@ -448,7 +409,8 @@ class EndEffectorPlant:
         d.ctrl[:] = qd
         n = max(1, round(dt / self.dt))
         # the hand force is updated at the control rate (125 Hz, far above human bandwidth)
-        f = self.human.force(float(d.time), self.hand_position(), meas.v, dt)
+        v = meas.velocity
+        f = self.human.force(float(d.time), self.hand_position(), (v[0], v[1], v[2]), dt)
         self.human_force = f
         xf = d.xfrc_applied[self._handle]
         xf[0], xf[1], xf[2] = f

@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 from scipy.stats import spearmanr
 
-from backend.sim.runner import RESULT_FIELDS
+from backend.devices.declare import measures_of
+from backend.sim.results import ExoTrialResult
 from backend.studies.common import md_table, run_parallel, write_csv, write_json
 
 TASKS = ("pick_and_place", "table_to_mouth")
@@ -43,7 +44,7 @@ TARGETS = {
     "mild_torque_pct": 30.0,
     "inverse_relation_fraction": 0.80,
 }
-TRIAL_COLUMNS = ("task", "patient", "rating", "method", "index", *RESULT_FIELDS)
+TRIAL_COLUMNS = ("task", "patient", "rating", "method", *(m.name for m in measures_of(ExoTrialResult)))
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,7 @@ class Job:
 
 
 def _run(job: Job) -> dict[str, Any]:
-    from backend.sim import run_protocol
+    from backend.devices.play import run_protocol
     from backend.sim.cohort import by_id
 
     r = run_protocol(job.task, job.patient, job.method, trials=job.trials, seed=job.seed)

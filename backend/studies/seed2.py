@@ -35,10 +35,11 @@ TARGETS = {
 LAP_COLUMNS = (
     "subject",
     "index",
-    "mode",
-    "duration_s",
+    "subject_mode",
+    "lap_time_s",
     "completed",
     "mae_mm",
+    "max_deviation_mm",
     "anaf_n",
     "ataf_n",
     "mean_k_ani",
@@ -109,20 +110,20 @@ def tangential_fall_times(
 
 
 def _run(job: Job) -> dict[str, Any]:
-    from backend.sim import run_protocol
+    from backend.devices.play import run_protocol
 
     r = run_protocol("circle_tracking", job.subject, "motion_trend", trials=6, seed=job.seed)
-    laps = [dict(lap.to_dict(), subject=job.subject) for lap in r.laps]
+    laps = [dict(lap.measures(), subject=job.subject) for lap in r.trials]
     normal, tangential = [], []
     traces = []
-    for lap, trial in zip(r.laps, r.trials, strict=True):
+    for trial in r.trials:
         normal += normal_fall_events(trial.signals)
         tangential += tangential_fall_times(trial.signals)
         if job.traces:
             s = trial.signals
             traces.append(
                 {
-                    "mode": lap.mode,
+                    "mode": trial.result.subject_mode,
                     **{
                         k: s[k][::TRACE_DECIMATE].tolist()
                         for k in ("t", "d", "f_an", "f_at", "k_ani", "k_ati", "x", "y")
@@ -146,7 +147,7 @@ def analyse(results: list[dict[str, Any]]) -> dict[str, Any]:
         out = {}
         for m in MODES:
             per_subject = [
-                np.mean([lap[key] for lap in laps if lap["mode"] == m and lap["subject"] == s])
+                np.mean([lap[key] for lap in laps if lap["subject_mode"] == m and lap["subject"] == s])
                 for s in sorted({lap["subject"] for lap in laps})
             ]
             out[m] = {
@@ -168,7 +169,7 @@ def analyse(results: list[dict[str, Any]]) -> dict[str, Any]:
             "ataf_n": {m: v["sd"] for m, v in ataf.items()},
         },
         "mean_squared": {
-            key: {m: float(np.mean([lap[key] for lap in laps if lap["mode"] == m])) for m in MODES}
+            key: {m: float(np.mean([lap[key] for lap in laps if lap["subject_mode"] == m])) for m in MODES}
             for key in ("mse_mm2", "anaf_sq_n2", "ataf_sq_n2")
         },
         "anaf_active_vs_poor_reduction_pct": 100.0

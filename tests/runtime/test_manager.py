@@ -29,7 +29,7 @@ from backend.runtime.manager import (
     SessionStateError,
     speed_factor,
 )
-from backend.sim.runner import CONTROLLER_VERSION, params_hash
+from backend.devices.play import params_hash
 
 
 @pytest.fixture
@@ -86,7 +86,7 @@ def configure(
             speed=speed,
             sim_profile_id=prof.id,
             seed=1,
-            controller_version=CONTROLLER_VERSION,
+            controller_version="1",
             params_hash=params_hash(params),
             sim_model_version="exo-1",
         )
@@ -116,7 +116,8 @@ def test_as_fast_as_possible_session_stores_trials_events_and_signals(
         ).all()
         assert [t.index for t in trials] == [1, 2]
         assert trials[0].kind == "evaluation" and trials[1].kind == "assisted"
-        assert all(t.fa is not None and t.completed for t in trials)
+        assert all(t.measures["fa"] is not None and t.completed for t in trials)
+        assert all(t.device == "exoskeleton" for t in trials)
         assert trials[1].tau_aan_nm is not None
         assert trials[0].params_hash == params_hash({}) and trials[0].sim_model_version == "exo-1"
         n_events = db.scalar(
@@ -134,7 +135,8 @@ def test_as_fast_as_possible_session_stores_trials_events_and_signals(
         # a trial's chunks cover the trial and the rest after it, until the next one starts
         assert t[0] == pytest.approx(trials[0].t_start_s, abs=0.002)
         span = t[-1] - t[0]
-        assert trials[0].completion_time_s <= span + 0.002 <= trials[0].completion_time_s + 3.2
+        ct = trials[0].measures["completion_time_s"]
+        assert ct <= span + 0.002 <= ct + 3.2
     with pytest.raises(SessionStateError, match="configured"):
         mgr.start(sid)
 
@@ -226,7 +228,7 @@ def test_resume_after_a_protective_stop_continues_the_protocol(
     mgr.wait(sid, timeout=120)
     assert status(factory, sid)[0] == "completed"
     with factory() as db:
-        fas = db.scalars(select(Trial.fa).where(Trial.session_id == sid)).all()
+        fas = [t.measures.get("fa") for t in db.scalars(select(Trial).where(Trial.session_id == sid))]
     assert len(fas) == 2 and all(f is not None for f in fas)
 
 

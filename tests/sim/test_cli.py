@@ -36,7 +36,8 @@ def test_simulate_prints_table_and_writes_json_and_rrd(tmp_path: Path) -> None:
         str(out_rrd),
     )
     assert p.returncode == 0, p.stderr
-    assert "trial kind" in p.stdout and "evaluation" in p.stdout
+    assert "index kind" in " ".join(p.stdout.split()) and "evaluation" in p.stdout
+    assert "fa" in p.stdout.split()
     assert "trial" in p.stderr  # the progress bar
     data = json.loads(out_json.read_text())
     assert data["patient_id"] == "P07" and data["seed"] == 3 and len(data["trials"]) == 2
@@ -64,7 +65,7 @@ def test_simulate_circle_prints_laps() -> None:
         "--quiet",
     )
     assert p.returncode == 0, p.stderr
-    assert "MAE mm" in p.stdout and "poor" in p.stdout
+    assert "mae_mm" in p.stdout and "poor" in p.stdout
 
 
 def test_simulate_refuses_bad_input_with_a_message() -> None:
@@ -80,7 +81,7 @@ def test_simulate_refuses_bad_input_with_a_message() -> None:
         "tau0=20",
         "--quiet",
     )
-    assert p.returncode == 2 and "tau0 must be" in p.stderr
+    assert p.returncode == 2 and "tau0 must lie" in p.stderr
     p = run("simulate", "--task", "table_to_mouth", "--patient", "Z9", "--controller", "none")
     assert p.returncode == 2 and "unknown virtual patient" in p.stderr
 

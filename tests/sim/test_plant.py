@@ -45,7 +45,7 @@ def test_exoskeleton_torque_servo_realises_the_reference() -> None:
         plant.advance(plant.dt)
     assert plant.applied[1] == pytest.approx(1.5, abs=0.05)
     meas = plant.measure()
-    assert meas.tau[1] == pytest.approx(1.5, abs=0.1)  # the torque sensor sees it (with noise)
+    assert meas.effort[1] == pytest.approx(1.5, abs=0.1)  # the torque sensor sees it (with noise)
     assert meas.t == pytest.approx(0.6, abs=1e-6)
 
 
@@ -73,5 +73,5 @@ def test_end_effector_starts_on_the_circle_and_measures_the_hand_force() -> None
         plant.apply((0.0, 0.0, 0.0))
         plant.advance(0.008)
     # admittance: v = F / D_L = 3 / 50 m/s along x once settled; the sensor reads the push
-    assert meas.f_h[0] == pytest.approx(3.0, abs=0.3)
-    assert meas.v[0] == pytest.approx(0.06, abs=0.01)
+    assert meas.effort[0] == pytest.approx(3.0, abs=0.3)
+    assert meas.velocity[0] == pytest.approx(0.06, abs=0.01)

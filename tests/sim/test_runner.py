@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
-from backend.sim import LoopHooks, ProtocolError, StopFlag, run_protocol
+from backend.devices.declare import ProtocolError
+from backend.devices.play import run_protocol
+from backend.sim.loop import LoopHooks, StopFlag
 from backend.sim.actuators import Fault, FaultInjector, FaultKind
 from backend.sim.cohort import seed1
 
@@ -52,11 +54,11 @@ def test_same_seed_same_result_other_seed_differs() -> None:
 def test_healthy_subject_completes_unassisted_with_high_fa(task: str) -> None:
     r = run_protocol(task, "H00", "none", trials=2, seed=0)
     assert r.status == "completed"
-    assert [t.kind for t in r.trials] == ["evaluation", "evaluation"]
+    assert [t.result.kind for t in r.trials] == ["evaluation", "evaluation"]
     for t in r.trials:
-        assert t.completed
-        assert t.fa >= 3.5
-        assert t.peak_torque_nm is not None and t.peak_torque_nm < 0.05  # nothing applied
+        assert t.result.completed
+        assert t.result.fa >= 3.5
+        assert t.result.peak_torque_nm is not None and t.result.peak_torque_nm < 0.05  # nothing applied
 
 
 @pytest.mark.parametrize("task", ["pick_and_place", "table_to_mouth"])
@@ -64,10 +66,10 @@ def test_severe_patient_fails_evaluation_and_completes_with_assistance(task: str
     severe = next(p for p in seed1() if p.clinical_rating == 0)
     r = run_protocol(task, severe, "fasf_aan", trials=3, seed=0)
     first, *assisted = r.trials
-    assert first.kind == "evaluation" and not first.completed
-    assert first.tau_aan_nm == 0.0 and first.mean_torque_nm == 0.0
-    assert any(t.completed for t in assisted)
-    assert all(t.kind == "assisted" and t.tau_aan_nm > 1.0 for t in assisted)
+    assert first.result.kind == "evaluation" and not first.result.completed
+    assert first.result.tau_aan_nm == 0.0 and first.result.mean_torque_nm == 0.0
+    assert any(t.result.completed for t in assisted)
+    assert all(t.result.kind == "assisted" and t.result.tau_aan_nm > 1.0 for t in assisted)
 
 
 def test_result_fields_and_json() -> None:
@@ -81,7 +83,7 @@ def test_result_fields_and_json() -> None:
     t = r.trials[0]
     assert set(t.signals) >= {"t", "q", "qd", "tau_ref", "tau_applied", "tau_patient", "state"}
     assert all(isinstance(v, np.ndarray) for v in t.signals.values())
-    assert t.events[0]["from_state"] == "Q0" and t.events[0]["eps"] == "eps1"
+    assert t.events[0].from_state == "Q0" and t.events[0].eps == "eps1"
 
 
 @pytest.mark.parametrize("task", ["pick_and_place", "table_to_mouth"])
@@ -89,7 +91,7 @@ def test_cohort_evaluation_fa_rises_with_rating(task: str) -> None:
     fa, rating = [], []
     for p in seed1():
         r = run_protocol(task, p, "fasf_aan", trials=1, seed=0)
-        fa.append(r.trials[0].fa)
+        fa.append(r.trials[0].result.fa)
         rating.append(p.clinical_rating)
     rho = spearmanr(fa, rating)[0]
     assert rho >= 0.8, (rho, list(zip(rating, fa, strict=True)))
@@ -109,7 +111,8 @@ def test_applied_torque_never_exceeds_the_limits(controller: str) -> None:
 def test_circle_tracking_assistance_by_mode() -> None:
     r = run_protocol("circle_tracking", "S01", "motion_trend", seed=0)  # six laps by default
     assert r.status == "completed"
-    assert [lap.mode for lap in r.laps] == [
+    laps_ = [t.result for t in r.trials]
+    assert [lap.subject_mode for lap in laps_] == [
         "active",
         "active",
         "poor",
@@ -117,13 +120,16 @@ def test_circle_tracking_assistance_by_mode() -> None:
         "slacking",
         "slacking",
     ]
-    by = {m: [lap for lap in r.laps if lap.mode == m] for m in ("active", "poor", "slacking")}
+    by = {m: [lap for lap in laps_ if lap.subject_mode == m] for m in ("active", "poor", "slacking")}
     anaf = {m: np.mean([lap.anaf_n for lap in laps]) for m, laps in by.items()}
     ataf = {m: np.mean([lap.ataf_n for lap in laps]) for m, laps in by.items()}
     assert anaf["active"] < anaf["poor"]
     assert ataf["active"] < ataf["slacking"]
-    assert all(lap.completed for lap in r.laps)
-    assert len(r.trials) == 6 and r.trials[0].q_rms < r.trials[2].q_rms
+    assert all(lap.completed for lap in laps_)
+    assert len(r.trials) == 6 and laps_[0].mae_mm < laps_[2].mae_mm
+    # a lap carries the end effector's own measures, none of the exoskeleton's
+    assert not hasattr(laps_[0], "fa") and not hasattr(laps_[0], "q_rms")
+    assert all(lap.max_deviation_mm >= lap.mae_mm for lap in laps_)
 
 
 def test_emergency_stop_mid_trial_keeps_data() -> None:
@@ -211,7 +217,7 @@ def test_sensor_faults_cause_a_protective_stop(fault: Fault, reason: str) -> Non
 def test_bad_requests_are_refused_with_a_message() -> None:
     with pytest.raises(ProtocolError, match=r"unknown parameter.*tau_0"):
         run_protocol("table_to_mouth", "P01", "fasf_aan", tau_0=3.0)
-    with pytest.raises(ProtocolError, match="tau0 must be"):
+    with pytest.raises(ProtocolError, match="tau0 must be a finite number"):
         run_protocol("table_to_mouth", "P01", "fasf_aan", tau0=math.nan)
     with pytest.raises(ProtocolError, match="does not run"):
         run_protocol("circle_tracking", "S01", "fasf_aan")

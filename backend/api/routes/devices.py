@@ -8,6 +8,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
 from backend.api.deps import CurrentUser, SessionDep
+from backend.devices.registry import devices
 from backend.models import Patient, Session, User
 
 router = APIRouter(prefix="/devices", tags=["devices"])
@@ -27,28 +28,6 @@ class DevicePublic(BaseModel):
         description="the caller's own sessions running on these units (an admin: every one)"
     )
     in_use_by_session: int | None = Field(description="the first of in_use_by_sessions")
-
-
-DEVICES = (
-    (
-        "exoskeleton",
-        "5-DOF upper-limb exoskeleton (seed 1)",
-        ["pick_and_place", "table_to_mouth"],
-        ["fasf_aan", "ranked", "passive", "none"],
-        10.0,
-        "Nm per joint",
-        "exo-1",
-    ),
-    (
-        "end_effector",
-        "UR5-based end-effector robot (seed 2)",
-        ["circle_tracking"],
-        ["motion_trend", "passive", "none"],
-        40.0,
-        "N",
-        "ee-1",
-    ),
-)
 
 
 def _own(db: Db, user: User, ids: list[int]) -> list[int]:
@@ -74,17 +53,17 @@ def read_devices(request: Request, db: SessionDep, user: CurrentUser) -> list[De
     busy = {d: _own(db, user, ids) for d, ids in running.items()}
     return [
         DevicePublic(
-            id=d,
-            name=n,
-            tasks=t,
-            controllers=c,
-            hard_limit=lim,
-            hard_limit_unit=u,
-            model_version=v,
+            id=spec.kind,
+            name=spec.description,
+            tasks=[t.name for t in spec.tasks],
+            controllers=[c.name for c in spec.controllers],
+            hard_limit=spec.hard_limit,
+            hard_limit_unit=spec.hard_limit_unit,
+            model_version=spec.model_version,
             units=manager.units,
-            units_in_use=len(running.get(d, [])),
-            in_use_by_sessions=busy.get(d, []),
-            in_use_by_session=next(iter(busy.get(d, [])), None),
+            units_in_use=len(running.get(spec.kind, [])),
+            in_use_by_sessions=busy.get(spec.kind, []),
+            in_use_by_session=next(iter(busy.get(spec.kind, [])), None),
         )
-        for d, n, t, c, lim, u, v in DEVICES
+        for spec in devices()
     ]

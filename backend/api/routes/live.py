@@ -320,7 +320,7 @@ def stored_status(ws: WebSocket, session_id: int) -> dict[str, Any]:
         assert row is not None
         trials = db.scalars(
             select(Trial)
-            .where(Trial.session_id == session_id, Trial.fa.is_not(None))
+            .where(Trial.session_id == session_id, Trial.kind != "in_progress")
             .order_by(Trial.index)
         ).all()
         last = trials[-1] if trials else None
@@ -331,7 +331,7 @@ def stored_status(ws: WebSocket, session_id: int) -> dict[str, Any]:
             "trial": last.index if last else 0,
             "trials": row.trials,
             "trials_done": len(trials),
-            "last_fa": last.fa if last else None,
+            "last_fa": last.measures.get("fa") if last else None,
             "live": False,
         }
 

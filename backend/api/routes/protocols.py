@@ -27,6 +27,9 @@ class ParamField(BaseModel):
     choices: list[str]
     nullable: bool
     length: int | None
+    level: Literal["clinical", "advanced"] = Field(
+        description="clinical: a therapist's setting; advanced: research detail"
+    )
     default: Any
 
 
@@ -48,7 +51,10 @@ class ProfileOption(BaseModel):
 class ProtocolOption(BaseModel):
     task: str
     label: str
+    description: str
     device: str
+    device_label: str
+    result_noun: str = Field(description="what one result of this task is called: trial, lap")
     controllers: list[ControllerOption]
     trials_default: int
     trials_min: int

@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import json
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal, Union
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response
-from pydantic import BaseModel
+from pydantic import BaseModel, Field, create_model
 
 from backend.api.deps import CurrentUser, SessionDep, export, record
 from backend.api.params import PatientId, SessionId, TrialId
+from backend.devices.declare import python_type
+from backend.devices.registry import DeviceSpec, devices
 from backend.models import Trial
 from backend.reports import tables
 from backend.services import trials as svc
@@ -19,32 +21,51 @@ from backend.services.sessions import get_session
 router = APIRouter(tags=["trials"])
 
 
-class TrialPublic(BaseModel):
+class TrialBase(BaseModel):
+    """What every trial (or lap) has, whatever its device."""
+
     id: int
     session_id: int
     index: int
-    kind: str
+    device: str
+    kind: str = Field(description="in_progress until the trial ends; then the device's kind")
     completed: bool | None
-    completion_time_s: float | None
-    q_rms: float | None
-    theta_t: float | None
-    theta_p: float | None
-    fa: float | None
-    time_level: int | None
-    qom_level: int | None
-    ranked_level: int | None
-    tau_aan_nm: float | None
-    mean_torque_nm: float | None
-    peak_torque_nm: float | None
-    torque_pct: float | None
-    mean_torque_trial_nm: float | None
-    assisted_time_s: float | None
     t_start_s: float
     controller: str
     controller_version: str
     params_hash: str
     sim_model_version: str
     seed: int
+
+
+_COMMON = set(TrialBase.model_fields)
+
+
+def _trial_model(spec: DeviceSpec) -> type[TrialBase]:
+    """The device's trial schema: the common fields and its result's measures (empty while the
+    trial is in progress), each described with its words and unit."""
+    extra: dict[str, Any] = {}
+    for m in spec.measures:
+        if m.name in _COMMON:
+            continue
+        unit = f" [{m.info.unit}]" if m.info.unit else ""
+        extra[m.name] = (
+            python_type(m) | None,
+            Field(default=None, description=f"{m.info.label}{unit}: {m.info.help}"),
+        )
+    name = "".join(w.capitalize() for w in spec.kind.split("_")) + "TrialPublic"
+    extra["device"] = (Literal[spec.kind], ...)
+    model = create_model(name, __base__=TrialBase, **extra)
+    model.__doc__ = f"A {spec.result_noun} on the {spec.label.lower()}: {spec.result.__doc__}"
+    return model
+
+
+TRIAL_MODELS: dict[str, type[TrialBase]] = {spec.kind: _trial_model(spec) for spec in devices()}
+#: the response schema: one of the devices' trial schemas, told apart by ``device``
+TrialPublic: Any = Annotated[
+    Union[tuple(TRIAL_MODELS.values())],  # noqa: UP007
+    Field(discriminator="device"),
+]
 
 
 class EventPublic(BaseModel):
@@ -54,8 +75,12 @@ class EventPublic(BaseModel):
     eps: str
 
 
-def _public(t: Trial) -> TrialPublic:
-    return TrialPublic.model_validate({f: getattr(t, f) for f in TrialPublic.model_fields})
+def _public(t: Trial) -> TrialBase:
+    model = TRIAL_MODELS[t.device]
+    values = {f: getattr(t, f) for f in _COMMON}
+    measures = t.measures or {}
+    values.update({k: measures.get(k) for k in model.model_fields if k not in _COMMON})
+    return model.model_validate(values)
 
 
 def _listed(
@@ -65,7 +90,7 @@ def _listed(
     rows: list[Trial],
     resource_id: str,
     patient_id: int,
-) -> list[TrialPublic]:
+) -> list[TrialBase]:
     """A list of trials (all of one patient) for the client, its reading audited."""
     detail = {"count": len(rows), "patient_ids": [patient_id]}
     record(
@@ -83,7 +108,7 @@ def _listed(
 @router.get("/sessions/{session_id}/trials", response_model=list[TrialPublic])
 def read_session_trials(
     request: Request, db: SessionDep, user: CurrentUser, session_id: SessionId
-) -> list[TrialPublic]:
+) -> list[TrialBase]:
     session = get_session(db, user, session_id)
     rows = svc.trials_of(db, session)
     return _listed(request, db, user, rows, str(session_id), session.patient_id)
@@ -92,7 +117,7 @@ def read_session_trials(
 @router.get("/patients/{patient_id}/trials", response_model=list[TrialPublic])
 def read_patient_trials(
     request: Request, db: SessionDep, user: CurrentUser, patient_id: PatientId
-) -> list[TrialPublic]:
+) -> list[TrialBase]:
     """Every trial of the patient's sessions, oldest session first (the progress across
     sessions, in one request)."""
     rows = svc.patient_trials(db, user, patient_id)
@@ -102,7 +127,7 @@ def read_patient_trials(
 @router.get("/trials/{trial_id}", response_model=TrialPublic)
 def read_trial(
     request: Request, db: SessionDep, user: CurrentUser, trial_id: TrialId
-) -> TrialPublic:
+) -> TrialBase:
     t = svc.get_trial(db, user, trial_id)
     record(
         request,
@@ -162,22 +187,23 @@ def read_trial_signals(
     schema metadata (``unit:q``). Audited with the SHA-256 of what was sent."""
     t = svc.get_trial(db, user, trial_id)
     cols = svc.trial_signals(db, t)
+    units = svc.signal_units(t.device)
     if every > 1:
         cols = {n: c[::every] for n, c in cols.items()}
     if format == "json":
         body = json.dumps(
             {
                 "trial_id": t.id,
-                "units": {n: svc.UNITS.get(n, "") for n in cols},
+                "units": {n: units.get(n, "") for n in cols},
                 "columns": {n: cols[n].tolist() for n in cols},
             }
         ).encode()
         media, name = "application/json", None
     elif format == "csv":
-        body, media = tables.signals_csv(cols, svc.UNITS), "text/csv"
+        body, media = tables.signals_csv(cols, units), "text/csv"
         name = f"trial-{t.id}-signals.csv"
     else:
-        body, media = tables.signals_parquet(cols, svc.UNITS), "application/vnd.apache.parquet"
+        body, media = tables.signals_parquet(cols, units), "application/vnd.apache.parquet"
         name = f"trial-{t.id}-signals.parquet"
     return export(
         request,

@@ -1,0 +1,312 @@
+"""How a device declares its settings, its results and its signals: once, with units and bounds.
+
+- A **session parameter** is a field of a frozen dataclass (a device's protocol class, a
+  :class:`ParamSet`) made with :func:`param`: its default, unit, bounds, label, a sentence in plain
+  words, its group and whether a therapist sets it (``clinical``) or it is research detail
+  (``advanced``). :meth:`ParamSet.parse` is the one check of a request (types, bounds, relations;
+  nothing is clamped) and :meth:`ParamSet.describe` is what ``GET /protocols`` shows.
+- A **result measure** is a field of a device's result dataclass made with :func:`measure`: label,
+  unit, format and description. The runtime builds these objects, the database stores them, the
+  API's schemas and the reports are derived from the same fields.
+- A **signal** is a :class:`SignalSpec`: the name of a recorded column, its unit and description.
+
+Standard library only (the simulator, which is compiled, and the web layers both import it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal, Self
+
+Kind = Literal["number", "integer", "boolean", "choice", "numbers", "choices"]
+Group = Literal["assistance", "scoring", "protocol", "simulation"]
+Level = Literal["clinical", "advanced"]
+
+#: the most values a list parameter may hold (a session's laps or phases)
+MAX_LIST = 100
+
+
+class ProtocolError(ValueError):
+    """A protocol request that cannot be played (unknown task, controller or parameter, or a
+    value outside its bounds); the message names the setting."""
+
+
+@dataclass(frozen=True)
+class ParamInfo:
+    """What is known of one session parameter besides its default."""
+
+    label: str
+    kind: Kind
+    group: Group
+    help: str
+    unit: str = ""
+    minimum: float | None = None
+    maximum: float | None = None
+    exclusive_minimum: bool = False
+    exclusive_maximum: bool = False
+    choices: tuple[str, ...] = ()
+    nullable: bool = False  # None means "the task's default" (said in help)
+    length: int | None = None  # kind "numbers": how many values (None: the task decides)
+    level: Level = "clinical"
+
+
+def param(
+    default: Any,
+    label: str,
+    help: str,
+    *,
+    group: Group,
+    kind: Kind | None = None,
+    unit: str = "",
+    minimum: float | None = None,
+    maximum: float | None = None,
+    exclusive_minimum: bool = False,
+    exclusive_maximum: bool = False,
+    choices: tuple[str, ...] = (),
+    nullable: bool = False,
+    length: int | None = None,
+    level: Level = "clinical",
+) -> Any:
+    """A dataclass field that is a session parameter (see the module docstring)."""
+    if kind is None:
+        if isinstance(default, bool):
+            kind = "boolean"
+        elif isinstance(default, int):
+            kind = "integer"
+        elif choices:
+            kind = "choice"
+        else:
+            kind = "number"
+    if kind in ("number", "integer", "numbers") and maximum is None:
+        raise TypeError(f"{label}: a number parameter needs a maximum (no unbounded number)")
+    info = ParamInfo(
+        label,
+        kind,
+        group,
+        help,
+        unit,
+        minimum,
+        maximum,
+        exclusive_minimum,
+        exclusive_maximum,
+        choices,
+        nullable,
+        length,
+        level,
+    )
+    return dataclasses.field(default=default, metadata={"param": info})
+
+
+def _excerpt(v: object) -> str:
+    text = repr(v)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _is_number(v: object) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _check_number(info: ParamInfo, v: object, what: str) -> float:
+    integer = info.kind == "integer"
+    ok = _is_number(v) and (not integer or float(v).is_integer())  # type: ignore[arg-type]
+    if not ok or not math.isfinite(float(v)):  # type: ignore[arg-type]
+        kind = "an integer" if integer else "a finite number"
+        raise ProtocolError(f"{what} must be {kind}, got {_excerpt(v)}")
+    x = float(v)  # type: ignore[arg-type]
+    lo, hi = info.minimum, info.maximum
+    below = lo is not None and (x <= lo if info.exclusive_minimum else x < lo)
+    above = hi is not None and (x >= hi if info.exclusive_maximum else x > hi)
+    if below or above:
+        lo_s = "any" if lo is None else f"{lo:g}" + (" (exclusive)" if info.exclusive_minimum else "")
+        hi_s = f"{hi:g}" + (" (exclusive)" if info.exclusive_maximum else "")
+        unit = f" {info.unit}" if info.unit else ""
+        raise ProtocolError(f"{what} must lie from {lo_s} to {hi_s}{unit}, got {_excerpt(v)}")
+    return x
+
+
+def check_value(name: str, info: ParamInfo, v: object, length: int | None = None) -> object:
+    """``v`` as the parameter's type (lists become tuples), or ProtocolError naming ``name``."""
+    if v is None and info.nullable:
+        return None
+    if info.kind == "number":
+        return _check_number(info, v, name)
+    if info.kind == "integer":
+        return int(_check_number(info, v, name))
+    if info.kind == "numbers":
+        n = length if length is not None else info.length
+        if not isinstance(v, list | tuple) or (n is not None and len(v) != n) or not v:
+            raise ProtocolError(f"{name} must be a list of {n} numbers")
+        if len(v) > MAX_LIST:
+            raise ProtocolError(f"{name} must hold at most {MAX_LIST} numbers")
+        return tuple(_check_number(info, x, f"{name}[{k}]") for k, x in enumerate(v))
+    if info.kind == "boolean":
+        if not isinstance(v, bool):
+            raise ProtocolError(f"{name} must be true or false, got {_excerpt(v)}")
+        return v
+    if info.kind == "choice":
+        if not isinstance(v, str) or v not in info.choices:
+            raise ProtocolError(f"{name} must be one of {', '.join(info.choices)}")
+        return v
+    # choices: a non-empty list of the choices
+    if (
+        not isinstance(v, list | tuple)
+        or not v
+        or len(v) > MAX_LIST
+        or any(not isinstance(m, str) or m not in info.choices for m in v)
+    ):
+        raise ProtocolError(f"{name} must be a list of 1 to {MAX_LIST} of {', '.join(info.choices)}")
+    return tuple(v)
+
+
+@dataclass(frozen=True)
+class ParamField:
+    """One parameter as ``GET /protocols`` shows it (its info, name and default)."""
+
+    name: str
+    default: object
+    info: ParamInfo
+
+    def public(self) -> dict[str, object]:
+        d = dataclasses.asdict(self.info)
+        d["choices"] = list(self.info.choices)
+        default = self.default
+        return {"name": self.name, **d, "default": list(default) if isinstance(default, tuple) else default}
+
+
+@dataclass(frozen=True)
+class ParamSet:
+    """Base of a device's protocol parameters: a frozen dataclass of :func:`param` fields.
+
+    Subclasses may override :meth:`for_task` (task-dependent lengths and help) and
+    :meth:`check_relations` (checks between fields, e.g. by building the controller's own
+    parameter objects, whose ``ValueError`` becomes a :class:`ProtocolError`).
+    """
+
+    #: parameters whose list length depends on the task: name -> length (set by ``for_task``)
+    _lengths: ClassVar[Mapping[str, int]] = {}
+
+    @classmethod
+    def infos(cls, task: str) -> dict[str, ParamInfo]:
+        """The parameter infos of ``task`` by name (declaration order)."""
+        out = {}
+        for f in dataclasses.fields(cls):
+            info = f.metadata.get("param")
+            if info is not None:
+                out[f.name] = info
+        return cls.for_task(task, out)
+
+    @classmethod
+    def for_task(cls, task: str, infos: dict[str, ParamInfo]) -> dict[str, ParamInfo]:
+        return infos
+
+    @classmethod
+    def describe(cls, task: str) -> list[ParamField]:
+        defaults = {f.name: f.default for f in dataclasses.fields(cls)}
+        return [ParamField(n, defaults[n], i) for n, i in cls.infos(task).items()]
+
+    @classmethod
+    def parse(cls, task: str, raw: Mapping[str, object], *, trials: int = 1) -> Self:
+        """The parameters of a request: defaults filled in, each value of its type and within
+        its bounds, the relations checked. Raises :class:`ProtocolError` naming the setting."""
+        infos = cls.infos(task)
+        unknown = sorted(set(raw) - set(infos))
+        if unknown:
+            shown = ", ".join(_excerpt(u)[:42] for u in unknown[:5])
+            raise ProtocolError(
+                f"unknown parameter(s) for {task}: {shown}; known: {', '.join(sorted(infos))}"
+            )
+        values = {n: check_value(n, infos[n], v, infos[n].length) for n, v in raw.items()}
+        try:
+            obj = cls(**values)
+            obj.check_relations(task, trials)
+        except ProtocolError:
+            raise
+        except (ValueError, TypeError) as exc:
+            raise ProtocolError(str(exc)) from exc
+        return obj
+
+    def check_relations(self, task: str, trials: int) -> None:
+        """Checks between fields (raise ValueError); none by default."""
+
+    def to_dict(self) -> dict[str, object]:
+        """Every parameter, JSON-ready (tuples as lists), as a session stores it."""
+        out: dict[str, object] = {}
+        for f in dataclasses.fields(self):
+            if "param" in f.metadata:
+                v = getattr(self, f.name)
+                out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+
+# -- results ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MeasureInfo:
+    """What is known of one result field: its words, unit and how it is shown."""
+
+    label: str
+    unit: str
+    help: str
+    fmt: str  # a format spec: ".2f", "d", "s", "b" (yes/no)
+    level: Level = "clinical"
+
+
+def measure(label: str, unit: str, help: str, fmt: str = ".2f", *, level: Level = "clinical") -> Any:
+    """A dataclass field that is a stored result (see the module docstring)."""
+    return dataclasses.field(metadata={"measure": MeasureInfo(label, unit, help, fmt, level)})
+
+
+@dataclass(frozen=True)
+class MeasureField:
+    name: str
+    type: str  # "float" | "int" | "bool" | "str"
+    optional: bool
+    info: MeasureInfo
+
+
+_TYPES = {"float": float, "int": int, "bool": bool, "str": str}
+
+
+def measures_of(cls: type) -> tuple[MeasureField, ...]:
+    """The result fields of a result dataclass, in order, with their Python type's name."""
+    out = []
+    for f in dataclasses.fields(cls):
+        info = f.metadata.get("measure")
+        if info is None:
+            continue
+        ann = str(f.type).replace(" ", "")
+        optional = ann.endswith("|None")
+        base = ann.removesuffix("|None")
+        if base not in _TYPES:
+            raise TypeError(f"{cls.__name__}.{f.name}: a result is a float, int, bool or str")
+        out.append(MeasureField(f.name, base, optional, info))
+    return tuple(out)
+
+
+def python_type(m: MeasureField) -> type:
+    return _TYPES[m.type]
+
+
+def result_values(obj: object) -> dict[str, object]:
+    """A result object's measures by name (what the database stores)."""
+    return {m.name: getattr(obj, m.name) for m in measures_of(type(obj))}
+
+
+# -- signals ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SignalSpec:
+    """A recorded signal: one float64 column a control period."""
+
+    name: str
+    unit: str
+    description: str
+
+
+def signal_names(specs: Sequence[SignalSpec]) -> tuple[str, ...]:
+    return tuple(s.name for s in specs)

@@ -1,0 +1,132 @@
+"""The end effector (seed 2): circle tracking with the motion-trend force field, a passive drive
+or no assistance, on the simulated UR5-like robot under admittance control."""
+
+from __future__ import annotations
+
+from backend.devices.declare import ParamSet, SignalSpec
+from backend.devices.kinds import Controller, Device, Task
+from backend.devices.registry import ControllerSpec, DeviceSpec, TaskSpec, register
+from backend.safety import SafetyLimits
+from backend.sim.actuators import FaultInjector
+from backend.sim.circle_laps import EE_SIGNAL_NAMES, CircleLaps, EEPlant, circle_time_bound_s, lap_modes
+from backend.sim.cohort import seed2
+from backend.sim.loop import LoopTask, Plant
+from backend.sim.models.end_effector import MODEL_VERSION
+from backend.sim.params import EE_DEVICE_LIMIT_N, CircleParams
+from backend.sim.patient import VirtualPatient
+from backend.sim.plant import EndEffectorPlant
+from backend.sim.results import CircleLapResult
+from backend.sim.tasks import CircleTask
+
+SIGNALS = tuple(
+    SignalSpec(name, unit, text)
+    for name, unit, text in (
+        ("t", "s", "time since the session started"),
+        ("x", "m", "hand position, x"),
+        ("y", "m", "hand position, y"),
+        ("z", "m", "hand position, z"),
+        ("d", "m", "distance of the hand from the circle"),
+        ("f_an", "N", "guiding force back to the path (normal assistance)"),
+        ("f_at", "N", "pushing force along the path (tangential assistance)"),
+        ("k_ani", "N/m", "stiffness of the normal field"),
+        ("k_ati", "1", "gain of the tangential field"),
+        ("fh_x", "N", "the subject's hand force, x"),
+        ("fh_y", "N", "the subject's hand force, y"),
+        ("fh_z", "N", "the subject's hand force, z"),
+        ("f_ha", "N", "hand force across the path (motion trend, normal)"),
+        ("f_ht", "N", "hand force along the path (motion trend, tangential)"),
+        ("f_htd", "N/s", "rate of the tangential hand force"),
+    )
+)
+assert tuple(s.name for s in SIGNALS) == EE_SIGNAL_NAMES
+
+
+def _params(p: ParamSet) -> CircleParams:
+    assert isinstance(p, CircleParams)
+    return p
+
+
+def _circle(laps: int, p: CircleParams) -> CircleTask:
+    return CircleTask(
+        lap_modes=lap_modes(p, laps, CircleTask().lap_modes), lap_time_limit_s=p.lap_time_limit_s
+    )
+
+
+def make_plant(
+    patient: VirtualPatient, task: str, params: ParamSet, seed: int, faults: FaultInjector | None
+) -> Plant:
+    p = _params(params)
+    circle = CircleTask()
+    return EndEffectorPlant(
+        patient,
+        circle.center,
+        circle.radius,
+        seed=seed,
+        control_period=p.period,
+        force_noise_n=p.force_noise_n,
+        faults=faults,
+    )
+
+
+def make_task(task: str, controller: str, trials: int, params: ParamSet, plant: Plant) -> LoopTask:
+    assert isinstance(plant, EEPlant)
+    p = _params(params)
+    return CircleLaps(_circle(trials, p), controller, trials, p, plant)
+
+
+def safety_limits(plant: Plant, params: ParamSet, tick_budget_s: float | None) -> SafetyLimits:
+    p = _params(params)
+    cx, cy, cz = CircleTask().center
+    return SafetyLimits(
+        command_limit=p.force_limit_n,
+        device_limit=EE_DEVICE_LIMIT_N,
+        position_ranges=((cx - 0.4, cx + 0.4), (cy - 0.4, cy + 0.4), (cz - 0.3, cz + 0.3)),
+        fade_margin=0.02,
+        max_speed=1.0,
+        max_effort=60.0,
+        effort_sensor_range=200.0,
+        stale_after=0.05,
+        frozen_ticks=100 if p.force_noise_n > 0 else 0,
+        tick_budget=tick_budget_s or 1.0,
+        vector=True,
+    )
+
+
+def time_bound_s(task: str, trials: int, params: ParamSet) -> float:
+    return circle_time_bound_s(trials, _params(params).lap_time_limit_s)
+
+
+SPEC = register(
+    DeviceSpec(
+        kind=Device.END_EFFECTOR,
+        label="End effector",
+        description="UR5-based end-effector robot (seed 2)",
+        hard_limit=EE_DEVICE_LIMIT_N,
+        hard_limit_unit="N",
+        tasks=(
+            TaskSpec(
+                Task.CIRCLE_TRACKING,
+                "Circle tracking (end effector)",
+                6,
+                "Guide the robot's handle round a circle on the table, lap after lap.",
+            ),
+        ),
+        controllers=(
+            ControllerSpec(Controller.MOTION_TREND, "Motion-trend force field"),
+            ControllerSpec(Controller.PASSIVE, "Passive (the device drives the movement)"),
+            ControllerSpec(Controller.NONE, "None (device transparent)"),
+        ),
+        params=CircleParams,
+        result=CircleLapResult,
+        result_noun="lap",
+        signals=SIGNALS,
+        model_version=MODEL_VERSION,
+        control_period_s=0.008,
+        physics_step_s=0.001,
+        make_plant=make_plant,
+        make_task=make_task,
+        safety_limits=safety_limits,
+        time_bound_s=time_bound_s,
+        cohort=seed2,
+    )
+)

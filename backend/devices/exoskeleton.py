@@ -1,0 +1,139 @@
+"""The exoskeleton (seed 1): pick-and-place (shoulder) and table-to-mouth (elbow) with FASF-AAN,
+ranked AAN, passive or no assistance, on the simulated 5-DOF exoskeleton with its LQGi torque
+servos."""
+
+from __future__ import annotations
+
+import math
+
+from backend.devices.declare import ParamSet, SignalSpec
+from backend.devices.kinds import Controller, Device, Task
+from backend.devices.registry import ControllerSpec, DeviceSpec, TaskSpec, register
+from backend.safety import SafetyLimits
+from backend.sim.actuators import FaultInjector
+from backend.sim.cohort import healthy, seed1
+from backend.sim.exo_trials import EXO_SIGNAL_NAMES, ExoPlant, ExoTrials, exo_time_bound_s
+from backend.sim.loop import LoopTask, Plant
+from backend.sim.models.exoskeleton import MODEL_VERSION
+from backend.sim.params import EXO_DEVICE_LIMIT_NM, ExoParams
+from backend.sim.patient import VirtualPatient
+from backend.sim.plant import ExoskeletonPlant
+from backend.sim.results import ExoTrialResult
+from backend.sim.tasks import exo_task
+from backend.controller.automaton import AutomatonParams, TaskAutomaton
+
+#: the mechanical stops (the elbow's lower one is the table) plus this much compliance
+RANGE_TOLERANCE_RAD = math.radians(2.0)
+CONTROL_PERIOD_S = 0.001
+
+SIGNALS = tuple(
+    SignalSpec(name, unit, text)
+    for name, unit, text in (
+        ("t", "s", "time since the session started"),
+        ("q", "rad", "angle of the task's joint"),
+        ("qd", "rad/s", "speed of the task's joint"),
+        ("tau_ref", "N·m", "assistance torque asked of the task joint's servo"),
+        ("tau_applied", "N·m", "torque the servo applied"),
+        ("tau_patient", "N·m", "the patient's own torque (simulated)"),
+        ("state", "1", "automaton state (0 rest ... 6 end, Table 5)"),
+        ("assist", "1", "1 while assistance is engaged"),
+        ("q_shoulder", "rad", "shoulder angle"),
+        ("q_elbow", "rad", "elbow angle"),
+    )
+)
+assert tuple(s.name for s in SIGNALS) == EXO_SIGNAL_NAMES
+
+
+def _params(p: ParamSet) -> ExoParams:
+    assert isinstance(p, ExoParams)
+    return p
+
+
+def make_plant(
+    patient: VirtualPatient, task: str, params: ParamSet, seed: int, faults: FaultInjector | None
+) -> Plant:
+    p = _params(params)
+    plant = ExoskeletonPlant(
+        patient,
+        exo_task(task, p.range_of_motion).joint,
+        seed=seed,
+        actuator_gain=p.actuator_gain,
+        torque_noise_nm=p.torque_noise_nm,
+        angle_noise_rad=p.angle_noise_rad,
+        faults=faults,
+    )
+    plant.tau0 = p.tau0
+    return plant
+
+
+def make_task(task: str, controller: str, trials: int, params: ParamSet, plant: Plant) -> LoopTask:
+    assert isinstance(plant, ExoPlant)
+    p = _params(params)
+    return ExoTrials(exo_task(task, p.range_of_motion), controller, trials, p, plant, CONTROL_PERIOD_S)
+
+
+def safety_limits(plant: Plant, params: ParamSet, tick_budget_s: float | None) -> SafetyLimits:
+    assert isinstance(plant, ExoPlant)
+    p = _params(params)
+    return SafetyLimits(
+        command_limit=p.tau0,
+        device_limit=EXO_DEVICE_LIMIT_NM,
+        position_ranges=tuple(
+            (lo - RANGE_TOLERANCE_RAD, hi + RANGE_TOLERANCE_RAD) for lo, hi in plant.ranges
+        ),
+        max_speed=6.0,
+        max_effort=EXO_DEVICE_LIMIT_NM * 1.3,
+        effort_sensor_range=50.0,
+        stale_after=0.02,
+        frozen_ticks=50 if p.torque_noise_nm > 0 else 0,
+        tick_budget=tick_budget_s or 1.0,
+    )
+
+
+def time_bound_s(task: str, trials: int, params: ParamSet) -> float:
+    p = _params(params)
+    phases = TaskAutomaton(task, AutomatonParams(beta=p.beta)).phases
+    return exo_time_bound_s(trials, [ph.beta for ph in phases], p.hard_limit_factor, p.rest_s)
+
+
+SPEC = register(
+    DeviceSpec(
+        kind=Device.EXOSKELETON,
+        label="Exoskeleton",
+        description="5-DOF upper-limb exoskeleton (seed 1)",
+        hard_limit=EXO_DEVICE_LIMIT_NM,
+        hard_limit_unit="Nm per joint",
+        tasks=(
+            TaskSpec(
+                Task.PICK_AND_PLACE,
+                "Pick and place (shoulder)",
+                10,
+                "Move an object across the table and back: the shoulder in three phases.",
+            ),
+            TaskSpec(
+                Task.TABLE_TO_MOUTH,
+                "Table to mouth (elbow)",
+                10,
+                "Bring the hand from the table to the mouth and back: the elbow in two phases.",
+            ),
+        ),
+        controllers=(
+            ControllerSpec(Controller.FASF_AAN, "FASF-AAN (assistance from the fuzzy functional-ability score)"),
+            ControllerSpec(Controller.RANKED, "Ranked AAN (assistance from the ARAT-adapted level)"),
+            ControllerSpec(Controller.PASSIVE, "Passive (the device drives the movement)"),
+            ControllerSpec(Controller.NONE, "None (device transparent)"),
+        ),
+        params=ExoParams,
+        result=ExoTrialResult,
+        result_noun="trial",
+        signals=SIGNALS,
+        model_version=MODEL_VERSION,
+        control_period_s=CONTROL_PERIOD_S,
+        physics_step_s=0.001,
+        make_plant=make_plant,
+        make_task=make_task,
+        safety_limits=safety_limits,
+        time_bound_s=time_bound_s,
+        cohort=lambda: [*seed1(), healthy()],
+    )
+)

@@ -1,0 +1,375 @@
+"""The one closed loop, and the two seams it drives: a :class:`Plant` and a :class:`LoopTask`.
+
+Every control period, whatever the device (docs/architecture.md, "One tick"):
+
+    measure -> stop flags -> safety check -> task command -> safety limit -> apply -> advance
+    -> observe -> sink -> conclude -> pace -> tick report -> hold -> stop?
+
+- A :class:`Plant` is a device: simulated (``backend.sim.plant``), a test's linear plant, or a
+  hardware driver. It measures, applies a command already limited by the envelope, advances by one
+  control period, and gives the gravity torque of its joints.
+- A :class:`LoopTask` is what is being done with the device and by which controller (seed 1's
+  trials on the exoskeleton, seed 2's laps on the end effector): it computes the command from a
+  measurement, records its samples, cues the virtual patient, and says when a trial ends and when
+  the protocol is done - the way a dm_control ``Task`` plugs into its ``Environment``.
+- The :class:`~backend.safety.SafetyEnvelope` stands between the two and is the task's only way
+  to the plant: no command reaches ``apply`` unlimited, whatever the task computes (NaN included).
+
+The caller takes part through :class:`LoopHooks` (pacing, a stop / e-stop flag, a sample sink,
+events and trial results as they happen). This module is compiled with the rest of the loop
+(``make native``): plain floats and tuples, native classes, nothing that blocks.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from array import array
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+from mypy_extensions import mypyc_attr
+from numpy.typing import NDArray
+
+from backend.safety import SafetyEnvelope, SafetyStop
+from backend.sim.messages import Event
+from backend.sim.results import TrialRecord
+
+
+class StopFlag:
+    """Set from another thread to stop the loop, read every tick: ``"stop"``, ``"estop"``, or
+    ``"protective"`` (a protective stop asked for by the caller, e.g. its writer fell behind)."""
+
+    __slots__ = ("kind", "reason", "who")
+
+    def __init__(self) -> None:
+        self.kind: str | None = None
+        self.who = "operator"
+        self.reason = ""
+
+    def stop(self) -> None:
+        if self.kind != "estop":
+            self.kind = "stop"
+
+    def estop(self, who: str = "operator") -> None:
+        self.kind = "estop"
+        self.who = who
+
+    def protective(self, reason: str) -> None:
+        if self.kind is None:
+            self.kind = "protective"
+            self.reason = reason
+
+    def clear_protective(self) -> None:
+        """Forget a protective request once the operator has resumed (stop and e-stop stay)."""
+        if self.kind == "protective":
+            self.kind = None
+            self.reason = ""
+
+
+#: receives a trial's (or lap's) new samples, by trial or lap number; False if it cannot keep up
+Sink = Callable[[int, dict[str, NDArray[np.float64]]], bool]
+
+
+@dataclass
+class LoopHooks:
+    """How the caller takes part in the loop; every hook is optional.
+
+    - ``pace(t)``: called every control period with the simulated time (s); may sleep to follow
+      the wall clock. ``None``: as fast as possible.
+    - ``stop``: a :class:`StopFlag`, checked every period.
+    - ``sink(trial_index, block)``: receives about every ``sink_period_s`` the new samples of the
+      trial in progress as numpy arrays; returning False (e.g. a full queue) is a protective stop.
+    - ``on_event(event)``, ``on_trial(record)``: as they happen.
+    - ``on_progress(done, total)``: trials or laps finished.
+    - ``on_protective_stop(reason)``: after a protective stop the device holds (zero assistance,
+      simulated time stands still) and the loop calls this from its own thread; it may block
+      until the operator decides and returns True to go on (the stop is cleared) or False to end.
+      Without it a protective stop ends the protocol. An emergency stop always ends it.
+    - ``tick_budget_s``: a control tick (measure to hold) that takes longer is a protective stop
+      (``None``: not timed).
+    """
+
+    pace: Callable[[float], None] | None = None
+    stop: StopFlag | None = None
+    sink: Sink | None = None
+    sink_period_s: float = 0.1
+    on_event: Callable[[Event], None] | None = None
+    on_trial: Callable[[TrialRecord], None] | None = None
+    on_progress: Callable[[int, int], None] | None = None
+    on_protective_stop: Callable[[str], bool] | None = None
+    tick_budget_s: float | None = None
+
+
+class Measurement:
+    """One reading of a device's sensors: time and the sample's stamp (s), and per channel its
+    position, velocity and effort, in the device's units (the exoskeleton: rad, rad/s, N·m per
+    joint; the end effector: m, m/s, N per axis of the base frame). Read-only.
+
+    (A plain class, not a dataclass or NamedTuple: the loop makes one a tick, and compiled, a plain
+    class is built ~10x faster than either.)
+    """
+
+    __slots__ = ("effort", "position", "stamp", "t", "velocity")
+    t: Final[float]
+    stamp: Final[float]
+    position: Final[tuple[float, ...]]
+    velocity: Final[tuple[float, ...]]
+    effort: Final[tuple[float, ...]]
+
+    def __init__(
+        self,
+        t: float,
+        stamp: float,
+        position: tuple[float, ...],
+        velocity: tuple[float, ...],
+        effort: tuple[float, ...],
+    ) -> None:
+        self.t = t
+        self.stamp = stamp
+        self.position = position
+        self.velocity = velocity
+        self.effort = effort
+
+
+@mypyc_attr(allow_interpreted_subclasses=True)
+class Plant:
+    """A device as the loop sees it (simulated, a test's, or a hardware driver).
+
+    ``measure`` reads every sensor once; ``apply`` takes a command the safety envelope has limited
+    (the device's units, one value per channel); ``advance(dt)`` lets ``dt`` seconds pass (a
+    simulator steps its physics; a driver waits for its next cycle); ``gravity_torque`` is the
+    load of the arm on each joint now (a controller's feed-forward). ``t`` is the device's clock.
+    """
+
+    @property
+    def t(self) -> float:
+        raise NotImplementedError
+
+    def measure(self) -> Measurement:
+        raise NotImplementedError
+
+    def apply(self, command: tuple[float, ...]) -> None:
+        raise NotImplementedError
+
+    def advance(self, dt: float) -> None:
+        raise NotImplementedError
+
+    def gravity_torque(self) -> tuple[float, ...]:
+        raise NotImplementedError
+
+
+class SampleRows:
+    """A trial's (or lap's) samples: one interleaved row a tick, a column per name (one call to
+    ``extend`` a tick instead of one ``append`` per signal), and how many the sink has had."""
+
+    __slots__ = ("_rows", "_sent", "names", "width")
+
+    def __init__(self, names: tuple[str, ...]) -> None:
+        self.names = names
+        self.width = len(names)
+        self._rows: array[float] = array("d")
+        self._sent = 0
+
+    def reset(self) -> None:
+        self._rows = array("d")
+        self._sent = 0
+
+    def add(self, row: tuple[float, ...]) -> None:
+        self._rows.extend(row)
+
+    @property
+    def unsent(self) -> int:
+        """Rows the sink has not had yet."""
+        return len(self._rows) // self.width - self._sent
+
+    def columns(self, start: int = 0) -> dict[str, NDArray[np.float64]]:
+        """The signals from row ``start`` on, a contiguous copy per name."""
+        table = np.frombuffer(self._rows, dtype=np.float64).reshape(-1, self.width)[start:]
+        return {n: table[:, k].copy() for k, n in enumerate(self.names)}
+
+    def send(self, sink: Sink | None, key: int) -> bool:
+        """Give the sink the rows it has not had (under ``key``); False if it refused them."""
+        if sink is None or self.unsent == 0:
+            return True
+        block = self.columns(self._sent)
+        self._sent = len(self._rows) // self.width
+        return bool(sink(key, block))
+
+
+@mypyc_attr(allow_interpreted_subclasses=True)
+class LoopTask:
+    """What is done with the device, tick by tick (subclassed per task; see the module docstring).
+
+    The loop calls, every control period: :meth:`command` (or :meth:`idle` when the envelope has
+    stopped the device), then after the plant advanced :meth:`observe` (record the tick's row in
+    ``samples`` under trial ``key``; 0 records nothing) and :meth:`conclude` (end a trial with
+    :meth:`finish_trial`; set ``done`` at the end of the protocol). ``period`` is the control
+    period (s), ``zero`` the command of no assistance, ``time_bound_s`` the simulated time after
+    which the loop ends the protocol whatever happens.
+    """
+
+    def __init__(
+        self,
+        signals: tuple[str, ...],
+        period: float,
+        zero: tuple[float, ...],
+        trials: int,
+        time_bound_s: float,
+    ) -> None:
+        self.samples = SampleRows(signals)
+        self.period = period
+        self.zero = zero
+        self.trials = trials
+        self.time_bound_s = time_bound_s
+        self.key = 0
+        self.done = False
+        self.records: list[TrialRecord] = []
+        self.hooks = LoopHooks()
+
+    def begin(self, hooks: LoopHooks) -> None:
+        """Called once before the first tick."""
+        self.hooks = hooks
+
+    def command(self, t: float, meas: Measurement) -> tuple[float, ...]:
+        """The controller's command for this tick (the envelope limits it); a ``ValueError`` is
+        a protective stop."""
+        raise NotImplementedError
+
+    def idle(self) -> None:
+        """This tick the device is stopped: no command was asked for."""
+
+    def observe(self, t: float, meas: Measurement, cmd: tuple[float, ...]) -> None:
+        """After the plant advanced with ``cmd`` (what was applied): record, follow events."""
+        raise NotImplementedError
+
+    def conclude(self, t: float) -> None:
+        """End a trial when it is over; set ``done`` when the protocol is."""
+        raise NotImplementedError
+
+    def finish_trial(self, rec: TrialRecord) -> None:
+        """Hand a finished trial on: its last samples first, then the record itself."""
+        hooks = self.hooks
+        self.samples.send(hooks.sink, self.key)
+        self.records.append(rec)
+        if hooks.on_trial is not None:
+            hooks.on_trial(rec)
+        if hooks.on_progress is not None:
+            hooks.on_progress(len(self.records), self.trials)
+
+    def emit(self, ev: Event) -> None:
+        if self.hooks.on_event is not None:
+            self.hooks.on_event(ev)
+
+
+class LoopOutcome:
+    """How the loop ended: ``completed`` | ``stopped`` | ``e_stopped`` | ``protective_stop``."""
+
+    __slots__ = ("reason", "sim_time_s", "status")
+
+    def __init__(self, status: str, reason: str | None, sim_time_s: float) -> None:
+        self.status = status
+        self.reason = reason
+        self.sim_time_s = sim_time_s
+
+
+def run(plant: Plant, task: LoopTask, envelope: SafetyEnvelope, hooks: LoopHooks) -> LoopOutcome:
+    """Play ``task`` on ``plant`` through ``envelope`` until it is done or stopped."""
+    flag = hooks.stop
+    pace = hooks.pace
+    sink = hooks.sink
+    dt = task.period
+    sink_every = max(1, round(hooks.sink_period_s / dt))
+    tick_budget = hooks.tick_budget_s
+    task.begin(hooks)
+    rows = task.samples
+    max_t = task.time_bound_s
+    zero = task.zero
+    stop: SafetyStop | None = None
+    while True:
+        tick_start = time.perf_counter() if tick_budget else 0.0
+        meas = plant.measure()
+        t = meas.t
+        if flag is not None and flag.kind is not None:
+            if flag.kind == "estop":
+                stop = envelope.emergency_stop(t, flag.who)
+            elif flag.kind == "protective":
+                stop = envelope.protective_stop(t, flag.reason)
+        stop = envelope.check(t, meas.stamp, meas.position, meas.velocity, meas.effort) or stop
+        ref = zero
+        if stop is None:
+            try:
+                ref = task.command(t, meas)
+            except ValueError as exc:  # a controller refusing its input is a protective stop
+                stop = envelope.protective_stop(t, f"controller: {exc}")
+                ref = zero
+                task.idle()
+        else:
+            task.idle()
+        cmd = envelope.limit(t, ref, meas.position)
+        plant.apply(cmd)
+        plant.advance(dt)
+        task.observe(t, meas, cmd)
+        key = task.key
+        if sink is not None and key and rows.unsent >= sink_every and not rows.send(sink, key):
+            stop = envelope.protective_stop(t, "the sample writer fell behind (queue full)")
+        task.conclude(t)
+        if pace is not None:
+            pace(t)
+        if tick_budget:
+            stop = envelope.report_tick(t, time.perf_counter() - tick_start) or stop
+        stop = _hold(stop, envelope, flag, hooks, t)
+        if task.done or stop is not None:
+            break
+        if flag is not None and flag.kind == "stop":
+            break
+        if t > max_t:
+            stop = envelope.protective_stop(t, "the protocol ran past its time limit")
+            break
+    if task.key:
+        rows.send(sink, task.key)  # a trial stopped part-way: what it recorded so far
+    status, reason = _stop_status(stop, flag)
+    return LoopOutcome(status, reason, plant.t)
+
+
+def _hold(
+    stop: SafetyStop | None,
+    env: SafetyEnvelope,
+    flag: StopFlag | None,
+    hooks: LoopHooks,
+    t: float,
+) -> SafetyStop | None:
+    """A protective stop holds the device while the caller decides (``on_protective_stop``):
+    resuming clears it, anything else keeps it and ends the loop. An emergency stop asked for
+    during the hold is latched over the protective one."""
+    if stop is None or stop.emergency or hooks.on_protective_stop is None:
+        return stop
+    go_on = hooks.on_protective_stop(f"{stop.kind.value}: {stop.message}")
+    if flag is not None and flag.kind == "estop":
+        return env.emergency_stop(t, flag.who)
+    if not go_on or (flag is not None and flag.kind == "stop"):
+        return stop
+    env.reset()
+    if flag is not None:
+        flag.clear_protective()
+    return None
+
+
+def _stop_status(stop: SafetyStop | None, flag: StopFlag | None) -> tuple[str, str | None]:
+    if stop is not None:
+        if stop.emergency:
+            return "e_stopped", stop.message
+        return "protective_stop", f"{stop.kind.value}: {stop.message}"
+    if flag is not None and flag.kind == "stop":
+        return "stopped", "stopped by operator"
+    return "completed", None
+
+
+def vector_norm(v: tuple[float, ...]) -> float:
+    """Euclidean norm of a small vector (plain floats, no numpy call)."""
+    s = 0.0
+    for c in v:
+        s += c * c
+    return math.sqrt(s)

@@ -1,0 +1,65 @@
+"""What the closed loop hands to whoever runs it, as typed messages (no tuples, no string tags).
+
+The loop's hooks receive :class:`Chunk` (new samples), :class:`Event` (an automaton transition)
+and a :class:`~backend.sim.results.TrialRecord` (a finished trial); the session runtime puts
+them, with :class:`TrialDone`, :class:`StatusChange` and :class:`End`, on its writer's queue and
+the writer dispatches them with ``match``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from backend.sim.results import TrialRecord
+
+
+@dataclass(frozen=True, slots=True)
+class Chunk:
+    """About ``sink_period_s`` of new full-rate samples of trial (or lap) ``trial``: one float64
+    column per signal of the device (its ``SignalSpec`` names)."""
+
+    trial: int
+    block: dict[str, NDArray[np.float64]]
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """A transition of the task's automaton (seed 1, Table 5): time (s), states and the guard."""
+
+    t: float
+    trial: int
+    from_state: str
+    to_state: str
+    eps: str
+    tau_aan_nm: float | None = None  # set on the event that starts a trial
+
+
+@dataclass(frozen=True, slots=True)
+class TrialDone:
+    """A finished trial or lap, with its device's result."""
+
+    record: TrialRecord
+
+
+@dataclass(frozen=True, slots=True)
+class StatusChange:
+    """The session's status changed while it runs (a protective stop holds it: ``paused``)."""
+
+    status: str
+    reason: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class End:
+    """The loop has ended: the session's final status and why."""
+
+    status: str
+    reason: str | None
+
+
+Message = Chunk | Event | TrialDone | StatusChange | End

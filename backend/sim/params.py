@@ -1,0 +1,504 @@
+"""Each device's session parameters, declared once: default, unit, bounds, words, group, level.
+
+:class:`ExoParams` (pick-and-place, table-to-mouth) and :class:`CircleParams` (circle tracking)
+are what a session stores in its ``params``; ``ParamSet.parse`` is the check of a request, and
+``GET /protocols`` shows ``describe()``. The defaults are the papers' values, taken from the
+controller library's own parameter classes where it has them (not copied).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from backend.controller.automaton import (
+    DEFAULT_RANGE_OF_MOTION,
+    ONSET_POLICIES,
+    TASKS,
+    AutomatonParams,
+    TaskAutomaton,
+)
+from backend.controller.fasf import FASFParams
+from backend.controller.fasf_aan import FasfAanParams
+from backend.controller.motion_trend import MotionTrendParams
+from backend.devices.declare import ParamInfo, ParamSet, param
+from backend.sim.patient import EE_MODES
+from backend.sim.tasks import QOM_TIME_BASES, exo_task
+
+#: the exoskeleton's motors (N·m) and the end effector's (N): the most a command may be
+EXO_DEVICE_LIMIT_NM = 10.0
+EE_DEVICE_LIMIT_N = 40.0
+#: the longest a phase limit, a time limit or a lap limit may be (10 min)
+MAX_PHASE_S = 600.0
+#: trials (or laps) a session may have
+TRIALS_RANGE = (1, 100)
+
+_FASF = FASFParams()
+_MT = MotionTrendParams()
+
+
+@dataclass(frozen=True)
+class ExoParams(ParamSet):
+    """The exoskeleton protocol of seed 1 (FASF-AAN, ranked, passive or no assistance)."""
+
+    tau0: float = param(
+        3.5,
+        "Maximum assistance",
+        "Torque given at functional ability 0 (seed 1 eq. 7); less is given as the patient "
+        "improves. The paper uses 3.5 N·m.",
+        group="assistance",
+        unit="N·m",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=EXO_DEVICE_LIMIT_NM,
+    )
+    k: float = param(
+        1.0,
+        "Resistance factor k",
+        "1 = assistance only; 2 lets the torque turn into resistance for a patient above half "
+        "the scale (eq. 7).",
+        group="assistance",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=2.0,
+    )
+    onset: str = param(
+        "auto",
+        "When assistance starts",
+        "after_timeout: help only once the phase's time limit has passed; immediate: from the "
+        "start of the phase; auto: immediate when the last trial's level was 2 or more, "
+        "otherwise after the time limit.",
+        group="assistance",
+        choices=ONSET_POLICIES,
+    )
+    t_healthy: float = param(
+        _FASF.t_healthy,
+        "Healthy time",
+        "Completion time that scores full marks (ARAT normal time, 5 s).",
+        group="scoring",
+        unit="s",
+        minimum=0.0,
+        maximum=MAX_PHASE_S / 2,
+    )
+    t_limit: float = param(
+        _FASF.t_limit,
+        "Time limit",
+        "Completion time that scores 0; an unfinished trial is scored here (ARAT: 120 s).",
+        group="scoring",
+        unit="s",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=MAX_PHASE_S,
+    )
+    q_healthy: float = param(
+        _FASF.q_healthy,
+        "Healthy movement error q_healthy",
+        "Movement-quality error (q_rms) that scores full marks (0.1).",
+        group="scoring",
+        minimum=0.0,
+        maximum=5.0,
+        level="advanced",
+    )
+    q_limit: float = param(
+        _FASF.q_limit,
+        "Movement error limit q_limit",
+        "Movement-quality error that scores 0 (1.0).",
+        group="scoring",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=10.0,
+        level="advanced",
+    )
+    n_levels: int = param(
+        _FASF.n_levels,
+        "Levels N",
+        "Number of functional levels; functional ability runs from 0 to N (ARAT: 4).",
+        group="scoring",
+        minimum=1.0,
+        maximum=10.0,
+        level="advanced",
+    )
+    range_of_motion: float | None = param(
+        None,
+        "Range of motion",
+        "The patient's full range for this task; empty = the task's default.",
+        group="protocol",
+        unit="rad",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=math.pi,
+        nullable=True,
+    )
+    beta: tuple[float, ...] | None = param(
+        None,
+        "Phase time limits",
+        "Seconds per phase before assistance engages; empty = Table 5.",
+        group="protocol",
+        kind="numbers",
+        unit="s",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=MAX_PHASE_S,
+        nullable=True,
+    )
+    hard_limit_factor: float = param(
+        2.0,
+        "Hard limit factor",
+        "An unfinished phase fails after this many times its time limit (2).",
+        group="protocol",
+        unit="x limit",
+        minimum=1.0,
+        exclusive_minimum=True,
+        maximum=10.0,
+        level="advanced",
+    )
+    friction_feedforward: bool = param(
+        True,
+        "Friction compensation",
+        "Add the device's own friction torque (eq. 1) while assisting.",
+        group="assistance",
+        level="advanced",
+    )
+    rest_s: float = param(
+        3.0,
+        "Rest between trials",
+        "Seconds in the rest state between trials.",
+        group="protocol",
+        unit="s",
+        minimum=0.0,
+        maximum=300.0,
+    )
+    passive_kp: float = param(
+        40.0,
+        "Passive stiffness",
+        "Gain of the 'passive' controller that drives the reference.",
+        group="simulation",
+        unit="N·m/rad",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=500.0,
+        level="advanced",
+    )
+    passive_kd: float = param(
+        4.0,
+        "Passive damping",
+        "Damping of the 'passive' controller.",
+        group="simulation",
+        unit="N·m·s/rad",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=50.0,
+        level="advanced",
+    )
+    actuator_gain: float = param(
+        1.0,
+        "Actuator gain",
+        "Scale of the simulated actuator (1 = nominal).",
+        group="simulation",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=2.0,
+        level="advanced",
+    )
+    qom_time_base: str = param(
+        "absolute",
+        "Movement-quality time base",
+        "absolute: compare with the healthy reference at the same time; normalised: at the "
+        "same fraction of the movement.",
+        group="scoring",
+        choices=QOM_TIME_BASES,
+        level="advanced",
+    )
+    torque_noise_nm: float = param(
+        0.02,
+        "Torque sensor noise",
+        "Standard deviation of the simulated torque sensor's noise.",
+        group="simulation",
+        unit="N·m",
+        minimum=0.0,
+        maximum=1.0,
+        level="advanced",
+    )
+    angle_noise_rad: float = param(
+        0.0005,
+        "Angle sensor noise",
+        "Standard deviation of the simulated angle sensor's noise.",
+        group="simulation",
+        unit="rad",
+        minimum=0.0,
+        maximum=0.05,
+        level="advanced",
+    )
+
+    @classmethod
+    def for_task(cls, task: str, infos: dict[str, ParamInfo]) -> dict[str, ParamInfo]:
+        phases = TASKS.get(task)
+        if phases is None:
+            return infos
+        betas = "/".join(f"{p.beta:g}" for p in phases)
+        lam = DEFAULT_RANGE_OF_MOTION[task]
+        out = dict(infos)
+        out["beta"] = _replace(
+            infos["beta"],
+            length=len(phases),
+            help=f"Seconds per phase before assistance engages ({len(phases)} phases; empty = "
+            f"Table 5: {betas} s).",
+        )
+        out["range_of_motion"] = _replace(
+            infos["range_of_motion"],
+            help=f"The patient's full range for this task; empty = the task's default "
+            f"({math.degrees(lam):.0f}° = {lam:.3f} rad).",
+        )
+        return out
+
+    @property
+    def fasf(self) -> FASFParams:
+        return FASFParams(self.t_healthy, self.t_limit, self.q_healthy, self.q_limit, self.n_levels)
+
+    def automaton(self, trials: int, *, onset: str | None = None, evaluation: bool = True,
+                  range_of_motion: float | None = None) -> AutomatonParams:
+        return AutomatonParams(
+            range_of_motion=self.range_of_motion if range_of_motion is None else range_of_motion,
+            beta=self.beta,
+            hard_limit_factor=self.hard_limit_factor,
+            onset=onset or self.onset,  # type: ignore[arg-type]
+            ntrials=trials,
+            evaluation_trial=evaluation,
+            rest_s=self.rest_s,
+        )
+
+    def check_relations(self, task: str, trials: int) -> None:
+        exo_task(task, self.range_of_motion)
+        FasfAanParams(tau0=self.tau0, k=self.k, fasf=self.fasf, automaton=self.automaton(trials))
+        TaskAutomaton(task, AutomatonParams(beta=self.beta))
+
+
+@dataclass(frozen=True)
+class CircleParams(ParamSet):
+    """The end effector's circle tracking of seed 2 (motion-trend force field, passive, none)."""
+
+    k_an_min: float = param(
+        _MT.k_an_min,
+        "Normal stiffness, lowest",
+        "Stiffness pulling the hand back to the circle when the patient does well "
+        "(seed 2 eq. 26: 50 N/m).",
+        group="assistance",
+        unit="N/m",
+        minimum=0.0,
+        maximum=2000.0,
+    )
+    k_an_max: float = param(
+        _MT.k_an_max,
+        "Normal stiffness, highest",
+        "Stiffness when the patient strays (400 N/m).",
+        group="assistance",
+        unit="N/m",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=2000.0,
+    )
+    r_s: float = param(
+        _MT.r_s,
+        "Free band",
+        "Distance from the circle within which no normal force acts (15 mm).",
+        group="assistance",
+        unit="m",
+        minimum=0.0,
+        maximum=0.1,
+    )
+    r_m: float = param(
+        _MT.r_m,
+        "Linear band",
+        "Distance up to which the normal force grows linearly (40 mm).",
+        group="assistance",
+        unit="m",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=0.2,
+    )
+    a: float = param(
+        _MT.a,
+        "Stiffness growth a",
+        "How fast stiffness grows beyond the linear band (eq. 12: 50 1/m).",
+        group="assistance",
+        unit="1/m",
+        minimum=0.0,
+        maximum=500.0,
+        level="advanced",
+    )
+    k_d: float = param(
+        _MT.k_d,
+        "Normal damping",
+        "Damping of the normal field (eq. 13: 15 N·s/m).",
+        group="assistance",
+        unit="N·s/m",
+        minimum=0.0,
+        maximum=200.0,
+        level="advanced",
+    )
+    f_at_max: float = param(
+        _MT.f_at_max,
+        "Tangential assistance, most",
+        "Largest force pushing the hand along the circle (eq. 14: 5 N).",
+        group="assistance",
+        unit="N",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=EE_DEVICE_LIMIT_N,
+    )
+    f_ha_max: float = param(
+        _MT.f_ha_max,
+        "Interaction force of full trend",
+        "Normal hand force taken as a full trend (eqs. 23, 27: 10 N).",
+        group="assistance",
+        unit="N",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=100.0,
+        level="advanced",
+    )
+    f_htd_max: float = param(
+        _MT.f_htd_max,
+        "Tangential force-rate limit",
+        "Largest change of the tangential force per 8 ms period (0.2 N).",
+        group="assistance",
+        unit="N",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=5.0,
+        level="advanced",
+    )
+    period: float = param(
+        _MT.period,
+        "Control period",
+        "The force field's control period Delta T (seed 2: 8 ms).",
+        group="simulation",
+        unit="s",
+        minimum=0.001,
+        maximum=0.05,
+        level="advanced",
+    )
+    w_min: float = param(
+        _MT.w_min,
+        "Filter weight, lowest",
+        "Weight of the oldest sample in the moving weighted mean (0.4).",
+        group="assistance",
+        minimum=0.0,
+        maximum=1.0,
+        level="advanced",
+    )
+    w_max: float = param(
+        _MT.w_max,
+        "Filter weight, highest",
+        "Weight of the newest sample (1.0).",
+        group="assistance",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1.0,
+        level="advanced",
+    )
+    window_m: int = param(
+        _MT.window_m,
+        "Performance window m",
+        "Samples (8 ms each) over which performance is judged (375 = 3 s).",
+        group="assistance",
+        unit="samples",
+        minimum=1.0,
+        maximum=3750.0,
+        level="advanced",
+    )
+    window_n: int = param(
+        _MT.window_n,
+        "Trend window n",
+        "Samples over which the motion trend is judged (50 = 0.4 s).",
+        group="assistance",
+        unit="samples",
+        minimum=1.0,
+        maximum=1250.0,
+        level="advanced",
+    )
+    rate_filter_s: float = param(
+        _MT.rate_filter_s,
+        "Rate filter time constant",
+        "Low-pass time constant on the finite differences of distance and force (16 ms).",
+        group="simulation",
+        unit="s",
+        minimum=0.0,
+        maximum=1.0,
+        level="advanced",
+    )
+    force_limit_n: float = param(
+        EE_DEVICE_LIMIT_N,
+        "Force limit",
+        f"The most force the device may apply (device limit {EE_DEVICE_LIMIT_N:g} N).",
+        group="protocol",
+        unit="N",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=EE_DEVICE_LIMIT_N,
+    )
+    lap_modes: tuple[str, ...] | None = param(
+        None,
+        "Patient behaviour per lap",
+        "The virtual subject's behaviour in each lap (active, poor, slacking); empty = the "
+        "paper's order.",
+        group="simulation",
+        kind="choices",
+        choices=EE_MODES,
+        nullable=True,
+    )
+    lap_time_limit_s: float = param(
+        60.0,
+        "Lap time limit",
+        "Seconds after which a lap ends unfinished.",
+        group="protocol",
+        unit="s",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=MAX_PHASE_S,
+    )
+    passive_stiffness_n_per_m: float = param(
+        300.0,
+        "Passive stiffness",
+        "Stiffness of the 'passive' controller that drives the hand round the circle.",
+        group="simulation",
+        unit="N/m",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=2000.0,
+        level="advanced",
+    )
+    passive_speed_mps: float = param(
+        0.1,
+        "Passive speed",
+        "Speed at which the 'passive' controller drives the hand along the circle.",
+        group="simulation",
+        unit="m/s",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=0.5,
+        level="advanced",
+    )
+    force_noise_n: float = param(
+        0.1,
+        "Force sensor noise",
+        "Standard deviation of the simulated force sensor's noise.",
+        group="simulation",
+        unit="N",
+        minimum=0.0,
+        maximum=5.0,
+        level="advanced",
+    )
+
+    @property
+    def motion_trend(self) -> MotionTrendParams:
+        return MotionTrendParams(**{f.name: getattr(self, f.name) for f in fields(MotionTrendParams)})
+
+    def check_relations(self, task: str, trials: int) -> None:
+        self.motion_trend  # noqa: B018 (its own checks: k_an_min <= k_an_max, r_s < r_m, ...)
+
+
+def _replace(info: ParamInfo, **changes: object) -> ParamInfo:
+    from dataclasses import replace
+
+    return replace(info, **changes)  # type: ignore[arg-type]
+

@@ -1,0 +1,172 @@
+"""What each device's trial produces, declared once: the stored, served and reported measures.
+
+:class:`ExoTrialResult` is a trial of pick-and-place or table-to-mouth (seed 1: time, movement
+quality, functional ability, assistance); :class:`CircleLapResult` a lap of circle tracking
+(seed 2: path error and assistance forces, eqs. 34-36). The runtime builds these objects, the
+``trial`` table stores their fields (``measures``), ``GET /sessions/{id}/trials`` serves them and
+the reports print them, all from these declarations (``backend.devices.declare.measures_of``).
+
+:class:`TrialRecord` is one finished trial as the loop hands it on: its result plus what is
+needed around it (start time, automaton events, phases, the full-rate signals).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from backend.devices.declare import measure, result_values
+from backend.sim.messages import Event
+
+
+@dataclass(frozen=True)
+class ExoTrialResult:
+    """One trial on the exoskeleton (seed 1)."""
+
+    index: int = measure("Trial", "", "Trial number in the session (1 is the first).", "d")
+    kind: str = measure(
+        "Kind",
+        "",
+        "evaluation: the device gave no assistance (the first trial of FASF-AAN and ranked "
+        "sessions measures the patient unassisted); assisted: the device could help.",
+        "s",
+    )
+    completed: bool = measure("Completed", "", "Every phase of the task was reached.", "b")
+    completion_time_s: float = measure("Time", "s", "Time to complete the task.", ".1f")
+    q_rms: float = measure(
+        "Movement error", "", "Quality of movement: RMS error against a healthy movement "
+        "(seed 1 section III.B; 0 = healthy).", ".3f", level="advanced",
+    )
+    theta_t: float = measure(
+        "Time score", "0-1", "How fast the task was done (1 = healthy time).", ".2f",
+        level="advanced",
+    )
+    theta_p: float = measure(
+        "Movement score", "0-1", "How well the arm moved (1 = healthy movement).", ".2f",
+        level="advanced",
+    )
+    fa: float = measure(
+        "Functional ability", "0-4", "The fuzzy estimate of functional ability (seed 1 eqs. "
+        "3-6; 4 = normal function, on the ARAT's scale).", ".2f",
+    )
+    time_level: int = measure(
+        "ARAT time level", "0-3", "The ARAT level of the completion time.", "d", level="advanced"
+    )
+    qom_level: int = measure(
+        "ARAT movement level", "0-3", "The ARAT level of the quality of movement.", "d",
+        level="advanced",
+    )
+    ranked_level: int = measure(
+        "Ranked level", "0-3", "The level the ranked controller assists from.", "d",
+        level="advanced",
+    )
+    tau_aan_nm: float = measure(
+        "Assistance set", "N·m", "The assistance torque set for this trial (seed 1 eq. 7).", ".2f"
+    )
+    mean_torque_nm: float = measure(
+        "Mean assistance", "N·m", "Mean torque while the device assisted.", ".2f"
+    )
+    peak_torque_nm: float = measure(
+        "Peak torque", "N·m", "Largest torque the device applied.", ".2f"
+    )
+    torque_pct: float = measure(
+        "Assistance", "% of max", "Mean assistance as a share of the maximum (tau0).", ".1f"
+    )
+    mean_torque_trial_nm: float = measure(
+        "Mean torque, whole trial", "N·m", "Mean torque over the whole trial.", ".2f",
+        level="advanced",
+    )
+    assisted_time_s: float = measure(
+        "Time assisted", "s", "How long the device assisted.", ".1f"
+    )
+
+
+@dataclass(frozen=True)
+class CircleLapResult:
+    """One lap of circle tracking on the end effector (seed 2, eqs. 34-36: the mean norms in
+    mm and N as the headline, the paper's mean-squared forms beside them, named so)."""
+
+    index: int = measure("Lap", "", "Lap number in the session (1 is the first).", "d")
+    kind: str = measure(
+        "Kind",
+        "",
+        "assisted: the force field could help; unassisted: the device was transparent.",
+        "s",
+    )
+    completed: bool = measure("Completed", "", "The hand went once round the circle.", "b")
+    lap_time_s: float = measure("Lap time", "s", "Time the lap took.", ".1f")
+    subject_mode: str = measure(
+        "Subject behaviour", "", "The virtual subject's scripted behaviour in this lap: active "
+        "(moves well), poor (strays from the path) or slacking (lets the robot do the work).",
+        "s",
+    )
+    mae_mm: float = measure(
+        "Mean distance from the path", "mm", "Mean distance of the hand from the circle "
+        "(MAE, eq. 34, as a mean norm).", ".1f",
+    )
+    max_deviation_mm: float = measure(
+        "Largest distance from the path", "mm", "The farthest the hand strayed from the circle.",
+        ".1f",
+    )
+    anaf_n: float = measure(
+        "Mean guiding force", "N", "Mean force pulling the hand back to the path (ANAF, eq. 35, "
+        "as a mean norm).", ".2f",
+    )
+    ataf_n: float = measure(
+        "Mean pushing force", "N", "Mean force pushing the hand along the path (ATAF, eq. 36, "
+        "as a mean norm).", ".2f",
+    )
+    mse_mm2: float = measure(
+        "MAE as in the paper", "mm²", "Mean squared distance from the path (eq. 34 as written).",
+        ".1f", level="advanced",
+    )
+    anaf_sq_n2: float = measure(
+        "ANAF as in the paper", "N²", "Mean squared normal force (eq. 35 as written).", ".2f",
+        level="advanced",
+    )
+    ataf_sq_n2: float = measure(
+        "ATAF as in the paper", "N²", "Mean squared tangential force (eq. 36 as written).", ".2f",
+        level="advanced",
+    )
+    mean_k_ani: float = measure(
+        "Mean normal stiffness", "N/m", "Mean stiffness of the normal field (eq. 26).", ".0f",
+        level="advanced",
+    )
+    mean_k_ati: float = measure(
+        "Mean tangential gain", "0-1", "Mean gain of the tangential field (eq. 30).", ".2f",
+        level="advanced",
+    )
+    assisted_time_s: float = measure(
+        "Time assisted", "s", "How long the device applied a force.", ".1f"
+    )
+
+
+@dataclass
+class TrialRecord:
+    """One finished trial (or lap) as the loop hands it on."""
+
+    result: Any  # the device's result dataclass (ExoTrialResult, CircleLapResult, ...)
+    t_start: float
+    events: list[Event] = field(default_factory=list)
+    phases: list[dict[str, Any]] = field(default_factory=list)
+    signals: dict[str, NDArray[np.float64]] = field(default_factory=dict, repr=False)
+    score: Any = field(default=None, repr=False)  # what the controller learns from (seed 1: FA)
+
+    @property
+    def index(self) -> int:
+        return int(self.result.index)
+
+    def measures(self) -> dict[str, Any]:
+        return result_values(self.result)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The measures, the start time, events and phases (not the signals)."""
+        return {
+            **self.measures(),
+            "t_start": self.t_start,
+            "events": [asdict(e) for e in self.events],
+            "phases": self.phases,
+        }
