@@ -133,8 +133,8 @@ def _simulate(args: argparse.Namespace) -> int:
 
     from backend.devices.declare import ProtocolError
     from backend.devices.play import run_protocol
-    from backend.sim.loop import LoopHooks
     from backend.sim.cohort import by_id
+    from backend.sim.loop import LoopHooks
 
     params = dict(args.param or [])
     try:

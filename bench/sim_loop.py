@@ -8,19 +8,27 @@ Side by side in one run (interleaved rounds, median):
 - end effector: the same per 1 ms of simulated time (8 ms admittance period, 8 physics steps);
 - wall time of a 10-trial table-to-mouth protocol for a severe (P05) and a mild (P01) patient.
 
-Exits non-zero if the whole exoskeleton loop costs more than 3x physics alone. The target is for
-the loop as the service runs it, compiled (``make native``, backend/native.py): without a current
-build the loop runs as Python and the run says so and fails.
+Exits non-zero if the whole exoskeleton loop costs more than 2.4x physics alone or the end
+effector's more than 2.6x. The targets are for the loop as the service runs it, compiled
+(``make native``, backend/native.py): without a current build the loop runs as Python and the run
+says so and fails.
+
+``--against REF`` also measures another commit's loop (e.g. ``main`` before a change) side by
+side in the same rounds: a git worktree of REF under ``build/bench-against/`` with its own
+compiled build, each round running both checkouts' loops in fresh interpreters, one after the
+other, so a slow spell of the shared machine hits both.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import mujoco
 
@@ -29,7 +37,96 @@ from backend.devices.play import run_protocol
 from backend.sim.cohort import by_id
 from backend.sim.plant import EndEffectorPlant, ExoskeletonPlant
 
-RATIO_TARGET = 3.0
+EXO_TARGET = 2.4
+EE_TARGET = 2.6
+ROOT = Path(__file__).resolve().parent.parent
+
+#: run in a checkout's own interpreter: physics alone and the whole loop, exo and end effector
+CHILD = """
+import json, time, mujoco
+try:
+    from backend.devices.play import run_protocol
+except ImportError:  # a checkout from before the device registry
+    from backend.sim import run_protocol
+from backend import native
+from backend.sim.cohort import by_id
+from backend.sim.plant import EndEffectorPlant, ExoskeletonPlant
+def physics(plant, steps):
+    start = time.perf_counter()
+    mujoco.mj_step(plant.model, plant.data, nstep=steps)
+    return (time.perf_counter() - start) / steps * 1e6
+out = {"native": native.status().active}
+out["exo_physics"] = physics(ExoskeletonPlant(by_id("P05"), "elbow"), 100_000)
+r = run_protocol("table_to_mouth", "P05", "fasf_aan", trials=1, seed=0)
+out["exo_loop"] = r.wall_time_s / (r.sim_time_s / 1e-3) * 1e6
+out["ee_physics"] = physics(EndEffectorPlant(by_id("S01")), 40_000)
+r = run_protocol("circle_tracking", "S01", "motion_trend", trials=2, seed=0)
+out["ee_loop"] = r.wall_time_s / (r.sim_time_s / 1e-3) * 1e6
+print(json.dumps(out))
+"""
+
+
+def checkout_for(ref: str) -> Path:
+    """A worktree of ``ref`` with its compiled loop built (made once, reused)."""
+    sha = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "--short", ref],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    tree = ROOT / "build" / "bench-against" / sha
+    if not tree.exists():
+        subprocess.run(
+            ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), sha], check=True
+        )
+    subprocess.run(
+        [sys.executable, "scripts/build_native.py"],
+        cwd=tree,
+        check=True,
+        env={**os.environ, "PYTHONPATH": str(tree)},
+    )
+    return tree
+
+
+def child_measure(tree: Path) -> dict[str, float]:
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    env.pop("REACHASSIST_NATIVE_DIR", None)
+    out = subprocess.run(
+        [sys.executable, "-c", CHILD], cwd=tree, env=env, capture_output=True, text=True, check=True
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def against(ref: str, rounds: int) -> int:
+    """This checkout and ``ref`` side by side; fails when this one misses a target."""
+    trees = {"this": ROOT, ref: checkout_for(ref)}
+    res: dict[str, list[dict[str, float]]] = {k: [] for k in trees}
+    for _ in range(rounds):
+        for name, tree in trees.items():
+            res[name].append(child_measure(tree))
+    print(
+        f"{'checkout':10s} {'case':18s} {'µs / 1 ms sim':>14s} {'ratio':>6s}"
+        f" {'min':>6s} {'max':>6s}"
+    )
+    ratios: dict[tuple[str, str], float] = {}
+    for name, rows in res.items():
+        if not all(r["native"] for r in rows):
+            print(f"{name}: TARGET NOT MEASURED, the loop ran as Python")
+            return 1
+        for dev in ("exo", "ee"):
+            per = [r[f"{dev}_loop"] / r[f"{dev}_physics"] for r in rows]
+            ratios[(name, dev)] = statistics.median(per)
+            loop = statistics.median(r[f"{dev}_loop"] for r in rows)
+            print(
+                f"{name:10s} {dev + ' whole loop':18s} {loop:14.2f} {ratios[(name, dev)]:6.2f}"
+                f" {min(per):6.2f} {max(per):6.2f}"
+            )
+    ok = ratios[("this", "exo")] <= EXO_TARGET and ratios[("this", "ee")] <= EE_TARGET
+    print(
+        f"targets: exo <= {EXO_TARGET}, ee <= {EE_TARGET} (whole loop / physics alone, median of"
+        f" {rounds} rounds): {'met' if ok else 'MISSED'}"
+    )
+    return 0 if ok else 1
 
 
 def exo_physics_us(steps: int) -> float:
@@ -77,7 +174,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--skip-protocols", action="store_true")
     ap.add_argument("--python-child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--against", metavar="REF", help="also measure this git ref, side by side")
     args = ap.parse_args(argv)
+    if args.against:
+        return against(args.against, args.rounds)
     if args.python_child:
         assert not native.status().active
         print(exo_loop_us())
@@ -108,11 +208,15 @@ def main(argv: list[str] | None = None) -> int:
     ee = ratio("ee whole loop", "ee physics alone")
     speedup = ratio("exo whole loop, Python", "exo whole loop")
     exo_ratio = statistics.median(exo)
+    ee_ratio = statistics.median(ee)
     print(
         f"exo whole loop / physics alone: {exo_ratio:.2f} (rounds {min(exo):.2f}-{max(exo):.2f};"
-        f" target <= {RATIO_TARGET})"
+        f" target <= {EXO_TARGET})"
     )
-    print(f"ee whole loop / physics alone:  {statistics.median(ee):.2f}")
+    print(
+        f"ee whole loop / physics alone:  {ee_ratio:.2f} (rounds {min(ee):.2f}-{max(ee):.2f};"
+        f" target <= {EE_TARGET})"
+    )
     print(f"exo loop as Python / compiled:  {statistics.median(speedup):.2f}")
     if not args.skip_protocols:
         for pid in ("P05", "P01"):
@@ -124,8 +228,8 @@ def main(argv: list[str] | None = None) -> int:
     if not status.active:
         print("TARGET NOT MEASURED: the loop ran as Python, not compiled (run `make native`)")
         return 1
-    if exo_ratio > RATIO_TARGET:
-        print(f"TARGET MISSED: the exoskeleton loop costs {exo_ratio:.2f}x physics alone")
+    if exo_ratio > EXO_TARGET or ee_ratio > EE_TARGET:
+        print(f"TARGET MISSED: the loops cost {exo_ratio:.2f}x (exo), {ee_ratio:.2f}x (ee) physics")
         return 1
     return 0
 

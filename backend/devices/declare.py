@@ -120,7 +120,9 @@ def _check_number(info: ParamInfo, v: object, what: str) -> float:
     below = lo is not None and (x <= lo if info.exclusive_minimum else x < lo)
     above = hi is not None and (x >= hi if info.exclusive_maximum else x > hi)
     if below or above:
-        lo_s = "any" if lo is None else f"{lo:g}" + (" (exclusive)" if info.exclusive_minimum else "")
+        lo_s = (
+            "any" if lo is None else f"{lo:g}" + (" (exclusive)" if info.exclusive_minimum else "")
+        )
         hi_s = f"{hi:g}" + (" (exclusive)" if info.exclusive_maximum else "")
         unit = f" {info.unit}" if info.unit else ""
         raise ProtocolError(f"{what} must lie from {lo_s} to {hi_s}{unit}, got {_excerpt(v)}")
@@ -157,7 +159,9 @@ def check_value(name: str, info: ParamInfo, v: object, length: int | None = None
         or len(v) > MAX_LIST
         or any(not isinstance(m, str) or m not in info.choices for m in v)
     ):
-        raise ProtocolError(f"{name} must be a list of 1 to {MAX_LIST} of {', '.join(info.choices)}")
+        raise ProtocolError(
+            f"{name} must be a list of 1 to {MAX_LIST} of {', '.join(info.choices)}"
+        )
     return tuple(v)
 
 
@@ -173,7 +177,11 @@ class ParamField:
         d = dataclasses.asdict(self.info)
         d["choices"] = list(self.info.choices)
         default = self.default
-        return {"name": self.name, **d, "default": list(default) if isinstance(default, tuple) else default}
+        return {
+            "name": self.name,
+            **d,
+            "default": list(default) if isinstance(default, tuple) else default,
+        }
 
 
 @dataclass(frozen=True)
@@ -255,7 +263,9 @@ class MeasureInfo:
     level: Level = "clinical"
 
 
-def measure(label: str, unit: str, help: str, fmt: str = ".2f", *, level: Level = "clinical") -> Any:
+def measure(
+    label: str, unit: str, help: str, fmt: str = ".2f", *, level: Level = "clinical"
+) -> Any:
     """A dataclass field that is a stored result (see the module docstring)."""
     return dataclasses.field(metadata={"measure": MeasureInfo(label, unit, help, fmt, level)})
 

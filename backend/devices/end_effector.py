@@ -8,7 +8,13 @@ from backend.devices.kinds import Controller, Device, Task
 from backend.devices.registry import ControllerSpec, DeviceSpec, TaskSpec, register
 from backend.safety import SafetyLimits
 from backend.sim.actuators import FaultInjector
-from backend.sim.circle_laps import EE_SIGNAL_NAMES, CircleLaps, EEPlant, circle_time_bound_s, lap_modes
+from backend.sim.circle_laps import (
+    EE_SIGNAL_NAMES,
+    CircleLaps,
+    EEPlant,
+    circle_time_bound_s,
+    lap_modes,
+)
 from backend.sim.cohort import seed2
 from backend.sim.loop import LoopTask, Plant
 from backend.sim.models.end_effector import MODEL_VERSION

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 
+from backend.controller.automaton import AutomatonParams, TaskAutomaton
 from backend.devices.declare import ParamSet, SignalSpec
 from backend.devices.kinds import Controller, Device, Task
 from backend.devices.registry import ControllerSpec, DeviceSpec, TaskSpec, register
@@ -20,7 +21,6 @@ from backend.sim.patient import VirtualPatient
 from backend.sim.plant import ExoskeletonPlant
 from backend.sim.results import ExoTrialResult
 from backend.sim.tasks import exo_task
-from backend.controller.automaton import AutomatonParams, TaskAutomaton
 
 #: the mechanical stops (the elbow's lower one is the table) plus this much compliance
 RANGE_TOLERANCE_RAD = math.radians(2.0)
@@ -69,7 +69,9 @@ def make_plant(
 def make_task(task: str, controller: str, trials: int, params: ParamSet, plant: Plant) -> LoopTask:
     assert isinstance(plant, ExoPlant)
     p = _params(params)
-    return ExoTrials(exo_task(task, p.range_of_motion), controller, trials, p, plant, CONTROL_PERIOD_S)
+    return ExoTrials(
+        exo_task(task, p.range_of_motion), controller, trials, p, plant, CONTROL_PERIOD_S
+    )
 
 
 def safety_limits(plant: Plant, params: ParamSet, tick_budget_s: float | None) -> SafetyLimits:
@@ -118,8 +120,12 @@ SPEC = register(
             ),
         ),
         controllers=(
-            ControllerSpec(Controller.FASF_AAN, "FASF-AAN (assistance from the fuzzy functional-ability score)"),
-            ControllerSpec(Controller.RANKED, "Ranked AAN (assistance from the ARAT-adapted level)"),
+            ControllerSpec(
+                Controller.FASF_AAN, "FASF-AAN (assistance from the fuzzy functional-ability score)"
+            ),
+            ControllerSpec(
+                Controller.RANKED, "Ranked AAN (assistance from the ARAT-adapted level)"
+            ),
             ControllerSpec(Controller.PASSIVE, "Passive (the device drives the movement)"),
             ControllerSpec(Controller.NONE, "None (device transparent)"),
         ),

@@ -50,7 +50,9 @@ def _patient(db: Db, p: Patient) -> PatientInfo:
 
 
 def _trial(t: Trial) -> TrialRow:
-    return TrialRow(t.id, t.index, t.device, t.kind, t.completed, t.t_start_s, dict(t.measures or {}))
+    return TrialRow(
+        t.id, t.index, t.device, t.kind, t.completed, t.t_start_s, dict(t.measures or {})
+    )
 
 
 def _info(db: Db, s: Session) -> SessionInfo:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
-from backend.devices.kinds import SessionStatus
+from backend.devices.kinds import Controller, Device, SessionStatus, Task
 from backend.models import Patient, Session, SimProfile, User
 from backend.schemas.session import SessionCreate, SessionPublic
 from backend.services.errors import NotFoundError, Refusal
@@ -116,15 +116,15 @@ def public(db: Db, row: Session) -> SessionPublic:
         patient_mrn=patient.mrn if patient else "",
         patient_display_name=patient.display_name if patient else "",
         therapist_id=row.therapist_id,
-        device=row.device,
-        task=row.task,
-        controller=row.controller,
+        device=Device(row.device),
+        task=Task(row.task),
+        controller=Controller(row.controller),
         params=row.params,
         trials=row.trials,
         speed=row.speed,
         sim_profile=virtual_patient_of(db, row),
         seed=row.seed,
-        status=row.status,
+        status=SessionStatus(row.status),
         status_reason=row.status_reason,
         controller_version=row.controller_version,
         params_hash=row.params_hash,

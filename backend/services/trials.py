@@ -13,6 +13,7 @@ from backend.services.errors import NotFoundError, Refusal
 from backend.services.patients import get_patient
 from backend.services.sessions import get_session
 
+
 def signal_units(device_kind: str) -> dict[str, str]:
     """The unit of each signal a device records (its registry entry's ``SignalSpec``)."""
     return {sig.name: sig.unit for sig in device(device_kind).signals}

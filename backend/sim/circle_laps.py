@@ -98,7 +98,11 @@ class CircleLaps(LoopTask):
         self.task_def = task
         self.modes = task.lap_modes
         self.traj: CircleTrajectory = task.trajectory()
-        self.mt = MotionTrendController(self.traj, self.mt_params) if controller == "motion_trend" else None
+        self.mt = (
+            MotionTrendController(self.traj, self.mt_params)
+            if controller == "motion_trend"
+            else None
+        )
         self.passive = controller == "passive"
         self.kind = "unassisted" if controller == "none" else "assisted"
         self.passive_speed = params.passive_speed_mps

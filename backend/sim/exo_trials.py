@@ -20,8 +20,8 @@ from numpy.typing import NDArray
 
 from backend.controller.automaton import AutomatonOutput, AutomatonParams, TaskAutomaton
 from backend.controller.fasf import (
-    FASFParams,
     FAScore,
+    FASFParams,
     arat_qom_level,
     arat_time_level,
     functional_ability,
@@ -184,7 +184,9 @@ class NoController(ExoController):
         self.automaton.set_fa(score.fa)
 
 
-def exo_time_bound_s(trials: int, phases_beta: list[float], hard_limit_factor: float, rest_s: float) -> float:
+def exo_time_bound_s(
+    trials: int, phases_beta: list[float], hard_limit_factor: float, rest_s: float
+) -> float:
     """The simulated time after which the loop ends a protocol whatever happens: every phase at
     twice its hard limit (``hard_limit_factor * beta``), the rest, and 5 s, per trial."""
     return trials * (sum(2.0 * b for b in phases_beta) * hard_limit_factor + rest_s + 5.0)
@@ -292,7 +294,9 @@ class ExoTrials(LoopTask):
                     self.key = ev.trial
                     self.human.start_trial(ev.trial)
                     self.tau_for_trial = (
-                        0.0 if (self.autom.evaluation_trial and ev.trial == 1) else self.ctrl.tau_aan
+                        0.0
+                        if (self.autom.evaluation_trial and ev.trial == 1)
+                        else self.ctrl.tau_aan
                     )
                     d_ev = Event(
                         ev.t, ev.trial, ev.from_state, ev.to_state, ev.eps, self.tau_for_trial

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+
 from backend.controller.automaton import (
     DEFAULT_RANGE_OF_MOTION,
     ONSET_POLICIES,
@@ -254,8 +255,14 @@ class ExoParams(ParamSet):
     def fasf(self) -> FASFParams:
         return FASFParams(self.t_healthy, self.t_limit, self.q_healthy, self.q_limit, self.n_levels)
 
-    def automaton(self, trials: int, *, onset: str | None = None, evaluation: bool = True,
-                  range_of_motion: float | None = None) -> AutomatonParams:
+    def automaton(
+        self,
+        trials: int,
+        *,
+        onset: str | None = None,
+        evaluation: bool = True,
+        range_of_motion: float | None = None,
+    ) -> AutomatonParams:
         return AutomatonParams(
             range_of_motion=self.range_of_motion if range_of_motion is None else range_of_motion,
             beta=self.beta,
@@ -491,7 +498,9 @@ class CircleParams(ParamSet):
 
     @property
     def motion_trend(self) -> MotionTrendParams:
-        return MotionTrendParams(**{f.name: getattr(self, f.name) for f in fields(MotionTrendParams)})
+        return MotionTrendParams(
+            **{f.name: getattr(self, f.name) for f in fields(MotionTrendParams)}
+        )
 
     def check_relations(self, task: str, trials: int) -> None:
         self.motion_trend  # noqa: B018 (its own checks: k_an_min <= k_an_max, r_s < r_m, ...)
@@ -501,4 +510,3 @@ def _replace(info: ParamInfo, **changes: object) -> ParamInfo:
     from dataclasses import replace
 
     return replace(info, **changes)  # type: ignore[arg-type]
-

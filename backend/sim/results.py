@@ -37,30 +37,49 @@ class ExoTrialResult:
     completed: bool = measure("Completed", "", "Every phase of the task was reached.", "b")
     completion_time_s: float = measure("Time", "s", "Time to complete the task.", ".1f")
     q_rms: float = measure(
-        "Movement error", "", "Quality of movement: RMS error against a healthy movement "
-        "(seed 1 section III.B; 0 = healthy).", ".3f", level="advanced",
+        "Movement error",
+        "",
+        "Quality of movement: RMS error against a healthy movement "
+        "(seed 1 section III.B; 0 = healthy).",
+        ".3f",
+        level="advanced",
     )
     theta_t: float = measure(
-        "Time score", "0-1", "How fast the task was done (1 = healthy time).", ".2f",
+        "Time score",
+        "0-1",
+        "How fast the task was done (1 = healthy time).",
+        ".2f",
         level="advanced",
     )
     theta_p: float = measure(
-        "Movement score", "0-1", "How well the arm moved (1 = healthy movement).", ".2f",
+        "Movement score",
+        "0-1",
+        "How well the arm moved (1 = healthy movement).",
+        ".2f",
         level="advanced",
     )
     fa: float = measure(
-        "Functional ability", "0-4", "The fuzzy estimate of functional ability (seed 1 eqs. "
-        "3-6; 4 = normal function, on the ARAT's scale).", ".2f",
+        "Functional ability",
+        "0-4",
+        "The fuzzy estimate of functional ability (seed 1 eqs. "
+        "3-6; 4 = normal function, on the ARAT's scale).",
+        ".2f",
     )
     time_level: int = measure(
         "ARAT time level", "0-3", "The ARAT level of the completion time.", "d", level="advanced"
     )
     qom_level: int = measure(
-        "ARAT movement level", "0-3", "The ARAT level of the quality of movement.", "d",
+        "ARAT movement level",
+        "0-3",
+        "The ARAT level of the quality of movement.",
+        "d",
         level="advanced",
     )
     ranked_level: int = measure(
-        "Ranked level", "0-3", "The level the ranked controller assists from.", "d",
+        "Ranked level",
+        "0-3",
+        "The level the ranked controller assists from.",
+        "d",
         level="advanced",
     )
     tau_aan_nm: float = measure(
@@ -76,12 +95,13 @@ class ExoTrialResult:
         "Assistance", "% of max", "Mean assistance as a share of the maximum (tau0).", ".1f"
     )
     mean_torque_trial_nm: float = measure(
-        "Mean torque, whole trial", "N·m", "Mean torque over the whole trial.", ".2f",
+        "Mean torque, whole trial",
+        "N·m",
+        "Mean torque over the whole trial.",
+        ".2f",
         level="advanced",
     )
-    assisted_time_s: float = measure(
-        "Time assisted", "s", "How long the device assisted.", ".1f"
-    )
+    assisted_time_s: float = measure("Time assisted", "s", "How long the device assisted.", ".1f")
 
 
 @dataclass(frozen=True)
@@ -99,44 +119,69 @@ class CircleLapResult:
     completed: bool = measure("Completed", "", "The hand went once round the circle.", "b")
     lap_time_s: float = measure("Lap time", "s", "Time the lap took.", ".1f")
     subject_mode: str = measure(
-        "Subject behaviour", "", "The virtual subject's scripted behaviour in this lap: active "
+        "Subject behaviour",
+        "",
+        "The virtual subject's scripted behaviour in this lap: active "
         "(moves well), poor (strays from the path) or slacking (lets the robot do the work).",
         "s",
     )
     mae_mm: float = measure(
-        "Mean distance from the path", "mm", "Mean distance of the hand from the circle "
-        "(MAE, eq. 34, as a mean norm).", ".1f",
+        "Mean distance from the path",
+        "mm",
+        "Mean distance of the hand from the circle (MAE, eq. 34, as a mean norm).",
+        ".1f",
     )
     max_deviation_mm: float = measure(
-        "Largest distance from the path", "mm", "The farthest the hand strayed from the circle.",
+        "Largest distance from the path",
+        "mm",
+        "The farthest the hand strayed from the circle.",
         ".1f",
     )
     anaf_n: float = measure(
-        "Mean guiding force", "N", "Mean force pulling the hand back to the path (ANAF, eq. 35, "
-        "as a mean norm).", ".2f",
+        "Mean guiding force",
+        "N",
+        "Mean force pulling the hand back to the path (ANAF, eq. 35, as a mean norm).",
+        ".2f",
     )
     ataf_n: float = measure(
-        "Mean pushing force", "N", "Mean force pushing the hand along the path (ATAF, eq. 36, "
-        "as a mean norm).", ".2f",
+        "Mean pushing force",
+        "N",
+        "Mean force pushing the hand along the path (ATAF, eq. 36, as a mean norm).",
+        ".2f",
     )
     mse_mm2: float = measure(
-        "MAE as in the paper", "mm²", "Mean squared distance from the path (eq. 34 as written).",
-        ".1f", level="advanced",
+        "MAE as in the paper",
+        "mm²",
+        "Mean squared distance from the path (eq. 34 as written).",
+        ".1f",
+        level="advanced",
     )
     anaf_sq_n2: float = measure(
-        "ANAF as in the paper", "N²", "Mean squared normal force (eq. 35 as written).", ".2f",
+        "ANAF as in the paper",
+        "N²",
+        "Mean squared normal force (eq. 35 as written).",
+        ".2f",
         level="advanced",
     )
     ataf_sq_n2: float = measure(
-        "ATAF as in the paper", "N²", "Mean squared tangential force (eq. 36 as written).", ".2f",
+        "ATAF as in the paper",
+        "N²",
+        "Mean squared tangential force (eq. 36 as written).",
+        ".2f",
         level="advanced",
     )
     mean_k_ani: float = measure(
-        "Mean normal stiffness", "N/m", "Mean stiffness of the normal field (eq. 26).", ".0f",
+        "Mean normal stiffness",
+        "N/m",
+        "Mean stiffness of the normal field (eq. 26).",
+        ".0f",
         level="advanced",
     )
     mean_k_ati: float = measure(
-        "Mean tangential gain", "0-1", "Mean gain of the tangential field (eq. 30).", ".2f",
+        "Mean tangential gain",
+        "0-1",
+        "Mean gain of the tangential field (eq. 30).",
+        ".2f",
         level="advanced",
     )
     assisted_time_s: float = measure(

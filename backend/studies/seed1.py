@@ -44,7 +44,13 @@ TARGETS = {
     "mild_torque_pct": 30.0,
     "inverse_relation_fraction": 0.80,
 }
-TRIAL_COLUMNS = ("task", "patient", "rating", "method", *(m.name for m in measures_of(ExoTrialResult)))
+TRIAL_COLUMNS = (
+    "task",
+    "patient",
+    "rating",
+    "method",
+    *(m.name for m in measures_of(ExoTrialResult)),
+)
 
 
 @dataclass(frozen=True)

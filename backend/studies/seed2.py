@@ -147,7 +147,9 @@ def analyse(results: list[dict[str, Any]]) -> dict[str, Any]:
         out = {}
         for m in MODES:
             per_subject = [
-                np.mean([lap[key] for lap in laps if lap["subject_mode"] == m and lap["subject"] == s])
+                np.mean(
+                    [lap[key] for lap in laps if lap["subject_mode"] == m and lap["subject"] == s]
+                )
                 for s in sorted({lap["subject"] for lap in laps})
             ]
             out[m] = {
@@ -169,7 +171,10 @@ def analyse(results: list[dict[str, Any]]) -> dict[str, Any]:
             "ataf_n": {m: v["sd"] for m, v in ataf.items()},
         },
         "mean_squared": {
-            key: {m: float(np.mean([lap[key] for lap in laps if lap["subject_mode"] == m])) for m in MODES}
+            key: {
+                m: float(np.mean([lap[key] for lap in laps if lap["subject_mode"] == m]))
+                for m in MODES
+            }
             for key in ("mse_mm2", "anaf_sq_n2", "ataf_sq_n2")
         },
         "anaf_active_vs_poor_reduction_pct": 100.0

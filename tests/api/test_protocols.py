@@ -9,7 +9,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from backend.services.protocols import SESSION_LIMITS, protocol_options, validate_protocol
-from backend.sim import ProtocolError
+from backend.devices.declare import ProtocolError
 
 OPTIONS = protocol_options()
 NUMERIC = [
@@ -135,18 +135,16 @@ def test_choice_fields_accept_each_choice_and_refuse_others() -> None:
 
 
 def test_the_fields_are_the_params_keys_and_carry_units_and_words() -> None:
-    from backend.sim.runner import EE_PARAM_DEFAULTS, EXO_PARAM_DEFAULTS
+    from backend.devices.registry import device
 
     for o in OPTIONS:
-        defaults = EE_PARAM_DEFAULTS if o["task"] == "circle_tracking" else EXO_PARAM_DEFAULTS
+        # the form is the device's parameter class: its fields, defaults and words
+        defaults = device(o["device"]).params().to_dict()
         for f in o["fields"]:
             assert f["name"] in defaults
-            assert f["default"] == (
-                list(defaults[f["name"]])
-                if isinstance(defaults[f["name"]], tuple)
-                else defaults[f["name"]]
-            )
+            assert f["default"] == defaults[f["name"]]
             assert len(f["help"]) > 20
+            assert f["level"] in ("clinical", "advanced")
         names = {f["name"] for f in o["fields"]}
         assert names == set(defaults), "every parameter is a field, with its bounds"
         if o["device"] == "exoskeleton":

@@ -13,6 +13,7 @@ from sqlalchemy.orm import sessionmaker
 
 from backend.core.config import Settings
 from backend.core.db import make_engine, upgrade_database
+from backend.devices.play import params_hash
 from backend.models import (
     Patient,
     Session,
@@ -29,7 +30,6 @@ from backend.runtime.manager import (
     SessionStateError,
     speed_factor,
 )
-from backend.devices.play import params_hash
 
 
 @pytest.fixture
@@ -228,7 +228,9 @@ def test_resume_after_a_protective_stop_continues_the_protocol(
     mgr.wait(sid, timeout=120)
     assert status(factory, sid)[0] == "completed"
     with factory() as db:
-        fas = [t.measures.get("fa") for t in db.scalars(select(Trial).where(Trial.session_id == sid))]
+        fas = [
+            t.measures.get("fa") for t in db.scalars(select(Trial).where(Trial.session_id == sid))
+        ]
     assert len(fas) == 2 and all(f is not None for f in fas)
 
 

@@ -11,9 +11,9 @@ from scipy.stats import spearmanr
 
 from backend.devices.declare import ProtocolError
 from backend.devices.play import run_protocol
-from backend.sim.loop import LoopHooks, StopFlag
 from backend.sim.actuators import Fault, FaultInjector, FaultKind
 from backend.sim.cohort import seed1
+from backend.sim.loop import LoopHooks, StopFlag
 
 TRIAL_KEYS = {
     "index",
@@ -58,7 +58,9 @@ def test_healthy_subject_completes_unassisted_with_high_fa(task: str) -> None:
     for t in r.trials:
         assert t.result.completed
         assert t.result.fa >= 3.5
-        assert t.result.peak_torque_nm is not None and t.result.peak_torque_nm < 0.05  # nothing applied
+        assert (
+            t.result.peak_torque_nm is not None and t.result.peak_torque_nm < 0.05
+        )  # nothing applied
 
 
 @pytest.mark.parametrize("task", ["pick_and_place", "table_to_mouth"])
@@ -120,7 +122,9 @@ def test_circle_tracking_assistance_by_mode() -> None:
         "slacking",
         "slacking",
     ]
-    by = {m: [lap for lap in laps_ if lap.subject_mode == m] for m in ("active", "poor", "slacking")}
+    by = {
+        m: [lap for lap in laps_ if lap.subject_mode == m] for m in ("active", "poor", "slacking")
+    }
     anaf = {m: np.mean([lap.anaf_n for lap in laps]) for m, laps in by.items()}
     ataf = {m: np.mean([lap.ataf_n for lap in laps]) for m, laps in by.items()}
     assert anaf["active"] < anaf["poor"]

@@ -17,9 +17,9 @@ import pytest
 
 import backend.controller.lqgi
 import backend.safety
-import backend.sim.runner
+import backend.sim.loop
 from backend import native
-from backend.sim import run_protocol
+from backend.devices.play import run_protocol
 
 ROOT = Path(__file__).resolve().parents[2]
 REQUIRED = os.environ.get("REACHASSIST_REQUIRE_NATIVE") == "1"
@@ -42,7 +42,7 @@ def _python(code: str, **env: str) -> str:
 
 
 PROBE = (
-    "import json, backend, backend.sim.runner as r\n"
+    "import json, backend, backend.sim.loop as r\n"
     "s = backend.native.status()\n"
     "print(json.dumps({'active': s.active, 'reason': s.reason, 'file': r.__file__}))\n"
 )
@@ -50,7 +50,7 @@ PROBE = (
 
 def test_the_suite_runs_the_compiled_loop_when_it_is_current() -> None:
     st = native.status()
-    compiled = [backend.sim.runner, backend.controller.lqgi, backend.safety]
+    compiled = [backend.sim.loop, backend.controller.lqgi, backend.safety]
     if REQUIRED:
         assert st.active, st.describe()
     for mod in compiled:
@@ -67,7 +67,7 @@ def test_a_stale_build_is_never_loaded(tmp_path: Path) -> None:
     got = json.loads(_python(PROBE, REACHASSIST_NATIVE_DIR=str(tmp_path)))
     assert not got["active"]
     assert got["reason"].startswith("stale")
-    assert got["file"].endswith("runner.py")
+    assert got["file"].endswith("loop.py")
 
 
 def test_an_incomplete_or_missing_build_is_not_loaded(tmp_path: Path) -> None:
@@ -78,7 +78,7 @@ def test_an_incomplete_or_missing_build_is_not_loaded(tmp_path: Path) -> None:
     )
     got = json.loads(_python(PROBE, REACHASSIST_NATIVE_DIR=str(tmp_path)))
     assert not got["active"] and got["reason"].startswith("incomplete")
-    assert got["file"].endswith("runner.py")
+    assert got["file"].endswith("loop.py")
 
 
 def test_the_digest_follows_every_source_the_build_depends_on(tmp_path: Path) -> None:
@@ -92,7 +92,7 @@ def test_the_digest_follows_every_source_the_build_depends_on(tmp_path: Path) ->
 def test_it_can_be_turned_off() -> None:
     got = json.loads(_python(PROBE, REACHASSIST_NATIVE="0"))
     assert not got["active"] and got["reason"] == "REACHASSIST_NATIVE=0"
-    assert got["file"].endswith("runner.py")
+    assert got["file"].endswith("loop.py")
 
 
 def _protocol_json(task: str, patient: str, controller: str, trials: int) -> str:

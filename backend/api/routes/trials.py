@@ -125,9 +125,7 @@ def read_patient_trials(
 
 
 @router.get("/trials/{trial_id}", response_model=TrialPublic)
-def read_trial(
-    request: Request, db: SessionDep, user: CurrentUser, trial_id: TrialId
-) -> TrialBase:
+def read_trial(request: Request, db: SessionDep, user: CurrentUser, trial_id: TrialId) -> TrialBase:
     t = svc.get_trial(db, user, trial_id)
     record(
         request,
