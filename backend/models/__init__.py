@@ -1,7 +1,7 @@
 """SQLAlchemy 2 ORM models (singular snake_case tables, ``_at`` timestamps, named constraints).
 
 Tables: ``user``, ``patient``, ``sim_profile``, ``clinical_assessment``, ``session``, ``trial``,
-``trial_event``, ``signal_chunk``, ``audit_event`` (architecture.md, "Persistence") and
+``trial_event``, ``signal_chunk``, ``audit_event`` (docs/architecture.md, "Persistence") and
 ``auth_token`` (the issued bearer tokens, for revocation). Stored results carry provenance:
 controller name and version, a hash of its parameters, the simulator model version and the
 random seed.
