@@ -107,14 +107,12 @@ def downgrade() -> None:
     )
     for r in list(conn.execute(sa.select(trial.c.id, trial.c.measures)).mappings()):
         m = r["measures"] or {}
-        conn.execute(
-            sa.update(trial)
-            .where(trial.c.id == r["id"])
-            .values(**{n: m.get(n) for n, _ in EXO_COLUMNS if n in m})
-            if any(n in m for n, _ in EXO_COLUMNS)
-            else sa.update(trial).where(trial.c.id == r["id"]).values(q_rms=None)
-        )
+        old = {n: m[n] for n, _ in EXO_COLUMNS if n in m}
+        if "lap_time_s" in m:  # a lap: its time was stored as the completion time
+            old["completion_time_s"] = m["lap_time_s"]
+        if old:
+            conn.execute(sa.update(trial).where(trial.c.id == r["id"]).values(**old))
     with op.batch_alter_table("trial", schema=None) as batch_op:
-        batch_op.drop_constraint("trial_device_check", type_="check")
+        batch_op.drop_constraint("device", type_="check")
         batch_op.drop_column("measures")
         batch_op.drop_column("device")

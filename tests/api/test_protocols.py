@@ -8,8 +8,8 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from backend.services.protocols import SESSION_LIMITS, protocol_options, validate_protocol
 from backend.devices.declare import ProtocolError
+from backend.services.protocols import SESSION_LIMITS, protocol_options, validate_protocol
 
 OPTIONS = protocol_options()
 NUMERIC = [
@@ -112,8 +112,8 @@ def test_a_session_that_could_run_too_long_is_refused() -> None:
     params = {"beta": [600.0, 600.0], "hard_limit_factor": 10.0}
     with pytest.raises(ProtocolError, match="simulated time"):
         validate_protocol("table_to_mouth", "fasf_aan", 100, params)
-    n, _ = validate_protocol("table_to_mouth", "fasf_aan", 10, {})  # the paper's protocol fits
-    assert n == 10
+    proto = validate_protocol("table_to_mouth", "fasf_aan", 10, {})  # the paper's protocol fits
+    assert proto.trials == 10
     assert SESSION_LIMITS.max_simulated_s == OPTIONS[0]["max_simulated_s"]
     with pytest.raises(ProtocolError, match="GiB"):
         validate_protocol(

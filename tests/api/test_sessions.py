@@ -27,7 +27,8 @@ def test_create_with_defaults_and_run_to_completion(ctx: tuple) -> None:
     assert done["ended_at"] is not None
     with c.app.state.sessionmaker() as db:  # type: ignore[attr-defined]
         trials = db.scalars(select(Trial).where(Trial.session_id == s["id"])).all()
-    assert sorted(t.index for t in trials) == [1, 2] and all(t.fa is not None for t in trials)
+    assert sorted(t.index for t in trials) == [1, 2]
+    assert all(t.measures["fa"] is not None for t in trials)
     again = c.post(f"/api/v1/sessions/{s['id']}/start", headers=h["t1"])
     assert again.status_code == 409 and "configured" in again.json()["detail"]
     listed = c.get(f"/api/v1/sessions?patient_id={pid}", headers=h["t1"]).json()

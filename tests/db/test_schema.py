@@ -110,20 +110,10 @@ def test_a_session_with_trials_events_and_signals_round_trips(engine: Engine) ->
         tr = Trial(
             session_id=s.id,
             index=1,
+            device="exoskeleton",
             kind="evaluation",
             completed=False,
-            completion_time_s=120.0,
-            q_rms=0.99,
-            theta_t=0.0,
-            theta_p=0.0,
-            fa=0.0,
-            time_level=0,
-            qom_level=0,
-            ranked_level=0,
-            tau_aan_nm=0.0,
-            mean_torque_nm=0.0,
-            peak_torque_nm=0.0,
-            torque_pct=0.0,
+            measures={"index": 1, "kind": "evaluation", "completed": False, "fa": 0.0},
             t_start_s=0.0,
             controller="fasf_aan",
             controller_version="1",
@@ -168,6 +158,7 @@ def test_a_session_with_trials_events_and_signals_round_trips(engine: Engine) ->
         )
         (trial,) = s.trial_rows
         assert trial.events[0].eps == "eps10"
+        assert trial.device == "exoskeleton" and trial.measures["fa"] == 0.0
         chunk = db.scalars(select(SignalChunk).where(SignalChunk.trial_id == trial.id)).one()
         back = signal_codec.decode(chunk.data)
         np.testing.assert_array_equal(back["q"], np.sin(np.linspace(0, 1, 100)))

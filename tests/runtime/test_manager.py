@@ -118,7 +118,7 @@ def test_as_fast_as_possible_session_stores_trials_events_and_signals(
         assert trials[0].kind == "evaluation" and trials[1].kind == "assisted"
         assert all(t.measures["fa"] is not None and t.completed for t in trials)
         assert all(t.device == "exoskeleton" for t in trials)
-        assert trials[1].tau_aan_nm is not None
+        assert trials[1].measures["tau_aan_nm"] is not None
         assert trials[0].params_hash == params_hash({}) and trials[0].sim_model_version == "exo-1"
         n_events = db.scalar(
             select(func.count()).select_from(TrialEvent).where(TrialEvent.trial_id == trials[0].id)
