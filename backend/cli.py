@@ -11,6 +11,8 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from backend.devices.kinds import Task, values
+
 if TYPE_CHECKING:
     from sqlalchemy.orm import Session as OrmSession
 
@@ -133,6 +135,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
     from backend.devices.declare import ProtocolError
     from backend.devices.play import run_protocol
+    from backend.devices.registry import device_of_task
     from backend.sim.cohort import by_id
     from backend.sim.loop import LoopHooks
 
@@ -142,8 +145,9 @@ def _simulate(args: argparse.Namespace) -> int:
     except KeyError as exc:
         print(f"error: {exc.args[0]}", file=sys.stderr)
         return 2
-    total = args.trials or (6 if args.task == "circle_tracking" else 10)
-    unit = "lap" if args.task == "circle_tracking" else "trial"
+    spec = device_of_task(args.task)
+    total = args.trials or spec.task(args.task).default_trials
+    unit = spec.result_noun
     with tqdm(
         total=total,
         unit=unit,
@@ -171,31 +175,19 @@ def _simulate(args: argparse.Namespace) -> int:
         Path(args.json).write_text(json.dumps(result.to_dict(), indent=2, default=float))
         print(f"results written to {args.json}")
     if args.rrd:
-        from backend.runtime.live import geometry_for
-        from backend.viz.recording import (
-            CircleGeometry,
-            TrialTrace,
-            write_circle_rrd,
-            write_exo_rrd,
-        )
+        from backend.devices.registry import device
+        from backend.viz.recording import TrialTrace
 
         traces = [
             TrialTrace(t.index, getattr(t.result, "fa", None), t.signals, _trace_events(t))
             for t in result.trials
         ]
         rid = f"{args.task}-{patient.id}-{args.controller}-{args.seed}"
-        geom = geometry_for(args.task, patient.id)
-        if isinstance(geom, CircleGeometry):
-            write_circle_rrd(
-                args.rrd,
-                rid,
-                geom,
-                traces,
-                force_limit_n=result.params.get("force_limit_n"),
-                r_s_m=result.params.get("r_s"),
-            )
-        else:
-            write_exo_rrd(args.rrd, rid, geom, traces, tau0=result.params.get("tau0"))
+        spec = device(result.device)
+        if spec.view is None:
+            print(f"error: the {spec.label.lower()} has no recording", file=sys.stderr)
+            return 2
+        spec.view(args.task, patient.id, result.params).write(args.rrd, rid, traces)
         print(f"Rerun recording written to {args.rrd}")
     return 0 if result.status == "completed" else 1
 
@@ -415,9 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=_db_demo)
 
     sim = sub.add_parser("simulate", help="play a whole protocol on a simulated device")
-    sim.add_argument(
-        "--task", required=True, choices=["pick_and_place", "table_to_mouth", "circle_tracking"]
-    )
+    sim.add_argument("--task", required=True, choices=values(Task))
     sim.add_argument("--patient", required=True, help="cohort id: P01-P15, S01-S08, H00")
     sim.add_argument(
         "--controller",

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg.lapack import dgesv
 
 from backend.controller.errors import (
     ControllerInputError,
@@ -116,6 +117,19 @@ class AdmittanceModel:
         return np.array([(k * (thd[i] - th[i]) + tq[i]) / d for i in range(3)])  # eq. 7
 
 
+_IDENTITY: dict[int, NDArray[np.float64]] = {}
+
+
+def _identity(n: int) -> NDArray[np.float64]:
+    """The n x n identity, made once per size (read-only)."""
+    eye = _IDENTITY.get(n)
+    if eye is None:
+        eye = np.eye(n)
+        eye.setflags(write=False)
+        _IDENTITY[n] = eye
+    return eye
+
+
 def joint_velocities(
     jacobian: ArrayLike, twist: ArrayLike, damping: float = 0.01
 ) -> NDArray[np.float64]:
@@ -137,10 +151,16 @@ def joint_velocities(
     x = np.asarray(twist, dtype=np.float64).ravel()
     if j.ndim != 2 or j.shape[0] != x.shape[0]:
         raise ControllerInputError(f"jacobian {j.shape} and twist {x.shape} do not match")
-    if not (np.all(np.isfinite(j)) and np.all(np.isfinite(x))):
-        raise ControllerInputError("non-finite jacobian or twist")
     require_nonnegative("damping", damping)
-    jjt = j @ j.T + (damping * damping) * np.eye(j.shape[0])
-    if damping > 0.0:  # J J^T + lambda^2 I is positive definite: a plain solve
-        return np.asarray(j.T @ np.linalg.solve(jjt, x), dtype=np.float64)
+    jjt = j @ j.T
+    # one sum is NaN or infinite if any entry of J (its squares are on the diagonal) or of the
+    # twist is: the common, all-finite case costs two reductions instead of two isfinite masks
+    if not math.isfinite(float(jjt.trace()) + float(x @ x)):
+        raise ControllerInputError("non-finite jacobian or twist")
+    jjt += (damping * damping) * _identity(jjt.shape[0])
+    if damping > 0.0:  # J J^T + lambda^2 I is positive definite: a plain LU solve (LAPACK gesv,
+        # called directly: numpy.linalg.solve's checks cost four times the solve at 6 x 6)
+        _, _, sol, info = dgesv(jjt, x)
+        if info == 0:
+            return np.asarray(j.T @ sol, dtype=np.float64)
     return np.asarray(j.T @ np.linalg.lstsq(jjt, x, rcond=None)[0], dtype=np.float64)

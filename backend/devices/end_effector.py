@@ -3,9 +3,20 @@ or no assistance, on the simulated UR5-like robot under admittance control."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
 from backend.devices.declare import ParamSet, SignalSpec
 from backend.devices.kinds import Controller, Device, Task
-from backend.devices.registry import ControllerSpec, DeviceSpec, TaskSpec, register
+from backend.devices.registry import (
+    ControllerSpec,
+    DeviceSpec,
+    LiveReading,
+    TaskSpec,
+    register,
+)
 from backend.safety import SafetyLimits
 from backend.sim.actuators import FaultInjector
 from backend.sim.circle_laps import (
@@ -23,6 +34,7 @@ from backend.sim.patient import VirtualPatient
 from backend.sim.plant import EndEffectorPlant
 from backend.sim.results import CircleLapResult
 from backend.sim.tasks import CircleTask
+from backend.viz.recording import CircleGeometry, CircleView, DeviceView
 
 SIGNALS = tuple(
     SignalSpec(name, unit, text)
@@ -102,6 +114,23 @@ def time_bound_s(task: str, trials: int, params: ParamSet) -> float:
     return circle_time_bound_s(trials, _params(params).lap_time_limit_s)
 
 
+def view(task: str, patient_id: str, params: Mapping[str, object]) -> DeviceView:
+    """The circle on the table, the hand's path, the force field against its limit."""
+    circle = CircleTask()
+    limit, r_s = params.get("force_limit_n"), params.get("r_s")
+    return CircleView(
+        CircleGeometry(circle.center, circle.radius),
+        force_limit_n=float(limit) if isinstance(limit, int | float) else None,
+        r_s_m=float(r_s) if isinstance(r_s, int | float) else None,
+    )
+
+
+def live_reading(block: Mapping[str, NDArray[np.float64]]) -> LiveReading:
+    """The force field's size now (normal + tangential, N); assisting while it pushes."""
+    force = float(block["f_an"][-1] + block["f_at"][-1])
+    return LiveReading(force_n=force, engaged=force > 0.0)
+
+
 SPEC = register(
     DeviceSpec(
         kind=Device.END_EFFECTOR,
@@ -134,5 +163,7 @@ SPEC = register(
         safety_limits=safety_limits,
         time_bound_s=time_bound_s,
         cohort=seed2,
+        view=view,
+        live_reading=live_reading,
     )
 )

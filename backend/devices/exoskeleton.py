@@ -5,14 +5,25 @@ servos."""
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+
+import numpy as np
+from numpy.typing import NDArray
 
 from backend.controller.automaton import AutomatonParams, TaskAutomaton
 from backend.devices.declare import ParamSet, SignalSpec
 from backend.devices.kinds import Controller, Device, Task
-from backend.devices.registry import ControllerSpec, DeviceSpec, TaskSpec, register
+from backend.devices.registry import (
+    ControllerSpec,
+    DeviceSpec,
+    LiveReading,
+    TaskSpec,
+    register,
+)
 from backend.safety import SafetyLimits
 from backend.sim.actuators import FaultInjector
-from backend.sim.cohort import healthy, seed1
+from backend.sim.anthropometry import arm_segments
+from backend.sim.cohort import by_id, healthy, seed1
 from backend.sim.exo_trials import EXO_SIGNAL_NAMES, ExoPlant, ExoTrials, exo_time_bound_s
 from backend.sim.loop import LoopTask, Plant
 from backend.sim.models.exoskeleton import MODEL_VERSION
@@ -21,6 +32,7 @@ from backend.sim.patient import VirtualPatient
 from backend.sim.plant import ExoskeletonPlant
 from backend.sim.results import ExoTrialResult
 from backend.sim.tasks import exo_task
+from backend.viz.recording import ArmGeometry, DeviceView, ExoView
 
 #: the mechanical stops (the elbow's lower one is the table) plus this much compliance
 RANGE_TOLERANCE_RAD = math.radians(2.0)
@@ -98,6 +110,29 @@ def time_bound_s(task: str, trials: int, params: ParamSet) -> float:
     return exo_time_bound_s(trials, [ph.beta for ph in phases], p.hard_limit_factor, p.rest_s)
 
 
+#: the shoulder's height above the floor in the exoskeleton scene (table top 0.72 m)
+TABLE_TOP_M = 0.72
+
+
+def view(task: str, patient_id: str, params: Mapping[str, object]) -> DeviceView:
+    """The patient's arm (segment lengths from their anthropometry), torques against tau0."""
+    patient = by_id(patient_id)
+    seg = arm_segments(patient.weight_kg, patient.height_m)
+    geom = ArmGeometry(
+        seg["upper_arm"].length,
+        seg["forearm"].length,
+        seg["hand"].length,
+        (0.0, 0.0, TABLE_TOP_M + seg["upper_arm"].length),
+    )
+    tau0 = params.get("tau0")
+    return ExoView(geom, tau0=float(tau0) if isinstance(tau0, int | float) else None)
+
+
+def live_reading(block: Mapping[str, NDArray[np.float64]]) -> LiveReading:
+    """The torque the task joint's servo applied last, and whether assistance is engaged."""
+    return LiveReading(torque_nm=float(block["tau_applied"][-1]), engaged=bool(block["assist"][-1]))
+
+
 SPEC = register(
     DeviceSpec(
         kind=Device.EXOSKELETON,
@@ -141,5 +176,7 @@ SPEC = register(
         safety_limits=safety_limits,
         time_bound_s=time_bound_s,
         cohort=lambda: [*seed1(), healthy()],
+        view=view,
+        live_reading=live_reading,
     )
 )

@@ -22,10 +22,16 @@ from typing import TYPE_CHECKING
 from backend.devices.declare import MeasureField, ParamSet, ProtocolError, SignalSpec, measures_of
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+    import numpy as np
+    from numpy.typing import NDArray
+
     from backend.safety import SafetyLimits
     from backend.sim.actuators import FaultInjector
     from backend.sim.loop import LoopTask, Plant
     from backend.sim.patient import VirtualPatient
+    from backend.viz.recording import DeviceView
 
 #: the modules of the built-in devices (each calls :func:`register` once)
 BUILTIN = ("backend.devices.exoskeleton", "backend.devices.end_effector")
@@ -56,6 +62,26 @@ LimitsFactory = Callable[["Plant", ParamSet, float | None], "SafetyLimits"]
 TimeBound = Callable[[str, int, ParamSet], float]
 #: () -> the virtual patients offered for this device
 Cohort = Callable[[], "list[VirtualPatient]"]
+#: (task, virtual patient id, session params) -> what the session's recording draws
+ViewFactory = Callable[[str, str, "Mapping[str, object]"], "DeviceView"]
+
+
+@dataclass(frozen=True)
+class LiveReading:
+    """The assistance now, for the live status: a joint torque (N·m) or a force (N), and whether
+    the device is assisting."""
+
+    torque_nm: float | None = None
+    force_n: float | None = None
+    engaged: bool = False
+
+
+#: the newest samples of a trial (one column per signal) -> the assistance now
+LiveReader = Callable[["Mapping[str, NDArray[np.float64]]"], LiveReading]
+
+
+def _no_reading(block: Mapping[str, NDArray[np.float64]]) -> LiveReading:
+    return LiveReading()
 
 
 @dataclass(frozen=True)
@@ -81,6 +107,8 @@ class DeviceSpec:
     safety_limits: LimitsFactory
     time_bound_s: TimeBound
     cohort: Cohort
+    view: ViewFactory | None = None  # None: the session has no recording
+    live_reading: LiveReader = _no_reading
 
     @property
     def substeps(self) -> int:

@@ -24,17 +24,12 @@ from typing import Any
 
 import rerun as rr
 
-from backend.sim.anthropometry import arm_segments
-from backend.sim.cohort import by_id
+from backend.devices.registry import device_of_task
 from backend.sim.messages import Event
 from backend.sim.results import TrialRecord
-from backend.sim.tasks import CIRCLE_CENTER, CIRCLE_RADIUS
 from backend.viz import recording as viz
 
 log = logging.getLogger(__name__)
-
-#: the shoulder's height above the floor in the exoskeleton scene (table top 0.72 m)
-TABLE_TOP_M = 0.72
 
 
 @dataclass(frozen=True)
@@ -47,67 +42,23 @@ def recording_path(data_dir: Path, session_id: int) -> Path:
     return data_dir / "recordings" / f"session-{session_id}.rrd"
 
 
-def geometry_for(task: str, patient_id: str) -> viz.ArmGeometry | viz.CircleGeometry:
-    """What the recording draws for a task and a virtual patient."""
-    if task == "circle_tracking":
-        return viz.CircleGeometry(CIRCLE_CENTER, CIRCLE_RADIUS)
-    patient = by_id(patient_id)
-    seg = arm_segments(patient.weight_kg, patient.height_m)
-    return viz.ArmGeometry(
-        seg["upper_arm"].length,
-        seg["forearm"].length,
-        seg["hand"].length,
-        (0.0, 0.0, TABLE_TOP_M + seg["upper_arm"].length),
-    )
-
-
-@dataclass(frozen=True)
-class ViewLimits:
-    """What the view draws as limits, from the session's settings: the exoskeleton's maximum
-    assistance tau0 (N·m); the end effector's force limit (N) and free band r_s (m)."""
-
-    tau0: float | None = None
-    force_limit_n: float | None = None
-    r_s_m: float | None = None
-
-    @classmethod
-    def of(cls, task: str, params: dict[str, Any]) -> ViewLimits:
-        if task == "circle_tracking":
-            return cls(force_limit_n=float(params["force_limit_n"]), r_s_m=float(params["r_s"]))
-        return cls(tau0=float(params["tau0"]))
-
-
-def start_recording(
-    rec: rr.RecordingStream, geom: viz.ArmGeometry | viz.CircleGeometry, limits: ViewLimits
-) -> None:
-    if isinstance(geom, viz.CircleGeometry):
-        viz.start_circle_recording(rec, geom, limits.force_limit_n, limits.r_s_m)
-    else:
-        viz.start_exo_recording(rec, geom, tau0=limits.tau0)
-
-
 @dataclass
 class SessionRecording:
     """One session's Rerun stream, written to its ``.rrd`` file as the session runs."""
 
     session_id: int
     path: Path
-    geom: viz.ArmGeometry | viz.CircleGeometry
-    limits: ViewLimits = field(default_factory=ViewLimits)
+    view: viz.DeviceView | None  # what the device's recording draws (its registry entry)
     stream: rr.RecordingStream | None = None
     error: str | None = None
     _sent: dict[int, int] = field(default_factory=dict)
     _t_last: dict[int, float] = field(default_factory=dict)
 
-    @property
-    def circle(self) -> bool:
-        return isinstance(self.geom, viz.CircleGeometry)
-
-    def _guard(self, what: str, fn: Any, *args: Any, **kwargs: Any) -> None:
+    def _guard(self, what: str, fn: Any, *args: Any) -> None:
         if self.stream is None:
             return
         try:
-            fn(self.stream, *args, **kwargs)
+            fn(self.stream, *args)
         except Exception as exc:  # the recording must never stop a session
             self.error = f"the recording failed while logging {what}: {exc}"
             log.warning("session %s: %s", self.session_id, self.error)
@@ -118,18 +69,8 @@ class SessionRecording:
         self._sent[trial_index] = offset + len(block["t"])
         if len(block["t"]):
             self._t_last[trial_index] = float(block["t"][-1])
-        lim = self.limits
-        if self.circle:
-            self._guard(
-                "signals",
-                viz.log_circle_block,
-                block,
-                offset,
-                force_limit_n=lim.force_limit_n,
-                r_s_m=lim.r_s_m,
-            )
-        else:
-            self._guard("signals", viz.log_exo_block, block, offset, tau0=lim.tau0)
+        if self.view is not None:
+            self._guard("signals", self.view.block, block, offset)
 
     def event(self, ev: Event) -> None:
         self._guard("an event", viz.log_event, asdict(ev))
@@ -160,12 +101,14 @@ class LiveViews:
         """Start a session's recording (its ``.rrd`` file); ``params`` give the limits drawn."""
         path = recording_path(self.settings.data_dir, session_id)
         path.parent.mkdir(parents=True, exist_ok=True)
-        geom = geometry_for(task, patient_id)
-        limits = ViewLimits.of(task, params) if params else ViewLimits()
-        out = SessionRecording(session_id, path, geom, limits)
+        spec = device_of_task(task)
+        view = spec.view(task, patient_id, params or {}) if spec.view is not None else None
+        out = SessionRecording(session_id, path, view)
         try:
+            if view is None:
+                raise RuntimeError(f"the {spec.label.lower()} has no recording")
             out.stream = viz.open_stream(f"session-{session_id}", rr.FileSink(str(path)))
-            start_recording(out.stream, geom, limits)
+            view.start(out.stream)
         except Exception as exc:
             out.error = f"the recording could not start: {exc}"
             out.close()

@@ -193,6 +193,7 @@ class SessionRun:
         self.session_id = session_id
         self.config = config
         self.factory = factory
+        self.spec = device(config["device"])
         self.flag = StopFlag()
         self.pacer = Pacer(speed_factor(config["speed"]))
         self.queue: queue.Queue[Message] = queue.Queue(maxsize=queue_size)
@@ -253,14 +254,14 @@ class SessionRun:
         return self._offer(Chunk(trial_index, block))
 
     def _live_signals(self, block: dict[str, Any]) -> None:
-        """The live status's latest assistance, from the device's own signals."""
+        """The live status's latest assistance, read by the device's registry entry."""
         live = self.live
-        if "tau_applied" in block:  # a joint torque (N·m)
-            live.latest_torque_nm = float(block["tau_applied"][-1])
-            live.assist = bool(block["assist"][-1])
-        elif "f_at" in block:  # a force field's size (N)
-            live.latest_force_n = float(block["f_an"][-1] + block["f_at"][-1])
-            live.assist = live.latest_force_n > 0.0
+        reading = self.spec.live_reading(block)
+        if reading.torque_nm is not None:
+            live.latest_torque_nm = reading.torque_nm
+        if reading.force_n is not None:
+            live.latest_force_n = reading.force_n
+        live.assist = reading.engaged
 
     def _on_event(self, ev: Event) -> None:
         live = self.live
@@ -431,7 +432,7 @@ class SessionRun:
         row = Trial(
             session_id=self.session_id,
             index=index,
-            device=device(c["device"]).kind,
+            device=self.spec.kind,
             kind="in_progress",
             measures={},
             t_start_s=t0,

@@ -277,6 +277,7 @@ class EndEffectorPlant(EEPlant):
         self.radius = radius
         self.model = mujoco.MjModel.from_xml_string(ee_model.end_effector_mjcf())
         self.data = mujoco.MjData(self.model)
+        self._ctrl: memoryview[float] = memoryview(self.data.ctrl)
         self._step = gil_holding_step(self.model, self.data)
         self.dt = float(self.model.opt.timestep)
         self.control_period = control_period
@@ -325,7 +326,7 @@ class EndEffectorPlant(EEPlant):
         self._command: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._last = Measurement(0.0, 0.0, self.hand_position(), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         self.human_force: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        self._qd_cmd = np.zeros(self.model.nu)
+        self._qd_cmd: list[float] = [0.0] * self.model.nu
 
     @property
     def t(self) -> float:
@@ -399,14 +400,22 @@ class EndEffectorPlant(EEPlant):
         omega = self.admittance.orientation_rate((0.0, 0.0, 0.0), tuple(err), (0.0, 0.0, 0.0))
         mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self._site)
         qd = joint_velocities(self._jac, np.concatenate([xdot, omega]), damping=0.02)  # eq. 9
-        # the robot's joint speed and acceleration limits (as a UR5's speedj)
+        # the robot's joint speed and acceleration limits (as a UR5's speedj), on plain floats:
+        # six comparisons cost less than one numpy call
         step = JOINT_ACCEL_LIMIT * dt
         prev = self._qd_cmd
-        # (the ufuncs themselves: np.clip's Python wrapper costs more than the clipping here)
-        qd = np.minimum(np.maximum(qd, prev - step), prev + step)
-        qd = np.minimum(np.maximum(qd, -JOINT_SPEED_LIMIT), JOINT_SPEED_LIMIT)
-        self._qd_cmd = qd
-        d.ctrl[:] = qd
+        ctrl = self._ctrl
+        out: list[float] = []
+        for k, v in enumerate(qd.tolist()):
+            p = prev[k]
+            lo, hi = p - step, p + step
+            v = lo if v < lo else v
+            v = hi if v > hi else v
+            v = -JOINT_SPEED_LIMIT if v < -JOINT_SPEED_LIMIT else v
+            v = JOINT_SPEED_LIMIT if v > JOINT_SPEED_LIMIT else v
+            ctrl[k] = v
+            out.append(v)
+        self._qd_cmd = out
         n = max(1, round(dt / self.dt))
         # the hand force is updated at the control rate (125 Hz, far above human bandwidth)
         v = meas.velocity

@@ -28,8 +28,7 @@ from backend.sim.patient import (
     min_jerk,
 )
 
-EXO_TASKS = ("pick_and_place", "table_to_mouth")
-ALL_TASKS = (*EXO_TASKS, "circle_tracking")
+EXO_TASKS = tuple(TASKS)  # the automaton's tasks: pick_and_place, table_to_mouth
 PHASE_SAMPLES = 101
 
 #: seed 2, section 4.1: six laps, two of each mode
@@ -49,10 +48,6 @@ class ExoTask:
     @property
     def joint(self) -> str:
         return self.phases[0].joint
-
-    @property
-    def device(self) -> str:
-        return "exoskeleton"
 
     def phase_targets(self, q_start: float) -> list[tuple[float, float]]:
         """(start, end) angle (rad) of each phase when every phase is completed exactly."""
@@ -188,7 +183,6 @@ class CircleTask:
     lap_time_limit_s: float = 60.0
 
     name = "circle_tracking"
-    device = "end_effector"
 
     def trajectory(self) -> CircleTrajectory:
         return CircleTrajectory(self.center, self.radius)

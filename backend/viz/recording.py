@@ -567,3 +567,55 @@ def close_stream(rec: rr.RecordingStream) -> None:
             rerun_bindings.flush_and_cleanup_orphaned_recordings()
         except (ImportError, AttributeError):  # pragma: no cover - older or newer SDKs
             pass
+
+
+# -- one view per device: what the recording draws and how it logs a device's signals ----------
+
+
+@dataclass(frozen=True)
+class ExoView:
+    """The exoskeleton's recording: the patient's arm, joint torques against tau0."""
+
+    geom: ArmGeometry
+    tau0: float | None = None
+
+    def start(self, rec: rr.RecordingStream) -> None:
+        start_exo_recording(rec, self.geom, tau0=self.tau0)
+
+    def block(
+        self, rec: rr.RecordingStream, s: Mapping[str, NDArray[np.float64]], offset: int
+    ) -> None:
+        log_exo_block(rec, s, offset, tau0=self.tau0)
+
+    def write(self, path: str | Path, recording_id: str, trials: Iterable[TrialTrace]) -> Path:
+        return write_exo_rrd(path, recording_id, self.geom, trials, tau0=self.tau0)
+
+
+@dataclass(frozen=True)
+class CircleView:
+    """The end effector's recording: the circle, the hand's path, the force field."""
+
+    geom: CircleGeometry
+    force_limit_n: float | None = None
+    r_s_m: float | None = None
+
+    def start(self, rec: rr.RecordingStream) -> None:
+        start_circle_recording(rec, self.geom, self.force_limit_n, self.r_s_m)
+
+    def block(
+        self, rec: rr.RecordingStream, s: Mapping[str, NDArray[np.float64]], offset: int
+    ) -> None:
+        log_circle_block(rec, s, offset, force_limit_n=self.force_limit_n, r_s_m=self.r_s_m)
+
+    def write(self, path: str | Path, recording_id: str, trials: Iterable[TrialTrace]) -> Path:
+        return write_circle_rrd(
+            path,
+            recording_id,
+            self.geom,
+            trials,
+            force_limit_n=self.force_limit_n,
+            r_s_m=self.r_s_m,
+        )
+
+
+DeviceView = ExoView | CircleView

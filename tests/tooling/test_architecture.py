@@ -68,11 +68,17 @@ LAYERS: dict[str, Layer] = {
     "backend.devices.declare": Layer(third_party=()),
     "backend.devices.registry": Layer(
         may_import=("backend.devices.declare", "backend.devices.kinds"),
-        typing_only=("backend.safety", "backend.sim"),
+        typing_only=("backend.safety", "backend.sim", "backend.viz"),
         never=WEB + DATABASE,
     ),
     "backend.devices": Layer(  # the device modules and play: the simulator behind the registry
-        may_import=("backend.devices", "backend.sim", "backend.safety", "backend.controller"),
+        may_import=(
+            "backend.devices",
+            "backend.sim",
+            "backend.safety",
+            "backend.controller",
+            "backend.viz",  # each device's recording view
+        ),
         never=WEB + DATABASE,
     ),
     "backend.sim": Layer(
