@@ -144,6 +144,8 @@ SPEC = register(
                 "Circle tracking (end effector)",
                 6,
                 "Guide the robot's handle round a circle on the table, lap after lap.",
+                "Laps of the circle, each with the subject's behaviour for it; the paper uses six "
+                "(two active, two poor, two slacking).",
             ),
         ),
         controllers=(

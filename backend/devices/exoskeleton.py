@@ -133,6 +133,11 @@ def live_reading(block: Mapping[str, NDArray[np.float64]]) -> LiveReading:
     return LiveReading(torque_nm=float(block["tau_applied"][-1]), engaged=bool(block["assist"][-1]))
 
 
+TRIALS_HELP = (
+    "With FASF-AAN or ranked assistance the first trial is unassisted and measures the patient "
+    "(T1); the device helps from the second on. The paper uses 10."
+)
+
 SPEC = register(
     DeviceSpec(
         kind=Device.EXOSKELETON,
@@ -146,12 +151,14 @@ SPEC = register(
                 "Pick and place (shoulder)",
                 10,
                 "Move an object across the table and back: the shoulder in three phases.",
+                TRIALS_HELP,
             ),
             TaskSpec(
                 Task.TABLE_TO_MOUTH,
                 "Table to mouth (elbow)",
                 10,
                 "Bring the hand from the table to the mouth and back: the elbow in two phases.",
+                TRIALS_HELP,
             ),
         ),
         controllers=(

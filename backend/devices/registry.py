@@ -43,6 +43,7 @@ class TaskSpec:
     label: str
     default_trials: int
     description: str = ""
+    trials_help: str = ""  # what the number of trials (or laps) means, in plain words
 
 
 @dataclass(frozen=True)

@@ -53,6 +53,7 @@ def protocol_options() -> list[dict[str, Any]]:
                     "task": task.name,
                     "label": task.label,
                     "description": task.description,
+                    "trials_help": task.trials_help,
                     "device": spec.kind,
                     "device_label": spec.label,
                     "result_noun": spec.result_noun,

@@ -52,6 +52,7 @@ class ProtocolOption(BaseModel):
     task: str
     label: str
     description: str
+    trials_help: str = Field(description="what the number of trials (or laps) means")
     device: str
     device_label: str
     result_noun: str = Field(description="what one result of this task is called: trial, lap")
