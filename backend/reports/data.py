@@ -1,4 +1,5 @@
-"""The rows a report is built from (filled by backend.services.reports from the database)."""
+"""The rows a report is built from (filled by backend.services.reports from the database), and
+each device's columns, derived from its result class (``backend.devices.declare.measures_of``)."""
 
 from __future__ import annotations
 
@@ -6,24 +7,59 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Any
 
-#: the per-trial table's columns: (field, header, unit, format); units in every header
-TRIAL_COLUMNS: tuple[tuple[str, str, str, str], ...] = (
-    ("index", "trial", "", "d"),
-    ("kind", "kind", "", "s"),
-    ("completed", "completed", "", "b"),
-    ("completion_time_s", "time", "s", ".1f"),
-    ("q_rms", "q_rms", "1", ".3f"),
-    ("theta_t", "theta_t", "1", ".2f"),
-    ("theta_p", "theta_p", "1", ".2f"),
-    ("fa", "FA", "0-4", ".2f"),
-    ("time_level", "time level", "0-3", "d"),
-    ("qom_level", "QoM level", "0-3", "d"),
-    ("ranked_level", "ranked level", "0-3", "d"),
-    ("tau_aan_nm", "tau_AAN", "N.m", ".2f"),
-    ("mean_torque_nm", "mean torque", "N.m", ".2f"),
-    ("peak_torque_nm", "peak torque", "N.m", ".2f"),
-    ("torque_pct", "torque", "% of max", ".1f"),
-)
+from backend.devices.declare import MeasureField
+from backend.devices.registry import device
+
+
+@dataclass(frozen=True)
+class Column:
+    """One column of a device's per-trial table: a measure of its result class."""
+
+    name: str  # the measure's field name (the API's and the CSV's)
+    label: str
+    unit: str
+    fmt: str  # ".2f", "d", "s", "b" (yes/no)
+    help: str
+    level: str  # "clinical" or "advanced"
+    numeric: bool
+
+    @property
+    def header(self) -> str:
+        """What a person reads: ``Lap time (s)``; a column without a unit keeps its label."""
+        return f"{self.label} ({self.unit})" if self.unit else self.label
+
+    @classmethod
+    def of(cls, m: MeasureField) -> Column:
+        i = m.info
+        return cls(m.name, i.label, i.unit, i.fmt, i.help, i.level, m.type in ("float", "int"))
+
+
+def is_scale(unit: str) -> bool:
+    """A score declared on a 0-N scale: its "unit" is the range (``0-4``)."""
+    lo, _, hi = unit.partition("-")
+    return lo.isdigit() and hi.isdigit()
+
+
+def columns(device_kind: str) -> tuple[Column, ...]:
+    """The device's per-trial columns, in its result class's order."""
+    return tuple(Column.of(m) for m in device(device_kind).measures)
+
+
+def column(device_kind: str, name: str) -> Column | None:
+    return next((c for c in columns(device_kind) if c.name == name), None)
+
+
+def cell(v: object, fmt: str) -> str:
+    """A value as a person reads it (``-`` when missing)."""
+    if v is None:
+        return "-"
+    if fmt == "b":
+        return "yes" if v else "no"
+    if fmt == "s":
+        return str(v)
+    if fmt == "d":
+        return str(int(v))  # type: ignore[call-overload]
+    return format(float(v), fmt)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -41,6 +77,10 @@ class PatientInfo:
     therapist: str
 
 
+#: the fields every stored trial has besides its device's measures
+COMMON = ("id", "index", "device", "kind", "completed", "t_start_s")
+
+
 @dataclass(frozen=True)
 class TrialRow:
     """One stored trial (or lap): the common columns and the device's measures by name."""
@@ -54,14 +94,13 @@ class TrialRow:
     measures: dict[str, Any] = field(default_factory=dict)
 
     def value(self, name: str) -> Any:
-        if name in ("id", "index", "device", "kind", "completed", "t_start_s"):
+        if name in COMMON:
             return getattr(self, name)
         return self.measures.get(name)
 
-    def __getattr__(self, name: str) -> Any:  # TEMPORARY: the reports read measures by name
-        if name.startswith("__"):
-            raise AttributeError(name)
-        return self.__dict__.get("measures", {}).get(name)
+    def number(self, name: str) -> float | None:
+        v = self.value(name)
+        return None if v is None or isinstance(v, bool) else float(v)
 
 
 @dataclass(frozen=True)
@@ -84,19 +123,22 @@ class SessionInfo:
     started_at: datetime | None
     ended_at: datetime | None
     torque_limit: float  # the device's limit, what "% of max" refers to (tau0 or force limit)
-    torque_unit: str  # "N.m" (exoskeleton) or "N" (end effector)
+    torque_unit: str  # the limit's unit: "N·m" (exoskeleton) or "N" (end effector)
+
+    @property
+    def noun(self) -> str:
+        """What one result of this session is called: "trial", "lap"."""
+        return device(self.device).result_noun
 
 
 @dataclass(frozen=True)
 class TrialSignals:
-    """One trial's signals over time (decimated for plotting)."""
+    """One trial's signals over time (decimated for plotting), by the device's signal names."""
 
     trial_index: int
-    t: list[float]
-    angle_rad: list[float]
-    tau_ref: list[float]
-    tau_applied: list[float]
-    tau_patient: list[float]
+    kind: str
+    columns: dict[str, list[float]]
+    units: dict[str, str]
     why: str  # why this trial represents the session
 
 
@@ -106,7 +148,7 @@ class SessionData:
     session: SessionInfo
     trials: list[TrialRow]
     representative: TrialSignals | None = None
-    previous_mean_fa: float | None = None  # the patient's previous session of the same task
+    previous_mean: float | None = None  # the headline measure of the previous session (task)
     previous_session_id: int | None = None
     generated_at: datetime | None = None
 

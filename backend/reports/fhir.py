@@ -1,7 +1,12 @@
 """FHIR R4 export: a ``collection`` Bundle per patient with Patient, Device, one Procedure per
-session and one Observation per scored trial (FA, the ARAT-adapted levels, and components for
-theta_t, theta_p, time and q_rms with UCUM units), coded with the project's own CodeSystem
+session and one Observation per scored trial or lap, coded with the project's own CodeSystem
 (docs/fhir.md; no LOINC codes exist for these measures).
+
+An Observation's value is the device's headline measure (an exoskeleton trial's FA, a lap's
+mean distance from the path in mm) and its components are the result's other numeric measures,
+each with its UCUM unit (a lap's ANAF / ATAF in N; an exoskeleton trial's theta_t, theta_p,
+time, q_rms, tau_AAN and the ARAT-adapted levels as before). The codes and the units are derived
+from the result classes' declarations; the exoskeleton's codes of earlier exports are kept.
 
 The Bundle is validated with ``fhir.resources`` (its R4B models: the R4-family release it ships
 for pydantic v2; the elements used here are the same in R4 4.0.1 and R4B 4.3.0).
@@ -14,7 +19,16 @@ import uuid
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
-from backend.reports.data import PatientProgress, SessionData, TrialRow
+from backend.devices.registry import device, devices
+from backend.reports.data import (
+    Column,
+    PatientProgress,
+    SessionData,
+    TrialRow,
+    columns,
+    is_scale,
+)
+from backend.reports.profiles import report_of
 
 #: the project's CodeSystem (docs/fhir.md)
 CODE_SYSTEM = "https://reachassist.example/fhir/CodeSystem/aan-measures"
@@ -66,7 +80,21 @@ CONCEPTS: dict[str, tuple[str, str]] = {
         "A session of robot-assisted arm training with an assist-as-needed controller.",
     ),
 }
-UNITS = {"completion-time": "s", "tau-aan": "N.m"}  # the others are dimensionless: UCUM "1"
+#: the codes of earlier exports, by measure name (any other measure's code is its name, dashed)
+CODES = {"fa": "fa-score", "completion_time_s": "completion-time", "tau_aan_nm": "tau-aan"}
+#: a declared unit as UCUM; a score on a 0-N scale is dimensionless ("1"), a headline score
+#: "{score}"; an unknown unit is refused (no Observation goes out with a guessed unit)
+UCUM_UNITS = {
+    "": "1",
+    "s": "s",
+    "mm": "mm",
+    "mm²": "mm2",
+    "N": "N",
+    "N²": "N2",
+    "N/m": "N/m",
+    "N·m": "N.m",
+    "% of max": "%",
+}
 GENDER = {"female": "female", "male": "male", "other": "other", "unknown": "unknown"}
 PROCEDURE_STATUS = {
     "configured": "preparation",
@@ -78,10 +106,41 @@ PROCEDURE_STATUS = {
     "failed": "stopped",
     "interrupted": "stopped",
 }
-DEVICE_NAME = {
-    "exoskeleton": "5-DOF upper-limb exoskeleton (simulated)",
-    "end_effector": "UR5-based end-effector robot (simulated)",
-}
+
+
+def code_of(name: str) -> str:
+    return CODES.get(name, name.replace("_", "-"))
+
+
+def ucum(unit: str) -> str:
+    if is_scale(unit):
+        return "1"
+    if unit not in UCUM_UNITS:
+        raise ValueError(f"no UCUM unit is known for {unit!r}")
+    return UCUM_UNITS[unit]
+
+
+def _coded(c: Column) -> bool:
+    """A measure that goes out as an Observation's value or component (a number, not the
+    trial's number)."""
+    return c.numeric and c.name != "index"
+
+
+def concepts() -> dict[str, tuple[str, str]]:
+    """The CodeSystem's concepts: the hand-written ones of earlier exports, then every coded
+    measure of every device from its declaration."""
+    out = dict(CONCEPTS)
+    for spec in devices():
+        for c in columns(spec.kind):
+            code = code_of(c.name)
+            if _coded(c) and code not in out:
+                unit = f" In {c.unit}." if c.unit and not is_scale(c.unit) else ""
+                scale = f" On a {c.unit} scale." if is_scale(c.unit) else ""
+                out[code] = (
+                    c.label,
+                    f"{c.help}{unit}{scale} ({spec.label}, per {spec.result_noun}).",
+                )
+    return out
 
 
 def _urn(kind: str, key: str) -> str:
@@ -93,12 +152,12 @@ def _instant(d: datetime) -> str:
 
 
 def _coding(code: str) -> dict[str, Any]:
-    return {"coding": [{"system": CODE_SYSTEM, "code": code, "display": CONCEPTS[code][0]}]}
+    return {"coding": [{"system": CODE_SYSTEM, "code": code, "display": concepts()[code][0]}]}
 
 
-def _quantity(code: str, value: float) -> dict[str, Any]:
-    unit = UNITS.get(code, "1")
-    return {"value": value, "unit": unit, "system": UCUM, "code": unit}
+def _quantity(unit: str, value: float) -> dict[str, Any]:
+    u = ucum(unit)
+    return {"value": value, "unit": u, "system": UCUM, "code": u}
 
 
 def code_system() -> dict[str, Any]:
@@ -114,49 +173,59 @@ def code_system() -> dict[str, Any]:
         "caseSensitive": True,
         "concept": [
             {"code": c, "display": d, "definition": definition}
-            for c, (d, definition) in CONCEPTS.items()
+            for c, (d, definition) in concepts().items()
         ],
     }
+
+
+def _component(c: Column, value: float) -> dict[str, Any]:
+    if c.fmt == "d":
+        return {"code": _coding(code_of(c.name)), "valueInteger": int(value)}
+    return {"code": _coding(code_of(c.name)), "valueQuantity": _quantity(c.unit, value)}
 
 
 def _observation(
     sd: SessionData, t: TrialRow, patient_ref: str, proc_ref: str, device_ref: str
 ) -> dict[str, Any]:
+    """The trial's headline measure with the others as components (all from the result class)."""
     start = sd.session.started_at or sd.session.created_at
-    comps: list[dict[str, Any]] = []
-    for code, value in (
-        ("theta-t", t.theta_t),
-        ("theta-p", t.theta_p),
-        ("completion-time", t.completion_time_s),
-        ("q-rms", t.q_rms),
-        ("tau-aan", t.tau_aan_nm),
-    ):
-        if value is not None:
-            comps.append({"code": _coding(code), "valueQuantity": _quantity(code, value)})
-    for code, level in (
-        ("time-level", t.time_level),
-        ("qom-level", t.qom_level),
-        ("ranked-level", t.ranked_level),
-    ):
-        if level is not None:
-            comps.append({"code": _coding(code), "valueInteger": int(level)})
-    assert t.fa is not None
-    return {
+    r = report_of(sd.session.device)
+    head = r.headline
+    assert head is not None
+    value = t.number(head.name)
+    assert value is not None
+    comps = [
+        _component(c, v)
+        for c in columns(sd.session.device)
+        if _coded(c) and c.name != head.name and (v := t.number(c.name)) is not None
+    ]
+    if is_scale(head.unit):
+        lo, _, hi = head.unit.partition("-")
+        quantity = {"value": value, "unit": "{score}", "system": UCUM, "code": "{score}"}
+        ranges = [{"low": {"value": int(lo)}, "high": {"value": int(hi)}, "text": head.unit}]
+    else:
+        quantity, ranges = _quantity(head.unit, value), []
+    obs: dict[str, Any] = {
         "resourceType": "Observation",
         "identifier": [{"system": f"{CODE_SYSTEM}/trial", "value": str(t.id)}],
         "status": "final",
         "category": [
             {"coding": [{"system": OBS_CATEGORY, "code": "therapy", "display": "Therapy"}]}
         ],
-        "code": {**_coding("fa-score"), "text": f"FA of trial {t.index} ({t.kind})"},
+        "code": {
+            **_coding(code_of(head.name)),
+            "text": f"{head.label} of {r.noun} {t.index} ({t.kind})",
+        },
         "subject": {"reference": patient_ref},
         "partOf": [{"reference": proc_ref}],
         "device": {"reference": device_ref},
         "effectiveDateTime": _instant(start + timedelta(seconds=t.t_start_s)),
-        "valueQuantity": {"value": t.fa, "unit": "{score}", "system": UCUM, "code": "{score}"},
-        "referenceRange": [{"low": {"value": 0}, "high": {"value": 4}, "text": "0-4 (N = 4)"}],
+        "valueQuantity": quantity,
         "component": comps,
     }
+    if ranges:
+        obs["referenceRange"] = ranges
+    return obs
 
 
 def patient_bundle(progress: PatientProgress) -> dict[str, Any]:
@@ -208,7 +277,12 @@ def patient_bundle(progress: PatientProgress) -> dict[str, Any]:
                     "resourceType": "Device",
                     "identifier": [{"system": f"{CODE_SYSTEM}/device", "value": key}],
                     "status": "active",
-                    "deviceName": [{"name": DEVICE_NAME[s.device], "type": "user-friendly-name"}],
+                    "deviceName": [
+                        {
+                            "name": f"{device(s.device).description} (simulated)",
+                            "type": "user-friendly-name",
+                        }
+                    ],
                     "modelNumber": s.device_model_version,
                     "version": [{"value": f"{s.controller} controller v{s.controller_version}"}],
                 },
@@ -231,7 +305,7 @@ def patient_bundle(progress: PatientProgress) -> dict[str, Any]:
                 {
                     "text": f"controller {s.controller} v{s.controller_version}, parameters "
                     f"{json.dumps(s.params, sort_keys=True)} (hash {s.params_hash}); "
-                    f"{len(sd.trials)} of {s.trials_planned} trials; status {s.status}"
+                    f"{len(sd.trials)} of {s.trials_planned} {sd.session.noun}s; status {s.status}"
                     + (f" ({s.status_reason})" if s.status_reason else "")
                 }
             ],
@@ -239,8 +313,9 @@ def patient_bundle(progress: PatientProgress) -> dict[str, Any]:
         if performed:
             proc["performedPeriod"] = performed
         add(proc_ref, proc)
+        head = report_of(s.device).headline
         for t in sd.trials:
-            if t.fa is not None:
+            if head is not None and t.number(head.name) is not None:
                 add(
                     _urn("Observation", str(t.id)),
                     _observation(sd, t, patient_ref, proc_ref, devices[key]),

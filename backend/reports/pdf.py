@@ -28,9 +28,18 @@ from reportlab.platypus import (
     TableStyle,
 )
 
+from backend.devices.registry import device, devices
 from backend.reports import plots
-from backend.reports.data import TRIAL_COLUMNS, PatientInfo, PatientProgress, SessionData
-from backend.reports.summary import summarise
+from backend.reports.data import (
+    Column,
+    PatientInfo,
+    PatientProgress,
+    SessionData,
+    cell,
+    columns,
+)
+from backend.reports.profiles import report_of
+from backend.reports.summary import Summary, amount, summarise
 
 FONT, BOLD = "DejaVuSans", "DejaVuSans-Bold"
 MARGIN = 16 * mm
@@ -150,34 +159,20 @@ def _kv_table(rows: list[list[str]], st: dict[str, ParagraphStyle]) -> Table:
     return t
 
 
-def _cell(v: object, fmt: str) -> str:
-    if v is None:
-        return "-"
-    if fmt == "b":
-        return "yes" if v else "no"
-    if fmt == "s":
-        return str(v)
-    if fmt == "d":
-        return str(int(v))  # type: ignore[call-overload]
-    return format(float(v), fmt)  # type: ignore[arg-type]
-
-
-def _trial_table(data: SessionData, st: dict[str, ParagraphStyle]) -> Table:
-    cols = [
-        c
-        for c in TRIAL_COLUMNS
-        if not (c[0] == "tau_aan_nm" and data.session.device != "exoskeleton")
-    ]
+def _trial_table(data: SessionData, cols: Sequence[Column], st: dict[str, ParagraphStyle]) -> Table:
     head = [
-        Paragraph(_esc(h) + (f"<br/>({_esc(u)})" if u else ""), st["head"]) for _, h, u, _ in cols
+        Paragraph(_esc(c.label) + (f"<br/>({_esc(c.unit)})" if c.unit else ""), st["head"])
+        for c in cols
     ]
     body = [
-        [Paragraph(_cell(t.value(f), fmt), st["cell"]) for f, _, _, fmt in cols]
+        [Paragraph(_esc(cell(t.value(c.name), c.fmt)), st["cell"]) for c in cols]
         for t in data.trials
     ]
-    wide = {"kind": 17 * mm, "index": 9 * mm}
-    rest = (WIDTH - sum(wide.get(c[0], 0) for c in cols)) / sum(c[0] not in wide for c in cols)
-    widths = [wide.get(c[0], rest) for c in cols]
+    wide = {"kind": 19 * mm, "index": 12 * mm, "completed": 17 * mm, "subject_mode": 20 * mm}
+    rest = (WIDTH - sum(wide.get(c.name, 0) for c in cols)) / max(
+        1, sum(c.name not in wide for c in cols)
+    )
+    widths = [wide.get(c.name, rest) for c in cols]
     table = Table([head, *body], repeatRows=1, colWidths=widths)
     table.setStyle(
         TableStyle(
@@ -191,6 +186,16 @@ def _trial_table(data: SessionData, st: dict[str, ParagraphStyle]) -> Table:
         )
     )
     return table
+
+
+def _legend(cols: Sequence[Column], data: SessionData) -> str:
+    """What each column means, from its declaration (and what "% of max" refers to)."""
+    s = data.session
+    parts = [f"<b>{_esc(c.label)}</b>: {_esc(c.help)}" for c in cols if c.name != "index"]
+    share = report_of(s.device).share_of_max
+    if share is not None and any(c.name == share.name for c in cols):
+        parts.append(f"{_esc(share.unit)} refers to {s.torque_limit:g} {_esc(s.torque_unit)}.")
+    return " ".join(parts)
 
 
 def _image(png: bytes, width: float) -> Image:
@@ -228,6 +233,13 @@ def session_report(data: SessionData) -> bytes:
     st = _styles()
     s, p = data.session, data.patient
     summary = summarise(data)
+    spec = device(s.device)
+    r = report_of(s.device)
+    noun = r.noun
+    title = noun.capitalize()
+    cols = columns(s.device)
+    clinical = [c for c in cols if c.level == "clinical"]
+    advanced = [cols[0], *(c for c in cols if c.level == "advanced")]
     generated = data.generated_at or datetime.now(UTC)
     story: list[Any] = [
         Paragraph(f"Rehabilitation session report - session {s.id}", st["h1"]),
@@ -241,7 +253,12 @@ def session_report(data: SessionData) -> bytes:
         Paragraph("Session", st["h2"]),
         _kv_table(
             [
-                ["Device", f"{s.device} (model {s.device_model_version})", "Task", s.task],
+                [
+                    "Device",
+                    f"{spec.label} ({s.device}, model {s.device_model_version})",
+                    "Task",
+                    f"{_task_label(s.device, s.task)} ({s.task})",
+                ],
                 [
                     "Controller",
                     f"{s.controller} v{s.controller_version}",
@@ -250,7 +267,7 @@ def session_report(data: SessionData) -> bytes:
                 ],
                 ["Started", _when(s.started_at), "Ended", _when(s.ended_at)],
                 [
-                    "Trials",
+                    f"{title}s",
                     f"{len(data.trials)} of {s.trials_planned}",
                     "Virtual patient",
                     f"{s.sim_profile or '-'} (seed {s.seed})",
@@ -264,30 +281,37 @@ def session_report(data: SessionData) -> bytes:
         ),
         Paragraph("Summary", st["h2"]),
         *[Paragraph(_esc(x), st["body"]) for x in summary.sentences],
-        Paragraph("Trials", st["h2"]),
-        Paragraph(
-            "Trial 1 is the unassisted evaluation. FA: functional ability (seed 1 eqs. 3-6); "
-            "levels: ARAT-adapted 0-3; tau_AAN: the assistance set for the trial (eq. 7); "
-            f"torque % of max: mean |assistance| as % of {s.torque_limit:g} {s.torque_unit}.",
-            st["small"],
-        ),
+        Paragraph(f"{title}s", st["h2"]),
+        Paragraph(_legend(clinical, data), st["small"]),
         Spacer(1, 2 * mm),
-        _trial_table(data, st) if data.trials else Paragraph("No trial was stored.", st["body"]),
+        _trial_table(data, clinical, st)
+        if data.trials
+        else Paragraph(f"No {noun} was stored.", st["body"]),
     ]
-    if data.trials:
+    if data.trials and len(advanced) > 1:
         story += [
-            Paragraph("Across trials", st["h2"]),
-            _image(plots.across_trials(data.trials, s.torque_unit), WIDTH),
+            Paragraph("Research detail", st["h2"]),
+            Paragraph(_legend(advanced, data), st["small"]),
+            Spacer(1, 2 * mm),
+            _trial_table(data, advanced, st),
         ]
-    if data.representative is not None:
+    if data.trials and r.headline is not None:
+        story.append(
+            KeepTogether(
+                [
+                    Paragraph(f"Across {noun}s", st["h2"]),
+                    _image(plots.across_trials(data.trials, r.headline, r.assistance, noun), WIDTH),
+                ]
+            )
+        )
+    rep = data.representative
+    if rep is not None and r.profile.trial_plot is not None:
         story += [
             KeepTogether(
                 [
-                    Paragraph(
-                        f"A representative trial: trial {data.representative.trial_index}", st["h2"]
-                    ),
-                    Paragraph(_esc(data.representative.why), st["small"]),
-                    _image(plots.trial_over_time(data.representative), WIDTH),
+                    Paragraph(f"A representative {noun}: {noun} {rep.trial_index}", st["h2"]),
+                    Paragraph(_esc(rep.why), st["small"]),
+                    _image(r.profile.trial_plot(rep), WIDTH),
                 ]
             )
         ]
@@ -312,19 +336,13 @@ def patient_report(progress: PatientProgress) -> bytes:
     ]
     rows = [
         [
-            "session",
-            "date",
-            "task",
-            "controller",
-            "status",
-            "trials",
-            "mean FA",
-            "assist. (% max)",
-            "level",
+            *("session", "date", "task", "controller", "status", "results"),
+            *("main result (mean)", "assistance (mean)", "level"),
         ]
     ]
     for sd in progress.sessions:
         sm = summarise(sd)
+        r = report_of(sd.session.device)
         rows.append(
             [
                 str(sd.session.id),
@@ -332,14 +350,18 @@ def patient_report(progress: PatientProgress) -> bytes:
                 sd.session.task,
                 sd.session.controller,
                 sd.session.status,
-                str(len(sd.trials)),
-                _cell(sm.mean_fa, ".2f"),
-                _cell(sm.mean_torque_pct, ".1f"),
-                _cell(sm.level, "d"),
+                f"{len(sd.trials)} {r.noun}s",
+                _headline_cell(sm),
+                _assistance_cell(sd, sm),
+                cell(sm.level, "d"),
             ]
         )
+    widths = [12, 21, 24, 22, 19, 13, 34, 0, 11]
+    widths[7] = WIDTH / mm - sum(widths)
     story.append(
-        _grid(rows, st) if progress.sessions else Paragraph("No sessions yet.", st["body"])
+        _grid(rows, st, [w * mm for w in widths])
+        if progress.sessions
+        else Paragraph("No sessions yet.", st["body"])
     )
     story.append(Paragraph("Clinical assessments (therapist-entered)", st["h2"]))
     arows = [["date", "instrument", "score", "of", "notes"]] + [
@@ -354,12 +376,57 @@ def patient_report(progress: PatientProgress) -> bytes:
     if progress.sessions or progress.assessments:
         story += [
             Paragraph("Progress over time", st["h2"]),
-            _image(plots.progress(progress.sessions, progress.assessments), WIDTH),
+            _image(_progress_plot(progress), WIDTH),
         ]
     story.append(_signature(st))
     return _build(
         story, f"{p.display_name} - MRN {p.mrn} - progress report", f"Progress of {p.mrn}"
     )
+
+
+def _task_label(kind: str, task: str) -> str:
+    try:
+        return device(kind).task(task).label
+    except ValueError:
+        return task
+
+
+def _headline_cell(sm: Summary) -> str:
+    c = sm.headline
+    if c is None or sm.mean is None:
+        return "-"
+    return f"{c.label}: {amount(sm.mean, c)}"
+
+
+def _assistance_cell(sd: SessionData, sm: Summary) -> str:
+    """The mean share of the maximum where the device has one, else its mean forces."""
+    if sm.mean_share_pct is not None:
+        return f"{sm.mean_share_pct:.1f} % of max"
+    r = report_of(sd.session.device)
+    assisted = [t for t in sd.trials if t.kind == "assisted"]
+    parts = []
+    for c in r.assistance if r.share_of_max is None else ():
+        xs = [v for v in (t.number(c.name) for t in assisted) if v is not None]
+        if xs:
+            parts.append(f"{c.label}: {cell(sum(xs) / len(xs), c.fmt)} {c.unit}")
+    return "; ".join(parts) or "-"
+
+
+def _progress_plot(progress: PatientProgress) -> bytes:
+    """A panel per device the patient trained on (its headline measure), then the assistance as
+    % of the maximum beside the clinical scores."""
+    panels: list[plots.Panel] = []
+    share: list[tuple[Sequence[SessionData], Column]] = []
+    for spec in devices():
+        mine = [sd for sd in progress.sessions if sd.session.device == spec.kind]
+        r = report_of(spec.kind)
+        if not mine or r.headline is None:
+            continue
+        words = f"{r.headline.label} per {r.noun} ({spec.label.lower()} sessions)"
+        panels.append((mine, r.headline, words))
+        if r.share_of_max is not None:
+            share.append((mine, r.share_of_max))
+    return plots.progress(panels, share, progress.assessments)
 
 
 #: the most text a table cell shows (a row must fit on a page: a longer note is in the record)
@@ -370,12 +437,16 @@ def _excerpt(text: str) -> str:
     return text if len(text) <= CELL_CHARS else text[: CELL_CHARS - 1].rstrip() + "…"
 
 
-def _grid(rows: Sequence[Sequence[str]], st: dict[str, ParagraphStyle]) -> Table:
+def _grid(
+    rows: Sequence[Sequence[str]],
+    st: dict[str, ParagraphStyle],
+    widths: Sequence[float] | None = None,
+) -> Table:
     cells = [
         [Paragraph(_esc(_excerpt(c)), st["head"] if i == 0 else st["cell"]) for c in r]
         for i, r in enumerate(rows)
     ]
-    t = Table(cells, repeatRows=1, colWidths=[WIDTH / len(rows[0])] * len(rows[0]))
+    t = Table(cells, repeatRows=1, colWidths=widths or [WIDTH / len(rows[0])] * len(rows[0]))
     t.setStyle(
         TableStyle(
             [

@@ -1,15 +1,20 @@
-"""The report's figures (matplotlib, object API: no pyplot state, safe in worker threads)."""
+"""The report's figures (matplotlib, object API: no pyplot state, safe in worker threads).
+
+Axes are labelled from the devices' declarations (a measure's label and unit, a signal's unit)."""
 
 from __future__ import annotations
 
 import io
 import math
+import re
+import textwrap
 from collections.abc import Sequence
 from datetime import datetime
 
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from backend.reports.data import AssessmentRow, SessionData, TrialRow, TrialSignals
+from backend.reports.data import AssessmentRow, Column, SessionData, TrialRow, TrialSignals
 
 DPI = 200
 BLUE, RED, ORANGE, PURPLE, GREEN, GREY = (
@@ -20,6 +25,7 @@ BLUE, RED, ORANGE, PURPLE, GREEN, GREY = (
     "#2e7d32",
     "#777777",
 )
+COLORS = (RED, ORANGE, GREEN, PURPLE, GREY)
 
 
 def _png(fig: Figure) -> bytes:
@@ -32,43 +38,135 @@ def _nan(v: float | None) -> float:
     return math.nan if v is None else float(v)
 
 
-def across_trials(trials: Sequence[TrialRow], unit: str) -> bytes:
-    """FA per trial (cf. seed 1 Fig. 8) above the assistance per trial (Fig. 9)."""
+def _scale(unit: str) -> tuple[float, float] | None:
+    """The bounds of a score declared as a range (``0-4``), for an honest axis."""
+    m = re.fullmatch(r"(\d+(?:\.\d+)?)-(\d+(?:\.\d+)?)", unit)
+    return (float(m.group(1)), float(m.group(2))) if m else None
+
+
+def axis_label(c: Column, width: int = 26) -> str:
+    """``Mean distance from the path (mm)``, wrapped to fit beside an axis."""
+    return textwrap.fill(f"{c.label} ({c.unit})" if c.unit else c.label, width)
+
+
+def _top_margin(ax: Axes) -> None:
+    """Room above the largest value (bottom at 0: a force, a distance)."""
+    hi = ax.get_ylim()[1]
+    ax.set_ylim(0, hi * 1.15 if hi > 0 else 1.0)
+
+
+def _mark_kinds(ax: Axes, trials: Sequence[TrialRow]) -> None:
+    """Grey behind the trials that were not assisted, labelled with their kind."""
+    seen: set[str] = set()
+    for t in trials:
+        if t.kind != "assisted":
+            label = None if t.kind in seen else t.kind
+            seen.add(t.kind)
+            ax.axvspan(t.index - 0.4, t.index + 0.4, color="#e0e0e0", zorder=0, label=label)
+
+
+def _set_scale(ax: Axes, c: Column) -> None:
+    bounds = _scale(c.unit)
+    if bounds is not None:
+        lo, hi = bounds
+        ax.set_ylim(lo, hi + 0.025 * (hi - lo))
+    else:
+        _top_margin(ax)  # a distance, a force, a time: from 0
+
+
+def across_trials(
+    trials: Sequence[TrialRow], headline: Column, assistance: Sequence[Column], noun: str
+) -> bytes:
+    """The headline measure per trial (seed 1 Fig. 8: FA; a lap: its distance from the path)
+    above the assistance per trial (Fig. 9; a lap: its mean forces)."""
     fig = Figure(figsize=(7.0, 4.4))
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
     x = [t.index for t in trials]
-    ax1.plot(x, [_nan(t.fa) for t in trials], "o-", color=BLUE, label="FA")
-    ax1.set_ylabel("FA (0-4)")
-    ax1.set_ylim(0, 4.1)
+    ax1.plot(x, [_nan(t.number(headline.name)) for t in trials], "o-", color=BLUE)
+    ax1.set_ylabel(axis_label(headline))
+    _set_scale(ax1, headline)
     ax1.grid(alpha=0.3)
-    ax1.set_title("Functional ability and assistance per trial", fontsize=10)
-    if unit == "N.m":
-        ax2.plot(x, [_nan(t.tau_aan_nm) for t in trials], "o-", color=RED, label="tau_AAN")
-    ax2.plot(x, [_nan(t.mean_torque_nm) for t in trials], "s--", color=ORANGE, label="mean")
-    ax2.set_ylabel(f"assistance ({unit})")
-    ax2.set_xlabel("trial")
+    ax1.set_title(f"{headline.label} and assistance per {noun}", fontsize=10)
+    units = sorted({c.unit for c in assistance})
+    for c, color, style in zip(assistance, COLORS, ("o-", "s--", "^-.", "v:"), strict=False):
+        ax2.plot(x, [_nan(t.number(c.name)) for t in trials], style, color=color, label=c.label)
+    ax2.set_ylabel(f"assistance ({', '.join(units)})" if units else "assistance")
+    _top_margin(ax2)
+    _mark_kinds(ax1, trials)
+    _mark_kinds(ax2, trials)
+    ax2.set_xlabel(noun)
     ax2.grid(alpha=0.3)
-    ax2.legend(fontsize=8, loc="upper right")
+    if ax2.get_legend_handles_labels()[0]:
+        ax2.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.32), ncols=4)
     ax2.set_xticks(x)
     fig.tight_layout()
     return _png(fig)
 
 
+def _col(sig: TrialSignals, name: str) -> list[float]:
+    return sig.columns.get(name, [])
+
+
 def trial_over_time(sig: TrialSignals) -> bytes:
-    """One trial's joint angle (above) and reference / applied / patient torque (below)."""
+    """One exoskeleton trial's joint angle (above) and reference / applied / patient torque."""
     fig = Figure(figsize=(7.0, 4.4))
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    ax1.plot(sig.t, [math.degrees(a) for a in sig.angle_rad], color=BLUE)
+    t = _col(sig, "t")
+    ax1.plot(t, [math.degrees(a) for a in _col(sig, "q")], color=BLUE)
     ax1.set_ylabel("joint angle (deg)")
     ax1.grid(alpha=0.3)
     ax1.set_title(f"Trial {sig.trial_index} over time", fontsize=10)
-    ax2.plot(sig.t, sig.tau_ref, "--", color=PURPLE, label="reference")
-    ax2.plot(sig.t, sig.tau_applied, color=RED, label="applied")
-    ax2.plot(sig.t, sig.tau_patient, color=GREEN, label="patient")
-    ax2.set_ylabel("torque (N.m)")
+    unit = sig.units.get("tau_applied", "N·m")
+    ax2.plot(t, _col(sig, "tau_ref"), "--", color=PURPLE, label="reference")
+    ax2.plot(t, _col(sig, "tau_applied"), color=RED, label="applied")
+    ax2.plot(t, _col(sig, "tau_patient"), color=GREEN, label="patient")
+    ax2.set_ylabel(f"torque ({unit})")
     ax2.set_xlabel("time (s)")
     ax2.grid(alpha=0.3)
     ax2.legend(fontsize=8, loc="upper right", ncols=3)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def lap_over_time(sig: TrialSignals, center: tuple[float, float], radius: float) -> bytes:
+    """One lap of circle tracking: the hand's path over the circle (left, in mm, equal axes)
+    and the guiding (normal) and pushing (tangential) assistance forces over time (right)."""
+    fig = Figure(figsize=(7.0, 3.4))
+    ax1, ax2 = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.5]})
+    cx, cy = center
+    k = [2 * math.pi * i / 360 for i in range(361)]
+    ax1.plot(
+        [1000 * (cx + radius * math.cos(a)) for a in k],
+        [1000 * (cy + radius * math.sin(a)) for a in k],
+        "--",
+        color=GREY,
+        label="target circle",
+    )
+    ax1.plot(
+        [1000 * v for v in _col(sig, "x")],
+        [1000 * v for v in _col(sig, "y")],
+        color=BLUE,
+        linewidth=1.2,
+        label="hand",
+    )
+    ax1.set_aspect("equal", adjustable="datalim")
+    ax1.set_xlabel("x (mm)")
+    ax1.set_ylabel("y (mm)")
+    ax1.grid(alpha=0.3)
+    ax1.legend(fontsize=7, loc="upper right")
+    ax1.set_title(f"Lap {sig.trial_index} ({sig.kind}): the hand's path", fontsize=9)
+    t = _col(sig, "t")
+    t0 = t[0] if t else 0.0
+    ts = [v - t0 for v in t]
+    unit = sig.units.get("f_an", "N")
+    ax2.plot(ts, _col(sig, "f_an"), color=RED, label="guiding (normal)")
+    ax2.plot(ts, _col(sig, "f_at"), color=GREEN, label="pushing (tangential)")
+    ax2.set_xlabel("time in the lap (s)")
+    ax2.set_ylabel(f"assistance force ({unit})")
+    _top_margin(ax2)
+    ax2.grid(alpha=0.3)
+    ax2.legend(fontsize=7, loc="upper right")
+    ax2.set_title("Assistance forces", fontsize=9)
     fig.tight_layout()
     return _png(fig)
 
@@ -78,33 +176,67 @@ def _mean(values: Sequence[float | None]) -> float:
     return sum(xs) / len(xs) if xs else math.nan
 
 
-def progress(sessions: Sequence[SessionData], assessments: Sequence[AssessmentRow]) -> bytes:
-    """Per session over time: mean FA, mean assistance (% of max); beside them the therapist's
-    ARAT / WMFT scores as % of each scale's maximum."""
-    fig = Figure(figsize=(7.0, 5.0))
-    ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    when: list[datetime] = [s.session.started_at or s.session.created_at for s in sessions]
-    ax1.plot(when, [_mean([t.fa for t in s.trials]) for s in sessions], "o-", color=BLUE)
-    ax1.set_ylabel("mean FA (0-4)")
-    ax1.set_ylim(0, 4.1)
-    ax1.grid(alpha=0.3)
-    ax1.set_title("Progress across sessions", fontsize=10)
-    pct = [_mean([t.torque_pct for t in s.trials if t.kind == "assisted"]) for s in sessions]
-    ax2.plot(when, pct, "s-", color=RED, label="assistance (% of max)")
+def _when(s: SessionData) -> datetime:
+    return s.session.started_at or s.session.created_at
+
+
+#: one panel of the progress figure: (the sessions of one device, its headline measure)
+Panel = tuple[Sequence[SessionData], Column, str]
+
+
+def progress(
+    panels: Sequence[Panel],
+    share: Sequence[tuple[Sequence[SessionData], Column]],
+    assessments: Sequence[AssessmentRow],
+) -> bytes:
+    """Per device, its headline measure over its sessions (each trial a dot, the session's mean
+    a line: FA for the exoskeleton, the distance from the path per lap for circle tracking);
+    below, the assistance as % of the maximum beside the therapist's ARAT / WMFT scores."""
+    rows = len(panels) + 1
+    fig = Figure(figsize=(7.0, 2.4 * rows + 0.6))
+    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+    for ax, (sessions, c, words) in zip(axes, panels, strict=False):
+        for s in sessions:
+            ys = [t.number(c.name) for t in s.trials]
+            pts = [y for y in ys if y is not None]
+            ax.plot([_when(s)] * len(pts), pts, ".", color=BLUE, alpha=0.35)
+        ax.plot(
+            [_when(s) for s in sessions],
+            [_mean([t.number(c.name) for t in s.trials]) for s in sessions],
+            "o-",
+            color=BLUE,
+            label="session mean",
+        )
+        ax.set_ylabel(axis_label(c), fontsize=8)
+        _set_scale(ax, c)
+        ax.grid(alpha=0.3)
+        ax.set_title(words, fontsize=9)
+    last = axes[-1]
+    for (sessions, c), color in zip(share, (RED, ORANGE), strict=False):
+        last.plot(
+            [_when(s) for s in sessions],
+            [_mean([t.number(c.name) for t in s.trials if t.kind == "assisted"]) for s in sessions],
+            "s-",
+            color=color,
+            label=f"{c.label} ({c.unit})",
+        )
     for instrument, color in (("ARAT", PURPLE), ("WMFT", GREEN)):
-        rows = [a for a in assessments if a.instrument == instrument]
-        if rows:
-            ax2.plot(
-                [a.assessed_at for a in rows],
-                [100.0 * a.score / a.max_score for a in rows],
+        rows_a = [a for a in assessments if a.instrument == instrument]
+        if rows_a:
+            last.plot(
+                [a.assessed_at for a in rows_a],
+                [100.0 * a.score / a.max_score for a in rows_a],
                 "D:",
                 color=color,
-                label=f"{instrument} (% of {rows[0].max_score:g})",
+                label=f"{instrument} (% of {rows_a[0].max_score:g})",
             )
-    ax2.set_ylabel("% of maximum")
-    ax2.set_ylim(0, 105)
-    ax2.grid(alpha=0.3)
-    ax2.legend(fontsize=8, loc="best")
+    last.set_ylabel("% of maximum", fontsize=8)
+    last.set_ylim(0, 105)
+    last.grid(alpha=0.3)
+    last.set_title("Assistance and clinical scores", fontsize=9)
+    if last.get_legend_handles_labels()[0]:
+        last.legend(fontsize=7, loc="best")
+    axes[0].figure.suptitle("Progress across sessions", fontsize=10)
     fig.autofmt_xdate()
     fig.tight_layout()
     return _png(fig)

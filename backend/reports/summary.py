@@ -1,5 +1,6 @@
-"""The report's summary in words: mean FA and its trend, assistance as % of the maximum, the
-ARAT-adapted level, and the change since the previous session."""
+"""The report's summary in words, per device: the mean of its headline measure and its trend
+(FA for the exoskeleton, the distance from the path for a lap), the assistance, the ARAT-adapted
+level where the device has one, and the change since the previous session of the task."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from backend.reports.data import SessionData
+from backend.reports.data import Column, SessionData, TrialRow, columns, is_scale
+from backend.reports.profiles import DeviceReport, report_of
 
 #: what an ARAT-adapted level means (seed 1 Table 4: 0 cannot perform ... 3 normal)
 LEVEL_WORDS = {
@@ -17,85 +19,150 @@ LEVEL_WORDS = {
     2: "completes it, abnormally slow or with poor quality",
     3: "performs it normally",
 }
-#: a change of FA below this is reported as "no clear change" (0.1 on the 0-4 scale)
-CHANGE_THRESHOLD = 0.1
 
 
 @dataclass(frozen=True)
 class Summary:
-    mean_fa: float | None
-    fa_trend_per_trial: float | None  # least-squares slope of FA over the trials
-    mean_torque_pct: float | None  # mean |assistance| as % of the maximum, assisted trials
-    level: int | None  # the most frequent ranked level of the assisted trials (ties: the later)
+    headline: Column | None  # the measure summarised (FA, the distance from the path, ...)
+    mean: float | None
+    trend_per_trial: float | None  # least-squares slope of the headline over the trials
+    mean_share_pct: float | None  # mean assistance as % of the maximum, assisted trials
+    level: int | None  # the most frequent level of the assisted trials (ties: the later)
     change_since_previous: float | None
     sentences: list[str]
 
 
-def _fmt(x: float, digits: int = 2) -> str:
-    return f"{x:.{digits}f}"
+def _fmt(x: float, c: Column) -> str:
+    return format(x, c.fmt if c.fmt not in ("d", "s", "b") else ".2f")
+
+
+def amount(x: float, c: Column) -> str:
+    """``2.75 of 4`` for a score on a 0-N scale, ``12.3 mm`` for a quantity."""
+    if is_scale(c.unit):
+        return f"{_fmt(x, c)} of {c.unit.partition('-')[2]}"
+    return f"{_fmt(x, c)} {c.unit}".rstrip()
+
+
+def _mean_of(c: Column) -> str:
+    """``mean functional ability``; a measure that is a mean already keeps its label."""
+    label = c.label.lower()
+    return label if label.startswith("mean ") else f"mean {label}"
+
+
+def _unit(c: Column) -> str:
+    return "" if is_scale(c.unit) or not c.unit else f" {c.unit}"
+
+
+def headline_mean(trials: list[TrialRow], c: Column | None) -> float | None:
+    if c is None:
+        return None
+    xs = [v for v in (t.number(c.name) for t in trials) if v is not None]
+    return float(np.mean(xs)) if xs else None
+
+
+def _headline(
+    data: SessionData, r: DeviceReport, out: list[str]
+) -> tuple[float | None, float | None]:
+    c, noun = r.headline, r.noun
+    if c is None:
+        return None, None
+    scored = [(t.index, v) for t in data.trials if (v := t.number(c.name)) is not None]
+    if not scored:
+        out.append(f"No {noun} was scored, so no {c.label.lower()} can be reported.")
+        return None, None
+    mean = float(np.mean([v for _, v in scored]))
+    slope = None
+    if len(scored) >= 2:
+        x = np.array([i for i, _ in scored], dtype=float)
+        y = np.array([v for _, v in scored], dtype=float)
+        slope = float(np.polyfit(x, y, 1)[0])
+    eps = r.profile.trend_per_trial
+    trend = (
+        "rising"
+        if slope is not None and slope > eps
+        else "falling"
+        if slope is not None and slope < -eps
+        else "stable"
+    )
+    if trend != "stable":
+        better = (trend == "rising") == r.profile.higher_is_better
+        trend += " (better)" if better else " (worse)"
+    (i0, v0), (i1, v1) = scored[0], scored[-1]
+    spec = "+.3f" if is_scale(c.unit) else f"+{c.fmt}"
+    per = f"; {format(slope, spec)}{_unit(c)} per {noun}" if slope is not None else ""
+    out.append(
+        f"{_mean_of(c).capitalize()} over {len(scored)} scored {noun}s was {amount(mean, c)}, "
+        f"{trend} across the session (from {_fmt(v0, c)} in {noun} {i0} to {_fmt(v1, c)} in "
+        f"{noun} {i1}{per})."
+    )
+    for group in columns(data.session.device):
+        if group.fmt != "s":
+            continue  # the kind of trial, the subject's behaviour: the headline per value
+        values = sorted({str(v) for t in data.trials if (v := t.value(group.name)) is not None})
+        if len(values) < 2:
+            continue
+        parts = []
+        for k in values:
+            m = headline_mean([t for t in data.trials if str(t.value(group.name)) == k], c)
+            if m is not None:
+                parts.append(f"{amount(m, c)} when {k}")
+        out.append(f"By {group.label.lower()}: " + "; ".join(parts) + ".")
+    return mean, slope
 
 
 def summarise(data: SessionData) -> Summary:
-    fa = [(t.index, t.fa) for t in data.trials if t.fa is not None]
-    assisted = [t for t in data.trials if t.kind == "assisted"]
+    r = report_of(data.session.device)
+    noun = r.noun
     out: list[str] = []
-    mean_fa = float(np.mean([v for _, v in fa])) if fa else None
-    slope = None
-    if len(fa) >= 2:
-        x = np.array([i for i, _ in fa], dtype=float)
-        y = np.array([v for _, v in fa], dtype=float)
-        slope = float(np.polyfit(x, y, 1)[0])
-    if mean_fa is None:
-        out.append("No trial was scored, so no functional ability can be reported.")
-    else:
-        trend = (
-            "rising"
-            if slope is not None and slope > 0.02
-            else "falling"
-            if slope is not None and slope < -0.02
-            else "stable"
-        )
-        first = fa[0][1]
-        last = fa[-1][1]
-        out.append(
-            f"Mean functional ability (FA) over {len(fa)} scored trials was {_fmt(mean_fa)} "
-            f"of 4, {trend} across the session (from {_fmt(first)} in trial {fa[0][0]} to "
-            f"{_fmt(last)} in trial {fa[-1][0]}"
-            + (f"; {slope:+.3f} per trial" if slope is not None else "")
-            + ")."
-        )
-    pct = [t.torque_pct for t in assisted if t.torque_pct is not None]
-    mean_pct = float(np.mean(pct)) if pct else None
-    unit = data.session.torque_unit
-    if mean_pct is not None:
-        out.append(
-            f"The device assisted with on average {_fmt(mean_pct, 1)} % of its maximum "
-            f"({_fmt(data.session.torque_limit, 1)} {unit}) over the {len(pct)} assisted trials."
-        )
-    levels = [t.ranked_level for t in assisted if t.ranked_level is not None]
+    mean, slope = _headline(data, r, out)
+    assisted = [t for t in data.trials if t.kind == "assisted"]
+    mean_pct = None
+    share = r.share_of_max
+    if share is not None:
+        pct = [v for v in (t.number(share.name) for t in assisted) if v is not None]
+        mean_pct = float(np.mean(pct)) if pct else None
+        if mean_pct is not None:
+            out.append(
+                f"The device assisted with on average {mean_pct:.1f} % of its maximum "
+                f"({data.session.torque_limit:.1f} {data.session.torque_unit}) over the "
+                f"{len(pct)} assisted {noun}s."
+            )
+    forces = [
+        f"{c.label.lower()} {amount(m, c)}"
+        for c in r.assistance
+        if share is None and (m := headline_mean(assisted, c)) is not None
+    ]
+    if forces:
+        out.append(f"Over the {len(assisted)} assisted {noun}s: " + ", ".join(forces) + ".")
     level = None
-    if levels:
-        counts = Counter(levels)
-        top = max(counts.values())
-        level = next(v for v in reversed(levels) if counts[v] == top)
-        out.append(f"The ARAT-adapted level was most often {level} ({LEVEL_WORDS.get(level, '')}).")
+    if r.level is not None:
+        levels = [int(v) for t in assisted if (v := t.number(r.level.name)) is not None]
+        if levels:
+            counts = Counter(levels)
+            top = max(counts.values())
+            level = next(v for v in reversed(levels) if counts[v] == top)
+            out.append(
+                f"The ARAT-adapted level was most often {level} ({LEVEL_WORDS.get(level, '')})."
+            )
     change = None
-    if data.previous_mean_fa is not None and mean_fa is not None:
-        change = mean_fa - data.previous_mean_fa
-        if abs(change) < CHANGE_THRESHOLD:
+    c = r.headline
+    if c is not None and data.previous_mean is not None and mean is not None:
+        change = mean - data.previous_mean
+        if abs(change) < r.profile.clear_change:
             words = "no clear change"
         else:
-            words = "an improvement" if change > 0 else "a decline"
+            words = "an improvement" if (change > 0) == r.profile.higher_is_better else "a decline"
         out.append(
-            f"Since the previous session of this task (session {data.previous_session_id}, mean "
-            f"FA {_fmt(data.previous_mean_fa)}) the mean FA changed by {change:+.2f}: {words}."
+            f"Since the previous session of this task (session {data.previous_session_id}, "
+            f"{_mean_of(c)} {amount(data.previous_mean, c)}) it changed by "
+            f"{change:+.2f}{_unit(c)}: {words}."
         )
-    elif mean_fa is not None:
+    elif mean is not None:
         out.append("This is the patient's first scored session of this task.")
     if data.session.status != "completed":
         reason = f" ({data.session.status_reason})" if data.session.status_reason else ""
         out.append(
             f"The session ended {data.session.status.replace('_', '-')}{reason} after "
-            f"{len(data.trials)} of {data.session.trials_planned} trials."
+            f"{len(data.trials)} of {data.session.trials_planned} {noun}s."
         )
-    return Summary(mean_fa, slope, mean_pct, level, change, out)
+    return Summary(c, mean, slope, mean_pct, level, change, out)

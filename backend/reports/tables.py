@@ -1,4 +1,5 @@
-"""CSV and Parquet: the per-trial table and a trial's signals, units in every header."""
+"""CSV and Parquet: the per-trial table (the device's own measures) and a trial's signals, units
+in every header."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from backend.reports.data import TRIAL_COLUMNS, TrialRow
+from backend.reports.data import TrialRow, columns
 
 
 def header(name: str, unit: str) -> str:
@@ -27,13 +28,15 @@ def _cell(v: object) -> str:
     return str(v)
 
 
-def trials_csv(trials: Sequence[TrialRow], session_id: int) -> bytes:
-    """One row per trial; ``session_id`` and ``trial_id`` first, then TRIAL_COLUMNS."""
+def trials_csv(trials: Sequence[TrialRow], session_id: int, device: str) -> bytes:
+    """One row per trial (or lap); ``session_id`` and ``trial_id`` first, then the measures of
+    the device's result class by their API names, each header with its unit (``mae_mm [mm]``)."""
+    cols = columns(device)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["session_id", "trial_id", *(header(f, u) for f, _, u, _ in TRIAL_COLUMNS)])
+    w.writerow(["session_id", "trial_id", *(header(c.name, c.unit) for c in cols)])
     for t in trials:
-        w.writerow([session_id, t.id, *(_cell(t.value(f)) for f, _, _, _ in TRIAL_COLUMNS)])
+        w.writerow([session_id, t.id, *(_cell(t.value(c.name)) for c in cols)])
     return buf.getvalue().encode()
 
 

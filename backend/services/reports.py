@@ -10,6 +10,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
+from backend.devices.registry import device
 from backend.models import ClinicalAssessment, Patient, Session, Trial, User
 from backend.reports.data import (
     AssessmentRow,
@@ -19,11 +20,15 @@ from backend.reports.data import (
     SessionInfo,
     TrialRow,
     TrialSignals,
+    cell,
+    is_scale,
 )
+from backend.reports.profiles import report_of
+from backend.reports.summary import headline_mean
 from backend.schemas.assessment import MAX_SCORE
 from backend.services.patients import get_patient
 from backend.services.sessions import get_session, virtual_patient_of
-from backend.services.trials import trial_signals, trials_of, trials_of_patient
+from backend.services.trials import signal_units, trial_signals, trials_of, trials_of_patient
 
 PLOT_POINTS = 3000  # the representative trial's signals are decimated to about this many
 
@@ -50,12 +55,26 @@ def _patient(db: Db, p: Patient) -> PatientInfo:
 
 
 def _trial(t: Trial) -> TrialRow:
-    return TrialRow(t.id, t.index, t.device, t.kind, t.completed, t.t_start_s, dict(t.measures or {}))
+    return TrialRow(
+        t.id, t.index, t.device, t.kind, t.completed, t.t_start_s, dict(t.measures or {})
+    )
+
+
+def _limit(s: Session) -> tuple[float, str]:
+    """The device's assistance maximum of this session and its unit (the parameter the
+    device's profile names: tau0, the force limit), what "% of max" refers to."""
+    name = report_of(s.device).profile.limit_param
+    if name is None:
+        return 0.0, ""
+    spec = device(s.device)
+    fields = {f.name: f for f in spec.params.describe(s.task)}
+    f = fields.get(name)
+    value = s.params.get(name, f.default if f is not None else 0.0)
+    return float(value or 0.0), f.info.unit if f is not None else ""
 
 
 def _info(db: Db, s: Session) -> SessionInfo:
-    exo = s.device == "exoskeleton"
-    limit = float(s.params.get("tau0" if exo else "force_limit_n", 0.0))
+    limit, unit = _limit(s)
     return SessionInfo(
         id=s.id,
         device=s.device,
@@ -75,53 +94,49 @@ def _info(db: Db, s: Session) -> SessionInfo:
         started_at=s.started_at,
         ended_at=s.ended_at,
         torque_limit=limit,
-        torque_unit="N.m" if exo else "N",
+        torque_unit=unit,
     )
 
 
-def _representative(db: Db, s: Session, trials: list[Trial]) -> TrialSignals | None:
-    """The assisted trial whose FA is nearest the session's median FA (the unassisted
-    evaluation when nothing was assisted): a typical trial, not the best or the worst."""
-    if s.device != "exoskeleton":
+def _representative(db: Db, s: Session, trials: list[TrialRow]) -> TrialSignals | None:
+    """The assisted trial (or lap) whose headline measure (FA, the distance from the path) is
+    nearest the session's median (any scored one when nothing was assisted): a typical trial,
+    not the best or the worst. None when the device's report has no trial plot."""
+    r = report_of(s.device)
+    c = r.headline
+    if c is None or r.profile.trial_plot is None:
         return None
-    scored = [t for t in trials if t.fa is not None]
-    pool = [t for t in scored if t.kind == "assisted"] or scored
+    scored = [(t, v) for t in trials if (v := t.number(c.name)) is not None]
+    pool = [(t, v) for t, v in scored if t.kind == "assisted"] or scored
     if not pool:
         return None
-    median = statistics.median(t.fa for t in pool if t.fa is not None)
-    chosen = min(pool, key=lambda t: (abs((t.fa or 0.0) - median), t.index))
-    cols = trial_signals(db, chosen)
-    if not cols or "q" not in cols:
+    median = statistics.median(v for _, v in pool)
+    chosen, value = min(pool, key=lambda tv: (abs(tv[1] - median), tv[0].index))
+    row = db.get(Trial, chosen.id)
+    cols = trial_signals(db, row) if row is not None else {}
+    if not cols or any(n not in cols for n in r.profile.signals):
         return None
     step = max(1, len(cols["t"]) // PLOT_POINTS)
-
-    def col(name: str) -> list[float]:
-        c = cols.get(name)
-        return [] if c is None else np.asarray(c[::step], dtype=float).tolist()
-
+    units = signal_units(s.device)
+    which = "assisted" if pool is not scored else "scored"
     return TrialSignals(
         trial_index=chosen.index,
-        t=col("t"),
-        angle_rad=col("q"),
-        tau_ref=col("tau_ref"),
-        tau_applied=col("tau_applied"),
-        tau_patient=col("tau_patient"),
+        kind=chosen.kind,
+        columns={n: np.asarray(cols[n][::step], dtype=float).tolist() for n in r.profile.signals},
+        units={n: units.get(n, "") for n in r.profile.signals},
         why=(
-            f"The {chosen.kind} trial whose FA ({chosen.fa:.2f}) is nearest the median FA "
-            f"({median:.2f}) of the {'assisted' if pool is not scored else 'scored'} trials."
+            f"The {chosen.kind} {r.noun} whose {c.label.lower()} ({cell(value, c.fmt)}"
+            f"{'' if is_scale(c.unit) or not c.unit else ' ' + c.unit}) is nearest the median "
+            f"({cell(median, c.fmt)}) of the {which} {r.noun}s."
         ),
     )
-
-
-def _mean_fa(trials: list[Trial]) -> float | None:
-    fa = [t.fa for t in trials if t.fa is not None]
-    return float(np.mean(fa)) if fa else None
 
 
 def session_data(db: Db, user: User, session_id: int, *, signals: bool = True) -> SessionData:
     s = get_session(db, user, session_id)
     p = get_patient(db, user, s.patient_id)
-    trials = trials_of(db, s)
+    trials = [_trial(t) for t in trials_of(db, s)]
+    headline = report_of(s.device).headline
     previous = db.scalars(
         select(Session)
         .where(
@@ -132,18 +147,18 @@ def session_data(db: Db, user: User, session_id: int, *, signals: bool = True) -
         )
         .order_by(Session.created_at.desc(), Session.id.desc())
     ).all()
-    prev_fa, prev_id = None, None
+    prev_mean, prev_id = None, None
     for prev in previous:
-        prev_fa = _mean_fa(trials_of(db, prev))
-        if prev_fa is not None:
+        prev_mean = headline_mean([_trial(t) for t in trials_of(db, prev)], headline)
+        if prev_mean is not None:
             prev_id = prev.id
             break
     return SessionData(
         patient=_patient(db, p),
         session=_info(db, s),
-        trials=[_trial(t) for t in trials],
+        trials=trials,
         representative=_representative(db, s, trials) if signals else None,
-        previous_mean_fa=prev_fa,
+        previous_mean=prev_mean,
         previous_session_id=prev_id,
         generated_at=datetime.now(UTC),
     )

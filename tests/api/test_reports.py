@@ -1,7 +1,8 @@
 """Reports and exports through the real app on both databases: the session and patient PDFs
 (parsed with pdftotext, rendered with pdftoppm, fonts checked with pdffonts), the trial CSV
-(round-trips to the API's numbers), the FHIR Bundle (validated; its values are the API's), and
-the audit trail with each export's SHA-256."""
+(round-trips to the API's numbers, per device), the FHIR Bundle (validated; its values are the
+API's, a lap's with its units), and the audit trail with each export's SHA-256. The exoskeleton
+sessions play table to mouth; the end-effector session circle tracking."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy import select
 
 from backend.models import AuditEvent
-from backend.reports.data import TRIAL_COLUMNS
+from backend.reports.data import columns
 from backend.reports.fhir import CODE_SYSTEM, validate_bundle
 from backend.reports.tables import header
 from tests.api.helpers import PATIENT, body, wait_for
@@ -53,6 +54,27 @@ def done(ctx: Ctx) -> tuple[Ctx, list[int]]:
     )
     assert r.status_code == 201, r.text
     return ctx, sids
+
+
+@pytest.fixture
+def laps(ctx: Ctx) -> tuple[Ctx, int]:
+    """A finished circle-tracking session of the patient (three laps of the motion-trend field)."""
+    c, h, pid = ctx
+    sid = c.post(
+        "/api/v1/sessions",
+        json=body(
+            pid,
+            device="end_effector",
+            task="circle_tracking",
+            controller="motion_trend",
+            trials=3,
+            sim_profile="S01",
+        ),
+        headers=h["t1"],
+    ).json()["id"]
+    assert c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"]).status_code == 202
+    wait_for(c, h["t1"], sid, {"completed"})
+    return ctx, sid
 
 
 def audited_sha(c: TestClient, resource_type: str, resource_id: str, fmt: str) -> str:
@@ -137,19 +159,89 @@ def test_trials_csv_round_trips_to_the_api(done: tuple[Ctx, list[int]]) -> None:
     api = c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json()
     assert len(rows) == len(api) == 3
     # the API's field names, each with its unit
-    assert {"completion_time_s [s]", "tau_aan_nm [N.m]", "fa [0-4]", "kind"} <= set(rows[0])
+    assert {"completion_time_s [s]", "tau_aan_nm [N·m]", "fa [0-4]", "kind"} <= set(rows[0])
+    assert_rows_are_the_apis(rows, api, "exoskeleton")
+
+
+def assert_rows_are_the_apis(
+    rows: list[dict[str, str]], api: list[dict[str, Any]], device: str
+) -> None:
+    """Every column of the device's result class, each cell the API's value (exactly)."""
+    cols = columns(device)
+    assert list(rows[0]) == ["session_id", "trial_id", *(header(c.name, c.unit) for c in cols)]
     for row, t in zip(rows, api, strict=True):
         assert int(row["trial_id"]) == t["id"]
-        for field, _, unit, _ in TRIAL_COLUMNS:
-            cell, want = row[header(field, unit)], t[field]
+        for col in cols:
+            cell, want = row[header(col.name, col.unit)], t[col.name]
             if want is None:
                 assert cell == ""
             elif isinstance(want, bool):
                 assert cell == ("true" if want else "false")
             elif isinstance(want, float):
-                assert float(cell) == want, (field, cell, want)  # exact: repr round-trips
+                assert float(cell) == want, (col.name, cell, want)  # exact: repr round-trips
             else:
                 assert cell == str(want)
+
+
+def test_trials_csv_of_a_circle_session_has_the_laps_columns(laps: tuple[Ctx, int]) -> None:
+    (c, h, _), sid = laps
+    r = c.get(f"/api/v1/sessions/{sid}/trials.csv", headers=h["t1"])
+    assert r.status_code == 200
+    rows = list(csv.DictReader(io.StringIO(r.text)))
+    api = c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json()
+    assert len(rows) == len(api) == 3 and {t["device"] for t in api} == {"end_effector"}
+    want = {"lap_time_s [s]", "subject_mode", "mae_mm [mm]", "anaf_n [N]", "ataf_n [N]"}
+    assert want <= set(rows[0])
+    assert not {"fa [0-4]", "completion_time_s [s]", "q_rms", "tau_aan_nm [N·m]"} & set(rows[0])
+    assert_rows_are_the_apis(rows, api, "end_effector")
+
+
+def test_session_report_pdf_of_a_circle_session(laps: tuple[Ctx, int], tmp_path: Path) -> None:
+    (c, h, _), sid = laps
+    r = c.get(f"/api/v1/sessions/{sid}/report.pdf", headers=h["t1"])
+    assert r.status_code == 200 and r.content.startswith(b"%PDF-")
+    path = tmp_path / "laps.pdf"
+    path.write_bytes(r.content)
+    text = run("pdftotext", "-layout", str(path), "-")
+    flat = " ".join(text.split())
+    for words in ("circle_tracking", "End effector", "Laps", "Lap time", "Subject behaviour"):
+        assert words in flat, words
+    assert "Mean distance from the path" in flat and "Mean guiding force" in flat
+    assert "A representative lap" in flat and "Across laps" in flat
+    for words in ("evaluation", "Functional ability", "tau_AAN", "Trial 1", " FA "):
+        assert words not in flat, words
+    for t in c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json():
+        assert f"{t['mae_mm']:.1f}" in text, t
+    run("pdftoppm", "-png", "-r", "60", str(path), str(tmp_path / "lap"))
+    assert all(p.stat().st_size > 5_000 for p in tmp_path.glob("lap-*.png"))
+
+
+def test_fhir_of_a_circle_session_has_lap_observations_with_units(laps: tuple[Ctx, int]) -> None:
+    (c, h, pid), sid = laps
+    bundle = c.get(f"/api/v1/patients/{pid}/fhir", headers=h["t1"]).json()
+    validate_bundle(bundle)
+    obs = {
+        o["identifier"][0]["value"]: o
+        for o in (e["resource"] for e in bundle["entry"])
+        if o["resourceType"] == "Observation" and o["code"]["coding"][0]["system"] == CODE_SYSTEM
+    }
+    api = c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json()
+    assert len(obs) == len(api) == 3
+    ucum = "http://unitsofmeasure.org"
+    for t in api:
+        o = obs[str(t["id"])]
+        assert o["code"]["coding"][0]["code"] == "mae-mm"
+        assert o["valueQuantity"] == {
+            "value": t["mae_mm"],
+            "unit": "mm",
+            "system": ucum,
+            "code": "mm",
+        }
+        comp = {x["code"]["coding"][0]["code"]: x["valueQuantity"] for x in o["component"]}
+        assert comp["anaf-n"] == {"value": t["anaf_n"], "unit": "N", "system": ucum, "code": "N"}
+        assert comp["ataf-n"] == {"value": t["ataf_n"], "unit": "N", "system": ucum, "code": "N"}
+        assert comp["max-deviation-mm"]["code"] == "mm" and comp["lap-time-s"]["code"] == "s"
+        assert "fa-score" not in comp and "theta-t" not in comp
 
 
 def test_signal_exports_are_audited_with_their_sha256(done: tuple[Ctx, list[int]]) -> None:

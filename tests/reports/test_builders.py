@@ -1,5 +1,6 @@
-"""The pure report builders on hand-made rows: the summary's words, FHIR validation that can
-fail, CSV units, and a PDF of an end-effector session (no torque trial)."""
+"""The pure report builders on hand-made rows: the summary's words per device, FHIR validation
+that can fail and a lap's Observations with units, CSV columns per device, and PDFs of both
+devices (a circle-tracking session in its own words)."""
 
 from __future__ import annotations
 
@@ -33,36 +34,69 @@ def info(**kw: object) -> SessionInfo:
         controller="fasf_aan", controller_version="1", params={"tau0": 3.5}, params_hash="h",
         trials_planned=4, status="completed", status_reason=None, sim_profile="P07", seed=0,
         therapist="T", created_at=WHEN, started_at=WHEN, ended_at=WHEN, torque_limit=3.5,
-        torque_unit="N.m",
+        torque_unit="N·m",
     )  # fmt: skip
     return replace(base, **kw)  # type: ignore[arg-type]
 
 
 def trial(i: int, fa: float | None, kind: str = "assisted", level: int | None = 2) -> TrialRow:
     return TrialRow(
-        id=100 + i, index=i, kind=kind, completed=True, completion_time_s=10.0 + i, q_rms=0.3,
-        theta_t=0.9, theta_p=0.8, fa=fa, time_level=2, qom_level=2, ranked_level=level,
-        tau_aan_nm=0.5, mean_torque_nm=0.6, peak_torque_nm=0.9, torque_pct=17.0,
-        t_start_s=5.0 * i,
+        id=100 + i, index=i, device="exoskeleton", kind=kind, completed=True, t_start_s=5.0 * i,
+        measures=dict(
+            index=i, kind=kind, completed=True, completion_time_s=10.0 + i, q_rms=0.3,
+            theta_t=0.9, theta_p=0.8, fa=fa, time_level=2, qom_level=2, ranked_level=level,
+            tau_aan_nm=0.5, mean_torque_nm=0.6, peak_torque_nm=0.9, torque_pct=17.0,
+            mean_torque_trial_nm=0.4, assisted_time_s=8.0,
+        ),
+    )  # fmt: skip
+
+
+def lap(i: int, mae: float, kind: str = "assisted", mode: str = "active") -> TrialRow:
+    return TrialRow(
+        id=200 + i, index=i, device="end_effector", kind=kind, completed=True, t_start_s=9.0 * i,
+        measures=dict(
+            index=i, kind=kind, completed=True, lap_time_s=8.5, subject_mode=mode, mae_mm=mae,
+            max_deviation_mm=2 * mae, anaf_n=3.25, ataf_n=1.5, mse_mm2=mae * mae, anaf_sq_n2=11.0,
+            ataf_sq_n2=2.5, mean_k_ani=400.0, mean_k_ati=0.4, assisted_time_s=8.0,
+        ),
     )  # fmt: skip
 
 
 TRIALS = [trial(1, 2.0, "evaluation", 1), trial(2, 2.5), trial(3, 3.0), trial(4, 3.5, level=3)]
+LAPS = [lap(1, 12.0, "unassisted"), lap(2, 9.0), lap(3, 6.0, mode="poor"), lap(4, 5.0)]
+EE = info(device="end_effector", task="circle_tracking", controller="motion_trend",
+          params={"force_limit_n": 40.0}, torque_limit=40.0, torque_unit="N")  # fmt: skip
 
 
 def test_summary_in_words() -> None:
-    s = summarise(SessionData(PATIENT, info(), TRIALS, previous_mean_fa=2.0, previous_session_id=3))
-    assert s.mean_fa == pytest.approx(2.75)
-    assert s.fa_trend_per_trial == pytest.approx(0.5)
-    assert s.mean_torque_pct == pytest.approx(17.0)
+    s = summarise(SessionData(PATIENT, info(), TRIALS, previous_mean=2.0, previous_session_id=3))
+    assert s.headline is not None and s.headline.name == "fa"
+    assert s.mean == pytest.approx(2.75)
+    assert s.trend_per_trial == pytest.approx(0.5)
+    assert s.mean_share_pct == pytest.approx(17.0)
     assert s.level == 2  # the most frequent ranked level of the assisted trials
     assert s.change_since_previous == pytest.approx(0.75)
     text = " ".join(s.sentences)
-    assert "2.75 of 4, rising" in text and "17.0 % of its maximum (3.5 N.m)" in text
+    assert "2.75 of 4, rising (better)" in text and "17.0 % of its maximum (3.5 N·m)" in text
     assert "session 3" in text and "+0.75: an improvement" in text
     flat = summarise(SessionData(PATIENT, info(status="e_stopped"), TRIALS[:1]))
     assert "first scored session" in " ".join(flat.sentences)
     assert "ended e-stopped after 1 of 4 trials" in " ".join(flat.sentences)
+
+
+def test_summary_of_laps_in_their_own_words() -> None:
+    s = summarise(SessionData(PATIENT, EE, LAPS, previous_mean=12.0, previous_session_id=5))
+    assert s.headline is not None and s.headline.name == "mae_mm"
+    assert s.mean == pytest.approx(8.0) and s.mean_share_pct is None and s.level is None
+    text = " ".join(s.sentences)
+    assert "Mean mean distance from the path" not in text
+    assert "over 4 scored laps was 8.0 mm, falling (better)" in text
+    assert "mean guiding force 3.25 N" in text and "mean pushing force 1.50 N" in text
+    assert "-4.00 mm: an improvement" in text  # a smaller distance from the path is better
+    assert "By kind: 6.7 mm when assisted; 12.0 mm when unassisted." in text
+    assert "By subject behaviour: 8.7 mm when active; 6.0 mm when poor." in text
+    for word in ("FA", "functional ability", "ARAT", "evaluation", "trial"):
+        assert word not in text, word
 
 
 def _fa_observation(bundle: dict[str, Any]) -> dict[str, Any]:
@@ -100,19 +134,84 @@ def test_fhir_validation_is_real() -> None:
     assert kinds.count("Observation") == 2  # weight and height only
 
 
+def test_fhir_lap_observations_carry_ucum_units() -> None:
+    bundle = fhir.patient_bundle(PatientProgress(PATIENT, [SessionData(PATIENT, EE, LAPS)]))
+    fhir.validate_bundle(bundle)
+    obs = [
+        e["resource"]
+        for e in bundle["entry"]
+        if e["resource"]["resourceType"] == "Observation"
+        and e["resource"]["code"]["coding"][0]["system"] == fhir.CODE_SYSTEM
+    ]
+    assert len(obs) == 4
+    o = obs[1]
+    assert o["code"]["coding"][0]["code"] == "mae-mm"
+    assert o["code"]["text"] == "Mean distance from the path of lap 2 (assisted)"
+    assert o["valueQuantity"] == {
+        "value": 9.0, "unit": "mm", "system": "http://unitsofmeasure.org", "code": "mm"
+    }  # fmt: skip
+    comp = {c["code"]["coding"][0]["code"]: c for c in o["component"]}
+    assert comp["anaf-n"]["valueQuantity"]["value"] == 3.25
+    assert comp["anaf-n"]["valueQuantity"]["code"] == "N"
+    assert comp["ataf-n"]["valueQuantity"]["code"] == "N"
+    assert comp["max-deviation-mm"]["valueQuantity"]["code"] == "mm"
+    assert comp["mse-mm2"]["valueQuantity"]["code"] == "mm2"
+    assert comp["lap-time-s"]["valueQuantity"]["code"] == "s"
+    assert not {"fa-score", "theta-t", "tau-aan", "q-rms"} & set(comp)
+    (cs,) = [
+        e["resource"] for e in bundle["entry"] if e["resource"]["resourceType"] == "CodeSystem"
+    ]
+    known = {c["code"] for c in cs["concept"]}
+    assert set(comp) | {"mae-mm"} <= known
+
+
 def test_trials_csv_headers_carry_units() -> None:
-    head = tables.trials_csv(TRIALS, 7).decode().splitlines()[0].split(",")
+    head = tables.trials_csv(TRIALS, 7, "exoskeleton").decode().splitlines()[0].split(",")
     assert head[:4] == ["session_id", "trial_id", "index", "kind"]
     assert "completion_time_s [s]" in head and "torque_pct [% of max]" in head
+    assert "fa [0-4]" in head and "tau_aan_nm [N·m]" in head
+
+
+def test_trials_csv_of_laps_has_the_laps_columns() -> None:
+    rows = tables.trials_csv(LAPS, 8, "end_effector").decode().splitlines()
+    head = rows[0].split(",")
+    assert head[:5] == ["session_id", "trial_id", "index", "kind", "completed"]
+    for h in ("lap_time_s [s]", "subject_mode", "mae_mm [mm]", "max_deviation_mm [mm]"):
+        assert h in head, h
+    assert "anaf_n [N]" in head and "ataf_n [N]" in head and "mse_mm2 [mm²]" in head
+    assert not {"fa [0-4]", "completion_time_s [s]", "tau_aan_nm [N·m]"} & set(head)
+    assert rows[1].split(",")[:5] == ["8", "201", "1", "unassisted", "true"]
+    assert len(rows) == 5
+
+
+def _pdf_text(tmp_path: Path, body: bytes, name: str) -> str:
+    (tmp_path / name).write_bytes(body)
+    return subprocess.run(
+        ["pdftotext", str(tmp_path / name), "-"], capture_output=True, text=True, check=True
+    ).stdout
 
 
 def test_end_effector_session_pdf(tmp_path: Path) -> None:
-    ee = info(device="end_effector", task="circle_tracking", controller="motion_trend",
-              torque_limit=40.0, torque_unit="N")  # fmt: skip
-    body = pdf.session_report(SessionData(PATIENT, ee, TRIALS))
-    (tmp_path / "ee.pdf").write_bytes(body)
-    text = subprocess.run(
-        ["pdftotext", str(tmp_path / "ee.pdf"), "-"], capture_output=True, text=True, check=True
-    ).stdout
-    assert "MRN-1" in text and "circle_tracking" in text and "40 N" in text
-    assert "A representative trial" not in text  # no torque trial on the end effector
+    text = _pdf_text(tmp_path, pdf.session_report(SessionData(PATIENT, EE, LAPS)), "ee.pdf")
+    assert "MRN-1" in text and "circle_tracking" in text and "End effector" in text
+    for words in ("Laps", "Lap time", "Subject behaviour", "Mean distance from the path"):
+        assert words in text, words
+    assert "Mean guiding force" in text and "Across laps" in text and "Research detail" in text
+    for words in ("evaluation", "FA", "Functional ability", "tau_AAN", "Trial 1"):
+        assert words not in text, words
+    assert "A representative lap" not in text  # no signals were given
+
+
+def test_exoskeleton_session_pdf(tmp_path: Path) -> None:
+    text = _pdf_text(tmp_path, pdf.session_report(SessionData(PATIENT, info(), TRIALS)), "x.pdf")
+    assert "Functional ability" in text and "Across trials" in text and "2.50" in text
+    assert "Movement error" in text  # the research detail
+    assert "Lap" not in text and "Subject behaviour" not in text
+
+
+def test_patient_pdf_of_both_devices(tmp_path: Path) -> None:
+    sessions = [SessionData(PATIENT, info(), TRIALS), SessionData(PATIENT, replace(EE, id=8), LAPS)]
+    body = pdf.patient_report(PatientProgress(PATIENT, sessions))
+    text = " ".join(_pdf_text(tmp_path, body, "p.pdf").split())  # a cell wraps its words
+    assert "Functional ability: 2.75 of 4" in text and "Mean distance from the path: 8.0 mm" in text
+    assert "4 laps" in text and "4 trials" in text

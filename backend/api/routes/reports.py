@@ -48,13 +48,14 @@ def session_report(
 def session_trials_csv(
     request: Request, db: SessionDep, user: CurrentUser, session_id: SessionId
 ) -> Response:
-    """The per-trial table, one row per trial, units in the headers (``time [s]``)."""
+    """The per-trial table, one row per trial (or lap) with the device's own measures, units in
+    the headers (``completion_time_s [s]``, ``mae_mm [mm]``)."""
     data = svc.session_data(db, user, session_id, signals=False)
     return export(
         request,
         db,
         user,
-        body=tables.trials_csv(data.trials, data.session.id),
+        body=tables.trials_csv(data.trials, data.session.id, data.session.device),
         media_type="text/csv",
         filename=f"session-{data.session.id}-trials.csv",
         resource_type="session",

@@ -695,6 +695,12 @@ export interface components {
             /** Username */
             username: string;
         };
+        /**
+         * Controller
+         * @description An assistance controller (which devices run it: the registry).
+         * @enum {string}
+         */
+        Controller: "fasf_aan" | "ranked" | "motion_trend" | "passive" | "none";
         /** ControllerOption */
         ControllerOption: {
             /** Label */
@@ -702,6 +708,12 @@ export interface components {
             /** Name */
             name: string;
         };
+        /**
+         * Device
+         * @description A kind of rehabilitation device (one :class:`~backend.devices.registry.DeviceSpec` each).
+         * @enum {string}
+         */
+        Device: "exoskeleton" | "end_effector";
         /** DevicePublic */
         DevicePublic: {
             /** Controllers */
@@ -737,6 +749,103 @@ export interface components {
             units_in_use: number;
         };
         /**
+         * EndEffectorTrialPublic
+         * @description A lap on the end effector: One lap of circle tracking on the end effector (seed 2, eqs. 34-36: the mean norms in
+         *     mm and N as the headline, the paper's mean-squared forms beside them, named so).
+         */
+        EndEffectorTrialPublic: {
+            /**
+             * Anaf N
+             * @description Mean guiding force [N]: Mean force pulling the hand back to the path (ANAF, eq. 35, as a mean norm).
+             */
+            anaf_n?: number | null;
+            /**
+             * Anaf Sq N2
+             * @description ANAF as in the paper [N²]: Mean squared normal force (eq. 35 as written).
+             */
+            anaf_sq_n2?: number | null;
+            /**
+             * Assisted Time S
+             * @description Time assisted [s]: How long the device applied a force.
+             */
+            assisted_time_s?: number | null;
+            /**
+             * Ataf N
+             * @description Mean pushing force [N]: Mean force pushing the hand along the path (ATAF, eq. 36, as a mean norm).
+             */
+            ataf_n?: number | null;
+            /**
+             * Ataf Sq N2
+             * @description ATAF as in the paper [N²]: Mean squared tangential force (eq. 36 as written).
+             */
+            ataf_sq_n2?: number | null;
+            /** Completed */
+            completed: boolean | null;
+            /** Controller */
+            controller: string;
+            /** Controller Version */
+            controller_version: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            device: "end_effector";
+            /** Id */
+            id: number;
+            /** Index */
+            index: number;
+            /**
+             * Kind
+             * @description in_progress until the trial ends; then the device's kind
+             */
+            kind: string;
+            /**
+             * Lap Time S
+             * @description Lap time [s]: Time the lap took.
+             */
+            lap_time_s?: number | null;
+            /**
+             * Mae Mm
+             * @description Mean distance from the path [mm]: Mean distance of the hand from the circle (MAE, eq. 34, as a mean norm).
+             */
+            mae_mm?: number | null;
+            /**
+             * Max Deviation Mm
+             * @description Largest distance from the path [mm]: The farthest the hand strayed from the circle.
+             */
+            max_deviation_mm?: number | null;
+            /**
+             * Mean K Ani
+             * @description Mean normal stiffness [N/m]: Mean stiffness of the normal field (eq. 26).
+             */
+            mean_k_ani?: number | null;
+            /**
+             * Mean K Ati
+             * @description Mean tangential gain [0-1]: Mean gain of the tangential field (eq. 30).
+             */
+            mean_k_ati?: number | null;
+            /**
+             * Mse Mm2
+             * @description MAE as in the paper [mm²]: Mean squared distance from the path (eq. 34 as written).
+             */
+            mse_mm2?: number | null;
+            /** Params Hash */
+            params_hash: string;
+            /** Seed */
+            seed: number;
+            /** Session Id */
+            session_id: number;
+            /** Sim Model Version */
+            sim_model_version: string;
+            /**
+             * Subject Mode
+             * @description Subject behaviour: The virtual subject's scripted behaviour in this lap: active (moves well), poor (strays from the path) or slacking (lets the robot do the work).
+             */
+            subject_mode?: string | null;
+            /** T Start S */
+            t_start_s: number;
+        };
+        /**
          * ErrorBody
          * @description Every error answer: a short message, or the list of what was wrong (422).
          */
@@ -754,6 +863,112 @@ export interface components {
             t: number;
             /** To State */
             to_state: string;
+        };
+        /**
+         * ExoskeletonTrialPublic
+         * @description A trial on the exoskeleton: One trial on the exoskeleton (seed 1).
+         */
+        ExoskeletonTrialPublic: {
+            /**
+             * Assisted Time S
+             * @description Time assisted [s]: How long the device assisted.
+             */
+            assisted_time_s?: number | null;
+            /** Completed */
+            completed: boolean | null;
+            /**
+             * Completion Time S
+             * @description Time [s]: Time to complete the task.
+             */
+            completion_time_s?: number | null;
+            /** Controller */
+            controller: string;
+            /** Controller Version */
+            controller_version: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            device: "exoskeleton";
+            /**
+             * Fa
+             * @description Functional ability [0-4]: The fuzzy estimate of functional ability (seed 1 eqs. 3-6; 4 = normal function, on the ARAT's scale).
+             */
+            fa?: number | null;
+            /** Id */
+            id: number;
+            /** Index */
+            index: number;
+            /**
+             * Kind
+             * @description in_progress until the trial ends; then the device's kind
+             */
+            kind: string;
+            /**
+             * Mean Torque Nm
+             * @description Mean assistance [N·m]: Mean torque while the device assisted.
+             */
+            mean_torque_nm?: number | null;
+            /**
+             * Mean Torque Trial Nm
+             * @description Mean torque, whole trial [N·m]: Mean torque over the whole trial.
+             */
+            mean_torque_trial_nm?: number | null;
+            /** Params Hash */
+            params_hash: string;
+            /**
+             * Peak Torque Nm
+             * @description Peak torque [N·m]: Largest torque the device applied.
+             */
+            peak_torque_nm?: number | null;
+            /**
+             * Q Rms
+             * @description Movement error: Quality of movement: RMS error against a healthy movement (seed 1 section III.B; 0 = healthy).
+             */
+            q_rms?: number | null;
+            /**
+             * Qom Level
+             * @description ARAT movement level [0-3]: The ARAT level of the quality of movement.
+             */
+            qom_level?: number | null;
+            /**
+             * Ranked Level
+             * @description Ranked level [0-3]: The level the ranked controller assists from.
+             */
+            ranked_level?: number | null;
+            /** Seed */
+            seed: number;
+            /** Session Id */
+            session_id: number;
+            /** Sim Model Version */
+            sim_model_version: string;
+            /** T Start S */
+            t_start_s: number;
+            /**
+             * Tau Aan Nm
+             * @description Assistance set [N·m]: The assistance torque set for this trial (seed 1 eq. 7).
+             */
+            tau_aan_nm?: number | null;
+            /**
+             * Theta P
+             * @description Movement score [0-1]: How well the arm moved (1 = healthy movement).
+             */
+            theta_p?: number | null;
+            /**
+             * Theta T
+             * @description Time score [0-1]: How fast the task was done (1 = healthy time).
+             */
+            theta_t?: number | null;
+            /**
+             * Time Level
+             * @description ARAT time level [0-3]: The ARAT level of the completion time.
+             */
+            time_level?: number | null;
+            /**
+             * Torque Pct
+             * @description Assistance [% of max]: Mean assistance as a share of the maximum (tau0).
+             */
+            torque_pct?: number | null;
         };
         /** HealthPublic */
         HealthPublic: {
@@ -810,6 +1025,12 @@ export interface components {
             label: string;
             /** Length */
             length: number | null;
+            /**
+             * Level
+             * @description clinical: a therapist's setting; advanced: research detail
+             * @enum {string}
+             */
+            level: "clinical" | "advanced";
             /** Maximum */
             maximum: number | null;
             /** Minimum */
@@ -983,8 +1204,12 @@ export interface components {
         ProtocolOption: {
             /** Controllers */
             controllers: components["schemas"]["ControllerOption"][];
+            /** Description */
+            description: string;
             /** Device */
             device: string;
+            /** Device Label */
+            device_label: string;
             /** Fields */
             fields: components["schemas"]["ParamField"][];
             /** Label */
@@ -1001,6 +1226,11 @@ export interface components {
             max_stored_bytes: number;
             /** Profiles */
             profiles: components["schemas"]["ProfileOption"][];
+            /**
+             * Result Noun
+             * @description what one result of this task is called: trial, lap
+             */
+            result_noun: string;
             /** Task */
             task: string;
             /** Trials Default */
@@ -1012,16 +1242,8 @@ export interface components {
         };
         /** SessionCreate */
         SessionCreate: {
-            /**
-             * Controller
-             * @enum {string}
-             */
-            controller: "fasf_aan" | "ranked" | "motion_trend" | "passive" | "none";
-            /**
-             * Device
-             * @enum {string}
-             */
-            device: "exoskeleton" | "end_effector";
+            controller: components["schemas"]["Controller"];
+            device: components["schemas"]["Device"];
             /**
              * Params
              * @description controller and protocol settings; defaults fill what is absent, unknown keys are refused
@@ -1046,11 +1268,7 @@ export interface components {
              * @default realtime
              */
             speed: ("realtime" | "as_fast_as_possible") | number;
-            /**
-             * Task
-             * @enum {string}
-             */
-            task: "pick_and_place" | "table_to_mouth" | "circle_tracking";
+            task: components["schemas"]["Task"];
             /**
              * Trials
              * @description default 10 (T1 + 9); six laps for circle_tracking
@@ -1059,8 +1277,7 @@ export interface components {
         };
         /** SessionPublic */
         SessionPublic: {
-            /** Controller */
-            controller: string;
+            controller: components["schemas"]["Controller"];
             /** Controller Version */
             controller_version: string;
             /**
@@ -1068,8 +1285,7 @@ export interface components {
              * Format: date-time
              */
             created_at: string;
-            /** Device */
-            device: string;
+            device: components["schemas"]["Device"];
             /** Ended At */
             ended_at: string | null;
             /** Id */
@@ -1102,17 +1318,27 @@ export interface components {
             speed: string;
             /** Started At */
             started_at: string | null;
-            /** Status */
-            status: string;
+            status: components["schemas"]["SessionStatus"];
             /** Status Reason */
             status_reason: string | null;
-            /** Task */
-            task: string;
+            task: components["schemas"]["Task"];
             /** Therapist Id */
             therapist_id: number;
             /** Trials */
             trials: number;
         };
+        /**
+         * SessionStatus
+         * @description Where a session is in its life.
+         * @enum {string}
+         */
+        SessionStatus: "configured" | "running" | "paused" | "completed" | "stopped" | "e_stopped" | "failed" | "interrupted";
+        /**
+         * Task
+         * @description A therapy task; each is played on one device kind.
+         * @enum {string}
+         */
+        Task: "pick_and_place" | "table_to_mouth" | "circle_tracking";
         /** Token */
         Token: {
             /** Access Token */
@@ -1124,59 +1350,6 @@ export interface components {
              * @default bearer
              */
             token_type: string;
-        };
-        /** TrialPublic */
-        TrialPublic: {
-            /** Assisted Time S */
-            assisted_time_s: number | null;
-            /** Completed */
-            completed: boolean | null;
-            /** Completion Time S */
-            completion_time_s: number | null;
-            /** Controller */
-            controller: string;
-            /** Controller Version */
-            controller_version: string;
-            /** Fa */
-            fa: number | null;
-            /** Id */
-            id: number;
-            /** Index */
-            index: number;
-            /** Kind */
-            kind: string;
-            /** Mean Torque Nm */
-            mean_torque_nm: number | null;
-            /** Mean Torque Trial Nm */
-            mean_torque_trial_nm: number | null;
-            /** Params Hash */
-            params_hash: string;
-            /** Peak Torque Nm */
-            peak_torque_nm: number | null;
-            /** Q Rms */
-            q_rms: number | null;
-            /** Qom Level */
-            qom_level: number | null;
-            /** Ranked Level */
-            ranked_level: number | null;
-            /** Seed */
-            seed: number;
-            /** Session Id */
-            session_id: number;
-            /** Sim Model Version */
-            sim_model_version: string;
-            /** T Start S */
-            t_start_s: number;
-            /** Tau Aan Nm */
-            tau_aan_nm: number | null;
-            /** Theta P */
-            theta_p: number | null;
-            /** Theta T */
-            theta_t: number | null;
-            /** Time Level */
-            time_level: number | null;
-            /** Torque Pct */
-            torque_pct: number | null;
         };
         /** UserPublic */
         UserPublic: {
@@ -3027,7 +3200,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": components["schemas"]["TrialPublic"][];
+                    "application/json": (components["schemas"]["ExoskeletonTrialPublic"] | components["schemas"]["EndEffectorTrialPublic"])[];
                 };
             };
             /** @description the request body could not be parsed */
@@ -4349,7 +4522,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": components["schemas"]["TrialPublic"][];
+                    "application/json": (components["schemas"]["ExoskeletonTrialPublic"] | components["schemas"]["EndEffectorTrialPublic"])[];
                 };
             };
             /** @description the request body could not be parsed */
@@ -4661,7 +4834,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": components["schemas"]["TrialPublic"];
+                    "application/json": components["schemas"]["ExoskeletonTrialPublic"] | components["schemas"]["EndEffectorTrialPublic"];
                 };
             };
             /** @description the request body could not be parsed */
