@@ -111,7 +111,7 @@ def test_session_report_pdf(done: tuple[Ctx, list[int]], tmp_path: Path) -> None
     path.write_bytes(r.content)
     text = run("pdftotext", "-layout", str(path), "-")
     trials = c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json()
-    assert PATIENT["mrn"] in text and PATIENT["display_name"] in text
+    assert str(PATIENT["mrn"]) in text and str(PATIENT["display_name"]) in text
     for t in trials:
         assert f"{t['fa']:.2f}" in text, f"trial {t['index']}'s FA {t['fa']:.2f} not in the PDF"
     for words in ("fasf_aan", "table_to_mouth", "exoskeleton", "tau0", "signature", "Summary"):
@@ -141,7 +141,7 @@ def test_patient_report_pdf(done: tuple[Ctx, list[int]], tmp_path: Path) -> None
     path = tmp_path / "progress.pdf"
     path.write_bytes(r.content)
     text = run("pdftotext", "-layout", str(path), "-")
-    assert PATIENT["mrn"] in text and "Progress" in text
+    assert str(PATIENT["mrn"]) in text and "Progress" in text
     assert "ARAT" in text and "33" in text
     for sid in sids:
         assert str(sid) in text

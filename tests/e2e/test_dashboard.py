@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 import time
 
+import httpx
 from playwright.sync_api import Page, expect
 
 from tests.e2e.conftest import DEMO_EMAIL, DEMO_PASSWORD, api, login, shot
@@ -82,7 +83,7 @@ def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, serv
 
     page.get_by_role("link", name="New session").click()
     page.get_by_label("Task").select_option("table_to_mouth")
-    expect(page.get_by_label("Maximum assistance tau0")).to_have_value("3.5")  # paper default
+    expect(page.get_by_label("Maximum assistance")).to_have_value("3.5")  # paper default
     expect(page.get_by_test_id("param-tau0")).to_contain_text("at functional ability 0")
     page.get_by_label("Virtual patient").select_option("P07")
     page.get_by_label("Number of trials").fill("3")
@@ -97,6 +98,12 @@ def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, serv
     table = page.get_by_test_id("trials-table")
     expect(table.locator("tbody tr")).to_have_count(3)
     expect(table).to_contain_text("evaluation")
+    expect(table.locator("thead")).to_contain_text("Functional ability (0-4)")
+    # the research detail (advanced measures) is one click away, closed at first
+    detail = page.get_by_test_id("research-detail")
+    expect(page.get_by_test_id("research-table")).not_to_be_visible()
+    detail.locator("summary").click()
+    expect(page.get_by_test_id("research-table")).to_contain_text("Movement error")
     for chart in ("fa-chart", "assist-chart", "trial-angle-chart", "trial-torque-chart"):
         expect(page.get_by_test_id(chart).locator("canvas")).to_be_visible(timeout=30_000)
     shot(page, "results")
@@ -136,6 +143,89 @@ def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, serv
     )
 
 
+#: what only an exoskeleton trial has: none of it belongs on a circle-tracking session's page
+EXO_WORDS: tuple[str, ...] = (
+    "Functional ability",
+    "FA (",
+    "tau_AAN",
+    "q_rms",
+    "theta",
+    "ARAT",
+    "evaluation",
+)
+EXO_WORDS += ("T1 is the unassisted", "Trial 1", "Assistance set", "joint angle", "N·m")
+
+
+def start_session(c: httpx.Client, mrn: str, protocol: str, trials: int, speed: str) -> int:
+    """A session of the demo patient ``mrn`` (its virtual patient of the same number for the
+    exoskeleton, S01 for the end effector), ``protocol`` as "device/task/controller", started."""
+    pid = c.get("/patients", params={"q": mrn}).json()["items"][0]["id"]
+    device, task, controller = protocol.split("/")
+    profile = "S01" if device == "end_effector" else mrn.removeprefix("DEMO-")
+    body = {"patient_id": pid, "device": device, "task": task, "controller": controller}
+    body |= {"trials": trials, "speed": speed, "sim_profile": profile}
+    sid = int(c.post("/sessions", json=body).json()["id"])
+    assert c.post(f"/sessions/{sid}/start").status_code == 202
+    return sid
+
+
+def _wait_completed(c: httpx.Client, sid: int, timeout_s: float = 120.0) -> None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if c.get(f"/sessions/{sid}").json()["status"] == "completed":
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"session {sid} did not complete")
+
+
+def test_a_circle_tracking_sessions_results_show_lap_measures(page: Page, server: Server) -> None:
+    with api(server) as c:
+        circle = "end_effector/circle_tracking/motion_trend"
+        sid = start_session(c, "DEMO-P03", circle, 3, "as_fast_as_possible")
+        _wait_completed(c, sid)
+        laps = c.get(f"/sessions/{sid}/trials").json()
+    assert [t["device"] for t in laps] == ["end_effector"] * 3
+    login(page)
+    page.goto(f"/sessions/{sid}")
+    table = page.get_by_test_id("trials-table")
+    expect(table.locator("tbody tr")).to_have_count(3)
+    head = table.locator("thead")
+    for words in ("Lap", "Lap time (s)", "Subject behaviour", "Mean distance from the path (mm)"):
+        expect(head).to_contain_text(words)
+    for words in ("Largest distance from the path (mm)", "Mean guiding force (N)"):
+        expect(head).to_contain_text(words)
+    expect(head).to_contain_text("Mean pushing force (N)")
+    expect(table.locator("caption")).to_have_text("Per-lap results")
+    for t in laps:  # the numbers are the API's, in the declared formats
+        row = table.locator("tbody tr").nth(t["index"] - 1)
+        expect(row).to_contain_text(f"L{t['index']}")
+        expect(row).to_contain_text(t["subject_mode"])
+        expect(row).to_contain_text(f"{t['mae_mm']:.1f}")
+        expect(row).to_contain_text(f"{t['anaf_n']:.2f}")
+    # the assistance per lap is drawn (the guiding and pushing forces), and the lap's signals
+    for chart in ("mae_mm-chart", "assist-chart", "trial-distance-chart", "trial-force-chart"):
+        expect(page.get_by_test_id(chart).locator("canvas")).to_be_visible(timeout=30_000)
+    expect(page.get_by_test_id("assist-chart")).to_contain_text("Assistance per lap")
+    expect(page.get_by_role("heading", name="Lap 3 over time")).to_be_visible()
+    expect(page.get_by_role("button", name="Lap 3 signals (CSV)")).to_be_visible()
+    # research detail: closed, one click away
+    expect(page.get_by_test_id("research-table")).not_to_be_visible()
+    page.get_by_test_id("research-detail").locator("summary").click()
+    expect(page.get_by_test_id("research-table")).to_contain_text("MAE as in the paper (mm²)")
+    shot(page, "results-circle-tracking")
+    text = page.locator("main").inner_text() if page.locator("main").count() else ""
+    text = text or page.locator("body").inner_text()
+    for words in EXO_WORDS:
+        assert words not in text, f"{words!r} on a circle-tracking session's results page"
+    # and on the patient's page the laps have their own series
+    page.get_by_role("link", name="Back to the patient").click()
+    expect(page.get_by_test_id("patient-mae_mm-chart").locator("canvas")).to_be_visible()
+    mean = sum(t["mae_mm"] for t in laps) / len(laps)
+    expect(page.get_by_test_id("sessions-table")).to_contain_text(
+        f"Mean distance from the path: {mean:.1f} mm"
+    )
+
+
 def test_an_invalid_tau0_is_refused_in_the_form(page: Page, server: Server) -> None:
     with api(server) as c:
         pid = c.get("/patients", params={"q": "DEMO-P05"}).json()["items"][0]["id"]
@@ -143,14 +233,14 @@ def test_an_invalid_tau0_is_refused_in_the_form(page: Page, server: Server) -> N
     login(page)
     page.goto(f"/patients/{pid}/sessions/new")
     page.get_by_label("Task").select_option("table_to_mouth")
-    page.get_by_label("Maximum assistance tau0").fill("25")
+    page.get_by_label("Maximum assistance").fill("25")
     err = page.locator("#param-tau0-error")
-    expect(err).to_contain_text("tau0 must be (0, 10] N·m")
+    expect(err).to_contain_text("Maximum assistance must be (0, 10] N·m")
     page.get_by_role("button", name="Create and start").click()
     expect(page).to_have_url(re.compile(r"/sessions/new$"))
-    expect(page.get_by_label("Maximum assistance tau0")).to_be_focused()
+    expect(page.get_by_label("Maximum assistance")).to_be_focused()
     shot(page, "new-session-invalid-tau0")
-    page.get_by_label("Maximum assistance tau0").fill("abc")
+    page.get_by_label("Maximum assistance").fill("abc")
     expect(err).to_contain_text("must be a number")
     with api(server) as c:
         assert len(c.get("/sessions", params={"patient_id": pid}).json()) == before
@@ -173,20 +263,7 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
 ) -> None:
     page.set_viewport_size({"width": 1024, "height": 768})  # the tablet size
     with api(server) as c:
-        pid = c.get("/patients", params={"q": "DEMO-P05"}).json()["items"][0]["id"]
-        sid = c.post(
-            "/sessions",
-            json={
-                "patient_id": pid,
-                "device": "exoskeleton",
-                "task": "table_to_mouth",
-                "controller": "fasf_aan",
-                "trials": 10,
-                "speed": "realtime",
-                "sim_profile": "P05",
-            },
-        ).json()["id"]
-        assert c.post(f"/sessions/{sid}/start").status_code == 202
+        sid = start_session(c, "DEMO-P05", "exoskeleton/table_to_mouth/fasf_aan", 10, "realtime")
     login(page)
     # every request the page makes, and what the viewer reports of its start
     requests: list[str] = []

@@ -1,6 +1,9 @@
-"""The simulated devices and whether a session is using them."""
+"""The simulated devices, what each one's results and signals are (from its declarations), and
+whether a session is using them."""
 
 from __future__ import annotations
+
+import dataclasses
 
 from fastapi import APIRouter, Request
 from pydantic import BaseModel, Field
@@ -8,15 +11,58 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
 from backend.api.deps import CurrentUser, SessionDep
+from backend.devices.declare import MeasureField, SignalSpec
 from backend.devices.registry import devices
 from backend.models import Patient, Session, User
+from backend.reports.profiles import report_of
 
 router = APIRouter(prefix="/devices", tags=["devices"])
+
+
+class MeasurePublic(BaseModel):
+    """One measure of a device's result (a trial's FA, a lap's mean distance from the path)."""
+
+    name: str = Field(description="the field of the device's trial schema")
+    label: str
+    unit: str
+    help: str
+    fmt: str = Field(
+        description='a format: ".2f" (2 decimals), "d" (integer), "s" (text), "b" (yes/no)'
+    )
+    level: str = Field(description="clinical: for the therapist; advanced: research detail")
+    type: str = Field(description="float, int, bool or str")
+
+    @classmethod
+    def of(cls, m: MeasureField) -> MeasurePublic:
+        return cls(name=m.name, type=m.type, **dataclasses.asdict(m.info))
+
+
+class SignalPublic(BaseModel):
+    """One recorded signal of the device (a column of ``GET /trials/{id}/signals``)."""
+
+    name: str
+    unit: str
+    description: str
+
+    @classmethod
+    def of(cls, s: SignalSpec) -> SignalPublic:
+        return cls(name=s.name, unit=s.unit, description=s.description)
 
 
 class DevicePublic(BaseModel):
     id: str
     name: str
+    label: str
+    result_noun: str = Field(description='what one result is called: "trial", "lap"')
+    measures: list[MeasurePublic] = Field(description="the device's result measures, in order")
+    signals: list[SignalPublic]
+    summary_measure: str | None = Field(
+        description="the measure a session is summed up by (the reports' headline: FA, a lap's "
+        "mean distance from the path)"
+    )
+    higher_is_better: bool = Field(description="of the summary measure")
+    assistance_measures: list[str] = Field(description="the measures of the assistance given")
+    share_measure: str | None = Field(description="the assistance as % of the device's maximum")
     tasks: list[str]
     controllers: list[str]
     hard_limit: float
@@ -55,6 +101,14 @@ def read_devices(request: Request, db: SessionDep, user: CurrentUser) -> list[De
         DevicePublic(
             id=spec.kind,
             name=spec.description,
+            label=spec.label,
+            result_noun=spec.result_noun,
+            measures=[MeasurePublic.of(m) for m in spec.measures],
+            signals=[SignalPublic.of(sig) for sig in spec.signals],
+            summary_measure=report_of(spec.kind).profile.headline,
+            higher_is_better=report_of(spec.kind).profile.higher_is_better,
+            assistance_measures=list(report_of(spec.kind).profile.assistance),
+            share_measure=report_of(spec.kind).profile.share_of_max,
             tasks=[t.name for t in spec.tasks],
             controllers=[c.name for c in spec.controllers],
             hard_limit=spec.hard_limit,

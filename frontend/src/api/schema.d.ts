@@ -533,7 +533,8 @@ export interface paths {
         };
         /**
          * Session Trials Csv
-         * @description The per-trial table, one row per trial, units in the headers (``time [s]``).
+         * @description The per-trial table, one row per trial (or lap) with the device's own measures, units in
+         *     the headers (``completion_time_s [s]``, ``mae_mm [mm]``).
          */
         get: operations["session_trials_csv_api_v1_sessions__session_id__trials_csv_get"];
         put?: never;
@@ -716,12 +717,22 @@ export interface components {
         Device: "exoskeleton" | "end_effector";
         /** DevicePublic */
         DevicePublic: {
+            /**
+             * Assistance Measures
+             * @description the measures of the assistance given
+             */
+            assistance_measures: string[];
             /** Controllers */
             controllers: string[];
             /** Hard Limit */
             hard_limit: number;
             /** Hard Limit Unit */
             hard_limit_unit: string;
+            /**
+             * Higher Is Better
+             * @description of the summary measure
+             */
+            higher_is_better: boolean;
             /** Id */
             id: string;
             /**
@@ -734,10 +745,34 @@ export interface components {
              * @description the caller's own sessions running on these units (an admin: every one)
              */
             in_use_by_sessions: number[];
+            /** Label */
+            label: string;
+            /**
+             * Measures
+             * @description the device's result measures, in order
+             */
+            measures: components["schemas"]["MeasurePublic"][];
             /** Model Version */
             model_version: string;
             /** Name */
             name: string;
+            /**
+             * Result Noun
+             * @description what one result is called: "trial", "lap"
+             */
+            result_noun: string;
+            /**
+             * Share Measure
+             * @description the assistance as % of the device's maximum
+             */
+            share_measure: string | null;
+            /** Signals */
+            signals: components["schemas"]["SignalPublic"][];
+            /**
+             * Summary Measure
+             * @description the measure a session is summed up by (the reports' headline: FA, a lap's mean distance from the path)
+             */
+            summary_measure: string | null;
             /** Tasks */
             tasks: string[];
             /** Units */
@@ -998,6 +1033,38 @@ export interface components {
             msg: string;
             /** Type */
             type: string;
+        };
+        /**
+         * MeasurePublic
+         * @description One measure of a device's result (a trial's FA, a lap's mean distance from the path).
+         */
+        MeasurePublic: {
+            /**
+             * Fmt
+             * @description a format: ".2f" (2 decimals), "d" (integer), "s" (text), "b" (yes/no)
+             */
+            fmt: string;
+            /** Help */
+            help: string;
+            /** Label */
+            label: string;
+            /**
+             * Level
+             * @description clinical: for the therapist; advanced: research detail
+             */
+            level: string;
+            /**
+             * Name
+             * @description the field of the device's trial schema
+             */
+            name: string;
+            /**
+             * Type
+             * @description float, int, bool or str
+             */
+            type: string;
+            /** Unit */
+            unit: string;
         };
         /** ParamField */
         ParamField: {
@@ -1333,6 +1400,18 @@ export interface components {
          * @enum {string}
          */
         SessionStatus: "configured" | "running" | "paused" | "completed" | "stopped" | "e_stopped" | "failed" | "interrupted";
+        /**
+         * SignalPublic
+         * @description One recorded signal of the device (a column of ``GET /trials/{id}/signals``).
+         */
+        SignalPublic: {
+            /** Description */
+            description: string;
+            /** Name */
+            name: string;
+            /** Unit */
+            unit: string;
+        };
         /**
          * Task
          * @description A therapy task; each is played on one device kind.

@@ -15,9 +15,11 @@ type Props = {
   height?: number;
   testId?: string;
   integerX?: boolean;
+  /** the y axis's fixed range (a score's declared scale); otherwise from 0 when every value is >= 0 */
+  yRange?: [number, number];
 };
 
-export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240, testId, integerX = false }: Props) {
+export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240, testId, integerX = false, yRange }: Props) {
   const box = useRef<HTMLDivElement>(null);
   useEffect(() => {
     const el = box.current;
@@ -25,7 +27,7 @@ export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240,
     const opts: uPlot.Options = {
       width: Math.max(300, el.clientWidth),
       height,
-      scales: { x: { time: false } },
+      scales: { x: { time: false }, ...(yRange ? { y: { range: yRange } } : {}) },
       axes: [
         { label: xLabel, ...(integerX ? { incrs: [1, 2, 5, 10, 20, 50, 100] } : {}) },
         { label: yLabel, scale: "y" },
@@ -50,7 +52,7 @@ export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240,
       ro.disconnect();
       plot.destroy();
     };
-  }, [x, series, xLabel, yLabel, y2Label, height, integerX]);
+  }, [x, series, xLabel, yLabel, y2Label, height, integerX, yRange]);
   return (
     <figure className="chart" data-testid={testId}>
       <figcaption>{title}</figcaption>

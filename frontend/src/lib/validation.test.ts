@@ -4,7 +4,7 @@ import { emptyPatient, initialText, parseParam, validatePatient } from "./valida
 
 const tau0: ParamField = {
   name: "tau0", label: "Maximum assistance tau0", kind: "number", group: "assistance", help: "", unit: "N·m",
-  minimum: 0, maximum: 10, exclusive_minimum: true, exclusive_maximum: false, choices: [], nullable: false, length: null, default: 3.5,
+  minimum: 0, maximum: 10, exclusive_minimum: true, exclusive_maximum: false, choices: [], nullable: false, length: null, default: 3.5, level: "clinical",
 };
 const beta: ParamField = { ...tau0, name: "beta", label: "Phase time limits beta", kind: "numbers", unit: "s", maximum: null, nullable: true, length: 2, default: null };
 const levels: ParamField = { ...tau0, name: "n_levels", label: "Levels N", kind: "integer", unit: "", minimum: 1, maximum: null, exclusive_minimum: false, default: 4 };

@@ -1,8 +1,9 @@
 import { useEffect, useMemo, useState, type FormEvent } from "react";
 import { Link, useParams } from "react-router-dom";
-import { api, download, errorMessage, type Assessment, type Patient, type Session, type Trial } from "../api/client";
+import { api, download, errorMessage, type Assessment, type Device, type Measure, type Patient, type Session, type Trial } from "../api/client";
 import { Chart } from "../components/Chart";
 import { dateTime, num, STATUS_WORDS, TERMINAL } from "../lib/format";
+import { formatted, heading, isScale, measure, numberOf, range } from "../lib/measures";
 
 function AssessmentForm({ patientId, onSaved }: { patientId: number; onSaved: () => void }) {
   const [instrument, setInstrument] = useState<"ARAT" | "WMFT">("ARAT");
@@ -81,19 +82,36 @@ export function PatientPage() {
     // eslint-disable-next-line react-hooks/exhaustive-deps
   }, [id]);
 
+  const [devices, setDevices] = useState<Device[]>([]);
+  useEffect(() => {
+    api.GET("/api/v1/devices").then(({ data }) => data && setDevices(data));
+  }, []);
+
+  // per device the patient trained on: its summary measure and assistance per trial (or lap),
+  // all its sessions in order; and each session's mean of its device's summary measure
   const across = useMemo(() => {
     const ordered = [...sessions].filter((s) => trials[s.id]).sort((a, b) => a.created_at.localeCompare(b.created_at));
-    const x: number[] = [], fa: (number | null)[] = [], tau: (number | null)[] = [], pct: (number | null)[] = [];
-    let k = 0;
-    for (const s of ordered) for (const t of trials[s.id]) {
-      x.push(++k); fa.push(t.fa ?? null); tau.push(t.tau_aan_nm ?? null); pct.push(t.torque_pct ?? null);
-    }
-    const perSession = ordered.map((s) => {
-      const ts = trials[s.id].filter((t) => t.fa != null);
-      return { s, meanFa: ts.length ? ts.reduce((a, t) => a + (t.fa ?? 0), 0) / ts.length : null };
+    const perDevice = devices.flatMap((d) => {
+      const mine = ordered.filter((s) => s.device === d.id);
+      const head = measure(d, d.summary_measure);
+      if (!mine.length || !head) return [];
+      const ts = mine.flatMap((s) => trials[s.id]);
+      const assist = d.assistance_measures.map((n) => measure(d, n)).filter((m): m is Measure => m !== null);
+      return [{
+        d, head, assist,
+        x: ts.map((_, k) => k + 1),
+        values: ts.map((t) => numberOf(t, head.name)),
+        series: assist.map((m, k) => ({ label: m.label, values: ts.map((t) => numberOf(t, m.name)), color: ["#c62828", "#ef6c00"][k % 2], unit: m.unit, dash: k > 0 })),
+      }];
     });
-    return { x, fa, tau, pct, perSession };
-  }, [sessions, trials]);
+    const mean = (s: Session) => {
+      const d = devices.find((x) => x.id === s.device);
+      const head = d ? measure(d, d.summary_measure) : null;
+      const xs = head ? (trials[s.id] ?? []).map((t) => numberOf(t, head.name)).filter((v): v is number => v !== null) : [];
+      return head && xs.length ? `${head.label}: ${formatted(xs.reduce((a, v) => a + v, 0) / xs.length, head)}${head.unit && !isScale(head.unit) ? ` ${head.unit}` : ""}` : "—";
+    };
+    return { perDevice, mean };
+  }, [sessions, trials, devices]);
 
   if (error) return <p className="error" role="alert">{error}</p>;
   if (!patient) return <p role="status" className="muted">Loading patient…</p>;
@@ -122,25 +140,27 @@ export function PatientPage() {
 
       <section aria-labelledby="progress-h">
         <h2 id="progress-h">Progress across sessions</h2>
-        <div className="charts">
-          <Chart testId="patient-fa-chart" title="Functional ability per trial, all sessions" x={across.x} xLabel="trial (all sessions)" integerX yLabel="FA (0–4)"
-            series={[{ label: "FA", values: across.fa, color: "#1565c0" }]} />
-          <Chart testId="patient-assist-chart" title="Assistance per trial, all sessions" x={across.x} xLabel="trial (all sessions)" integerX yLabel="tau_AAN (N·m)" y2Label="% of max"
-            series={[{ label: "tau_AAN", values: across.tau, color: "#c62828", unit: "N·m" }, { label: "mean torque", values: across.pct, color: "#6a1b9a", unit: "%", axis: 1, dash: true }]} />
-        </div>
+        {across.perDevice.length === 0 ? <p className="muted">No results yet.</p> : null}
+        {across.perDevice.map(({ d, head, x, values, series }) => (
+          <div className="charts" key={d.id}>
+            <Chart testId={`patient-${head.name}-chart`} title={`${head.label} per ${d.result_noun}, ${d.label.toLowerCase()} sessions`} x={x} xLabel={`${d.result_noun} (all sessions)`} integerX yLabel={heading(head)} yRange={range(head, values)}
+              series={[{ label: head.label, values, color: "#1565c0", unit: head.unit }]} />
+            <Chart testId={`patient-assist-${d.id}-chart`} title={`Assistance per ${d.result_noun}, ${d.label.toLowerCase()} sessions`} x={x} xLabel={`${d.result_noun} (all sessions)`} integerX
+              yLabel={`assistance (${[...new Set(series.map((s) => s.unit))].join(", ")})`} series={series} />
+          </div>
+        ))}
       </section>
 
       <section aria-labelledby="sessions-h">
         <h2 id="sessions-h">Sessions</h2>
         {sessions.length === 0 ? <p className="muted">No sessions yet.</p> : (
           <div className="table-wrap"><table data-testid="sessions-table">
-            <thead><tr><th>Created</th><th>Task</th><th>Controller</th><th>Trials</th><th>Status</th><th>Mean FA</th><th></th></tr></thead>
+            <thead><tr><th>Created</th><th>Task</th><th>Controller</th><th>Trials or laps</th><th>Status</th><th>Main result (mean)</th><th></th></tr></thead>
             <tbody>{sessions.map((s) => {
-              const m = across.perSession.find((p) => p.s.id === s.id)?.meanFa;
               return (
                 <tr key={s.id}>
                   <td>{dateTime(s.created_at)}</td><td>{s.task}</td><td>{s.controller}</td><td className="num">{s.trials}</td>
-                  <td>{STATUS_WORDS[s.status] ?? s.status}</td><td className="num">{num(m, 2)}</td>
+                  <td>{STATUS_WORDS[s.status] ?? s.status}</td><td>{across.mean(s)}</td>
                   <td>{TERMINAL.has(s.status) ? <Link to={`/sessions/${s.id}`}>Results</Link> : <Link to={`/sessions/${s.id}/live`}>Open live</Link>}</td>
                 </tr>
               );

@@ -1,12 +1,19 @@
 import { useEffect, useMemo, useState } from "react";
 import { Link, useParams } from "react-router-dom";
-import { api, download, errorMessage, type Session, type Trial } from "../api/client";
+import { api, download, errorMessage, type Device, type Measure, type Session, type Trial } from "../api/client";
 import { Chart, type Series } from "../components/Chart";
-import { dateTime, num, STATUS_WORDS } from "../lib/format";
+import { dateTime, STATUS_WORDS } from "../lib/format";
+import { formatted, heading, measure, noun, numberOf, range, value } from "../lib/measures";
 
 type Signals = { columns: Record<string, number[]>; units: Record<string, string> };
 
-function TrialSignals({ trial, device }: { trial: Trial; device: string }) {
+const COLORS = ["#c62828", "#2e7d32", "#ef6c00", "#6a1b9a"];
+
+/** A measure beside a chart's axis: its label and unit, or the unit alone when that is long
+ * (the chart's title names it). */
+const axisLabel = (m: Measure) => (heading(m).length <= 26 || !m.unit ? heading(m) : m.unit);
+
+function TrialSignals({ trial, word }: { trial: Trial; word: string }) {
   const [sig, setSig] = useState<Signals | null>(null);
   const [error, setError] = useState<string | null>(null);
   useEffect(() => {
@@ -17,30 +24,59 @@ function TrialSignals({ trial, device }: { trial: Trial; device: string }) {
     });
   }, [trial.id]);
   if (error) return <p className="error" role="alert">{error}</p>;
-  if (!sig) return <p role="status" className="muted">Loading trial {trial.index}'s signals…</p>;
+  if (!sig) return <p role="status" className="muted">Loading {word.toLowerCase()} {trial.index}'s signals…</p>;
   const c = sig.columns;
+  const u = (n: string, fallback: string) => sig.units[n] || fallback;
   const t = c.t ?? [];
-  if (device === "end_effector") {
+  // what is plotted follows the signals the device recorded (a hand path, a joint angle)
+  if (c.d && c.f_an) {
     return (
       <div className="charts">
-        <Chart testId="trial-distance-chart" title={`Lap ${trial.index}: distance from the circle`} x={t} xLabel="time (s)" yLabel="d (mm)"
-          series={[{ label: "d", values: (c.d ?? []).map((v) => v * 1000), color: "#1565c0", unit: "mm" }]} />
-        <Chart testId="trial-force-chart" title={`Lap ${trial.index}: assistance forces`} x={t} xLabel="time (s)" yLabel="force (N)"
-          series={[{ label: "normal", values: c.f_an ?? [], color: "#c62828", unit: "N" }, { label: "tangential", values: c.f_at ?? [], color: "#2e7d32", unit: "N" }]} />
+        <Chart testId="trial-distance-chart" title={`${word} ${trial.index}: distance from the circle`} x={t} xLabel="time (s)" yLabel="distance (mm)"
+          series={[{ label: "distance", values: c.d.map((v) => v * 1000), color: "#1565c0", unit: "mm" }]} />
+        <Chart testId="trial-force-chart" title={`${word} ${trial.index}: assistance forces`} x={t} xLabel="time (s)" yLabel={`force (${u("f_an", "N")})`}
+          series={[{ label: "guiding (normal)", values: c.f_an, color: "#c62828", unit: u("f_an", "N") }, { label: "pushing (tangential)", values: c.f_at ?? [], color: "#2e7d32", unit: u("f_at", "N") }]} />
       </div>
     );
   }
   const deg = (xs: number[] | undefined) => (xs ?? []).map((v) => (v * 180) / Math.PI);
+  const tu = u("tau_applied", "N·m");
   const torque: Series[] = [
-    { label: "reference", values: c.tau_ref ?? [], color: "#6a1b9a", unit: "N·m", dash: true },
-    { label: "applied", values: c.tau_applied ?? [], color: "#c62828", unit: "N·m" },
-    { label: "patient", values: c.tau_patient ?? [], color: "#2e7d32", unit: "N·m" },
+    { label: "reference", values: c.tau_ref ?? [], color: "#6a1b9a", unit: tu, dash: true },
+    { label: "applied", values: c.tau_applied ?? [], color: "#c62828", unit: tu },
+    { label: "patient", values: c.tau_patient ?? [], color: "#2e7d32", unit: tu },
   ];
   return (
     <div className="charts">
-      <Chart testId="trial-angle-chart" title={`Trial ${trial.index}: joint angle and state`} x={t} xLabel="time (s)" yLabel="angle (°)" y2Label="state Q"
+      <Chart testId="trial-angle-chart" title={`${word} ${trial.index}: joint angle and state`} x={t} xLabel="time (s)" yLabel="angle (°)" y2Label="state Q"
         series={[{ label: "angle", values: deg(c.q), color: "#1565c0", unit: "°" }, { label: "state", values: c.state ?? [], color: "#999", axis: 1, dash: true }]} />
-      <Chart testId="trial-torque-chart" title={`Trial ${trial.index}: torques`} x={t} xLabel="time (s)" yLabel="torque (N·m)" series={torque} />
+      <Chart testId="trial-torque-chart" title={`${word} ${trial.index}: torques`} x={t} xLabel="time (s)" yLabel={`torque (${tu})`} series={torque} />
+    </div>
+  );
+}
+
+function MeasureTable({ trials, measures, chosen, onChoose, testId, caption, word }: {
+  trials: Trial[]; measures: Measure[]; chosen?: number | null; onChoose?: (id: number) => void; testId: string; caption: string; word: string;
+}) {
+  return (
+    <div className="table-wrap">
+      <table data-testid={testId} className="measures">
+        <caption>{caption}</caption>
+        <thead><tr>
+          {measures.map((m) => <th key={m.name} scope="col" title={m.help}>{m.label}{m.unit ? <span className="unit"> ({m.unit})</span> : null}</th>)}
+          {onChoose ? <th><span className="visually-hidden">Signals</span></th> : null}
+        </tr></thead>
+        <tbody>{trials.map((t) => (
+          <tr key={t.id} className={t.id === chosen ? "chosen" : undefined}>
+            {measures.map((m) => (
+              <td key={m.name} className={m.type === "float" || m.type === "int" ? "num" : undefined}>
+                {m.name === "index" ? `${word.charAt(0)}${t.index}` : formatted(value(t, m.name), m)}
+              </td>
+            ))}
+            {onChoose ? <td><button type="button" className="link" onClick={() => onChoose(t.id)} aria-pressed={t.id === chosen}>Show signals</button></td> : null}
+          </tr>
+        ))}</tbody>
+      </table>
     </div>
   );
 }
@@ -49,6 +85,7 @@ export function ResultsPage() {
   const id = Number(useParams().id);
   const [session, setSession] = useState<Session | null>(null);
   const [trials, setTrials] = useState<Trial[] | null>(null);
+  const [devices, setDevices] = useState<Device[] | null>(null);
   const [chosen, setChosen] = useState<number | null>(null);
   const [error, setError] = useState<string | null>(null);
 
@@ -63,24 +100,43 @@ export function ResultsPage() {
         if (data.length) setChosen(data[data.length - 1].id);
       }
     });
+    api.GET("/api/v1/devices").then(({ data, error }) => {
+      if (data) setDevices(data);
+      else setError(errorMessage(error, "The devices could not be loaded"));
+    });
   }, [id]);
 
+  const spec = devices?.find((d) => d.id === session?.device) ?? null;
   const figs = useMemo(() => {
     const ts = trials ?? [];
+    if (!spec) return null;
+    const pick = (name: string | null | undefined) => measure(spec, name);
+    const head = pick(spec.summary_measure);
+    const assist = spec.assistance_measures.map(pick).filter((m): m is Measure => m !== null);
+    const share = pick(spec.share_measure);
+    const series: Series[] = assist.map((m, k) => ({ label: m.label, values: ts.map((t) => numberOf(t, m.name)), color: COLORS[k % COLORS.length], unit: m.unit, points: true, dash: k > 0 }));
+    if (share) series.push({ label: share.label, values: ts.map((t) => numberOf(t, share.name)), color: "#6a1b9a", unit: "%", axis: 1, dash: true, points: true });
+    const units = [...new Set(assist.map((m) => m.unit))].join(", ");
     return {
       x: ts.map((t) => t.index),
-      fa: ts.map((t) => t.fa ?? null),
-      tau: ts.map((t) => t.tau_aan_nm ?? null),
-      mean: ts.map((t) => t.mean_torque_nm ?? null),
-      pct: ts.map((t) => t.torque_pct ?? null),
+      head,
+      headValues: head ? ts.map((t) => numberOf(t, head.name)) : [],
+      series,
+      assistLabel: units ? `assistance (${units})` : "assistance",
+      shareLabel: share ? share.unit : undefined,
     };
-  }, [trials]);
+  }, [trials, spec]);
 
   const get = (path: string, name: string) => download(path, name).catch((e: Error) => setError(e.message));
   if (error && !session) return <p className="error" role="alert">{error}</p>;
-  if (!session || !trials) return <p role="status" className="muted">Loading results…</p>;
+  if (!session || !trials || !spec || !figs) return <p role="status" className="muted">Loading results…</p>;
   const trial = trials.find((t) => t.id === chosen) ?? null;
-  const ee = session.device === "end_effector";
+  const word = noun(spec);
+  const words = `${spec.result_noun}s`;
+  const clinical = spec.measures.filter((m) => m.level === "clinical");
+  const advanced = spec.measures.filter((m) => m.level === "advanced");
+  const kind = measure(spec, "kind");
+  const head = figs.head;
   return (
     <>
       <div className="title-row">
@@ -88,59 +144,49 @@ export function ResultsPage() {
         <span className={`badge status-${session.status}`} data-testid="session-status">{STATUS_WORDS[session.status] ?? session.status}</span>
       </div>
       <p className="muted">
-        {session.task} on the {session.device}, controller {session.controller} (v{session.controller_version}), virtual patient {session.sim_profile}, seed {session.seed};
+        {session.task} on the {spec.label.toLowerCase()}, controller {session.controller} (v{session.controller_version}), virtual patient {session.sim_profile}, seed {session.seed};
         started {dateTime(session.started_at)}, ended {dateTime(session.ended_at)}.{session.status_reason ? ` ${session.status_reason}.` : ""}
       </p>
       <div className="actions" role="group" aria-label="Exports">
         <button type="button" className="secondary" onClick={() => get(`/api/v1/sessions/${id}/report.pdf`, `session-${id}.pdf`)}>Report (PDF)</button>
-        <button type="button" className="secondary" onClick={() => get(`/api/v1/sessions/${id}/trials.csv`, `session-${id}-trials.csv`)}>Trials (CSV)</button>
+        <button type="button" className="secondary" onClick={() => get(`/api/v1/sessions/${id}/trials.csv`, `session-${id}-trials.csv`)}>{word}s (CSV)</button>
         <button type="button" className="secondary" onClick={() => get(`/api/v1/sessions/${id}/recording.rrd`, `session-${id}.rrd`)}>Rerun recording (.rrd)</button>
         {trial ? <>
-          <button type="button" className="secondary" onClick={() => get(`/api/v1/trials/${trial.id}/signals?format=csv`, `trial-${trial.id}-signals.csv`)}>Trial {trial.index} signals (CSV)</button>
-          <button type="button" className="secondary" onClick={() => get(`/api/v1/trials/${trial.id}/signals?format=parquet`, `trial-${trial.id}-signals.parquet`)}>Trial {trial.index} signals (Parquet)</button>
+          <button type="button" className="secondary" onClick={() => get(`/api/v1/trials/${trial.id}/signals?format=csv`, `trial-${trial.id}-signals.csv`)}>{word} {trial.index} signals (CSV)</button>
+          <button type="button" className="secondary" onClick={() => get(`/api/v1/trials/${trial.id}/signals?format=parquet`, `trial-${trial.id}-signals.parquet`)}>{word} {trial.index} signals (Parquet)</button>
         </> : null}
         <Link to={`/sessions/${id}/live`}>Recorded view</Link>
         <Link to={`/patients/${session.patient_id}`}>Back to the patient</Link>
       </div>
       {error ? <p className="error" role="alert">{error}</p> : null}
-      {trials.length === 0 ? <p className="muted">No trials were stored.</p> : (
-        <div className="table-wrap">
-          <table data-testid="trials-table">
-            <caption>Per-trial results (T1 is the unassisted evaluation)</caption>
-            <thead><tr>
-              <th>Trial</th><th>Kind</th><th>Completed</th><th>Time (s)</th><th>q_rms</th><th>theta_t</th><th>theta_p</th><th>FA (0–4)</th>
-              <th>Time level</th><th>QoM level</th><th>Ranked level</th>{!ee ? <th>tau_AAN (N·m)</th> : null}<th>Mean {ee ? "force (N)" : "torque (N·m)"}</th><th>% of max</th><th></th>
-            </tr></thead>
-            <tbody>{trials.map((t) => (
-              <tr key={t.id} className={t.id === chosen ? "chosen" : undefined}>
-                <td>T{t.index}</td><td>{t.kind}</td><td>{t.completed == null ? "—" : t.completed ? "yes" : "no"}</td>
-                <td className="num">{num(t.completion_time_s, 1)}</td><td className="num">{num(t.q_rms, 3)}</td>
-                <td className="num">{num(t.theta_t, 2)}</td><td className="num">{num(t.theta_p, 2)}</td><td className="num">{num(t.fa, 2)}</td>
-                <td className="num">{t.time_level ?? "—"}</td><td className="num">{t.qom_level ?? "—"}</td><td className="num">{t.ranked_level ?? "—"}</td>
-                {!ee ? <td className="num">{num(t.tau_aan_nm, 2)}</td> : null}<td className="num">{num(t.mean_torque_nm, 2)}</td><td className="num">{num(t.torque_pct, 1)}</td>
-                <td><button type="button" className="link" onClick={() => setChosen(t.id)} aria-pressed={t.id === chosen}>Show signals</button></td>
-              </tr>
-            ))}</tbody>
-          </table>
-        </div>
+      {trials.length === 0 ? <p className="muted">No {words} were stored.</p> : (
+        <>
+          <MeasureTable trials={trials} measures={clinical} chosen={chosen} onChoose={setChosen} testId="trials-table" caption={`Per-${spec.result_noun} results`} word={word} />
+          {kind ? <p className="muted small" data-testid="kind-help">{kind.label}: {kind.help}</p> : null}
+          {advanced.length ? (
+            <details data-testid="research-detail">
+              <summary>Research detail ({advanced.length} more measures)</summary>
+              <MeasureTable trials={trials} measures={[...spec.measures.filter((m) => m.name === "index"), ...advanced]} testId="research-table" caption={`Research measures per ${spec.result_noun}`} word={word} />
+              <dl className="measure-help">{advanced.map((m) => <div key={m.name}><dt>{heading(m)}</dt><dd>{m.help}</dd></div>)}</dl>
+            </details>
+          ) : null}
+        </>
       )}
       <section aria-labelledby="across-h">
-        <h2 id="across-h">Across trials</h2>
+        <h2 id="across-h">Across {words}</h2>
         <div className="charts">
-          <Chart testId="fa-chart" title="Functional ability per trial (cf. seed 1 Fig. 8)" x={figs.x} xLabel="trial" integerX yLabel="FA (0–4)"
-            series={[{ label: "FA", values: figs.fa, color: "#1565c0", points: true }]} />
-          <Chart testId="assist-chart" title="Assistance per trial (cf. seed 1 Fig. 9)" x={figs.x} xLabel="trial" integerX yLabel={ee ? "force (N)" : "torque (N·m)"} y2Label="% of max"
-            series={[
-              ...(!ee ? [{ label: "tau_AAN", values: figs.tau, color: "#c62828", unit: "N·m", points: true }] : []),
-              { label: "mean", values: figs.mean, color: "#ef6c00", unit: ee ? "N" : "N·m", points: true },
-              { label: "% of max", values: figs.pct, color: "#6a1b9a", unit: "%", axis: 1, dash: true, points: true },
-            ]} />
+          {head ? (
+            <Chart testId={`${head.name}-chart`} title={`${head.label} per ${spec.result_noun}`} x={figs.x} xLabel={spec.result_noun} integerX yLabel={axisLabel(head)} yRange={range(head, figs.headValues)}
+              series={[{ label: head.label, values: figs.headValues, color: "#1565c0", unit: head.unit, points: true }]} />
+          ) : null}
+          <Chart testId="assist-chart" title={`Assistance per ${spec.result_noun}`} x={figs.x} xLabel={spec.result_noun} integerX yLabel={figs.assistLabel} y2Label={figs.shareLabel}
+            series={figs.series} />
         </div>
       </section>
       {trial ? (
         <section aria-labelledby="trial-h">
-          <h2 id="trial-h">Trial {trial.index} over time</h2>
-          <TrialSignals trial={trial} device={session.device} />
+          <h2 id="trial-h">{word} {trial.index} over time</h2>
+          <TrialSignals trial={trial} word={word} />
         </section>
       ) : null}
     </>
