@@ -306,6 +306,31 @@ def result_values(obj: object) -> dict[str, object]:
     return {m.name: getattr(obj, m.name) for m in measures_of(type(obj))}
 
 
+# -- reports --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ReportProfile:
+    """What a report singles out of a device's results, the one judgement its measures do not
+    make: the headline measure (what a summary trends and the progress plot follows), whether
+    higher is better, the thresholds of a trend (per trial) and of a clear change between
+    sessions, the assistance measures, the measure that is a share of the device's maximum and
+    the session parameter that maximum is, the level measure, and the plot of one representative
+    trial (a kind of plot of ``backend.reports.plots``, its parameters, the signals it needs)."""
+
+    headline: str | None = None
+    higher_is_better: bool = True
+    trend_per_trial: float = 0.0
+    clear_change: float = 0.0
+    assistance: tuple[str, ...] = ()
+    share_of_max: str | None = None
+    level: str | None = None
+    limit_param: str | None = None
+    trial_plot: str | None = None  # "trial_over_time" | "lap_over_time"
+    plot_params: tuple[tuple[str, object], ...] = ()
+    signals: tuple[str, ...] = ()
+
+
 # -- signals ------------------------------------------------------------------------------------
 
 

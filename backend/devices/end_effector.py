@@ -8,7 +8,7 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from backend.devices.declare import ParamSet, SignalSpec
+from backend.devices.declare import ParamSet, ReportProfile, SignalSpec
 from backend.devices.kinds import Controller, Device, Task
 from backend.devices.registry import (
     ControllerSpec,
@@ -33,7 +33,7 @@ from backend.sim.params import EE_DEVICE_LIMIT_N, CircleParams
 from backend.sim.patient import VirtualPatient
 from backend.sim.plant import EndEffectorPlant
 from backend.sim.results import CircleLapResult
-from backend.sim.tasks import CircleTask
+from backend.sim.tasks import CIRCLE_CENTER, CIRCLE_RADIUS, CircleTask
 from backend.viz.recording import CircleGeometry, CircleView, DeviceView
 
 SIGNALS = tuple(
@@ -167,5 +167,16 @@ SPEC = register(
         cohort=seed2,
         view=view,
         live_reading=live_reading,
+        report=ReportProfile(
+            headline="mae_mm",
+            higher_is_better=False,
+            trend_per_trial=0.5,  # mm per lap
+            clear_change=1.0,  # mm
+            assistance=("anaf_n", "ataf_n"),
+            limit_param="force_limit_n",
+            trial_plot="lap_over_time",
+            plot_params=(("center", CIRCLE_CENTER[:2]), ("radius", CIRCLE_RADIUS)),
+            signals=("t", "x", "y", "f_an", "f_at"),
+        ),
     )
 )

@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.controller.automaton import AutomatonParams, TaskAutomaton
-from backend.devices.declare import ParamSet, SignalSpec
+from backend.devices.declare import ParamSet, ReportProfile, SignalSpec
 from backend.devices.kinds import Controller, Device, Task
 from backend.devices.registry import (
     ControllerSpec,
@@ -185,5 +185,16 @@ SPEC = register(
         cohort=lambda: [*seed1(), healthy()],
         view=view,
         live_reading=live_reading,
+        report=ReportProfile(
+            headline="fa",
+            trend_per_trial=0.02,
+            clear_change=0.1,  # on the 0-4 scale
+            assistance=("tau_aan_nm", "mean_torque_nm"),
+            share_of_max="torque_pct",
+            level="ranked_level",
+            limit_param="tau0",
+            trial_plot="trial_over_time",
+            signals=("t", "q", "tau_ref", "tau_applied", "tau_patient"),
+        ),
     )
 )

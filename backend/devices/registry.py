@@ -16,10 +16,17 @@ from __future__ import annotations
 import importlib
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-from backend.devices.declare import MeasureField, ParamSet, ProtocolError, SignalSpec, measures_of
+from backend.devices.declare import (
+    MeasureField,
+    ParamSet,
+    ProtocolError,
+    ReportProfile,
+    SignalSpec,
+    measures_of,
+)
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -110,6 +117,7 @@ class DeviceSpec:
     cohort: Cohort
     view: ViewFactory | None = None  # None: the session has no recording
     live_reading: LiveReader = _no_reading
+    report: ReportProfile = field(default_factory=ReportProfile)  # default: the measures only
 
     @property
     def substeps(self) -> int:

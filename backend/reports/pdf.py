@@ -305,13 +305,13 @@ def session_report(data: SessionData) -> bytes:
             )
         )
     rep = data.representative
-    if rep is not None and r.profile.trial_plot is not None:
+    if rep is not None and r.trial_plot is not None:
         story += [
             KeepTogether(
                 [
                     Paragraph(f"A representative {noun}: {noun} {rep.trial_index}", st["h2"]),
                     Paragraph(_esc(rep.why), st["small"]),
-                    _image(r.profile.trial_plot(rep), WIDTH),
+                    _image(r.trial_plot(rep), WIDTH),
                 ]
             )
         ]

@@ -104,7 +104,7 @@ def _representative(db: Db, s: Session, trials: list[TrialRow]) -> TrialSignals 
     not the best or the worst. None when the device's report has no trial plot."""
     r = report_of(s.device)
     c = r.headline
-    if c is None or r.profile.trial_plot is None:
+    if c is None or r.trial_plot is None:
         return None
     scored = [(t, v) for t in trials if (v := t.number(c.name)) is not None]
     pool = [(t, v) for t, v in scored if t.kind == "assisted"] or scored

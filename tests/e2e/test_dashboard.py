@@ -217,6 +217,13 @@ def test_a_circle_tracking_sessions_results_show_lap_measures(page: Page, server
     text = text or page.locator("body").inner_text()
     for words in EXO_WORDS:
         assert words not in text, f"{words!r} on a circle-tracking session's results page"
+    # the session's status page speaks of laps and the last lap's own measures
+    page.goto(f"/sessions/{sid}/live")
+    expect(page.get_by_test_id("trial")).to_have_text("Lap 3 of 3")
+    expect(page.get_by_test_id("last-fa")).to_have_text(f"{laps[-1]['mae_mm']:.1f} mm")
+    status_text = page.get_by_label("Session status").inner_text()
+    assert "FA" not in status_text and "tau_AAN" not in status_text
+    page.goto(f"/sessions/{sid}")
     # and on the patient's page the laps have their own series
     page.get_by_role("link", name="Back to the patient").click()
     expect(page.get_by_test_id("patient-mae_mm-chart").locator("canvas")).to_be_visible()

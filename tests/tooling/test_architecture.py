@@ -95,14 +95,15 @@ LAYERS: dict[str, Layer] = {
     "backend.core": Layer(never=WEB),
     "backend.core.audit": Layer(may_import=("backend.core", "backend.models"), never=WEB),
     "backend.schemas": Layer(may_import=("backend.devices.kinds",), never=WEB + DATABASE),
-    "backend.reports": Layer(never=WEB + DATABASE),
+    # the builders: rows in, bytes out; each device's columns, words and profile from its registry
+    "backend.reports": Layer(may_import=("backend.devices",), never=WEB + DATABASE),
     "backend.services": Layer(
         may_import=(
             "backend.core",
             "backend.models",
             "backend.schemas",
             "backend.devices",
-            "backend.reports.data",
+            "backend.reports",
             "backend.sim.cohort",
         ),
         never=WEB,
@@ -137,7 +138,6 @@ LAYERS: dict[str, Layer] = {
 LEVELS: dict[str, int] = {
     "backend.controller": 0,
     "backend.safety": 0,
-    "backend.reports": 0,
     "backend.viz": 0,
     "backend.native": 0,
     "backend.devices.kinds": 0,
@@ -150,12 +150,13 @@ LEVELS: dict[str, int] = {
     "backend.devices": 2,
     "backend.core": 2,
     "backend.core.audit": 2,
-    "backend.runtime": 3,
-    "backend.services": 3,
-    "backend.studies": 3,
-    "backend.api": 4,
-    "backend.main": 5,
-    "backend.cli": 6,  # serves the app
+    "backend.reports": 3,
+    "backend.runtime": 4,
+    "backend.services": 4,
+    "backend.studies": 4,
+    "backend.api": 5,
+    "backend.main": 6,
+    "backend.cli": 7,  # serves the app
 }
 
 #: a third-party package -> the only layer that may import it

@@ -332,6 +332,7 @@ def stored_status(ws: WebSocket, session_id: int) -> dict[str, Any]:
             "trials": row.trials,
             "trials_done": len(trials),
             "last_fa": last.measures.get("fa") if last else None,
+            "last_trial": dict(last.measures) if last else None,
             "live": False,
         }
 

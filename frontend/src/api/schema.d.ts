@@ -1302,6 +1302,11 @@ export interface components {
             task: string;
             /** Trials Default */
             trials_default: number;
+            /**
+             * Trials Help
+             * @description what the number of trials (or laps) means
+             */
+            trials_help: string;
             /** Trials Max */
             trials_max: number;
             /** Trials Min */

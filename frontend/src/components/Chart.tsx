@@ -24,10 +24,20 @@ export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240,
   useEffect(() => {
     const el = box.current;
     if (!el) return;
+    const primary = series.filter((s) => !s.axis).flatMap((s) => s.values);
+    const nonNegative = primary.length > 0 && primary.every((v) => v == null || v >= 0);
     const opts: uPlot.Options = {
       width: Math.max(300, el.clientWidth),
       height,
-      scales: { x: { time: false }, ...(yRange ? { y: { range: yRange } } : {}) },
+      scales: {
+        x: { time: false },
+        // an honest axis: a score on its declared scale; a size (distance, force) from 0
+        ...(yRange
+          ? { y: { range: yRange } }
+          : nonNegative
+            ? { y: { range: (_u: uPlot, _min: number, max: number): uPlot.Range.MinMax => [0, max > 0 ? max * 1.05 : 1] } }
+            : {}),
+      },
       axes: [
         { label: xLabel, ...(integerX ? { incrs: [1, 2, 5, 10, 20, 50, 100] } : {}) },
         { label: yLabel, scale: "y" },

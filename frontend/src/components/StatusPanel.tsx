@@ -1,6 +1,9 @@
-// What the therapist reads during a live session: state in words, trial i of N, time in state,
-// assistance and its torque, the last FA and its inputs.
+// What the therapist reads during a live session: state in words, trial (or lap) i of N, time in
+// state, assistance and its torque or force, and the last result in the device's own measures
+// (its headline, FA or a lap's distance from the path, and what went into it).
+import type { Device } from "../api/client";
 import { num, stateInWords, STATUS_WORDS } from "../lib/format";
+import { formatted, heading, measure, noun } from "../lib/measures";
 
 export type LiveMessage = {
   session_id?: number;
@@ -25,7 +28,8 @@ export type LiveMessage = {
 // What the device gives now, as the device does: Off while paused or ended or with no assistance
 // engaged; else the size of the torque (N·m) or force (N), "Resisting" when the torque opposes
 // the movement (a negative tau_AAN, k > 1). Older messages without `assistance` are read the same.
-export function assistanceText(msg: LiveMessage, endEffector: boolean): string {
+export function assistanceText(msg: LiveMessage): string {
+  const endEffector = msg.latest_force_n != null;  // a force field reports newtons, joints N·m
   const mode = msg.assistance ?? (
     msg.status !== "running" || !msg.assist ? "off"
       : !endEffector && msg.tau_aan_nm != null && msg.tau_aan_nm < 0 ? "resisting" : "on"
@@ -35,31 +39,45 @@ export function assistanceText(msg: LiveMessage, endEffector: boolean): string {
   return `${mode === "resisting" ? "Resisting" : "On"}, ${size}`;
 }
 
-export function StatusPanel({ msg, device }: { msg: LiveMessage | null; device: string }) {
+/** The last result's measures a therapist reads: the device's clinical ones, headline first. */
+function lastResult(spec: Device, last: Record<string, unknown>): { head: string; rest: string } {
+  const head = measure(spec, spec.summary_measure);
+  const skip = new Set(["index", "kind", "completed", head?.name]);
+  const rest = spec.measures
+    .filter((m) => m.level === "clinical" && !skip.has(m.name) && last[m.name] != null)
+    .map((m) => `${m.label.toLowerCase()} ${formatted(last[m.name], m)}${m.unit ? ` ${m.unit}` : ""}`);
+  const hv = head ? last[head.name] : null;
+  const scale = head && /^\d+-(\d+)$/.exec(head.unit);
+  const headText = head == null || hv == null ? "—"
+    : scale ? `${formatted(hv, head)} / ${scale[1]}` : `${formatted(hv, head)}${head.unit ? ` ${head.unit}` : ""}`;
+  return { head: headText, rest: rest.join(", ") };
+}
+
+export function StatusPanel({ msg, spec }: { msg: LiveMessage | null; spec: Device | null }) {
   if (!msg) return <section className="status-panel" aria-live="polite"><p className="muted">Waiting for the session's status…</p></section>;
-  const ee = device === "end_effector";
   const lt = msg.last_trial ?? null;
-  const trialText = msg.trials ? `Trial ${Math.max(1, msg.trial || 1)} of ${msg.trials}` : "—";
+  const word = noun(spec);
+  const trialText = msg.trials ? `${word} ${Math.max(1, msg.trial || 1)} of ${msg.trials}` : "—";
+  const head = spec ? measure(spec, spec.summary_measure) : null;
+  const last = spec && lt ? lastResult(spec, lt) : null;
   return (
     <section className="status-panel" aria-live="polite" aria-label="Session status">
       <dl>
         <div><dt>Status</dt><dd data-testid="status">{STATUS_WORDS[msg.status] ?? msg.status}</dd></div>
         {msg.reason ? <div className="warn"><dt>Reason</dt><dd data-testid="reason">{msg.reason}</dd></div> : null}
         <div><dt>State</dt><dd data-testid="state">{msg.state} — {stateInWords(msg.state, msg.state_name)}</dd></div>
-        <div><dt>Trial</dt><dd data-testid="trial">{trialText}</dd></div>
+        <div><dt>{word}</dt><dd data-testid="trial">{trialText}</dd></div>
         <div><dt>Time in state</dt><dd>{num(msg.time_in_state_s, 1, "s")}</dd></div>
         <div>
           <dt>Assistance</dt>
-          <dd data-testid="assist">{assistanceText(msg, ee)}</dd>
+          <dd data-testid="assist">{assistanceText(msg)}</dd>
         </div>
-        {!ee ? <div><dt>Assistance level tau_AAN</dt><dd>{num(msg.tau_aan_nm, 2, "N·m")}</dd></div> : null}
-        <div><dt>Last FA</dt><dd data-testid="last-fa">{num(msg.last_fa, 2)}{msg.last_fa != null ? " / 4" : ""}</dd></div>
-        {lt ? (
+        {msg.tau_aan_nm != null ? <div><dt>Assistance level tau_AAN</dt><dd>{num(msg.tau_aan_nm, 2, "N·m")}</dd></div> : null}
+        <div><dt>Last {word.toLowerCase()}: {head ? heading(head).toLowerCase() : "result"}</dt><dd data-testid="last-fa">{last ? last.head : "—"}</dd></div>
+        {last && last.rest ? (
           <div>
-            <dt>Its inputs</dt>
-            <dd data-testid="fa-inputs">
-              time {num(lt.completion_time_s as number, 1, "s")}, q_rms {num(lt.q_rms as number, 3)}, theta_t {num(lt.theta_t as number, 2)}, theta_p {num(lt.theta_p as number, 2)}
-            </dd>
+            <dt>Its measures</dt>
+            <dd data-testid="fa-inputs">{last.rest}</dd>
           </div>
         ) : null}
       </dl>

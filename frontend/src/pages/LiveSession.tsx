@@ -4,6 +4,7 @@ import { api, errorMessage, tokenStore, type Schemas, type Session } from "../ap
 import { RerunViewer } from "../components/RerunViewer";
 import { StatusPanel, type LiveMessage } from "../components/StatusPanel";
 import { STATUS_WORDS, TERMINAL } from "../lib/format";
+import { useDevice } from "../lib/useDevice";
 
 type Viewer = Schemas["ViewerInfo"];
 type Action = "start" | "pause" | "resume" | "stop" | "estop";
@@ -25,6 +26,7 @@ export function LiveSessionPage() {
   const [notice, setNotice] = useState<string | null>(null);
   const ws = useRef<WebSocket | null>(null);
   const estopButton = useRef<HTMLButtonElement>(null);
+  const spec = useDevice(session?.device);
 
   const refresh = useCallback(async () => {
     // both at once: the viewer starts loading without waiting for the session's record
@@ -106,7 +108,7 @@ export function LiveSessionPage() {
       {error ? <p className="error" role="alert">{error}</p> : null}
       {notice ? <p className="notice" role="status">{notice}</p> : null}
       <div className="live-grid">
-        <StatusPanel msg={shown ? { ...shown, status: status ?? shown.status } : null} device={session?.device ?? "exoskeleton"} />
+        <StatusPanel msg={shown ? { ...shown, status: status ?? shown.status } : null} spec={spec} />
         <section className="viewer" aria-label="Rerun viewer">
           {viewer?.viewer_url && viewer.source_url ? (
             <>

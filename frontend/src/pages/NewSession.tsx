@@ -9,7 +9,7 @@ const GROUPS: [string, string][] = [
   ["assistance", "Assistance"],
   ["scoring", "Functional-ability scoring"],
   ["protocol", "Protocol"],
-  ["simulation", "Simulation (advanced)"],
+  ["simulation", "Simulation"],
 ];
 
 export function NewSessionPage() {
@@ -67,7 +67,7 @@ export function NewSessionPage() {
       params[f.name] = p.value;
     }
     const n = Number(trials);
-    if (!Number.isInteger(n) || n < option.trials_min || n > option.trials_max) found.trials = `Trials must be a whole number from ${option.trials_min} to ${option.trials_max}`;
+    if (!Number.isInteger(n) || n < option.trials_min || n > option.trials_max) found.trials = `The number of ${option.result_noun}s must be a whole number from ${option.trials_min} to ${option.trials_max}`;
     const fx = Number(factor);
     if (speedMode === "factor" && !(Number.isFinite(fx) && fx >= 0.1 && fx <= 1000)) found.speed = "The speed factor must be from 0.1 to 1000";
     const sd = Number(seed);
@@ -77,6 +77,7 @@ export function NewSessionPage() {
     const first = Object.entries(found).find(([, m]) => m);
     if (first) {
       const el = document.getElementById(first[0] in values ? `param-${first[0]}` : first[0]);
+      el?.closest("details")?.setAttribute("open", "");  // a research setting: show it first
       el?.focus();
       return;
     }
@@ -103,6 +104,10 @@ export function NewSessionPage() {
 
   if (loadError) return <p className="error" role="alert">{loadError}</p>;
   if (!options || !option) return <p role="status" className="muted">Loading session options…</p>;
+  const advanced = option.fields.filter((f) => f.level === "advanced");
+  const inputs = (fs: typeof option.fields) => (
+    <div className="grid-form">{fs.map((f) => <ParamInput key={f.name} field={f} value={values[f.name] ?? ""} error={errors[f.name] ?? null} onChange={(v) => change(f.name, v)} />)}</div>
+  );
   return (
     <>
       <h1>New session</h1>
@@ -113,7 +118,7 @@ export function NewSessionPage() {
             <select id="task" value={task} onChange={(e) => setTask(e.target.value)}>
               {options.map((o) => <option key={o.task} value={o.task}>{o.label}</option>)}
             </select>
-            <p className="hint">Device: {option.device === "exoskeleton" ? "5-DOF exoskeleton (seed 1)" : "UR5 end-effector robot (seed 2)"}</p></div>
+            <p className="hint">{option.description} Device: {option.device_label}.</p></div>
           <div className="field"><label htmlFor="controller">Controller</label>
             <select id="controller" value={controller} onChange={(e) => setController(e.target.value)}>
               {option.controllers.map((c) => <option key={c.name} value={c.name}>{c.label}</option>)}
@@ -123,9 +128,9 @@ export function NewSessionPage() {
               {option.profiles.map((p) => <option key={p.id} value={p.id}>{p.id} — {p.description}{p.clinical_rating != null ? `, rating ${p.clinical_rating}` : ""}</option>)}
             </select>
             <p className="hint">The simulated person in the device (seed-1 cohort P01–P15, healthy H00; seed-2 subjects S01–S08).</p></div>
-          <div className={`field ${errors.trials ? "invalid" : ""}`}><label htmlFor="trials">Number of trials</label>
+          <div className={`field ${errors.trials ? "invalid" : ""}`}><label htmlFor="trials">Number of {option.result_noun}s</label>
             <input id="trials" inputMode="numeric" value={trials} onChange={(e) => setTrials(e.target.value)} aria-invalid={Boolean(errors.trials)} aria-describedby="trials-hint" />
-            <p className="hint" id="trials-hint">{option.device === "exoskeleton" ? "The first is the unassisted evaluation (T1), then assisted trials; the paper uses 10." : "Laps of the circle; the paper uses six."}</p>
+            <p className="hint" id="trials-hint">{option.trials_help}</p>
             {errors.trials ? <p className="error" role="alert">{errors.trials}</p> : null}</div>
           <div className={`field ${errors.speed ? "invalid" : ""}`}><label htmlFor="speed">Speed</label>
             <select id="speed" value={speedMode} onChange={(e) => setSpeedMode(e.target.value as typeof speedMode)}>
@@ -140,15 +145,19 @@ export function NewSessionPage() {
             {errors.seed ? <p className="error" role="alert">{errors.seed}</p> : null}</div>
         </fieldset>
         {GROUPS.map(([g, title]) => {
-          const fs = option.fields.filter((f) => f.group === g);
+          const fs = option.fields.filter((f) => f.group === g && f.level === "clinical");
           if (!fs.length) return null;
-          const body = <div className="grid-form">{fs.map((f) => <ParamInput key={f.name} field={f} value={values[f.name] ?? ""} error={errors[f.name] ?? null} onChange={(v) => change(f.name, v)} />)}</div>;
-          return g === "simulation" ? (
-            <details key={g}><summary>{title}</summary>{body}</details>
-          ) : (
-            <fieldset key={g}><legend>{title}</legend>{body}</fieldset>
-          );
+          return <fieldset key={g}><legend>{title}</legend>{inputs(fs)}</fieldset>;
         })}
+        {advanced.length ? (
+          <details data-testid="research-settings">
+            <summary>Research settings ({advanced.length}: the papers' values; change only for a study)</summary>
+            {GROUPS.map(([g, title]) => {
+              const fs = advanced.filter((f) => f.group === g);
+              return fs.length ? <fieldset key={g}><legend>{title}</legend>{inputs(fs)}</fieldset> : null;
+            })}
+          </details>
+        ) : null}
         {serverError ? <p className="error" role="alert" data-testid="server-error">{serverError}</p> : null}
         <div className="actions">
           <button type="submit" disabled={busy}>{busy ? "Starting…" : "Create and start"}</button>

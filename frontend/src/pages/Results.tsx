@@ -1,9 +1,10 @@
 import { useEffect, useMemo, useState } from "react";
 import { Link, useParams } from "react-router-dom";
-import { api, download, errorMessage, type Device, type Measure, type Session, type Trial } from "../api/client";
+import { api, download, errorMessage, type Measure, type Session, type Trial } from "../api/client";
 import { Chart, type Series } from "../components/Chart";
 import { dateTime, STATUS_WORDS } from "../lib/format";
 import { formatted, heading, measure, noun, numberOf, range, value } from "../lib/measures";
+import { useDevice } from "../lib/useDevice";
 
 type Signals = { columns: Record<string, number[]>; units: Record<string, string> };
 
@@ -85,7 +86,6 @@ export function ResultsPage() {
   const id = Number(useParams().id);
   const [session, setSession] = useState<Session | null>(null);
   const [trials, setTrials] = useState<Trial[] | null>(null);
-  const [devices, setDevices] = useState<Device[] | null>(null);
   const [chosen, setChosen] = useState<number | null>(null);
   const [error, setError] = useState<string | null>(null);
 
@@ -100,13 +100,9 @@ export function ResultsPage() {
         if (data.length) setChosen(data[data.length - 1].id);
       }
     });
-    api.GET("/api/v1/devices").then(({ data, error }) => {
-      if (data) setDevices(data);
-      else setError(errorMessage(error, "The devices could not be loaded"));
-    });
   }, [id]);
 
-  const spec = devices?.find((d) => d.id === session?.device) ?? null;
+  const spec = useDevice(session?.device, setError);
   const figs = useMemo(() => {
     const ts = trials ?? [];
     if (!spec) return null;
