@@ -12,10 +12,14 @@ from numpy.typing import NDArray
 
 from backend.reports.data import TrialRow, columns
 
+#: CSV headers stay ASCII: a spreadsheet that guesses the file's encoding shows "N¬∑m" for N·m
+ASCII_UNITS = str.maketrans({"·": ".", "²": "^2", "³": "^3", "°": "deg", "µ": "u"})
+
 
 def header(name: str, unit: str) -> str:
-    """``time [s]``; a column without a unit keeps its bare name."""
-    return f"{name} [{unit}]" if unit else name
+    """``time [s]``, ``tau_aan_nm [N.m]``, ``mse_mm2 [mm^2]``: ASCII; a column without a unit
+    keeps its bare name."""
+    return f"{name} [{unit.translate(ASCII_UNITS)}]" if unit else name
 
 
 def _cell(v: object) -> str:
@@ -44,7 +48,7 @@ def signals_csv(cols: Mapping[str, NDArray[np.float64]], units: Mapping[str, str
     names = list(cols)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow([f"{n} [{units.get(n, '')}]" for n in names])
+    w.writerow([f"{n} [{units.get(n, '').translate(ASCII_UNITS)}]" for n in names])
     if names:
         for row in zip(*(cols[n] for n in names), strict=True):
             w.writerow([repr(float(v)) for v in row])

@@ -159,7 +159,7 @@ def test_trials_csv_round_trips_to_the_api(done: tuple[Ctx, list[int]]) -> None:
     api = c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json()
     assert len(rows) == len(api) == 3
     # the API's field names, each with its unit
-    assert {"completion_time_s [s]", "tau_aan_nm [N·m]", "fa [0-4]", "kind"} <= set(rows[0])
+    assert {"completion_time_s [s]", "tau_aan_nm [N.m]", "fa [0-4]", "kind"} <= set(rows[0])
     assert_rows_are_the_apis(rows, api, "exoskeleton")
 
 
@@ -192,7 +192,7 @@ def test_trials_csv_of_a_circle_session_has_the_laps_columns(laps: tuple[Ctx, in
     assert len(rows) == len(api) == 3 and {t["device"] for t in api} == {"end_effector"}
     want = {"lap_time_s [s]", "subject_mode", "mae_mm [mm]", "anaf_n [N]", "ataf_n [N]"}
     assert want <= set(rows[0])
-    assert not {"fa [0-4]", "completion_time_s [s]", "q_rms", "tau_aan_nm [N·m]"} & set(rows[0])
+    assert not {"fa [0-4]", "completion_time_s [s]", "q_rms", "tau_aan_nm [N.m]"} & set(rows[0])
     assert_rows_are_the_apis(rows, api, "end_effector")
 
 

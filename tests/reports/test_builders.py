@@ -169,7 +169,7 @@ def test_trials_csv_headers_carry_units() -> None:
     head = tables.trials_csv(TRIALS, 7, "exoskeleton").decode().splitlines()[0].split(",")
     assert head[:4] == ["session_id", "trial_id", "index", "kind"]
     assert "completion_time_s [s]" in head and "torque_pct [% of max]" in head
-    assert "fa [0-4]" in head and "tau_aan_nm [N·m]" in head
+    assert "fa [0-4]" in head and "tau_aan_nm [N.m]" in head
 
 
 def test_trials_csv_of_laps_has_the_laps_columns() -> None:
@@ -178,8 +178,8 @@ def test_trials_csv_of_laps_has_the_laps_columns() -> None:
     assert head[:5] == ["session_id", "trial_id", "index", "kind", "completed"]
     for h in ("lap_time_s [s]", "subject_mode", "mae_mm [mm]", "max_deviation_mm [mm]"):
         assert h in head, h
-    assert "anaf_n [N]" in head and "ataf_n [N]" in head and "mse_mm2 [mm²]" in head
-    assert not {"fa [0-4]", "completion_time_s [s]", "tau_aan_nm [N·m]"} & set(head)
+    assert "anaf_n [N]" in head and "ataf_n [N]" in head and "mse_mm2 [mm^2]" in head
+    assert not {"fa [0-4]", "completion_time_s [s]", "tau_aan_nm [N.m]"} & set(head)
     assert rows[1].split(",")[:5] == ["8", "201", "1", "unassisted", "true"]
     assert len(rows) == 5
 
