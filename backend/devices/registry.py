@@ -136,14 +136,14 @@ class DeviceSpec:
         for t in self.tasks:
             if t.name == name:
                 return t
-        raise ProtocolError(f"the {self.kind} has no task {name!r}")
+        raise ProtocolError(f"the {self.kind} has no task {str(name)!r}")
 
     def controller(self, name: str) -> ControllerSpec:
         for c in self.controllers:
             if c.name == name:
                 return c
         raise ProtocolError(
-            f"controller {name!r} does not run on the {self.kind}; use one of "
+            f"controller {str(name)!r} does not run on the {self.kind}; use one of "
             f"{', '.join(c.name for c in self.controllers)}"
         )
 
@@ -195,7 +195,7 @@ def device(kind: str) -> DeviceSpec:
     _ensure_builtin()
     spec = _SPECS.get(kind)
     if spec is None:
-        raise ProtocolError(f"unknown device {kind!r}; expected one of {', '.join(_SPECS)}")
+        raise ProtocolError(f"unknown device {str(kind)!r}; expected one of {', '.join(_SPECS)}")
     return spec
 
 
@@ -205,7 +205,7 @@ def device_of_task(task: str) -> DeviceSpec:
         if any(t.name == task for t in spec.tasks):
             return spec
     known = [t.name for s in devices() for t in s.tasks]
-    raise ProtocolError(f"unknown task {task!r}; expected one of {', '.join(known)}")
+    raise ProtocolError(f"unknown task {str(task)!r}; expected one of {', '.join(known)}")
 
 
 def all_tasks() -> tuple[str, ...]:

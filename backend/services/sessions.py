@@ -6,6 +6,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
 from backend.devices.kinds import Controller, Device, SessionStatus, Task
+from backend.devices.registry import DeviceSpec
 from backend.models import Patient, Session, SimProfile, User
 from backend.schemas.session import SessionCreate, SessionPublic
 from backend.services.errors import NotFoundError, Refusal
@@ -19,13 +20,21 @@ class InvalidSessionError(ValueError):
     """The configuration cannot be played (its message names the setting)."""
 
 
-def _profile(db: Db, cohort_id: str) -> SimProfile:
+def _profile(db: Db, cohort_id: str, spec: DeviceSpec) -> SimProfile:
+    """The virtual patient's profile row; the patient must be one the device offers (its
+    registry entry's cohort, as GET /protocols lists them)."""
     from backend.sim.cohort import by_id
 
     try:
         vp = by_id(cohort_id)
     except KeyError as exc:
         raise InvalidSessionError(str(exc.args[0])) from None
+    offered = [p.id for p in spec.cohort()]
+    if vp.id not in offered:
+        raise InvalidSessionError(
+            f"virtual patient {vp.id} is not one of the {spec.label.lower()}'s: "
+            f"{', '.join(offered)}"
+        )
     prof = db.scalar(select(SimProfile).where(SimProfile.cohort_id == vp.id))
     if prof is None:
         prof = SimProfile(cohort_id=vp.id, parameters=vp.to_dict(), description=vp.description)
@@ -49,7 +58,7 @@ def create_session(db: Db, user: User, data: SessionCreate) -> Session:
     except ProtocolError as exc:
         raise InvalidSessionError(str(exc)) from None
     trials, params = proto.trials, proto.params_dict()
-    prof = _profile(db, data.sim_profile)
+    prof = _profile(db, data.sim_profile, spec)
     row = Session(
         patient_id=patient.id,
         therapist_id=user.id,

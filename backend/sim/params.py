@@ -504,6 +504,12 @@ class CircleParams(ParamSet):
 
     def check_relations(self, task: str, trials: int) -> None:
         self.motion_trend  # noqa: B018 (its own checks: k_an_min <= k_an_max, r_s < r_m, ...)
+        if self.lap_modes is not None and len(self.lap_modes) > trials:
+            # a shorter list repeats (documented); a longer one would be cut without a word
+            raise ValueError(
+                f"lap_modes gives {len(self.lap_modes)} laps but the session has {trials}: give "
+                f"at most {trials} (a shorter list repeats)"
+            )
 
 
 def _replace(info: ParamInfo, **changes: object) -> ParamInfo:

@@ -12,6 +12,9 @@ from backend.models import AuditEvent, Trial
 from backend.services.users import create_user
 from tests.api.helpers import PASSWORD, PATIENT, body, wait_for
 
+CIRCLE = {"device": "end_effector", "task": "circle_tracking", "controller": "motion_trend"}
+CIRCLE |= {"sim_profile": "S01", "trials": 2}
+
 
 def test_create_with_defaults_and_run_to_completion(ctx: tuple) -> None:
     c, h, pid = ctx
@@ -42,8 +45,12 @@ def test_create_with_defaults_and_run_to_completion(ctx: tuple) -> None:
         ({"params": {"tau_0": 3}}, "unknown parameter"),
         ({"params": {"onset": "sometimes"}}, "onset"),
         ({"device": "end_effector"}, "runs on the exoskeleton"),
-        ({"controller": "motion_trend"}, "does not run"),
+        ({"controller": "motion_trend"}, "controller 'motion_trend' does not run"),
         ({"sim_profile": "P99"}, "unknown virtual patient"),
+        ({"sim_profile": "S01"}, "S01 is not one of the exoskeleton's"),  # another device's
+        (CIRCLE | {"sim_profile": "P01"}, "P01 is not one of the end effector's"),
+        (CIRCLE | {"params": {"lap_modes": ["active"] * 3}}, "lap_modes gives 3 laps"),
+        (CIRCLE | {"params": {"t_healthy": 5.0}}, "unknown parameter"),  # no FA for a lap
     ],
 )
 def test_settings_out_of_range_are_refused_not_clamped(
