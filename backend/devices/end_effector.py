@@ -166,6 +166,8 @@ SPEC = register(
         time_bound_s=time_bound_s,
         cohort=seed2,
         view=view,
+        view_words="the circle and the hand's path, the guiding and pushing forces, the distance "
+        "from the path, each lap's subject behaviour",
         live_reading=live_reading,
         report=ReportProfile(
             headline="mae_mm",

@@ -184,6 +184,8 @@ SPEC = register(
         time_bound_s=time_bound_s,
         cohort=lambda: [*seed1(), healthy()],
         view=view,
+        view_words="the arm, the assistance the device gives and the patient's own torque, the "
+        "task's phase, functional ability per trial",
         live_reading=live_reading,
         report=ReportProfile(
             headline="fa",

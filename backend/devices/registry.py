@@ -116,6 +116,7 @@ class DeviceSpec:
     time_bound_s: TimeBound
     cohort: Cohort
     view: ViewFactory | None = None  # None: the session has no recording
+    view_words: str = ""  # what the live view shows, in a therapist's words
     live_reading: LiveReader = _no_reading
     report: ReportProfile = field(default_factory=ReportProfile)  # default: the measures only
 

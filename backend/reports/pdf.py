@@ -159,6 +159,25 @@ def _kv_table(rows: list[list[str]], st: dict[str, ParagraphStyle]) -> Table:
     return t
 
 
+def _column_widths(data: SessionData, cols: Sequence[Column]) -> list[float]:
+    """Each column at least as wide as its longest word (a header never breaks inside a word:
+    "Complet|ed") and its widest cell, the page's remaining width shared out equally."""
+    pad = 7.0  # the cells' left and right padding (pt), and a little air
+
+    def need(c: Column) -> float:
+        words = [*c.label.split(), f"({c.unit})" if c.unit else ""]
+        head = max(pdfmetrics.stringWidth(w, BOLD, 7) for w in words)
+        cells = [pdfmetrics.stringWidth(cell(t.value(c.name), c.fmt), FONT, 7) for t in data.trials]
+        return float(max(head, *cells, 0.0)) + pad
+
+    _fonts()
+    widths = [need(c) for c in cols]
+    spare = WIDTH - sum(widths)
+    if spare > 0:
+        return [w + spare / len(widths) for w in widths]
+    return [w * WIDTH / sum(widths) for w in widths]  # too many columns: shrink alike
+
+
 def _trial_table(data: SessionData, cols: Sequence[Column], st: dict[str, ParagraphStyle]) -> Table:
     head = [
         Paragraph(_esc(c.label) + (f"<br/>({_esc(c.unit)})" if c.unit else ""), st["head"])
@@ -168,12 +187,7 @@ def _trial_table(data: SessionData, cols: Sequence[Column], st: dict[str, Paragr
         [Paragraph(_esc(cell(t.value(c.name), c.fmt)), st["cell"]) for c in cols]
         for t in data.trials
     ]
-    wide = {"kind": 19 * mm, "index": 12 * mm, "completed": 17 * mm, "subject_mode": 20 * mm}
-    rest = (WIDTH - sum(wide.get(c.name, 0) for c in cols)) / max(
-        1, sum(c.name not in wide for c in cols)
-    )
-    widths = [wide.get(c.name, rest) for c in cols]
-    table = Table([head, *body], repeatRows=1, colWidths=widths)
+    table = Table([head, *body], repeatRows=1, colWidths=_column_widths(data, cols))
     table.setStyle(
         TableStyle(
             [

@@ -76,10 +76,11 @@ class SessionRecording:
         self._guard("an event", viz.log_event, asdict(ev))
 
     def trial(self, rec: TrialRecord) -> None:
-        """A trial's FA (a device whose results have one), at the time of its last sample."""
-        fa = getattr(rec.result, "fa", None)
-        if isinstance(fa, float) and rec.index in self._t_last:
-            self._guard("FA", viz.log_fa, [self._t_last[rec.index]], [fa])
+        """A finished trial or lap, as the device's view shows it (a trial's FA, a lap's
+        behaviour on the phase timeline)."""
+        if self.view is not None and rec.index in self._t_last:
+            t_end = self._t_last[rec.index]
+            self._guard("a result", self.view.result, rec.index, rec.t_start, t_end, rec.result)
 
     def close(self) -> None:
         rec, self.stream = self.stream, None

@@ -42,6 +42,11 @@ EE_SIGNAL_NAMES = (
 )
 
 
+#: a force field this strong or more counts as assisting (N): the threshold seed 2's analysis of
+#: the tangential field's fall uses (controllers.md, "falls to zero"); a stray 0.01 N is not help
+ASSIST_ON_N = 0.2
+
+
 class SubjectModes(Protocol):
     """What the task tells the virtual subject (``backend.sim.patient.EndEffectorPatient``)."""
 
@@ -233,6 +238,6 @@ class CircleLaps(LoopTask):
             ataf_sq_n2=float(np.mean(f_at**2)),
             mean_k_ani=float(sig["k_ani"].mean()),
             mean_k_ati=float(sig["k_ati"].mean()),
-            assisted_time_s=float(np.count_nonzero(total > 0.0)) * self.period,
+            assisted_time_s=float(np.count_nonzero(total >= ASSIST_ON_N)) * self.period,
         )
         return TrialRecord(result, self.lap_start, [], [], sig)

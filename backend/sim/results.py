@@ -185,7 +185,7 @@ class CircleLapResult:
         level="advanced",
     )
     assisted_time_s: float = measure(
-        "Time assisted", "s", "How long the device applied a force.", ".1f"
+        "Time assisted", "s", "How long the device's force on the hand was 0.2 N or more.", ".1f"
     )
 
 

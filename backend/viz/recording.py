@@ -590,6 +590,14 @@ class ExoView:
     def write(self, path: str | Path, recording_id: str, trials: Iterable[TrialTrace]) -> Path:
         return write_exo_rrd(path, recording_id, self.geom, trials, tau0=self.tau0)
 
+    def result(
+        self, rec: rr.RecordingStream, index: int, t_start: float, t_end: float, result: object
+    ) -> None:
+        """A finished trial: its FA, at the time of its last sample."""
+        fa = getattr(result, "fa", None)
+        if isinstance(fa, float):
+            log_fa(rec, [t_end], [fa])
+
 
 @dataclass(frozen=True)
 class CircleView:
@@ -606,6 +614,13 @@ class CircleView:
         self, rec: rr.RecordingStream, s: Mapping[str, NDArray[np.float64]], offset: int
     ) -> None:
         log_circle_block(rec, s, offset, force_limit_n=self.force_limit_n, r_s_m=self.r_s_m)
+
+    def result(
+        self, rec: rr.RecordingStream, index: int, t_start: float, t_end: float, result: object
+    ) -> None:
+        """A finished lap: "Lap i (behaviour)" on the phase timeline from its start."""
+        mode = getattr(result, "subject_mode", None)
+        log_event(rec, {"t": t_start, "lap": index, "mode": mode})
 
     def write(self, path: str | Path, recording_id: str, trials: Iterable[TrialTrace]) -> Path:
         return write_circle_rrd(

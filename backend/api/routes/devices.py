@@ -54,6 +54,7 @@ class DevicePublic(BaseModel):
     name: str
     label: str
     result_noun: str = Field(description='what one result is called: "trial", "lap"')
+    view_words: str = Field(description="what the live view shows, in a therapist's words")
     measures: list[MeasurePublic] = Field(description="the device's result measures, in order")
     signals: list[SignalPublic]
     summary_measure: str | None = Field(
@@ -103,6 +104,7 @@ def read_devices(request: Request, db: SessionDep, user: CurrentUser) -> list[De
             name=spec.description,
             label=spec.label,
             result_noun=spec.result_noun,
+            view_words=spec.view_words,
             measures=[MeasurePublic.of(m) for m in spec.measures],
             signals=[SignalPublic.of(sig) for sig in spec.signals],
             summary_measure=report_of(spec.kind).profile.headline,

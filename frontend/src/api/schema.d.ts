@@ -782,6 +782,11 @@ export interface components {
              * @description how many units run a session now (anyone's)
              */
             units_in_use: number;
+            /**
+             * View Words
+             * @description what the live view shows, in a therapist's words
+             */
+            view_words: string;
         };
         /**
          * EndEffectorTrialPublic
@@ -801,7 +806,7 @@ export interface components {
             anaf_sq_n2?: number | null;
             /**
              * Assisted Time S
-             * @description Time assisted [s]: How long the device applied a force.
+             * @description Time assisted [s]: How long the device's force on the hand was 0.2 N or more.
              */
             assisted_time_s?: number | null;
             /**

@@ -6,12 +6,12 @@ import { StatusPanel, type LiveMessage } from "./StatusPanel";
 const m = (name: string, label: string, unit: string, fmt: string, level = "clinical"): Measure =>
   ({ name, label, unit, fmt, level, help: "", type: "float", optional: false }) as unknown as Measure;
 const EXO = {
-  id: "exoskeleton", result_noun: "trial", summary_measure: "fa",
+  id: "exoskeleton", result_noun: "trial", summary_measure: "fa", signals: [{ name: "t" }, { name: "state" }],
   measures: [m("index", "Trial", "", "d"), m("kind", "Kind", "", "s"), m("completion_time_s", "Time", "s", ".1f"),
     m("q_rms", "Movement error", "", ".3f", "advanced"), m("fa", "Functional ability", "0-4", ".2f")],
 } as unknown as Device;
 const EE = {
-  id: "end_effector", result_noun: "lap", summary_measure: "mae_mm",
+  id: "end_effector", result_noun: "lap", summary_measure: "mae_mm", signals: [{ name: "t" }, { name: "d" }],
   measures: [m("index", "Lap", "", "d"), m("lap_time_s", "Lap time", "s", ".1f"),
     m("mae_mm", "Mean distance from the path", "mm", ".1f"), m("anaf_n", "Mean guiding force", "N", ".2f")],
 } as unknown as Device;
@@ -82,6 +82,7 @@ describe("StatusPanel", () => {
     expect(screen.getByTestId("last-fa").textContent).toBe("11.2 mm");
     expect(screen.getByTestId("fa-inputs").textContent).toBe("lap time 6.1 s, mean guiding force 0.49 N");
     expect(screen.queryByText(/tau_AAN/)).toBeNull();
+    expect(screen.queryByTestId("state")).toBeNull();  // no automaton state ("Q0 — Rest") for a lap
     expect(screen.getByText(/Last lap: mean distance from the path/)).toBeTruthy();
   });
   it("waits politely without a message", () => {

@@ -3,7 +3,7 @@
 // (its headline, FA or a lap's distance from the path, and what went into it).
 import type { Device } from "../api/client";
 import { num, stateInWords, STATUS_WORDS } from "../lib/format";
-import { formatted, heading, measure, noun } from "../lib/measures";
+import { formatted, measure, noun } from "../lib/measures";
 
 export type LiveMessage = {
   session_id?: number;
@@ -60,20 +60,23 @@ export function StatusPanel({ msg, spec }: { msg: LiveMessage | null; spec: Devi
   const trialText = msg.trials ? `${word} ${Math.max(1, msg.trial || 1)} of ${msg.trials}` : "—";
   const head = spec ? measure(spec, spec.summary_measure) : null;
   const last = spec && lt ? lastResult(spec, lt) : null;
+  // a device whose task runs an automaton records its state (the exoskeleton's Q0-Q6); a lap of
+  // the circle has none to show
+  const states = spec ? spec.signals.some((sig) => sig.name === "state") : true;
   return (
     <section className="status-panel" aria-live="polite" aria-label="Session status">
       <dl>
         <div><dt>Status</dt><dd data-testid="status">{STATUS_WORDS[msg.status] ?? msg.status}</dd></div>
         {msg.reason ? <div className="warn"><dt>Reason</dt><dd data-testid="reason">{msg.reason}</dd></div> : null}
-        <div><dt>State</dt><dd data-testid="state">{msg.state} — {stateInWords(msg.state, msg.state_name)}</dd></div>
+        {states ? <div><dt>State</dt><dd data-testid="state">{msg.state} — {stateInWords(msg.state, msg.state_name)}</dd></div> : null}
         <div><dt>{word}</dt><dd data-testid="trial">{trialText}</dd></div>
-        <div><dt>Time in state</dt><dd>{num(msg.time_in_state_s, 1, "s")}</dd></div>
+        {states ? <div><dt>Time in state</dt><dd>{num(msg.time_in_state_s, 1, "s")}</dd></div> : null}
         <div>
           <dt>Assistance</dt>
           <dd data-testid="assist">{assistanceText(msg)}</dd>
         </div>
         {msg.tau_aan_nm != null ? <div><dt>Assistance level tau_AAN</dt><dd>{num(msg.tau_aan_nm, 2, "N·m")}</dd></div> : null}
-        <div><dt>Last {word.toLowerCase()}: {head ? heading(head).toLowerCase() : "result"}</dt><dd data-testid="last-fa">{last ? last.head : "—"}</dd></div>
+        <div><dt>Last {word.toLowerCase()}: {head ? head.label.toLowerCase() : "result"}</dt><dd data-testid="last-fa">{last ? last.head : "—"}</dd></div>
         {last && last.rest ? (
           <div>
             <dt>Its measures</dt>

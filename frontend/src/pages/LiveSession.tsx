@@ -113,7 +113,7 @@ export function LiveSessionPage() {
           {viewer?.viewer_url && viewer.source_url ? (
             <>
               <RerunViewer key={`${viewer.mode}:${viewer.source_url}`} assetsUrl={viewer.viewer_url} sourceUrl={viewer.source_url} live={viewer.mode === "live"} />
-              <p className="hint">{viewer.mode === "live" ? "Live view: the arm, the assistance the device gives and the patient's own torque, the task's phase, FA per trial." : "The session's saved recording."} Rerun {viewer.sdk_version}, served by this service.</p>
+              <p className="hint">{viewer.mode === "live" ? `Live view: ${spec?.view_words ?? "the device and its assistance"}.` : "The session's saved recording."} Rerun {viewer.sdk_version}, served by this service.</p>
             </>
           ) : (
             <p className="muted">{viewer?.message ?? "No Rerun view for this session."}</p>
