@@ -38,6 +38,13 @@ def run_migrations_online() -> None:
     settings = get_settings().model_copy(update={"database_url": _url()})
     engine = make_engine(settings)
     with engine.connect() as connection:
+        sqlite = connection.dialect.name == "sqlite"
+        if sqlite:
+            # SQLite's batch migrations recreate a table (copy, drop, rename); with foreign keys
+            # on, dropping the old table deletes its children's rows (ON DELETE CASCADE). The
+            # pragma only takes outside a transaction, so before the migrations' own.
+            connection.exec_driver_sql("PRAGMA foreign_keys=OFF")
+            connection.commit()
         context.configure(
             connection=connection,
             target_metadata=target_metadata,
@@ -46,6 +53,14 @@ def run_migrations_online() -> None:
         )
         with context.begin_transaction():
             context.run_migrations()
+        if sqlite:
+            broken = connection.exec_driver_sql("PRAGMA foreign_key_check").fetchall()
+            connection.exec_driver_sql("PRAGMA foreign_keys=ON")
+            connection.commit()
+            if broken:
+                raise RuntimeError(
+                    f"the migration broke {len(broken)} foreign key(s): {broken[:5]}"
+                )
     engine.dispose()
 
 

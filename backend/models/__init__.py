@@ -30,7 +30,7 @@ from sqlalchemy import (
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 from sqlalchemy.types import TypeDecorator
 
-from backend.devices.kinds import Device, SessionStatus, values
+from backend.devices.kinds import Controller, Device, SessionStatus, Task, values
 
 NAMING_CONVENTION = {
     "ix": "%(column_0_label)s_idx",
@@ -164,6 +164,8 @@ class Session(Base):
     __table_args__ = (
         CheckConstraint(_in("status", SESSION_STATUSES), name="status"),
         CheckConstraint(_in("device", DEVICES), name="device"),
+        CheckConstraint(_in("task", values(Task)), name="task"),
+        CheckConstraint(_in("controller", values(Controller)), name="controller"),
         CheckConstraint("trials >= 1", name="trials"),
         Index("session_patient_created_idx", "patient_id", "created_at"),
     )

@@ -1,4 +1,5 @@
-"""trial: each device's own results. ``device`` says whose trial it is and ``measures`` holds the
+"""trial: each device's own results (and the session's task and controller checked like its
+device). ``device`` says whose trial it is and ``measures`` holds the
 device's result fields (backend.sim.results: an exoskeleton trial's FA and torques, a circle
 lap's path error and forces) instead of the exoskeleton's columns for every device.
 
@@ -39,6 +40,13 @@ EXO_COLUMNS = (
     ("assisted_time_s", sa.Float()),
 )
 DEVICES = ("exoskeleton", "end_effector")
+#: the session's task and controller, checked like its device (backend.devices.kinds)
+TASKS = ("pick_and_place", "table_to_mouth", "circle_tracking")
+CONTROLLERS = ("fasf_aan", "ranked", "motion_trend", "passive", "none")
+
+
+def _in(column: str, values: tuple[str, ...]) -> str:
+    return f"{column} IN (" + ", ".join(repr(v) for v in values) + ")"
 
 
 def upgrade() -> None:
@@ -87,14 +95,18 @@ def upgrade() -> None:
     with op.batch_alter_table("trial", schema=None) as batch_op:
         batch_op.alter_column("device", existing_type=sa.String(length=20), nullable=False)
         batch_op.alter_column("measures", existing_type=sa.JSON(), nullable=False)
-        batch_op.create_check_constraint(
-            "device", "device IN (" + ", ".join(repr(d) for d in DEVICES) + ")"
-        )
+        batch_op.create_check_constraint("device", _in("device", DEVICES))
         for name, _ in EXO_COLUMNS:
             batch_op.drop_column(name)
+    with op.batch_alter_table("session", schema=None) as batch_op:
+        batch_op.create_check_constraint("task", _in("task", TASKS))
+        batch_op.create_check_constraint("controller", _in("controller", CONTROLLERS))
 
 
 def downgrade() -> None:
+    with op.batch_alter_table("session", schema=None) as batch_op:
+        batch_op.drop_constraint("controller", type_="check")
+        batch_op.drop_constraint("task", type_="check")
     with op.batch_alter_table("trial", schema=None) as batch_op:
         for name, type_ in EXO_COLUMNS:
             batch_op.add_column(sa.Column(name, type_, nullable=True))

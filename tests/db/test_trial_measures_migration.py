@@ -81,6 +81,22 @@ def test_old_trials_keep_every_value(database_url: str) -> None:
             kind="assisted",
             **EXO_VALUES,
         )
+        exo_tid = int(conn.execute(text("select max(id) from trial")).scalar())
+        # the trial's children: an automaton event and a signal chunk (both ON DELETE CASCADE)
+        conn.execute(
+            text(
+                "insert into trial_event (trial_id, t, from_state, to_state, eps, created_at)"
+                " values (:t, 0.0, 'Q0', 'Q4', 'eps10', CURRENT_TIMESTAMP)"
+            ),
+            {"t": exo_tid},
+        )
+        conn.execute(
+            text(
+                "insert into signal_chunk (trial_id, seq, t_start, t_end, n_samples, columns,"
+                " data, created_at) values (:t, 0, 0.0, 0.1, 100, 't', :d, CURRENT_TIMESTAMP)"
+            ),
+            {"t": exo_tid, "d": b"x"},
+        )
         lap = {**{k: None for k in EXO_VALUES}, "completion_time_s": 31.0, "fa": 3.1}
         _insert(
             conn,
@@ -99,7 +115,13 @@ def test_old_trials_keep_every_value(database_url: str) -> None:
             text("select session_id, device, kind, completed, measures from trial order by id")
         ).all()
         columns = set(conn.execute(text("select * from trial")).keys())
+        children = [
+            conn.execute(text(f"select count(*) from {table}")).scalar()
+            for table in ("trial_event", "signal_chunk", "session")
+        ]
     engine.dispose()
+    # rebuilding a table on SQLite must not cascade-delete its children (foreign keys off)
+    assert children == [1, 1, 2]
     (exo, lap_row) = rows
     exo_m = exo.measures if isinstance(exo.measures, dict) else json.loads(exo.measures)
     lap_m = lap_row.measures if isinstance(lap_row.measures, dict) else json.loads(lap_row.measures)
