@@ -178,13 +178,30 @@ class LiveStatus:
         }
 
 
+@dataclass(frozen=True)
+class SessionConfig:
+    """What a session runs with, read once from its row when it starts."""
+
+    task: str
+    controller: str
+    trials: int
+    seed: int
+    speed: str
+    device: str
+    params: dict[str, Any]  # the stored JSON; the device's ParamSet checks it again on play
+    sim_profile: str  # the virtual patient's cohort id
+    controller_version: str
+    params_hash: str
+    sim_model_version: str
+
+
 class SessionRun:
     """One running session: the loop thread and its writer thread."""
 
     def __init__(
         self,
         session_id: int,
-        config: dict[str, Any],
+        config: SessionConfig,
         factory: sessionmaker[OrmSession],
         queue_size: int = QUEUE_SIZE,
         recording: SessionRecording | None = None,
@@ -193,11 +210,11 @@ class SessionRun:
         self.session_id = session_id
         self.config = config
         self.factory = factory
-        self.spec = device(config["device"])
+        self.spec = device(config.device)
         self.flag = StopFlag()
-        self.pacer = Pacer(speed_factor(config["speed"]))
+        self.pacer = Pacer(speed_factor(config.speed))
         self.queue: queue.Queue[Message] = queue.Queue(maxsize=queue_size)
-        self.live = LiveStatus(trials=int(config["trials"]))
+        self.live = LiveStatus(trials=config.trials)
         self.recording = recording
         self._views = views
         self.ended = threading.Event()
@@ -300,11 +317,11 @@ class SessionRun:
         c = self.config
         try:
             result = run_protocol(
-                c["task"],
-                c["sim_profile"],
-                c["controller"],
-                trials=c["trials"],
-                seed=c["seed"],
+                c.task,
+                c.sim_profile,
+                c.controller,
+                trials=c.trials,
+                seed=c.seed,
                 hooks=LoopHooks(
                     pace=self.pacer,
                     stop=self.flag,
@@ -313,7 +330,7 @@ class SessionRun:
                     on_trial=self._on_trial,
                     on_protective_stop=self._on_protective_stop,
                 ),
-                **c["params"],
+                **c.params,
             )
             status, reason = result.status, result.stop_reason
             if status == "protective_stop":
@@ -436,11 +453,11 @@ class SessionRun:
             kind="in_progress",
             measures={},
             t_start_s=t0,
-            controller=c["controller"],
-            controller_version=c["controller_version"],
-            params_hash=c["params_hash"],
-            sim_model_version=c["sim_model_version"],
-            seed=c["seed"],
+            controller=c.controller,
+            controller_version=c.controller_version,
+            params_hash=c.params_hash,
+            sim_model_version=c.sim_model_version,
+            seed=c.seed,
         )
         db.add(row)
         db.commit()
@@ -530,21 +547,21 @@ class SessionManager:
                     f"every simulated {row.device} ({self.units}) is in use: wait until a "
                     "session ends"
                 )
-            config = {
-                "task": row.task,
-                "controller": row.controller,
-                "trials": row.trials,
-                "seed": row.seed,
-                "speed": row.speed,
-                "device": row.device,
-                "params": dict(row.params),
-                "sim_profile": self._profile_id(db, row),
-                "controller_version": row.controller_version,
-                "params_hash": row.params_hash,
-                "sim_model_version": row.sim_model_version,
-            }
+            config = SessionConfig(
+                task=row.task,
+                controller=row.controller,
+                trials=row.trials,
+                seed=row.seed,
+                speed=row.speed,
+                device=row.device,
+                params=dict(row.params),
+                sim_profile=self._profile_id(db, row),
+                controller_version=row.controller_version,
+                params_hash=row.params_hash,
+                sim_model_version=row.sim_model_version,
+            )
             recording = (
-                self.views.open(session_id, row.task, str(config["sim_profile"]), dict(row.params))
+                self.views.open(session_id, row.task, config.sim_profile, dict(row.params))
                 if self.views is not None
                 else None
             )
@@ -643,7 +660,7 @@ class SessionManager:
         out: dict[str, list[int]] = {}
         for sid, r in sorted(self._runs.items()):
             if r.alive:
-                out.setdefault(r.config["device"], []).append(sid)
+                out.setdefault(r.config.device, []).append(sid)
         return out
 
     def wait(self, session_id: int, timeout: float | None = None) -> None:
