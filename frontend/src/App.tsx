@@ -10,6 +10,7 @@ import { ResultsPage } from "./pages/Results";
 import { EmergencyBanner } from "./components/EmergencyBanner";
 import { useEffect, type ReactNode } from "react";
 import { prewarmViewer } from "./components/RerunViewer";
+import { loadDevices } from "./lib/useDevice";
 
 function Shell({ children }: { children: ReactNode }) {
   const { user, loading, logout } = useAuth();
@@ -22,6 +23,7 @@ function Shell({ children }: { children: ReactNode }) {
       fetch("/api/v1/health").then((r) => r.json()).then((h: { viewer_url?: string | null }) => {
         if (h.viewer_url) void prewarmViewer(h.viewer_url);
       }).catch(() => undefined);
+      loadDevices().catch(() => undefined);  // the devices' measures and words, for every page
     }, 1000);
     return () => clearTimeout(timer);
   }, [user]);
