@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal, Self
+from typing import Any, Literal, Self
 
 Kind = Literal["number", "integer", "boolean", "choice", "numbers", "choices"]
 Group = Literal["assistance", "scoring", "protocol", "simulation"]
@@ -193,9 +193,6 @@ class ParamSet:
     parameter objects, whose ``ValueError`` becomes a :class:`ProtocolError`).
     """
 
-    #: parameters whose list length depends on the task: name -> length (set by ``for_task``)
-    _lengths: ClassVar[Mapping[str, int]] = {}
-
     @classmethod
     def infos(cls, task: str) -> dict[str, ParamInfo]:
         """The parameter infos of ``task`` by name (declaration order)."""
@@ -341,7 +338,3 @@ class SignalSpec:
     name: str
     unit: str
     description: str
-
-
-def signal_names(specs: Sequence[SignalSpec]) -> tuple[str, ...]:
-    return tuple(s.name for s in specs)

@@ -8,7 +8,7 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from backend.devices.declare import ParamSet, ReportProfile, SignalSpec
+from backend.devices.declare import ParamSet, ReportProfile
 from backend.devices.kinds import Controller, Device, Task
 from backend.devices.registry import (
     ControllerSpec,
@@ -20,7 +20,7 @@ from backend.devices.registry import (
 from backend.safety import SafetyLimits
 from backend.sim.actuators import FaultInjector
 from backend.sim.circle_laps import (
-    EE_SIGNAL_NAMES,
+    EE_SIGNALS,
     CircleLaps,
     EEPlant,
     circle_time_bound_s,
@@ -35,28 +35,6 @@ from backend.sim.plant import EndEffectorPlant
 from backend.sim.results import CircleLapResult
 from backend.sim.tasks import CIRCLE_CENTER, CIRCLE_RADIUS, CircleTask
 from backend.viz.recording import CircleGeometry, CircleView, DeviceView
-
-SIGNALS = tuple(
-    SignalSpec(name, unit, text)
-    for name, unit, text in (
-        ("t", "s", "time since the session started"),
-        ("x", "m", "hand position, x"),
-        ("y", "m", "hand position, y"),
-        ("z", "m", "hand position, z"),
-        ("d", "m", "distance of the hand from the circle"),
-        ("f_an", "N", "guiding force back to the path (normal assistance)"),
-        ("f_at", "N", "pushing force along the path (tangential assistance)"),
-        ("k_ani", "N/m", "stiffness of the normal field"),
-        ("k_ati", "1", "gain of the tangential field"),
-        ("fh_x", "N", "the subject's hand force, x"),
-        ("fh_y", "N", "the subject's hand force, y"),
-        ("fh_z", "N", "the subject's hand force, z"),
-        ("f_ha", "N", "hand force across the path (motion trend, normal)"),
-        ("f_ht", "N", "hand force along the path (motion trend, tangential)"),
-        ("f_htd", "N/s", "rate of the tangential hand force"),
-    )
-)
-assert tuple(s.name for s in SIGNALS) == EE_SIGNAL_NAMES
 
 
 def _params(p: ParamSet) -> CircleParams:
@@ -156,7 +134,7 @@ SPEC = register(
         params=CircleParams,
         result=CircleLapResult,
         result_noun="lap",
-        signals=SIGNALS,
+        signals=EE_SIGNALS,
         model_version=MODEL_VERSION,
         control_period_s=0.008,
         physics_step_s=0.001,

@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.controller.automaton import AutomatonParams, TaskAutomaton
-from backend.devices.declare import ParamSet, ReportProfile, SignalSpec
+from backend.devices.declare import ParamSet, ReportProfile
 from backend.devices.kinds import Controller, Device, Task
 from backend.devices.registry import (
     ControllerSpec,
@@ -24,7 +24,7 @@ from backend.safety import SafetyLimits
 from backend.sim.actuators import FaultInjector
 from backend.sim.anthropometry import arm_segments
 from backend.sim.cohort import by_id, healthy, seed1
-from backend.sim.exo_trials import EXO_SIGNAL_NAMES, ExoPlant, ExoTrials, exo_time_bound_s
+from backend.sim.exo_trials import EXO_SIGNALS, ExoPlant, ExoTrials, exo_time_bound_s
 from backend.sim.loop import LoopTask, Plant
 from backend.sim.models.exoskeleton import MODEL_VERSION
 from backend.sim.params import EXO_DEVICE_LIMIT_NM, ExoParams
@@ -37,23 +37,6 @@ from backend.viz.recording import ArmGeometry, DeviceView, ExoView
 #: the mechanical stops (the elbow's lower one is the table) plus this much compliance
 RANGE_TOLERANCE_RAD = math.radians(2.0)
 CONTROL_PERIOD_S = 0.001
-
-SIGNALS = tuple(
-    SignalSpec(name, unit, text)
-    for name, unit, text in (
-        ("t", "s", "time since the session started"),
-        ("q", "rad", "angle of the task's joint"),
-        ("qd", "rad/s", "speed of the task's joint"),
-        ("tau_ref", "Nm", "assistance torque asked of the task joint's servo"),
-        ("tau_applied", "Nm", "torque the servo applied"),
-        ("tau_patient", "Nm", "the patient's own torque (simulated)"),
-        ("state", "1", "automaton state (0 rest ... 6 end, Table 5)"),
-        ("assist", "1", "1 while assistance is engaged"),
-        ("q_shoulder", "rad", "shoulder angle"),
-        ("q_elbow", "rad", "elbow angle"),
-    )
-)
-assert tuple(s.name for s in SIGNALS) == EXO_SIGNAL_NAMES
 
 
 def _params(p: ParamSet) -> ExoParams:
@@ -174,7 +157,7 @@ SPEC = register(
         params=ExoParams,
         result=ExoTrialResult,
         result_noun="trial",
-        signals=SIGNALS,
+        signals=EXO_SIGNALS,
         model_version=MODEL_VERSION,
         control_period_s=CONTROL_PERIOD_S,
         physics_step_s=0.001,

@@ -129,10 +129,6 @@ class DeviceSpec:
     def measures(self) -> tuple[MeasureField, ...]:
         return measures_of(self.result)
 
-    @property
-    def signal_names(self) -> tuple[str, ...]:
-        return tuple(s.name for s in self.signals)
-
     def task(self, name: str) -> TaskSpec:
         for t in self.tasks:
             if t.name == name:

@@ -17,29 +17,34 @@ from mypy_extensions import mypyc_attr
 from numpy.typing import NDArray
 
 from backend.controller.motion_trend import CircleTrajectory, MotionTrendController
+from backend.devices.declare import SignalSpec
 from backend.sim.loop import LoopTask, Measurement, Plant
 from backend.sim.params import CircleParams
 from backend.sim.results import CircleLapResult, TrialRecord
 from backend.sim.tasks import CircleTask
 
 #: the signals a lap records, a row a control period (stored as float64 columns)
-EE_SIGNAL_NAMES = (
-    "t",
-    "x",
-    "y",
-    "z",
-    "d",
-    "f_an",
-    "f_at",
-    "k_ani",
-    "k_ati",
-    "fh_x",
-    "fh_y",
-    "fh_z",
-    "f_ha",
-    "f_ht",
-    "f_htd",
+EE_SIGNALS = tuple(
+    SignalSpec(name, unit, text)
+    for name, unit, text in (
+        ("t", "s", "time since the session started"),
+        ("x", "m", "hand position, x"),
+        ("y", "m", "hand position, y"),
+        ("z", "m", "hand position, z"),
+        ("d", "m", "distance of the hand from the circle"),
+        ("f_an", "N", "guiding force back to the path (normal assistance)"),
+        ("f_at", "N", "pushing force along the path (tangential assistance)"),
+        ("k_ani", "N/m", "stiffness of the normal field"),
+        ("k_ati", "1", "gain of the tangential field"),
+        ("fh_x", "N", "the subject's hand force, x"),
+        ("fh_y", "N", "the subject's hand force, y"),
+        ("fh_z", "N", "the subject's hand force, z"),
+        ("f_ha", "N", "hand force across the path (motion trend, normal)"),
+        ("f_ht", "N", "hand force along the path (motion trend, tangential)"),
+        ("f_htd", "N/s", "rate of the tangential hand force"),
+    )
 )
+EE_SIGNAL_NAMES = tuple(s.name for s in EE_SIGNALS)
 
 
 #: a force field this strong or more counts as assisting (N): the threshold seed 2's analysis of

@@ -28,6 +28,7 @@ from backend.controller.fasf import (
     ranked_level,
 )
 from backend.controller.fasf_aan import FasfAanController, FasfAanParams
+from backend.devices.declare import SignalSpec
 from backend.sim.loop import LoopTask, Measurement, Plant
 from backend.sim.messages import Event
 from backend.sim.params import ExoParams
@@ -41,18 +42,22 @@ REST_SETTLE_S = 1.0  # the last second of the rest the device is idle: the next 
 PASSIVE_MOVEMENT_S = 2.0  # the passive controller's minimum-jerk reach of each phase
 
 #: the signals a trial records, a row a control period (stored as float64 columns)
-EXO_SIGNAL_NAMES = (
-    "t",
-    "q",
-    "qd",
-    "tau_ref",
-    "tau_applied",
-    "tau_patient",
-    "state",
-    "assist",
-    "q_shoulder",
-    "q_elbow",
+EXO_SIGNALS = tuple(
+    SignalSpec(name, unit, text)
+    for name, unit, text in (
+        ("t", "s", "time since the session started"),
+        ("q", "rad", "angle of the task's joint"),
+        ("qd", "rad/s", "speed of the task's joint"),
+        ("tau_ref", "Nm", "assistance torque asked of the task joint's servo"),
+        ("tau_applied", "Nm", "torque the servo applied"),
+        ("tau_patient", "Nm", "the patient's own torque (simulated)"),
+        ("state", "1", "automaton state (0 rest ... 6 end, Table 5)"),
+        ("assist", "1", "1 while assistance is engaged"),
+        ("q_shoulder", "rad", "shoulder angle"),
+        ("q_elbow", "rad", "elbow angle"),
+    )
 )
+EXO_SIGNAL_NAMES = tuple(s.name for s in EXO_SIGNALS)
 
 
 class ExoPatientCue(Protocol):

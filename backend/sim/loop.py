@@ -22,7 +22,6 @@ events and trial results as they happen). This module is compiled with the rest 
 
 from __future__ import annotations
 
-import math
 import time
 from array import array
 from collections.abc import Callable
@@ -365,11 +364,3 @@ def _stop_status(stop: SafetyStop | None, flag: StopFlag | None) -> tuple[str, s
     if flag is not None and flag.kind == "stop":
         return "stopped", "stopped by operator"
     return "completed", None
-
-
-def vector_norm(v: tuple[float, ...]) -> float:
-    """Euclidean norm of a small vector (plain floats, no numpy call)."""
-    s = 0.0
-    for c in v:
-        s += c * c
-    return math.sqrt(s)
