@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -46,7 +47,9 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     from backend.core.secret import resolve_secret_key
     from backend.core.security import warm_dummy_hash
     from backend.runtime.live import LiveSettings, LiveViews
-    from backend.runtime.manager import SessionManager
+    from backend.runtime.manager import SessionManager, warm_workers
+    from backend.runtime.spool import spool_dir
+    from backend.runtime.units import UnitLocks
 
     settings = settings or get_settings()
 
@@ -69,8 +72,18 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         runtime_engine = make_engine(settings, WRITER_POOL)
         runtime_factory = sessionmaker(runtime_engine, expire_on_commit=False)
         views = LiveViews(LiveSettings(data_dir=settings.data_dir, enabled=settings.live_view))
-        manager = SessionManager(runtime_factory, views=views, units=settings.sim_device_units)
+        # the device units, shared with other instances through PostgreSQL advisory locks
+        locks = UnitLocks(settings.sim_device_units, runtime_engine)
+        manager = SessionManager(
+            runtime_factory,
+            views=views,
+            runtime=settings.session_runtime,
+            spool_dir=spool_dir(settings.data_dir),
+            locks=locks,
+        )
         manager.recover()
+        if settings.session_runtime == "process":  # the fork server loads the loop meanwhile
+            threading.Thread(target=warm_workers, name="warm-device-workers", daemon=True).start()
         app.state.sessionmaker = factory
         app.state.sessions = manager
         app.state.live_streams = LiveStreams()

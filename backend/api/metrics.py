@@ -6,6 +6,7 @@ Each app has its own registry, so several apps in one process (the tests) do not
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Iterator
 from typing import TYPE_CHECKING
@@ -20,6 +21,24 @@ if TYPE_CHECKING:
     from backend.runtime.manager import SessionManager
 
 LATENCY_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
+
+
+_PAGE = os.sysconf("SC_PAGE_SIZE")
+_TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def worker_usage(pid: int | None) -> tuple[int, float] | None:
+    """(resident bytes, CPU seconds) of a live process, from /proc (Linux); None otherwise."""
+    if pid is None:
+        return None
+    try:
+        with open(f"/proc/{pid}/statm") as f:
+            resident = int(f.read().split()[1]) * _PAGE
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return resident, (int(fields[11]) + int(fields[12])) / _TICKS
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 class _SessionCollector(Collector):
@@ -49,6 +68,21 @@ class _SessionCollector(Collector):
             "The worst lag behind the wall-clock schedule seen by a session",
             labels=["session_id"],
         )
+        windows = CounterMetricFamily(
+            "reachassist_pacing_windows",
+            "5 ms pacing windows a session's loop has looked at the wall clock, per session",
+            labels=["session_id"],
+        )
+        rss = GaugeMetricFamily(
+            "reachassist_device_worker_rss_bytes",
+            "Resident memory of a running session's device worker process",
+            labels=["session_id", "unit"],
+        )
+        cpu = CounterMetricFamily(
+            "reachassist_device_worker_cpu_seconds",
+            "CPU time (user + system) used by a running session's device worker process",
+            labels=["session_id", "unit"],
+        )
         streams = GaugeMetricFamily(
             "reachassist_live_view_streams_open", "recording streams open to viewers"
         )
@@ -56,13 +90,19 @@ class _SessionCollector(Collector):
             alive = manager.running()
             running.add_metric([], len(alive))
             for run in alive:
-                depth.add_metric([str(run.session_id)], run.queue.qsize())
+                depth.add_metric([str(run.session_id)], run.queue_depth)
+                usage = worker_usage(getattr(run, "pid", None))
+                if usage is not None:
+                    labels = [str(run.session_id), f"{run.config.device}-{run.unit}"]
+                    rss.add_metric(labels, usage[0])
+                    cpu.add_metric(labels, usage[1])
             for run in manager.all_runs():
-                misses.add_metric([str(run.session_id)], run.pacer.misses)
-                lag.add_metric([str(run.session_id)], run.pacer.max_lag_s)
+                misses.add_metric([str(run.session_id)], run.misses)
+                windows.add_metric([str(run.session_id)], run.windows)
+                lag.add_metric([str(run.session_id)], run.max_lag_s)
         live_streams = getattr(self.app.state, "live_streams", None)
         streams.add_metric([], live_streams.open if live_streams is not None else 0)
-        yield from (running, depth, misses, lag, streams)
+        yield from (running, depth, misses, windows, lag, rss, cpu, streams)
 
 
 class ServiceMetrics:

@@ -71,6 +71,11 @@ class Settings(BaseSettings):
         default=1024 * 1024, ge=1024, le=64 * 1024 * 1024, validation_alias="MAX_BODY_BYTES"
     )
     sim_device_units: int = Field(default=2, ge=1, le=16, validation_alias="SIM_DEVICE_UNITS")
+    #: where a session's 1 kHz loop runs: ``process`` (a device worker process per unit in use,
+    #: supervised by the service) or ``thread`` (a thread of the service: tests, embedded use)
+    session_runtime: Literal["process", "thread"] = Field(
+        default="process", validation_alias="SESSION_RUNTIME"
+    )
     live_view: bool = Field(default=True, validation_alias="LIVE_VIEW")
     metrics_token: str | None = Field(default=None, validation_alias="METRICS_TOKEN")
     frontend_dist: Path = Field(

@@ -1,22 +1,36 @@
-"""Session runtime: one runner thread per running session, driving the one closed loop
-(``backend.devices.play.run_protocol``), and one writer thread that stores what it produces.
+"""Session runtime: how a session's closed loop runs and is supervised by the service.
 
-The control loop never waits on the database: samples, automaton events and trial results go
-into a bounded queue; the writer commits ~100 ms signal chunks, events and results as they come.
-A full queue is a protective stop, never a silent drop. Pausing holds the loop in its pacing hook
-(simulated time stands still); realtime or a speed factor is paced to the wall clock,
-``as_fast_as_possible`` is not paced.
+Two runtimes, one loop (``backend.devices.play.run_protocol``), chosen by ``SESSION_RUNTIME``:
+
+- ``process`` (the default): a **device worker process** for the device unit the session runs
+  on (``backend.runtime.worker``), forked from a fork server that has the compiled loop loaded.
+  In the service a **supervisor thread** per session exchanges typed messages with it over a
+  pipe (``backend.runtime.channel``): heartbeats and commands in, the loop's messages and the
+  worker's beat out. The e-stop is a word of shared memory the loop reads every tick. The
+  supervisor sees a worker that dies or stops answering within 500 ms and ends the session
+  ``failed`` with the reason; the worker, hearing no heartbeat for 250 ms, holds the arm and
+  spools what the service has not stored (``backend.runtime.spool``).
+- ``thread``: the loop is a thread of the service (the same loop code; for tests and the
+  embedded case).
+
+Either way one writer thread (``backend.runtime.writer``) stores what the loop produces and
+feeds the live recording; the loop never waits on the database. A full queue (thread) or a full
+window of unstored messages (process) is a protective stop, never a silent drop. Pausing holds
+the loop in its pacing hook (simulated time stands still).
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
-import math
+import multiprocessing
 import queue
+import signal
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import Any, Literal
 
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session as OrmSession
@@ -25,20 +39,57 @@ from sqlalchemy.orm import sessionmaker
 from backend.devices.declare import result_values
 from backend.devices.kinds import SessionStatus
 from backend.devices.play import run_protocol
-from backend.devices.registry import device
-from backend.models import Session, SignalChunk, Trial, TrialEvent, signal_codec, utcnow
+from backend.devices.registry import DeviceSpec, device
+from backend.models import Session, utcnow
+from backend.runtime import worker as worker_module
+from backend.runtime.channel import (
+    HEARTBEAT_PERIOD_S,
+    WORKER_SILENCE_S,
+    Command,
+    Delivery,
+    Heartbeat,
+    Pause,
+    ProtectiveStop,
+    Resume,
+    SessionConfig,
+    Stop,
+    WorkerArgs,
+    WorkerBeat,
+)
 from backend.runtime.live import LiveViews, SessionRecording
+from backend.runtime.pacing import Pacer, SharedEstop, speed_factor
+from backend.runtime.spool import read_spool, spools
+from backend.runtime.units import UnitLocks
+from backend.runtime.writer import SessionWriter, import_spool
 from backend.sim.loop import LoopHooks, StopFlag
 from backend.sim.messages import Chunk, End, Event, Message, StatusChange, TrialDone
 from backend.sim.results import TrialRecord
 from backend.viz.recording import STATE_NAMES
+
+__all__ = [
+    "ACTIVE",
+    "TERMINAL",
+    "LiveStatus",
+    "ManagerBusyError",
+    "Pacer",
+    "ProcessSessionRun",
+    "SessionConfig",
+    "SessionManager",
+    "SessionNotFoundError",
+    "SessionRun",
+    "SessionStateError",
+    "ThreadSessionRun",
+    "speed_factor",
+]
 
 log = logging.getLogger(__name__)
 
 ACTIVE = tuple(s.value for s in SessionStatus if s.active)
 TERMINAL = tuple(s.value for s in SessionStatus if s.terminal)
 QUEUE_SIZE = 256  # ~25 s of 100 ms chunks: far more than a healthy writer ever lags
-WRITER_WAIT_S = 10.0  # as fast as possible: how long the loop may wait for a slow writer
+WRITER_WAIT_S = worker_module.WRITER_WAIT_S  # as fast as possible: how long the loop may wait
+Runtime = Literal["process", "thread"]
+RUNTIMES: tuple[Runtime, ...] = ("process", "thread")
 
 
 class SessionStateError(ValueError):
@@ -51,78 +102,6 @@ class SessionNotFoundError(LookupError):
 
 class ManagerBusyError(RuntimeError):
     """The manager could not take the request now (another start holds it): try again."""
-
-
-def speed_factor(speed: str) -> float | None:
-    """``realtime`` -> 1.0, ``as_fast_as_possible`` -> None, a number -> that factor (> 0)."""
-    if speed == "realtime":
-        return 1.0
-    if speed == "as_fast_as_possible":
-        return None
-    try:
-        factor = float(speed)
-    except ValueError:
-        raise ValueError(
-            f"speed must be realtime, as_fast_as_possible or a number, got {speed!r}"
-        ) from None
-    if not (math.isfinite(factor) and 0.1 <= factor <= 1000.0):
-        raise ValueError(f"a speed factor must lie in [0.1, 1000], got {factor}")
-    return factor
-
-
-class Pacer:
-    """The loop's pacing hook: follows the wall clock at ``factor`` and holds while paused.
-
-    It looks at the clock every 5 ms of simulated time. A look that finds the loop behind its
-    wall-clock schedule by more than one control period counts as a tick-deadline miss
-    (``misses``; ``max_lag_s`` is the worst lag seen)."""
-
-    CHECK_S = 0.005
-    MISS_AFTER_S = 0.001
-
-    def __init__(self, factor: float | None) -> None:
-        self.factor = factor
-        self._resume = threading.Event()
-        self._resume.set()
-        self._t0: float | None = None
-        self._held = 0.0
-        self._next_check = 0.0
-        self.misses = 0
-        self.max_lag_s = 0.0
-
-    def pause(self) -> None:
-        self._resume.clear()
-
-    def resume(self) -> None:
-        self._resume.set()
-
-    @property
-    def paused(self) -> bool:
-        return not self._resume.is_set()
-
-    def hold(self) -> None:
-        """Wait while paused; the time held does not count against the schedule."""
-        if self._resume.is_set():
-            return
-        start = time.monotonic()
-        while not self._resume.wait(0.05):
-            pass
-        self._held += time.monotonic() - start
-
-    def __call__(self, t_sim: float) -> None:
-        self.hold()
-        if self.factor is None or t_sim < self._next_check:
-            return
-        self._next_check = t_sim + self.CHECK_S
-        now = time.monotonic()
-        if self._t0 is None:
-            self._t0 = now - t_sim / self.factor
-        ahead = self._t0 + self._held + t_sim / self.factor - now
-        if ahead > 0.0:
-            time.sleep(ahead)
-        elif -ahead > self.MISS_AFTER_S:
-            self.misses += 1
-            self.max_lag_s = max(self.max_lag_s, -ahead)
 
 
 @dataclass
@@ -178,60 +157,65 @@ class LiveStatus:
         }
 
 
-@dataclass(frozen=True)
-class SessionConfig:
-    """What a session runs with, read once from its row when it starts."""
-
-    task: str
-    controller: str
-    trials: int
-    seed: int
-    speed: str
-    device: str
-    params: dict[str, Any]  # the stored JSON; the device's ParamSet checks it again on play
-    sim_profile: str  # the virtual patient's cohort id
-    controller_version: str
-    params_hash: str
-    sim_model_version: str
+def follow(live: LiveStatus, spec: DeviceSpec, msg: Message) -> None:
+    """Bring the live status up to date with one of the loop's messages (either runtime)."""
+    match msg:
+        case Chunk(trial=index, block=block):
+            live.trial = index
+            if len(block["t"]):
+                live.t_s = float(block["t"][-1])
+                reading = spec.live_reading(block)
+                if reading.torque_nm is not None:
+                    live.latest_torque_nm = reading.torque_nm
+                if reading.force_n is not None:
+                    live.latest_force_n = reading.force_n
+                live.assist = reading.engaged
+        case Event():
+            live.state = msg.to_state
+            live.state_since_s = live.t_s = msg.t
+            live.trial = msg.trial
+            if msg.tau_aan_nm is not None:
+                live.tau_aan_nm = msg.tau_aan_nm
+        case TrialDone(record=rec):
+            values = result_values(rec.result)
+            fa = values.get("fa")
+            live.last_fa = float(fa) if isinstance(fa, float) else None
+            live.last_trial = values
+        case StatusChange(status=status, reason=reason) | End(status=status, reason=reason):
+            live.status, live.reason = status, reason
 
 
 class SessionRun:
-    """One running session: the loop thread and its writer thread."""
+    """One running session, whatever runs its loop: its live status, its writer, its commands.
 
-    def __init__(
-        self,
-        session_id: int,
-        config: SessionConfig,
-        factory: sessionmaker[OrmSession],
-        queue_size: int = QUEUE_SIZE,
-        recording: SessionRecording | None = None,
-        views: LiveViews | None = None,
-    ) -> None:
+    ``alive`` until its end is stored; ``misses`` / ``windows`` / ``max_lag_s`` are its pacing
+    figures; ``estop_zeroed_at`` the ``time.monotonic()`` at which an e-stop's zero-assistance
+    tick ran (``None`` before)."""
+
+    runtime: Runtime
+
+    def __init__(self, session_id: int, config: SessionConfig, unit: int) -> None:
         self.session_id = session_id
         self.config = config
-        self.factory = factory
+        self.unit = unit
         self.spec = device(config.device)
-        self.flag = StopFlag()
-        self.pacer = Pacer(speed_factor(config.speed))
-        self.queue: queue.Queue[Message] = queue.Queue(maxsize=queue_size)
         self.live = LiveStatus(trials=config.trials)
-        self.recording = recording
-        self._views = views
-        self.ended = threading.Event()
-        self._loop = threading.Thread(
-            target=self._run_loop, name=f"session-{session_id}", daemon=True
-        )
-        self._writer = threading.Thread(
-            target=self._run_writer, name=f"session-{session_id}-writer", daemon=True
-        )
+        self.writer: SessionWriter
 
-    def start(self) -> None:
-        self._writer.start()
-        self._loop.start()
+    @property
+    def ended(self) -> threading.Event:
+        return self.writer.ended
 
-    def join(self, timeout: float | None = None) -> None:
-        self._loop.join(timeout)
-        self._writer.join(timeout)
+    @property
+    def recording(self) -> SessionRecording | None:
+        return self.writer.recording
+
+    @property
+    def queue_depth(self) -> int:
+        return self.writer.queue.qsize()
+
+    def _running(self) -> bool:
+        raise NotImplementedError
 
     @property
     def alive(self) -> bool:
@@ -241,7 +225,102 @@ class SessionRun:
         if self.live.status in TERMINAL:  # the loop has finished: its end is being stored
             self.ended.wait(5.0)
             return not self.ended.is_set()
-        return self._loop.is_alive() or self._writer.is_alive()
+        return self._running() or self.writer.is_alive()
+
+    def start(self) -> None:
+        raise NotImplementedError
+
+    def join(self, timeout: float | None = None) -> None:
+        raise NotImplementedError
+
+    # pacing figures
+    misses: int
+    windows: int
+    max_lag_s: float
+    estop_zeroed_at: float | None
+    paused: bool
+
+    def pause(self) -> None:
+        raise NotImplementedError
+
+    def resume(self) -> None:
+        raise NotImplementedError
+
+    def stop(self) -> None:
+        raise NotImplementedError
+
+    def estop(self, who: str) -> None:
+        """Zero assistance at the next control tick, ahead of anything queued."""
+        raise NotImplementedError
+
+    def protective(self, reason: str) -> None:
+        """Ask the loop for a protective stop (it holds until the operator resumes or ends)."""
+        raise NotImplementedError
+
+
+class ThreadSessionRun(SessionRun):
+    """The loop as a thread of the service (``SESSION_RUNTIME=thread``), and its writer."""
+
+    runtime: Runtime = "thread"
+
+    def __init__(
+        self,
+        session_id: int,
+        config: SessionConfig,
+        factory: sessionmaker[OrmSession],
+        *,
+        unit: int = 1,
+        queue_size: int = QUEUE_SIZE,
+        recording: SessionRecording | None = None,
+        views: LiveViews | None = None,
+    ) -> None:
+        super().__init__(session_id, config, unit)
+        self.flag = StopFlag()
+        self.pacer = Pacer(speed_factor(config.speed), self.flag)
+        self.writer = SessionWriter(
+            session_id,
+            config,
+            self.spec.kind,
+            factory,
+            maxsize=queue_size,
+            recording=recording,
+            views=views,
+            on_failure=self.flag.protective,
+        )
+        self._loop = threading.Thread(
+            target=self._run_loop, name=f"session-{session_id}", daemon=True
+        )
+
+    def start(self) -> None:
+        self.writer.start()
+        self._loop.start()
+
+    def join(self, timeout: float | None = None) -> None:
+        self._loop.join(timeout)
+        self.writer.join(timeout)
+
+    def _running(self) -> bool:
+        return self._loop.is_alive()
+
+    @property
+    def misses(self) -> int:  # type: ignore[override]
+        return self.pacer.misses
+
+    @property
+    def windows(self) -> int:  # type: ignore[override]
+        return self.pacer.windows
+
+    @property
+    def max_lag_s(self) -> float:  # type: ignore[override]
+        return self.pacer.max_lag_s
+
+    @property
+    def estop_zeroed_at(self) -> float | None:  # type: ignore[override]
+        return self.pacer.estop_zeroed_at
+
+    @property
+    def paused(self) -> bool:  # type: ignore[override]
+        return self.pacer.paused
 
     # -- the control loop's side: never blocks ------------------------------------------------
 
@@ -252,58 +331,34 @@ class SessionRun:
         clock is kept and the simulated world may wait for the writer, as it waits for nothing
         else: up to WRITER_WAIT_S, after which the writer counts as stuck.
         """
+        follow(self.live, self.spec, item)
         try:
             if self.pacer.factor is None:
-                self.queue.put(item, timeout=WRITER_WAIT_S)
+                self.writer.queue.put(item, timeout=WRITER_WAIT_S)
             else:
-                self.queue.put_nowait(item)
+                self.writer.queue.put_nowait(item)
         except queue.Full:
             self.flag.protective("the sample writer fell behind (queue full)")
             return False
         return True
 
     def _sink(self, trial_index: int, block: dict[str, Any]) -> bool:
-        live = self.live
-        live.trial = trial_index
-        if len(block["t"]):
-            live.t_s = float(block["t"][-1])
-            self._live_signals(block)
         return self._offer(Chunk(trial_index, block))
 
-    def _live_signals(self, block: dict[str, Any]) -> None:
-        """The live status's latest assistance, read by the device's registry entry."""
-        live = self.live
-        reading = self.spec.live_reading(block)
-        if reading.torque_nm is not None:
-            live.latest_torque_nm = reading.torque_nm
-        if reading.force_n is not None:
-            live.latest_force_n = reading.force_n
-        live.assist = reading.engaged
-
     def _on_event(self, ev: Event) -> None:
-        live = self.live
-        live.state = ev.to_state
-        live.state_since_s = live.t_s = ev.t
-        live.trial = ev.trial
-        if ev.tau_aan_nm is not None:
-            live.tau_aan_nm = ev.tau_aan_nm
         self._offer(ev)
 
     def _on_trial(self, rec: TrialRecord) -> None:
-        values = result_values(rec.result)
-        fa = values.get("fa")
-        self.live.last_fa = float(fa) if isinstance(fa, float) else None
-        self.live.last_trial = values
         self._offer(TrialDone(rec))
 
     def _on_protective_stop(self, reason: str) -> bool:
         """The device holds (simulated time stands still) until the operator resumes or ends."""
         self.pacer.pause()
-        self.live.status, self.live.reason = "paused", f"protective stop: {reason}"
-        item = StatusChange("paused", self.live.reason)
+        item = StatusChange("paused", f"protective stop: {reason}")
+        follow(self.live, self.spec, item)
         while self.flag.kind not in ("stop", "estop"):
             try:
-                self.queue.put(item, timeout=0.1)  # the loop holds anyway: waiting is safe here
+                self.writer.queue.put(item, timeout=0.1)  # the loop holds anyway: safe here
                 break
             except queue.Full:
                 continue
@@ -337,132 +392,10 @@ class SessionRun:
                 status, reason = "stopped", f"protective stop: {reason}"
         except Exception as exc:  # a failure of the loop ends the session as failed
             status, reason = "failed", f"{type(exc).__name__}: {exc}"
-        self.live.status, self.live.reason = status, reason
-        self.queue.put(End(status, reason))  # the one blocking put, after the loop
-
-    # -- the writer's side ---------------------------------------------------------------------
-
-    def _run_writer(self) -> None:
-        try:
-            self._write()
-        except Exception as exc:  # the database failed: hold the device, keep the loop unblocked
-            reason = f"storing the session's data failed: {type(exc).__name__}: {exc}"
-            log.error("session %s: %s", self.session_id, reason)
-            self.flag.protective(reason)
-            while not isinstance(self.queue.get(), End):
-                pass
-            try:
-                with self.factory() as db:
-                    db.execute(
-                        update(Session)
-                        .where(Session.id == self.session_id)
-                        .values(status="failed", status_reason=reason, ended_at=utcnow())
-                    )
-                    db.commit()
-            except Exception:
-                log.exception("session %s: its end could not be stored", self.session_id)
-            self.live.status, self.live.reason = "failed", reason
-            self._close_recording()
-            self.ended.set()
-
-    def _write(self) -> None:
-        trial_ids: dict[int, int] = {}
-        seqs: dict[int, int] = {}
-        with self.factory() as db:
-            while True:
-                item = self.queue.get()
-                self.live.queue_depth = self.queue.qsize()
-                match item:
-                    case Event():
-                        if item.trial:
-                            tid = self._trial_id(db, trial_ids, item.trial, item.t)
-                            db.add(
-                                TrialEvent(
-                                    trial_id=tid,
-                                    t=item.t,
-                                    from_state=item.from_state,
-                                    to_state=item.to_state,
-                                    eps=item.eps,
-                                )
-                            )
-                            db.commit()
-                        if self.recording is not None:
-                            self.recording.event(item)
-                    case Chunk(trial=idx, block=block):
-                        t = block["t"]
-                        tid = self._trial_id(db, trial_ids, idx, float(t[0]))
-                        seq = seqs.get(idx, 0)
-                        seqs[idx] = seq + 1
-                        db.add(
-                            SignalChunk(
-                                trial_id=tid,
-                                seq=seq,
-                                t_start=float(t[0]),
-                                t_end=float(t[-1]),
-                                n_samples=len(t),
-                                columns=",".join(block),
-                                data=signal_codec.encode(block),
-                            )
-                        )
-                        db.commit()
-                        if self.recording is not None:
-                            self.recording.block(idx, block)
-                    case TrialDone(record=rec):
-                        tid = self._trial_id(db, trial_ids, rec.index, rec.t_start)
-                        row = db.get(Trial, tid)
-                        assert row is not None
-                        values = result_values(rec.result)
-                        row.kind = str(values["kind"])
-                        row.completed = bool(values["completed"])
-                        row.measures = values
-                        db.commit()
-                        if self.recording is not None:
-                            self.recording.trial(rec)
-                    case StatusChange(status=status, reason=reason):
-                        db.execute(
-                            update(Session)
-                            .where(Session.id == self.session_id)
-                            .values(status=status, status_reason=reason)
-                        )
-                        db.commit()
-                    case End(status=status, reason=reason):
-                        self._close_recording()  # the device and its port are free once it ends
-                        db.execute(
-                            update(Session)
-                            .where(Session.id == self.session_id)
-                            .values(status=status, status_reason=reason, ended_at=utcnow())
-                        )
-                        db.commit()
-                        self.ended.set()
-                        return
-
-    def _close_recording(self) -> None:
-        if self.recording is not None and self._views is not None:
-            self._views.close(self.recording)
-        elif self.recording is not None:
-            self.recording.close()
-
-    def _trial_id(self, db: OrmSession, ids: dict[int, int], index: int, t0: float) -> int:
-        if index in ids:
-            return ids[index]
-        c = self.config
-        row = Trial(
-            session_id=self.session_id,
-            index=index,
-            device=self.spec.kind,
-            kind="in_progress",
-            measures={},
-            t_start_s=t0,
-            controller=c.controller,
-            controller_version=c.controller_version,
-            params_hash=c.params_hash,
-            sim_model_version=c.sim_model_version,
-            seed=c.seed,
-        )
-        db.add(row)
-        db.commit()
-        ids[index] = row.id
-        return row.id
+        self.pacer.finish()
+        end = End(status, reason)
+        follow(self.live, self.spec, end)
+        self.writer.queue.put(end)  # the one blocking put, after the loop
 
     # -- commands from the service -------------------------------------------------------------
 
@@ -482,9 +415,240 @@ class SessionRun:
         self.flag.estop(who)  # zero assistance at the next control tick
         self.pacer.resume()
 
+    def protective(self, reason: str) -> None:
+        self.flag.protective(reason)
+
+
+_context_lock = threading.Lock()
+_context: Any = None
+
+
+def worker_context() -> Any:
+    """The ``multiprocessing`` context of the device workers: a fork server that has imported
+    the worker and the compiled loop once, so each worker starts as a fork of it (~10 ms,
+    nothing of the service's threads or sockets in it)."""
+    global _context
+    with _context_lock:
+        if _context is None:
+            ctx = multiprocessing.get_context("forkserver")
+            ctx.set_forkserver_preload(["backend.runtime.worker"])
+            _context = ctx
+        return _context
+
+
+def warm_workers() -> None:
+    """Start the fork server now (it imports the loop once: ~3 s here), so the first session's
+    worker starts as fast as the next. Safe from any thread; a start waits for it."""
+    from multiprocessing import forkserver
+
+    worker_context()
+    forkserver.ensure_running()
+
+
+def worker_end_words(exitcode: int | None) -> str:
+    """Why a worker ended without ending its session, in words."""
+    if exitcode is None:
+        return "the device worker did not end when asked"
+    if exitcode < 0:
+        try:
+            name = signal.Signals(-exitcode).name
+        except ValueError:
+            name = "unknown signal"
+        return f"the device worker ended by signal {-exitcode} ({name})"
+    if exitcode == worker_module.EXIT_SPOOLED:
+        return "the device worker lost the service, held the arm and spooled its data"
+    return f"the device worker exited with code {exitcode} before the session ended"
+
+
+class ProcessSessionRun(SessionRun):
+    """The loop in a device worker process, supervised by a thread of the service."""
+
+    runtime: Runtime = "process"
+
+    def __init__(
+        self,
+        session_id: int,
+        config: SessionConfig,
+        factory: sessionmaker[OrmSession],
+        *,
+        unit: int,
+        spool_dir: Path,
+        window: int = QUEUE_SIZE,
+        recording: SessionRecording | None = None,
+        views: LiveViews | None = None,
+    ) -> None:
+        super().__init__(session_id, config, unit)
+        self.factory = factory
+        self.spool_dir = spool_dir
+        self.writer = SessionWriter(
+            session_id,
+            config,
+            self.spec.kind,
+            factory,
+            recording=recording,
+            views=views,
+            on_failure=self.protective,
+        )
+        ctx = worker_context()
+        self._estop = SharedEstop(ctx)
+        self._conn, self._child = ctx.Pipe(duplex=True)
+        self._send_lock = threading.Lock()
+        args = WorkerArgs(session_id, unit, config, window, str(spool_dir))
+        self.proc = ctx.Process(
+            target=worker_module.main,
+            args=(args, self._child, self._estop),
+            name=f"reachassist-worker-{config.device}-{unit}",
+            daemon=True,
+        )
+        self.beat = WorkerBeat(0, 0, 0.0, False, None)
+        self._paused = False
+        self.failure: str | None = None  # why the supervisor ended the session
+        self._supervisor = threading.Thread(
+            target=self._supervise, name=f"session-{session_id}-supervisor", daemon=True
+        )
+
+    def start(self) -> None:
+        self.writer.start()
+        self.proc.start()
+        self._child.close()  # the worker's end: only the worker holds it now
+        self._supervisor.start()
+
+    def join(self, timeout: float | None = None) -> None:
+        self._supervisor.join(timeout)
+        self.writer.join(timeout)
+
+    def _running(self) -> bool:
+        return self._supervisor.is_alive()
+
+    @property
+    def misses(self) -> int:  # type: ignore[override]
+        return self.beat.misses
+
+    @property
+    def windows(self) -> int:  # type: ignore[override]
+        return self.beat.windows
+
+    @property
+    def max_lag_s(self) -> float:  # type: ignore[override]
+        return self.beat.max_lag_s
+
+    @property
+    def estop_zeroed_at(self) -> float | None:  # type: ignore[override]
+        return self.beat.estop_zeroed_at
+
+    @property
+    def paused(self) -> bool:  # type: ignore[override]
+        return self._paused
+
+    @property
+    def pid(self) -> int | None:
+        pid: int | None = self.proc.pid
+        return pid
+
+    def _command(self, cmd: Command) -> None:
+        # the worker gone: the supervisor sees it and ends the session
+        with self._send_lock, contextlib.suppress(BrokenPipeError, EOFError, OSError):
+            self._conn.send(cmd)
+
+    def _supervise(self) -> None:
+        conn = self._conn
+        got_end = False
+        closed = False
+        last_heard = time.monotonic()
+        next_heartbeat = 0.0
+        while True:
+            now = time.monotonic()
+            if now >= next_heartbeat:
+                self._command(Heartbeat(self.writer.stored))
+                next_heartbeat = now + HEARTBEAT_PERIOD_S
+            try:
+                if not closed and conn.poll(0.01):
+                    report = conn.recv()
+                    last_heard = time.monotonic()
+                    match report:
+                        case Delivery(message=msg):
+                            if isinstance(msg, StatusChange):
+                                self._paused = msg.status == "paused"
+                            follow(self.live, self.spec, msg)
+                            self.writer.queue.put(msg)
+                            got_end = got_end or isinstance(msg, End)
+                        case WorkerBeat():
+                            self.beat = report
+                    continue
+            except (EOFError, OSError):
+                closed = True
+            if closed or not self.proc.is_alive():
+                self.proc.join(1.0)
+                if self.proc.is_alive():  # it closed its end but did not exit
+                    self.proc.kill()
+                    self.proc.join(1.0)
+                break
+            silent = time.monotonic() - last_heard
+            if silent > WORKER_SILENCE_S:
+                self.failure = (
+                    f"the device worker stopped answering (nothing heard for "
+                    f"{1e3 * silent:.0f} ms) and was ended"
+                )
+                self.proc.kill()
+                self.proc.join(1.0)
+                break
+            if closed:
+                time.sleep(0.01)
+        if not got_end:
+            reason = self.failure or worker_end_words(self.proc.exitcode)
+            self.failure = reason
+            log.error("session %s: %s", self.session_id, reason)
+            end = End("failed", reason)
+            follow(self.live, self.spec, end)
+            self.writer.queue.put(end)
+        self.writer.ended.wait()
+        self._conn.close()
+        self._import_spools()
+
+    def _import_spools(self) -> None:
+        """A worker that lost this service for a while (it was stopped, or starved) spooled
+        what was not stored before it exited: store it now."""
+        for path in spools(self.spool_dir, self.session_id):
+            try:
+                added = import_spool(self.factory, read_spool(path), self.config)
+                path.unlink()
+                log.warning(
+                    "session %s: %d records imported from %s", self.session_id, added, path.name
+                )
+            except Exception:
+                log.exception(
+                    "session %s: the spool %s could not be imported", self.session_id, path.name
+                )
+
+    # -- commands from the service -------------------------------------------------------------
+
+    def pause(self) -> None:
+        self._paused = True
+        self._command(Pause())
+        self.live.status = "paused"
+
+    def resume(self) -> None:
+        self._paused = False
+        self._command(Resume())
+        self.live.status, self.live.reason = "running", None
+
+    def stop(self) -> None:
+        self._command(Stop())
+
+    def estop(self, who: str) -> None:
+        self._estop.press(who)  # shared memory: read by the loop at its next tick
+
+    def protective(self, reason: str) -> None:
+        self._command(ProtectiveStop(reason))
+
 
 class SessionManager:
-    """Owns the running sessions of the service (built in the app's lifespan)."""
+    """Owns the running sessions of the service (built in the app's lifespan).
+
+    ``runtime``: ``process`` (a device worker per unit in use) or ``thread``; ``units``: how
+    many simulated devices of each kind, one session on each at a time; ``locks``: the unit
+    table (pass one built on the PostgreSQL engine to share the units with other instances);
+    ``spool_dir``: where workers spool (``DATA_DIR/spool``)."""
 
     def __init__(
         self,
@@ -492,20 +656,83 @@ class SessionManager:
         queue_size: int = QUEUE_SIZE,
         views: LiveViews | None = None,
         units: int = 1,
+        *,
+        runtime: Runtime = "process",
+        spool_dir: Path | None = None,
+        locks: UnitLocks | None = None,
     ) -> None:
+        if runtime not in RUNTIMES:
+            raise ValueError(f"SESSION_RUNTIME must be one of {', '.join(RUNTIMES)}")
         self.factory = factory
         self.queue_size = queue_size
         self.views = views
-        self.units = units  # simulated devices of each kind: one session on each at a time
+        self.runtime: Runtime = runtime
+        self.locks = locks or UnitLocks(units)
+        self.spool_dir = spool_dir or Path("data") / "spool"
         self._runs: dict[int, SessionRun] = {}
         self._lock = threading.Lock()
 
+    @property
+    def units(self) -> int:
+        return self.locks.units
+
+    def _config(self, db: OrmSession, row: Session) -> SessionConfig:
+        return SessionConfig(
+            task=row.task,
+            controller=row.controller,
+            trials=row.trials,
+            seed=row.seed,
+            speed=row.speed,
+            device=row.device,
+            params=dict(row.params),
+            sim_profile=self._profile_id(db, row),
+            controller_version=row.controller_version,
+            params_hash=row.params_hash,
+            sim_model_version=row.sim_model_version,
+        )
+
+    def import_spools(self) -> int:
+        """Store every spool a worker left when it lost the service; the sessions concerned
+        become ``interrupted`` with the worker's reason. A damaged spool is set aside
+        (``rejected/``) and said in the log, never half-imported twice."""
+        count = 0
+        for path in spools(self.spool_dir):
+            try:
+                spool = read_spool(path)
+                with self.factory() as db:
+                    row = db.get(Session, spool.header.session_id)
+                    config = self._config(db, row) if row is not None else None
+                if config is None:
+                    raise ValueError(f"no session {spool.header.session_id}")
+                added = import_spool(self.factory, spool, config)
+                path.unlink()
+                count += 1
+                log.warning(
+                    "session %s: %d records imported from the spool %s",
+                    spool.header.session_id,
+                    added,
+                    path.name,
+                )
+            except Exception as exc:
+                rejected = path.parent / "rejected"
+                rejected.mkdir(mode=0o700, exist_ok=True)
+                path.replace(rejected / path.name)
+                log.error("the spool %s could not be imported (%s): set aside", path.name, exc)
+        return count
+
     def recover(self) -> int:
-        """Sessions left running or paused by a crash become ``interrupted`` (data kept)."""
+        """At start: import the workers' spools, then sessions left running or paused by a
+        crash become ``interrupted`` (data kept) - except those another live instance runs."""
+        self.import_spools()
+        with self.factory() as db:
+            ids = list(db.scalars(select(Session.id).where(Session.status.in_(ACTIVE))))
+        orphans = [sid for sid in ids if not self.locks.held_elsewhere(sid)]
+        if not orphans:
+            return 0
         with self.factory() as db:
             res = db.execute(
                 update(Session)
-                .where(Session.status.in_(ACTIVE))
+                .where(Session.id.in_(orphans), Session.status.in_(ACTIVE))
                 .values(
                     status="interrupted",
                     status_reason="the service stopped while it ran",
@@ -525,12 +752,20 @@ class SessionManager:
     LOCK_WAIT_S = 2.0
 
     def start(self, session_id: int) -> SessionRun:
-        """Start a configured session. The database says ``running`` only once its threads
-        exist and are started; anything failing on the way leaves it ``configured``."""
+        """Start a configured session on a free unit. The database says ``running`` only once
+        its loop and writer are started; anything failing on the way leaves it ``configured``."""
         if not self._lock.acquire(timeout=self.LOCK_WAIT_S):
             raise ManagerBusyError("the device service is busy starting sessions: try again")
         try:
-            return self._start(session_id)
+            if not self.locks.claim_session(session_id):
+                raise SessionStateError(
+                    f"session {session_id} is being started or run by another ReachAssist instance"
+                )
+            try:
+                return self._start(session_id)
+            except BaseException:
+                self.locks.release_session(session_id)
+                raise
         finally:
             self._lock.release()
 
@@ -541,51 +776,72 @@ class SessionManager:
                 raise SessionStateError(
                     f"session {session_id} is {row.status}; only a configured session can start"
                 )
-            busy = self.busy_devices().get(row.device, [])
-            if len(busy) >= self.units:
+            config = self._config(db, row)
+            unit = self.locks.acquire(row.device, session_id)
+            if unit is None:
                 raise SessionStateError(
                     f"every simulated {row.device} ({self.units}) is in use: wait until a "
                     "session ends"
                 )
-            config = SessionConfig(
-                task=row.task,
-                controller=row.controller,
-                trials=row.trials,
-                seed=row.seed,
-                speed=row.speed,
-                device=row.device,
-                params=dict(row.params),
-                sim_profile=self._profile_id(db, row),
-                controller_version=row.controller_version,
-                params_hash=row.params_hash,
-                sim_model_version=row.sim_model_version,
-            )
-            recording = (
-                self.views.open(session_id, row.task, config.sim_profile, dict(row.params))
-                if self.views is not None
-                else None
-            )
+            recording = None
             try:
-                run = SessionRun(
-                    session_id, config, self.factory, self.queue_size, recording, self.views
-                )
+                if self.views is not None:
+                    recording = self.views.open(
+                        session_id, row.task, config.sim_profile, dict(row.params)
+                    )
+                run = self._make_run(session_id, config, unit, recording)
                 row.status = "running"
                 row.started_at = utcnow()
                 db.commit()
             except BaseException:
                 db.rollback()
+                self.locks.release(row.device, unit)
                 if recording is not None:
                     (self.views.close(recording) if self.views else recording.close())
                 raise
             self._runs[session_id] = run
             try:
                 run.start()
-            except BaseException as exc:  # no thread: the database must not say running
+            except BaseException as exc:  # nothing runs: the database must not say running
                 run.live.status = "failed"
                 run.ended.set()
+                self._release(run)
                 self._end_in_database(session_id, "failed", f"could not start: {exc}")
                 raise
             return run
+
+    def _make_run(
+        self, session_id: int, config: SessionConfig, unit: int, rec: SessionRecording | None
+    ) -> SessionRun:
+        run: SessionRun
+        if self.runtime == "process":
+            run = ProcessSessionRun(
+                session_id,
+                config,
+                self.factory,
+                unit=unit,
+                spool_dir=self.spool_dir,
+                window=self.queue_size,
+                recording=rec,
+                views=self.views,
+            )
+        else:
+            run = ThreadSessionRun(
+                session_id,
+                config,
+                self.factory,
+                unit=unit,
+                queue_size=self.queue_size,
+                recording=rec,
+                views=self.views,
+            )
+        run.writer.on_end = lambda: self._release(run)
+        return run
+
+    def _release(self, run: SessionRun) -> None:
+        """The session has ended (its end is stored): its unit is free."""
+        self.locks.release(run.config.device, run.unit)
+        self.locks.release_session(run.session_id)
 
     def _end_in_database(self, session_id: int, status: str, reason: str) -> None:
         with self.factory() as db:
@@ -613,6 +869,11 @@ class SessionManager:
                 self._end_in_database(
                     session_id, "failed", "the session's runtime ended without storing its end"
                 )
+            elif self.locks.held_elsewhere(session_id):
+                raise SessionStateError(
+                    f"session {session_id} runs on another ReachAssist instance: send the "
+                    "command there"
+                )
             raise SessionStateError(f"session {session_id} is not running")
         return run
 
@@ -623,14 +884,14 @@ class SessionManager:
 
     def pause(self, session_id: int) -> None:
         run = self.run(session_id)
-        if run.pacer.paused:
+        if run.paused:
             raise SessionStateError(f"session {session_id} is paused already")
         run.pause()
         self._set_status(session_id, "paused")
 
     def resume(self, session_id: int) -> None:
         run = self.run(session_id)
-        if not run.pacer.paused:
+        if not run.paused:
             raise SessionStateError(f"session {session_id} is not paused")
         self._set_status(session_id, "running")
         run.resume()
@@ -648,7 +909,7 @@ class SessionManager:
         return run.live
 
     def running(self) -> list[SessionRun]:
-        """The sessions whose threads are alive."""
+        """The sessions whose loop or writer is alive."""
         return [r for r in list(self._runs.values()) if r.alive]
 
     def all_runs(self) -> list[SessionRun]:
@@ -656,12 +917,19 @@ class SessionManager:
         return list(self._runs.values())
 
     def busy_devices(self) -> dict[str, list[int]]:
-        """Device kind -> the ids of the sessions running on its units."""
-        out: dict[str, list[int]] = {}
+        """Device kind -> the ids of the sessions running on its units: this instance's, and
+        with shared units the database's active sessions of every instance."""
+        out: dict[str, set[int]] = {}
         for sid, r in sorted(self._runs.items()):
             if r.alive:
-                out.setdefault(r.config.device, []).append(sid)
-        return out
+                out.setdefault(r.config.device, set()).add(sid)
+        if self.locks.shared:
+            with self.factory() as db:
+                for sid, dev in db.execute(
+                    select(Session.id, Session.device).where(Session.status.in_(ACTIVE))
+                ):
+                    out.setdefault(dev, set()).add(sid)
+        return {d: sorted(ids) for d, ids in sorted(out.items())}
 
     def wait(self, session_id: int, timeout: float | None = None) -> None:
         run = self._runs.get(session_id)
@@ -677,3 +945,4 @@ class SessionManager:
             run.join(timeout)
         if self.views is not None:
             self.views.shutdown()
+        self.locks.close()

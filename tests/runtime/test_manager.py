@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -25,11 +27,31 @@ from backend.models import (
     signal_codec,
 )
 from backend.runtime.manager import (
+    RUNTIMES,
     Pacer,
+    Runtime,
     SessionManager,
     SessionStateError,
     speed_factor,
 )
+
+
+@pytest.fixture(params=RUNTIMES)
+def runtime(request: pytest.FixtureRequest) -> str:
+    """Each runtime test runs on both runtimes: a device worker process, and a thread."""
+    return str(request.param)
+
+
+@pytest.fixture
+def manager(
+    factory: sessionmaker[OrmSession], runtime: Runtime, tmp_path: Path
+) -> Callable[..., SessionManager]:
+    """Builds a manager of the test's runtime (its workers spool under tmp_path)."""
+
+    def make(**kw: Any) -> SessionManager:
+        return SessionManager(factory, runtime=runtime, spool_dir=tmp_path / "spool", **kw)
+
+    return make
 
 
 @pytest.fixture
@@ -103,10 +125,10 @@ def status(factory: sessionmaker[OrmSession], sid: int) -> tuple[str, str | None
 
 
 def test_as_fast_as_possible_session_stores_trials_events_and_signals(
-    factory: sessionmaker[OrmSession],
+    factory: sessionmaker[OrmSession], manager: Callable[..., SessionManager]
 ) -> None:
     sid = configure(factory)
-    mgr = SessionManager(factory)
+    mgr = manager()
     mgr.start(sid)
     mgr.wait(sid, timeout=120)
     assert status(factory, sid)[0] == "completed"
@@ -141,9 +163,11 @@ def test_as_fast_as_possible_session_stores_trials_events_and_signals(
         mgr.start(sid)
 
 
-def test_estop_mid_trial_ends_e_stopped_with_data_kept(factory: sessionmaker[OrmSession]) -> None:
+def test_estop_mid_trial_ends_e_stopped_with_data_kept(
+    factory: sessionmaker[OrmSession], manager: Callable[..., SessionManager]
+) -> None:
     sid = configure(factory, cohort="P05", speed="20")
-    mgr = SessionManager(factory)
+    mgr = manager()
     run = mgr.start(sid)
     time.sleep(1.0)  # about 20 s of simulated time: the evaluation trial is running
     assert run.live.state.startswith("Q")
@@ -157,10 +181,10 @@ def test_estop_mid_trial_ends_e_stopped_with_data_kept(factory: sessionmaker[Orm
 
 
 def test_pause_holds_simulated_time_and_resume_continues(
-    factory: sessionmaker[OrmSession],
+    factory: sessionmaker[OrmSession], manager: Callable[..., SessionManager]
 ) -> None:
     sid = configure(factory, cohort="P05", speed="10")
-    mgr = SessionManager(factory)
+    mgr = manager()
     run = mgr.start(sid)
     time.sleep(0.6)
     mgr.pause(sid)
@@ -194,9 +218,11 @@ def wait_status(
     raise AssertionError(f"session {sid} is {status(factory, sid)}, not {want}")
 
 
-def test_a_full_queue_is_a_protective_stop_that_pauses(factory: sessionmaker[OrmSession]) -> None:
+def test_a_full_queue_is_a_protective_stop_that_pauses(
+    factory: sessionmaker[OrmSession], manager: Callable[..., SessionManager]
+) -> None:
     sid = configure(factory, cohort="P05", speed="1000")
-    mgr = SessionManager(factory, queue_size=1)  # a writer that cannot keep up
+    mgr = manager(queue_size=1)  # a writer that cannot keep up
     run = mgr.start(sid)
     reason = wait_status(factory, sid, "paused")
     assert "protective stop" in reason and "queue full" in reason
@@ -208,13 +234,13 @@ def test_a_full_queue_is_a_protective_stop_that_pauses(factory: sessionmaker[Orm
 
 
 def test_resume_after_a_protective_stop_continues_the_protocol(
-    factory: sessionmaker[OrmSession],
+    factory: sessionmaker[OrmSession], manager: Callable[..., SessionManager]
 ) -> None:
     sid = configure(factory, cohort="P01", speed="10")
-    mgr = SessionManager(factory)
+    mgr = manager()
     run = mgr.start(sid)
     time.sleep(0.5)
-    run.flag.protective("injected: torque sensor fault")
+    run.protective("injected: torque sensor fault")
     reason = wait_status(factory, sid, "paused")
     assert "injected: torque sensor fault" in reason
     t_held = run.live.t_s
@@ -224,7 +250,6 @@ def test_resume_after_a_protective_stop_continues_the_protocol(
         mgr.pause(sid)
     mgr.resume(sid)
     wait_status(factory, sid, "running")
-    run.pacer.factor = None  # finish quickly
     mgr.wait(sid, timeout=120)
     assert status(factory, sid)[0] == "completed"
     with factory() as db:
@@ -234,12 +259,14 @@ def test_resume_after_a_protective_stop_continues_the_protocol(
     assert len(fas) == 2 and all(f is not None for f in fas)
 
 
-def test_estop_during_a_protective_hold_ends_e_stopped(factory: sessionmaker[OrmSession]) -> None:
+def test_estop_during_a_protective_hold_ends_e_stopped(
+    factory: sessionmaker[OrmSession], manager: Callable[..., SessionManager]
+) -> None:
     sid = configure(factory, cohort="P01", speed="10")
-    mgr = SessionManager(factory)
+    mgr = manager()
     run = mgr.start(sid)
     time.sleep(0.3)
-    run.flag.protective("injected")
+    run.protective("injected")
     wait_status(factory, sid, "paused")
     mgr.estop(sid, "therapist")
     mgr.wait(sid, timeout=60)
@@ -274,11 +301,11 @@ def test_speed_and_pacer() -> None:
 
 
 def test_as_fast_as_possible_waits_for_a_slow_writer_instead_of_stopping(
-    factory: sessionmaker[OrmSession],
+    factory: sessionmaker[OrmSession], manager: Callable[..., SessionManager]
 ) -> None:
     sid = configure(factory, cohort="P07", trials=2)
-    mgr = SessionManager(factory, queue_size=4)  # the loop outruns the writer many times over
+    mgr = manager(queue_size=4)  # the loop outruns the writer many times over
     run = mgr.start(sid)
     mgr.wait(sid, timeout=120)
     assert status(factory, sid) == ("completed", None)
-    assert run.pacer.misses == 0
+    assert run.misses == 0

@@ -358,7 +358,7 @@ async def live(ws: WebSocket, session_id: SessionId, hz: float = Query(10.0)) ->
         run = next((r for r in manager.running() if r.session_id == session_id), None)
         while run is not None and not run.ended.is_set():
             msg = {"session_id": session_id, "live": True, **run.live.snapshot()}
-            msg["tick_misses"] = run.pacer.misses
+            msg["tick_misses"] = run.misses
             await ws.send_json(msg)
             await asyncio.sleep(1.0 / hz)
         await ws.send_json(await run_in_threadpool(stored_status, ws, session_id))

@@ -1,0 +1,156 @@
+"""Pacing of a session's loop to the wall clock, its pause, and the e-stop's own flag.
+
+Both runtimes (``thread`` and ``process``, see ``backend.runtime.manager``) drive the loop with
+one :class:`Pacer`: it follows the wall clock at the session's speed, holds while paused, counts
+pacing windows that end late, and reads the e-stop every control tick. In the process runtime
+the e-stop is a word of shared memory written by the API's request thread and read here, by the
+device worker's loop, ahead of any queued command (:class:`SharedEstop`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import threading
+import time
+from typing import Any
+
+from backend.sim.loop import StopFlag
+
+#: the longest "who" of an e-stop carried in shared memory (an e-mail address is at most 254)
+WHO_BYTES = 256
+
+
+def speed_factor(speed: str) -> float | None:
+    """``realtime`` -> 1.0, ``as_fast_as_possible`` -> None, a number -> that factor (> 0)."""
+    if speed == "realtime":
+        return 1.0
+    if speed == "as_fast_as_possible":
+        return None
+    try:
+        factor = float(speed)
+    except ValueError:
+        raise ValueError(
+            f"speed must be realtime, as_fast_as_possible or a number, got {speed!r}"
+        ) from None
+    if not (math.isfinite(factor) and 0.1 <= factor <= 1000.0):
+        raise ValueError(f"a speed factor must lie in [0.1, 1000], got {factor}")
+    return factor
+
+
+class SharedEstop:
+    """The e-stop as two pieces of shared memory: a word (set once, never cleared) and who.
+
+    Made by the service before the worker starts (``ctx`` a multiprocessing context) and handed
+    to it with the process; :meth:`press` is a plain memory write, no message, no lock the loop
+    could wait on."""
+
+    def __init__(self, ctx: Any) -> None:
+        self.word = ctx.RawValue(ctypes.c_int, 0)
+        self.who = ctx.RawArray(ctypes.c_char, WHO_BYTES)
+
+    def press(self, who: str) -> None:
+        self.who.value = who.encode("utf-8", "replace")[: WHO_BYTES - 1]
+        self.word.value = 1
+
+    @property
+    def pressed(self) -> bool:
+        return bool(self.word.value)
+
+    def pressed_by(self) -> str:
+        return bytes(self.who.value).decode("utf-8", "replace") or "operator"
+
+
+class Pacer:
+    """The loop's pacing hook: follows the wall clock at ``factor`` and holds while paused.
+
+    It looks at the clock every 5 ms of simulated time. A look that finds the loop behind its
+    wall-clock schedule by more than one control period counts as a tick-deadline miss
+    (``misses``; ``max_lag_s`` is the worst lag seen; ``windows`` the looks taken).
+
+    Every tick it also reads the e-stop: ``shared`` (the process runtime's shared word) is copied
+    into ``flag``, which the loop reads at the start of its next tick and answers with zero
+    assistance. ``estop_zeroed_at`` is the ``time.monotonic()`` of the first tick run after the
+    pacer saw the e-stop (that tick applied zero assistance: an upper bound of the moment), or
+    of the loop's end when it ended on that very tick (:meth:`finish`).
+    """
+
+    CHECK_S = 0.005
+    MISS_AFTER_S = 0.001
+
+    def __init__(
+        self,
+        factor: float | None,
+        flag: StopFlag | None = None,
+        shared: SharedEstop | None = None,
+    ) -> None:
+        self.factor = factor
+        self.flag = flag
+        self.shared = shared
+        self._resume = threading.Event()
+        self._resume.set()
+        self._t0: float | None = None
+        self._held = 0.0
+        self._next_check = 0.0
+        self.misses = 0
+        self.windows = 0
+        self.max_lag_s = 0.0
+        self._estop_seen = False
+        self.estop_zeroed_at: float | None = None
+
+    def pause(self) -> None:
+        self._resume.clear()
+
+    def resume(self) -> None:
+        self._resume.set()
+
+    @property
+    def paused(self) -> bool:
+        return not self._resume.is_set()
+
+    def _watch_estop(self) -> None:
+        flag = self.flag
+        if flag is None:
+            return
+        shared = self.shared
+        if shared is not None and flag.kind != "estop" and shared.word.value:
+            flag.estop(shared.pressed_by())
+        if flag.kind == "estop":
+            if self._estop_seen:
+                if self.estop_zeroed_at is None:
+                    self.estop_zeroed_at = time.monotonic()
+            else:
+                self._estop_seen = True
+                self._resume.set()  # a paused or held loop runs its zero-assistance tick now
+
+    def finish(self) -> None:
+        """The loop has ended: an e-stop seen on its last tick was answered by that tick."""
+        if self._estop_seen and self.estop_zeroed_at is None:
+            self.estop_zeroed_at = time.monotonic()
+
+    def hold(self) -> None:
+        """Wait while paused; the time held does not count against the schedule. The e-stop
+        is read every 5 ms meanwhile (it ends the hold)."""
+        if self._resume.is_set():
+            return
+        start = time.monotonic()
+        while not self._resume.wait(0.005):
+            self._watch_estop()
+        self._held += time.monotonic() - start
+
+    def __call__(self, t_sim: float) -> None:
+        self._watch_estop()
+        self.hold()
+        if self.factor is None or t_sim < self._next_check:
+            return
+        self._next_check = t_sim + self.CHECK_S
+        now = time.monotonic()
+        if self._t0 is None:
+            self._t0 = now - t_sim / self.factor
+        self.windows += 1
+        ahead = self._t0 + self._held + t_sim / self.factor - now
+        if ahead > 0.0:
+            time.sleep(ahead)
+        elif -ahead > self.MISS_AFTER_S:
+            self.misses += 1
+            self.max_lag_s = max(self.max_lag_s, -ahead)

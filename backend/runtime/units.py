@@ -1,0 +1,122 @@
+"""Which device units are in use, and by which session: one session per unit, across every
+service instance sharing the database.
+
+Every instance keeps its own table of the units it holds. On PostgreSQL each held unit and each
+session it runs is also a session-level **advisory lock** taken on one connection of the
+instance kept for that purpose: two instances can never hold one unit, and when an instance dies
+its connection closes and the database releases its locks. Another instance can then tell a
+session that nobody runs any more (its lock is free) from one that runs elsewhere (its lock is
+held). SQLite has one instance per database file: the local table is the whole truth.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import threading
+
+from sqlalchemy import Connection, Engine, text
+
+log = logging.getLogger(__name__)
+
+
+def _namespace(name: str) -> int:
+    """A stable signed 32-bit key for a kind of lock (the first key of an advisory lock)."""
+    return int.from_bytes(hashlib.sha256(name.encode()).digest()[:4], "big", signed=True)
+
+
+SESSION_LOCKS = _namespace("reachassist:session")
+
+
+def unit_namespace(device: str) -> int:
+    return _namespace(f"reachassist:unit:{device}")
+
+
+class UnitLocks:
+    """``units`` units of each device kind; ``engine`` a PostgreSQL engine to share them with
+    other instances (``None``: this instance alone)."""
+
+    def __init__(self, units: int, engine: Engine | None = None) -> None:
+        self.units = units
+        self._held: dict[tuple[str, int], int] = {}  # (device, unit) -> session id
+        self._lock = threading.Lock()
+        shared = engine is not None and engine.dialect.name == "postgresql"
+        self._engine = engine if shared else None
+        self._conn: Connection | None = None
+
+    @property
+    def shared(self) -> bool:
+        """True when the units are shared with other instances through the database."""
+        return self._engine is not None
+
+    def _db(self) -> Connection:
+        if self._conn is None or self._conn.closed or self._conn.invalidated:
+            assert self._engine is not None
+            self._conn = self._engine.connect().execution_options(isolation_level="AUTOCOMMIT")
+        return self._conn
+
+    def _try(self, ns: int, key: int) -> bool:
+        sql = text("SELECT pg_try_advisory_lock(:ns, :key)")
+        return bool(self._db().scalar(sql, {"ns": ns, "key": key}))
+
+    def _unlock(self, ns: int, key: int) -> None:
+        self._db().scalar(text("SELECT pg_advisory_unlock(:ns, :key)"), {"ns": ns, "key": key})
+
+    def claim_session(self, session_id: int) -> bool:
+        """Hold ``session_id`` for this instance (False: another instance holds it)."""
+        if self._engine is None:
+            return True
+        with self._lock:
+            return self._try(SESSION_LOCKS, session_id)
+
+    def release_session(self, session_id: int) -> None:
+        if self._engine is None:
+            return
+        with self._lock:
+            self._unlock(SESSION_LOCKS, session_id)
+
+    def held_elsewhere(self, session_id: int) -> bool:
+        """True when another live instance holds ``session_id`` (it runs it)."""
+        if self._engine is None:
+            return False
+        with self._lock:
+            if any(sid == session_id for sid in self._held.values()):
+                return False
+            if self._try(SESSION_LOCKS, session_id):
+                self._unlock(SESSION_LOCKS, session_id)
+                return False
+            return True
+
+    def acquire(self, device: str, session_id: int) -> int | None:
+        """A free unit of ``device`` for ``session_id`` (1..units), held until
+        :meth:`release`; ``None`` when every unit is in use (here or elsewhere)."""
+        with self._lock:
+            for unit in range(1, self.units + 1):
+                if (device, unit) in self._held:
+                    continue
+                if self._engine is not None and not self._try(unit_namespace(device), unit):
+                    continue
+                self._held[(device, unit)] = session_id
+                return unit
+            return None
+
+    def release(self, device: str, unit: int) -> None:
+        with self._lock:
+            if self._held.pop((device, unit), None) is None:
+                return
+            if self._engine is not None:
+                try:
+                    self._unlock(unit_namespace(device), unit)
+                except Exception:  # the lock connection is gone: so is the lock
+                    log.exception("releasing %s unit %d", device, unit)
+                    self._conn = None
+
+    def held(self) -> dict[tuple[str, int], int]:
+        with self._lock:
+            return dict(self._held)
+
+    def close(self) -> None:
+        with self._lock:
+            if self._conn is not None:
+                self._conn.close()  # every advisory lock of this instance goes with it
+                self._conn = None

@@ -1,0 +1,293 @@
+"""The device worker: one process per device unit in use, running the one closed loop
+(``backend.devices.play.run_protocol``) for the session on that unit.
+
+The worker holds the simulated plant, the virtual patient, the controllers and the safety
+envelope; it never touches the database. Three threads:
+
+- the **loop** (the main thread): the compiled 1 kHz loop, paced by a
+  :class:`~backend.runtime.pacing.Pacer` that also reads the e-stop word every tick. Its hooks
+  put messages into the :class:`Outbox` and never wait on I/O (as fast as possible they may
+  wait for the service to store, as the thread runtime waits for its writer);
+- the **listener**: receives the service's commands and heartbeats, sends the worker's beat
+  every 50 ms, and is the **watchdog**: no heartbeat for 250 ms (or the channel closed) and it
+  asks the loop for a protective stop (zero assistance, the arm held), after which the worker
+  writes every message the service has not stored to a spool file and exits;
+- the **sender**: writes the outbox to the pipe (the only thread that may block on it).
+
+A message leaves the outbox only when the service says it has stored it (``Heartbeat.stored``),
+so nothing is lost between the two: what is unstored when the service dies is in the spool.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import signal
+import threading
+import time
+from collections import deque
+from multiprocessing.connection import Connection
+from pathlib import Path
+
+from backend.devices.play import run_protocol
+from backend.devices.registry import devices
+from backend.runtime.channel import (
+    HEARTBEAT_PERIOD_S,
+    Command,
+    Delivery,
+    Heartbeat,
+    Pause,
+    ProtectiveStop,
+    Report,
+    Resume,
+    Stop,
+    WorkerArgs,
+    WorkerBeat,
+)
+from backend.runtime.pacing import Pacer, SharedEstop, speed_factor
+from backend.runtime.spool import SpoolHeader, write_spool
+from backend.sim.loop import LoopHooks, StopFlag
+from backend.sim.messages import Chunk, End, Event, Message, StatusChange, TrialDone
+from backend.sim.results import TrialRecord
+
+log = logging.getLogger(__name__)
+
+devices()  # the device modules are imported here: a worker forked from the forkserver has them
+
+#: how long the loop may wait for the service to store (as fast as possible only)
+WRITER_WAIT_S = 10.0
+#: after its end, how long the worker waits for the service to store everything it sent
+END_WAIT_S = 30.0
+#: exit codes (the service reads them; a signal shows as a negative code)
+EXIT_DONE, EXIT_SPOOLED, EXIT_FAILED = 0, 3, 4
+
+
+class Outbox:
+    """The worker's messages, numbered, kept until the service has stored them.
+
+    At most ``window`` may be unstored; past it a message is still kept (nothing is dropped) but
+    the loop is told to stop protectively, as the thread runtime's full queue is."""
+
+    def __init__(self, window: int) -> None:
+        self.window = window
+        self._cond = threading.Condition()
+        self._unstored: deque[Delivery] = deque()
+        self._seq = 0
+        self.to_send: queue.SimpleQueue[Report | None] = queue.SimpleQueue()
+        self.closed = False  # the service is gone: keep everything, wait for nothing
+
+    def put(self, message: Message, wait_s: float | None = None) -> bool:
+        """Keep and send ``message``; False when the window was full (after ``wait_s``)."""
+        within = True
+        with self._cond:
+            if len(self._unstored) >= self.window and not self.closed:
+                deadline = time.monotonic() + (wait_s or 0.0)
+                while len(self._unstored) >= self.window and not self.closed:
+                    left = deadline - time.monotonic()
+                    if left <= 0.0:
+                        within = False
+                        break
+                    self._cond.wait(min(left, 0.05))
+            self._seq += 1
+            item = Delivery(self._seq, message)
+            self._unstored.append(item)
+        self.to_send.put(item)
+        return within
+
+    def stored(self, upto: int) -> None:
+        with self._cond:
+            while self._unstored and self._unstored[0].seq <= upto:
+                self._unstored.popleft()
+            self._cond.notify_all()
+
+    def close(self) -> None:
+        with self._cond:
+            self.closed = True
+            self._cond.notify_all()
+
+    def unstored(self) -> list[Delivery]:
+        with self._cond:
+            return list(self._unstored)
+
+    def wait_all_stored(self, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while self._unstored and not self.closed:
+                left = deadline - time.monotonic()
+                if left <= 0.0:
+                    return False
+                self._cond.wait(min(left, 0.05))
+            return not self._unstored
+
+
+class Worker:
+    def __init__(self, args: WorkerArgs, conn: Connection, estop: SharedEstop) -> None:
+        self.args = args
+        self.conn = conn
+        self.flag = StopFlag()
+        self.pacer = Pacer(speed_factor(args.config.speed), self.flag, estop)
+        self.outbox = Outbox(args.window)
+        self.orphaned: str | None = None  # why the service counts as gone
+        self.t_s = 0.0
+        self.done = threading.Event()
+        self._listener = threading.Thread(target=self._listen, name="worker-listener", daemon=True)
+        self._sender = threading.Thread(target=self._send, name="worker-sender", daemon=True)
+
+    # -- the loop's hooks (the main thread) ----------------------------------------------------
+
+    @property
+    def _wait_s(self) -> float | None:
+        return WRITER_WAIT_S if self.pacer.factor is None else None
+
+    def _sink(self, trial_index: int, block: dict) -> bool:  # type: ignore[type-arg]
+        if len(block["t"]):
+            self.t_s = float(block["t"][-1])
+        return self.outbox.put(Chunk(trial_index, block), self._wait_s)
+
+    def _on_event(self, ev: Event) -> None:
+        if not self.outbox.put(ev, self._wait_s):
+            self.flag.protective("the service fell behind storing the session (window full)")
+
+    def _on_trial(self, rec: TrialRecord) -> None:
+        if not self.outbox.put(TrialDone(rec), self._wait_s):
+            self.flag.protective("the service fell behind storing the session (window full)")
+
+    def _on_protective_stop(self, reason: str) -> bool:
+        """Hold the arm until the operator resumes or ends; the watchdog ends the hold."""
+        if self.orphaned:
+            return False
+        self.pacer.pause()
+        self.outbox.put(StatusChange("paused", f"protective stop: {reason}"), 0.0)
+        self.pacer.hold()
+        return not self.orphaned and self.flag.kind not in ("stop", "estop")
+
+    def run(self) -> int:
+        self._sender.start()
+        self._listener.start()
+        c = self.args.config
+        try:
+            result = run_protocol(
+                c.task,
+                c.sim_profile,
+                c.controller,
+                trials=c.trials,
+                seed=c.seed,
+                hooks=LoopHooks(
+                    pace=self.pacer,
+                    stop=self.flag,
+                    sink=self._sink,
+                    on_event=self._on_event,
+                    on_trial=self._on_trial,
+                    on_protective_stop=self._on_protective_stop,
+                ),
+                **c.params,
+            )
+            status, reason = result.status, result.stop_reason
+            if status == "protective_stop":
+                status, reason = "stopped", f"protective stop: {reason}"
+        except Exception as exc:  # a failure of the loop ends the session as failed
+            status, reason = "failed", f"{type(exc).__name__}: {exc}"
+        self.pacer.finish()
+        if self.orphaned:
+            status = "interrupted"
+        self.outbox.put(End(status, reason), 0.0)
+        stored = self.outbox.wait_all_stored(END_WAIT_S)
+        self._beat()  # the service's last beat carries the e-stop's figures
+        if stored and not self.orphaned:
+            self.done.set()
+            return EXIT_DONE
+        why = self.orphaned or f"the service did not store the session's end in {END_WAIT_S} s"
+        self._spool(why)
+        self.done.set()
+        return EXIT_SPOOLED
+
+    def _spool(self, why: str) -> None:
+        pending = self.outbox.unstored()
+        header = SpoolHeader(
+            session_id=self.args.session_id,
+            unit=self.args.unit,
+            pid=os.getpid(),
+            reason=why,
+            t_stop_s=self.t_s,
+            written_at=time.time(),
+        )
+        path = write_spool(Path(self.args.spool_dir), header, [d.message for d in pending])
+        log.warning(
+            "session %s: %s; %d messages spooled to %s", header.session_id, why, len(pending), path
+        )
+
+    # -- the listener: commands, heartbeats, watchdog ------------------------------------------
+
+    def _beat(self) -> None:
+        p = self.pacer
+        self.outbox.to_send.put(
+            WorkerBeat(p.misses, p.windows, p.max_lag_s, p.paused, p.estop_zeroed_at)
+        )
+
+    def _orphan(self, why: str) -> None:
+        """The service is gone: zero assistance and hold (a protective stop), end the loop."""
+        if self.orphaned:
+            return
+        self.orphaned = why
+        self.outbox.close()
+        self.flag.protective(f"the service stopped answering: {why}")
+        self.pacer.resume()  # a paused or held loop runs its protective tick now
+
+    def _handle(self, cmd: Command) -> None:
+        match cmd:
+            case Heartbeat(stored=n):
+                self.outbox.stored(n)
+            case Pause():
+                self.pacer.pause()
+            case Resume():
+                self.pacer.resume()
+            case Stop():
+                self.flag.stop()
+                self.pacer.resume()
+            case ProtectiveStop(reason=reason):
+                self.flag.protective(reason)
+
+    def _listen(self) -> None:
+        timeout = self.args.heartbeat_timeout_s
+        last_heard = time.monotonic()
+        next_beat = last_heard
+        while not self.done.is_set():
+            try:
+                while self.conn.poll(0.01):
+                    self._handle(self.conn.recv())
+                    last_heard = time.monotonic()
+            except (EOFError, OSError):
+                self._orphan("the channel to the service closed")
+                return
+            now = time.monotonic()
+            if now - last_heard > timeout:
+                self._orphan(f"no heartbeat from the service for {1e3 * (now - last_heard):.0f} ms")
+                return
+            if now >= next_beat:
+                self._beat()
+                next_beat = now + HEARTBEAT_PERIOD_S
+
+    # -- the sender ------------------------------------------------------------------------
+
+    def _send(self) -> None:
+        while True:
+            item = self.outbox.to_send.get()
+            if item is None or self.orphaned:
+                return
+            try:
+                self.conn.send(item)
+            except (BrokenPipeError, EOFError, OSError):
+                self._orphan("the channel to the service closed")
+                return
+
+
+def main(args: WorkerArgs, conn: Connection, estop: SharedEstop) -> None:
+    """The worker process's entry (``multiprocessing``'s target)."""
+    # the service's Ctrl-C reaches its whole process group: the worker ends when the service
+    # tells it (or when it stops hearing it), not on the terminal's signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    logging.basicConfig(level=logging.WARNING, format="device worker %(process)d: %(message)s")
+    code = Worker(args, conn, estop).run()
+    conn.close()
+    os._exit(code)  # the sender may be blocked on a pipe nobody reads: do not wait for it

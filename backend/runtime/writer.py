@@ -1,0 +1,293 @@
+"""The session writer: stores what a session's loop produces, in the service, whatever runtime
+runs the loop (a thread of the service or a device worker process).
+
+It takes the loop's typed messages off a queue and commits them as they come: ~100 ms signal
+chunks, automaton events, trial results, status changes, the end. It also feeds the session's
+Rerun recording, after each commit. ``stored`` counts the messages handled so far: the process
+runtime tells the worker, which keeps every message until it is stored.
+
+:func:`import_spool` stores a worker's spool (``backend.runtime.spool``) with the same functions,
+skipping what the database already has: a spool may repeat messages stored just before the
+service died.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+from collections.abc import Callable
+
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session as OrmSession
+from sqlalchemy.orm import sessionmaker
+
+from backend.devices.kinds import SessionStatus
+from backend.models import Session, SignalChunk, Trial, TrialEvent, signal_codec, utcnow
+from backend.runtime.channel import SessionConfig
+from backend.runtime.live import LiveViews, SessionRecording
+from backend.runtime.spool import Spool, StoredTrial
+from backend.sim.messages import Chunk, End, Event, Message, StatusChange, TrialDone
+
+log = logging.getLogger(__name__)
+
+ACTIVE = tuple(s.value for s in SessionStatus if s.active)
+
+
+class TrialRows:
+    """A session's trial rows and chunk numbers, made as its messages arrive."""
+
+    def __init__(self, session_id: int, config: SessionConfig, device: str) -> None:
+        self.session_id = session_id
+        self.config = config
+        self.device = device
+        self._ids: dict[int, int] = {}
+        self._seqs: dict[int, int] = {}
+
+    def trial_id(self, db: OrmSession, index: int, t0: float) -> int:
+        if index in self._ids:
+            return self._ids[index]
+        row = db.scalar(
+            select(Trial).where(Trial.session_id == self.session_id, Trial.index == index)
+        )
+        if row is None:
+            c = self.config
+            row = Trial(
+                session_id=self.session_id,
+                index=index,
+                device=self.device,
+                kind="in_progress",
+                measures={},
+                t_start_s=t0,
+                controller=c.controller,
+                controller_version=c.controller_version,
+                params_hash=c.params_hash,
+                sim_model_version=c.sim_model_version,
+                seed=c.seed,
+            )
+            db.add(row)
+            db.commit()
+        self._ids[index] = row.id
+        return row.id
+
+    def next_seq(self, db: OrmSession, trial_id: int, index: int) -> int:
+        if index not in self._seqs:
+            last = db.scalar(
+                select(func.max(SignalChunk.seq)).where(SignalChunk.trial_id == trial_id)
+            )
+            self._seqs[index] = -1 if last is None else int(last)
+        self._seqs[index] += 1
+        return self._seqs[index]
+
+
+def store_event(db: OrmSession, rows: TrialRows, ev: Event) -> None:
+    if ev.trial:
+        tid = rows.trial_id(db, ev.trial, ev.t)
+        db.add(
+            TrialEvent(
+                trial_id=tid, t=ev.t, from_state=ev.from_state, to_state=ev.to_state, eps=ev.eps
+            )
+        )
+        db.commit()
+
+
+def store_chunk(db: OrmSession, rows: TrialRows, chunk: Chunk) -> None:
+    block = chunk.block
+    t = block["t"]
+    tid = rows.trial_id(db, chunk.trial, float(t[0]))
+    db.add(
+        SignalChunk(
+            trial_id=tid,
+            seq=rows.next_seq(db, tid, chunk.trial),
+            t_start=float(t[0]),
+            t_end=float(t[-1]),
+            n_samples=len(t),
+            columns=",".join(block),
+            data=signal_codec.encode(block),
+        )
+    )
+    db.commit()
+
+
+def store_trial(db: OrmSession, rows: TrialRows, trial: StoredTrial) -> None:
+    row = db.get(Trial, rows.trial_id(db, trial.index, trial.t_start))
+    assert row is not None
+    values = trial.values
+    row.kind = str(values["kind"])
+    row.completed = bool(values["completed"])
+    row.measures = values
+    db.commit()
+
+
+def store_status(
+    db: OrmSession, session_id: int, status: str, reason: str | None, *, end: bool = False
+) -> None:
+    values: dict[str, object] = {"status": status, "status_reason": reason}
+    if end:
+        values["ended_at"] = utcnow()
+    db.execute(update(Session).where(Session.id == session_id).values(**values))
+    db.commit()
+
+
+class SessionWriter:
+    """The writer thread of one session. ``put`` never blocks when the queue is unbounded
+    (``maxsize=0``: the process runtime, whose worker bounds what is in flight)."""
+
+    def __init__(
+        self,
+        session_id: int,
+        config: SessionConfig,
+        device: str,
+        factory: sessionmaker[OrmSession],
+        *,
+        maxsize: int = 0,
+        recording: SessionRecording | None = None,
+        views: LiveViews | None = None,
+        on_failure: Callable[[str], None] | None = None,
+    ) -> None:
+        self.session_id = session_id
+        self.factory = factory
+        self.rows = TrialRows(session_id, config, device)
+        self.queue: queue.Queue[Message] = queue.Queue(maxsize=maxsize)
+        self.recording = recording
+        self._views = views
+        self._on_failure = on_failure
+        self.stored = 0  # messages handled (committed, or dropped after a database failure)
+        self.failure: str | None = None
+        self.ended = threading.Event()
+        self.on_end: Callable[[], None] | None = None  # called once the end is stored
+        self._thread = threading.Thread(
+            target=self._run, name=f"session-{session_id}-writer", daemon=True
+        )
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def join(self, timeout: float | None = None) -> None:
+        self._thread.join(timeout)
+
+    def is_alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def _run(self) -> None:
+        try:
+            self._write()
+        except Exception as exc:  # the database failed: hold the device, keep the loop unblocked
+            reason = f"storing the session's data failed: {type(exc).__name__}: {exc}"
+            log.error("session %s: %s", self.session_id, reason)
+            self.failure = reason
+            if self._on_failure is not None:
+                self._on_failure(reason)
+            while not isinstance(self.queue.get(), End):
+                pass
+            try:
+                with self.factory() as db:
+                    store_status(db, self.session_id, "failed", reason, end=True)
+            except Exception:
+                log.exception("session %s: its end could not be stored", self.session_id)
+            self.close_recording()
+            self._ended()
+
+    def _ended(self) -> None:
+        if self.on_end is not None:
+            try:
+                self.on_end()
+            except Exception:
+                log.exception("session %s: after its end", self.session_id)
+        self.ended.set()
+
+    def _write(self) -> None:
+        rec = self.recording
+        with self.factory() as db:
+            while True:
+                item = self.queue.get()
+                match item:
+                    case Event():
+                        store_event(db, self.rows, item)
+                        if rec is not None:
+                            rec.event(item)
+                    case Chunk():
+                        store_chunk(db, self.rows, item)
+                        if rec is not None:
+                            rec.block(item.trial, item.block)
+                    case TrialDone(record=record):
+                        store_trial(db, self.rows, StoredTrial.of(item))
+                        if rec is not None:
+                            rec.trial(record)
+                    case StatusChange(status=status, reason=reason):
+                        store_status(db, self.session_id, status, reason)
+                    case End(status=status, reason=reason):
+                        self.close_recording()  # the device and its port are free once it ends
+                        store_status(db, self.session_id, status, reason, end=True)
+                        self.stored += 1
+                        self._ended()
+                        return
+                self.stored += 1
+
+    def close_recording(self) -> None:
+        if self.recording is not None and self._views is not None:
+            self._views.close(self.recording)
+        elif self.recording is not None:
+            self.recording.close()
+
+
+def import_spool(factory: sessionmaker[OrmSession], spool: Spool, config: SessionConfig) -> int:
+    """Store what the database does not have of ``spool``; the number of items stored.
+
+    A chunk is known by its trial and first sample time, an event by its trial, time and
+    states, a trial result by its trial (a result already stored is kept). A session still
+    marked active becomes ``interrupted`` with the spool's reason; a session already ended
+    keeps its end."""
+    sid = spool.header.session_id
+    rows = TrialRows(sid, config, config.device)
+    added = 0
+    with factory() as db:
+        for item in spool.items:
+            match item:
+                case Chunk(trial=index, block=block):
+                    tid = rows.trial_id(db, index, float(block["t"][0]))
+                    if (
+                        db.scalar(
+                            select(SignalChunk.id).where(
+                                SignalChunk.trial_id == tid,
+                                SignalChunk.t_start == float(block["t"][0]),
+                            )
+                        )
+                        is None
+                    ):
+                        store_chunk(db, rows, item)
+                        added += 1
+                case Event(trial=index) if index:
+                    tid = rows.trial_id(db, index, item.t)
+                    if (
+                        db.scalar(
+                            select(TrialEvent.id).where(
+                                TrialEvent.trial_id == tid,
+                                TrialEvent.t == item.t,
+                                TrialEvent.to_state == item.to_state,
+                            )
+                        )
+                        is None
+                    ):
+                        store_event(db, rows, item)
+                        added += 1
+                case StoredTrial(index=index):
+                    trial = db.get(Trial, rows.trial_id(db, index, item.t_start))
+                    if trial is not None and trial.kind == "in_progress":
+                        store_trial(db, rows, item)
+                        added += 1
+                case _:
+                    pass
+        h = spool.header
+        reason = (
+            f"the service stopped while it ran ({h.reason}): the device worker held the arm "
+            f"(protective stop) at {h.t_stop_s:.1f} s and saved what was not yet stored "
+            f"({len(spool.items)} records, imported)"
+        )
+        db.execute(
+            update(Session)
+            .where(Session.id == sid, Session.status.in_(ACTIVE))
+            .values(status="interrupted", status_reason=reason, ended_at=utcnow())
+        )
+        db.commit()
+    return added
