@@ -1,5 +1,7 @@
-"""``kill -9`` of the real server mid-session: after a restart the committed signal chunks are
-there and the session is ``interrupted`` (both databases)."""
+"""``kill -9`` of the real server mid-session, thread runtime (the loop dies with the service):
+after a restart the committed signal chunks are there and the session is ``interrupted`` (both
+databases). The process runtime's worker outlives the service and spools what was not stored:
+tests/runtime/test_device_worker.py."""
 
 from __future__ import annotations
 
@@ -46,6 +48,7 @@ def test_kill_9_mid_session_then_restart(database_url: str, tmp_path: Path) -> N
     env = {
         "DATABASE_URL": database_url,
         "DATA_DIR": str(tmp_path),
+        "SESSION_RUNTIME": "thread",
     }
 
     server = Server(tmp_path, env)
