@@ -1,14 +1,24 @@
-"""Service benchmark: latency of ``GET /sessions/{id}/trials`` at 100 req/s (Locust, 10 users
-at 10 req/s each) against the real server (``reachassist serve`` in its own process), side by
-side in one run:
+"""Service benchmark: the API under load while real-time sessions run, for both session runtimes
+side by side in one run.
 
-1. idle: no session running;
-2. loaded: 4 sessions running in real time at once (2 exoskeleton, 2 end effector), live Rerun
-   recording on, and their tick-deadline misses (5 ms pacing windows that ended more than one
-   control period late) from ``GET /metrics``.
+Two real servers (``reachassist serve``, each its own process, SQLite file, live Rerun recording
+on, ``SIM_DEVICE_UNITS=4``): one with ``SESSION_RUNTIME=thread`` (the loops are threads of the
+API process), one with ``SESSION_RUNTIME=process`` (a device worker process per unit in use).
+For 0, 4 and 8 sessions running in real time at once (half exoskeleton FASF-AAN, half end
+effector motion-trend), and for each runtime in turn (interleaved: 0 thread, 0 process, 4
+thread, ...), Locust asks ``GET /sessions/{id}/trials`` at 100 req/s (10 users at 10 req/s each,
+on the same machine) for ``--seconds``, and the run reads from ``GET /metrics`` and ``/proc``:
 
-``python -m bench.api_latency [--seconds 30] [--database-url URL]`` (SQLite file by default).
-Prints a table and writes ``bench/out/api_latency.json``.
+- the API's answer times (p50, p99, max) and failed requests;
+- the sessions' pacing windows on time: a 5 ms window counts as missed when it ends more than
+  one control period late (the loop's own count, before and after the load);
+- each device worker's memory (RSS, and PSS: its share of the pages it has in common with the
+  fork server and the other workers) and the CPU share of the loops (the workers' CPU time over
+  the wall time), and the API process's own CPU share.
+
+Targets (issue 15), process runtime with 8 sessions: >= 99.9 % of pacing windows on time, API
+p99 <= 100 ms, no failed request. ``python -m bench.api_latency [--seconds 30]``; prints a table,
+writes ``bench/out/api_latency.json``, exits non-zero when a target is missed.
 """
 
 from __future__ import annotations
@@ -17,10 +27,12 @@ import argparse
 import csv
 import json
 import os
+import secrets
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,9 +48,14 @@ from tests.serving import Server
 HERE = Path(__file__).resolve().parent
 EMAIL, PASSWORD = "bench@reachassist.example", "a-bench-password-1"
 USERS, RATE = 10, 10.0  # 100 requests a second in all
+UNITS = 4  # of each device kind: 8 sessions at once
+RUNTIMES = ("thread", "process")
+LOADS = (0, 4, 8)
+TARGET_ON_TIME, TARGET_P99_MS = 0.999, 100.0
+_TICKS = os.sysconf("SC_CLK_TCK")
+METRICS_TOKEN = secrets.token_urlsafe(32)  # the run's scraper token, for its two servers
 
 PATIENT = {
-    "mrn": "BENCH-1",
     "display_name": "B. M.",
     "birth_year": 1960,
     "sex": "male",
@@ -46,6 +63,12 @@ PATIENT = {
     "height_cm": 178.0,
     "affected_side": "left",
 }
+#: the sessions of a load, in order: exoskeleton and end effector alternately
+EXO = [("table_to_mouth", "P03"), ("pick_and_place", "P09"), ("table_to_mouth", "P07"),
+       ("pick_and_place", "P02")]  # fmt: skip
+EE = ["S01", "S02", "S03", "S04"]
+
+http = httpx.Client(timeout=120.0)
 
 
 def locust(base: str, token: str, sessions: list[int], seconds: int, out: Path) -> dict[str, Any]:
@@ -94,148 +117,270 @@ def locust(base: str, token: str, sessions: list[int], seconds: int, out: Path) 
     }
 
 
-http = httpx.Client(timeout=120.0)
-
-
-def tick_misses(base: str, h: dict[str, str]) -> dict[str, dict[str, float]]:
-    text = http.get(f"{base}/api/v1/metrics", headers=h).text
+def pacing(base: str) -> dict[str, dict[str, float]]:
+    """Session id -> its pacing counters (misses, windows) and worst lag, from /metrics."""
+    r = http.get(f"{base}/api/v1/metrics", headers={"Authorization": f"Bearer {METRICS_TOKEN}"})
+    r.raise_for_status()
+    text = r.text
     out: dict[str, dict[str, float]] = {}
     for fam in text_string_to_metric_families(text):
         for s in fam.samples:
             if s.name in (
                 "reachassist_tick_deadline_misses_total",
+                "reachassist_pacing_windows_total",
                 "reachassist_session_max_lag_seconds",
             ):
                 out.setdefault(s.labels["session_id"], {})[s.name] = s.value
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=int, default=30, help="length of each measurement")
-    ap.add_argument("--database-url", default=None, help="default: a SQLite file")
-    args = ap.parse_args(argv)
-    out = HERE / "out"
-    out.mkdir(exist_ok=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        env = {"DATA_DIR": tmp}
-        if args.database_url:
-            env["DATABASE_URL"] = args.database_url
-        settings = Settings(DATA_DIR=Path(tmp), DATABASE_URL=args.database_url)
+def children(pid: int) -> list[int]:
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            out += [int(k) for k in (task / "children").read_text().split()]
+        except OSError:
+            continue
+    return out
+
+
+def workers(server_pid: int) -> list[int]:
+    """The device workers of a server: the children of its fork server."""
+    return [w for fs in children(server_pid) for w in children(fs)]
+
+
+def cpu_s(pid: int) -> float:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / _TICKS
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+def memory_mb(pid: int) -> tuple[float, float]:
+    """(RSS, PSS) in MB, from /proc/<pid>/smaps_rollup."""
+    rss = pss = 0.0
+    try:
+        for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
+            if line.startswith("Rss:"):
+                rss = int(line.split()[1]) / 1024
+            elif line.startswith("Pss:"):
+                pss = int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return rss, pss
+
+
+@dataclass
+class Case:
+    runtime: str
+    sessions: int
+    api: dict[str, Any]
+    on_time: float  # share of pacing windows on time, all sessions (1.0 with none)
+    worst_session_on_time: float
+    worst_lag_ms: float
+    ended_early: int  # sessions not running at the end of the load
+    api_cpu_share: float  # of one core, over the load
+    loop_cpu_share: float | None  # the device workers' CPU over the wall time (process only)
+    worker_rss_mb: list[float]
+    worker_pss_mb: list[float]
+
+
+class Service:
+    """One server of the run, with its own data directory and database."""
+
+    def __init__(self, runtime: str, root: Path) -> None:
+        self.runtime = runtime
+        data = root / runtime
+        data.mkdir()
+        settings = Settings(DATA_DIR=data)
         upgrade_database(settings)
         engine = make_engine(settings)
         with OrmSession(engine) as db:
             create_user(db, EMAIL, PASSWORD, "therapist")
             db.commit()
         engine.dispose()
-        server = Server(Path(tmp), env)
-        try:
-            server.wait_healthy()
-            h = server.login(EMAIL, PASSWORD)
-            token = h["Authorization"].split()[1]
-            pid = http.post(f"{server.base}/api/v1/patients", json=PATIENT, headers=h).json()
-            pid = pid["id"]
+        self.server = Server(
+            data,
+            {
+                "DATA_DIR": str(data),
+                "SESSION_RUNTIME": runtime,
+                "SIM_DEVICE_UNITS": str(UNITS),
+                "METRICS_TOKEN": METRICS_TOKEN,
+            },
+        )
+        self.server.wait_healthy()
+        self.base = self.server.base
+        self.h = self.server.login(EMAIL, PASSWORD)
+        self.token = self.h["Authorization"].split()[1]
+        self._mrn = 0
+        self.done = self._finished_session()
 
-            def create(**kw: Any) -> int:
-                r = http.post(
-                    f"{server.base}/api/v1/sessions",
-                    json={"patient_id": pid, **kw},
-                    headers=h,
-                )
-                r.raise_for_status()
-                return int(r.json()["id"])
+    def patient(self) -> int:
+        self._mrn += 1
+        r = http.post(
+            f"{self.base}/api/v1/patients",
+            json={**PATIENT, "mrn": f"BENCH-{self._mrn}"},
+            headers=self.h,
+        )
+        r.raise_for_status()
+        return int(r.json()["id"])
 
-            # a finished 10-trial session gives the idle run a realistic answer to fetch
-            done = create(
-                device="exoskeleton",
-                task="table_to_mouth",
-                controller="fasf_aan",
-                trials=10,
-                speed="as_fast_as_possible",
-                sim_profile="P07",
+    def create(self, **kw: Any) -> int:
+        r = http.post(
+            f"{self.base}/api/v1/sessions",
+            json={"patient_id": self.patient(), **kw},
+            headers=self.h,
+        )
+        if r.status_code != 201:
+            raise SystemExit(f"{self.runtime}: a session was refused: {r.text[:300]}")
+        return int(r.json()["id"])
+
+    def status(self, sid: int) -> str:
+        return str(http.get(f"{self.base}/api/v1/sessions/{sid}", headers=self.h).json()["status"])
+
+    def _finished_session(self) -> int:
+        """A finished 10-trial session: the idle load's realistic answer to fetch."""
+        sid = self.create(
+            device="exoskeleton",
+            task="table_to_mouth",
+            controller="fasf_aan",
+            trials=10,
+            speed="as_fast_as_possible",
+            sim_profile="P07",
+        )
+        http.post(f"{self.base}/api/v1/sessions/{sid}/start", headers=self.h).raise_for_status()
+        while self.status(sid) in ("running", "configured"):
+            time.sleep(0.5)
+        return sid
+
+    def start_sessions(self, n: int) -> list[int]:
+        ids = []
+        for k in range(n):
+            kw: dict[str, Any]
+            if k % 2 == 0:
+                task, profile = EXO[k // 2]
+                kw = dict(device="exoskeleton", task=task, controller="fasf_aan", trials=20)
+            else:
+                task, profile = "circle_tracking", EE[k // 2]
+                kw = dict(device="end_effector", task=task, controller="motion_trend", trials=10)
+            kw["sim_profile"] = profile
+            ids.append(self.create(speed="realtime", **kw))
+        for sid in ids:
+            r = http.post(f"{self.base}/api/v1/sessions/{sid}/start", headers=self.h)
+            if r.status_code != 202:
+                raise SystemExit(f"{self.runtime}: session {sid} did not start: {r.text}")
+        return ids
+
+    def stop_sessions(self, ids: list[int]) -> None:
+        for sid in ids:
+            http.post(f"{self.base}/api/v1/sessions/{sid}/stop", headers=self.h)
+        deadline = time.monotonic() + 60
+        while any(self.status(s) in ("running", "paused") for s in ids):
+            if time.monotonic() > deadline:
+                raise SystemExit(f"{self.runtime}: sessions did not stop")
+            time.sleep(0.2)
+
+    def measure(self, n: int, seconds: int, out: Path) -> Case:
+        ids = self.start_sessions(n)
+        time.sleep(2.0 if n else 0.0)  # the loops are paced from here on
+        pid = self.server.proc.pid
+        wk = workers(pid) if self.runtime == "process" else []
+        before, cpu0 = pacing(self.base), cpu_s(pid)
+        wcpu0 = {w: cpu_s(w) for w in wk}
+        t0 = time.monotonic()
+        api = locust(self.base, self.token, ids or [self.done], seconds, out)
+        wall = time.monotonic() - t0
+        after, cpu1 = pacing(self.base), cpu_s(pid)
+        wcpu1 = {w: cpu_s(w) for w in wk}
+        mem = [memory_mb(w) for w in wk]
+        ended = sum(self.status(s) != "running" for s in ids)
+        self.stop_sessions(ids)
+        shares = []
+        lag = 0.0
+        missed = windows = 0.0
+        for sid in ids:
+            a, b = after.get(str(sid), {}), before.get(str(sid), {})
+            m = a.get("reachassist_tick_deadline_misses_total", 0.0) - b.get(
+                "reachassist_tick_deadline_misses_total", 0.0
             )
-            http.post(f"{server.base}/api/v1/sessions/{done}/start", headers=h)
-            while http.get(f"{server.base}/api/v1/sessions/{done}", headers=h).json()["status"] in (
-                "running",
-                "configured",
-            ):
-                time.sleep(0.5)
-            idle = locust(server.base, token, [done], args.seconds, out)
+            w = a.get("reachassist_pacing_windows_total", 0.0) - b.get(
+                "reachassist_pacing_windows_total", 0.0
+            )
+            missed, windows = missed + m, windows + w
+            shares.append(1.0 - m / w if w else 0.0)
+            lag = max(lag, 1e3 * a.get("reachassist_session_max_lag_seconds", 0.0))
+        return Case(
+            runtime=self.runtime,
+            sessions=n,
+            api=api,
+            on_time=1.0 - missed / windows if windows else 1.0,
+            worst_session_on_time=min(shares, default=1.0),
+            worst_lag_ms=lag,
+            ended_early=ended,
+            api_cpu_share=(cpu1 - cpu0) / wall,
+            loop_cpu_share=(
+                sum(wcpu1[w] - wcpu0[w] for w in wk) / wall if self.runtime == "process" else None
+            ),
+            worker_rss_mb=[r for r, _ in mem],
+            worker_pss_mb=[p for _, p in mem],
+        )
 
-            live = [
-                create(
-                    device="exoskeleton",
-                    task=task,
-                    controller="fasf_aan",
-                    trials=40,
-                    speed="realtime",
-                    sim_profile=p,
-                )
-                for task, p in (("table_to_mouth", "P03"), ("pick_and_place", "P09"))
-            ] + [
-                create(
-                    device="end_effector",
-                    task="circle_tracking",
-                    controller="motion_trend",
-                    trials=6,
-                    speed="realtime",
-                    sim_profile=p,
-                )
-                for p in ("S01", "S02")
-            ]
-            for sid in live:
-                r = http.post(f"{server.base}/api/v1/sessions/{sid}/start", headers=h)
-                if r.status_code != 202:
-                    raise SystemExit(f"session {sid} did not start: {r.text}")
-            time.sleep(2.0)
-            before = tick_misses(server.base, h)
-            loaded = locust(server.base, token, live, args.seconds, out)
-            after = tick_misses(server.base, h)
-            statuses = {
-                sid: http.get(f"{server.base}/api/v1/sessions/{sid}", headers=h).json()["status"]
-                for sid in live
-            }
-            for sid in live:
-                http.post(f"{server.base}/api/v1/sessions/{sid}/stop", headers=h)
+    def close(self) -> None:
+        self.server.stop()
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=int, default=30, help="length of each measurement")
+    args = ap.parse_args(argv)
+    out = HERE / "out"
+    out.mkdir(exist_ok=True)
+    cases: list[Case] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        services = {r: Service(r, Path(tmp)) for r in RUNTIMES}
+        try:
+            for n in LOADS:
+                for runtime in RUNTIMES:
+                    cases.append(services[runtime].measure(n, args.seconds, out))
+                    c = cases[-1]
+                    print(f"  measured {runtime}, {n} sessions: p99 {c.api['p99_ms']:.0f} ms, "
+                          f"{100 * c.on_time:.2f} % on time", file=sys.stderr)  # fmt: skip
         finally:
-            server.stop()
-    misses = {
-        sid: {
-            "misses_during_load": after[str(sid)]["reachassist_tick_deadline_misses_total"]
-            - before.get(str(sid), {}).get("reachassist_tick_deadline_misses_total", 0.0),
-            "max_lag_ms": after[str(sid)]["reachassist_session_max_lag_seconds"] * 1e3,
-            "status_at_end": statuses[sid],
-        }
-        for sid in live
-    }
-    windows = args.seconds / 0.005
+            for s in services.values():
+                s.close()
     result = {
         "seconds": args.seconds,
         "target_rate_per_s": USERS * RATE,
-        "idle": idle,
-        "four_realtime_sessions": loaded,
-        "tick_deadline_misses": misses,
-        "pacing_windows_per_session": windows,
         "cpus": os.cpu_count(),
+        "cases": [asdict(c) for c in cases],
     }
     (out / "api_latency.json").write_text(json.dumps(result, indent=2))
-    print(f"GET /sessions/{{id}}/trials at {USERS * RATE:.0f} req/s, {args.seconds} s each")
-    print(f"{'':24} {'req/s':>7} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'failed':>7}")
-    for name, r in (("idle", idle), ("4 realtime sessions", loaded)):
+    print(f"GET /sessions/{{id}}/trials at {USERS * RATE:.0f} req/s, {args.seconds} s each, "
+          f"{os.cpu_count()} CPUs; pacing windows of 5 ms")  # fmt: skip
+    print(f"{'runtime':8} {'sessions':>8} {'req/s':>6} {'p50 ms':>7} {'p99 ms':>7} "
+          f"{'max ms':>7} {'failed':>6} {'on time %':>10} {'worst %':>8} {'lag ms':>7} "
+          f"{'API CPU':>8} {'loops CPU':>9} {'worker RSS/PSS MB':>18}")  # fmt: skip
+    for c in cases:
+        a = c.api
+        loops = f"{100 * c.loop_cpu_share:8.1f}%" if c.loop_cpu_share is not None else f"{'-':>9}"
+        mem = f"{max(c.worker_rss_mb):.0f}/{max(c.worker_pss_mb):.0f}" if c.worker_rss_mb else "-"
         print(
-            f"{name:24} {r['rate_per_s']:7.1f} {r['p50_ms']:8.1f} {r['p99_ms']:8.1f} "
-            f"{r['max_ms']:8.1f} {r['failures']:7d}"
+            f"{c.runtime:8} {c.sessions:8d} {a['rate_per_s']:6.1f} {a['p50_ms']:7.1f} "
+            f"{a['p99_ms']:7.1f} {a['max_ms']:7.1f} {a['failures']:6d} "
+            f"{100 * c.on_time:10.3f} {100 * c.worst_session_on_time:8.3f} "
+            f"{c.worst_lag_ms:7.1f} {100 * c.api_cpu_share:7.1f}% {loops} {mem:>18}"
         )
-    print(f"tick-deadline misses during the load (of {windows:.0f} pacing windows each):")
-    for sid, m in misses.items():
-        print(
-            f"  session {sid}: {m['misses_during_load']:.0f} misses, worst lag "
-            f"{m['max_lag_ms']:.1f} ms, {m['status_at_end']} at the end"
-        )
+    target = next(c for c in cases if c.runtime == "process" and c.sessions == max(LOADS))
     ok = (
-        idle["failures"] == 0
-        and loaded["failures"] == 0
-        and all(m["status_at_end"] == "running" for m in misses.values())
+        all(c.api["failures"] == 0 and c.ended_early == 0 for c in cases)
+        and target.on_time >= TARGET_ON_TIME
+        and target.api["p99_ms"] <= TARGET_P99_MS
+    )
+    print(
+        f"targets (process runtime, {max(LOADS)} sessions): on time >= {100 * TARGET_ON_TIME}% "
+        f"(got {100 * target.on_time:.3f}), p99 <= {TARGET_P99_MS:.0f} ms "
+        f"(got {target.api['p99_ms']:.0f}), no failed request: {'met' if ok else 'MISSED'}"
     )
     return 0 if ok else 1
 
