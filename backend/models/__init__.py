@@ -243,7 +243,8 @@ class TrialEvent(Base):
 
 
 class SignalChunk(Base):
-    """~100 ms of full-rate signals of one trial, columnar and compressed (``signal_codec``)."""
+    """~100 ms of full-rate signals of one trial, columnar and compressed
+    (``backend.sim.signal_codec``)."""
 
     __tablename__ = "signal_chunk"
     __table_args__ = (UniqueConstraint("trial_id", "seq", name="signal_chunk_trial_seq_key"),)

@@ -562,18 +562,13 @@ class ProcessSessionRun(SessionRun):
                 self._command(Heartbeat(self.writer.stored))
                 next_heartbeat = now + HEARTBEAT_PERIOD_S
             try:
-                if not closed and conn.poll(0.01):
-                    report = conn.recv()
+                # wait for the worker until the next heartbeat is due, then take all it sent
+                if not closed and conn.poll(max(0.0, next_heartbeat - now)):
+                    while True:
+                        got_end = self._receive(conn.recv()) or got_end
+                        if not conn.poll(0):
+                            break
                     last_heard = time.monotonic()
-                    match report:
-                        case Delivery(message=msg):
-                            if isinstance(msg, StatusChange):
-                                self._paused = msg.status == "paused"
-                            follow(self.live, self.spec, msg)
-                            self.writer.queue.put(msg)
-                            got_end = got_end or isinstance(msg, End)
-                        case WorkerBeat():
-                            self.beat = report
                     continue
             except (EOFError, OSError):
                 closed = True
@@ -592,8 +587,6 @@ class ProcessSessionRun(SessionRun):
                 self.proc.kill()
                 self.proc.join(1.0)
                 break
-            if closed:
-                time.sleep(0.01)
         if not got_end:
             reason = self.failure or worker_end_words(self.proc.exitcode)
             self.failure = reason
@@ -604,6 +597,19 @@ class ProcessSessionRun(SessionRun):
         self.writer.ended.wait()
         self._conn.close()
         self._import_spools()
+
+    def _receive(self, report: object) -> bool:
+        """Take one of the worker's reports; True for the session's end."""
+        match report:
+            case Delivery(message=msg):
+                if isinstance(msg, StatusChange):
+                    self._paused = msg.status == "paused"
+                follow(self.live, self.spec, msg)
+                self.writer.queue.put(msg)
+                return isinstance(msg, End)
+            case WorkerBeat():
+                self.beat = report
+        return False
 
     def _import_spools(self) -> None:
         """A worker that lost this service for a while (it was stopped, or starved) spooled

@@ -47,6 +47,7 @@ from backend.runtime.channel import (
 )
 from backend.runtime.pacing import Pacer, SharedEstop, speed_factor
 from backend.runtime.spool import SpoolHeader, write_spool
+from backend.sim import signal_codec
 from backend.sim.loop import LoopHooks, StopFlag
 from backend.sim.messages import Chunk, End, Event, Message, StatusChange, TrialDone
 from backend.sim.results import TrialRecord
@@ -275,6 +276,11 @@ class Worker:
             item = self.outbox.to_send.get()
             if item is None or self.orphaned:
                 return
+            if isinstance(item, Delivery) and isinstance(item.message, Chunk):
+                # encoded here, off the loop's thread, not by the service's writer
+                chunk = item.message
+                data = signal_codec.encode(chunk.block)
+                item = Delivery(item.seq, Chunk(chunk.trial, chunk.block, data))
             try:
                 self.conn.send(item)
             except (BrokenPipeError, EOFError, OSError):

@@ -18,20 +18,24 @@ import queue
 import threading
 from collections.abc import Callable
 
+import numpy as np
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session as OrmSession
 from sqlalchemy.orm import sessionmaker
 
 from backend.devices.kinds import SessionStatus
-from backend.models import Session, SignalChunk, Trial, TrialEvent, signal_codec, utcnow
+from backend.models import Session, SignalChunk, Trial, TrialEvent, utcnow
 from backend.runtime.channel import SessionConfig
 from backend.runtime.live import LiveViews, SessionRecording
 from backend.runtime.spool import Spool, StoredTrial
+from backend.sim import signal_codec
 from backend.sim.messages import Chunk, End, Event, Message, StatusChange, TrialDone
 
 log = logging.getLogger(__name__)
 
 ACTIVE = tuple(s.value for s in SessionStatus if s.active)
+#: the most messages one transaction of the writer stores
+BATCH = 32
 
 
 class TrialRows:
@@ -66,7 +70,7 @@ class TrialRows:
                 seed=c.seed,
             )
             db.add(row)
-            db.commit()
+            db.flush()  # its id; committed with the message that made it
         self._ids[index] = row.id
         return row.id
 
@@ -88,7 +92,6 @@ def store_event(db: OrmSession, rows: TrialRows, ev: Event) -> None:
                 trial_id=tid, t=ev.t, from_state=ev.from_state, to_state=ev.to_state, eps=ev.eps
             )
         )
-        db.commit()
 
 
 def store_chunk(db: OrmSession, rows: TrialRows, chunk: Chunk) -> None:
@@ -103,10 +106,9 @@ def store_chunk(db: OrmSession, rows: TrialRows, chunk: Chunk) -> None:
             t_end=float(t[-1]),
             n_samples=len(t),
             columns=",".join(block),
-            data=signal_codec.encode(block),
+            data=chunk.data if chunk.data is not None else signal_codec.encode(block),
         )
     )
-    db.commit()
 
 
 def store_trial(db: OrmSession, rows: TrialRows, trial: StoredTrial) -> None:
@@ -116,7 +118,6 @@ def store_trial(db: OrmSession, rows: TrialRows, trial: StoredTrial) -> None:
     row.kind = str(values["kind"])
     row.completed = bool(values["completed"])
     row.measures = values
-    db.commit()
 
 
 def store_status(
@@ -126,7 +127,6 @@ def store_status(
     if end:
         values["ended_at"] = utcnow()
     db.execute(update(Session).where(Session.id == session_id).values(**values))
-    db.commit()
 
 
 class SessionWriter:
@@ -152,7 +152,7 @@ class SessionWriter:
         self.recording = recording
         self._views = views
         self._on_failure = on_failure
-        self.stored = 0  # messages handled (committed, or dropped after a database failure)
+        self.stored = 0  # messages stored (committed)
         self.failure: str | None = None
         self.ended = threading.Event()
         self.on_end: Callable[[], None] | None = None  # called once the end is stored
@@ -183,6 +183,7 @@ class SessionWriter:
             try:
                 with self.factory() as db:
                     store_status(db, self.session_id, "failed", reason, end=True)
+                    db.commit()
             except Exception:
                 log.exception("session %s: its end could not be stored", self.session_id)
             self.close_recording()
@@ -197,32 +198,67 @@ class SessionWriter:
         self.ended.set()
 
     def _write(self) -> None:
-        rec = self.recording
+        """Store what has come, in batches: everything waiting (up to BATCH) in one
+        transaction, then the recording fed with it (a lagging writer catches up in fewer,
+        larger commits and recording calls; an idle one stores each message as it comes)."""
         with self.factory() as db:
             while True:
-                item = self.queue.get()
-                match item:
-                    case Event():
-                        store_event(db, self.rows, item)
-                        if rec is not None:
-                            rec.event(item)
-                    case Chunk():
-                        store_chunk(db, self.rows, item)
-                        if rec is not None:
-                            rec.block(item.trial, item.block)
-                    case TrialDone(record=record):
-                        store_trial(db, self.rows, StoredTrial.of(item))
-                        if rec is not None:
-                            rec.trial(record)
-                    case StatusChange(status=status, reason=reason):
-                        store_status(db, self.session_id, status, reason)
-                    case End(status=status, reason=reason):
-                        self.close_recording()  # the device and its port are free once it ends
-                        store_status(db, self.session_id, status, reason, end=True)
-                        self.stored += 1
-                        self._ended()
-                        return
-                self.stored += 1
+                batch = [self.queue.get()]
+                while len(batch) < BATCH and not isinstance(batch[-1], End):
+                    try:
+                        batch.append(self.queue.get_nowait())
+                    except queue.Empty:
+                        break
+                end = batch[-1] if isinstance(batch[-1], End) else None
+                for item in batch:
+                    match item:
+                        case Event():
+                            store_event(db, self.rows, item)
+                        case Chunk():
+                            store_chunk(db, self.rows, item)
+                        case TrialDone():
+                            store_trial(db, self.rows, StoredTrial.of(item))
+                        case StatusChange(status=status, reason=reason):
+                            store_status(db, self.session_id, status, reason)
+                db.commit()
+                self._record(batch)
+                if end is not None:
+                    self.close_recording()  # the device and its port are free once it ends
+                    store_status(db, self.session_id, end.status, end.reason, end=True)
+                    db.commit()
+                self.stored += len(batch)
+                if end is not None:
+                    self._ended()
+                    return
+
+    def _record(self, batch: list[Message]) -> None:
+        """Feed the recording; consecutive chunks of one trial go in as one block."""
+        rec = self.recording
+        if rec is None:
+            return
+        k = 0
+        while k < len(batch):
+            item = batch[k]
+            match item:
+                case Chunk(trial=index):
+                    run = [item]
+                    while k + 1 < len(batch):
+                        nxt = batch[k + 1]
+                        if not (isinstance(nxt, Chunk) and nxt.trial == index):
+                            break
+                        run.append(nxt)
+                        k += 1
+                    block = (
+                        run[0].block
+                        if len(run) == 1
+                        else {n: np.concatenate([c.block[n] for c in run]) for n in run[0].block}
+                    )
+                    rec.block(index, block)
+                case Event():
+                    rec.event(item)
+                case TrialDone(record=record):
+                    rec.trial(record)
+            k += 1
 
     def close_recording(self) -> None:
         if self.recording is not None and self._views is not None:

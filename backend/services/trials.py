@@ -8,10 +8,11 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
 from backend.devices.registry import device
-from backend.models import Patient, Session, SignalChunk, Trial, TrialEvent, User, signal_codec
+from backend.models import Patient, Session, SignalChunk, Trial, TrialEvent, User
 from backend.services.errors import NotFoundError, Refusal
 from backend.services.patients import get_patient
 from backend.services.sessions import get_session
+from backend.sim.signal_codec import decode
 
 
 def signal_units(device_kind: str) -> dict[str, str]:
@@ -77,7 +78,7 @@ def trial_signals(db: Db, trial: Trial) -> dict[str, NDArray[np.float64]]:
     chunks = db.scalars(
         select(SignalChunk).where(SignalChunk.trial_id == trial.id).order_by(SignalChunk.seq)
     ).all()
-    parts = [signal_codec.decode(c.data) for c in chunks]
+    parts = [decode(c.data) for c in chunks]
     if not parts:
         return {}
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}

@@ -21,10 +21,12 @@ if TYPE_CHECKING:
 @dataclass(frozen=True, slots=True)
 class Chunk:
     """About ``sink_period_s`` of new full-rate samples of trial (or lap) ``trial``: one float64
-    column per signal of the device (its ``SignalSpec`` names)."""
+    column per signal of the device (its ``SignalSpec`` names); ``data``, once encoded, their
+    stored form (``backend.sim.signal_codec``)."""
 
     trial: int
     block: dict[str, NDArray[np.float64]]
+    data: bytes | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -26,8 +26,8 @@ from backend.models import (
     Trial,
     TrialEvent,
     User,
-    signal_codec,
 )
+from backend.sim import signal_codec
 
 TABLES = {
     "user",

@@ -28,7 +28,8 @@ from sqlalchemy.orm import Session as OrmSession
 from backend.core.config import Settings
 from backend.core.db import make_engine
 from backend.devices.play import run_protocol
-from backend.models import Session, SignalChunk, Trial, signal_codec
+from backend.models import Session, SignalChunk, Trial
+from backend.sim import signal_codec
 from backend.sim.loop import LoopHooks, StopFlag
 from tests.api.helpers import PASSWORD, PATIENT, body
 from tests.serving import Server, database_with_users

@@ -24,7 +24,6 @@ from backend.models import (
     Trial,
     TrialEvent,
     User,
-    signal_codec,
 )
 from backend.runtime.manager import (
     RUNTIMES,
@@ -34,6 +33,7 @@ from backend.runtime.manager import (
     SessionStateError,
     speed_factor,
 )
+from backend.sim import signal_codec
 
 
 @pytest.fixture(params=RUNTIMES)

@@ -105,6 +105,7 @@ LAYERS: dict[str, Layer] = {
             "backend.devices",
             "backend.reports",
             "backend.sim.cohort",
+            "backend.sim.signal_codec",
         ),
         never=WEB,
     ),
@@ -124,7 +125,7 @@ LAYERS: dict[str, Layer] = {
             "backend.devices.registry",
             "backend.reports",
         ),
-        never=("backend.models.audit_chain", "backend.models.signal_codec"),
+        never=("backend.models.audit_chain", "backend.sim.signal_codec"),
     ),
     "backend.studies": Layer(
         may_import=("backend.controller", "backend.devices", "backend.sim"), never=WEB + DATABASE
@@ -396,7 +397,7 @@ BROKEN = [
     ("backend.models", Import("backend.services.sessions", "module")),
     ("backend.api.routes.sessions", Import("mujoco", "function")),
     ("backend.api.routes.sessions", Import("backend.sim.plant", "function")),
-    ("backend.api.routes.trials", Import("backend.models.signal_codec", "module")),
+    ("backend.api.routes.trials", Import("backend.sim.signal_codec", "module")),
     ("backend.api.routes.trials", Import("backend.devices.play", "module")),
     ("backend.reports.pdf", Import("sqlalchemy.orm", "module")),
     ("backend.reports.pdf", Import("fastapi", "function")),

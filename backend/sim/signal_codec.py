@@ -1,4 +1,8 @@
-"""Columnar, compressed encoding of signal chunks: named float64 columns in, bytes out."""
+"""Columnar, compressed encoding of signal chunks: named float64 columns in, bytes out.
+
+The stored form of a :class:`~backend.sim.messages.Chunk` (``signal_chunk.data``): encoded where
+the chunk is made (a device worker encodes its chunks before sending them, so the service's
+writer only stores them), decoded by ``services.trials``."""
 
 from __future__ import annotations
 
