@@ -24,6 +24,7 @@ writes ``bench/out/api_latency.json``, exits non-zero when a target is missed.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import os
@@ -32,12 +33,15 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import httpx
 from prometheus_client.parser import text_string_to_metric_families
+from sqlalchemy import create_engine, text
+from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session as OrmSession
 
 from backend.core.config import Settings
@@ -134,6 +138,21 @@ def pacing(base: str) -> dict[str, dict[str, float]]:
     return out
 
 
+@contextlib.contextmanager
+def fresh_database(admin_url: str) -> Iterator[str]:
+    """A new PostgreSQL database for one server of the run, dropped after it."""
+    admin = create_engine(admin_url, isolation_level="AUTOCOMMIT")
+    name = f"reachassist_bench_{secrets.token_hex(6)}"
+    with admin.connect() as conn:
+        conn.execute(text(f'CREATE DATABASE "{name}"'))
+    try:
+        yield make_url(admin_url).set(database=name).render_as_string(hide_password=False)
+    finally:
+        with admin.connect() as conn:
+            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+        admin.dispose()
+
+
 def children(pid: int) -> list[int]:
     out: list[int] = []
     for task in Path(f"/proc/{pid}/task").glob("*"):
@@ -189,11 +208,11 @@ class Case:
 class Service:
     """One server of the run, with its own data directory and database."""
 
-    def __init__(self, runtime: str, root: Path) -> None:
+    def __init__(self, runtime: str, root: Path, database_url: str | None = None) -> None:
         self.runtime = runtime
         data = root / runtime
         data.mkdir()
-        settings = Settings(DATA_DIR=data)
+        settings = Settings(DATA_DIR=data, DATABASE_URL=database_url)
         upgrade_database(settings)
         engine = make_engine(settings)
         with OrmSession(engine) as db:
@@ -203,6 +222,7 @@ class Service:
         self.server = Server(
             data,
             {
+                **({"DATABASE_URL": database_url} if database_url else {}),
                 "DATA_DIR": str(data),
                 "SESSION_RUNTIME": runtime,
                 "SIM_DEVICE_UNITS": str(UNITS),
@@ -333,12 +353,25 @@ class Service:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=int, default=30, help="length of each measurement")
+    ap.add_argument(
+        "--postgres",
+        metavar="ADMIN_URL",
+        help="run each server on a fresh PostgreSQL database made with this admin URL "
+        "(default: a SQLite file each)",
+    )
     args = ap.parse_args(argv)
     out = HERE / "out"
     out.mkdir(exist_ok=True)
     cases: list[Case] = []
-    with tempfile.TemporaryDirectory() as tmp:
-        services = {r: Service(r, Path(tmp)) for r in RUNTIMES}
+    with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as dbs:
+        services = {
+            r: Service(
+                r,
+                Path(tmp),
+                dbs.enter_context(fresh_database(args.postgres)) if args.postgres else None,
+            )
+            for r in RUNTIMES
+        }
         try:
             for n in LOADS:
                 for runtime in RUNTIMES:
@@ -351,6 +384,7 @@ def main(argv: list[str] | None = None) -> int:
                 s.close()
     result = {
         "seconds": args.seconds,
+        "database": "postgresql" if args.postgres else "sqlite",
         "target_rate_per_s": USERS * RATE,
         "cpus": os.cpu_count(),
         "cases": [asdict(c) for c in cases],
