@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import gc
 import logging
+import sys
 import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -33,6 +35,8 @@ from backend.core.config import Settings, get_settings
 from backend.core.db import WRITER_POOL, make_engine, upgrade_database
 
 API_PREFIX = "/api/v1"
+#: the GIL's switch interval in the service's process and its device workers (Python's: 5 ms)
+SWITCH_INTERVAL_S = 0.001
 
 
 def create_app(settings: Settings | None = None, *, migrate: bool = True) -> FastAPI:
@@ -88,6 +92,15 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         app.state.sessions = manager
         app.state.live_streams = LiveStreams()
         app.state.login_limiter = LoginLimiter(LoginLimits.of(settings))
+        # the ~290 000 objects of start-up (modules, the app, the ORM's metadata) are never
+        # scanned by the garbage collector again: a full collection of them took 150-290 ms
+        # here, and the API and its heartbeats to the device workers stood still meanwhile
+        gc.collect()
+        gc.freeze()
+        # hand the GIL on every 1 ms instead of 5: a request (an e-stop among them) waiting to
+        # run again after each database call waits behind the session writers 5x less
+        # (bench/README.md: e-stop p99 31 -> 17 ms with 8 sessions running)
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         try:
             yield
         finally:

@@ -83,6 +83,18 @@ class _SessionCollector(Collector):
             "CPU time (user + system) used by a running session's device worker process",
             labels=["session_id", "unit"],
         )
+        gap = GaugeMetricFamily(
+            "reachassist_heartbeat_max_gap_seconds",
+            "The longest time between two heartbeats the service sent a session's device worker "
+            "(the worker holds the arm after 0.25 s without one)",
+            labels=["session_id"],
+        )
+        estop = GaugeMetricFamily(
+            "reachassist_session_estop_zeroed_monotonic_seconds",
+            "When a session's e-stop had zeroed the assistance: this machine's monotonic clock "
+            "(CLOCK_MONOTONIC, one clock for all its processes), for measuring the e-stop path",
+            labels=["session_id"],
+        )
         streams = GaugeMetricFamily(
             "reachassist_live_view_streams_open", "recording streams open to viewers"
         )
@@ -100,9 +112,13 @@ class _SessionCollector(Collector):
                 misses.add_metric([str(run.session_id)], run.misses)
                 windows.add_metric([str(run.session_id)], run.windows)
                 lag.add_metric([str(run.session_id)], run.max_lag_s)
+                if isinstance(getattr(run, "heartbeat_gap_s", None), float):
+                    gap.add_metric([str(run.session_id)], run.heartbeat_gap_s)
+                if run.estop_zeroed_at is not None:
+                    estop.add_metric([str(run.session_id)], run.estop_zeroed_at)
         live_streams = getattr(self.app.state, "live_streams", None)
         streams.add_metric([], live_streams.open if live_streams is not None else 0)
-        yield from (running, depth, misses, windows, lag, rss, cpu, streams)
+        yield from (running, depth, misses, windows, lag, rss, cpu, gap, estop, streams)
 
 
 class ServiceMetrics:

@@ -88,6 +88,8 @@ ACTIVE = tuple(s.value for s in SessionStatus if s.active)
 TERMINAL = tuple(s.value for s in SessionStatus if s.terminal)
 QUEUE_SIZE = 256  # ~25 s of 100 ms chunks: far more than a healthy writer ever lags
 WRITER_WAIT_S = worker_module.WRITER_WAIT_S  # as fast as possible: how long the loop may wait
+#: process runtime: how long the writer's transaction gathers the worker's messages
+GROUP_S = 0.2
 Runtime = Literal["process", "thread"]
 RUNTIMES: tuple[Runtime, ...] = ("process", "thread")
 
@@ -488,6 +490,9 @@ class ProcessSessionRun(SessionRun):
             recording=recording,
             views=views,
             on_failure=self.protective,
+            # the worker keeps every message until it is stored: a transaction may gather a
+            # fifth of a second of them (fewer commits and recording calls) at no risk
+            group_s=GROUP_S,
         )
         ctx = worker_context()
         self._estop = SharedEstop(ctx)
@@ -503,6 +508,7 @@ class ProcessSessionRun(SessionRun):
         self.beat = WorkerBeat(0, 0, 0.0, False, None)
         self._paused = False
         self.failure: str | None = None  # why the supervisor ended the session
+        self.heartbeat_gap_s = 0.0  # the longest time between two heartbeats sent
         self._supervisor = threading.Thread(
             target=self._supervise, name=f"session-{session_id}-supervisor", daemon=True
         )
@@ -555,11 +561,14 @@ class ProcessSessionRun(SessionRun):
         got_end = False
         closed = False
         last_heard = time.monotonic()
-        next_heartbeat = 0.0
+        next_heartbeat = last_sent = 0.0
         while True:
             now = time.monotonic()
             if now >= next_heartbeat:
                 self._command(Heartbeat(self.writer.stored))
+                if last_sent:
+                    self.heartbeat_gap_s = max(self.heartbeat_gap_s, now - last_sent)
+                last_sent = now
                 next_heartbeat = now + HEARTBEAT_PERIOD_S
             try:
                 # wait for the worker until the next heartbeat is due, then take all it sent

@@ -20,10 +20,12 @@ so nothing is lost between the two: what is unstored when the service dies is in
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import queue
 import signal
+import sys
 import threading
 import time
 from collections import deque
@@ -194,7 +196,9 @@ class Worker:
             status = "interrupted"
         self.outbox.put(End(status, reason), 0.0)
         stored = self.outbox.wait_all_stored(END_WAIT_S)
-        self._beat()  # the service's last beat carries the e-stop's figures
+        self._beat()  # the last beat carries the e-stop's figures: sent before the worker exits
+        self.outbox.to_send.put(None)
+        self._sender.join(1.0)
         if stored and not self.orphaned:
             self.done.set()
             return EXIT_DONE
@@ -293,6 +297,12 @@ def main(args: WorkerArgs, conn: Connection, estop: SharedEstop) -> None:
     # the service's Ctrl-C reaches its whole process group: the worker ends when the service
     # tells it (or when it stops hearing it), not on the terminal's signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # what the worker inherits from the fork server (numpy, scipy, MuJoCo, the loop's modules:
+    # ~200 000 objects) is never scanned by the garbage collector: a full collection would hold
+    # the loop for a hundred milliseconds
+    gc.freeze()
+    # its listener hears heartbeats and commands within 1 ms of the loop's own Python work
+    sys.setswitchinterval(0.001)
     logging.basicConfig(level=logging.WARNING, format="device worker %(process)d: %(message)s")
     code = Worker(args, conn, estop).run()
     conn.close()

@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -35,7 +36,7 @@ log = logging.getLogger(__name__)
 
 ACTIVE = tuple(s.value for s in SessionStatus if s.active)
 #: the most messages one transaction of the writer stores
-BATCH = 32
+BATCH = 64
 
 
 class TrialRows:
@@ -144,8 +145,10 @@ class SessionWriter:
         recording: SessionRecording | None = None,
         views: LiveViews | None = None,
         on_failure: Callable[[str], None] | None = None,
+        group_s: float = 0.0,
     ) -> None:
         self.session_id = session_id
+        self.group_s = group_s  # how long a transaction gathers messages (group commit)
         self.factory = factory
         self.rows = TrialRows(session_id, config, device)
         self.queue: queue.Queue[Message] = queue.Queue(maxsize=maxsize)
@@ -198,15 +201,20 @@ class SessionWriter:
         self.ended.set()
 
     def _write(self) -> None:
-        """Store what has come, in batches: everything waiting (up to BATCH) in one
-        transaction, then the recording fed with it (a lagging writer catches up in fewer,
-        larger commits and recording calls; an idle one stores each message as it comes)."""
+        """Store what has come, in batches: what is waiting, and what comes within ``group_s``
+        of the first (up to BATCH), in one transaction; then the recording is fed with it. A
+        lagging writer catches up in fewer, larger commits and recording calls; with
+        ``group_s`` 0 an idle one stores each message as it comes."""
         with self.factory() as db:
             while True:
                 batch = [self.queue.get()]
+                until = time.monotonic() + self.group_s
                 while len(batch) < BATCH and not isinstance(batch[-1], End):
                     try:
-                        batch.append(self.queue.get_nowait())
+                        left = until - time.monotonic()
+                        batch.append(
+                            self.queue.get(timeout=left) if left > 0 else self.queue.get_nowait()
+                        )
                     except queue.Empty:
                         break
                 end = batch[-1] if isinstance(batch[-1], End) else None
