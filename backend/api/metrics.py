@@ -103,7 +103,7 @@ class _SessionCollector(Collector):
             running.add_metric([], len(alive))
             for run in alive:
                 depth.add_metric([str(run.session_id)], run.queue_depth)
-                usage = worker_usage(getattr(run, "pid", None))
+                usage = worker_usage(run.pid)
                 if usage is not None:
                     labels = [str(run.session_id), f"{run.config.device}-{run.unit}"]
                     rss.add_metric(labels, usage[0])
@@ -112,7 +112,7 @@ class _SessionCollector(Collector):
                 misses.add_metric([str(run.session_id)], run.misses)
                 windows.add_metric([str(run.session_id)], run.windows)
                 lag.add_metric([str(run.session_id)], run.max_lag_s)
-                if isinstance(getattr(run, "heartbeat_gap_s", None), float):
+                if run.heartbeat_gap_s is not None:
                     gap.add_metric([str(run.session_id)], run.heartbeat_gap_s)
                 if run.estop_zeroed_at is not None:
                     estop.add_metric([str(run.session_id)], run.estop_zeroed_at)

@@ -216,6 +216,11 @@ class SessionRun:
     def queue_depth(self) -> int:
         return self.writer.queue.qsize()
 
+    @property
+    def pid(self) -> int | None:
+        """The device worker's process id (None: the loop is a thread of the service)."""
+        return None
+
     def _running(self) -> bool:
         raise NotImplementedError
 
@@ -234,6 +239,9 @@ class SessionRun:
 
     def join(self, timeout: float | None = None) -> None:
         raise NotImplementedError
+
+    #: the longest time between two heartbeats to the device worker (None: no worker)
+    heartbeat_gap_s: float | None = None
 
     # pacing figures
     misses: int
@@ -508,7 +516,7 @@ class ProcessSessionRun(SessionRun):
         self.beat = WorkerBeat(0, 0, 0.0, False, None)
         self._paused = False
         self.failure: str | None = None  # why the supervisor ended the session
-        self.heartbeat_gap_s = 0.0  # the longest time between two heartbeats sent
+        self.heartbeat_gap_s: float | None = 0.0
         self._supervisor = threading.Thread(
             target=self._supervise, name=f"session-{session_id}-supervisor", daemon=True
         )
@@ -567,7 +575,7 @@ class ProcessSessionRun(SessionRun):
             if now >= next_heartbeat:
                 self._command(Heartbeat(self.writer.stored))
                 if last_sent:
-                    self.heartbeat_gap_s = max(self.heartbeat_gap_s, now - last_sent)
+                    self.heartbeat_gap_s = max(self.heartbeat_gap_s or 0.0, now - last_sent)
                 last_sent = now
                 next_heartbeat = now + HEARTBEAT_PERIOD_S
             try:
