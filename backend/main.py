@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import gc
 import logging
+import os
+import socket
 import sys
 import threading
 from collections.abc import AsyncIterator
@@ -52,6 +54,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     from backend.core.security import warm_dummy_hash
     from backend.runtime.live import LiveSettings, LiveViews
     from backend.runtime.manager import SessionManager, warm_workers
+    from backend.runtime.relay import CommandRelay
     from backend.runtime.spool import spool_dir
     from backend.runtime.units import UnitLocks
 
@@ -86,6 +89,9 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             locks=locks,
         )
         manager.recover()
+        if locks.shared:  # other instances may share the database: relay their commands
+            instance = f"{socket.gethostname()}:{os.getpid()}:{settings.port}"
+            manager.share(CommandRelay(runtime_engine, instance, manager.take_relayed))
         if settings.session_runtime == "process":  # the fork server loads the loop meanwhile
             threading.Thread(target=warm_workers, name="warm-device-workers", daemon=True).start()
         app.state.sessionmaker = factory

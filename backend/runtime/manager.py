@@ -58,6 +58,7 @@ from backend.runtime.channel import (
 )
 from backend.runtime.live import LiveViews, SessionRecording
 from backend.runtime.pacing import Pacer, SharedEstop, speed_factor
+from backend.runtime.relay import Action, CommandRelay, RelayedCommand
 from backend.runtime.spool import read_spool, spools
 from backend.runtime.units import UnitLocks
 from backend.runtime.writer import SessionWriter, import_spool
@@ -96,6 +97,10 @@ RUNTIMES: tuple[Runtime, ...] = ("process", "thread")
 
 class SessionStateError(ValueError):
     """The session is not in a state that allows the action."""
+
+
+class RunsElsewhereError(SessionStateError):
+    """The session runs on another service instance (and no relay can reach it)."""
 
 
 class SessionNotFoundError(LookupError):
@@ -692,8 +697,49 @@ class SessionManager:
         self.runtime: Runtime = runtime
         self.locks = locks or UnitLocks(units)
         self.spool_dir = spool_dir or Path("data") / "spool"
+        self.relay: CommandRelay | None = None
         self._runs: dict[int, SessionRun] = {}
         self._lock = threading.Lock()
+        self._janitor_stop = threading.Event()
+        self._janitor: threading.Thread | None = None
+
+    def share(self, relay: CommandRelay, sweep_s: float = 2.0) -> None:
+        """Work beside other instances on one PostgreSQL database: take their relayed
+        commands, and every ``sweep_s`` mark ``interrupted`` the sessions an instance that died
+        left running (nobody holds their lock any more)."""
+        self.relay = relay
+        relay.start()
+
+        def sweep() -> None:
+            while not self._janitor_stop.wait(sweep_s):
+                try:
+                    self.sweep()
+                except Exception:
+                    log.exception("the sweep of abandoned sessions failed")
+
+        self._janitor = threading.Thread(target=sweep, name="session-sweep", daemon=True)
+        self._janitor.start()
+
+    def sweep(self) -> int:
+        """Sessions active in the database that no live instance runs become interrupted."""
+        with self.factory() as db:
+            ids = list(db.scalars(select(Session.id).where(Session.status.in_(ACTIVE))))
+        mine = {sid for sid, r in list(self._runs.items()) if r.alive} | self.locks.claimed()
+        gone = [sid for sid in ids if sid not in mine and not self.locks.held_elsewhere(sid)]
+        if not gone:
+            return 0
+        with self.factory() as db:
+            res = db.execute(
+                update(Session)
+                .where(Session.id.in_(gone), Session.status.in_(ACTIVE))
+                .values(
+                    status="interrupted",
+                    status_reason="the service instance that ran it stopped while it ran",
+                    ended_at=utcnow(),
+                )
+            )
+            db.commit()
+        return int(getattr(res, "rowcount", 0) or 0)
 
     @property
     def units(self) -> int:
@@ -780,6 +826,12 @@ class SessionManager:
         if not self._lock.acquire(timeout=self.LOCK_WAIT_S):
             raise ManagerBusyError("the device service is busy starting sessions: try again")
         try:
+            if session_id in self.locks.claimed():  # it starts or runs here already
+                with self.factory() as db:
+                    row = self._row(db, session_id)
+                    raise SessionStateError(
+                        f"session {session_id} is {row.status}; only a configured session can start"
+                    )
             if not self.locks.claim_session(session_id):
                 raise SessionStateError(
                     f"session {session_id} is being started or run by another ReachAssist instance"
@@ -893,7 +945,7 @@ class SessionManager:
                     session_id, "failed", "the session's runtime ended without storing its end"
                 )
             elif self.locks.held_elsewhere(session_id):
-                raise SessionStateError(
+                raise RunsElsewhereError(
                     f"session {session_id} runs on another ReachAssist instance: send the "
                     "command there"
                 )
@@ -905,25 +957,71 @@ class SessionManager:
             db.execute(update(Session).where(Session.id == session_id).values(status=status))
             db.commit()
 
-    def pause(self, session_id: int) -> None:
-        run = self.run(session_id)
+    def _elsewhere(self, session_id: int, action: Action, who: str) -> SessionRun | None:
+        """The local run of the session, or None when the command was relayed to the instance
+        that runs it (``RunsElsewhereError`` without a relay)."""
+        try:
+            return self.run(session_id)
+        except RunsElsewhereError:
+            if self.relay is None:
+                raise
+            self.relay.send(RelayedCommand(session_id, action, who, self.relay.instance))
+            return None
+
+    def take_relayed(self, command: RelayedCommand) -> None:
+        """A command another instance received for a session that runs here."""
+        run = self._runs.get(command.session_id)
+        if run is None or not run.alive:
+            return
+        log.warning(
+            "session %s: %s relayed from %s",
+            command.session_id,
+            command.action,
+            command.sender,
+        )
+        match command.action:
+            case "estop":
+                run.estop(command.who)
+            case "stop":
+                run.stop()
+            case "pause":
+                if not run.paused:
+                    run.pause()
+                    self._set_status(command.session_id, "paused")
+            case "resume":
+                if run.paused:
+                    self._set_status(command.session_id, "running")
+                    run.resume()
+
+    def pause(self, session_id: int, who: str = "operator") -> None:
+        run = self._elsewhere(session_id, "pause", who)
+        if run is None:
+            return
         if run.paused:
             raise SessionStateError(f"session {session_id} is paused already")
         run.pause()
         self._set_status(session_id, "paused")
 
-    def resume(self, session_id: int) -> None:
-        run = self.run(session_id)
+    def resume(self, session_id: int, who: str = "operator") -> None:
+        run = self._elsewhere(session_id, "resume", who)
+        if run is None:
+            return
         if not run.paused:
             raise SessionStateError(f"session {session_id} is not paused")
         self._set_status(session_id, "running")
         run.resume()
 
-    def stop(self, session_id: int) -> None:
-        self.run(session_id).stop()
+    def stop(self, session_id: int, who: str = "operator") -> None:
+        run = self._elsewhere(session_id, "stop", who)
+        if run is not None:
+            run.stop()
 
     def estop(self, session_id: int, who: str = "operator") -> None:
-        self.run(session_id).estop(who)
+        """Zero assistance at the next control tick: here, or relayed to the instance that
+        runs the session."""
+        run = self._elsewhere(session_id, "estop", who)
+        if run is not None:
+            run.estop(who)
 
     def live(self, session_id: int) -> LiveStatus:
         run = self._runs.get(session_id)
@@ -966,6 +1064,9 @@ class SessionManager:
                 run.stop()
         for run in list(self._runs.values()):
             run.join(timeout)
+        self._janitor_stop.set()
+        if self.relay is not None:
+            self.relay.close()
         if self.views is not None:
             self.views.shutdown()
         self.locks.close()

@@ -39,6 +39,7 @@ class UnitLocks:
     def __init__(self, units: int, engine: Engine | None = None) -> None:
         self.units = units
         self._held: dict[tuple[str, int], int] = {}  # (device, unit) -> session id
+        self._sessions: set[int] = set()  # the sessions this instance holds
         self._lock = threading.Lock()
         shared = engine is not None and engine.dialect.name == "postgresql"
         self._engine = engine if shared else None
@@ -64,23 +65,37 @@ class UnitLocks:
 
     def claim_session(self, session_id: int) -> bool:
         """Hold ``session_id`` for this instance (False: another instance holds it)."""
-        if self._engine is None:
-            return True
         with self._lock:
-            return self._try(SESSION_LOCKS, session_id)
+            if session_id in self._sessions:
+                return False  # already being started or run here
+            if self._engine is not None and not self._try(SESSION_LOCKS, session_id):
+                return False
+            self._sessions.add(session_id)
+            return True
 
     def release_session(self, session_id: int) -> None:
-        if self._engine is None:
-            return
         with self._lock:
-            self._unlock(SESSION_LOCKS, session_id)
+            if session_id not in self._sessions:
+                return
+            self._sessions.discard(session_id)
+            if self._engine is not None:
+                try:
+                    self._unlock(SESSION_LOCKS, session_id)
+                except Exception:  # the lock connection is gone: so is the lock
+                    log.exception("releasing session %d", session_id)
+                    self._conn = None
+
+    def claimed(self) -> set[int]:
+        """The sessions this instance holds (starting or running)."""
+        with self._lock:
+            return set(self._sessions)
 
     def held_elsewhere(self, session_id: int) -> bool:
         """True when another live instance holds ``session_id`` (it runs it)."""
         if self._engine is None:
             return False
         with self._lock:
-            if any(sid == session_id for sid in self._held.values()):
+            if session_id in self._sessions:
                 return False
             if self._try(SESSION_LOCKS, session_id):
                 self._unlock(SESSION_LOCKS, session_id)

@@ -44,6 +44,7 @@ from backend.api.params import SessionId
 from backend.api.viewer import VIEWER_PATH
 from backend.models import Session, Trial
 from backend.runtime.live import recording_path
+from backend.runtime.manager import ACTIVE
 from backend.services import sessions as svc
 from backend.services.errors import NotFoundError
 
@@ -361,7 +362,14 @@ async def live(ws: WebSocket, session_id: SessionId, hz: float = Query(10.0)) ->
             msg["tick_misses"] = run.misses
             await ws.send_json(msg)
             await asyncio.sleep(1.0 / hz)
-        await ws.send_json(await run_in_threadpool(stored_status, ws, session_id))
+        # not running here: what the database says, once, or every second while another
+        # instance runs it (several instances share a PostgreSQL database: docs/operations.md)
+        while True:
+            msg = await run_in_threadpool(stored_status, ws, session_id)
+            await ws.send_json(msg)
+            if run is not None or msg["status"] not in ACTIVE:
+                break
+            await asyncio.sleep(1.0)
         await ws.close(code=1000)
     except _RefusedError as refusal:
         await ws.send_json({"error": refusal.reason, "code": refusal.code})
