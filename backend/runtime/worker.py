@@ -258,10 +258,14 @@ class Worker:
         last_heard = time.monotonic()
         next_beat = last_heard
         while not self.done.is_set():
+            now = time.monotonic()
+            # sleep until a beat is due or the heartbeat is overdue, whichever comes first
+            wait = max(0.0, min(next_beat, last_heard + timeout) - now)
             try:
-                while self.conn.poll(0.01):
+                while self.conn.poll(wait):
                     self._handle(self.conn.recv())
                     last_heard = time.monotonic()
+                    wait = 0.0
             except (EOFError, OSError):
                 self._orphan("the channel to the service closed")
                 return

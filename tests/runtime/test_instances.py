@@ -116,7 +116,9 @@ def test_concurrent_starts_on_both_instances_take_the_unit_once(pair: Pair) -> N
 
     with ThreadPoolExecutor(6) as pool:
         codes = list(pool.map(start, [(k % 2, sid) for k, sid in enumerate(ids)]))
-    assert sorted(codes) == [202] + [409] * 5, codes
+    # one start wins; the others are refused (409: the unit is in use) or told to retry (429:
+    # that instance was busy starting the winner)
+    assert codes.count(202) == 1 and all(c in (409, 429) for c in codes if c != 202), codes
     running = [sid for sid in ids if pair.get(1, f"/sessions/{sid}").json()["status"] == "running"]
     assert len(running) == 1
     for sid in running:
