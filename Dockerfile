@@ -28,7 +28,7 @@ RUN uv sync --frozen --no-default-groups --no-install-project
 COPY backend backend
 COPY migrations migrations
 COPY alembic.ini ./
-RUN uv sync --frozen --no-default-groups
+RUN uv sync --frozen --no-default-groups --compile-bytecode
 COPY --from=dashboard /frontend/dist frontend/dist
 # loaded only if made from these very sources (the manifest's SHA-256), else the loop runs as Python
 COPY --from=native /app/build/native build/native

@@ -22,7 +22,7 @@ uv:  ## use the machine's uv, or install it (pipx, else a private venv in .boots
 	@bash scripts/bootstrap-uv.sh
 
 install: uv  ## create .venv exactly as uv.lock says
-	$(UV) sync --frozen
+	$(UV) sync --frozen --compile-bytecode
 
 native: install  ## compile the 1 kHz loop with mypyc (build/native; skipped when current)
 	$(UV) run --frozen python scripts/build_native.py
@@ -59,6 +59,7 @@ bench: native  ## controller and simulator benchmarks (figures in bench/README.m
 	$(UV) run --frozen python -m bench.controller_ticks
 	$(UV) run --frozen python -m bench.sim_loop
 	$(UV) run --frozen --group bench python -m bench.api_latency --seconds 30
+	$(UV) run --frozen python -m bench.estop_latency --estops 100
 
 clean:  ## remove caches and the compiled loop (keeps .venv and data/)
 	rm -rf .pytest_cache .mypy_cache .ruff_cache .hypothesis build

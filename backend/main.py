@@ -52,6 +52,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     from backend.api.routes.live import LiveStreams
     from backend.core.secret import resolve_secret_key
     from backend.core.security import warm_dummy_hash
+    from backend.reports.preload import preload
     from backend.runtime.live import LiveSettings, LiveViews
     from backend.runtime.manager import SessionManager, warm_workers
     from backend.runtime.relay import CommandRelay
@@ -101,12 +102,15 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         # the ~290 000 objects of start-up (modules, the app, the ORM's metadata) are never
         # scanned by the garbage collector again: a full collection of them took 150-290 ms
         # here, and the API and its heartbeats to the device workers stood still meanwhile
+        preload()  # the exports' libraries: loaded on a first export, they stalled the service
         gc.collect()
         gc.freeze()
-        # hand the GIL on every 1 ms instead of 5: a request (an e-stop among them) waiting to
-        # run again after each database call waits behind the session writers 5x less
-        # (bench/README.md: e-stop p99 31 -> 17 ms with 8 sessions running)
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        # no loop in this process: hand the GIL on every 1 ms instead of 5, so a request (an
+        # e-stop among them) waiting to run again after each database call waits behind the
+        # session writers 5x less (bench/README.md: e-stop p99 31 -> 17 ms, 8 sessions running).
+        # The thread runtime keeps Python's 5 ms: more switching costs its loops windows.
+        if settings.session_runtime == "process":
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
         try:
             yield
         finally:

@@ -47,7 +47,7 @@ WIDTH = A4[0] - 2 * MARGIN
 
 
 @functools.cache
-def _fonts() -> None:
+def register_fonts() -> None:
     """DejaVu Sans from matplotlib's own font files (always installed beside it): a TrueType
     font is embedded (subset) in the PDF, unlike the 14 standard PDF fonts."""
     import matplotlib
@@ -58,7 +58,7 @@ def _fonts() -> None:
 
 
 def _styles() -> dict[str, ParagraphStyle]:
-    _fonts()
+    register_fonts()
     base = ParagraphStyle("body", fontName=FONT, fontSize=9.5, leading=12.5)
     return {
         "body": base,
@@ -170,7 +170,7 @@ def _column_widths(data: SessionData, cols: Sequence[Column]) -> list[float]:
         cells = [pdfmetrics.stringWidth(cell(t.value(c.name), c.fmt), FONT, 7) for t in data.trials]
         return float(max(head, *cells, 0.0)) + pad
 
-    _fonts()
+    register_fonts()
     widths = [need(c) for c in cols]
     spare = WIDTH - sum(widths)
     if spare > 0:

@@ -26,6 +26,24 @@ HEARTBEAT_PERIOD_S = 0.05
 HEARTBEAT_TIMEOUT_S = 0.25
 #: the service ends a worker it has heard nothing from for this long (hung, e.g. SIGSTOP)
 WORKER_SILENCE_S = 0.4
+#: the scheduling priority (nice) asked for the device workers and the supervisors' threads,
+#: ahead of a browser or a report on the same machine; refused without CAP_SYS_NICE, then
+#: they run at the service's own priority (docs/operations.md)
+LOOP_NICE = -10
+
+
+def raise_priority(what: str) -> bool:
+    """Lower the calling thread's nice value to LOOP_NICE (Linux: per thread); True if granted."""
+    import logging
+    import os
+    import threading
+
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), LOOP_NICE)
+        return True
+    except (PermissionError, OSError, AttributeError):
+        logging.getLogger(__name__).info("%s runs at normal priority (no CAP_SYS_NICE)", what)
+        return False
 
 
 @dataclass(frozen=True)

@@ -55,6 +55,7 @@ from backend.runtime.channel import (
     Stop,
     WorkerArgs,
     WorkerBeat,
+    raise_priority,
 )
 from backend.runtime.live import LiveViews, SessionRecording
 from backend.runtime.pacing import Pacer, SharedEstop, speed_factor
@@ -570,6 +571,7 @@ class ProcessSessionRun(SessionRun):
             self._conn.send(cmd)
 
     def _supervise(self) -> None:
+        raise_priority("a session's supervisor thread")  # the heartbeats go out first
         conn = self._conn
         got_end = False
         closed = False
@@ -583,9 +585,10 @@ class ProcessSessionRun(SessionRun):
                     self.heartbeat_gap_s = max(self.heartbeat_gap_s or 0.0, now - last_sent)
                 last_sent = now
                 next_heartbeat = now + HEARTBEAT_PERIOD_S
+            wait = max(0.0, next_heartbeat - now)
             try:
                 # wait for the worker until the next heartbeat is due, then take all it sent
-                if not closed and conn.poll(max(0.0, next_heartbeat - now)):
+                if not closed and conn.poll(wait):
                     while True:
                         got_end = self._receive(conn.recv()) or got_end
                         if not conn.poll(0):
@@ -600,6 +603,9 @@ class ProcessSessionRun(SessionRun):
                     self.proc.kill()
                     self.proc.join(1.0)
                 break
+            late = time.monotonic() - (now + wait)
+            if late > worker_module.OVERSLEEP_S:
+                last_heard += late  # this thread was not running: not the worker's silence
             silent = time.monotonic() - last_heard
             if silent > WORKER_SILENCE_S:
                 self.failure = (

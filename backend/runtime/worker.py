@@ -46,6 +46,7 @@ from backend.runtime.channel import (
     Stop,
     WorkerArgs,
     WorkerBeat,
+    raise_priority,
 )
 from backend.runtime.pacing import Pacer, SharedEstop, speed_factor
 from backend.runtime.spool import SpoolHeader, write_spool
@@ -62,6 +63,8 @@ devices()  # the device modules are imported here: a worker forked from the fork
 WRITER_WAIT_S = 10.0
 #: after its end, how long the worker waits for the service to store everything it sent
 END_WAIT_S = 30.0
+#: a listener that wakes later than this after its planned time was itself held by the machine
+OVERSLEEP_S = 0.02
 #: exit codes (the service reads them; a signal shows as a negative code)
 EXIT_DONE, EXIT_SPOOLED, EXIT_FAILED = 0, 3, 4
 
@@ -261,6 +264,7 @@ class Worker:
             now = time.monotonic()
             # sleep until a beat is due or the heartbeat is overdue, whichever comes first
             wait = max(0.0, min(next_beat, last_heard + timeout) - now)
+            planned = now + wait
             try:
                 while self.conn.poll(wait):
                     self._handle(self.conn.recv())
@@ -270,6 +274,11 @@ class Worker:
                 self._orphan("the channel to the service closed")
                 return
             now = time.monotonic()
+            late = now - planned
+            if late > OVERSLEEP_S:
+                # this worker was not running (the machine gave its CPU to others): the time
+                # it could not listen is not the service's silence
+                last_heard += late
             if now - last_heard > timeout:
                 self._orphan(f"no heartbeat from the service for {1e3 * (now - last_heard):.0f} ms")
                 return
@@ -308,6 +317,7 @@ def main(args: WorkerArgs, conn: Connection, estop: SharedEstop) -> None:
     # its listener hears heartbeats and commands within 1 ms of the loop's own Python work
     sys.setswitchinterval(0.001)
     logging.basicConfig(level=logging.WARNING, format="device worker %(process)d: %(message)s")
+    raise_priority("the device worker")  # its threads inherit it
     code = Worker(args, conn, estop).run()
     conn.close()
     os._exit(code)  # the sender may be blocked on a pipe nobody reads: do not wait for it

@@ -300,3 +300,20 @@ def test_a_worker_that_dies_or_hangs_fails_its_session_in_words_and_frees_the_un
         assert _wait(server, h, nxt["id"], {"completed", "failed"})["status"] == "completed"
     finally:
         server.stop()
+
+
+def test_the_worker_has_no_database_and_no_web_framework() -> None:
+    """What the device worker imports (the fork server preloads it): the loop, the devices and
+    the channel; never the ORM, a database driver or the web framework."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, backend.runtime.worker; "
+        "print(sorted(m for m in ('sqlalchemy', 'backend.models', 'psycopg', 'fastapi', "
+        "'starlette', 'backend.runtime.writer', 'backend.runtime.manager') if m in sys.modules))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+    )
+    assert out.stdout.strip() == "[]", out.stdout

@@ -5,10 +5,17 @@ import { Chart } from "../components/Chart";
 import { dateTime, num, STATUS_WORDS, TERMINAL } from "../lib/format";
 import { formatted, heading, isScale, measure, numberOf, range } from "../lib/measures";
 
+/** Today's date where the therapist is (YYYY-MM-DD; toISOString's is Greenwich's). */
+function localToday(): string {
+  const d = new Date();
+  const pad = (n: number) => String(n).padStart(2, "0");
+  return `${d.getFullYear()}-${pad(d.getMonth() + 1)}-${pad(d.getDate())}`;
+}
+
 function AssessmentForm({ patientId, onSaved }: { patientId: number; onSaved: () => void }) {
   const [instrument, setInstrument] = useState<"ARAT" | "WMFT">("ARAT");
   const [score, setScore] = useState("");
-  const [date, setDate] = useState(new Date().toISOString().slice(0, 10));
+  const [date, setDate] = useState(localToday);
   const [notes, setNotes] = useState("");
   const [error, setError] = useState<string | null>(null);
   const max = instrument === "ARAT" ? 57 : 75;
@@ -20,13 +27,17 @@ function AssessmentForm({ patientId, onSaved }: { patientId: number; onSaved: ()
       setError(`${instrument} score must be from 0 to ${max}`);
       return;
     }
-    if (!date || new Date(date) > new Date()) {
+    // the day entered, at its local start: today's date is never "in the future" (noon UTC was,
+    // every morning; and a bare date reads as UTC midnight, tomorrow east of Greenwich)
+    const day = new Date(`${date}T00:00:00`);
+    if (!date || Number.isNaN(day.getTime()) || day > new Date()) {
       setError("The assessment date must not be in the future");
       return;
     }
+    const assessedAt = day.toISOString();
     const { error } = await api.POST("/api/v1/patients/{patient_id}/assessments", {
       params: { path: { patient_id: patientId } },
-      body: { instrument, score: x, assessed_at: `${date}T12:00:00Z`, notes },
+      body: { instrument, score: x, assessed_at: assessedAt, notes },
     });
     if (error) setError(errorMessage(error));
     else {
