@@ -209,6 +209,7 @@ class SessionRun:
         self.spec = device(config.device)
         self.live = LiveStatus(trials=config.trials)
         self.writer: SessionWriter
+        self.starting = True  # until start() has returned: counts as alive
 
     @property
     def ended(self) -> threading.Event:
@@ -235,6 +236,8 @@ class SessionRun:
         """Until its end is stored (a loop that has finished counts until then)."""
         if self.ended.is_set():
             return False
+        if self.starting:
+            return True
         if self.live.status in TERMINAL:  # the loop has finished: its end is being stored
             self.ended.wait(5.0)
             return not self.ended.is_set()
@@ -292,7 +295,10 @@ class ThreadSessionRun(SessionRun):
     ) -> None:
         super().__init__(session_id, config, unit)
         self.flag = StopFlag()
-        self.pacer = Pacer(speed_factor(config.speed), self.flag)
+        # the e-stop as a word too (in this process's memory): the pacer puts it back into the
+        # flag every tick, whatever another thread wrote there meanwhile
+        self._estop = SharedEstop()
+        self.pacer = Pacer(speed_factor(config.speed), self.flag, self._estop)
         self.writer = SessionWriter(
             session_id,
             config,
@@ -428,6 +434,7 @@ class ThreadSessionRun(SessionRun):
         self.pacer.resume()
 
     def estop(self, who: str) -> None:
+        self._estop.press(who)
         self.flag.estop(who)  # zero assistance at the next control tick
         self.pacer.resume()
 
@@ -572,6 +579,27 @@ class ProcessSessionRun(SessionRun):
 
     def _supervise(self) -> None:
         raise_priority("a session's supervisor thread")  # the heartbeats go out first
+        try:
+            got_end = self._watch()
+        except Exception as exc:  # never leave a worker unsupervised: end it
+            log.exception("session %s: its supervisor failed", self.session_id)
+            self.failure = f"the device worker's supervisor failed: {type(exc).__name__}: {exc}"
+            self.proc.kill()
+            self.proc.join(1.0)
+            got_end = False
+        if not got_end:
+            reason = self.failure or worker_end_words(self.proc.exitcode)
+            self.failure = reason
+            log.error("session %s: %s", self.session_id, reason)
+            end = End("failed", reason)
+            follow(self.live, self.spec, end)
+            self.writer.queue.put(end)
+        self.writer.ended.wait()
+        self._conn.close()
+        self._import_spools()
+
+    def _watch(self) -> bool:
+        """Heartbeats out, reports in, until the worker has ended; True if it said its end."""
         conn = self._conn
         got_end = False
         closed = False
@@ -597,6 +625,11 @@ class ProcessSessionRun(SessionRun):
                     continue
             except (EOFError, OSError):
                 closed = True
+            if not closed and not self.proc.is_alive():
+                # what it sent just before it exited is still in the pipe: take it
+                with contextlib.suppress(EOFError, OSError):
+                    while conn.poll(0):
+                        got_end = self._receive(conn.recv()) or got_end
             if closed or not self.proc.is_alive():
                 self.proc.join(1.0)
                 if self.proc.is_alive():  # it closed its end but did not exit
@@ -615,25 +648,16 @@ class ProcessSessionRun(SessionRun):
                 self.proc.kill()
                 self.proc.join(1.0)
                 break
-        if not got_end:
-            reason = self.failure or worker_end_words(self.proc.exitcode)
-            self.failure = reason
-            log.error("session %s: %s", self.session_id, reason)
-            end = End("failed", reason)
-            follow(self.live, self.spec, end)
-            self.writer.queue.put(end)
-        self.writer.ended.wait()
-        self._conn.close()
-        self._import_spools()
+        return got_end
 
     def _receive(self, report: object) -> bool:
         """Take one of the worker's reports; True for the session's end."""
         match report:
             case Delivery(message=msg):
+                self.writer.queue.put(msg)  # queued before anyone can act on what it says
                 if isinstance(msg, StatusChange):
                     self._paused = msg.status == "paused"
                 follow(self.live, self.spec, msg)
-                self.writer.queue.put(msg)
                 return isinstance(msg, End)
             case WorkerBeat():
                 self.beat = report
@@ -719,6 +743,13 @@ class SessionManager:
         def sweep() -> None:
             while not self._janitor_stop.wait(sweep_s):
                 try:
+                    for sid in self.locks.check():  # another instance may run on its unit now
+                        run = self._runs.get(sid)
+                        if run is not None and run.alive:
+                            run.protective(
+                                "this service lost its hold on the device unit (database "
+                                "connection lost)"
+                            )
                     self.sweep()
                 except Exception:
                     log.exception("the sweep of abandoned sessions failed")
@@ -774,6 +805,14 @@ class SessionManager:
         for path in spools(self.spool_dir):
             try:
                 spool = read_spool(path)
+            except ValueError as exc:  # damaged: set aside for someone to look at
+                rejected = path.parent / "rejected"
+                rejected.mkdir(mode=0o700, exist_ok=True)
+                with contextlib.suppress(OSError):
+                    path.replace(rejected / path.name)
+                log.error("the spool %s cannot be read (%s): set aside", path.name, exc)
+                continue
+            try:
                 with self.factory() as db:
                     row = db.get(Session, spool.header.session_id)
                     config = self._config(db, row) if row is not None else None
@@ -788,11 +827,8 @@ class SessionManager:
                     added,
                     path.name,
                 )
-            except Exception as exc:
-                rejected = path.parent / "rejected"
-                rejected.mkdir(mode=0o700, exist_ok=True)
-                path.replace(rejected / path.name)
-                log.error("the spool %s could not be imported (%s): set aside", path.name, exc)
+            except Exception as exc:  # the database, or another instance at it: next start
+                log.error("the spool %s could not be imported now (%s): kept", path.name, exc)
         return count
 
     def recover(self) -> int:
@@ -883,7 +919,9 @@ class SessionManager:
             self._runs[session_id] = run
             try:
                 run.start()
+                run.starting = False
             except BaseException as exc:  # nothing runs: the database must not say running
+                run.starting = False
                 run.live.status = "failed"
                 run.ended.set()
                 self._release(run)
@@ -959,8 +997,13 @@ class SessionManager:
         return run
 
     def _set_status(self, session_id: int, status: str) -> None:
+        """Paused or running again: only while the session is active (never over its end)."""
         with self.factory() as db:
-            db.execute(update(Session).where(Session.id == session_id).values(status=status))
+            db.execute(
+                update(Session)
+                .where(Session.id == session_id, Session.status.in_(ACTIVE))
+                .values(status=status)
+            )
             db.commit()
 
     def _elsewhere(self, session_id: int, action: Action, who: str) -> SessionRun | None:
@@ -977,7 +1020,18 @@ class SessionManager:
     def take_relayed(self, command: RelayedCommand) -> None:
         """A command another instance received for a session that runs here."""
         run = self._runs.get(command.session_id)
+        deadline = time.monotonic() + self.LOCK_WAIT_S
+        while run is None and command.session_id in self.locks.claimed():
+            if time.monotonic() > deadline:  # still starting here after 2 s
+                break
+            time.sleep(0.01)  # being started here: the command is for it
+            run = self._runs.get(command.session_id)
         if run is None or not run.alive:
+            log.warning(
+                "session %s: a relayed %s found no session running here",
+                command.session_id,
+                command.action,
+            )
             return
         log.warning(
             "session %s: %s relayed from %s",

@@ -45,11 +45,17 @@ class SharedEstop:
     to it with the process; :meth:`press` is a plain memory write, no message, no lock the loop
     could wait on."""
 
-    def __init__(self, ctx: Any) -> None:
-        self.word = ctx.RawValue(ctypes.c_int, 0)
-        self.who = ctx.RawArray(ctypes.c_char, WHO_BYTES)
+    def __init__(self, ctx: Any = None) -> None:
+        # without a context (the thread runtime): plain ctypes memory of this process
+        self.word = ctx.RawValue(ctypes.c_int, 0) if ctx is not None else ctypes.c_int(0)
+        self.who = (
+            ctx.RawArray(ctypes.c_char, WHO_BYTES)
+            if ctx is not None
+            else ctypes.create_string_buffer(WHO_BYTES)
+        )
 
     def press(self, who: str) -> None:
+        """Set the e-stop (the who first, then the word the loop reads)."""
         self.who.value = who.encode("utf-8", "replace")[: WHO_BYTES - 1]
         self.word.value = 1
 
@@ -99,6 +105,8 @@ class Pacer:
         self.estop_zeroed_at: float | None = None
 
     def pause(self) -> None:
+        if self._estop_seen:  # nothing holds a loop that has an e-stop to answer
+            return
         self._resume.clear()
 
     def resume(self) -> None:
@@ -113,15 +121,17 @@ class Pacer:
         if flag is None:
             return
         shared = self.shared
+        # the word is set once and never cleared: whatever another thread wrote into the flag
+        # meanwhile (a protective request), the e-stop is put back every tick
         if shared is not None and flag.kind != "estop" and shared.word.value:
             flag.estop(shared.pressed_by())
         if flag.kind == "estop":
+            self._resume.set()  # a paused or held loop runs its zero-assistance tick now
             if self._estop_seen:
                 if self.estop_zeroed_at is None:
                     self.estop_zeroed_at = time.monotonic()
             else:
                 self._estop_seen = True
-                self._resume.set()  # a paused or held loop runs its zero-assistance tick now
 
     def finish(self) -> None:
         """The loop has ended: an e-stop seen on its last tick was answered by that tick."""
@@ -131,7 +141,7 @@ class Pacer:
     def hold(self) -> None:
         """Wait while paused; the time held does not count against the schedule. The e-stop
         is read every 5 ms meanwhile (it ends the hold)."""
-        if self._resume.is_set():
+        if self._resume.is_set() or self._estop_seen:
             return
         start = time.monotonic()
         while not self._resume.wait(0.005):
@@ -150,7 +160,12 @@ class Pacer:
         self.windows += 1
         ahead = self._t0 + self._held + t_sim / self.factor - now
         if ahead > 0.0:
-            time.sleep(ahead)
+            # in slices of at most 5 ms of wall time, reading the e-stop between them (a slow
+            # speed factor makes a window of 5 ms of simulated time last longer)
+            while ahead > 0.0 and not self._estop_seen:
+                time.sleep(min(ahead, self.CHECK_S))
+                self._watch_estop()
+                ahead = self._t0 + self._held + t_sim / self.factor - time.monotonic()
         elif -ahead > self.MISS_AFTER_S:
             self.misses += 1
             self.max_lag_s = max(self.max_lag_s, -ahead)

@@ -143,4 +143,11 @@ def spools(directory: Path, session_id: int | None = None) -> list[Path]:
     if not directory.is_dir():
         return []
     pattern = f"session-{session_id}-*.jsonl" if session_id is not None else "session-*.jsonl"
-    return sorted(directory.glob(pattern), key=lambda p: p.stat().st_mtime)
+
+    def when(p: Path) -> float:
+        try:
+            return p.stat().st_mtime
+        except OSError:  # gone meanwhile (imported by another instance)
+            return 0.0
+
+    return sorted(directory.glob(pattern), key=when)

@@ -40,6 +40,8 @@ class UnitLocks:
         self.units = units
         self._held: dict[tuple[str, int], int] = {}  # (device, unit) -> session id
         self._sessions: set[int] = set()  # the sessions this instance holds
+        self.lost: set[int] = set()  # sessions whose lock was lost with a connection
+        self._retake_pending = False
         self._lock = threading.Lock()
         shared = engine is not None and engine.dialect.name == "postgresql"
         self._engine = engine if shared else None
@@ -52,9 +54,50 @@ class UnitLocks:
 
     def _db(self) -> Connection:
         if self._conn is None or self._conn.closed or self._conn.invalidated:
+            self._drop()
             assert self._engine is not None
             self._conn = self._engine.connect().execution_options(isolation_level="AUTOCOMMIT")
+            if self._retake_pending:  # the old connection and its locks are gone
+                self._retake()
+                self._retake_pending = False
         return self._conn
+
+    def _drop(self) -> None:
+        conn, self._conn = self._conn, None
+        if conn is not None:
+            # whatever it held must be taken again on the next connection
+            self._retake_pending = self._retake_pending or bool(self._held or self._sessions)
+            try:
+                conn.invalidate()  # never back to the pool with locks still on it
+            except Exception:
+                log.exception("dropping the lock connection")
+
+    def _retake(self) -> None:
+        assert self._conn is not None
+        sql = text("SELECT pg_try_advisory_lock(:ns, :key)")
+        for (device, unit), sid in list(self._held.items()):
+            if not self._conn.scalar(sql, {"ns": unit_namespace(device), "key": unit}):
+                self.lost.add(sid)
+        for sid in list(self._sessions):
+            if not self._conn.scalar(sql, {"ns": SESSION_LOCKS, "key": sid}):
+                self.lost.add(sid)
+        if self.lost:
+            log.critical("the device locks of sessions %s were lost", sorted(self.lost))
+
+    def check(self) -> set[int]:
+        """Keep the lock connection alive; after it was lost, hold every lock again. The
+        sessions whose lock another instance holds now (they must stop)."""
+        if self._engine is None:
+            return set()
+        with self._lock:
+            try:
+                self._db().scalar(text("SELECT 1"))
+            except Exception:
+                log.exception("the lock connection was lost: taking the locks again")
+                self._drop()
+                self._db()  # reconnects and takes them again (raises while the database is away)
+            lost, self.lost = self.lost, set()
+            return lost
 
     def _try(self, ns: int, key: int) -> bool:
         sql = text("SELECT pg_try_advisory_lock(:ns, :key)")
@@ -83,7 +126,7 @@ class UnitLocks:
                     self._unlock(SESSION_LOCKS, session_id)
                 except Exception:  # the lock connection is gone: so is the lock
                     log.exception("releasing session %d", session_id)
-                    self._conn = None
+                    self._drop()
 
     def claimed(self) -> set[int]:
         """The sessions this instance holds (starting or running)."""
@@ -124,7 +167,7 @@ class UnitLocks:
                     self._unlock(unit_namespace(device), unit)
                 except Exception:  # the lock connection is gone: so is the lock
                     log.exception("releasing %s unit %d", device, unit)
-                    self._conn = None
+                    self._drop()
 
     def held(self) -> dict[tuple[str, int], int]:
         with self._lock:
@@ -132,6 +175,4 @@ class UnitLocks:
 
     def close(self) -> None:
         with self._lock:
-            if self._conn is not None:
-                self._conn.close()  # every advisory lock of this instance goes with it
-                self._conn = None
+            self._drop()  # every advisory lock of this instance goes with it

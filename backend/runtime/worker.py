@@ -29,6 +29,7 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from multiprocessing.connection import Connection
 from pathlib import Path
 
@@ -75,8 +76,9 @@ class Outbox:
     At most ``window`` may be unstored; past it a message is still kept (nothing is dropped) but
     the loop is told to stop protectively, as the thread runtime's full queue is."""
 
-    def __init__(self, window: int) -> None:
+    def __init__(self, window: int, interrupted: Callable[[], bool] | None = None) -> None:
         self.window = window
+        self._interrupted = interrupted  # an e-stop or a stop: waiting for room is over
         self._cond = threading.Condition()
         self._unstored: deque[Delivery] = deque()
         self._seq = 0
@@ -90,11 +92,13 @@ class Outbox:
             if len(self._unstored) >= self.window and not self.closed:
                 deadline = time.monotonic() + (wait_s or 0.0)
                 while len(self._unstored) >= self.window and not self.closed:
+                    if self._interrupted is not None and self._interrupted():
+                        break  # kept all the same; the loop ends at its next tick
                     left = deadline - time.monotonic()
                     if left <= 0.0:
                         within = False
                         break
-                    self._cond.wait(min(left, 0.05))
+                    self._cond.wait(min(left, 0.005))
             self._seq += 1
             item = Delivery(self._seq, message)
             self._unstored.append(item)
@@ -110,6 +114,11 @@ class Outbox:
     def close(self) -> None:
         with self._cond:
             self.closed = True
+            self._cond.notify_all()
+
+    def wake(self) -> None:
+        """A waiting put looks again (a stop came)."""
+        with self._cond:
             self._cond.notify_all()
 
     def unstored(self) -> list[Delivery]:
@@ -132,13 +141,23 @@ class Worker:
         self.args = args
         self.conn = conn
         self.flag = StopFlag()
+        self.estop = estop
         self.pacer = Pacer(speed_factor(args.config.speed), self.flag, estop)
-        self.outbox = Outbox(args.window)
+        self.outbox = Outbox(args.window, self._ending)
         self.orphaned: str | None = None  # why the service counts as gone
         self.t_s = 0.0
         self.done = threading.Event()
         self._listener = threading.Thread(target=self._listen, name="worker-listener", daemon=True)
         self._sender = threading.Thread(target=self._send, name="worker-sender", daemon=True)
+
+    def _ending(self) -> bool:
+        return self.estop.pressed or self.flag.kind in ("stop", "estop")
+
+    def _sync_estop(self) -> None:
+        """The word into the loop's flag (the pacer does it every tick; this covers the time
+        before the first tick and a loop held in a hook)."""
+        if self.estop.pressed and self.flag.kind != "estop":
+            self.flag.estop(self.estop.pressed_by())
 
     # -- the loop's hooks (the main thread) ----------------------------------------------------
 
@@ -164,6 +183,12 @@ class Worker:
         if self.orphaned:
             return False
         self.pacer.pause()
+        self._sync_estop()
+        # a stop, an e-stop or the watchdog may have come between the check and the pause:
+        # their resume would have been undone by it
+        if self.orphaned or self.flag.kind in ("stop", "estop"):
+            self.pacer.resume()
+            return False
         self.outbox.put(StatusChange("paused", f"protective stop: {reason}"), 0.0)
         self.pacer.hold()
         return not self.orphaned and self.flag.kind not in ("stop", "estop")
@@ -172,6 +197,7 @@ class Worker:
         self._sender.start()
         self._listener.start()
         c = self.args.config
+        self._sync_estop()  # pressed while the worker started: the first tick applies zero
         try:
             result = run_protocol(
                 c.task,
@@ -253,6 +279,7 @@ class Worker:
             case Stop():
                 self.flag.stop()
                 self.pacer.resume()
+                self.outbox.wake()
             case ProtectiveStop(reason=reason):
                 self.flag.protective(reason)
 
@@ -273,6 +300,7 @@ class Worker:
             except (EOFError, OSError):
                 self._orphan("the channel to the service closed")
                 return
+            self._sync_estop()
             now = time.monotonic()
             late = now - planned
             if late > OVERSLEEP_S:

@@ -124,10 +124,14 @@ def store_trial(db: OrmSession, rows: TrialRows, trial: StoredTrial) -> None:
 def store_status(
     db: OrmSession, session_id: int, status: str, reason: str | None, *, end: bool = False
 ) -> None:
+    """The session's status from its loop; a change while it runs only while it is active."""
     values: dict[str, object] = {"status": status, "status_reason": reason}
+    stmt = update(Session).where(Session.id == session_id)
     if end:
         values["ended_at"] = utcnow()
-    db.execute(update(Session).where(Session.id == session_id).values(**values))
+    else:
+        stmt = stmt.where(Session.status.in_(ACTIVE))
+    db.execute(stmt.values(**values))
 
 
 class SessionWriter:
@@ -157,6 +161,7 @@ class SessionWriter:
         self._on_failure = on_failure
         self.stored = 0  # messages stored (committed)
         self.failure: str | None = None
+        self._end_taken = False  # the End is off the queue (a failure after it must not wait)
         self.ended = threading.Event()
         self.on_end: Callable[[], None] | None = None  # called once the end is stored
         self._thread = threading.Thread(
@@ -181,7 +186,7 @@ class SessionWriter:
             self.failure = reason
             if self._on_failure is not None:
                 self._on_failure(reason)
-            while not isinstance(self.queue.get(), End):
+            while not self._end_taken and not isinstance(self.queue.get(), End):
                 pass
             try:
                 with self.factory() as db:
@@ -209,7 +214,8 @@ class SessionWriter:
             while True:
                 batch = [self.queue.get()]
                 until = time.monotonic() + self.group_s
-                while len(batch) < BATCH and not isinstance(batch[-1], End):
+                # a status change (a protective stop's pause) is stored at once, not grouped
+                while len(batch) < BATCH and not isinstance(batch[-1], End | StatusChange):
                     try:
                         left = until - time.monotonic()
                         batch.append(
@@ -218,6 +224,7 @@ class SessionWriter:
                     except queue.Empty:
                         break
                 end = batch[-1] if isinstance(batch[-1], End) else None
+                self._end_taken = end is not None
                 for item in batch:
                     match item:
                         case Event():
