@@ -617,9 +617,11 @@ class ProcessSessionRun(SessionRun):
             try:
                 # wait for the worker until the next heartbeat is due, then take all it sent
                 if not closed and conn.poll(wait):
+                    # take what it sent, but never past the next heartbeat: a worker running as
+                    # fast as possible keeps the pipe full, and must still hear the service
                     while True:
                         got_end = self._receive(conn.recv()) or got_end
-                        if not conn.poll(0):
+                        if time.monotonic() >= next_heartbeat or not conn.poll(0):
                             break
                     last_heard = time.monotonic()
                     continue
