@@ -38,7 +38,6 @@ from sqlalchemy.orm import sessionmaker
 
 from backend.devices.declare import result_values
 from backend.devices.kinds import SessionStatus
-from backend.devices.play import run_protocol
 from backend.devices.registry import DeviceSpec, device
 from backend.models import Session, utcnow
 from backend.runtime import worker as worker_module
@@ -391,29 +390,17 @@ class ThreadSessionRun(SessionRun):
         return True
 
     def _run_loop(self) -> None:
-        c = self.config
-        try:
-            result = run_protocol(
-                c.task,
-                c.sim_profile,
-                c.controller,
-                trials=c.trials,
-                seed=c.seed,
-                hooks=LoopHooks(
-                    pace=self.pacer,
-                    stop=self.flag,
-                    sink=self._sink,
-                    on_event=self._on_event,
-                    on_trial=self._on_trial,
-                    on_protective_stop=self._on_protective_stop,
-                ),
-                **c.params,
-            )
-            status, reason = result.status, result.stop_reason
-            if status == "protective_stop":
-                status, reason = "stopped", f"protective stop: {reason}"
-        except Exception as exc:  # a failure of the loop ends the session as failed
-            status, reason = "failed", f"{type(exc).__name__}: {exc}"
+        status, reason = worker_module.play_session(
+            self.config,
+            LoopHooks(
+                pace=self.pacer,
+                stop=self.flag,
+                sink=self._sink,
+                on_event=self._on_event,
+                on_trial=self._on_trial,
+                on_protective_stop=self._on_protective_stop,
+            ),
+        )
         self.pacer.finish()
         end = End(status, reason)
         follow(self.live, self.spec, end)

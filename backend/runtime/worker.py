@@ -44,6 +44,7 @@ from backend.runtime.channel import (
     ProtectiveStop,
     Report,
     Resume,
+    SessionConfig,
     Stop,
     WorkerArgs,
     WorkerBeat,
@@ -68,6 +69,22 @@ END_WAIT_S = 30.0
 OVERSLEEP_S = 0.02
 #: exit codes (the service reads them; a signal shows as a negative code)
 EXIT_DONE, EXIT_SPOOLED, EXIT_FAILED = 0, 3, 4
+
+
+def play_session(config: SessionConfig, hooks: LoopHooks) -> tuple[str, str | None]:
+    """Play a session's protocol through ``hooks`` (either runtime); its end: the session's
+    status and why. A protective stop ends ``stopped`` with its reason, a failure ``failed``."""
+    c = config
+    try:
+        result = run_protocol(
+            c.task, c.sim_profile, c.controller, trials=c.trials, seed=c.seed, hooks=hooks,
+            **c.params,
+        )  # fmt: skip
+    except Exception as exc:  # a failure of the loop ends the session as failed
+        return "failed", f"{type(exc).__name__}: {exc}"
+    if result.status == "protective_stop":
+        return "stopped", f"protective stop: {result.stop_reason}"
+    return result.status, result.stop_reason
 
 
 class Outbox:
@@ -198,28 +215,17 @@ class Worker:
         self._listener.start()
         c = self.args.config
         self._sync_estop()  # pressed while the worker started: the first tick applies zero
-        try:
-            result = run_protocol(
-                c.task,
-                c.sim_profile,
-                c.controller,
-                trials=c.trials,
-                seed=c.seed,
-                hooks=LoopHooks(
-                    pace=self.pacer,
-                    stop=self.flag,
-                    sink=self._sink,
-                    on_event=self._on_event,
-                    on_trial=self._on_trial,
-                    on_protective_stop=self._on_protective_stop,
-                ),
-                **c.params,
-            )
-            status, reason = result.status, result.stop_reason
-            if status == "protective_stop":
-                status, reason = "stopped", f"protective stop: {reason}"
-        except Exception as exc:  # a failure of the loop ends the session as failed
-            status, reason = "failed", f"{type(exc).__name__}: {exc}"
+        status, reason = play_session(
+            c,
+            LoopHooks(
+                pace=self.pacer,
+                stop=self.flag,
+                sink=self._sink,
+                on_event=self._on_event,
+                on_trial=self._on_trial,
+                on_protective_stop=self._on_protective_stop,
+            ),
+        )
         self.pacer.finish()
         if self.orphaned:
             status = "interrupted"
