@@ -42,31 +42,17 @@ import httpx
 from prometheus_client.parser import text_string_to_metric_families
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
-from sqlalchemy.orm import Session as OrmSession
 
-from backend.core.config import Settings
-from backend.core.db import make_engine, upgrade_database
-from backend.services.users import create_user
-from tests.serving import Server
+from bench.service import METRICS_TOKEN, BenchService
 
 HERE = Path(__file__).resolve().parent
-EMAIL, PASSWORD = "bench@reachassist.example", "a-bench-password-1"
 USERS, RATE = 10, 10.0  # 100 requests a second in all
 UNITS = 4  # of each device kind: 8 sessions at once
 RUNTIMES = ("thread", "process")
 LOADS = (0, 4, 8)
 TARGET_ON_TIME, TARGET_P99_MS = 0.999, 100.0
 _TICKS = os.sysconf("SC_CLK_TCK")
-METRICS_TOKEN = secrets.token_urlsafe(32)  # the run's scraper token, for its two servers
 
-PATIENT = {
-    "display_name": "B. M.",
-    "birth_year": 1960,
-    "sex": "male",
-    "weight_kg": 80.0,
-    "height_cm": 178.0,
-    "affected_side": "left",
-}
 #: the sessions of a load, in order: exoskeleton and end effector alternately
 EXO = [("table_to_mouth", "P03"), ("pick_and_place", "P09"), ("table_to_mouth", "P07"),
        ("pick_and_place", "P02")]  # fmt: skip
@@ -205,59 +191,12 @@ class Case:
     worker_pss_mb: list[float]
 
 
-class Service:
+class Service(BenchService):
     """One server of the run, with its own data directory and database."""
 
     def __init__(self, runtime: str, root: Path, database_url: str | None = None) -> None:
-        self.runtime = runtime
-        data = root / runtime
-        data.mkdir()
-        settings = Settings(DATA_DIR=data, DATABASE_URL=database_url)
-        upgrade_database(settings)
-        engine = make_engine(settings)
-        with OrmSession(engine) as db:
-            create_user(db, EMAIL, PASSWORD, "therapist")
-            db.commit()
-        engine.dispose()
-        self.server = Server(
-            data,
-            {
-                **({"DATABASE_URL": database_url} if database_url else {}),
-                "DATA_DIR": str(data),
-                "SESSION_RUNTIME": runtime,
-                "SIM_DEVICE_UNITS": str(UNITS),
-                "METRICS_TOKEN": METRICS_TOKEN,
-            },
-        )
-        self.server.wait_healthy()
-        self.base = self.server.base
-        self.h = self.server.login(EMAIL, PASSWORD)
-        self.token = self.h["Authorization"].split()[1]
-        self._mrn = 0
+        super().__init__(runtime, root, units=UNITS, database_url=database_url)
         self.done = self._finished_session()
-
-    def patient(self) -> int:
-        self._mrn += 1
-        r = http.post(
-            f"{self.base}/api/v1/patients",
-            json={**PATIENT, "mrn": f"BENCH-{self._mrn}"},
-            headers=self.h,
-        )
-        r.raise_for_status()
-        return int(r.json()["id"])
-
-    def create(self, **kw: Any) -> int:
-        r = http.post(
-            f"{self.base}/api/v1/sessions",
-            json={"patient_id": self.patient(), **kw},
-            headers=self.h,
-        )
-        if r.status_code != 201:
-            raise SystemExit(f"{self.runtime}: a session was refused: {r.text[:300]}")
-        return int(r.json()["id"])
-
-    def status(self, sid: int) -> str:
-        return str(http.get(f"{self.base}/api/v1/sessions/{sid}", headers=self.h).json()["status"])
 
     def _finished_session(self) -> int:
         """A finished 10-trial session: the idle load's realistic answer to fetch."""
@@ -269,7 +208,7 @@ class Service:
             speed="as_fast_as_possible",
             sim_profile="P07",
         )
-        http.post(f"{self.base}/api/v1/sessions/{sid}/start", headers=self.h).raise_for_status()
+        self.start(sid)
         while self.status(sid) in ("running", "configured"):
             time.sleep(0.5)
         return sid
@@ -287,9 +226,7 @@ class Service:
             kw["sim_profile"] = profile
             ids.append(self.create(speed="realtime", **kw))
         for sid in ids:
-            r = http.post(f"{self.base}/api/v1/sessions/{sid}/start", headers=self.h)
-            if r.status_code != 202:
-                raise SystemExit(f"{self.runtime}: session {sid} did not start: {r.text}")
+            self.start(sid)
         return ids
 
     def stop_sessions(self, ids: list[int]) -> None:

@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import secrets
 import statistics
 import sys
 import tempfile
@@ -29,31 +28,15 @@ import time
 from pathlib import Path
 from typing import Any
 
-import httpx
 from prometheus_client.parser import text_string_to_metric_families
-from sqlalchemy.orm import Session as OrmSession
 
-from backend.core.config import Settings
-from backend.core.db import make_engine, upgrade_database
-from backend.services.users import create_user
-from tests.serving import Server
+from bench.service import METRICS_TOKEN, BenchService, http
 
 HERE = Path(__file__).resolve().parent
-EMAIL, PASSWORD = "bench@reachassist.example", "a-bench-password-1"
 RUNTIMES = ("thread", "process")
 BACKGROUND = 8
 TARGET_P99_MS = 20.0
 BLOCK = 10
-METRICS_TOKEN = secrets.token_urlsafe(32)
-PATIENT = {
-    "display_name": "B. M.",
-    "birth_year": 1960,
-    "sex": "male",
-    "weight_kg": 80.0,
-    "height_cm": 178.0,
-    "affected_side": "left",
-}
-http = httpx.Client(timeout=60.0)
 
 
 def percentile(xs: list[float], q: float) -> float:
@@ -61,50 +44,17 @@ def percentile(xs: list[float], q: float) -> float:
     return s[min(len(s) - 1, max(0, round(q * (len(s) - 1))))]
 
 
-class Service:
+class Service(BenchService):
     def __init__(self, runtime: str, root: Path) -> None:
-        self.runtime = runtime
-        data = root / runtime
-        data.mkdir()
-        settings = Settings(DATA_DIR=data)
-        upgrade_database(settings)
-        engine = make_engine(settings)
-        with OrmSession(engine) as db:
-            create_user(db, EMAIL, PASSWORD, "therapist")
-            db.commit()
-        engine.dispose()
-        self.server = Server(
-            data,
-            {
-                "DATA_DIR": str(data),
-                "SESSION_RUNTIME": runtime,
-                "SIM_DEVICE_UNITS": "5",
-                "METRICS_TOKEN": METRICS_TOKEN,
-            },
-        )
-        self.server.wait_healthy()
-        self.base = self.server.base
-        self.h = self.server.login(EMAIL, PASSWORD)
-        r = http.post(
-            f"{self.base}/api/v1/patients", json={**PATIENT, "mrn": "BENCH-E"}, headers=self.h
-        )
-        r.raise_for_status()
-        self.patient = int(r.json()["id"])
+        super().__init__(runtime, root, units=5)
+        self.patient_id = self.patient()  # every session of the run is this patient's
         self.latencies_ms: list[float] = []
         self.answers_ms: list[float] = []
 
     def session(self, **kw: Any) -> int:
-        r = http.post(
-            f"{self.base}/api/v1/sessions",
-            json={"patient_id": self.patient, "speed": "realtime", **kw},
-            headers=self.h,
-        )
-        if r.status_code != 201:
-            raise SystemExit(f"{self.runtime}: a session was refused: {r.text[:300]}")
-        sid = int(r.json()["id"])
-        r = http.post(f"{self.base}/api/v1/sessions/{sid}/start", headers=self.h)
-        if r.status_code != 202:
-            raise SystemExit(f"{self.runtime}: session {sid} did not start: {r.text[:300]}")
+        """A real-time session, started."""
+        sid = self.create(self.patient_id, speed="realtime", **kw)
+        self.start(sid)
         return sid
 
     def command(self, ids: list[int], action: str) -> None:
@@ -112,9 +62,6 @@ class Service:
             r = http.post(f"{self.base}/api/v1/sessions/{sid}/{action}", headers=self.h)
             if r.status_code != 202:
                 raise SystemExit(f"{self.runtime}: {action} of {sid}: {r.text[:200]}")
-
-    def status(self, sid: int) -> str:
-        return str(http.get(f"{self.base}/api/v1/sessions/{sid}", headers=self.h).json()["status"])
 
     def background(self) -> list[int]:
         exo = [("table_to_mouth", "P03"), ("pick_and_place", "P09")] * 2

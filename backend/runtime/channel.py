@@ -26,6 +26,11 @@ HEARTBEAT_PERIOD_S = 0.05
 HEARTBEAT_TIMEOUT_S = 0.25
 #: the service ends a worker it has heard nothing from for this long (hung, e.g. SIGSTOP)
 WORKER_SILENCE_S = 0.4
+#: a silent peer whose threads are runnable (working, or waiting for a CPU the machine gave to
+#: others) is not hung: each watchdog allows it this long in all before it acts
+#: (``backend.runtime.procstate``). A stopped or sleeping silent peer gets no grace.
+SERVICE_BUSY_GRACE_S = 1.0
+WORKER_BUSY_GRACE_S = 2.0
 #: the scheduling priority (nice) asked for the device workers and the supervisors' threads,
 #: ahead of a browser or a report on the same machine; refused without CAP_SYS_NICE, then
 #: they run at the service's own priority (docs/operations.md)
@@ -73,6 +78,7 @@ class WorkerArgs:
     window: int  # messages the worker may have out that the service has not stored yet
     spool_dir: str  # DATA_DIR/spool: where an orphaned worker writes what was not stored
     heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S
+    service_pid: int = 0  # whose threads the watchdog looks at when silent (0: silence alone)
 
 
 # -- service -> worker ---------------------------------------------------------------------

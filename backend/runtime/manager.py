@@ -24,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing
+import os
 import queue
 import signal
 import threading
@@ -43,6 +44,7 @@ from backend.models import Session, utcnow
 from backend.runtime import worker as worker_module
 from backend.runtime.channel import (
     HEARTBEAT_PERIOD_S,
+    WORKER_BUSY_GRACE_S,
     WORKER_SILENCE_S,
     Command,
     Delivery,
@@ -58,6 +60,7 @@ from backend.runtime.channel import (
 )
 from backend.runtime.live import LiveViews, SessionRecording
 from backend.runtime.pacing import Pacer, SharedEstop, speed_factor
+from backend.runtime.procstate import peer_state
 from backend.runtime.relay import Action, CommandRelay, RelayedCommand
 from backend.runtime.spool import read_spool, spools
 from backend.runtime.units import UnitLocks
@@ -506,7 +509,7 @@ class ProcessSessionRun(SessionRun):
         self._estop = SharedEstop(ctx)
         self._conn, self._child = ctx.Pipe(duplex=True)
         self._send_lock = threading.Lock()
-        args = WorkerArgs(session_id, unit, config, window, str(spool_dir))
+        args = WorkerArgs(session_id, unit, config, window, str(spool_dir), service_pid=os.getpid())
         self.proc = ctx.Process(
             target=worker_module.main,
             args=(args, self._child, self._estop),
@@ -517,6 +520,7 @@ class ProcessSessionRun(SessionRun):
         self._paused = False
         self.failure: str | None = None  # why the supervisor ended the session
         self.heartbeat_gap_s: float | None = 0.0
+        self._grace_logged = False
         self._supervisor = threading.Thread(
             target=self._supervise, name=f"session-{session_id}-supervisor", daemon=True
         )
@@ -629,7 +633,7 @@ class ProcessSessionRun(SessionRun):
             if late > worker_module.OVERSLEEP_S:
                 last_heard += late  # this thread was not running: not the worker's silence
             silent = time.monotonic() - last_heard
-            if silent > WORKER_SILENCE_S:
+            if silent > WORKER_SILENCE_S and not self._worker_busy(silent):
                 self.failure = (
                     f"the device worker stopped answering (nothing heard for "
                     f"{1e3 * silent:.0f} ms) and was ended"
@@ -638,6 +642,24 @@ class ProcessSessionRun(SessionRun):
                 self.proc.join(1.0)
                 break
         return got_end
+
+    def _worker_busy(self, silent: float) -> bool:
+        """A silent worker whose threads are runnable is starved by the machine, not hung: it
+        has until WORKER_BUSY_GRACE_S in all. Stopped (SIGSTOP) or all asleep: hung now."""
+        if silent >= WORKER_BUSY_GRACE_S or self.pid is None:
+            return False
+        if peer_state(self.pid) != "runnable":
+            return False
+        if not self._grace_logged:
+            self._grace_logged = True
+            log.warning(
+                "session %s: nothing from the device worker for %.0f ms, but it is working: "
+                "waiting up to %.0f ms",
+                self.session_id,
+                1e3 * silent,
+                1e3 * WORKER_BUSY_GRACE_S,
+            )
+        return True
 
     def _receive(self, report: object) -> bool:
         """Take one of the worker's reports; True for the session's end."""

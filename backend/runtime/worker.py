@@ -9,9 +9,12 @@ envelope; it never touches the database. Three threads:
   put messages into the :class:`Outbox` and never wait on I/O (as fast as possible they may
   wait for the service to store, as the thread runtime waits for its writer);
 - the **listener**: receives the service's commands and heartbeats, sends the worker's beat
-  every 50 ms, and is the **watchdog**: no heartbeat for 250 ms (or the channel closed) and it
-  asks the loop for a protective stop (zero assistance, the arm held), after which the worker
-  writes every message the service has not stored to a spool file and exits;
+  every 50 ms, and is the **watchdog**: the channel closed (the service died), or no heartbeat
+  for 250 ms from a service that is stopped or all asleep (hung), and it asks the loop for a
+  protective stop (zero assistance, the arm held), after which the worker writes every message
+  the service has not stored to a spool file and exits. A silent service whose threads are
+  runnable (working, or starved of CPU by the machine) has up to 1 s in all
+  (``backend.runtime.procstate``);
 - the **sender**: writes the outbox to the pipe (the only thread that may block on it).
 
 A message leaves the outbox only when the service says it has stored it (``Heartbeat.stored``),
@@ -37,6 +40,7 @@ from backend.devices.play import run_protocol
 from backend.devices.registry import devices
 from backend.runtime.channel import (
     HEARTBEAT_PERIOD_S,
+    SERVICE_BUSY_GRACE_S,
     Command,
     Delivery,
     Heartbeat,
@@ -51,6 +55,7 @@ from backend.runtime.channel import (
     raise_priority,
 )
 from backend.runtime.pacing import Pacer, SharedEstop, speed_factor
+from backend.runtime.procstate import peer_state
 from backend.runtime.spool import SpoolHeader, write_spool
 from backend.sim import signal_codec
 from backend.sim.loop import LoopHooks, StopFlag
@@ -67,6 +72,8 @@ WRITER_WAIT_S = 10.0
 END_WAIT_S = 30.0
 #: a listener that wakes later than this after its planned time was itself held by the machine
 OVERSLEEP_S = 0.02
+#: while a silent service is busy, how often its threads are looked at again
+BUSY_LOOK_S = 0.01
 #: exit codes (the service reads them; a signal shows as a negative code)
 EXIT_DONE, EXIT_SPOOLED, EXIT_FAILED = 0, 3, 4
 
@@ -164,6 +171,7 @@ class Worker:
         self.orphaned: str | None = None  # why the service counts as gone
         self.t_s = 0.0
         self.done = threading.Event()
+        self._grace_logged = False
         self._listener = threading.Thread(target=self._listen, name="worker-listener", daemon=True)
         self._sender = threading.Thread(target=self._send, name="worker-sender", daemon=True)
 
@@ -293,15 +301,17 @@ class Worker:
         timeout = self.args.heartbeat_timeout_s
         last_heard = time.monotonic()
         next_beat = last_heard
+        deadline = last_heard + timeout  # the heartbeat is overdue after this
         while not self.done.is_set():
             now = time.monotonic()
             # sleep until a beat is due or the heartbeat is overdue, whichever comes first
-            wait = max(0.0, min(next_beat, last_heard + timeout) - now)
+            wait = max(0.0, min(next_beat, deadline) - now)
             planned = now + wait
             try:
                 while self.conn.poll(wait):
                     self._handle(self.conn.recv())
                     last_heard = time.monotonic()
+                    deadline = last_heard + timeout
                     wait = 0.0
             except (EOFError, OSError):
                 self._orphan("the channel to the service closed")
@@ -313,12 +323,34 @@ class Worker:
                 # this worker was not running (the machine gave its CPU to others): the time
                 # it could not listen is not the service's silence
                 last_heard += late
-            if now - last_heard > timeout:
-                self._orphan(f"no heartbeat from the service for {1e3 * (now - last_heard):.0f} ms")
-                return
+                deadline += late
+            if now > deadline:
+                silent = now - last_heard
+                if not self._service_busy(silent):
+                    self._orphan(f"no heartbeat from the service for {1e3 * silent:.0f} ms")
+                    return
+                deadline = now + BUSY_LOOK_S  # working, or waiting for a CPU: look again soon
             if now >= next_beat:
                 self._beat()
                 next_beat = now + HEARTBEAT_PERIOD_S
+
+    def _service_busy(self, silent: float) -> bool:
+        """A silent service whose threads are runnable is starved by the machine, not hung: it
+        has until SERVICE_BUSY_GRACE_S in all. Stopped (SIGSTOP) or all asleep: hung now."""
+        if silent >= SERVICE_BUSY_GRACE_S:
+            return False
+        if peer_state(self.args.service_pid) != "runnable":
+            return False
+        if not self._grace_logged:
+            self._grace_logged = True
+            log.warning(
+                "session %s: no heartbeat for %.0f ms, but the service is working: waiting up "
+                "to %.0f ms",
+                self.args.session_id,
+                1e3 * silent,
+                1e3 * SERVICE_BUSY_GRACE_S,
+            )
+        return True
 
     # -- the sender ------------------------------------------------------------------------
 

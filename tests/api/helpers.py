@@ -7,6 +7,8 @@ from typing import Any
 
 from fastapi.testclient import TestClient
 
+from backend.devices.kinds import SessionStatus
+
 SECRET = "q" * 40
 PASSWORD = "a-good-password-1"
 PATIENT = {
@@ -38,9 +40,18 @@ def wait_for(
     c: TestClient, h: dict[str, str], sid: int, statuses: set[str], timeout: float = 120.0
 ) -> dict[str, Any]:
     end = time.monotonic() + timeout
+    s: dict[str, Any] = {}
     while time.monotonic() < end:
         s = c.get(f"/api/v1/sessions/{sid}", headers=h).json()
         if s["status"] in statuses:
             return s
+        if s["status"] in ENDED:  # ended otherwise: it will not get there
+            break
         time.sleep(0.2)
-    raise AssertionError(f"session {sid} did not reach {statuses}")
+    raise AssertionError(
+        f"session {sid} did not reach {statuses}: {s.get('status')} ({s.get('status_reason')})"
+    )
+
+
+#: the statuses a session does not leave
+ENDED = frozenset(s.value for s in SessionStatus if s.terminal)

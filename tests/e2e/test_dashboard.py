@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import re
 import time
+from typing import Any
 
 import httpx
 from playwright.sync_api import Page, expect
 
+from tests.api.helpers import ENDED
 from tests.e2e.conftest import DEMO_EMAIL, DEMO_PASSWORD, api, login, shot
 from tests.serving import Server
 
@@ -171,11 +173,17 @@ def start_session(c: httpx.Client, mrn: str, protocol: str, trials: int, speed: 
 
 def _wait_completed(c: httpx.Client, sid: int, timeout_s: float = 120.0) -> None:
     end = time.monotonic() + timeout_s
+    row: dict[str, Any] = {}
     while time.monotonic() < end:
-        if c.get(f"/sessions/{sid}").json()["status"] == "completed":
+        row = c.get(f"/sessions/{sid}").json()
+        if row["status"] == "completed":
             return
+        if row["status"] in ENDED:  # ended otherwise: it will not complete
+            break
         time.sleep(0.2)
-    raise AssertionError(f"session {sid} did not complete")
+    raise AssertionError(
+        f"session {sid} did not complete: {row.get('status')} ({row.get('status_reason')})"
+    )
 
 
 def test_a_circle_tracking_sessions_results_show_lap_measures(page: Page, server: Server) -> None:

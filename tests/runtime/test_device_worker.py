@@ -16,6 +16,8 @@ import os
 import signal
 import stat
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +31,7 @@ from backend.core.config import Settings
 from backend.core.db import make_engine
 from backend.devices.play import run_protocol
 from backend.models import Session, SignalChunk, Trial
+from backend.runtime.spool import read_spool
 from backend.sim import signal_codec
 from backend.sim.loop import LoopHooks, StopFlag
 from tests.api.helpers import PASSWORD, PATIENT, body
@@ -261,6 +264,21 @@ def _wait(server: Server, h: dict[str, str], sid: int, want: set[str]) -> dict[s
         time.sleep(0.02)
 
 
+@contextmanager
+def one_worker_running(served: Served) -> Iterator[tuple[Server, dict[str, str], int, int]]:
+    """A server with one real-time session running in its device worker (10 chunks stored):
+    the server, the therapist's headers, the session's id and the worker's pid."""
+    server = served.serve()
+    try:
+        h = server.login(EMAIL, PASSWORD)
+        sid = start(server, h, speed="realtime", trials=3)["id"]
+        wait_chunks(served, server, sid, 10)
+        (worker,) = worker_pids(server)
+        yield server, h, sid, worker
+    finally:
+        server.stop()
+
+
 @pytest.mark.parametrize(
     ("how", "words"),
     [
@@ -272,12 +290,7 @@ def _wait(server: Server, h: dict[str, str], sid: int, want: set[str]) -> dict[s
 def test_a_worker_that_dies_or_hangs_fails_its_session_in_words_and_frees_the_unit(
     served: Served, how: signal.Signals, words: str
 ) -> None:
-    server = served.serve()
-    try:
-        h = server.login(EMAIL, PASSWORD)
-        sid = start(server, h, speed="realtime", trials=3)["id"]
-        wait_chunks(served, server, sid, 10)
-        (worker,) = worker_pids(server)
+    with one_worker_running(served) as (server, h, sid, worker):
         received = served.chunks(sid)
         t0 = time.monotonic()
         os.kill(worker, how)
@@ -298,8 +311,43 @@ def test_a_worker_that_dies_or_hangs_fails_its_session_in_words_and_frees_the_un
         assert exo["units"] == 1 and exo["units_in_use"] == 0  # the unit is free again
         nxt = start(server, h, trials=2)
         assert _wait(server, h, nxt["id"], {"completed", "failed"})["status"] == "completed"
-    finally:
-        server.stop()
+
+
+def test_a_hung_api_sigstop_makes_the_worker_hold_spool_and_exit_and_nothing_is_lost(
+    served: Served,
+) -> None:
+    """The API process stopped (SIGSTOP: every thread of it stopped, as hung as a process can
+    be): the worker hears no heartbeat, holds the arm within 250 ms (no grace for a stopped
+    service), spools and exits. Let go again, the service finds its worker gone, ends the session
+    in words and imports the spool: every sample up to the safe stop is stored."""
+    with one_worker_running(served) as (server, h, sid, worker):
+        spool = served.data_dir / "spool"
+        os.kill(server.proc.pid, signal.SIGSTOP)
+        try:
+            t0 = time.monotonic()
+            while alive(worker):
+                assert time.monotonic() - t0 < 5, "the worker did not leave a stopped service"
+                time.sleep(0.01)
+            gone_s = time.monotonic() - t0
+            (file,) = spool.glob(f"session-{sid}-*.jsonl")
+            header = read_spool(file).header
+            assert "no heartbeat from the service for" in header.reason, header.reason
+            silent_ms = int(header.reason.split(" for ")[1].split(" ms")[0])
+            assert 250 <= silent_ms < 500, header.reason  # no grace: the service was stopped
+            assert gone_s < 2.0, gone_s  # held, spooled and exited
+        finally:
+            os.kill(server.proc.pid, signal.SIGCONT)
+        row = _wait(server, h, sid, {"failed", "interrupted"})
+        assert "lost the service, held the arm and spooled its data" in row["status_reason"], row
+        deadline = time.monotonic() + 10
+        while list(spool.glob("*.jsonl")):
+            assert time.monotonic() < deadline, "the spool was not imported"
+            time.sleep(0.05)
+        stored = served.signals(sid)
+        last_t = max(float(sig["t"][-1]) for sig in stored.values())
+        assert last_t >= header.t_stop_s  # stored up to the safe stop
+        nxt = start(server, h, trials=2)  # the unit is free again
+        assert _wait(server, h, nxt["id"], {"completed", "failed"})["status"] == "completed"
 
 
 def test_the_worker_has_no_database_and_no_web_framework() -> None:

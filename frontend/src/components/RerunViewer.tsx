@@ -8,45 +8,113 @@ import { RrdFramer } from "../lib/rrd";
  * URL). The viewer is the SDK's own build (rerun-notebook, the same version), started through its
  * widget entry point with a minimal stand-in for the notebook's widget model: it asks for nothing
  * but its size and options, and takes the recording's bytes as they arrive.
+ *
+ * Starting a viewer takes seconds here (its WebAssembly, its WebGL context). So one is started in
+ * the background once the therapist has signed in and kept ready, hidden and empty (a spare):
+ * the live page moves it into place and its first frame follows as soon as the recording's first
+ * bytes arrive. When that page closes, its viewer is stopped (nothing of the session stays in
+ * the page) and a new spare is started.
  */
 type Handler = (...args: unknown[]) => void;
 interface WidgetModule { default: { render: (p: { model: unknown; el: HTMLElement }) => (() => void) | undefined } }
+type Size = number | "auto";
 
-/** milliseconds since the page was opened (performance.now()) */
-let warming: Promise<void> | null = null;
+/** One started viewer: the widget's element, what its model answers, the handlers it registered. */
+interface Instance {
+  el: HTMLDivElement;
+  props: Record<string, unknown>;
+  handlers: Record<string, Handler[]>;
+  ready: boolean;
+  /** what the viewer says (its "ready", its events), for whoever holds it now */
+  onSend: (message: unknown) => void;
+  stop?: () => void;
+  failed?: string;
+}
+
+function startInstance(assetsUrl: string, parent: HTMLElement, height: Size): Instance {
+  const el = document.createElement("div");
+  parent.append(el);
+  const inst: Instance = {
+    el,
+    props: { _width: "auto", _height: height, _url: null, _panel_states: null, _fallback_token: null, _theme: "light" },
+    handlers: {},
+    ready: false,
+    onSend: () => undefined,
+  };
+  const model = {
+    get: (key: string) => inst.props[key],
+    on: (event: string, handler: Handler) => { (inst.handlers[event] ??= []).push(handler); },
+    send: (message: unknown) => {
+      if (message === "ready") inst.ready = true;
+      inst.onSend(message);
+    },
+  };
+  import(/* @vite-ignore */ `${assetsUrl}/widget.js`)
+    .then((mod: WidgetModule) => { inst.stop = mod.default.render({ model, el }) ?? undefined; })
+    .catch((e: unknown) => { inst.failed = `the viewer could not load: ${String(e)}`; inst.onSend(null); });
+  return inst;
+}
+
+function resize(inst: Instance, width: Size, height: Size) {
+  inst.props._width = width;
+  inst.props._height = height;
+  for (const h of inst.handlers["change:_width"] ?? []) h(null, width);
+  for (const h of inst.handlers["change:_height"] ?? []) h(null, height);
+}
+
+function setWarm(ready: boolean) {
+  (window as unknown as { __viewerWarm?: boolean }).__viewerWarm = ready;
+}
+
+/** viewers shown on the page now: while one is, no spare is started (it would compete with it) */
+let shown = 0;
+let spare: { assetsUrl: string; inst: Instance; shelf: HTMLDivElement; ready: Promise<void> } | null = null;
 
 /**
- * Load and compile the viewer's WebAssembly once, in the background, so that the live page's
- * viewer starts at once: the viewer keeps the compiled module for the life of the page (a
- * single-page app). A hidden instance starts and is stopped as soon as it is ready; the keyboard
- * focus is given back if it took it.
+ * Start a viewer in the background and keep it ready, hidden, for the next live page (one at a
+ * time), unless a viewer is shown now. It cannot take the keyboard focus meanwhile (its shelf is inert); should it have taken
+ * it all the same, the focus goes back to whatever had it just before.
  */
 export function prewarmViewer(assetsUrl: string): Promise<void> {
-  if (warming) return warming;
-  warming = new Promise<void>((resolve) => {
-    const el = document.createElement("div");
-    el.setAttribute("aria-hidden", "true");
-    el.style.cssText = "position:fixed;left:-10000px;top:0;width:320px;height:200px;overflow:hidden;";
-    document.body.append(el);
-    const focused = document.activeElement as HTMLElement | null;
-    let stop: (() => void) | undefined;
-    const done = () => {
-      stop?.();
-      el.remove();
-      if (focused && document.activeElement !== focused && document.body.contains(focused)) focused.focus();
-      (window as unknown as { __viewerWarm?: boolean }).__viewerWarm = true;
-      resolve();
-    };
-    const model = {
-      get: (key: string) => ({ _width: 320, _height: 200, _url: null, _panel_states: null, _fallback_token: null, _theme: "light" } as Record<string, unknown>)[key],
-      on: () => undefined,
-      send: (message: unknown) => { if (message === "ready") setTimeout(done, 0); },
-    };
-    import(/* @vite-ignore */ `${assetsUrl}/widget.js`)
-      .then((mod: WidgetModule) => { stop = mod.default.render({ model, el }) ?? undefined; })
-      .catch(() => { el.remove(); resolve(); });
+  if (spare?.assetsUrl === assetsUrl) return spare.ready;
+  if (shown > 0) return Promise.resolve();  // started when that viewer's page closes
+  const shelf = document.createElement("div");
+  shelf.setAttribute("aria-hidden", "true");
+  shelf.inert = true;
+  shelf.style.cssText = "position:fixed;left:-10000px;top:0;width:640px;height:400px;overflow:hidden;";
+  document.body.append(shelf);
+  let takenFrom: HTMLElement | null = null;
+  shelf.addEventListener("focusin", (e) => {
+    const from = (e as FocusEvent).relatedTarget;
+    if (!takenFrom && from instanceof HTMLElement && !shelf.contains(from)) takenFrom = from;
   });
-  return warming;
+  const inst = startInstance(assetsUrl, shelf, 400);
+  const ready = new Promise<void>((resolve) => {
+    inst.onSend = (message: unknown) => {
+      if (message !== "ready" && !inst.failed) return;
+      setTimeout(() => {
+        if (shelf.contains(document.activeElement) && takenFrom && document.body.contains(takenFrom)) takenFrom.focus();
+        if (inst.failed) {
+          shelf.remove();
+          if (spare?.inst === inst) spare = null;
+        } else setWarm(true);
+        resolve();
+      }, 0);
+    };
+  });
+  spare = { assetsUrl, inst, shelf, ready };
+  return ready;
+}
+
+/** The spare viewer started for these assets, if any: the caller owns it from now on. */
+function takeSpare(assetsUrl: string): Instance | null {
+  if (!spare || spare.assetsUrl !== assetsUrl || spare.inst.failed) return null;
+  const { inst, shelf } = spare;
+  spare = null;
+  inst.onSend = () => undefined;
+  shelf.remove();
+  setWarm(false);  // none ready now
+  return inst;
 }
 
 export type ViewerTiming = { ready_ms?: number; first_data_ms?: number; recording_open_ms?: number };
@@ -67,10 +135,33 @@ export function RerunViewer({ assetsUrl, sourceUrl, live, onTiming }: {
     const timing: ViewerTiming = {};
     const report = () => { onTiming?.({ ...timing }); (window as unknown as { __viewerTiming?: ViewerTiming }).__viewerTiming = { ...timing }; };
     const abort = new AbortController();
-    const handlers: Record<string, Handler[]> = {};
-    let stop: (() => void) | undefined;
     let cancelled = false;
+    let viewing = false;  // the viewer is ready: the pieces go to it as they come
+    shown += 1;
+    const fail = (why: string) => { if (!cancelled) { setProblem(why); setState("error"); } };
 
+    if (!document.querySelector(`link[data-rerun-css="${assetsUrl}"]`)) {
+      const css = document.createElement("link");
+      css.rel = "stylesheet"; css.href = `${assetsUrl}/widget.css`; css.dataset.rerunCss = assetsUrl;
+      document.head.append(css);
+    }
+    // the spare, made ready in the background, moved here; else a viewer started here
+    const height = el.clientHeight || 520;
+    const adopted = takeSpare(assetsUrl);
+    const inst = adopted ?? startInstance(assetsUrl, el, height);
+    if (adopted) {
+      el.append(adopted.el);
+      resize(adopted, "auto", height);
+    }
+
+    // the recording is fetched at once, while the viewer may still be starting: what arrives
+    // before it is ready waits here, in order
+    const pending: ArrayBuffer[] = [];
+    const deliver = (buffer: ArrayBuffer) => {
+      if (!viewing) { pending.push(buffer); return; }
+      // the widget reads `buffers[0].buffer`: a buffer of exactly this piece
+      for (const h of inst.handlers["msg:custom"] ?? []) h({ type: "rrd" }, [{ buffer }]);
+    };
     const stream = async () => {
       const token = tokenStore.get();
       const r = await fetch(sourceUrl, { headers: token ? { Authorization: `Bearer ${token}` } : {}, signal: abort.signal, cache: "no-store" });
@@ -83,41 +174,37 @@ export function RerunViewer({ assetsUrl, sourceUrl, live, onTiming }: {
         const piece = framer.push(value);
         if (!piece) continue;
         if (timing.first_data_ms === undefined) { timing.first_data_ms = performance.now(); report(); }
-        // the widget reads `buffers[0].buffer`: a buffer of exactly this piece
-        const chunk = { buffer: piece.buffer };
-        for (const h of handlers["msg:custom"] ?? []) h({ type: "rrd" }, [chunk]);
+        deliver(piece.buffer as ArrayBuffer);
       }
     };
+    stream().catch((e: unknown) => fail(String(e instanceof Error ? e.message : e)));
 
-    const model = {
-      // the widget's own sizes: "auto" is the host's full width; the height, the host's (CSS)
-      get: (key: string) => ({ _width: "auto", _height: el.clientHeight || 520, _url: null, _panel_states: null, _fallback_token: null, _theme: "light" } as Record<string, unknown>)[key],
-      on: (event: string, handler: Handler) => { (handlers[event] ??= []).push(handler); },
-      send: (message: unknown) => {
-        if (message === "ready") {
-          timing.ready_ms = performance.now(); report();
-          setState("ready");
-          stream().catch((e: unknown) => { if (!cancelled) { setProblem(String(e instanceof Error ? e.message : e)); setState("error"); } });
-        } else if (typeof message === "string" && message.includes('"recording_open"') && timing.recording_open_ms === undefined) {
-          timing.recording_open_ms = performance.now(); report();
-        }
-      },
+    const begin = () => {
+      if (viewing || cancelled) return;
+      viewing = true;
+      timing.ready_ms = performance.now(); report();
+      setState("ready");
+      for (const buffer of pending.splice(0)) deliver(buffer);
     };
-
-    if (!document.querySelector(`link[data-rerun-css="${assetsUrl}"]`)) {
-      const css = document.createElement("link");
-      css.rel = "stylesheet"; css.href = `${assetsUrl}/widget.css`; css.dataset.rerunCss = assetsUrl;
-      document.head.append(css);
-    }
-    import(/* @vite-ignore */ `${assetsUrl}/widget.js`)
-      .then((mod: WidgetModule) => { if (!cancelled) stop = mod.default.render({ model, el }) ?? undefined; })
-      .catch((e: unknown) => { setProblem(`the viewer could not load: ${String(e)}`); setState("error"); });
+    inst.onSend = (message: unknown) => {
+      if (message === "ready") begin();
+      else if (typeof message === "string" && message.includes('"recording_open"') && timing.recording_open_ms === undefined) {
+        timing.recording_open_ms = performance.now(); report();
+      } else if (inst.failed) fail(inst.failed);
+    };
+    if (inst.failed) fail(inst.failed);
+    else if (inst.ready) begin();
 
     return () => {
       cancelled = true;
       abort.abort();
-      stop?.();
+      inst.onSend = () => undefined;
+      inst.stop?.();
+      inst.el.remove();
       el.replaceChildren();
+      shown -= 1;
+      // the next live page shows its viewer at once too: a new spare, once this page is gone
+      setTimeout(() => { void prewarmViewer(assetsUrl); }, 1000);
     };
   }, [assetsUrl, sourceUrl, onTiming]);
 

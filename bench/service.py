@@ -1,0 +1,95 @@
+"""One real server of a benchmark run (``reachassist serve`` in its own process), with its own
+data directory and database, a therapist signed in, and the calls the benchmarks make of it.
+Shared by ``bench.api_latency`` and ``bench.estop_latency``."""
+
+from __future__ import annotations
+
+import secrets
+from pathlib import Path
+from typing import Any
+
+import httpx
+from sqlalchemy.orm import Session as OrmSession
+
+from backend.core.config import Settings
+from backend.core.db import make_engine, upgrade_database
+from backend.services.users import create_user
+from tests.serving import Server
+
+EMAIL, PASSWORD = "bench@reachassist.example", "a-bench-password-1"
+#: the run's scraper token, for all its servers (GET /metrics)
+METRICS_TOKEN = secrets.token_urlsafe(32)
+PATIENT = {
+    "display_name": "B. M.",
+    "birth_year": 1960,
+    "sex": "male",
+    "weight_kg": 80.0,
+    "height_cm": 178.0,
+    "affected_side": "left",
+}
+http = httpx.Client(timeout=60.0)
+
+
+class BenchService:
+    """A server with ``SESSION_RUNTIME=runtime`` and ``units`` units of each device kind."""
+
+    def __init__(
+        self, runtime: str, root: Path, *, units: int, database_url: str | None = None
+    ) -> None:
+        self.runtime = runtime
+        data = root / runtime
+        data.mkdir()
+        settings = Settings(DATA_DIR=data, DATABASE_URL=database_url)
+        upgrade_database(settings)
+        engine = make_engine(settings)
+        with OrmSession(engine) as db:
+            create_user(db, EMAIL, PASSWORD, "therapist")
+            db.commit()
+        engine.dispose()
+        self.server = Server(
+            data,
+            {
+                **({"DATABASE_URL": database_url} if database_url else {}),
+                "DATA_DIR": str(data),
+                "SESSION_RUNTIME": runtime,
+                "SIM_DEVICE_UNITS": str(units),
+                "METRICS_TOKEN": METRICS_TOKEN,
+            },
+        )
+        self.server.wait_healthy()
+        self.base = self.server.base
+        self.h = self.server.login(EMAIL, PASSWORD)
+        self.token = self.h["Authorization"].split()[1]
+        self._mrn = 0
+
+    def patient(self) -> int:
+        """A new patient (each session of a run has its own)."""
+        self._mrn += 1
+        r = http.post(
+            f"{self.base}/api/v1/patients",
+            json={**PATIENT, "mrn": f"BENCH-{self._mrn}"},
+            headers=self.h,
+        )
+        r.raise_for_status()
+        return int(r.json()["id"])
+
+    def create(self, patient_id: int | None = None, **kw: Any) -> int:
+        """A configured session (``kw``: the session's fields); exits the run if refused."""
+        pid = self.patient() if patient_id is None else patient_id
+        r = http.post(
+            f"{self.base}/api/v1/sessions", json={"patient_id": pid, **kw}, headers=self.h
+        )
+        if r.status_code != 201:
+            raise SystemExit(f"{self.runtime}: a session was refused: {r.text[:300]}")
+        return int(r.json()["id"])
+
+    def start(self, sid: int) -> None:
+        r = http.post(f"{self.base}/api/v1/sessions/{sid}/start", headers=self.h)
+        if r.status_code != 202:
+            raise SystemExit(f"{self.runtime}: session {sid} did not start: {r.text[:300]}")
+
+    def status(self, sid: int) -> str:
+        return str(http.get(f"{self.base}/api/v1/sessions/{sid}", headers=self.h).json()["status"])
+
+    def stop(self) -> None:
+        self.server.stop()
