@@ -31,11 +31,22 @@ ARGS = [
 ]
 
 
-@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
+    """Every browser test runs against the embedded SQLite database (what ``make run`` serves);
+    those marked ``both_databases`` (a whole session from the form to its results, the live
+    view, the e-stop's path) against PostgreSQL too. What differs between the databases below
+    the API is tested on both by the API, DB and runtime suites."""
+    if "server" in metafunc.fixturenames:
+        both = metafunc.definition.get_closest_marker("both_databases") is not None
+        dbs = ["sqlite", "postgresql"] if both else ["sqlite"]
+        metafunc.parametrize("server", dbs, indirect=True, scope="module")
+
+
+@pytest.fixture(scope="module")
 def server(
     request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[Server]:
-    """The real server on each database (the whole browser suite runs on both)."""
+    """The real server on the test's database (``sqlite`` or ``postgresql``)."""
     dist = ROOT / "frontend" / "dist" / "index.html"
     assert dist.exists(), "frontend/dist is not built: make test builds it (npm run build)"
     tmp = tmp_path_factory.mktemp("browser")
@@ -77,8 +88,11 @@ def page(browser: Browser, server: Server) -> Iterator[Page]:
 
 
 def shot(page: Page, name: str) -> None:
+    """A screenshot of the whole page. It waits for the page's next frame: up to a minute, as a
+    viewer that has just opened a recording draws through SwiftShader here (no GPU) and holds
+    the page's main thread for seconds (how quickly a therapist sees it is measured apart)."""
     SHOTS.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=True)
+    page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=True, timeout=60_000)
 
 
 def login(page: Page, email: str = DEMO_EMAIL, password: str = DEMO_PASSWORD) -> None:

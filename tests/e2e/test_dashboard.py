@@ -7,6 +7,7 @@ import time
 from typing import Any
 
 import httpx
+import pytest
 from playwright.sync_api import Page, expect
 
 from tests.api.helpers import ENDED
@@ -43,6 +44,7 @@ def test_a_wrong_password_shows_an_error_and_the_form_works_by_keyboard(page: Pa
     expect(page.get_by_test_id("login-error")).to_contain_text("Enter your e-mail and password")
 
 
+@pytest.mark.both_databases
 def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, server: Server) -> None:
     login(page)
     expect(page.get_by_role("heading", name="Patients")).to_be_visible()
@@ -273,6 +275,26 @@ def _viewer_timing(page: Page, timeout_s: float = 90.0) -> dict[str, float]:
     raise AssertionError("the viewer did not open the recording")
 
 
+def _settled(page: Page, within_s: float = 1.0, timeout_s: float = 90.0) -> float:
+    """Wait until the page answers within ``within_s`` again; how long it took (s).
+
+    The first viewer of a page load renders through SwiftShader here (no GPU): compiling its
+    shaders holds the page's main thread for 8-16 s after the recording opens, and a click
+    meanwhile waits for it (on a machine with a GPU it is a fraction of a second). The live
+    page opened from the dashboard adopts a viewer made ready in the background instead."""
+    t0 = end = time.monotonic()
+    end += timeout_s
+    quick = 0
+    while quick < 3:
+        assert time.monotonic() < end, f"the page did not answer within {within_s} s again"
+        t = time.monotonic()
+        page.evaluate("() => 1")
+        quick = quick + 1 if time.monotonic() - t < within_s else 0
+        time.sleep(0.1)
+    return time.monotonic() - t0
+
+
+@pytest.mark.both_databases
 def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     page: Page, server: Server
 ) -> None:
@@ -319,9 +341,13 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     ).click()
     opened = _viewer_timing(page)
     warm = {k: v - t_open for k, v in opened.items()}
+    adopted = page.evaluate("() => window.__viewerAdopted === true")
     print(f"live viewer (opened from the patients list, ms after the click): {warm}")
+    assert adopted, "the live page started a viewer of its own instead of the one made ready"
     page.reload()  # a reload keeps the page
     expect(page.get_by_test_id("session-status")).to_have_text("Running")
+    _viewer_timing(page)
+    print(f"the page answered again {_settled(page):.1f} s after the reloaded viewer opened")
     page.get_by_role("button", name="Pause").click()
     expect(page.get_by_test_id("session-status")).to_have_text("Paused")
     page.get_by_role("button", name="Resume").click()
@@ -343,7 +369,8 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     page.reload()
     expect(page.get_by_text("The session's saved recording.")).to_be_visible()
     expect(viewer.locator("canvas").first).to_be_visible(timeout=90_000)
-    time.sleep(2.0)
+    _viewer_timing(page)
+    _settled(page)
     shot(page, "live-recording")
     foreign = sorted({u for u in requests if not u.startswith(server.base)})
     assert foreign == [], f"requests to other hosts: {foreign}"

@@ -119,6 +119,7 @@ def test_esc_in_a_form_field_of_the_patient_page_e_stops(
     ends_e_stopped(page, server, running)
 
 
+@pytest.mark.both_databases
 def test_the_banner_names_the_session_on_every_page_and_ctrl_shift_e_in_a_select_stops(
     page: Page, server: Server, patient: dict[str, Any], running: int
 ) -> None:
@@ -186,6 +187,7 @@ def figures(xs: list[float]) -> str:
     return f"median {statistics.median(xs):.1f} ms, max {max(xs):.1f} ms (n={len(xs)})"
 
 
+@pytest.mark.both_databases
 def test_e_stop_latency_in_the_browser_and_at_the_api(
     page: Page, server: Server, patient: dict[str, Any], request: pytest.FixtureRequest
 ) -> None:

@@ -66,6 +66,9 @@ function setWarm(ready: boolean) {
   (window as unknown as { __viewerWarm?: boolean }).__viewerWarm = ready;
 }
 
+/** the size of the last live page's viewer: a spare is started at that size, so that moving it
+ * into the next page changes nothing of its drawing (a resize costs a second of SwiftShader) */
+let lastSize = { width: 640, height: 400 };
 /** viewers shown on the page now: while one is, no spare is started (it would compete with it) */
 let shown = 0;
 let spare: { assetsUrl: string; inst: Instance; shelf: HTMLDivElement; ready: Promise<void> } | null = null;
@@ -81,29 +84,38 @@ export function prewarmViewer(assetsUrl: string): Promise<void> {
   const shelf = document.createElement("div");
   shelf.setAttribute("aria-hidden", "true");
   shelf.inert = true;
-  shelf.style.cssText = "position:fixed;left:-10000px;top:0;width:640px;height:400px;overflow:hidden;";
+  shelf.style.cssText = `position:fixed;left:-10000px;top:0;width:${lastSize.width}px;height:${lastSize.height}px;overflow:hidden;`;
   document.body.append(shelf);
   let takenFrom: HTMLElement | null = null;
   shelf.addEventListener("focusin", (e) => {
     const from = (e as FocusEvent).relatedTarget;
     if (!takenFrom && from instanceof HTMLElement && !shelf.contains(from)) takenFrom = from;
   });
-  const inst = startInstance(assetsUrl, shelf, 400);
+  const inst = startInstance(assetsUrl, shelf, lastSize.height);
   const ready = new Promise<void>((resolve) => {
     inst.onSend = (message: unknown) => {
       if (message !== "ready" && !inst.failed) return;
-      setTimeout(() => {
+      // ready once its first frames are drawn too: the page is idle again (a viewer that has
+      // just said "ready" still draws for a while, and a page opened then would wait for it)
+      afterIdle(() => {
         if (shelf.contains(document.activeElement) && takenFrom && document.body.contains(takenFrom)) takenFrom.focus();
         if (inst.failed) {
           shelf.remove();
           if (spare?.inst === inst) spare = null;
         } else setWarm(true);
         resolve();
-      }, 0);
+      });
     };
   });
   spare = { assetsUrl, inst, shelf, ready };
   return ready;
+}
+
+/** ``fn`` once the page has been idle twice (at most ~4 s later where it never is). */
+function afterIdle(fn: () => void) {
+  const idle = (then: () => void) =>
+    "requestIdleCallback" in window ? window.requestIdleCallback(() => then(), { timeout: 2000 }) : setTimeout(then, 200);
+  idle(() => idle(fn));
 }
 
 /** The spare viewer started for these assets, if any: the caller owns it from now on. */
@@ -117,7 +129,9 @@ function takeSpare(assetsUrl: string): Instance | null {
   return inst;
 }
 
-export type ViewerTiming = { ready_ms?: number; first_data_ms?: number; recording_open_ms?: number };
+/** ms since the page opened: the recording asked for, its answer began, the first piece given
+ * to the viewer, the viewer ready, the recording open in it */
+export type ViewerTiming = { request_ms?: number; response_ms?: number; ready_ms?: number; first_data_ms?: number; recording_open_ms?: number };
 
 export function RerunViewer({ assetsUrl, sourceUrl, live, onTiming }: {
   assetsUrl: string;
@@ -136,7 +150,7 @@ export function RerunViewer({ assetsUrl, sourceUrl, live, onTiming }: {
     const report = () => { onTiming?.({ ...timing }); (window as unknown as { __viewerTiming?: ViewerTiming }).__viewerTiming = { ...timing }; };
     const abort = new AbortController();
     let cancelled = false;
-    let viewing = false;  // the viewer is ready: the pieces go to it as they come
+    let viewing = false;  // the viewer is ready and its recording asked for
     shown += 1;
     const fail = (why: string) => { if (!cancelled) { setProblem(why); setState("error"); } };
 
@@ -148,24 +162,25 @@ export function RerunViewer({ assetsUrl, sourceUrl, live, onTiming }: {
     // the spare, made ready in the background, moved here; else a viewer started here
     const height = el.clientHeight || 520;
     const adopted = takeSpare(assetsUrl);
+    (window as unknown as { __viewerAdopted?: boolean }).__viewerAdopted = adopted !== null;
     const inst = adopted ?? startInstance(assetsUrl, el, height);
     if (adopted) {
       el.append(adopted.el);
       resize(adopted, "auto", height);
     }
 
-    // the recording is fetched at once, while the viewer may still be starting: what arrives
-    // before it is ready waits here, in order
-    const pending: ArrayBuffer[] = [];
+    // the recording is asked for once the viewer is ready, and each piece given to it as it
+    // comes (a burst of pieces at once holds the page for as long as the viewer decodes them)
     const deliver = (buffer: ArrayBuffer) => {
-      if (!viewing) { pending.push(buffer); return; }
       // the widget reads `buffers[0].buffer`: a buffer of exactly this piece
       for (const h of inst.handlers["msg:custom"] ?? []) h({ type: "rrd" }, [{ buffer }]);
     };
     const stream = async () => {
       const token = tokenStore.get();
+      timing.request_ms = performance.now();
       const r = await fetch(sourceUrl, { headers: token ? { Authorization: `Bearer ${token}` } : {}, signal: abort.signal, cache: "no-store" });
       if (!r.ok || !r.body) throw new Error(`the recording could not be read (HTTP ${r.status})`);
+      timing.response_ms = performance.now();
       const reader = r.body.getReader();
       const framer = new RrdFramer();
       for (;;) {
@@ -177,14 +192,13 @@ export function RerunViewer({ assetsUrl, sourceUrl, live, onTiming }: {
         deliver(piece.buffer as ArrayBuffer);
       }
     };
-    stream().catch((e: unknown) => fail(String(e instanceof Error ? e.message : e)));
 
     const begin = () => {
       if (viewing || cancelled) return;
       viewing = true;
       timing.ready_ms = performance.now(); report();
       setState("ready");
-      for (const buffer of pending.splice(0)) deliver(buffer);
+      stream().catch((e: unknown) => fail(String(e instanceof Error ? e.message : e)));
     };
     inst.onSend = (message: unknown) => {
       if (message === "ready") begin();
@@ -196,6 +210,7 @@ export function RerunViewer({ assetsUrl, sourceUrl, live, onTiming }: {
     else if (inst.ready) begin();
 
     return () => {
+      if (el.clientWidth > 0 && el.clientHeight > 0) lastSize = { width: el.clientWidth, height: el.clientHeight };
       cancelled = true;
       abort.abort();
       inst.onSend = () => undefined;
