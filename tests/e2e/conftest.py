@@ -63,10 +63,29 @@ def server(
             s.stop()
 
 
+#: how much lower the browser's scheduling priority is than the server's (nice)
+BROWSER_NICE = 10
+
+
+@pytest.fixture(scope="session")
+def chromium(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """Debian's Chromium, started at a lower priority than the server under test.
+
+    In a clinic the therapist's browser runs on another machine than the service. Here both
+    share two cores, and the live view drawn through SwiftShader (no GPU) takes all the CPU it
+    is given: the server then answered the viewer's request late and its heartbeats went out
+    late (measured: 251 ms without a heartbeat, 413 ms without a worker's beat). At nice 10 the
+    browser still has every cycle the server does not use."""
+    wrapper = tmp_path_factory.mktemp("chromium") / "chromium"
+    wrapper.write_text(f'#!/bin/sh\nexec nice -n {BROWSER_NICE} {CHROMIUM} "$@"\n')
+    wrapper.chmod(0o755)
+    return str(wrapper)
+
+
 @pytest.fixture(scope="module")
-def browser() -> Iterator[Browser]:
+def browser(chromium: str) -> Iterator[Browser]:
     with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        b = p.chromium.launch(executable_path=chromium, headless=True, args=ARGS)
         try:
             yield b
         finally:
