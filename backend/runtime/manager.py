@@ -60,12 +60,12 @@ from backend.runtime.channel import (
 )
 from backend.runtime.live import LiveViews, SessionRecording
 from backend.runtime.pacing import Pacer, SharedEstop, speed_factor
-from backend.runtime.procstate import peer_state
+from backend.runtime.procstate import BusyGrace
 from backend.runtime.relay import Action, CommandRelay, RelayedCommand
 from backend.runtime.spool import read_spool, spools
 from backend.runtime.units import UnitLocks
 from backend.runtime.writer import SessionWriter, import_spool
-from backend.sim.loop import LoopHooks, StopFlag
+from backend.sim.loop import StopFlag
 from backend.sim.messages import Chunk, End, Event, Message, StatusChange, TrialDone
 from backend.sim.results import TrialRecord
 from backend.viz.recording import STATE_NAMES
@@ -279,7 +279,7 @@ class SessionRun:
         raise NotImplementedError
 
 
-class ThreadSessionRun(SessionRun):
+class ThreadSessionRun(SessionRun, worker_module.SessionPlayer):
     """The loop as a thread of the service (``SESSION_RUNTIME=thread``), and its writer."""
 
     runtime: Runtime = "thread"
@@ -393,18 +393,7 @@ class ThreadSessionRun(SessionRun):
         return True
 
     def _run_loop(self) -> None:
-        status, reason = worker_module.play_session(
-            self.config,
-            LoopHooks(
-                pace=self.pacer,
-                stop=self.flag,
-                sink=self._sink,
-                on_event=self._on_event,
-                on_trial=self._on_trial,
-                on_protective_stop=self._on_protective_stop,
-            ),
-        )
-        self.pacer.finish()
+        status, reason = self.play(self.config)
         end = End(status, reason)
         follow(self.live, self.spec, end)
         self.writer.queue.put(end)  # the one blocking put, after the loop
@@ -520,7 +509,6 @@ class ProcessSessionRun(SessionRun):
         self._paused = False
         self.failure: str | None = None  # why the supervisor ended the session
         self.heartbeat_gap_s: float | None = 0.0
-        self._grace_logged = False
         self._supervisor = threading.Thread(
             target=self._supervise, name=f"session-{session_id}-supervisor", daemon=True
         )
@@ -594,6 +582,19 @@ class ProcessSessionRun(SessionRun):
         conn = self._conn
         got_end = False
         closed = False
+        # a silent worker whose threads are runnable is starved by the machine, not hung: it
+        # has until WORKER_BUSY_GRACE_S in all; stopped (SIGSTOP) or all asleep: hung now
+        grace = BusyGrace(
+            self.proc.pid or 0,
+            WORKER_BUSY_GRACE_S,
+            lambda silent: log.warning(
+                "session %s: nothing from the device worker for %.0f ms, but it is working: "
+                "waiting up to %.0f ms",
+                self.session_id,
+                1e3 * silent,
+                1e3 * WORKER_BUSY_GRACE_S,
+            ),
+        )
         last_heard = time.monotonic()
         next_heartbeat = last_sent = 0.0
         while True:
@@ -633,7 +634,7 @@ class ProcessSessionRun(SessionRun):
             if late > worker_module.OVERSLEEP_S:
                 last_heard += late  # this thread was not running: not the worker's silence
             silent = time.monotonic() - last_heard
-            if silent > WORKER_SILENCE_S and not self._worker_busy(silent):
+            if silent > WORKER_SILENCE_S and not grace.allows(silent):
                 self.failure = (
                     f"the device worker stopped answering (nothing heard for "
                     f"{1e3 * silent:.0f} ms) and was ended"
@@ -642,24 +643,6 @@ class ProcessSessionRun(SessionRun):
                 self.proc.join(1.0)
                 break
         return got_end
-
-    def _worker_busy(self, silent: float) -> bool:
-        """A silent worker whose threads are runnable is starved by the machine, not hung: it
-        has until WORKER_BUSY_GRACE_S in all. Stopped (SIGSTOP) or all asleep: hung now."""
-        if silent >= WORKER_BUSY_GRACE_S or self.pid is None:
-            return False
-        if peer_state(self.pid) != "runnable":
-            return False
-        if not self._grace_logged:
-            self._grace_logged = True
-            log.warning(
-                "session %s: nothing from the device worker for %.0f ms, but it is working: "
-                "waiting up to %.0f ms",
-                self.session_id,
-                1e3 * silent,
-                1e3 * WORKER_BUSY_GRACE_S,
-            )
-        return True
 
     def _receive(self, report: object) -> bool:
         """Take one of the worker's reports; True for the session's end."""

@@ -17,6 +17,7 @@ cores). Linux can: every thread's scheduler state is in ``/proc/<pid>/task/<tid>
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from typing import Literal
 
 PeerState = Literal["stopped", "runnable", "sleeping", "gone", "unknown"]
@@ -56,3 +57,24 @@ def peer_state(pid: int) -> PeerState:
     if "R" in letters:
         return "runnable"
     return "sleeping"
+
+
+class BusyGrace:
+    """A watchdog's grace for a silent peer that is busy, not hung.
+
+    :meth:`allows` is True while ``pid``'s silence is shorter than ``grace_s`` and one of its
+    threads is runnable (working, or waiting for a CPU); a stopped or all-asleep peer has none.
+    ``say(silent_s)`` is called the first time the grace is given (the watchdog logs it)."""
+
+    def __init__(self, pid: int, grace_s: float, say: Callable[[float], None]) -> None:
+        self.pid = pid
+        self.grace_s = grace_s
+        self._say: Callable[[float], None] | None = say
+
+    def allows(self, silent_s: float) -> bool:
+        if silent_s >= self.grace_s or peer_state(self.pid) != "runnable":
+            return False
+        say, self._say = self._say, None
+        if say is not None:
+            say(silent_s)
+        return True

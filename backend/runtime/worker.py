@@ -55,7 +55,7 @@ from backend.runtime.channel import (
     raise_priority,
 )
 from backend.runtime.pacing import Pacer, SharedEstop, speed_factor
-from backend.runtime.procstate import peer_state
+from backend.runtime.procstate import BusyGrace
 from backend.runtime.spool import SpoolHeader, write_spool
 from backend.sim import signal_codec
 from backend.sim.loop import LoopHooks, StopFlag
@@ -78,20 +78,49 @@ BUSY_LOOK_S = 0.01
 EXIT_DONE, EXIT_SPOOLED, EXIT_FAILED = 0, 3, 4
 
 
-def play_session(config: SessionConfig, hooks: LoopHooks) -> tuple[str, str | None]:
-    """Play a session's protocol through ``hooks`` (either runtime); its end: the session's
-    status and why. A protective stop ends ``stopped`` with its reason, a failure ``failed``."""
-    c = config
-    try:
-        result = run_protocol(
-            c.task, c.sim_profile, c.controller, trials=c.trials, seed=c.seed, hooks=hooks,
-            **c.params,
-        )  # fmt: skip
-    except Exception as exc:  # a failure of the loop ends the session as failed
-        return "failed", f"{type(exc).__name__}: {exc}"
-    if result.status == "protective_stop":
-        return "stopped", f"protective stop: {result.stop_reason}"
-    return result.status, result.stop_reason
+class SessionPlayer:
+    """What plays a session's protocol, in either runtime (the thread runtime's session run and
+    the device worker): its pacer and stop flag, and the loop's hooks as methods."""
+
+    pacer: Pacer
+    flag: StopFlag
+
+    def _sink(self, trial_index: int, block: dict) -> bool:  # type: ignore[type-arg]
+        raise NotImplementedError
+
+    def _on_event(self, ev: Event) -> None:
+        raise NotImplementedError
+
+    def _on_trial(self, rec: TrialRecord) -> None:
+        raise NotImplementedError
+
+    def _on_protective_stop(self, reason: str) -> bool:
+        raise NotImplementedError
+
+    def play(self, config: SessionConfig) -> tuple[str, str | None]:
+        """Play the protocol through this player's hooks; its end: the session's status and why.
+        A protective stop ends ``stopped`` with its reason, a failure ``failed``."""
+        hooks = LoopHooks(
+            pace=self.pacer,
+            stop=self.flag,
+            sink=self._sink,
+            on_event=self._on_event,
+            on_trial=self._on_trial,
+            on_protective_stop=self._on_protective_stop,
+        )
+        c = config
+        try:
+            result = run_protocol(
+                c.task, c.sim_profile, c.controller, trials=c.trials, seed=c.seed, hooks=hooks,
+                **c.params,
+            )  # fmt: skip
+        except Exception as exc:  # a failure of the loop ends the session as failed
+            return "failed", f"{type(exc).__name__}: {exc}"
+        finally:
+            self.pacer.finish()
+        if result.status == "protective_stop":
+            return "stopped", f"protective stop: {result.stop_reason}"
+        return result.status, result.stop_reason
 
 
 class Outbox:
@@ -160,7 +189,7 @@ class Outbox:
             return not self._unstored
 
 
-class Worker:
+class Worker(SessionPlayer):
     def __init__(self, args: WorkerArgs, conn: Connection, estop: SharedEstop) -> None:
         self.args = args
         self.conn = conn
@@ -171,7 +200,6 @@ class Worker:
         self.orphaned: str | None = None  # why the service counts as gone
         self.t_s = 0.0
         self.done = threading.Event()
-        self._grace_logged = False
         self._listener = threading.Thread(target=self._listen, name="worker-listener", daemon=True)
         self._sender = threading.Thread(target=self._send, name="worker-sender", daemon=True)
 
@@ -223,18 +251,7 @@ class Worker:
         self._listener.start()
         c = self.args.config
         self._sync_estop()  # pressed while the worker started: the first tick applies zero
-        status, reason = play_session(
-            c,
-            LoopHooks(
-                pace=self.pacer,
-                stop=self.flag,
-                sink=self._sink,
-                on_event=self._on_event,
-                on_trial=self._on_trial,
-                on_protective_stop=self._on_protective_stop,
-            ),
-        )
-        self.pacer.finish()
+        status, reason = self.play(c)
         if self.orphaned:
             status = "interrupted"
         self.outbox.put(End(status, reason), 0.0)
@@ -299,6 +316,19 @@ class Worker:
 
     def _listen(self) -> None:
         timeout = self.args.heartbeat_timeout_s
+        # a silent service whose threads are runnable is starved by the machine, not hung: it
+        # has until SERVICE_BUSY_GRACE_S in all; stopped (SIGSTOP) or all asleep: hung now
+        grace = BusyGrace(
+            self.args.service_pid,
+            SERVICE_BUSY_GRACE_S,
+            lambda silent: log.warning(
+                "session %s: no heartbeat for %.0f ms, but the service is working: waiting up "
+                "to %.0f ms",
+                self.args.session_id,
+                1e3 * silent,
+                1e3 * SERVICE_BUSY_GRACE_S,
+            ),
+        )
         last_heard = time.monotonic()
         next_beat = last_heard
         deadline = last_heard + timeout  # the heartbeat is overdue after this
@@ -326,31 +356,13 @@ class Worker:
                 deadline += late
             if now > deadline:
                 silent = now - last_heard
-                if not self._service_busy(silent):
+                if not grace.allows(silent):
                     self._orphan(f"no heartbeat from the service for {1e3 * silent:.0f} ms")
                     return
                 deadline = now + BUSY_LOOK_S  # working, or waiting for a CPU: look again soon
             if now >= next_beat:
                 self._beat()
                 next_beat = now + HEARTBEAT_PERIOD_S
-
-    def _service_busy(self, silent: float) -> bool:
-        """A silent service whose threads are runnable is starved by the machine, not hung: it
-        has until SERVICE_BUSY_GRACE_S in all. Stopped (SIGSTOP) or all asleep: hung now."""
-        if silent >= SERVICE_BUSY_GRACE_S:
-            return False
-        if peer_state(self.args.service_pid) != "runnable":
-            return False
-        if not self._grace_logged:
-            self._grace_logged = True
-            log.warning(
-                "session %s: no heartbeat for %.0f ms, but the service is working: waiting up "
-                "to %.0f ms",
-                self.args.session_id,
-                1e3 * silent,
-                1e3 * SERVICE_BUSY_GRACE_S,
-            )
-        return True
 
     # -- the sender ------------------------------------------------------------------------
 

@@ -75,8 +75,8 @@ let spare: { assetsUrl: string; inst: Instance; shelf: HTMLDivElement; ready: Pr
 
 /**
  * Start a viewer in the background and keep it ready, hidden, for the next live page (one at a
- * time), unless a viewer is shown now. It cannot take the keyboard focus meanwhile (its shelf is inert); should it have taken
- * it all the same, the focus goes back to whatever had it just before.
+ * time), unless a viewer is shown now. It cannot take the keyboard focus meanwhile: its shelf
+ * is inert (nothing inside an inert subtree can be focused, not even by the viewer's own call).
  */
 export function prewarmViewer(assetsUrl: string): Promise<void> {
   if (spare?.assetsUrl === assetsUrl) return spare.ready;
@@ -86,11 +86,6 @@ export function prewarmViewer(assetsUrl: string): Promise<void> {
   shelf.inert = true;
   shelf.style.cssText = `position:fixed;left:-10000px;top:0;width:${lastSize.width}px;height:${lastSize.height}px;overflow:hidden;`;
   document.body.append(shelf);
-  let takenFrom: HTMLElement | null = null;
-  shelf.addEventListener("focusin", (e) => {
-    const from = (e as FocusEvent).relatedTarget;
-    if (!takenFrom && from instanceof HTMLElement && !shelf.contains(from)) takenFrom = from;
-  });
   const inst = startInstance(assetsUrl, shelf, lastSize.height);
   const ready = new Promise<void>((resolve) => {
     inst.onSend = (message: unknown) => {
@@ -98,7 +93,6 @@ export function prewarmViewer(assetsUrl: string): Promise<void> {
       // ready once its first frames are drawn too: the page is idle again (a viewer that has
       // just said "ready" still draws for a while, and a page opened then would wait for it)
       afterIdle(() => {
-        if (shelf.contains(document.activeElement) && takenFrom && document.body.contains(takenFrom)) takenFrom.focus();
         if (inst.failed) {
           shelf.remove();
           if (spare?.inst === inst) spare = null;
