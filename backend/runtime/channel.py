@@ -31,6 +31,10 @@ WORKER_SILENCE_S = 0.4
 #: (``backend.runtime.procstate``). A stopped or sleeping silent peer gets no grace.
 SERVICE_BUSY_GRACE_S = 1.0
 WORKER_BUSY_GRACE_S = 2.0
+#: a new worker's first word may take this long: the process is forked, re-imports the
+#: service's main module (``multiprocessing``'s spawn preparation) and starts its threads, and
+#: no assistance is given before its loop runs. The silence watchdog starts at its first word.
+WORKER_START_TIMEOUT_S = 15.0
 #: the scheduling priority (nice) asked for the device workers and the supervisors' threads,
 #: ahead of a browser or a report on the same machine; refused without CAP_SYS_NICE, then
 #: they run at the service's own priority (docs/operations.md)

@@ -46,6 +46,7 @@ from backend.runtime.channel import (
     HEARTBEAT_PERIOD_S,
     WORKER_BUSY_GRACE_S,
     WORKER_SILENCE_S,
+    WORKER_START_TIMEOUT_S,
     Command,
     Delivery,
     Heartbeat,
@@ -433,6 +434,10 @@ def worker_context() -> Any:
     with _context_lock:
         if _context is None:
             ctx = multiprocessing.get_context("forkserver")
+            # each worker still runs the service's main script again before its first word
+            # (multiprocessing's spawn preparation; CPython 3.11's fork server never preloads
+            # it): cheap for ``reachassist``, up to seconds under a heavy main (pytest), hence
+            # WORKER_START_TIMEOUT_S
             ctx.set_forkserver_preload(["backend.runtime.worker"])
             _context = ctx
         return _context
@@ -509,6 +514,8 @@ class ProcessSessionRun(SessionRun):
         self._paused = False
         self.failure: str | None = None  # why the supervisor ended the session
         self.heartbeat_gap_s: float | None = 0.0
+        #: how long the worker took from its start to its first word (None: not yet)
+        self.start_s: float | None = None
         self._supervisor = threading.Thread(
             target=self._supervise, name=f"session-{session_id}-supervisor", daemon=True
         )
@@ -595,7 +602,9 @@ class ProcessSessionRun(SessionRun):
                 1e3 * WORKER_BUSY_GRACE_S,
             ),
         )
-        last_heard = time.monotonic()
+        last_heard = started = time.monotonic()
+        # until its first word the worker is starting, not silent (WORKER_START_TIMEOUT_S)
+        heard = False
         next_heartbeat = last_sent = 0.0
         while True:
             now = time.monotonic()
@@ -616,6 +625,8 @@ class ProcessSessionRun(SessionRun):
                         if time.monotonic() >= next_heartbeat or not conn.poll(0):
                             break
                     last_heard = time.monotonic()
+                    if not heard:
+                        heard, self.start_s = True, last_heard - started
                     continue
             except (EOFError, OSError):
                 closed = True
@@ -634,6 +645,16 @@ class ProcessSessionRun(SessionRun):
             if late > worker_module.OVERSLEEP_S:
                 last_heard += late  # this thread was not running: not the worker's silence
             silent = time.monotonic() - last_heard
+            if not heard:
+                if silent > WORKER_START_TIMEOUT_S:
+                    self.failure = (
+                        f"the device worker did not start within {WORKER_START_TIMEOUT_S:.0f} s"
+                        " and was ended"
+                    )
+                    self.proc.kill()
+                    self.proc.join(1.0)
+                    break
+                continue
             if silent > WORKER_SILENCE_S and not grace.allows(silent):
                 self.failure = (
                     f"the device worker stopped answering (nothing heard for "

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -25,6 +27,7 @@ from backend.models import (
     TrialEvent,
     User,
 )
+from backend.runtime import manager as manager_module
 from backend.runtime.manager import (
     RUNTIMES,
     Pacer,
@@ -309,3 +312,55 @@ def test_as_fast_as_possible_waits_for_a_slow_writer_instead_of_stopping(
     mgr.wait(sid, timeout=120)
     assert status(factory, sid) == ("completed", None)
     assert run.misses == 0
+
+
+def _stopped_before_its_first_word(
+    factory: sessionmaker[OrmSession], mgr: SessionManager
+) -> tuple[int, Any]:
+    """A process-runtime session whose worker was stopped (SIGSTOP) before it said a word: as a
+    worker the machine is slow to start. Tried again if the worker spoke first (a race)."""
+    for attempt in range(5):
+        sid = configure(factory, trials=1, mrn=f"S{attempt}")
+        run = mgr.start(sid)
+        os.kill(run.pid, signal.SIGSTOP)
+        time.sleep(0.05)  # a word sent just before the stop is received by now
+        if run.start_s is None:
+            return sid, run
+        os.kill(run.pid, signal.SIGCONT)
+        mgr.wait(sid, timeout=120)
+    pytest.fail("the worker spoke before it could be stopped, five times")
+
+
+def test_a_worker_slow_to_start_is_not_taken_for_a_hung_one(
+    factory: sessionmaker[OrmSession], tmp_path: Path
+) -> None:
+    """Its silence watchdog (400 ms for a stopped worker) starts at the worker's first word; before
+    it, the worker has WORKER_START_TIMEOUT_S to start (no assistance is given meanwhile)."""
+    mgr = SessionManager(factory, runtime="process", spool_dir=tmp_path / "spool")
+    sid, run = _stopped_before_its_first_word(factory, mgr)
+    time.sleep(1.5)  # well past the watchdog of a worker that had spoken
+    assert status(factory, sid)[0] == "running"
+    os.kill(run.pid, signal.SIGCONT)
+    mgr.wait(sid, timeout=120)
+    assert status(factory, sid) == ("completed", None)
+    assert run.start_s is not None and run.start_s >= 1.5
+
+
+def test_a_worker_that_never_starts_fails_its_session_in_words(
+    factory: sessionmaker[OrmSession], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(manager_module, "WORKER_START_TIMEOUT_S", 1.0)
+    mgr = SessionManager(factory, runtime="process", spool_dir=tmp_path / "spool")
+    sid, run = _stopped_before_its_first_word(factory, mgr)
+    t0 = time.monotonic()
+    mgr.wait(sid, timeout=30)
+    assert time.monotonic() - t0 < 5.0
+    assert status(factory, sid) == (
+        "failed",
+        "the device worker did not start within 1 s and was ended",
+    )
+    assert run.proc.exitcode == -signal.SIGKILL
+    nxt = configure(factory, trials=1, mrn="NEXT")  # the unit is free again
+    mgr.start(nxt)
+    mgr.wait(nxt, timeout=120)
+    assert status(factory, nxt) == ("completed", None)
