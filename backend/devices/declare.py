@@ -255,16 +255,24 @@ class MeasureInfo:
 
     label: str
     unit: str
-    help: str
+    help: str  # in a therapist's words
     fmt: str  # a format spec: ".2f", "d", "s", "b" (yes/no)
     level: Level = "clinical"
+    source: str = ""  # where it comes from in the papers (research detail, help text)
 
 
 def measure(
-    label: str, unit: str, help: str, fmt: str = ".2f", *, level: Level = "clinical"
+    label: str,
+    unit: str,
+    help: str,
+    fmt: str = ".2f",
+    *,
+    level: Level = "clinical",
+    source: str = "",
 ) -> Any:
     """A dataclass field that is a stored result (see the module docstring)."""
-    return dataclasses.field(metadata={"measure": MeasureInfo(label, unit, help, fmt, level)})
+    info = MeasureInfo(label, unit, help, fmt, level, source)
+    return dataclasses.field(metadata={"measure": info})
 
 
 @dataclass(frozen=True)

@@ -116,6 +116,8 @@ class Patient(Base):
     affected_side: Mapped[str] = mapped_column(String(10))
     diagnosis: Mapped[str] = mapped_column(Text, default="")
     onset_months: Mapped[int] = mapped_column(Integer, default=0)
+    #: the virtual patient (cohort id) the simulation plays for this patient
+    sim_profile: Mapped[str | None] = mapped_column(String(16), default=None)
     therapist_id: Mapped[int] = mapped_column(ForeignKey("user.id"), index=True)
     archived_at: Mapped[datetime | None] = mapped_column(default=None)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)

@@ -256,7 +256,7 @@ def session_report(data: SessionData) -> bytes:
     advanced = [cols[0], *(c for c in cols if c.level == "advanced")]
     generated = data.generated_at or datetime.now(UTC)
     story: list[Any] = [
-        Paragraph(f"Rehabilitation session report - session {s.id}", st["h1"]),
+        Paragraph(f"Session report: {_esc(p.display_name)} (MRN {_esc(p.mrn)})", st["h1"]),
         Paragraph(
             f"Session date {_when(s.started_at or s.created_at)}; "
             f"report generated {_when(generated)}",
@@ -283,7 +283,7 @@ def session_report(data: SessionData) -> bytes:
                 [
                     f"{title}s",
                     f"{len(data.trials)} of {s.trials_planned}",
-                    "Virtual patient",
+                    "Simulated profile",
                     f"{s.sim_profile or '-'} (seed {s.seed})",
                 ],
             ],
@@ -333,7 +333,7 @@ def session_report(data: SessionData) -> bytes:
     header = (
         f"{p.display_name} - MRN {p.mrn} - session {s.id} - {_when(s.started_at or s.created_at)}"
     )
-    return _build(story, header, f"Session {s.id} report")
+    return _build(story, header, f"Session {s.id} report - {p.display_name} (MRN {p.mrn})")
 
 
 def patient_report(progress: PatientProgress) -> bytes:

@@ -25,7 +25,13 @@ class SessionCreate(InputModel):
         default=None, ge=1, le=100, description="default 10 (T1 + 9); six laps for circle_tracking"
     )
     speed: Literal["realtime", "as_fast_as_possible"] | float = "realtime"
-    sim_profile: str = Field(min_length=2, max_length=16, description="a cohort id: P07, S01")
+    sim_profile: str | None = Field(
+        default=None,
+        min_length=2,
+        max_length=16,
+        description="the virtual patient, a cohort id (P07, S01); default: the patient's own "
+        "simulated profile",
+    )
     seed: int = Field(default=0, ge=0, le=2**31 - 1)
 
     @field_validator("speed")
@@ -49,6 +55,15 @@ class SessionPublic(BaseModel):
     trials: int
     speed: str
     sim_profile: str | None
+    patient_sim_profile: str | None = Field(
+        description="the patient's own simulated profile now (another than sim_profile: the "
+        "session was run with a different virtual patient)"
+    )
+    assistance_max: float | None = Field(
+        description="the most assistance the session could give (tau0, the force limit): what "
+        '"% of max" refers to'
+    )
+    assistance_unit: str = Field(description="the unit of assistance_max: N·m, N")
     seed: int
     status: SessionStatus
     status_reason: str | None

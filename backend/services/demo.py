@@ -60,6 +60,7 @@ def seed_demo(db: Db, settings: Settings) -> DemoData | None:
                     f"ARAT-adapted rating {vp.clinical_rating}). {vp.rating_note}"
                 ).strip(),
                 onset_months=6,
+                sim_profile=vp.id,
             ),
         )
     db.commit()

@@ -23,8 +23,13 @@ _FIELDS = (
     "affected_side",
     "diagnosis",
     "onset_months",
+    "sim_profile",
     "therapist_id",
 )
+
+
+#: what an update may clear with null
+NULLABLE = frozenset({"sim_profile"})
 
 
 def public(p: Patient) -> PatientPublic:
@@ -121,7 +126,7 @@ def update_patient(db: Db, user: User, patient_id: int, data: PatientUpdate) -> 
             raise ConflictError("therapist_id cannot be empty")
         _check_therapist(db, user, changes["therapist_id"])
     for k, v in changes.items():
-        if v is None:
+        if v is None and k not in NULLABLE:
             raise ConflictError(f"{k} cannot be empty")
         setattr(p, k, v)
     db.flush()

@@ -10,7 +10,6 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
-from backend.devices.registry import device
 from backend.models import ClinicalAssessment, Patient, Session, Trial, User
 from backend.reports.data import (
     AssessmentRow,
@@ -27,7 +26,7 @@ from backend.reports.profiles import report_of
 from backend.reports.summary import headline_mean
 from backend.schemas.assessment import MAX_SCORE
 from backend.services.patients import get_patient
-from backend.services.sessions import get_session, virtual_patient_of
+from backend.services.sessions import assistance_limit, get_session, virtual_patient_of
 from backend.services.trials import signal_units, trial_signals, trials_of, trials_of_patient
 
 PLOT_POINTS = 3000  # the representative trial's signals are decimated to about this many
@@ -60,21 +59,8 @@ def _trial(t: Trial) -> TrialRow:
     )
 
 
-def _limit(s: Session) -> tuple[float, str]:
-    """The device's assistance maximum of this session and its unit (the parameter the
-    device's profile names: tau0, the force limit), what "% of max" refers to."""
-    name = report_of(s.device).profile.limit_param
-    if name is None:
-        return 0.0, ""
-    spec = device(s.device)
-    fields = {f.name: f for f in spec.params.describe(s.task)}
-    f = fields.get(name)
-    value = s.params.get(name, f.default if f is not None else 0.0)
-    return float(value or 0.0), f.info.unit if f is not None else ""
-
-
 def _info(db: Db, s: Session) -> SessionInfo:
-    limit, unit = _limit(s)
+    limit, unit = assistance_limit(s)
     return SessionInfo(
         id=s.id,
         device=s.device,

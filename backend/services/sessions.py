@@ -58,7 +58,13 @@ def create_session(db: Db, user: User, data: SessionCreate) -> Session:
     except ProtocolError as exc:
         raise InvalidSessionError(str(exc)) from None
     trials, params = proto.trials, proto.params_dict()
-    prof = _profile(db, data.sim_profile, spec)
+    cohort_id = data.sim_profile or patient.sim_profile
+    if cohort_id is None:
+        raise InvalidSessionError(
+            f"patient {patient.mrn} has no simulated profile: choose a virtual patient "
+            "(sim_profile)"
+        )
+    prof = _profile(db, cohort_id, spec)
     row = Session(
         patient_id=patient.id,
         therapist_id=user.id,
@@ -117,8 +123,24 @@ def virtual_patient_of(db: Db, row: Session) -> str | None:
     return prof.cohort_id if prof else None
 
 
+def assistance_limit(s: Session) -> tuple[float, str]:
+    """The session's assistance maximum and its unit (the parameter its device's report profile
+    names: tau0, the force limit): what "% of max" refers to. (0, "") for a device without one."""
+    from backend.devices.registry import device
+
+    spec = device(s.device)
+    name = spec.report.limit_param
+    if name is None:
+        return 0.0, ""
+    fields = {f.name: f for f in spec.params.describe(s.task)}
+    f = fields.get(name)
+    value = s.params.get(name, f.default if f is not None else 0.0)
+    return float(value or 0.0), f.info.unit if f is not None else ""
+
+
 def public(db: Db, row: Session) -> SessionPublic:
     patient = db.get(Patient, row.patient_id)  # from the identity map after the first
+    limit, unit = assistance_limit(row)
     return SessionPublic(
         id=row.id,
         patient_id=row.patient_id,
@@ -132,6 +154,9 @@ def public(db: Db, row: Session) -> SessionPublic:
         trials=row.trials,
         speed=row.speed,
         sim_profile=virtual_patient_of(db, row),
+        patient_sim_profile=patient.sim_profile if patient else None,
+        assistance_max=limit or None,
+        assistance_unit=unit,
         seed=row.seed,
         status=SessionStatus(row.status),
         status_reason=row.status_reason,

@@ -39,10 +39,10 @@ class ExoTrialResult:
     q_rms: float = measure(
         "Movement error",
         "",
-        "Quality of movement: RMS error against a healthy movement "
-        "(seed 1 section III.B; 0 = healthy).",
+        "Quality of movement: RMS error against a healthy movement (0 = healthy).",
         ".3f",
         level="advanced",
+        source="seed 1 section III.B",
     )
     theta_t: float = measure(
         "Time score",
@@ -61,9 +61,10 @@ class ExoTrialResult:
     fa: float = measure(
         "Functional ability",
         "0-4",
-        "The fuzzy estimate of functional ability (seed 1 eqs. "
-        "3-6; 4 = normal function, on the ARAT's scale).",
+        "0: could not do the task; 4: as fast and as accurate as the healthy reference "
+        "(the ARAT's 0-3 levels of time and of movement quality, combined).",
         ".2f",
+        source="the fuzzy estimate of seed 1 eqs. 3-6",
     )
     time_level: int = measure(
         "ARAT time level", "0-3", "The ARAT level of the completion time.", "d", level="advanced"
@@ -83,7 +84,11 @@ class ExoTrialResult:
         level="advanced",
     )
     tau_aan_nm: float = measure(
-        "Assistance set", "N·m", "The assistance torque set for this trial (seed 1 eq. 7).", ".2f"
+        "Assistance set",
+        "N·m",
+        "The assistance torque set for this trial from the last functional ability.",
+        ".2f",
+        source="seed 1 eq. 7",
     )
     mean_torque_nm: float = measure(
         "Mean assistance", "N·m", "Mean torque while the device assisted.", ".2f"
@@ -128,8 +133,9 @@ class CircleLapResult:
     mae_mm: float = measure(
         "Mean distance from the path",
         "mm",
-        "Mean distance of the hand from the circle (MAE, eq. 34, as a mean norm).",
+        "Mean distance of the hand from the circle.",
         ".1f",
+        source="MAE, seed 2 eq. 34, as a mean norm",
     )
     max_deviation_mm: float = measure(
         "Largest distance from the path",
@@ -140,49 +146,56 @@ class CircleLapResult:
     anaf_n: float = measure(
         "Mean guiding force",
         "N",
-        "Mean force pulling the hand back to the path (ANAF, eq. 35, as a mean norm).",
+        "Mean force pulling the hand back to the path.",
         ".2f",
+        source="ANAF, seed 2 eq. 35, as a mean norm",
     )
     ataf_n: float = measure(
         "Mean pushing force",
         "N",
-        "Mean force pushing the hand along the path (ATAF, eq. 36, as a mean norm).",
+        "Mean force pushing the hand along the path.",
         ".2f",
+        source="ATAF, seed 2 eq. 36, as a mean norm",
     )
     mse_mm2: float = measure(
         "MAE as in the paper",
         "mm²",
-        "Mean squared distance from the path (eq. 34 as written).",
+        "Mean squared distance from the path.",
         ".1f",
         level="advanced",
+        source="seed 2 eq. 34 as written",
     )
     anaf_sq_n2: float = measure(
         "ANAF as in the paper",
         "N²",
-        "Mean squared normal force (eq. 35 as written).",
+        "Mean squared normal force.",
         ".2f",
         level="advanced",
+        source="seed 2 eq. 35 as written",
     )
     ataf_sq_n2: float = measure(
         "ATAF as in the paper",
         "N²",
-        "Mean squared tangential force (eq. 36 as written).",
+        "Mean squared tangential force.",
         ".2f",
         level="advanced",
+        source="seed 2 eq. 36 as written",
     )
     mean_k_ani: float = measure(
         "Mean normal stiffness",
         "N/m",
-        "Mean stiffness of the normal field (eq. 26).",
+        "Mean stiffness of the normal field.",
         ".0f",
         level="advanced",
+        source="seed 2 eq. 26",
     )
     mean_k_ati: float = measure(
         "Mean tangential gain",
         "0-1",
-        "Mean gain of the tangential field (eq. 30).",
+        "Mean gain of the tangential field.",
         ".2f",
         level="advanced",
+        source="seed 2 eq. 30",
     )
     assisted_time_s: float = measure(
         "Time assisted", "s", "How long the device's force on the hand was 0.2 N or more.", ".1f"

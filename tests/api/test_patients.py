@@ -78,6 +78,8 @@ def test_create_read_update_archive(app_client: tuple[TestClient, dict]) -> None
         ("affected_side", "up", "affected_side"),
         ("onset_months", -1, "onset_months"),
         ("nickname", "Bob", "nickname"),
+        ("sim_profile", "P99", "sim_profile"),
+        ("sim_profile", "P0<script>", "sim_profile"),
     ],
 )
 def test_bad_input_is_a_422_with_the_field_named(
@@ -88,6 +90,35 @@ def test_bad_input_is_a_422_with_the_field_named(
     assert r.status_code == 422
     assert any(where in err["loc"] for err in r.json()["detail"])
     assert c.get("/api/v1/patients", headers=h["t1"]).json()["total"] == 0  # nothing stored
+
+
+def test_the_simulated_profile_is_kept_preselected_by_a_session_and_can_be_cleared(
+    app_client: tuple[TestClient, dict],
+) -> None:
+    c, h = app_client
+    r = c.post("/api/v1/patients", json={**GOOD, "sim_profile": "p05"}, headers=h["t1"])
+    assert r.status_code == 201 and r.json()["sim_profile"] == "P05"  # the cohort's spelling
+    pid = r.json()["id"]
+    base = {"patient_id": pid, "device": "exoskeleton", "task": "table_to_mouth"}
+    r = c.post("/api/v1/sessions", json={**base, "controller": "fasf_aan"}, headers=h["t1"])
+    assert r.status_code == 201, r.text
+    assert (r.json()["sim_profile"], r.json()["patient_sim_profile"]) == ("P05", "P05")
+    other = {**base, "controller": "fasf_aan", "sim_profile": "P07"}
+    r = c.post("/api/v1/sessions", json=other, headers=h["t1"])
+    assert (r.json()["sim_profile"], r.json()["patient_sim_profile"]) == ("P07", "P05")
+    # the end effector does not offer P05: its session must name one
+    ee = {"patient_id": pid, "device": "end_effector", "task": "circle_tracking"}
+    r = c.post("/api/v1/sessions", json={**ee, "controller": "motion_trend"}, headers=h["t1"])
+    assert r.status_code == 422 and "P05 is not one of the end effector's" in r.json()["detail"]
+    r = c.patch(f"/api/v1/patients/{pid}", json={"sim_profile": None}, headers=h["t1"])
+    assert r.status_code == 200 and r.json()["sim_profile"] is None
+    r = c.post("/api/v1/sessions", json={**base, "controller": "fasf_aan"}, headers=h["t1"])
+    assert r.status_code == 422
+    assert r.json()["detail"] == (
+        "patient MRN-0001 has no simulated profile: choose a virtual patient (sim_profile)"
+    )
+    r = c.patch(f"/api/v1/patients/{pid}", json={"sim_profile": "S02"}, headers=h["t1"])
+    assert r.status_code == 200 and r.json()["sim_profile"] == "S02"
 
 
 def test_duplicate_mrn_is_a_409(app_client: tuple[TestClient, dict]) -> None:

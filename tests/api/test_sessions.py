@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import time
 from typing import Any
 
@@ -194,6 +195,23 @@ def test_devices_show_which_session_uses_them(ctx: tuple) -> None:
     c.post(f"/api/v1/sessions/{second['id']}/stop", headers=h["t1"])
     c.post(f"/api/v1/sessions/{sid}/stop", headers=h["t1"])
     wait_for(c, h["t1"], sid, {"stopped"}, timeout=30)
+
+
+def test_measures_speak_in_words_and_keep_the_papers_in_their_source(ctx: tuple) -> None:
+    """What a therapist reads of a measure (its help) names no equation; where it comes from in
+    the papers is its ``source``. A session says its assistance maximum (the "% of max")."""
+    c, h, pid = ctx
+    devs = {d["id"]: d for d in c.get("/api/v1/devices", headers=h["t1"]).json()}
+    for d in devs.values():
+        for m in d["measures"]:
+            assert not re.search(r"\beqs?\.|seed \d|Table \d|Fig\.", m["help"]), m
+    fa = next(m for m in devs["exoskeleton"]["measures"] if m["name"] == "fa")
+    assert fa["unit"] == "0-4" and fa["help"].startswith(
+        "0: could not do the task; 4: as fast and as accurate as the healthy reference"
+    )
+    assert fa["source"] == "the fuzzy estimate of seed 1 eqs. 3-6"
+    s = c.post("/api/v1/sessions", json=body(pid, params={"tau0": 2.5}), headers=h["t1"]).json()
+    assert (s["assistance_max"], s["assistance_unit"]) == (2.5, "N·m")
 
 
 def test_active_sessions_are_only_the_callers_running_or_paused_ones(ctx: tuple) -> None:

@@ -18,7 +18,7 @@ from backend.services.demo import DEMO_EMAIL, DEMO_PASSWORD
 from tests.serving import Server
 
 ROOT = Path(__file__).resolve().parents[2]
-HEAD = "0005_trial_measures"
+HEAD = "0006_patient_sim_profile"
 
 
 def test_defaults_use_embedded_sqlite(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
@@ -64,6 +64,38 @@ def test_migrations_apply(database_url: str) -> None:
     engine.dispose()
 
 
+def test_the_demo_patients_of_an_older_database_are_linked_to_their_profiles(
+    database_url: str,
+) -> None:
+    """Migration 0006 links DEMO-Pxx (demo data made before it) to the cohort entry Pxx."""
+    settings = Settings(DATABASE_URL=database_url)
+    upgrade_database(settings, "0005_trial_measures")
+    engine = make_engine(settings)
+    with engine.begin() as conn:
+        uid = conn.execute(
+            text(
+                'insert into "user" (email, full_name, role, hashed_password, is_active, '
+                "created_at) values ('o@x.example', 'O', 'therapist', 'x', true, "
+                "CURRENT_TIMESTAMP) returning id"
+            )
+        ).scalar()
+        for mrn in ("DEMO-P05", "CLINIC-7"):
+            conn.execute(
+                text(
+                    "insert into patient (mrn, display_name, birth_year, sex, weight_kg, "
+                    "height_cm, affected_side, diagnosis, onset_months, therapist_id, "
+                    "created_at, updated_at) values (:mrn, 'X', 1960, 'male', 70, 170, "
+                    "'left', '', 0, :uid, CURRENT_TIMESTAMP, CURRENT_TIMESTAMP)"
+                ),
+                {"mrn": mrn, "uid": uid},
+            )
+    upgrade_database(settings)
+    with engine.connect() as conn:
+        rows = dict(conn.execute(text("select mrn, sim_profile from patient")).all())
+    engine.dispose()
+    assert rows == {"DEMO-P05": "P05", "CLINIC-7": None}
+
+
 def test_sqlite_pragmas_and_parent_folder(tmp_path: Path) -> None:
     settings = Settings(DATABASE_URL=f"sqlite:///{tmp_path / 'sub' / 'ra.db'}")
     upgrade_database(settings)
@@ -99,6 +131,8 @@ def test_serve_demo_creates_the_demo_therapist_and_cohort_once(tmp_path: Path) -
         page = httpx.get(f"{server.base}/api/v1/patients?limit=100", headers=h).json()
         mrns = sorted(p["mrn"] for p in page["items"])
         assert mrns == [f"DEMO-P{i:02d}" for i in range(1, 16)]
+        # each linked to the virtual patient it was made from (its sessions preselect it)
+        assert all(p["sim_profile"] == p["mrn"].removeprefix("DEMO-") for p in page["items"])
     finally:
         out = server.output()
     assert DEMO_EMAIL in out and DEMO_PASSWORD in out  # the credentials are printed

@@ -63,6 +63,7 @@ def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, serv
     page.get_by_label("Affected side").select_option("right")
     page.get_by_label("Time since onset").fill("7")
     page.get_by_label("Diagnosis").fill("ischaemic stroke, right hemiparesis")
+    page.get_by_label("Simulated profile").select_option("P07")
     page.get_by_role("button", name="Create patient").click()
     expect(page.locator("#weight_kg-error")).to_have_text("Weight must be from 20 to 300 kg")
     expect(page.get_by_label("Weight")).to_be_focused()
@@ -89,16 +90,21 @@ def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, serv
     page.get_by_label("Task").select_option("table_to_mouth")
     expect(page.get_by_label("Maximum assistance")).to_have_value("3.5")  # paper default
     expect(page.get_by_test_id("param-tau0")).to_contain_text("at functional ability 0")
-    page.get_by_label("Virtual patient").select_option("P07")
+    # whose session it is, and the patient's own simulated profile preselected
+    expect(page.get_by_role("heading", name="New session for A. B. (MRN BR-0001)")).to_be_visible()
+    expect(page.get_by_label("Simulated profile")).to_have_value("P07")
+    expect(page.get_by_test_id("profile-warning")).to_have_count(0)
     page.get_by_label("Number of trials").fill("3")
     page.get_by_label("Speed").select_option("as_fast_as_possible")
     shot(page, "new-session")
     page.get_by_role("button", name="Create and start").click()
 
     expect(page).to_have_url(re.compile(r"/sessions/\d+/live"))
+    expect(page.get_by_role("heading", level=1)).to_contain_text("A. B. (MRN BR-0001)")
     expect(page.get_by_test_id("session-status")).to_have_text("Completed", timeout=120_000)
     shot(page, "live-finished")
     page.get_by_role("link", name="Results").click()
+    expect(page.get_by_role("heading", level=1)).to_contain_text("A. B. (MRN BR-0001)")
     table = page.get_by_test_id("trials-table")
     expect(table.locator("tbody tr")).to_have_count(3)
     expect(table).to_contain_text("evaluation")
@@ -110,6 +116,14 @@ def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, serv
     expect(page.get_by_test_id("research-table")).to_contain_text("Movement error")
     for chart in ("fa-chart", "assist-chart", "trial-angle-chart", "trial-torque-chart"):
         expect(page.get_by_test_id(chart).locator("canvas")).to_be_visible(timeout=30_000)
+    # FA explained in words beside its chart; the assistance axis to the session's maximum
+    expect(page.get_by_test_id("fa-chart").get_by_test_id("chart-explain")).to_have_text(
+        "Functional ability (0-4): 0: could not do the task; 4: as fast and as accurate as the "
+        "healthy reference (the ARAT's 0-3 levels of time and of movement quality, combined)."
+    )
+    expect(page.get_by_test_id("assist-chart").get_by_test_id("chart-explain")).to_contain_text(
+        "the most the device could give in this session, 3.5 N·m (100 %)"
+    )
     shot(page, "results")
     # every export of the session page downloads (the token goes in a header, not the URL)
     downloads(
@@ -241,6 +255,56 @@ def test_a_circle_tracking_sessions_results_show_lap_measures(page: Page, server
     expect(page.get_by_test_id("sessions-table")).to_contain_text(
         f"Mean distance from the path: {mean:.1f} mm"
     )
+
+
+def test_the_session_form_is_for_the_right_patient_and_warns_before_another_profile(
+    page: Page, server: Server
+) -> None:
+    """DEMO-P05's form preselects P05 (not P07 for everyone); another profile needs a
+    confirmation, and the session's pages then say whose it is and that the profile differs."""
+    with api(server) as c:
+        pid = c.get("/patients", params={"q": "DEMO-P05"}).json()["items"][0]["id"]
+        before = len(c.get("/sessions", params={"patient_id": pid}).json())
+    login(page)
+    page.goto(f"/patients/{pid}")
+    expect(page.get_by_test_id("patient-sim-profile")).to_have_text("P05")
+    page.get_by_role("link", name="New session").click()
+    expect(
+        page.get_by_role("heading", name="New session for Demo patient P05 (MRN DEMO-P05)")
+    ).to_be_visible()
+    profile = page.get_by_label("Simulated profile")
+    for task in ("table_to_mouth", "pick_and_place"):
+        page.get_by_label("Task").select_option(task)
+        expect(profile).to_have_value("P05")
+    expect(page.get_by_test_id("profile-warning")).to_have_count(0)
+    profile.select_option("P07")
+    warning = page.get_by_test_id("profile-warning")
+    expect(warning).to_contain_text("the session will simulate P07, not P05")
+    shot(page, "new-session-other-profile")
+    page.get_by_role("button", name="Create only").click()  # not confirmed: refused
+    expect(warning).to_contain_text("Confirm that this session runs with P07")
+    expect(page).to_have_url(re.compile(r"/sessions/new$"))
+    with api(server) as c:
+        assert len(c.get("/sessions", params={"patient_id": pid}).json()) == before
+    # the circle task's device does not offer P05: nothing is preselected, a choice is asked
+    page.get_by_label("Task").select_option("circle_tracking")
+    expect(profile).to_have_value("")
+    expect(page.locator("#profile-hint")).to_contain_text("P05, is not one the end effector offers")
+    page.get_by_label("Task").select_option("pick_and_place")
+    expect(profile).to_have_value("P05")
+    profile.select_option("P07")
+    page.get_by_label("Run this session with P07 anyway").check()
+    page.get_by_role("button", name="Create only").click()
+    expect(page).to_have_url(re.compile(r"/sessions/\d+/live"))
+    title = page.get_by_role("heading", level=1)
+    expect(title).to_contain_text("Demo patient P05 (MRN DEMO-P05)")
+    expect(title).to_contain_text("simulated profile P07 (not the patient's own, P05)")
+    sid = int(page.url.split("/")[-2])
+    with api(server) as c:
+        s = c.get(f"/sessions/{sid}").json()
+        assert (s["sim_profile"], s["patient_sim_profile"]) == ("P07", "P05")
+    page.goto(f"/sessions/{sid}")
+    expect(page.get_by_role("heading", level=1)).to_contain_text("Demo patient P05 (MRN DEMO-P05)")
 
 
 def test_an_invalid_tau0_is_refused_in_the_form(page: Page, server: Server) -> None:

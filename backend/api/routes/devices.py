@@ -30,6 +30,7 @@ class MeasurePublic(BaseModel):
         description='a format: ".2f" (2 decimals), "d" (integer), "s" (text), "b" (yes/no)'
     )
     level: str = Field(description="clinical: for the therapist; advanced: research detail")
+    source: str = Field(description="where it comes from in the papers (for the help text)")
     type: str = Field(description="float, int, bool or str")
 
     @classmethod

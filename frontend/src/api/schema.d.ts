@@ -796,12 +796,12 @@ export interface components {
         EndEffectorTrialPublic: {
             /**
              * Anaf N
-             * @description Mean guiding force [N]: Mean force pulling the hand back to the path (ANAF, eq. 35, as a mean norm).
+             * @description Mean guiding force [N]: Mean force pulling the hand back to the path.
              */
             anaf_n?: number | null;
             /**
              * Anaf Sq N2
-             * @description ANAF as in the paper [N²]: Mean squared normal force (eq. 35 as written).
+             * @description ANAF as in the paper [N²]: Mean squared normal force.
              */
             anaf_sq_n2?: number | null;
             /**
@@ -811,12 +811,12 @@ export interface components {
             assisted_time_s?: number | null;
             /**
              * Ataf N
-             * @description Mean pushing force [N]: Mean force pushing the hand along the path (ATAF, eq. 36, as a mean norm).
+             * @description Mean pushing force [N]: Mean force pushing the hand along the path.
              */
             ataf_n?: number | null;
             /**
              * Ataf Sq N2
-             * @description ATAF as in the paper [N²]: Mean squared tangential force (eq. 36 as written).
+             * @description ATAF as in the paper [N²]: Mean squared tangential force.
              */
             ataf_sq_n2?: number | null;
             /** Completed */
@@ -846,7 +846,7 @@ export interface components {
             lap_time_s?: number | null;
             /**
              * Mae Mm
-             * @description Mean distance from the path [mm]: Mean distance of the hand from the circle (MAE, eq. 34, as a mean norm).
+             * @description Mean distance from the path [mm]: Mean distance of the hand from the circle.
              */
             mae_mm?: number | null;
             /**
@@ -856,17 +856,17 @@ export interface components {
             max_deviation_mm?: number | null;
             /**
              * Mean K Ani
-             * @description Mean normal stiffness [N/m]: Mean stiffness of the normal field (eq. 26).
+             * @description Mean normal stiffness [N/m]: Mean stiffness of the normal field.
              */
             mean_k_ani?: number | null;
             /**
              * Mean K Ati
-             * @description Mean tangential gain [0-1]: Mean gain of the tangential field (eq. 30).
+             * @description Mean tangential gain [0-1]: Mean gain of the tangential field.
              */
             mean_k_ati?: number | null;
             /**
              * Mse Mm2
-             * @description MAE as in the paper [mm²]: Mean squared distance from the path (eq. 34 as written).
+             * @description MAE as in the paper [mm²]: Mean squared distance from the path.
              */
             mse_mm2?: number | null;
             /** Params Hash */
@@ -932,7 +932,7 @@ export interface components {
             device: "exoskeleton";
             /**
              * Fa
-             * @description Functional ability [0-4]: The fuzzy estimate of functional ability (seed 1 eqs. 3-6; 4 = normal function, on the ARAT's scale).
+             * @description Functional ability [0-4]: 0: could not do the task; 4: as fast and as accurate as the healthy reference (the ARAT's 0-3 levels of time and of movement quality, combined).
              */
             fa?: number | null;
             /** Id */
@@ -963,7 +963,7 @@ export interface components {
             peak_torque_nm?: number | null;
             /**
              * Q Rms
-             * @description Movement error: Quality of movement: RMS error against a healthy movement (seed 1 section III.B; 0 = healthy).
+             * @description Movement error: Quality of movement: RMS error against a healthy movement (0 = healthy).
              */
             q_rms?: number | null;
             /**
@@ -986,7 +986,7 @@ export interface components {
             t_start_s: number;
             /**
              * Tau Aan Nm
-             * @description Assistance set [N·m]: The assistance torque set for this trial (seed 1 eq. 7).
+             * @description Assistance set [N·m]: The assistance torque set for this trial from the last functional ability.
              */
             tau_aan_nm?: number | null;
             /**
@@ -1063,6 +1063,11 @@ export interface components {
              * @description the field of the device's trial schema
              */
             name: string;
+            /**
+             * Source
+             * @description where it comes from in the papers (for the help text)
+             */
+            source: string;
             /**
              * Type
              * @description float, int, bool or str
@@ -1158,6 +1163,11 @@ export interface components {
              */
             sex: "female" | "male" | "other" | "unknown";
             /**
+             * Sim Profile
+             * @description the virtual patient the simulation plays for this patient (a cohort id: P07, S01); a new session preselects it
+             */
+            sim_profile?: string | null;
+            /**
              * Therapist Id
              * @description default: the creating therapist
              */
@@ -1226,6 +1236,11 @@ export interface components {
              * @enum {string}
              */
             sex: "female" | "male" | "other" | "unknown";
+            /**
+             * Sim Profile
+             * @description the virtual patient the simulation plays for this patient (a cohort id: P07, S01); a new session preselects it
+             */
+            sim_profile?: string | null;
             /** Therapist Id */
             therapist_id: number;
             /**
@@ -1250,6 +1265,11 @@ export interface components {
             onset_months?: number | null;
             /** Sex */
             sex?: ("female" | "male" | "other" | "unknown") | null;
+            /**
+             * Sim Profile
+             * @description the virtual patient the simulation plays for this patient (a cohort id: P07, S01); a new session preselects it
+             */
+            sim_profile?: string | null;
             /** Therapist Id */
             therapist_id?: number | null;
             /** Weight Kg */
@@ -1337,9 +1357,9 @@ export interface components {
             seed: number;
             /**
              * Sim Profile
-             * @description a cohort id: P07, S01
+             * @description the virtual patient, a cohort id (P07, S01); default: the patient's own simulated profile
              */
-            sim_profile: string;
+            sim_profile?: string | null;
             /**
              * Speed
              * @default realtime
@@ -1354,6 +1374,16 @@ export interface components {
         };
         /** SessionPublic */
         SessionPublic: {
+            /**
+             * Assistance Max
+             * @description the most assistance the session could give (tau0, the force limit): what "% of max" refers to
+             */
+            assistance_max: number | null;
+            /**
+             * Assistance Unit
+             * @description the unit of assistance_max: N·m, N
+             */
+            assistance_unit: string;
             controller: components["schemas"]["Controller"];
             /** Controller Version */
             controller_version: string;
@@ -1385,6 +1415,11 @@ export interface components {
              * @description the patient's medical record number
              */
             patient_mrn: string;
+            /**
+             * Patient Sim Profile
+             * @description the patient's own simulated profile now (another than sim_profile: the session was run with a different virtual patient)
+             */
+            patient_sim_profile: string | null;
             /** Seed */
             seed: number;
             /** Sim Model Version */

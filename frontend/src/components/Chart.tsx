@@ -17,9 +17,13 @@ type Props = {
   integerX?: boolean;
   /** the y axis's fixed range (a score's declared scale); otherwise from 0 when every value is >= 0 */
   yRange?: [number, number];
+  /** the second axis's fixed range (a share: 0-100 %) */
+  y2Range?: [number, number];
+  /** a one-line explanation of what the chart shows, under its title */
+  explain?: string;
 };
 
-export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240, testId, integerX = false, yRange }: Props) {
+export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240, testId, integerX = false, yRange, y2Range, explain }: Props) {
   const box = useRef<HTMLDivElement>(null);
   useEffect(() => {
     const el = box.current;
@@ -37,6 +41,7 @@ export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240,
           : nonNegative
             ? { y: { range: (_u: uPlot, _min: number, max: number): uPlot.Range.MinMax => [0, max > 0 ? max * 1.05 : 1] } }
             : {}),
+        ...(y2Range ? { y2: { range: y2Range } } : {}),
       },
       axes: [
         { label: xLabel, ...(integerX ? { incrs: [1, 2, 5, 10, 20, 50, 100] } : {}) },
@@ -62,10 +67,10 @@ export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240,
       ro.disconnect();
       plot.destroy();
     };
-  }, [x, series, xLabel, yLabel, y2Label, height, integerX, yRange]);
+  }, [x, series, xLabel, yLabel, y2Label, height, integerX, yRange, y2Range]);
   return (
     <figure className="chart" data-testid={testId}>
-      <figcaption>{title}</figcaption>
+      <figcaption>{title}{explain ? <span className="hint explain" data-testid="chart-explain">{explain}</span> : null}</figcaption>
       {x.length === 0 ? <p className="muted">No data yet.</p> : <div ref={box} role="img" aria-label={title} />}
     </figure>
   );

@@ -46,3 +46,19 @@ export const TASK_WORDS: Record<string, string> = {
   table_to_mouth: "Table to mouth (elbow)",
   circle_tracking: "Circle tracking (end effector)",
 };
+
+type SessionNames = { id: number; task: string; patient_display_name: string; patient_mrn: string; sim_profile?: string | null; patient_sim_profile?: string | null };
+
+/** Whose session it is, first: the patient's name and MRN, then the task. */
+export function sessionTitle(s: SessionNames): string {
+  return `${s.patient_display_name} (MRN ${s.patient_mrn}) — ${TASK_WORDS[s.task] ?? s.task}`;
+}
+
+/** The simulated profile as a detail, and whether it is the patient's own. */
+export function profileDetail(s: SessionNames): string {
+  if (!s.sim_profile) return "no simulated profile";
+  if (s.patient_sim_profile && s.patient_sim_profile !== s.sim_profile) {
+    return `simulated profile ${s.sim_profile} (not the patient's own, ${s.patient_sim_profile})`;
+  }
+  return `simulated profile ${s.sim_profile}`;
+}

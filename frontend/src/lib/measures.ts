@@ -50,3 +50,21 @@ export function range(m: Measure, values: (number | null)[]): [number, number] {
   const top = Math.max(0, ...values.filter((v): v is number => v !== null));
   return [0, top > 0 ? top * 1.1 : 1];
 }
+
+/** What a measure means, in a line: "Functional ability (0-4): 0: could not do the task; ...". */
+export function explained(m: Measure): string {
+  return `${heading(m)}: ${m.help}`;
+}
+
+/** A measure's help text: its meaning, then where it comes from in the papers. */
+export function helpText(m: Measure): string {
+  return m.source ? `${m.help} Source: ${m.source}.` : m.help;
+}
+
+/** The assistance axis, honest: from 0 to the most the device could give (the session's maximum,
+ * or the device's limit), or higher if a value is (a share: 0-100 %). */
+export function assistRange(limit: number | null, values: (number | null)[]): [number, number] {
+  const top = Math.max(0, ...values.filter((v): v is number => v !== null));
+  const max = limit && limit > 0 ? limit : top > 0 ? top * 1.05 : 1;
+  return [0, Math.max(max, top)];
+}

@@ -85,6 +85,7 @@ export type PatientForm = {
   diagnosis: string;
   onset_months: string;
   therapist_id: string;
+  sim_profile: string;
 };
 
 export const emptyPatient: PatientForm = {
@@ -98,6 +99,7 @@ export const emptyPatient: PatientForm = {
   diagnosis: "",
   onset_months: "0",
   therapist_id: "",
+  sim_profile: "",
 };
 
 function numberIn(text: string, lo: number, hi: number, label: string, unit: string, integer = false): string | null {

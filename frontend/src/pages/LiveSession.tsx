@@ -3,7 +3,7 @@ import { Link, useParams } from "react-router-dom";
 import { api, errorMessage, tokenStore, type Schemas, type Session } from "../api/client";
 import { RerunViewer } from "../components/RerunViewer";
 import { StatusPanel, type LiveMessage } from "../components/StatusPanel";
-import { STATUS_WORDS, TERMINAL } from "../lib/format";
+import { profileDetail, sessionTitle, STATUS_WORDS, TERMINAL } from "../lib/format";
 import { useDevice } from "../lib/useDevice";
 
 type Viewer = Schemas["ViewerInfo"];
@@ -90,7 +90,7 @@ export function LiveSessionPage() {
   return (
     <div className="live">
       <div className="title-row">
-        <h1>Session {id}{session ? <span className="muted"> — {session.task}, {session.controller}, {session.sim_profile}</span> : null}</h1>
+        <h1>{session ? <>{sessionTitle(session)} <span className="muted">— session {id}, {profileDetail(session)}</span></> : `Session ${id}`}</h1>
         <span className={`badge status-${status}`} data-testid="session-status">{status ? STATUS_WORDS[status] ?? status : "…"}</span>
       </div>
       <div className="controls" role="group" aria-label="Session controls">

@@ -1,7 +1,8 @@
 import { useEffect, useMemo, useState, type FormEvent } from "react";
 import { useNavigate, useParams } from "react-router-dom";
-import { api, errorMessage, type ProtocolOption } from "../api/client";
+import { api, errorMessage } from "../api/client";
 import { ParamInput } from "../components/ParamInput";
+import { usePatient, useProtocols } from "../lib/queries";
 import { initialText, parseParam } from "../lib/validation";
 
 type Values = Record<string, string | boolean | string[]>;
@@ -15,26 +16,25 @@ const GROUPS: [string, string][] = [
 export function NewSessionPage() {
   const patientId = Number(useParams().id);
   const navigate = useNavigate();
-  const [options, setOptions] = useState<ProtocolOption[] | null>(null);
+  const protocols = useProtocols();
+  const patientQuery = usePatient(patientId);
+  const options = protocols.data ?? null;
+  const patient = patientQuery.data ?? null;
   const [task, setTask] = useState("table_to_mouth");
   const [controller, setController] = useState("fasf_aan");
   const [values, setValues] = useState<Values>({});
   const [errors, setErrors] = useState<Record<string, string | null>>({});
   const [trials, setTrials] = useState("10");
-  const [profile, setProfile] = useState("P07");
+  // the patient's own simulated profile when the task's device offers it; else none until the
+  // therapist chooses (never a silent default of another patient's profile)
+  const [profile, setProfile] = useState("");
+  const [otherProfileConfirmed, setOtherProfileConfirmed] = useState(false);
   const [speedMode, setSpeedMode] = useState<"realtime" | "factor" | "as_fast_as_possible">("realtime");
   const [factor, setFactor] = useState("10");
   const [seed, setSeed] = useState("0");
   const [serverError, setServerError] = useState<string | null>(null);
-  const [loadError, setLoadError] = useState<string | null>(null);
+  const loadError = protocols.error?.message ?? patientQuery.error?.message ?? null;
   const [busy, setBusy] = useState(false);
-
-  useEffect(() => {
-    api.GET("/api/v1/protocols").then(({ data, error }) => {
-      if (data) setOptions(data);
-      else setLoadError(errorMessage(error, "The session options could not be loaded"));
-    });
-  }, []);
 
   const option = useMemo(() => options?.find((o) => o.task === task) ?? null, [options, task]);
 
@@ -46,9 +46,17 @@ export function NewSessionPage() {
     setErrors({});
     setTrials(String(option.trials_default));
     if (!option.controllers.some((c) => c.name === controller)) setController(option.controllers[0].name);
-    if (!option.profiles.some((p) => p.id === profile)) setProfile(option.profiles[0].id);
     // eslint-disable-next-line react-hooks/exhaustive-deps
   }, [option]);
+
+  const own = patient?.sim_profile ?? null;
+  const offersOwn = Boolean(option && own && option.profiles.some((p) => p.id === own));
+  useEffect(() => {
+    if (!option || !patient) return;
+    setProfile(offersOwn && own ? own : "");
+    setOtherProfileConfirmed(false);
+  }, [option, patient, own, offersOwn]);
+  const otherProfile = Boolean(profile && own && profile !== own);
 
   function change(name: string, v: string | boolean | string[]) {
     setValues({ ...values, [name]: v });
@@ -72,6 +80,8 @@ export function NewSessionPage() {
     if (speedMode === "factor" && !(Number.isFinite(fx) && fx >= 0.1 && fx <= 1000)) found.speed = "The speed factor must be from 0.1 to 1000";
     const sd = Number(seed);
     if (!Number.isInteger(sd) || sd < 0) found.seed = "The seed must be a whole number ≥ 0";
+    if (!profile) found.profile = "Choose the simulated profile (virtual patient) for this session";
+    else if (otherProfile && !otherProfileConfirmed) found["profile-confirm"] = `Confirm that this session runs with ${profile}, not ${own}, the patient's own profile`;
     setErrors(found);
     setServerError(null);
     const first = Object.entries(found).find(([, m]) => m);
@@ -103,14 +113,14 @@ export function NewSessionPage() {
   }
 
   if (loadError) return <p className="error" role="alert">{loadError}</p>;
-  if (!options || !option) return <p role="status" className="muted">Loading session options…</p>;
+  if (!options || !option || !patient) return <p role="status" className="muted">Loading session options…</p>;
   const advanced = option.fields.filter((f) => f.level === "advanced");
   const inputs = (fs: typeof option.fields) => (
     <div className="grid-form">{fs.map((f) => <ParamInput key={f.name} field={f} value={values[f.name] ?? ""} error={errors[f.name] ?? null} onChange={(v) => change(f.name, v)} />)}</div>
   );
   return (
     <>
-      <h1>New session</h1>
+      <h1>New session <span className="muted">for {patient.display_name} (MRN {patient.mrn})</span></h1>
       <form onSubmit={(e) => submit(e, true)} noValidate aria-label="New session">
         <fieldset className="grid-form">
           <legend>Task and device</legend>
@@ -123,11 +133,26 @@ export function NewSessionPage() {
             <select id="controller" value={controller} onChange={(e) => setController(e.target.value)}>
               {option.controllers.map((c) => <option key={c.name} value={c.name}>{c.label}</option>)}
             </select></div>
-          <div className="field"><label htmlFor="profile">Virtual patient</label>
-            <select id="profile" value={profile} onChange={(e) => setProfile(e.target.value)}>
-              {option.profiles.map((p) => <option key={p.id} value={p.id}>{p.id} — {p.description}{p.clinical_rating != null ? `, rating ${p.clinical_rating}` : ""}</option>)}
+          <div className={`field ${errors.profile || errors["profile-confirm"] ? "invalid" : ""}`}><label htmlFor="profile">Simulated profile</label>
+            <select id="profile" value={profile} onChange={(e) => { setProfile(e.target.value); setOtherProfileConfirmed(false); }} aria-invalid={Boolean(errors.profile)} aria-describedby="profile-hint">
+              {!profile ? <option value="">Choose…</option> : null}
+              {option.profiles.map((p) => <option key={p.id} value={p.id}>{p.id}{p.id === own ? " (this patient's profile)" : ""} — {p.description}{p.clinical_rating != null ? `, rating ${p.clinical_rating}` : ""}</option>)}
             </select>
-            <p className="hint">The simulated person in the device (seed-1 cohort P01–P15, healthy H00; seed-2 subjects S01–S08).</p></div>
+            <p className="hint" id="profile-hint">
+              {own
+                ? offersOwn
+                  ? `The virtual patient that stands in for ${patient.display_name} in the simulated device: ${own}.`
+                  : `${patient.display_name}'s profile, ${own}, is not one the ${option.device_label.toLowerCase()} offers: choose one for this session.`
+                : `${patient.display_name} has no simulated profile yet (set it on the patient's record): choose one for this session.`}
+            </p>
+            {errors.profile ? <p className="error" role="alert">{errors.profile}</p> : null}
+            {otherProfile ? (
+              <div className="warning" role="alert" data-testid="profile-warning">
+                <p>This is not {patient.display_name}'s profile: the session will simulate {profile}, not {own}.</p>
+                <label className="check"><input id="profile-confirm" type="checkbox" checked={otherProfileConfirmed} onChange={(e) => setOtherProfileConfirmed(e.target.checked)} /> Run this session with {profile} anyway</label>
+                {errors["profile-confirm"] ? <p className="error">{errors["profile-confirm"]}</p> : null}
+              </div>
+            ) : null}</div>
           <div className={`field ${errors.trials ? "invalid" : ""}`}><label htmlFor="trials">Number of {option.result_noun}s</label>
             <input id="trials" inputMode="numeric" value={trials} onChange={(e) => setTrials(e.target.value)} aria-invalid={Boolean(errors.trials)} aria-describedby="trials-hint" />
             <p className="hint" id="trials-hint">{option.trials_help}</p>

@@ -3,7 +3,7 @@ import { Link, useParams } from "react-router-dom";
 import { api, download, errorMessage, type Assessment, type Device, type Measure, type Patient, type Session, type Trial } from "../api/client";
 import { Chart } from "../components/Chart";
 import { dateTime, num, STATUS_WORDS, TERMINAL } from "../lib/format";
-import { formatted, heading, isScale, measure, numberOf, range } from "../lib/measures";
+import { explained, formatted, heading, isScale, measure, numberOf, range } from "../lib/measures";
 
 /** Today's date where the therapist is (YYYY-MM-DD; toISOString's is Greenwich's). */
 function localToday(): string {
@@ -142,6 +142,7 @@ export function PatientPage() {
         <div><dt>Height</dt><dd>{num(patient.height_cm, 0, "cm")}</dd></div>
         <div><dt>Affected side</dt><dd>{patient.affected_side}</dd></div>
         <div><dt>Since onset</dt><dd>{patient.onset_months} months</dd></div>
+        <div><dt>Simulated profile</dt><dd data-testid="patient-sim-profile">{patient.sim_profile ?? "none yet"}</dd></div>
         <div className="wide"><dt>Diagnosis</dt><dd>{patient.diagnosis || "—"}</dd></div>
       </dl>
       <div className="actions">
@@ -154,7 +155,7 @@ export function PatientPage() {
         {across.perDevice.length === 0 ? <p className="muted">No results yet.</p> : null}
         {across.perDevice.map(({ d, head, x, values, series }) => (
           <div className="charts" key={d.id}>
-            <Chart testId={`patient-${head.name}-chart`} title={`${head.label} per ${d.result_noun}, ${d.label.toLowerCase()} sessions`} x={x} xLabel={`${d.result_noun} (all sessions)`} integerX yLabel={heading(head)} yRange={range(head, values)}
+            <Chart testId={`patient-${head.name}-chart`} title={`${head.label} per ${d.result_noun}, ${d.label.toLowerCase()} sessions`} x={x} xLabel={`${d.result_noun} (all sessions)`} integerX yLabel={heading(head)} yRange={range(head, values)} explain={explained(head)}
               series={[{ label: head.label, values, color: "#1565c0", unit: head.unit }]} />
             <Chart testId={`patient-assist-${d.id}-chart`} title={`Assistance per ${d.result_noun}, ${d.label.toLowerCase()} sessions`} x={x} xLabel={`${d.result_noun} (all sessions)`} integerX
               yLabel={`assistance (${[...new Set(series.map((s) => s.unit))].join(", ")})`} series={series} />

@@ -1,6 +1,7 @@
 import { useEffect, useState, type FormEvent } from "react";
 import { useNavigate, useParams } from "react-router-dom";
 import { api, errorMessage, type Schemas } from "../api/client";
+import { allProfiles, useProtocols } from "../lib/queries";
 import { emptyPatient, validatePatient, type PatientForm } from "../lib/validation";
 
 type Errors = Partial<Record<keyof PatientForm, string>>;
@@ -26,6 +27,7 @@ export function PatientFormPage() {
   const [therapists, setTherapists] = useState<Schemas["UserPublic"][]>([]);
   const [loading, setLoading] = useState(editing);
   const [busy, setBusy] = useState(false);
+  const profiles = allProfiles(useProtocols().data ?? []);
 
   useEffect(() => {
     api.GET("/api/v1/auth/therapists").then(({ data }) => data && setTherapists(data));
@@ -43,6 +45,7 @@ export function PatientFormPage() {
           diagnosis: data.diagnosis ?? "",
           onset_months: String(data.onset_months ?? 0),
           therapist_id: String(data.therapist_id),
+          sim_profile: data.sim_profile ?? "",
         });
       } else setServerError(errorMessage(error, "The patient could not be loaded"));
       setLoading(false);
@@ -74,6 +77,7 @@ export function PatientFormPage() {
       diagnosis: form.diagnosis.trim(),
       onset_months: Number(form.onset_months),
       therapist_id: form.therapist_id ? Number(form.therapist_id) : undefined,
+      sim_profile: form.sim_profile || null,
     };
     setBusy(true);
     const r = editing
@@ -119,6 +123,12 @@ export function PatientFormPage() {
         </Row>
         <Row id="diagnosis" label="Diagnosis" error={errors.diagnosis}>
           <textarea {...aria("diagnosis")} rows={2} value={form.diagnosis} onChange={set("diagnosis")} />
+        </Row>
+        <Row id="sim_profile" label="Simulated profile" error={errors.sim_profile} hint="The virtual patient that stands in for this patient in the simulated devices; a new session preselects it.">
+          <select {...aria("sim_profile")} value={form.sim_profile} onChange={set("sim_profile")}>
+            <option value="">None yet</option>
+            {profiles.map((p) => <option key={p.id} value={p.id}>{p.id} — {p.description}{p.clinical_rating != null ? `, rating ${p.clinical_rating}` : ""}</option>)}
+          </select>
         </Row>
         <Row id="therapist_id" label="Assigned therapist" error={errors.therapist_id}>
           <select {...aria("therapist_id")} value={form.therapist_id} onChange={set("therapist_id")}>

@@ -2,8 +2,8 @@ import { useEffect, useMemo, useState } from "react";
 import { Link, useParams } from "react-router-dom";
 import { api, download, errorMessage, type Measure, type Session, type Trial } from "../api/client";
 import { Chart, type Series } from "../components/Chart";
-import { dateTime, STATUS_WORDS } from "../lib/format";
-import { formatted, heading, measure, noun, numberOf, range, value } from "../lib/measures";
+import { dateTime, profileDetail, sessionTitle, STATUS_WORDS } from "../lib/format";
+import { assistRange, explained, formatted, heading, helpText, measure, noun, numberOf, range, value } from "../lib/measures";
 import { useDevice } from "../lib/useDevice";
 
 type Signals = { columns: Record<string, number[]>; units: Record<string, string> };
@@ -64,7 +64,7 @@ function MeasureTable({ trials, measures, chosen, onChoose, testId, caption, wor
       <table data-testid={testId} className="measures">
         <caption>{caption}</caption>
         <thead><tr>
-          {measures.map((m) => <th key={m.name} scope="col" title={m.help}>{m.label}{m.unit ? <span className="unit"> ({m.unit})</span> : null}</th>)}
+          {measures.map((m) => <th key={m.name} scope="col" title={helpText(m)}>{m.label}{m.unit ? <span className="unit"> ({m.unit})</span> : null}</th>)}
           {onChoose ? <th><span className="visually-hidden">Signals</span></th> : null}
         </tr></thead>
         <tbody>{trials.map((t) => (
@@ -136,11 +136,11 @@ export function ResultsPage() {
   return (
     <>
       <div className="title-row">
-        <h1>Results of session {id}</h1>
+        <h1>{sessionTitle(session)} <span className="muted">— results of session {id}</span></h1>
         <span className={`badge status-${session.status}`} data-testid="session-status">{STATUS_WORDS[session.status] ?? session.status}</span>
       </div>
       <p className="muted">
-        {session.task} on the {spec.label.toLowerCase()}, controller {session.controller} (v{session.controller_version}), virtual patient {session.sim_profile}, seed {session.seed};
+        {session.task} on the {spec.label.toLowerCase()}, controller {session.controller} (v{session.controller_version}), {profileDetail(session)}, seed {session.seed};
         started {dateTime(session.started_at)}, ended {dateTime(session.ended_at)}.{session.status_reason ? ` ${session.status_reason}.` : ""}
       </p>
       <div className="actions" role="group" aria-label="Exports">
@@ -172,10 +172,12 @@ export function ResultsPage() {
         <h2 id="across-h">Across {words}</h2>
         <div className="charts">
           {head ? (
-            <Chart testId={`${head.name}-chart`} title={`${head.label} per ${spec.result_noun}`} x={figs.x} xLabel={spec.result_noun} integerX yLabel={axisLabel(head)} yRange={range(head, figs.headValues)}
+            <Chart testId={`${head.name}-chart`} title={`${head.label} per ${spec.result_noun}`} x={figs.x} xLabel={spec.result_noun} integerX yLabel={axisLabel(head)} yRange={range(head, figs.headValues)} explain={explained(head)}
               series={[{ label: head.label, values: figs.headValues, color: "#1565c0", unit: head.unit, points: true }]} />
           ) : null}
           <Chart testId="assist-chart" title={`Assistance per ${spec.result_noun}`} x={figs.x} xLabel={spec.result_noun} integerX yLabel={figs.assistLabel} y2Label={figs.shareLabel}
+            yRange={assistRange(session.assistance_max ?? null, figs.series.filter((x) => !x.axis).flatMap((x) => x.values))} y2Range={figs.shareLabel ? [0, 100] : undefined}
+            explain={session.assistance_max ? `From 0 to the most the device could give in this session, ${session.assistance_max} ${session.assistance_unit}${figs.shareLabel ? " (100 %)" : ""}.` : undefined}
             series={figs.series} />
         </div>
       </section>

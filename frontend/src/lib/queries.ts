@@ -1,0 +1,51 @@
+// The dashboard's server state, through one query library (TanStack Query): each resource is
+// fetched once, cached, shared by the pages that show it and refetched after a change.
+import { QueryClient, useQuery } from "@tanstack/react-query";
+import { api, errorMessage, type Patient, type ProtocolOption } from "../api/client";
+
+export const queryClient = new QueryClient({
+  defaultOptions: {
+    // a clinic's network is local: one retry is enough, and an error is shown at once
+    queries: { retry: 1, staleTime: 10_000, refetchOnWindowFocus: false },
+  },
+});
+
+/** The error of a failed API call, as the query's error (its sentence shown to the user). */
+export class ApiError extends Error {}
+
+async function data<T>(call: Promise<{ data?: T; error?: unknown }>, what: string): Promise<T> {
+  const r = await call;
+  if (r.data === undefined) throw new ApiError(errorMessage(r.error, `${what} could not be loaded`));
+  return r.data;
+}
+
+export const keys = {
+  protocols: ["protocols"] as const,
+  patient: (id: number) => ["patient", id] as const,
+};
+
+/** The tasks, their devices, controllers, parameters and virtual patients (GET /protocols). */
+export function useProtocols() {
+  return useQuery<ProtocolOption[], ApiError>({
+    queryKey: keys.protocols,
+    queryFn: () => data(api.GET("/api/v1/protocols"), "The session options"),
+    staleTime: Infinity,  // declared by the server's registry: fixed while it runs
+  });
+}
+
+export function usePatient(id: number) {
+  return useQuery<Patient, ApiError>({
+    queryKey: keys.patient(id),
+    queryFn: () => data(api.GET("/api/v1/patients/{patient_id}", { params: { path: { patient_id: id } } }), "The patient"),
+    enabled: Number.isInteger(id) && id > 0,
+  });
+}
+
+export type Profile = ProtocolOption["profiles"][number];
+
+/** Every virtual patient any task offers, once each, in the order offered. */
+export function allProfiles(options: ProtocolOption[]): Profile[] {
+  const seen = new Map<string, Profile>();
+  for (const o of options) for (const p of o.profiles) if (!seen.has(p.id)) seen.set(p.id, p);
+  return [...seen.values()];
+}
