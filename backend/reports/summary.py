@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
@@ -21,6 +22,11 @@ LEVEL_WORDS = {
 }
 
 
+#: a score that moves by more than this much of its scale between consecutive assisted trials,
+#: in opposite directions at least twice, swings instead of settling (FA: 1.0 of 4)
+SWING_OF_SCALE = 0.25
+
+
 @dataclass(frozen=True)
 class Summary:
     headline: Column | None  # the measure summarised (FA, the distance from the path, ...)
@@ -30,6 +36,61 @@ class Summary:
     level: int | None  # the most frequent level of the assisted trials (ties: the later)
     change_since_previous: float | None
     sentences: list[str]
+    failed: tuple[int, ...] = ()  # the indexes of the trials not completed
+    alternating: bool = False  # the assisted trials swing between failing and completing
+
+
+def _numbers(xs: list[int]) -> str:
+    """``4``, ``4 and 7``, ``2, 4 and 6``."""
+    words = [str(x) for x in xs]
+    return words[0] if len(words) == 1 else ", ".join(words[:-1]) + " and " + words[-1]
+
+
+def swings(values: list[float], step: float) -> int:
+    """How many times consecutive values turn back by more than ``step`` (up then down, or down
+    then up): 1.4, 0.0, 1.4, 0.0 turns back twice."""
+    turns, last = 0, 0
+    for a, b in pairwise(values):
+        d = b - a
+        if abs(d) <= step:
+            continue
+        sign = 1 if d > 0 else -1
+        if last and sign != last:
+            turns += 1
+        last = sign
+    return turns
+
+
+def _failures(data: SessionData, r: DeviceReport, out: list[str]) -> tuple[tuple[int, ...], bool]:
+    """The trials not completed, and whether the assisted ones alternate (in plain words)."""
+    noun = r.noun
+    failed = tuple(t.index for t in data.trials if t.completed is False)
+    if failed:
+        out.append(
+            f"{len(failed)} of {len(data.trials)} {noun}s were not completed "
+            f"({noun}{'s' if len(failed) > 1 else ''} {_numbers(list(failed))})."
+        )
+    assisted = [t for t in data.trials if t.kind == "assisted" and t.completed is not None]
+    done = [bool(t.completed) for t in assisted]
+    flips = sum(1 for a, b in pairwise(done) if a != b)
+    c = r.headline
+    scores = [v for t in assisted if c is not None and (v := t.number(c.name)) is not None]
+    top = float(c.unit.partition("-")[2]) if c is not None and is_scale(c.unit) else None
+    swinging = top is not None and swings(scores, SWING_OF_SCALE * top) >= 2
+    alternating = (flips >= 3 and done.count(False) >= 2) or swinging
+    if alternating and c is not None:
+        shown = ", ".join(_fmt(v, c) for v in scores[:6]) + (", ..." if len(scores) > 6 else "")
+        what = (
+            f"failed and completed by turns ({flips} changes over {len(assisted)} assisted {noun}s)"
+            if flips >= 3
+            else f"swung up and down from one {noun} to the next"
+        )
+        out.append(
+            f"The assisted {noun}s {what}: {c.label.lower()} {shown}. The assistance did not "
+            f"settle: it rises after a poor {noun} and falls after a good one, and for this "
+            f"patient each change overshoots."
+        )
+    return failed, alternating
 
 
 def _fmt(x: float, c: Column) -> str:
@@ -115,6 +176,7 @@ def summarise(data: SessionData) -> Summary:
     noun = r.noun
     out: list[str] = []
     mean, slope = _headline(data, r, out)
+    failed, alternating = _failures(data, r, out)
     assisted = [t for t in data.trials if t.kind == "assisted"]
     mean_pct = None
     share = r.share_of_max
@@ -165,4 +227,4 @@ def summarise(data: SessionData) -> Summary:
             f"The session ended {data.session.status.replace('_', '-')}{reason} after "
             f"{len(data.trials)} of {data.session.trials_planned} {noun}s."
         )
-    return Summary(c, mean, slope, mean_pct, level, change, out)
+    return Summary(c, mean, slope, mean_pct, level, change, out, failed, alternating)

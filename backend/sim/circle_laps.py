@@ -244,5 +244,10 @@ class CircleLaps(LoopTask):
             mean_k_ani=float(sig["k_ani"].mean()),
             mean_k_ati=float(sig["k_ati"].mean()),
             assisted_time_s=float(np.count_nonzero(total >= ASSIST_ON_N)) * self.period,
+            assisted_time_pct=(
+                100.0 * float(np.count_nonzero(total >= ASSIST_ON_N)) / total.size
+                if total.size
+                else 0.0
+            ),
         )
         return TrialRecord(result, self.lap_start, [], [], sig)

@@ -382,6 +382,7 @@ class ExoTrials(LoopTask):
             torque_pct=100.0 * mean_engaged / self.tau0,
             mean_torque_trial_nm=float(applied.mean()) if applied.size else 0.0,
             assisted_time_s=float(engaged.sum()) * dt,
+            assisted_time_pct=100.0 * float(engaged.mean()) if engaged.size else 0.0,
         )
         phases = [
             {

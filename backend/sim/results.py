@@ -88,16 +88,21 @@ class ExoTrialResult:
         "N·m",
         "The assistance torque set for this trial from the last functional ability.",
         ".2f",
+        level="advanced",
         source="seed 1 eq. 7",
     )
     mean_torque_nm: float = measure(
-        "Mean assistance", "N·m", "Mean torque while the device assisted.", ".2f"
+        "Assistance given", "N·m", "Mean torque while the device assisted.", ".2f"
     )
     peak_torque_nm: float = measure(
-        "Peak torque", "N·m", "Largest torque the device applied.", ".2f"
+        "Peak torque", "N·m", "Largest torque the device applied.", ".2f", level="advanced"
     )
     torque_pct: float = measure(
-        "Assistance", "% of max", "Mean assistance as a share of the maximum (tau0).", ".1f"
+        "Assistance given",
+        "% of max",
+        "Mean torque while the device assisted, as a share of the session's maximum assistance.",
+        ".1f",
+        source="tau0 of seed 1 eq. 7",
     )
     mean_torque_trial_nm: float = measure(
         "Mean torque, whole trial",
@@ -106,7 +111,12 @@ class ExoTrialResult:
         ".2f",
         level="advanced",
     )
-    assisted_time_s: float = measure("Time assisted", "s", "How long the device assisted.", ".1f")
+    assisted_time_s: float = measure(
+        "Assistance on", "s", "How long the device assisted during the trial.", ".1f"
+    )
+    assisted_time_pct: float = measure(
+        "Assistance on", "% of trial", "The share of the trial the device assisted.", ".0f"
+    )
 
 
 @dataclass(frozen=True)
@@ -198,7 +208,10 @@ class CircleLapResult:
         source="seed 2 eq. 30",
     )
     assisted_time_s: float = measure(
-        "Time assisted", "s", "How long the device's force on the hand was 0.2 N or more.", ".1f"
+        "Assistance on", "s", "How long the device's force on the hand was 0.2 N or more.", ".1f"
+    )
+    assisted_time_pct: float = measure(
+        "Assistance on", "% of lap", "The share of the lap the device's force was on.", ".0f"
     )
 
 

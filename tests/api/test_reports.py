@@ -133,6 +133,34 @@ def test_session_report_pdf(done: tuple[Ctx, list[int]], tmp_path: Path) -> None
     assert len(pngs) == pages and all(p.stat().st_size > 5_000 for p in pngs)
 
 
+def test_the_summary_in_words_is_the_pdfs_and_its_reading_is_audited(
+    done: tuple[Ctx, list[int]], tmp_path: Path
+) -> None:
+    (c, h, _), sids = done
+    sid = sids[1]
+    r = c.get(f"/api/v1/sessions/{sid}/summary", headers=h["t1"])
+    assert r.status_code == 200, r.text
+    sm = r.json()
+    assert sm["session_id"] == sid and sm["headline"] == "Functional ability"
+    assert sm["failed_trials"] == [] and sm["alternating"] is False
+    first = "Mean functional ability over 3 scored trials"
+    assert any(x.startswith(first) for x in sm["sentences"])
+    with c.app.state.sessionmaker() as db:  # type: ignore[attr-defined]
+        ev = db.scalars(
+            select(AuditEvent)
+            .where(AuditEvent.resource_type == "session", AuditEvent.resource_id == str(sid))
+            .order_by(AuditEvent.id.desc())
+        ).first()
+    assert ev is not None and ev.action == "read"
+    pdf_path = tmp_path / "r.pdf"
+    pdf_path.write_bytes(c.get(f"/api/v1/sessions/{sid}/report.pdf", headers=h["t1"]).content)
+    text = " ".join(run("pdftotext", str(pdf_path), "-").split())
+    for sentence in sm["sentences"]:
+        assert sentence in text, sentence  # the same words on the web page and in the PDF
+    assert c.get(f"/api/v1/sessions/{sid}/summary").status_code == 401
+    assert c.get(f"/api/v1/sessions/{sid}/summary", headers=h["t2"]).status_code == 404
+
+
 def test_patient_report_pdf(done: tuple[Ctx, list[int]], tmp_path: Path) -> None:
     (c, h, pid), sids = done
     r = c.get(f"/api/v1/patients/{pid}/report.pdf", headers=h["t1"])

@@ -307,6 +307,48 @@ def test_the_session_form_is_for_the_right_patient_and_warns_before_another_prof
     expect(page.get_by_role("heading", level=1)).to_contain_text("Demo patient P05 (MRN DEMO-P05)")
 
 
+def test_a_severe_patients_failed_trials_stand_out_and_the_cycle_is_named(
+    page: Page, server: Server
+) -> None:
+    """DEMO-P12 (seed 1's severe pattern): the trials it did not complete are marked in the
+    table, the summary says which and that the results alternate; the clinical columns fit at
+    1024 px, the research ones one click away."""
+    with api(server) as c:
+        sid = start_session(
+            c, "DEMO-P12", "exoskeleton/table_to_mouth/fasf_aan", 6, "as_fast_as_possible"
+        )
+        _wait_completed(c, sid, timeout_s=240)
+        trials = c.get(f"/sessions/{sid}/trials").json()
+        failed = [t["index"] for t in trials if t["completed"] is False]
+        summary = c.get(f"/sessions/{sid}/summary").json()
+    assert failed and summary["failed_trials"] == failed and summary["alternating"]
+    login(page)
+    page.set_viewport_size({"width": 1024, "height": 768})
+    page.goto(f"/sessions/{sid}")
+    table = page.get_by_test_id("trials-table")
+    expect(table.locator("tbody tr[data-failed]")).to_have_count(len(failed))
+    expect(table.locator("tbody tr[data-failed]").first).to_contain_text("not completed")
+    head = table.locator("thead")
+    for words in (
+        "Functional ability",
+        "Assistance given",
+        "Assistance on",
+        "% of max",
+        "% of trial",
+    ):
+        expect(head).to_contain_text(words)
+    for words in ("Movement error", "Time score", "Assistance set", "Peak torque"):
+        expect(head).not_to_contain_text(words)
+    text = page.get_by_test_id("session-summary")
+    expect(text).to_contain_text(f"{len(failed)} of 6 trials were not completed")
+    expect(text).to_contain_text("failed and completed by turns")
+    page.wait_for_load_state("networkidle")
+    no_horizontal_overflow(page)
+    box = table.get_by_role("button", name="Show signals").first.bounding_box()
+    assert box is not None and box["x"] + box["width"] <= 1024
+    shot(page, "results-severe-1024")
+
+
 def test_an_invalid_tau0_is_refused_in_the_form(page: Page, server: Server) -> None:
     with api(server) as c:
         pid = c.get("/patients", params={"q": "DEMO-P05"}).json()["items"][0]["id"]

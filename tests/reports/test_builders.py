@@ -84,6 +84,39 @@ def test_summary_in_words() -> None:
     assert "ended e-stopped after 1 of 4 trials" in " ".join(flat.sentences)
 
 
+def _done(t: TrialRow, completed: bool) -> TrialRow:
+    return replace(t, completed=completed, measures={**t.measures, "completed": completed})
+
+
+def test_failed_trials_and_a_fail_complete_cycle_are_named_in_words() -> None:
+    """Seed 1's severe pattern (DEMO-P12): FA 1.44, 0.0, 1.44, 0.0 ... with the assistance
+    alternating. The summary says which trials failed and that the results alternate."""
+    fas = [0.0, 1.44, 0.0, 1.44, 0.0, 1.44]
+    rows = [
+        _done(trial(i, fa, "evaluation" if i == 1 else "assisted"), fa > 0)
+        for i, fa in enumerate(fas, start=1)
+    ]
+    s = summarise(SessionData(PATIENT, info(trials_planned=6), rows))
+    assert s.failed == (1, 3, 5) and s.alternating
+    text = " ".join(s.sentences)
+    assert "3 of 6 trials were not completed (trials 1, 3 and 5)." in text
+    assert "The assisted trials failed and completed by turns (4 changes over 5" in text
+    assert "functional ability 1.44, 0.00, 1.44, 0.00, 1.44" in text
+    assert "did not settle" in text
+    # a score that swings by more than a quarter of its scale, every trial completed
+    swing = [trial(i, fa) for i, fa in enumerate([2.2, 3.7, 0.4, 2.3, 3.8, 0.3], start=1)]
+    s = summarise(SessionData(PATIENT, info(trials_planned=6), swing))
+    assert s.alternating and s.failed == ()
+    assert "swung up and down from one trial to the next" in " ".join(s.sentences)
+    # progress that settles is not a pattern, one failure is only named
+    steady = [trial(i, fa) for i, fa in enumerate([1.0, 1.8, 2.5, 3.1, 3.4, 3.5], start=1)]
+    steady[2] = _done(steady[2], False)
+    s = summarise(SessionData(PATIENT, info(trials_planned=6), steady))
+    assert not s.alternating and s.failed == (3,)
+    text = " ".join(s.sentences)
+    assert "1 of 6 trials were not completed (trial 3)." in text and "settle" not in text
+
+
 def test_summary_of_laps_in_their_own_words() -> None:
     s = summarise(SessionData(PATIENT, EE, LAPS, previous_mean=12.0, previous_session_id=5))
     assert s.headline is not None and s.headline.name == "mae_mm"
@@ -185,10 +218,12 @@ def test_trials_csv_of_laps_has_the_laps_columns() -> None:
 
 
 def _pdf_text(tmp_path: Path, body: bytes, name: str) -> str:
+    """The PDF's text, its words separated by single spaces (a line's wrap is not a word's)."""
     (tmp_path / name).write_bytes(body)
-    return subprocess.run(
+    text = subprocess.run(
         ["pdftotext", str(tmp_path / name), "-"], capture_output=True, text=True, check=True
     ).stdout
+    return " ".join(text.split())
 
 
 def test_end_effector_session_pdf(tmp_path: Path) -> None:

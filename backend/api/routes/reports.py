@@ -9,8 +9,9 @@ from typing import Any
 
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
+from pydantic import BaseModel, Field
 
-from backend.api.deps import CurrentUser, SessionDep, export
+from backend.api.deps import CurrentUser, SessionDep, export, record
 from backend.api.params import PatientId, SessionId
 from backend.reports import fhir, pdf, tables
 from backend.services import reports as svc
@@ -18,6 +19,42 @@ from backend.services import reports as svc
 router = APIRouter(tags=["reports"])
 
 PDF: dict[int | str, dict[str, Any]] = {200: {"content": {"application/pdf": {}}}}
+
+
+class SessionSummaryPublic(BaseModel):
+    """The session summed up in words: the same sentences as the PDF report's summary."""
+
+    session_id: int
+    sentences: list[str] = Field(description="the summary, one finding a sentence")
+    headline: str | None = Field(description="the measure summed up (functional ability, ...)")
+    mean: float | None = Field(description="its mean over the scored trials")
+    mean_share_pct: float | None = Field(description="mean assistance, % of the maximum")
+    failed_trials: list[int] = Field(description="the indexes of the trials not completed")
+    alternating: bool = Field(
+        description="the assisted trials swing between failing and completing (or their score "
+        "up and down by more than a quarter of its scale) instead of settling"
+    )
+
+
+@router.get("/sessions/{session_id}/summary", response_model=SessionSummaryPublic)
+def session_summary(
+    request: Request, db: SessionDep, user: CurrentUser, session_id: SessionId
+) -> SessionSummaryPublic:
+    """What the session's report says in words, for the results page (its reading audited)."""
+    from backend.reports.summary import summarise
+
+    data = svc.session_data(db, user, session_id, signals=False)
+    sm = summarise(data)
+    record(request, db, user, action="read", resource_type="session", resource_id=str(session_id))
+    return SessionSummaryPublic(
+        session_id=session_id,
+        sentences=sm.sentences,
+        headline=sm.headline.label if sm.headline else None,
+        mean=sm.mean,
+        mean_share_pct=sm.mean_share_pct,
+        failed_trials=list(sm.failed),
+        alternating=sm.alternating,
+    )
 
 
 @router.get("/sessions/{session_id}/report.pdf", response_class=Response, responses=PDF)

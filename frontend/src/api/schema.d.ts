@@ -507,6 +507,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/sessions/{session_id}/summary": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Session Summary
+         * @description What the session's report says in words, for the results page (its reading audited).
+         */
+        get: operations["session_summary_api_v1_sessions__session_id__summary_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/sessions/{session_id}/trials": {
         parameters: {
             query?: never;
@@ -805,8 +825,13 @@ export interface components {
              */
             anaf_sq_n2?: number | null;
             /**
+             * Assisted Time Pct
+             * @description Assistance on [% of lap]: The share of the lap the device's force was on.
+             */
+            assisted_time_pct?: number | null;
+            /**
              * Assisted Time S
-             * @description Time assisted [s]: How long the device's force on the hand was 0.2 N or more.
+             * @description Assistance on [s]: How long the device's force on the hand was 0.2 N or more.
              */
             assisted_time_s?: number | null;
             /**
@@ -910,8 +935,13 @@ export interface components {
          */
         ExoskeletonTrialPublic: {
             /**
+             * Assisted Time Pct
+             * @description Assistance on [% of trial]: The share of the trial the device assisted.
+             */
+            assisted_time_pct?: number | null;
+            /**
              * Assisted Time S
-             * @description Time assisted [s]: How long the device assisted.
+             * @description Assistance on [s]: How long the device assisted during the trial.
              */
             assisted_time_s?: number | null;
             /** Completed */
@@ -946,7 +976,7 @@ export interface components {
             kind: string;
             /**
              * Mean Torque Nm
-             * @description Mean assistance [N·m]: Mean torque while the device assisted.
+             * @description Assistance given [N·m]: Mean torque while the device assisted.
              */
             mean_torque_nm?: number | null;
             /**
@@ -1006,7 +1036,7 @@ export interface components {
             time_level?: number | null;
             /**
              * Torque Pct
-             * @description Assistance [% of max]: Mean assistance as a share of the maximum (tau0).
+             * @description Assistance given [% of max]: Mean torque while the device assisted, as a share of the session's maximum assistance.
              */
             torque_pct?: number | null;
         };
@@ -1445,6 +1475,44 @@ export interface components {
          * @enum {string}
          */
         SessionStatus: "configured" | "running" | "paused" | "completed" | "stopped" | "e_stopped" | "failed" | "interrupted";
+        /**
+         * SessionSummaryPublic
+         * @description The session summed up in words: the same sentences as the PDF report's summary.
+         */
+        SessionSummaryPublic: {
+            /**
+             * Alternating
+             * @description the assisted trials swing between failing and completing (or their score up and down by more than a quarter of its scale) instead of settling
+             */
+            alternating: boolean;
+            /**
+             * Failed Trials
+             * @description the indexes of the trials not completed
+             */
+            failed_trials: number[];
+            /**
+             * Headline
+             * @description the measure summed up (functional ability, ...)
+             */
+            headline: string | null;
+            /**
+             * Mean
+             * @description its mean over the scored trials
+             */
+            mean: number | null;
+            /**
+             * Mean Share Pct
+             * @description mean assistance, % of the maximum
+             */
+            mean_share_pct: number | null;
+            /**
+             * Sentences
+             * @description the summary, one finding a sentence
+             */
+            sentences: string[];
+            /** Session Id */
+            session_id: number;
+        };
         /**
          * SignalPublic
          * @description One recorded signal of the device (a column of ``GET /trials/{id}/signals``).
@@ -4616,6 +4684,110 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content?: never;
+            };
+            /** @description the service is busy or its database unreachable: retry */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    session_summary_api_v1_sessions__session_id__summary_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description a session's id */
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SessionSummaryPublic"];
+                };
+            };
+            /** @description the request body could not be parsed */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description no valid token: log in again */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the user may see the record but not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description no such record, or not one the user may see */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request conflicts with the record's state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request body is over the size limit */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request is invalid: the message names the field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description too many requests: retry after the Retry-After header's seconds */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
             };
             /** @description the service is busy or its database unreachable: retry */
             503: {

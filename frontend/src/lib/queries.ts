@@ -1,7 +1,7 @@
 // The dashboard's server state, through one query library (TanStack Query): each resource is
 // fetched once, cached, shared by the pages that show it and refetched after a change.
 import { QueryClient, useQuery } from "@tanstack/react-query";
-import { api, errorMessage, type Patient, type ProtocolOption } from "../api/client";
+import { api, errorMessage, type Patient, type ProtocolOption, type Schemas } from "../api/client";
 
 export const queryClient = new QueryClient({
   defaultOptions: {
@@ -22,6 +22,7 @@ async function data<T>(call: Promise<{ data?: T; error?: unknown }>, what: strin
 export const keys = {
   protocols: ["protocols"] as const,
   patient: (id: number) => ["patient", id] as const,
+  summary: (sessionId: number) => ["session", sessionId, "summary"] as const,
 };
 
 /** The tasks, their devices, controllers, parameters and virtual patients (GET /protocols). */
@@ -38,6 +39,17 @@ export function usePatient(id: number) {
     queryKey: keys.patient(id),
     queryFn: () => data(api.GET("/api/v1/patients/{patient_id}", { params: { path: { patient_id: id } } }), "The patient"),
     enabled: Number.isInteger(id) && id > 0,
+  });
+}
+
+export type SessionSummary = Schemas["SessionSummaryPublic"];
+
+/** The session summed up in words (the PDF report's summary). */
+export function useSessionSummary(sessionId: number, enabled = true) {
+  return useQuery<SessionSummary, ApiError>({
+    queryKey: keys.summary(sessionId),
+    queryFn: () => data(api.GET("/api/v1/sessions/{session_id}/summary", { params: { path: { session_id: sessionId } } }), "The summary"),
+    enabled,
   });
 }
 

@@ -2,7 +2,8 @@ import { useEffect, useMemo, useState } from "react";
 import { Link, useParams } from "react-router-dom";
 import { api, download, errorMessage, type Measure, type Session, type Trial } from "../api/client";
 import { Chart, type Series } from "../components/Chart";
-import { dateTime, profileDetail, sessionTitle, STATUS_WORDS } from "../lib/format";
+import { dateTime, profileDetail, sessionTitle, STATUS_WORDS, TERMINAL } from "../lib/format";
+import { useSessionSummary } from "../lib/queries";
 import { assistRange, explained, formatted, heading, helpText, measure, noun, numberOf, range, value } from "../lib/measures";
 import { useDevice } from "../lib/useDevice";
 
@@ -68,10 +69,10 @@ function MeasureTable({ trials, measures, chosen, onChoose, testId, caption, wor
           {onChoose ? <th><span className="visually-hidden">Signals</span></th> : null}
         </tr></thead>
         <tbody>{trials.map((t) => (
-          <tr key={t.id} className={t.id === chosen ? "chosen" : undefined}>
+          <tr key={t.id} className={[t.id === chosen ? "chosen" : "", t.completed === false ? "failed" : ""].join(" ").trim() || undefined} data-failed={t.completed === false || undefined}>
             {measures.map((m) => (
               <td key={m.name} className={m.type === "float" || m.type === "int" ? "num" : undefined}>
-                {m.name === "index" ? `${word.charAt(0)}${t.index}` : formatted(value(t, m.name), m)}
+                {m.name === "index" ? `${word.charAt(0)}${t.index}` : m.name === "completed" && t.completed === false ? <strong className="not-done">not completed</strong> : formatted(value(t, m.name), m)}
               </td>
             ))}
             {onChoose ? <td><button type="button" className="link" onClick={() => onChoose(t.id)} aria-pressed={t.id === chosen}>Show signals</button></td> : null}
@@ -88,6 +89,7 @@ export function ResultsPage() {
   const [trials, setTrials] = useState<Trial[] | null>(null);
   const [chosen, setChosen] = useState<number | null>(null);
   const [error, setError] = useState<string | null>(null);
+  const summary = useSessionSummary(id, session != null && TERMINAL.has(session.status));
 
   useEffect(() => {
     api.GET("/api/v1/sessions/{session_id}", { params: { path: { session_id: id } } }).then(({ data, error }) => {
@@ -155,6 +157,14 @@ export function ResultsPage() {
         <Link to={`/patients/${session.patient_id}`}>Back to the patient</Link>
       </div>
       {error ? <p className="error" role="alert">{error}</p> : null}
+      <section aria-labelledby="summary-h" className="summary" data-testid="session-summary">
+        <h2 id="summary-h">Summary</h2>
+        {summary.data ? (
+          <ul>{summary.data.sentences.map((x, k) => <li key={k} className={summary.data.alternating && x.includes("did not settle") ? "alert-line" : undefined}>{x}</li>)}</ul>
+        ) : summary.error ? <p className="error" role="alert">{summary.error.message}</p>
+          : !TERMINAL.has(session.status) ? <p className="muted">The summary is written when the session has ended.</p>
+          : <p className="muted" role="status">Summing up…</p>}
+      </section>
       {trials.length === 0 ? <p className="muted">No {words} were stored.</p> : (
         <>
           <MeasureTable trials={trials} measures={clinical} chosen={chosen} onChoose={setChosen} testId="trials-table" caption={`Per-${spec.result_noun} results`} word={word} />
