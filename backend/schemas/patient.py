@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from datetime import UTC, datetime
+from datetime import UTC, date, datetime
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from backend.devices.kinds import SessionStatus
 from backend.schemas.common import MAX_ID, InputModel
 
 Sex = Literal["female", "male", "other", "unknown"]
@@ -111,8 +112,55 @@ class PatientPublic(PatientBase):
     archived: bool
 
 
+class SessionPointPublic(BaseModel):
+    """One session on the patient's progress by date."""
+
+    model_config = ConfigDict(from_attributes=True)
+
+    session_id: int
+    when: datetime = Field(description="when it started (or was created, if it never started)")
+    device: str
+    task: str
+    status: SessionStatus
+    headline: str | None = Field(description="the measure followed: functional ability, ...")
+    headline_unit: str = Field(description='its unit or scale: "0-4", "mm"')
+    headline_mean: float | None = Field(description="its mean over the session's scored trials")
+    assistance_pct: float | None = Field(
+        description="mean assistance of the assisted trials, % of the session's maximum"
+    )
+    trials_done: int
+    trials_completed: int
+    trials_planned: int
+
+
+class PatientGlancePublic(BaseModel):
+    """A patient at a glance: the latest ARAT, the latest session, a severity (derived: the
+    latest ARAT, else the latest session's mean score; the page's help says how)."""
+
+    model_config = ConfigDict(from_attributes=True)
+
+    latest_arat: float | None
+    latest_arat_date: date | None
+    latest_session: SessionPointPublic | None = Field(description="the latest session with trials")
+    latest_session_date: datetime | None = Field(description="the latest session of any kind")
+    severity: Literal["severe", "moderate", "mild"] | None
+    severity_basis: str | None = Field(description="what the severity was derived from")
+
+
+class PatientListItem(PatientPublic):
+    glance: PatientGlancePublic
+
+
+class PatientProgressPublic(BaseModel):
+    """Progress by session date: one point per session, and the glance."""
+
+    patient_id: int
+    sessions: list[SessionPointPublic]
+    glance: PatientGlancePublic
+
+
 class PatientList(BaseModel):
-    items: list[PatientPublic]
+    items: list[PatientListItem]
     total: int
     limit: int
     offset: int

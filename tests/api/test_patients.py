@@ -224,3 +224,61 @@ def test_assessments(app_client: tuple[TestClient, dict]) -> None:
     listed = c.get(url, headers=h["t1"]).json()
     assert [a["score"] for a in listed] == [21]
     assert c.get(url, headers=h["t2"]).status_code == 404
+
+
+def test_the_list_shows_each_patient_at_a_glance_and_the_progress_is_by_session_date(
+    app_client: tuple[TestClient, dict],
+) -> None:
+    """Severity from the latest ARAT, else from the latest session's mean FA; one progress
+    point per session, a stopped one as such, trials completed of those done."""
+    from tests.api.helpers import wait_for
+
+    c, h = app_client
+    pid = c.post("/api/v1/patients", json={**GOOD, "sim_profile": "P12"}, headers=h["t1"]).json()[
+        "id"
+    ]
+    glance = c.get("/api/v1/patients", headers=h["t1"]).json()["items"][0]["glance"]
+    assert glance["severity"] is None and glance["latest_session"] is None
+    base = {"patient_id": pid, "device": "exoskeleton", "task": "table_to_mouth"}
+    base |= {"controller": "fasf_aan", "trials": 3, "speed": "as_fast_as_possible"}
+    sid = c.post("/api/v1/sessions", json=base, headers=h["t1"]).json()["id"]
+    c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"])
+    wait_for(c, h["t1"], sid, {"completed"}, timeout=180)
+    trials = c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json()
+    fa = sum(t["fa"] for t in trials) / len(trials)
+    glance = c.get("/api/v1/patients", headers=h["t1"]).json()["items"][0]["glance"]
+    point = glance["latest_session"]
+    assert point["session_id"] == sid and point["headline"] == "Functional ability"
+    assert point["headline_mean"] == pytest.approx(fa) and point["headline_unit"] == "0-4"
+    assert point["trials_done"] == 3
+    assert point["trials_completed"] == sum(1 for t in trials if t["completed"])
+    pct = [t["torque_pct"] for t in trials if t["kind"] == "assisted"]
+    assert point["assistance_pct"] == pytest.approx(sum(pct) / len(pct))
+    want = "severe" if fa < 1.5 else "moderate" if fa < 3 else "mild"
+    assert glance["severity"] == want
+    assert (
+        glance["severity_basis"] == f"mean functional ability {fa:.2f} of 4 in the latest session"
+    )
+    # an ARAT entered takes precedence: 33 of 57 is moderate
+    r = c.post(
+        f"/api/v1/patients/{pid}/assessments",
+        json={"instrument": "ARAT", "score": 33, "assessed_at": "2026-11-02T10:00:00Z"},
+        headers=h["t1"],
+    )
+    assert r.status_code == 201
+    glance = c.get("/api/v1/patients", headers=h["t1"]).json()["items"][0]["glance"]
+    assert (glance["severity"], glance["severity_basis"]) == ("moderate", "ARAT 33 of 57")
+    assert (glance["latest_arat"], glance["latest_arat_date"]) == (33, "2026-11-02")
+    # a second session, stopped before its end: a point of its own, marked stopped
+    second = c.post("/api/v1/sessions", json={**base, "speed": "realtime"}, headers=h["t1"])
+    sid2 = second.json()["id"]
+    c.post(f"/api/v1/sessions/{sid2}/start", headers=h["t1"])
+    c.post(f"/api/v1/sessions/{sid2}/stop", headers=h["t1"])
+    wait_for(c, h["t1"], sid2, {"stopped"}, timeout=60)
+    prog = c.get(f"/api/v1/patients/{pid}/progress", headers=h["t1"]).json()
+    assert [p["session_id"] for p in prog["sessions"]] == [sid, sid2]
+    assert [p["status"] for p in prog["sessions"]] == ["completed", "stopped"]
+    assert prog["sessions"][1]["trials_planned"] == 3
+    assert prog["glance"]["latest_session_date"] is not None
+    assert c.get(f"/api/v1/patients/{pid}/progress").status_code == 401
+    assert c.get(f"/api/v1/patients/{pid}/progress", headers=h["t2"]).status_code == 404

@@ -349,6 +349,78 @@ def test_a_severe_patients_failed_trials_stand_out_and_the_cycle_is_named(
     shot(page, "results-severe-1024")
 
 
+def _has_colour(page: Page, test_id: str, rgb: tuple[int, int, int]) -> bool:
+    """Whether the chart's canvas has a pixel of about this colour (a marker drawn)."""
+    found = (
+        page.get_by_test_id(test_id)
+        .locator("canvas")
+        .evaluate(
+            """(c, [r, g, b]) => {
+            const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
+            const near = (i) =>
+                [r, g, b].every((v, k) => Math.abs(d[i + k] - v) < 12);
+            for (let i = 0; i < d.length; i += 4) if (near(i)) return true;
+            return false;
+        }""",
+            list(rgb),
+        )
+    )
+    return bool(found)
+
+
+def test_severity_and_progress_by_session_date_at_a_glance(page: Page, server: Server) -> None:
+    """DEMO-P03: an ARAT and a WMFT on one day, a completed and a stopped session. The list
+    shows its severity (from the ARAT), latest ARAT and session; the patient page plots one
+    point per session by date and both scores on the same time axis, both markers visible."""
+    with api(server) as c:
+        pid = c.get("/patients", params={"q": "DEMO-P03"}).json()["items"][0]["id"]
+        for instrument, score in (("ARAT", 33), ("WMFT", 33)):  # one marker over the other
+            r = c.post(
+                f"/patients/{pid}/assessments",
+                json={
+                    "instrument": instrument,
+                    "score": score,
+                    "assessed_at": "2026-12-01T09:00:00Z",
+                },
+            )
+            assert r.status_code == 201, r.text
+        done = start_session(
+            c, "DEMO-P03", "exoskeleton/table_to_mouth/fasf_aan", 3, "as_fast_as_possible"
+        )
+        _wait_completed(c, done)
+        stopped = start_session(c, "DEMO-P03", "exoskeleton/table_to_mouth/fasf_aan", 3, "realtime")
+        time.sleep(1.0)
+        assert c.post(f"/sessions/{stopped}/stop").status_code in (200, 202)
+        prog = c.get(f"/patients/{pid}/progress").json()
+    statuses = {p["session_id"]: p["status"] for p in prog["sessions"]}
+    assert statuses[done] == "completed"
+    login(page)
+    page.get_by_label("Search by MRN or name").fill("DEMO-P03")
+    row = page.get_by_test_id("patients-table").locator("tbody tr").first
+    expect(row).to_contain_text("Moderate")
+    expect(row).to_contain_text("33")
+    expect(row).to_contain_text("2026")
+    page.get_by_test_id("severity-help").locator("summary").click()
+    expect(page.get_by_test_id("severity-help")).to_contain_text(
+        "0\u201321 severe, 22\u201342 moderate"
+    )
+    shot(page, "patients-at-a-glance")
+    row.get_by_role("link", name="DEMO-P03").click()
+    expect(page.get_by_role("heading", name="Progress by session date")).to_be_visible()
+    fa = page.get_by_test_id("patient-fa-chart")
+    expect(fa.locator("canvas")).to_be_visible(timeout=30_000)
+    expect(fa.get_by_test_id("chart-explain")).to_contain_text("0: could not do the task")
+    scores = page.get_by_test_id("patient-assessments-chart")
+    expect(scores.locator("canvas")).to_be_visible()
+    assert _has_colour(page, "patient-assessments-chart", (0x2E, 0x7D, 0x32)), "no ARAT marker"
+    assert _has_colour(page, "patient-assessments-chart", (0xEF, 0x6C, 0x00)), "no WMFT marker"
+    expect(page.get_by_test_id("assessments-table")).to_contain_text(
+        re.compile(r"Dec 1, 2026|1 Dec 2026")  # the browser's locale
+    )
+    expect(page.get_by_test_id("assessments-table")).not_to_contain_text("12:00")
+    shot(page, "patient-progress-by-date")
+
+
 def test_an_invalid_tau0_is_refused_in_the_form(page: Page, server: Server) -> None:
     with api(server) as c:
         pid = c.get("/patients", params={"q": "DEMO-P05"}).json()["items"][0]["id"]

@@ -11,7 +11,17 @@ from backend.api.deps import CurrentUser, SessionDep, record
 from backend.api.params import Offset, PatientId
 from backend.models import ClinicalAssessment
 from backend.schemas.assessment import MAX_SCORE, AssessmentCreate, AssessmentPublic
-from backend.schemas.patient import PatientCreate, PatientList, PatientPublic, PatientUpdate
+from backend.schemas.patient import (
+    PatientCreate,
+    PatientGlancePublic,
+    PatientList,
+    PatientListItem,
+    PatientProgressPublic,
+    PatientPublic,
+    PatientUpdate,
+    SessionPointPublic,
+)
+from backend.services import glance as glance_svc
 from backend.services import patients as svc
 
 router = APIRouter(prefix="/patients", tags=["patients"])
@@ -35,7 +45,30 @@ def read_patients(
     if q:  # a name or an MRN: its hash only (of the search as run: trimmed, lower case)
         detail["q_sha256"] = svc.search_hash(q)
     record(request, db, user, action="list", resource_type="patient", detail=detail)
-    return PatientList(items=[svc.public(p) for p in rows], total=total, limit=limit, offset=offset)
+    seen = glance_svc.glances(db, rows)
+    items = [
+        PatientListItem(
+            **svc.public(p).model_dump(), glance=PatientGlancePublic.model_validate(seen[p.id])
+        )
+        for p in rows
+    ]
+    return PatientList(items=items, total=total, limit=limit, offset=offset)
+
+
+@router.get("/{patient_id}/progress", response_model=PatientProgressPublic)
+def read_patient_progress(
+    request: Request, db: SessionDep, user: CurrentUser, patient_id: PatientId
+) -> PatientProgressPublic:
+    """Progress by session date: one point per session (mean score, mean assistance %, trials
+    completed of those done; stopped and e-stopped sessions as such), with the glance."""
+    p = svc.get_patient(db, user, patient_id)
+    points = glance_svc.progress_by_date(db, p)
+    record(request, db, user, action="read", resource_type="patient", resource_id=str(p.id))
+    return PatientProgressPublic(
+        patient_id=p.id,
+        sessions=[SessionPointPublic.model_validate(x) for x in points],
+        glance=PatientGlancePublic.model_validate(glance_svc.glances(db, [p])[p.id]),
+    )
 
 
 @router.post("", response_model=PatientPublic, status_code=status.HTTP_201_CREATED)

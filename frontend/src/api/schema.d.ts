@@ -223,6 +223,27 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/patients/{patient_id}/progress": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Read Patient Progress
+         * @description Progress by session date: one point per session (mean score, mean assistance %, trials
+         *     completed of those done; stopped and e-stopped sessions as such), with the glance.
+         */
+        get: operations["read_patient_progress_api_v1_patients__patient_id__progress_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/patients/{patient_id}/report.pdf": {
         parameters: {
             query?: never;
@@ -1208,16 +1229,113 @@ export interface components {
              */
             weight_kg: number;
         };
+        /**
+         * PatientGlancePublic
+         * @description A patient at a glance: the latest ARAT, the latest session, a severity (derived: the
+         *     latest ARAT, else the latest session's mean score; the page's help says how).
+         */
+        PatientGlancePublic: {
+            /** Latest Arat */
+            latest_arat: number | null;
+            /** Latest Arat Date */
+            latest_arat_date: string | null;
+            /** @description the latest session with trials */
+            latest_session: components["schemas"]["SessionPointPublic"] | null;
+            /**
+             * Latest Session Date
+             * @description the latest session of any kind
+             */
+            latest_session_date: string | null;
+            /** Severity */
+            severity: ("severe" | "moderate" | "mild") | null;
+            /**
+             * Severity Basis
+             * @description what the severity was derived from
+             */
+            severity_basis: string | null;
+        };
         /** PatientList */
         PatientList: {
             /** Items */
-            items: components["schemas"]["PatientPublic"][];
+            items: components["schemas"]["PatientListItem"][];
             /** Limit */
             limit: number;
             /** Offset */
             offset: number;
             /** Total */
             total: number;
+        };
+        /** PatientListItem */
+        PatientListItem: {
+            /**
+             * Affected Side
+             * @enum {string}
+             */
+            affected_side: "left" | "right" | "both";
+            /** Archived */
+            archived: boolean;
+            /**
+             * Birth Year
+             * @description year of birth
+             */
+            birth_year: number;
+            /**
+             * Diagnosis
+             * @default
+             */
+            diagnosis: string;
+            /**
+             * Display Name
+             * @description name or initials
+             */
+            display_name: string;
+            glance: components["schemas"]["PatientGlancePublic"];
+            /**
+             * Height Cm
+             * @description cm
+             */
+            height_cm: number;
+            /** Id */
+            id: number;
+            /**
+             * Mrn
+             * @description medical record number
+             */
+            mrn: string;
+            /**
+             * Onset Months
+             * @description months since onset
+             * @default 0
+             */
+            onset_months: number;
+            /**
+             * Sex
+             * @enum {string}
+             */
+            sex: "female" | "male" | "other" | "unknown";
+            /**
+             * Sim Profile
+             * @description the virtual patient the simulation plays for this patient (a cohort id: P07, S01); a new session preselects it
+             */
+            sim_profile?: string | null;
+            /** Therapist Id */
+            therapist_id: number;
+            /**
+             * Weight Kg
+             * @description kg
+             */
+            weight_kg: number;
+        };
+        /**
+         * PatientProgressPublic
+         * @description Progress by session date: one point per session, and the glance.
+         */
+        PatientProgressPublic: {
+            glance: components["schemas"]["PatientGlancePublic"];
+            /** Patient Id */
+            patient_id: number;
+            /** Sessions */
+            sessions: components["schemas"]["SessionPointPublic"][];
         };
         /** PatientPublic */
         PatientPublic: {
@@ -1401,6 +1519,51 @@ export interface components {
              * @description default 10 (T1 + 9); six laps for circle_tracking
              */
             trials?: number | null;
+        };
+        /**
+         * SessionPointPublic
+         * @description One session on the patient's progress by date.
+         */
+        SessionPointPublic: {
+            /**
+             * Assistance Pct
+             * @description mean assistance of the assisted trials, % of the session's maximum
+             */
+            assistance_pct: number | null;
+            /** Device */
+            device: string;
+            /**
+             * Headline
+             * @description the measure followed: functional ability, ...
+             */
+            headline: string | null;
+            /**
+             * Headline Mean
+             * @description its mean over the session's scored trials
+             */
+            headline_mean: number | null;
+            /**
+             * Headline Unit
+             * @description its unit or scale: "0-4", "mm"
+             */
+            headline_unit: string;
+            /** Session Id */
+            session_id: number;
+            status: components["schemas"]["SessionStatus"];
+            /** Task */
+            task: string;
+            /** Trials Completed */
+            trials_completed: number;
+            /** Trials Done */
+            trials_done: number;
+            /** Trials Planned */
+            trials_planned: number;
+            /**
+             * When
+             * Format: date-time
+             * @description when it started (or was created, if it never started)
+             */
+            when: string;
         };
         /** SessionPublic */
         SessionPublic: {
@@ -3081,6 +3244,110 @@ export interface operations {
                 };
                 content: {
                     "application/fhir+json": unknown;
+                };
+            };
+            /** @description the request body could not be parsed */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description no valid token: log in again */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the user may see the record but not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description no such record, or not one the user may see */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request conflicts with the record's state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request body is over the size limit */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request is invalid: the message names the field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description too many requests: retry after the Retry-After header's seconds */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the service is busy or its database unreachable: retry */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    read_patient_progress_api_v1_patients__patient_id__progress_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description a patient's id */
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["PatientProgressPublic"];
                 };
             };
             /** @description the request body could not be parsed */

@@ -3,7 +3,13 @@ import { useEffect, useRef } from "react";
 import uPlot from "uplot";
 import "uplot/dist/uPlot.min.css";
 
-export type Series = { label: string; values: (number | null)[]; color: string; unit?: string; axis?: 0 | 1; dash?: boolean; points?: boolean };
+export type Series = {
+  label: string; values: (number | null)[]; color: string; unit?: string; axis?: 0 | 1; dash?: boolean; points?: boolean;
+  /** false: markers only (one point per date, no line between them) */
+  line?: boolean;
+  /** the marker's diameter (px) and whether it is filled (a hollow larger marker shows one beneath it) */
+  pointSize?: number; hollow?: boolean;
+};
 
 type Props = {
   title: string;
@@ -21,9 +27,13 @@ type Props = {
   y2Range?: [number, number];
   /** a one-line explanation of what the chart shows, under its title */
   explain?: string;
+  /** x is a date and time (Unix seconds): the axis shows dates */
+  timeX?: boolean;
+  /** the x axis's range (charts that share a time axis) */
+  xRange?: [number, number];
 };
 
-export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240, testId, integerX = false, yRange, y2Range, explain }: Props) {
+export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240, testId, integerX = false, yRange, y2Range, explain, timeX = false, xRange }: Props) {
   const box = useRef<HTMLDivElement>(null);
   useEffect(() => {
     const el = box.current;
@@ -34,7 +44,7 @@ export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240,
       width: Math.max(300, el.clientWidth),
       height,
       scales: {
-        x: { time: false },
+        x: { time: timeX, ...(xRange ? { range: xRange } : {}) },
         // an honest axis: a score on its declared scale; a size (distance, force) from 0
         ...(yRange
           ? { y: { range: yRange } }
@@ -56,7 +66,12 @@ export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240,
           width: 2,
           scale: s.axis === 1 ? "y2" : "y",
           dash: s.dash ? [6, 4] : undefined,
-          points: { show: s.points ?? x.length < 40 },
+          ...(s.line === false ? { paths: () => null } : {}),
+          points: {
+            show: s.line === false || (s.points ?? x.length < 40),
+            ...(s.pointSize ? { size: s.pointSize } : {}),
+            ...(s.hollow ? { fill: "#fff", width: 2 } : s.line === false ? { fill: s.color } : {}),
+          },
         })),
       ],
     };
@@ -67,7 +82,7 @@ export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240,
       ro.disconnect();
       plot.destroy();
     };
-  }, [x, series, xLabel, yLabel, y2Label, height, integerX, yRange, y2Range]);
+  }, [x, series, xLabel, yLabel, y2Label, height, integerX, yRange, y2Range, timeX, xRange]);
   return (
     <figure className="chart" data-testid={testId}>
       <figcaption>{title}{explain ? <span className="hint explain" data-testid="chart-explain">{explain}</span> : null}</figcaption>

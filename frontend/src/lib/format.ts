@@ -62,3 +62,10 @@ export function profileDetail(s: SessionNames): string {
   }
   return `simulated profile ${s.sim_profile}`;
 }
+
+/** A date as a date (no invented time of day): "2 Nov 2026". */
+export function day(iso: string | null | undefined): string {
+  if (!iso) return "—";
+  const d = new Date(iso.length === 10 ? `${iso}T12:00:00` : iso);
+  return Number.isNaN(d.getTime()) ? iso : d.toLocaleDateString(undefined, { day: "numeric", month: "short", year: "numeric" });
+}

@@ -1,12 +1,13 @@
 // The dashboard's server state, through one query library (TanStack Query): each resource is
 // fetched once, cached, shared by the pages that show it and refetched after a change.
-import { QueryClient, useQuery } from "@tanstack/react-query";
+import { keepPreviousData, QueryClient, useQuery } from "@tanstack/react-query";
 import { api, errorMessage, type Patient, type ProtocolOption, type Schemas } from "../api/client";
 
 export const queryClient = new QueryClient({
   defaultOptions: {
-    // a clinic's network is local: one retry is enough, and an error is shown at once
-    queries: { retry: 1, staleTime: 10_000, refetchOnWindowFocus: false },
+    // fetched again whenever a page shows it (a patient's record changes during a session);
+    // a clinic's network is local: one retry is enough, then the error is shown
+    queries: { retry: 1, staleTime: 0, refetchOnWindowFocus: false },
   },
 });
 
@@ -23,7 +24,30 @@ export const keys = {
   protocols: ["protocols"] as const,
   patient: (id: number) => ["patient", id] as const,
   summary: (sessionId: number) => ["session", sessionId, "summary"] as const,
+  patients: (q: string, offset: number, limit: number) => ["patients", q, offset, limit] as const,
+  progress: (id: number) => ["patient", id, "progress"] as const,
 };
+
+export type PatientPage = Schemas["PatientList"];
+export type PatientProgress = Schemas["PatientProgressPublic"];
+
+/** A page of the patients list, each with its glance; the last page stays shown while the next
+ * loads (no flicker while typing a search). */
+export function usePatients(q: string, offset: number, limit: number) {
+  return useQuery<PatientPage, ApiError>({
+    queryKey: keys.patients(q, offset, limit),
+    queryFn: () => data(api.GET("/api/v1/patients", { params: { query: { q: q || undefined, limit, offset } } }), "The patients"),
+    placeholderData: keepPreviousData,
+  });
+}
+
+/** The patient's progress by session date. */
+export function usePatientProgress(id: number) {
+  return useQuery<PatientProgress, ApiError>({
+    queryKey: keys.progress(id),
+    queryFn: () => data(api.GET("/api/v1/patients/{patient_id}/progress", { params: { path: { patient_id: id } } }), "The progress"),
+  });
+}
 
 /** The tasks, their devices, controllers, parameters and virtual patients (GET /protocols). */
 export function useProtocols() {

@@ -1,9 +1,10 @@
 import { useEffect, useMemo, useState, type FormEvent } from "react";
 import { Link, useParams } from "react-router-dom";
-import { api, download, errorMessage, type Assessment, type Device, type Measure, type Patient, type Session, type Trial } from "../api/client";
-import { Chart } from "../components/Chart";
-import { dateTime, num, STATUS_WORDS, TERMINAL } from "../lib/format";
-import { explained, formatted, heading, isScale, measure, numberOf, range } from "../lib/measures";
+import { api, download, errorMessage, type Assessment, type Device, type Patient, type Session, type Trial } from "../api/client";
+import { ProgressByDate } from "../components/ProgressByDate";
+import { dateTime, day, num, STATUS_WORDS, TASK_WORDS, TERMINAL } from "../lib/format";
+import { usePatientProgress } from "../lib/queries";
+import { formatted, isScale, measure, numberOf } from "../lib/measures";
 
 /** Today's date where the therapist is (YYYY-MM-DD; toISOString's is Greenwich's). */
 function localToday(): string {
@@ -72,6 +73,7 @@ export function PatientPage() {
   const [assessments, setAssessments] = useState<Assessment[]>([]);
   const [trials, setTrials] = useState<Record<number, Trial[]>>({});
   const [error, setError] = useState<string | null>(null);
+  const progress = usePatientProgress(id);
 
   const loadAssessments = () =>
     api.GET("/api/v1/patients/{patient_id}/assessments", { params: { path: { patient_id: id } } }).then(({ data }) => data && setAssessments(data));
@@ -98,30 +100,15 @@ export function PatientPage() {
     api.GET("/api/v1/devices").then(({ data }) => data && setDevices(data));
   }, []);
 
-  // per device the patient trained on: its summary measure and assistance per trial (or lap),
-  // all its sessions in order; and each session's mean of its device's summary measure
+  // each session's mean of its device's summary measure
   const across = useMemo(() => {
-    const ordered = [...sessions].filter((s) => trials[s.id]).sort((a, b) => a.created_at.localeCompare(b.created_at));
-    const perDevice = devices.flatMap((d) => {
-      const mine = ordered.filter((s) => s.device === d.id);
-      const head = measure(d, d.summary_measure);
-      if (!mine.length || !head) return [];
-      const ts = mine.flatMap((s) => trials[s.id]);
-      const assist = d.assistance_measures.map((n) => measure(d, n)).filter((m): m is Measure => m !== null);
-      return [{
-        d, head, assist,
-        x: ts.map((_, k) => k + 1),
-        values: ts.map((t) => numberOf(t, head.name)),
-        series: assist.map((m, k) => ({ label: m.label, values: ts.map((t) => numberOf(t, m.name)), color: ["#c62828", "#ef6c00"][k % 2], unit: m.unit, dash: k > 0 })),
-      }];
-    });
     const mean = (s: Session) => {
       const d = devices.find((x) => x.id === s.device);
       const head = d ? measure(d, d.summary_measure) : null;
       const xs = head ? (trials[s.id] ?? []).map((t) => numberOf(t, head.name)).filter((v): v is number => v !== null) : [];
       return head && xs.length ? `${head.label}: ${formatted(xs.reduce((a, v) => a + v, 0) / xs.length, head)}${head.unit && !isScale(head.unit) ? ` ${head.unit}` : ""}` : "—";
     };
-    return { perDevice, mean };
+    return { mean };
   }, [sessions, trials, devices]);
 
   if (error) return <p className="error" role="alert">{error}</p>;
@@ -151,27 +138,22 @@ export function PatientPage() {
       </div>
 
       <section aria-labelledby="progress-h">
-        <h2 id="progress-h">Progress across sessions</h2>
-        {across.perDevice.length === 0 ? <p className="muted">No results yet.</p> : null}
-        {across.perDevice.map(({ d, head, x, values, series }) => (
-          <div className="charts" key={d.id}>
-            <Chart testId={`patient-${head.name}-chart`} title={`${head.label} per ${d.result_noun}, ${d.label.toLowerCase()} sessions`} x={x} xLabel={`${d.result_noun} (all sessions)`} integerX yLabel={heading(head)} yRange={range(head, values)} explain={explained(head)}
-              series={[{ label: head.label, values, color: "#1565c0", unit: head.unit }]} />
-            <Chart testId={`patient-assist-${d.id}-chart`} title={`Assistance per ${d.result_noun}, ${d.label.toLowerCase()} sessions`} x={x} xLabel={`${d.result_noun} (all sessions)`} integerX
-              yLabel={`assistance (${[...new Set(series.map((s) => s.unit))].join(", ")})`} series={series} />
-          </div>
-        ))}
+        <h2 id="progress-h">Progress by session date</h2>
+        {progress.data ? <ProgressByDate progress={progress.data} assessments={assessments} devices={devices} />
+          : progress.error ? <p className="error" role="alert">{progress.error.message}</p> : <p className="muted" role="status">Loading progress…</p>}
       </section>
 
       <section aria-labelledby="sessions-h">
         <h2 id="sessions-h">Sessions</h2>
         {sessions.length === 0 ? <p className="muted">No sessions yet.</p> : (
           <div className="table-wrap"><table data-testid="sessions-table">
-            <thead><tr><th>Created</th><th>Task</th><th>Controller</th><th>Trials or laps</th><th>Status</th><th>Main result (mean)</th><th></th></tr></thead>
+            <thead><tr><th>Date</th><th>Task</th><th>Controller</th><th>Completed <span className="unit">(of those done; planned)</span></th><th>Status</th><th>Main result (mean)</th><th></th></tr></thead>
             <tbody>{sessions.map((s) => {
+              const point = progress.data?.sessions.find((p) => p.session_id === s.id);
               return (
-                <tr key={s.id}>
-                  <td>{dateTime(s.created_at)}</td><td>{s.task}</td><td>{s.controller}</td><td className="num">{s.trials}</td>
+                <tr key={s.id} className={s.status === "completed" || !TERMINAL.has(s.status) ? undefined : "ended-early"}>
+                  <td>{dateTime(s.started_at ?? s.created_at)}</td><td>{TASK_WORDS[s.task] ?? s.task}</td><td>{s.controller}</td>
+                  <td className="num">{point ? `${point.trials_completed} of ${point.trials_done}` : "—"} <span className="muted">({s.trials} planned)</span></td>
                   <td>{STATUS_WORDS[s.status] ?? s.status}</td><td>{across.mean(s)}</td>
                   <td>{TERMINAL.has(s.status) ? <Link to={`/sessions/${s.id}`}>Results</Link> : <Link to={`/sessions/${s.id}/live`}>Open live</Link>}</td>
                 </tr>
@@ -188,7 +170,7 @@ export function PatientPage() {
           <div className="table-wrap"><table data-testid="assessments-table">
             <thead><tr><th>Date</th><th>Instrument</th><th>Score</th><th>Notes</th></tr></thead>
             <tbody>{assessments.map((a) => (
-              <tr key={a.id}><td>{dateTime(a.assessed_at)}</td><td>{a.instrument}</td><td className="num">{a.score} / {a.max_score}</td><td>{a.notes}</td></tr>
+              <tr key={a.id}><td>{day(a.assessed_at)}</td><td>{a.instrument}</td><td className="num">{a.score} / {a.max_score}</td><td>{a.notes}</td></tr>
             ))}</tbody>
           </table></div>
         )}

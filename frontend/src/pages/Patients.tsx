@@ -1,28 +1,29 @@
 import { useEffect, useState } from "react";
 import { Link } from "react-router-dom";
-import { api, errorMessage, type Patient } from "../api/client";
-import { num } from "../lib/format";
+import { day, num } from "../lib/format";
+import { usePatients } from "../lib/queries";
 
 const PAGE = 25;
+
+const SEVERITY_WORDS: Record<string, string> = { severe: "Severe", moderate: "Moderate", mild: "Mild" };
+
+/** The search as typed, settled for 200 ms (one request per pause, not per key). */
+function useSettled(text: string, ms = 200): string {
+  const [settled, setSettled] = useState(text);
+  useEffect(() => {
+    const timer = setTimeout(() => setSettled(text), ms);
+    return () => clearTimeout(timer);
+  }, [text, ms]);
+  return settled;
+}
 
 export function PatientsPage() {
   const [q, setQ] = useState("");
   const [offset, setOffset] = useState(0);
-  const [rows, setRows] = useState<Patient[] | null>(null);
-  const [total, setTotal] = useState(0);
-  const [error, setError] = useState<string | null>(null);
-
-  useEffect(() => {
-    const timer = setTimeout(async () => {
-      const { data, error } = await api.GET("/api/v1/patients", { params: { query: { q: q || undefined, limit: PAGE, offset } } });
-      if (data) {
-        setRows(data.items);
-        setTotal(data.total);
-        setError(null);
-      } else setError(errorMessage(error, "The patients could not be loaded"));
-    }, 200);
-    return () => clearTimeout(timer);
-  }, [q, offset]);
+  const query = usePatients(useSettled(q), offset, PAGE);
+  const rows = query.data?.items ?? null;
+  const total = query.data?.total ?? 0;
+  const error = query.error?.message ?? null;
 
   return (
     <>
@@ -39,25 +40,43 @@ export function PatientsPage() {
         <div className="table-wrap">
           <table data-testid="patients-table">
             <thead>
-              <tr><th>MRN</th><th>Name</th><th>Born</th><th>Sex</th><th>Weight</th><th>Height</th><th>Affected side</th><th>Diagnosis</th></tr>
+              <tr>
+                <th scope="col">MRN</th><th scope="col">Name</th><th scope="col">Affected side</th>
+                <th scope="col">Severity</th>
+                <th scope="col">Latest ARAT <span className="unit">(of 57)</span></th>
+                <th scope="col">Latest session</th>
+                <th scope="col" title="The mean of the latest session's scored trials (functional ability 0-4 on the exoskeleton; the mean distance from the path on the end effector)">Latest result <span className="unit">(mean)</span></th>
+                <th scope="col" title="The mean assistance of the latest session's assisted trials, as a share of the session's maximum">Assistance <span className="unit">(% of max)</span></th>
+              </tr>
             </thead>
             <tbody>
-              {rows.map((p) => (
-                <tr key={p.id}>
-                  <td><Link to={`/patients/${p.id}`}>{p.mrn}</Link></td>
-                  <td>{p.display_name}</td>
-                  <td>{p.birth_year}</td>
-                  <td>{p.sex}</td>
-                  <td className="num">{num(p.weight_kg, 1, "kg")}</td>
-                  <td className="num">{num(p.height_cm, 0, "cm")}</td>
-                  <td>{p.affected_side}</td>
-                  <td>{p.diagnosis}</td>
-                </tr>
-              ))}
+              {rows.map((p) => {
+                const g = p.glance;
+                const s = g.latest_session;
+                const scale = s?.headline_unit.match(/^0-(\d+)$/);
+                return (
+                  <tr key={p.id}>
+                    <td><Link to={`/patients/${p.id}`}>{p.mrn}</Link></td>
+                    <td>{p.display_name}</td>
+                    <td>{p.affected_side}</td>
+                    <td>{g.severity ? <span className={`severity severity-${g.severity}`} title={`From the ${g.severity_basis}`}>{SEVERITY_WORDS[g.severity]}</span> : <span className="muted">not known yet</span>}</td>
+                    <td className="num">{g.latest_arat != null ? <>{num(g.latest_arat, 0)} <span className="muted">on {day(g.latest_arat_date)}</span></> : "—"}</td>
+                    <td>{day(g.latest_session_date)}</td>
+                    <td className="num">{s && s.headline_mean != null ? (scale ? `FA ${num(s.headline_mean, 2)} of ${scale[1]}` : `${num(s.headline_mean, 1)} ${s.headline_unit}`) : "—"}</td>
+                    <td className="num">{s && s.assistance_pct != null ? `${num(s.assistance_pct, 0)} %` : "—"}</td>
+                  </tr>
+                );
+              })}
             </tbody>
           </table>
         </div>
       ) : null}
+      <details className="help" data-testid="severity-help">
+        <summary>How severity is worked out</summary>
+        <p>From the latest ARAT when one has been entered: 0–21 severe, 22–42 moderate, 43–57 mild (the ARAT's capacity bands: no or poor, limited, notable or full).
+          Without an ARAT, from the latest exoskeleton session's mean functional ability (FA, 0–4, on the ARAT's levels of time and movement quality): below 1.5 severe, 1.5 to 3 moderate, 3 or more mild.
+          Circle-tracking sessions alone do not give a severity. Hover a label to see what it was derived from.</p>
+      </details>
       {total > PAGE ? (
         <nav className="pager" aria-label="Pages">
           <button type="button" className="secondary" disabled={offset === 0} onClick={() => setOffset(Math.max(0, offset - PAGE))}>Previous</button>

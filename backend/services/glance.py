@@ -1,0 +1,188 @@
+"""A patient at a glance (the patients list) and progress by session date (the patient page).
+
+Severity is derived, in this order, from:
+
+1. the latest ARAT (0-57), the clinical instrument: 0-21 severe, 22-42 moderate, 43-57 mild
+   (the ARAT's "no or poor", "limited" and "notable or full" capacity bands of Hoonhorst et al.
+   2015, joined into three);
+2. else the latest session's mean headline score when it is a score on a 0-N scale with higher
+   better (the exoskeleton's functional ability, 0-4, on the ARAT's levels): below 1.5 of 4
+   severe, below 3 of 4 moderate, else mild (the same fractions of any other scale);
+3. else none (a measure such as a distance from the path does not say a severity).
+"""
+
+from __future__ import annotations
+
+import statistics
+from dataclasses import dataclass
+from datetime import date, datetime
+from typing import Literal
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session as Db
+
+from backend.devices.kinds import SessionStatus
+from backend.devices.registry import device
+from backend.models import ClinicalAssessment, Patient, Session, Trial
+
+Severity = Literal["severe", "moderate", "mild"]
+
+#: the ARAT's bands, (highest score of the band, label)
+ARAT_BANDS: tuple[tuple[float, Severity], ...] = ((21, "severe"), (42, "moderate"), (57, "mild"))
+#: a 0-N score's bands as fractions of N (FA: 1.5 and 3 of 4)
+SCORE_BANDS: tuple[tuple[float, Severity], ...] = ((0.375, "severe"), (0.75, "moderate"))
+
+
+@dataclass(frozen=True)
+class SessionPoint:
+    """One session as the progress by date shows it."""
+
+    session_id: int
+    when: datetime  # started, or created if it never started
+    device: str
+    task: str
+    status: SessionStatus
+    headline: str | None  # the measure followed (its label)
+    headline_unit: str
+    headline_mean: float | None
+    assistance_pct: float | None  # mean assistance of the assisted trials, % of the maximum
+    trials_done: int
+    trials_completed: int
+    trials_planned: int
+
+
+@dataclass(frozen=True)
+class Glance:
+    latest_arat: float | None
+    latest_arat_date: date | None
+    latest_session: SessionPoint | None  # the latest session with a stored trial
+    latest_session_date: datetime | None  # the latest session of any kind
+    severity: Severity | None
+    severity_basis: str | None  # what it was derived from, in words
+
+
+def _scale(unit: str) -> float | None:
+    lo, dash, hi = unit.partition("-")
+    return float(hi) if dash and lo == "0" and hi.isdigit() else None
+
+
+def session_point(s: Session, trials: list[Trial]) -> SessionPoint:
+    spec = device(s.device)
+    report = spec.report
+    measures = {m.name: m for m in spec.measures}
+    head = measures.get(report.headline) if report.headline else None
+    values = [
+        float(v)
+        for t in trials
+        if head is not None and isinstance(v := (t.measures or {}).get(head.name), int | float)
+    ]
+    share = report.share_of_max
+    pct = [
+        float(v)
+        for t in trials
+        if share
+        and t.kind == "assisted"
+        and isinstance(v := (t.measures or {}).get(share), int | float)
+    ]
+    return SessionPoint(
+        session_id=s.id,
+        when=s.started_at or s.created_at,
+        device=s.device,
+        task=s.task,
+        status=SessionStatus(s.status),
+        headline=head.info.label if head else None,
+        headline_unit=head.info.unit if head else "",
+        headline_mean=statistics.fmean(values) if values else None,
+        assistance_pct=statistics.fmean(pct) if pct else None,
+        trials_done=sum(1 for t in trials if t.completed is not None),
+        trials_completed=sum(1 for t in trials if t.completed),
+        trials_planned=s.trials,
+    )
+
+
+def severity_of(
+    arat: float | None, latest: SessionPoint | None
+) -> tuple[Severity | None, str | None]:
+    if arat is not None:
+        label = next(lab for top, lab in ARAT_BANDS if arat <= top)
+        return label, f"ARAT {arat:g} of 57"
+    if latest is not None and latest.headline_mean is not None:
+        top = _scale(latest.headline_unit)
+        if top and device(latest.device).report.higher_is_better:
+            frac = latest.headline_mean / top
+            label = next((lab for edge, lab in SCORE_BANDS if frac < edge), "mild")
+            return label, (
+                f"mean {latest.headline.lower() if latest.headline else 'score'} "
+                f"{latest.headline_mean:.2f} of {top:g} in the latest session"
+            )
+    return None, None
+
+
+def glances(db: Db, patients: list[Patient]) -> dict[int, Glance]:
+    """Each patient's glance, in three queries for the whole page."""
+    ids = [p.id for p in patients]
+    if not ids:
+        return {}
+    arat: dict[int, ClinicalAssessment] = {}
+    for a in db.scalars(
+        select(ClinicalAssessment)
+        .where(ClinicalAssessment.patient_id.in_(ids), ClinicalAssessment.instrument == "ARAT")
+        .order_by(ClinicalAssessment.assessed_at.desc(), ClinicalAssessment.id.desc())
+    ):
+        arat.setdefault(a.patient_id, a)
+    sessions = list(
+        db.scalars(
+            select(Session)
+            .where(Session.patient_id.in_(ids))
+            .order_by(Session.created_at.desc(), Session.id.desc())
+        )
+    )
+    by_session: dict[int, list[Trial]] = {}
+    if sessions:
+        for t in db.scalars(
+            select(Trial)
+            .where(Trial.session_id.in_([s.id for s in sessions]))
+            .order_by(Trial.session_id, Trial.index)
+        ):
+            by_session.setdefault(t.session_id, []).append(t)
+    latest_any: dict[int, Session] = {}
+    latest_scored: dict[int, SessionPoint] = {}
+    for s in sessions:  # newest first
+        latest_any.setdefault(s.patient_id, s)
+        if s.patient_id not in latest_scored and by_session.get(s.id):
+            latest_scored[s.patient_id] = session_point(s, by_session[s.id])
+    out = {}
+    for pid in ids:
+        a = arat.get(pid)
+        point = latest_scored.get(pid)
+        label, basis = severity_of(a.score if a else None, point)
+        last = latest_any.get(pid)
+        out[pid] = Glance(
+            latest_arat=a.score if a else None,
+            latest_arat_date=a.assessed_at.date() if a else None,
+            latest_session=point,
+            latest_session_date=(last.started_at or last.created_at) if last else None,
+            severity=label,
+            severity_basis=basis,
+        )
+    return out
+
+
+def progress_by_date(db: Db, patient: Patient) -> list[SessionPoint]:
+    """One point per session of the patient, oldest first (access already checked)."""
+    sessions = list(
+        db.scalars(
+            select(Session)
+            .where(Session.patient_id == patient.id)
+            .order_by(Session.created_at, Session.id)
+        )
+    )
+    by_session: dict[int, list[Trial]] = {}
+    for t in db.scalars(
+        select(Trial)
+        .join(Session, Session.id == Trial.session_id)
+        .where(Session.patient_id == patient.id)
+        .order_by(Trial.session_id, Trial.index)
+    ):
+        by_session.setdefault(t.session_id, []).append(t)
+    return [session_point(s, by_session.get(s.id, [])) for s in sessions]
