@@ -94,6 +94,8 @@ UCUM_UNITS = {
     "N/m": "N/m",
     "N·m": "N.m",
     "% of max": "%",
+    "% of trial": "%",
+    "% of lap": "%",
 }
 GENDER = {"female": "female", "male": "male", "other": "other", "unknown": "unknown"}
 PROCEDURE_STATUS = {

@@ -8,7 +8,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from backend.devices.kinds import SessionStatus
-from backend.schemas.common import MAX_ID, InputModel
+from backend.schemas.common import MAX_ID, InputModel, cohort_enum
 
 Sex = Literal["female", "male", "other", "unknown"]
 Side = Literal["left", "right", "both"]
@@ -44,6 +44,7 @@ _PROFILE = Field(
     pattern=r"^[A-Za-z0-9-]+$",
     description="the virtual patient the simulation plays for this patient (a cohort id: P07, "
     "S01); a new session preselects it",
+    json_schema_extra=cohort_enum,
 )
 
 

@@ -8,7 +8,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, Field, field_validator
 
 from backend.devices.kinds import Controller, Device, SessionStatus, Task
-from backend.schemas.common import MAX_ID, InputModel
+from backend.schemas.common import MAX_ID, InputModel, cohort_enum
 
 
 class SessionCreate(InputModel):
@@ -31,6 +31,7 @@ class SessionCreate(InputModel):
         max_length=16,
         description="the virtual patient, a cohort id (P07, S01); default: the patient's own "
         "simulated profile",
+        json_schema_extra=cohort_enum,
     )
     seed: int = Field(default=0, ge=0, le=2**31 - 1)
 

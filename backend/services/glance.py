@@ -124,12 +124,12 @@ def glances(db: Db, patients: list[Patient]) -> dict[int, Glance]:
     if not ids:
         return {}
     arat: dict[int, ClinicalAssessment] = {}
-    for a in db.scalars(
+    for row in db.scalars(
         select(ClinicalAssessment)
         .where(ClinicalAssessment.patient_id.in_(ids), ClinicalAssessment.instrument == "ARAT")
         .order_by(ClinicalAssessment.assessed_at.desc(), ClinicalAssessment.id.desc())
     ):
-        arat.setdefault(a.patient_id, a)
+        arat.setdefault(row.patient_id, row)
     sessions = list(
         db.scalars(
             select(Session)

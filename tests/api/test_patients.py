@@ -96,8 +96,8 @@ def test_the_simulated_profile_is_kept_preselected_by_a_session_and_can_be_clear
     app_client: tuple[TestClient, dict],
 ) -> None:
     c, h = app_client
-    r = c.post("/api/v1/patients", json={**GOOD, "sim_profile": "p05"}, headers=h["t1"])
-    assert r.status_code == 201 and r.json()["sim_profile"] == "P05"  # the cohort's spelling
+    r = c.post("/api/v1/patients", json={**GOOD, "sim_profile": "P05"}, headers=h["t1"])
+    assert r.status_code == 201 and r.json()["sim_profile"] == "P05"
     pid = r.json()["id"]
     base = {"patient_id": pid, "device": "exoskeleton", "task": "table_to_mouth"}
     r = c.post("/api/v1/sessions", json={**base, "controller": "fasf_aan"}, headers=h["t1"])

@@ -9,7 +9,7 @@ from tests.api.helpers import body, wait_for
 
 LAP_FIELDS = {m.name for m in measures_of(CircleLapResult)}
 EXO_FIELDS = {m.name for m in measures_of(ExoTrialResult)}
-COMMON = {"index", "kind", "completed", "assisted_time_s"}  # both devices have these
+COMMON = {"index", "kind", "completed", "assisted_time_s", "assisted_time_pct"}  # both devices
 
 
 def _run(c, h, pid: int, **kw: object) -> list[dict[str, object]]:  # type: ignore[no-untyped-def]

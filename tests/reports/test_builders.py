@@ -140,6 +140,17 @@ def _fa_observation(bundle: dict[str, Any]) -> dict[str, Any]:
     )
 
 
+def test_every_declared_measure_unit_has_its_ucum_unit() -> None:
+    """A measure added with a unit FHIR cannot say fails here, not as a 500 on an export."""
+    from backend.devices.registry import devices
+    from backend.reports.fhir import ucum
+
+    for spec in devices():
+        for m in spec.measures:
+            if m.type in ("float", "int"):
+                assert ucum(m.info.unit), (spec.kind, m.name, m.info.unit)
+
+
 def test_fhir_validation_is_real() -> None:
     bundle = fhir.patient_bundle(PatientProgress(PATIENT, [SessionData(PATIENT, info(), TRIALS)]))
     fhir.validate_bundle(bundle)

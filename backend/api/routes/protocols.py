@@ -8,6 +8,7 @@ from fastapi import APIRouter
 from pydantic import BaseModel, Field
 
 from backend.api.deps import CurrentUser
+from backend.schemas.common import cohort_enum
 from backend.services.protocols import protocol_options
 
 router = APIRouter(prefix="/protocols", tags=["sessions"])
@@ -39,7 +40,7 @@ class ControllerOption(BaseModel):
 
 
 class ProfileOption(BaseModel):
-    id: str
+    id: str = Field(description="the cohort id", json_schema_extra=cohort_enum)
     description: str
     clinical_rating: int | None
     age: int

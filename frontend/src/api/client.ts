@@ -12,6 +12,8 @@ export type Measure = Schemas["MeasurePublic"];
 export type ProtocolOption = Schemas["ProtocolOption"];
 export type ParamField = Schemas["ParamField"];
 export type Assessment = Schemas["AssessmentPublic"];
+/** A virtual patient's id (the cohort's, as the API declares them). */
+export type CohortId = Schemas["ProfileOption"]["id"];
 
 const TOKEN_KEY = "reachassist.token";
 

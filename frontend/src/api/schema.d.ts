@@ -1217,7 +1217,7 @@ export interface components {
              * Sim Profile
              * @description the virtual patient the simulation plays for this patient (a cohort id: P07, S01); a new session preselects it
              */
-            sim_profile?: string | null;
+            sim_profile?: ("P01" | "P02" | "P03" | "P04" | "P05" | "P06" | "P07" | "P08" | "P09" | "P10" | "P11" | "P12" | "P13" | "P14" | "P15" | "S01" | "S02" | "S03" | "S04" | "S05" | "S06" | "S07" | "S08" | "H00") | null;
             /**
              * Therapist Id
              * @description default: the creating therapist
@@ -1317,7 +1317,7 @@ export interface components {
              * Sim Profile
              * @description the virtual patient the simulation plays for this patient (a cohort id: P07, S01); a new session preselects it
              */
-            sim_profile?: string | null;
+            sim_profile?: ("P01" | "P02" | "P03" | "P04" | "P05" | "P06" | "P07" | "P08" | "P09" | "P10" | "P11" | "P12" | "P13" | "P14" | "P15" | "S01" | "S02" | "S03" | "S04" | "S05" | "S06" | "S07" | "S08" | "H00") | null;
             /** Therapist Id */
             therapist_id: number;
             /**
@@ -1388,7 +1388,7 @@ export interface components {
              * Sim Profile
              * @description the virtual patient the simulation plays for this patient (a cohort id: P07, S01); a new session preselects it
              */
-            sim_profile?: string | null;
+            sim_profile?: ("P01" | "P02" | "P03" | "P04" | "P05" | "P06" | "P07" | "P08" | "P09" | "P10" | "P11" | "P12" | "P13" | "P14" | "P15" | "S01" | "S02" | "S03" | "S04" | "S05" | "S06" | "S07" | "S08" | "H00") | null;
             /** Therapist Id */
             therapist_id: number;
             /**
@@ -1417,7 +1417,7 @@ export interface components {
              * Sim Profile
              * @description the virtual patient the simulation plays for this patient (a cohort id: P07, S01); a new session preselects it
              */
-            sim_profile?: string | null;
+            sim_profile?: ("P01" | "P02" | "P03" | "P04" | "P05" | "P06" | "P07" | "P08" | "P09" | "P10" | "P11" | "P12" | "P13" | "P14" | "P15" | "S01" | "S02" | "S03" | "S04" | "S05" | "S06" | "S07" | "S08" | "H00") | null;
             /** Therapist Id */
             therapist_id?: number | null;
             /** Weight Kg */
@@ -1433,8 +1433,12 @@ export interface components {
             description: string;
             /** Height M */
             height_m: number;
-            /** Id */
-            id: string;
+            /**
+             * Id
+             * @description the cohort id
+             * @enum {string}
+             */
+            id: "P01" | "P02" | "P03" | "P04" | "P05" | "P06" | "P07" | "P08" | "P09" | "P10" | "P11" | "P12" | "P13" | "P14" | "P15" | "S01" | "S02" | "S03" | "S04" | "S05" | "S06" | "S07" | "S08" | "H00";
             /** Sex */
             sex: string;
             /** Weight Kg */
@@ -1507,7 +1511,7 @@ export interface components {
              * Sim Profile
              * @description the virtual patient, a cohort id (P07, S01); default: the patient's own simulated profile
              */
-            sim_profile?: string | null;
+            sim_profile?: ("P01" | "P02" | "P03" | "P04" | "P05" | "P06" | "P07" | "P08" | "P09" | "P10" | "P11" | "P12" | "P13" | "P14" | "P15" | "S01" | "S02" | "S03" | "S04" | "S05" | "S06" | "S07" | "S08" | "H00") | null;
             /**
              * Speed
              * @default realtime

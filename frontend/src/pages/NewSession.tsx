@@ -1,6 +1,6 @@
 import { useEffect, useMemo, useState, type FormEvent } from "react";
 import { useNavigate, useParams } from "react-router-dom";
-import { api, errorMessage } from "../api/client";
+import { api, errorMessage, type CohortId } from "../api/client";
 import { ParamInput } from "../components/ParamInput";
 import { usePatient, useProtocols } from "../lib/queries";
 import { initialText, parseParam } from "../lib/validation";
@@ -27,7 +27,7 @@ export function NewSessionPage() {
   const [trials, setTrials] = useState("10");
   // the patient's own simulated profile when the task's device offers it; else none until the
   // therapist chooses (never a silent default of another patient's profile)
-  const [profile, setProfile] = useState("");
+  const [profile, setProfile] = useState<CohortId | "">("");
   const [otherProfileConfirmed, setOtherProfileConfirmed] = useState(false);
   const [speedMode, setSpeedMode] = useState<"realtime" | "factor" | "as_fast_as_possible">("realtime");
   const [factor, setFactor] = useState("10");
@@ -94,7 +94,7 @@ export function NewSessionPage() {
     setBusy(true);
     const speed = speedMode === "factor" ? fx : speedMode;
     const r = await api.POST("/api/v1/sessions", {
-      body: { patient_id: patientId, device: option.device as "exoskeleton" | "end_effector", task: task as "table_to_mouth", controller: controller as "fasf_aan", params, trials: n, speed, sim_profile: profile, seed: sd },
+      body: { patient_id: patientId, device: option.device as "exoskeleton" | "end_effector", task: task as "table_to_mouth", controller: controller as "fasf_aan", params, trials: n, speed, sim_profile: profile || null, seed: sd },
     });
     if (!r.data) {
       setBusy(false);
@@ -134,7 +134,7 @@ export function NewSessionPage() {
               {option.controllers.map((c) => <option key={c.name} value={c.name}>{c.label}</option>)}
             </select></div>
           <div className={`field ${errors.profile || errors["profile-confirm"] ? "invalid" : ""}`}><label htmlFor="profile">Simulated profile</label>
-            <select id="profile" value={profile} onChange={(e) => { setProfile(e.target.value); setOtherProfileConfirmed(false); }} aria-invalid={Boolean(errors.profile)} aria-describedby="profile-hint">
+            <select id="profile" value={profile} onChange={(e) => { setProfile(option.profiles.find((p) => p.id === e.target.value)?.id ?? ""); setOtherProfileConfirmed(false); }} aria-invalid={Boolean(errors.profile)} aria-describedby="profile-hint">
               {!profile ? <option value="">Choose…</option> : null}
               {option.profiles.map((p) => <option key={p.id} value={p.id}>{p.id}{p.id === own ? " (this patient's profile)" : ""} — {p.description}{p.clinical_rating != null ? `, rating ${p.clinical_rating}` : ""}</option>)}
             </select>

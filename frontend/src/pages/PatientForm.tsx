@@ -77,7 +77,7 @@ export function PatientFormPage() {
       diagnosis: form.diagnosis.trim(),
       onset_months: Number(form.onset_months),
       therapist_id: form.therapist_id ? Number(form.therapist_id) : undefined,
-      sim_profile: form.sim_profile || null,
+      sim_profile: profiles.find((p) => p.id === form.sim_profile)?.id ?? null,
     };
     setBusy(true);
     const r = editing
