@@ -22,6 +22,7 @@ from backend import __version__, native
 from backend.api.hardening import ERROR_RESPONSES
 from backend.api.metrics import ServiceMetrics
 from backend.api.routes import (
+    assessments,
     auth,
     devices,
     health,
@@ -136,6 +137,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.include_router(health.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
     app.include_router(auth.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
     app.include_router(patients.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
+    app.include_router(assessments.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
     app.include_router(sessions.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
     app.include_router(live.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
     app.include_router(trials.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)

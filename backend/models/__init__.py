@@ -155,6 +155,16 @@ class ClinicalAssessment(Base):
     assessor_id: Mapped[int] = mapped_column(ForeignKey("user.id"))
     notes: Mapped[str] = mapped_column(Text, default="")
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    #: a correction names the entry it replaces; that entry keeps its values, marked superseded
+    replaces_id: Mapped[int | None] = mapped_column(
+        ForeignKey("clinical_assessment.id"), default=None
+    )
+    superseded_at: Mapped[datetime | None] = mapped_column(default=None)
+    superseded_by_id: Mapped[int | None] = mapped_column(ForeignKey("user.id"), default=None)
+    #: a voided entry keeps its values: who voided it, when and why
+    voided_at: Mapped[datetime | None] = mapped_column(default=None)
+    voided_by_id: Mapped[int | None] = mapped_column(ForeignKey("user.id"), default=None)
+    void_reason: Mapped[str | None] = mapped_column(Text, default=None)
 
     patient: Mapped[Patient] = relationship(back_populates="assessments")
 

@@ -24,6 +24,7 @@ from sqlalchemy.orm import Session as Db
 from backend.devices.kinds import SessionStatus
 from backend.devices.registry import device
 from backend.models import ClinicalAssessment, Patient, Session, Trial
+from backend.services.assessments import in_force
 
 Severity = Literal["severe", "moderate", "mild"]
 
@@ -125,7 +126,7 @@ def glances(db: Db, patients: list[Patient]) -> dict[int, Glance]:
         return {}
     arat: dict[int, ClinicalAssessment] = {}
     for row in db.scalars(
-        select(ClinicalAssessment)
+        in_force(select(ClinicalAssessment))
         .where(ClinicalAssessment.patient_id.in_(ids), ClinicalAssessment.instrument == "ARAT")
         .order_by(ClinicalAssessment.assessed_at.desc(), ClinicalAssessment.id.desc())
     ):

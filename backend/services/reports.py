@@ -25,6 +25,7 @@ from backend.reports.data import (
 from backend.reports.profiles import report_of
 from backend.reports.summary import headline_mean
 from backend.schemas.assessment import MAX_SCORE
+from backend.services.assessments import in_force
 from backend.services.patients import get_patient
 from backend.services.sessions import assistance_limit, get_session, virtual_patient_of
 from backend.services.trials import signal_units, trial_signals, trials_of, trials_of_patient
@@ -156,7 +157,7 @@ def patient_progress(db: Db, user: User, patient_id: int) -> PatientProgress:
         select(Session).where(Session.patient_id == p.id).order_by(Session.created_at, Session.id)
     ).all()
     assessments = db.scalars(
-        select(ClinicalAssessment)
+        in_force(select(ClinicalAssessment))
         .where(ClinicalAssessment.patient_id == p.id)
         .order_by(ClinicalAssessment.assessed_at)
     ).all()

@@ -46,9 +46,12 @@ BODIES: dict[tuple[str, str], dict[str, Any]] = {
         "score": 20,
         "assessed_at": "2026-01-05T10:00:00Z",
     },
+    ("POST", "/api/v1/assessments/{assessment_id}/corrections"): {"score": 21, "reason": "typo"},
+    ("POST", "/api/v1/assessments/{assessment_id}/void"): {"reason": "entered in error"},
 }
 #: routes whose action changes the record for good: each role acts on records of its own
 DESTRUCTIVE = ("DELETE", "/restore", "/start", "/stop", "/estop", "/pause", "/resume")
+DESTRUCTIVE += ("/corrections", "/void")
 
 
 def _id_routes() -> list[tuple[str, str, bool]]:
@@ -76,6 +79,7 @@ class Records:
     patient: int
     session: int
     trial: int
+    assessment: int
 
 
 class World:
@@ -107,7 +111,16 @@ class World:
             assert time.monotonic() < end
             time.sleep(0.2)
         trials = self.http.get(f"{API_PREFIX}/sessions/{sid}/trials", headers=h).json()
-        return Records(pid, sid, trials[0]["id"])
+        return Records(pid, sid, trials[0]["id"], self._assessment(pid))
+
+    def _assessment(self, pid: int) -> int:
+        r = self.http.post(
+            f"{API_PREFIX}/patients/{pid}/assessments",
+            json={"instrument": "ARAT", "score": 20, "assessed_on": "2026-01-05"},
+            headers=self.h["owner"],
+        )
+        assert r.status_code == 201, r.text
+        return int(r.json()["id"])
 
     def fresh(self) -> Records:
         """Records that only one request will change (a configured session, for commands)."""
@@ -116,7 +129,7 @@ class World:
         pid = self.http.post(f"{API_PREFIX}/patients", json={**PATIENT, "mrn": mrn}, headers=h)
         pid = pid.json()["id"]
         s = self.http.post(f"{API_PREFIX}/sessions", json=body(pid, trials=1), headers=h).json()
-        return Records(pid, s["id"], self.shared.trial)
+        return Records(pid, s["id"], self.shared.trial, self._assessment(pid))
 
 
 @pytest.fixture(scope="module")
@@ -149,6 +162,7 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> Iterator[World]:
 
 def _url(path: str, r: Records) -> str:
     ids = {"patient_id": r.patient, "session_id": r.session, "trial_id": r.trial}
+    ids["assessment_id"] = r.assessment
     for name, value in ids.items():
         path = path.replace("{" + name + "}", str(value))
     assert "{" not in path, f"{path}: a new kind of id; give the suite a record of it"

@@ -216,6 +216,10 @@ def test_assessments(app_client: tuple[TestClient, dict]) -> None:
         {"instrument": "ARAT", "score": 58, "assessed_at": "2026-11-30T10:00:00Z"},
         {"instrument": "FMA", "score": 10, "assessed_at": "2026-11-30T10:00:00Z"},
         {"instrument": "WMFT", "score": 10, "assessed_at": "2999-01-01T00:00:00Z"},
+        {"instrument": "WMFT", "score": 41.5, "assessed_on": "2026-11-30"},  # whole points
+        {"instrument": "WMFT", "score": 76, "assessed_on": "2026-11-30"},
+        {"instrument": "ARAT", "score": 20},  # no date
+        {"instrument": "ARAT", "score": 20, "assessed_on": "2999-01-01"},
     ]
     for body in bad:
         r = c.post(url, json=body, headers=h["t1"])
@@ -282,3 +286,60 @@ def test_the_list_shows_each_patient_at_a_glance_and_the_progress_is_by_session_
     assert prog["glance"]["latest_session_date"] is not None
     assert c.get(f"/api/v1/patients/{pid}/progress").status_code == 401
     assert c.get(f"/api/v1/patients/{pid}/progress", headers=h["t2"]).status_code == 404
+
+
+def test_an_assessment_is_corrected_or_voided_keeping_the_original_and_who_changed_it(
+    app_client: tuple[TestClient, dict],
+) -> None:
+    c, h = app_client
+    pid = c.post("/api/v1/patients", json=GOOD, headers=h["t1"]).json()["id"]
+    url = f"/api/v1/patients/{pid}/assessments"
+    first = c.post(
+        url, json={"instrument": "WMFT", "score": 41, "assessed_on": "2026-11-30"}, headers=h["t1"]
+    ).json()
+    assert (first["assessed_on"], first["status"]) == ("2026-11-30", "current")
+    fix = {"score": 14, "reason": "typed 41 for 14"}
+    r = c.post(f"/api/v1/assessments/{first['id']}/corrections", json=fix, headers=h["t1"])
+    assert r.status_code == 201, r.text
+    new = r.json()
+    assert (new["score"], new["replaces_id"], new["assessed_on"]) == (14, first["id"], "2026-11-30")
+    listed = {a["id"]: a for a in c.get(url, headers=h["t1"]).json()}
+    old = listed[first["id"]]
+    assert (old["score"], old["status"]) == (41, "corrected")  # the original is kept
+    assert old["superseded_by_id"] is not None and old["superseded_at"] is not None
+    # a corrected entry is not corrected twice; another therapist's entry is not found
+    again = c.post(f"/api/v1/assessments/{first['id']}/corrections", json=fix, headers=h["t1"])
+    assert again.status_code == 409 and "current entry" in again.json()["detail"]
+    other = c.post(f"/api/v1/assessments/{new['id']}/void", json=fix | {}, headers=h["t2"])
+    assert other.status_code in (404, 422)
+    r = c.post(
+        f"/api/v1/assessments/{new['id']}/void", json={"reason": "wrong patient"}, headers=h["t2"]
+    )
+    assert r.status_code == 404
+    # an ARAT cannot be corrected above 57
+    arat = c.post(
+        url, json={"instrument": "ARAT", "score": 30, "assessed_on": "2026-12-01"}, headers=h["t1"]
+    ).json()
+    r = c.post(
+        f"/api/v1/assessments/{arat['id']}/corrections",
+        json={"score": 60, "reason": "x" * 5},
+        headers=h["t1"],
+    )
+    assert r.status_code == 422 and "0 to 57" in r.json()["detail"]
+    # voided: kept, marked, and no longer the latest ARAT of the patient
+    r = c.post(
+        f"/api/v1/assessments/{arat['id']}/void", json={"reason": "wrong patient"}, headers=h["t1"]
+    )
+    assert r.status_code == 200 and r.json()["status"] == "voided"
+    assert r.json()["void_reason"] == "wrong patient" and r.json()["score"] == 30
+    glance = c.get("/api/v1/patients", headers=h["t1"]).json()["items"][0]["glance"]
+    assert glance["latest_arat"] is None
+    with c.app.state.sessionmaker() as db:  # type: ignore[attr-defined]
+        events = db.scalars(
+            select(AuditEvent)
+            .where(AuditEvent.resource_type == "clinical_assessment")
+            .where(AuditEvent.action.in_(("correct", "void")))
+            .order_by(AuditEvent.id)
+        ).all()
+    assert [(e.action, e.outcome) for e in events] == [("correct", "ok"), ("void", "ok")]
+    assert events[0].detail["score"] == [41, 14] and events[0].detail["reason"] == fix["reason"]

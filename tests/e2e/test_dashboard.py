@@ -421,6 +421,45 @@ def test_severity_and_progress_by_session_date_at_a_glance(page: Page, server: S
     shot(page, "patient-progress-by-date")
 
 
+def test_assessments_are_whole_points_on_a_date_and_corrected_or_voided_with_a_reason(
+    page: Page, server: Server
+) -> None:
+    with api(server) as c:
+        pid = c.get("/patients", params={"q": "DEMO-P09"}).json()["items"][0]["id"]
+    login(page)
+    page.goto(f"/patients/{pid}")
+    form = page.get_by_role("form", name="New assessment")
+    form.get_by_label("Instrument").select_option("WMFT")
+    form.get_by_label("Score").fill("41.5")
+    form.get_by_role("button", name="Add assessment").click()
+    expect(form.get_by_role("alert")).to_contain_text("whole number of points from 0 to 75")
+    form.get_by_label("Score").fill("41")
+    form.get_by_label("Date").fill("2026-12-02")
+    form.get_by_role("button", name="Add assessment").click()
+    table = page.get_by_test_id("assessments-table")
+    row = table.locator("tbody tr", has_text="41 / 75")
+    expect(row).to_contain_text(re.compile(r"Dec 2, 2026|2 Dec 2026"))
+    row.get_by_role("button", name="Correct").click()
+    change = row.get_by_role("form")
+    change.get_by_label("Corrected score").fill("14")
+    change.get_by_role("button", name="Save correction").click()
+    expect(change.get_by_role("alert")).to_contain_text("Say why")
+    change.get_by_label("Reason").fill("typed 41 for 14")
+    change.get_by_role("button", name="Save correction").click()
+    expect(table.locator("tbody tr[data-status=corrected]")).to_contain_text("41 / 75")
+    current = table.locator("tbody tr[data-status=current]", has_text="14 / 75")
+    expect(current).to_contain_text("corrects an earlier entry")
+    current.get_by_role("button", name="Void").click()
+    current.get_by_label("Reason").fill("wrong patient")
+    current.get_by_role("button", name="Void entry").click()
+    voided = table.locator("tbody tr[data-status=voided]")
+    expect(voided).to_contain_text("voided: wrong patient")
+    shot(page, "patient-assessments-corrected")
+    with api(server) as c:
+        got = {a["score"]: a["status"] for a in c.get(f"/patients/{pid}/assessments").json()}
+    assert got == {41: "corrected", 14: "voided"}
+
+
 def test_an_invalid_tau0_is_refused_in_the_form(page: Page, server: Server) -> None:
     with api(server) as c:
         pid = c.get("/patients", params={"q": "DEMO-P05"}).json()["items"][0]["id"]

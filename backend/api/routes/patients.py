@@ -5,12 +5,9 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Request, status
-from sqlalchemy import select
 
 from backend.api.deps import CurrentUser, SessionDep, record
 from backend.api.params import Offset, PatientId
-from backend.models import ClinicalAssessment
-from backend.schemas.assessment import MAX_SCORE, AssessmentCreate, AssessmentPublic
 from backend.schemas.patient import (
     PatientCreate,
     PatientGlancePublic,
@@ -152,71 +149,3 @@ def restore_patient(
         resource_id=str(p.id),
     )
     return svc.public(p)
-
-
-@router.get("/{patient_id}/assessments", response_model=list[AssessmentPublic])
-def read_assessments(
-    request: Request, db: SessionDep, user: CurrentUser, patient_id: PatientId
-) -> list[AssessmentPublic]:
-    p = svc.get_patient(db, user, patient_id)
-    rows = db.scalars(
-        select(ClinicalAssessment)
-        .where(ClinicalAssessment.patient_id == p.id)
-        .order_by(ClinicalAssessment.assessed_at, ClinicalAssessment.id)
-    ).all()
-    record(
-        request,
-        db,
-        user,
-        action="read",
-        resource_type="clinical_assessment",
-        resource_id=str(p.id),
-    )
-    return [_assessment(a) for a in rows]
-
-
-@router.post(
-    "/{patient_id}/assessments",
-    response_model=AssessmentPublic,
-    status_code=status.HTTP_201_CREATED,
-)
-def create_assessment(
-    request: Request,
-    db: SessionDep,
-    user: CurrentUser,
-    patient_id: PatientId,
-    body: AssessmentCreate,
-) -> AssessmentPublic:
-    p = svc.get_writable_patient(db, user, patient_id)
-    a = ClinicalAssessment(
-        patient_id=p.id,
-        instrument=body.instrument,
-        score=body.score,
-        assessed_at=body.assessed_at,
-        assessor_id=user.id,
-        notes=body.notes,
-    )
-    db.add(a)
-    db.flush()
-    record(
-        request,
-        db,
-        user,
-        action="create",
-        resource_type="clinical_assessment",
-        resource_id=str(a.id),
-    )
-    return _assessment(a)
-
-
-def _assessment(a: ClinicalAssessment) -> AssessmentPublic:
-    return AssessmentPublic(
-        id=a.id,
-        patient_id=a.patient_id,
-        instrument=a.instrument,
-        score=a.score,
-        max_score=MAX_SCORE[a.instrument],
-        assessed_at=a.assessed_at,
-        assessor_id=a.assessor_id,
-        notes=a.notes,
-    )

@@ -4,6 +4,46 @@
  */
 
 export interface paths {
+    "/api/v1/assessments/{assessment_id}/corrections": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Correct Assessment
+         * @description Correct an entry: a new entry replaces it; the original is kept, marked corrected.
+         */
+        post: operations["correct_assessment_api_v1_assessments__assessment_id__corrections_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/v1/assessments/{assessment_id}/void": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Void Assessment
+         * @description Void an entry entered in error: it is kept, marked voided, and no longer counts.
+         */
+        post: operations["void_assessment_api_v1_assessments__assessment_id__void_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/auth/logout": {
         parameters: {
             query?: never;
@@ -191,7 +231,11 @@ export interface paths {
             path?: never;
             cookie?: never;
         };
-        /** Read Assessments */
+        /**
+         * Read Assessments
+         * @description Every entry of the patient, oldest first, each with its state (current, corrected,
+         *     voided): the history stays readable.
+         */
         get: operations["read_assessments_api_v1_patients__patient_id__assessments_get"];
         put?: never;
         /** Create Assessment */
@@ -671,10 +715,14 @@ export interface components {
         AratCreate: {
             /**
              * Assessed At
-             * Format: date-time
-             * @description when it was assessed (not in the future)
+             * @description when it was assessed, if a time is known (else give assessed_on)
              */
-            assessed_at: string;
+            assessed_at?: string | null;
+            /**
+             * Assessed On
+             * @description the day it was assessed (not in the future)
+             */
+            assessed_on?: string | null;
             /**
              * @description discriminator enum property added by openapi-typescript
              * @enum {string}
@@ -687,7 +735,34 @@ export interface components {
             notes: string;
             /**
              * Score
-             * @description ARAT: 0-57
+             * @description ARAT: a whole number of points, 0-57
+             */
+            score: number;
+        };
+        /**
+         * AssessmentCorrection
+         * @description A corrected entry: it replaces the one named in the path, which is kept, marked
+         *     superseded. The score is checked against the original's instrument.
+         */
+        AssessmentCorrection: {
+            /**
+             * Assessed On
+             * @description default: the original's day
+             */
+            assessed_on?: string | null;
+            /**
+             * Notes
+             * @description default: unchanged
+             */
+            notes?: string | null;
+            /**
+             * Reason
+             * @description why it is corrected
+             */
+            reason: string;
+            /**
+             * Score
+             * @description the corrected score (the instrument's range)
              */
             score: number;
         };
@@ -698,6 +773,12 @@ export interface components {
              * Format: date-time
              */
             assessed_at: string;
+            /**
+             * Assessed On
+             * Format: date
+             * @description the day it was assessed
+             */
+            assessed_on: string;
             /** Assessor Id */
             assessor_id: number;
             /** Id */
@@ -710,8 +791,37 @@ export interface components {
             notes: string;
             /** Patient Id */
             patient_id: number;
+            /**
+             * Replaces Id
+             * @description the entry this one corrects
+             */
+            replaces_id: number | null;
             /** Score */
             score: number;
+            /**
+             * Status
+             * @description current; corrected (replaced by a later entry, kept); voided (kept)
+             * @enum {string}
+             */
+            status: "current" | "corrected" | "voided";
+            /** Superseded At */
+            superseded_at: string | null;
+            /** Superseded By Id */
+            superseded_by_id: number | null;
+            /** Void Reason */
+            void_reason: string | null;
+            /** Voided At */
+            voided_at: string | null;
+            /** Voided By Id */
+            voided_by_id: number | null;
+        };
+        /** AssessmentVoid */
+        AssessmentVoid: {
+            /**
+             * Reason
+             * @description why the entry is void
+             */
+            reason: string;
         };
         /** Body_login_access_token_api_v1_auth_token_post */
         Body_login_access_token_api_v1_auth_token_post: {
@@ -1754,10 +1864,14 @@ export interface components {
         WmftCreate: {
             /**
              * Assessed At
-             * Format: date-time
-             * @description when it was assessed (not in the future)
+             * @description when it was assessed, if a time is known (else give assessed_on)
              */
-            assessed_at: string;
+            assessed_at?: string | null;
+            /**
+             * Assessed On
+             * @description the day it was assessed (not in the future)
+             */
+            assessed_on?: string | null;
             /**
              * @description discriminator enum property added by openapi-typescript
              * @enum {string}
@@ -1770,7 +1884,7 @@ export interface components {
             notes: string;
             /**
              * Score
-             * @description WMFT functional ability: 0-75
+             * @description WMFT functional ability: a whole number of points, 0-75
              */
             score: number;
         };
@@ -1783,6 +1897,222 @@ export interface components {
 }
 export type $defs = Record<string, never>;
 export interface operations {
+    correct_assessment_api_v1_assessments__assessment_id__corrections_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description an assessment's id */
+                assessment_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["AssessmentCorrection"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            201: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["AssessmentPublic"];
+                };
+            };
+            /** @description the request body could not be parsed */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description no valid token: log in again */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the user may see the record but not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description no such record, or not one the user may see */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request conflicts with the record's state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request body is over the size limit */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request is invalid: the message names the field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description too many requests: retry after the Retry-After header's seconds */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the service is busy or its database unreachable: retry */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    void_assessment_api_v1_assessments__assessment_id__void_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description an assessment's id */
+                assessment_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["AssessmentVoid"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["AssessmentPublic"];
+                };
+            };
+            /** @description the request body could not be parsed */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description no valid token: log in again */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the user may see the record but not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description no such record, or not one the user may see */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request conflicts with the record's state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request body is over the size limit */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request is invalid: the message names the field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description too many requests: retry after the Retry-After header's seconds */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the service is busy or its database unreachable: retry */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
     logout_api_v1_auth_logout_post: {
         parameters: {
             query?: never;

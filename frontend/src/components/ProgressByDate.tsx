@@ -16,7 +16,7 @@ type Point = PatientProgress["sessions"][number];
 export function ProgressByDate({ progress, assessments, devices }: { progress: PatientProgress; assessments: Assessment[]; devices: Device[] }) {
   const view = useMemo(() => {
     const scored = progress.sessions.filter((p) => p.trials_done > 0);
-    const times = [...scored.map((p) => seconds(p.when)), ...assessments.map((a) => seconds(a.assessed_at))];
+    const times = [...scored.map((p) => seconds(p.when)), ...assessments.filter((a) => a.status === "current").map((a) => seconds(a.assessed_at))];
     if (!times.length) return null;
     const lo = Math.min(...times), hi = Math.max(...times);
     const pad = Math.max(DAY_S / 2, (hi - lo) * 0.05);
@@ -35,7 +35,7 @@ export function ProgressByDate({ progress, assessments, devices }: { progress: P
       if (share) series.push({ label: "Assistance", values: mine.map((p) => p.assistance_pct), color: "#6a1b9a", unit: "% of max", axis: 1, dash: true, points: true });
       return [{ d, head, x, series, share, mine, values: mine.map((p) => p.headline_mean) }];
     });
-    const shown = [...assessments].sort((a, b) => a.assessed_at.localeCompare(b.assessed_at));
+    const shown = assessments.filter((a) => a.status === "current").sort((a, b) => a.assessed_at.localeCompare(b.assessed_at));
     const scores = {
       x: shown.map((a) => seconds(a.assessed_at)),
       series: [

@@ -24,21 +24,17 @@ function AssessmentForm({ patientId, onSaved }: { patientId: number; onSaved: ()
   async function submit(e: FormEvent) {
     e.preventDefault();
     const x = Number(score);
-    if (score.trim() === "" || !Number.isFinite(x) || x < 0 || x > max) {
-      setError(`${instrument} score must be from 0 to ${max}`);
+    if (score.trim() === "" || !Number.isInteger(x) || x < 0 || x > max) {
+      setError(`${instrument} score must be a whole number of points from 0 to ${max}`);
       return;
     }
-    // the day entered, at its local start: today's date is never "in the future" (noon UTC was,
-    // every morning; and a bare date reads as UTC midnight, tomorrow east of Greenwich)
-    const day = new Date(`${date}T00:00:00`);
-    if (!date || Number.isNaN(day.getTime()) || day > new Date()) {
-      setError("The assessment date must not be in the future");
+    if (!/^\d{4}-\d{2}-\d{2}$/.test(date) || date > localToday()) {
+      setError("The assessment date must be a date, not in the future");
       return;
     }
-    const assessedAt = day.toISOString();
     const { error } = await api.POST("/api/v1/patients/{patient_id}/assessments", {
       params: { path: { patient_id: patientId } },
-      body: { instrument, score: x, assessed_at: assessedAt, notes },
+      body: { instrument, score: x, assessed_on: date, notes },
     });
     if (error) setError(errorMessage(error));
     else {
@@ -51,17 +47,60 @@ function AssessmentForm({ patientId, onSaved }: { patientId: number; onSaved: ()
   return (
     <form onSubmit={submit} noValidate className="inline-form" aria-label="New assessment">
       <div className="field"><label htmlFor="instrument">Instrument</label>
-        <select id="instrument" value={instrument} onChange={(e) => setInstrument(e.target.value as "ARAT" | "WMFT")}>
+        <select id="instrument" value={instrument} onChange={(e) => setInstrument(e.target.value === "WMFT" ? "WMFT" : "ARAT")}>
           <option value="ARAT">ARAT (0–57)</option><option value="WMFT">WMFT functional ability (0–75)</option>
         </select></div>
       <div className="field"><label htmlFor="score">Score <span className="unit">(points, 0–{max})</span></label>
-        <input id="score" inputMode="decimal" value={score} onChange={(e) => setScore(e.target.value)} aria-invalid={Boolean(error)} /></div>
+        <input id="score" inputMode="numeric" value={score} onChange={(e) => setScore(e.target.value)} aria-invalid={Boolean(error)} /></div>
       <div className="field"><label htmlFor="assessed">Date</label>
-        <input id="assessed" type="date" value={date} onChange={(e) => setDate(e.target.value)} /></div>
+        <input id="assessed" type="date" max={localToday()} value={date} onChange={(e) => setDate(e.target.value)} /></div>
       <div className="field grow"><label htmlFor="notes">Notes</label>
         <input id="notes" value={notes} onChange={(e) => setNotes(e.target.value)} /></div>
       <button type="submit">Add assessment</button>
       {error ? <p className="error wide" role="alert">{error}</p> : null}
+    </form>
+  );
+}
+
+const ENTRY_WORDS: Record<string, string> = { current: "", corrected: "corrected (replaced below)", voided: "voided" };
+
+/** Correct or void one entry: the original is kept and marked; a reason is asked for. */
+function AssessmentChange({ a, onSaved }: { a: Assessment; onSaved: () => void }) {
+  const [mode, setMode] = useState<"correct" | "void" | null>(null);
+  const [score, setScore] = useState(String(a.score));
+  const [reason, setReason] = useState("");
+  const [error, setError] = useState<string | null>(null);
+  if (a.status !== "current") return null;
+  if (!mode) {
+    return <>
+      <button type="button" className="link" onClick={() => setMode("correct")}>Correct</button>
+      <button type="button" className="link" onClick={() => setMode("void")}>Void</button>
+    </>;
+  }
+  async function save(e: FormEvent) {
+    e.preventDefault();
+    const x = Number(score);
+    if (mode === "correct" && (!Number.isInteger(x) || x < 0 || x > a.max_score)) {
+      setError(`The score must be a whole number from 0 to ${a.max_score}`);
+      return;
+    }
+    if (reason.trim().length < 3) {
+      setError("Say why (at least 3 characters): it is kept with the change");
+      return;
+    }
+    const r = mode === "correct"
+      ? await api.POST("/api/v1/assessments/{assessment_id}/corrections", { params: { path: { assessment_id: a.id } }, body: { score: x, reason: reason.trim() } })
+      : await api.POST("/api/v1/assessments/{assessment_id}/void", { params: { path: { assessment_id: a.id } }, body: { reason: reason.trim() } });
+    if (r.error) setError(errorMessage(r.error));
+    else onSaved();
+  }
+  return (
+    <form onSubmit={save} className="entry-change" aria-label={mode === "correct" ? `Correct the ${a.instrument} of ${day(a.assessed_on)}` : `Void the ${a.instrument} of ${day(a.assessed_on)}`}>
+      {mode === "correct" ? <label>Corrected score <input value={score} onChange={(e) => setScore(e.target.value)} inputMode="numeric" size={4} /></label> : null}
+      <label>Reason <input value={reason} onChange={(e) => setReason(e.target.value)} size={24} /></label>
+      <button type="submit">{mode === "correct" ? "Save correction" : "Void entry"}</button>
+      <button type="button" className="secondary" onClick={() => { setMode(null); setError(null); }}>Cancel</button>
+      {error ? <p className="error" role="alert">{error}</p> : null}
     </form>
   );
 }
@@ -168,9 +207,13 @@ export function PatientPage() {
         <AssessmentForm patientId={id} onSaved={loadAssessments} />
         {assessments.length === 0 ? <p className="muted">No assessments entered.</p> : (
           <div className="table-wrap"><table data-testid="assessments-table">
-            <thead><tr><th>Date</th><th>Instrument</th><th>Score</th><th>Notes</th></tr></thead>
+            <thead><tr><th>Date</th><th>Instrument</th><th>Score</th><th>Notes</th><th>Entry</th></tr></thead>
             <tbody>{assessments.map((a) => (
-              <tr key={a.id}><td>{day(a.assessed_at)}</td><td>{a.instrument}</td><td className="num">{a.score} / {a.max_score}</td><td>{a.notes}</td></tr>
+              <tr key={a.id} className={a.status === "current" ? undefined : "superseded"} data-status={a.status}>
+                <td>{day(a.assessed_on)}</td><td>{a.instrument}</td><td className="num">{a.score} / {a.max_score}</td>
+                <td>{a.notes}{a.void_reason ? <span className="muted"> — voided: {a.void_reason}</span> : null}</td>
+                <td>{[ENTRY_WORDS[a.status], a.replaces_id ? "corrects an earlier entry" : ""].filter(Boolean).join("; ")} <AssessmentChange a={a} onSaved={loadAssessments} /></td>
+              </tr>
             ))}</tbody>
           </table></div>
         )}
