@@ -160,6 +160,8 @@ class AssessmentRow:
     max_score: float
     assessed_at: datetime
     notes: str
+    id: int = 0
+    corrects: bool = False  # it replaces an earlier entry (FHIR status "corrected")
 
 
 @dataclass(frozen=True)

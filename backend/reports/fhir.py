@@ -79,7 +79,17 @@ CONCEPTS: dict[str, tuple[str, str]] = {
         "Assist-as-needed robotic arm therapy session",
         "A session of robot-assisted arm training with an assist-as-needed controller.",
     ),
+    "arat-total": (
+        "Action Research Arm Test (ARAT) total score",
+        "Sum of the ARAT's 19 items scored 0-3 (Lyle 1981), 0-57 points; therapist-entered.",
+    ),
+    "wmft-fas": (
+        "Wolf Motor Function Test (WMFT) functional ability score",
+        "Sum of the WMFT's 15 functional-ability ratings 0-5, 0-75 points; therapist-entered.",
+    ),
 }
+#: the therapist-entered instruments' codes (no LOINC code could be verified here: docs/fhir.md)
+ASSESSMENT_CODES = {"ARAT": "arat-total", "WMFT": "wmft-fas"}
 #: the codes of earlier exports, by measure name (any other measure's code is its name, dashed)
 CODES = {"fa": "fa-score", "completion_time_s": "completion-time", "tau_aan_nm": "tau-aan"}
 #: a declared unit as UCUM; a score on a 0-N scale is dimensionless ("1"), a headline score
@@ -322,6 +332,48 @@ def patient_bundle(progress: PatientProgress) -> dict[str, Any]:
                     _urn("Observation", str(t.id)),
                     _observation(sd, t, patient_ref, proc_ref, devices[key]),
                 )
+    for a in progress.assessments:  # the entries in force; a correction says so
+        add(
+            _urn("Observation", f"assessment-{a.id}"),
+            {
+                "resourceType": "Observation",
+                "identifier": [{"system": f"{CODE_SYSTEM}/assessment", "value": str(a.id)}],
+                "status": "corrected" if a.corrects else "final",
+                "category": [
+                    {
+                        "coding": [
+                            {
+                                "system": OBS_CATEGORY,
+                                "code": "exam",
+                                "display": "Exam",
+                            }
+                        ]
+                    }
+                ],
+                "code": _coding(ASSESSMENT_CODES[a.instrument]),
+                "subject": {"reference": patient_ref},
+                "effectiveDateTime": _instant(a.assessed_at),
+                "valueQuantity": {
+                    "value": a.score,
+                    "unit": "{score}",
+                    "system": UCUM,
+                    "code": "{score}",
+                },
+                "referenceRange": [
+                    {
+                        "low": {"value": 0, "unit": "{score}", "system": UCUM, "code": "{score}"},
+                        "high": {
+                            "value": a.max_score,
+                            "unit": "{score}",
+                            "system": UCUM,
+                            "code": "{score}",
+                        },
+                        "text": f"0-{a.max_score:g} points",
+                    }
+                ],
+                **({"note": [{"text": a.notes}]} if a.notes else {}),
+            },
+        )
     bundle = {
         "resourceType": "Bundle",
         "type": "collection",

@@ -184,6 +184,8 @@ def patient_progress(db: Db, user: User, patient_id: int) -> PatientProgress:
                 max_score=MAX_SCORE[a.instrument],
                 assessed_at=a.assessed_at,
                 notes=a.notes or "",
+                id=a.id,
+                corrects=a.replaces_id is not None,
             )
             for a in assessments
         ],

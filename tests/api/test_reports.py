@@ -305,8 +305,23 @@ def test_fhir_bundle_validates_and_holds_the_apis_values(done: tuple[Ctx, list[i
     trial_obs = {
         o["identifier"][0]["value"]: o
         for o in by_type["Observation"]
-        if o["code"]["coding"][0]["system"] == CODE_SYSTEM
+        if o.get("identifier", [{}])[0].get("system") == f"{CODE_SYSTEM}/trial"
     }
+    # the therapist's ARAT (33 on 2026-11-02, the fixture's) as an Observation of its own
+    (arat,) = [
+        o
+        for o in by_type["Observation"]
+        if o.get("identifier", [{}])[0].get("system") == f"{CODE_SYSTEM}/assessment"
+    ]
+    assert arat["code"]["coding"][0] == {
+        "system": CODE_SYSTEM,
+        "code": "arat-total",
+        "display": "Action Research Arm Test (ARAT) total score",
+    }
+    assert arat["valueQuantity"]["value"] == 33 and arat["status"] == "final"
+    assert arat["effectiveDateTime"].startswith("2026-11-02")
+    assert arat["referenceRange"][0]["high"]["value"] == 57
+    assert {"arat-total", "wmft-fas"} <= {cc["code"] for cc in by_type["CodeSystem"][0]["concept"]}
     n = 0
     for sid in sids:
         for t in c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json():
