@@ -52,12 +52,29 @@ class SessionStatus(StrEnum):
         return self in (SessionStatus.RUNNING, SessionStatus.PAUSED)
 
     @property
+    def words(self) -> str:
+        """The status as a therapist reads it."""
+        return _STATUS_WORDS[self.value]
+
+    @property
     def terminal(self) -> bool:
         return self not in (
             SessionStatus.CONFIGURED,
             SessionStatus.RUNNING,
             SessionStatus.PAUSED,
         )
+
+
+_STATUS_WORDS = {
+    "configured": "ready to start",
+    "running": "running",
+    "paused": "paused",
+    "completed": "completed",
+    "stopped": "stopped",
+    "e_stopped": "emergency-stopped",
+    "failed": "failed",
+    "interrupted": "interrupted",
+}
 
 
 def values(enum: type[StrEnum]) -> tuple[str, ...]:

@@ -28,6 +28,7 @@ from reportlab.platypus import (
     TableStyle,
 )
 
+from backend.devices.kinds import SessionStatus
 from backend.devices.registry import device, devices
 from backend.reports import plots
 from backend.reports.data import (
@@ -64,11 +65,22 @@ def _styles() -> dict[str, ParagraphStyle]:
         "body": base,
         "small": ParagraphStyle("small", parent=base, fontSize=8, leading=10),
         "h1": ParagraphStyle("h1", parent=base, fontName=BOLD, fontSize=15, leading=19),
+        # a heading never ends a page: it goes with what follows it
         "h2": ParagraphStyle(
-            "h2", parent=base, fontName=BOLD, fontSize=11.5, leading=15, spaceBefore=8
+            "h2",
+            parent=base,
+            fontName=BOLD,
+            fontSize=11.5,
+            leading=15,
+            spaceBefore=8,
+            keepWithNext=1,
         ),
-        "cell": ParagraphStyle("cell", parent=base, fontSize=7, leading=8.5),
-        "head": ParagraphStyle("head", parent=base, fontName=BOLD, fontSize=7, leading=8.5),
+        # a table cell breaks between words, never inside one ("tri al"): the columns are
+        # sized to their longest word (_fit_widths)
+        "cell": ParagraphStyle("cell", parent=base, fontSize=7, leading=8.5, splitLongWords=0),
+        "head": ParagraphStyle(
+            "head", parent=base, fontName=BOLD, fontSize=7, leading=8.5, splitLongWords=0
+        ),
     }
 
 
@@ -178,13 +190,18 @@ def _column_widths(data: SessionData, cols: Sequence[Column]) -> list[float]:
     return [w * WIDTH / sum(widths) for w in widths]  # too many columns: shrink alike
 
 
+def _words(text: str, fmt: str) -> str:
+    """A text value as words: "in_progress" reads "in progress"."""
+    return text.replace("_", " ") if fmt == "s" else text
+
+
 def _trial_table(data: SessionData, cols: Sequence[Column], st: dict[str, ParagraphStyle]) -> Table:
     head = [
         Paragraph(_esc(c.label) + (f"<br/>({_esc(c.unit)})" if c.unit else ""), st["head"])
         for c in cols
     ]
     body = [
-        [Paragraph(_esc(cell(t.value(c.name), c.fmt)), st["cell"]) for c in cols]
+        [Paragraph(_esc(_words(cell(t.value(c.name), c.fmt), c.fmt)), st["cell"]) for c in cols]
         for t in data.trials
     ]
     table = Table([head, *body], repeatRows=1, colWidths=_column_widths(data, cols))
@@ -221,6 +238,13 @@ def _image(png: bytes, width: float) -> Image:
 
 def _params_text(params: dict[str, Any]) -> str:
     return ", ".join(f"{k} = {json.dumps(v)}" for k, v in sorted(params.items()))
+
+
+def _sign(story: list[Any], st: dict[str, ParagraphStyle]) -> None:
+    """The signature lines, kept on one page with the report's last block: a page never holds
+    the signature alone."""
+    last = story.pop() if story else Spacer(1, 0)
+    story.append(KeepTogether([last, _signature(st)]))
 
 
 def _signature(st: dict[str, ParagraphStyle]) -> KeepTogether:
@@ -269,15 +293,16 @@ def session_report(data: SessionData) -> bytes:
             [
                 [
                     "Device",
-                    f"{spec.label} ({s.device}, model {s.device_model_version})",
+                    f"{spec.label} (model {s.device_model_version})",
                     "Task",
-                    f"{_task_label(s.device, s.task)} ({s.task})",
+                    _task_label(s.device, s.task),
                 ],
                 [
                     "Controller",
-                    f"{s.controller} v{s.controller_version}",
+                    f"{_controller_label(s.device, s.controller)} v{s.controller_version}",
                     "Status",
-                    s.status + (f": {s.status_reason}" if s.status_reason else ""),
+                    SessionStatus(s.status).words
+                    + (f": {s.status_reason}" if s.status_reason else ""),
                 ],
                 ["Started", _when(s.started_at), "Ended", _when(s.ended_at)],
                 [
@@ -329,7 +354,7 @@ def session_report(data: SessionData) -> bytes:
                 ]
             )
         ]
-    story.append(_signature(st))
+    _sign(story, st)
     header = (
         f"{p.display_name} - MRN {p.mrn} - session {s.id} - {_when(s.started_at or s.created_at)}"
     )
@@ -361,19 +386,18 @@ def patient_report(progress: PatientProgress) -> bytes:
             [
                 str(sd.session.id),
                 _when(sd.session.started_at or sd.session.created_at),
-                sd.session.task,
-                sd.session.controller,
-                sd.session.status,
-                f"{len(sd.trials)} {r.noun}s",
+                _task_label(sd.session.device, sd.session.task),
+                _controller_label(sd.session.device, sd.session.controller),
+                SessionStatus(sd.session.status).words,
+                f"{sum(1 for t in sd.trials if t.completed)} of {len(sd.trials)} {r.noun}s "
+                "completed",
                 _headline_cell(sm),
                 _assistance_cell(sd, sm),
                 cell(sm.level, "d"),
             ]
         )
-    widths = [12, 21, 24, 22, 19, 13, 34, 0, 11]
-    widths[7] = WIDTH / mm - sum(widths)
     story.append(
-        _grid(rows, st, [w * mm for w in widths])
+        _grid(rows, st, _fit_widths(rows))
         if progress.sessions
         else Paragraph("No sessions yet.", st["body"])
     )
@@ -388,14 +412,44 @@ def patient_report(progress: PatientProgress) -> bytes:
         else Paragraph("No assessments entered.", st["body"])
     )
     if progress.sessions or progress.assessments:
-        story += [
-            Paragraph("Progress over time", st["h2"]),
-            _image(_progress_plot(progress), WIDTH),
-        ]
-    story.append(_signature(st))
+        story.append(
+            KeepTogether(
+                [
+                    Paragraph("Progress over time", st["h2"]),
+                    _image(_progress_plot(progress), WIDTH),
+                ]
+            )
+        )
+    _sign(story, st)
     return _build(
         story, f"{p.display_name} - MRN {p.mrn} - progress report", f"Progress of {p.mrn}"
     )
+
+
+def _controller_label(kind: str, controller: str) -> str:
+    """The controller's name as the dashboard shows it: "FASF-AAN (...)" without the detail."""
+    try:
+        return device(kind).controller(controller).label.split(" (")[0]
+    except ValueError:
+        return controller
+
+
+def _fit_widths(rows: Sequence[Sequence[str]]) -> list[float]:
+    """Column widths for a grid of text: each at least its longest word (bold in the header
+    row), the rest of the page's width shared out equally; shrunk alike if they cannot fit."""
+    register_fonts()
+    pad = 7.0
+    n = len(rows[0])
+    need = [0.0] * n
+    for i, row in enumerate(rows):
+        font = BOLD if i == 0 else FONT
+        for k, text in enumerate(row):
+            for word in _excerpt(text).split() or [""]:
+                need[k] = max(need[k], pdfmetrics.stringWidth(word, font, 7) + pad)
+    spare = WIDTH - sum(need)
+    if spare > 0:
+        return [w + spare / n for w in need]
+    return [w * WIDTH / sum(need) for w in need]
 
 
 def _task_label(kind: str, task: str) -> str:

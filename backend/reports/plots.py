@@ -9,9 +9,10 @@ import math
 import re
 import textwrap
 from collections.abc import Sequence
-from datetime import datetime
+from datetime import datetime, timedelta
 
 from matplotlib.axes import Axes
+from matplotlib.dates import DateFormatter
 from matplotlib.figure import Figure
 
 from backend.reports.data import AssessmentRow, Column, SessionData, TrialRow, TrialSignals
@@ -220,16 +221,29 @@ def progress(
             color=color,
             label=f"{c.label} ({c.unit})",
         )
-    for instrument, color in (("ARAT", PURPLE), ("WMFT", GREEN)):
+    # the ARAT hollow and larger, the WMFT filled and smaller: on one day neither hides the other
+    for instrument, color, style in (
+        ("ARAT", PURPLE, {"markersize": 10, "markerfacecolor": "none", "markeredgewidth": 1.6}),
+        ("WMFT", GREEN, {"markersize": 5}),
+    ):
         rows_a = [a for a in assessments if a.instrument == instrument]
         if rows_a:
             last.plot(
                 [a.assessed_at for a in rows_a],
                 [100.0 * a.score / a.max_score for a in rows_a],
-                "D:",
+                "o:",
                 color=color,
                 label=f"{instrument} (% of {rows_a[0].max_score:g})",
+                **style,
             )
+    # the time axis spans what is plotted, a day either side at least, in dates a person reads
+    when = [_when(s) for sessions, _, _ in panels for s in sessions]
+    when += [a.assessed_at for a in assessments]
+    if when:
+        lo, hi = min(when), max(when)
+        pad = max(timedelta(days=1), (hi - lo) * 0.05)
+        last.set_xlim(lo - pad, hi + pad)
+        last.xaxis.set_major_formatter(DateFormatter("%d %b %Y"))  # type: ignore[no-untyped-call]
     last.set_ylabel("% of maximum", fontsize=8)
     last.set_ylim(0, 105)
     last.grid(alpha=0.3)

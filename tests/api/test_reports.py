@@ -114,7 +114,7 @@ def test_session_report_pdf(done: tuple[Ctx, list[int]], tmp_path: Path) -> None
     assert str(PATIENT["mrn"]) in text and str(PATIENT["display_name"]) in text
     for t in trials:
         assert f"{t['fa']:.2f}" in text, f"trial {t['index']}'s FA {t['fa']:.2f} not in the PDF"
-    for words in ("fasf_aan", "table_to_mouth", "exoskeleton", "tau0", "signature", "Summary"):
+    for words in ("FASF-AAN", "Table to mouth", "Exoskeleton", "tau0", "signature", "Summary"):
         assert words in text, words
     assert "Mean functional ability" in text and "Since the previous session" in text
     assert "A representative trial" in text
@@ -232,7 +232,7 @@ def test_session_report_pdf_of_a_circle_session(laps: tuple[Ctx, int], tmp_path:
     path.write_bytes(r.content)
     text = run("pdftotext", "-layout", str(path), "-")
     flat = " ".join(text.split())
-    for words in ("circle_tracking", "End effector", "Laps", "Lap time", "Subject behaviour"):
+    for words in ("Circle tracking", "End effector", "Laps", "Lap time", "Subject behaviour"):
         assert words in flat, words
     assert "Mean distance from the path" in flat and "Mean guiding force" in flat
     assert "A representative lap" in flat and "Across laps" in flat

@@ -239,7 +239,8 @@ def _pdf_text(tmp_path: Path, body: bytes, name: str) -> str:
 
 def test_end_effector_session_pdf(tmp_path: Path) -> None:
     text = _pdf_text(tmp_path, pdf.session_report(SessionData(PATIENT, EE, LAPS)), "ee.pdf")
-    assert "MRN-1" in text and "circle_tracking" in text and "End effector" in text
+    assert "MRN-1" in text and "Circle tracking" in text and "End effector" in text
+    assert "circle_tracking" not in text and "motion_trend" not in text  # words, not codes
     for words in ("Laps", "Lap time", "Subject behaviour", "Mean distance from the path"):
         assert words in text, words
     assert "Mean guiding force" in text and "Across laps" in text and "Research detail" in text
