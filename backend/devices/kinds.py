@@ -65,6 +65,37 @@ class SessionStatus(StrEnum):
         )
 
 
+class CohortId(StrEnum):
+    """The virtual patients' ids: seed 1's cohort (P01-P15), seed 2's subjects (S01-S08) and
+    the healthy reference H00. Their parameters are ``backend.sim.cohort``'s (a test checks
+    that both name the same patients)."""
+
+    P01 = "P01"
+    P02 = "P02"
+    P03 = "P03"
+    P04 = "P04"
+    P05 = "P05"
+    P06 = "P06"
+    P07 = "P07"
+    P08 = "P08"
+    P09 = "P09"
+    P10 = "P10"
+    P11 = "P11"
+    P12 = "P12"
+    P13 = "P13"
+    P14 = "P14"
+    P15 = "P15"
+    S01 = "S01"
+    S02 = "S02"
+    S03 = "S03"
+    S04 = "S04"
+    S05 = "S05"
+    S06 = "S06"
+    S07 = "S07"
+    S08 = "S08"
+    H00 = "H00"
+
+
 _STATUS_WORDS = {
     "configured": "ready to start",
     "running": "running",

@@ -46,15 +46,3 @@ class InputModel(BaseModel):
                 if isinstance(value, bool) and bool not in allowed:
                     raise ValueError(f"{name} must not be {str(value).lower()}")
         return data
-
-
-def cohort_enum(schema: dict[str, Any]) -> None:
-    """A simulated profile's JSON schema: one of the cohort's ids (or null), listed when the
-    schema is generated (the cohort is imported then, not when the API starts)."""
-    from backend.sim.cohort import cohort_ids
-
-    schema.pop("pattern", None)
-    for option in schema.get("anyOf", [schema]):
-        if option.get("type") == "string":
-            option.pop("pattern", None)
-            option["enum"] = list(cohort_ids())

@@ -7,8 +7,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from backend.devices.kinds import SessionStatus
-from backend.schemas.common import MAX_ID, InputModel, cohort_enum
+from backend.devices.kinds import CohortId, SessionStatus
+from backend.schemas.common import MAX_ID, InputModel
 
 Sex = Literal["female", "male", "other", "unknown"]
 Side = Literal["left", "right", "both"]
@@ -24,27 +24,11 @@ def _past_year(v: int) -> int:
     return v
 
 
-def _known_profile(v: str | None) -> str | None:
-    """A simulated profile must be a virtual patient of a device's cohort (GET /protocols)."""
-    if v is None:
-        return None
-    from backend.sim.cohort import by_id
-
-    try:
-        return by_id(v).id
-    except KeyError:
-        raise ValueError(f"no virtual patient {v!r}: use a cohort id such as P07 or S01") from None
-
-
 #: the simulated profile's field (the virtual patient that stands in for this patient)
 _PROFILE = Field(
     default=None,
-    min_length=2,
-    max_length=16,
-    pattern=r"^[A-Za-z0-9-]+$",
     description="the virtual patient the simulation plays for this patient (a cohort id: P07, "
     "S01); a new session preselects it",
-    json_schema_extra=cohort_enum,
 )
 
 
@@ -63,17 +47,12 @@ class PatientBase(InputModel):
     affected_side: Side
     diagnosis: str = Field(default="", max_length=2000)
     onset_months: int = Field(default=0, ge=0, le=600, description="months since onset")
-    sim_profile: str | None = _PROFILE
+    sim_profile: CohortId | None = _PROFILE
 
     @field_validator("birth_year")
     @classmethod
     def _not_in_future(cls, v: int) -> int:
         return _past_year(v)
-
-    @field_validator("sim_profile")
-    @classmethod
-    def _profile_known(cls, v: str | None) -> str | None:
-        return _known_profile(v)
 
 
 class PatientCreate(PatientBase):
@@ -92,17 +71,12 @@ class PatientUpdate(InputModel):
     diagnosis: str | None = Field(default=None, max_length=2000)
     onset_months: int | None = Field(default=None, ge=0, le=600)
     therapist_id: int | None = Field(default=None, ge=1, le=MAX_ID)
-    sim_profile: str | None = _PROFILE
+    sim_profile: CohortId | None = _PROFILE
 
     @field_validator("birth_year")
     @classmethod
     def _not_in_future(cls, v: int | None) -> int | None:
         return None if v is None else _past_year(v)
-
-    @field_validator("sim_profile")
-    @classmethod
-    def _profile_known(cls, v: str | None) -> str | None:
-        return _known_profile(v)
 
 
 class PatientPublic(PatientBase):

@@ -7,8 +7,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field, field_validator
 
-from backend.devices.kinds import Controller, Device, SessionStatus, Task
-from backend.schemas.common import MAX_ID, InputModel, cohort_enum
+from backend.devices.kinds import CohortId, Controller, Device, SessionStatus, Task
+from backend.schemas.common import MAX_ID, InputModel
 
 
 class SessionCreate(InputModel):
@@ -25,13 +25,10 @@ class SessionCreate(InputModel):
         default=None, ge=1, le=100, description="default 10 (T1 + 9); six laps for circle_tracking"
     )
     speed: Literal["realtime", "as_fast_as_possible"] | float = "realtime"
-    sim_profile: str | None = Field(
+    sim_profile: CohortId | None = Field(
         default=None,
-        min_length=2,
-        max_length=16,
         description="the virtual patient, a cohort id (P07, S01); default: the patient's own "
         "simulated profile",
-        json_schema_extra=cohort_enum,
     )
     seed: int = Field(default=0, ge=0, le=2**31 - 1)
 

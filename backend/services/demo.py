@@ -12,6 +12,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session as Db
 
 from backend.core.config import Settings
+from backend.devices.kinds import CohortId
 from backend.models import User
 from backend.schemas.patient import PatientCreate
 from backend.services.patients import create_patient
@@ -60,7 +61,7 @@ def seed_demo(db: Db, settings: Settings) -> DemoData | None:
                     f"ARAT-adapted rating {vp.clinical_rating}). {vp.rating_note}"
                 ).strip(),
                 onset_months=6,
-                sim_profile=vp.id,
+                sim_profile=CohortId(vp.id),
             ),
         )
     db.commit()

@@ -215,11 +215,6 @@ def healthy(weight_kg: float = 75.0, height_m: float = 1.75) -> VirtualPatient:
     )
 
 
-def cohort_ids() -> tuple[str, ...]:
-    """Every virtual patient's id, as ``by_id`` resolves them."""
-    return (*(p.id for p in (*seed1(), *seed2())), "H00")
-
-
 def by_id(patient_id: str) -> VirtualPatient:
     """The cohort patient ``P01``-``P15``, ``S01``-``S08`` or ``H00``."""
     pid = patient_id.strip().upper()

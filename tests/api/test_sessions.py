@@ -47,7 +47,7 @@ def test_create_with_defaults_and_run_to_completion(ctx: tuple) -> None:
         ({"params": {"onset": "sometimes"}}, "onset"),
         ({"device": "end_effector"}, "runs on the exoskeleton"),
         ({"controller": "motion_trend"}, "controller 'motion_trend' does not run"),
-        ({"sim_profile": "P99"}, "unknown virtual patient"),
+        ({"sim_profile": "P99"}, "Input should be 'P01'"),  # the cohort ids
         ({"sim_profile": "S01"}, "S01 is not one of the exoskeleton's"),  # another device's
         (CIRCLE | {"sim_profile": "P01"}, "P01 is not one of the end effector's"),
         (CIRCLE | {"params": {"lap_modes": ["active"] * 3}}, "lap_modes gives 3 laps"),

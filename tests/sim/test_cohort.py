@@ -94,3 +94,14 @@ def test_end_effector_modes() -> None:
     assert f[-1][2] == pytest.approx(-s.arm_weight_n, abs=1.0)
     with pytest.raises(ValueError, match="mode"):
         h.set_mode("lazy")
+
+
+def test_the_declared_cohort_ids_are_the_cohorts_patients() -> None:
+    """``devices.kinds.CohortId`` (what the API accepts) names exactly the patients
+    ``sim.cohort`` defines, and each resolves."""
+    from backend.devices.kinds import CohortId, values
+    from backend.sim.cohort import by_id, seed1, seed2
+
+    defined = [p.id for p in (*seed1(), *seed2())] + ["H00"]
+    assert list(values(CohortId)) == defined
+    assert all(by_id(c).id == c for c in values(CohortId))

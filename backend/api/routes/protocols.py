@@ -8,7 +8,7 @@ from fastapi import APIRouter
 from pydantic import BaseModel, Field
 
 from backend.api.deps import CurrentUser
-from backend.schemas.common import cohort_enum
+from backend.devices.kinds import CohortId
 from backend.services.protocols import protocol_options
 
 router = APIRouter(prefix="/protocols", tags=["sessions"])
@@ -40,7 +40,7 @@ class ControllerOption(BaseModel):
 
 
 class ProfileOption(BaseModel):
-    id: str = Field(description="the cohort id", json_schema_extra=cohort_enum)
+    id: CohortId = Field(description="the cohort id")
     description: str
     clinical_rating: int | None
     age: int

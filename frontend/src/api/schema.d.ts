@@ -848,6 +848,14 @@ export interface components {
             username: string;
         };
         /**
+         * CohortId
+         * @description The virtual patients' ids: seed 1's cohort (P01-P15), seed 2's subjects (S01-S08) and
+         *     the healthy reference H00. Their parameters are ``backend.sim.cohort``'s (a test checks
+         *     that both name the same patients).
+         * @enum {string}
+         */
+        CohortId: "P01" | "P02" | "P03" | "P04" | "P05" | "P06" | "P07" | "P08" | "P09" | "P10" | "P11" | "P12" | "P13" | "P14" | "P15" | "S01" | "S02" | "S03" | "S04" | "S05" | "S06" | "S07" | "S08" | "H00";
+        /**
          * Controller
          * @description An assistance controller (which devices run it: the registry).
          * @enum {string}
@@ -1323,11 +1331,8 @@ export interface components {
              * @enum {string}
              */
             sex: "female" | "male" | "other" | "unknown";
-            /**
-             * Sim Profile
-             * @description the virtual patient the simulation plays for this patient (a cohort id: P07, S01); a new session preselects it
-             */
-            sim_profile?: ("P01" | "P02" | "P03" | "P04" | "P05" | "P06" | "P07" | "P08" | "P09" | "P10" | "P11" | "P12" | "P13" | "P14" | "P15" | "S01" | "S02" | "S03" | "S04" | "S05" | "S06" | "S07" | "S08" | "H00") | null;
+            /** @description the virtual patient the simulation plays for this patient (a cohort id: P07, S01); a new session preselects it */
+            sim_profile?: components["schemas"]["CohortId"] | null;
             /**
              * Therapist Id
              * @description default: the creating therapist
@@ -1423,11 +1428,8 @@ export interface components {
              * @enum {string}
              */
             sex: "female" | "male" | "other" | "unknown";
-            /**
-             * Sim Profile
-             * @description the virtual patient the simulation plays for this patient (a cohort id: P07, S01); a new session preselects it
-             */
-            sim_profile?: ("P01" | "P02" | "P03" | "P04" | "P05" | "P06" | "P07" | "P08" | "P09" | "P10" | "P11" | "P12" | "P13" | "P14" | "P15" | "S01" | "S02" | "S03" | "S04" | "S05" | "S06" | "S07" | "S08" | "H00") | null;
+            /** @description the virtual patient the simulation plays for this patient (a cohort id: P07, S01); a new session preselects it */
+            sim_profile?: components["schemas"]["CohortId"] | null;
             /** Therapist Id */
             therapist_id: number;
             /**
@@ -1494,11 +1496,8 @@ export interface components {
              * @enum {string}
              */
             sex: "female" | "male" | "other" | "unknown";
-            /**
-             * Sim Profile
-             * @description the virtual patient the simulation plays for this patient (a cohort id: P07, S01); a new session preselects it
-             */
-            sim_profile?: ("P01" | "P02" | "P03" | "P04" | "P05" | "P06" | "P07" | "P08" | "P09" | "P10" | "P11" | "P12" | "P13" | "P14" | "P15" | "S01" | "S02" | "S03" | "S04" | "S05" | "S06" | "S07" | "S08" | "H00") | null;
+            /** @description the virtual patient the simulation plays for this patient (a cohort id: P07, S01); a new session preselects it */
+            sim_profile?: components["schemas"]["CohortId"] | null;
             /** Therapist Id */
             therapist_id: number;
             /**
@@ -1523,11 +1522,8 @@ export interface components {
             onset_months?: number | null;
             /** Sex */
             sex?: ("female" | "male" | "other" | "unknown") | null;
-            /**
-             * Sim Profile
-             * @description the virtual patient the simulation plays for this patient (a cohort id: P07, S01); a new session preselects it
-             */
-            sim_profile?: ("P01" | "P02" | "P03" | "P04" | "P05" | "P06" | "P07" | "P08" | "P09" | "P10" | "P11" | "P12" | "P13" | "P14" | "P15" | "S01" | "S02" | "S03" | "S04" | "S05" | "S06" | "S07" | "S08" | "H00") | null;
+            /** @description the virtual patient the simulation plays for this patient (a cohort id: P07, S01); a new session preselects it */
+            sim_profile?: components["schemas"]["CohortId"] | null;
             /** Therapist Id */
             therapist_id?: number | null;
             /** Weight Kg */
@@ -1543,12 +1539,8 @@ export interface components {
             description: string;
             /** Height M */
             height_m: number;
-            /**
-             * Id
-             * @description the cohort id
-             * @enum {string}
-             */
-            id: "P01" | "P02" | "P03" | "P04" | "P05" | "P06" | "P07" | "P08" | "P09" | "P10" | "P11" | "P12" | "P13" | "P14" | "P15" | "S01" | "S02" | "S03" | "S04" | "S05" | "S06" | "S07" | "S08" | "H00";
+            /** @description the cohort id */
+            id: components["schemas"]["CohortId"];
             /** Sex */
             sex: string;
             /** Weight Kg */
@@ -1617,11 +1609,8 @@ export interface components {
              * @default 0
              */
             seed: number;
-            /**
-             * Sim Profile
-             * @description the virtual patient, a cohort id (P07, S01); default: the patient's own simulated profile
-             */
-            sim_profile?: ("P01" | "P02" | "P03" | "P04" | "P05" | "P06" | "P07" | "P08" | "P09" | "P10" | "P11" | "P12" | "P13" | "P14" | "P15" | "S01" | "S02" | "S03" | "S04" | "S05" | "S06" | "S07" | "S08" | "H00") | null;
+            /** @description the virtual patient, a cohort id (P07, S01); default: the patient's own simulated profile */
+            sim_profile?: components["schemas"]["CohortId"] | null;
             /**
              * Speed
              * @default realtime
