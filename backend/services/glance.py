@@ -119,6 +119,19 @@ def severity_of(
     return None, None
 
 
+def _trials_by_session(db: Db, session_ids: list[int]) -> dict[int, list[Trial]]:
+    """The trials of these sessions, by session, in order (one query)."""
+    out: dict[int, list[Trial]] = {}
+    if session_ids:
+        for t in db.scalars(
+            select(Trial)
+            .where(Trial.session_id.in_(session_ids))
+            .order_by(Trial.session_id, Trial.index)
+        ):
+            out.setdefault(t.session_id, []).append(t)
+    return out
+
+
 def glances(db: Db, patients: list[Patient]) -> dict[int, Glance]:
     """Each patient's glance, in three queries for the whole page."""
     ids = [p.id for p in patients]
@@ -138,14 +151,7 @@ def glances(db: Db, patients: list[Patient]) -> dict[int, Glance]:
             .order_by(Session.created_at.desc(), Session.id.desc())
         )
     )
-    by_session: dict[int, list[Trial]] = {}
-    if sessions:
-        for t in db.scalars(
-            select(Trial)
-            .where(Trial.session_id.in_([s.id for s in sessions]))
-            .order_by(Trial.session_id, Trial.index)
-        ):
-            by_session.setdefault(t.session_id, []).append(t)
+    by_session = _trials_by_session(db, [s.id for s in sessions])
     latest_any: dict[int, Session] = {}
     latest_scored: dict[int, SessionPoint] = {}
     for s in sessions:  # newest first
@@ -178,12 +184,5 @@ def progress_by_date(db: Db, patient: Patient) -> list[SessionPoint]:
             .order_by(Session.created_at, Session.id)
         )
     )
-    by_session: dict[int, list[Trial]] = {}
-    for t in db.scalars(
-        select(Trial)
-        .join(Session, Session.id == Trial.session_id)
-        .where(Session.patient_id == patient.id)
-        .order_by(Trial.session_id, Trial.index)
-    ):
-        by_session.setdefault(t.session_id, []).append(t)
+    by_session = _trials_by_session(db, [s.id for s in sessions])
     return [session_point(s, by_session.get(s.id, [])) for s in sessions]
