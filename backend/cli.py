@@ -103,6 +103,7 @@ def _demo_data(settings: Settings, refuse_quietly: bool = False) -> int:
         print(
             f"demo data: {demo.patients} virtual patients (seed-1 cohort) assigned to the demo "
             f"therapist\n  log in as {demo.email} with the password {demo.password}"
+            f"\n  (the user administration: {demo.admin_email}, the same password)"
         )
     return 0
 

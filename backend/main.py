@@ -33,6 +33,7 @@ from backend.api.routes import (
     reports,
     sessions,
     trials,
+    users,
 )
 from backend.core.config import Settings, get_settings
 from backend.core.db import WRITER_POOL, make_engine, upgrade_database
@@ -136,6 +137,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.state.metrics.install(app, API_PREFIX)
     app.include_router(health.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
     app.include_router(auth.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
+    app.include_router(users.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
     app.include_router(patients.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
     app.include_router(assessments.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
     app.include_router(sessions.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)

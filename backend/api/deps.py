@@ -72,6 +72,24 @@ def get_current_token(request: Request, db: SessionDep, token: TokenDep) -> Auth
 CurrentToken = Annotated[AuthToken, Depends(get_current_token)]
 
 
+#: what a user whose password an admin set may still do before choosing their own: read who
+#: they are, change the password, log out, and stop a session in an emergency (the banner's
+#: list of running sessions included); anything else answers 403
+_WITH_TEMPORARY_PASSWORD = (
+    ("GET", "/auth/me"),
+    ("POST", "/auth/password"),
+    ("POST", "/sessions/{session_id}/estop"),
+)
+
+
+def _allowed_with_temporary_password(request: Request) -> bool:
+    route = request.scope.get("route")
+    path = getattr(route, "path", "")
+    if request.method == "GET" and path.endswith("/sessions"):
+        return request.query_params.get("active", "").lower() in ("true", "1")
+    return any(request.method == m and path.endswith(p) for m, p in _WITH_TEMPORARY_PASSWORD)
+
+
 def get_current_user(request: Request, db: SessionDep, record: CurrentToken) -> User:
     user = db.get(User, record.user_id)  # loaded by the token's lookup: no second query
     if user is None:
@@ -81,10 +99,26 @@ def get_current_user(request: Request, db: SessionDep, record: CurrentToken) -> 
     # runs them in separate worker-thread calls, and a request that held its connection while
     # waiting for a thread could exhaust the pool under a burst (the objects stay loaded)
     db.commit()
+    if user.must_change_password and not _allowed_with_temporary_password(request):
+        raise HTTPException(
+            status.HTTP_403_FORBIDDEN,
+            detail="Choose your own password first: the one you have was set by an admin",
+        )
     return user
 
 
 CurrentUser = Annotated[User, Depends(get_current_user)]
+
+
+def get_admin_user(user: CurrentUser) -> User:
+    """The caller, who must be an admin (403 otherwise: the same for every id, so it tells a
+    therapist nothing about which users exist)."""
+    if user.role != "admin":
+        raise HTTPException(status.HTTP_403_FORBIDDEN, detail="Only an admin may manage users")
+    return user
+
+
+AdminUser = Annotated[User, Depends(get_admin_user)]
 
 #: the ``audit_event.client_addr`` column's width
 CLIENT_ADDR_MAX = 64

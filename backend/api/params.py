@@ -16,6 +16,7 @@ PatientId = Annotated[int, Path(ge=1, le=MAX_ID, description="a patient's id")]
 SessionId = Annotated[int, Path(ge=1, le=MAX_ID, description="a session's id")]
 TrialId = Annotated[int, Path(ge=1, le=MAX_ID, description="a trial's id")]
 AssessmentId = Annotated[int, Path(ge=1, le=MAX_ID, description="an assessment's id")]
+UserId = Annotated[int, Path(ge=1, le=MAX_ID, description="a user's id")]
 Offset = Annotated[int, Query(ge=0, le=MAX_OFFSET, description="items to skip")]
 PatientFilter = Annotated[
     int | None, Query(ge=1, le=MAX_ID, description="only this patient's sessions")

@@ -1,4 +1,5 @@
-"""Demo data for a first look: a demo therapist and the seed-1 cohort (P01-P15) as patients.
+"""Demo data for a first look: a demo therapist with the seed-1 cohort (P01-P15) as patients,
+and a demo admin (the user administration).
 
 Only on an empty database (no user yet) and never when ``ENVIRONMENT=production``.
 """
@@ -20,6 +21,7 @@ from backend.services.users import create_user
 
 DEMO_EMAIL = "demo.therapist@reachassist.example"
 DEMO_PASSWORD = "reachassist-demo"
+DEMO_ADMIN_EMAIL = "demo.admin@reachassist.example"
 
 
 class DemoRefusedError(RuntimeError):
@@ -31,6 +33,7 @@ class DemoData:
     email: str
     password: str
     patients: int
+    admin_email: str
 
 
 def seed_demo(db: Db, settings: Settings) -> DemoData | None:
@@ -42,6 +45,7 @@ def seed_demo(db: Db, settings: Settings) -> DemoData | None:
     from backend.sim.cohort import seed1
 
     user = create_user(db, DEMO_EMAIL, DEMO_PASSWORD, "therapist", "Demo Therapist")
+    create_user(db, DEMO_ADMIN_EMAIL, DEMO_PASSWORD, "admin", "Demo Administrator")
     year = datetime.now(UTC).year
     cohort = seed1()
     for vp in cohort:
@@ -65,4 +69,4 @@ def seed_demo(db: Db, settings: Settings) -> DemoData | None:
             ),
         )
     db.commit()
-    return DemoData(DEMO_EMAIL, DEMO_PASSWORD, len(cohort))
+    return DemoData(DEMO_EMAIL, DEMO_PASSWORD, len(cohort), DEMO_ADMIN_EMAIL)

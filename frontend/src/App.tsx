@@ -7,6 +7,8 @@ import { PatientPage } from "./pages/Patient";
 import { NewSessionPage } from "./pages/NewSession";
 import { LiveSessionPage } from "./pages/LiveSession";
 import { ResultsPage } from "./pages/Results";
+import { ChangePasswordPage } from "./pages/ChangePassword";
+import { UsersPage } from "./pages/Users";
 import { EmergencyBanner } from "./components/EmergencyBanner";
 import { useEffect, type ReactNode } from "react";
 import { prewarmViewer } from "./components/RerunViewer";
@@ -32,15 +34,19 @@ function Shell({ children }: { children: ReactNode }) {
     rememberPage(location.pathname + location.search);
     return <Navigate to="/login" replace />;
   }
+  const forced = user.must_change_password;
+  if (forced && location.pathname !== "/password") return <Navigate to="/password" replace />;
   return (
     <>
       <header className="topbar">
         <Link to="/patients" className="brand">ReachAssist</Link>
         <nav aria-label="Main">
-          <NavLink to="/patients">Patients</NavLink>
+          {forced ? null : <NavLink to="/patients">Patients</NavLink>}
+          {user.role === "admin" && !forced ? <NavLink to="/admin/users">Users</NavLink> : null}
           <a href="/docs">API</a>
         </nav>
-        <span className="who">{user.full_name || user.email} ({user.role})</span>
+        <span className="who">{user.full_name || user.email} ({user.role === "admin" ? "administrator" : user.role})</span>
+        {forced ? null : <NavLink to="/password" className="secondary">Change password</NavLink>}
         <button type="button" className="secondary" onClick={logout}>Log out</button>
       </header>
       <main className="page">{children}</main>
@@ -63,6 +69,8 @@ export function App() {
         <Route path="/patients/:id/sessions/new" element={<Shell><NewSessionPage /></Shell>} />
         <Route path="/sessions/:id/live" element={<Shell><LiveSessionPage /></Shell>} />
         <Route path="/sessions/:id" element={<Shell><ResultsPage /></Shell>} />
+        <Route path="/password" element={<Shell><ChangePasswordPage /></Shell>} />
+        <Route path="/admin/users" element={<Shell><UsersPage /></Shell>} />
         <Route path="*" element={<Shell><p>No such page. <Link to="/patients">Patients</Link></p></Shell>} />
       </Routes>
     </AuthProvider>

@@ -10,6 +10,8 @@ type Auth = {
   loading: boolean;
   login: (email: string, password: string) => Promise<string | null>;
   logout: () => void;
+  /** After a password change: the new token, and who the user now is. */
+  replaceToken: (token: string) => Promise<void>;
 };
 
 const Ctx = createContext<Auth | null>(null);
@@ -56,13 +58,22 @@ export function AuthProvider({ children }: { children: ReactNode }) {
       const me = await api.GET("/api/v1/auth/me");
       if (!me.data) return "Logged in, but the account could not be read.";
       setUser(me.data);
-      const next = sessionStorage.getItem(NEXT_KEY);
-      sessionStorage.removeItem(NEXT_KEY);
-      navigate(next && next.startsWith("/") ? next : "/patients", { replace: true });
+      if (me.data.must_change_password) {
+        // a password an admin set: the user chooses their own before anything else
+        navigate("/password", { replace: true });
+        return null;
+      }
+      navigate(nextPage(), { replace: true });
       return null;
     },
     [navigate],
   );
+
+  const replaceToken = useCallback(async (token: string) => {
+    tokenStore.set(token);
+    const me = await api.GET("/api/v1/auth/me");
+    if (me.data) setUser(me.data);
+  }, []);
 
   const logout = useCallback(() => {
     // the server revokes the token (it answers 401 from then on); the page forgets it either way
@@ -78,7 +89,7 @@ export function AuthProvider({ children }: { children: ReactNode }) {
     navigate("/login", { replace: true });
   }, [navigate]);
 
-  return <Ctx.Provider value={{ user, loading, login, logout }}>{children}</Ctx.Provider>;
+  return <Ctx.Provider value={{ user, loading, login, logout, replaceToken }}>{children}</Ctx.Provider>;
 }
 
 export function useAuth(): Auth {
@@ -89,4 +100,11 @@ export function useAuth(): Auth {
 
 export function rememberPage(path: string) {
   sessionStorage.setItem(NEXT_KEY, path);
+}
+
+/** The page the user was on before logging in (once), else the patients list. */
+export function nextPage(): string {
+  const next = sessionStorage.getItem(NEXT_KEY);
+  sessionStorage.removeItem(NEXT_KEY);
+  return next && next.startsWith("/") && !next.startsWith("/password") ? next : "/patients";
 }

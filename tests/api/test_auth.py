@@ -46,6 +46,8 @@ def test_login_and_me(client: TestClient) -> None:
         "email": "therapist@clinic.example",
         "full_name": "T. T.",
         "role": "therapist",
+        "is_active": True,
+        "must_change_password": False,
     }
 
 

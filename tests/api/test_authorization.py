@@ -7,6 +7,9 @@ path (HTTP and WebSocket), for each role, against the real server.
                          record's state or the role forbids the action; never 401/404/5xx)
     an admin          -> access granted, as the owner
 
+The administration's routes (``/users``, ADMIN_ONLY) answer 403 to every therapist, for any
+id, and only an admin is granted access.
+
 A route added later is in the table at once; if it has no access check, the other therapist's
 request does not answer 404 and the suite fails. A route that takes a body needs one in BODIES:
 the suite fails and says so until it has one.
@@ -48,7 +51,12 @@ BODIES: dict[tuple[str, str], dict[str, Any]] = {
     },
     ("POST", "/api/v1/assessments/{assessment_id}/corrections"): {"score": 21, "reason": "typo"},
     ("POST", "/api/v1/assessments/{assessment_id}/void"): {"reason": "entered in error"},
+    ("PATCH", "/api/v1/users/{user_id}"): {"full_name": "Renamed by the suite"},
+    # the spare user's patients (none) to the second spare
+    ("POST", "/api/v1/users/{user_id}/patients/reassign"): {"to_user_id": "{spare2}"},
 }
+#: routes only an admin may use: a therapist gets 403 whatever the id
+ADMIN_ONLY = ("/api/v1/users",)
 #: routes whose action changes the record for good: each role acts on records of its own
 DESTRUCTIVE = ("DELETE", "/restore", "/start", "/stop", "/estop", "/pause", "/resume")
 DESTRUCTIVE += ("/corrections", "/void")
@@ -80,6 +88,7 @@ class Records:
     session: int
     trial: int
     assessment: int
+    user: int
 
 
 class World:
@@ -92,6 +101,9 @@ class World:
             "admin": server.login("admin@c.example", PASSWORD),
         }
         self.http = httpx.Client(base_url=server.base, timeout=60)
+        users = self.http.get(f"{API_PREFIX}/users", headers=self.h["admin"]).json()
+        ids = {u["email"]: u["id"] for u in users}
+        self.spare, self.spare2 = ids["spare@c.example"], ids["spare2@c.example"]
         self.shared = self.records()
 
     def records(self) -> Records:
@@ -111,7 +123,7 @@ class World:
             assert time.monotonic() < end
             time.sleep(0.2)
         trials = self.http.get(f"{API_PREFIX}/sessions/{sid}/trials", headers=h).json()
-        return Records(pid, sid, trials[0]["id"], self._assessment(pid))
+        return Records(pid, sid, trials[0]["id"], self._assessment(pid), self.spare)
 
     def _assessment(self, pid: int) -> int:
         r = self.http.post(
@@ -129,7 +141,7 @@ class World:
         pid = self.http.post(f"{API_PREFIX}/patients", json={**PATIENT, "mrn": mrn}, headers=h)
         pid = pid.json()["id"]
         s = self.http.post(f"{API_PREFIX}/sessions", json=body(pid, trials=1), headers=h).json()
-        return Records(pid, s["id"], self.shared.trial, self._assessment(pid))
+        return Records(pid, s["id"], self.shared.trial, self._assessment(pid), self.spare)
 
 
 @pytest.fixture(scope="module")
@@ -143,6 +155,8 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> Iterator[World]:
             "owner@c.example": "therapist",
             "other@c.example": "therapist",
             "admin@c.example": "admin",
+            "spare@c.example": "therapist",
+            "spare2@c.example": "therapist",
         },
     )
     env = {
@@ -163,6 +177,7 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> Iterator[World]:
 def _url(path: str, r: Records) -> str:
     ids = {"patient_id": r.patient, "session_id": r.session, "trial_id": r.trial}
     ids["assessment_id"] = r.assessment
+    ids["user_id"] = r.user
     for name, value in ids.items():
         path = path.replace("{" + name + "}", str(value))
     assert "{" not in path, f"{path}: a new kind of id; give the suite a record of it"
@@ -199,16 +214,28 @@ def test_each_role_gets_what_it_may(world: World, method: str, path: str, takes_
         if method == "WS":
             got[role] = _socket(world, url, role)
             continue
-        r = world.http.request(method, url, json=BODIES.get((method, path)), headers=world.h[role])
+        r = world.http.request(method, url, json=_body(world, method, path), headers=world.h[role])
         got[role] = r.status_code
     if method == "WS":
         assert got == {"none": 4401, "other": 4404, "owner": "open", "admin": "open"}, got
         return
     assert got["none"] == 401, got
+    if path.startswith(ADMIN_ONLY):
+        assert got["other"] == 403 and got["owner"] == 403, got
+        assert 200 <= got["admin"] < 300 or got["admin"] == 409, got
+        return
     assert got["other"] == 404, got
     for role in ("owner", "admin"):
         assert got[role] not in (401, 404) and got[role] < 500, (role, got)
         assert got[role] < 300 or got[role] in (403, 409), (role, got)
+
+
+def _body(world: World, method: str, path: str) -> dict[str, Any] | None:
+    b = BODIES.get((method, path))
+    if b is None:
+        return None
+    spares = {"{spare2}": world.spare2}
+    return {k: spares.get(v, v) if isinstance(v, str) else v for k, v in b.items()}
 
 
 def _socket(world: World, url: str, role: str) -> int | str:

@@ -25,7 +25,8 @@ MAX_EXAMPLES = int(os.environ.get("FUZZ_MAX_EXAMPLES", "25"))
 def fuzzed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Server, str, Path]]:
     tmp = tmp_path_factory.mktemp("fuzz")
     url = f"sqlite:///{tmp / 'reachassist.db'}"
-    database_with_users(url, tmp, {"fuzz@c.example": "therapist"})
+    # an admin: every route answers it (the user administration included)
+    database_with_users(url, tmp, {"fuzz@c.example": "admin"})
     env = {
         "DATABASE_URL": url,
         "DATA_DIR": str(tmp),

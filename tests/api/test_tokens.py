@@ -174,6 +174,7 @@ def test_after_logout_the_token_is_401_on_every_route_and_the_socket(ctx: Ctx) -
     sid = c.post("/api/v1/sessions", json=body(pid), headers=h["t1"]).json()["id"]
     ids: dict[str, Any] = {"patient_id": pid, "session_id": sid, "trial_id": 1, "action": "start"}
     ids["assessment_id"] = 1
+    ids["user_id"] = 1
     routes = _authenticated_routes(c.app)
     paths = {p for _, p in routes}
     # the list is made from the app: a new route is covered without editing this test

@@ -27,7 +27,9 @@ def test_seed_demo_once(database_url: str) -> None:
             assert [p.mrn for p in pts][:2] == ["DEMO-P01", "DEMO-P02"]
             assert all(p.therapist_id == user.id for p in pts)
             assert seed_demo(db, settings) is None  # not twice
-            assert db.scalar(select(func.count()).select_from(User)) == 1
+            assert db.scalar(select(func.count()).select_from(User)) == 2
+            admin = authenticate(db, demo.admin_email, demo.password)
+            assert admin is not None and admin.role == "admin"
         prod = Settings(DATABASE_URL=database_url, ENVIRONMENT="production", SECRET_KEY="s" * 40)
         with Session(engine) as db, pytest.raises(DemoRefusedError, match="production"):
             seed_demo(db, prod)

@@ -20,13 +20,16 @@ from backend.api.deps import (
     SessionDep,
     SettingsDep,
     client_addr,
+    record,
     signing_key,
 )
 from backend.core.audit import audit
 from backend.core.config import Settings
+from backend.core.security import WeakPasswordError
 from backend.models import User
+from backend.schemas.user import PasswordChange, UserPublic
 from backend.services.tokens import issue_token, revoke_token
-from backend.services.users import authenticate
+from backend.services.users import WrongPasswordError, authenticate, change_own_password
 
 router = APIRouter(prefix="/auth", tags=["auth"])
 
@@ -35,13 +38,6 @@ class Token(BaseModel):
     access_token: str
     token_type: str = "bearer"
     expires_in: int
-
-
-class UserPublic(BaseModel):
-    id: int
-    email: str
-    full_name: str
-    role: str
 
 
 @dataclass
@@ -254,5 +250,61 @@ def read_therapists(db: SessionDep, user: CurrentUser) -> list[UserPublic]:
     return [_public(u) for u in rows]
 
 
+@router.post(
+    "/password",
+    response_model=Token,
+    responses={
+        422: {"description": "the current password is not right, or the new one is too weak"},
+        429: {"description": "too many wrong current passwords: retry after `Retry-After` s"},
+    },
+)
+def change_password(
+    request: Request,
+    db: SessionDep,
+    settings: SettingsDep,
+    user: CurrentUser,
+    body: PasswordChange,
+) -> Token:
+    """Choose a new password (a temporary one set by an admin must be changed so before
+    anything else). Every token of the user ends, on every device; the answer is a new one."""
+    limiter: LoginLimiter = request.app.state.login_limiter
+    addr = client_addr(request)
+    key_addr = addr or "unknown"
+    wait = limiter.retry_after(key_addr, user.email)
+    if wait > 0:
+        seconds = max(1, math.ceil(wait))
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS,
+            detail=f"Too many wrong passwords: try again in {seconds} s",
+            headers={"Retry-After": str(seconds)},
+        )
+
+    def audited(outcome: str) -> None:
+        record(
+            request,
+            db,
+            user,
+            action="password_change",
+            resource_type="user",
+            resource_id=str(user.id),
+            outcome=outcome,
+        )
+
+    try:
+        change_own_password(db, user, body.current_password, body.new_password)
+    except WrongPasswordError as exc:
+        db.rollback()
+        limiter.failed(key_addr, user.email)
+        audited("denied")
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=str(exc)) from None
+    except (WeakPasswordError, ValueError) as exc:
+        db.rollback()
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=str(exc)) from None
+    minutes = settings.access_token_minutes
+    token = issue_token(db, user, signing_key(request), minutes)
+    audited("ok")
+    return Token(access_token=token, expires_in=minutes * 60)
+
+
 def _public(u: User) -> UserPublic:
-    return UserPublic(id=u.id, email=u.email, full_name=u.full_name, role=u.role)
+    return UserPublic.model_validate(u)

@@ -37,7 +37,11 @@ const auth: Middleware = {
     return request;
   },
   onResponse({ response, request }) {
-    if (response.status === 401 && !request.url.endsWith("/auth/token")) {
+    // a 401 to a token that is no longer the one held (replaced by a password change while
+    // the request was under way) says nothing about the current one
+    const sent = request.headers.get("Authorization");
+    const current = tokenStore.get();
+    if (response.status === 401 && !request.url.endsWith("/auth/token") && (!current || sent === `Bearer ${current}`)) {
       tokenStore.clear();
       onExpired();
     }

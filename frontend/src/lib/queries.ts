@@ -26,6 +26,7 @@ export const keys = {
   summary: (sessionId: number) => ["session", sessionId, "summary"] as const,
   patients: (q: string, offset: number, limit: number) => ["patients", q, offset, limit] as const,
   progress: (id: number) => ["patient", id, "progress"] as const,
+  users: ["users"] as const,
 };
 
 export type PatientPage = Schemas["PatientList"];
