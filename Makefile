@@ -46,14 +46,16 @@ run: native-optional frontend  ## install, build the dashboard, migrate and serv
 test: install  ## install test needs and run the whole suite
 	bash scripts/test.sh $(PYTEST_ARGS)
 
-lint: install  ## ruff check, ruff format --check, mypy
+lint: install  ## ruff check, ruff format --check, mypy; Biome on the dashboard's TypeScript
 	$(UV) run --frozen ruff check .
 	$(UV) run --frozen ruff format --check .
 	$(UV) run --frozen mypy
+	cd frontend && { test -d node_modules || npm ci --no-audit --no-fund; } && npm run lint
 
-format: install  ## apply ruff's formatting and fixes
+format: install  ## apply ruff's and Biome's formatting and fixes
 	$(UV) run --frozen ruff format .
 	$(UV) run --frozen ruff check --fix .
+	cd frontend && { test -d node_modules || npm ci --no-audit --no-fund; } && npm run format
 
 bench: native  ## controller and simulator benchmarks (figures in bench/README.md)
 	$(UV) run --frozen python -m bench.controller_ticks

@@ -25,6 +25,7 @@ bash scripts/ensure-test-tools.sh
 uv run --frozen ruff check .
 uv run --frozen ruff format --check .
 uv run --frozen mypy
+(cd frontend && npm run lint --silent)  # Biome: the dashboard's lint and format check
 
 run_pytest() {
   set +e

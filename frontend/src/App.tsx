@@ -1,18 +1,18 @@
+import { type ReactNode, useEffect } from "react";
 import { Link, Navigate, NavLink, Route, Routes, useLocation } from "react-router-dom";
 import { AuthProvider, rememberPage, useAuth } from "./auth";
-import { LoginPage } from "./pages/Login";
-import { PatientsPage } from "./pages/Patients";
-import { PatientFormPage } from "./pages/PatientForm";
-import { PatientPage } from "./pages/Patient";
-import { NewSessionPage } from "./pages/NewSession";
-import { LiveSessionPage } from "./pages/LiveSession";
-import { ResultsPage } from "./pages/Results";
-import { ChangePasswordPage } from "./pages/ChangePassword";
-import { UsersPage } from "./pages/Users";
 import { EmergencyBanner } from "./components/EmergencyBanner";
-import { useEffect, type ReactNode } from "react";
 import { prewarmViewer } from "./components/RerunViewer";
-import { loadDevices } from "./lib/useDevice";
+import { devicesQuery, queryClient } from "./lib/queries";
+import { ChangePasswordPage } from "./pages/ChangePassword";
+import { LiveSessionPage } from "./pages/LiveSession";
+import { LoginPage } from "./pages/Login";
+import { NewSessionPage } from "./pages/NewSession";
+import { PatientPage } from "./pages/Patient";
+import { PatientFormPage } from "./pages/PatientForm";
+import { PatientsPage } from "./pages/Patients";
+import { ResultsPage } from "./pages/Results";
+import { UsersPage } from "./pages/Users";
 
 function Shell({ children }: { children: ReactNode }) {
   const { user, loading, logout } = useAuth();
@@ -22,14 +22,22 @@ function Shell({ children }: { children: ReactNode }) {
   useEffect(() => {
     if (!user) return;
     const timer = setTimeout(() => {
-      fetch("/api/v1/health").then((r) => r.json()).then((h: { viewer_url?: string | null }) => {
-        if (h.viewer_url) void prewarmViewer(h.viewer_url);
-      }).catch(() => undefined);
-      loadDevices().catch(() => undefined);  // the devices' measures and words, for every page
+      fetch("/api/v1/health")
+        .then((r) => r.json())
+        .then((h: { viewer_url?: string | null }) => {
+          if (h.viewer_url) void prewarmViewer(h.viewer_url);
+        })
+        .catch(() => undefined);
+      void queryClient.prefetchQuery(devicesQuery); // the devices' measures and words, for every page
     }, 1000);
     return () => clearTimeout(timer);
   }, [user]);
-  if (loading) return <p className="page muted" role="status">Loading…</p>;
+  if (loading)
+    return (
+      <p className="page muted" role="status">
+        Loading…
+      </p>
+    );
   if (!user) {
     rememberPage(location.pathname + location.search);
     return <Navigate to="/login" replace />;
@@ -39,15 +47,25 @@ function Shell({ children }: { children: ReactNode }) {
   return (
     <>
       <header className="topbar">
-        <Link to="/patients" className="brand">ReachAssist</Link>
+        <Link to="/patients" className="brand">
+          ReachAssist
+        </Link>
         <nav aria-label="Main">
           {forced ? null : <NavLink to="/patients">Patients</NavLink>}
           {user.role === "admin" && !forced ? <NavLink to="/admin/users">Users</NavLink> : null}
           <a href="/docs">API</a>
         </nav>
-        <span className="who">{user.full_name || user.email} ({user.role === "admin" ? "administrator" : user.role})</span>
-        {forced ? null : <NavLink to="/password" className="secondary">Change password</NavLink>}
-        <button type="button" className="secondary" onClick={logout}>Log out</button>
+        <span className="who">
+          {user.full_name || user.email} ({user.role === "admin" ? "administrator" : user.role})
+        </span>
+        {forced ? null : (
+          <NavLink to="/password" className="secondary">
+            Change password
+          </NavLink>
+        )}
+        <button type="button" className="secondary" onClick={logout}>
+          Log out
+        </button>
       </header>
       <main className="page">{children}</main>
     </>
@@ -62,16 +80,88 @@ export function App() {
       <Routes>
         <Route path="/login" element={<LoginPage />} />
         <Route path="/" element={<Navigate to="/patients" replace />} />
-        <Route path="/patients" element={<Shell><PatientsPage /></Shell>} />
-        <Route path="/patients/new" element={<Shell><PatientFormPage /></Shell>} />
-        <Route path="/patients/:id" element={<Shell><PatientPage /></Shell>} />
-        <Route path="/patients/:id/edit" element={<Shell><PatientFormPage /></Shell>} />
-        <Route path="/patients/:id/sessions/new" element={<Shell><NewSessionPage /></Shell>} />
-        <Route path="/sessions/:id/live" element={<Shell><LiveSessionPage /></Shell>} />
-        <Route path="/sessions/:id" element={<Shell><ResultsPage /></Shell>} />
-        <Route path="/password" element={<Shell><ChangePasswordPage /></Shell>} />
-        <Route path="/admin/users" element={<Shell><UsersPage /></Shell>} />
-        <Route path="*" element={<Shell><p>No such page. <Link to="/patients">Patients</Link></p></Shell>} />
+        <Route
+          path="/patients"
+          element={
+            <Shell>
+              <PatientsPage />
+            </Shell>
+          }
+        />
+        <Route
+          path="/patients/new"
+          element={
+            <Shell>
+              <PatientFormPage />
+            </Shell>
+          }
+        />
+        <Route
+          path="/patients/:id"
+          element={
+            <Shell>
+              <PatientPage />
+            </Shell>
+          }
+        />
+        <Route
+          path="/patients/:id/edit"
+          element={
+            <Shell>
+              <PatientFormPage />
+            </Shell>
+          }
+        />
+        <Route
+          path="/patients/:id/sessions/new"
+          element={
+            <Shell>
+              <NewSessionPage />
+            </Shell>
+          }
+        />
+        <Route
+          path="/sessions/:id/live"
+          element={
+            <Shell>
+              <LiveSessionPage />
+            </Shell>
+          }
+        />
+        <Route
+          path="/sessions/:id"
+          element={
+            <Shell>
+              <ResultsPage />
+            </Shell>
+          }
+        />
+        <Route
+          path="/password"
+          element={
+            <Shell>
+              <ChangePasswordPage />
+            </Shell>
+          }
+        />
+        <Route
+          path="/admin/users"
+          element={
+            <Shell>
+              <UsersPage />
+            </Shell>
+          }
+        />
+        <Route
+          path="*"
+          element={
+            <Shell>
+              <p>
+                No such page. <Link to="/patients">Patients</Link>
+              </p>
+            </Shell>
+          }
+        />
       </Routes>
     </AuthProvider>
   );

@@ -1,8 +1,9 @@
 // Who is logged in. An expired token (any 401) sends the user to the login page and back to the
 // page they were on afterwards.
-import { createContext, useCallback, useContext, useEffect, useState, type ReactNode } from "react";
+import { createContext, type ReactNode, useCallback, useContext, useEffect, useState } from "react";
 import { useNavigate } from "react-router-dom";
-import { api, errorMessage, setExpiredListener, tokenStore, type Schemas } from "./api/client";
+import { api, errorMessage, type Schemas, setExpiredListener, tokenStore } from "./api/client";
+import { queryClient } from "./lib/queries";
 
 type User = Schemas["UserPublic"];
 type Auth = {
@@ -54,6 +55,7 @@ export function AuthProvider({ children }: { children: ReactNode }) {
         if (r.status === 401) return "Wrong e-mail or password.";
         return errorMessage(payload, `Log-in failed (${r.status})`);
       }
+      queryClient.clear(); // nothing of another sign-in stays in the page's cache
       tokenStore.set(payload.access_token);
       const me = await api.GET("/api/v1/auth/me");
       if (!me.data) return "Logged in, but the account could not be read.";
@@ -85,6 +87,7 @@ export function AuthProvider({ children }: { children: ReactNode }) {
       }).catch(() => undefined);
     }
     tokenStore.clear();
+    queryClient.clear();
     setUser(null);
     navigate("/login", { replace: true });
   }, [navigate]);
@@ -106,5 +109,5 @@ export function rememberPage(path: string) {
 export function nextPage(): string {
   const next = sessionStorage.getItem(NEXT_KEY);
   sessionStorage.removeItem(NEXT_KEY);
-  return next && next.startsWith("/") && !next.startsWith("/password") ? next : "/patients";
+  return next?.startsWith("/") && !next.startsWith("/password") ? next : "/patients";
 }

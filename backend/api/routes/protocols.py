@@ -8,7 +8,7 @@ from fastapi import APIRouter
 from pydantic import BaseModel, Field
 
 from backend.api.deps import CurrentUser
-from backend.devices.kinds import CohortId
+from backend.devices.kinds import CohortId, Controller, Device, Task
 from backend.services.protocols import protocol_options
 
 router = APIRouter(prefix="/protocols", tags=["sessions"])
@@ -35,7 +35,7 @@ class ParamField(BaseModel):
 
 
 class ControllerOption(BaseModel):
-    name: str
+    name: Controller
     label: str
 
 
@@ -50,11 +50,11 @@ class ProfileOption(BaseModel):
 
 
 class ProtocolOption(BaseModel):
-    task: str
+    task: Task
     label: str
     description: str
     trials_help: str = Field(description="what the number of trials (or laps) means")
-    device: str
+    device: Device
     device_label: str
     result_noun: str = Field(description="what one result of this task is called: trial, lap")
     controllers: list[ControllerOption]

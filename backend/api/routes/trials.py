@@ -138,6 +138,14 @@ def read_trial(request: Request, db: SessionDep, user: CurrentUser, trial_id: Tr
     return _public(t)
 
 
+class TrialSignalsPublic(BaseModel):
+    """A trial's signals as JSON: one list per signal, all the same length, each with its unit."""
+
+    trial_id: int
+    units: dict[str, str] = Field(description='each signal\'s unit ("rad", "N·m", "s")')
+    columns: dict[str, list[float]] = Field(description="each signal's samples, in time order")
+
+
 @router.get("/trials/{trial_id}/events", response_model=list[EventPublic])
 def read_trial_events(
     request: Request, db: SessionDep, user: CurrentUser, trial_id: TrialId
@@ -162,11 +170,11 @@ def read_trial_events(
     response_model=None,
     responses={
         200: {
+            "model": TrialSignalsPublic,
             "content": {
-                "application/json": {},
                 "text/csv": {},
                 "application/vnd.apache.parquet": {},
-            }
+            },
         }
     },
 )

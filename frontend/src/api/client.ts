@@ -49,7 +49,8 @@ const auth: Middleware = {
   },
 };
 
-export const api = createClient<paths>({ baseUrl: "" });
+// every body the pages read is JSON (files are fetched by `download`): the types say so
+export const api = createClient<paths, "application/json">({ baseUrl: "" });
 api.use(auth);
 
 /** A readable sentence from an API error body ({"detail": "..."} or pydantic's list). */

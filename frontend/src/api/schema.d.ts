@@ -955,8 +955,7 @@ export interface components {
         ControllerOption: {
             /** Label */
             label: string;
-            /** Name */
-            name: string;
+            name: components["schemas"]["Controller"];
         };
         /**
          * Device
@@ -1668,8 +1667,7 @@ export interface components {
             controllers: components["schemas"]["ControllerOption"][];
             /** Description */
             description: string;
-            /** Device */
-            device: string;
+            device: components["schemas"]["Device"];
             /** Device Label */
             device_label: string;
             /** Fields */
@@ -1693,8 +1691,7 @@ export interface components {
              * @description what one result of this task is called: trial, lap
              */
             result_noun: string;
-            /** Task */
-            task: string;
+            task: components["schemas"]["Task"];
             /** Trials Default */
             trials_default: number;
             /**
@@ -1924,6 +1921,28 @@ export interface components {
              * @default bearer
              */
             token_type: string;
+        };
+        /**
+         * TrialSignalsPublic
+         * @description A trial's signals as JSON: one list per signal, all the same length, each with its unit.
+         */
+        TrialSignalsPublic: {
+            /**
+             * Columns
+             * @description each signal's samples, in time order
+             */
+            columns: {
+                [key: string]: number[];
+            };
+            /** Trial Id */
+            trial_id: number;
+            /**
+             * Units
+             * @description each signal's unit ("rad", "N·m", "s")
+             */
+            units: {
+                [key: string]: string;
+            };
         };
         /**
          * UserAdminPublic
@@ -6231,7 +6250,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": unknown;
+                    "application/json": components["schemas"]["TrialSignalsPublic"];
                     "application/vnd.apache.parquet": unknown;
                     "text/csv": unknown;
                 };

@@ -4,11 +4,18 @@ import uPlot from "uplot";
 import "uplot/dist/uPlot.min.css";
 
 export type Series = {
-  label: string; values: (number | null)[]; color: string; unit?: string; axis?: 0 | 1; dash?: boolean; points?: boolean;
+  label: string;
+  values: (number | null)[];
+  color: string;
+  unit?: string;
+  axis?: 0 | 1;
+  dash?: boolean;
+  points?: boolean;
   /** false: markers only (one point per date, no line between them) */
   line?: boolean;
   /** the marker's diameter (px) and whether it is filled (a hollow larger marker shows one beneath it) */
-  pointSize?: number; hollow?: boolean;
+  pointSize?: number;
+  hollow?: boolean;
 };
 
 type Props = {
@@ -33,7 +40,22 @@ type Props = {
   xRange?: [number, number];
 };
 
-export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240, testId, integerX = false, yRange, y2Range, explain, timeX = false, xRange }: Props) {
+export function Chart({
+  title,
+  x,
+  xLabel,
+  series,
+  yLabel,
+  y2Label,
+  height = 240,
+  testId,
+  integerX = false,
+  yRange,
+  y2Range,
+  explain,
+  timeX = false,
+  xRange,
+}: Props) {
   const box = useRef<HTMLDivElement>(null);
   useEffect(() => {
     const el = box.current;
@@ -49,7 +71,11 @@ export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240,
         ...(yRange
           ? { y: { range: yRange } }
           : nonNegative
-            ? { y: { range: (_u: uPlot, _min: number, max: number): uPlot.Range.MinMax => [0, max > 0 ? max * 1.05 : 1] } }
+            ? {
+                y: {
+                  range: (_u: uPlot, _min: number, max: number): uPlot.Range.MinMax => [0, max > 0 ? max * 1.05 : 1],
+                },
+              }
             : {}),
         ...(y2Range ? { y2: { range: y2Range } } : {}),
       },
@@ -85,7 +111,14 @@ export function Chart({ title, x, xLabel, series, yLabel, y2Label, height = 240,
   }, [x, series, xLabel, yLabel, y2Label, height, integerX, yRange, y2Range, timeX, xRange]);
   return (
     <figure className="chart" data-testid={testId}>
-      <figcaption>{title}{explain ? <span className="hint explain" data-testid="chart-explain">{explain}</span> : null}</figcaption>
+      <figcaption>
+        {title}
+        {explain ? (
+          <span className="hint explain" data-testid="chart-explain">
+            {explain}
+          </span>
+        ) : null}
+      </figcaption>
       {x.length === 0 ? <p className="muted">No data yet.</p> : <div ref={box} role="img" aria-label={title} />}
     </figure>
   );

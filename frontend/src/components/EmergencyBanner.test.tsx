@@ -1,6 +1,6 @@
-import { afterEach, describe, expect, it, vi } from "vitest";
 import { cleanup, fireEvent, render, screen, waitFor } from "@testing-library/react";
 import { MemoryRouter } from "react-router-dom";
+import { afterEach, describe, expect, it, vi } from "vitest";
 
 const calls = vi.hoisted(() => ({ active: [] as unknown[], posted: [] as number[] }));
 
@@ -19,10 +19,27 @@ vi.mock("../api/client", () => ({
 import { EmergencyBanner, isEstopKey } from "./EmergencyBanner";
 
 const session = {
-  id: 12, patient_id: 3, patient_mrn: "MRN-7", patient_display_name: "C. D.", therapist_id: 1,
-  device: "exoskeleton", task: "table_to_mouth", controller: "fasf_aan", params: {}, trials: 10,
-  speed: "realtime", sim_profile: "P05", seed: 0, status: "running", status_reason: null,
-  controller_version: "1", params_hash: "x", sim_model_version: "exo-1", created_at: "", started_at: "", ended_at: null,
+  id: 12,
+  patient_id: 3,
+  patient_mrn: "MRN-7",
+  patient_display_name: "C. D.",
+  therapist_id: 1,
+  device: "exoskeleton",
+  task: "table_to_mouth",
+  controller: "fasf_aan",
+  params: {},
+  trials: 10,
+  speed: "realtime",
+  sim_profile: "P05",
+  seed: 0,
+  status: "running",
+  status_reason: null,
+  controller_version: "1",
+  params_hash: "x",
+  sim_model_version: "exo-1",
+  created_at: "",
+  started_at: "",
+  ended_at: null,
 };
 
 afterEach(() => {
@@ -33,7 +50,8 @@ afterEach(() => {
 
 describe("isEstopKey", () => {
   it("is Escape and Ctrl+Shift+E, nothing else", () => {
-    const k = (key: string, ctrlKey = false, shiftKey = false, code = "") => isEstopKey({ key, code, ctrlKey, shiftKey });
+    const k = (key: string, ctrlKey = false, shiftKey = false, code = "") =>
+      isEstopKey({ key, code, ctrlKey, shiftKey });
     expect(k("Escape")).toBe(true);
     expect(k("E", true, true, "KeyE")).toBe(true);
     expect(k("e", true, false, "KeyE")).toBe(false);
@@ -45,7 +63,12 @@ describe("isEstopKey", () => {
 describe("EmergencyBanner", () => {
   it("names the patient and session; Esc in a field e-stops it and says so", async () => {
     calls.active = [session];
-    render(<MemoryRouter><EmergencyBanner /><input aria-label="Search" /></MemoryRouter>);
+    render(
+      <MemoryRouter>
+        <EmergencyBanner />
+        <input aria-label="Search" />
+      </MemoryRouter>,
+    );
     const banner = await screen.findByRole("region", { name: /emergency stop/i });
     expect(banner.textContent).toMatch(/C\. D\..*MRN-7.*Session 12, Table to mouth \(elbow\).*Running/);
     const field = screen.getByLabelText("Search");
@@ -57,7 +80,11 @@ describe("EmergencyBanner", () => {
     expect(screen.getByTestId("estop-announcement").textContent).toMatch(/Emergency stop sent/);
   });
   it("shows nothing without an active session", async () => {
-    render(<MemoryRouter><EmergencyBanner /></MemoryRouter>);
+    render(
+      <MemoryRouter>
+        <EmergencyBanner />
+      </MemoryRouter>,
+    );
     await new Promise((r) => setTimeout(r, 50));
     expect(screen.queryByRole("region")).toBeNull();
     fireEvent.keyDown(document.body, { key: "Escape" });

@@ -41,6 +41,7 @@ export function EmergencyBanner() {
   }, []);
 
   // poll every second while signed in (at once on each new page); nothing once logged out
+  // biome-ignore lint/correctness/useExhaustiveDependencies: a new page polls again at once
   useEffect(() => {
     if (!loggedIn) {
       show([]);
@@ -72,11 +73,11 @@ export function EmergencyBanner() {
       ids.map((id) => api.POST("/api/v1/sessions/{session_id}/estop", { params: { path: { session_id: id } } })),
     );
     // a 409 is a session that ended meanwhile: stopped either way
-    const failed = results
-      .map((r, i) => ({ r, id: ids[i] }))
-      .filter(({ r }) => r.error && r.response.status !== 409);
+    const failed = results.map((r, i) => ({ r, id: ids[i] })).filter(({ r }) => r.error && r.response.status !== 409);
     if (failed.length) {
-      setError(failed.map(({ r, id }) => `Session ${id}: ${errorMessage(r.error, "the emergency stop failed")}`).join(" "));
+      setError(
+        failed.map(({ r, id }) => `Session ${id}: ${errorMessage(r.error, "the emergency stop failed")}`).join(" "),
+      );
       setSent((old) => new Set([...old].filter((id) => !failed.some((f) => f.id === id))));
     }
   }, []);
@@ -111,17 +112,25 @@ export function EmergencyBanner() {
   return (
     <>
       {sessions.length ? (
-        <section className="estop-banner" role="region" aria-label="Active sessions: emergency stop" data-testid="estop-banner">
+        <section className="estop-banner" aria-label="Active sessions: emergency stop" data-testid="estop-banner">
           <p className="estop-banner-keys">
-            {several ? "Sessions running" : "Session running"}: {ESTOP_KEYS} {several ? "stops all of them" : "stops it"} from any page.
+            {several ? "Sessions running" : "Session running"}: {ESTOP_KEYS}{" "}
+            {several ? "stops all of them" : "stops it"} from any page.
           </p>
           <ul>
             {sessions.map((s) => {
               const stopping = sent.has(s.id);
               return (
                 <li key={s.id} data-testid="estop-banner-session" data-session-id={s.id}>
-                  <button type="button" className="estop" onClick={() => void estop([s.id])} disabled={stopping}
-                    aria-keyshortcuts="Escape Control+Shift+E" aria-describedby={`estop-banner-what-${s.id}`} data-testid="banner-estop">
+                  <button
+                    type="button"
+                    className="estop"
+                    onClick={() => void estop([s.id])}
+                    disabled={stopping}
+                    aria-keyshortcuts="Escape Control+Shift+E"
+                    aria-describedby={`estop-banner-what-${s.id}`}
+                    data-testid="banner-estop"
+                  >
                     Emergency stop <small>{several ? "(Esc: all)" : "(Esc)"}</small>
                   </button>
                   <span id={`estop-banner-what-${s.id}`} className="estop-banner-what">
@@ -130,7 +139,7 @@ export function EmergencyBanner() {
                     <Link to={`/sessions/${s.id}/live`}>Session {s.id}</Link>, {TASK_WORDS[s.task] ?? s.task}
                     {" — "}
                     <span className={`badge status-${s.status}`} data-testid="estop-banner-status">
-                      {stopping ? "Emergency stop sent…" : STATUS_WORDS[s.status] ?? s.status}
+                      {stopping ? "Emergency stop sent…" : (STATUS_WORDS[s.status] ?? s.status)}
                     </span>
                   </span>
                 </li>
@@ -139,8 +148,14 @@ export function EmergencyBanner() {
           </ul>
         </section>
       ) : null}
-      {error ? <p className="error estop-error" role="alert">{error}</p> : null}
-      <div className="estop-announce" aria-live="assertive" aria-atomic="true" data-testid="estop-announcement">{announcement}</div>
+      {error ? (
+        <p className="error estop-error" role="alert">
+          {error}
+        </p>
+      ) : null}
+      <div className="estop-announce" aria-live="assertive" aria-atomic="true" data-testid="estop-announcement">
+        {announcement}
+      </div>
     </>
   );
 }

@@ -1,4 +1,5 @@
 // One controller/protocol parameter: its input, unit, default and a plain-words explanation.
+import type { ReactNode } from "react";
 import type { ParamField } from "../api/client";
 import { bound } from "../lib/format";
 
@@ -10,7 +11,8 @@ type Props = {
 };
 
 function rangeText(f: ParamField): string {
-  const lo = f.minimum, hi = f.maximum;
+  const lo = f.minimum,
+    hi = f.maximum;
   if (lo == null && hi == null) return "";
   const l = lo == null ? "" : `${f.exclusive_minimum ? ">" : "≥"} ${bound(lo)}`;
   const h = hi == null ? "" : `${f.exclusive_maximum ? "<" : "≤"} ${bound(hi)}`;
@@ -20,36 +22,98 @@ function rangeText(f: ParamField): string {
 export function ParamInput({ field: f, value, error, onChange }: Props) {
   const id = `param-${f.name}`;
   const hint = `${id}-hint`;
-  const def = f.default == null ? "task default" : f.kind === "boolean" ? (f.default ? "on" : "off") : Array.isArray(f.default) ? f.default.join(", ") : String(f.default);
+  const def =
+    f.default == null
+      ? "task default"
+      : f.kind === "boolean"
+        ? f.default
+          ? "on"
+          : "off"
+        : Array.isArray(f.default)
+          ? f.default.join(", ")
+          : String(f.default);
   const describedBy = error ? `${hint} ${id}-error` : hint;
-  let input;
+  let input: ReactNode;
   if (f.kind === "boolean") {
-    input = <input id={id} name={f.name} type="checkbox" checked={Boolean(value)} onChange={(e) => onChange(e.target.checked)} aria-describedby={describedBy} />;
+    input = (
+      <input
+        id={id}
+        name={f.name}
+        type="checkbox"
+        checked={Boolean(value)}
+        onChange={(e) => onChange(e.target.checked)}
+        aria-describedby={describedBy}
+      />
+    );
   } else if (f.kind === "choice") {
     input = (
-      <select id={id} name={f.name} value={String(value)} onChange={(e) => onChange(e.target.value)} aria-describedby={describedBy} aria-invalid={Boolean(error)}>
-        {f.choices.map((c) => <option key={c} value={c}>{c}</option>)}
+      <select
+        id={id}
+        name={f.name}
+        value={String(value)}
+        onChange={(e) => onChange(e.target.value)}
+        aria-describedby={describedBy}
+        aria-invalid={Boolean(error)}
+      >
+        {f.choices.map((c) => (
+          <option key={c} value={c}>
+            {c}
+          </option>
+        ))}
       </select>
     );
   } else if (f.kind === "choices") {
     const list = Array.isArray(value) ? value : [];
     input = (
-      <input id={id} name={f.name} value={list.join(", ")} placeholder={f.choices.join(", ")}
-        onChange={(e) => onChange(e.target.value.split(/[\s,;]+/).filter(Boolean))} aria-describedby={describedBy} aria-invalid={Boolean(error)} />
+      <input
+        id={id}
+        name={f.name}
+        value={list.join(", ")}
+        placeholder={f.choices.join(", ")}
+        onChange={(e) => onChange(e.target.value.split(/[\s,;]+/).filter(Boolean))}
+        aria-describedby={describedBy}
+        aria-invalid={Boolean(error)}
+      />
     );
   } else {
     input = (
-      <input id={id} name={f.name} inputMode={f.kind === "integer" ? "numeric" : "decimal"} value={String(value)}
-        placeholder={f.nullable ? "task default" : undefined} onChange={(e) => onChange(e.target.value)} aria-describedby={describedBy} aria-invalid={Boolean(error)} />
+      <input
+        id={id}
+        name={f.name}
+        inputMode={f.kind === "integer" ? "numeric" : "decimal"}
+        value={String(value)}
+        placeholder={f.nullable ? "task default" : undefined}
+        onChange={(e) => onChange(e.target.value)}
+        aria-describedby={describedBy}
+        aria-invalid={Boolean(error)}
+      />
     );
   }
   const range = rangeText(f);
   return (
     <div className={`field param ${error ? "invalid" : ""}`} data-testid={id}>
-      <label htmlFor={id}>{f.label}{f.unit ? <span className="unit"> ({f.unit})</span> : null}</label>
-      <div className="with-unit">{input}{f.unit && f.kind !== "boolean" ? <span className="unit" aria-hidden="true">{f.unit}</span> : null}</div>
-      <p className="hint" id={hint}>{f.help} Default {def}{f.unit && f.default != null ? ` ${f.unit}` : ""}{range ? `; allowed ${range}` : ""}.</p>
-      {error ? <p className="error" id={`${id}-error`} role="alert">{error}</p> : null}
+      <label htmlFor={id}>
+        {f.label}
+        {f.unit ? <span className="unit"> ({f.unit})</span> : null}
+      </label>
+      <div className="with-unit">
+        {input}
+        {f.unit && f.kind !== "boolean" ? (
+          <span className="unit" aria-hidden="true">
+            {f.unit}
+          </span>
+        ) : null}
+      </div>
+      <p className="hint" id={hint}>
+        {f.help} Default {def}
+        {f.unit && f.default != null ? ` ${f.unit}` : ""}
+        {range ? `; allowed ${range}` : ""}.
+      </p>
+      {error ? (
+        <p className="error" id={`${id}-error`} role="alert">
+          {error}
+        </p>
+      ) : null}
     </div>
   );
 }

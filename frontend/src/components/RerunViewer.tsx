@@ -16,7 +16,9 @@ import { RrdFramer } from "../lib/rrd";
  * the page) and a new spare is started.
  */
 type Handler = (...args: unknown[]) => void;
-interface WidgetModule { default: { render: (p: { model: unknown; el: HTMLElement }) => (() => void) | undefined } }
+interface WidgetModule {
+  default: { render: (p: { model: unknown; el: HTMLElement }) => (() => void) | undefined };
+}
 type Size = number | "auto";
 
 /** One started viewer: the widget's element, what its model answers, the handlers it registered. */
@@ -43,15 +45,24 @@ function startInstance(assetsUrl: string, parent: HTMLElement, height: Size): In
   };
   const model = {
     get: (key: string) => inst.props[key],
-    on: (event: string, handler: Handler) => { (inst.handlers[event] ??= []).push(handler); },
+    on: (event: string, handler: Handler) => {
+      const handlers = inst.handlers[event] ?? [];
+      handlers.push(handler);
+      inst.handlers[event] = handlers;
+    },
     send: (message: unknown) => {
       if (message === "ready") inst.ready = true;
       inst.onSend(message);
     },
   };
   import(/* @vite-ignore */ `${assetsUrl}/widget.js`)
-    .then((mod: WidgetModule) => { inst.stop = mod.default.render({ model, el }) ?? undefined; })
-    .catch((e: unknown) => { inst.failed = `the viewer could not load: ${String(e)}`; inst.onSend(null); });
+    .then((mod: WidgetModule) => {
+      inst.stop = mod.default.render({ model, el }) ?? undefined;
+    })
+    .catch((e: unknown) => {
+      inst.failed = `the viewer could not load: ${String(e)}`;
+      inst.onSend(null);
+    });
   return inst;
 }
 
@@ -80,7 +91,7 @@ let spare: { assetsUrl: string; inst: Instance; shelf: HTMLDivElement; ready: Pr
  */
 export function prewarmViewer(assetsUrl: string): Promise<void> {
   if (spare?.assetsUrl === assetsUrl) return spare.ready;
-  if (shown > 0) return Promise.resolve();  // started when that viewer's page closes
+  if (shown > 0) return Promise.resolve(); // started when that viewer's page closes
   const shelf = document.createElement("div");
   shelf.setAttribute("aria-hidden", "true");
   shelf.inert = true;
@@ -108,7 +119,9 @@ export function prewarmViewer(assetsUrl: string): Promise<void> {
 /** ``fn`` once the page has been idle twice (at most ~4 s later where it never is). */
 function afterIdle(fn: () => void) {
   const idle = (then: () => void) =>
-    "requestIdleCallback" in window ? window.requestIdleCallback(() => then(), { timeout: 2000 }) : setTimeout(then, 200);
+    "requestIdleCallback" in window
+      ? window.requestIdleCallback(() => then(), { timeout: 2000 })
+      : setTimeout(then, 200);
   idle(() => idle(fn));
 }
 
@@ -119,21 +132,32 @@ function takeSpare(assetsUrl: string): Instance | null {
   spare = null;
   inst.onSend = () => undefined;
   shelf.remove();
-  setWarm(false);  // none ready now
+  setWarm(false); // none ready now
   return inst;
 }
 
 /** ms since the page opened: the recording asked for, its answer began, the first piece given
  * to the viewer, the viewer ready, the recording open in it */
-export type ViewerTiming = { request_ms?: number; response_ms?: number; ready_ms?: number; first_data_ms?: number; recording_open_ms?: number };
+export type ViewerTiming = {
+  request_ms?: number;
+  response_ms?: number;
+  ready_ms?: number;
+  first_data_ms?: number;
+  recording_open_ms?: number;
+};
 
-export function RerunViewer({ assetsUrl, sourceUrl, live, onTiming }: {
+export function RerunViewer({
+  assetsUrl,
+  sourceUrl,
+  live,
+  onTiming,
+}: {
   assetsUrl: string;
   sourceUrl: string;
   live: boolean;
   onTiming?: (t: ViewerTiming) => void;
 }) {
-  const host = useRef<HTMLDivElement>(null);
+  const host = useRef<HTMLElement>(null);
   const [state, setState] = useState<"loading" | "ready" | "error">("loading");
   const [problem, setProblem] = useState<string | null>(null);
 
@@ -141,16 +165,26 @@ export function RerunViewer({ assetsUrl, sourceUrl, live, onTiming }: {
     const el = host.current;
     if (!el) return;
     const timing: ViewerTiming = {};
-    const report = () => { onTiming?.({ ...timing }); (window as unknown as { __viewerTiming?: ViewerTiming }).__viewerTiming = { ...timing }; };
+    const report = () => {
+      onTiming?.({ ...timing });
+      (window as unknown as { __viewerTiming?: ViewerTiming }).__viewerTiming = { ...timing };
+    };
     const abort = new AbortController();
     let cancelled = false;
-    let viewing = false;  // the viewer is ready and its recording asked for
+    let viewing = false; // the viewer is ready and its recording asked for
     shown += 1;
-    const fail = (why: string) => { if (!cancelled) { setProblem(why); setState("error"); } };
+    const fail = (why: string) => {
+      if (!cancelled) {
+        setProblem(why);
+        setState("error");
+      }
+    };
 
     if (!document.querySelector(`link[data-rerun-css="${assetsUrl}"]`)) {
       const css = document.createElement("link");
-      css.rel = "stylesheet"; css.href = `${assetsUrl}/widget.css`; css.dataset.rerunCss = assetsUrl;
+      css.rel = "stylesheet";
+      css.href = `${assetsUrl}/widget.css`;
+      css.dataset.rerunCss = assetsUrl;
       document.head.append(css);
     }
     // the spare, made ready in the background, moved here; else a viewer started here
@@ -172,7 +206,11 @@ export function RerunViewer({ assetsUrl, sourceUrl, live, onTiming }: {
     const stream = async () => {
       const token = tokenStore.get();
       timing.request_ms = performance.now();
-      const r = await fetch(sourceUrl, { headers: token ? { Authorization: `Bearer ${token}` } : {}, signal: abort.signal, cache: "no-store" });
+      const r = await fetch(sourceUrl, {
+        headers: token ? { Authorization: `Bearer ${token}` } : {},
+        signal: abort.signal,
+        cache: "no-store",
+      });
       if (!r.ok || !r.body) throw new Error(`the recording could not be read (HTTP ${r.status})`);
       timing.response_ms = performance.now();
       const reader = r.body.getReader();
@@ -182,7 +220,10 @@ export function RerunViewer({ assetsUrl, sourceUrl, live, onTiming }: {
         if (done || cancelled) return;
         const piece = framer.push(value);
         if (!piece) continue;
-        if (timing.first_data_ms === undefined) { timing.first_data_ms = performance.now(); report(); }
+        if (timing.first_data_ms === undefined) {
+          timing.first_data_ms = performance.now();
+          report();
+        }
         deliver(piece.buffer as ArrayBuffer);
       }
     };
@@ -190,14 +231,20 @@ export function RerunViewer({ assetsUrl, sourceUrl, live, onTiming }: {
     const begin = () => {
       if (viewing || cancelled) return;
       viewing = true;
-      timing.ready_ms = performance.now(); report();
+      timing.ready_ms = performance.now();
+      report();
       setState("ready");
       stream().catch((e: unknown) => fail(String(e instanceof Error ? e.message : e)));
     };
     inst.onSend = (message: unknown) => {
       if (message === "ready") begin();
-      else if (typeof message === "string" && message.includes('"recording_open"') && timing.recording_open_ms === undefined) {
-        timing.recording_open_ms = performance.now(); report();
+      else if (
+        typeof message === "string" &&
+        message.includes('"recording_open"') &&
+        timing.recording_open_ms === undefined
+      ) {
+        timing.recording_open_ms = performance.now();
+        report();
       } else if (inst.failed) fail(inst.failed);
     };
     if (inst.failed) fail(inst.failed);
@@ -213,15 +260,31 @@ export function RerunViewer({ assetsUrl, sourceUrl, live, onTiming }: {
       el.replaceChildren();
       shown -= 1;
       // the next live page shows its viewer at once too: a new spare, once this page is gone
-      setTimeout(() => { void prewarmViewer(assetsUrl); }, 1000);
+      setTimeout(() => {
+        void prewarmViewer(assetsUrl);
+      }, 1000);
     };
   }, [assetsUrl, sourceUrl, onTiming]);
 
   return (
     <div className="rerun-host">
-      {state === "loading" ? <p className="muted viewer-loading" role="status">Loading the viewer…</p> : null}
-      {problem ? <p className="error" role="alert">{problem}</p> : null}
-      <div ref={host} className="rerun-viewer" data-testid="rerun-viewer" data-live={live ? "true" : "false"} aria-label={live ? "Live view of the session" : "The session's recording"} />
+      {state === "loading" ? (
+        <p className="muted viewer-loading" role="status">
+          Loading the viewer…
+        </p>
+      ) : null}
+      {problem ? (
+        <p className="error" role="alert">
+          {problem}
+        </p>
+      ) : null}
+      <section
+        ref={host}
+        className="rerun-viewer"
+        data-testid="rerun-viewer"
+        data-live={live ? "true" : "false"}
+        aria-label={live ? "Live view of the session" : "The session's recording"}
+      />
     </div>
   );
 }

@@ -1,24 +1,47 @@
-import { afterEach, describe, expect, it } from "vitest";
 import { cleanup, render, screen } from "@testing-library/react";
+import { afterEach, describe, expect, it } from "vitest";
 import type { Device, Measure } from "../api/client";
-import { StatusPanel, type LiveMessage } from "./StatusPanel";
+import { type LiveMessage, StatusPanel } from "./StatusPanel";
 
 const m = (name: string, label: string, unit: string, fmt: string, level = "clinical"): Measure =>
   ({ name, label, unit, fmt, level, help: "", type: "float", optional: false }) as unknown as Measure;
 const EXO = {
-  id: "exoskeleton", result_noun: "trial", summary_measure: "fa", signals: [{ name: "t" }, { name: "state" }],
-  measures: [m("index", "Trial", "", "d"), m("kind", "Kind", "", "s"), m("completion_time_s", "Time", "s", ".1f"),
-    m("q_rms", "Movement error", "", ".3f", "advanced"), m("fa", "Functional ability", "0-4", ".2f")],
+  id: "exoskeleton",
+  result_noun: "trial",
+  summary_measure: "fa",
+  signals: [{ name: "t" }, { name: "state" }],
+  measures: [
+    m("index", "Trial", "", "d"),
+    m("kind", "Kind", "", "s"),
+    m("completion_time_s", "Time", "s", ".1f"),
+    m("q_rms", "Movement error", "", ".3f", "advanced"),
+    m("fa", "Functional ability", "0-4", ".2f"),
+  ],
 } as unknown as Device;
 const EE = {
-  id: "end_effector", result_noun: "lap", summary_measure: "mae_mm", signals: [{ name: "t" }, { name: "d" }],
-  measures: [m("index", "Lap", "", "d"), m("lap_time_s", "Lap time", "s", ".1f"),
-    m("mae_mm", "Mean distance from the path", "mm", ".1f"), m("anaf_n", "Mean guiding force", "N", ".2f")],
+  id: "end_effector",
+  result_noun: "lap",
+  summary_measure: "mae_mm",
+  signals: [{ name: "t" }, { name: "d" }],
+  measures: [
+    m("index", "Lap", "", "d"),
+    m("lap_time_s", "Lap time", "s", ".1f"),
+    m("mae_mm", "Mean distance from the path", "mm", ".1f"),
+    m("anaf_n", "Mean guiding force", "N", ".2f"),
+  ],
 } as unknown as Device;
 
 const base: LiveMessage = {
-  status: "running", state: "Q4", state_name: "elbow flexion (table to mouth)", time_in_state_s: 2.345,
-  trial: 3, trials: 10, assist: true, latest_torque_nm: 1.234, tau_aan_nm: 2.5, last_fa: 1.75,
+  status: "running",
+  state: "Q4",
+  state_name: "elbow flexion (table to mouth)",
+  time_in_state_s: 2.345,
+  trial: 3,
+  trials: 10,
+  assist: true,
+  latest_torque_nm: 1.234,
+  tau_aan_nm: 2.5,
+  last_fa: 1.75,
   last_trial: { index: 2, completion_time_s: 41.2, q_rms: 0.321, theta_t: 0.55, theta_p: 0.62, fa: 1.75 },
 };
 
@@ -32,11 +55,13 @@ describe("StatusPanel", () => {
     expect(screen.getByTestId("trial").textContent).toBe("Trial 3 of 10");
     expect(screen.getByTestId("assist").textContent).toBe("On, 1.23 N·m");
     expect(screen.getByTestId("last-fa").textContent).toBe("1.75 / 4");
-    expect(screen.getByTestId("fa-inputs").textContent).toBe("time 41.2 s");  // research detail stays out
+    expect(screen.getByTestId("fa-inputs").textContent).toBe("time 41.2 s"); // research detail stays out
     expect(screen.getByText("2.3 s")).toBeTruthy();
   });
   it("shows the reason of a protective stop", () => {
-    render(<StatusPanel msg={{ ...base, status: "paused", reason: "protective stop: torque sensor NaN" }} spec={EXO} />);
+    render(
+      <StatusPanel msg={{ ...base, status: "paused", reason: "protective stop: torque sensor NaN" }} spec={EXO} />,
+    );
     expect(screen.getByTestId("status").textContent).toBe("Paused");
     expect(screen.getByTestId("reason").textContent).toMatch(/torque sensor NaN/);
   });
@@ -59,7 +84,9 @@ describe("StatusPanel", () => {
     expect(screen.getByTestId("assist").textContent).toBe("On, 0.29 N·m");
   });
   it("a resisting torque (negative tau_AAN, k > 1) says Resisting", () => {
-    render(<StatusPanel msg={{ ...base, assistance: "resisting", tau_aan_nm: -0.7, latest_torque_nm: -0.7 }} spec={EXO} />);
+    render(
+      <StatusPanel msg={{ ...base, assistance: "resisting", tau_aan_nm: -0.7, latest_torque_nm: -0.7 }} spec={EXO} />,
+    );
     expect(screen.getByTestId("assist").textContent).toBe("Resisting, 0.70 N·m");
   });
   it("without the server's assistance field it is derived the same way", () => {
@@ -75,14 +102,20 @@ describe("StatusPanel", () => {
     expect(screen.getByTestId("assist").textContent).toBe("On, 3.2 N");
   });
   it("a lap speaks of laps and its own measures, not FA", () => {
-    const lap = { ...base, tau_aan_nm: null, last_fa: null, latest_force_n: 4.2, trials: 6,
-      last_trial: { index: 2, lap_time_s: 6.1, mae_mm: 11.23, anaf_n: 0.49 } };
+    const lap = {
+      ...base,
+      tau_aan_nm: null,
+      last_fa: null,
+      latest_force_n: 4.2,
+      trials: 6,
+      last_trial: { index: 2, lap_time_s: 6.1, mae_mm: 11.23, anaf_n: 0.49 },
+    };
     render(<StatusPanel msg={lap} spec={EE} />);
     expect(screen.getByTestId("trial").textContent).toBe("Lap 3 of 6");
     expect(screen.getByTestId("last-fa").textContent).toBe("11.2 mm");
     expect(screen.getByTestId("fa-inputs").textContent).toBe("lap time 6.1 s, mean guiding force 0.49 N");
     expect(screen.queryByText(/tau_AAN/)).toBeNull();
-    expect(screen.queryByTestId("state")).toBeNull();  // no automaton state ("Q0 — Rest") for a lap
+    expect(screen.queryByTestId("state")).toBeNull(); // no automaton state ("Q0 — Rest") for a lap
     expect(screen.getByText(/Last lap: mean distance from the path/)).toBeTruthy();
   });
   it("waits politely without a message", () => {

@@ -2,7 +2,7 @@
 // state, assistance and its torque or force, and the last result in the device's own measures
 // (its headline, FA or a lap's distance from the path, and what went into it).
 import type { Device } from "../api/client";
-import { num, stateInWords, STATUS_WORDS } from "../lib/format";
+import { num, STATUS_WORDS, stateInWords } from "../lib/format";
 import { formatted, measure, noun } from "../lib/measures";
 
 export type LiveMessage = {
@@ -29,13 +29,18 @@ export type LiveMessage = {
 // engaged; else the size of the torque (N·m) or force (N), "Resisting" when the torque opposes
 // the movement (a negative tau_AAN, k > 1). Older messages without `assistance` are read the same.
 export function assistanceText(msg: LiveMessage): string {
-  const endEffector = msg.latest_force_n != null;  // a force field reports newtons, joints N·m
-  const mode = msg.assistance ?? (
-    msg.status !== "running" || !msg.assist ? "off"
-      : !endEffector && msg.tau_aan_nm != null && msg.tau_aan_nm < 0 ? "resisting" : "on"
-  );
+  const endEffector = msg.latest_force_n != null; // a force field reports newtons, joints N·m
+  const mode =
+    msg.assistance ??
+    (msg.status !== "running" || !msg.assist
+      ? "off"
+      : !endEffector && msg.tau_aan_nm != null && msg.tau_aan_nm < 0
+        ? "resisting"
+        : "on");
   if (mode === "off" || msg.status !== "running") return "Off";
-  const size = endEffector ? num(Math.abs(msg.latest_force_n ?? NaN), 1, "N") : num(Math.abs(msg.latest_torque_nm), 2, "N·m");
+  const size = endEffector
+    ? num(Math.abs(msg.latest_force_n ?? NaN), 1, "N")
+    : num(Math.abs(msg.latest_torque_nm), 2, "N·m");
   return `${mode === "resisting" ? "Resisting" : "On"}, ${size}`;
 }
 
@@ -48,13 +53,22 @@ function lastResult(spec: Device, last: Record<string, unknown>): { head: string
     .map((m) => `${m.label.toLowerCase()} ${formatted(last[m.name], m)}${m.unit ? ` ${m.unit}` : ""}`);
   const hv = head ? last[head.name] : null;
   const scale = head && /^\d+-(\d+)$/.exec(head.unit);
-  const headText = head == null || hv == null ? "—"
-    : scale ? `${formatted(hv, head)} / ${scale[1]}` : `${formatted(hv, head)}${head.unit ? ` ${head.unit}` : ""}`;
+  const headText =
+    head == null || hv == null
+      ? "—"
+      : scale
+        ? `${formatted(hv, head)} / ${scale[1]}`
+        : `${formatted(hv, head)}${head.unit ? ` ${head.unit}` : ""}`;
   return { head: headText, rest: rest.join(", ") };
 }
 
 export function StatusPanel({ msg, spec }: { msg: LiveMessage | null; spec: Device | null }) {
-  if (!msg) return <section className="status-panel" aria-live="polite"><p className="muted">Waiting for the session's status…</p></section>;
+  if (!msg)
+    return (
+      <section className="status-panel" aria-live="polite">
+        <p className="muted">Waiting for the session's status…</p>
+      </section>
+    );
   const lt = msg.last_trial ?? null;
   const word = noun(spec);
   const trialText = msg.trials ? `${word} ${Math.max(1, msg.trial || 1)} of ${msg.trials}` : "—";
@@ -66,18 +80,51 @@ export function StatusPanel({ msg, spec }: { msg: LiveMessage | null; spec: Devi
   return (
     <section className="status-panel" aria-live="polite" aria-label="Session status">
       <dl>
-        <div><dt>Status</dt><dd data-testid="status">{STATUS_WORDS[msg.status] ?? msg.status}</dd></div>
-        {msg.reason ? <div className="warn"><dt>Reason</dt><dd data-testid="reason">{msg.reason}</dd></div> : null}
-        {states ? <div><dt>State</dt><dd data-testid="state">{msg.state} — {stateInWords(msg.state, msg.state_name)}</dd></div> : null}
-        <div><dt>{word}</dt><dd data-testid="trial">{trialText}</dd></div>
-        {states ? <div><dt>Time in state</dt><dd>{num(msg.time_in_state_s, 1, "s")}</dd></div> : null}
+        <div>
+          <dt>Status</dt>
+          <dd data-testid="status">{STATUS_WORDS[msg.status] ?? msg.status}</dd>
+        </div>
+        {msg.reason ? (
+          <div className="warn">
+            <dt>Reason</dt>
+            <dd data-testid="reason">{msg.reason}</dd>
+          </div>
+        ) : null}
+        {states ? (
+          <div>
+            <dt>State</dt>
+            <dd data-testid="state">
+              {msg.state} — {stateInWords(msg.state, msg.state_name)}
+            </dd>
+          </div>
+        ) : null}
+        <div>
+          <dt>{word}</dt>
+          <dd data-testid="trial">{trialText}</dd>
+        </div>
+        {states ? (
+          <div>
+            <dt>Time in state</dt>
+            <dd>{num(msg.time_in_state_s, 1, "s")}</dd>
+          </div>
+        ) : null}
         <div>
           <dt>Assistance</dt>
           <dd data-testid="assist">{assistanceText(msg)}</dd>
         </div>
-        {msg.tau_aan_nm != null ? <div><dt>Assistance level tau_AAN</dt><dd>{num(msg.tau_aan_nm, 2, "N·m")}</dd></div> : null}
-        <div><dt>Last {word.toLowerCase()}: {head ? head.label.toLowerCase() : "result"}</dt><dd data-testid="last-fa">{last ? last.head : "—"}</dd></div>
-        {last && last.rest ? (
+        {msg.tau_aan_nm != null ? (
+          <div>
+            <dt>Assistance level tau_AAN</dt>
+            <dd>{num(msg.tau_aan_nm, 2, "N·m")}</dd>
+          </div>
+        ) : null}
+        <div>
+          <dt>
+            Last {word.toLowerCase()}: {head ? head.label.toLowerCase() : "result"}
+          </dt>
+          <dd data-testid="last-fa">{last ? last.head : "—"}</dd>
+        </div>
+        {last?.rest ? (
           <div>
             <dt>Its measures</dt>
             <dd data-testid="fa-inputs">{last.rest}</dd>

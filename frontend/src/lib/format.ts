@@ -47,7 +47,14 @@ export const TASK_WORDS: Record<string, string> = {
   circle_tracking: "Circle tracking (end effector)",
 };
 
-type SessionNames = { id: number; task: string; patient_display_name: string; patient_mrn: string; sim_profile?: string | null; patient_sim_profile?: string | null };
+type SessionNames = {
+  id: number;
+  task: string;
+  patient_display_name: string;
+  patient_mrn: string;
+  sim_profile?: string | null;
+  patient_sim_profile?: string | null;
+};
 
 /** Whose session it is, first: the patient's name and MRN, then the task. */
 export function sessionTitle(s: SessionNames): string {
@@ -67,5 +74,7 @@ export function profileDetail(s: SessionNames): string {
 export function day(iso: string | null | undefined): string {
   if (!iso) return "—";
   const d = new Date(iso.length === 10 ? `${iso}T12:00:00` : iso);
-  return Number.isNaN(d.getTime()) ? iso : d.toLocaleDateString(undefined, { day: "numeric", month: "short", year: "numeric" });
+  return Number.isNaN(d.getTime())
+    ? iso
+    : d.toLocaleDateString(undefined, { day: "numeric", month: "short", year: "numeric" });
 }

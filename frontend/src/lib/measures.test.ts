@@ -2,7 +2,16 @@ import { describe, expect, it } from "vitest";
 import type { Measure } from "../api/client";
 import { assistRange, explained, helpText, range } from "./measures";
 
-const fa: Measure = { name: "fa", label: "Functional ability", unit: "0-4", help: "0: could not do the task; 4: as fast and as accurate as the healthy reference.", fmt: ".2f", level: "clinical", source: "seed 1 eqs. 3-6", type: "float" };
+const fa: Measure = {
+  name: "fa",
+  label: "Functional ability",
+  unit: "0-4",
+  help: "0: could not do the task; 4: as fast and as accurate as the healthy reference.",
+  fmt: ".2f",
+  level: "clinical",
+  source: "seed 1 eqs. 3-6",
+  type: "float",
+};
 
 describe("honest axes", () => {
   it("a score runs on its whole declared scale, however close its values", () => {
@@ -15,7 +24,9 @@ describe("honest axes", () => {
     expect(assistRange(null, [])).toEqual([0, 1]);
   });
   it("explains a measure in words, the papers only in the help text", () => {
-    expect(explained(fa)).toBe("Functional ability (0-4): 0: could not do the task; 4: as fast and as accurate as the healthy reference.");
+    expect(explained(fa)).toBe(
+      "Functional ability (0-4): 0: could not do the task; 4: as fast and as accurate as the healthy reference.",
+    );
     expect(helpText(fa)).toContain("Source: seed 1 eqs. 3-6.");
   });
 });

@@ -4,7 +4,9 @@ import type { Device, Measure, Trial } from "../api/client";
 
 /** The value of a measure of a trial (its device's field), or null. */
 export function value(t: Trial, name: string): unknown {
-  return (t as unknown as Record<string, unknown>)[name] ?? null;
+  // a measure is named at run time (the registry's), so it is looked up among the trial's own fields
+  const found = Object.entries(t).find(([k]) => k === name);
+  return found?.[1] ?? null;
 }
 
 export function numberOf(t: Trial, name: string): number | null {

@@ -13,7 +13,10 @@ function message(kind: number, payload: number[]): Uint8Array {
 function concat(...parts: Uint8Array[]): Uint8Array {
   const out = new Uint8Array(parts.reduce((n, p) => n + p.length, 0));
   let at = 0;
-  for (const p of parts) { out.set(p, at); at += p.length; }
+  for (const p of parts) {
+    out.set(p, at);
+    at += p.length;
+  }
   return out;
 }
 
@@ -25,7 +28,9 @@ describe("RrdFramer", () => {
   it("gives the header and whole messages, whatever the cuts", () => {
     for (let cut = 1; cut < stream.length; cut++) {
       const f = new RrdFramer();
-      const pieces = [f.push(stream.subarray(0, cut)), f.push(stream.subarray(cut))].filter((p): p is Uint8Array => p !== null);
+      const pieces = [f.push(stream.subarray(0, cut)), f.push(stream.subarray(cut))].filter(
+        (p): p is Uint8Array => p !== null,
+      );
       // every piece starts with the header; their messages, put together, are m1 then m2
       for (const p of pieces) expect(Array.from(p.subarray(0, HEADER_BYTES))).toEqual(Array.from(header));
       const body = concat(...pieces.map((p) => p.subarray(HEADER_BYTES)));
@@ -36,12 +41,17 @@ describe("RrdFramer", () => {
   it("byte by byte too, and nothing after the end marker", () => {
     const f = new RrdFramer();
     const pieces: Uint8Array[] = [];
-    for (const b of stream) { const p = f.push(new Uint8Array([b])); if (p) pieces.push(p); }
+    for (const b of stream) {
+      const p = f.push(new Uint8Array([b]));
+      if (p) pieces.push(p);
+    }
     expect(pieces.length).toBe(2);
     expect(f.push(new Uint8Array([1, 2, 3]))).toBeNull();
   });
 
   it("refuses what is not a recording", () => {
-    expect(() => new RrdFramer().push(new TextEncoder().encode("<html>not a recording"))).toThrow(/not a Rerun recording/);
+    expect(() => new RrdFramer().push(new TextEncoder().encode("<html>not a recording"))).toThrow(
+      /not a Rerun recording/,
+    );
   });
 });

@@ -25,7 +25,10 @@ export class RrdFramer {
     all.set(bytes, this.pending.length);
     let at = 0;
     if (this.header === null) {
-      if (all.length < HEADER_BYTES) { this.pending = all; return null; }
+      if (all.length < HEADER_BYTES) {
+        this.pending = all;
+        return null;
+      }
       const fourcc = String.fromCharCode(...all.subarray(0, 4));
       if (fourcc !== "RRF2") throw new Error(`not a Rerun recording (it starts with ${JSON.stringify(fourcc)})`);
       this.header = all.slice(0, HEADER_BYTES);
@@ -36,8 +39,12 @@ export class RrdFramer {
     while (all.length - at >= MESSAGE_HEADER_BYTES) {
       const kind = view.getBigUint64(at, true);
       const len = view.getBigUint64(at + 8, true);
-      if (kind === 0n) { this.ended = true; break; } // the end marker: what follows is a footer
-      if (len > BigInt(MAX_MESSAGE_BYTES)) throw new Error(`a message of ${len} bytes: the recording is not understood`);
+      if (kind === 0n) {
+        this.ended = true;
+        break;
+      } // the end marker: what follows is a footer
+      if (len > BigInt(MAX_MESSAGE_BYTES))
+        throw new Error(`a message of ${len} bytes: the recording is not understood`);
       const next = at + MESSAGE_HEADER_BYTES + Number(len);
       if (next > all.length) break; // this message is not whole yet
       at = next;

@@ -10,11 +10,13 @@ export function keepRequestsOnThisOrigin(): void {
   const nativeFetch = window.fetch.bind(window);
   window.fetch = (input: RequestInfo | URL, init?: RequestInit) => {
     const target = input instanceof Request ? input.url : input;
-    if (!isOwn(target)) return Promise.reject(new TypeError(`not sent: ${new URL(String(target), own).origin} is not this service`));
+    if (!isOwn(target))
+      return Promise.reject(new TypeError(`not sent: ${new URL(String(target), own).origin} is not this service`));
     return nativeFetch(input, init);
   };
   if (typeof navigator.sendBeacon === "function") {
     const nativeBeacon = navigator.sendBeacon.bind(navigator);
-    navigator.sendBeacon = (url: string | URL, data?: BodyInit | null) => (isOwn(url) ? nativeBeacon(url, data) : false);
+    navigator.sendBeacon = (url: string | URL, data?: BodyInit | null) =>
+      isOwn(url) ? nativeBeacon(url, data) : false;
   }
 }

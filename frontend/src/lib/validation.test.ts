@@ -3,12 +3,52 @@ import type { ParamField } from "../api/client";
 import { emptyPatient, initialText, parseParam, validatePatient } from "./validation";
 
 const tau0: ParamField = {
-  name: "tau0", label: "Maximum assistance tau0", kind: "number", group: "assistance", help: "", unit: "N·m",
-  minimum: 0, maximum: 10, exclusive_minimum: true, exclusive_maximum: false, choices: [], nullable: false, length: null, default: 3.5, level: "clinical",
+  name: "tau0",
+  label: "Maximum assistance tau0",
+  kind: "number",
+  group: "assistance",
+  help: "",
+  unit: "N·m",
+  minimum: 0,
+  maximum: 10,
+  exclusive_minimum: true,
+  exclusive_maximum: false,
+  choices: [],
+  nullable: false,
+  length: null,
+  default: 3.5,
+  level: "clinical",
 };
-const beta: ParamField = { ...tau0, name: "beta", label: "Phase time limits beta", kind: "numbers", unit: "s", maximum: null, nullable: true, length: 2, default: null };
-const levels: ParamField = { ...tau0, name: "n_levels", label: "Levels N", kind: "integer", unit: "", minimum: 1, maximum: null, exclusive_minimum: false, default: 4 };
-const onset: ParamField = { ...tau0, name: "onset", label: "Onset", kind: "choice", choices: ["after_timeout", "immediate", "auto"], default: "auto" };
+const beta: ParamField = {
+  ...tau0,
+  name: "beta",
+  label: "Phase time limits beta",
+  kind: "numbers",
+  unit: "s",
+  maximum: null,
+  nullable: true,
+  length: 2,
+  default: null,
+};
+const levels: ParamField = {
+  ...tau0,
+  name: "n_levels",
+  label: "Levels N",
+  kind: "integer",
+  unit: "",
+  minimum: 1,
+  maximum: null,
+  exclusive_minimum: false,
+  default: 4,
+};
+const onset: ParamField = {
+  ...tau0,
+  name: "onset",
+  label: "Onset",
+  kind: "choice",
+  choices: ["after_timeout", "immediate", "auto"],
+  default: "auto",
+};
 
 describe("parseParam", () => {
   it("accepts tau0 inside (0, 10] N·m and keeps the number", () => {
@@ -50,12 +90,25 @@ describe("parseParam", () => {
 });
 
 describe("validatePatient", () => {
-  const ok = { ...emptyPatient, mrn: "MRN-001", display_name: "J. D.", birth_year: "1958", sex: "male", weight_kg: "82", height_cm: "176", affected_side: "right", onset_months: "6" };
+  const ok = {
+    ...emptyPatient,
+    mrn: "MRN-001",
+    display_name: "J. D.",
+    birth_year: "1958",
+    sex: "male",
+    weight_kg: "82",
+    height_cm: "176",
+    affected_side: "right",
+    onset_months: "6",
+  };
   it("passes a complete patient", () => {
     expect(validatePatient(ok, new Date("2026-12-13"))).toEqual({});
   });
   it("names every bad field", () => {
-    const e = validatePatient({ ...ok, mrn: "x", birth_year: "2100", weight_kg: "5", height_cm: "", sex: "", onset_months: "-2" }, new Date("2026-12-13"));
+    const e = validatePatient(
+      { ...ok, mrn: "x", birth_year: "2100", weight_kg: "5", height_cm: "", sex: "", onset_months: "-2" },
+      new Date("2026-12-13"),
+    );
     expect(Object.keys(e).sort()).toEqual(["birth_year", "height_cm", "mrn", "onset_months", "sex", "weight_kg"]);
     expect(e.weight_kg).toMatch(/20 to 300 kg/);
     expect(e.height_cm).toMatch(/required/);

@@ -1,5 +1,5 @@
 // Form validation, the same rules as the API's (the API checks again on submit).
-import type { ParamField } from "../api/client";
+import type { ParamField, Schemas } from "../api/client";
 import { bound } from "./format";
 
 export type Parsed = { value: unknown; error: string | null };
@@ -40,9 +40,12 @@ export function parseParam(f: ParamField, raw: string | boolean | string[]): Par
   }
   if (f.kind === "choices") {
     const list = Array.isArray(raw) ? raw : [];
-    if (list.length === 0) return f.nullable ? { value: null, error: null } : { value: [], error: `${f.label} needs at least one value` };
+    if (list.length === 0)
+      return f.nullable ? { value: null, error: null } : { value: [], error: `${f.label} needs at least one value` };
     const bad = list.find((v) => !f.choices.includes(v));
-    return bad ? { value: list, error: `${f.label}: ${bad} is not one of ${f.choices.join(", ")}` } : { value: list, error: null };
+    return bad
+      ? { value: list, error: `${f.label}: ${bad} is not one of ${f.choices.join(", ")}` }
+      : { value: list, error: null };
   }
   const text = String(raw).trim();
   if (text === "") {
@@ -66,12 +69,22 @@ export function parseParam(f: ParamField, raw: string | boolean | string[]): Par
 
 /** The form's text for a default value. */
 export function initialText(f: ParamField): string | boolean | string[] {
-  const d = f.default as unknown;
+  const d: unknown = f.default;
   if (f.kind === "boolean") return Boolean(d);
-  if (f.kind === "choices") return Array.isArray(d) ? (d as string[]) : [];
+  if (f.kind === "choices") return Array.isArray(d) ? d.map(String) : [];
   if (d == null) return "";
   if (Array.isArray(d)) return d.join(", ");
   return String(d);
+}
+
+type PatientCreate = Schemas["PatientCreate"];
+/** The choices the API takes (its generated types check each list is exactly theirs). */
+export const SEXES = ["female", "male", "other", "unknown"] as const satisfies readonly PatientCreate["sex"][];
+export const SIDES = ["left", "right", "both"] as const satisfies readonly PatientCreate["affected_side"][];
+
+/** The typed choice a form's text names, or undefined. */
+export function oneOf<T extends string>(options: readonly T[], value: string): T | undefined {
+  return options.find((o) => o === value);
 }
 
 export type PatientForm = {
@@ -107,7 +120,7 @@ function numberIn(text: string, lo: number, hi: number, label: string, unit: str
   const x = Number(text);
   if (!Number.isFinite(x)) return `${label} must be a number`;
   if (integer && !Number.isInteger(x)) return `${label} must be a whole number`;
-  if (x < lo || x > hi) return `${label} must be from ${lo} to ${hi}${unit ? " " + unit : ""}`;
+  if (x < lo || x > hi) return `${label} must be from ${lo} to ${hi}${unit ? ` ${unit}` : ""}`;
   return null;
 }
 
@@ -116,17 +129,18 @@ export function validatePatient(p: PatientForm, now: Date = new Date()): Partial
   const e: Partial<Record<keyof PatientForm, string>> = {};
   const mrn = p.mrn.trim();
   if (mrn.length < 3 || mrn.length > 64) e.mrn = "MRN must be 3 to 64 characters";
-  else if (!/^[A-Za-z0-9][A-Za-z0-9\-_/.]*$/.test(mrn)) e.mrn = "MRN may hold letters, digits and - _ / . only, starting with a letter or digit";
+  else if (!/^[A-Za-z0-9][A-Za-z0-9\-_/.]*$/.test(mrn))
+    e.mrn = "MRN may hold letters, digits and - _ / . only, starting with a letter or digit";
   if (!p.display_name.trim()) e.display_name = "Name or initials are required";
   else if (p.display_name.length > 200) e.display_name = "Name is at most 200 characters";
   const by = numberIn(p.birth_year, 1900, now.getFullYear(), "Birth year", "", true);
   if (by) e.birth_year = by;
-  if (!["female", "male", "other", "unknown"].includes(p.sex)) e.sex = "Choose the sex";
+  if (!oneOf(SEXES, p.sex)) e.sex = "Choose the sex";
   const w = numberIn(p.weight_kg, 20, 300, "Weight", "kg");
   if (w) e.weight_kg = w;
   const h = numberIn(p.height_cm, 100, 230, "Height", "cm");
   if (h) e.height_cm = h;
-  if (!["left", "right", "both"].includes(p.affected_side)) e.affected_side = "Choose the affected side";
+  if (!oneOf(SIDES, p.affected_side)) e.affected_side = "Choose the affected side";
   if (p.diagnosis.length > 2000) e.diagnosis = "Diagnosis is at most 2000 characters";
   const o = numberIn(p.onset_months, 0, 600, "Time since onset", "months", true);
   if (o) e.onset_months = o;

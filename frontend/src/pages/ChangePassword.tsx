@@ -1,6 +1,6 @@
 // A user chooses their own password: at the first log-in after an admin set one (a new account,
 // a reset), or whenever they wish. Every other device they are logged in on is logged out.
-import { useState, type FormEvent } from "react";
+import { type FormEvent, useState } from "react";
 import { useNavigate } from "react-router-dom";
 import { api, errorMessage } from "../api/client";
 import { nextPage, useAuth } from "../auth";
@@ -9,8 +9,10 @@ import { nextPage, useAuth } from "../auth";
 export const MIN_PASSWORD_LENGTH = 10;
 
 export function passwordProblem(password: string): string | null {
-  if (password.length < MIN_PASSWORD_LENGTH) return `The new password needs at least ${MIN_PASSWORD_LENGTH} characters.`;
-  if (/^\d+$/.test(password) || /^\p{L}+$/u.test(password)) return "The new password must mix letters with digits or symbols.";
+  if (password.length < MIN_PASSWORD_LENGTH)
+    return `The new password needs at least ${MIN_PASSWORD_LENGTH} characters.`;
+  if (/^\d+$/.test(password) || /^\p{L}+$/u.test(password))
+    return "The new password must mix letters with digits or symbols.";
   return null;
 }
 
@@ -26,7 +28,9 @@ export function ChangePasswordPage() {
 
   async function submit(e: FormEvent) {
     e.preventDefault();
-    const problem = !current ? "Enter your current password." : passwordProblem(next) ?? (next !== again ? "The two new passwords differ." : null);
+    const problem = !current
+      ? "Enter your current password."
+      : (passwordProblem(next) ?? (next !== again ? "The two new passwords differ." : null));
     if (problem) {
       setError(problem);
       return;
@@ -53,14 +57,42 @@ export function ChangePasswordPage() {
       ) : null}
       <form onSubmit={submit} noValidate aria-label="Change password">
         <label htmlFor="pw-current">{forced ? "Password you were given" : "Current password"}</label>
-        <input id="pw-current" type="password" autoComplete="current-password" value={current} onChange={(e) => setCurrent(e.target.value)} autoFocus />
+        <input
+          id="pw-current"
+          type="password"
+          autoComplete="current-password"
+          value={current}
+          onChange={(e) => setCurrent(e.target.value)}
+          autoFocus
+        />
         <label htmlFor="pw-new">New password</label>
-        <input id="pw-new" type="password" autoComplete="new-password" aria-describedby="pw-rule" value={next} onChange={(e) => setNext(e.target.value)} />
-        <p id="pw-rule" className="muted">At least {MIN_PASSWORD_LENGTH} characters, letters mixed with digits or symbols.</p>
+        <input
+          id="pw-new"
+          type="password"
+          autoComplete="new-password"
+          aria-describedby="pw-rule"
+          value={next}
+          onChange={(e) => setNext(e.target.value)}
+        />
+        <p id="pw-rule" className="muted">
+          At least {MIN_PASSWORD_LENGTH} characters, letters mixed with digits or symbols.
+        </p>
         <label htmlFor="pw-again">New password again</label>
-        <input id="pw-again" type="password" autoComplete="new-password" value={again} onChange={(e) => setAgain(e.target.value)} />
-        {error ? <p className="error" role="alert" data-testid="password-error">{error}</p> : null}
-        <button type="submit" disabled={busy}>{busy ? "Saving…" : "Save the new password"}</button>
+        <input
+          id="pw-again"
+          type="password"
+          autoComplete="new-password"
+          value={again}
+          onChange={(e) => setAgain(e.target.value)}
+        />
+        {error ? (
+          <p className="error" role="alert" data-testid="password-error">
+            {error}
+          </p>
+        ) : null}
+        <button type="submit" disabled={busy}>
+          {busy ? "Saving…" : "Save the new password"}
+        </button>
       </form>
       <p className="muted">Saving logs you out on every other computer.</p>
     </section>

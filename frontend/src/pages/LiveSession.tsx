@@ -1,12 +1,11 @@
 import { useCallback, useEffect, useRef, useState } from "react";
 import { Link, useParams } from "react-router-dom";
-import { api, errorMessage, tokenStore, type Schemas, type Session } from "../api/client";
+import { api, errorMessage, tokenStore } from "../api/client";
 import { RerunViewer } from "../components/RerunViewer";
-import { StatusPanel, type LiveMessage } from "../components/StatusPanel";
-import { profileDetail, sessionTitle, STATUS_WORDS, TERMINAL } from "../lib/format";
-import { useDevice } from "../lib/useDevice";
+import { type LiveMessage, StatusPanel } from "../components/StatusPanel";
+import { profileDetail, STATUS_WORDS, sessionTitle, TERMINAL } from "../lib/format";
+import { useDevice, useSession, useSessionViewer } from "../lib/queries";
 
-type Viewer = Schemas["ViewerInfo"];
 type Action = "start" | "pause" | "resume" | "stop" | "estop";
 /** each command is its own route (POST /sessions/{id}/start, ...) */
 const COMMAND = {
@@ -19,28 +18,29 @@ const COMMAND = {
 
 export function LiveSessionPage() {
   const id = Number(useParams().id);
-  const [session, setSession] = useState<Session | null>(null);
-  const [viewer, setViewer] = useState<Viewer | null>(null);
+  // both at once: the viewer starts loading without waiting for the session's record
+  const sessionQuery = useSession(id);
+  const viewerQuery = useSessionViewer(id);
+  const session = sessionQuery.data ?? null;
+  // the viewer mounts with the session's record, never before it: its start holds the page's
+  // main thread for a while, and the title and controls must be drawn first
+  const viewer = session ? (viewerQuery.data ?? null) : null;
   const [msg, setMsg] = useState<LiveMessage | null>(null);
-  const [error, setError] = useState<string | null>(null);
+  const [commandError, setError] = useState<string | null>(null);
   const [notice, setNotice] = useState<string | null>(null);
   const ws = useRef<WebSocket | null>(null);
   const estopButton = useRef<HTMLButtonElement>(null);
   const spec = useDevice(session?.device);
-
+  const error = commandError ?? sessionQuery.error?.message ?? null;
+  const ready = sessionQuery.isFetched && viewerQuery.isFetched;
+  const { refetch: refetchSession } = sessionQuery;
+  const { refetch: refetchViewer } = viewerQuery;
   const refresh = useCallback(async () => {
-    // both at once: the viewer starts loading without waiting for the session's record
-    const [s, v] = await Promise.all([
-      api.GET("/api/v1/sessions/{session_id}", { params: { path: { session_id: id } } }),
-      api.GET("/api/v1/sessions/{session_id}/viewer", { params: { path: { session_id: id } } }),
-    ]);
-    if (s.data) setSession(s.data);
-    else setError(errorMessage(s.error, "The session could not be loaded"));
-    if (v.data) {
-      setViewer((old) => (old?.source_url === v.data.source_url && old?.mode === v.data.mode ? old : v.data));
-    }
-    return s.data ?? null;
-  }, [id]);
+    await Promise.all([refetchSession(), refetchViewer()]);
+  }, [refetchSession, refetchViewer]);
+  // the status stream lives as long as the page shows this session: it calls the latest refresh
+  const refreshRef = useRef(refresh);
+  refreshRef.current = refresh;
 
   // the status stream: token as a subprotocol (never in the URL); reconnects while running
   useEffect(() => {
@@ -56,64 +56,155 @@ export function LiveSessionPage() {
         const m = JSON.parse(ev.data) as Partial<LiveMessage>;
         // the last message of a finished session carries its stored status only: keep the
         // last state, trial and FA seen beside it
-        setMsg((prev) => ({ ...(prev ?? {}), ...Object.fromEntries(Object.entries(m).filter(([, v]) => v !== undefined)) }) as LiveMessage);
-        if (m.status && TERMINAL.has(m.status)) refresh();
+        setMsg(
+          (prev) =>
+            ({
+              ...(prev ?? {}),
+              ...Object.fromEntries(Object.entries(m).filter(([, v]) => v !== undefined)),
+            }) as LiveMessage,
+        );
+        if (m.status && TERMINAL.has(m.status)) void refreshRef.current();
       };
       sock.onclose = (ev) => {
         if (closed) return;
-        if (ev.code === 4401) { tokenStore.clear(); window.location.assign("/login?expired=1"); return; }
+        if (ev.code === 4401) {
+          tokenStore.clear();
+          window.location.assign("/login?expired=1");
+          return;
+        }
         retry = setTimeout(connect, 2000);
       };
     };
-    refresh().then(connect);
+    // once the session and its viewer have been read: the viewer's requests go first
+    if (ready) connect();
     return () => {
       closed = true;
       clearTimeout(retry);
       ws.current?.close();
     };
-  }, [id, refresh]);
+  }, [id, ready]);
 
-  const act = useCallback(async (a: Action) => {
-    setError(null);
-    const r = await api.POST(COMMAND[a], { params: { path: { session_id: id } } });
-    if (r.error) setError(errorMessage(r.error, `${a} failed`));
-    else setNotice(a === "estop" ? "Emergency stop sent." : null);
-    await refresh();
-  }, [id, refresh]);
+  const act = useCallback(
+    async (a: Action) => {
+      setError(null);
+      const r = await api.POST(COMMAND[a], { params: { path: { session_id: id } } });
+      if (r.error) setError(errorMessage(r.error, `${a} failed`));
+      else setNotice(a === "estop" ? "Emergency stop sent." : null);
+      await refresh();
+    },
+    [id, refresh],
+  );
 
   // Esc and Ctrl+Shift+E: the app's EmergencyBanner listens on every page, this one included
 
   const status = msg?.status && session && !TERMINAL.has(session.status) ? msg.status : session?.status;
   const done = status != null && TERMINAL.has(status);
-  const shown: LiveMessage | null = msg ?? (session ? { status: session.status, state: "Q0", time_in_state_s: 0, trial: 0, trials: session.trials, assist: false, latest_torque_nm: 0 } : null);
+  const shown: LiveMessage | null =
+    msg ??
+    (session
+      ? {
+          status: session.status,
+          state: "Q0",
+          time_in_state_s: 0,
+          trial: 0,
+          trials: session.trials,
+          assist: false,
+          latest_torque_nm: 0,
+        }
+      : null);
 
   return (
     <div className="live">
       <div className="title-row">
-        <h1>{session ? <>{sessionTitle(session)} <span className="muted">— session {id}, {profileDetail(session)}</span></> : `Session ${id}`}</h1>
-        <span className={`badge status-${status}`} data-testid="session-status">{status ? STATUS_WORDS[status] ?? status : "…"}</span>
+        <h1>
+          {session ? (
+            <>
+              {sessionTitle(session)}{" "}
+              <span className="muted">
+                — session {id}, {profileDetail(session)}
+              </span>
+            </>
+          ) : (
+            `Session ${id}`
+          )}
+        </h1>
+        <span className={`badge status-${status}`} data-testid="session-status">
+          {status ? (STATUS_WORDS[status] ?? status) : "…"}
+        </span>
       </div>
-      <div className="controls" role="group" aria-label="Session controls">
-        <button type="button" ref={estopButton} className="estop" onClick={() => act("estop")} disabled={done} aria-keyshortcuts="Escape Control+Shift+E" data-testid="estop">
+      <fieldset className="controls" aria-label="Session controls">
+        <button
+          type="button"
+          ref={estopButton}
+          className="estop"
+          onClick={() => act("estop")}
+          disabled={done}
+          aria-keyshortcuts="Escape Control+Shift+E"
+          data-testid="estop"
+        >
           EMERGENCY STOP <small>(Esc)</small>
         </button>
-        {status === "configured" ? <button type="button" onClick={() => act("start")}>Start</button> : null}
-        {status === "running" ? <button type="button" className="secondary" onClick={() => act("pause")}>Pause</button> : null}
-        {status === "paused" ? <button type="button" onClick={() => act("resume")}>Resume</button> : null}
-        <button type="button" className="secondary" onClick={() => act("stop")} disabled={done || status === "configured"}>Stop</button>
-        {done ? <Link className="button" to={`/sessions/${id}`}>Results</Link> : null}
+        {status === "configured" ? (
+          <button type="button" onClick={() => act("start")}>
+            Start
+          </button>
+        ) : null}
+        {status === "running" ? (
+          <button type="button" className="secondary" onClick={() => act("pause")}>
+            Pause
+          </button>
+        ) : null}
+        {status === "paused" ? (
+          <button type="button" onClick={() => act("resume")}>
+            Resume
+          </button>
+        ) : null}
+        <button
+          type="button"
+          className="secondary"
+          onClick={() => act("stop")}
+          disabled={done || status === "configured"}
+        >
+          Stop
+        </button>
+        {done ? (
+          <Link className="button" to={`/sessions/${id}`}>
+            Results
+          </Link>
+        ) : null}
         {session ? <Link to={`/patients/${session.patient_id}`}>Back to the patient</Link> : null}
-      </div>
-      <p className="hint">Esc or Ctrl+Shift+E stops the session from any page of the dashboard; the assistance is zero at the next control tick.</p>
-      {error ? <p className="error" role="alert">{error}</p> : null}
-      {notice ? <p className="notice" role="status">{notice}</p> : null}
+      </fieldset>
+      <p className="hint">
+        Esc or Ctrl+Shift+E stops the session from any page of the dashboard; the assistance is zero at the next control
+        tick.
+      </p>
+      {error ? (
+        <p className="error" role="alert">
+          {error}
+        </p>
+      ) : null}
+      {notice ? (
+        <p className="notice" role="status">
+          {notice}
+        </p>
+      ) : null}
       <div className="live-grid">
         <StatusPanel msg={shown ? { ...shown, status: status ?? shown.status } : null} spec={spec} />
         <section className="viewer" aria-label="Rerun viewer">
           {viewer?.viewer_url && viewer.source_url ? (
             <>
-              <RerunViewer key={`${viewer.mode}:${viewer.source_url}`} assetsUrl={viewer.viewer_url} sourceUrl={viewer.source_url} live={viewer.mode === "live"} />
-              <p className="hint">{viewer.mode === "live" ? `Live view: ${spec?.view_words ?? "the device and its assistance"}.` : "The session's saved recording."} Rerun {viewer.sdk_version}, served by this service.</p>
+              <RerunViewer
+                key={`${viewer.mode}:${viewer.source_url}`}
+                assetsUrl={viewer.viewer_url}
+                sourceUrl={viewer.source_url}
+                live={viewer.mode === "live"}
+              />
+              <p className="hint">
+                {viewer.mode === "live"
+                  ? `Live view: ${spec?.view_words ?? "the device and its assistance"}.`
+                  : "The session's saved recording."}{" "}
+                Rerun {viewer.sdk_version}, served by this service.
+              </p>
             </>
           ) : (
             <p className="muted">{viewer?.message ?? "No Rerun view for this session."}</p>

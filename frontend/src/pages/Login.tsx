@@ -1,4 +1,4 @@
-import { useState, type FormEvent } from "react";
+import { type FormEvent, useState } from "react";
 import { useSearchParams } from "react-router-dom";
 import { useAuth } from "../auth";
 
@@ -31,14 +31,39 @@ export function LoginPage() {
     <main className="login page">
       <h1>ReachAssist</h1>
       <p className="muted">Assist-as-needed arm rehabilitation</p>
-      {params.get("expired") ? <p className="notice" role="status">Your session expired. Log in again to go back to your page.</p> : null}
+      {params.get("expired") ? (
+        <p className="notice" role="status">
+          Your session expired. Log in again to go back to your page.
+        </p>
+      ) : null}
       <form onSubmit={submit} noValidate aria-label="Log in">
         <label htmlFor="email">E-mail</label>
-        <input id="email" name="email" type="email" autoComplete="username" value={email} onChange={(e) => setEmail(e.target.value)} autoFocus />
+        <input
+          id="email"
+          name="email"
+          type="email"
+          autoComplete="username"
+          value={email}
+          onChange={(e) => setEmail(e.target.value)}
+          autoFocus
+        />
         <label htmlFor="password">Password</label>
-        <input id="password" name="password" type="password" autoComplete="current-password" value={password} onChange={(e) => setPassword(e.target.value)} />
-        {error ? <p className="error" role="alert" data-testid="login-error">{error}</p> : null}
-        <button type="submit" disabled={busy}>{busy ? "Logging in…" : "Log in"}</button>
+        <input
+          id="password"
+          name="password"
+          type="password"
+          autoComplete="current-password"
+          value={password}
+          onChange={(e) => setPassword(e.target.value)}
+        />
+        {error ? (
+          <p className="error" role="alert" data-testid="login-error">
+            {error}
+          </p>
+        ) : null}
+        <button type="submit" disabled={busy}>
+          {busy ? "Logging in…" : "Log in"}
+        </button>
       </form>
     </main>
   );

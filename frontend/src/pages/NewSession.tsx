@@ -1,11 +1,15 @@
-import { useEffect, useMemo, useState, type FormEvent } from "react";
+import { useEffect, useMemo, useState } from "react";
 import { useNavigate, useParams } from "react-router-dom";
-import { api, errorMessage, type CohortId } from "../api/client";
+import { api, type CohortId, errorMessage, type ProtocolOption } from "../api/client";
 import { ParamInput } from "../components/ParamInput";
 import { usePatient, useProtocols } from "../lib/queries";
 import { initialText, parseParam } from "../lib/validation";
 
 type Values = Record<string, string | boolean | string[]>;
+type Task = ProtocolOption["task"];
+type Controller = ProtocolOption["controllers"][number]["name"];
+const SPEED_MODES = ["realtime", "factor", "as_fast_as_possible"] as const;
+type SpeedMode = (typeof SPEED_MODES)[number];
 const GROUPS: [string, string][] = [
   ["assistance", "Assistance"],
   ["scoring", "Functional-ability scoring"],
@@ -20,8 +24,8 @@ export function NewSessionPage() {
   const patientQuery = usePatient(patientId);
   const options = protocols.data ?? null;
   const patient = patientQuery.data ?? null;
-  const [task, setTask] = useState("table_to_mouth");
-  const [controller, setController] = useState("fasf_aan");
+  const [task, setTask] = useState<Task>("table_to_mouth");
+  const [controller, setController] = useState<Controller>("fasf_aan");
   const [values, setValues] = useState<Values>({});
   const [errors, setErrors] = useState<Record<string, string | null>>({});
   const [trials, setTrials] = useState("10");
@@ -29,7 +33,7 @@ export function NewSessionPage() {
   // therapist chooses (never a silent default of another patient's profile)
   const [profile, setProfile] = useState<CohortId | "">("");
   const [otherProfileConfirmed, setOtherProfileConfirmed] = useState(false);
-  const [speedMode, setSpeedMode] = useState<"realtime" | "factor" | "as_fast_as_possible">("realtime");
+  const [speedMode, setSpeedMode] = useState<SpeedMode>("realtime");
   const [factor, setFactor] = useState("10");
   const [seed, setSeed] = useState("0");
   const [serverError, setServerError] = useState<string | null>(null);
@@ -47,7 +51,7 @@ export function NewSessionPage() {
     setTrials(String(option.trials_default));
     if (!option.controllers.some((c) => c.name === controller)) setController(option.controllers[0].name);
     // eslint-disable-next-line react-hooks/exhaustive-deps
-  }, [option]);
+  }, [option, controller]);
 
   const own = patient?.sim_profile ?? null;
   const offersOwn = Boolean(option && own && option.profiles.some((p) => p.id === own));
@@ -64,7 +68,7 @@ export function NewSessionPage() {
     if (f) setErrors({ ...errors, [name]: parseParam(f, v).error });
   }
 
-  async function submit(e: FormEvent, start: boolean) {
+  async function submit(e: { preventDefault: () => void }, start: boolean) {
     e.preventDefault();
     if (!option) return;
     const params: Record<string, unknown> = {};
@@ -75,26 +79,40 @@ export function NewSessionPage() {
       params[f.name] = p.value;
     }
     const n = Number(trials);
-    if (!Number.isInteger(n) || n < option.trials_min || n > option.trials_max) found.trials = `The number of ${option.result_noun}s must be a whole number from ${option.trials_min} to ${option.trials_max}`;
+    if (!Number.isInteger(n) || n < option.trials_min || n > option.trials_max)
+      found.trials = `The number of ${option.result_noun}s must be a whole number from ${option.trials_min} to ${option.trials_max}`;
     const fx = Number(factor);
-    if (speedMode === "factor" && !(Number.isFinite(fx) && fx >= 0.1 && fx <= 1000)) found.speed = "The speed factor must be from 0.1 to 1000";
+    if (speedMode === "factor" && !(Number.isFinite(fx) && fx >= 0.1 && fx <= 1000))
+      found.speed = "The speed factor must be from 0.1 to 1000";
     const sd = Number(seed);
     if (!Number.isInteger(sd) || sd < 0) found.seed = "The seed must be a whole number ≥ 0";
     if (!profile) found.profile = "Choose the simulated profile (virtual patient) for this session";
-    else if (otherProfile && !otherProfileConfirmed) found["profile-confirm"] = `Confirm that this session runs with ${profile}, not ${own}, the patient's own profile`;
+    else if (otherProfile && !otherProfileConfirmed)
+      found["profile-confirm"] =
+        `Confirm that this session runs with ${profile}, not ${own}, the patient's own profile`;
     setErrors(found);
     setServerError(null);
     const first = Object.entries(found).find(([, m]) => m);
     if (first) {
       const el = document.getElementById(first[0] in values ? `param-${first[0]}` : first[0]);
-      el?.closest("details")?.setAttribute("open", "");  // a research setting: show it first
+      el?.closest("details")?.setAttribute("open", ""); // a research setting: show it first
       el?.focus();
       return;
     }
     setBusy(true);
     const speed = speedMode === "factor" ? fx : speedMode;
     const r = await api.POST("/api/v1/sessions", {
-      body: { patient_id: patientId, device: option.device as "exoskeleton" | "end_effector", task: task as "table_to_mouth", controller: controller as "fasf_aan", params, trials: n, speed, sim_profile: profile || null, seed: sd },
+      body: {
+        patient_id: patientId,
+        device: option.device,
+        task: option.task,
+        controller,
+        params,
+        trials: n,
+        speed,
+        sim_profile: profile || null,
+        seed: sd,
+      },
     });
     if (!r.data) {
       setBusy(false);
@@ -112,31 +130,96 @@ export function NewSessionPage() {
     navigate(`/sessions/${r.data.id}/live`);
   }
 
-  if (loadError) return <p className="error" role="alert">{loadError}</p>;
-  if (!options || !option || !patient) return <p role="status" className="muted">Loading session options…</p>;
+  if (loadError)
+    return (
+      <p className="error" role="alert">
+        {loadError}
+      </p>
+    );
+  if (!options || !option || !patient)
+    return (
+      <p role="status" className="muted">
+        Loading session options…
+      </p>
+    );
   const advanced = option.fields.filter((f) => f.level === "advanced");
   const inputs = (fs: typeof option.fields) => (
-    <div className="grid-form">{fs.map((f) => <ParamInput key={f.name} field={f} value={values[f.name] ?? ""} error={errors[f.name] ?? null} onChange={(v) => change(f.name, v)} />)}</div>
+    <div className="grid-form">
+      {fs.map((f) => (
+        <ParamInput
+          key={f.name}
+          field={f}
+          value={values[f.name] ?? ""}
+          error={errors[f.name] ?? null}
+          onChange={(v) => change(f.name, v)}
+        />
+      ))}
+    </div>
   );
   return (
     <>
-      <h1>New session <span className="muted">for {patient.display_name} (MRN {patient.mrn})</span></h1>
+      <h1>
+        New session{" "}
+        <span className="muted">
+          for {patient.display_name} (MRN {patient.mrn})
+        </span>
+      </h1>
       <form onSubmit={(e) => submit(e, true)} noValidate aria-label="New session">
         <fieldset className="grid-form">
           <legend>Task and device</legend>
-          <div className="field"><label htmlFor="task">Task</label>
-            <select id="task" value={task} onChange={(e) => setTask(e.target.value)}>
-              {options.map((o) => <option key={o.task} value={o.task}>{o.label}</option>)}
+          <div className="field">
+            <label htmlFor="task">Task</label>
+            <select
+              id="task"
+              value={task}
+              onChange={(e) => setTask(options.find((o) => o.task === e.target.value)?.task ?? task)}
+            >
+              {options.map((o) => (
+                <option key={o.task} value={o.task}>
+                  {o.label}
+                </option>
+              ))}
             </select>
-            <p className="hint">{option.description} Device: {option.device_label}.</p></div>
-          <div className="field"><label htmlFor="controller">Controller</label>
-            <select id="controller" value={controller} onChange={(e) => setController(e.target.value)}>
-              {option.controllers.map((c) => <option key={c.name} value={c.name}>{c.label}</option>)}
-            </select></div>
-          <div className={`field ${errors.profile || errors["profile-confirm"] ? "invalid" : ""}`}><label htmlFor="profile">Simulated profile</label>
-            <select id="profile" value={profile} onChange={(e) => { setProfile(option.profiles.find((p) => p.id === e.target.value)?.id ?? ""); setOtherProfileConfirmed(false); }} aria-invalid={Boolean(errors.profile)} aria-describedby="profile-hint">
+            <p className="hint">
+              {option.description} Device: {option.device_label}.
+            </p>
+          </div>
+          <div className="field">
+            <label htmlFor="controller">Controller</label>
+            <select
+              id="controller"
+              value={controller}
+              onChange={(e) =>
+                setController(option.controllers.find((c) => c.name === e.target.value)?.name ?? controller)
+              }
+            >
+              {option.controllers.map((c) => (
+                <option key={c.name} value={c.name}>
+                  {c.label}
+                </option>
+              ))}
+            </select>
+          </div>
+          <div className={`field ${errors.profile || errors["profile-confirm"] ? "invalid" : ""}`}>
+            <label htmlFor="profile">Simulated profile</label>
+            <select
+              id="profile"
+              value={profile}
+              onChange={(e) => {
+                setProfile(option.profiles.find((p) => p.id === e.target.value)?.id ?? "");
+                setOtherProfileConfirmed(false);
+              }}
+              aria-invalid={Boolean(errors.profile)}
+              aria-describedby="profile-hint"
+            >
               {!profile ? <option value="">Choose…</option> : null}
-              {option.profiles.map((p) => <option key={p.id} value={p.id}>{p.id}{p.id === own ? " (this patient's profile)" : ""} — {p.description}{p.clinical_rating != null ? `, rating ${p.clinical_rating}` : ""}</option>)}
+              {option.profiles.map((p) => (
+                <option key={p.id} value={p.id}>
+                  {p.id}
+                  {p.id === own ? " (this patient's profile)" : ""} — {p.description}
+                  {p.clinical_rating != null ? `, rating ${p.clinical_rating}` : ""}
+                </option>
+              ))}
             </select>
             <p className="hint" id="profile-hint">
               {own
@@ -145,49 +228,129 @@ export function NewSessionPage() {
                   : `${patient.display_name}'s profile, ${own}, is not one the ${option.device_label.toLowerCase()} offers: choose one for this session.`
                 : `${patient.display_name} has no simulated profile yet (set it on the patient's record): choose one for this session.`}
             </p>
-            {errors.profile ? <p className="error" role="alert">{errors.profile}</p> : null}
+            {errors.profile ? (
+              <p className="error" role="alert">
+                {errors.profile}
+              </p>
+            ) : null}
             {otherProfile ? (
               <div className="warning" role="alert" data-testid="profile-warning">
-                <p>This is not {patient.display_name}'s profile: the session will simulate {profile}, not {own}.</p>
-                <label className="check"><input id="profile-confirm" type="checkbox" checked={otherProfileConfirmed} onChange={(e) => setOtherProfileConfirmed(e.target.checked)} /> Run this session with {profile} anyway</label>
+                <p>
+                  This is not {patient.display_name}'s profile: the session will simulate {profile}, not {own}.
+                </p>
+                <label className="check">
+                  <input
+                    id="profile-confirm"
+                    type="checkbox"
+                    checked={otherProfileConfirmed}
+                    onChange={(e) => setOtherProfileConfirmed(e.target.checked)}
+                  />{" "}
+                  Run this session with {profile} anyway
+                </label>
                 {errors["profile-confirm"] ? <p className="error">{errors["profile-confirm"]}</p> : null}
               </div>
-            ) : null}</div>
-          <div className={`field ${errors.trials ? "invalid" : ""}`}><label htmlFor="trials">Number of {option.result_noun}s</label>
-            <input id="trials" inputMode="numeric" value={trials} onChange={(e) => setTrials(e.target.value)} aria-invalid={Boolean(errors.trials)} aria-describedby="trials-hint" />
-            <p className="hint" id="trials-hint">{option.trials_help}</p>
-            {errors.trials ? <p className="error" role="alert">{errors.trials}</p> : null}</div>
-          <div className={`field ${errors.speed ? "invalid" : ""}`}><label htmlFor="speed">Speed</label>
-            <select id="speed" value={speedMode} onChange={(e) => setSpeedMode(e.target.value as typeof speedMode)}>
-              <option value="realtime">Real time</option><option value="factor">Faster than real time (factor)</option><option value="as_fast_as_possible">As fast as possible</option>
+            ) : null}
+          </div>
+          <div className={`field ${errors.trials ? "invalid" : ""}`}>
+            <label htmlFor="trials">Number of {option.result_noun}s</label>
+            <input
+              id="trials"
+              inputMode="numeric"
+              value={trials}
+              onChange={(e) => setTrials(e.target.value)}
+              aria-invalid={Boolean(errors.trials)}
+              aria-describedby="trials-hint"
+            />
+            <p className="hint" id="trials-hint">
+              {option.trials_help}
+            </p>
+            {errors.trials ? (
+              <p className="error" role="alert">
+                {errors.trials}
+              </p>
+            ) : null}
+          </div>
+          <div className={`field ${errors.speed ? "invalid" : ""}`}>
+            <label htmlFor="speed">Speed</label>
+            <select
+              id="speed"
+              value={speedMode}
+              onChange={(e) => setSpeedMode(SPEED_MODES.find((m) => m === e.target.value) ?? speedMode)}
+            >
+              <option value="realtime">Real time</option>
+              <option value="factor">Faster than real time (factor)</option>
+              <option value="as_fast_as_possible">As fast as possible</option>
             </select>
-            {speedMode === "factor" ? <><label htmlFor="factor">Speed factor <span className="unit">(× real time)</span></label>
-              <input id="factor" inputMode="decimal" value={factor} onChange={(e) => setFactor(e.target.value)} aria-invalid={Boolean(errors.speed)} /></> : null}
-            {errors.speed ? <p className="error" role="alert">{errors.speed}</p> : null}</div>
-          <div className={`field ${errors.seed ? "invalid" : ""}`}><label htmlFor="seed">Random seed</label>
+            {speedMode === "factor" ? (
+              <>
+                <label htmlFor="factor">
+                  Speed factor <span className="unit">(× real time)</span>
+                </label>
+                <input
+                  id="factor"
+                  inputMode="decimal"
+                  value={factor}
+                  onChange={(e) => setFactor(e.target.value)}
+                  aria-invalid={Boolean(errors.speed)}
+                />
+              </>
+            ) : null}
+            {errors.speed ? (
+              <p className="error" role="alert">
+                {errors.speed}
+              </p>
+            ) : null}
+          </div>
+          <div className={`field ${errors.seed ? "invalid" : ""}`}>
+            <label htmlFor="seed">Random seed</label>
             <input id="seed" inputMode="numeric" value={seed} onChange={(e) => setSeed(e.target.value)} />
             <p className="hint">The same seed plays the same session again.</p>
-            {errors.seed ? <p className="error" role="alert">{errors.seed}</p> : null}</div>
+            {errors.seed ? (
+              <p className="error" role="alert">
+                {errors.seed}
+              </p>
+            ) : null}
+          </div>
         </fieldset>
         {GROUPS.map(([g, title]) => {
           const fs = option.fields.filter((f) => f.group === g && f.level === "clinical");
           if (!fs.length) return null;
-          return <fieldset key={g}><legend>{title}</legend>{inputs(fs)}</fieldset>;
+          return (
+            <fieldset key={g}>
+              <legend>{title}</legend>
+              {inputs(fs)}
+            </fieldset>
+          );
         })}
         {advanced.length ? (
           <details data-testid="research-settings">
             <summary>Research settings ({advanced.length}: the papers' values; change only for a study)</summary>
             {GROUPS.map(([g, title]) => {
               const fs = advanced.filter((f) => f.group === g);
-              return fs.length ? <fieldset key={g}><legend>{title}</legend>{inputs(fs)}</fieldset> : null;
+              return fs.length ? (
+                <fieldset key={g}>
+                  <legend>{title}</legend>
+                  {inputs(fs)}
+                </fieldset>
+              ) : null;
             })}
           </details>
         ) : null}
-        {serverError ? <p className="error" role="alert" data-testid="server-error">{serverError}</p> : null}
+        {serverError ? (
+          <p className="error" role="alert" data-testid="server-error">
+            {serverError}
+          </p>
+        ) : null}
         <div className="actions">
-          <button type="submit" disabled={busy}>{busy ? "Starting…" : "Create and start"}</button>
-          <button type="button" className="secondary" disabled={busy} onClick={(e) => submit(e as unknown as FormEvent, false)}>Create only</button>
-          <button type="button" className="secondary" onClick={() => navigate(`/patients/${patientId}`)}>Cancel</button>
+          <button type="submit" disabled={busy}>
+            {busy ? "Starting…" : "Create and start"}
+          </button>
+          <button type="button" className="secondary" disabled={busy} onClick={(e) => submit(e, false)}>
+            Create only
+          </button>
+          <button type="button" className="secondary" onClick={() => navigate(`/patients/${patientId}`)}>
+            Cancel
+          </button>
         </div>
       </form>
     </>

@@ -1,10 +1,11 @@
-import { useEffect, useMemo, useState, type FormEvent } from "react";
+import { useQueryClient } from "@tanstack/react-query";
+import { type FormEvent, useState } from "react";
 import { Link, useParams } from "react-router-dom";
-import { api, download, errorMessage, type Assessment, type Device, type Patient, type Session, type Trial } from "../api/client";
+import { type Assessment, api, download, errorMessage, type Session } from "../api/client";
 import { ProgressByDate } from "../components/ProgressByDate";
 import { dateTime, day, num, STATUS_WORDS, TASK_WORDS, TERMINAL } from "../lib/format";
-import { usePatientProgress } from "../lib/queries";
-import { formatted, isScale, measure, numberOf } from "../lib/measures";
+import { formatted, isScale, measure } from "../lib/measures";
+import { keys, useAssessments, useDevices, usePatient, usePatientProgress, useSessions } from "../lib/queries";
 
 /** Today's date where the therapist is (YYYY-MM-DD; toISOString's is Greenwich's). */
 function localToday(): string {
@@ -46,18 +47,43 @@ function AssessmentForm({ patientId, onSaved }: { patientId: number; onSaved: ()
   }
   return (
     <form onSubmit={submit} noValidate className="inline-form" aria-label="New assessment">
-      <div className="field"><label htmlFor="instrument">Instrument</label>
-        <select id="instrument" value={instrument} onChange={(e) => setInstrument(e.target.value === "WMFT" ? "WMFT" : "ARAT")}>
-          <option value="ARAT">ARAT (0–57)</option><option value="WMFT">WMFT functional ability (0–75)</option>
-        </select></div>
-      <div className="field"><label htmlFor="score">Score <span className="unit">(points, 0–{max})</span></label>
-        <input id="score" inputMode="numeric" value={score} onChange={(e) => setScore(e.target.value)} aria-invalid={Boolean(error)} /></div>
-      <div className="field"><label htmlFor="assessed">Date</label>
-        <input id="assessed" type="date" max={localToday()} value={date} onChange={(e) => setDate(e.target.value)} /></div>
-      <div className="field grow"><label htmlFor="notes">Notes</label>
-        <input id="notes" value={notes} onChange={(e) => setNotes(e.target.value)} /></div>
+      <div className="field">
+        <label htmlFor="instrument">Instrument</label>
+        <select
+          id="instrument"
+          value={instrument}
+          onChange={(e) => setInstrument(e.target.value === "WMFT" ? "WMFT" : "ARAT")}
+        >
+          <option value="ARAT">ARAT (0–57)</option>
+          <option value="WMFT">WMFT functional ability (0–75)</option>
+        </select>
+      </div>
+      <div className="field">
+        <label htmlFor="score">
+          Score <span className="unit">(points, 0–{max})</span>
+        </label>
+        <input
+          id="score"
+          inputMode="numeric"
+          value={score}
+          onChange={(e) => setScore(e.target.value)}
+          aria-invalid={Boolean(error)}
+        />
+      </div>
+      <div className="field">
+        <label htmlFor="assessed">Date</label>
+        <input id="assessed" type="date" max={localToday()} value={date} onChange={(e) => setDate(e.target.value)} />
+      </div>
+      <div className="field grow">
+        <label htmlFor="notes">Notes</label>
+        <input id="notes" value={notes} onChange={(e) => setNotes(e.target.value)} />
+      </div>
       <button type="submit">Add assessment</button>
-      {error ? <p className="error wide" role="alert">{error}</p> : null}
+      {error ? (
+        <p className="error wide" role="alert">
+          {error}
+        </p>
+      ) : null}
     </form>
   );
 }
@@ -72,10 +98,16 @@ function AssessmentChange({ a, onSaved }: { a: Assessment; onSaved: () => void }
   const [error, setError] = useState<string | null>(null);
   if (a.status !== "current") return null;
   if (!mode) {
-    return <>
-      <button type="button" className="link" onClick={() => setMode("correct")}>Correct</button>
-      <button type="button" className="link" onClick={() => setMode("void")}>Void</button>
-    </>;
+    return (
+      <>
+        <button type="button" className="link" onClick={() => setMode("correct")}>
+          Correct
+        </button>
+        <button type="button" className="link" onClick={() => setMode("void")}>
+          Void
+        </button>
+      </>
+    );
   }
   async function save(e: FormEvent) {
     e.preventDefault();
@@ -88,134 +120,285 @@ function AssessmentChange({ a, onSaved }: { a: Assessment; onSaved: () => void }
       setError("Say why (at least 3 characters): it is kept with the change");
       return;
     }
-    const r = mode === "correct"
-      ? await api.POST("/api/v1/assessments/{assessment_id}/corrections", { params: { path: { assessment_id: a.id } }, body: { score: x, reason: reason.trim() } })
-      : await api.POST("/api/v1/assessments/{assessment_id}/void", { params: { path: { assessment_id: a.id } }, body: { reason: reason.trim() } });
+    const r =
+      mode === "correct"
+        ? await api.POST("/api/v1/assessments/{assessment_id}/corrections", {
+            params: { path: { assessment_id: a.id } },
+            body: { score: x, reason: reason.trim() },
+          })
+        : await api.POST("/api/v1/assessments/{assessment_id}/void", {
+            params: { path: { assessment_id: a.id } },
+            body: { reason: reason.trim() },
+          });
     if (r.error) setError(errorMessage(r.error));
     else onSaved();
   }
   return (
-    <form onSubmit={save} className="entry-change" aria-label={mode === "correct" ? `Correct the ${a.instrument} of ${day(a.assessed_on)}` : `Void the ${a.instrument} of ${day(a.assessed_on)}`}>
-      {mode === "correct" ? <label>Corrected score <input value={score} onChange={(e) => setScore(e.target.value)} inputMode="numeric" size={4} /></label> : null}
-      <label>Reason <input value={reason} onChange={(e) => setReason(e.target.value)} size={24} /></label>
+    <form
+      onSubmit={save}
+      className="entry-change"
+      aria-label={
+        mode === "correct"
+          ? `Correct the ${a.instrument} of ${day(a.assessed_on)}`
+          : `Void the ${a.instrument} of ${day(a.assessed_on)}`
+      }
+    >
+      {mode === "correct" ? (
+        <label>
+          Corrected score{" "}
+          <input value={score} onChange={(e) => setScore(e.target.value)} inputMode="numeric" size={4} />
+        </label>
+      ) : null}
+      <label>
+        Reason <input value={reason} onChange={(e) => setReason(e.target.value)} size={24} />
+      </label>
       <button type="submit">{mode === "correct" ? "Save correction" : "Void entry"}</button>
-      <button type="button" className="secondary" onClick={() => { setMode(null); setError(null); }}>Cancel</button>
-      {error ? <p className="error" role="alert">{error}</p> : null}
+      <button
+        type="button"
+        className="secondary"
+        onClick={() => {
+          setMode(null);
+          setError(null);
+        }}
+      >
+        Cancel
+      </button>
+      {error ? (
+        <p className="error" role="alert">
+          {error}
+        </p>
+      ) : null}
     </form>
   );
 }
 
 export function PatientPage() {
   const id = Number(useParams().id);
-  const [patient, setPatient] = useState<Patient | null>(null);
-  const [sessions, setSessions] = useState<Session[]>([]);
-  const [assessments, setAssessments] = useState<Assessment[]>([]);
-  const [trials, setTrials] = useState<Record<number, Trial[]>>({});
-  const [error, setError] = useState<string | null>(null);
+  const qc = useQueryClient();
+  const patientQuery = usePatient(id);
+  const sessionsQuery = useSessions(id);
+  const assessmentsQuery = useAssessments(id);
   const progress = usePatientProgress(id);
+  const devices = useDevices().data ?? [];
+  const patient = patientQuery.data ?? null;
+  const sessions = sessionsQuery.data ?? [];
+  const assessments = assessmentsQuery.data ?? [];
+  const error = (patientQuery.error ?? sessionsQuery.error ?? assessmentsQuery.error)?.message ?? null;
+  const [downloadError, setError] = useState<string | null>(null);
+  // an assessment entered, corrected or voided: the list, the progress and the glance change
+  const assessmentsChanged = () => {
+    void qc.invalidateQueries({ queryKey: keys.assessments(id) });
+    void qc.invalidateQueries({ queryKey: keys.progress(id) });
+  };
 
-  const loadAssessments = () =>
-    api.GET("/api/v1/patients/{patient_id}/assessments", { params: { path: { patient_id: id } } }).then(({ data }) => data && setAssessments(data));
+  /** A session's mean of its device's summary measure (the progress by date's point). */
+  const sessionMean = (s: Session) => {
+    const point = progress.data?.sessions.find((p) => p.session_id === s.id);
+    const d = devices.find((x) => x.id === s.device);
+    const head = d ? measure(d, d.summary_measure) : null;
+    if (!point || point.headline_mean == null || !head) return "—";
+    return `${head.label}: ${formatted(point.headline_mean, head)}${head.unit && !isScale(head.unit) ? ` ${head.unit}` : ""}`;
+  };
 
-  useEffect(() => {
-    api.GET("/api/v1/patients/{patient_id}", { params: { path: { patient_id: id } } }).then(({ data, error }) => {
-      if (data) setPatient(data);
-      else setError(errorMessage(error, "The patient could not be loaded"));
-    });
-    loadAssessments();
-    api.GET("/api/v1/sessions", { params: { query: { patient_id: id } } }).then(({ data }) => data && setSessions(data));
-    // every trial of every session in one request, grouped by session for the progress plots
-    api.GET("/api/v1/patients/{patient_id}/trials", { params: { path: { patient_id: id } } }).then(({ data }) => {
-      if (!data) return;
-      const out: Record<number, Trial[]> = {};
-      for (const t of data) (out[t.session_id] ??= []).push(t);
-      setTrials(out);
-    });
-    // eslint-disable-next-line react-hooks/exhaustive-deps
-  }, [id]);
-
-  const [devices, setDevices] = useState<Device[]>([]);
-  useEffect(() => {
-    api.GET("/api/v1/devices").then(({ data }) => data && setDevices(data));
-  }, []);
-
-  // each session's mean of its device's summary measure
-  const across = useMemo(() => {
-    const mean = (s: Session) => {
-      const d = devices.find((x) => x.id === s.device);
-      const head = d ? measure(d, d.summary_measure) : null;
-      const xs = head ? (trials[s.id] ?? []).map((t) => numberOf(t, head.name)).filter((v): v is number => v !== null) : [];
-      return head && xs.length ? `${head.label}: ${formatted(xs.reduce((a, v) => a + v, 0) / xs.length, head)}${head.unit && !isScale(head.unit) ? ` ${head.unit}` : ""}` : "—";
-    };
-    return { mean };
-  }, [sessions, trials, devices]);
-
-  if (error) return <p className="error" role="alert">{error}</p>;
-  if (!patient) return <p role="status" className="muted">Loading patient…</p>;
+  if (error)
+    return (
+      <p className="error" role="alert">
+        {error}
+      </p>
+    );
+  if (!patient)
+    return (
+      <p role="status" className="muted">
+        Loading patient…
+      </p>
+    );
   return (
     <>
       <div className="title-row">
-        <h1>{patient.display_name} <span className="muted">{patient.mrn}</span></h1>
+        <h1>
+          {patient.display_name} <span className="muted">{patient.mrn}</span>
+        </h1>
         <div className="actions">
-          <Link className="button" to={`/patients/${id}/sessions/new`}>New session</Link>
-          <Link className="button secondary" to={`/patients/${id}/edit`}>Edit</Link>
+          <Link className="button" to={`/patients/${id}/sessions/new`}>
+            New session
+          </Link>
+          <Link className="button secondary" to={`/patients/${id}/edit`}>
+            Edit
+          </Link>
         </div>
       </div>
       <dl className="facts">
-        <div><dt>Born</dt><dd>{patient.birth_year}</dd></div>
-        <div><dt>Sex</dt><dd>{patient.sex}</dd></div>
-        <div><dt>Weight</dt><dd>{num(patient.weight_kg, 1, "kg")}</dd></div>
-        <div><dt>Height</dt><dd>{num(patient.height_cm, 0, "cm")}</dd></div>
-        <div><dt>Affected side</dt><dd>{patient.affected_side}</dd></div>
-        <div><dt>Since onset</dt><dd>{patient.onset_months} months</dd></div>
-        <div><dt>Simulated profile</dt><dd data-testid="patient-sim-profile">{patient.sim_profile ?? "none yet"}</dd></div>
-        <div className="wide"><dt>Diagnosis</dt><dd>{patient.diagnosis || "—"}</dd></div>
+        <div>
+          <dt>Born</dt>
+          <dd>{patient.birth_year}</dd>
+        </div>
+        <div>
+          <dt>Sex</dt>
+          <dd>{patient.sex}</dd>
+        </div>
+        <div>
+          <dt>Weight</dt>
+          <dd>{num(patient.weight_kg, 1, "kg")}</dd>
+        </div>
+        <div>
+          <dt>Height</dt>
+          <dd>{num(patient.height_cm, 0, "cm")}</dd>
+        </div>
+        <div>
+          <dt>Affected side</dt>
+          <dd>{patient.affected_side}</dd>
+        </div>
+        <div>
+          <dt>Since onset</dt>
+          <dd>{patient.onset_months} months</dd>
+        </div>
+        <div>
+          <dt>Simulated profile</dt>
+          <dd data-testid="patient-sim-profile">{patient.sim_profile ?? "none yet"}</dd>
+        </div>
+        <div className="wide">
+          <dt>Diagnosis</dt>
+          <dd>{patient.diagnosis || "—"}</dd>
+        </div>
       </dl>
       <div className="actions">
-        <button type="button" className="secondary" onClick={() => download(`/api/v1/patients/${id}/report.pdf`, `patient-${patient.mrn}.pdf`).catch((e) => setError(String(e.message)))}>Progress report (PDF)</button>
-        <button type="button" className="secondary" onClick={() => download(`/api/v1/patients/${id}/fhir`, `patient-${patient.mrn}-fhir.json`).catch((e) => setError(String(e.message)))}>FHIR bundle</button>
+        <button
+          type="button"
+          className="secondary"
+          onClick={() =>
+            download(`/api/v1/patients/${id}/report.pdf`, `patient-${patient.mrn}.pdf`).catch((e) =>
+              setError(String(e.message)),
+            )
+          }
+        >
+          Progress report (PDF)
+        </button>
+        <button
+          type="button"
+          className="secondary"
+          onClick={() =>
+            download(`/api/v1/patients/${id}/fhir`, `patient-${patient.mrn}-fhir.json`).catch((e) =>
+              setError(String(e.message)),
+            )
+          }
+        >
+          FHIR bundle
+        </button>
       </div>
+      {downloadError ? (
+        <p className="error" role="alert">
+          {downloadError}
+        </p>
+      ) : null}
 
       <section aria-labelledby="progress-h">
         <h2 id="progress-h">Progress by session date</h2>
-        {progress.data ? <ProgressByDate progress={progress.data} assessments={assessments} devices={devices} />
-          : progress.error ? <p className="error" role="alert">{progress.error.message}</p> : <p className="muted" role="status">Loading progress…</p>}
+        {progress.data ? (
+          <ProgressByDate progress={progress.data} assessments={assessments} devices={devices} />
+        ) : progress.error ? (
+          <p className="error" role="alert">
+            {progress.error.message}
+          </p>
+        ) : (
+          <p className="muted" role="status">
+            Loading progress…
+          </p>
+        )}
       </section>
 
       <section aria-labelledby="sessions-h">
         <h2 id="sessions-h">Sessions</h2>
-        {sessions.length === 0 ? <p className="muted">No sessions yet.</p> : (
-          <div className="table-wrap"><table data-testid="sessions-table">
-            <thead><tr><th>Date</th><th>Task</th><th>Controller</th><th>Completed <span className="unit">(of those done; planned)</span></th><th>Status</th><th>Main result (mean)</th><th></th></tr></thead>
-            <tbody>{sessions.map((s) => {
-              const point = progress.data?.sessions.find((p) => p.session_id === s.id);
-              return (
-                <tr key={s.id} className={s.status === "completed" || !TERMINAL.has(s.status) ? undefined : "ended-early"}>
-                  <td>{dateTime(s.started_at ?? s.created_at)}</td><td>{TASK_WORDS[s.task] ?? s.task}</td><td>{s.controller}</td>
-                  <td className="num">{point ? `${point.trials_completed} of ${point.trials_done}` : "—"} <span className="muted">({s.trials} planned)</span></td>
-                  <td>{STATUS_WORDS[s.status] ?? s.status}</td><td>{across.mean(s)}</td>
-                  <td>{TERMINAL.has(s.status) ? <Link to={`/sessions/${s.id}`}>Results</Link> : <Link to={`/sessions/${s.id}/live`}>Open live</Link>}</td>
+        {sessions.length === 0 ? (
+          <p className="muted">No sessions yet.</p>
+        ) : (
+          <div className="table-wrap">
+            <table data-testid="sessions-table">
+              <thead>
+                <tr>
+                  <th>Date</th>
+                  <th>Task</th>
+                  <th>Controller</th>
+                  <th>
+                    Completed <span className="unit">(of those done; planned)</span>
+                  </th>
+                  <th>Status</th>
+                  <th>Main result (mean)</th>
+                  <th></th>
                 </tr>
-              );
-            })}</tbody>
-          </table></div>
+              </thead>
+              <tbody>
+                {sessions.map((s) => {
+                  const point = progress.data?.sessions.find((p) => p.session_id === s.id);
+                  return (
+                    <tr
+                      key={s.id}
+                      className={s.status === "completed" || !TERMINAL.has(s.status) ? undefined : "ended-early"}
+                    >
+                      <td>{dateTime(s.started_at ?? s.created_at)}</td>
+                      <td>{TASK_WORDS[s.task] ?? s.task}</td>
+                      <td>{s.controller}</td>
+                      <td className="num">
+                        {point ? `${point.trials_completed} of ${point.trials_done}` : "—"}{" "}
+                        <span className="muted">({s.trials} planned)</span>
+                      </td>
+                      <td>{STATUS_WORDS[s.status] ?? s.status}</td>
+                      <td>{sessionMean(s)}</td>
+                      <td>
+                        {TERMINAL.has(s.status) ? (
+                          <Link to={`/sessions/${s.id}`}>Results</Link>
+                        ) : (
+                          <Link to={`/sessions/${s.id}/live`}>Open live</Link>
+                        )}
+                      </td>
+                    </tr>
+                  );
+                })}
+              </tbody>
+            </table>
+          </div>
         )}
       </section>
 
       <section aria-labelledby="assess-h">
         <h2 id="assess-h">Clinical assessments</h2>
-        <AssessmentForm patientId={id} onSaved={loadAssessments} />
-        {assessments.length === 0 ? <p className="muted">No assessments entered.</p> : (
-          <div className="table-wrap"><table data-testid="assessments-table">
-            <thead><tr><th>Date</th><th>Instrument</th><th>Score</th><th>Notes</th><th>Entry</th></tr></thead>
-            <tbody>{assessments.map((a) => (
-              <tr key={a.id} className={a.status === "current" ? undefined : "superseded"} data-status={a.status}>
-                <td>{day(a.assessed_on)}</td><td>{a.instrument}</td><td className="num">{a.score} / {a.max_score}</td>
-                <td>{a.notes}{a.void_reason ? <span className="muted"> — voided: {a.void_reason}</span> : null}</td>
-                <td>{[ENTRY_WORDS[a.status], a.replaces_id ? "corrects an earlier entry" : ""].filter(Boolean).join("; ")} <AssessmentChange a={a} onSaved={loadAssessments} /></td>
-              </tr>
-            ))}</tbody>
-          </table></div>
+        <AssessmentForm patientId={id} onSaved={assessmentsChanged} />
+        {assessments.length === 0 ? (
+          <p className="muted">No assessments entered.</p>
+        ) : (
+          <div className="table-wrap">
+            <table data-testid="assessments-table">
+              <thead>
+                <tr>
+                  <th>Date</th>
+                  <th>Instrument</th>
+                  <th>Score</th>
+                  <th>Notes</th>
+                  <th>Entry</th>
+                </tr>
+              </thead>
+              <tbody>
+                {assessments.map((a) => (
+                  <tr key={a.id} className={a.status === "current" ? undefined : "superseded"} data-status={a.status}>
+                    <td>{day(a.assessed_on)}</td>
+                    <td>{a.instrument}</td>
+                    <td className="num">
+                      {a.score} / {a.max_score}
+                    </td>
+                    <td>
+                      {a.notes}
+                      {a.void_reason ? <span className="muted"> — voided: {a.void_reason}</span> : null}
+                    </td>
+                    <td>
+                      {[ENTRY_WORDS[a.status], a.replaces_id ? "corrects an earlier entry" : ""]
+                        .filter(Boolean)
+                        .join("; ")}{" "}
+                      <AssessmentChange a={a} onSaved={assessmentsChanged} />
+                    </td>
+                  </tr>
+                ))}
+              </tbody>
+            </table>
+          </div>
         )}
       </section>
     </>

@@ -29,24 +29,57 @@ export function PatientsPage() {
     <>
       <div className="title-row">
         <h1>Patients</h1>
-        <Link className="button" to="/patients/new">New patient</Link>
+        <Link className="button" to="/patients/new">
+          New patient
+        </Link>
       </div>
       <label htmlFor="search">Search by MRN or name</label>
-      <input id="search" type="search" value={q} onChange={(e) => { setQ(e.target.value); setOffset(0); }} placeholder="e.g. DEMO-P07" />
-      {error ? <p className="error" role="alert">{error}</p> : null}
-      {rows == null && !error ? <p role="status" className="muted">Loading patients…</p> : null}
+      <input
+        id="search"
+        type="search"
+        value={q}
+        onChange={(e) => {
+          setQ(e.target.value);
+          setOffset(0);
+        }}
+        placeholder="e.g. DEMO-P07"
+      />
+      {error ? (
+        <p className="error" role="alert">
+          {error}
+        </p>
+      ) : null}
+      {rows == null && !error ? (
+        <p role="status" className="muted">
+          Loading patients…
+        </p>
+      ) : null}
       {rows && rows.length === 0 ? <p className="muted">No patients match.</p> : null}
       {rows && rows.length > 0 ? (
         <div className="table-wrap">
           <table data-testid="patients-table">
             <thead>
               <tr>
-                <th scope="col">MRN</th><th scope="col">Name</th><th scope="col">Affected side</th>
+                <th scope="col">MRN</th>
+                <th scope="col">Name</th>
+                <th scope="col">Affected side</th>
                 <th scope="col">Severity</th>
-                <th scope="col">Latest ARAT <span className="unit">(of 57)</span></th>
+                <th scope="col">
+                  Latest ARAT <span className="unit">(of 57)</span>
+                </th>
                 <th scope="col">Latest session</th>
-                <th scope="col" title="The mean of the latest session's scored trials (functional ability 0-4 on the exoskeleton; the mean distance from the path on the end effector)">Latest result <span className="unit">(mean)</span></th>
-                <th scope="col" title="The mean assistance of the latest session's assisted trials, as a share of the session's maximum">Assistance <span className="unit">(% of max)</span></th>
+                <th
+                  scope="col"
+                  title="The mean of the latest session's scored trials (functional ability 0-4 on the exoskeleton; the mean distance from the path on the end effector)"
+                >
+                  Latest result <span className="unit">(mean)</span>
+                </th>
+                <th
+                  scope="col"
+                  title="The mean assistance of the latest session's assisted trials, as a share of the session's maximum"
+                >
+                  Assistance <span className="unit">(% of max)</span>
+                </th>
               </tr>
             </thead>
             <tbody>
@@ -56,13 +89,37 @@ export function PatientsPage() {
                 const scale = s?.headline_unit.match(/^0-(\d+)$/);
                 return (
                   <tr key={p.id}>
-                    <td><Link to={`/patients/${p.id}`}>{p.mrn}</Link></td>
+                    <td>
+                      <Link to={`/patients/${p.id}`}>{p.mrn}</Link>
+                    </td>
                     <td>{p.display_name}</td>
                     <td>{p.affected_side}</td>
-                    <td>{g.severity ? <span className={`severity severity-${g.severity}`} title={`From the ${g.severity_basis}`}>{SEVERITY_WORDS[g.severity]}</span> : <span className="muted">not known yet</span>}</td>
-                    <td className="num">{g.latest_arat != null ? <>{num(g.latest_arat, 0)} <span className="muted">on {day(g.latest_arat_date)}</span></> : "—"}</td>
+                    <td>
+                      {g.severity ? (
+                        <span className={`severity severity-${g.severity}`} title={`From the ${g.severity_basis}`}>
+                          {SEVERITY_WORDS[g.severity]}
+                        </span>
+                      ) : (
+                        <span className="muted">not known yet</span>
+                      )}
+                    </td>
+                    <td className="num">
+                      {g.latest_arat != null ? (
+                        <>
+                          {num(g.latest_arat, 0)} <span className="muted">on {day(g.latest_arat_date)}</span>
+                        </>
+                      ) : (
+                        "—"
+                      )}
+                    </td>
                     <td>{day(g.latest_session_date)}</td>
-                    <td className="num">{s && s.headline_mean != null ? (scale ? `FA ${num(s.headline_mean, 2)} of ${scale[1]}` : `${num(s.headline_mean, 1)} ${s.headline_unit}`) : "—"}</td>
+                    <td className="num">
+                      {s && s.headline_mean != null
+                        ? scale
+                          ? `FA ${num(s.headline_mean, 2)} of ${scale[1]}`
+                          : `${num(s.headline_mean, 1)} ${s.headline_unit}`
+                        : "—"}
+                    </td>
                     <td className="num">{s && s.assistance_pct != null ? `${num(s.assistance_pct, 0)} %` : "—"}</td>
                   </tr>
                 );
@@ -73,15 +130,35 @@ export function PatientsPage() {
       ) : null}
       <details className="help" data-testid="severity-help">
         <summary>How severity is worked out</summary>
-        <p>From the latest ARAT when one has been entered: 0–21 severe, 22–42 moderate, 43–57 mild (the ARAT's capacity bands: no or poor, limited, notable or full).
-          Without an ARAT, from the latest exoskeleton session's mean functional ability (FA, 0–4, on the ARAT's levels of time and movement quality): below 1.5 severe, 1.5 to 3 moderate, 3 or more mild.
-          Circle-tracking sessions alone do not give a severity. Hover a label to see what it was derived from.</p>
+        <p>
+          From the latest ARAT when one has been entered: 0–21 severe, 22–42 moderate, 43–57 mild (the ARAT's capacity
+          bands: no or poor, limited, notable or full). Without an ARAT, from the latest exoskeleton session's mean
+          functional ability (FA, 0–4, on the ARAT's levels of time and movement quality): below 1.5 severe, 1.5 to 3
+          moderate, 3 or more mild. Circle-tracking sessions alone do not give a severity. Hover a label to see what it
+          was derived from.
+        </p>
       </details>
       {total > PAGE ? (
         <nav className="pager" aria-label="Pages">
-          <button type="button" className="secondary" disabled={offset === 0} onClick={() => setOffset(Math.max(0, offset - PAGE))}>Previous</button>
-          <span>{offset + 1}–{Math.min(total, offset + PAGE)} of {total}</span>
-          <button type="button" className="secondary" disabled={offset + PAGE >= total} onClick={() => setOffset(offset + PAGE)}>Next</button>
+          <button
+            type="button"
+            className="secondary"
+            disabled={offset === 0}
+            onClick={() => setOffset(Math.max(0, offset - PAGE))}
+          >
+            Previous
+          </button>
+          <span>
+            {offset + 1}–{Math.min(total, offset + PAGE)} of {total}
+          </span>
+          <button
+            type="button"
+            className="secondary"
+            disabled={offset + PAGE >= total}
+            onClick={() => setOffset(offset + PAGE)}
+          >
+            Next
+          </button>
         </nav>
       ) : null}
     </>
