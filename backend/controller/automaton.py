@@ -376,6 +376,15 @@ class TaskAutomaton:
     def _is_evaluation(self) -> bool:
         return self.params.evaluation_trial and self._p.trial == 1
 
+    def assist_after(self) -> float | None:
+        """When assistance engages in the current phase, in s after the phase's entry: 0 from
+        its start (immediate onset), beta after it (the intra-state jump of Table 5), or None
+        when it will not (an evaluation trial; not in a phase)."""
+        p = self._p
+        if p.phase_index < 0 or self._is_evaluation():
+            return None
+        return 0.0 if self._immediate else self.phases[p.phase_index].beta
+
     def _transition(self, t: float, to_state: str, eps: str) -> TransitionEvent:
         ev = TransitionEvent(
             t=t, from_state=self.state, to_state=to_state, eps=eps, trial=self._p.trial

@@ -28,6 +28,32 @@ Level = Literal["clinical", "advanced"]
 #: the most values a list parameter may hold (a session's laps or phases)
 MAX_LIST = 100
 
+#: units a person reads in another unit: stored unit -> (the unit shown, shown = stored * factor).
+#: The API keeps SI (radians); the dashboard shows and takes degrees.
+READ_AS: dict[str, tuple[str, float]] = {
+    "rad": ("°", 180.0 / math.pi),
+    "rad/s": ("°/s", 180.0 / math.pi),
+    "N·m/rad": ("N·m/°", math.pi / 180.0),
+    "N·m·s/rad": ("N·m·s/°", math.pi / 180.0),
+}
+
+
+def read_as(unit: str) -> tuple[str, float]:
+    """The unit a person reads a value of ``unit`` in, and the factor to it (1 when the same)."""
+    return READ_AS.get(unit, (unit, 1.0))
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Settings the papers give for a severity of impairment: the session form fills them in
+    when the therapist picks the preset (the therapist sees and may change each)."""
+
+    severity: str  # a devices.kinds.Severity value
+    label: str
+    summary: str  # what it sets, in a therapist's words
+    values: tuple[tuple[str, object], ...]  # parameter name -> value (the API's units)
+    source: str  # where the values come from in the papers
+
 
 class ProtocolError(ValueError):
     """A protocol request that cannot be played (unknown task, controller or parameter, or a
@@ -51,6 +77,7 @@ class ParamInfo:
     nullable: bool = False  # None means "the task's default" (said in help)
     length: int | None = None  # kind "numbers": how many values (None: the task decides)
     level: Level = "clinical"
+    choice_words: tuple[tuple[str, str], ...] = ()  # a choice as a therapist reads it
 
 
 def param(
@@ -69,6 +96,7 @@ def param(
     nullable: bool = False,
     length: int | None = None,
     level: Level = "clinical",
+    choice_words: tuple[tuple[str, str], ...] = (),
 ) -> Any:
     """A dataclass field that is a session parameter (see the module docstring)."""
     if kind is None:
@@ -96,6 +124,7 @@ def param(
         nullable,
         length,
         level,
+        choice_words,
     )
     return dataclasses.field(default=default, metadata={"param": info})
 
@@ -176,11 +205,15 @@ class ParamField:
     def public(self) -> dict[str, object]:
         d = dataclasses.asdict(self.info)
         d["choices"] = list(self.info.choices)
+        d["choice_words"] = dict(self.info.choice_words)
         default = self.default
+        shown, factor = read_as(self.info.unit)
         return {
             "name": self.name,
             **d,
             "default": list(default) if isinstance(default, tuple) else default,
+            "display_unit": shown,
+            "display_factor": factor,
         }
 
 
@@ -236,6 +269,12 @@ class ParamSet:
     def check_relations(self, task: str, trials: int) -> None:
         """Checks between fields (raise ValueError); none by default."""
 
+    @classmethod
+    def presets(cls, task: str) -> tuple[Preset, ...]:
+        """The papers' settings by severity for ``task``; none by default (a paper that uses one
+        setting for every patient has no presets)."""
+        return ()
+
     def to_dict(self) -> dict[str, object]:
         """Every parameter, JSON-ready (tuples as lists), as a session stores it."""
         out: dict[str, object] = {}
@@ -259,6 +298,12 @@ class MeasureInfo:
     fmt: str  # a format spec: ".2f", "d", "s", "b" (yes/no)
     level: Level = "clinical"
     source: str = ""  # where it comes from in the papers (research detail, help text)
+    #: a text measure's values in words ("in_progress" -> "not finished"); others read as is
+    words: tuple[tuple[str, str], ...] = ()
+
+    def word(self, value: str) -> str:
+        """A text value as a therapist reads it."""
+        return dict(self.words).get(value, value.replace("_", " "))
 
 
 def measure(
@@ -269,9 +314,10 @@ def measure(
     *,
     level: Level = "clinical",
     source: str = "",
+    words: tuple[tuple[str, str], ...] = (),
 ) -> Any:
     """A dataclass field that is a stored result (see the module docstring)."""
-    info = MeasureInfo(label, unit, help, fmt, level, source)
+    info = MeasureInfo(label, unit, help, fmt, level, source, words)
     return dataclasses.field(metadata={"measure": info})
 
 

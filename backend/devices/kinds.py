@@ -65,6 +65,15 @@ class SessionStatus(StrEnum):
         )
 
 
+class Severity(StrEnum):
+    """How impaired a patient's arm is, as the dashboard says it (derived by
+    ``services.glance``; the session form's presets are declared per severity)."""
+
+    SEVERE = "severe"
+    MODERATE = "moderate"
+    MILD = "mild"
+
+
 class CohortId(StrEnum):
     """The virtual patients' ids: seed 1's cohort (P01-P15), seed 2's subjects (S01-S08) and
     the healthy reference H00. Their parameters are ``backend.sim.cohort``'s (a test checks

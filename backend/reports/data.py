@@ -22,6 +22,14 @@ class Column:
     help: str
     level: str  # "clinical" or "advanced"
     numeric: bool
+    words: tuple[tuple[str, str], ...] = ()  # a text column's values in words
+
+    def text(self, v: object) -> str:
+        """A cell as a person reads it: a text value in words."""
+        shown = cell(v, self.fmt)
+        if self.fmt != "s" or v is None:
+            return shown
+        return dict(self.words).get(shown, shown.replace("_", " "))
 
     @property
     def header(self) -> str:
@@ -31,7 +39,8 @@ class Column:
     @classmethod
     def of(cls, m: MeasureField) -> Column:
         i = m.info
-        return cls(m.name, i.label, i.unit, i.fmt, i.help, i.level, m.type in ("float", "int"))
+        numeric = m.type in ("float", "int")
+        return cls(m.name, i.label, i.unit, i.fmt, i.help, i.level, numeric, i.words)
 
 
 def is_scale(unit: str) -> bool:

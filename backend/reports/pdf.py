@@ -179,7 +179,7 @@ def _column_widths(data: SessionData, cols: Sequence[Column]) -> list[float]:
     def need(c: Column) -> float:
         words = [*c.label.split(), f"({c.unit})" if c.unit else ""]
         head = max(pdfmetrics.stringWidth(w, BOLD, 7) for w in words)
-        cells = [pdfmetrics.stringWidth(cell(t.value(c.name), c.fmt), FONT, 7) for t in data.trials]
+        cells = [pdfmetrics.stringWidth(c.text(t.value(c.name)), FONT, 7) for t in data.trials]
         return float(max(head, *cells, 0.0)) + pad
 
     register_fonts()
@@ -190,19 +190,13 @@ def _column_widths(data: SessionData, cols: Sequence[Column]) -> list[float]:
     return [w * WIDTH / sum(widths) for w in widths]  # too many columns: shrink alike
 
 
-def _words(text: str, fmt: str) -> str:
-    """A text value as words: "in_progress" reads "in progress"."""
-    return text.replace("_", " ") if fmt == "s" else text
-
-
 def _trial_table(data: SessionData, cols: Sequence[Column], st: dict[str, ParagraphStyle]) -> Table:
     head = [
         Paragraph(_esc(c.label) + (f"<br/>({_esc(c.unit)})" if c.unit else ""), st["head"])
         for c in cols
     ]
     body = [
-        [Paragraph(_esc(_words(cell(t.value(c.name), c.fmt), c.fmt)), st["cell"]) for c in cols]
-        for t in data.trials
+        [Paragraph(_esc(c.text(t.value(c.name))), st["cell"]) for c in cols] for t in data.trials
     ]
     table = Table([head, *body], repeatRows=1, colWidths=_column_widths(data, cols))
     table.setStyle(

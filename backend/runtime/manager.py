@@ -131,6 +131,8 @@ class LiveStatus:
     latest_torque_nm: float = 0.0
     latest_force_n: float | None = None
     tau_aan_nm: float | None = None
+    #: the current phase's assistance onset, s after the phase's entry (None: none to wait for)
+    assist_after_s: float | None = None
     last_fa: float | None = None
     last_trial: dict[str, Any] | None = None
     queue_depth: int = 0
@@ -145,6 +147,14 @@ class LiveStatus:
         if self.latest_force_n is None and self.tau_aan_nm is not None and self.tau_aan_nm < 0.0:
             return "resisting"
         return "on"
+
+    def assist_starts_in_s(self) -> float | None:
+        """While a phase waits for its assistance onset: the seconds left (the phase's time
+        limit, seed 1 Table 5); else None (already assisting, immediate, no assistance)."""
+        after = self.assist_after_s
+        if after is None or after <= 0.0 or self.assist or self.status not in ("running", "paused"):
+            return None
+        return max(0.0, after - max(0.0, self.t_s - self.state_since_s))
 
     def snapshot(self) -> dict[str, Any]:
         mode = self.assistance()
@@ -161,6 +171,7 @@ class LiveStatus:
             "latest_torque_nm": self.latest_torque_nm,
             "latest_force_n": self.latest_force_n,
             "tau_aan_nm": self.tau_aan_nm,
+            "assist_starts_in_s": self.assist_starts_in_s(),
             "last_fa": self.last_fa,
             "last_trial": self.last_trial,
             "queue_depth": self.queue_depth,
@@ -187,6 +198,8 @@ def follow(live: LiveStatus, spec: DeviceSpec, msg: Message) -> None:
             live.trial = msg.trial
             if msg.tau_aan_nm is not None:
                 live.tau_aan_nm = msg.tau_aan_nm
+            if msg.to_state != msg.from_state:  # a new state: its own onset (or none)
+                live.assist_after_s = msg.assist_after_s
         case TrialDone(record=rec):
             values = result_values(rec.result)
             fa = values.get("fa")

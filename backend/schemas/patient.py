@@ -7,7 +7,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from backend.devices.kinds import CohortId, SessionStatus
+from backend.devices.kinds import CohortId, SessionStatus, Severity
 from backend.schemas.common import MAX_ID, InputModel
 
 Sex = Literal["female", "male", "other", "unknown"]
@@ -118,7 +118,7 @@ class PatientGlancePublic(BaseModel):
     latest_arat_date: date | None
     latest_session: SessionPointPublic | None = Field(description="the latest session with trials")
     latest_session_date: datetime | None = Field(description="the latest session of any kind")
-    severity: Literal["severe", "moderate", "mild"] | None
+    severity: Severity | None
     severity_basis: str | None = Field(description="what the severity was derived from")
 
 

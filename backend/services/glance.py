@@ -16,22 +16,26 @@ from __future__ import annotations
 import statistics
 from dataclasses import dataclass
 from datetime import date, datetime
-from typing import Literal
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
-from backend.devices.kinds import SessionStatus
+from backend.devices.kinds import SessionStatus, Severity
 from backend.devices.registry import device
 from backend.models import ClinicalAssessment, Patient, Session, Trial
 from backend.services.assessments import in_force
 
-Severity = Literal["severe", "moderate", "mild"]
-
 #: the ARAT's bands, (highest score of the band, label)
-ARAT_BANDS: tuple[tuple[float, Severity], ...] = ((21, "severe"), (42, "moderate"), (57, "mild"))
+ARAT_BANDS: tuple[tuple[float, Severity], ...] = (
+    (21, Severity.SEVERE),
+    (42, Severity.MODERATE),
+    (57, Severity.MILD),
+)
 #: a 0-N score's bands as fractions of N (FA: 1.5 and 3 of 4)
-SCORE_BANDS: tuple[tuple[float, Severity], ...] = ((0.375, "severe"), (0.75, "moderate"))
+SCORE_BANDS: tuple[tuple[float, Severity], ...] = (
+    (0.375, Severity.SEVERE),
+    (0.75, Severity.MODERATE),
+)
 
 
 @dataclass(frozen=True)
@@ -111,7 +115,7 @@ def severity_of(
         top = _scale(latest.headline_unit)
         if top and device(latest.device).report.higher_is_better:
             frac = latest.headline_mean / top
-            label = next((lab for edge, lab in SCORE_BANDS if frac < edge), "mild")
+            label = next((lab for edge, lab in SCORE_BANDS if frac < edge), Severity.MILD)
             return label, (
                 f"mean {latest.headline.lower() if latest.headline else 'score'} "
                 f"{latest.headline_mean:.2f} of {top:g} in the latest session"

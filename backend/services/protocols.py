@@ -62,6 +62,16 @@ def protocol_options() -> list[dict[str, Any]]:
                     "trials_min": TRIALS_RANGE[0],
                     "trials_max": TRIALS_RANGE[1],
                     "fields": [f.public() for f in spec.params.describe(task.name)],
+                    "presets": [
+                        {
+                            "severity": pr.severity,
+                            "label": pr.label,
+                            "summary": pr.summary,
+                            "values": dict(pr.values),
+                            "source": pr.source,
+                        }
+                        for pr in spec.params.presets(task.name)
+                    ],
                     "profiles": profiles,
                     "max_simulated_s": SESSION_LIMITS.max_simulated_s,
                     "max_stored_bytes": SESSION_LIMITS.max_stored_bytes,

@@ -295,6 +295,10 @@ class ExoTrials(LoopTask):
             self.assist_now = out.assist and self.assisting
             for ev in out.events:
                 d_ev = Event(ev.t, ev.trial, ev.from_state, ev.to_state, ev.eps)
+                if ev.to_state not in ("Q0", "Q6") and ev.to_state != ev.from_state:
+                    # a phase begins: when its assistance will start (the live view counts down)
+                    after = self.ctrl.automaton.assist_after() if self.assisting else None
+                    d_ev = Event(ev.t, ev.trial, ev.from_state, ev.to_state, ev.eps, None, after)
                 if ev.from_state == "Q0" and ev.to_state != "Q6":  # a trial starts
                     self.key = ev.trial
                     self.human.start_trial(ev.trial)
@@ -304,7 +308,13 @@ class ExoTrials(LoopTask):
                         else self.ctrl.tau_aan
                     )
                     d_ev = Event(
-                        ev.t, ev.trial, ev.from_state, ev.to_state, ev.eps, self.tau_for_trial
+                        ev.t,
+                        ev.trial,
+                        ev.from_state,
+                        ev.to_state,
+                        ev.eps,
+                        self.tau_for_trial,
+                        d_ev.assist_after_s,
                     )
                     self.samples.reset()
                     self.phase_q = []

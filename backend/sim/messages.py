@@ -39,6 +39,8 @@ class Event:
     to_state: str
     eps: str
     tau_aan_nm: float | None = None  # set on the event that starts a trial
+    #: on entering a phase: when assistance engages, s after the entry (None: it will not)
+    assist_after_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -21,7 +21,7 @@ from backend.controller.automaton import (
 from backend.controller.fasf import FASFParams
 from backend.controller.fasf_aan import FasfAanParams
 from backend.controller.motion_trend import MotionTrendParams
-from backend.devices.declare import ParamInfo, ParamSet, param
+from backend.devices.declare import ParamInfo, ParamSet, Preset, param
 from backend.sim.patient import EE_MODES
 from backend.sim.tasks import QOM_TIME_BASES, exo_task
 
@@ -65,11 +65,16 @@ class ExoParams(ParamSet):
     onset: str = param(
         "auto",
         "When assistance starts",
-        "after_timeout: help only once the phase's time limit has passed; immediate: from the "
-        "start of the phase; auto: immediate when the last trial's level was 2 or more, "
-        "otherwise after the time limit.",
+        "When the device starts helping in each phase: only once the phase's time limit has "
+        "passed, from the start of the phase, or by the last trial's level (from the start at "
+        "level 2 or more, else after the time limit; seed 1 section V.B).",
         group="assistance",
         choices=ONSET_POLICIES,
+        choice_words=(
+            ("after_timeout", "After the phase's time limit (the patient tries first)"),
+            ("immediate", "From the start of each phase"),
+            ("auto", "By the last trial's level: from the start at level 2 or more"),
+        ),
     )
     t_healthy: float = param(
         _FASF.t_healthy,
@@ -128,6 +133,7 @@ class ExoParams(ParamSet):
         exclusive_minimum=True,
         maximum=math.pi,
         nullable=True,
+        level="advanced",
     )
     beta: tuple[float, ...] | None = param(
         None,
@@ -140,6 +146,7 @@ class ExoParams(ParamSet):
         exclusive_minimum=True,
         maximum=MAX_PHASE_S,
         nullable=True,
+        level="advanced",
     )
     hard_limit_factor: float = param(
         2.0,
@@ -247,9 +254,48 @@ class ExoParams(ParamSet):
         out["range_of_motion"] = _replace(
             infos["range_of_motion"],
             help=f"The patient's full range for this task; empty = the task's default "
-            f"({math.degrees(lam):.0f}° = {lam:.3f} rad).",
+            f"({math.degrees(lam):.0f}°).",
         )
         return out
+
+    @classmethod
+    def presets(cls, task: str) -> tuple[Preset, ...]:
+        """Seed 1's settings by severity: the same maximum (3.5 N·m, which the FA mapping of
+        eq. 7 scales down as the patient does better); what differs is when assistance starts
+        (sections V.B.2-5: severe patients only after a phase's time limit, mild ones from its
+        start)."""
+        phases = TASKS.get(task)
+        if phases is None:
+            return ()
+        limits = "/".join(f"{p.beta:g}" for p in phases)
+        full = (("tau0", 3.5), ("k", 1.0))
+        src = "seed 1 sections V.B.2-V.B.5 and Table 8"
+        return (
+            Preset(
+                "severe",
+                "Severe",
+                "Maximum assistance 3.5 N·m, given only once a phase's time limit "
+                f"({limits} s) has passed without the movement: the patient tries first.",
+                (*full, ("onset", "after_timeout")),
+                src,
+            ),
+            Preset(
+                "moderate",
+                "Moderate",
+                "Maximum assistance 3.5 N·m; from the start of each phase once the last trial "
+                "reached functional level 2, else after the phase's time limit.",
+                (*full, ("onset", "auto")),
+                src,
+            ),
+            Preset(
+                "mild",
+                "Mild",
+                "Maximum assistance 3.5 N·m, scaled down by the patient's functional ability, "
+                "from the start of each phase (the paper's mild patients got 5-25 % of it).",
+                (*full, ("onset", "immediate")),
+                src,
+            ),
+        )
 
     @property
     def fasf(self) -> FASFParams:

@@ -21,6 +21,9 @@ from numpy.typing import NDArray
 from backend.devices.declare import measure, result_values
 from backend.sim.messages import Event
 
+#: a trial's kind in words: the service stores "in_progress" until a trial ends
+KIND_WORDS = (("in_progress", "not finished"),)
+
 
 @dataclass(frozen=True)
 class ExoTrialResult:
@@ -31,8 +34,10 @@ class ExoTrialResult:
         "Kind",
         "",
         "evaluation: the device gave no assistance (the first trial of FASF-AAN and ranked "
-        "sessions measures the patient unassisted); assisted: the device could help.",
+        "sessions measures the patient unassisted); assisted: the device could help; not "
+        "finished: the session ended during the trial.",
         "s",
+        words=KIND_WORDS,
     )
     completed: bool = measure("Completed", "", "Every phase of the task was reached.", "b")
     completion_time_s: float = measure("Time", "s", "Time to complete the task.", ".1f")
@@ -128,8 +133,10 @@ class CircleLapResult:
     kind: str = measure(
         "Kind",
         "",
-        "assisted: the force field could help; unassisted: the device was transparent.",
+        "assisted: the force field could help; unassisted: the device was transparent; not "
+        "finished: the session ended during the lap.",
         "s",
+        words=KIND_WORDS,
     )
     completed: bool = measure("Completed", "", "The hand went once round the circle.", "b")
     lap_time_s: float = measure("Lap time", "s", "Time the lap took.", ".1f")

@@ -179,3 +179,26 @@ def test_therapists_list_a_therapist_sees_only_themselves(
     assert r.status_code == 200
     assert [u["email"] for u in r.json()] == ["t1@c.example"]
     assert c.get("/api/v1/auth/therapists").status_code == 401
+
+
+def test_the_form_reads_degrees_and_offers_the_papers_presets(
+    ctx: tuple[TestClient, dict[str, dict[str, str]], int],
+) -> None:
+    """Issue 16, point 5: a radian setting says it is read in degrees; beta, the range of motion
+    and the QoM time base are advanced; the exoskeleton tasks offer seed 1's presets by
+    severity, the circle task (one setting in seed 2) none; choices have words."""
+    c, h, _ = ctx
+    opts = {o["task"]: o for o in c.get("/api/v1/protocols", headers=h["t1"]).json()}
+    ttm = {f["name"]: f for f in opts["table_to_mouth"]["fields"]}
+    rom = ttm["range_of_motion"]
+    assert rom["unit"] == "rad" and rom["display_unit"] == "°"
+    assert math.isclose(rom["display_factor"], 180 / math.pi)
+    assert ttm["tau0"]["display_factor"] == 1 and ttm["tau0"]["display_unit"] == "N·m"
+    for name in ("beta", "range_of_motion", "qom_time_base"):
+        assert ttm[name]["level"] == "advanced", name
+    assert ttm["onset"]["choice_words"]["after_timeout"].startswith("After the phase's time limit")
+    presets = {p["severity"]: p for p in opts["table_to_mouth"]["presets"]}
+    assert set(presets) == {"severe", "moderate", "mild"}
+    assert presets["severe"]["values"]["onset"] == "after_timeout"
+    assert "seed 1" in presets["severe"]["source"]
+    assert opts["circle_tracking"]["presets"] == []

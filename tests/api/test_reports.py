@@ -375,3 +375,35 @@ def test_reports_of_a_session_without_trials(ctx: Ctx, tmp_path: Path) -> None:
     csv_text = c.get(f"/api/v1/sessions/{sid}/trials.csv", headers=h["t1"]).text
     assert len(csv_text.splitlines()) == 1  # the header alone
     validate_bundle(c.get(f"/api/v1/patients/{pid}/fhir", headers=h["t1"]).json())
+
+
+def test_a_stopped_session_has_the_same_trials_on_the_page_and_in_its_pdf(
+    ctx: Ctx, tmp_path: Path
+) -> None:
+    """Issue 16, point 8: whatever state a session ended in, its PDF lists exactly the trials
+    the API (and so the results page) lists, the one cut short included, in words."""
+    import re
+    import time
+
+    c, h, pid = ctx
+    sid = c.post(
+        "/api/v1/sessions",
+        json=body(pid, trials=10, speed=20.0, sim_profile="P01"),
+        headers=h["t1"],
+    ).json()["id"]
+    assert c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"]).status_code == 202
+    end = time.monotonic() + 120
+    while len(c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json()) < 2:
+        assert time.monotonic() < end, "no trial in 120 s"
+        time.sleep(0.2)
+    assert c.post(f"/api/v1/sessions/{sid}/stop", headers=h["t1"]).status_code == 202
+    wait_for(c, h["t1"], sid, {"stopped"})
+    trials = c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json()
+    assert 2 <= len(trials) < 10
+    pdf = tmp_path / "stopped.pdf"
+    pdf.write_bytes(c.get(f"/api/v1/sessions/{sid}/report.pdf", headers=h["t1"]).content)
+    text = run("pdftotext", "-layout", str(pdf), "-")
+    # each trial's row begins with its number and its kind, in words
+    found = re.findall(r"^\s*(\d+)\s+(?:evaluation|assisted|not finished)\b", text, re.M)
+    assert sorted(int(x) for x in found) == sorted(t["index"] for t in trials), text
+    assert "in_progress" not in text

@@ -95,6 +95,7 @@ def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, serv
     expect(page.get_by_label("Simulated profile")).to_have_value("P07")
     expect(page.get_by_test_id("profile-warning")).to_have_count(0)
     page.get_by_label("Number of trials").fill("3")
+    page.get_by_test_id("research-settings").locator("summary").click()  # the simulation: Advanced
     page.get_by_label("Speed").select_option("as_fast_as_possible")
     shot(page, "new-session")
     page.get_by_role("button", name="Create and start").click()
@@ -640,6 +641,7 @@ def test_no_layout_break_at_1280x800_and_1024x768(page: Page, server: Server) ->
     login(page)
     expect(page.get_by_role("heading", name="Patients")).to_be_visible()
     pages = ["/patients", "/patients/new", f"/patients/{pid}", f"/patients/{pid}/sessions/new"]
+    pages += [f"/patients/{pid}/edit", "/password"]
     pages += [f"/sessions/{s['id']}" for s in done[:1]]
     pages += [f"/sessions/{s['id']}/live" for s in done[:1]]  # the recorded view
     for w, h in ((1280, 800), (1024, 768)):

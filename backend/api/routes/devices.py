@@ -32,10 +32,15 @@ class MeasurePublic(BaseModel):
     level: str = Field(description="clinical: for the therapist; advanced: research detail")
     source: str = Field(description="where it comes from in the papers (for the help text)")
     type: str = Field(description="float, int, bool or str")
+    words: dict[str, str] = Field(
+        description='a text measure\'s values in words ("in_progress": "not finished")'
+    )
 
     @classmethod
     def of(cls, m: MeasureField) -> MeasurePublic:
-        return cls(name=m.name, type=m.type, **dataclasses.asdict(m.info))
+        info = dataclasses.asdict(m.info)
+        info["words"] = dict(m.info.words)
+        return cls(name=m.name, type=m.type, **info)
 
 
 class SignalPublic(BaseModel):

@@ -8,7 +8,7 @@ from fastapi import APIRouter
 from pydantic import BaseModel, Field
 
 from backend.api.deps import CurrentUser
-from backend.devices.kinds import CohortId, Controller, Device, Task
+from backend.devices.kinds import CohortId, Controller, Device, Severity, Task
 from backend.services.protocols import protocol_options
 
 router = APIRouter(prefix="/protocols", tags=["sessions"])
@@ -26,12 +26,27 @@ class ParamField(BaseModel):
     exclusive_minimum: bool
     exclusive_maximum: bool
     choices: list[str]
+    choice_words: dict[str, str] = Field(description="each choice as a therapist reads it")
     nullable: bool
     length: int | None
     level: Literal["clinical", "advanced"] = Field(
         description="clinical: a therapist's setting; advanced: research detail"
     )
     default: Any
+    display_unit: str = Field(description='the unit a person reads it in ("°" for "rad")')
+    display_factor: float = Field(
+        description="shown value = value x display_factor (1: shown as stored)"
+    )
+
+
+class PresetOption(BaseModel):
+    """The papers' settings for one severity: the form fills them in when it is picked."""
+
+    severity: Severity
+    label: str
+    summary: str = Field(description="what it sets, in a therapist's words")
+    values: dict[str, Any] = Field(description="parameter name -> value, in the API's units")
+    source: str = Field(description="where the values come from in the papers")
 
 
 class ControllerOption(BaseModel):
@@ -62,6 +77,9 @@ class ProtocolOption(BaseModel):
     trials_min: int
     trials_max: int
     fields: list[ParamField]
+    presets: list[PresetOption] = Field(
+        description="by severity, where the task's paper gives settings for it (else none)"
+    )
     profiles: list[ProfileOption]
     max_simulated_s: float = Field(
         description="a session's worst-case simulated time must stay within this (s)"

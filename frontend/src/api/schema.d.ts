@@ -1333,13 +1333,37 @@ export interface components {
             type: string;
             /** Unit */
             unit: string;
+            /**
+             * Words
+             * @description a text measure's values in words ("in_progress": "not finished")
+             */
+            words: {
+                [key: string]: string;
+            };
         };
         /** ParamField */
         ParamField: {
+            /**
+             * Choice Words
+             * @description each choice as a therapist reads it
+             */
+            choice_words: {
+                [key: string]: string;
+            };
             /** Choices */
             choices: string[];
             /** Default */
             default: unknown;
+            /**
+             * Display Factor
+             * @description shown value = value x display_factor (1: shown as stored)
+             */
+            display_factor: number;
+            /**
+             * Display Unit
+             * @description the unit a person reads it in ("°" for "rad")
+             */
+            display_unit: string;
             /** Exclusive Maximum */
             exclusive_maximum: boolean;
             /** Exclusive Minimum */
@@ -1460,8 +1484,7 @@ export interface components {
              * @description the latest session of any kind
              */
             latest_session_date: string | null;
-            /** Severity */
-            severity: ("severe" | "moderate" | "mild") | null;
+            severity: components["schemas"]["Severity"] | null;
             /**
              * Severity Basis
              * @description what the severity was derived from
@@ -1644,6 +1667,32 @@ export interface components {
              */
             moved: number;
         };
+        /**
+         * PresetOption
+         * @description The papers' settings for one severity: the form fills them in when it is picked.
+         */
+        PresetOption: {
+            /** Label */
+            label: string;
+            severity: components["schemas"]["Severity"];
+            /**
+             * Source
+             * @description where the values come from in the papers
+             */
+            source: string;
+            /**
+             * Summary
+             * @description what it sets, in a therapist's words
+             */
+            summary: string;
+            /**
+             * Values
+             * @description parameter name -> value, in the API's units
+             */
+            values: {
+                [key: string]: unknown;
+            };
+        };
         /** ProfileOption */
         ProfileOption: {
             /** Age */
@@ -1684,6 +1733,11 @@ export interface components {
              * @description a session's worst-case signal data (uncompressed) must stay within this
              */
             max_stored_bytes: number;
+            /**
+             * Presets
+             * @description by severity, where the task's paper gives settings for it (else none)
+             */
+            presets: components["schemas"]["PresetOption"][];
             /** Profiles */
             profiles: components["schemas"]["ProfileOption"][];
             /**
@@ -1892,6 +1946,13 @@ export interface components {
             /** Session Id */
             session_id: number;
         };
+        /**
+         * Severity
+         * @description How impaired a patient's arm is, as the dashboard says it (derived by
+         *     ``services.glance``; the session form's presets are declared per severity).
+         * @enum {string}
+         */
+        Severity: "severe" | "moderate" | "mild";
         /**
          * SignalPublic
          * @description One recorded signal of the device (a column of ``GET /trials/{id}/signals``).

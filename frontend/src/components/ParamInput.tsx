@@ -57,7 +57,7 @@ export function ParamInput({ field: f, value, error, onChange }: Props) {
       >
         {f.choices.map((c) => (
           <option key={c} value={c}>
-            {c}
+            {f.choice_words[c] ?? c.replaceAll("_", " ")}
           </option>
         ))}
       </select>

@@ -161,6 +161,18 @@ export function RerunViewer({
   const [state, setState] = useState<"loading" | "ready" | "error">("loading");
   const [problem, setProblem] = useState<string | null>(null);
 
+  // Tab and Shift+Tab leave the viewer as they leave any control: the viewer would keep them
+  // for its own panels, a keyboard trap (WCAG 2.1.2). Heard first, on the way down to it.
+  useEffect(() => {
+    const el = host.current;
+    if (!el) return;
+    const passTab = (e: KeyboardEvent) => {
+      if (e.key === "Tab") e.stopPropagation();
+    };
+    el.addEventListener("keydown", passTab, true);
+    return () => el.removeEventListener("keydown", passTab, true);
+  }, []);
+
   useEffect(() => {
     const el = host.current;
     if (!el) return;

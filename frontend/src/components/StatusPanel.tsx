@@ -19,6 +19,8 @@ export type LiveMessage = {
   latest_torque_nm: number;
   latest_force_n?: number | null;
   tau_aan_nm?: number | null;
+  /** while a phase waits for its assistance onset (seed 1: its time limit), the seconds left */
+  assist_starts_in_s?: number | null;
   last_fa?: number | null;
   last_trial?: Record<string, number | boolean | string | null> | null;
   reason?: string | null;
@@ -110,11 +112,20 @@ export function StatusPanel({ msg, spec }: { msg: LiveMessage | null; spec: Devi
         ) : null}
         <div>
           <dt>Assistance</dt>
-          <dd data-testid="assist">{assistanceText(msg)}</dd>
+          <dd data-testid="assist">
+            {assistanceText(msg)}
+            {msg.assist_starts_in_s != null && msg.status === "running" ? (
+              // a timer: read when asked, not announced at every tick
+              <span role="timer" className="countdown" data-testid="assist-countdown">
+                {" "}
+                — starts in {Math.ceil(msg.assist_starts_in_s)} s unless the movement is done first
+              </span>
+            ) : null}
+          </dd>
         </div>
         {msg.tau_aan_nm != null ? (
           <div>
-            <dt>Assistance level tau_AAN</dt>
+            <dt>Assistance set for this trial</dt>
             <dd>{num(msg.tau_aan_nm, 2, "N·m")}</dd>
           </div>
         ) : null}

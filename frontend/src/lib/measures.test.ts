@@ -1,6 +1,6 @@
 import { describe, expect, it } from "vitest";
 import type { Measure } from "../api/client";
-import { assistRange, explained, helpText, range } from "./measures";
+import { assistRange, explained, formatted, helpText, range } from "./measures";
 
 const fa: Measure = {
   name: "fa",
@@ -11,6 +11,7 @@ const fa: Measure = {
   level: "clinical",
   source: "seed 1 eqs. 3-6",
   type: "float",
+  words: {},
 };
 
 describe("honest axes", () => {
@@ -28,5 +29,14 @@ describe("honest axes", () => {
       "Functional ability (0-4): 0: could not do the task; 4: as fast and as accurate as the healthy reference.",
     );
     expect(helpText(fa)).toContain("Source: seed 1 eqs. 3-6.");
+  });
+});
+
+describe("a text measure reads in words", () => {
+  it("names a code in the words the device declares, else without underscores", () => {
+    const kind: Measure = { ...fa, name: "kind", fmt: "s", unit: "", words: { in_progress: "not finished" } };
+    expect(formatted("in_progress", kind)).toBe("not finished");
+    expect(formatted("evaluation", kind)).toBe("evaluation");
+    expect(formatted("some_code", kind)).toBe("some code");
   });
 });

@@ -18,7 +18,7 @@ export function numberOf(t: Trial, name: string): number | null {
 export function formatted(v: unknown, m: Measure): string {
   if (v == null) return "—";
   if (m.fmt === "b") return v ? "yes" : "no";
-  if (m.fmt === "s") return String(v);
+  if (m.fmt === "s") return m.words[String(v)] ?? String(v).replaceAll("_", " ");
   if (typeof v !== "number" || !Number.isFinite(v)) return "—";
   if (m.fmt === "d") return String(Math.round(v));
   const digits = /^\.(\d+)f$/.exec(m.fmt);

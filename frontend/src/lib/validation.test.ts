@@ -1,6 +1,6 @@
 import { describe, expect, it } from "vitest";
 import type { ParamField } from "../api/client";
-import { emptyPatient, initialText, parseParam, validatePatient } from "./validation";
+import { emptyPatient, initialText, parseParam, shownField, storedValue, validatePatient } from "./validation";
 
 const tau0: ParamField = {
   name: "tau0",
@@ -14,10 +14,13 @@ const tau0: ParamField = {
   exclusive_minimum: true,
   exclusive_maximum: false,
   choices: [],
+  choice_words: {},
   nullable: false,
   length: null,
   default: 3.5,
   level: "clinical",
+  display_unit: "N·m",
+  display_factor: 1,
 };
 const beta: ParamField = {
   ...tau0,
@@ -116,5 +119,45 @@ describe("validatePatient", () => {
   it("refuses MRN characters the API refuses", () => {
     expect(validatePatient({ ...ok, mrn: "-abc" }).mrn).toBeDefined();
     expect(validatePatient({ ...ok, mrn: "AB C" }).mrn).toBeDefined();
+  });
+});
+
+describe("a parameter in radians is shown and taken in degrees", () => {
+  const rom = {
+    name: "range_of_motion",
+    label: "Range of motion",
+    kind: "number",
+    group: "protocol",
+    help: "",
+    unit: "rad",
+    minimum: 0,
+    maximum: Math.PI,
+    exclusive_minimum: true,
+    exclusive_maximum: false,
+    choices: [],
+    choice_words: {},
+    nullable: true,
+    length: null,
+    level: "advanced",
+    default: null,
+    display_unit: "°",
+    display_factor: 180 / Math.PI,
+  } satisfies ParamField;
+
+  it("shows degrees, bounds included, and sends radians", () => {
+    const shown = shownField(rom);
+    expect(shown.unit).toBe("°");
+    expect(shown.maximum).toBe(180);
+    const p = parseParam(shown, "90");
+    expect(p.error).toBeNull();
+    expect(storedValue(rom, p.value)).toBeCloseTo(Math.PI / 2, 12);
+    expect(storedValue(rom, 180)).toBeLessThanOrEqual(Math.PI); // the top of the range is taken
+    expect(parseParam(shown, "200").error).toContain("180");
+  });
+
+  it("leaves a field without another reading unit as it is", () => {
+    const s = { ...rom, unit: "s", display_unit: "s", display_factor: 1 };
+    expect(shownField(s)).toBe(s);
+    expect(storedValue(s, 3)).toBe(3);
   });
 });

@@ -67,6 +67,40 @@ export function parseParam(f: ParamField, raw: string | boolean | string[]): Par
   return { value: x, error: checkNumber(f, x) };
 }
 
+const scaled = (x: number, k: number) => Number((x * k).toPrecision(12));
+
+/** A parameter as a person reads it (degrees for radians, as the API declares): its unit, bounds
+ * and default in the shown unit. The form works in these; `storedValue` turns a value back. */
+export function shownField(f: ParamField): ParamField {
+  const k = f.display_factor;
+  if (k === 1) return f;
+  const d: unknown = f.default;
+  return {
+    ...f,
+    unit: f.display_unit,
+    minimum: f.minimum == null ? null : scaled(f.minimum, k),
+    maximum: f.maximum == null ? null : scaled(f.maximum, k),
+    default: typeof d === "number" ? scaled(d, k) : Array.isArray(d) ? d.map((x) => scaled(Number(x), k)) : d,
+  };
+}
+
+/** A value of the shown field in the API's unit (radians for degrees). */
+export function storedValue(f: ParamField, v: unknown): unknown {
+  const k = f.display_factor;
+  if (k === 1 || v == null) return v;
+  const back = (x: number) => Number((x / k).toPrecision(15));
+  if (typeof v === "number") return back(v);
+  if (Array.isArray(v)) return v.map((x) => (typeof x === "number" ? back(x) : x));
+  return v;
+}
+
+/** A preset's value (the API's unit) as the text of a shown field (`shownField`'s). */
+export function presetText(shown: ParamField, v: unknown): string | boolean | string[] {
+  const k = shown.display_factor;
+  const d = typeof v === "number" ? scaled(v, k) : Array.isArray(v) ? v.map((x) => scaled(Number(x), k)) : v;
+  return initialText({ ...shown, default: d });
+}
+
 /** The form's text for a default value. */
 export function initialText(f: ParamField): string | boolean | string[] {
   const d: unknown = f.default;

@@ -2,10 +2,12 @@ import { useEffect, useMemo, useState } from "react";
 import { useNavigate, useParams } from "react-router-dom";
 import { api, type CohortId, errorMessage, type ProtocolOption } from "../api/client";
 import { ParamInput } from "../components/ParamInput";
-import { usePatient, useProtocols } from "../lib/queries";
-import { initialText, parseParam } from "../lib/validation";
+import { usePatient, usePatientProgress, useProtocols } from "../lib/queries";
+import { initialText, parseParam, presetText, shownField, storedValue } from "../lib/validation";
 
 type Values = Record<string, string | boolean | string[]>;
+type Preset = ProtocolOption["presets"][number];
+const SEVERITY_WORDS: Record<Preset["severity"], string> = { severe: "severe", moderate: "moderate", mild: "mild" };
 type Task = ProtocolOption["task"];
 type Controller = ProtocolOption["controllers"][number]["name"];
 const SPEED_MODES = ["realtime", "factor", "as_fast_as_possible"] as const;
@@ -41,17 +43,48 @@ export function NewSessionPage() {
   const [busy, setBusy] = useState(false);
 
   const option = useMemo(() => options?.find((o) => o.task === task) ?? null, [options, task]);
+  // each setting as a person reads it (degrees, not radians); sent back in the API's units
+  const fields = useMemo(() => option?.fields.map(shownField) ?? [], [option]);
+  // the patient's severity (latest ARAT, else latest session) suggests a preset of the papers'
+  const glance = usePatientProgress(patientId).data?.glance ?? null;
+  const suggested = option?.presets.find((p) => p.severity === glance?.severity) ?? null;
+  const [preset, setPreset] = useState<Preset | null>(null);
+  const [presetEdited, setPresetEdited] = useState(false);
 
+  function applyPreset(p: Preset, base: Values) {
+    const v: Values = { ...base };
+    for (const [name, value] of Object.entries(p.values)) {
+      const f = fields.find((x) => x.name === name);
+      if (f) v[name] = presetText(f, value);
+    }
+    setValues(v);
+    setPreset(p);
+    setPresetEdited(false);
+  }
+
+  // a task chosen (or the form opened): its settings from their defaults
+  // biome-ignore lint/correctness/useExhaustiveDependencies: the fields follow the task's option
   useEffect(() => {
     if (!option) return;
     const v: Values = {};
-    for (const f of option.fields) v[f.name] = initialText(f);
+    for (const f of fields) v[f.name] = initialText(f);
     setValues(v);
+    setPreset(null);
     setErrors({});
     setTrials(String(option.trials_default));
-    if (!option.controllers.some((c) => c.name === controller)) setController(option.controllers[0].name);
-    // eslint-disable-next-line react-hooks/exhaustive-deps
+  }, [option]);
+  useEffect(() => {
+    if (option && !option.controllers.some((c) => c.name === controller)) setController(option.controllers[0].name);
   }, [option, controller]);
+
+  // the suggested preset, once per task, when the form opens (named, and the therapist may change it)
+  const [suggestedApplied, setSuggestedApplied] = useState<string | null>(null);
+  // biome-ignore lint/correctness/useExhaustiveDependencies: applied once per task, on the form's values
+  useEffect(() => {
+    if (!suggested || !option || suggestedApplied === option.task || Object.keys(values).length === 0) return;
+    setSuggestedApplied(option.task);
+    applyPreset(suggested, values);
+  }, [suggested, option, values, suggestedApplied]);
 
   const own = patient?.sim_profile ?? null;
   const offersOwn = Boolean(option && own && option.profiles.some((p) => p.id === own));
@@ -64,7 +97,8 @@ export function NewSessionPage() {
 
   function change(name: string, v: string | boolean | string[]) {
     setValues({ ...values, [name]: v });
-    const f = option?.fields.find((x) => x.name === name);
+    if (preset && name in preset.values) setPresetEdited(true);
+    const f = fields.find((x) => x.name === name);
     if (f) setErrors({ ...errors, [name]: parseParam(f, v).error });
   }
 
@@ -73,10 +107,10 @@ export function NewSessionPage() {
     if (!option) return;
     const params: Record<string, unknown> = {};
     const found: Record<string, string | null> = {};
-    for (const f of option.fields) {
+    for (const f of fields) {
       const p = parseParam(f, values[f.name]);
       found[f.name] = p.error;
-      params[f.name] = p.value;
+      params[f.name] = storedValue(f, p.value);
     }
     const n = Number(trials);
     if (!Number.isInteger(n) || n < option.trials_min || n > option.trials_max)
@@ -142,8 +176,8 @@ export function NewSessionPage() {
         Loading session options…
       </p>
     );
-  const advanced = option.fields.filter((f) => f.level === "advanced");
-  const inputs = (fs: typeof option.fields) => (
+  const advanced = fields.filter((f) => f.level === "advanced");
+  const inputs = (fs: typeof fields) => (
     <div className="grid-form">
       {fs.map((f) => (
         <ParamInput
@@ -156,6 +190,38 @@ export function NewSessionPage() {
       ))}
     </div>
   );
+  const presetChooser = option.presets.length ? (
+    <div className="presets" data-testid="presets">
+      <p className="hint" id="preset-hint">
+        {suggested && glance?.severity
+          ? `Suggested for ${patient.display_name}: ${suggested.label.toLowerCase()} (${glance.severity_basis ?? "their latest results"}).`
+          : `${patient.display_name} has no ARAT or session yet to suggest a starting point: choose one.`}
+      </p>
+      <fieldset className="preset-choice" aria-describedby="preset-hint">
+        <legend>Starting point by severity</legend>
+        {option.presets.map((p) => (
+          <label key={p.severity} className="check">
+            <input
+              type="radio"
+              name="preset"
+              checked={preset?.severity === p.severity}
+              onChange={() => applyPreset(p, values)}
+            />{" "}
+            {p.label}
+            {p === suggested ? " (suggested)" : ""}
+          </label>
+        ))}
+      </fieldset>
+      {preset ? (
+        <p className="notice" role="status" data-testid="preset-applied">
+          {presetEdited
+            ? `Started from the ${SEVERITY_WORDS[preset.severity]} preset, then changed: `
+            : `${preset.label} preset: `}
+          {preset.summary} <span className="muted">({preset.source})</span>
+        </p>
+      ) : null}
+    </div>
+  ) : null;
   return (
     <>
       <h1>
@@ -270,72 +336,77 @@ export function NewSessionPage() {
               </p>
             ) : null}
           </div>
-          <div className={`field ${errors.speed ? "invalid" : ""}`}>
-            <label htmlFor="speed">Speed</label>
-            <select
-              id="speed"
-              value={speedMode}
-              onChange={(e) => setSpeedMode(SPEED_MODES.find((m) => m === e.target.value) ?? speedMode)}
-            >
-              <option value="realtime">Real time</option>
-              <option value="factor">Faster than real time (factor)</option>
-              <option value="as_fast_as_possible">As fast as possible</option>
-            </select>
-            {speedMode === "factor" ? (
-              <>
-                <label htmlFor="factor">
-                  Speed factor <span className="unit">(× real time)</span>
-                </label>
-                <input
-                  id="factor"
-                  inputMode="decimal"
-                  value={factor}
-                  onChange={(e) => setFactor(e.target.value)}
-                  aria-invalid={Boolean(errors.speed)}
-                />
-              </>
-            ) : null}
-            {errors.speed ? (
-              <p className="error" role="alert">
-                {errors.speed}
-              </p>
-            ) : null}
-          </div>
-          <div className={`field ${errors.seed ? "invalid" : ""}`}>
-            <label htmlFor="seed">Random seed</label>
-            <input id="seed" inputMode="numeric" value={seed} onChange={(e) => setSeed(e.target.value)} />
-            <p className="hint">The same seed plays the same session again.</p>
-            {errors.seed ? (
-              <p className="error" role="alert">
-                {errors.seed}
-              </p>
-            ) : null}
-          </div>
         </fieldset>
         {GROUPS.map(([g, title]) => {
-          const fs = option.fields.filter((f) => f.group === g && f.level === "clinical");
+          const fs = fields.filter((f) => f.group === g && f.level === "clinical");
           if (!fs.length) return null;
           return (
             <fieldset key={g}>
               <legend>{title}</legend>
+              {g === "assistance" ? presetChooser : null}
               {inputs(fs)}
             </fieldset>
           );
         })}
-        {advanced.length ? (
-          <details data-testid="research-settings">
-            <summary>Research settings ({advanced.length}: the papers' values; change only for a study)</summary>
-            {GROUPS.map(([g, title]) => {
-              const fs = advanced.filter((f) => f.group === g);
-              return fs.length ? (
-                <fieldset key={g}>
-                  <legend>{title}</legend>
-                  {inputs(fs)}
-                </fieldset>
-              ) : null;
-            })}
-          </details>
-        ) : null}
+        <details data-testid="research-settings">
+          <summary>
+            Advanced settings (the simulation, and {advanced.length} research settings: the papers' values, changed only
+            for a study)
+          </summary>
+          <fieldset className="grid-form">
+            <legend>Simulation</legend>
+            <div className={`field ${errors.speed ? "invalid" : ""}`}>
+              <label htmlFor="speed">Speed</label>
+              <select
+                id="speed"
+                value={speedMode}
+                onChange={(e) => setSpeedMode(SPEED_MODES.find((m) => m === e.target.value) ?? speedMode)}
+              >
+                <option value="realtime">Real time</option>
+                <option value="factor">Faster than real time (factor)</option>
+                <option value="as_fast_as_possible">As fast as possible</option>
+              </select>
+              {speedMode === "factor" ? (
+                <>
+                  <label htmlFor="factor">
+                    Speed factor <span className="unit">(× real time)</span>
+                  </label>
+                  <input
+                    id="factor"
+                    inputMode="decimal"
+                    value={factor}
+                    onChange={(e) => setFactor(e.target.value)}
+                    aria-invalid={Boolean(errors.speed)}
+                  />
+                </>
+              ) : null}
+              {errors.speed ? (
+                <p className="error" role="alert">
+                  {errors.speed}
+                </p>
+              ) : null}
+            </div>
+            <div className={`field ${errors.seed ? "invalid" : ""}`}>
+              <label htmlFor="seed">Random seed</label>
+              <input id="seed" inputMode="numeric" value={seed} onChange={(e) => setSeed(e.target.value)} />
+              <p className="hint">The same seed plays the same session again.</p>
+              {errors.seed ? (
+                <p className="error" role="alert">
+                  {errors.seed}
+                </p>
+              ) : null}
+            </div>
+          </fieldset>
+          {GROUPS.map(([g, title]) => {
+            const fs = advanced.filter((f) => f.group === g);
+            return fs.length ? (
+              <fieldset key={g}>
+                <legend>{title}</legend>
+                {inputs(fs)}
+              </fieldset>
+            ) : null;
+          })}
+        </details>
         {serverError ? (
           <p className="error" role="alert" data-testid="server-error">
             {serverError}

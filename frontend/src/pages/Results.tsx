@@ -2,7 +2,7 @@ import { useMemo, useState } from "react";
 import { Link, useParams } from "react-router-dom";
 import { download, type Measure, type Trial } from "../api/client";
 import { Chart, type Series } from "../components/Chart";
-import { dateTime, profileDetail, STATUS_WORDS, sessionTitle, TERMINAL } from "../lib/format";
+import { dateTime, profileDetail, STATUS_WORDS, sessionTitle, TASK_WORDS, TERMINAL } from "../lib/format";
 import {
   assistRange,
   explained,
@@ -18,6 +18,7 @@ import {
 import {
   useDevice,
   useDevices,
+  useProtocols,
   useSession,
   useSessionSummary,
   useSessionTrials,
@@ -192,6 +193,10 @@ export function ResultsPage() {
   const summary = useSessionSummary(id, session != null && TERMINAL.has(session.status));
   const error = (sessionQuery.error ?? trialsQuery.error ?? devicesQuery.error)?.message ?? downloadError;
   const spec = useDevice(session?.device);
+  const controllerLabel =
+    useProtocols()
+      .data?.find((o) => o.task === session?.task)
+      ?.controllers.find((c) => c.name === session?.controller)?.label ?? session?.controller;
   const figs = useMemo(() => {
     const ts = trials ?? [];
     if (!spec) return null;
@@ -259,9 +264,10 @@ export function ResultsPage() {
         </span>
       </div>
       <p className="muted">
-        {session.task} on the {spec.label.toLowerCase()}, controller {session.controller} (v{session.controller_version}
-        ), {profileDetail(session)}, seed {session.seed}; started {dateTime(session.started_at)}, ended{" "}
-        {dateTime(session.ended_at)}.{session.status_reason ? ` ${session.status_reason}.` : ""}
+        {TASK_WORDS[session.task] ?? session.task} on the {spec.label.toLowerCase()}, {controllerLabel} (version{" "}
+        {session.controller_version}), {profileDetail(session)}, seed {session.seed}; started{" "}
+        {dateTime(session.started_at)}, ended {dateTime(session.ended_at)}.
+        {session.status_reason ? ` ${session.status_reason}.` : ""}
       </p>
       <fieldset className="actions" aria-label="Exports">
         <button
