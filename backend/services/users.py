@@ -12,7 +12,9 @@ from backend.core.security import (
     verify_dummy,
     verify_password,
 )
+from backend.devices.kinds import SessionStatus
 from backend.models import ROLES, Patient, User
+from backend.models import Session as SessionRow
 from backend.services.errors import ConflictError, NotFoundError
 from backend.services.tokens import revoke_user_tokens
 
@@ -123,6 +125,34 @@ def patient_count(db: Session, user: User) -> int:
     return int(n or 0)
 
 
+def active_session_of(db: Session, user: User) -> int | None:
+    """A running or paused session the user runs, or of one of their patients (its id), or None.
+    While there is one, nothing may end the user's tokens or take their patients: their
+    dashboard is where that session's emergency stop is."""
+    active = (SessionStatus.RUNNING.value, SessionStatus.PAUSED.value)
+    mine = select(Patient.id).where(Patient.therapist_id == user.id)
+    sid = db.scalar(
+        select(SessionRow.id)
+        .where(
+            SessionRow.status.in_(active),
+            (SessionRow.therapist_id == user.id) | SessionRow.patient_id.in_(mine),
+        )
+        .order_by(SessionRow.id)
+        .limit(1)
+    )
+    return int(sid) if sid is not None else None
+
+
+def keep_the_estop(db: Session, user: User, what: str) -> None:
+    """Refuse ``what`` (a deactivation, a reset...) while the user has a session running."""
+    sid = active_session_of(db, user)
+    if sid is not None:
+        raise ConflictError(
+            f"{user.full_name} has session {sid} running: {what} would log them out of its "
+            "emergency stop; end the session first"
+        )
+
+
 def keep_an_admin(db: Session, user: User, *, active: bool, role: str) -> None:
     """Refuse a change that would leave no active admin (``active``/``role``: the user's state
     after the change)."""
@@ -189,6 +219,7 @@ def reassign_patients(db: Session, source: User, target: User) -> int:
         raise ConflictError("the patients already belong to this user")
     if not target.is_active:
         raise ConflictError(f"{target.email} is deactivated: patients go to an active user")
+    keep_the_estop(db, source, "handing their patients over")
     moving = select(func.count()).select_from(Patient).where(Patient.therapist_id == source.id)
     n = int(db.scalar(moving) or 0)
     db.execute(

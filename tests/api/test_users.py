@@ -246,3 +246,30 @@ def test_the_policy_said_in_the_api_and_the_dashboard_is_the_servers() -> None:
     page = Path(__file__).parents[2] / "frontend" / "src" / "pages" / "ChangePassword.tsx"
     found = _re.search(r"MIN_PASSWORD_LENGTH = (\d+);", page.read_text())
     assert found and int(found.group(1)) == MIN_PASSWORD_LENGTH
+
+
+def test_nothing_logs_a_therapist_out_of_a_running_sessions_emergency_stop(app_client) -> None:
+    """Deactivating, a role change, a password reset (they end the user's tokens) and handing
+    their patients over (they lose access) are refused while a session of theirs runs: their
+    dashboard is where its emergency stop is. Once it has ended, each goes through."""
+    from tests.api.helpers import body, wait_for
+
+    c, h = app_client
+    pid = c.post("/api/v1/patients", json=PATIENT, headers=h["t1"]).json()["id"]
+    sid = c.post(
+        "/api/v1/sessions", json=body(pid, trials=10, speed="realtime"), headers=h["t1"]
+    ).json()["id"]
+    assert c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"]).status_code == 202
+    tid = _id(c, h["admin"], "t1@c.example")
+    aid = _id(c, h["admin"], "admin@c.example")
+    for change in ({"is_active": False}, {"password": TEMP}, {"role": "admin"}):
+        r = c.patch(f"{U}/{tid}", json=change, headers=h["admin"])
+        assert r.status_code == 409, (change, r.text)
+        assert f"session {sid} running" in r.json()["detail"]
+    r = c.post(f"{U}/{tid}/patients/reassign", json={"to_user_id": aid}, headers=h["admin"])
+    assert r.status_code == 409 and "emergency stop" in r.json()["detail"]
+    # a rename is harmless, and the therapist still has the session and its e-stop
+    assert c.patch(f"{U}/{tid}", json={"full_name": "T"}, headers=h["admin"]).status_code == 200
+    assert c.post(f"/api/v1/sessions/{sid}/estop", headers=h["t1"]).status_code == 202
+    wait_for(c, h["t1"], sid, {"e_stopped"})
+    assert c.patch(f"{U}/{tid}", json={"is_active": False}, headers=h["admin"]).status_code == 200

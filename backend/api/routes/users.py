@@ -114,6 +114,12 @@ def update_user(
             "your own role and state are changed by another admin, and your own password "
             "under 'Change password'"
         )
+    if body.role is not None and body.role != u.role:
+        svc.keep_the_estop(db, u, "a change of role")
+    if body.is_active is False and u.is_active:
+        svc.keep_the_estop(db, u, "deactivating them")
+    if body.password is not None:
+        svc.keep_the_estop(db, u, "a password reset")
     try:
         if body.full_name is not None:
             u.full_name = body.full_name
