@@ -96,7 +96,9 @@ def test_axe_finds_no_serious_or_critical_violation_on_any_page(page: Page, serv
     )
     expect(page.get_by_test_id("session-status")).to_have_text(re.compile(r"\w"))
     _check(page, "live (recording)", seen)
-    time.sleep(2.0)  # the viewer has opened the recording before the page is left
+    # leave through a light page: with no GPU the viewer's drawing holds this page's main thread
+    # for seconds (docs/operations.md), which is not what this test measures
+    page.goto("/patients")
     page.get_by_role("button", name="Log out").click()
     login(page, ADMIN, DEMO_PASSWORD)
     page.goto("/admin/users")

@@ -638,6 +638,13 @@ def test_no_layout_break_at_1280x800_and_1024x768(page: Page, server: Server) ->
     with api(server) as c:
         pid = c.get("/patients", params={"q": "DEMO-P07"}).json()["items"][0]["id"]
         done = [s for s in c.get("/sessions").json() if s["status"] in ("completed", "e_stopped")]
+    for w, h in ((1280, 800), (1024, 768)):  # the log-in page, before anyone is signed in
+        page.set_viewport_size({"width": w, "height": h})
+        page.goto("/login")
+        expect(page.get_by_role("button", name="Log in")).to_be_visible()
+        no_horizontal_overflow(page)
+        shot(page, f"{w}x{h}-login")
+    page.set_viewport_size({"width": 1280, "height": 800})
     login(page)
     expect(page.get_by_role("heading", name="Patients")).to_be_visible()
     pages = ["/patients", "/patients/new", f"/patients/{pid}", f"/patients/{pid}/sessions/new"]
