@@ -95,7 +95,13 @@ def test_axe_finds_no_serious_or_critical_violation_on_any_page(page: Page, serv
         timeout=90_000
     )
     expect(page.get_by_test_id("session-status")).to_have_text(re.compile(r"\w"))
+    # the viewer's own hidden keyboard field is there (it is what axe would flag unnamed)
+    expect(page.locator(".rerun-viewer input").first).to_be_attached(timeout=60_000)
     _check(page, "live (recording)", seen)
+    # no keyboard trap: from inside the viewer (where a click puts the focus), Tab leaves it
+    page.locator(".rerun-viewer input").first.focus()
+    page.keyboard.press("Tab")
+    assert page.evaluate("!document.activeElement?.closest('.rerun-viewer')")
     # leave through a light page: with no GPU the viewer's drawing holds this page's main thread
     # for seconds (docs/operations.md), which is not what this test measures
     page.goto("/patients")

@@ -12,7 +12,7 @@ import time
 
 from playwright.sync_api import Page, expect
 
-from tests.e2e.conftest import SHOTS, api, login, shot
+from tests.e2e.conftest import DEMO_EMAIL, DEMO_PASSWORD, SHOTS, api, login, shot
 from tests.e2e.test_dashboard import no_horizontal_overflow
 from tests.serving import Server
 
@@ -107,20 +107,37 @@ def test_the_live_page_says_when_assistance_starts(page: Page, server: Server) -
     expect(page.get_by_test_id("trial")).to_contain_text("Trial 2")
     SHOTS.mkdir(parents=True, exist_ok=True)  # the status beside the viewer, at that moment
     page.locator(".live-grid").first.screenshot(path=str(SHOTS / "live-assistance-starts-in.png"))
-    # it counts down while the phase waits (a new phase starts its own count)
-    seen: list[tuple[str, int]] = []
-    end = time.monotonic() + 4.0
-    while time.monotonic() < end:
-        text = page.get_by_test_id("assist").inner_text()
-        got = re.findall(r"starts in (\d+) s", text)
-        if got:
-            seen.append((page.get_by_test_id("state").inner_text(), int(got[0])))
-        time.sleep(0.25)
-    assert seen and all(1 <= n <= 6 for _, n in seen), seen
+    got = re.findall(r"starts in (\d+) s", countdown.inner_text())
+    assert got and 1 <= int(got[0]) <= 6, countdown.inner_text()
+    # what the page is sent counts down while the phase waits, never up within a phase (a new
+    # phase starts its own count): read from the live socket itself, at its 10 Hz, since the
+    # page's own drawing may lag on a machine without a GPU
+    seen = _countdown_from_the_socket(server, sid, seconds=4.0)
+    assert seen, "the live status never counted down"
     pairs = list(itertools.pairwise(seen))
-    assert all(b[1] <= a[1] for a, b in pairs if a[0] == b[0]), seen  # never up within a phase
-    assert any(b[1] < a[1] for a, b in pairs if a[0] == b[0]), seen  # and it does go down
+    assert all(b[1] <= a[1] + 1e-9 for a, b in pairs if a[0] == b[0]), seen
+    assert any(b[1] < a[1] for a, b in pairs if a[0] == b[0]), seen
     # then the device helps and the countdown is gone (or the patient moved in time)
     expect(countdown).to_have_count(0, timeout=15_000)
     page.keyboard.press("Escape")
     expect(page.get_by_test_id("session-status")).to_have_text("Emergency-stopped", timeout=15_000)
+
+
+def _countdown_from_the_socket(server: Server, sid: int, seconds: float) -> list[tuple[str, float]]:
+    """(state, seconds left) from the session's live socket while a phase waits for its onset."""
+    import json
+
+    from websockets.sync.client import connect
+
+    token = server.login(DEMO_EMAIL, DEMO_PASSWORD)["Authorization"].split(" ", 1)[1]
+    url = server.base.replace("http://", "ws://") + f"/api/v1/sessions/{sid}/live?hz=10"
+    out: list[tuple[str, float]] = []
+    with connect(url, open_timeout=10) as ws:
+        ws.send(json.dumps({"token": token}))
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            m = json.loads(ws.recv(timeout=10))
+            left = m.get("assist_starts_in_s")
+            if left is not None:
+                out.append((str(m.get("state")), float(left)))
+    return out

@@ -146,6 +146,21 @@ export type ViewerTiming = {
   recording_open_ms?: number;
 };
 
+// Tab and Shift+Tab leave the viewer as they leave any control: the viewer would keep them for
+// its own panels, a keyboard trap (WCAG 2.1.2). Heard at the window, ahead of the viewer's own
+// listeners (registered later, when a viewer starts), and kept from them; the browser still
+// moves the focus.
+if (typeof window !== "undefined") {
+  window.addEventListener(
+    "keydown",
+    (e) => {
+      const t = e.target;
+      if (e.key === "Tab" && t instanceof Element && t.closest(".rerun-viewer")) e.stopImmediatePropagation();
+    },
+    true,
+  );
+}
+
 export function RerunViewer({
   assetsUrl,
   sourceUrl,
@@ -161,16 +176,22 @@ export function RerunViewer({
   const [state, setState] = useState<"loading" | "ready" | "error">("loading");
   const [problem, setProblem] = useState<string | null>(null);
 
-  // Tab and Shift+Tab leave the viewer as they leave any control: the viewer would keep them
-  // for its own panels, a keyboard trap (WCAG 2.1.2). Heard first, on the way down to it.
+  // the viewer's own keyboard input (a hidden text field it adds) gets a name and stays out of
+  // the Tab order: the status beside the viewer says in text what it draws
   useEffect(() => {
     const el = host.current;
     if (!el) return;
-    const passTab = (e: KeyboardEvent) => {
-      if (e.key === "Tab") e.stopPropagation();
+    const tidy = () => {
+      for (const input of el.querySelectorAll("input:not([data-viewer-input])")) {
+        input.setAttribute("data-viewer-input", "");
+        input.setAttribute("aria-label", "Viewer keyboard input");
+        input.setAttribute("tabindex", "-1");
+      }
     };
-    el.addEventListener("keydown", passTab, true);
-    return () => el.removeEventListener("keydown", passTab, true);
+    tidy();
+    const watch = new MutationObserver(tidy);
+    watch.observe(el, { childList: true, subtree: true });
+    return () => watch.disconnect();
   }, []);
 
   useEffect(() => {
