@@ -298,12 +298,14 @@ class MeasureInfo:
     fmt: str  # a format spec: ".2f", "d", "s", "b" (yes/no)
     level: Level = "clinical"
     source: str = ""  # where it comes from in the papers (research detail, help text)
-    #: a text measure's values in words ("in_progress" -> "not finished"); others read as is
+    #: a text measure's values in words ("in_progress" -> "not finished"); see :func:`in_words`
     words: tuple[tuple[str, str], ...] = ()
 
-    def word(self, value: str) -> str:
-        """A text value as a therapist reads it."""
-        return dict(self.words).get(value, value.replace("_", " "))
+
+def in_words(words: tuple[tuple[str, str], ...], value: str) -> str:
+    """A text measure's value as a therapist reads it: its declared words, else the code
+    without underscores."""
+    return dict(words).get(value, value.replace("_", " "))
 
 
 def measure(

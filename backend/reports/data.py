@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Any
 
-from backend.devices.declare import MeasureField
+from backend.devices.declare import MeasureField, in_words
 from backend.devices.registry import device
 
 
@@ -29,7 +29,7 @@ class Column:
         shown = cell(v, self.fmt)
         if self.fmt != "s" or v is None:
             return shown
-        return dict(self.words).get(shown, shown.replace("_", " "))
+        return in_words(self.words, shown)
 
     @property
     def header(self) -> str:

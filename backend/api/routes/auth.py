@@ -145,6 +145,16 @@ class LoginLimiter:
             del self._keys[key]
 
 
+def _locked(what: str, wait_s: float) -> HTTPException:
+    """The 429 of a locked key: when to retry, in words and in ``Retry-After`` (whole s)."""
+    seconds = max(1, math.ceil(wait_s))
+    return HTTPException(
+        status.HTTP_429_TOO_MANY_REQUESTS,
+        detail=f"{what}: try again in {seconds} s",
+        headers={"Retry-After": str(seconds)},
+    )
+
+
 #: the part of a user name that keys the limiter (an e-mail address is at most 254 characters)
 _ACCOUNT_MAX = 254
 
@@ -176,12 +186,7 @@ def login_access_token(
             client_addr=addr,
         )
         db.commit()
-        seconds = max(1, math.ceil(wait))
-        raise HTTPException(
-            status.HTTP_429_TOO_MANY_REQUESTS,
-            detail=f"Too many failed log-in attempts: try again in {seconds} s",
-            headers={"Retry-After": str(seconds)},
-        )
+        raise _locked("Too many failed log-in attempts", wait)
     user = authenticate(db, form.username, form.password)
     if user is None:
         limiter.failed(key_addr, account)
@@ -272,12 +277,7 @@ def change_password(
     key_addr = addr or "unknown"
     wait = limiter.retry_after(key_addr, user.email)
     if wait > 0:
-        seconds = max(1, math.ceil(wait))
-        raise HTTPException(
-            status.HTTP_429_TOO_MANY_REQUESTS,
-            detail=f"Too many wrong passwords: try again in {seconds} s",
-            headers={"Retry-After": str(seconds)},
-        )
+        raise _locked("Too many wrong passwords", wait)
 
     def audited(outcome: str) -> None:
         record(

@@ -68,19 +68,21 @@ export function parseParam(f: ParamField, raw: string | boolean | string[]): Par
 }
 
 const scaled = (x: number, k: number) => Number((x * k).toPrecision(12));
+/** A value (a number or a list of them) in the shown unit; anything else as it is. */
+const scaledValue = (v: unknown, k: number): unknown =>
+  typeof v === "number" ? scaled(v, k) : Array.isArray(v) ? v.map((x) => scaled(Number(x), k)) : v;
 
 /** A parameter as a person reads it (degrees for radians, as the API declares): its unit, bounds
  * and default in the shown unit. The form works in these; `storedValue` turns a value back. */
 export function shownField(f: ParamField): ParamField {
   const k = f.display_factor;
   if (k === 1) return f;
-  const d: unknown = f.default;
   return {
     ...f,
     unit: f.display_unit,
     minimum: f.minimum == null ? null : scaled(f.minimum, k),
     maximum: f.maximum == null ? null : scaled(f.maximum, k),
-    default: typeof d === "number" ? scaled(d, k) : Array.isArray(d) ? d.map((x) => scaled(Number(x), k)) : d,
+    default: scaledValue(f.default, k),
   };
 }
 
@@ -96,9 +98,7 @@ export function storedValue(f: ParamField, v: unknown): unknown {
 
 /** A preset's value (the API's unit) as the text of a shown field (`shownField`'s). */
 export function presetText(shown: ParamField, v: unknown): string | boolean | string[] {
-  const k = shown.display_factor;
-  const d = typeof v === "number" ? scaled(v, k) : Array.isArray(v) ? v.map((x) => scaled(Number(x), k)) : v;
-  return initialText({ ...shown, default: d });
+  return initialText({ ...shown, default: scaledValue(v, shown.display_factor) });
 }
 
 /** The form's text for a default value. */
