@@ -1,4 +1,5 @@
 import { type ReactNode, useEffect } from "react";
+import { ErrorBoundary, type FallbackProps } from "react-error-boundary";
 import { Link, Navigate, NavLink, Route, Routes, useLocation } from "react-router-dom";
 import { AuthProvider, rememberPage, useAuth } from "./auth";
 import { EmergencyBanner } from "./components/EmergencyBanner";
@@ -13,6 +14,25 @@ import { PatientFormPage } from "./pages/PatientForm";
 import { PatientsPage } from "./pages/Patients";
 import { ResultsPage } from "./pages/Results";
 import { UsersPage } from "./pages/Users";
+
+/** What a page that failed shows instead (the header and the emergency stop above it stay). */
+function PageFailed({ error, resetErrorBoundary }: FallbackProps) {
+  return (
+    <div role="alert" data-testid="page-failed">
+      <h1>This page could not be shown</h1>
+      <p>
+        {error instanceof Error ? error.message : String(error)}. Nothing was lost: the emergency stop above still stops
+        any running session.
+      </p>
+      <p className="actions">
+        <button type="button" onClick={resetErrorBoundary}>
+          Try again
+        </button>{" "}
+        <Link to="/patients">Patients</Link>
+      </p>
+    </div>
+  );
+}
 
 function Shell({ children }: { children: ReactNode }) {
   const { user, loading, logout } = useAuth();
@@ -67,7 +87,12 @@ function Shell({ children }: { children: ReactNode }) {
           Log out
         </button>
       </header>
-      <main className="page">{children}</main>
+      <main className="page">
+        {/* a page that fails takes only itself down: a new page starts afresh */}
+        <ErrorBoundary FallbackComponent={PageFailed} resetKeys={[location.pathname]}>
+          {children}
+        </ErrorBoundary>
+      </main>
     </>
   );
 }

@@ -482,12 +482,12 @@ def test_an_invalid_tau0_is_refused_in_the_form(page: Page, server: Server) -> N
 
 
 def _viewer_timing(page: Page, timeout_s: float = 90.0) -> dict[str, float]:
-    """What the viewer reported of its start (ms since the page opened), once its recording is
-    open. Polled: the page's CSP allows no eval, which Playwright's wait_for_function needs."""
+    """What the viewer reported of its start (ms since the page opened), once the recording's
+    first frame is on the screen. Polled: the page's CSP allows no eval, which Playwright's wait_for_function needs."""
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         t = page.evaluate("() => window.__viewerTiming || null")
-        if t and t.get("recording_open_ms"):
+        if t and t.get("first_frame_ms"):
             return dict(t)
         time.sleep(0.1)
     raise AssertionError("the viewer did not open the recording")
@@ -577,7 +577,7 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     opens = [_open_from_the_patients_list(page, sid) for _ in range(3)]
     for warm in opens:
         print(f"live viewer (opened from the patients list, ms after the click): {warm}")
-    firsts = sorted(w["recording_open_ms"] for w in opens)
+    firsts = sorted(w["first_frame_ms"] for w in opens)
     print(f"live viewer opened from the dashboard, median of 3: {firsts[1]:.0f} ms (target 2000)")
     page.reload()  # a reload keeps the page
     expect(page.get_by_test_id("session-status")).to_have_text("Running")

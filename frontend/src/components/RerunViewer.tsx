@@ -88,6 +88,11 @@ let spare: { assetsUrl: string; inst: Instance; shelf: HTMLDivElement; ready: Pr
  * Start a viewer in the background and keep it ready, hidden, for the next live page (one at a
  * time), unless a viewer is shown now. It cannot take the keyboard focus meanwhile: its shelf
  * is inert (nothing inside an inert subtree can be focused, not even by the viewer's own call).
+ *
+ * The shelf is on the page, behind it and all but transparent, not off-screen: the browser draws
+ * and composites a canvas only where it can be seen, so a spare kept off-screen drew its first
+ * real frame when it was moved into the live page (measured: a 0.7 s hold of the page before the
+ * recording could even be read; kept on the page, the recording opens 0.4 s after the click).
  */
 export function prewarmViewer(assetsUrl: string): Promise<void> {
   if (spare?.assetsUrl === assetsUrl) return spare.ready;
@@ -95,7 +100,7 @@ export function prewarmViewer(assetsUrl: string): Promise<void> {
   const shelf = document.createElement("div");
   shelf.setAttribute("aria-hidden", "true");
   shelf.inert = true;
-  shelf.style.cssText = `position:fixed;left:-10000px;top:0;width:${lastSize.width}px;height:${lastSize.height}px;overflow:hidden;`;
+  shelf.style.cssText = `position:fixed;left:0;top:0;z-index:-1;opacity:0.01;pointer-events:none;width:${lastSize.width}px;height:${lastSize.height}px;overflow:hidden;`;
   document.body.append(shelf);
   const inst = startInstance(assetsUrl, shelf, lastSize.height);
   const ready = new Promise<void>((resolve) => {
@@ -137,14 +142,31 @@ function takeSpare(assetsUrl: string): Instance | null {
 }
 
 /** ms since the page opened: the recording asked for, its answer began, the first piece given
- * to the viewer, the viewer ready, the recording open in it */
+ * to the viewer, the viewer ready, the recording open in it, its first frame on the screen */
 export type ViewerTiming = {
   request_ms?: number;
   response_ms?: number;
   ready_ms?: number;
   first_data_ms?: number;
   recording_open_ms?: number;
+  first_frame_ms?: number;
 };
+
+/** a debug or trace line of the viewer's own log (tracing-web: "%cDEBUG%c target: ...") */
+export const VIEWER_DEBUG_LINE = /^(%c)?\s*(DEBUG|TRACE)\b/;
+
+// The viewer's shader compiler writes some 44,000 debug lines to the console each time a viewer
+// draws its first frames (measured: Rerun 0.41, naga's type checks). Each line costs the page's
+// main thread, a lot more where a debugger or a test harness listens: it held the live page for
+// 5 s after the recording opened, and delayed the first frame. Those lines are dropped; the
+// viewer's warnings and errors, and every other debug line, still reach the console.
+if (typeof console !== "undefined") {
+  const debug = console.debug.bind(console);
+  console.debug = (...args: unknown[]) => {
+    if (typeof args[0] === "string" && VIEWER_DEBUG_LINE.test(args[0])) return;
+    debug(...args);
+  };
+}
 
 // Tab and Shift+Tab leave the viewer as they leave any control: the viewer would keep them for
 // its own panels, a keyboard trap (WCAG 2.1.2). Heard at the window, ahead of the viewer's own
@@ -278,6 +300,14 @@ export function RerunViewer({
       ) {
         timing.recording_open_ms = performance.now();
         report();
+        // the frame that shows it: the viewer draws it in the page's next frame, and a callback
+        // for the frame after that runs once it is on the screen
+        requestAnimationFrame(() =>
+          requestAnimationFrame(() => {
+            timing.first_frame_ms = performance.now();
+            report();
+          }),
+        );
       } else if (inst.failed) fail(inst.failed);
     };
     if (inst.failed) fail(inst.failed);
@@ -288,7 +318,14 @@ export function RerunViewer({
       cancelled = true;
       abort.abort();
       inst.onSend = () => undefined;
-      inst.stop?.();
+      try {
+        inst.stop?.();
+      } catch (e) {
+        // the viewer refuses to be freed while one of its own operations is under way (wasm:
+        // "attempted to take ownership of Rust value while it was borrowed"): it is taken off
+        // the page all the same, and the page goes on (thrown, it would unmount the page)
+        console.warn("the viewer did not stop cleanly:", e);
+      }
       inst.el.remove();
       el.replaceChildren();
       shown -= 1;
