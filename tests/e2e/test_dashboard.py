@@ -483,7 +483,8 @@ def test_an_invalid_tau0_is_refused_in_the_form(page: Page, server: Server) -> N
 
 def _viewer_timing(page: Page, timeout_s: float = 90.0) -> dict[str, float]:
     """What the viewer reported of its start (ms since the page opened), once the recording's
-    first frame is on the screen. Polled: the page's CSP allows no eval, which Playwright's wait_for_function needs."""
+    first frame is on the screen. Polled: the page's CSP allows no eval, which Playwright's
+    wait_for_function needs."""
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         t = page.evaluate("() => window.__viewerTiming || null")
