@@ -176,6 +176,26 @@ class SafetyEnvelope:
     def stopped(self) -> bool:
         return self.stop is not None
 
+    def set_command_limit(self, command_limit: float) -> None:
+        """The session's assistance limit for the trials to come (a therapist's change of the
+        maximum assistance between trials); checked like the session's first: finite, > 0 and
+        within the device's hard limit, else ``ValueError`` and the limit stays."""
+        lim = self.limits
+        self.limits = SafetyLimits(
+            command_limit,
+            lim.device_limit,
+            lim.position_ranges,
+            lim.fade_margin,
+            lim.max_speed,
+            lim.max_effort,
+            lim.effort_sensor_range,
+            lim.stale_after,
+            lim.frozen_ticks,
+            lim.tick_budget,
+            lim.vector,
+        )
+        self._cap = self.limits.limit
+
     def reset(self) -> None:
         """Clear a latched protective stop (not allowed after an emergency stop)."""
         if self.stop is not None and self.stop.emergency:

@@ -12,7 +12,7 @@ task"). Plain floats throughout the tick.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Final, Literal
 
 from backend.controller.automaton import AutomatonOutput, AutomatonParams, TaskAutomaton
@@ -114,6 +114,13 @@ class FasfAanController:
         n = p.fasf.n_levels
         effective = float(ranked_level(fa)) if p.method == "ranked" else fa
         return assist_torque(min(effective, n), p.tau0, p.k, n)  # eq. 7, seed 1
+
+    def set_tau0(self, tau0: float) -> float:
+        """The therapist's new maximum assistance (Nm) for the trials to come: the next trial's
+        tau_AAN is eq. 7 with it on the last trial's FA (FA 0 before the first). Returns it."""
+        self.params = replace(self.params, tau0=tau0)  # checked: > 0 and finite
+        self.tau_aan = self.torque_for(self.fa_history[-1] if self.fa_history else 0.0)
+        return self.tau_aan
 
     def end_trial(self, score: FAScore) -> float:
         """Take the FA of the trial just finished; return the next trial's tau_AAN (Nm)."""

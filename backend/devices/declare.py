@@ -78,6 +78,8 @@ class ParamInfo:
     length: int | None = None  # kind "numbers": how many values (None: the task decides)
     level: Level = "clinical"
     choice_words: tuple[tuple[str, str], ...] = ()  # a choice as a therapist reads it
+    #: the therapist may change it during a session, for the trials still to come
+    between_trials: bool = False
 
 
 def param(
@@ -97,6 +99,7 @@ def param(
     length: int | None = None,
     level: Level = "clinical",
     choice_words: tuple[tuple[str, str], ...] = (),
+    between_trials: bool = False,
 ) -> Any:
     """A dataclass field that is a session parameter (see the module docstring)."""
     if kind is None:
@@ -125,6 +128,7 @@ def param(
         length,
         level,
         choice_words,
+        between_trials,
     )
     return dataclasses.field(default=default, metadata={"param": info})
 
@@ -268,6 +272,21 @@ class ParamSet:
 
     def check_relations(self, task: str, trials: int) -> None:
         """Checks between fields (raise ValueError); none by default."""
+
+    @classmethod
+    def between_trials(cls, task: str) -> dict[str, ParamInfo]:
+        """The parameters a therapist may change during a session (for the trials to come)."""
+        return {n: i for n, i in cls.infos(task).items() if i.between_trials}
+
+    def changed(self, task: str, name: str, value: object, *, trials: int = 1) -> Self:
+        """These parameters with ``name`` set to ``value`` for the trials to come, checked as a
+        new session's would be (bounds, relations). Raises :class:`ProtocolError` naming it."""
+        if name not in self.between_trials(task):
+            known = ", ".join(sorted(self.between_trials(task))) or "none"
+            raise ProtocolError(
+                f"{_excerpt(name)[:42]} cannot be changed during a session (what can: {known})"
+            )
+        return type(self).parse(task, {**self.to_dict(), name: value}, trials=trials)
 
     @classmethod
     def presets(cls, task: str) -> tuple[Preset, ...]:

@@ -174,7 +174,22 @@ def run_protocol(
         if isinstance(exc, ProtocolError):
             raise
         raise ProtocolError(str(exc)) from exc
-    outcome = run(plant, loop_task, envelope, hooks)
+    in_force = [proto.params]
+
+    def apply_setting(name: str, value: float) -> float:
+        """A therapist's change for the trials to come: checked as a new session's setting
+        would be, then the envelope's limit and the task follow it (ValueError: refused)."""
+        now = in_force[0]
+        new = now.changed(task, name, value, trials=proto.trials)
+        envelope.set_command_limit(
+            spec.safety_limits(plant, new, hooks.tick_budget_s).command_limit
+        )
+        loop_task.adjust(new)
+        in_force[0] = new
+        old = getattr(now, name)
+        return float(old)
+
+    outcome = run(plant, loop_task, envelope, hooks, apply_setting)
     return ProtocolResult(
         task=task,
         device=spec.kind,

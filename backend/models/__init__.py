@@ -47,6 +47,9 @@ SIDES = ("left", "right", "both")
 ASSESSMENTS = ("ARAT", "WMFT")
 DEVICES = values(Device)
 SESSION_STATUSES = values(SessionStatus)
+#: a setting change during a session: asked for; taken by the loop between trials; refused by
+#: the loop (its reason); or never taken (the session ended before a trial ended)
+CHANGE_STATUSES = ("asked", "applied", "refused", "not_applied")
 
 
 def utcnow() -> datetime:
@@ -257,6 +260,30 @@ class TrialEvent(Base):
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
     trial: Mapped[Trial] = relationship(back_populates="events")
+
+
+class SessionChange(Base):
+    """A setting the therapist changed during a session for the trials to come (the maximum
+    assistance): who asked and when, the value before and after, and from which trial it held
+    once the loop took it between trials (``t_s``: the session's time then)."""
+
+    __tablename__ = "session_change"
+    __table_args__ = (CheckConstraint(_in("status", CHANGE_STATUSES), name="status"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    session_id: Mapped[int] = mapped_column(
+        ForeignKey("session.id", ondelete="CASCADE"), index=True
+    )
+    name: Mapped[str] = mapped_column(String(40))
+    old_value: Mapped[float | None] = mapped_column(Float, default=None)
+    new_value: Mapped[float] = mapped_column(Float)
+    status: Mapped[str] = mapped_column(String(20), default="asked")
+    reason: Mapped[str | None] = mapped_column(Text, default=None)
+    from_trial: Mapped[int | None] = mapped_column(Integer, default=None)
+    t_s: Mapped[float | None] = mapped_column(Float, default=None)
+    requested_by_id: Mapped[int] = mapped_column(ForeignKey("user.id"))
+    requested_at: Mapped[datetime] = mapped_column(default=utcnow)
+    applied_at: Mapped[datetime | None] = mapped_column(default=None)
 
 
 class SignalChunk(Base):

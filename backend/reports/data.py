@@ -152,6 +152,18 @@ class TrialSignals:
 
 
 @dataclass(frozen=True)
+class ChangeRow:
+    """A setting the therapist changed during the session (for the trials to come), in words."""
+
+    label: str
+    words: str  # "3.5 N·m → 2 N·m from trial 4"
+    who: str
+    at: datetime
+    from_trial: int | None
+    status: str  # asked | applied | refused | not_applied
+
+
+@dataclass(frozen=True)
 class SessionData:
     patient: PatientInfo
     session: SessionInfo
@@ -160,6 +172,7 @@ class SessionData:
     previous_mean: float | None = None  # the headline measure of the previous session (task)
     previous_session_id: int | None = None
     generated_at: datetime | None = None
+    changes: list[ChangeRow] = field(default_factory=list)
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ from backend.devices.kinds import SessionStatus
 from backend.devices.registry import device, devices
 from backend.reports import plots
 from backend.reports.data import (
+    ChangeRow,
     Column,
     PatientInfo,
     PatientProgress,
@@ -195,9 +196,21 @@ def _trial_table(data: SessionData, cols: Sequence[Column], st: dict[str, Paragr
         Paragraph(_esc(c.label) + (f"<br/>({_esc(c.unit)})" if c.unit else ""), st["head"])
         for c in cols
     ]
-    body = [
-        [Paragraph(_esc(c.text(t.value(c.name))), st["cell"]) for c in cols] for t in data.trials
-    ]
+    body: list[list[Any]] = []
+    marks: list[Any] = []
+    for t in data.trials:
+        for ch in data.changes:
+            if ch.status == "applied" and ch.from_trial == t.index:
+                # a setting changed between trials: a row across the table before the first
+                # trial it held for
+                row = len(body) + 1
+                text = f"From here: {ch.label.lower()} {_words_of_change(ch)}, changed by {ch.who}"
+                body.append([Paragraph(_esc(text), st["cell"]), *[""] * (len(cols) - 1)])
+                marks += [
+                    ("SPAN", (0, row), (-1, row)),
+                    ("BACKGROUND", (0, row), (-1, row), colors.HexColor("#fff8e1")),
+                ]
+        body.append([Paragraph(_esc(c.text(t.value(c.name))), st["cell"]) for c in cols])
     table = Table([head, *body], repeatRows=1, colWidths=_column_widths(data, cols))
     table.setStyle(
         TableStyle(
@@ -207,10 +220,31 @@ def _trial_table(data: SessionData, cols: Sequence[Column], st: dict[str, Paragr
                 ("BACKGROUND", (0, 0), (-1, 0), colors.HexColor("#e3e8ee")),
                 ("ROWBACKGROUNDS", (0, 1), (-1, -1), [colors.white, colors.HexColor("#f6f7f9")]),
                 ("VALIGN", (0, 0), (-1, -1), "MIDDLE"),
+                *marks,
             ]
         )
     )
     return table
+
+
+def _words_of_change(ch: ChangeRow) -> str:
+    """ "3.5 N·m → 2 N·m" of "3.5 N·m → 2 N·m from trial 4" (the row stands before trial 4)."""
+    return ch.words.rsplit(" from trial ", 1)[0]
+
+
+def _changes(data: SessionData, st: dict[str, ParagraphStyle]) -> list[Any]:
+    """The settings changed during the session, each with who and when."""
+    if not data.changes:
+        return []
+    lines = [f"{ch.label}: {ch.words} ({ch.who}, {_when(ch.at)})" for ch in data.changes]
+    return [
+        KeepTogether(
+            [
+                Paragraph("Changed during the session", st["h2"]),
+                *[Paragraph(_esc(x), st["small"]) for x in lines],
+            ]
+        )
+    ]
 
 
 def _legend(cols: Sequence[Column], data: SessionData) -> str:
@@ -219,7 +253,13 @@ def _legend(cols: Sequence[Column], data: SessionData) -> str:
     parts = [f"<b>{_esc(c.label)}</b>: {_esc(c.help)}" for c in cols if c.name != "index"]
     share = report_of(s.device).share_of_max
     if share is not None and any(c.name == share.name for c in cols):
-        parts.append(f"{_esc(share.unit)} refers to {s.torque_limit:g} {_esc(s.torque_unit)}.")
+        if any(ch.status == "applied" for ch in data.changes):
+            parts.append(
+                f"{_esc(share.unit)} refers to the maximum in force for each {s.noun} (it was "
+                "changed during the session: see below)."
+            )
+        else:
+            parts.append(f"{_esc(share.unit)} refers to {s.torque_limit:g} {_esc(s.torque_unit)}.")
     return " ".join(parts)
 
 
@@ -320,6 +360,7 @@ def session_report(data: SessionData) -> bytes:
         _trial_table(data, clinical, st)
         if data.trials
         else Paragraph(f"No {noun} was stored.", st["body"]),
+        *_changes(data, st),
     ]
     if data.trials and len(advanced) > 1:
         story += [

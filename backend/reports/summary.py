@@ -183,12 +183,19 @@ def summarise(data: SessionData) -> Summary:
     if share is not None:
         pct = [v for v in (t.number(share.name) for t in assisted) if v is not None]
         mean_pct = float(np.mean(pct)) if pct else None
+        changed = [ch for ch in data.changes if ch.status == "applied"]
         if mean_pct is not None:
+            maximum = (
+                f"the maximum in force for each {noun}"
+                if changed
+                else f"its maximum ({data.session.torque_limit:.1f} {data.session.torque_unit})"
+            )
             out.append(
-                f"The device assisted with on average {mean_pct:.1f} % of its maximum "
-                f"({data.session.torque_limit:.1f} {data.session.torque_unit}) over the "
+                f"The device assisted with on average {mean_pct:.1f} % of {maximum} over the "
                 f"{len(pct)} assisted {noun}s."
             )
+        for ch in changed:
+            out.append(f"The {ch.label.lower()} was changed during the session: {ch.words}.")
     forces = [
         f"{c.label.lower()} {amount(m, c)}"
         for c in r.assistance

@@ -4,9 +4,9 @@ One ``multiprocessing`` pipe per session, typed messages both ways (no tuples, n
 
 - service -> worker: :class:`Heartbeat` (>= 10 Hz; it also says how many of the worker's
   messages the service has stored), :class:`Pause`, :class:`Resume`, :class:`Stop`,
-  :class:`ProtectiveStop`. The e-stop does not travel here: it is a word of shared memory the
-  loop reads every tick (``backend.runtime.pacing.SharedEstop``), so no queued message is ahead
-  of it.
+  :class:`ProtectiveStop`, :class:`ChangeSetting`. The e-stop does not travel here: it is a
+  word of shared memory the loop reads every tick (``backend.runtime.pacing.SharedEstop``), so
+  no queued message is ahead of it.
 - worker -> service: :class:`Delivery` (one of the loop's messages, ``backend.sim.messages``,
   numbered from 1) and :class:`WorkerBeat` (every 50 ms: pacing and e-stop figures).
 
@@ -117,7 +117,17 @@ class ProtectiveStop:
     reason: str
 
 
-Command = Heartbeat | Pause | Resume | Stop | ProtectiveStop
+@dataclass(frozen=True, slots=True)
+class ChangeSetting:
+    """The therapist changed a setting for the trials to come (``change_id``: the stored
+    request); the loop takes it between trials and says so with a ``SettingApplied``."""
+
+    change_id: int
+    name: str
+    value: float
+
+
+Command = Heartbeat | Pause | Resume | Stop | ProtectiveStop | ChangeSetting
 
 
 # -- worker -> service ---------------------------------------------------------------------

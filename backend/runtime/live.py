@@ -25,7 +25,7 @@ from typing import Any
 import rerun as rr
 
 from backend.devices.registry import device_of_task
-from backend.sim.messages import Event
+from backend.sim.messages import Event, SettingApplied
 from backend.sim.results import TrialRecord
 from backend.viz import recording as viz
 
@@ -74,6 +74,11 @@ class SessionRecording:
 
     def event(self, ev: Event) -> None:
         self._guard("an event", viz.log_event, asdict(ev))
+
+    def setting(self, applied: SettingApplied) -> None:
+        """A setting changed between trials: what the view draws follows it (the limit)."""
+        if self.view is not None and applied.refused is None:
+            self.view = self.view.changed(applied.name, applied.new)
 
     def trial(self, rec: TrialRecord) -> None:
         """A finished trial or lap, as the device's view shows it (a trial's FA, a lap's

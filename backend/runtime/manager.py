@@ -47,6 +47,7 @@ from backend.runtime.channel import (
     WORKER_BUSY_GRACE_S,
     WORKER_SILENCE_S,
     WORKER_START_TIMEOUT_S,
+    ChangeSetting,
     Command,
     Delivery,
     Heartbeat,
@@ -62,12 +63,20 @@ from backend.runtime.channel import (
 from backend.runtime.live import LiveViews, SessionRecording
 from backend.runtime.pacing import Pacer, SharedEstop, speed_factor
 from backend.runtime.procstate import BusyGrace
-from backend.runtime.relay import Action, CommandRelay, RelayedCommand
+from backend.runtime.relay import Action, CommandRelay, RelayedCommand, SettingPayload
 from backend.runtime.spool import read_spool, spools
 from backend.runtime.units import UnitLocks
 from backend.runtime.writer import SessionWriter, import_spool
-from backend.sim.loop import StopFlag
-from backend.sim.messages import Chunk, End, Event, Message, StatusChange, TrialDone
+from backend.sim.loop import SettingChange, SettingsBox, StopFlag
+from backend.sim.messages import (
+    Chunk,
+    End,
+    Event,
+    Message,
+    SettingApplied,
+    StatusChange,
+    TrialDone,
+)
 from backend.sim.results import TrialRecord
 from backend.viz.recording import STATE_NAMES
 
@@ -193,13 +202,19 @@ def follow(live: LiveStatus, spec: DeviceSpec, msg: Message) -> None:
                     live.latest_force_n = reading.force_n
                 live.assist = reading.engaged
         case Event():
-            live.state = msg.to_state
-            live.state_since_s = live.t_s = msg.t
+            live.t_s = msg.t
             live.trial = msg.trial
             if msg.tau_aan_nm is not None:
                 live.tau_aan_nm = msg.tau_aan_nm
-            if msg.to_state != msg.from_state:  # a new state: its own onset (or none)
+            if msg.to_state != msg.from_state or msg.to_state != live.state:
+                # a new state: its own time and its own onset (or none)
+                live.state = msg.to_state
+                live.state_since_s = msg.t
                 live.assist_after_s = msg.assist_after_s
+            else:
+                # within the state (seed 1 Table 5's intra-state jump): the phase's onset has
+                # come, the state's time goes on (a countdown must not start again here)
+                live.assist_after_s = None
         case TrialDone(record=rec):
             values = result_values(rec.result)
             fa = values.get("fa")
@@ -292,6 +307,10 @@ class SessionRun:
         """Ask the loop for a protective stop (it holds until the operator resumes or ends)."""
         raise NotImplementedError
 
+    def change_setting(self, change_id: int, name: str, value: float) -> None:
+        """Hand the loop a setting change for the trials to come (taken between trials)."""
+        raise NotImplementedError
+
 
 class ThreadSessionRun(SessionRun, worker_module.SessionPlayer):
     """The loop as a thread of the service (``SESSION_RUNTIME=thread``), and its writer."""
@@ -311,6 +330,7 @@ class ThreadSessionRun(SessionRun, worker_module.SessionPlayer):
     ) -> None:
         super().__init__(session_id, config, unit)
         self.flag = StopFlag()
+        self.settings = SettingsBox()
         # the e-stop as a word too (in this process's memory): the pacer puts it back into the
         # flag every tick, whatever another thread wrote there meanwhile
         self._estop = SharedEstop()
@@ -389,6 +409,9 @@ class ThreadSessionRun(SessionRun, worker_module.SessionPlayer):
     def _on_trial(self, rec: TrialRecord) -> None:
         self._offer(TrialDone(rec))
 
+    def _on_setting(self, applied: SettingApplied) -> None:
+        self._offer(applied)
+
     def _on_protective_stop(self, reason: str) -> bool:
         """The device holds (simulated time stands still) until the operator resumes or ends."""
         self.pacer.pause()
@@ -433,6 +456,9 @@ class ThreadSessionRun(SessionRun, worker_module.SessionPlayer):
 
     def protective(self, reason: str) -> None:
         self.flag.protective(reason)
+
+    def change_setting(self, change_id: int, name: str, value: float) -> None:
+        self.settings.ask(SettingChange(change_id, name, value))
 
 
 _context_lock = threading.Lock()
@@ -726,6 +752,9 @@ class ProcessSessionRun(SessionRun):
 
     def protective(self, reason: str) -> None:
         self._command(ProtectiveStop(reason))
+
+    def change_setting(self, change_id: int, name: str, value: float) -> None:
+        self._command(ChangeSetting(change_id, name, value))
 
 
 class SessionManager:
@@ -1034,7 +1063,13 @@ class SessionManager:
             )
             db.commit()
 
-    def _elsewhere(self, session_id: int, action: Action, who: str) -> SessionRun | None:
+    def _elsewhere(
+        self,
+        session_id: int,
+        action: Action,
+        who: str,
+        setting: SettingPayload | None = None,
+    ) -> SessionRun | None:
         """The local run of the session, or None when the command was relayed to the instance
         that runs it (``RunsElsewhereError`` without a relay)."""
         try:
@@ -1042,7 +1077,7 @@ class SessionManager:
         except RunsElsewhereError:
             if self.relay is None:
                 raise
-            self.relay.send(RelayedCommand(session_id, action, who, self.relay.instance))
+            self.relay.send(RelayedCommand(session_id, action, who, self.relay.instance, setting))
             return None
 
     def take_relayed(self, command: RelayedCommand) -> None:
@@ -1080,6 +1115,10 @@ class SessionManager:
                 if run.paused:
                     self._set_status(command.session_id, "running")
                     run.resume()
+            case "change":
+                st = command.setting
+                if st is not None:
+                    run.change_setting(st.change_id, st.name, st.value)
 
     def pause(self, session_id: int, who: str = "operator") -> None:
         run = self._elsewhere(session_id, "pause", who)
@@ -1098,6 +1137,16 @@ class SessionManager:
             raise SessionStateError(f"session {session_id} is not paused")
         self._set_status(session_id, "running")
         run.resume()
+
+    def change_setting(
+        self, session_id: int, change_id: int, name: str, value: float, who: str = "operator"
+    ) -> None:
+        """A setting for the trials to come (the stored request ``change_id``): here, or
+        relayed to the instance that runs the session; the loop takes it between trials."""
+        setting = SettingPayload(change_id, name, value)
+        run = self._elsewhere(session_id, "change", who, setting)
+        if run is not None:
+            run.change_setting(change_id, name, value)
 
     def stop(self, session_id: int, who: str = "operator") -> None:
         run = self._elsewhere(session_id, "stop", who)

@@ -2,7 +2,8 @@
 
 Several instances may share one PostgreSQL database (docs/operations.md). A session runs on the
 instance that started it (its device worker is a child of that instance), but a therapist's
-request - a stop, a pause, an e-stop - may reach any instance. The instance that receives it
+request - a stop, a pause, an e-stop, a setting for the trials to come - may reach any
+instance. The instance that receives it
 and does not run the session sends it on with ``NOTIFY`` on one channel; every instance listens
 on that channel on a connection of its own and carries out the commands for the sessions it
 runs. The e-stop then takes the same path as a local one (the shared-memory word of the worker)
@@ -25,8 +26,17 @@ from sqlalchemy.engine import make_url
 log = logging.getLogger(__name__)
 
 CHANNEL = "reachassist_session_commands"
-Action = Literal["pause", "resume", "stop", "estop"]
-ACTIONS: tuple[Action, ...] = ("pause", "resume", "stop", "estop")
+Action = Literal["pause", "resume", "stop", "estop", "change"]
+ACTIONS: tuple[Action, ...] = ("pause", "resume", "stop", "estop", "change")
+
+
+@dataclass(frozen=True)
+class SettingPayload:
+    """A ``change``'s setting: the stored request, the parameter and its new value."""
+
+    change_id: int
+    name: str
+    value: float
 
 
 @dataclass(frozen=True)
@@ -35,6 +45,7 @@ class RelayedCommand:
     action: Action
     who: str  # the user who asked (an e-stop's "stopped by")
     sender: str  # the instance that received the request
+    setting: SettingPayload | None = None  # a "change" only
 
     def payload(self) -> str:
         return json.dumps(asdict(self))
@@ -45,7 +56,16 @@ class RelayedCommand:
         action = d["action"]
         if action not in ACTIONS:
             raise ValueError(f"unknown action {action!r}")
-        return cls(int(d["session_id"]), action, str(d["who"])[:254], str(d["sender"])[:200])
+        setting = None
+        if action == "change":
+            st = d["setting"]
+            value = st["value"]
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError("a change's value must be a number")
+            setting = SettingPayload(int(st["change_id"]), str(st["name"])[:40], float(value))
+        return cls(
+            int(d["session_id"]), action, str(d["who"])[:254], str(d["sender"])[:200], setting
+        )
 
 
 class CommandRelay:

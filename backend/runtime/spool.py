@@ -21,7 +21,15 @@ from typing import Any
 import numpy as np
 
 from backend.devices.declare import result_values
-from backend.sim.messages import Chunk, End, Event, Message, StatusChange, TrialDone
+from backend.sim.messages import (
+    Chunk,
+    End,
+    Event,
+    Message,
+    SettingApplied,
+    StatusChange,
+    TrialDone,
+)
 
 FORMAT = "reachassist-spool-1"
 
@@ -41,7 +49,7 @@ class StoredTrial:
 
 
 #: what a spool holds, in order (a TrialDone is kept as its StoredTrial)
-Spooled = Chunk | Event | StoredTrial | StatusChange | End
+Spooled = Chunk | Event | StoredTrial | SettingApplied | StatusChange | End
 
 
 @dataclass(frozen=True)
@@ -83,6 +91,8 @@ def _line(item: Message | Spooled) -> dict[str, Any]:
             return {"type": "trial", **asdict(StoredTrial.of(item))}
         case StoredTrial():
             return {"type": "trial", **asdict(item)}
+        case SettingApplied():
+            return {"type": "setting", **asdict(item)}
         case StatusChange(status=status, reason=reason):
             return {"type": "status", "status": status, "reason": reason}
         case End(status=status, reason=reason):
@@ -101,6 +111,8 @@ def _item(d: dict[str, Any]) -> Spooled:
         return Event(**d)
     if kind == "trial":
         return StoredTrial(int(d["index"]), float(d["t_start"]), dict(d["values"]))
+    if kind == "setting":
+        return SettingApplied(**d)
     if kind == "status":
         return StatusChange(str(d["status"]), d["reason"])
     if kind == "end":

@@ -41,6 +41,7 @@ from backend.devices.registry import devices
 from backend.runtime.channel import (
     HEARTBEAT_PERIOD_S,
     SERVICE_BUSY_GRACE_S,
+    ChangeSetting,
     Command,
     Delivery,
     Heartbeat,
@@ -58,8 +59,16 @@ from backend.runtime.pacing import Pacer, SharedEstop, speed_factor
 from backend.runtime.procstate import BusyGrace
 from backend.runtime.spool import SpoolHeader, write_spool
 from backend.sim import signal_codec
-from backend.sim.loop import LoopHooks, StopFlag
-from backend.sim.messages import Chunk, End, Event, Message, StatusChange, TrialDone
+from backend.sim.loop import LoopHooks, SettingChange, SettingsBox, StopFlag
+from backend.sim.messages import (
+    Chunk,
+    End,
+    Event,
+    Message,
+    SettingApplied,
+    StatusChange,
+    TrialDone,
+)
 from backend.sim.results import TrialRecord
 
 log = logging.getLogger(__name__)
@@ -84,6 +93,8 @@ class SessionPlayer:
 
     pacer: Pacer
     flag: StopFlag
+    #: the therapist's setting changes, taken by the loop between trials
+    settings: SettingsBox
 
     def _sink(self, trial_index: int, block: dict) -> bool:  # type: ignore[type-arg]
         raise NotImplementedError
@@ -97,6 +108,9 @@ class SessionPlayer:
     def _on_protective_stop(self, reason: str) -> bool:
         raise NotImplementedError
 
+    def _on_setting(self, applied: SettingApplied) -> None:
+        raise NotImplementedError
+
     def play(self, config: SessionConfig) -> tuple[str, str | None]:
         """Play the protocol through this player's hooks; its end: the session's status and why.
         A protective stop ends ``stopped`` with its reason, a failure ``failed``."""
@@ -107,6 +121,8 @@ class SessionPlayer:
             on_event=self._on_event,
             on_trial=self._on_trial,
             on_protective_stop=self._on_protective_stop,
+            settings=self.settings,
+            on_setting=self._on_setting,
         )
         c = config
         try:
@@ -194,6 +210,7 @@ class Worker(SessionPlayer):
         self.args = args
         self.conn = conn
         self.flag = StopFlag()
+        self.settings = SettingsBox()
         self.estop = estop
         self.pacer = Pacer(speed_factor(args.config.speed), self.flag, estop)
         self.outbox = Outbox(args.window, self._ending)
@@ -229,6 +246,10 @@ class Worker(SessionPlayer):
 
     def _on_trial(self, rec: TrialRecord) -> None:
         if not self.outbox.put(TrialDone(rec), self._wait_s):
+            self.flag.protective("the service fell behind storing the session (window full)")
+
+    def _on_setting(self, applied: SettingApplied) -> None:
+        if not self.outbox.put(applied, self._wait_s):
             self.flag.protective("the service fell behind storing the session (window full)")
 
     def _on_protective_stop(self, reason: str) -> bool:
@@ -313,6 +334,8 @@ class Worker(SessionPlayer):
                 self.outbox.wake()
             case ProtectiveStop(reason=reason):
                 self.flag.protective(reason)
+            case ChangeSetting(change_id=cid, name=name, value=value):
+                self.settings.ask(SettingChange(cid, name, value))
 
     def _listen(self) -> None:
         timeout = self.args.heartbeat_timeout_s

@@ -25,12 +25,20 @@ from sqlalchemy.orm import Session as OrmSession
 from sqlalchemy.orm import sessionmaker
 
 from backend.devices.kinds import SessionStatus
-from backend.models import Session, SignalChunk, Trial, TrialEvent, utcnow
+from backend.models import Session, SessionChange, SignalChunk, Trial, TrialEvent, utcnow
 from backend.runtime.channel import SessionConfig
 from backend.runtime.live import LiveViews, SessionRecording
 from backend.runtime.spool import Spool, StoredTrial
 from backend.sim import signal_codec
-from backend.sim.messages import Chunk, End, Event, Message, StatusChange, TrialDone
+from backend.sim.messages import (
+    Chunk,
+    End,
+    Event,
+    Message,
+    SettingApplied,
+    StatusChange,
+    TrialDone,
+)
 
 log = logging.getLogger(__name__)
 
@@ -121,6 +129,35 @@ def store_trial(db: OrmSession, rows: TrialRows, trial: StoredTrial) -> None:
     row.measures = values
 
 
+def store_setting(db: OrmSession, session_id: int, applied: SettingApplied) -> bool:
+    """What the loop did with a setting change asked for (stored once: a spool may repeat
+    it); False when the change was not waiting for it."""
+    values: dict[str, object] = {"from_trial": applied.from_trial, "t_s": applied.t}
+    if applied.refused is None:
+        values |= {"status": "applied", "old_value": applied.old, "applied_at": utcnow()}
+    else:
+        values |= {"status": "refused", "reason": applied.refused[:500]}
+    done = db.execute(
+        update(SessionChange)
+        .where(
+            SessionChange.id == applied.change_id,
+            SessionChange.session_id == session_id,
+            SessionChange.status == "asked",
+        )
+        .values(**values)
+    )
+    return bool(getattr(done, "rowcount", 0))
+
+
+def close_changes(db: OrmSession, session_id: int) -> None:
+    """The session has ended: a change still waiting for a trial's end was never taken."""
+    db.execute(
+        update(SessionChange)
+        .where(SessionChange.session_id == session_id, SessionChange.status == "asked")
+        .values(status="not_applied", reason="the session ended before the change could apply")
+    )
+
+
 def store_status(
     db: OrmSession, session_id: int, status: str, reason: str | None, *, end: bool = False
 ) -> None:
@@ -129,6 +166,7 @@ def store_status(
     stmt = update(Session).where(Session.id == session_id)
     if end:
         values["ended_at"] = utcnow()
+        close_changes(db, session_id)
     else:
         stmt = stmt.where(Session.status.in_(ACTIVE))
     db.execute(stmt.values(**values))
@@ -233,6 +271,8 @@ class SessionWriter:
                             store_chunk(db, self.rows, item)
                         case TrialDone():
                             store_trial(db, self.rows, StoredTrial.of(item))
+                        case SettingApplied():
+                            store_setting(db, self.session_id, item)
                         case StatusChange(status=status, reason=reason):
                             store_status(db, self.session_id, status, reason)
                 db.commit()
@@ -273,6 +313,8 @@ class SessionWriter:
                     rec.event(item)
                 case TrialDone(record=record):
                     rec.trial(record)
+                case SettingApplied():
+                    rec.setting(item)
             k += 1
 
     def close_recording(self) -> None:
@@ -327,6 +369,8 @@ def import_spool(factory: sessionmaker[OrmSession], spool: Spool, config: Sessio
                     if trial is not None and trial.kind == "in_progress":
                         store_trial(db, rows, item)
                         added += 1
+                case SettingApplied():
+                    added += store_setting(db, sid, item)
                 case _:
                     pass
         h = spool.header
@@ -340,5 +384,6 @@ def import_spool(factory: sessionmaker[OrmSession], spool: Spool, config: Sessio
             .where(Session.id == sid, Session.status.in_(ACTIVE))
             .values(status="interrupted", status_reason=reason, ended_at=utcnow())
         )
+        close_changes(db, sid)
         db.commit()
     return added

@@ -58,8 +58,9 @@ class SessionPublic(BaseModel):
         "session was run with a different virtual patient)"
     )
     assistance_max: float | None = Field(
-        description="the most assistance the session could give (tau0, the force limit): what "
-        '"% of max" refers to'
+        description="the most assistance the session could give (tau0, the force limit), or "
+        'the highest maximum the therapist set between trials; a trial\'s "% of max" is of '
+        "the maximum in force for it"
     )
     assistance_unit: str = Field(description="the unit of assistance_max: N·m, N")
     seed: int
@@ -71,3 +72,43 @@ class SessionPublic(BaseModel):
     created_at: datetime
     started_at: datetime | None
     ended_at: datetime | None
+
+
+class SettingChangeCreate(InputModel):
+    """A setting changed for the trials still to come (the maximum assistance): the loop takes
+    it once the trial under way, if any, has ended."""
+
+    name: str = Field(
+        min_length=1,
+        max_length=40,
+        description="a parameter the device declares as changeable between trials (tau0)",
+    )
+    value: float = Field(
+        strict=True, allow_inf_nan=False, description="the new value, in the API's unit"
+    )
+
+
+ChangeStatus = Literal["asked", "applied", "refused", "not_applied"]
+
+
+class SessionChangePublic(BaseModel):
+    """A setting the therapist changed during the session, and what became of it."""
+
+    id: int
+    session_id: int
+    name: str
+    label: str = Field(description="the setting in a therapist's words")
+    unit: str
+    old_value: float | None = Field(description="its value before (once applied)")
+    new_value: float
+    status: ChangeStatus = Field(
+        description="asked: waits for the trial under way to end; applied: holds from "
+        "from_trial on; refused: see reason; not_applied: the session ended first"
+    )
+    words: str = Field(description="what became of it, in words")
+    reason: str | None
+    from_trial: int | None = Field(description="the first trial it holds for")
+    t_s: float | None = Field(description="the session's time when it was taken (s)")
+    requested_by: str = Field(description="who changed it (name, else e-mail)")
+    requested_at: datetime
+    applied_at: datetime | None

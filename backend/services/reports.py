@@ -13,6 +13,7 @@ from sqlalchemy.orm import Session as Db
 from backend.models import ClinicalAssessment, Patient, Session, Trial, User
 from backend.reports.data import (
     AssessmentRow,
+    ChangeRow,
     PatientInfo,
     PatientProgress,
     SessionData,
@@ -27,7 +28,7 @@ from backend.reports.summary import headline_mean
 from backend.schemas.assessment import MAX_SCORE
 from backend.services.assessments import in_force
 from backend.services.patients import get_patient
-from backend.services.sessions import assistance_limit, get_session, virtual_patient_of
+from backend.services.sessions import get_session, highest_limit, list_changes, virtual_patient_of
 from backend.services.trials import signal_units, trial_signals, trials_of, trials_of_patient
 
 PLOT_POINTS = 3000  # the representative trial's signals are decimated to about this many
@@ -61,7 +62,7 @@ def _trial(t: Trial) -> TrialRow:
 
 
 def _info(db: Db, s: Session) -> SessionInfo:
-    limit, unit = assistance_limit(s)
+    limit, unit = highest_limit(db, s)
     return SessionInfo(
         id=s.id,
         device=s.device,
@@ -148,6 +149,10 @@ def session_data(db: Db, user: User, session_id: int, *, signals: bool = True) -
         previous_mean=prev_mean,
         previous_session_id=prev_id,
         generated_at=datetime.now(UTC),
+        changes=[
+            ChangeRow(c.label, c.words, c.requested_by, c.requested_at, c.from_trial, c.status)
+            for c in list_changes(db, s)
+        ],
     )
 
 

@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session as Db
 
 from backend.devices.kinds import Controller, Device, SessionStatus, Task
 from backend.devices.registry import DeviceSpec
-from backend.models import Patient, Session, SimProfile, User
-from backend.schemas.session import SessionCreate, SessionPublic
+from backend.models import Patient, Session, SessionChange, SimProfile, User
+from backend.schemas.session import (
+    SessionChangePublic,
+    SessionCreate,
+    SessionPublic,
+    SettingChangeCreate,
+)
 from backend.services.errors import NotFoundError, Refusal
 from backend.services.patients import get_patient, get_writable_patient
 
@@ -138,9 +143,29 @@ def assistance_limit(s: Session) -> tuple[float, str]:
     return float(value or 0.0), f.info.unit if f is not None else ""
 
 
+def highest_limit(db: Db, s: Session) -> tuple[float, str]:
+    """The most assistance the device could give at any time of the session: its maximum, or
+    a higher one the therapist set between trials (what an honest assistance axis runs to)."""
+    from backend.devices.registry import device
+
+    limit, unit = assistance_limit(s)
+    name = device(s.device).report.limit_param
+    if name is not None and limit:
+        raised = db.scalar(
+            select(func.max(SessionChange.new_value)).where(
+                SessionChange.session_id == s.id,
+                SessionChange.name == name,
+                SessionChange.status == "applied",
+            )
+        )
+        if raised is not None and raised > limit:
+            limit = float(raised)
+    return limit, unit
+
+
 def public(db: Db, row: Session) -> SessionPublic:
     patient = db.get(Patient, row.patient_id)  # from the identity map after the first
-    limit, unit = assistance_limit(row)
+    limit, unit = highest_limit(db, row)
     return SessionPublic(
         id=row.id,
         patient_id=row.patient_id,
@@ -167,3 +192,103 @@ def public(db: Db, row: Session) -> SessionPublic:
         started_at=row.started_at,
         ended_at=row.ended_at,
     )
+
+
+class SessionNotActiveError(ValueError):
+    """The session is not running or paused: nothing of it can change now."""
+
+
+def ask_setting_change(
+    db: Db, user: User, row: Session, data: SettingChangeCreate
+) -> SessionChange:
+    """Store a setting change for the trials to come (checked as a new session's setting would
+    be: the device must declare it changeable between trials, the value within its bounds);
+    the caller hands it to the session's loop. Raises :class:`InvalidSessionError` (the
+    setting) or :class:`SessionNotActiveError`."""
+    from backend.devices.declare import ProtocolError
+    from backend.devices.registry import device
+
+    if row.status == SessionStatus.CONFIGURED:
+        raise SessionNotActiveError(
+            f"session {row.id} has not started: its settings change between trials once it runs"
+        )
+    if row.status not in ACTIVE_STATUSES:
+        raise SessionNotActiveError(
+            f"session {row.id} is {SessionStatus(row.status).words}: its settings no longer change"
+        )
+    spec = device(row.device)
+    try:
+        params = spec.params.parse(row.task, row.params, trials=row.trials)
+        new = params.changed(row.task, data.name, data.value, trials=row.trials)
+    except ProtocolError as exc:
+        raise InvalidSessionError(str(exc)) from None
+    change = SessionChange(
+        session_id=row.id,
+        name=data.name,
+        new_value=float(getattr(new, data.name)),
+        requested_by_id=user.id,
+    )
+    db.add(change)
+    db.flush()
+    return change
+
+
+def refuse_change(change: SessionChange, reason: str) -> None:
+    change.status = "refused"
+    change.reason = reason[:500]
+
+
+def _change_words(c: SessionChange, unit: str, session_active: bool) -> tuple[str, str]:
+    """(status, words): a change still waiting when its session has ended was never taken."""
+    status = c.status
+    if status == "asked" and not session_active:
+        status = "not_applied"
+    value = f"{c.new_value:g} {unit}".strip()
+    match status:
+        case "applied":
+            before = f"{c.old_value:g} {unit}".strip() if c.old_value is not None else "?"
+            return status, f"{before} → {value} from trial {c.from_trial}"
+        case "refused":
+            return status, f"{value} refused: {c.reason or 'no reason given'}"
+        case "not_applied":
+            return status, f"{value} not applied: the session ended before the trial did"
+    return status, f"{value} from the next trial (once the trial under way has ended)"
+
+
+def list_changes(db: Db, row: Session) -> list[SessionChangePublic]:
+    """The setting changes of a session, oldest first, in words."""
+    from backend.devices.registry import device
+
+    infos = device(row.device).params.infos(row.task)
+    rows = db.scalars(
+        select(SessionChange)
+        .where(SessionChange.session_id == row.id)
+        .order_by(SessionChange.requested_at, SessionChange.id)
+    ).all()
+    active = row.status in ACTIVE_STATUSES
+    out = []
+    for c in rows:
+        info = infos.get(c.name)
+        unit = info.unit if info is not None else ""
+        status, words = _change_words(c, unit, active)
+        who = db.get(User, c.requested_by_id)
+        out.append(
+            SessionChangePublic(
+                id=c.id,
+                session_id=row.id,
+                name=c.name,
+                label=info.label if info is not None else c.name,
+                unit=unit,
+                old_value=c.old_value,
+                new_value=c.new_value,
+                status=status,  # type: ignore[arg-type]
+                words=words,
+                reason=c.reason,
+                from_trial=c.from_trial,
+                t_s=c.t_s,
+                requested_by=(who.full_name or who.email) if who is not None else "",
+                requested_at=c.requested_at,
+                applied_at=c.applied_at,
+            )
+        )
+    return out

@@ -28,7 +28,7 @@ from backend.controller.fasf import (
     ranked_level,
 )
 from backend.controller.fasf_aan import FasfAanController, FasfAanParams
-from backend.devices.declare import SignalSpec
+from backend.devices.declare import ParamSet, SignalSpec
 from backend.sim.loop import LoopTask, Measurement, Plant
 from backend.sim.messages import Event
 from backend.sim.params import ExoParams
@@ -76,10 +76,12 @@ class ExoPatientCue(Protocol):
 class ExoPlant(Plant):
     """The exoskeleton seam: a :class:`Plant` with two joints (shoulder, elbow), the index of the
     task's joint, its mechanical ranges, what each servo delivered last step and the patient's
-    own torque (recorded, not used by any controller)."""
+    own torque (recorded, not used by any controller). ``tau0`` is the session's maximum
+    assistance, which the virtual patient feels as help to come."""
 
     task_index: int
     ranges: tuple[tuple[float, float], ...]
+    tau0: float
 
     def applied_torque(self) -> tuple[float, ...]:
         raise NotImplementedError
@@ -105,6 +107,10 @@ class ExoController:
     def end_trial(self, score: FAScore) -> None:
         raise NotImplementedError
 
+    def set_tau0(self, tau0: float) -> None:
+        """The maximum assistance for the trials to come (a controller that gives none ignores
+        it; the safety envelope's limit follows it all the same)."""
+
 
 class FasfController(ExoController):
     """FASF-AAN or ranked AAN (``backend.controller.fasf_aan``)."""
@@ -122,6 +128,9 @@ class FasfController(ExoController):
 
     def end_trial(self, score: FAScore) -> None:
         self.tau_aan = self.inner.end_trial(score)
+
+    def set_tau0(self, tau0: float) -> None:
+        self.tau_aan = self.inner.set_tau0(tau0)
 
 
 class PassiveController(ExoController):
@@ -285,6 +294,15 @@ class ExoTrials(LoopTask):
 
     def idle(self) -> None:
         self._out = None
+
+    def between_trials(self) -> bool:
+        return self.state_code == 0  # Q0: at rest, before a trial or between two
+
+    def adjust(self, params: ParamSet) -> None:
+        assert isinstance(params, ExoParams)
+        self.tau0 = params.tau0
+        self.ctrl.set_tau0(params.tau0)
+        self.plant.tau0 = params.tau0
 
     def observe(self, t: float, meas: Measurement, cmd: tuple[float, ...]) -> None:
         out = self._out

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import time
 from array import array
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Final
@@ -32,8 +33,9 @@ import numpy as np
 from mypy_extensions import mypyc_attr
 from numpy.typing import NDArray
 
+from backend.devices.declare import ParamSet
 from backend.safety import SafetyEnvelope, SafetyStop
-from backend.sim.messages import Event
+from backend.sim.messages import Event, SettingApplied
 from backend.sim.results import TrialRecord
 
 
@@ -68,6 +70,44 @@ class StopFlag:
             self.reason = ""
 
 
+class SettingChange:
+    """A setting the therapist asked to change for the trials to come (``change_id``: the
+    request as the service stored it)."""
+
+    __slots__ = ("change_id", "name", "value")
+
+    def __init__(self, change_id: int, name: str, value: float) -> None:
+        self.change_id = change_id
+        self.name = name
+        self.value = value
+
+
+class SettingsBox:
+    """The setting changes asked for while the loop runs (from another thread), in order; the
+    loop takes them between trials, never during one."""
+
+    __slots__ = ("_asked",)
+
+    def __init__(self) -> None:
+        self._asked: deque[SettingChange] = deque()
+
+    def ask(self, change: SettingChange) -> None:
+        self._asked.append(change)
+
+    @property
+    def waiting(self) -> bool:
+        return len(self._asked) > 0
+
+    def take(self) -> SettingChange | None:
+        try:
+            return self._asked.popleft()
+        except IndexError:
+            return None
+
+
+#: changes a setting for the trials to come; returns its value before (ValueError: refused)
+ApplySetting = Callable[[str, float], float]
+
 #: receives a trial's (or lap's) new samples, by trial or lap number; False if it cannot keep up
 Sink = Callable[[int, dict[str, NDArray[np.float64]]], bool]
 
@@ -89,6 +129,8 @@ class LoopHooks:
       Without it a protective stop ends the protocol. An emergency stop always ends it.
     - ``tick_budget_s``: a control tick (measure to hold) that takes longer is a protective stop
       (``None``: not timed).
+    - ``settings``: the therapist's setting changes (a :class:`SettingsBox`), taken between
+      trials; ``on_setting(applied)`` hears each as it is taken (or refused).
     """
 
     pace: Callable[[float], None] | None = None
@@ -100,6 +142,8 @@ class LoopHooks:
     on_progress: Callable[[int, int], None] | None = None
     on_protective_stop: Callable[[str], bool] | None = None
     tick_budget_s: float | None = None
+    settings: SettingsBox | None = None
+    on_setting: Callable[[SettingApplied], None] | None = None
 
 
 class Measurement:
@@ -248,6 +292,15 @@ class LoopTask:
         """End a trial when it is over; set ``done`` when the protocol is."""
         raise NotImplementedError
 
+    def between_trials(self) -> bool:
+        """No trial (or lap) is under way now: a setting may change for the ones to come."""
+        return False
+
+    def adjust(self, params: ParamSet) -> None:
+        """Take these parameters for the trials to come (a setting changed between trials);
+        ``ValueError``: this task takes no change."""
+        raise ValueError("this task's settings cannot change during a session")
+
     def finish_trial(self, rec: TrialRecord) -> None:
         """Hand a finished trial on: its last samples first, then the record itself."""
         hooks = self.hooks
@@ -274,9 +327,18 @@ class LoopOutcome:
         self.sim_time_s = sim_time_s
 
 
-def run(plant: Plant, task: LoopTask, envelope: SafetyEnvelope, hooks: LoopHooks) -> LoopOutcome:
-    """Play ``task`` on ``plant`` through ``envelope`` until it is done or stopped."""
+def run(
+    plant: Plant,
+    task: LoopTask,
+    envelope: SafetyEnvelope,
+    hooks: LoopHooks,
+    apply_setting: ApplySetting | None = None,
+) -> LoopOutcome:
+    """Play ``task`` on ``plant`` through ``envelope`` until it is done or stopped; the
+    therapist's setting changes (``hooks.settings``) go through ``apply_setting`` between
+    trials."""
     flag = hooks.stop
+    box = hooks.settings
     pace = hooks.pace
     sink = hooks.sink
     dt = task.period
@@ -297,6 +359,8 @@ def run(plant: Plant, task: LoopTask, envelope: SafetyEnvelope, hooks: LoopHooks
             elif flag.kind == "protective":
                 stop = envelope.protective_stop(t, flag.reason)
         stop = envelope.check(t, meas.stamp, meas.position, meas.velocity, meas.effort) or stop
+        if box is not None and box.waiting and task.between_trials():
+            _take_settings(box, task, apply_setting, hooks, t)
         ref = zero
         if stop is None:
             try:
@@ -331,6 +395,33 @@ def run(plant: Plant, task: LoopTask, envelope: SafetyEnvelope, hooks: LoopHooks
         rows.send(sink, task.key)  # a trial stopped part-way: what it recorded so far
     status, reason = _stop_status(stop, flag)
     return LoopOutcome(status, reason, plant.t)
+
+
+def _take_settings(
+    box: SettingsBox,
+    task: LoopTask,
+    apply_setting: ApplySetting | None,
+    hooks: LoopHooks,
+    t: float,
+) -> None:
+    """Take the changes asked for, in order, for the trials to come; each is told back."""
+    first = len(task.records) + 1
+    change = box.take()
+    while change is not None:
+        old: float | None = None
+        refused: str | None = None
+        if apply_setting is None:
+            refused = "this device's settings cannot change during a session"
+        else:
+            try:
+                old = apply_setting(change.name, change.value)
+            except ValueError as exc:
+                refused = str(exc)
+        if hooks.on_setting is not None:
+            hooks.on_setting(
+                SettingApplied(change.change_id, change.name, old, change.value, first, t, refused)
+            )
+        change = box.take()
 
 
 def _hold(

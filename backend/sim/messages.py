@@ -1,7 +1,8 @@
 """What the closed loop hands to whoever runs it, as typed messages (no tuples, no string tags).
 
-The loop's hooks receive :class:`Chunk` (new samples), :class:`Event` (an automaton transition)
-and a :class:`~backend.sim.results.TrialRecord` (a finished trial); the session runtime puts
+The loop's hooks receive :class:`Chunk` (new samples), :class:`Event` (an automaton transition),
+a :class:`~backend.sim.results.TrialRecord` (a finished trial) and :class:`SettingApplied` (a
+therapist's change taken between trials); the session runtime puts
 them, with :class:`TrialDone`, :class:`StatusChange` and :class:`End`, on its writer's queue and
 the writer dispatches them with ``match``.
 """
@@ -66,4 +67,19 @@ class End:
     reason: str | None
 
 
-Message = Chunk | Event | TrialDone | StatusChange | End
+@dataclass(frozen=True, slots=True)
+class SettingApplied:
+    """A setting the therapist changed during the session, as the loop took it between trials:
+    the change asked for (``change_id``), its value before and after, the first trial it holds
+    for, and the simulated time (s). ``refused``: why the loop did not take it (nothing changed)."""
+
+    change_id: int
+    name: str
+    old: float | None
+    new: float
+    from_trial: int
+    t: float
+    refused: str | None = None
+
+
+Message = Chunk | Event | TrialDone | SettingApplied | StatusChange | End

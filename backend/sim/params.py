@@ -45,12 +45,13 @@ class ExoParams(ParamSet):
         3.5,
         "Maximum assistance",
         "Torque given at functional ability 0 (seed 1 eq. 7); less is given as the patient "
-        "improves. The paper uses 3.5 N·m.",
+        "improves. The paper uses 3.5 N·m. It can be lowered or raised between trials.",
         group="assistance",
         unit="N·m",
         minimum=0.0,
         exclusive_minimum=True,
         maximum=EXO_DEVICE_LIMIT_NM,
+        between_trials=True,
     )
     k: float = param(
         1.0,

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -590,6 +590,10 @@ class ExoView:
     def write(self, path: str | Path, recording_id: str, trials: Iterable[TrialTrace]) -> Path:
         return write_exo_rrd(path, recording_id, self.geom, trials, tau0=self.tau0)
 
+    def changed(self, name: str, value: float) -> ExoView:
+        """The view once a setting changed between trials: the limit drawn is the new tau0."""
+        return replace(self, tau0=value) if name == "tau0" else self
+
     def result(
         self, rec: rr.RecordingStream, index: int, t_start: float, t_end: float, result: object
     ) -> None:
@@ -609,6 +613,10 @@ class CircleView:
 
     def start(self, rec: rr.RecordingStream) -> None:
         start_circle_recording(rec, self.geom, self.force_limit_n, self.r_s_m)
+
+    def changed(self, name: str, value: float) -> CircleView:
+        """No setting of the circle task changes during a session."""
+        return self
 
     def block(
         self, rec: rr.RecordingStream, s: Mapping[str, NDArray[np.float64]], offset: int

@@ -54,6 +54,8 @@ BODIES: dict[tuple[str, str], dict[str, Any]] = {
     ("PATCH", "/api/v1/users/{user_id}"): {"full_name": "Renamed by the suite"},
     # the spare user's patients (none) to the second spare
     ("POST", "/api/v1/users/{user_id}/patients/reassign"): {"to_user_id": "{spare2}"},
+    # the maximum assistance for the trials to come (409 for a session that is not running)
+    ("POST", "/api/v1/sessions/{session_id}/changes"): {"name": "tau0", "value": 2.0},
 }
 #: routes only an admin may use: a therapist gets 403 whatever the id
 ADMIN_ONLY = ("/api/v1/users",)

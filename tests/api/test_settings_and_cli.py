@@ -18,7 +18,7 @@ from backend.services.demo import DEMO_EMAIL, DEMO_PASSWORD
 from tests.serving import Server
 
 ROOT = Path(__file__).resolve().parents[2]
-HEAD = "0008_user_must_change_password"
+HEAD = "0009_session_change"
 
 
 def test_defaults_use_embedded_sqlite(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:

@@ -124,7 +124,9 @@ def test_the_live_page_says_when_assistance_starts(page: Page, server: Server) -
 
 
 def _countdown_from_the_socket(server: Server, sid: int, seconds: float) -> list[tuple[str, float]]:
-    """(state, seconds left) from the session's live socket while a phase waits for its onset."""
+    """(phase, seconds left) from the session's live socket while a phase waits for its onset;
+    a phase is its trial and state (the next trial's same state starts its own count, and at 10
+    Hz the socket may show no other state between the two)."""
     import json
 
     from websockets.sync.client import connect
@@ -139,5 +141,5 @@ def _countdown_from_the_socket(server: Server, sid: int, seconds: float) -> list
             m = json.loads(ws.recv(timeout=10))
             left = m.get("assist_starts_in_s")
             if left is not None:
-                out.append((str(m.get("state")), float(left)))
+                out.append((f"trial {m.get('trial')} {m.get('state')}", float(left)))
     return out

@@ -151,3 +151,21 @@ def test_when_an_instance_dies_its_unit_comes_free_and_its_session_is_interrupte
     r = pair.post(1, f"/sessions/{nxt}/start")
     assert r.status_code == 202, r.text
     assert pair.wait(1, nxt, {"completed", "failed"})["status"] == "completed"
+
+
+def test_a_change_of_the_maximum_on_the_other_instance_reaches_the_loop(pair: Pair) -> None:
+    """Asked of the instance that does not run the session: stored there, relayed, taken by the
+    device worker's loop between trials (over its pipe), and stored back by the writer."""
+    sid = pair.session(speed=4.0, trials=3, sim_profile="P12")
+    assert pair.post(0, f"/sessions/{sid}/start").status_code == 202
+    pair.wait(1, sid, {"running"})
+    r = pair.post(1, f"/sessions/{sid}/changes", json={"name": "tau0", "value": 2.0})
+    assert r.status_code == 202, r.text
+    pair.wait(0, sid, {"completed"}, timeout=120)
+    (change,) = pair.get(0, f"/sessions/{sid}/changes").json()
+    assert change["status"] == "applied", change
+    assert (change["old_value"], change["new_value"]) == (3.5, 2.0)
+    first = change["from_trial"]
+    trials = {t["index"]: t for t in pair.get(1, f"/sessions/{sid}/trials").json()}
+    for index in range(max(first, 2), 4):
+        assert trials[index]["tau_aan_nm"] == pytest.approx(2.0 * (1 - trials[index - 1]["fa"] / 4))

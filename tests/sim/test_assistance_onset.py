@@ -54,6 +54,11 @@ def test_the_live_status_counts_down_to_the_onset_and_stops_counting_when_assist
     assert live.snapshot()["assist_starts_in_s"] == pytest.approx(22.5)
     live.t_s = 170.0  # past the limit, before the jump is seen: 0, never negative
     assert live.snapshot()["assist_starts_in_s"] == 0.0
+    # the onset (Table 5's jump within the state), before a block has shown the assistance:
+    # the count does not start again, and the state keeps its time
+    follow(live, spec, Event(170.0, 2, "Q4", "Q4", "eps10"))
+    assert live.snapshot()["assist_starts_in_s"] is None
+    assert live.snapshot()["time_in_state_s"] == pytest.approx(70.0)
     live.assist = True  # assisting now: nothing to count
     assert live.snapshot()["assist_starts_in_s"] is None
     live.assist = False

@@ -37,6 +37,9 @@ class ParamField(BaseModel):
     display_factor: float = Field(
         description="shown value = value x display_factor (1: shown as stored)"
     )
+    between_trials: bool = Field(
+        False, description="the therapist may change it during a session, for the trials to come"
+    )
 
 
 class PresetOption(BaseModel):

@@ -1,4 +1,5 @@
-"""Sessions: configure, list, read, and start / pause / resume / stop / e-stop."""
+"""Sessions: configure, list, read, start / pause / resume / stop / e-stop, and change a
+setting for the trials to come (the maximum assistance between trials)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,12 @@ from sqlalchemy.orm import Session as Db
 from backend.api.deps import CurrentUser, SessionDep, record
 from backend.api.params import ActiveFilter, PatientFilter, SessionId
 from backend.models import User
-from backend.schemas.session import SessionCreate, SessionPublic
+from backend.schemas.session import (
+    SessionChangePublic,
+    SessionCreate,
+    SessionPublic,
+    SettingChangeCreate,
+)
 from backend.services import sessions as svc
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
@@ -192,3 +198,96 @@ def _command_route(action: Action) -> None:
 
 for _action in get_args(Action):
     _command_route(_action)
+
+
+@router.get(
+    "/{session_id}/changes",
+    response_model=list[SessionChangePublic],
+    responses={404: {"description": "no such session, or not one of yours"}},
+)
+def read_changes(
+    request: Request, db: SessionDep, user: CurrentUser, session_id: SessionId
+) -> list[SessionChangePublic]:
+    """The settings changed during the session, oldest first: who, when, before and after, and
+    from which trial each held."""
+    row = svc.get_session(db, user, session_id)
+    record(
+        request,
+        db,
+        user,
+        action="read_changes",
+        resource_type="session",
+        resource_id=str(row.id),
+    )
+    return svc.list_changes(db, row)
+
+
+@router.post(
+    "/{session_id}/changes",
+    response_model=SessionChangePublic,
+    status_code=status.HTTP_202_ACCEPTED,
+    responses={
+        404: {"description": "no such session, or not one of yours"},
+        409: {"description": "the session is not running or paused"},
+        422: {"description": "the setting cannot change during a session, or a bad value"},
+        429: {"description": "the device service is busy: retry after the given seconds"},
+    },
+)
+def change_setting(
+    request: Request,
+    db: SessionDep,
+    user: CurrentUser,
+    session_id: SessionId,
+    body: SettingChangeCreate,
+) -> SessionChangePublic:
+    """Change a setting for the trials still to come (the maximum assistance, ``tau0``). It
+    is checked as a new session's would be, stored at once, and taken by the control loop
+    when no trial is under way: between two trials, or at once while the arm rests. The
+    answer says which (``status`` ``asked`` until then; read ``GET .../changes``)."""
+    from backend.runtime.manager import ManagerBusyError, SessionStateError
+
+    row = svc.get_session(db, user, session_id)
+    detail: dict[str, object] = {"name": body.name, "value": body.value}
+
+    def audit(outcome: str = "ok") -> None:
+        record(
+            request,
+            db,
+            user,
+            action="change_setting",
+            resource_type="session",
+            resource_id=str(row.id),
+            outcome=outcome,
+            detail=detail,
+        )
+
+    try:
+        change = svc.ask_setting_change(db, user, row, body)
+    except (svc.InvalidSessionError, svc.SessionNotActiveError) as exc:
+        db.rollback()
+        audit("refused")
+        code = (
+            status.HTTP_409_CONFLICT
+            if isinstance(exc, svc.SessionNotActiveError)
+            else status.HTTP_422_UNPROCESSABLE_CONTENT
+        )
+        raise HTTPException(code, detail=str(exc)) from None
+    db.commit()  # stored before the loop can take it: its answer updates this row
+    detail["change_id"] = change.id
+    try:
+        request.app.state.sessions.change_setting(
+            row.id, change.id, change.name, change.new_value, who=user.email
+        )
+    except (SessionStateError, ManagerBusyError) as exc:
+        svc.refuse_change(change, str(exc))
+        busy = isinstance(exc, ManagerBusyError)
+        audit("busy" if busy else "refused")
+        if busy:
+            raise HTTPException(
+                status.HTTP_429_TOO_MANY_REQUESTS, detail=str(exc), headers={"Retry-After": "1"}
+            ) from None
+        raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
+    audit()
+    db.refresh(change)
+    db.refresh(row)
+    return next(c for c in svc.list_changes(db, row) if c.id == change.id)

@@ -12,6 +12,7 @@ export type Measure = Schemas["MeasurePublic"];
 export type ProtocolOption = Schemas["ProtocolOption"];
 export type ParamField = Schemas["ParamField"];
 export type Assessment = Schemas["AssessmentPublic"];
+export type SessionChange = Schemas["SessionChangePublic"];
 /** A virtual patient's id (the cohort's, as the API declares them). */
 export type CohortId = Schemas["ProfileOption"]["id"];
 

@@ -431,6 +431,34 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/v1/sessions/{session_id}/changes": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Read Changes
+         * @description The settings changed during the session, oldest first: who, when, before and after, and
+         *     from which trial each held.
+         */
+        get: operations["read_changes_api_v1_sessions__session_id__changes_get"];
+        put?: never;
+        /**
+         * Change Setting
+         * @description Change a setting for the trials still to come (the maximum assistance, ``tau0``). It
+         *     is checked as a new session's would be, stored at once, and taken by the control loop
+         *     when no trial is under way: between two trials, or at once while the arm rests. The
+         *     answer says which (``status`` ``asked`` until then; read ``GET .../changes``).
+         */
+        post: operations["change_setting_api_v1_sessions__session_id__changes_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/v1/sessions/{session_id}/estop": {
         parameters: {
             query?: never;
@@ -1344,6 +1372,12 @@ export interface components {
         /** ParamField */
         ParamField: {
             /**
+             * Between Trials
+             * @description the therapist may change it during a session, for the trials to come
+             * @default false
+             */
+            between_trials: boolean;
+            /**
              * Choice Words
              * @description each choice as a therapist reads it
              */
@@ -1758,6 +1792,67 @@ export interface components {
             /** Trials Min */
             trials_min: number;
         };
+        /**
+         * SessionChangePublic
+         * @description A setting the therapist changed during the session, and what became of it.
+         */
+        SessionChangePublic: {
+            /** Applied At */
+            applied_at: string | null;
+            /**
+             * From Trial
+             * @description the first trial it holds for
+             */
+            from_trial: number | null;
+            /** Id */
+            id: number;
+            /**
+             * Label
+             * @description the setting in a therapist's words
+             */
+            label: string;
+            /** Name */
+            name: string;
+            /** New Value */
+            new_value: number;
+            /**
+             * Old Value
+             * @description its value before (once applied)
+             */
+            old_value: number | null;
+            /** Reason */
+            reason: string | null;
+            /**
+             * Requested At
+             * Format: date-time
+             */
+            requested_at: string;
+            /**
+             * Requested By
+             * @description who changed it (name, else e-mail)
+             */
+            requested_by: string;
+            /** Session Id */
+            session_id: number;
+            /**
+             * Status
+             * @description asked: waits for the trial under way to end; applied: holds from from_trial on; refused: see reason; not_applied: the session ended first
+             * @enum {string}
+             */
+            status: "asked" | "applied" | "refused" | "not_applied";
+            /**
+             * T S
+             * @description the session's time when it was taken (s)
+             */
+            t_s: number | null;
+            /** Unit */
+            unit: string;
+            /**
+             * Words
+             * @description what became of it, in words
+             */
+            words: string;
+        };
         /** SessionCreate */
         SessionCreate: {
             controller: components["schemas"]["Controller"];
@@ -1839,7 +1934,7 @@ export interface components {
         SessionPublic: {
             /**
              * Assistance Max
-             * @description the most assistance the session could give (tau0, the force limit): what "% of max" refers to
+             * @description the most assistance the session could give (tau0, the force limit), or the highest maximum the therapist set between trials; a trial's "% of max" is of the maximum in force for it
              */
             assistance_max: number | null;
             /**
@@ -1945,6 +2040,23 @@ export interface components {
             sentences: string[];
             /** Session Id */
             session_id: number;
+        };
+        /**
+         * SettingChangeCreate
+         * @description A setting changed for the trials still to come (the maximum assistance): the loop takes
+         *     it once the trial under way, if any, has ended.
+         */
+        SettingChangeCreate: {
+            /**
+             * Name
+             * @description a parameter the device declares as changeable between trials (tau0)
+             */
+            name: string;
+            /**
+             * Value
+             * @description the new value, in the API's unit
+             */
+            value: number;
         };
         /**
          * Severity
@@ -4851,6 +4963,208 @@ export interface operations {
                 content: {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
+            };
+            /** @description the service is busy or its database unreachable: retry */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    read_changes_api_v1_sessions__session_id__changes_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description a session's id */
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SessionChangePublic"][];
+                };
+            };
+            /** @description the request body could not be parsed */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description no valid token: log in again */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the user may see the record but not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description no such session, or not one of yours */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description the request conflicts with the record's state */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request body is over the size limit */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the request is invalid: the message names the field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description too many requests: retry after the Retry-After header's seconds */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the service is busy or its database unreachable: retry */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    change_setting_api_v1_sessions__session_id__changes_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description a session's id */
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["SettingChangeCreate"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            202: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SessionChangePublic"];
+                };
+            };
+            /** @description the request body could not be parsed */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description no valid token: log in again */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the user may see the record but not do this */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description no such session, or not one of yours */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description the session is not running or paused */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description the request body is over the size limit */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description the setting cannot change during a session, or a bad value */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description the device service is busy: retry after the given seconds */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
             };
             /** @description the service is busy or its database unreachable: retry */
             503: {

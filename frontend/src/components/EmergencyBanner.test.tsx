@@ -1,4 +1,6 @@
-import { cleanup, fireEvent, render, screen, waitFor } from "@testing-library/react";
+import { QueryClient, QueryClientProvider } from "@tanstack/react-query";
+import { cleanup, fireEvent, render as renderDom, screen, waitFor } from "@testing-library/react";
+import type { ReactElement } from "react";
 import { MemoryRouter } from "react-router-dom";
 import { afterEach, describe, expect, it, vi } from "vitest";
 
@@ -17,6 +19,10 @@ vi.mock("../api/client", () => ({
 }));
 
 import { EmergencyBanner, isEstopKey } from "./EmergencyBanner";
+
+/** as the app mounts it: inside its query library's provider (a fresh cache per test) */
+const render = (ui: ReactElement) =>
+  renderDom(<QueryClientProvider client={new QueryClient()}>{ui}</QueryClientProvider>);
 
 const session = {
   id: 12,

@@ -1,8 +1,10 @@
 // The emergency stop that cannot be lost: mounted once for the whole app, it polls the signed-in
-// user's running or paused sessions (GET /sessions?active=true, every second) and shows each at
+// user's running or paused sessions (GET /sessions?active=true, every second, through the app's
+// query library) and shows each at
 // the top of every page with its own Emergency stop button. Esc and Ctrl+Shift+E e-stop them
 // from any page, whatever has the focus: one listener on window and one on document, both in the
 // capture phase (before any element can stop the event).
+import { useQuery } from "@tanstack/react-query";
 import { useCallback, useEffect, useRef, useState } from "react";
 import { Link, useLocation } from "react-router-dom";
 import { api, errorMessage, type Session } from "../api/client";
@@ -10,6 +12,8 @@ import { useAuth } from "../auth";
 import { STATUS_WORDS, TASK_WORDS } from "../lib/format";
 
 export const POLL_MS = 1000;
+/** the query of the signed-in user's running or paused sessions */
+export const ACTIVE_KEY = ["sessions", "active"] as const;
 export const ESTOP_KEYS = "Esc or Ctrl+Shift+E";
 
 /** Escape, or Ctrl+Shift+E (by key or by physical key, whatever the keyboard layout). */
@@ -27,40 +31,42 @@ export function EmergencyBanner() {
   const { user } = useAuth();
   const { pathname } = useLocation();
   const loggedIn = user != null;
-  const [sessions, setSessions] = useState<Session[]>([]);
+  // polled every second while signed in (and in a hidden tab too: a session runs on whatever
+  // the page shows); a failed poll keeps the last list shown, and polling goes on
+  const active = useQuery({
+    queryKey: ACTIVE_KEY,
+    queryFn: async () => {
+      const list = await activeSessions();
+      if (list === null) throw new Error("the active sessions could not be read");
+      return list;
+    },
+    enabled: loggedIn,
+    refetchInterval: POLL_MS,
+    refetchIntervalInBackground: true,
+    retry: false,
+  });
+  const sessions = loggedIn ? (active.data ?? []) : [];
   const shown = useRef<Session[]>([]); // what the key listener stops: what the banner shows
+  shown.current = sessions;
   const [sent, setSent] = useState<ReadonlySet<number>>(new Set());
   const [announcement, setAnnouncement] = useState("");
   const [error, setError] = useState<string | null>(null);
   const clearAnnouncement = useRef<ReturnType<typeof setTimeout> | undefined>(undefined);
 
-  const show = useCallback((list: Session[]) => {
-    shown.current = list;
-    setSessions(list);
-    setSent((old) => new Set([...old].filter((id) => list.some((s) => s.id === id))));
-  }, []);
+  // a session no longer shown is no longer "being stopped"
+  useEffect(() => {
+    setSent((old) => {
+      const kept = [...old].filter((id) => sessions.some((s) => s.id === id));
+      return kept.length === old.size ? old : new Set(kept);
+    });
+  }, [sessions]);
 
-  // poll every second while signed in (at once on each new page); nothing once logged out
+  // each new page polls at once
+  const { refetch } = active;
   // biome-ignore lint/correctness/useExhaustiveDependencies: a new page polls again at once
   useEffect(() => {
-    if (!loggedIn) {
-      show([]);
-      return;
-    }
-    let stopped = false;
-    let timer: ReturnType<typeof setTimeout> | undefined;
-    const tick = async () => {
-      const list = await activeSessions().catch(() => null);
-      if (stopped) return;
-      if (list) show(list);
-      timer = setTimeout(tick, POLL_MS);
-    };
-    void tick();
-    return () => {
-      stopped = true;
-      clearTimeout(timer);
-    };
-  }, [loggedIn, pathname, show]);
+    if (loggedIn) void refetch();
+  }, [pathname, loggedIn, refetch]);
 
   const estop = useCallback(async (ids: number[]) => {
     if (ids.length === 0) return;

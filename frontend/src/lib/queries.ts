@@ -10,6 +10,7 @@ import {
   type ProtocolOption,
   type Schemas,
   type Session,
+  type SessionChange,
   type Trial,
 } from "../api/client";
 
@@ -43,6 +44,7 @@ export const keys = {
   session: (id: number) => ["session", id] as const,
   trials: (sessionId: number) => ["session", sessionId, "trials"] as const,
   viewer: (sessionId: number) => ["session", sessionId, "viewer"] as const,
+  changes: (sessionId: number) => ["session", sessionId, "changes"] as const,
   signals: (trialId: number) => ["trial", trialId, "signals"] as const,
   assessments: (patientId: number) => ["patient", patientId, "assessments"] as const,
 };
@@ -108,6 +110,21 @@ export function useSessionTrials(id: number) {
     queryFn: () =>
       data(api.GET("/api/v1/sessions/{session_id}/trials", { params: { path: { session_id: id } } }), "The trials"),
     enabled: isId(id),
+  });
+}
+
+/** The settings the therapist changed during the session; read again every second while one
+ * waits for the trial under way to end. */
+export function useSessionChanges(id: number) {
+  return useQuery<SessionChange[], ApiError>({
+    queryKey: keys.changes(id),
+    queryFn: () =>
+      data(
+        api.GET("/api/v1/sessions/{session_id}/changes", { params: { path: { session_id: id } } }),
+        "The changes of the session",
+      ),
+    enabled: isId(id),
+    refetchInterval: (q) => (q.state.data?.some((c) => c.status === "asked") ? 1000 : false),
   });
 }
 

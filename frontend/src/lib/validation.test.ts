@@ -21,6 +21,7 @@ const tau0: ParamField = {
   level: "clinical",
   display_unit: "N·m",
   display_factor: 1,
+  between_trials: false,
 };
 const beta: ParamField = {
   ...tau0,
@@ -142,6 +143,7 @@ describe("a parameter in radians is shown and taken in degrees", () => {
     default: null,
     display_unit: "°",
     display_factor: 180 / Math.PI,
+    between_trials: false,
   } satisfies ParamField;
 
   it("shows degrees, bounds included, and sends radians", () => {

@@ -1,6 +1,7 @@
 import { useCallback, useEffect, useRef, useState } from "react";
 import { Link, useParams } from "react-router-dom";
 import { api, errorMessage, tokenStore } from "../api/client";
+import { BetweenTrials } from "../components/BetweenTrials";
 import { RerunViewer } from "../components/RerunViewer";
 import { type LiveMessage, StatusPanel } from "../components/StatusPanel";
 import { profileDetail, STATUS_WORDS, sessionTitle, TERMINAL } from "../lib/format";
@@ -189,7 +190,10 @@ export function LiveSessionPage() {
         </p>
       ) : null}
       <div className="live-grid">
-        <StatusPanel msg={shown ? { ...shown, status: status ?? shown.status } : null} spec={spec} />
+        <div className="live-side">
+          <StatusPanel msg={shown ? { ...shown, status: status ?? shown.status } : null} spec={spec} />
+          {session && status ? <BetweenTrials session={session} status={status} /> : null}
+        </div>
         <section className="viewer" aria-label="Rerun viewer">
           {viewer?.viewer_url && viewer.source_url ? (
             <>

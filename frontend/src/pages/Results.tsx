@@ -1,6 +1,7 @@
-import { useMemo, useState } from "react";
+import { Fragment, useMemo, useState } from "react";
 import { Link, useParams } from "react-router-dom";
-import { download, type Measure, type Trial } from "../api/client";
+import { download, type Measure, type SessionChange, type Trial } from "../api/client";
+import { ChangesList } from "../components/BetweenTrials";
 import { Chart, type Series } from "../components/Chart";
 import { dateTime, profileDetail, STATUS_WORDS, sessionTitle, TASK_WORDS, TERMINAL } from "../lib/format";
 import {
@@ -20,6 +21,7 @@ import {
   useDevices,
   useProtocols,
   useSession,
+  useSessionChanges,
   useSessionSummary,
   useSessionTrials,
   useTrialSignals,
@@ -116,6 +118,7 @@ function MeasureTable({
   testId,
   caption,
   word,
+  changes = [],
 }: {
   trials: Trial[];
   measures: Measure[];
@@ -124,7 +127,10 @@ function MeasureTable({
   testId: string;
   caption: string;
   word: string;
+  /** settings changed between trials: a row before the first trial each held for */
+  changes?: SessionChange[];
 }) {
+  const columns = measures.length + (onChoose ? 1 : 0);
   return (
     <div className="table-wrap">
       <table data-testid={testId} className="measures">
@@ -146,32 +152,48 @@ function MeasureTable({
         </thead>
         <tbody>
           {trials.map((t) => (
-            <tr
-              key={t.id}
-              className={
-                [t.id === chosen ? "chosen" : "", t.completed === false ? "failed" : ""].join(" ").trim() || undefined
-              }
-              data-failed={t.completed === false || undefined}
-            >
-              {measures.map((m) => (
-                <td key={m.name} className={m.type === "float" || m.type === "int" ? "num" : undefined}>
-                  {m.name === "index" ? (
-                    `${word.charAt(0)}${t.index}`
-                  ) : m.name === "completed" && t.completed === false ? (
-                    <strong className="not-done">not completed</strong>
-                  ) : (
-                    formatted(value(t, m.name), m)
-                  )}
-                </td>
-              ))}
-              {onChoose ? (
-                <td>
-                  <button type="button" className="link" onClick={() => onChoose(t.id)} aria-pressed={t.id === chosen}>
-                    Show signals
-                  </button>
-                </td>
-              ) : null}
-            </tr>
+            <Fragment key={t.id}>
+              {changes
+                .filter((c) => c.status === "applied" && c.from_trial === t.index)
+                .map((c) => (
+                  <tr key={`change-${c.id}`} className="change-row" data-testid="change-row">
+                    <td colSpan={columns}>
+                      From here: {c.label.toLowerCase()} {c.words.replace(/ from trial \d+$/, "")}, changed by{" "}
+                      {c.requested_by} ({dateTime(c.requested_at)})
+                    </td>
+                  </tr>
+                ))}
+              <tr
+                className={
+                  [t.id === chosen ? "chosen" : "", t.completed === false ? "failed" : ""].join(" ").trim() || undefined
+                }
+                data-failed={t.completed === false || undefined}
+              >
+                {measures.map((m) => (
+                  <td key={m.name} className={m.type === "float" || m.type === "int" ? "num" : undefined}>
+                    {m.name === "index" ? (
+                      `${word.charAt(0)}${t.index}`
+                    ) : m.name === "completed" && t.completed === false ? (
+                      <strong className="not-done">not completed</strong>
+                    ) : (
+                      formatted(value(t, m.name), m)
+                    )}
+                  </td>
+                ))}
+                {onChoose ? (
+                  <td>
+                    <button
+                      type="button"
+                      className="link"
+                      onClick={() => onChoose(t.id)}
+                      aria-pressed={t.id === chosen}
+                    >
+                      Show signals
+                    </button>
+                  </td>
+                ) : null}
+              </tr>
+            </Fragment>
           ))}
         </tbody>
       </table>
@@ -183,6 +205,7 @@ export function ResultsPage() {
   const id = Number(useParams().id);
   const sessionQuery = useSession(id);
   const trialsQuery = useSessionTrials(id);
+  const changes = useSessionChanges(id).data ?? [];
   const devicesQuery = useDevices();
   const session = sessionQuery.data ?? null;
   const trials = trialsQuery.data ?? null;
@@ -356,7 +379,9 @@ export function ResultsPage() {
             testId="trials-table"
             caption={`Per-${spec.result_noun} results`}
             word={word}
+            changes={changes}
           />
+          <ChangesList changes={changes} />
           {kind ? (
             <p className="muted small" data-testid="kind-help">
               {kind.label}: {kind.help}

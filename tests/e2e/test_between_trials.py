@@ -1,0 +1,68 @@
+"""The maximum assistance changed between trials from the live page (issue 16, point 5), in
+Chromium against the real server: a value out of bounds is a message at the field and changes
+nothing; a good one is stored, taken once the trial under way has ended, and shown in words on
+the live page, in the results' trial table before the first trial it held for, and in the PDF."""
+
+from __future__ import annotations
+
+import re
+import time
+
+from playwright.sync_api import Page, expect
+
+from tests.e2e.conftest import api, login, shot
+from tests.e2e.test_dashboard import no_horizontal_overflow
+from tests.serving import Server
+
+
+def test_the_maximum_assistance_changes_for_the_remaining_trials(
+    page: Page, server: Server
+) -> None:
+    page.set_viewport_size({"width": 1024, "height": 768})
+    with api(server) as c:
+        pid = c.get("/patients", params={"q": "DEMO-P12"}).json()["items"][0]["id"]
+        body = {"patient_id": pid, "device": "exoskeleton", "task": "table_to_mouth"}
+        body |= {"controller": "fasf_aan", "trials": 3, "speed": 3.0, "sim_profile": "P12"}
+        sid = int(c.post("/sessions", json=body).json()["id"])
+        assert c.post(f"/sessions/{sid}/start").status_code == 202
+    login(page)
+    page.goto(f"/sessions/{sid}/live")
+    section = page.get_by_test_id("between-trials")
+    expect(section.get_by_role("heading", name="For the trials still to come")).to_be_visible()
+    field = section.get_by_label("Maximum assistance")
+    expect(section).to_contain_text("Now 3.5 N·m")
+    # out of bounds: a message at the field, nothing sent
+    field.fill("25")
+    section.get_by_role("button", name="Change").click()
+    expect(section.get_by_role("alert")).to_contain_text("Maximum assistance must be (0, 10] N·m")
+    expect(field).to_be_focused()
+    with api(server) as c:
+        assert c.get(f"/sessions/{sid}/changes").json() == []
+    field.fill("2.5")
+    section.get_by_role("button", name="Change").click()
+    changes = section.get_by_test_id("changes")
+    expect(changes).to_contain_text("Maximum assistance: ")
+    expect(changes).to_contain_text(
+        re.compile(r"3\.5 N·m → 2\.5 N·m from trial [12]"), timeout=60_000
+    )
+    expect(section).to_contain_text("Now 2.5 N·m")
+    shot(page, "live-between-trials")
+    no_horizontal_overflow(page)
+    with api(server) as c:
+        end = time.monotonic() + 180
+        while c.get(f"/sessions/{sid}").json()["status"] != "completed":
+            assert time.monotonic() < end, "the session did not complete"
+            time.sleep(0.5)
+        (change,) = c.get(f"/sessions/{sid}/changes").json()
+    first = change["from_trial"]
+    page.goto(f"/sessions/{sid}")
+    table = page.get_by_test_id("trials-table")
+    row = table.get_by_test_id("change-row")
+    expect(row).to_have_count(1)
+    expect(row).to_contain_text("From here: maximum assistance 3.5 N·m → 2.5 N·m, changed by")
+    # the row stands just before the first trial the change held for
+    following = row.locator("xpath=following-sibling::tr[1]")
+    expect(following.locator("td").first).to_have_text(f"T{first}")
+    expect(page.get_by_test_id("changes")).to_contain_text(f"from trial {first}")
+    no_horizontal_overflow(page)
+    shot(page, "results-with-a-change")
