@@ -364,3 +364,34 @@ def test_a_worker_that_never_starts_fails_its_session_in_words(
     mgr.start(nxt)
     mgr.wait(nxt, timeout=120)
     assert status(factory, nxt) == ("completed", None)
+
+
+def test_a_setting_change_reaches_the_loop_in_either_runtime(
+    factory: sessionmaker[OrmSession], manager: Callable[..., SessionManager]
+) -> None:
+    """The maximum assistance asked for before the first trial: the thread's settings box or
+    the worker's pipe, the loop takes it at rest, the writer stores what it did."""
+    from backend.models import SessionChange
+
+    sid = configure(factory, cohort="P12", trials=2)
+    with factory() as db:
+        user = db.scalar(select(User))
+        assert user is not None
+        change = SessionChange(session_id=sid, name="tau0", new_value=2.0, requested_by_id=user.id)
+        db.add(change)
+        db.commit()
+        cid = change.id
+    mgr = manager()
+    mgr.start(sid)
+    mgr.change_setting(sid, cid, "tau0", 2.0)
+    mgr.wait(sid, timeout=120)
+    assert status(factory, sid)[0] == "completed"
+    with factory() as db:
+        row = db.get(SessionChange, cid)
+        assert row is not None and row.status == "applied", (row.status, row.reason)
+        assert row.old_value == 3.5 and row.from_trial in (1, 2)
+        trials = db.scalars(
+            select(Trial).where(Trial.session_id == sid).order_by(Trial.index)
+        ).all()
+    fa1 = trials[0].measures["fa"]
+    assert trials[1].measures["tau_aan_nm"] == pytest.approx(2.0 * (1 - fa1 / 4))
