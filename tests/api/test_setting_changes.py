@@ -20,7 +20,7 @@ N_LEVELS = 4  # the FA scale
 def _start(c, h, pid, **kw) -> int:  # type: ignore[no-untyped-def]
     sid = c.post(
         "/api/v1/sessions",
-        json=body(pid, speed=4.0, trials=3, sim_profile="P12", **kw),
+        json=body(pid, speed=10.0, trials=3, sim_profile="P12", **kw),
         headers=h["t1"],
     ).json()["id"]
     assert c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"]).status_code == 202
