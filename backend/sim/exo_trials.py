@@ -296,7 +296,8 @@ class ExoTrials(LoopTask):
         self._out = None
 
     def between_trials(self) -> bool:
-        return self.state_code == 0  # Q0: at rest, before a trial or between two
+        # Q0: at rest, before a trial or between two; after the last one no trial is to come
+        return self.state_code == 0 and len(self.records) < self.trials
 
     def adjust(self, params: ParamSet) -> None:
         assert isinstance(params, ExoParams)

@@ -110,3 +110,18 @@ def test_the_end_effector_takes_no_change_during_a_session() -> None:
     result = run_protocol("circle_tracking", "S01", "motion_trend", trials=1, hooks=hooks)
     assert result.status == "completed"
     assert applied == [] and box.waiting
+
+
+def test_a_change_asked_during_the_last_trial_is_never_taken() -> None:
+    """No trial is left for it: it stays waiting, and the service records it as not applied."""
+    box = SettingsBox()
+    applied: list[SettingApplied] = []
+
+    def on_event(ev: Event) -> None:
+        if ev.trial == 2 and ev.from_state == "Q0":  # the last trial has begun
+            box.ask(SettingChange(9, "tau0", 4.0))
+
+    hooks = LoopHooks(on_event=on_event, settings=box, on_setting=applied.append)
+    result = run_protocol("table_to_mouth", "P12", "fasf_aan", trials=2, hooks=hooks)
+    assert result.status == "completed"
+    assert applied == [] and box.waiting

@@ -440,7 +440,13 @@ export function ResultsPage() {
             y2Range={figs.shareLabel ? [0, 100] : undefined}
             explain={
               session.assistance_max
-                ? `From 0 to the most the device could give in this session, ${session.assistance_max} ${session.assistance_unit}${figs.shareLabel ? " (100 %)" : ""}.`
+                ? `From 0 to the most the device could give in this session, ${session.assistance_max} ${session.assistance_unit}${
+                    !figs.shareLabel
+                      ? ""
+                      : changes.some((c) => c.status === "applied")
+                        ? `; the % is of the maximum in force for each ${spec.result_noun} (it was changed: see the table)`
+                        : " (100 %)"
+                  }.`
                 : undefined
             }
             series={figs.series}
