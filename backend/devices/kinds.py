@@ -34,6 +34,11 @@ class Controller(StrEnum):
     NONE = "none"
 
 
+#: the kind a trial has in the database until it ends; a trial a stop cut short keeps it (the
+#: device's own kinds, "evaluation", "assisted", ..., come with its result)
+IN_PROGRESS = "in_progress"
+
+
 class SessionStatus(StrEnum):
     """Where a session is in its life."""
 
@@ -63,6 +68,16 @@ class SessionStatus(StrEnum):
             SessionStatus.RUNNING,
             SessionStatus.PAUSED,
         )
+
+
+class ChangeStatus(StrEnum):
+    """What became of a setting changed during a session for the trials to come."""
+
+    ASKED = "asked"  # waits for the trial under way to end
+    APPLIED = "applied"  # taken by the loop between trials: holds from its trial on
+    REFUSED = "refused"  # the loop could not take it (its reason)
+    NOT_APPLIED = "not_applied"  # the session ended before a trial did
+    REPLACED = "replaced"  # a later change at the same rest took its place: it never held
 
 
 class Severity(StrEnum):

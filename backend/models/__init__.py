@@ -31,7 +31,7 @@ from sqlalchemy import (
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 from sqlalchemy.types import TypeDecorator
 
-from backend.devices.kinds import Controller, Device, SessionStatus, Task, values
+from backend.devices.kinds import ChangeStatus, Controller, Device, SessionStatus, Task, values
 
 NAMING_CONVENTION = {
     "ix": "%(column_0_label)s_idx",
@@ -48,8 +48,9 @@ ASSESSMENTS = ("ARAT", "WMFT")
 DEVICES = values(Device)
 SESSION_STATUSES = values(SessionStatus)
 #: a setting change during a session: asked for; taken by the loop between trials; refused by
-#: the loop (its reason); or never taken (the session ended before a trial ended)
-CHANGE_STATUSES = ("asked", "applied", "refused", "not_applied")
+#: the loop (its reason); never taken (the session ended before a trial ended); or replaced by
+#: a later change at the same rest
+CHANGE_STATUSES = values(ChangeStatus)
 
 
 def utcnow() -> datetime:
@@ -277,7 +278,7 @@ class SessionChange(Base):
     name: Mapped[str] = mapped_column(String(40))
     old_value: Mapped[float | None] = mapped_column(Float, default=None)
     new_value: Mapped[float] = mapped_column(Float)
-    status: Mapped[str] = mapped_column(String(20), default="asked")
+    status: Mapped[str] = mapped_column(String(20), default=ChangeStatus.ASKED.value)
     reason: Mapped[str | None] = mapped_column(Text, default=None)
     from_trial: Mapped[int | None] = mapped_column(Integer, default=None)
     t_s: Mapped[float | None] = mapped_column(Float, default=None)

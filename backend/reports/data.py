@@ -8,6 +8,7 @@ from datetime import datetime
 from typing import Any
 
 from backend.devices.declare import MeasureField, in_words
+from backend.devices.kinds import IN_PROGRESS
 from backend.devices.registry import device
 
 
@@ -101,6 +102,11 @@ class TrialRow:
     completed: bool | None
     t_start_s: float
     measures: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def cut_short(self) -> bool:
+        """Not finished: the session stopped while this trial was under way (never scored)."""
+        return self.kind == IN_PROGRESS
 
     def value(self, name: str) -> Any:
         if name in COMMON:

@@ -28,7 +28,7 @@ from reportlab.platypus import (
     TableStyle,
 )
 
-from backend.devices.kinds import SessionStatus
+from backend.devices.kinds import ChangeStatus, SessionStatus
 from backend.devices.registry import device, devices
 from backend.reports import plots
 from backend.reports.data import (
@@ -200,7 +200,7 @@ def _trial_table(data: SessionData, cols: Sequence[Column], st: dict[str, Paragr
     marks: list[Any] = []
     for t in data.trials:
         for ch in data.changes:
-            if ch.status == "applied" and ch.from_trial == t.index:
+            if ch.status == ChangeStatus.APPLIED and ch.from_trial == t.index:
                 # a setting changed between trials: a row across the table before the first
                 # trial it held for
                 row = len(body) + 1
@@ -253,7 +253,7 @@ def _legend(cols: Sequence[Column], data: SessionData) -> str:
     parts = [f"<b>{_esc(c.label)}</b>: {_esc(c.help)}" for c in cols if c.name != "index"]
     share = report_of(s.device).share_of_max
     if share is not None and any(c.name == share.name for c in cols):
-        if any(ch.status == "applied" for ch in data.changes):
+        if any(ch.status == ChangeStatus.APPLIED for ch in data.changes):
             parts.append(
                 f"{_esc(share.unit)} refers to the maximum in force for each {s.noun} (it was "
                 "changed during the session: see below)."

@@ -10,6 +10,7 @@ from itertools import pairwise
 
 import numpy as np
 
+from backend.devices.kinds import ChangeStatus, SessionStatus, values
 from backend.reports.data import Column, SessionData, TrialRow, columns, is_scale
 from backend.reports.profiles import DeviceReport, report_of
 
@@ -65,9 +66,11 @@ def _failures(data: SessionData, r: DeviceReport, out: list[str]) -> tuple[tuple
     """The trials not completed, and whether the assisted ones alternate (in plain words)."""
     noun = r.noun
     failed = tuple(t.index for t in data.trials if t.completed is False)
+    finished = [t for t in data.trials if not t.cut_short]
     if failed:
         out.append(
-            f"{len(failed)} of {len(data.trials)} {noun}s were not completed "
+            f"{len(failed)} of {len(finished)} {noun}s {'was' if len(failed) == 1 else 'were'} "
+            f"not completed "
             f"({noun}{'s' if len(failed) > 1 else ''} {_numbers(list(failed))})."
         )
     assisted = [t for t in data.trials if t.kind == "assisted" and t.completed is not None]
@@ -91,6 +94,23 @@ def _failures(data: SessionData, r: DeviceReport, out: list[str]) -> tuple[tuple
             f"patient each change overshoots."
         )
     return failed, alternating
+
+
+def _ending(data: SessionData, noun: str) -> str:
+    """How a session that did not complete ended, in words: the trial a stop cut short is the
+    one it ended in, and is not counted as finished."""
+    info = data.session
+    how = SessionStatus(info.status).words if info.status in values(SessionStatus) else info.status
+    reason = f" ({info.status_reason})" if info.status_reason else ""
+    finished = sum(1 for t in data.trials if not t.cut_short)
+    cut = [t.index for t in data.trials if t.cut_short]
+    planned = info.trials_planned
+    if cut:
+        return (
+            f"The session was {how}{reason} during {noun} {cut[-1]} of {planned}, which was cut "
+            f"short and not scored: {finished} of the {planned} planned {noun}s were finished."
+        )
+    return f"The session was {how}{reason} after {finished} of the {planned} planned {noun}s."
 
 
 def _fmt(x: float, c: Column) -> str:
@@ -183,7 +203,7 @@ def summarise(data: SessionData) -> Summary:
     if share is not None:
         pct = [v for v in (t.number(share.name) for t in assisted) if v is not None]
         mean_pct = float(np.mean(pct)) if pct else None
-        changed = [ch for ch in data.changes if ch.status == "applied"]
+        changed = [ch for ch in data.changes if ch.status == ChangeStatus.APPLIED]
         if mean_pct is not None:
             maximum = (
                 f"the maximum in force for each {noun}"
@@ -229,9 +249,5 @@ def summarise(data: SessionData) -> Summary:
     elif mean is not None:
         out.append("This is the patient's first scored session of this task.")
     if data.session.status != "completed":
-        reason = f" ({data.session.status_reason})" if data.session.status_reason else ""
-        out.append(
-            f"The session ended {data.session.status.replace('_', '-')}{reason} after "
-            f"{len(data.trials)} of {data.session.trials_planned} {noun}s."
-        )
+        out.append(_ending(data, noun))
     return Summary(c, mean, slope, mean_pct, level, change, out, failed, alternating)

@@ -24,7 +24,7 @@ from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session as OrmSession
 from sqlalchemy.orm import sessionmaker
 
-from backend.devices.kinds import SessionStatus
+from backend.devices.kinds import IN_PROGRESS, ChangeStatus, SessionStatus
 from backend.models import Session, SessionChange, SignalChunk, Trial, TrialEvent, utcnow
 from backend.runtime.channel import SessionConfig
 from backend.runtime.live import LiveViews, SessionRecording
@@ -69,7 +69,7 @@ class TrialRows:
                 session_id=self.session_id,
                 index=index,
                 device=self.device,
-                kind="in_progress",
+                kind=IN_PROGRESS,
                 measures={},
                 t_start_s=t0,
                 controller=c.controller,
@@ -134,27 +134,59 @@ def store_setting(db: OrmSession, session_id: int, applied: SettingApplied) -> b
     it); False when the change was not waiting for it."""
     values: dict[str, object] = {"from_trial": applied.from_trial, "t_s": applied.t}
     if applied.refused is None:
-        values |= {"status": "applied", "old_value": applied.old, "applied_at": utcnow()}
+        values |= {"status": ChangeStatus.APPLIED, "old_value": applied.old, "applied_at": utcnow()}
     else:
-        values |= {"status": "refused", "reason": applied.refused[:500]}
+        values |= {"status": ChangeStatus.REFUSED, "reason": applied.refused[:500]}
     done = db.execute(
         update(SessionChange)
         .where(
             SessionChange.id == applied.change_id,
             SessionChange.session_id == session_id,
-            SessionChange.status == "asked",
+            SessionChange.status == ChangeStatus.ASKED,
         )
         .values(**values)
     )
-    return bool(getattr(done, "rowcount", 0))
+    stored = bool(getattr(done, "rowcount", 0))
+    if stored and applied.refused is None:
+        # changes of this setting taken at the same rest before this one never held: replaced;
+        # the value before this one is the value that held before them
+        earlier = (
+            SessionChange.session_id == session_id,
+            SessionChange.name == applied.name,
+            SessionChange.from_trial == applied.from_trial,
+            SessionChange.status == ChangeStatus.APPLIED,
+            SessionChange.id < applied.change_id,
+        )
+        first = db.scalars(
+            select(SessionChange).where(*earlier).order_by(SessionChange.id).limit(1)
+        ).first()
+        if first is None:
+            return stored
+        db.execute(
+            update(SessionChange)
+            .where(SessionChange.id == applied.change_id)
+            .values(old_value=first.old_value)
+        )
+        db.execute(
+            update(SessionChange)
+            .where(*earlier)
+            .values(
+                status=ChangeStatus.REPLACED,
+                reason=f"replaced by a later change before trial {applied.from_trial} began",
+            )
+        )
+    return stored
 
 
 def close_changes(db: OrmSession, session_id: int) -> None:
     """The session has ended: a change still waiting for a trial's end was never taken."""
     db.execute(
         update(SessionChange)
-        .where(SessionChange.session_id == session_id, SessionChange.status == "asked")
-        .values(status="not_applied", reason="the session ended before the change could apply")
+        .where(SessionChange.session_id == session_id, SessionChange.status == ChangeStatus.ASKED)
+        .values(
+            status=ChangeStatus.NOT_APPLIED,
+            reason="the session ended before the change could apply",
+        )
     )
 
 
@@ -366,7 +398,7 @@ def import_spool(factory: sessionmaker[OrmSession], spool: Spool, config: Sessio
                         added += 1
                 case StoredTrial(index=index):
                     trial = db.get(Trial, rows.trial_id(db, index, item.t_start))
-                    if trial is not None and trial.kind == "in_progress":
+                    if trial is not None and trial.kind == IN_PROGRESS:
                         store_trial(db, rows, item)
                         added += 1
                 case SettingApplied():

@@ -7,7 +7,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field, field_validator
 
-from backend.devices.kinds import CohortId, Controller, Device, SessionStatus, Task
+from backend.devices.kinds import ChangeStatus, CohortId, Controller, Device, SessionStatus, Task
 from backend.schemas.common import MAX_ID, InputModel
 
 
@@ -88,7 +88,6 @@ class SettingChangeCreate(InputModel):
     )
 
 
-ChangeStatus = Literal["asked", "applied", "refused", "not_applied"]
 
 
 class SessionChangePublic(BaseModel):
@@ -103,7 +102,8 @@ class SessionChangePublic(BaseModel):
     new_value: float
     status: ChangeStatus = Field(
         description="asked: waits for the trial under way to end; applied: holds from "
-        "from_trial on; refused: see reason; not_applied: the session ended first"
+        "from_trial on; refused: see reason; not_applied: the session ended first; replaced: "
+        "a later change at the same rest took its place (it never held)"
     )
     words: str = Field(description="what became of it, in words")
     reason: str | None

@@ -5,7 +5,7 @@ from __future__ import annotations
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session as Db
 
-from backend.devices.kinds import Controller, Device, SessionStatus, Task
+from backend.devices.kinds import ChangeStatus, Controller, Device, SessionStatus, Task
 from backend.devices.registry import DeviceSpec
 from backend.models import Patient, Session, SessionChange, SimProfile, User
 from backend.schemas.session import (
@@ -155,7 +155,7 @@ def highest_limit(db: Db, s: Session) -> tuple[float, str]:
             select(func.max(SessionChange.new_value)).where(
                 SessionChange.session_id == s.id,
                 SessionChange.name == name,
-                SessionChange.status == "applied",
+                SessionChange.status == ChangeStatus.APPLIED,
             )
         )
         if raised is not None and raised > limit:
@@ -234,24 +234,29 @@ def ask_setting_change(
 
 
 def refuse_change(change: SessionChange, reason: str) -> None:
-    change.status = "refused"
+    change.status = ChangeStatus.REFUSED
     change.reason = reason[:500]
 
 
 def _change_words(c: SessionChange, unit: str, session_active: bool) -> tuple[str, str]:
     """(status, words): a change still waiting when its session has ended was never taken."""
     status = c.status
-    if status == "asked" and not session_active:
-        status = "not_applied"
+    if status == ChangeStatus.ASKED and not session_active:
+        status = ChangeStatus.NOT_APPLIED
     value = f"{c.new_value:g} {unit}".strip()
     match status:
-        case "applied":
+        case ChangeStatus.APPLIED:
             before = f"{c.old_value:g} {unit}".strip() if c.old_value is not None else "?"
             return status, f"{before} → {value} from trial {c.from_trial}"
-        case "refused":
+        case ChangeStatus.REFUSED:
             return status, f"{value} refused: {c.reason or 'no reason given'}"
-        case "not_applied":
+        case ChangeStatus.NOT_APPLIED:
             return status, f"{value} not applied: the session ended before the trial did"
+        case ChangeStatus.REPLACED:
+            return status, (
+                f"{value} replaced by a later change before trial {c.from_trial} began "
+                "(it never held)"
+            )
     return status, f"{value} from the next trial (once the trial under way has ended)"
 
 

@@ -19,10 +19,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.devices.declare import measure, result_values
+from backend.devices.kinds import IN_PROGRESS
 from backend.sim.messages import Event
 
-#: a trial's kind in words: the service stores "in_progress" until a trial ends
-KIND_WORDS = (("in_progress", "not finished"),)
+#: a trial's kind in words: the service stores IN_PROGRESS until a trial ends
+KIND_WORDS = ((IN_PROGRESS, "not finished"),)
 
 
 @dataclass(frozen=True)

@@ -85,6 +85,9 @@ def test_live_session_streams_status_and_a_live_viewer_then_estop(ctx: tuple) ->
         c.post(f"/api/v1/sessions/{sid}/estop", headers=h["t1"])
         tail = _messages(ws, {"e_stopped"})
         assert tail[-1]["status"] == "e_stopped" and not tail[-1]["live"]
+        # the stored status names the trial the stop cut short, not the last finished one
+        assert tail[-1]["trial"] == 1 and tail[-1]["cut_short"] is True, tail[-1]
+        assert tail[-1]["trials_done"] == 0 and tail[-1]["last_trial_index"] is None
         with pytest.raises(WebSocketDisconnect) as closed:
             ws.receive_json()
         assert closed.value.code == 1000

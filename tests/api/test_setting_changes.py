@@ -6,6 +6,7 @@ nothing; an ended session, or another therapist's, takes no change."""
 from __future__ import annotations
 
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -173,3 +174,44 @@ def test_the_end_effector_declares_no_setting_that_changes_during_a_session(ctx:
         assert "cannot be changed during a session (what can: none)" in r.json()["detail"]
     finally:
         c.post(f"/api/v1/sessions/{sid}/stop", headers=h["t1"])
+
+
+def test_two_changes_in_one_trial_the_later_holds_and_the_earlier_is_replaced(
+    ctx: tuple,
+) -> None:
+    """Both are taken at the trial's end, in order: only the later one ever holds, and the
+    earlier one says so (not two changes "from trial 2")."""
+    c, h, pid = ctx
+    sid = c.post(
+        "/api/v1/sessions",
+        json=body(pid, speed=4.0, trials=2, sim_profile="P12"),
+        headers=h["t1"],
+    ).json()["id"]
+    assert c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"]).status_code == 202
+    manager = c.app.state.sessions  # type: ignore[attr-defined]
+    deadline = time.monotonic() + 30
+    while not (manager.live(sid).trial == 1 and manager.live(sid).state not in ("Q0", "")):
+        assert time.monotonic() < deadline, "trial 1 never got under way"
+        time.sleep(0.02)
+    try:
+        for value in (2.5, 2.0):
+            r = c.post(
+                f"/api/v1/sessions/{sid}/changes",
+                json={"name": "tau0", "value": value},
+                headers=h["t1"],
+            )
+            assert r.status_code == 202, r.text
+        deadline = time.monotonic() + 60
+        while True:
+            changes = c.get(f"/api/v1/sessions/{sid}/changes", headers=h["t1"]).json()
+            if all(ch["status"] != "asked" for ch in changes):
+                break
+            assert time.monotonic() < deadline, changes
+            time.sleep(0.2)
+    finally:
+        c.post(f"/api/v1/sessions/{sid}/stop", headers=h["t1"])
+    first, second = changes
+    assert (first["status"], second["status"]) == ("replaced", "applied"), changes
+    assert first["from_trial"] == second["from_trial"] == 2
+    assert first["words"] == "2.5 N·m replaced by a later change before trial 2 began (it never held)"
+    assert second["words"] == "3.5 N·m → 2 N·m from trial 2"

@@ -18,7 +18,7 @@ from backend.services.demo import DEMO_EMAIL, DEMO_PASSWORD
 from tests.serving import Server
 
 ROOT = Path(__file__).resolve().parents[2]
-HEAD = "0009_session_change"
+HEAD = "0010_session_change_replaced"
 
 
 def test_defaults_use_embedded_sqlite(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:

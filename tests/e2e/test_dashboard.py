@@ -558,7 +558,8 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     page.goto(f"/sessions/{sid}/live")
     expect(page.get_by_test_id("session-status")).to_have_text("Running")
     expect(page.get_by_test_id("estop")).to_be_enabled()  # before the viewer has loaded
-    expect(page.get_by_test_id("state")).to_contain_text(re.compile(r"Q[0-6] — "))
+    expect(page.get_by_test_id("state")).to_have_attribute("data-state", re.compile(r"^Q[0-6]$"))
+    expect(page.get_by_test_id("state")).not_to_contain_text(re.compile(r"Q[0-6]"))  # words only
     expect(page.get_by_test_id("trial")).to_contain_text("of 10")
     # the Rerun web viewer renders (WebGL through SwiftShader) in the page itself: same origin
     viewer = page.get_by_test_id("rerun-viewer")
@@ -602,8 +603,9 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     canvas.click(position={"x": 200, "y": 150})  # the keyboard focus is inside the viewer now
     page.keyboard.press("Escape")  # the emergency-stop shortcut, heard from inside the viewer
     expect(page.get_by_test_id("session-status")).to_have_text("Emergency-stopped", timeout=15_000)
-    expect(page.get_by_test_id("state")).to_contain_text(re.compile(r"Q[0-6] — "))  # kept
-    expect(page.get_by_test_id("reason")).to_contain_text("emergency stop by")
+    expect(page.get_by_test_id("state")).to_have_attribute("data-state", re.compile(r"^Q[0-6]$"))
+    expect(page.get_by_test_id("reason")).to_contain_text("emergency stop by Demo")  # a name
+    expect(page.get_by_test_id("trial")).to_contain_text("cut short")  # the trial it ended in
     shot(page, "live-e-stopped")
     with api(server) as c:
         s = c.get(f"/sessions/{sid}").json()

@@ -81,7 +81,22 @@ def test_summary_in_words() -> None:
     assert "session 3" in text and "+0.75: an improvement" in text
     flat = summarise(SessionData(PATIENT, info(status="e_stopped"), TRIALS[:1]))
     assert "first scored session" in " ".join(flat.sentences)
-    assert "ended e-stopped after 1 of 4 trials" in " ".join(flat.sentences)
+    assert "was emergency-stopped after 1 of the 4 planned trials" in " ".join(flat.sentences)
+    # stopped while trial 3 was under way: it is the trial the session ended in, not a finished
+    # one, and no sentence counts it as finished or as failed
+    cut = TrialRow(103, 3, "exoskeleton", "in_progress", None, 15.0, {"index": 3})
+    why = "emergency stop by Demo Therapist"
+    s = summarise(
+        SessionData(PATIENT, info(status="e_stopped", status_reason=why, trials_planned=3),
+                    [_done(TRIALS[0], False), TRIALS[1], cut])
+    )  # fmt: skip
+    text = " ".join(s.sentences)
+    assert "1 of 2 trials was not completed (trial 1)." in text, text
+    assert (
+        f"The session was emergency-stopped ({why}) during trial 3 of 3, which was cut short and "
+        "not scored: 2 of the 3 planned trials were finished." in text
+    ), text
+    assert "3 of 3" not in text.replace("trial 3 of 3", "")
 
 
 def _done(t: TrialRow, completed: bool) -> TrialRow:
@@ -114,7 +129,7 @@ def test_failed_trials_and_a_fail_complete_cycle_are_named_in_words() -> None:
     s = summarise(SessionData(PATIENT, info(trials_planned=6), steady))
     assert not s.alternating and s.failed == (3,)
     text = " ".join(s.sentences)
-    assert "1 of 6 trials were not completed (trial 3)." in text and "settle" not in text
+    assert "1 of 6 trials was not completed (trial 3)." in text and "settle" not in text
 
 
 def test_summary_of_laps_in_their_own_words() -> None:

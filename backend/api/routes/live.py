@@ -42,6 +42,7 @@ from backend.api.denied import audit_bad_token, audit_denied
 from backend.api.deps import CurrentUser, SessionDep, record, signing_key, user_for_token
 from backend.api.params import SessionId
 from backend.api.viewer import VIEWER_PATH
+from backend.devices.kinds import IN_PROGRESS
 from backend.models import Session, Trial
 from backend.runtime.live import recording_path
 from backend.runtime.manager import ACTIVE
@@ -319,19 +320,24 @@ def stored_status(ws: WebSocket, session_id: int) -> dict[str, Any]:
     with ws.app.state.sessionmaker() as db:
         row = db.get(Session, session_id)
         assert row is not None
-        trials = db.scalars(
-            select(Trial)
-            .where(Trial.session_id == session_id, Trial.kind != "in_progress")
-            .order_by(Trial.index)
+        every = db.scalars(
+            select(Trial).where(Trial.session_id == session_id).order_by(Trial.index)
         ).all()
+        trials = [t for t in every if t.kind != IN_PROGRESS]
         last = trials[-1] if trials else None
+        # a trial the stop cut short is the one the session ended in: name it, not the last
+        # finished one (its result stays the last result)
+        cut = next((t for t in reversed(every) if t.kind == IN_PROGRESS), None)
+        current = cut or last
         return {
             "session_id": session_id,
             "status": row.status,
             "reason": row.status_reason,
-            "trial": last.index if last else 0,
+            "trial": current.index if current else 0,
             "trials": row.trials,
             "trials_done": len(trials),
+            "cut_short": cut is not None and row.status not in ACTIVE,
+            "last_trial_index": last.index if last else None,
             "last_fa": last.measures.get("fa") if last else None,
             "last_trial": dict(last.measures) if last else None,
             "live": False,

@@ -126,7 +126,7 @@ def _command(
         if action == "start":
             manager.start(row.id)
         elif action == "estop":
-            manager.estop(row.id, who=user.email)
+            manager.estop(row.id, who=user.full_name or user.email)
         else:
             getattr(manager, action)(row.id)
     except (SessionStateError, ManagerBusyError) as exc:
@@ -276,7 +276,7 @@ def change_setting(
     detail["change_id"] = change.id
     try:
         request.app.state.sessions.change_setting(
-            row.id, change.id, change.name, change.new_value, who=user.email
+            row.id, change.id, change.name, change.new_value, who=user.full_name or user.email
         )
     except (SessionStateError, ManagerBusyError) as exc:
         svc.refuse_change(change, str(exc))

@@ -966,6 +966,12 @@ export interface components {
             username: string;
         };
         /**
+         * ChangeStatus
+         * @description What became of a setting changed during a session for the trials to come.
+         * @enum {string}
+         */
+        ChangeStatus: "asked" | "applied" | "refused" | "not_applied" | "replaced";
+        /**
          * CohortId
          * @description The virtual patients' ids: seed 1's cohort (P01-P15), seed 2's subjects (S01-S08) and
          *     the healthy reference H00. Their parameters are ``backend.sim.cohort``'s (a test checks
@@ -1834,12 +1840,8 @@ export interface components {
             requested_by: string;
             /** Session Id */
             session_id: number;
-            /**
-             * Status
-             * @description asked: waits for the trial under way to end; applied: holds from from_trial on; refused: see reason; not_applied: the session ended first
-             * @enum {string}
-             */
-            status: "asked" | "applied" | "refused" | "not_applied";
+            /** @description asked: waits for the trial under way to end; applied: holds from from_trial on; refused: see reason; not_applied: the session ended first; replaced: a later change at the same rest took its place (it never held) */
+            status: components["schemas"]["ChangeStatus"];
             /**
              * T S
              * @description the session's time when it was taken (s)

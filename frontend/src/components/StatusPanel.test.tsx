@@ -51,7 +51,8 @@ describe("StatusPanel", () => {
   it("says the state in words, the trial of N, assistance and its torque, the last FA and its measures", () => {
     render(<StatusPanel msg={base} spec={EXO} />);
     expect(screen.getByTestId("status").textContent).toBe("Running");
-    expect(screen.getByTestId("state").textContent).toMatch(/Q4 — Bringing the bottle to the mouth/);
+    expect(screen.getByTestId("state").textContent).toBe("Bringing the bottle to the mouth (elbow flexion)");
+    expect(screen.getByTestId("state").dataset.state).toBe("Q4"); // the code, as research detail
     expect(screen.getByTestId("trial").textContent).toBe("Trial 3 of 10");
     expect(screen.getByTestId("assist").textContent).toBe("On, 1.23 N·m");
     expect(screen.getByTestId("last-fa").textContent).toBe("1.75 / 4");
@@ -116,7 +117,7 @@ describe("StatusPanel", () => {
     expect(screen.getByTestId("fa-inputs").textContent).toBe("lap time 6.1 s, mean guiding force 0.49 N");
     expect(screen.queryByText(/tau_AAN/)).toBeNull();
     expect(screen.queryByTestId("state")).toBeNull(); // no automaton state ("Q0 — Rest") for a lap
-    expect(screen.getByText(/Last lap: mean distance from the path/)).toBeTruthy();
+    expect(screen.getByText(/Last finished lap \(L2\): mean distance from the path/)).toBeTruthy();
   });
   it("waits politely without a message", () => {
     render(<StatusPanel msg={null} spec={EXO} />);

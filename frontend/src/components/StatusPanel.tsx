@@ -25,6 +25,12 @@ export type LiveMessage = {
   last_trial?: Record<string, number | boolean | string | null> | null;
   reason?: string | null;
   live?: boolean;
+  /** a finished session's last message: the trial it ended in was cut short (not scored) */
+  cut_short?: boolean;
+  /** trials finished (scored) so far */
+  trials_done?: number;
+  /** the last finished trial, whose result `last_trial` is */
+  last_trial_index?: number | null;
 };
 
 // What the device gives now, as the device does: Off while paused or ended or with no assistance
@@ -74,6 +80,7 @@ export function StatusPanel({ msg, spec }: { msg: LiveMessage | null; spec: Devi
   const lt = msg.last_trial ?? null;
   const word = noun(spec);
   const trialText = msg.trials ? `${word} ${Math.max(1, msg.trial || 1)} of ${msg.trials}` : "—";
+  const lastIndex = msg.last_trial_index ?? (typeof lt?.index === "number" ? lt.index : null);
   const head = spec ? measure(spec, spec.summary_measure) : null;
   const last = spec && lt ? lastResult(spec, lt) : null;
   // a device whose task runs an automaton records its state (the exoskeleton's Q0-Q6); a lap of
@@ -95,14 +102,23 @@ export function StatusPanel({ msg, spec }: { msg: LiveMessage | null; spec: Devi
         {states ? (
           <div>
             <dt>State</dt>
-            <dd data-testid="state">
-              {msg.state} — {stateInWords(msg.state, msg.state_name)}
+            {/* the words a therapist reads; the automaton's code (Q0-Q6) is research detail */}
+            <dd data-testid="state" data-state={msg.state} title={`state ${msg.state} of the task's automaton`}>
+              {stateInWords(msg.state, msg.state_name)}
             </dd>
           </div>
         ) : null}
         <div>
           <dt>{word}</dt>
-          <dd data-testid="trial">{trialText}</dd>
+          <dd data-testid="trial">
+            {trialText}
+            {msg.cut_short ? (
+              <span className="warn-text" data-testid="cut-short">
+                {" "}
+                — cut short by the stop, not scored
+              </span>
+            ) : null}
+          </dd>
         </div>
         {states ? (
           <div>
@@ -131,7 +147,8 @@ export function StatusPanel({ msg, spec }: { msg: LiveMessage | null; spec: Devi
         ) : null}
         <div>
           <dt>
-            Last {word.toLowerCase()}: {head ? head.label.toLowerCase() : "result"}
+            Last finished {word.toLowerCase()}
+            {lastIndex != null ? ` (${word.charAt(0)}${lastIndex})` : ""}: {head ? head.label.toLowerCase() : "result"}
           </dt>
           <dd data-testid="last-fa">{last ? last.head : "—"}</dd>
         </div>
