@@ -27,23 +27,30 @@ def test_the_maximum_assistance_changes_for_the_remaining_trials(
         assert c.post(f"/sessions/{sid}/start").status_code == 202
     login(page)
     page.goto(f"/sessions/{sid}/live")
-    # the page's own viewer starts first (no GPU: it holds the page, and its start takes the
-    # keyboard focus for its own field: a therapist typing meanwhile loses it; noted)
+    # the page opened directly: its own viewer starts meanwhile and focuses its own keyboard
+    # field; the focus goes back to where the therapist put it (here: the setting's field)
+    section = page.get_by_test_id("between-trials")
+    field = section.get_by_label("Maximum assistance")
+    field.focus()
     _viewer_timing(page)
     _settled(page)
-    section = page.get_by_test_id("between-trials")
+    expect(field).to_be_focused()
     expect(section.get_by_role("heading", name="For the trials still to come")).to_be_visible()
-    field = section.get_by_label("Maximum assistance")
     expect(section).to_contain_text("Now 3.5 N·m")
     # out of bounds: a message at the field, nothing sent
     field.fill("25")
     section.get_by_role("button", name="Change").click()
-    expect(section.get_by_role("alert")).to_contain_text("Maximum assistance must be (0, 10] N·m")
+    alert = section.get_by_role("alert")
+    expect(alert).to_have_text("Maximum assistance must be more than 0 and at most 10 N·m: 25 is too high")
+    expect(alert).to_be_in_viewport()  # beside the field, scrolled into view
     expect(field).to_be_focused()
     with api(server) as c:
         assert c.get(f"/sessions/{sid}/changes").json() == []
-    field.fill("2.5")
-    section.get_by_role("button", name="Change").click()
+    field.fill("2,5")  # a decimal comma, as many therapists type it
+    button = section.locator("form button[type=submit]")
+    button.click()
+    expect(button).to_be_focused()  # the focus stays where the therapist left it
+    expect(alert).to_have_count(0)
     changes = section.get_by_test_id("changes")
     expect(changes).to_contain_text("Maximum assistance: ")
     expect(changes).to_contain_text(

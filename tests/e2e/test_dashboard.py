@@ -470,7 +470,7 @@ def test_an_invalid_tau0_is_refused_in_the_form(page: Page, server: Server) -> N
     page.get_by_label("Task").select_option("table_to_mouth")
     page.get_by_label("Maximum assistance").fill("25")
     err = page.locator("#param-tau0-error")
-    expect(err).to_contain_text("Maximum assistance must be (0, 10] N·m")
+    expect(err).to_have_text("Maximum assistance must be more than 0 and at most 10 N·m: 25 is too high")
     page.get_by_role("button", name="Create and start").click()
     expect(page).to_have_url(re.compile(r"/sessions/new$"))
     expect(page.get_by_label("Maximum assistance")).to_be_focused()

@@ -2,11 +2,11 @@
 // maximum assistance): declared by the device (`between_trials`), checked here with the same
 // rule as the session form and again by the server, taken by the control loop between trials.
 import { useQueryClient } from "@tanstack/react-query";
-import { type FormEvent, useState } from "react";
+import { type FormEvent, useEffect, useRef, useState } from "react";
 import { api, errorMessage, type ParamField, type Session, type SessionChange } from "../api/client";
 import { bound, dateTime } from "../lib/format";
 import { keys, useProtocols, useSessionChanges } from "../lib/queries";
-import { parseParam, shownField, storedValue } from "../lib/validation";
+import { parseParam, rangeInWords, shownField, storedValue } from "../lib/validation";
 
 /** The value in force now: the last change the loop took, else the session's own. */
 export function inForce(name: string, session: Session, changes: SessionChange[]): number | null {
@@ -26,19 +26,22 @@ function ChangeForm({ field, session, changes }: { field: ParamField; session: S
   const now = inForce(field.name, session, changes);
   const waiting = changes.filter((c) => c.name === field.name && c.status === "asked");
   const unit = shown.unit ? ` ${shown.unit}` : "";
-  const range = [
-    shown.minimum != null ? `${shown.exclusive_minimum ? "more than" : "at least"} ${bound(shown.minimum)}` : "",
-    shown.maximum != null ? `${shown.exclusive_maximum ? "less than" : "at most"} ${bound(shown.maximum)}${unit}` : "",
-  ]
-    .filter(Boolean)
-    .join(", ");
+  const range = rangeInWords(shown);
+
+  const input = useRef<HTMLInputElement>(null);
+  const errorLine = useRef<HTMLParagraphElement>(null);
+  // a message is shown beside the field it is about, in view, with the keyboard focus kept there
+  useEffect(() => {
+    if (error) errorLine.current?.scrollIntoView({ block: "nearest" });
+  }, [error]);
 
   const submit = async (e: FormEvent) => {
     e.preventDefault();
+    if (sending) return; // the button stays focusable while a change is sent: it ignores a second
     const parsed = parseParam(shown, text);
     if (parsed.error) {
       setError(parsed.error);
-      document.getElementById(id)?.focus();
+      input.current?.focus();
       return;
     }
     setSending(true);
@@ -50,6 +53,7 @@ function ChangeForm({ field, session, changes }: { field: ParamField; session: S
     setSending(false);
     if (r.error) {
       setError(errorMessage(r.error, "The change was not made"));
+      input.current?.focus();
       return;
     }
     setText("");
@@ -57,7 +61,7 @@ function ChangeForm({ field, session, changes }: { field: ParamField; session: S
   };
 
   return (
-    <form className="change-form" onSubmit={submit} noValidate>
+    <form className="change-form" onSubmit={submit} noValidate aria-busy={sending || undefined}>
       <label htmlFor={id}>
         {shown.label}
         {unit ? <span className="unit"> ({shown.unit})</span> : null}
@@ -65,18 +69,24 @@ function ChangeForm({ field, session, changes }: { field: ParamField; session: S
       <div className="inline">
         <input
           id={id}
+          ref={input}
           inputMode="decimal"
           value={text}
-          placeholder={now != null ? String(now) : ""}
+          placeholder={now != null ? bound(now) : ""}
           onChange={(e) => setText(e.target.value)}
           aria-invalid={error ? true : undefined}
-          aria-describedby={error ? `${id}-hint ${id}-error` : `${id}-hint`}
+          aria-describedby={error ? `${id}-error ${id}-hint` : `${id}-hint`}
           data-testid={id}
         />
-        <button type="submit" disabled={sending}>
-          Change
+        <button type="submit" aria-disabled={sending || undefined}>
+          {sending ? "Sending…" : "Change"}
         </button>
       </div>
+      {error ? (
+        <p id={`${id}-error`} ref={errorLine} className="error" role="alert">
+          {error}
+        </p>
+      ) : null}
       <p id={`${id}-hint`} className="hint">
         Now {now != null ? `${bound(now)}${unit}` : "the session's setting"}. A change holds for the trials still to
         come, from the end of the trial under way{range ? ` (${range})` : ""}.
@@ -84,11 +94,6 @@ function ChangeForm({ field, session, changes }: { field: ParamField; session: S
       {waiting.length ? (
         <p className="notice" role="status" data-testid="change-waiting">
           {waiting[waiting.length - 1].words}.
-        </p>
-      ) : null}
-      {error ? (
-        <p id={`${id}-error`} className="error" role="alert">
-          {error}
         </p>
       ) : null}
     </form>

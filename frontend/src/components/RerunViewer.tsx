@@ -152,6 +152,9 @@ export type ViewerTiming = {
   first_frame_ms?: number;
 };
 
+/** a focus that moves into the viewer this soon after a click in it or a Tab is the user's own */
+const FOCUS_GRACE_MS = 1000;
+
 /** a debug or trace line of the viewer's own log (tracing-web: "%cDEBUG%c target: ...") */
 export const VIEWER_DEBUG_LINE = /^(%c)?\s*(DEBUG|TRACE)\b/;
 
@@ -214,6 +217,36 @@ export function RerunViewer({
     const watch = new MutationObserver(tidy);
     watch.observe(el, { childList: true, subtree: true });
     return () => watch.disconnect();
+  }, []);
+
+  // the viewer focuses its own keyboard field when it starts: on a page opened directly that
+  // takes the focus from wherever the therapist was (typing a setting, on the stop button). The
+  // focus goes back, unless the therapist clicked or tabbed into the viewer just then.
+  useEffect(() => {
+    const el = host.current;
+    if (!el) return;
+    let asked = Number.NEGATIVE_INFINITY;
+    const mark = () => {
+      asked = performance.now();
+    };
+    const onKey = (e: KeyboardEvent) => {
+      if (e.key === "Tab") mark();
+    };
+    const onFocus = (e: FocusEvent) => {
+      if (performance.now() - asked < FOCUS_GRACE_MS) return;
+      const before = e.relatedTarget;
+      if (before instanceof HTMLElement && !el.contains(before) && before.isConnected)
+        before.focus({ preventScroll: true });
+      else if (e.target instanceof HTMLElement) e.target.blur();
+    };
+    el.addEventListener("pointerdown", mark, true);
+    window.addEventListener("keydown", onKey, true);
+    el.addEventListener("focusin", onFocus);
+    return () => {
+      el.removeEventListener("pointerdown", mark, true);
+      window.removeEventListener("keydown", onKey, true);
+      el.removeEventListener("focusin", onFocus);
+    };
   }, []);
 
   useEffect(() => {

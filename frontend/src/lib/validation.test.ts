@@ -57,13 +57,16 @@ const onset: ParamField = {
 describe("parseParam", () => {
   it("accepts tau0 inside (0, 10] N·m and keeps the number", () => {
     expect(parseParam(tau0, "3.5")).toEqual({ value: 3.5, error: null });
+    expect(parseParam(tau0, "2,5")).toEqual({ value: 2.5, error: null }); // a decimal comma
+    expect(parseParam(tau0, " 2.5 ")).toEqual({ value: 2.5, error: null });
+    expect(parseParam(tau0, "2,5,1").error).toMatch(/must be a number/);
     expect(parseParam(tau0, "10").error).toBeNull();
   });
   it("refuses tau0 out of range with a message naming the range, never clamps", () => {
     const r = parseParam(tau0, "25");
     expect(r.value).toBe(25);
-    expect(r.error).toMatch(/tau0 must be \(0, 10\] N·m/);
-    expect(parseParam(tau0, "0").error).toMatch(/outside/);
+    expect(r.error).toBe("Maximum assistance tau0 must be more than 0 and at most 10 N·m: 25 is too high");
+    expect(parseParam(tau0, "0").error).toBe("Maximum assistance tau0 must be more than 0 and at most 10 N·m: 0 is too low");
     expect(parseParam(tau0, "-1").error).not.toBeNull();
   });
   it("refuses text, empty and NaN", () => {
@@ -73,14 +76,14 @@ describe("parseParam", () => {
   });
   it("integers must be whole", () => {
     expect(parseParam(levels, "2.5").error).toMatch(/whole number/);
-    expect(parseParam(levels, "0").error).toMatch(/>= 1/);
+    expect(parseParam(levels, "0").error).toMatch(/must be at least 1: 0 is too low/);
     expect(parseParam(levels, "4")).toEqual({ value: 4, error: null });
   });
   it("a list needs one value per phase; empty means the task default", () => {
     expect(parseParam(beta, "")).toEqual({ value: null, error: null });
     expect(parseParam(beta, "30, 60")).toEqual({ value: [30, 60], error: null });
     expect(parseParam(beta, "30").error).toMatch(/needs 2 values/);
-    expect(parseParam(beta, "30, -1").error).toMatch(/outside/);
+    expect(parseParam(beta, "30, -1").error).toMatch(/too low/);
   });
   it("choices must be offered ones", () => {
     expect(parseParam(onset, "immediate").error).toBeNull();

@@ -4,18 +4,20 @@ import { bound } from "./format";
 
 export type Parsed = { value: unknown; error: string | null };
 
-function describeRange(f: ParamField): string {
+/** A field's bounds in words, as a therapist reads them: "more than 0 and at most 10 N·m". */
+export function rangeInWords(f: ParamField): string {
   const unit = f.unit ? ` ${f.unit}` : "";
-  const lo = f.minimum;
-  const hi = f.maximum;
-  if (lo != null && hi != null) {
-    const l = f.exclusive_minimum ? "(" : "[";
-    const h = f.exclusive_maximum ? ")" : "]";
-    return `${l}${bound(lo)}, ${bound(hi)}${h}${unit}`;
-  }
-  if (lo != null) return `${f.exclusive_minimum ? ">" : ">="} ${bound(lo)}${unit}`;
-  if (hi != null) return `${f.exclusive_maximum ? "<" : "<="} ${bound(hi)}${unit}`;
-  return "";
+  const lo = f.minimum != null ? `${f.exclusive_minimum ? "more than" : "at least"} ${bound(f.minimum)}` : "";
+  const hi = f.maximum != null ? `${f.exclusive_maximum ? "less than" : "at most"} ${bound(f.maximum)}` : "";
+  const both = [lo, hi].filter(Boolean).join(" and ");
+  return both ? `${both}${unit}` : "";
+}
+
+/** A number as a person types it: "2.5", " 2.5 ", or with a decimal comma "2,5"; NaN otherwise. */
+export function typedNumber(text: string): number {
+  const t = text.trim();
+  if (t === "") return Number.NaN;
+  return Number(/^[+-]?\d+,\d+$/.test(t) ? t.replace(",", ".") : t);
 }
 
 export function checkNumber(f: ParamField, x: number): string | null {
@@ -25,7 +27,7 @@ export function checkNumber(f: ParamField, x: number): string | null {
   const hi = f.maximum;
   const below = lo != null && (f.exclusive_minimum ? x <= lo : x < lo);
   const above = hi != null && (f.exclusive_maximum ? x >= hi : x > hi);
-  if (below || above) return `${f.label} must be ${describeRange(f)}; ${x} is outside`;
+  if (below || above) return `${f.label} must be ${rangeInWords(f)}: ${bound(x)} is ${below ? "too low" : "too high"}`;
   return null;
 }
 
@@ -63,7 +65,7 @@ export function parseParam(f: ParamField, raw: string | boolean | string[]): Par
     }
     return { value: values, error: null };
   }
-  const x = Number(text);
+  const x = typedNumber(text);
   return { value: x, error: checkNumber(f, x) };
 }
 
@@ -151,7 +153,7 @@ export const emptyPatient: PatientForm = {
 
 function numberIn(text: string, lo: number, hi: number, label: string, unit: string, integer = false): string | null {
   if (text.trim() === "") return `${label} is required`;
-  const x = Number(text);
+  const x = typedNumber(text);
   if (!Number.isFinite(x)) return `${label} must be a number`;
   if (integer && !Number.isInteger(x)) return `${label} must be a whole number`;
   if (x < lo || x > hi) return `${label} must be from ${lo} to ${hi}${unit ? ` ${unit}` : ""}`;
