@@ -80,6 +80,25 @@ class ParamInfo:
     choice_words: tuple[tuple[str, str], ...] = ()  # a choice as a therapist reads it
     #: the therapist may change it during a session, for the trials still to come
     between_trials: bool = False
+    #: where it comes from in the papers (research detail, shown one click away from the help)
+    source: str = ""
+
+    def words(self, value: object) -> str:
+        """A value of this setting as a person reads it: in the unit people read (degrees for
+        radians), 4 significant digits, a choice in words, on/off, empty as the task's own."""
+        if value is None:
+            return "the task's own"
+        if isinstance(value, bool):
+            return "on" if value else "off"
+        if isinstance(value, str):
+            return dict(self.choice_words).get(value, value.replace("_", " "))
+        unit, factor = read_as(self.unit)
+        tail = f" {unit}" if unit else ""
+        if isinstance(value, list | tuple):
+            return ", ".join(f"{float(x) * factor:.4g}" for x in value) + tail
+        if isinstance(value, int | float):
+            return f"{float(value) * factor:.4g}{tail}"
+        return str(value)
 
 
 def param(
@@ -100,6 +119,7 @@ def param(
     level: Level = "clinical",
     choice_words: tuple[tuple[str, str], ...] = (),
     between_trials: bool = False,
+    source: str = "",
 ) -> Any:
     """A dataclass field that is a session parameter (see the module docstring)."""
     if kind is None:
@@ -129,6 +149,7 @@ def param(
         level,
         choice_words,
         between_trials,
+        source,
     )
     return dataclasses.field(default=default, metadata={"param": info})
 

@@ -37,11 +37,12 @@ from backend.reports.data import (
     PatientInfo,
     PatientProgress,
     SessionData,
+    SessionInfo,
     cell,
     columns,
 )
 from backend.reports.profiles import report_of
-from backend.reports.summary import Summary, amount, summarise
+from backend.reports.summary import Summary, amount, stop_words, summarise
 
 FONT, BOLD = "DejaVuSans", "DejaVuSans-Bold"
 MARGIN = 16 * mm
@@ -250,17 +251,25 @@ def _changes(data: SessionData, st: dict[str, ParagraphStyle]) -> list[Any]:
 def _legend(cols: Sequence[Column], data: SessionData) -> str:
     """What each column means, from its declaration (and what "% of max" refers to)."""
     s = data.session
-    parts = [f"<b>{_esc(c.label)}</b>: {_esc(c.help)}" for c in cols if c.name != "index"]
     share = report_of(s.device).share_of_max
-    if share is not None and any(c.name == share.name for c in cols):
-        if any(ch.status == ChangeStatus.APPLIED for ch in data.changes):
-            parts.append(
-                f"{_esc(share.unit)} refers to the maximum in force for each {s.noun} (it was "
-                "changed during the session: see below)."
-            )
-        else:
-            parts.append(f"{_esc(share.unit)} refers to {s.torque_limit:g} {_esc(s.torque_unit)}.")
-    return " ".join(parts)
+    labels = [c.label for c in cols]
+
+    def head(c: Column) -> str:  # two columns of one label are told apart by their unit
+        unit = f" ({c.unit})" if labels.count(c.label) > 1 and c.unit else ""
+        return f"<b>{_esc(c.label + unit)}</b>"
+
+    def text(c: Column) -> str:
+        if share is None or c.name != share.name:
+            return _esc(c.help)
+        # what the share is of, said once, in the column's own sentence
+        of = (
+            f"the maximum in force for each {s.noun} (it was changed during the session: see below)"
+            if any(ch.status == ChangeStatus.APPLIED for ch in data.changes)
+            else f"{s.torque_limit:g} {s.torque_unit}"
+        )
+        return _esc(f"{c.help.rstrip('.')} ({of}).")
+
+    return " ".join(f"{head(c)}: {text(c)}" for c in cols if c.name != "index")
 
 
 def _image(png: bytes, width: float) -> Image:
@@ -270,8 +279,27 @@ def _image(png: bytes, width: float) -> Image:
     return img
 
 
-def _params_text(params: dict[str, Any]) -> str:
-    return ", ".join(f"{k} = {json.dumps(v)}" for k, v in sorted(params.items()))
+def _trials_done(data: SessionData, noun: str) -> str:
+    """``3 of 10 finished``, and the one a stop cut short."""
+    cut = [t.index for t in data.trials if t.cut_short]
+    done = len(data.trials) - len(cut)
+    text = f"{done} of {data.session.trials_planned} finished"
+    return text + (f" ({noun} {cut[-1]} cut short)" if cut else "")
+
+
+def _params_text(s: SessionInfo) -> str:
+    """The session's settings in words, the therapist's first, then the research ones."""
+    infos = device(s.device).params.infos(s.task)
+    parts: dict[str, list[str]] = {"clinical": [], "advanced": []}
+    for name, info in infos.items():
+        if name in s.params:
+            parts[info.level].append(f"{info.label}: {info.words(s.params[name])}")
+    extra = [k for k in s.params if k not in infos]  # a setting no longer declared: as stored
+    parts["advanced"] += [f"{k}: {json.dumps(s.params[k])}" for k in sorted(extra)]
+    text = _esc("; ".join(parts["clinical"]) or "the task's own")
+    if parts["advanced"]:
+        text += f". <i>Research settings</i>: {_esc('; '.join(parts['advanced']))}"
+    return text
 
 
 def _sign(story: list[Any], st: dict[str, ParagraphStyle]) -> None:
@@ -335,13 +363,12 @@ def session_report(data: SessionData) -> bytes:
                     "Controller",
                     f"{_controller_label(s.device, s.controller)} v{s.controller_version}",
                     "Status",
-                    SessionStatus(s.status).words
-                    + (f": {s.status_reason}" if s.status_reason else ""),
+                    stop_words(s.status, s.status_reason),
                 ],
                 ["Started", _when(s.started_at), "Ended", _when(s.ended_at)],
                 [
                     f"{title}s",
-                    f"{len(data.trials)} of {s.trials_planned}",
+                    _trials_done(data, noun),
                     "Simulated profile",
                     f"{s.sim_profile or '-'} (seed {s.seed})",
                 ],
@@ -350,7 +377,7 @@ def session_report(data: SessionData) -> bytes:
         ),
         Spacer(1, 2 * mm),
         Paragraph(
-            f"<b>Parameters</b> (hash {s.params_hash}): {_esc(_params_text(s.params))}", st["small"]
+            f"<b>Settings</b>: {_params_text(s)} (settings hash {s.params_hash}).", st["small"]
         ),
         Paragraph("Summary", st["h2"]),
         *[Paragraph(_esc(x), st["body"]) for x in summary.sentences],

@@ -41,6 +41,11 @@ class Summary:
     alternating: bool = False  # the assisted trials swing between failing and completing
 
 
+def _count(n: int, what: str) -> str:
+    """``1 assisted trial``, ``3 assisted trials``."""
+    return f"{n} {what}{'' if n == 1 else 's'}"
+
+
 def _numbers(xs: list[int]) -> str:
     """``4``, ``4 and 7``, ``2, 4 and 6``."""
     words = [str(x) for x in xs]
@@ -96,21 +101,39 @@ def _failures(data: SessionData, r: DeviceReport, out: list[str]) -> tuple[tuple
     return failed, alternating
 
 
+#: a stop's reason that names who stopped it: said as "emergency-stopped by Demo Therapist"
+_BY = ("emergency stop by ", "stopped by ")
+
+
+def _reason(reason: str | None) -> str:
+    if not reason:
+        return ""
+    for lead in _BY:
+        if reason.startswith(lead):
+            return f" by {reason[len(lead) :]}"
+    return f" ({reason})"
+
+
+def stop_words(status: str, reason: str | None) -> str:
+    """A session's status and why, in words: "emergency-stopped by Demo Therapist"."""
+    how = SessionStatus(status).words if status in values(SessionStatus) else status
+    return how + _reason(reason)
+
+
 def _ending(data: SessionData, noun: str) -> str:
     """How a session that did not complete ended, in words: the trial a stop cut short is the
     one it ended in, and is not counted as finished."""
     info = data.session
-    how = SessionStatus(info.status).words if info.status in values(SessionStatus) else info.status
-    reason = f" ({info.status_reason})" if info.status_reason else ""
+    how = stop_words(info.status, info.status_reason)
     finished = sum(1 for t in data.trials if not t.cut_short)
     cut = [t.index for t in data.trials if t.cut_short]
     planned = info.trials_planned
     if cut:
         return (
-            f"The session was {how}{reason} during {noun} {cut[-1]} of {planned}, which was cut "
+            f"The session was {how} during {noun} {cut[-1]} of {planned}, which was cut "
             f"short and not scored: {finished} of the {planned} planned {noun}s were finished."
         )
-    return f"The session was {how}{reason} after {finished} of the {planned} planned {noun}s."
+    return f"The session was {how} after {finished} of the {planned} planned {noun}s."
 
 
 def _fmt(x: float, c: Column) -> str:
@@ -172,7 +195,8 @@ def _headline(
     spec = "+.3f" if is_scale(c.unit) else f"+{c.fmt}"
     per = f"; {format(slope, spec)}{_unit(c)} per {noun}" if slope is not None else ""
     out.append(
-        f"{_mean_of(c).capitalize()} over {len(scored)} scored {noun}s was {amount(mean, c)}, "
+        f"{_mean_of(c).capitalize()} over {_count(len(scored), 'scored ' + noun)} was "
+        f"{amount(mean, c)}, "
         f"{trend} across the session (from {_fmt(v0, c)} in {noun} {i0} to {_fmt(v1, c)} in "
         f"{noun} {i1}{per})."
     )
@@ -212,7 +236,7 @@ def summarise(data: SessionData) -> Summary:
             )
             out.append(
                 f"The device assisted with on average {mean_pct:.1f} % of {maximum} over the "
-                f"{len(pct)} assisted {noun}s."
+                f"{_count(len(pct), 'assisted ' + noun)}."
             )
         for ch in changed:
             out.append(f"The {ch.label.lower()} was changed during the session: {ch.words}.")
@@ -222,7 +246,7 @@ def summarise(data: SessionData) -> Summary:
         if share is None and (m := headline_mean(assisted, c)) is not None
     ]
     if forces:
-        out.append(f"Over the {len(assisted)} assisted {noun}s: " + ", ".join(forces) + ".")
+        out.append(f"Over {_count(len(assisted), 'assisted ' + noun)}: " + ", ".join(forces) + ".")
     level = None
     if r.level is not None:
         levels = [int(v) for t in assisted if (v := t.number(r.level.name)) is not None]

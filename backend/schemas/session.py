@@ -88,8 +88,6 @@ class SettingChangeCreate(InputModel):
     )
 
 
-
-
 class SessionChangePublic(BaseModel):
     """A setting the therapist changed during the session, and what became of it."""
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session as Db
 
+from backend.devices.declare import ParamInfo
 from backend.devices.kinds import ChangeStatus, Controller, Device, SessionStatus, Task
 from backend.devices.registry import DeviceSpec
 from backend.models import Patient, Session, SessionChange, SimProfile, User
@@ -260,6 +261,37 @@ def _change_words(c: SessionChange, unit: str, session_active: bool) -> tuple[st
     return status, f"{value} from the next trial (once the trial under way has ended)"
 
 
+def change_public(
+    db: Db, row: Session, c: SessionChange, infos: dict[str, ParamInfo] | None = None
+) -> SessionChangePublic:
+    """One setting change of a session, in words."""
+    from backend.devices.registry import device
+
+    if infos is None:
+        infos = device(row.device).params.infos(row.task)
+    info = infos.get(c.name)
+    unit = info.unit if info is not None else ""
+    status, words = _change_words(c, unit, row.status in ACTIVE_STATUSES)
+    who = db.get(User, c.requested_by_id)
+    return SessionChangePublic(
+        id=c.id,
+        session_id=row.id,
+        name=c.name,
+        label=info.label if info is not None else c.name,
+        unit=unit,
+        old_value=c.old_value,
+        new_value=c.new_value,
+        status=status,  # type: ignore[arg-type]
+        words=words,
+        reason=c.reason,
+        from_trial=c.from_trial,
+        t_s=c.t_s,
+        requested_by=(who.full_name or who.email) if who is not None else "",
+        requested_at=c.requested_at,
+        applied_at=c.applied_at,
+    )
+
+
 def list_changes(db: Db, row: Session) -> list[SessionChangePublic]:
     """The setting changes of a session, oldest first, in words."""
     from backend.devices.registry import device
@@ -270,30 +302,4 @@ def list_changes(db: Db, row: Session) -> list[SessionChangePublic]:
         .where(SessionChange.session_id == row.id)
         .order_by(SessionChange.requested_at, SessionChange.id)
     ).all()
-    active = row.status in ACTIVE_STATUSES
-    out = []
-    for c in rows:
-        info = infos.get(c.name)
-        unit = info.unit if info is not None else ""
-        status, words = _change_words(c, unit, active)
-        who = db.get(User, c.requested_by_id)
-        out.append(
-            SessionChangePublic(
-                id=c.id,
-                session_id=row.id,
-                name=c.name,
-                label=info.label if info is not None else c.name,
-                unit=unit,
-                old_value=c.old_value,
-                new_value=c.new_value,
-                status=status,  # type: ignore[arg-type]
-                words=words,
-                reason=c.reason,
-                from_trial=c.from_trial,
-                t_s=c.t_s,
-                requested_by=(who.full_name or who.email) if who is not None else "",
-                requested_at=c.requested_at,
-                applied_at=c.applied_at,
-            )
-        )
-    return out
+    return [change_public(db, row, c, infos) for c in rows]

@@ -44,21 +44,23 @@ class ExoParams(ParamSet):
     tau0: float = param(
         3.5,
         "Maximum assistance",
-        "Torque given at functional ability 0 (seed 1 eq. 7); less is given as the patient "
-        "improves. The paper uses 3.5 N·m. It can be lowered or raised between trials.",
+        "The most the device gives, to a patient who could not do the task at all; it gives "
+        "less as the patient improves. It can be lowered or raised between trials.",
         group="assistance",
         unit="N·m",
         minimum=0.0,
         exclusive_minimum=True,
         maximum=EXO_DEVICE_LIMIT_NM,
         between_trials=True,
+        source="seed 1 eq. 7 (tau_AAN = tau0 (1 - k FA / N)); the paper uses 3.5 N·m",
     )
     k: float = param(
         1.0,
         "Resistance factor k",
-        "1 = assistance only; 2 lets the torque turn into resistance for a patient above half "
-        "the scale (eq. 7).",
+        "1: the device only helps. 2: above half the functional-ability scale (over 2 of 4) "
+        "it resists instead.",
         group="assistance",
+        source="seed 1 eq. 7",
         minimum=0.0,
         exclusive_minimum=True,
         maximum=2.0,
@@ -68,8 +70,9 @@ class ExoParams(ParamSet):
         "When assistance starts",
         "When the device starts helping in each phase: only once the phase's time limit has "
         "passed, from the start of the phase, or by the last trial's level (from the start at "
-        "level 2 or more, else after the time limit; seed 1 section V.B).",
+        "level 2 or more, else after the time limit).",
         group="assistance",
+        source="seed 1 section V.B",
         choices=ONSET_POLICIES,
         choice_words=(
             ("after_timeout", "After the phase's time limit (the patient tries first)"),
@@ -139,8 +142,9 @@ class ExoParams(ParamSet):
     beta: tuple[float, ...] | None = param(
         None,
         "Phase time limits",
-        "Seconds per phase before assistance engages; empty = Table 5.",
+        "Seconds per phase before assistance engages; empty: the task's own.",
         group="protocol",
+        source="seed 1 Table 5",
         kind="numbers",
         unit="s",
         minimum=0.0,
@@ -163,8 +167,9 @@ class ExoParams(ParamSet):
     friction_feedforward: bool = param(
         True,
         "Friction compensation",
-        "Add the device's own friction torque (eq. 1) while assisting.",
+        "Add the device's own friction torque while assisting.",
         group="assistance",
+        source="seed 1 eq. 1",
         level="advanced",
     )
     rest_s: float = param(
@@ -249,8 +254,8 @@ class ExoParams(ParamSet):
         out["beta"] = _replace(
             infos["beta"],
             length=len(phases),
-            help=f"Seconds per phase before assistance engages ({len(phases)} phases; empty = "
-            f"Table 5: {betas} s).",
+            help=f"Seconds per phase before assistance engages ({len(phases)} phases; empty: "
+            f"the task's own, {betas} s).",
         )
         out["range_of_motion"] = _replace(
             infos["range_of_motion"],
@@ -333,9 +338,9 @@ class CircleParams(ParamSet):
     k_an_min: float = param(
         _MT.k_an_min,
         "Normal stiffness, lowest",
-        "Stiffness pulling the hand back to the circle when the patient does well "
-        "(seed 2 eq. 26: 50 N/m).",
+        "Stiffness pulling the hand back to the circle when the patient does well (50 N/m).",
         group="assistance",
+        source="seed 2 eq. 26",
         unit="N/m",
         minimum=0.0,
         maximum=2000.0,
@@ -372,8 +377,9 @@ class CircleParams(ParamSet):
     a: float = param(
         _MT.a,
         "Stiffness growth a",
-        "How fast stiffness grows beyond the linear band (eq. 12: 50 1/m).",
+        "How fast stiffness grows beyond the linear band (50 1/m).",
         group="assistance",
+        source="seed 2 eq. 12",
         unit="1/m",
         minimum=0.0,
         maximum=500.0,
@@ -382,8 +388,9 @@ class CircleParams(ParamSet):
     k_d: float = param(
         _MT.k_d,
         "Normal damping",
-        "Damping of the normal field (eq. 13: 15 N·s/m).",
+        "Damping of the normal field (15 N·s/m).",
         group="assistance",
+        source="seed 2 eq. 13",
         unit="N·s/m",
         minimum=0.0,
         maximum=200.0,
@@ -392,8 +399,9 @@ class CircleParams(ParamSet):
     f_at_max: float = param(
         _MT.f_at_max,
         "Tangential assistance, most",
-        "Largest force pushing the hand along the circle (eq. 14: 5 N).",
+        "Largest force pushing the hand along the circle (5 N).",
         group="assistance",
+        source="seed 2 eq. 14",
         unit="N",
         minimum=0.0,
         exclusive_minimum=True,
@@ -402,8 +410,9 @@ class CircleParams(ParamSet):
     f_ha_max: float = param(
         _MT.f_ha_max,
         "Interaction force of full trend",
-        "Normal hand force taken as a full trend (eqs. 23, 27: 10 N).",
+        "Normal hand force taken as a full trend (10 N).",
         group="assistance",
+        source="seed 2 eqs. 23 and 27",
         unit="N",
         minimum=0.0,
         exclusive_minimum=True,
@@ -424,8 +433,9 @@ class CircleParams(ParamSet):
     period: float = param(
         _MT.period,
         "Control period",
-        "The force field's control period Delta T (seed 2: 8 ms).",
+        "The force field's control period (8 ms).",
         group="simulation",
+        source="seed 2: Delta T = 8 ms",
         unit="s",
         minimum=0.001,
         maximum=0.05,

@@ -197,6 +197,11 @@ def test_devices_show_which_session_uses_them(ctx: tuple) -> None:
     wait_for(c, h["t1"], sid, {"stopped"}, timeout=30)
 
 
+def option_fields(c, h, task: str) -> list[dict]:  # type: ignore[no-untyped-def]
+    options = c.get("/api/v1/protocols", headers=h["t1"]).json()
+    return next(o["fields"] for o in options if o["task"] == task)
+
+
 def test_measures_speak_in_words_and_keep_the_papers_in_their_source(ctx: tuple) -> None:
     """What a therapist reads of a measure (its help) names no equation; where it comes from in
     the papers is its ``source``. A session says its assistance maximum (the "% of max")."""
@@ -205,6 +210,13 @@ def test_measures_speak_in_words_and_keep_the_papers_in_their_source(ctx: tuple)
     for d in devs.values():
         for m in d["measures"]:
             assert not re.search(r"\beqs?\.|seed \d|Table \d|Fig\.", m["help"]), m
+    # the session form's settings too: the words a therapist reads, the papers in the source
+    for option in c.get("/api/v1/protocols", headers=h["t1"]).json():
+        for f in option["fields"]:
+            text = " ".join([f["help"], *f["choice_words"].values()])
+            assert not re.search(r"\beqs?\.|seed \d|Table \d|Fig\.", text), (option["task"], f)
+    tau0 = next(f for f in option_fields(c, h, "table_to_mouth") if f["name"] == "tau0")
+    assert tau0["source"].startswith("seed 1 eq. 7")
     fa = next(m for m in devs["exoskeleton"]["measures"] if m["name"] == "fa")
     assert fa["unit"] == "0-4" and fa["help"].startswith(
         "0: could not do the task; 4: as fast and as accurate as the healthy reference"

@@ -213,5 +213,7 @@ def test_two_changes_in_one_trial_the_later_holds_and_the_earlier_is_replaced(
     first, second = changes
     assert (first["status"], second["status"]) == ("replaced", "applied"), changes
     assert first["from_trial"] == second["from_trial"] == 2
-    assert first["words"] == "2.5 N·m replaced by a later change before trial 2 began (it never held)"
+    assert (
+        first["words"] == "2.5 N·m replaced by a later change before trial 2 began (it never held)"
+    )
     assert second["words"] == "3.5 N·m → 2 N·m from trial 2"

@@ -41,7 +41,9 @@ def test_the_maximum_assistance_changes_for_the_remaining_trials(
     field.fill("25")
     section.get_by_role("button", name="Change").click()
     alert = section.get_by_role("alert")
-    expect(alert).to_have_text("Maximum assistance must be more than 0 and at most 10 N·m: 25 is too high")
+    expect(alert).to_have_text(
+        "Maximum assistance must be more than 0 and at most 10 N·m: 25 is too high"
+    )
     expect(alert).to_be_in_viewport()  # beside the field, scrolled into view
     expect(field).to_be_focused()
     with api(server) as c:

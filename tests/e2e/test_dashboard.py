@@ -470,7 +470,9 @@ def test_an_invalid_tau0_is_refused_in_the_form(page: Page, server: Server) -> N
     page.get_by_label("Task").select_option("table_to_mouth")
     page.get_by_label("Maximum assistance").fill("25")
     err = page.locator("#param-tau0-error")
-    expect(err).to_have_text("Maximum assistance must be more than 0 and at most 10 N·m: 25 is too high")
+    expect(err).to_have_text(
+        "Maximum assistance must be more than 0 and at most 10 N·m: 25 is too high"
+    )
     page.get_by_role("button", name="Create and start").click()
     expect(page).to_have_url(re.compile(r"/sessions/new$"))
     expect(page.get_by_label("Maximum assistance")).to_be_focused()
@@ -603,7 +605,7 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     canvas.click(position={"x": 200, "y": 150})  # the keyboard focus is inside the viewer now
     page.keyboard.press("Escape")  # the emergency-stop shortcut, heard from inside the viewer
     expect(page.get_by_test_id("session-status")).to_have_text("Emergency-stopped", timeout=15_000)
-    expect(page.get_by_test_id("state")).to_have_attribute("data-state", re.compile(r"^Q[0-6]$"))
+    expect(page.get_by_test_id("state")).to_have_count(0)  # an ended session is in no state
     expect(page.get_by_test_id("reason")).to_contain_text("emergency stop by Demo")  # a name
     expect(page.get_by_test_id("trial")).to_contain_text("cut short")  # the trial it ended in
     shot(page, "live-e-stopped")

@@ -85,7 +85,7 @@ def test_summary_in_words() -> None:
     # stopped while trial 3 was under way: it is the trial the session ended in, not a finished
     # one, and no sentence counts it as finished or as failed
     cut = TrialRow(103, 3, "exoskeleton", "in_progress", None, 15.0, {"index": 3})
-    why = "emergency stop by Demo Therapist"
+    why = "emergency stop by Demo Therapist"  # said as "emergency-stopped by Demo Therapist"
     s = summarise(
         SessionData(PATIENT, info(status="e_stopped", status_reason=why, trials_planned=3),
                     [_done(TRIALS[0], False), TRIALS[1], cut])
@@ -93,8 +93,8 @@ def test_summary_in_words() -> None:
     text = " ".join(s.sentences)
     assert "1 of 2 trials was not completed (trial 1)." in text, text
     assert (
-        f"The session was emergency-stopped ({why}) during trial 3 of 3, which was cut short and "
-        "not scored: 2 of the 3 planned trials were finished." in text
+        "The session was emergency-stopped by Demo Therapist during trial 3 of 3, which was cut "
+        "short and not scored: 2 of the 3 planned trials were finished." in text
     ), text
     assert "3 of 3" not in text.replace("trial 3 of 3", "")
 

@@ -40,6 +40,7 @@ class ParamField(BaseModel):
     between_trials: bool = Field(
         False, description="the therapist may change it during a session, for the trials to come"
     )
+    source: str = Field("", description="where it comes from in the papers (research detail)")
 
 
 class PresetOption(BaseModel):

@@ -102,6 +102,16 @@ def _audit_after_response(request: Request, user_id: int, session_id: int) -> No
             )
 
 
+def _refusal(exc: Exception, busy: bool) -> HTTPException:
+    """The session manager's refusal as an answer: 429 (retry after a second) while the device
+    service is busy, else 409 (not in a state that takes the command)."""
+    if busy:
+        return HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS, detail=str(exc), headers={"Retry-After": "1"}
+        )
+    return HTTPException(status.HTTP_409_CONFLICT, detail=str(exc))
+
+
 def _command(
     request: Request,
     db: Db,
@@ -140,11 +150,7 @@ def _command(
             resource_id=str(row.id),
             outcome="busy" if busy else "refused",
         )
-        if busy:
-            raise HTTPException(
-                status.HTTP_429_TOO_MANY_REQUESTS, detail=str(exc), headers={"Retry-After": "1"}
-            ) from None
-        raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
+        raise _refusal(exc, busy) from None
     if action == "estop" and background is not None:
         background.add_task(_audit_after_response, request, user.id, row.id)
     else:
@@ -282,12 +288,8 @@ def change_setting(
         svc.refuse_change(change, str(exc))
         busy = isinstance(exc, ManagerBusyError)
         audit("busy" if busy else "refused")
-        if busy:
-            raise HTTPException(
-                status.HTTP_429_TOO_MANY_REQUESTS, detail=str(exc), headers={"Retry-After": "1"}
-            ) from None
-        raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
+        raise _refusal(exc, busy) from None
     audit()
     db.refresh(change)
     db.refresh(row)
-    return next(c for c in svc.list_changes(db, row) if c.id == change.id)
+    return svc.change_public(db, row, change)

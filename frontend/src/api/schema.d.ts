@@ -1438,6 +1438,12 @@ export interface components {
             name: string;
             /** Nullable */
             nullable: boolean;
+            /**
+             * Source
+             * @description where it comes from in the papers (research detail)
+             * @default
+             */
+            source: string;
             /** Unit */
             unit: string;
         };

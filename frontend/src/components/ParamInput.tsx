@@ -2,6 +2,11 @@
 import type { ReactNode } from "react";
 import type { ParamField } from "../api/client";
 import { bound } from "../lib/format";
+import { rangeInWords } from "../lib/validation";
+
+/** A default as a person reads it: 4 significant digits (0.698131700798 -> 0.6981). */
+const shownDefault = (v: unknown): string =>
+  typeof v === "number" ? bound(v) : Array.isArray(v) ? v.map(shownDefault).join(", ") : String(v);
 
 type Props = {
   field: ParamField;
@@ -10,28 +15,19 @@ type Props = {
   onChange: (v: string | boolean | string[]) => void;
 };
 
-function rangeText(f: ParamField): string {
-  const lo = f.minimum,
-    hi = f.maximum;
-  if (lo == null && hi == null) return "";
-  const l = lo == null ? "" : `${f.exclusive_minimum ? ">" : "≥"} ${bound(lo)}`;
-  const h = hi == null ? "" : `${f.exclusive_maximum ? "<" : "≤"} ${bound(hi)}`;
-  return [l, h].filter(Boolean).join(" and ");
-}
-
 export function ParamInput({ field: f, value, error, onChange }: Props) {
   const id = `param-${f.name}`;
   const hint = `${id}-hint`;
   const def =
     f.default == null
-      ? "task default"
+      ? "the task's own"
       : f.kind === "boolean"
         ? f.default
           ? "on"
           : "off"
-        : Array.isArray(f.default)
-          ? f.default.join(", ")
-          : String(f.default);
+        : f.kind === "choice" && typeof f.default === "string"
+          ? (f.choice_words[f.default] ?? f.default.replaceAll("_", " ")).toLowerCase()
+          : shownDefault(f.default);
   const describedBy = error ? `${hint} ${id}-error` : hint;
   let input: ReactNode;
   if (f.kind === "boolean") {
@@ -89,12 +85,13 @@ export function ParamInput({ field: f, value, error, onChange }: Props) {
       />
     );
   }
-  const range = rangeText(f);
+  const range = rangeInWords(f);
   return (
     <div className={`field param ${error ? "invalid" : ""}`} data-testid={id}>
       <label htmlFor={id}>
         {f.label}
-        {f.unit ? <span className="unit"> ({f.unit})</span> : null}
+        {/* the unit is read beside the input; a screen reader hears it with the label */}
+        {f.unit && f.kind !== "boolean" ? <span className="visually-hidden"> ({f.unit})</span> : null}
       </label>
       <div className="with-unit">
         {input}
@@ -105,10 +102,16 @@ export function ParamInput({ field: f, value, error, onChange }: Props) {
         ) : null}
       </div>
       <p className="hint" id={hint}>
-        {f.help} Default {def}
+        {f.help} Default{f.kind === "choice" ? ":" : ""} {def}
         {f.unit && f.default != null ? ` ${f.unit}` : ""}
-        {range ? `; allowed ${range}` : ""}.
+        {range ? `; ${range}` : ""}.
       </p>
+      {f.source ? (
+        <details className="source">
+          <summary>Source</summary>
+          {f.source}
+        </details>
+      ) : null}
       {error ? (
         <p className="error" id={`${id}-error`} role="alert">
           {error}

@@ -66,6 +66,15 @@ describe("StatusPanel", () => {
     expect(screen.getByTestId("status").textContent).toBe("Paused");
     expect(screen.getByTestId("reason").textContent).toMatch(/torque sensor NaN/);
   });
+  it("after a stop names the trial it cut short, and the last finished one's result", () => {
+    const last = { index: 2, fa: 3.99, completion_time_s: 3.3 };
+    const ended = { ...base, status: "e_stopped", trial: 3, trials: 3, cut_short: true, last_trial: last };
+    render(<StatusPanel msg={{ ...ended, last_trial_index: 2, reason: "emergency stop by A. Smith" }} spec={EXO} />);
+    expect(screen.getByTestId("trial").textContent).toBe("Trial 3 of 3 — cut short by the stop, not scored");
+    expect(screen.getByText(/Last finished trial \(T2\)/)).toBeTruthy();
+    expect(screen.getByTestId("last-fa").textContent).toBe("3.99 / 4");
+    expect(screen.queryByTestId("state")).toBeNull(); // an ended session is in no state
+  });
   it("before any trial and without FA shows dashes, not zeros", () => {
     render(<StatusPanel msg={{ ...base, trial: 0, last_fa: null, last_trial: null, assist: false }} spec={EXO} />);
     expect(screen.getByTestId("trial").textContent).toBe("Trial 1 of 10");

@@ -2,7 +2,7 @@
 // state, assistance and its torque or force, and the last result in the device's own measures
 // (its headline, FA or a lap's distance from the path, and what went into it).
 import type { Device } from "../api/client";
-import { num, STATUS_WORDS, stateInWords } from "../lib/format";
+import { num, STATUS_WORDS, stateInWords, TERMINAL } from "../lib/format";
 import { formatted, measure, noun } from "../lib/measures";
 
 export type LiveMessage = {
@@ -85,7 +85,8 @@ export function StatusPanel({ msg, spec }: { msg: LiveMessage | null; spec: Devi
   const last = spec && lt ? lastResult(spec, lt) : null;
   // a device whose task runs an automaton records its state (the exoskeleton's Q0-Q6); a lap of
   // the circle has none to show
-  const states = spec ? spec.signals.some((sig) => sig.name === "state") : true;
+  // (once the session has ended it is in no state: none is shown)
+  const states = (spec ? spec.signals.some((sig) => sig.name === "state") : true) && !TERMINAL.has(msg.status);
   return (
     <section className="status-panel" aria-live="polite" aria-label="Session status">
       <dl>

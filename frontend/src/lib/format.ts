@@ -35,7 +35,8 @@ export const TERMINAL = new Set(["completed", "stopped", "e_stopped", "failed", 
 export function dateTime(iso: string | null | undefined): string {
   if (!iso) return "—";
   const d = new Date(iso);
-  return Number.isNaN(d.getTime()) ? iso : d.toLocaleString();
+  // a date and a time to the minute, as people write them ("17 Dec 2026, 22:59")
+  return Number.isNaN(d.getTime()) ? iso : d.toLocaleString(undefined, { dateStyle: "medium", timeStyle: "short" });
 }
 
 /** A range bound as people read it: 4 significant digits (pi -> 3.142). */

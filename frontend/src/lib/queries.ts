@@ -189,6 +189,15 @@ export function useProtocols() {
   });
 }
 
+/** A controller as a therapist reads it: (its short name, its full label), from the registry. */
+export function useControllerWords(): (task: string, controller: string) => { short: string; label: string } {
+  const options = useProtocols().data;
+  return (task, controller) => {
+    const label = options?.find((o) => o.task === task)?.controllers.find((c) => c.name === controller)?.label;
+    return label ? { short: label.replace(/ \(.*\)$/, ""), label } : { short: controller, label: controller };
+  };
+}
+
 export function usePatient(id: number) {
   return useQuery<Patient, ApiError>({
     queryKey: keys.patient(id),

@@ -22,6 +22,7 @@ const tau0: ParamField = {
   display_unit: "N·m",
   display_factor: 1,
   between_trials: false,
+  source: "",
 };
 const beta: ParamField = {
   ...tau0,
@@ -66,7 +67,9 @@ describe("parseParam", () => {
     const r = parseParam(tau0, "25");
     expect(r.value).toBe(25);
     expect(r.error).toBe("Maximum assistance tau0 must be more than 0 and at most 10 N·m: 25 is too high");
-    expect(parseParam(tau0, "0").error).toBe("Maximum assistance tau0 must be more than 0 and at most 10 N·m: 0 is too low");
+    expect(parseParam(tau0, "0").error).toBe(
+      "Maximum assistance tau0 must be more than 0 and at most 10 N·m: 0 is too low",
+    );
     expect(parseParam(tau0, "-1").error).not.toBeNull();
   });
   it("refuses text, empty and NaN", () => {
@@ -147,6 +150,7 @@ describe("a parameter in radians is shown and taken in degrees", () => {
     display_unit: "°",
     display_factor: 180 / Math.PI,
     between_trials: false,
+    source: "",
   } satisfies ParamField;
 
   it("shows degrees, bounds included, and sends radians", () => {

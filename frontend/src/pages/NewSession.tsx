@@ -217,8 +217,14 @@ export function NewSessionPage() {
           {presetEdited
             ? `Started from the ${SEVERITY_WORDS[preset.severity]} preset, then changed: `
             : `${preset.label} preset: `}
-          {preset.summary} <span className="muted">({preset.source})</span>
+          {preset.summary}
         </p>
+      ) : null}
+      {preset ? (
+        <details className="source">
+          <summary>Source of the preset</summary>
+          {preset.source}
+        </details>
       ) : null}
     </div>
   ) : null;

@@ -5,7 +5,15 @@ import { type Assessment, api, download, errorMessage, type Session } from "../a
 import { ProgressByDate } from "../components/ProgressByDate";
 import { dateTime, day, num, STATUS_WORDS, TASK_WORDS, TERMINAL } from "../lib/format";
 import { formatted, isScale, measure } from "../lib/measures";
-import { keys, useAssessments, useDevices, usePatient, usePatientProgress, useSessions } from "../lib/queries";
+import {
+  keys,
+  useAssessments,
+  useControllerWords,
+  useDevices,
+  usePatient,
+  usePatientProgress,
+  useSessions,
+} from "../lib/queries";
 
 /** Today's date where the therapist is (YYYY-MM-DD; toISOString's is Greenwich's). */
 function localToday(): string {
@@ -180,6 +188,7 @@ export function PatientPage() {
   const assessmentsQuery = useAssessments(id);
   const progress = usePatientProgress(id);
   const devices = useDevices().data ?? [];
+  const controllerWords = useControllerWords();
   const patient = patientQuery.data ?? null;
   const sessions = sessionsQuery.data ?? [];
   const assessments = assessmentsQuery.data ?? [];
@@ -197,7 +206,13 @@ export function PatientPage() {
     const d = devices.find((x) => x.id === s.device);
     const head = d ? measure(d, d.summary_measure) : null;
     if (!point || point.headline_mean == null || !head) return "—";
-    return `${head.label}: ${formatted(point.headline_mean, head)}${head.unit && !isScale(head.unit) ? ` ${head.unit}` : ""}`;
+    const scale = isScale(head.unit) ? ` of ${head.unit.split("-")[1]}` : head.unit ? ` ${head.unit}` : "";
+    return (
+      <>
+        {formatted(point.headline_mean, head)}
+        {scale} <span className="muted">{head.label.toLowerCase()}</span>
+      </>
+    );
   };
 
   if (error)
@@ -312,17 +327,15 @@ export function PatientPage() {
           <p className="muted">No sessions yet.</p>
         ) : (
           <div className="table-wrap">
-            <table data-testid="sessions-table">
+            <table data-testid="sessions-table" className="sessions">
               <thead>
                 <tr>
                   <th>Date</th>
                   <th>Task</th>
-                  <th>Controller</th>
-                  <th>
-                    Completed <span className="unit">(of those done; planned)</span>
-                  </th>
+                  <th>Assistance</th>
+                  <th title="trials completed of those finished; planned in brackets">Trials completed</th>
                   <th>Status</th>
-                  <th>Main result (mean)</th>
+                  <th>Mean result</th>
                   <th></th>
                 </tr>
               </thead>
@@ -336,7 +349,9 @@ export function PatientPage() {
                     >
                       <td>{dateTime(s.started_at ?? s.created_at)}</td>
                       <td>{TASK_WORDS[s.task] ?? s.task}</td>
-                      <td>{s.controller}</td>
+                      <td title={controllerWords(s.task, s.controller).label}>
+                        {controllerWords(s.task, s.controller).short}
+                      </td>
                       <td className="num">
                         {point ? `${point.trials_completed} of ${point.trials_done}` : "—"}{" "}
                         <span className="muted">({s.trials} planned)</span>

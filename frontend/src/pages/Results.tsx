@@ -17,9 +17,9 @@ import {
   value,
 } from "../lib/measures";
 import {
+  useControllerWords,
   useDevice,
   useDevices,
-  useProtocols,
   useSession,
   useSessionChanges,
   useSessionSummary,
@@ -92,7 +92,7 @@ function TrialSignals({ trial, word }: { trial: Trial; word: string }) {
         x={t}
         xLabel="time (s)"
         yLabel="angle (°)"
-        y2Label="state Q"
+        y2Label="task state"
         series={[
           { label: "angle", values: deg(c.q), color: "#1565c0", unit: "°" },
           { label: "state", values: c.state ?? [], color: "#999", axis: 1, dash: true },
@@ -216,10 +216,8 @@ export function ResultsPage() {
   const summary = useSessionSummary(id, session != null && TERMINAL.has(session.status));
   const error = (sessionQuery.error ?? trialsQuery.error ?? devicesQuery.error)?.message ?? downloadError;
   const spec = useDevice(session?.device);
-  const controllerLabel =
-    useProtocols()
-      .data?.find((o) => o.task === session?.task)
-      ?.controllers.find((c) => c.name === session?.controller)?.label ?? session?.controller;
+  const controllerWords = useControllerWords();
+  const controllerLabel = session ? controllerWords(session.task, session.controller).label : "";
   const figs = useMemo(() => {
     const ts = trials ?? [];
     if (!spec) return null;
@@ -290,7 +288,7 @@ export function ResultsPage() {
         {TASK_WORDS[session.task] ?? session.task} on the {spec.label.toLowerCase()}, {controllerLabel} (version{" "}
         {session.controller_version}), {profileDetail(session)}, seed {session.seed}; started{" "}
         {dateTime(session.started_at)}, ended {dateTime(session.ended_at)}.
-        {session.status_reason ? ` ${session.status_reason}.` : ""}
+        {session.status_reason ? ` Why it ended: ${session.status_reason}.` : ""}
       </p>
       <fieldset className="actions" aria-label="Exports">
         <button
