@@ -114,8 +114,10 @@ def test_session_report_pdf(done: tuple[Ctx, list[int]], tmp_path: Path) -> None
     assert str(PATIENT["mrn"]) in text and str(PATIENT["display_name"]) in text
     for t in trials:
         assert f"{t['fa']:.2f}" in text, f"trial {t['index']}'s FA {t['fa']:.2f} not in the PDF"
-    for words in ("FASF-AAN", "Table to mouth", "Exoskeleton", "tau0", "signature", "Summary"):
+    settings = "Maximum assistance: 3.5 N·m"  # the settings in words, not their names
+    for words in ("FASF-AAN", "Table to mouth", "Exoskeleton", settings, "signature", "Summary"):
         assert words in text, words
+    assert "tau0" not in text and "0.698131700798" not in text
     assert "Mean functional ability" in text and "Since the previous session" in text
     assert "A representative trial" in text
     pages = int(
