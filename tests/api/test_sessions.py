@@ -127,7 +127,7 @@ def test_trials_events_and_signals_in_every_format(ctx: tuple) -> None:
     r = c.get(f"/api/v1/trials/{first['id']}/signals?format=csv", headers=h["t1"])
     assert r.headers["content-type"].startswith("text/csv")
     rows = list(csvmod.reader(io.StringIO(r.text)))
-    assert "q [rad]" in rows[0] and "tau_applied [Nm]" in rows[0]
+    assert "q [rad]" in rows[0] and "tau_applied [N.m]" in rows[0]
     qi = rows[0].index("q [rad]")
     assert [float(x[qi]) for x in rows[1:]] == js["columns"]["q"]  # CSV round-trips exactly
     r = c.get(f"/api/v1/trials/{first['id']}/signals?format=parquet", headers=h["t1"])

@@ -21,7 +21,7 @@ N_LEVELS = 4  # the FA scale
 def _start(c, h, pid, **kw) -> int:  # type: ignore[no-untyped-def]
     sid = c.post(
         "/api/v1/sessions",
-        json=body(pid, speed=10.0, trials=3, sim_profile="P12", **kw),
+        json=body(pid, speed=10.0, trials=3, sim_profile="P01", **kw),
         headers=h["t1"],
     ).json()["id"]
     assert c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"]).status_code == 202
@@ -184,7 +184,7 @@ def test_two_changes_in_one_trial_the_later_holds_and_the_earlier_is_replaced(
     c, h, pid = ctx
     sid = c.post(
         "/api/v1/sessions",
-        json=body(pid, speed=4.0, trials=2, sim_profile="P12"),
+        json=body(pid, speed=2.0, trials=2, sim_profile="P01"),
         headers=h["t1"],
     ).json()["id"]
     assert c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"]).status_code == 202

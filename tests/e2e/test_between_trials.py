@@ -62,12 +62,17 @@ def test_the_maximum_assistance_changes_for_the_remaining_trials(
     shot(page, "live-between-trials")
     no_horizontal_overflow(page)
     with api(server) as c:
-        end = time.monotonic() + 180
-        while c.get(f"/sessions/{sid}").json()["status"] != "completed":
-            assert time.monotonic() < end, "the session did not complete"
-            time.sleep(0.5)
         (change,) = c.get(f"/sessions/{sid}/changes").json()
-    first = change["from_trial"]
+        first = change["from_trial"]
+        # once the first trial it holds for is under way, the therapist ends the session
+        end = time.monotonic() + 120
+        while not any(t["index"] == first for t in c.get(f"/sessions/{sid}/trials").json()):
+            assert time.monotonic() < end, f"trial {first} never started"
+            time.sleep(0.25)
+        c.post(f"/sessions/{sid}/stop")  # (409 if it has just completed)
+        while c.get(f"/sessions/{sid}").json()["status"] not in ("stopped", "completed"):
+            assert time.monotonic() < end, "the session did not stop"
+            time.sleep(0.25)
     page.goto(f"/sessions/{sid}")
     table = page.get_by_test_id("trials-table")
     row = table.get_by_test_id("change-row")
