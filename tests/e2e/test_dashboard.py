@@ -89,13 +89,17 @@ def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, serv
     page.get_by_role("link", name="New session").click()
     page.get_by_label("Task").select_option("table_to_mouth")
     expect(page.get_by_label("Maximum assistance")).to_have_value("3.5")  # paper default
-    expect(page.get_by_test_id("param-tau0")).to_contain_text("at functional ability 0")
+    tau0 = page.get_by_test_id("param-tau0")
+    expect(tau0).to_contain_text("who could not do the task at all")  # in words
+    expect(tau0.locator("p.hint")).not_to_contain_text("eq.")  # the paper, one click away:
+    tau0.get_by_text("Source", exact=True).click()
+    expect(tau0.locator("details")).to_contain_text("seed 1 eq. 7")
     # whose session it is, and the patient's own simulated profile preselected
     expect(page.get_by_role("heading", name="New session for A. B. (MRN BR-0001)")).to_be_visible()
     expect(page.get_by_label("Simulated profile")).to_have_value("P07")
     expect(page.get_by_test_id("profile-warning")).to_have_count(0)
     page.get_by_label("Number of trials").fill("3")
-    page.get_by_test_id("research-settings").locator("summary").click()  # the simulation: Advanced
+    page.get_by_test_id("research-settings").locator(":scope > summary").click()  # the simulation: Advanced
     page.get_by_label("Speed").select_option("as_fast_as_possible")
     shot(page, "new-session")
     page.get_by_role("button", name="Create and start").click()
@@ -254,7 +258,7 @@ def test_a_circle_tracking_sessions_results_show_lap_measures(page: Page, server
     expect(page.get_by_test_id("patient-mae_mm-chart").locator("canvas")).to_be_visible()
     mean = sum(t["mae_mm"] for t in laps) / len(laps)
     expect(page.get_by_test_id("sessions-table")).to_contain_text(
-        f"Mean distance from the path: {mean:.1f} mm"
+        f"{mean:.1f} mm mean distance from the path"
     )
 
 

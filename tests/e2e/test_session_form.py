@@ -34,7 +34,9 @@ def test_presets_by_severity_degrees_and_an_advanced_section(page: Page, server:
     expect(presets).to_contain_text("ARAT")
     expect(page.get_by_label("Severe (suggested)")).to_be_checked()
     expect(page.get_by_test_id("preset-applied")).to_contain_text("Severe preset")
-    expect(page.get_by_test_id("preset-applied")).to_contain_text("seed 1")
+    expect(page.get_by_test_id("preset-applied")).not_to_contain_text("seed 1")  # in words
+    page.get_by_text("Source of the preset").click()  # where the values come from: one click
+    expect(page.locator("details.source").first).to_contain_text("seed 1")
     onset = page.get_by_label("When assistance starts")
     expect(onset).to_have_value("after_timeout")
     expect(onset.locator("option:checked")).to_have_text(re.compile("After the phase's time limit"))
@@ -56,7 +58,7 @@ def test_presets_by_severity_degrees_and_an_advanced_section(page: Page, server:
     onset.select_option("auto")
     expect(page.get_by_test_id("preset-applied")).to_contain_text("then changed")
 
-    advanced.locator("summary").click()
+    advanced.locator(":scope > summary").click()
     rom = page.get_by_label("Range of motion")
     expect(rom).to_be_visible()
     expect(page.get_by_test_id("param-range_of_motion")).to_contain_text("°")
