@@ -99,7 +99,8 @@ def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, serv
     expect(page.get_by_label("Simulated profile")).to_have_value("P07")
     expect(page.get_by_test_id("profile-warning")).to_have_count(0)
     page.get_by_label("Number of trials").fill("3")
-    page.get_by_test_id("research-settings").locator(":scope > summary").click()  # the simulation: Advanced
+    # the simulation's settings: in Advanced
+    page.get_by_test_id("research-settings").locator(":scope > summary").click()
     page.get_by_label("Speed").select_option("as_fast_as_possible")
     shot(page, "new-session")
     page.get_by_role("button", name="Create and start").click()
