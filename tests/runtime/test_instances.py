@@ -156,7 +156,7 @@ def test_when_an_instance_dies_its_unit_comes_free_and_its_session_is_interrupte
 def test_a_change_of_the_maximum_on_the_other_instance_reaches_the_loop(pair: Pair) -> None:
     """Asked of the instance that does not run the session: stored there, relayed, taken by the
     device worker's loop between trials (over its pipe), and stored back by the writer."""
-    sid = pair.session(speed=8.0, trials=3, sim_profile="P12")
+    sid = pair.session(speed=8.0, trials=3, sim_profile="P01")
     assert pair.post(0, f"/sessions/{sid}/start").status_code == 202
     pair.wait(1, sid, {"running"})
     r = pair.post(1, f"/sessions/{sid}/changes", json={"name": "tau0", "value": 2.0})
