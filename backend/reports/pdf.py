@@ -263,7 +263,8 @@ def _legend(cols: Sequence[Column], data: SessionData) -> str:
             return _esc(c.help)
         # what the share is of, said once, in the column's own sentence
         of = (
-            f"the maximum in force for each {s.noun} (it was changed during the session: see below)"
+            f"the maximum in force for each {s.noun}, which was changed during the session: "
+            "see below"
             if any(ch.status == ChangeStatus.APPLIED for ch in data.changes)
             else f"{s.torque_limit:g} {s.torque_unit}"
         )
@@ -438,7 +439,7 @@ def patient_report(progress: PatientProgress) -> bytes:
     rows = [
         [
             *("session", "date", "task", "controller", "status", "results"),
-            *("main result (mean)", "assistance (mean)", "level"),
+            *("main result (mean)", "assistance (mean)", "ARAT-adapted level (most often)"),
         ]
     ]
     for sd in progress.sessions:
@@ -451,8 +452,8 @@ def patient_report(progress: PatientProgress) -> bytes:
                 _task_label(sd.session.device, sd.session.task),
                 _controller_label(sd.session.device, sd.session.controller),
                 SessionStatus(sd.session.status).words,
-                f"{sum(1 for t in sd.trials if t.completed)} of {len(sd.trials)} {r.noun}s "
-                "completed",
+                f"{sum(1 for t in sd.trials if t.completed)} of "
+                f"{sum(1 for t in sd.trials if not t.cut_short)} finished {r.noun}s completed",
                 _headline_cell(sm),
                 _assistance_cell(sd, sm),
                 cell(sm.level, "d"),
@@ -465,7 +466,13 @@ def patient_report(progress: PatientProgress) -> bytes:
     )
     story.append(Paragraph("Clinical assessments (therapist-entered)", st["h2"]))
     arows = [["date", "instrument", "score", "of", "notes"]] + [
-        [_when(a.assessed_at), a.instrument, f"{a.score:g}", f"{a.max_score:g}", a.notes]
+        [
+            a.assessed_at.strftime("%Y-%m-%d"),
+            a.instrument,
+            f"{a.score:g}",
+            f"{a.max_score:g}",
+            a.notes,
+        ]
         for a in progress.assessments
     ]
     story.append(

@@ -61,8 +61,9 @@ def _mark_kinds(ax: Axes, trials: Sequence[TrialRow]) -> None:
     seen: set[str] = set()
     for t in trials:
         if t.kind != "assisted":
-            label = None if t.kind in seen else t.kind
-            seen.add(t.kind)
+            words = "not finished" if t.cut_short else t.kind.replace("_", " ")
+            label = None if words in seen else words
+            seen.add(words)
             ax.axvspan(t.index - 0.4, t.index + 0.4, color="#e0e0e0", zorder=0, label=label)
 
 

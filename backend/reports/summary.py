@@ -131,7 +131,8 @@ def _ending(data: SessionData, noun: str) -> str:
     if cut:
         return (
             f"The session was {how} during {noun} {cut[-1]} of {planned}, which was cut "
-            f"short and not scored: {finished} of the {planned} planned {noun}s were finished."
+            f"short and not scored: {finished} of the {planned} planned {noun}s "
+            f"{'was' if finished == 1 else 'were'} finished."
         )
     return f"The session was {how} after {finished} of the {planned} planned {noun}s."
 
@@ -210,7 +211,7 @@ def _headline(
         for k in values:
             m = headline_mean([t for t in data.trials if str(t.value(group.name)) == k], c)
             if m is not None:
-                parts.append(f"{amount(m, c)} when {k}")
+                parts.append(f"{amount(m, c)} ({k})")
         out.append(f"By {group.label.lower()}: " + "; ".join(parts) + ".")
     return mean, slope
 
@@ -235,7 +236,7 @@ def summarise(data: SessionData) -> Summary:
                 else f"its maximum ({data.session.torque_limit:.1f} {data.session.torque_unit})"
             )
             out.append(
-                f"The device assisted with on average {mean_pct:.1f} % of {maximum} over the "
+                f"The device assisted with on average {mean_pct:.1f} % of {maximum} over "
                 f"{_count(len(pct), 'assisted ' + noun)}."
             )
         for ch in changed:

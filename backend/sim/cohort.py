@@ -139,7 +139,7 @@ def seed1() -> list[VirtualPatient]:
                 height_m=height,
                 clinical_rating=rating,
                 rating_note=RATING_NOTE[rating],
-                description=f"seed 1 Table 7 patient {pid}: right hemiplegia",
+                description="right hemiplegia after a stroke",  # seed 1 Table 7
                 strength_nm=round(c["strength"] * holding_torque_nm(weight, height), 3),
                 active_rom=c["active_rom"],
                 movement_time_s=round(c["movement_time_s"] * slow, 2),
@@ -182,7 +182,7 @@ def seed2() -> list[VirtualPatient]:
                 sex=sex,  # type: ignore[arg-type]
                 weight_kg=float(weight),
                 height_m=height,
-                description=f"seed 2 Table 2 subject {i}: able-bodied",
+                description="able-bodied volunteer",  # seed 2 Table 2
                 strength_nm=40.0,
                 active_rom=1.2,
                 movement_time_s=1.2,

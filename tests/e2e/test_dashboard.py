@@ -678,6 +678,11 @@ def test_no_layout_break_at_1280x800_and_1024x768(page: Page, server: Server) ->
             else:
                 page.wait_for_load_state("networkidle")
             no_horizontal_overflow(page)
+            # and no list of patients or sessions scrolls sideways inside its box either
+            for table in ("patients-table", "sessions-table"):
+                for box in page.locator(f".table-wrap:has([data-testid={table}])").all():
+                    over = box.evaluate("e => e.scrollWidth - e.clientWidth")
+                    assert over <= 1, f"{table} is {over} px wider than its box at {w} px ({path})"
             name = path.strip("/").replace("/", "-") or "root"
             shot(page, f"{w}x{h}-{name}")
     # visible focus: a focused control has an outline

@@ -141,7 +141,7 @@ def test_summary_of_laps_in_their_own_words() -> None:
     assert "over 4 scored laps was 8.0 mm, falling (better)" in text
     assert "mean guiding force 3.25 N" in text and "mean pushing force 1.50 N" in text
     assert "-4.00 mm: an improvement" in text  # a smaller distance from the path is better
-    assert "By kind: 6.7 mm when assisted; 12.0 mm when unassisted." in text
+    assert "By kind: 6.7 mm (assisted); 12.0 mm (unassisted)." in text
     assert "By subject behaviour: 8.7 mm when active; 6.0 mm when poor." in text
     for word in ("FA", "functional ability", "ARAT", "evaluation", "trial"):
         assert word not in text, word

@@ -4,7 +4,7 @@
 // the top of every page with its own Emergency stop button. Esc and Ctrl+Shift+E e-stop them
 // from any page, whatever has the focus: one listener on window and one on document, both in the
 // capture phase (before any element can stop the event).
-import { useQuery } from "@tanstack/react-query";
+import { useQuery, useQueryClient } from "@tanstack/react-query";
 import { useCallback, useEffect, useRef, useState } from "react";
 import { Link, useLocation } from "react-router-dom";
 import { api, errorMessage, type Session } from "../api/client";
@@ -46,6 +46,20 @@ export function EmergencyBanner() {
     retry: false,
   });
   const sessions = loggedIn ? (active.data ?? []) : [];
+  const client = useQueryClient();
+  // a session that has left the active list (stopped, e-stopped, completed: here or anywhere)
+  // is read again by every page that shows it: none keeps showing it as "Running"
+  const activeIds = sessions.map((s) => s.id).join(",");
+  const lastIds = useRef(activeIds);
+  useEffect(() => {
+    const before = lastIds.current.split(",").filter(Boolean);
+    lastIds.current = activeIds;
+    const now = new Set(activeIds.split(","));
+    if (before.some((id) => !now.has(id)))
+      void client.invalidateQueries({
+        predicate: (q) => !(q.queryKey[0] === ACTIVE_KEY[0] && q.queryKey[1] === ACTIVE_KEY[1]),
+      });
+  }, [activeIds, client]);
   const shown = useRef<Session[]>([]); // what the key listener stops: what the banner shows
   shown.current = sessions;
   const [sent, setSent] = useState<ReadonlySet<number>>(new Set());

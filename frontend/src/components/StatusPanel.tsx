@@ -56,9 +56,17 @@ export function assistanceText(msg: LiveMessage): string {
 function lastResult(spec: Device, last: Record<string, unknown>): { head: string; rest: string } {
   const head = measure(spec, spec.summary_measure);
   const skip = new Set(["index", "kind", "completed", head?.name]);
-  const rest = spec.measures
-    .filter((m) => m.level === "clinical" && !skip.has(m.name) && last[m.name] != null)
-    .map((m) => `${m.label.toLowerCase()} ${formatted(last[m.name], m)}${m.unit ? ` ${m.unit}` : ""}`);
+  // two measures of one label (a torque and its share of the maximum) are said once:
+  // "assistance given 0.47 N·m (13.3 % of max)"
+  const said = new Map<string, string[]>();
+  for (const m of spec.measures) {
+    if (m.level !== "clinical" || skip.has(m.name) || last[m.name] == null) continue;
+    const text = `${formatted(last[m.name], m)}${m.unit ? ` ${m.unit}` : ""}`;
+    said.set(m.label.toLowerCase(), [...(said.get(m.label.toLowerCase()) ?? []), text]);
+  }
+  const rest = [...said].map(([label, [first, ...more]]) =>
+    more.length ? `${label} ${first} (${more.join(", ")})` : `${label} ${first}`,
+  );
   const hv = head ? last[head.name] : null;
   const scale = head && /^\d+-(\d+)$/.exec(head.unit);
   const headText =
@@ -140,7 +148,7 @@ export function StatusPanel({ msg, spec }: { msg: LiveMessage | null; spec: Devi
             ) : null}
           </dd>
         </div>
-        {msg.tau_aan_nm != null ? (
+        {msg.tau_aan_nm != null && !TERMINAL.has(msg.status) ? (
           <div>
             <dt>Assistance set for this trial</dt>
             <dd>{num(msg.tau_aan_nm, 2, "N·m")}</dd>

@@ -79,3 +79,18 @@ export function day(iso: string | null | undefined): string {
     ? iso
     : d.toLocaleDateString(undefined, { day: "numeric", month: "short", year: "numeric" });
 }
+
+/** A virtual patient's ARAT-adapted rating (0-3) in words. */
+const RATING_WORDS: Record<number, string> = {
+  0: "cannot do the task",
+  1: "does the task partly",
+  2: "does the task, slowly or poorly",
+  3: "does the task normally",
+};
+
+/** A virtual patient as a choice reads: "P12 — right hemiplegia after a stroke; cannot do the task". */
+export function profileWords(p: { id: string; description: string; clinical_rating?: number | null }): string {
+  const rating =
+    p.clinical_rating != null ? `; ${RATING_WORDS[p.clinical_rating] ?? `level ${p.clinical_rating}`}` : "";
+  return `${p.description}${rating}`;
+}

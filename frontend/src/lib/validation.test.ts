@@ -164,6 +164,12 @@ describe("a parameter in radians is shown and taken in degrees", () => {
     expect(parseParam(shown, "200").error).toContain("180");
   });
 
+  it("a converted default reads to 4 significant digits (40 N·m/rad: 0.6981 N·m/°)", () => {
+    const kp = { ...rom, unit: "N·m/rad", display_unit: "N·m/°", display_factor: Math.PI / 180, default: 40 };
+    expect(initialText(shownField(kp))).toBe("0.6981");
+    expect(initialText(shownField({ ...kp, default: [40, 20] }))).toBe("0.6981, 0.3491");
+  });
+
   it("leaves a field without another reading unit as it is", () => {
     const s = { ...rom, unit: "s", display_unit: "s", display_factor: 1 };
     expect(shownField(s)).toBe(s);

@@ -109,8 +109,12 @@ export function initialText(f: ParamField): string | boolean | string[] {
   if (f.kind === "boolean") return Boolean(d);
   if (f.kind === "choices") return Array.isArray(d) ? d.map(String) : [];
   if (d == null) return "";
-  if (Array.isArray(d)) return d.join(", ");
-  return String(d);
+  // a value converted for people (radians shown in degrees) reads to 4 significant digits;
+  // the form sends the exact value while its text is left as filled in (`filledValue`)
+  const round = (x: unknown) =>
+    f.display_factor !== 1 && typeof x === "number" ? String(Number(x.toPrecision(4))) : String(x);
+  if (Array.isArray(d)) return d.map(round).join(", ");
+  return round(d);
 }
 
 type PatientCreate = Schemas["PatientCreate"];

@@ -1,7 +1,8 @@
-import { useEffect, useMemo, useState } from "react";
+import { useEffect, useMemo, useRef, useState } from "react";
 import { useNavigate, useParams } from "react-router-dom";
 import { api, type CohortId, errorMessage, type ProtocolOption } from "../api/client";
 import { ParamInput } from "../components/ParamInput";
+import { profileWords } from "../lib/format";
 import { usePatient, usePatientProgress, useProtocols } from "../lib/queries";
 import { initialText, parseParam, presetText, shownField, storedValue } from "../lib/validation";
 
@@ -16,7 +17,7 @@ const GROUPS: [string, string][] = [
   ["assistance", "Assistance"],
   ["scoring", "Functional-ability scoring"],
   ["protocol", "Protocol"],
-  ["simulation", "Simulation"],
+  ["simulation", "Simulated device and sensors"],
 ];
 
 export function NewSessionPage() {
@@ -51,11 +52,18 @@ export function NewSessionPage() {
   const [preset, setPreset] = useState<Preset | null>(null);
   const [presetEdited, setPresetEdited] = useState(false);
 
+  // what the form filled in itself, and the exact value behind it (a rounded text of a
+  // converted unit is sent as the exact value while it is left unchanged)
+  const filled = useRef<Record<string, { text: string | boolean | string[]; value: unknown }>>({});
+
   function applyPreset(p: Preset, base: Values) {
     const v: Values = { ...base };
     for (const [name, value] of Object.entries(p.values)) {
       const f = fields.find((x) => x.name === name);
-      if (f) v[name] = presetText(f, value);
+      if (f) {
+        v[name] = presetText(f, value);
+        filled.current[name] = { text: v[name], value };
+      }
     }
     setValues(v);
     setPreset(p);
@@ -67,7 +75,11 @@ export function NewSessionPage() {
   useEffect(() => {
     if (!option) return;
     const v: Values = {};
-    for (const f of fields) v[f.name] = initialText(f);
+    filled.current = {};
+    for (const f of fields) {
+      v[f.name] = initialText(f);
+      if (f.display_factor !== 1) filled.current[f.name] = { text: v[f.name], value: storedValue(f, f.default) };
+    }
     setValues(v);
     setPreset(null);
     setErrors({});
@@ -110,7 +122,8 @@ export function NewSessionPage() {
     for (const f of fields) {
       const p = parseParam(f, values[f.name]);
       found[f.name] = p.error;
-      params[f.name] = storedValue(f, p.value);
+      const auto = filled.current[f.name];
+      params[f.name] = auto && auto.text === values[f.name] && !p.error ? auto.value : storedValue(f, p.value);
     }
     const n = Number(trials);
     if (!Number.isInteger(n) || n < option.trials_min || n > option.trials_max)
@@ -288,8 +301,7 @@ export function NewSessionPage() {
               {option.profiles.map((p) => (
                 <option key={p.id} value={p.id}>
                   {p.id}
-                  {p.id === own ? " (this patient's profile)" : ""} — {p.description}
-                  {p.clinical_rating != null ? `, rating ${p.clinical_rating}` : ""}
+                  {p.id === own ? " (this patient's profile)" : ""} — {profileWords(p)}
                 </option>
               ))}
             </select>
@@ -360,7 +372,7 @@ export function NewSessionPage() {
             for a study)
           </summary>
           <fieldset className="grid-form">
-            <legend>Simulation</legend>
+            <legend>Running the simulation</legend>
             <div className={`field ${errors.speed ? "invalid" : ""}`}>
               <label htmlFor="speed">Speed</label>
               <select

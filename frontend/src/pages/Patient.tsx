@@ -327,7 +327,7 @@ export function PatientPage() {
           <p className="muted">No sessions yet.</p>
         ) : (
           <div className="table-wrap">
-            <table data-testid="sessions-table" className="sessions">
+            <table data-testid="sessions-table" className="wraps">
               <thead>
                 <tr>
                   <th>Date</th>

@@ -2,6 +2,7 @@ import { useQueryClient } from "@tanstack/react-query";
 import { type FormEvent, useState } from "react";
 import { useNavigate, useParams } from "react-router-dom";
 import { api, errorMessage } from "../api/client";
+import { profileWords } from "../lib/format";
 import { allProfiles, keys, usePatient, useProtocols, useTherapists } from "../lib/queries";
 import { emptyPatient, oneOf, type PatientForm, SEXES, SIDES, validatePatient } from "../lib/validation";
 
@@ -205,8 +206,7 @@ export function PatientFormPage() {
             <option value="">None yet</option>
             {profiles.map((p) => (
               <option key={p.id} value={p.id}>
-                {p.id} — {p.description}
-                {p.clinical_rating != null ? `, rating ${p.clinical_rating}` : ""}
+                {p.id} — {profileWords(p)}
               </option>
             ))}
           </select>

@@ -57,7 +57,7 @@ export function PatientsPage() {
       {rows && rows.length === 0 ? <p className="muted">No patients match.</p> : null}
       {rows && rows.length > 0 ? (
         <div className="table-wrap">
-          <table data-testid="patients-table">
+          <table data-testid="patients-table" className="wraps">
             <thead>
               <tr>
                 <th scope="col">MRN</th>
@@ -116,7 +116,7 @@ export function PatientsPage() {
                     <td className="num">
                       {s && s.headline_mean != null
                         ? scale
-                          ? `FA ${num(s.headline_mean, 2)} of ${scale[1]}`
+                          ? `${num(s.headline_mean, 2)} of ${scale[1]}`
                           : `${num(s.headline_mean, 1)} ${s.headline_unit}`
                         : "—"}
                     </td>
