@@ -142,7 +142,7 @@ def test_summary_of_laps_in_their_own_words() -> None:
     assert "mean guiding force 3.25 N" in text and "mean pushing force 1.50 N" in text
     assert "-4.00 mm: an improvement" in text  # a smaller distance from the path is better
     assert "By kind: 6.7 mm (assisted); 12.0 mm (unassisted)." in text
-    assert "By subject behaviour: 8.7 mm when active; 6.0 mm when poor." in text
+    assert "By subject behaviour: 8.7 mm (active); 6.0 mm (poor)." in text
     for word in ("FA", "functional ability", "ARAT", "evaluation", "trial"):
         assert word not in text, word
 
@@ -276,4 +276,4 @@ def test_patient_pdf_of_both_devices(tmp_path: Path) -> None:
     body = pdf.patient_report(PatientProgress(PATIENT, sessions))
     text = " ".join(_pdf_text(tmp_path, body, "p.pdf").split())  # a cell wraps its words
     assert "Functional ability: 2.75 of 4" in text and "Mean distance from the path: 8.0 mm" in text
-    assert "4 laps" in text and "4 trials" in text
+    assert "of 4 finished laps" in text and "of 4 finished trials" in text
