@@ -260,7 +260,13 @@ def summarise(data: SessionData) -> Summary:
             )
     change = None
     c = r.headline
-    if c is not None and data.previous_mean is not None and mean is not None:
+    ended_early = data.session.status != SessionStatus.COMPLETED
+    if c is not None and data.previous_mean is not None and mean is not None and ended_early:
+        out.append(
+            f"It is not compared with the previous session of this task (session "
+            f"{data.previous_session_id}): this one ended early, so its mean is of other trials."
+        )
+    elif c is not None and data.previous_mean is not None and mean is not None:
         change = mean - data.previous_mean
         if abs(change) < r.profile.clear_change:
             words = "no clear change"

@@ -10,6 +10,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
+from backend.devices.kinds import SessionStatus
 from backend.models import ClinicalAssessment, Patient, Session, Trial, User
 from backend.reports.data import (
     AssessmentRow,
@@ -130,6 +131,8 @@ def session_data(db: Db, user: User, session_id: int, *, signals: bool = True) -
         .where(
             Session.patient_id == p.id,
             Session.task == s.task,
+            # a session that ended early has a different mix of trials: not a fair baseline
+            Session.status == SessionStatus.COMPLETED,
             Session.created_at < s.created_at,
             Session.id != s.id,
         )

@@ -79,6 +79,15 @@ def test_summary_in_words() -> None:
     text = " ".join(s.sentences)
     assert "2.75 of 4, rising (better)" in text and "17.0 % of its maximum (3.5 N·m)" in text
     assert "session 3" in text and "+0.75: an improvement" in text
+    # a session that ended early is not compared with the previous one (other trials)
+    early = summarise(
+        SessionData(PATIENT, info(status="stopped"), TRIALS[:2], previous_mean=2.0,
+                    previous_session_id=3)
+    )  # fmt: skip
+    assert early.change_since_previous is None
+    assert "not compared with the previous session of this task (session 3)" in " ".join(
+        early.sentences
+    )
     flat = summarise(SessionData(PATIENT, info(status="e_stopped"), TRIALS[:1]))
     assert "first scored session" in " ".join(flat.sentences)
     assert "was emergency-stopped after 1 of the 4 planned trials" in " ".join(flat.sentences)
