@@ -91,7 +91,7 @@ class ParamInfo:
         if isinstance(value, bool):
             return "on" if value else "off"
         if isinstance(value, str):
-            return dict(self.choice_words).get(value, value.replace("_", " "))
+            return in_words(self.choice_words, value)
         unit, factor = read_as(self.unit)
         tail = f" {unit}" if unit else ""
         if isinstance(value, list | tuple):

@@ -180,6 +180,16 @@ class SessionData:
     generated_at: datetime | None = None
     changes: list[ChangeRow] = field(default_factory=list)
 
+    @property
+    def finished(self) -> int:
+        """How many trials ended (completed or not), the one a stop cut short left out."""
+        return sum(1 for t in self.trials if not t.cut_short)
+
+    @property
+    def cut_short(self) -> int | None:
+        """The trial a stop cut short (the one the session ended in), if any."""
+        return next((t.index for t in reversed(self.trials) if t.cut_short), None)
+
 
 @dataclass(frozen=True)
 class AssessmentRow:

@@ -282,10 +282,8 @@ def _image(png: bytes, width: float) -> Image:
 
 def _trials_done(data: SessionData, noun: str) -> str:
     """``3 of 10 finished``, and the one a stop cut short."""
-    cut = [t.index for t in data.trials if t.cut_short]
-    done = len(data.trials) - len(cut)
-    text = f"{done} of {data.session.trials_planned} finished"
-    return text + (f" ({noun} {cut[-1]} cut short)" if cut else "")
+    text = f"{data.finished} of {data.session.trials_planned} finished"
+    return text + (f" ({noun} {data.cut_short} cut short)" if data.cut_short is not None else "")
 
 
 def _params_text(s: SessionInfo) -> str:
@@ -453,7 +451,7 @@ def patient_report(progress: PatientProgress) -> bytes:
                 _controller_label(sd.session.device, sd.session.controller),
                 SessionStatus(sd.session.status).words,
                 f"{sum(1 for t in sd.trials if t.completed)} of "
-                f"{sum(1 for t in sd.trials if not t.cut_short)} finished {r.noun}s completed",
+                f"{sd.finished} finished {r.noun}s completed",
                 _headline_cell(sm),
                 _assistance_cell(sd, sm),
                 cell(sm.level, "d"),

@@ -71,10 +71,9 @@ def _failures(data: SessionData, r: DeviceReport, out: list[str]) -> tuple[tuple
     """The trials not completed, and whether the assisted ones alternate (in plain words)."""
     noun = r.noun
     failed = tuple(t.index for t in data.trials if t.completed is False)
-    finished = [t for t in data.trials if not t.cut_short]
     if failed:
         out.append(
-            f"{len(failed)} of {len(finished)} {noun}s {'was' if len(failed) == 1 else 'were'} "
+            f"{len(failed)} of {data.finished} {noun}s {'was' if len(failed) == 1 else 'were'} "
             f"not completed "
             f"({noun}{'s' if len(failed) > 1 else ''} {_numbers(list(failed))})."
         )
@@ -125,12 +124,11 @@ def _ending(data: SessionData, noun: str) -> str:
     one it ended in, and is not counted as finished."""
     info = data.session
     how = stop_words(info.status, info.status_reason)
-    finished = sum(1 for t in data.trials if not t.cut_short)
-    cut = [t.index for t in data.trials if t.cut_short]
+    finished, cut = data.finished, data.cut_short
     planned = info.trials_planned
-    if cut:
+    if cut is not None:
         return (
-            f"The session was {how} during {noun} {cut[-1]} of {planned}, which was cut "
+            f"The session was {how} during {noun} {cut} of {planned}, which was cut "
             f"short and not scored: {finished} of the {planned} planned {noun}s "
             f"{'was' if finished == 1 else 'were'} finished."
         )
@@ -279,6 +277,6 @@ def summarise(data: SessionData) -> Summary:
         )
     elif mean is not None:
         out.append("This is the patient's first scored session of this task.")
-    if data.session.status != "completed":
+    if ended_early:
         out.append(_ending(data, noun))
     return Summary(c, mean, slope, mean_pct, level, change, out, failed, alternating)
