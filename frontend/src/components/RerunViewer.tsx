@@ -31,6 +31,8 @@ interface Instance {
   onSend: (message: unknown) => void;
   stop?: () => void;
   failed?: string;
+  /** taken off the page: stopped now, or as soon as it can be (see {@link disposeInstance}) */
+  disposed?: boolean;
 }
 
 function startInstance(assetsUrl: string, parent: HTMLElement, height: Size): Instance {
@@ -57,6 +59,7 @@ function startInstance(assetsUrl: string, parent: HTMLElement, height: Size): In
   };
   import(/* @vite-ignore */ `${assetsUrl}/widget.js`)
     .then((mod: WidgetModule) => {
+      if (inst.disposed) return; // its page closed while the viewer's code was loading
       inst.stop = mod.default.render({ model, el }) ?? undefined;
     })
     .catch((e: unknown) => {
@@ -64,6 +67,34 @@ function startInstance(assetsUrl: string, parent: HTMLElement, height: Size): In
       inst.onSend(null);
     });
   return inst;
+}
+
+/** Stop a viewer and take it off the page. One that is still starting is stopped once it is
+ * ready: the widget opens its data channel when the viewer says "ready", and throws (an uncaught
+ * error of the page) if the viewer was stopped before that. */
+function disposeInstance(inst: Instance) {
+  inst.disposed = true;
+  inst.el.remove();
+  const stopNow = () => {
+    try {
+      inst.stop?.();
+    } catch (e) {
+      // the viewer refuses to be freed while one of its own operations is under way (wasm:
+      // "attempted to take ownership of Rust value while it was borrowed"): it is off the page
+      // all the same, and the page goes on (thrown, it would unmount the page)
+      console.warn("the viewer did not stop cleanly:", e);
+    }
+  };
+  if (inst.ready || inst.failed || !inst.stop) {
+    inst.onSend = () => undefined;
+    stopNow();
+    return;
+  }
+  inst.onSend = (message: unknown) => {
+    if (message !== "ready") return;
+    inst.onSend = () => undefined;
+    setTimeout(stopNow, 0); // after the viewer's own "ready" handler has returned
+  };
 }
 
 function resize(inst: Instance, width: Size, height: Size) {
@@ -350,16 +381,7 @@ export function RerunViewer({
       if (el.clientWidth > 0 && el.clientHeight > 0) lastSize = { width: el.clientWidth, height: el.clientHeight };
       cancelled = true;
       abort.abort();
-      inst.onSend = () => undefined;
-      try {
-        inst.stop?.();
-      } catch (e) {
-        // the viewer refuses to be freed while one of its own operations is under way (wasm:
-        // "attempted to take ownership of Rust value while it was borrowed"): it is taken off
-        // the page all the same, and the page goes on (thrown, it would unmount the page)
-        console.warn("the viewer did not stop cleanly:", e);
-      }
-      inst.el.remove();
+      disposeInstance(inst);
       el.replaceChildren();
       shown -= 1;
       // the next live page shows its viewer at once too: a new spare, once this page is gone
