@@ -232,21 +232,21 @@ def _print_result(r: ProtocolResult) -> None:
 
 
 def _cohort_list(args: argparse.Namespace) -> int:
-    from backend.sim.cohort import seed1, seed2
+    from backend.sim.cohort import case_patients, seed1, seed2
 
-    groups = {"seed1": seed1, "seed2": seed2}
+    groups = {"seed1": seed1, "seed1-cases": case_patients, "seed2": seed2}
     chosen = [args.cohort] if args.cohort else list(groups)
     for name in chosen:
         patients = groups[name]()
         print(f"{name}: {len(patients)} virtual patients")
         print(
-            f"  {'id':<4} {'age':>3} {'sex':<3} {'kg':>5} {'m':>5} {'rating':>6}  "
+            f"  {'id':<14} {'age':>3} {'sex':<3} {'kg':>5} {'m':>5} {'rating':>6}  "
             f"{'strength Nm':>11} {'active ROM':>10} {'move s':>6}  note"
         )
         for p in patients:
             rating = "-" if p.clinical_rating is None else str(p.clinical_rating)
             print(
-                f"  {p.id:<4} {p.age:>3} {p.sex:<3} {p.weight_kg:5.0f} {p.height_m:5.2f} "
+                f"  {p.id:<14} {p.age:>3} {p.sex:<3} {p.weight_kg:5.0f} {p.height_m:5.2f} "
                 f"{rating:>6}  {p.strength_nm:11.2f} {p.active_rom:10.2f} "
                 f"{p.movement_time_s:6.1f}  {p.rating_note or p.description}"
             )
@@ -263,7 +263,9 @@ def _study(args: argparse.Namespace) -> int:
     )
     print(f"{args.which}: report, figures, CSV and summary.json written to {out}")
     for name, ok in summary["targets_met"].items():
-        print(f"  {'met    ' if ok else 'NOT MET'}  {name} = {summary[name]:.3f}")
+        value = summary.get(name)
+        shown = f" = {value:.3f}" if isinstance(value, float) else " (see the report)"
+        print(f"  {'met    ' if ok else 'NOT MET'}  {name}{shown}")
     return 0
 
 
@@ -476,7 +478,7 @@ def build_parser() -> argparse.ArgumentParser:
     coh = sub.add_parser("cohort", help="the virtual cohorts")
     coh_sub = coh.add_subparsers(dest="cohort_command", required=True)
     ls = coh_sub.add_parser("list", help="print the virtual patients")
-    ls.add_argument("cohort", nargs="?", choices=["seed1", "seed2"])
+    ls.add_argument("cohort", nargs="?", choices=["seed1", "seed1-cases", "seed2"])
     ls.set_defaults(func=_cohort_list)
     return parser
 

@@ -12,6 +12,7 @@ task"). Plain floats throughout the tick.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Final, Literal
 
@@ -40,6 +41,11 @@ class FasfAanParams:
         ``fasf``: eq. 7 on the FA itself; ``ranked``: eq. 7 on the ranked level (section V.B.4).
     friction_feedforward : bool
         Add the friction model's torque (eq. 1) to the reference while assisting.
+    fa_weight : float
+        In (0, 1]. The weight of the last trial's FA in the FA that eq. 7 is fed: 1 (default) is
+        the paper, eq. 7 on the last trial's FA alone; below 1 (an extension of this project,
+        not seed 1) eq. 7 gets an exponentially weighted mean over the trials so far,
+        ``w * FA_last + (1 - w) * previous mean``, which damps a trial-to-trial overshoot.
     fasf : FASFParams
         FA thresholds and N.
     automaton : AutomatonParams
@@ -50,12 +56,15 @@ class FasfAanParams:
     k: float = 1.0
     method: Method = "fasf"
     friction_feedforward: bool = True
+    fa_weight: float = 1.0
     fasf: FASFParams = field(default_factory=FASFParams)
     automaton: AutomatonParams = field(default_factory=AutomatonParams)
 
     def __post_init__(self) -> None:
         require_positive("tau0", self.tau0, "Nm")
         require_positive("k", self.k)
+        if not (math.isfinite(self.fa_weight) and 0.0 < self.fa_weight <= 1.0):
+            raise ControllerParameterError(f"fa_weight must be in (0, 1], got {self.fa_weight!r}")
         if self.method not in ("fasf", "ranked"):
             raise ControllerParameterError(f"method must be fasf or ranked, got {self.method!r}")
 
@@ -106,6 +115,8 @@ class FasfAanController:
         self._friction = fr[self.automaton.joint]
         self._task_is_shoulder = self.automaton.joint == "shoulder"
         self.fa_history: list[float] = []
+        #: the FA eq. 7 was last fed (the last trial's, or its weighted mean; None before one)
+        self.fa_fed: float | None = None
         self.tau_aan = self.torque_for(0.0)  # FA = 0 until a trial has been scored
 
     def torque_for(self, fa: float) -> float:
@@ -119,14 +130,18 @@ class FasfAanController:
         """The therapist's new maximum assistance (Nm) for the trials to come: the next trial's
         tau_AAN is eq. 7 with it on the last trial's FA (FA 0 before the first). Returns it."""
         self.params = replace(self.params, tau0=tau0)  # checked: > 0 and finite
-        self.tau_aan = self.torque_for(self.fa_history[-1] if self.fa_history else 0.0)
+        self.tau_aan = self.torque_for(self.fa_fed if self.fa_fed is not None else 0.0)
         return self.tau_aan
 
     def end_trial(self, score: FAScore) -> float:
         """Take the FA of the trial just finished; return the next trial's tau_AAN (Nm)."""
         self.fa_history.append(score.fa)
-        self.automaton.set_fa(score.fa)
-        self.tau_aan = self.torque_for(score.fa)
+        w = self.params.fa_weight
+        prev = self.fa_fed
+        fed = score.fa if prev is None or w >= 1.0 else w * score.fa + (1.0 - w) * prev
+        self.fa_fed = fed
+        self.automaton.set_fa(fed)  # the "auto" onset reads the same FA
+        self.tau_aan = self.torque_for(fed)
         return self.tau_aan
 
     def step(self, t: float, q_shoulder: float, q_elbow: float, qd_task: float) -> FasfAanCommand:

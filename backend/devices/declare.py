@@ -82,6 +82,8 @@ class ParamInfo:
     between_trials: bool = False
     #: where it comes from in the papers (research detail, shown one click away from the help)
     source: str = ""
+    #: beyond the papers: this project's own addition (off by default), labelled as such
+    extension: bool = False
 
     def words(self, value: object) -> str:
         """A value of this setting as a person reads it: in the unit people read (degrees for
@@ -120,6 +122,7 @@ def param(
     choice_words: tuple[tuple[str, str], ...] = (),
     between_trials: bool = False,
     source: str = "",
+    extension: bool = False,
 ) -> Any:
     """A dataclass field that is a session parameter (see the module docstring)."""
     if kind is None:
@@ -150,6 +153,7 @@ def param(
         choice_words,
         between_trials,
         source,
+        extension,
     )
     return dataclasses.field(default=default, metadata={"param": info})
 

@@ -23,7 +23,7 @@ from backend.devices.registry import (
 from backend.safety import SafetyLimits
 from backend.sim.actuators import FaultInjector
 from backend.sim.anthropometry import arm_segments
-from backend.sim.cohort import by_id, healthy, seed1
+from backend.sim.cohort import by_id, case_patients, healthy, seed1
 from backend.sim.exo_trials import EXO_SIGNALS, ExoPlant, ExoTrials, exo_time_bound_s
 from backend.sim.loop import LoopTask, Plant
 from backend.sim.models.exoskeleton import MODEL_VERSION
@@ -165,7 +165,7 @@ SPEC = register(
         make_task=make_task,
         safety_limits=safety_limits,
         time_bound_s=time_bound_s,
-        cohort=lambda: [*seed1(), healthy()],
+        cohort=lambda: [*seed1(), *case_patients(), healthy()],
         view=view,
         view_words="the arm, the assistance the device gives and the patient's own torque, the "
         "task's phase, functional ability per trial",

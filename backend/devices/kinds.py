@@ -90,9 +90,9 @@ class Severity(StrEnum):
 
 
 class CohortId(StrEnum):
-    """The virtual patients' ids: seed 1's cohort (P01-P15), seed 2's subjects (S01-S08) and
-    the healthy reference H00. Their parameters are ``backend.sim.cohort``'s (a test checks
-    that both name the same patients)."""
+    """The virtual patients' ids: seed 1's cohort (P01-P15), seed 2's subjects (S01-S08), the
+    healthy reference H00 and seed 1's eight case studies. Their parameters are
+    ``backend.sim.cohort``'s (a test checks that both name the same patients)."""
 
     P01 = "P01"
     P02 = "P02"
@@ -118,6 +118,16 @@ class CohortId(StrEnum):
     S07 = "S07"
     S08 = "S08"
     H00 = "H00"
+    # seed 1's case studies (Table 8): case, severity, number, task (T1 pick-and-place, T2
+    # table-to-mouth)
+    C1_SEVERE_1_T1 = "C1-severe-1-T1"
+    C1_SEVERE_2_T1 = "C1-severe-2-T1"
+    C2_MILD_1_T1 = "C2-mild-1-T1"
+    C2_MILD_2_T1 = "C2-mild-2-T1"
+    C1_SEVERE_1_T2 = "C1-severe-1-T2"
+    C1_SEVERE_2_T2 = "C1-severe-2-T2"
+    C2_MILD_1_T2 = "C2-mild-1-T2"
+    C2_MILD_2_T2 = "C2-mild-2-T2"
 
 
 _STATUS_WORDS = {

@@ -42,12 +42,12 @@ def seed_demo(db: Db, settings: Settings) -> DemoData | None:
         raise DemoRefusedError("demo data is not created when ENVIRONMENT=production")
     if db.scalar(select(func.count()).select_from(User)):
         return None
-    from backend.sim.cohort import seed1
+    from backend.sim.cohort import case_patients, seed1
 
     user = create_user(db, DEMO_EMAIL, DEMO_PASSWORD, "therapist", "Demo Therapist")
     create_user(db, DEMO_ADMIN_EMAIL, DEMO_PASSWORD, "admin", "Demo Administrator")
     year = datetime.now(UTC).year
-    cohort = seed1()
+    cohort = [*seed1(), *case_patients()]  # the cohort, then seed 1's case studies (Table 8)
     for vp in cohort:
         create_patient(
             db,

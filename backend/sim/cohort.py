@@ -16,7 +16,10 @@ are spread so that each class has three or four patients.
 
 from __future__ import annotations
 
+import json
 import math
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 from backend.sim.anthropometry import arm_segments
 from backend.sim.models.exoskeleton import holding_torque_nm
@@ -67,7 +70,7 @@ CLASSES = {
     3: dict(
         strength=3.5,
         active_rom=1.15,
-        movement_time_s=2.5,
+        movement_time_s=7.0,
         path_error=0.03,
         spasticity_nms=0.05,
         tone_nm_per_rad=0.2,
@@ -86,7 +89,7 @@ CLASSES = {
     ),
     1: dict(
         strength=1.25,
-        active_rom=0.85,
+        active_rom=0.5,
         movement_time_s=30.0,
         path_error=0.12,
         spasticity_nms=0.8,
@@ -106,13 +109,16 @@ CLASSES = {
     ),
 }
 RATING_NOTE = {
-    3: "3: lifts the forearm and bottle easily (3.5x the holding torque), reaches past the full "
-    "range and moves in about 2.5 s per phase with little path error: completes well within 20 s.",
+    3: "3: lifts the forearm and bottle easily (3.5x the holding torque) and reaches past the "
+    "full range with little path error, at a deliberate pace (7 s for a full unloaded reach): "
+    "completes in 10-20 s.",
     2: "2: lifts the forearm (1.8x the holding torque) and reaches the full range, but slowly "
-    "(about 14 s per phase) and with moderate spasticity and path error: completes, not fast.",
-    1: "1: barely lifts the forearm (1.25x the holding torque), reaches only 85 % of the range "
-    "actively, slow and spastic: cannot finish a phase without help.",
-    0: "0: cannot lift the forearm against gravity (0.45x the holding torque) and reaches about a "
+    "against the load (14 s for a full unloaded reach), with moderate spasticity and path "
+    "error: completes in 25-45 s, faster with help.",
+    1: "1: barely lifts the forearm (1.25x the holding torque); past half the range the "
+    "antagonists co-contract and the movement slows to a stop: cannot finish a full-range "
+    "phase without help.",
+    0: "0: cannot lift the forearm against gravity (0.45x the holding torque) and moves about a "
     "third of the range with high tone and spasticity: cannot complete unassisted.",
 }
 
@@ -121,39 +127,238 @@ def _height_from_weight(weight_kg: float) -> float:
     return round(min(1.85, max(1.55, math.sqrt(weight_kg / 26.0))), 2)
 
 
+#: the class parameters interpolated geometrically between classes (the others linearly)
+_GEOMETRIC = ("strength", "movement_time_s")
+
+
+def impairment(level: float) -> dict[str, float]:
+    """The impairment parameters at ``level`` on the class scale 0-3: a class's own at a whole
+    number, in between the two classes around it (geometric for strength and movement time,
+    linear for the rest). A case study is placed on this scale by its fit (:func:`seed1_cases`)."""
+    if not (math.isfinite(level) and 0.0 <= level <= 3.0):
+        raise ValueError(f"level must lie in [0, 3], got {level!r}")
+    lo = min(int(level), 2)
+    f = level - lo
+    a, b = CLASSES[lo], CLASSES[lo + 1]
+    out = {}
+    for k in a:
+        if k in _GEOMETRIC:
+            out[k] = a[k] ** (1.0 - f) * b[k] ** f
+        else:
+            out[k] = a[k] + f * (b[k] - a[k])
+    return out
+
+
+def _exo_patient(
+    pid: str,
+    age: int,
+    weight: float,
+    level: float,
+    rating: int,
+    rating_note: str,
+    description: str,
+) -> VirtualPatient:
+    c = impairment(level)
+    height = _height_from_weight(weight)
+    # age slows movement a little (up to +20 % at 80 years), a documented, mild effect
+    slow = 1.0 + 0.2 * max(0.0, min(1.0, (age - 30) / 50))
+    return VirtualPatient(
+        id=pid,
+        age=age,
+        sex="U",
+        weight_kg=float(weight),
+        height_m=height,
+        clinical_rating=rating,
+        rating_note=rating_note,
+        description=description,
+        strength_nm=round(c["strength"] * holding_torque_nm(weight, height), 3),
+        active_rom=round(c["active_rom"], 4),
+        movement_time_s=round(c["movement_time_s"] * slow, 2),
+        path_error=round(c["path_error"], 4),
+        spasticity_nms=round(c["spasticity_nms"], 4),
+        tone_nm_per_rad=round(c["tone_nm_per_rad"], 4),
+        slacking=round(c["slacking"], 4),
+        tremor_nm=round(c["tremor_nm"], 4),
+        reaction_delay_s=round(0.3 + 0.1 * (3.0 - level), 4),
+        fatigue_per_trial=0.01,
+        learning_per_trial=0.02,
+    )
+
+
 def seed1() -> list[VirtualPatient]:
     """The 15 post-stroke virtual patients of seed 1 (Table 7), P01 ... P15."""
+    return [
+        _exo_patient(
+            f"P{pid:02d}",
+            age,
+            weight,
+            float(RATING[pid]),
+            RATING[pid],
+            RATING_NOTE[RATING[pid]],
+            "right hemiplegia after a stroke",  # seed 1 Table 7
+        )
+        for pid, age, weight in TABLE_7
+    ]
+
+
+@dataclass(frozen=True)
+class Table8Entry:
+    """One line of seed 1's Table 8 (the paper's figures, never fitted).
+
+    ``phase``: the movement state the line is of (``Q1`` ...), or None for the whole trial;
+    ``torque_nm``: the average assistance as printed, signed in the paper's convention (None
+    where it prints "±"); ``time_s`` with ``time_more_than`` where it prints "> 30s"."""
+
+    phase: str | None
+    torque_nm: float | None
+    torque_pct: float
+    time_s: float
+    time_more_than: bool = False
+
+
+@dataclass(frozen=True)
+class Seed1Case:
+    """A case study of seed 1 (section V.B.2-5, Table 8) as a virtual patient.
+
+    Only ``paper_fa`` (the case's evaluation FA on its task) is fitted, by placing the patient on
+    the impairment scale (``level``, :func:`impairment`) with the bisection of
+    ``scripts/fit_seed1_cases.py``; ``fit_fa`` is the evaluation FA at that level (seed 0), so
+    ``fit_fa - paper_fa`` is the fit's residual. Table 8's assistance and times are predictions,
+    compared in the seed-1 study's report."""
+
+    id: str
+    task: str
+    case: str
+    paper_patient: int
+    paper_fa: float
+    template: tuple[int, int]  # the two classes the fit searches between
+    table8: tuple[Table8Entry, ...]
+    #: the paper's average assistance per phase where it gives one (N·m, its signs)
+    paper_phase_torque_nm: tuple[tuple[str, float], ...] = ()
+    level: float = 0.0
+    fit_fa: float = float("nan")
+
+    def patient(self, level: float | None = None) -> VirtualPatient:
+        age, weight = TABLE_7_BY_PATIENT[self.paper_patient]
+        lv = self.level if level is None else level
+        rating = math.floor(lv + 0.5)
+        note = (
+            f"a case study of the FASF-AAN paper ({self.case.lower()}, {TASK_WORDS[self.task]}; "
+            f"its patient {self.paper_patient}): functional ability {self.paper_fa:g} at the "
+            "first, unassisted trial"
+        )
+        return _exo_patient(self.id, age, weight, lv, rating, note, CASE_WORDS[self.case])
+
+
+TABLE_7_BY_PATIENT = {pid: (age, weight) for pid, age, weight in TABLE_7}
+TASK_WORDS = {"pick_and_place": "pick-and-place", "table_to_mouth": "table-to-mouth"}
+CASE_WORDS = {
+    "Severe 1": "right hemiplegia after a stroke; barely moves the arm",
+    "Severe 2": "right hemiplegia after a stroke; moves part of the way, cannot finish",
+    "Mild 1": "right hemiplegia after a stroke; finishes the task, slowly",
+    "Mild 2": "right hemiplegia after a stroke; finishes the task, slowly",
+}
+_E = Table8Entry
+#: seed 1, section V.B.2-5 and Table 8. Pick-and-place: "phase 1" of the severe cases is Q1
+#: (assisted after 30 s), "phase 2" Q2 (after 60 s); adduction is positive. Table-to-mouth: the
+#: paper's flexion is negative (this simulator's flexion is positive).
+_CASES = (
+    Seed1Case(
+        "C1-severe-1-T1",
+        "pick_and_place",
+        "Severe 1",
+        5,
+        0.0,
+        (0, 1),
+        (_E("Q1", 3.00, 85.71, 30.0, True), _E("Q2", -3.40, 97.14, 60.0, True)),
+    ),
+    Seed1Case(
+        "C1-severe-2-T1",
+        "pick_and_place",
+        "Severe 2",
+        6,
+        1.0,
+        (0, 2),
+        (_E("Q1", 2.8, 80.00, 30.0), _E("Q2", -3.01, 86.00, 60.0)),
+    ),
+    Seed1Case(
+        "C2-mild-1-T1",
+        "pick_and_place",
+        "Mild 1",
+        9,
+        2.1,
+        (1, 3),
+        (_E(None, None, 16.57, 16.0),),
+    ),
+    Seed1Case(
+        "C2-mild-2-T1",
+        "pick_and_place",
+        "Mild 2",
+        10,
+        1.8,
+        (1, 3),
+        (_E(None, None, 24.85, 21.0),),
+    ),
+    Seed1Case(
+        "C1-severe-1-T2",
+        "table_to_mouth",
+        "Severe 1",
+        7,
+        0.0,
+        (0, 1),
+        (_E("Q4", -2.89, 82.57, 60.0, True),),
+    ),
+    Seed1Case(
+        "C1-severe-2-T2",
+        "table_to_mouth",
+        "Severe 2",
+        8,
+        1.0,
+        (0, 2),
+        (_E("Q4", -2.63, 75.14, 60.0),),
+    ),
+    Seed1Case(
+        "C2-mild-1-T2",
+        "table_to_mouth",
+        "Mild 1",
+        11,
+        2.2,
+        (1, 3),
+        (_E(None, 0.40, 11.42, 14.0),),
+        (("Q4", -0.33), ("Q5", 0.40)),
+    ),
+    Seed1Case(
+        "C2-mild-2-T2",
+        "table_to_mouth",
+        "Mild 2",
+        12,
+        2.5,
+        (1, 3),
+        (_E(None, None, 5.43, 11.0),),
+        (("Q4", -0.19), ("Q5", 0.20)),
+    ),
+)
+#: ``scripts/fit_seed1_cases.py`` writes the fitted levels here (id -> level, evaluation FA)
+CASE_FIT_FILE = Path(__file__).with_name("seed1_cases.json")
+
+
+def seed1_cases() -> list[Seed1Case]:
+    """Seed 1's eight case studies (Table 8), fitted: ids ``C1-severe-1-T1`` ... (case, task)."""
+    fits = json.loads(CASE_FIT_FILE.read_text()) if CASE_FIT_FILE.exists() else {}
     out = []
-    for pid, age, weight in TABLE_7:
-        rating = RATING[pid]
-        c = CLASSES[rating]
-        height = _height_from_weight(weight)
-        # age slows movement a little (up to +20 % at 80 years), a documented, mild effect
-        slow = 1.0 + 0.2 * max(0.0, min(1.0, (age - 30) / 50))
+    for c in _CASES:
+        fit = fits.get(c.id)
         out.append(
-            VirtualPatient(
-                id=f"P{pid:02d}",
-                age=age,
-                sex="U",
-                weight_kg=float(weight),
-                height_m=height,
-                clinical_rating=rating,
-                rating_note=RATING_NOTE[rating],
-                description="right hemiplegia after a stroke",  # seed 1 Table 7
-                strength_nm=round(c["strength"] * holding_torque_nm(weight, height), 3),
-                active_rom=c["active_rom"],
-                movement_time_s=round(c["movement_time_s"] * slow, 2),
-                path_error=c["path_error"],
-                spasticity_nms=c["spasticity_nms"],
-                tone_nm_per_rad=c["tone_nm_per_rad"],
-                slacking=c["slacking"],
-                tremor_nm=c["tremor_nm"],
-                reaction_delay_s=0.3 + 0.1 * (3 - rating),
-                fatigue_per_trial=0.01,
-                learning_per_trial=0.02,
-            )
+            replace(c, level=float(fit["level"]), fit_fa=float(fit["fa"]))
+            if fit
+            else replace(c, level=float(c.template[0]))
         )
     return out
+
+
+def case_patients() -> list[VirtualPatient]:
+    """The case studies as virtual patients."""
+    return [c.patient() for c in seed1_cases()]
 
 
 # seed 2, Table 2: (sex, age, weight kg, height m)
@@ -223,4 +428,11 @@ def by_id(patient_id: str) -> VirtualPatient:
     for p in (*seed1(), *seed2()):
         if p.id == pid:
             return p
-    raise KeyError(f"unknown virtual patient {patient_id!r}; cohort ids are P01-P15, S01-S08, H00")
+    if pid.startswith("C"):
+        for c in seed1_cases():
+            if c.id.upper() == pid:
+                return c.patient()
+    raise KeyError(
+        f"unknown virtual patient {patient_id!r}; cohort ids are P01-P15, S01-S08, H00 and seed "
+        "1's case studies C1-severe-1-T1 ... C2-mild-2-T2"
+    )

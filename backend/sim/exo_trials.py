@@ -241,6 +241,7 @@ class ExoTrials(LoopTask):
                     k=params.k,
                     method="ranked" if controller == "ranked" else "fasf",
                     friction_feedforward=params.friction_feedforward,
+                    fa_weight=params.fa_weight,
                     fasf=self.fasf,
                     automaton=autom,
                 ),

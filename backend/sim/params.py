@@ -172,6 +172,21 @@ class ExoParams(ParamSet):
         source="seed 1 eq. 1",
         level="advanced",
     )
+    fa_weight: float = param(
+        1.0,
+        "Weight of the last trial",
+        "How much the last trial counts in the ability the next trial's help is set from. 1: "
+        "the last trial alone (the published method). Less than 1: a running average over the "
+        "trials so far, which steadies help that would swing between trials.",
+        group="assistance",
+        source="an extension of this project, not in seed 1: eq. 7 fed with an exponentially "
+        "weighted FA, w FA_last + (1 - w) FA_mean",
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1.0,
+        level="advanced",
+        extension=True,
+    )
     rest_s: float = param(
         3.0,
         "Rest between trials",

@@ -8,8 +8,8 @@ deterministic for a given seed.
 | parameter | unit | meaning |
 |---|---|---|
 | `strength_nm` | Nm | maximum voluntary torque at the task joint (shoulder and elbow alike) |
-| `active_rom` | fraction | share of the task's range the patient reaches by their own effort |
-| `movement_time_s` | s | duration of a minimum-jerk reach over a full-range phase |
+| `active_rom` | fraction | share of the task's range, from a phase's start, that is free |
+| `movement_time_s` | s | a full-range reach with no load to carry (sets the unloaded speed) |
 | `reaction_delay_s` | s | delay between a phase's cue and the start of the reach |
 | `spasticity_nms` | Nm s/rad | velocity-dependent resistance above `spasticity_threshold` rad/s |
 | `tone_nm_per_rad` | Nm/rad | passive stiffness of the joint toward the rest posture |
@@ -19,6 +19,9 @@ deterministic for a given seed.
 | `slacking` | 0..1 | effort falls by `slacking * assistance / tau0` as the robot helps |
 | `fatigue_per_trial` | fraction | strength lost per trial (multiplicative) |
 | `learning_per_trial` | fraction | movement time and path error shrink by this per trial |
+| `hill_curvature` | 1 | Hill's a/F0: how fast the speed falls as the load nears the strength |
+| `end_range_share` | fraction | past it, the share over which co-contraction reaches the strength |
+| `yield_time_s` | s | how fast the intention follows an arm moved ahead of it |
 | `hand_speed_mps` | m/s | end effector: the subject's speed along the path when active |
 | `hand_stiffness_n_per_m` | N/m | end effector: how firmly the subject steers the handle |
 | `arm_weight_n` | N | end effector: the arm's weight hanging on the handle when relaxed |
@@ -26,11 +29,15 @@ deterministic for a given seed.
 | `deviation_m` | m | end effector, active: an outward excursion past R_m once a period |
 | `deviation_period_s` | s | end effector, active: the period of those excursions |
 
-The reach controller of the exoskeleton patient is a PD toward a minimum-jerk trajectory with a
-feed-forward of their own limb's weight (an internal model), saturated at the strength: a patient
-whose strength is below the weight of forearm + bottle cannot lift it; a patient whose active range
-is short holds at its end until the robot helps. The patient never pulls back against the robot
-along the movement (they relax when ahead of their intention).
+The exoskeleton patient (:class:`ExoPatient`) follows an intended movement with an impedance (a
+PD with a feed-forward of their own limb's weight: an internal model), saturated at the strength.
+How fast the intention moves follows Hill's force-velocity relation from the load against the
+strength, and the load is the limb's weight and tone along the movement, the stretched
+antagonists past the active range, less the device's help: a patient whose strength is below the
+weight of forearm + bottle cannot lift it unaided, and lifts it slowly with a little help; one
+whose active range is short slows to a stop at its end, and goes further the more the device
+helps. Completion time and accuracy therefore change smoothly with the assistance
+(docs/simulator.md, "A graded response to assistance").
 """
 
 from __future__ import annotations
@@ -78,6 +85,9 @@ class VirtualPatient:
     slacking: float = 0.0
     fatigue_per_trial: float = 0.0
     learning_per_trial: float = 0.0
+    hill_curvature: float = 0.25
+    end_range_share: float = 0.4
+    yield_time_s: float = 0.2
     hand_speed_mps: float = 0.11
     hand_stiffness_n_per_m: float = 300.0
     arm_weight_n: float = 8.0
@@ -99,6 +109,9 @@ class VirtualPatient:
             "hand_speed_mps",
             "hand_stiffness_n_per_m",
             "tremor_hz",
+            "hill_curvature",
+            "yield_time_s",
+            "end_range_share",
         ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
@@ -140,14 +153,46 @@ def min_jerk(s: float) -> tuple[float, float]:
     return s2 * s * (10.0 - 15.0 * s + 6.0 * s2), 30.0 * s2 * (1.0 - s) * (1.0 - s)
 
 
+#: min-jerk's peak speed over its mean speed: a reach of amplitude A at peak speed w takes
+#: ``MIN_JERK_PEAK * A / w`` seconds
+MIN_JERK_PEAK = 1.875
+#: s. The patient feels the device's help with this lag (a first-order filter)
+FELT_ASSISTANCE_S = 0.2
+#: the last part of a reach (as a share of its range) over which the intended speed falls to 0
+ARRIVAL_SHARE = 0.15
+#: rad. A lead of the arm over the intention smaller than this is not the device's doing
+YIELD_DEADBAND_RAD = 0.01
+
+
+def hill_speed(load: float, capacity: float, curvature: float) -> float:
+    """Hill's force-velocity relation of muscle, as a share of the unloaded speed (0..1).
+
+    ``(F + a)(v + b) = (F0 + a) b`` with ``a = curvature * F0`` and ``b = curvature * v_max``
+    (Hill 1938; Wilkie 1950 on the human elbow flexors) solved for ``v / v_max`` at the load
+    ``F = load`` and the strength ``F0 = capacity``: 1 with no load (or a load that helps), 0 at
+    the strength, smooth and decreasing in between."""
+    if capacity <= 0.0:
+        return 0.0
+    u = load / capacity
+    if u <= 0.0:
+        return 1.0
+    if u >= 1.0:
+        return 0.0
+    return curvature * (1.0 - u) / (u + curvature)
+
+
 @dataclass(slots=True)
 class _Reach:
     t0: float = 0.0
     q0: float = 0.0
-    amplitude: float = 0.0  # rad, signed
-    duration: float = 1.0
+    span: float = 0.0  # rad, the phase's range (unsigned)
     direction: int = 0
     wobble_phase: float = 0.0
+    x: float = 0.0  # intended progress, as a share of the phase's range (0 ... OVERREACH)
+    xd: float = 0.0  # its rate (1/s)
+    x_lambda: float = 1.0  # where the antagonists start to co-contract (share of the phase)
+    end_share: float = 0.4  # over which share of the phase their resistance grows to the strength
+    accel_s: float = 0.3  # s, the intended speed rises from 0 over this time
 
 
 @dataclass(slots=True)
@@ -156,6 +201,17 @@ class ExoPatient:
 
     Call :meth:`start_trial` at each trial's start, :meth:`cue` when a movement phase begins, then
     :meth:`torque` every tick.
+
+    The patient follows an intended movement with an impedance (a PD with a feed-forward of their
+    own limb's weight), saturated at their strength. The intended movement goes as fast as their
+    strength allows against what holds it back (Hill's force-velocity relation,
+    :func:`hill_speed`): the limb's weight and tone along the movement, the stretched antagonists
+    past the end of the active range (a stiffness from ``active_rom`` on: the stretch-reflex
+    threshold of spasticity), less the help the device gives. Help therefore shares the effort:
+    the more the device gives, the lighter the load, the faster and further the patient moves,
+    smoothly, and the patient is never thrown to the goal. Where the arm is moved ahead of the
+    intention, the intention follows it (``yield_time_s``): the patient goes along with a movement
+    made for them.
     """
 
     patient: VirtualPatient
@@ -168,13 +224,13 @@ class ExoPatient:
     _noise: NoiseSource | None = None
     _noise_state: float = 0.0
     _strength: float = 0.0
-    _mt: float = 1.0
+    _speed: float = 1.0  # rad/s, the unloaded peak speed of the current phase (set by cue)
     _path_error: float = 0.0
-    _rom: float = 1.0
+    _felt: float = 0.0  # Nm, the device's help along the movement as the patient feels it
+    _t_last: float = 0.0
 
     def __post_init__(self) -> None:
         self._noise = NoiseSource(self.rng, self.patient.noise_nm)
-        self._rom = max(self.patient.active_rom, 1e-3)
         self.start_trial(1)
 
     def start_trial(self, trial: int) -> None:
@@ -183,7 +239,6 @@ class ExoPatient:
         self.trial = trial
         k = trial - 1
         self._strength = p.strength_nm * (1.0 - p.fatigue_per_trial) ** k
-        self._mt = p.movement_time_s * (1.0 - p.learning_per_trial) ** k
         self._path_error = p.path_error * (1.0 - p.learning_per_trial) ** k
 
     def cue(
@@ -191,32 +246,82 @@ class ExoPatient:
     ) -> None:
         """A movement phase starts at time ``t`` (s): move ``direction * phase_range`` (rad)."""
         p = self.patient
-        # people aim a little past the goal (the mouth, the far side of the table)
-        reach = min(OVERREACH, p.active_rom) * phase_range
+        mt = p.movement_time_s * (1.0 - p.learning_per_trial) ** (self.trial - 1)
+        # the unloaded peak speed: a full-range min-jerk reach in movement_time_s
+        self._speed = MIN_JERK_PEAK * full_range / mt
         self.reach = _Reach(
             t0=t + p.reaction_delay_s,
             q0=q_start,
-            amplitude=direction * reach,
-            duration=max(0.3, self._mt * math.sqrt(phase_range / full_range)),
+            span=phase_range,
             direction=direction,
             wobble_phase=float(self.rng.uniform(0.0, 2.0 * math.pi)),
+            x=0.0,
+            xd=0.0,
+            # the active range is a share of the task's whole range, from the phase's start
+            x_lambda=p.active_rom * full_range / phase_range,
+            end_share=p.end_range_share * full_range / phase_range,
+            accel_s=0.25 * mt * phase_range / full_range,
         )
+        self._felt = 0.0
+        self._t_last = t
 
     def rest(self) -> None:
         """Between phases and trials: hold still."""
-        self.reach = _Reach(t0=0.0, q0=0.0, amplitude=0.0, duration=1.0, direction=0)
+        self.reach = _Reach(t0=0.0, q0=0.0, span=0.0, direction=0)
+        self._felt = 0.0
 
     def intended(self, t: float) -> tuple[float, float]:
-        """The intended angle (rad) and speed (rad/s) at time ``t``."""
+        """The intended angle (rad) and speed (rad/s) now (``t`` is the time of the last tick)."""
         r = self.reach
-        s = (t - r.t0) / r.duration
-        pos, vel = min_jerk(s)
-        q = r.q0 + r.amplitude * pos
-        qd = r.amplitude * vel / r.duration
-        if 0.0 < s < 1.0 and self._path_error > 0.0:
-            w = self._path_error * abs(r.amplitude) / self._rom
-            q += w * math.sin(math.pi * s) * math.sin(2.0 * math.pi * 1.5 * s + r.wobble_phase)
+        q = r.q0 + r.direction * r.span * r.x
+        qd = r.direction * r.span * r.xd
+        if 0.0 < r.x < OVERREACH and self._path_error > 0.0:
+            share = r.x / OVERREACH
+            w = self._path_error * r.span
+            q += w * math.sin(math.pi * share) * math.sin(3.0 * math.pi * share + r.wobble_phase)
         return q, qd
+
+    def _advance(
+        self, t: float, q: float, gravity: float, assistance: float, effort: float
+    ) -> None:
+        """Move the intention on by one tick (see the class docstring)."""
+        r = self.reach
+        p = self.patient
+        dt = t - self._t_last
+        self._t_last = t
+        if dt <= 0.0:
+            return
+        if dt > 0.01:
+            dt = 0.01
+        d = float(r.direction)
+        a = dt / FELT_ASSISTANCE_S
+        self._felt += (a if a < 1.0 else 1.0) * (d * assistance - self._felt)
+        if t < r.t0 or r.x >= OVERREACH:
+            r.xd = 0.0
+            return
+        # what holds the movement back, along it (Nm): the limb's weight, tone, and past the
+        # active range the stretched antagonists; less the help felt
+        load = d * gravity + d * p.tone_nm_per_rad * (q - self.q_rest)
+        past = r.x - r.x_lambda
+        if past > 0.0:  # co-contraction grows with the effort (a share of the strength)
+            load += effort * past / r.end_share
+        load -= self._felt
+        speed = self._speed * hill_speed(load, effort, p.hill_curvature)  # rad/s
+        ramp = (t - r.t0) / r.accel_s if r.accel_s > 0.0 else 1.0
+        if ramp < 1.0:
+            speed *= ramp * ramp * (3.0 - 2.0 * ramp)
+        left = (OVERREACH - r.x) / ARRIVAL_SHARE
+        if left < 1.0:
+            speed *= left if left > 0.05 else 0.05
+        xd = speed / r.span if r.span > 0.0 else 0.0
+        # the arm moved ahead of the intention (by the device): the intention follows; not for
+        # the tremor's and the noise's millimetres (a ratchet would carry it past the stall)
+        lead = d * (q - (r.q0 + d * r.span * r.x)) - YIELD_DEADBAND_RAD
+        if lead > 0.0 and r.span > 0.0:
+            xd += lead / r.span / p.yield_time_s
+        r.xd = xd
+        x = r.x + xd * dt
+        r.x = x if x < OVERREACH else OVERREACH
 
     def torque(
         self, t: float, q: float, qd: float, gravity: float, assistance: float, tau0: float
@@ -236,13 +341,9 @@ class ExoPatient:
         if r.direction == 0:
             tau = 0.0  # at rest between trials: relaxed, the forearm on the table
         else:
+            self._advance(t, q, gravity, assistance, effort)
             q_i, qd_i = self.intended(t)
-            err = q_i - q
-            derr = qd_i - qd
-            if r.direction * err < 0.0:  # ahead of the intention: relax, never pull back
-                err = 0.0
-                derr = 0.0 if r.direction * derr < 0.0 else derr
-            tau = self.kp * err + self.kd * derr + gravity
+            tau = self.kp * (q_i - q) + self.kd * (qd_i - qd) + gravity
         tau = effort if tau > effort else (-effort if tau < -effort else tau)
         # passive properties, not under voluntary control
         if p.spasticity_nms > 0.0 and abs(qd) > p.spasticity_threshold:

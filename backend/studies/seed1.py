@@ -6,6 +6,7 @@ and ``summary.json`` into DIR. The paper's numbers stand beside the simulation's
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass
@@ -43,8 +44,26 @@ TARGETS = {
     "severe_torque_pct": 70.0,
     "mild_torque_pct": 30.0,
     "inverse_relation_fraction": 0.80,
+    "alternating_pairs_fraction": 0.10,
+    "evaluation_fa_by_rating": 0.5,  # each within this of the paper's (absolute)
+    "table8_torque_pct": 0.25,  # each within this share of the paper's (relative)
+    "table8_time_s": 0.30,
 }
+#: the paper's evaluation FA of its patients rated 3 and 1 (section V.B), by task and rating
+PAPER_FA_BY_RATING = {
+    "pick_and_place_rating_3": 2.96,
+    "pick_and_place_rating_1": 0.78,
+    "table_to_mouth_rating_3": 3.20,
+    "table_to_mouth_rating_1": 0.34,
+}
+#: FA change between consecutive assisted trials that counts as a swing, and how many swings
+#: make a patient-task pair "alternating"
+ALTERNATION_STEP = 1.0
+ALTERNATION_SWINGS = 2
+#: the extension compared with eq. 7 (a FASF-AAN option, off by default): this weight
+EWMA_WEIGHT = 0.5
 TRIAL_COLUMNS = (
+    "group",
     "task",
     "patient",
     "rating",
@@ -61,20 +80,44 @@ class Job:
     trials: int
     seed: int
     traces: bool
+    #: ``cohort`` (P01-P15), ``cases`` (Table 8's case studies) or ``ewma`` (the extension)
+    group: str = "cohort"
+    fa_weight: float = 1.0
+
+
+def _phase_figures(t: Any) -> tuple[dict[str, float], dict[str, float], dict[str, float]]:
+    """Per movement state of a trial: the mean signed and mean absolute applied assistance
+    while engaged (N·m), and the time spent in it (s)."""
+    s = t.signals
+    signed: dict[str, float] = {}
+    absolute: dict[str, float] = {}
+    for code in sorted({int(c) for c in s["state"] if c > 0}):
+        m = (s["state"] == code) & (s["assist"] > 0.5)
+        if m.any():
+            signed[f"Q{code}"] = float(np.mean(s["tau_applied"][m]))
+            absolute[f"Q{code}"] = float(np.mean(np.abs(s["tau_applied"][m])))
+    durations = {ph["state"]: float(ph["duration_s"]) for ph in t.phases}
+    return signed, absolute, durations
 
 
 def _run(job: Job) -> dict[str, Any]:
     from backend.devices.play import run_protocol
     from backend.sim.cohort import by_id
 
-    r = run_protocol(job.task, job.patient, job.method, trials=job.trials, seed=job.seed)
+    extra: dict[str, Any] = {"fa_weight": job.fa_weight} if job.fa_weight != 1.0 else {}
+    r = run_protocol(job.task, job.patient, job.method, trials=job.trials, seed=job.seed, **extra)
     rating = by_id(job.patient).clinical_rating
     trials = []
     for t in r.trials:
         row = t.to_dict()
         row.pop("events")
         row.pop("phases")
-        row.update(task=job.task, patient=job.patient, rating=rating, method=job.method)
+        row.update(
+            task=job.task, patient=job.patient, rating=rating, method=job.method, group=job.group
+        )
+        if job.group == "cases":
+            signed, absolute, durations = _phase_figures(t)
+            row.update(phase_torque_nm=signed, phase_abs_torque_nm=absolute, phase_s=durations)
         if job.traces:
             s = t.signals
             row["trace"] = {
@@ -99,6 +142,16 @@ def _jobs(quick: bool, seed: int) -> list[Job]:
         for pid in patients
         for m in methods
     ]
+    from backend.sim.cohort import seed1_cases
+
+    cases = [c for c in seed1_cases() if not quick or c.id.split("-")[2] == "1"]
+    jobs += [Job(c.task, c.id, "fasf_aan", trials, seed, False, group="cases") for c in cases]
+    if not quick:
+        jobs += [
+            Job(task, pid, "fasf_aan", trials, seed, False, group="ewma", fa_weight=EWMA_WEIGHT)
+            for task in TASKS
+            for pid in patients
+        ]
     # long runs first so the pool stays busy
     order = {0: 0, 1: 1, 2: 2, 3: 3}
     from backend.sim.cohort import by_id
@@ -121,8 +174,114 @@ def inverse_relation_pairs(fa: list[float], tau_next: list[float]) -> tuple[int,
     return opposite, counted
 
 
+def alternates(fa: list[float]) -> bool:
+    """A series of assisted trials' FA swings: it changes by more than ``ALTERNATION_STEP``
+    between consecutive trials at least ``ALTERNATION_SWINGS`` times (a fail / complete cycle)."""
+    swings = sum(1 for a, b in itertools.pairwise(fa) if abs(b - a) > ALTERNATION_STEP)
+    return swings >= ALTERNATION_SWINGS
+
+
+def _series(rows: list[dict[str, Any]]) -> dict[tuple[str, str], list[dict[str, Any]]]:
+    """The trials of each (task, patient), in order."""
+    out: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for t in sorted(rows, key=lambda t: t["index"]):
+        out.setdefault((t["task"], t["patient"]), []).append(t)
+    return out
+
+
+def alternation(rows: list[dict[str, Any]]) -> tuple[float, list[str]]:
+    """The fraction of patient-task pairs whose assisted trials alternate (:func:`alternates`),
+    and those pairs (``"task patient"``)."""
+    series = _series(rows)
+    bad = [
+        f"{task} {pid}"
+        for (task, pid), seq in series.items()
+        if alternates([t["fa"] for t in seq if t["kind"] == "assisted"])
+    ]
+    return (len(bad) / len(series) if series else math.nan), bad
+
+
+def controller_figures(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """What a variant of the controller does to a cohort: alternation, mean assistance of the
+    assisted trials (% of the maximum), the share of assisted trials completed."""
+    assisted = [t for t in rows if t["kind"] == "assisted"]
+    frac, pairs = alternation(rows)
+    return {
+        "alternating_pairs_fraction": frac,
+        "alternating_pairs": pairs,
+        "mean_torque_pct": float(np.mean([t["torque_pct"] for t in assisted]))
+        if assisted
+        else math.nan,
+        "completed_fraction": float(np.mean([t["completed"] for t in assisted]))
+        if assisted
+        else math.nan,
+    }
+
+
+def table8(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Table 8 beside the simulation of seed 1's case studies: a row per line of the table."""
+    from backend.sim.cohort import seed1_cases
+
+    rows = [t for r in results for t in r["trials"] if t.get("group") == "cases"]
+    series = _series(rows)
+    out: list[dict[str, Any]] = []
+    for case in seed1_cases():
+        seq = series.get((case.task, case.id))
+        if not seq:
+            continue
+        assisted = [t for t in seq if t["kind"] == "assisted"]
+        evaluation = next(t for t in seq if t["index"] == 1)
+        tau0 = 3.5
+        phase_nm: dict[str, float] = {}
+        for q in sorted({q for t in assisted for q in t["phase_torque_nm"]}):
+            vals = [t["phase_torque_nm"][q] for t in assisted if q in t["phase_torque_nm"]]
+            phase_nm[q] = float(np.mean(vals))
+        for e in case.table8:
+            if e.phase is None:
+                pct = float(np.mean([t["torque_pct"] for t in assisted])) if assisted else 0.0
+                nm = float(np.mean([t["mean_torque_nm"] for t in assisted])) if assisted else 0.0
+                secs = float(np.mean([t["completion_time_s"] for t in assisted]))
+            else:
+                absn = [t["phase_abs_torque_nm"].get(e.phase, 0.0) for t in assisted]
+                pct = 100.0 * float(np.mean(absn)) / tau0 if absn else 0.0
+                nm = phase_nm.get(e.phase, 0.0)
+                secs = float(np.mean([t["phase_s"].get(e.phase, 0.0) for t in assisted]))
+            torque_ok = abs(pct - e.torque_pct) <= TARGETS["table8_torque_pct"] * e.torque_pct
+            if e.time_more_than:
+                time_ok = secs >= e.time_s
+            else:
+                time_ok = abs(secs - e.time_s) <= TARGETS["table8_time_s"] * e.time_s
+            out.append(
+                {
+                    "task": case.task,
+                    "case": case.case,
+                    "patient": case.id,
+                    "phase": e.phase,
+                    "paper_fa": case.paper_fa,
+                    "sim_fa": float(evaluation["fa"]),
+                    "sim_mean_assisted_fa": float(np.mean([t["fa"] for t in assisted]))
+                    if assisted
+                    else math.nan,
+                    "paper_torque_pct": e.torque_pct,
+                    "sim_torque_pct": pct,
+                    "paper_torque_nm": e.torque_nm,
+                    "sim_torque_nm": nm,
+                    "paper_phase_torque_nm": dict(case.paper_phase_torque_nm),
+                    "sim_phase_torque_nm": phase_nm,
+                    "paper_time_s": e.time_s,
+                    "paper_time_more_than": e.time_more_than,
+                    "sim_time_s": secs,
+                    "torque_met": bool(torque_ok),
+                    "time_met": bool(time_ok),
+                    "level": case.level,
+                }
+            )
+    return out
+
+
 def analyse(results: list[dict[str, Any]]) -> dict[str, Any]:
-    rows = [t for r in results for t in r["trials"]]
+    every = [t for r in results for t in r["trials"]]
+    rows = [t for t in every if t.get("group", "cohort") == "cohort"]
     fasf = [t for t in rows if t["method"] == "fasf_aan"]
     evals = [t for t in fasf if t["index"] == 1]
     within = [abs(t["ranked_level"] - t["rating"]) <= 1 for t in evals]
@@ -149,6 +308,8 @@ def analyse(results: list[dict[str, Any]]) -> dict[str, Any]:
             sel = [t for t in evals if t["task"] == task and t["rating"] == rating]
             if sel:
                 by_rating[f"{task}_rating_{rating}"] = float(np.mean([t["fa"] for t in sel]))
+    alternating, pairs = alternation(fasf)
+    ewma = [t for t in every if t.get("group") == "ewma"]
     return {
         "fa_within_one_level": float(np.mean(within)) if within else math.nan,
         "fa_spearman": rho,
@@ -157,16 +318,33 @@ def analyse(results: list[dict[str, Any]]) -> dict[str, Any]:
         "inverse_relation_fraction": opposite / counted if counted else math.nan,
         "inverse_relation_pairs": counted,
         "evaluation_fa_by_rating": by_rating,
+        "alternating_pairs_fraction": alternating,
+        "alternating_pairs": pairs,
+        "table8": table8(results),
+        "ewma": (
+            {
+                "fa_weight": EWMA_WEIGHT,
+                "eq7": controller_figures(fasf),
+                "weighted": controller_figures(ewma),
+            }
+            if ewma
+            else None
+        ),
         "n_runs": len(results),
-        "n_trials": len(rows),
+        "n_trials": len(every),
     }
+
+
+def _cohort_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The trials of the cohort P01-P15 (not the case studies' nor the extension's)."""
+    return [t for r in results for t in r["trials"] if t.get("group", "cohort") == "cohort"]
 
 
 def _figures(results: list[dict[str, Any]], out: Path) -> list[str]:
     import matplotlib.pyplot as plt
 
     names = []
-    rows = [t for r in results for t in r["trials"] if t["method"] == "fasf_aan"]
+    rows = [t for t in _cohort_rows(results) if t["method"] == "fasf_aan"]
     for task in TASKS:
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
         for rating, color in zip(
@@ -248,7 +426,7 @@ def _figures(results: list[dict[str, Any]], out: Path) -> list[str]:
 def _ranked_vs_fasf(results: list[dict[str, Any]], out: Path) -> tuple[str | None, list[Any]]:
     import matplotlib.pyplot as plt
 
-    rows = [t for r in results for t in r["trials"]]
+    rows = _cohort_rows(results)
     ranked = [t for t in rows if t["method"] == "ranked"]
     if not ranked:
         return None, []
@@ -305,36 +483,6 @@ def _ranked_vs_fasf(results: list[dict[str, Any]], out: Path) -> tuple[str | Non
     return "fig_ranked_vs_fasf.png", table
 
 
-def _table8(results: list[dict[str, Any]]) -> list[tuple[Any, ...]]:
-    rows = [t for r in results for t in r["trials"] if t["method"] == "fasf_aan"]
-    out = []
-    for task in TASKS:
-        for rating, label in ((0, "severe"), (3, "mild")):
-            pids = sorted(
-                {t["patient"] for t in rows if t["task"] == task and t["rating"] == rating}
-            )[:2]
-            for pid in pids:
-                sel = [
-                    t
-                    for t in rows
-                    if t["task"] == task and t["patient"] == pid and t["kind"] == "assisted"
-                ]
-                if not sel:
-                    continue
-                out.append(
-                    (
-                        TASK_LABEL[task],
-                        pid,
-                        label,
-                        float(np.mean([t["fa"] for t in sel])),
-                        float(np.mean([t["mean_torque_nm"] for t in sel])),
-                        float(np.mean([t["torque_pct"] for t in sel])),
-                        float(np.mean([t["completion_time_s"] for t in sel])),
-                    )
-                )
-    return out
-
-
 def run_study(
     out: Path,
     *,
@@ -351,6 +499,9 @@ def run_study(
     summary.update(
         quick=quick, seed=seed, wall_time_s=time.perf_counter() - t0, targets=TARGETS, paper=PAPER
     )
+    by_rating = summary["evaluation_fa_by_rating"]
+    summary["paper_fa_by_rating"] = PAPER_FA_BY_RATING
+    rows8 = summary["table8"]
     summary["targets_met"] = {
         "fa_within_one_level": summary["fa_within_one_level"] >= TARGETS["fa_within_one_level"],
         "fa_spearman": summary["fa_spearman"] >= TARGETS["fa_spearman"],
@@ -358,6 +509,14 @@ def run_study(
         "mild_torque_pct": summary["mild_torque_pct"] <= TARGETS["mild_torque_pct"],
         "inverse_relation_fraction": summary["inverse_relation_fraction"]
         >= TARGETS["inverse_relation_fraction"],
+        "alternating_pairs_fraction": summary["alternating_pairs_fraction"]
+        <= TARGETS["alternating_pairs_fraction"],
+        "evaluation_fa_by_rating": all(
+            k in by_rating and abs(by_rating[k] - v) <= TARGETS["evaluation_fa_by_rating"]
+            for k, v in PAPER_FA_BY_RATING.items()
+        ),
+        "table8_torque_pct": bool(rows8) and all(r["torque_met"] for r in rows8),
+        "table8_time_s": bool(rows8) and all(r["time_met"] for r in rows8),
     }
     rows = [t for r in results for t in r["trials"]]
     write_csv(out / "trials.csv", rows, TRIAL_COLUMNS)
@@ -368,6 +527,50 @@ def run_study(
     write_json(out / "summary.json", summary)
     (out / "report.md").write_text(_report(summary, results, figures, ranked_rows))
     return summary
+
+
+def _nm_words(r: dict[str, Any]) -> str:
+    phases = r["paper_phase_torque_nm"]
+    if phases:
+        return " / ".join(f"{v:+.2f}" for v in phases.values())
+    return "±" if r["paper_torque_nm"] is None else f"{r['paper_torque_nm']:+.2f}"
+
+
+def _nm_sim_words(r: dict[str, Any]) -> str:
+    if r["paper_phase_torque_nm"]:
+        return " / ".join(
+            f"{r['sim_phase_torque_nm'].get(q, 0.0):+.2f}" for q in r["paper_phase_torque_nm"]
+        )
+    return f"{r['sim_torque_nm']:+.2f}"
+
+
+def _missed_words(r: dict[str, Any]) -> str:
+    missed = [w for w, ok in (("assistance", r["torque_met"]), ("time", r["time_met"])) if not ok]
+    return "no: " + ", ".join(missed)
+
+
+#: the differences left, in the model's terms (docs/validation.md has the figures)
+WHY_DIFFERENT = (
+    "- The quality of movement is compared on absolute time (the paper's reading, the",
+    "  simulator's default `qom_time_base`): with controllers.md's normalised time a patient",
+    "  who does not move at all still scores q_rms ~ 0.5 and FA ~ 1.2, which cannot give the",
+    "  paper's FA of 0.34 or its 75-97 % torque for severe patients (docs/validation.md).",
+    "- Table 8's mild cases get 5-25 % of the maximum: by eq. 7 that is an assisted FA of",
+    "  3.0-3.8, near-healthy trials of 11-21 s. The virtual mild cases (fitted to their",
+    "  evaluation FA of 1.8-2.5) sit between impairment classes 1 and 2, whose unloaded",
+    "  full-range reach takes 14-30 s: help lifts the load they carry (Hill's relation), not",
+    "  their pace, so their assisted trials take 18-30 s, score FA 2.8-3.0 and get 0.9-1.0 N·m,",
+    "  plus the friction compensation (~0.25 N·m) that the applied torque includes: 31-38 %.",
+    "- Pick-and-place turns the shoulder about a vertical axis, the exoskeleton carrying the",
+    "  arm's weight: once the device helps (after the phase's time limit) even the weakest case",
+    "  finishes, its assisted trials score FA ~1.1 and eq. 7 gives ~2.5 N·m (59-73 %, the paper",
+    "  86-97 %). Severe 2 is fitted across a jump of the evaluation FA (0.54 where the paper has",
+    "  1.0: a trial that fails a phase ends there, the phases never reached count as missed);",
+    "  helped, it completes quickly, scores FA >= 1.5, and the paper's onset rule then helps it",
+    "  from the start of each phase, as a mild patient: 8 s and 33 s phases, 25-44 %.",
+    "- Table-to-mouth's severe cases, whose forearm weight the help must lift, match Table 8",
+    "  (90 % and 76 % against 83 % and 75 %, phases of 62-66 s).",
+)
 
 
 def _report(
@@ -424,23 +627,127 @@ def _report(
                     met["inverse_relation_fraction"],
                     "Figs. 8-9: inverse relation",
                 ),
+                (
+                    "patient-task pairs whose assisted FA swings (> 1.0, twice or more)",
+                    s["alternating_pairs_fraction"],
+                    "<= 0.10",
+                    met["alternating_pairs_fraction"],
+                    "Figs. 8-9: smooth",
+                ),
+                (
+                    "evaluation FA by rating within 0.5 of the paper's",
+                    "see below",
+                    "each",
+                    met["evaluation_fa_by_rating"],
+                    "2.96 / 0.78, 3.20 / 0.34",
+                ),
+                (
+                    "Table 8 assistance within 25 % of the paper's",
+                    f"{sum(r['torque_met'] for r in s['table8'])} of {len(s['table8'])}",
+                    "each",
+                    met["table8_torque_pct"],
+                    "Table 8",
+                ),
+                (
+                    "Table 8 times within 30 % of the paper's (or above its '>')",
+                    f"{sum(r['time_met'] for r in s['table8'])} of {len(s['table8'])}",
+                    "each",
+                    met["table8_time_s"],
+                    "Table 8",
+                ),
             ],
         ),
         "",
         "## Evaluation-trial FA by reference rating",
         "",
-        md_table(["task and rating", "mean FA"], sorted(s["evaluation_fa_by_rating"].items())),
+        md_table(
+            ["task and rating", "mean FA", "paper", "within 0.5"],
+            [
+                (
+                    k,
+                    v,
+                    PAPER_FA_BY_RATING.get(k, "-"),
+                    abs(v - PAPER_FA_BY_RATING[k]) <= TARGETS["evaluation_fa_by_rating"]
+                    if k in PAPER_FA_BY_RATING
+                    else "-",
+                )
+                for k, v in sorted(s["evaluation_fa_by_rating"].items())
+            ],
+        ),
         "",
         "The paper: patients rated 3 and 1 had FA 2.96 / 0.78 (task 1) and 3.20 / 0.34 (task 2).",
         "",
-        "## Table 8-style summary (assisted trials)",
+        "## Table 8: the case studies, paper beside simulation",
+        "",
+        "Each case is a virtual patient fitted to one figure, its evaluation FA on its task",
+        "(`scripts/fit_seed1_cases.py`); its assistance and times are predictions. Assistance in",
+        "% of 3.5 N·m while it is engaged, over the assisted trials (a phase's own where the paper",
+        "gives one); times: the assisted trials' completion time, or the phase's duration.",
         "",
         md_table(
-            ["task", "patient", "class", "mean FA", "avg torque Nm", "% of 3.5 Nm", "avg time s"],
-            _table8(results),
+            [
+                "task",
+                "case",
+                "phase",
+                "FA paper / sim",
+                "% paper",
+                "% sim",
+                "N·m paper",
+                "N·m sim",
+                "time paper (s)",
+                "time sim (s)",
+                "met",
+            ],
+            [
+                (
+                    TASK_LABEL[r["task"]],
+                    f"{r['case']} ({r['patient']})",
+                    r["phase"] or "trial",
+                    f"{r['paper_fa']:.1f} / {r['sim_fa']:.2f}",
+                    r["paper_torque_pct"],
+                    r["sim_torque_pct"],
+                    _nm_words(r),
+                    _nm_sim_words(r),
+                    f"{'> ' if r['paper_time_more_than'] else ''}{r['paper_time_s']:.0f}",
+                    r["sim_time_s"],
+                    "yes" if r["torque_met"] and r["time_met"] else _missed_words(r),
+                )
+                for r in s["table8"]
+            ],
         ),
         "",
     ]
+    if s.get("ewma"):
+        e = s["ewma"]
+        lines += [
+            "## Beyond the paper: eq. 7 fed with a weighted FA",
+            "",
+            f"The same cohort with FASF-AAN's `fa_weight` = {e['fa_weight']:g} (an extension of",
+            "this project, off by default): eq. 7 gets `w FA_last + (1 - w) FA_mean` instead of",
+            "the last trial's FA alone.",
+            "",
+            md_table(
+                ["", "eq. 7 (the paper)", f"weighted FA (w = {e['fa_weight']:g})"],
+                [
+                    (
+                        "pairs whose FA swings",
+                        e["eq7"]["alternating_pairs_fraction"],
+                        e["weighted"]["alternating_pairs_fraction"],
+                    ),
+                    (
+                        "mean assistance, % of 3.5 N·m",
+                        e["eq7"]["mean_torque_pct"],
+                        e["weighted"]["mean_torque_pct"],
+                    ),
+                    (
+                        "assisted trials completed",
+                        e["eq7"]["completed_fraction"],
+                        e["weighted"]["completed_fraction"],
+                    ),
+                ],
+            ),
+            "",
+        ]
     if ranked_rows:
         lines += [
             "## Ranked method vs FASF",
@@ -465,16 +772,7 @@ def _report(
     lines += [
         "## Why the simulation differs from the paper",
         "",
-        "- The quality of movement is compared on absolute time (the paper's reading, the",
-        "  simulator's default `qom_time_base`): with controllers.md's normalised time a patient",
-        "  who does not move at all still scores q_rms ~ 0.5 and FA ~ 1.2, which cannot give the",
-        "  paper's FA of 0.34 or its 75-97 % torque for severe patients (docs/validation.md).",
-        "- The mildest virtual patients complete in 4-7 s with small errors, which the default",
-        "  thresholds (t_h = 5 s, q_h = 0.1) score near the top of the 0-4 FA scale, above the",
-        "  paper's ~3 for its mild patients; the 0-4 FA scale runs above the 0-3 rating.",
-        "- Severe patients' assistance alternates between trials: a completed assisted trial",
-        "  scores a higher FA, so the next trial gets less torque (eq. 7). The paper reports",
-        "  bands, not per-trial series, so the alternation itself cannot be compared.",
+        *WHY_DIFFERENT,
         "",
         "## Figures",
         "",

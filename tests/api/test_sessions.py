@@ -215,8 +215,14 @@ def test_measures_speak_in_words_and_keep_the_papers_in_their_source(ctx: tuple)
         for f in option["fields"]:
             text = " ".join([f["help"], *f["choice_words"].values()])
             assert not re.search(r"\beqs?\.|seed \d|Table \d|Fig\.", text), (option["task"], f)
-    tau0 = next(f for f in option_fields(c, h, "table_to_mouth") if f["name"] == "tau0")
+    fields = {f["name"]: f for f in option_fields(c, h, "table_to_mouth")}
+    tau0 = fields["tau0"]
     assert tau0["source"].startswith("seed 1 eq. 7")
+    # the one setting beyond the papers says so, and is off by default (eq. 7 as published)
+    assert [n for n, f in fields.items() if f["extension"]] == ["fa_weight"]
+    weight = fields["fa_weight"]
+    assert weight["default"] == 1.0 and weight["level"] == "advanced"
+    assert weight["source"].startswith("an extension of this project, not in seed 1")
     fa = next(m for m in devs["exoskeleton"]["measures"] if m["name"] == "fa")
     assert fa["unit"] == "0-4" and fa["help"].startswith(
         "0: could not do the task; 4: as fast and as accurate as the healthy reference"

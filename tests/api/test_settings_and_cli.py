@@ -130,7 +130,10 @@ def test_serve_demo_creates_the_demo_therapist_and_cohort_once(tmp_path: Path) -
         h = server.login(DEMO_EMAIL, DEMO_PASSWORD)
         page = httpx.get(f"{server.base}/api/v1/patients?limit=100", headers=h).json()
         mrns = sorted(p["mrn"] for p in page["items"])
-        assert mrns == [f"DEMO-P{i:02d}" for i in range(1, 16)]
+        from backend.sim.cohort import seed1_cases
+
+        cases = [f"DEMO-{c.id}" for c in seed1_cases()]  # seed 1's case studies (Table 8)
+        assert mrns == sorted([f"DEMO-P{i:02d}" for i in range(1, 16)] + cases)
         # each linked to the virtual patient it was made from (its sessions preselect it)
         assert all(p["sim_profile"] == p["mrn"].removeprefix("DEMO-") for p in page["items"])
     finally:

@@ -59,3 +59,29 @@ def test_ranked_method_gives_18_and_21_the_same_torque() -> None:
     assert torques[("ranked", 1.8)] == torques[("ranked", 2.1)] == pytest.approx(1.75)
     assert torques[("fasf", 1.8)] > torques[("fasf", 2.1)]
     assert torques[("fasf", 1.8)] == pytest.approx(3.5 * (1 - 1.8 / 4))
+
+
+def _score(fa: float) -> FAScore:
+    return FAScore(theta_t=fa / 4, theta_p=fa / 4, fa=fa, t=10.0, q_rms=0.1)
+
+
+def test_eq7_on_the_last_fa_by_default_and_a_weighted_fa_as_the_extension() -> None:
+    """fa_weight 1 (default) is the paper: eq. 7 on the last trial's FA alone. Below 1 (this
+    project's extension) eq. 7 is fed an exponentially weighted FA, and so is the auto onset."""
+    paper = FasfAanController("table_to_mouth", FasfAanParams())
+    weighted = FasfAanController("table_to_mouth", FasfAanParams(fa_weight=0.5))
+    series = (0.0, 3.0, 0.0, 3.0)
+    fed = []
+    for fa in series:
+        paper.end_trial(_score(fa))
+        weighted.end_trial(_score(fa))
+        fed.append(weighted.fa_fed)
+    assert paper.tau_aan == pytest.approx(3.5 * (1 - 3.0 / 4))  # the last FA alone
+    # 0 -> 0.5*3 + 0.5*0 = 1.5 -> 0.75 -> 1.875
+    assert fed == pytest.approx([0.0, 1.5, 0.75, 1.875])
+    assert weighted.tau_aan == pytest.approx(3.5 * (1 - 1.875 / 4))
+    # a new maximum between trials applies eq. 7 to the same (weighted) FA
+    assert weighted.set_tau0(2.0) == pytest.approx(2.0 * (1 - 1.875 / 4))
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="fa_weight"):
+            FasfAanParams(fa_weight=bad)

@@ -20,11 +20,15 @@ def test_seed_demo_once(database_url: str) -> None:
     try:
         with Session(engine) as db:
             demo = seed_demo(db, settings)
-            assert demo is not None and demo.patients == 15
+            assert demo is not None and demo.patients == 23
             user = authenticate(db, demo.email, demo.password)
             assert user is not None and user.role == "therapist" and user.email == DEMO_EMAIL
             pts = db.scalars(select(Patient).order_by(Patient.mrn)).all()
-            assert [p.mrn for p in pts][:2] == ["DEMO-P01", "DEMO-P02"]
+            mrns = [p.mrn for p in pts]
+            assert mrns[:2] == ["DEMO-C1-severe-1-T1", "DEMO-C1-severe-1-T2"]  # the case studies
+            assert "DEMO-P01" in mrns and "DEMO-C2-mild-2-T2" in mrns
+            case = next(p for p in pts if p.mrn == "DEMO-C2-mild-1-T2")
+            assert case.sim_profile == "C2-mild-1-T2" and "case study" in case.diagnosis
             assert all(p.therapist_id == user.id for p in pts)
             assert seed_demo(db, settings) is None  # not twice
             assert db.scalar(select(func.count()).select_from(User)) == 2

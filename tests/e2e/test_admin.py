@@ -37,7 +37,7 @@ def test_an_admin_manages_users_and_a_new_therapist_chooses_a_password(
     # one's own account: no deactivate, no reset, no role change here
     expect(me.get_by_role("button", name="Deactivate")).to_have_count(0)
     expect(me.get_by_role("combobox")).to_have_count(0)
-    expect(_row(page, DEMO_EMAIL)).to_contain_text("15")  # the demo therapist's patients
+    expect(_row(page, DEMO_EMAIL)).to_contain_text("23")  # the demo therapist's patients
 
     form = page.get_by_role("form", name="Add a user")
     form.get_by_label("Name").fill("Nia New")
@@ -96,13 +96,13 @@ def test_an_admin_manages_users_and_a_new_therapist_chooses_a_password(
     demo = _row(page, DEMO_EMAIL)
     demo.get_by_role("button", name="Hand over patients").click()
     demo.get_by_label("To").select_option(label="Nia New (Therapist)")
-    demo.get_by_role("button", name="Hand over 15").click()
-    expect(demo).to_contain_text("15 patients handed to Nia New")
+    demo.get_by_role("button", name="Hand over 23").click()
+    expect(demo).to_contain_text("23 patients handed to Nia New")
     nia = _row(page, "nia@clinic.example")
-    expect(nia.locator("td").nth(4)).to_have_text("15")
+    expect(nia.locator("td").nth(4)).to_have_text("23")
     nia.get_by_role("button", name="Hand over patients").click()
     nia.get_by_label("To").select_option(label="Demo Therapist (Therapist)")
-    nia.get_by_role("button", name="Hand over 15").click()
+    nia.get_by_role("button", name="Hand over 23").click()
     expect(nia).to_contain_text("handed to Demo Therapist")
 
     nia.get_by_role("button", name="Deactivate").click()

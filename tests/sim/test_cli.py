@@ -94,3 +94,5 @@ def test_cohort_list() -> None:
     assert "seed2: 8 virtual patients" in lines
     assert sum(line.strip().startswith("P") for line in lines) == 15
     assert sum(line.strip().startswith("S0") for line in lines) == 8
+    assert "seed1-cases: 8 virtual patients" in lines
+    assert sum(line.strip().startswith(("C1-", "C2-")) for line in lines) == 8

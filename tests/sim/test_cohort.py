@@ -65,19 +65,20 @@ def test_by_id_and_validation() -> None:
 
 def test_exo_patient_is_deterministic_and_slacks_with_assistance() -> None:
     p = by_id("P07")
-    a, b = ExoPatient(p, np.random.default_rng(1)), ExoPatient(p, np.random.default_rng(1))
-    for h in (a, b):
+
+    def hold_at_zero(assistance: float) -> list[float]:
+        """The patient's torque over 10 s of a limb held at 0 while they reach for 1.5 rad."""
+        h = ExoPatient(p, np.random.default_rng(1))
         h.cue(0.0, 0.0, 1, 1.5, 1.5)
-    # at 8-10 s the intended angle is far ahead of a limb held at 0: effort saturates
-    ta = [a.torque(8 + k * 1e-3, 0.0, 0.0, 1.0, 0.0, 3.5) for k in range(2000)]
-    tb = [b.torque(8 + k * 1e-3, 0.0, 0.0, 1.0, 0.0, 3.5) for k in range(2000)]
+        return [h.torque(k * 1e-3, 0.0, 0.0, 1.0, assistance, 3.5) for k in range(10_000)]
+
+    ta, tb = hold_at_zero(0.0), hold_at_zero(0.0)
     assert ta == tb
-    assert np.mean(ta) == pytest.approx(p.strength_nm, rel=0.05)
-    c = ExoPatient(p, np.random.default_rng(1))
-    c.cue(0.0, 0.0, 1, 1.5, 1.5)
-    tc = [c.torque(8 + k * 1e-3, 0.0, 0.0, 1.0, 3.5, 3.5) for k in range(2000)]
+    # by 8-10 s the intended angle is far ahead of the held limb: effort saturates
+    assert np.mean(ta[8000:]) == pytest.approx(p.strength_nm, rel=0.05)
     # full assistance: effort falls by the slacking share
-    assert np.mean(tc) == pytest.approx(p.strength_nm * (1 - p.slacking), rel=0.05)
+    tc = hold_at_zero(3.5)
+    assert np.mean(tc[8000:]) == pytest.approx(p.strength_nm * (1 - p.slacking), rel=0.05)
 
 
 def test_end_effector_modes() -> None:
@@ -100,8 +101,8 @@ def test_the_declared_cohort_ids_are_the_cohorts_patients() -> None:
     """``devices.kinds.CohortId`` (what the API accepts) names exactly the patients
     ``sim.cohort`` defines, and each resolves."""
     from backend.devices.kinds import CohortId, values
-    from backend.sim.cohort import by_id, seed1, seed2
+    from backend.sim.cohort import by_id, seed1, seed1_cases, seed2
 
-    defined = [p.id for p in (*seed1(), *seed2())] + ["H00"]
+    defined = [p.id for p in (*seed1(), *seed2())] + ["H00"] + [c.id for c in seed1_cases()]
     assert list(values(CohortId)) == defined
     assert all(by_id(c).id == c for c in values(CohortId))

@@ -42,10 +42,28 @@ def test_seed1_outputs(seed1_quick: tuple[Path, dict]) -> None:
         "severe_torque_pct",
         "mild_torque_pct",
         "inverse_relation_fraction",
+        "alternating_pairs_fraction",
     ):
         assert isinstance(data[key], float)
+    # Table 8 beside the simulation: the quick study runs one severe and one mild case a task
+    rows = data["table8"]
+    assert {(r["task"], r["case"]) for r in rows} == {
+        ("pick_and_place", "Severe 1"),
+        ("pick_and_place", "Mild 1"),
+        ("table_to_mouth", "Severe 1"),
+        ("table_to_mouth", "Mild 1"),
+    }
+    for r in rows:
+        for key in ("paper_fa", "sim_fa", "paper_torque_pct", "sim_torque_pct"):
+            assert isinstance(r[key], float), (key, r)
+        assert r["paper_time_s"] > 0 and r["sim_time_s"] > 0
+    assert {"alternating_pairs_fraction", "table8_torque_pct", "table8_time_s"} <= set(
+        data["targets_met"]
+    )
     report = (out / "report.md").read_text()
     assert "75.14-97.14" in report and "2.96 / 0.78" in report
+    assert "## Table 8: the case studies, paper beside simulation" in report
+    assert "Severe 1 (C1-severe-1-T1)" in report and "Mild 1 (C2-mild-1-T2)" in report
 
 
 def test_seed1_targets_covered(seed1_quick: tuple[Path, dict]) -> None:
@@ -55,6 +73,7 @@ def test_seed1_targets_covered(seed1_quick: tuple[Path, dict]) -> None:
     assert s["mild_torque_pct"] <= 30.0
     assert s["inverse_relation_fraction"] >= 0.80
     assert s["severe_torque_pct"] >= 70.0
+    assert s["alternating_pairs_fraction"] <= 0.10
 
 
 def test_seed2_outputs_and_targets(seed2_quick: tuple[Path, dict]) -> None:

@@ -41,6 +41,11 @@ class ParamField(BaseModel):
         False, description="the therapist may change it during a session, for the trials to come"
     )
     source: str = Field("", description="where it comes from in the papers (research detail)")
+    extension: bool = Field(
+        False,
+        description="this project's own addition beyond the papers (off by default), not a "
+        "published method",
+    )
 
 
 class PresetOption(BaseModel):

@@ -973,12 +973,12 @@ export interface components {
         ChangeStatus: "asked" | "applied" | "refused" | "not_applied" | "replaced";
         /**
          * CohortId
-         * @description The virtual patients' ids: seed 1's cohort (P01-P15), seed 2's subjects (S01-S08) and
-         *     the healthy reference H00. Their parameters are ``backend.sim.cohort``'s (a test checks
-         *     that both name the same patients).
+         * @description The virtual patients' ids: seed 1's cohort (P01-P15), seed 2's subjects (S01-S08), the
+         *     healthy reference H00 and seed 1's eight case studies. Their parameters are
+         *     ``backend.sim.cohort``'s (a test checks that both name the same patients).
          * @enum {string}
          */
-        CohortId: "P01" | "P02" | "P03" | "P04" | "P05" | "P06" | "P07" | "P08" | "P09" | "P10" | "P11" | "P12" | "P13" | "P14" | "P15" | "S01" | "S02" | "S03" | "S04" | "S05" | "S06" | "S07" | "S08" | "H00";
+        CohortId: "P01" | "P02" | "P03" | "P04" | "P05" | "P06" | "P07" | "P08" | "P09" | "P10" | "P11" | "P12" | "P13" | "P14" | "P15" | "S01" | "S02" | "S03" | "S04" | "S05" | "S06" | "S07" | "S08" | "H00" | "C1-severe-1-T1" | "C1-severe-2-T1" | "C2-mild-1-T1" | "C2-mild-2-T1" | "C1-severe-1-T2" | "C1-severe-2-T2" | "C2-mild-1-T2" | "C2-mild-2-T2";
         /**
          * Controller
          * @description An assistance controller (which devices run it: the registry).
@@ -1408,6 +1408,12 @@ export interface components {
             exclusive_maximum: boolean;
             /** Exclusive Minimum */
             exclusive_minimum: boolean;
+            /**
+             * Extension
+             * @description this project's own addition beyond the papers (off by default), not a published method
+             * @default false
+             */
+            extension: boolean;
             /**
              * Group
              * @enum {string}

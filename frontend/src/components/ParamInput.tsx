@@ -90,6 +90,11 @@ export function ParamInput({ field: f, value, error, onChange }: Props) {
     <div className={`field param ${error ? "invalid" : ""}`} data-testid={id}>
       <label htmlFor={id}>
         {f.label}
+        {f.extension ? (
+          <span className="badge extension" title="This project's own addition, not a published method">
+            beyond the papers
+          </span>
+        ) : null}
         {/* the unit is read beside the input; a screen reader hears it with the label */}
         {f.unit && f.kind !== "boolean" ? <span className="visually-hidden"> ({f.unit})</span> : null}
       </label>

@@ -23,6 +23,7 @@ const tau0: ParamField = {
   display_factor: 1,
   between_trials: false,
   source: "",
+  extension: false,
 };
 const beta: ParamField = {
   ...tau0,
@@ -151,6 +152,7 @@ describe("a parameter in radians is shown and taken in degrees", () => {
     display_factor: 180 / Math.PI,
     between_trials: false,
     source: "",
+    extension: false,
   } satisfies ParamField;
 
   it("shows degrees, bounds included, and sends radians", () => {
