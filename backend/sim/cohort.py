@@ -241,9 +241,9 @@ class Seed1Case:
     def patient(self, level: float | None = None) -> VirtualPatient:
         age, weight = TABLE_7_BY_PATIENT[self.paper_patient]
         lv = self.level if level is None else level
-        rating = math.floor(lv + 0.5)
+        rating = CASE_RATING[self.case]
         note = (
-            f"a case study of the FASF-AAN paper ({self.case.lower()}, {TASK_WORDS[self.task]}; "
+            f"A case study of the FASF-AAN paper ({self.case.lower()}, {TASK_WORDS[self.task]}; "
             f"its patient {self.paper_patient}): functional ability {self.paper_fa:g} at the "
             "first, unassisted trial"
         )
@@ -252,6 +252,12 @@ class Seed1Case:
 
 TABLE_7_BY_PATIENT = {pid: (age, weight) for pid, age, weight in TABLE_7}
 TASK_WORDS = {"pick_and_place": "pick-and-place", "table_to_mouth": "table-to-mouth"}
+#: the reference rating of a case, from the paper's own words: its severe 1 shows "no functional
+#: capability" (0), its severe 2 "some" (1), its mild cases complete the task, not fast (2)
+CASE_RATING = {"Severe 1": 0, "Severe 2": 1, "Mild 1": 2, "Mild 2": 2}
+#: the sign of the paper's torques against the simulator's, by task: pick-and-place's adduction is
+#: positive in both; the paper's elbow flexion is negative, the simulator's positive
+PAPER_SIGN = {"pick_and_place": 1.0, "table_to_mouth": -1.0}
 CASE_WORDS = {
     "Severe 1": "right hemiplegia after a stroke; barely moves the arm",
     "Severe 2": "right hemiplegia after a stroke; moves part of the way, cannot finish",

@@ -16,11 +16,11 @@ deterministic for a given seed.
 | `tremor_nm`, `tremor_hz` | Nm, Hz | sinusoidal tremor torque |
 | `noise_nm` | Nm | standard deviation of motor noise (low-pass filtered, 20 ms) |
 | `path_error` | fraction | amplitude of the wobble of the intended path, as a share of the range |
-| `slacking` | 0..1 | effort falls by `slacking * assistance / tau0` as the robot helps |
+| `slacking` | 0..1 | effort falls by `slacking * assistance / max(tau0, 3.5 Nm)` as it helps |
 | `fatigue_per_trial` | fraction | strength lost per trial (multiplicative) |
 | `learning_per_trial` | fraction | movement time and path error shrink by this per trial |
 | `hill_curvature` | 1 | Hill's a/F0: how fast the speed falls as the load nears the strength |
-| `end_range_share` | fraction | past it, the share over which co-contraction reaches the strength |
+| `end_range_share` | fraction | co-contraction reaches the strength this share past `active_rom` |
 | `yield_time_s` | s | how fast the intention follows an arm moved ahead of it |
 | `hand_speed_mps` | m/s | end effector: the subject's speed along the path when active |
 | `hand_stiffness_n_per_m` | N/m | end effector: how firmly the subject steers the handle |
@@ -162,6 +162,9 @@ FELT_ASSISTANCE_S = 0.2
 ARRIVAL_SHARE = 0.15
 #: rad. A lead of the arm over the intention smaller than this is not the device's doing
 YIELD_DEADBAND_RAD = 0.01
+#: N·m. Slacking follows the help against at least this much (seed 1's maximum assistance), so a
+#: session with a lower maximum does not make a little help count as all of it
+SLACK_REFERENCE_NM = 3.5
 
 
 def hill_speed(load: float, capacity: float, curvature: float) -> float:
@@ -335,8 +338,8 @@ class ExoPatient:
         p = self.patient
         r = self.reach
         effort = self._strength
-        if p.slacking > 0.0 and tau0 > 0.0:
-            share = abs(assistance) / tau0
+        if p.slacking > 0.0:
+            share = abs(assistance) / (tau0 if tau0 > SLACK_REFERENCE_NM else SLACK_REFERENCE_NM)
             effort *= 1.0 - p.slacking * (share if share < 1.0 else 1.0)
         if r.direction == 0:
             tau = 0.0  # at rest between trials: relaxed, the forearm on the table

@@ -128,6 +128,27 @@ def _run(job: Job) -> dict[str, Any]:
     return {"job": job, "status": r.status, "trials": trials, "wall_s": r.wall_time_s}
 
 
+def _sweep(job: tuple[str, str, int]) -> dict[str, Any]:
+    """The constant-assistance sweep of one cohort patient on one task, checked."""
+    from backend.sim.cohort import by_id
+    from backend.studies.response import SWEEP_TORQUES, assistance_sweep, check_sweep
+
+    task, pid, seed = job
+    points = assistance_sweep(task, pid, SWEEP_TORQUES, seed)
+    rating = by_id(pid).clinical_rating or 0
+    check = check_sweep(points, rating)
+    return {
+        "task": task,
+        "patient": pid,
+        "rating": rating,
+        "max_fa_step": check.max_fa_step,
+        "max_fa_dip": check.max_fa_dip,
+        "max_time_rise_s": check.max_time_rise_s,
+        "graded": check.graded,
+        "points": [[p.torque_nm, p.completed, p.completion_time_s, p.fa] for p in points],
+    }
+
+
 def _jobs(quick: bool, seed: int) -> list[Job]:
     from backend.sim.cohort import seed1
 
@@ -218,9 +239,17 @@ def controller_figures(rows: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+#: N·m, the maximum the study's protocols give (seed 1's, FASF-AAN's default)
+TAU0 = 3.5
+
+
+def _mean(xs: list[float]) -> float:
+    return float(np.mean(xs)) if xs else math.nan
+
+
 def table8(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Table 8 beside the simulation of seed 1's case studies: a row per line of the table."""
-    from backend.sim.cohort import seed1_cases
+    from backend.sim.cohort import PAPER_SIGN, seed1_cases
 
     rows = [t for r in results for t in r["trials"] if t.get("group") == "cases"]
     series = _series(rows)
@@ -231,21 +260,21 @@ def table8(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
             continue
         assisted = [t for t in seq if t["kind"] == "assisted"]
         evaluation = next(t for t in seq if t["index"] == 1)
-        tau0 = 3.5
+        sign = PAPER_SIGN[case.task]  # the simulator's torques in the paper's signs
         phase_nm: dict[str, float] = {}
         for q in sorted({q for t in assisted for q in t["phase_torque_nm"]}):
             vals = [t["phase_torque_nm"][q] for t in assisted if q in t["phase_torque_nm"]]
-            phase_nm[q] = float(np.mean(vals))
+            phase_nm[q] = sign * float(np.mean(vals))
         for e in case.table8:
             if e.phase is None:
-                pct = float(np.mean([t["torque_pct"] for t in assisted])) if assisted else 0.0
-                nm = float(np.mean([t["mean_torque_nm"] for t in assisted])) if assisted else 0.0
-                secs = float(np.mean([t["completion_time_s"] for t in assisted]))
-            else:
-                absn = [t["phase_abs_torque_nm"].get(e.phase, 0.0) for t in assisted]
-                pct = 100.0 * float(np.mean(absn)) / tau0 if absn else 0.0
+                pct = _mean([t["torque_pct"] for t in assisted])
+                nm = _mean([t["mean_torque_nm"] for t in assisted])
+                secs = _mean([t["completion_time_s"] for t in assisted])
+            else:  # over the assisted trials in which the help engaged in that phase
+                engaged = [t for t in assisted if e.phase in t["phase_abs_torque_nm"]]
+                pct = 100.0 * _mean([t["phase_abs_torque_nm"][e.phase] for t in engaged]) / TAU0
                 nm = phase_nm.get(e.phase, 0.0)
-                secs = float(np.mean([t["phase_s"].get(e.phase, 0.0) for t in assisted]))
+                secs = _mean([t["phase_s"].get(e.phase, 0.0) for t in assisted])
             torque_ok = abs(pct - e.torque_pct) <= TARGETS["table8_torque_pct"] * e.torque_pct
             if e.time_more_than:
                 time_ok = secs >= e.time_s
@@ -331,7 +360,8 @@ def analyse(results: list[dict[str, Any]]) -> dict[str, Any]:
             else None
         ),
         "n_runs": len(results),
-        "n_trials": len(every),
+        "n_trials": len(rows),  # the cohort's (P01-P15)
+        "n_trials_all": len(every),  # with the case studies' and the extension's
     }
 
 
@@ -496,6 +526,16 @@ def run_study(
     t0 = time.perf_counter()
     results = run_parallel(_run, _jobs(quick, seed), workers=workers, desc="seed1", quiet=quiet)
     summary = analyse(results)
+    sweeps: list[dict[str, Any]] = []
+    if not quick:  # every cohort patient's response to constant assistance (docs/simulator.md)
+        from backend.sim.cohort import seed1 as cohort
+
+        sweep_jobs = [(task, p.id, seed) for task in TASKS for p in cohort()]
+        sweeps = run_parallel(_sweep, sweep_jobs, workers=workers, desc="sweep", quiet=quiet)
+    summary["response_sweep"] = sweeps
+    summary["response_graded_fraction"] = (
+        float(np.mean([r["graded"] for r in sweeps])) if sweeps else None
+    )
     summary.update(
         quick=quick, seed=seed, wall_time_s=time.perf_counter() - t0, targets=TARGETS, paper=PAPER
     )
@@ -518,6 +558,8 @@ def run_study(
         "table8_torque_pct": bool(rows8) and all(r["torque_met"] for r in rows8),
         "table8_time_s": bool(rows8) and all(r["time_met"] for r in rows8),
     }
+    if sweeps:
+        summary["targets_met"]["response_graded_fraction"] = all(r["graded"] for r in sweeps)
     rows = [t for r in results for t in r["trials"]]
     write_csv(out / "trials.csv", rows, TRIAL_COLUMNS)
     figures = _figures(results, out)
@@ -527,6 +569,12 @@ def run_study(
     write_json(out / "summary.json", summary)
     (out / "report.md").write_text(_report(summary, results, figures, ranked_rows))
     return summary
+
+
+def _step_bound(rating: int) -> float:
+    from backend.studies.response import MAX_FA_STEP
+
+    return MAX_FA_STEP[rating]
 
 
 def _nm_words(r: dict[str, Any]) -> str:
@@ -549,27 +597,30 @@ def _missed_words(r: dict[str, Any]) -> str:
     return "no: " + ", ".join(missed)
 
 
-#: the differences left, in the model's terms (docs/validation.md has the figures)
+#: the differences left, in the model's terms (docs/validation.md has the figures of the full run)
 WHY_DIFFERENT = (
     "- The quality of movement is compared on absolute time (the paper's reading, the",
     "  simulator's default `qom_time_base`): with controllers.md's normalised time a patient",
     "  who does not move at all still scores q_rms ~ 0.5 and FA ~ 1.2, which cannot give the",
     "  paper's FA of 0.34 or its 75-97 % torque for severe patients (docs/validation.md).",
-    "- Table 8's mild cases get 5-25 % of the maximum: by eq. 7 that is an assisted FA of",
-    "  3.0-3.8, near-healthy trials of 11-21 s. The virtual mild cases (fitted to their",
-    "  evaluation FA of 1.8-2.5) sit between impairment classes 1 and 2, whose unloaded",
-    "  full-range reach takes 14-30 s: help lifts the load they carry (Hill's relation), not",
-    "  their pace, so their assisted trials take 18-30 s, score FA 2.8-3.0 and get 0.9-1.0 N·m,",
-    "  plus the friction compensation (~0.25 N·m) that the applied torque includes: 31-38 %.",
-    "- Pick-and-place turns the shoulder about a vertical axis, the exoskeleton carrying the",
-    "  arm's weight: once the device helps (after the phase's time limit) even the weakest case",
-    "  finishes, its assisted trials score FA ~1.1 and eq. 7 gives ~2.5 N·m (59-73 %, the paper",
-    "  86-97 %). Severe 2 is fitted across a jump of the evaluation FA (0.54 where the paper has",
-    "  1.0: a trial that fails a phase ends there, the phases never reached count as missed);",
-    "  helped, it completes quickly, scores FA >= 1.5, and the paper's onset rule then helps it",
-    "  from the start of each phase, as a mild patient: 8 s and 33 s phases, 25-44 %.",
-    "- Table-to-mouth's severe cases, whose forearm weight the help must lift, match Table 8",
-    "  (90 % and 76 % against 83 % and 75 %, phases of 62-66 s).",
+)
+#: why Table 8's lines are missed where they are, in the model's terms
+WHY_TABLE8 = (
+    "- Mild cases: Table 8's 5-25 % of the maximum is, by eq. 7, an assisted FA of 3.0-3.8, ",
+    "  near-healthy trials of 11-21 s. The virtual mild cases, fitted to their evaluation FA of",
+    "  1.8-2.5, sit between impairment classes 1 and 2, whose unloaded full-range reach is",
+    "  slow: help lifts the load they carry (Hill's relation), not their pace, so their",
+    "  assisted trials stay slower and score lower, eq. 7 gives them more, and the friction",
+    "  compensation (~0.25 N·m, part of the applied torque the table averages) adds to it.",
+    "- Pick-and-place's severe cases: the shoulder turns about a vertical axis with the arm's",
+    "  weight carried, so once the device helps (after the phase's time limit) even the",
+    "  weakest case finishes; its assisted trials score FA ~1 and eq. 7 gives it less than the",
+    "  paper's. Severe 2 is fitted across a jump of the evaluation FA (a trial that fails a",
+    "  phase ends there and the phases never reached count as missed); helped, it completes",
+    "  quickly, scores FA >= 1.5, and the paper's onset rule then helps it from each phase's",
+    "  start, as a mild patient, with shorter phases and less torque.",
+    "- Table-to-mouth's severe cases, whose help must lift the forearm's weight, are where the",
+    "  model and Table 8 agree best.",
 )
 
 
@@ -585,7 +636,8 @@ def _report(
         "# Seed 1 in simulation: FASF-AAN on the virtual cohort",
         "",
         f"{'Quick subset' if s['quick'] else 'Full study'}: {s['n_runs']} protocols, "
-        f"{s['n_trials']} trials, seed {s['seed']}, {s['wall_time_s']:.0f} s wall.",
+        f"{s['n_trials_all']} trials ({s['n_trials']} of the cohort), seed {s['seed']}, "
+        f"{s['wall_time_s']:.0f} s wall.",
         "",
         "## Headline figures against the targets and the paper",
         "",
@@ -682,7 +734,8 @@ def _report(
         "Each case is a virtual patient fitted to one figure, its evaluation FA on its task",
         "(`scripts/fit_seed1_cases.py`); its assistance and times are predictions. Assistance in",
         "% of 3.5 N·m while it is engaged, over the assisted trials (a phase's own where the paper",
-        "gives one); times: the assisted trials' completion time, or the phase's duration.",
+        "gives one); N·m in the paper's signs (its elbow flexion is negative, the simulator's",
+        "positive); times: the assisted trials' completion time, or the phase's duration.",
         "",
         md_table(
             [
@@ -717,6 +770,39 @@ def _report(
         ),
         "",
     ]
+    if s.get("response_sweep"):
+        lines += [
+            "## Response to constant assistance (every cohort patient)",
+            "",
+            "Trials at 0, 0.5 ... 3.5 N·m held from each phase's start (backend.studies.response):",
+            "FA at each torque, the largest step between neighbouring torques and the bound of",
+            "the patient's class, and whether completion time never rose with more help.",
+            "",
+            md_table(
+                [
+                    "task",
+                    "patient",
+                    "class",
+                    "FA at 0 ... 3.5 N·m",
+                    "largest step",
+                    "bound",
+                    "graded",
+                ],
+                [
+                    (
+                        TASK_LABEL[r["task"]],
+                        r["patient"],
+                        r["rating"],
+                        " ".join(f"{pt[3]:.1f}" for pt in r["points"]),
+                        r["max_fa_step"],
+                        _step_bound(r["rating"]),
+                        "yes" if r["graded"] else "no",
+                    )
+                    for r in s["response_sweep"]
+                ],
+            ),
+            "",
+        ]
     if s.get("ewma"):
         e = s["ewma"]
         lines += [
@@ -769,10 +855,12 @@ def _report(
             "the ranked method; FASF separates them, as in the paper's Figs. 14-15.",
             "",
         ]
+    missed8 = [r for r in s["table8"] if not (r["torque_met"] and r["time_met"])]
     lines += [
         "## Why the simulation differs from the paper",
         "",
         *WHY_DIFFERENT,
+        *(WHY_TABLE8 if missed8 else ()),
         "",
         "## Figures",
         "",

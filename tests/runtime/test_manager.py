@@ -306,7 +306,7 @@ def test_speed_and_pacer() -> None:
 def test_as_fast_as_possible_waits_for_a_slow_writer_instead_of_stopping(
     factory: sessionmaker[OrmSession], manager: Callable[..., SessionManager]
 ) -> None:
-    sid = configure(factory, cohort="P07", trials=2)
+    sid = configure(factory, cohort="P01", trials=2)
     mgr = manager(queue_size=4)  # the loop outruns the writer many times over
     run = mgr.start(sid)
     mgr.wait(sid, timeout=120)

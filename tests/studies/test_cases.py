@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from backend.sim.case_fit import ZERO_TOLERANCE, evaluation_fa
 from backend.sim.cohort import TABLE_7_BY_PATIENT, by_id, impairment, seed1_cases
+from backend.studies.case_fit import ZERO_TOLERANCE, evaluation_fa
 
 #: the fit's precision where FA is continuous in the level (12 halvings, the FA's slope there)
 RESIDUAL = 0.15
@@ -28,6 +28,8 @@ def test_eight_cases_with_table_7s_patients_and_table_8s_figures() -> None:
     ]
     assert [c.paper_patient for c in cases] == [5, 6, 9, 10, 7, 8, 11, 12]
     assert [c.paper_fa for c in cases] == [0.0, 1.0, 2.1, 1.8, 0.0, 1.0, 2.2, 2.5]
+    # the reference rating from the paper's words (severe 1: none, severe 2: some, mild: 2)
+    assert [c.patient().clinical_rating for c in cases] == [0, 1, 2, 2, 0, 1, 2, 2]
     for c in cases:
         p = c.patient()
         assert (p.age, p.weight_kg) == TABLE_7_BY_PATIENT[c.paper_patient]

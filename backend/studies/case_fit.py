@@ -9,8 +9,9 @@ able patient scores higher), so the bisection converges; where FA jumps across t
 case goes to the side of the jump nearer the paper's FA and the residual shows the jump. A case
 whose paper FA is 0 is placed at the most able level that still scores 0 (to 0.05): FA 0 is the
 floor of the scale, reached by any patient too weak to do the task, so "the most able of them" is
-the one point the paper pins down (or the template's least able level where even that scores
-above 0.05).
+the one point the paper pins down; where every level of the template scores 0 the case sits at
+the template's most able end, and where even its least able level scores above 0.05, at that
+level (the residual says so).
 
 Nothing else is fitted: the assistance and the times of Table 8 are predictions, compared in
 ``reachassist study seed1``'s report. Writes ``backend/sim/seed1_cases.json`` (level, the
