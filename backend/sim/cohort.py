@@ -16,6 +16,7 @@ are spread so that each class has three or four patients.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass, replace
@@ -348,9 +349,15 @@ _CASES = (
 CASE_FIT_FILE = Path(__file__).with_name("seed1_cases.json")
 
 
+@functools.cache
+def _case_fits() -> dict[str, dict[str, float]]:
+    """The stored fit, read once (the cohort is resolved per request and per protocol)."""
+    return json.loads(CASE_FIT_FILE.read_text()) if CASE_FIT_FILE.exists() else {}
+
+
 def seed1_cases() -> list[Seed1Case]:
     """Seed 1's eight case studies (Table 8), fitted: ids ``C1-severe-1-T1`` ... (case, task)."""
-    fits = json.loads(CASE_FIT_FILE.read_text()) if CASE_FIT_FILE.exists() else {}
+    fits = _case_fits()
     out = []
     for c in _CASES:
         fit = fits.get(c.id)

@@ -227,6 +227,7 @@ class ExoPatient:
     _noise: NoiseSource | None = None
     _noise_state: float = 0.0
     _strength: float = 0.0
+    _mt: float = 1.0  # s, this trial's unloaded full-range reach (after learning)
     _speed: float = 1.0  # rad/s, the unloaded peak speed of the current phase (set by cue)
     _path_error: float = 0.0
     _felt: float = 0.0  # Nm, the device's help along the movement as the patient feels it
@@ -242,6 +243,7 @@ class ExoPatient:
         self.trial = trial
         k = trial - 1
         self._strength = p.strength_nm * (1.0 - p.fatigue_per_trial) ** k
+        self._mt = p.movement_time_s * (1.0 - p.learning_per_trial) ** k
         self._path_error = p.path_error * (1.0 - p.learning_per_trial) ** k
 
     def cue(
@@ -249,7 +251,7 @@ class ExoPatient:
     ) -> None:
         """A movement phase starts at time ``t`` (s): move ``direction * phase_range`` (rad)."""
         p = self.patient
-        mt = p.movement_time_s * (1.0 - p.learning_per_trial) ** (self.trial - 1)
+        mt = self._mt
         # the unloaded peak speed: a full-range min-jerk reach in movement_time_s
         self._speed = MIN_JERK_PEAK * full_range / mt
         self.reach = _Reach(

@@ -16,9 +16,11 @@ from typing import Any
 import numpy as np
 from scipy.stats import spearmanr
 
+from backend.controller.fasf_aan import FasfAanParams
 from backend.devices.declare import measures_of
 from backend.sim.results import ExoTrialResult
 from backend.studies.common import md_table, run_parallel, write_csv, write_json
+from backend.studies.response import MAX_FA_STEP, SWEEP_TORQUES, assistance_sweep, check_sweep
 
 TASKS = ("pick_and_place", "table_to_mouth")
 TASK_LABEL = {
@@ -91,7 +93,7 @@ def _phase_figures(t: Any) -> tuple[dict[str, float], dict[str, float], dict[str
     s = t.signals
     signed: dict[str, float] = {}
     absolute: dict[str, float] = {}
-    for code in sorted({int(c) for c in s["state"] if c > 0}):
+    for code in (int(c) for c in np.unique(s["state"][s["state"] > 0])):
         m = (s["state"] == code) & (s["assist"] > 0.5)
         if m.any():
             signed[f"Q{code}"] = float(np.mean(s["tau_applied"][m]))
@@ -131,7 +133,6 @@ def _run(job: Job) -> dict[str, Any]:
 def _sweep(job: tuple[str, str, int]) -> dict[str, Any]:
     """The constant-assistance sweep of one cohort patient on one task, checked."""
     from backend.sim.cohort import by_id
-    from backend.studies.response import SWEEP_TORQUES, assistance_sweep, check_sweep
 
     task, pid, seed = job
     points = assistance_sweep(task, pid, SWEEP_TORQUES, seed)
@@ -195,6 +196,10 @@ def inverse_relation_pairs(fa: list[float], tau_next: list[float]) -> tuple[int,
     return opposite, counted
 
 
+def _mean(xs: list[float]) -> float:
+    return float(np.mean(xs)) if xs else math.nan
+
+
 def alternates(fa: list[float]) -> bool:
     """A series of assisted trials' FA swings: it changes by more than ``ALTERNATION_STEP``
     between consecutive trials at least ``ALTERNATION_SWINGS`` times (a fail / complete cycle)."""
@@ -230,21 +235,13 @@ def controller_figures(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return {
         "alternating_pairs_fraction": frac,
         "alternating_pairs": pairs,
-        "mean_torque_pct": float(np.mean([t["torque_pct"] for t in assisted]))
-        if assisted
-        else math.nan,
-        "completed_fraction": float(np.mean([t["completed"] for t in assisted]))
-        if assisted
-        else math.nan,
+        "mean_torque_pct": _mean([t["torque_pct"] for t in assisted]),
+        "completed_fraction": _mean([t["completed"] for t in assisted]),
     }
 
 
 #: N·m, the maximum the study's protocols give (seed 1's, FASF-AAN's default)
-TAU0 = 3.5
-
-
-def _mean(xs: list[float]) -> float:
-    return float(np.mean(xs)) if xs else math.nan
+TAU0 = FasfAanParams().tau0
 
 
 def table8(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -317,20 +314,16 @@ def analyse(results: list[dict[str, Any]]) -> dict[str, Any]:
     rho = float(spearmanr([t["fa"] for t in evals], [t["rating"] for t in evals])[0])
 
     def torque_pct(rating: int) -> float:
-        xs = [t["torque_pct"] for t in fasf if t["rating"] == rating and t["kind"] == "assisted"]
-        return float(np.mean(xs)) if xs else math.nan
+        return _mean(
+            [t["torque_pct"] for t in fasf if t["rating"] == rating and t["kind"] == "assisted"]
+        )
 
     opposite = counted = 0
-    for task in TASKS:
-        for pid in sorted({t["patient"] for t in fasf}):
-            seq = sorted(
-                (t for t in fasf if t["task"] == task and t["patient"] == pid),
-                key=lambda t: t["index"],
-            )
-            fa = [t["fa"] for t in seq[:-1]]
-            tau = [t["tau_aan_nm"] for t in seq[1:]]
-            o, c = inverse_relation_pairs(fa, tau)
-            opposite, counted = opposite + o, counted + c
+    for seq in _series(fasf).values():
+        fa = [t["fa"] for t in seq[:-1]]
+        tau = [t["tau_aan_nm"] for t in seq[1:]]
+        o, c = inverse_relation_pairs(fa, tau)
+        opposite, counted = opposite + o, counted + c
     by_rating = {}
     for task in TASKS:
         for rating in (0, 1, 2, 3):
@@ -478,7 +471,7 @@ def _ranked_vs_fasf(results: list[dict[str, Any]], out: Path) -> tuple[str | Non
             and u["patient"] == t["patient"]
             and u["index"] == t["index"] + 1
         ]
-        from backend.controller.fasf_aan import FasfAanController, FasfAanParams
+        from backend.controller.fasf_aan import FasfAanController
 
         tau_f = FasfAanController(t["task"], FasfAanParams(method="fasf")).torque_for(t["fa"])
         tau_r = FasfAanController(t["task"], FasfAanParams(method="ranked")).torque_for(t["fa"])
@@ -569,12 +562,6 @@ def run_study(
     write_json(out / "summary.json", summary)
     (out / "report.md").write_text(_report(summary, results, figures, ranked_rows))
     return summary
-
-
-def _step_bound(rating: int) -> float:
-    from backend.studies.response import MAX_FA_STEP
-
-    return MAX_FA_STEP[rating]
 
 
 def _nm_words(r: dict[str, Any]) -> str:
@@ -795,7 +782,7 @@ def _report(
                         r["rating"],
                         " ".join(f"{pt[3]:.1f}" for pt in r["points"]),
                         r["max_fa_step"],
-                        _step_bound(r["rating"]),
+                        MAX_FA_STEP[r["rating"]],
                         "yes" if r["graded"] else "no",
                     )
                     for r in s["response_sweep"]
