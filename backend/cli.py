@@ -269,6 +269,56 @@ def _study(args: argparse.Namespace) -> int:
     return 0
 
 
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text[:40]!r} is not a whole number") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
+    return v
+
+
+def _study_population(args: argparse.Namespace) -> int:
+    from backend.studies.population import StudyError, StudySpec, SweepAxis, run_study
+
+    try:
+        spec = StudySpec(
+            n=args.n,
+            seed=args.seed,
+            tasks=tuple(t.strip() for t in args.tasks.split(",") if t.strip()),
+            controllers=tuple(c.strip() for c in args.controllers.split(",") if c.strip()),
+            sweep=tuple(SweepAxis.parse(s) for s in args.sweep),
+            trials=args.trials,
+        )
+        out = Path(args.out)
+        stats = run_study(
+            spec,
+            out,
+            engine=args.engine,
+            address=args.address,
+            workers=args.workers,
+            resume=args.resume,
+            quiet=args.quiet,
+            save_every_s=args.save_every,
+        )
+    except StudyError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(
+            f"\nstopped: the finished protocols are saved in {args.out}; the same command with "
+            "--resume runs the rest",
+            file=sys.stderr,
+        )
+        return 130
+    print(
+        f"population: {stats.ran} protocols run, {stats.skipped} already done, of {stats.total}; "
+        f"report, figures, summary.json and the trials (Parquet) in {out}"
+    )
+    return 0
+
+
 def _password_from_stdin(what: str) -> str | None:
     """A password read from standard input (never from the command line), or None (with a
     message) when none was given."""
@@ -462,14 +512,56 @@ def build_parser() -> argparse.ArgumentParser:
     )
     av.set_defaults(func=_audit_verify)
 
-    st = sub.add_parser("study", help="reproduce a seed paper's experiment in simulation")
-    st.add_argument("which", choices=["seed1", "seed2"])
-    st.add_argument("--out", required=True, help="folder for the report, figures and data")
-    st.add_argument("--quick", action="store_true", help="a representative subset (<= 60 s)")
-    st.add_argument("--seed", type=int, default=0)
-    st.add_argument("--workers", type=int, default=None, help="processes (default: one a core)")
-    st.add_argument("--quiet", action="store_true", help="no progress bar")
-    st.set_defaults(func=_study)
+    st = sub.add_parser("study", help="the papers' experiments and population studies, simulated")
+    st_sub = st.add_subparsers(dest="which", required=True)
+    for which in ("seed1", "seed2"):
+        sp = st_sub.add_parser(which, help=f"reproduce {which}'s experiment in simulation")
+        sp.add_argument("--out", required=True, help="folder for the report, figures and data")
+        sp.add_argument("--quick", action="store_true", help="a representative subset (<= 60 s)")
+        sp.add_argument("--seed", type=int, default=0)
+        sp.add_argument(
+            "--workers", type=_positive_int, default=None, help="processes (default: one a core)"
+        )
+        sp.add_argument("--quiet", action="store_true", help="no progress bar")
+        sp.set_defaults(func=_study)
+    pop = st_sub.add_parser(
+        "population",
+        help="N virtual post-stroke patients on the exoskeleton's tasks (resumable; local or Ray)",
+    )
+    pop.add_argument("--n", type=_positive_int, required=True, help="patients to draw")
+    pop.add_argument("--tasks", default="pick_and_place,table_to_mouth", help="comma-separated")
+    pop.add_argument("--controllers", default="fasf_aan,ranked", help="comma-separated")
+    pop.add_argument(
+        "--sweep",
+        action="append",
+        default=[],
+        metavar="NAME=V1,V2",
+        help="a protocol parameter and its values (repeat for more: every combination runs)",
+    )
+    pop.add_argument(
+        "--trials", type=_positive_int, default=None, help="trials a protocol (default 10)"
+    )
+    pop.add_argument("--seed", type=int, default=0, help="the population's and the noise's seed")
+    pop.add_argument("--out", required=True, help="the study's folder (results stream there)")
+    pop.add_argument("--engine", choices=["local", "ray"], default="local")
+    pop.add_argument(
+        "--address",
+        default=None,
+        help="Ray: a running cluster (auto, or HOST:PORT); none starts one",
+    )
+    pop.add_argument(
+        "--workers", type=_positive_int, default=None, help="local: processes (default: one a core)"
+    )
+    pop.add_argument("--resume", action="store_true", help="continue the study in --out")
+    pop.add_argument(
+        "--save-every",
+        type=float,
+        default=15.0,
+        metavar="SECONDS",
+        help="write finished protocols to disk at least this often (0: each at once; default 15)",
+    )
+    pop.add_argument("--quiet", action="store_true", help="no progress bar")
+    pop.set_defaults(func=_study_population)
 
     oa = sub.add_parser("openapi", help="print the API's OpenAPI schema (JSON)")
     oa.add_argument("--out", type=Path, help="write to FILE instead of standard output")

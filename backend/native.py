@@ -69,10 +69,16 @@ def native_dir() -> Path:
     return Path(env) if env else _ROOT / "build" / "native" / build_tag()
 
 
+#: files of backend/sim that no compiled module imports (the population sampler)
+_OUTSIDE_LOOP = frozenset({"population.py"})
+
+
 def source_files() -> list[Path]:
     """The files a build depends on: the compiled modules and every module they are typed
     against in the controller library, the simulator and the safety envelope."""
     files = [*(_BACKEND / "controller").glob("*.py"), *(_BACKEND / "sim").rglob("*.py")]
+    # drawn before a protocol, never imported by the loop: editing it leaves the build current
+    files = [f for f in files if f.name not in _OUTSIDE_LOOP]
     files.append(_BACKEND / "safety.py")
     files += [_BACKEND / "devices" / "declare.py", _BACKEND / "devices" / "kinds.py"]
     return sorted(files)

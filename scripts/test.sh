@@ -7,7 +7,7 @@ export UV_SYSTEM_CERTS="${UV_SYSTEM_CERTS:-1}"
 export PATH="$PWD/.bootstrap/bin:$HOME/.local/bin:$PATH"
 
 bash scripts/bootstrap-uv.sh
-uv sync --frozen --compile-bytecode
+uv sync --frozen --compile-bytecode --extra ray  # Ray: the population study's cluster engine is tested
 
 # The compiled 1 kHz loop (mypyc): the suite tests what `make run` serves, and requires it
 uv run --frozen python scripts/build_native.py

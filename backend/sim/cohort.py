@@ -150,7 +150,7 @@ def impairment(level: float) -> dict[str, float]:
     return out
 
 
-def _exo_patient(
+def exo_patient(
     pid: str,
     age: int,
     weight: float,
@@ -158,9 +158,10 @@ def _exo_patient(
     rating: int,
     rating_note: str,
     description: str,
+    height: float | None = None,
 ) -> VirtualPatient:
     c = impairment(level)
-    height = _height_from_weight(weight)
+    height = _height_from_weight(weight) if height is None else height
     # age slows movement a little (up to +20 % at 80 years), a documented, mild effect
     slow = 1.0 + 0.2 * max(0.0, min(1.0, (age - 30) / 50))
     return VirtualPatient(
@@ -189,7 +190,7 @@ def _exo_patient(
 def seed1() -> list[VirtualPatient]:
     """The 15 post-stroke virtual patients of seed 1 (Table 7), P01 ... P15."""
     return [
-        _exo_patient(
+        exo_patient(
             f"P{pid:02d}",
             age,
             weight,
@@ -248,7 +249,7 @@ class Seed1Case:
             f"its patient {self.paper_patient}): functional ability {self.paper_fa:g} at the "
             "first, unassisted trial"
         )
-        return _exo_patient(self.id, age, weight, lv, rating, note, CASE_WORDS[self.case])
+        return exo_patient(self.id, age, weight, lv, rating, note, CASE_WORDS[self.case])
 
 
 TABLE_7_BY_PATIENT = {pid: (age, weight) for pid, age, weight in TABLE_7}

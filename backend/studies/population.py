@@ -1,0 +1,557 @@
+"""Population studies: every (patient, task, controller, sweep point) protocol on N patients.
+
+``reachassist study population --n N --tasks ... --controllers ... [--sweep tau0=2.5,3.5]
+--seed S --out DIR [--engine local|ray] [--address ADDR] [--resume]``
+
+The study's layout in DIR:
+
+``study.json``     what was asked (the :class:`StudySpec`) and the model and controller versions;
+                   ``--resume`` refuses a DIR whose study differs
+``patients.parquet``  the population: id, level, reference rating and every model parameter
+``trials/``        the results, a Parquet dataset of one row per trial with the API's field names
+                   and units (``GET /trials/{id}``) and the protocol's own columns; each part
+                   file holds whole protocols and appears at once (written aside, then renamed),
+                   so a run stopped at any moment leaves only whole protocols, and ``--resume``
+                   runs the ones missing
+``summary.json``, ``report.md``, ``*.png``  written at the end (``population_report``)
+
+The simulation seed of a protocol depends on the study's seed, the patient and the task only, so
+the controllers and the sweep points of one patient meet the same sensor noise and the same
+patient (common random numbers: their differences are the controllers', paired by patient).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import logging
+import math
+import os
+import sys
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from backend.devices.declare import ProtocolError, measures_of, python_type
+from backend.devices.play import check_protocol
+from backend.devices.registry import device_of_task
+from backend.sim.population import MAX_PATIENTS, draw_patient, population
+
+Engine = Literal["local", "ray"]
+#: a sweep's points, at most (a bound: 3 parameters x 10 values is a thousand points)
+MAX_SWEEP_POINTS = 1000
+MAX_PROTOCOLS = 10_000_000
+#: results are written at least this often (protocols, seconds): a stop loses no more
+FLUSH_PROTOCOLS = 32
+FLUSH_SECONDS = 15.0
+STUDY_FILE = "study.json"
+PATIENTS_FILE = "patients.parquet"
+TRIALS_DIR = "trials"
+
+
+class StudyError(ValueError):
+    """A study that cannot run as asked (the message says why, in one line)."""
+
+
+@dataclass(frozen=True)
+class SweepAxis:
+    """One swept protocol parameter and its values (the device's parameter name and unit)."""
+
+    name: str
+    values: tuple[float, ...]
+
+    @classmethod
+    def parse(cls, text: str) -> SweepAxis:
+        """``tau0=2.5,3.5,4.5``."""
+        name, sep, rest = text.partition("=")
+        name = name.strip()
+        if not sep or not name or not rest.strip():
+            raise StudyError(f"a sweep is NAME=V1,V2,...; got {text[:80]!r}")
+        values: list[float] = []
+        for part in rest.split(","):
+            try:
+                v = float(part)
+            except ValueError:
+                raise StudyError(f"sweep {name}: {part.strip()[:40]!r} is not a number") from None
+            if not math.isfinite(v):
+                raise StudyError(f"sweep {name}: {part.strip()[:40]!r} is not a finite number")
+            if v in values:
+                raise StudyError(f"sweep {name}: {v:g} is given twice")
+            values.append(v)
+        return cls(name, tuple(values))
+
+
+Point = tuple[tuple[str, float], ...]
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    """What a population study runs: every (patient, task, controller, sweep point)."""
+
+    n: int
+    seed: int
+    tasks: tuple[str, ...]
+    controllers: tuple[str, ...]
+    sweep: tuple[SweepAxis, ...] = ()
+    trials: int | None = None  # None: each task's default (exoskeleton: T1 + 9)
+
+    def points(self) -> list[Point]:
+        """The sweep's points (one empty point without a sweep), in a fixed order."""
+        if not self.sweep:
+            return [()]
+        names = [a.name for a in self.sweep]
+        return [
+            tuple(zip(names, vals, strict=True))
+            for vals in itertools.product(*(a.values for a in self.sweep))
+        ]
+
+    @property
+    def total(self) -> int:
+        return self.n * len(self.tasks) * len(self.controllers) * len(self.points())
+
+    def check(self) -> None:
+        """Every protocol the study would run is valid (StudyError names the first that is not)."""
+        if not 1 <= self.n <= MAX_PATIENTS:
+            raise StudyError(f"--n must be from 1 to {MAX_PATIENTS}, got {self.n}")
+        if not 0 <= self.seed < 2**31:
+            raise StudyError(f"--seed must be from 0 to {2**31 - 1}, got {self.seed}")
+        if not self.tasks or not self.controllers:
+            raise StudyError("give at least one task and one controller")
+        for what, items in (("task", self.tasks), ("controller", self.controllers)):
+            if len(set(items)) != len(items):
+                raise StudyError(f"a {what} is given twice")
+        names = [a.name for a in self.sweep]
+        if len(set(names)) != len(names):
+            raise StudyError("a parameter is swept twice")
+        if len(self.points()) > MAX_SWEEP_POINTS:
+            raise StudyError(f"the sweep has more than {MAX_SWEEP_POINTS} points")
+        if self.total > MAX_PROTOCOLS:
+            raise StudyError(f"the study has more than {MAX_PROTOCOLS} protocols")
+        for task in self.tasks:
+            if not _known_task(task):
+                raise StudyError(f"unknown task {task!r}")
+            if device_of_task(task).kind != "exoskeleton":
+                raise StudyError(
+                    f"{task}: populations are of post-stroke patients on the exoskeleton "
+                    "(pick_and_place, table_to_mouth)"
+                )
+        for task, controller, point in itertools.product(
+            self.tasks, self.controllers, self.points()
+        ):
+            try:
+                check_protocol(task, controller, self.trials, dict(point))
+            except (ProtocolError, KeyError, ValueError) as exc:
+                where = f"{task}, {controller}" + (f", {_point_label(point)}" if point else "")
+                raise StudyError(f"{where}: {_one_line(exc)}") from None
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "n": self.n,
+            "seed": self.seed,
+            "tasks": list(self.tasks),
+            "controllers": list(self.controllers),
+            "sweep": [{"name": a.name, "values": list(a.values)} for a in self.sweep],
+            "trials": self.trials,
+        }
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> StudySpec:
+        return cls(
+            n=int(data["n"]),
+            seed=int(data["seed"]),
+            tasks=tuple(data["tasks"]),
+            controllers=tuple(data["controllers"]),
+            sweep=tuple(
+                SweepAxis(a["name"], tuple(float(v) for v in a["values"])) for a in data["sweep"]
+            ),
+            trials=data.get("trials"),
+        )
+
+
+def _known_task(task: str) -> bool:
+    try:
+        device_of_task(task)
+    except (KeyError, ValueError):
+        return False
+    return True
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return (text[0] if text else type(exc).__name__)[:200]
+
+
+def _point_label(point: Point) -> str:
+    return " ".join(f"{k}={v:g}" for k, v in point)
+
+
+@dataclass(frozen=True)
+class ProtocolJob:
+    """One protocol of a study: all a worker needs to run it, on any machine."""
+
+    protocol_id: str
+    population_seed: int
+    patient_index: int
+    task: str
+    controller: str
+    point: Point
+    trials: int | None
+    sim_seed: int
+
+
+def sim_seed(study_seed: int, patient_index: int, task: str) -> int:
+    """The simulation seed of a protocol: the same for every controller and sweep point of one
+    patient and task (common random numbers)."""
+    digest = hashlib.blake2b(
+        f"{study_seed}|{patient_index}|{task}".encode(), digest_size=4
+    ).digest()
+    return int.from_bytes(digest, "big") & 0x7FFFFFFF
+
+
+def protocol_id(patient_id: str, task: str, controller: str, point: Point) -> str:
+    return "|".join((patient_id, task, controller, _point_label(point) or "-"))
+
+
+def jobs(spec: StudySpec) -> Iterator[ProtocolJob]:
+    """The study's protocols, patient by patient (a stopped run has whole patients done)."""
+    points = spec.points()
+    for i in range(spec.n):
+        pid = f"V{i + 1:04d}"
+        for task in spec.tasks:
+            seed = sim_seed(spec.seed, i, task)
+            for controller in spec.controllers:
+                for point in points:
+                    yield ProtocolJob(
+                        protocol_id(pid, task, controller, point),
+                        spec.seed,
+                        i,
+                        task,
+                        controller,
+                        point,
+                        spec.trials,
+                        seed,
+                    )
+
+
+# -- the rows -------------------------------------------------------------------------------------
+
+_ARROW = {bool: pa.bool_(), int: pa.int64(), float: pa.float64(), str: pa.string()}
+#: the API's common trial fields (``TrialBase``) this dataset carries, in its names and units
+_API_COLUMNS: tuple[tuple[str, pa.DataType], ...] = (
+    ("device", pa.string()),
+    ("t_start_s", pa.float64()),
+    ("controller", pa.string()),
+    ("controller_version", pa.string()),
+    ("params_hash", pa.string()),
+    ("sim_model_version", pa.string()),
+    ("seed", pa.int64()),
+)
+_PROTOCOL_COLUMNS: tuple[tuple[str, pa.DataType], ...] = (
+    ("protocol_id", pa.string()),
+    ("patient", pa.string()),
+    ("patient_index", pa.int64()),
+    ("level", pa.float64()),
+    ("rating", pa.int64()),
+    ("task", pa.string()),
+    ("sweep_point", pa.string()),
+    ("protocol_status", pa.string()),
+)
+
+
+def trial_schema(spec: StudySpec) -> pa.Schema:
+    """The trial rows' schema: the protocol's columns, each swept parameter (its device name),
+    the API's trial fields and the exoskeleton's measures (``GET /trials/{id}``)."""
+    result = device_of_task(spec.tasks[0]).result
+    cols = [*_PROTOCOL_COLUMNS]
+    cols += [(a.name, pa.float64()) for a in spec.sweep]
+    cols += [*_API_COLUMNS]
+    cols += [(m.name, _ARROW[python_type(m)]) for m in measures_of(result)]
+    return pa.schema(cols)
+
+
+def run_one(job: ProtocolJob) -> list[dict[str, Any]]:
+    """Run one protocol (in a worker process, local or on a Ray node): its trials as rows."""
+    from backend.devices.play import run_protocol
+
+    member = draw_patient(job.population_seed, job.patient_index)
+    vp = member.patient
+    params: dict[str, Any] = dict(job.point)
+    r = run_protocol(job.task, vp, job.controller, trials=job.trials, seed=job.sim_seed, **params)
+    prov = r.provenance
+    base: dict[str, Any] = {
+        "protocol_id": job.protocol_id,
+        "patient": vp.id,
+        "patient_index": job.patient_index,
+        "level": member.level,
+        "rating": vp.clinical_rating,
+        "task": job.task,
+        "sweep_point": _point_label(job.point),
+        "protocol_status": r.status,
+        **dict(job.point),
+        "device": r.device,
+        "controller": r.controller,
+        "controller_version": prov["controller_version"],
+        "params_hash": prov["params_hash"],
+        "sim_model_version": prov["sim_model_version"],
+        "seed": r.seed,
+    }
+    return [{**base, "t_start_s": t.t_start, **t.measures()} for t in r.trials]
+
+
+# -- the store ------------------------------------------------------------------------------------
+
+
+@dataclass
+class ResultStore:
+    """The study's Parquet dataset under ``DIR/trials``: whole protocols per part file."""
+
+    root: Path
+    schema: pa.Schema
+    flush_protocols: int = FLUSH_PROTOCOLS
+    flush_seconds: float = FLUSH_SECONDS
+    _rows: list[dict[str, Any]] = field(default_factory=list)
+    _pending: int = 0
+    _last: float = field(default_factory=time.monotonic)
+    _parts: int = 0
+
+    @property
+    def trials_dir(self) -> Path:
+        return self.root / TRIALS_DIR
+
+    def done(self) -> set[str]:
+        """The protocols whose rows are on disk (a leftover ``.tmp`` is removed: not whole)."""
+        self.trials_dir.mkdir(parents=True, exist_ok=True)
+        for tmp in self.trials_dir.glob("*.tmp"):
+            tmp.unlink()
+        out: set[str] = set()
+        for part in sorted(self.trials_dir.glob("*.parquet")):
+            col = pq.read_table(part, columns=["protocol_id"]).column("protocol_id")
+            out.update(col.to_pylist())
+        return out
+
+    def add(self, rows: list[dict[str, Any]]) -> None:
+        self._rows.extend(rows)
+        self._pending += 1
+        if (
+            self._pending >= self.flush_protocols
+            or time.monotonic() - self._last >= self.flush_seconds
+        ):
+            self.flush()
+
+    def flush(self) -> None:
+        self._last = time.monotonic()
+        if not self._pending:
+            return
+        table = pa.Table.from_pylist(self._rows, schema=self.schema)
+        name = f"part-{time.time_ns():020d}-{os.getpid()}-{self._parts:05d}"
+        tmp = self.trials_dir / f"{name}.tmp"
+        pq.write_table(table, tmp, compression="zstd")
+        with tmp.open("rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, self.trials_dir / f"{name}.parquet")
+        self._parts += 1
+        self._rows = []
+        self._pending = 0
+
+
+def read_trials(out: Path, columns: Sequence[str] | None = None) -> pa.Table:
+    """The study's trial rows (all parts), sorted by protocol and trial (engine-independent)."""
+    parts = sorted((out / TRIALS_DIR).glob("*.parquet"))
+    if not parts:
+        raise StudyError(f"{out} holds no trial results")
+    table = pa.concat_tables(
+        [pq.read_table(p, columns=list(columns) if columns else None) for p in parts]
+    )
+    keys = [
+        k
+        for k in ("patient_index", "task", "controller", "sweep_point", "index")
+        if k in table.column_names
+    ]
+    return table.sort_by([(k, "ascending") for k in keys])
+
+
+# -- the engines ----------------------------------------------------------------------------------
+
+
+def _local(jobs_: Iterable[ProtocolJob], workers: int) -> Iterator[list[dict[str, Any]]]:
+    """One process a core; at most two protocols a worker in flight (memory stays flat)."""
+    it = iter(jobs_)
+    if workers == 1:
+        for job in it:
+            yield run_one(job)
+        return
+    pool = ProcessPoolExecutor(max_workers=workers)
+    try:
+        running: set[Future[list[dict[str, Any]]]] = set()
+        for job in itertools.islice(it, 2 * workers):
+            running.add(pool.submit(run_one, job))
+        while running:
+            finished, running = wait(running, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                yield fut.result()
+                nxt = next(it, None)
+                if nxt is not None:
+                    running.add(pool.submit(run_one, nxt))
+    finally:
+        # on a stop (Ctrl-C, an error) the protocols under way are dropped: --resume reruns them
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _ray(
+    jobs_: Iterable[ProtocolJob], address: str | None, stats: dict[str, Any]
+) -> Iterator[list[dict[str, Any]]]:
+    """The same protocols as Ray tasks (one CPU each), on a running cluster (``address``) or on
+    a local one started for the run."""
+    try:
+        import ray
+    except ImportError:
+        raise StudyError(
+            "--engine ray needs Ray: install the optional group (uv sync --extra ray, or "
+            "pip install 'reachassist[ray]')"
+        ) from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(
+            address=address,
+            include_dashboard=False,
+            log_to_driver=False,
+            logging_level=logging.WARNING,
+        )
+    try:
+        cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        nodes: list[dict[str, Any]] = ray.nodes()  # type: ignore[no-untyped-call]
+        stats["ray_nodes"] = len([n for n in nodes if n.get("Alive")])
+        stats["ray_cpus"] = cpus
+        remote = ray.remote(num_cpus=1)(_run_on_node)
+        it = iter(jobs_)
+        running = [remote.remote(job) for job in itertools.islice(it, 2 * cpus)]
+        per_node: dict[str, int] = {}
+        while running:
+            finished, running = ray.wait(running, num_returns=1)
+            for ref in finished:
+                node, rows = ray.get(ref)
+                per_node[node] = per_node.get(node, 0) + 1
+                stats["protocols_per_node"] = per_node
+                yield rows
+                nxt = next(it, None)
+                if nxt is not None:
+                    running.append(remote.remote(nxt))
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def _run_on_node(job: ProtocolJob) -> tuple[str, list[dict[str, Any]]]:
+    import ray
+
+    return ray.get_runtime_context().get_node_id(), run_one(job)
+
+
+# -- the study ------------------------------------------------------------------------------------
+
+
+def _versions(spec: StudySpec) -> dict[str, Any]:
+    dev = device_of_task(spec.tasks[0])
+    return {
+        "sim_model_version": dev.model_version,
+        "controller_versions": {c: dev.controller(c).version for c in spec.controllers},
+    }
+
+
+def prepare(spec: StudySpec, out: Path, *, resume: bool) -> None:
+    """Check the study and DIR; write ``study.json`` and ``patients.parquet`` for a new study."""
+    spec.check()
+    study_file = out / STUDY_FILE
+    asked = {"spec": spec.to_json(), **_versions(spec)}
+    if study_file.exists():
+        try:
+            held = json.loads(study_file.read_text())
+        except (OSError, ValueError):
+            raise StudyError(f"{study_file} is not a study file; use another --out") from None
+        if not resume:
+            raise StudyError(
+                f"{out} already holds a study: add --resume to continue it, or give another --out"
+            )
+        if held != asked:
+            raise StudyError(
+                f"{out} holds a study with other settings or model versions; --resume needs "
+                "the same --n, --tasks, --controllers, --sweep, --seed and code, or another --out"
+            )
+        return
+    if out.exists() and any(out.iterdir()):
+        raise StudyError(f"{out} is not empty and holds no study; give an empty or new --out")
+    out.mkdir(parents=True, exist_ok=True)
+    members = population(spec.n, spec.seed)
+    rows = [{"index": i, "level": m.level, **m.patient.to_dict()} for i, m in enumerate(members)]
+    pq.write_table(pa.Table.from_pylist(rows), out / PATIENTS_FILE, compression="zstd")
+    study_file.write_text(json.dumps(asked, indent=2) + "\n")
+
+
+@dataclass
+class RunStats:
+    total: int
+    skipped: int
+    ran: int = 0
+    wall_s: float = 0.0
+    engine: Engine = "local"
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        rate = self.ran / self.wall_s if self.wall_s > 0 else math.nan
+        return {**asdict(self), "protocols_per_s": rate}
+
+
+def run_study(
+    spec: StudySpec,
+    out: Path,
+    *,
+    engine: Engine = "local",
+    address: str | None = None,
+    workers: int | None = None,
+    resume: bool = False,
+    quiet: bool = False,
+    report: bool = True,
+    save_every_s: float = FLUSH_SECONDS,
+) -> RunStats:
+    """Run (or resume) the study into ``out``; write the summary, report and figures at the end."""
+    from tqdm import tqdm
+
+    prepare(spec, out, resume=resume)
+    if not (math.isfinite(save_every_s) and 0.0 <= save_every_s <= 3600.0):
+        raise StudyError(f"--save-every must be from 0 to 3600 s, got {save_every_s!r}")
+    store = ResultStore(out, trial_schema(spec), flush_seconds=save_every_s)
+    done = store.done()
+    todo = (j for j in jobs(spec) if j.protocol_id not in done)
+    stats = RunStats(total=spec.total, skipped=len(done), engine=engine)
+    t0 = time.perf_counter()
+    n_workers = workers or max(1, os.cpu_count() or 1)
+    results = _local(todo, n_workers) if engine == "local" else _ray(todo, address, stats.extra)
+    with tqdm(
+        total=spec.total,
+        initial=len(done),
+        desc="protocols",
+        unit="protocol",
+        file=sys.stderr,
+        disable=quiet,
+        smoothing=0.05,
+    ) as bar:
+        try:
+            for rows in results:
+                store.add(rows)
+                stats.ran += 1
+                bar.update(1)
+        finally:
+            store.flush()
+    stats.wall_s = time.perf_counter() - t0
+    if report:
+        from backend.studies.population_report import write_report
+
+        write_report(spec, out, stats)
+    return stats

@@ -1,0 +1,382 @@
+"""Population studies: the seeded population, the study's files, a killed run resumed, and the Ray
+engine (a local Ray and a real two-node cluster) row for row the same as the local engine."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from backend.sim.cohort import RATING, TABLE_7, seed1
+from backend.sim.population import POST_STROKE, draw_patient, population, reference_rating
+from backend.studies.population import (
+    StudyError,
+    StudySpec,
+    SweepAxis,
+    read_trials,
+    run_study,
+)
+
+CLI = [sys.executable, "-m", "backend.cli"]
+#: a small study: three patients (ratings 3, 0 and 1 with seed 1), two trials, both controllers
+SMALL = [
+    "--n",
+    "3",
+    "--trials",
+    "2",
+    "--tasks",
+    "table_to_mouth",
+    "--controllers",
+    "fasf_aan,ranked",
+    "--seed",
+    "1",
+]
+
+
+def _cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [*CLI, "study", "population", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
+
+
+# -- the population -------------------------------------------------------------------------------
+
+
+def test_the_same_seed_gives_the_same_patients_and_a_smaller_population_is_a_prefix() -> None:
+    a = population(30, seed=7)
+    assert a == population(30, seed=7)
+    assert population(10, seed=7) == a[:10]
+    assert population(30, seed=8) != a
+    assert [m.patient.id for m in a[:3]] == ["V0001", "V0002", "V0003"]
+    assert draw_patient(7, 29) == a[29]
+
+
+def test_the_population_follows_table_7_and_its_documented_spread() -> None:
+    members = population(800, seed=0)
+    ages = np.array([m.patient.age for m in members], dtype=float)
+    weights = np.array([m.patient.weight_kg for m in members])
+    heights = np.array([m.patient.height_m for m in members])
+    t7 = np.array([(a, w) for _, a, w in TABLE_7], dtype=float)
+    assert abs(ages.mean() - t7[:, 0].mean()) < 3.0
+    assert abs(weights.mean() - t7[:, 1].mean()) < 4.0
+    assert np.corrcoef(ages, weights)[0, 1] < -0.15  # Table 7's -0.36, narrowed by the ranges
+    assert ages.min() >= 25 and ages.max() <= 85
+    assert weights.min() >= 50 and weights.max() <= 125
+    assert heights.min() >= 1.50 and heights.max() <= 1.95
+    counts = np.bincount([m.patient.clinical_rating for m in members], minlength=4) / len(members)
+    assert np.allclose(counts, POST_STROKE.class_weights, atol=0.05)
+    for m in members:
+        assert m.patient.clinical_rating == reference_rating(m.level)
+        assert 0.0 <= m.level <= 3.0
+    # a stronger class is stronger, and faster, on the whole (the spread within a level is small)
+    by = {r: [m.patient for m in members if m.patient.clinical_rating == r] for r in range(4)}
+    strength = [np.median([p.strength_nm / p.weight_kg for p in by[r]]) for r in range(4)]
+    pace = [np.median([p.movement_time_s for p in by[r]]) for r in range(4)]
+    assert strength == sorted(strength)
+    assert pace == sorted(pace, reverse=True)
+
+
+def test_the_reference_rating_is_the_cohorts_rule() -> None:
+    for p in seed1():
+        assert reference_rating(float(RATING[int(p.id[1:])])) == p.clinical_rating
+    assert [reference_rating(x) for x in (0.0, 0.49, 0.5, 1.5, 2.49, 3.0)] == [0, 0, 1, 2, 2, 3]
+    for bad in (-0.1, 3.1, math.nan, math.inf):
+        with pytest.raises(ValueError, match="level"):
+            reference_rating(bad)
+
+
+# -- what a study refuses -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("tau0", "NAME=V1"),
+        ("=1,2", "NAME=V1"),
+        ("tau0=1,x", "not a number"),
+        ("tau0=1,nan", "finite"),
+        ("tau0=1,1", "twice"),
+    ],
+)
+def test_a_bad_sweep_is_refused_in_words(text: str, message: str) -> None:
+    with pytest.raises(StudyError, match=message):
+        SweepAxis.parse(text)
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"n": 0}, "--n"),
+        ({"tasks": ("circle_tracking",)}, "exoskeleton"),
+        ({"tasks": ("juggling",)}, "unknown task"),
+        ({"controllers": ("pid",)}, "pid"),
+        ({"sweep": (SweepAxis("tau0", (3.5, 99.0)),)}, "tau0"),
+        ({"sweep": (SweepAxis("volume", (1.0,)),)}, "volume"),
+        ({"tasks": ("pick_and_place", "pick_and_place")}, "twice"),
+    ],
+)
+def test_a_study_that_cannot_run_is_refused_before_anything_runs(
+    changes: dict[str, object], message: str, tmp_path: Path
+) -> None:
+    fields: dict[str, object] = {
+        "n": 2,
+        "seed": 0,
+        "tasks": ("pick_and_place",),
+        "controllers": ("fasf_aan",),
+    }
+    fields.update(changes)
+    spec = StudySpec(**fields)  # type: ignore[arg-type]
+    with pytest.raises(StudyError, match=message):
+        run_study(spec, tmp_path / "out", quiet=True)
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_cli_says_what_is_wrong_in_one_line(tmp_path: Path) -> None:
+    r = _cli("--n", "2", "--sweep", "tau0=2.5,40", "--out", str(tmp_path / "x"))
+    assert r.returncode == 2
+    assert r.stderr.startswith("error: ") and "tau0" in r.stderr
+    assert len(r.stderr) < 400
+    r = _cli("--n", "-3", "--out", str(tmp_path / "x"))
+    assert r.returncode == 2 and "at least 1" in r.stderr
+
+
+# -- a run, its files, and a killed run resumed ---------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The small study, run once without a stop on the local engine."""
+    out = tmp_path_factory.mktemp("population") / "ref"
+    r = _cli(*SMALL, "--out", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr[-2000:]
+    return out
+
+
+def test_a_study_writes_the_trials_with_the_apis_names_a_summary_a_report_and_figures(
+    reference: Path,
+) -> None:
+    from backend.api.routes.trials import TRIAL_MODELS
+
+    trials = read_trials(reference)
+    assert trials.num_rows == 3 * 2 * 2  # patients x controllers x trials
+    api = set(TRIAL_MODELS["exoskeleton"].model_fields) - {"id", "session_id"}
+    assert api <= set(trials.column_names)
+    rows = trials.to_pylist()
+    assert {r["controller"] for r in rows} == {"fasf_aan", "ranked"}
+    assert {r["kind"] for r in rows if r["index"] == 1} == {"evaluation"}
+    assert all(r["device"] == "exoskeleton" and 0.0 <= r["fa"] <= 4.0 for r in rows)
+    # common random numbers: one patient's controllers share the seed and the unassisted trial
+    for pid in ("V0001", "V0002", "V0003"):
+        first = [r for r in rows if r["patient"] == pid and r["index"] == 1]
+        assert len({r["seed"] for r in first}) == 1
+        assert len({r["fa"] for r in first}) == 1
+    patients = pq.read_table(reference / "patients.parquet").to_pylist()
+    assert [p["id"] for p in patients] == ["V0001", "V0002", "V0003"]
+    assert [p["clinical_rating"] for p in patients] == [
+        r["rating"] for r in rows if r["index"] == 1
+    ][::2]
+    summary = json.loads((reference / "summary.json").read_text())
+    assert summary["patients"] == 3 and summary["protocols"] == 6
+    cond = summary["conditions"][0]
+    for key in (
+        "evaluation_fa_by_rating",
+        "fa_by_rating",
+        "torque_pct_by_rating",
+        "alternating_fraction",
+    ):
+        assert key in cond
+    comp = summary["controller_comparison"]
+    assert {c["measure"] for c in comp} == {
+        "mean_fa",
+        "torque_pct",
+        "completed_share",
+        "mean_time_s",
+    }
+    for c in comp:
+        if c["n"] >= 3 and math.isfinite(c["ci_low"]):
+            assert c["ci_low"] <= c["mean"] <= c["ci_high"]
+    report = (reference / "report.md").read_text()
+    for heading in (
+        "## Functional ability and assistance by rating",
+        "## Controller against controller",
+        "## Patients who alternate",
+    ):
+        assert heading in report
+    for fig in summary["figures"]:
+        assert (reference / fig).stat().st_size > 5000
+
+
+def test_a_finished_study_is_not_overwritten_and_resuming_it_runs_nothing(
+    reference: Path, tmp_path: Path
+) -> None:
+    r = _cli(*SMALL, "--out", str(reference), "--quiet")
+    assert r.returncode == 2 and "--resume" in r.stderr
+    r = _cli(*SMALL, "--out", str(reference), "--quiet", "--resume")
+    assert r.returncode == 0 and "0 protocols run, 6 already done" in r.stdout
+    other = [*SMALL[:-1], "2"]  # another seed
+    r = _cli(*other, "--out", str(reference), "--quiet", "--resume")
+    assert r.returncode == 2 and "other settings" in r.stderr
+    (tmp_path / "stray.txt").write_text("x")
+    r = _cli(*SMALL, "--out", str(tmp_path), "--quiet")
+    assert r.returncode == 2 and "not empty" in r.stderr
+
+
+def test_a_run_killed_half_way_resumes_where_it_stopped(reference: Path, tmp_path: Path) -> None:
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [
+            *CLI,
+            "study",
+            "population",
+            *SMALL,
+            "--out",
+            str(out),
+            "--quiet",
+            "--save-every",
+            "0",
+            "--workers",
+            "1",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 300
+        while not list(out.glob("trials/*.parquet")):  # the first protocol is on disk
+            assert proc.poll() is None, "the run ended before it was killed"
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    saved = {r["protocol_id"] for r in read_trials(out).to_pylist()}
+    assert 1 <= len(saved) < 6
+    r = _cli(*SMALL, "--out", str(out), "--quiet", "--resume")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert f"{6 - len(saved)} protocols run, {len(saved)} already done" in r.stdout
+    assert read_trials(out).equals(read_trials(reference))
+
+
+# -- Ray ------------------------------------------------------------------------------------------
+
+
+def test_the_ray_engine_gives_the_local_engines_rows(reference: Path, tmp_path: Path) -> None:
+    out = tmp_path / "ray"
+    r = _cli(*SMALL, "--out", str(out), "--quiet", "--engine", "ray")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert read_trials(out).equals(read_trials(reference))
+    run = json.loads((out / "summary.json").read_text())["run"]
+    assert run["engine"] == "ray" and run["extra"]["ray_nodes"] == 1
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_a_real_two_node_ray_cluster_gives_the_local_engines_rows(
+    reference: Path, tmp_path: Path
+) -> None:
+    """``ray start --head`` and a second ``ray start --address`` on this machine, one CPU each,
+    each held by its own blocking command so the test stops exactly the nodes it started."""
+    ray_bin = str(Path(sys.executable).with_name("ray"))
+    port = _free_port()
+    common = [
+        "--node-ip-address",
+        "127.0.0.1",
+        "--num-cpus",
+        "1",
+        "--disable-usage-stats",
+        "--block",
+    ]
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    nodes = [
+        subprocess.Popen(
+            [
+                ray_bin,
+                "start",
+                "--head",
+                "--port",
+                str(port),
+                "--include-dashboard",
+                "false",
+                *common,
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+            env=env,
+        )
+    ]
+    try:
+        _wait_for_nodes(ray_bin, port, 1, env)
+        nodes.append(
+            subprocess.Popen(
+                [ray_bin, "start", "--address", f"127.0.0.1:{port}", *common],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                start_new_session=True,
+                env=env,
+            )
+        )
+        _wait_for_nodes(ray_bin, port, 2, env)
+        out = tmp_path / "cluster"
+        r = _cli(
+            *SMALL,
+            "--out",
+            str(out),
+            "--quiet",
+            "--engine",
+            "ray",
+            "--address",
+            f"127.0.0.1:{port}",
+        )
+        assert r.returncode == 0, r.stderr[-2000:]
+    finally:
+        for p in reversed(nodes):
+            os.killpg(p.pid, signal.SIGTERM)
+        for p in nodes:
+            try:
+                p.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+    assert read_trials(out).equals(read_trials(reference))
+    run = json.loads((out / "summary.json").read_text())["run"]
+    assert run["extra"]["ray_nodes"] == 2
+    per_node = run["extra"]["protocols_per_node"]
+    assert len(per_node) == 2 and sum(per_node.values()) == 6
+
+
+def _wait_for_nodes(ray_bin: str, port: int, n: int, env: dict[str, str]) -> None:
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        r = subprocess.run(
+            [ray_bin, "status", "--address", f"127.0.0.1:{port}"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env=env,
+            check=False,
+        )
+        active = r.stdout.split("Pending:")[0] if r.returncode == 0 else ""
+        if active.count(" node_") >= n:
+            return
+        time.sleep(1.0)
+    raise AssertionError(f"the Ray cluster did not reach {n} nodes")
