@@ -28,6 +28,7 @@ import json
 import logging
 import math
 import os
+import resource
 import sys
 import time
 from collections.abc import Iterable, Iterator, Sequence
@@ -388,6 +389,7 @@ def _local(jobs_: Iterable[ProtocolJob], workers: int) -> Iterator[list[dict[str
             yield run_one(job)
         return
     pool = ProcessPoolExecutor(max_workers=workers)
+    finished_all = False
     try:
         running: set[Future[list[dict[str, Any]]]] = set()
         for job in itertools.islice(it, 2 * workers):
@@ -399,9 +401,11 @@ def _local(jobs_: Iterable[ProtocolJob], workers: int) -> Iterator[list[dict[str
                 nxt = next(it, None)
                 if nxt is not None:
                     running.add(pool.submit(run_one, nxt))
+        finished_all = True
     finally:
-        # on a stop (Ctrl-C, an error) the protocols under way are dropped: --resume reruns them
-        pool.shutdown(wait=False, cancel_futures=True)
+        # on a stop (Ctrl-C, an error) the protocols under way are dropped: --resume reruns them;
+        # at the end the workers are waited for (their peak memory is then on record)
+        pool.shutdown(wait=finished_all, cancel_futures=not finished_all)
 
 
 def _ray(
@@ -418,8 +422,9 @@ def _ray(
         ) from None
     started_here = not ray.is_initialized()
     if started_here:
+        # no address: a new local Ray for this run ("local"), never a cluster found on the machine
         ray.init(
-            address=address,
+            address=address or "local",
             include_dashboard=False,
             log_to_driver=False,
             logging_level=logging.WARNING,
@@ -508,6 +513,11 @@ class RunStats:
         return {**asdict(self), "protocols_per_s": rate}
 
 
+def _peak_rss_mb(who: int) -> float:
+    """The peak resident memory of this process (or of its largest waited-for child), MB."""
+    return resource.getrusage(who).ru_maxrss / 1024.0  # Linux: KiB
+
+
 def run_study(
     spec: StudySpec,
     out: Path,
@@ -550,6 +560,9 @@ def run_study(
         finally:
             store.flush()
     stats.wall_s = time.perf_counter() - t0
+    stats.extra["peak_rss_mb"] = _peak_rss_mb(resource.RUSAGE_SELF)
+    if engine == "local" and n_workers > 1:
+        stats.extra["peak_worker_rss_mb"] = _peak_rss_mb(resource.RUSAGE_CHILDREN)
     if report:
         from backend.studies.population_report import write_report
 

@@ -7,7 +7,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -284,99 +283,19 @@ def test_the_ray_engine_gives_the_local_engines_rows(reference: Path, tmp_path: 
     assert run["engine"] == "ray" and run["extra"]["ray_nodes"] == 1
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def test_a_real_two_node_ray_cluster_gives_the_local_engines_rows(
     reference: Path, tmp_path: Path
 ) -> None:
-    """``ray start --head`` and a second ``ray start --address`` on this machine, one CPU each,
-    each held by its own blocking command so the test stops exactly the nodes it started."""
-    ray_bin = str(Path(sys.executable).with_name("ray"))
-    port = _free_port()
-    common = [
-        "--node-ip-address",
-        "127.0.0.1",
-        "--num-cpus",
-        "1",
-        "--disable-usage-stats",
-        "--block",
-    ]
-    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
-    nodes = [
-        subprocess.Popen(
-            [
-                ray_bin,
-                "start",
-                "--head",
-                "--port",
-                str(port),
-                "--include-dashboard",
-                "false",
-                *common,
-            ],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-            start_new_session=True,
-            env=env,
-        )
-    ]
-    try:
-        _wait_for_nodes(ray_bin, port, 1, env)
-        nodes.append(
-            subprocess.Popen(
-                [ray_bin, "start", "--address", f"127.0.0.1:{port}", *common],
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-                start_new_session=True,
-                env=env,
-            )
-        )
-        _wait_for_nodes(ray_bin, port, 2, env)
-        out = tmp_path / "cluster"
-        r = _cli(
-            *SMALL,
-            "--out",
-            str(out),
-            "--quiet",
-            "--engine",
-            "ray",
-            "--address",
-            f"127.0.0.1:{port}",
-        )
-        assert r.returncode == 0, r.stderr[-2000:]
-    finally:
-        for p in reversed(nodes):
-            os.killpg(p.pid, signal.SIGTERM)
-        for p in nodes:
-            try:
-                p.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait()
+    """``ray start --head`` and a second ``ray start --address`` on this machine, one CPU each
+    (bench/ray_nodes.py): the protocols run on both nodes, and the rows are the local engine's."""
+    from bench.ray_nodes import local_cluster
+
+    out = tmp_path / "cluster"
+    with local_cluster(nodes=2) as address:
+        r = _cli(*SMALL, "--out", str(out), "--quiet", "--engine", "ray", "--address", address)
+    assert r.returncode == 0, r.stderr[-2000:]
     assert read_trials(out).equals(read_trials(reference))
     run = json.loads((out / "summary.json").read_text())["run"]
     assert run["extra"]["ray_nodes"] == 2
     per_node = run["extra"]["protocols_per_node"]
     assert len(per_node) == 2 and sum(per_node.values()) == 6
-
-
-def _wait_for_nodes(ray_bin: str, port: int, n: int, env: dict[str, str]) -> None:
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        r = subprocess.run(
-            [ray_bin, "status", "--address", f"127.0.0.1:{port}"],
-            capture_output=True,
-            text=True,
-            timeout=60,
-            env=env,
-            check=False,
-        )
-        active = r.stdout.split("Pending:")[0] if r.returncode == 0 else ""
-        if active.count(" node_") >= n:
-            return
-        time.sleep(1.0)
-    raise AssertionError(f"the Ray cluster did not reach {n} nodes")
