@@ -18,6 +18,7 @@ if TYPE_CHECKING:
 
     from backend.core.config import Settings
     from backend.devices.play import ProtocolResult
+    from backend.sim.patient import VirtualPatient
     from backend.sim.results import TrialRecord
 
 
@@ -233,9 +234,13 @@ def _print_result(r: ProtocolResult) -> None:
 
 def _cohort_list(args: argparse.Namespace) -> int:
     from backend.sim.cohort import case_patients, seed1, seed2
+    from backend.sim.population import population
 
-    groups = {"seed1": seed1, "seed1-cases": case_patients, "seed2": seed2}
-    chosen = [args.cohort] if args.cohort else list(groups)
+    def drawn() -> list[VirtualPatient]:
+        return [m.patient for m in population(args.n, args.seed)]
+
+    groups = {"seed1": seed1, "seed1-cases": case_patients, "seed2": seed2, "population": drawn}
+    chosen = [args.cohort] if args.cohort else [g for g in groups if g != "population"]
     for name in chosen:
         patients = groups[name]()
         print(f"{name}: {len(patients)} virtual patients")
@@ -570,7 +575,9 @@ def build_parser() -> argparse.ArgumentParser:
     coh = sub.add_parser("cohort", help="the virtual cohorts")
     coh_sub = coh.add_subparsers(dest="cohort_command", required=True)
     ls = coh_sub.add_parser("list", help="print the virtual patients")
-    ls.add_argument("cohort", nargs="?", choices=["seed1", "seed1-cases", "seed2"])
+    ls.add_argument("cohort", nargs="?", choices=["seed1", "seed1-cases", "seed2", "population"])
+    ls.add_argument("--n", type=_positive_int, default=20, help="population: how many to draw")
+    ls.add_argument("--seed", type=int, default=0, help="population: its seed")
     ls.set_defaults(func=_cohort_list)
     return parser
 

@@ -413,13 +413,7 @@ def _ray(
 ) -> Iterator[list[dict[str, Any]]]:
     """The same protocols as Ray tasks (one CPU each), on a running cluster (``address``) or on
     a local one started for the run."""
-    try:
-        import ray
-    except ImportError:
-        raise StudyError(
-            "--engine ray needs Ray: install the optional group (uv sync --extra ray, or "
-            "pip install 'reachassist[ray]')"
-        ) from None
+    ray = _import_ray()
     started_here = not ray.is_initialized()
     if started_here:
         # no address: a new local Ray for this run ("local"), never a cluster found on the machine
@@ -431,7 +425,7 @@ def _ray(
         )
     try:
         cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
-        nodes: list[dict[str, Any]] = ray.nodes()  # type: ignore[no-untyped-call]
+        nodes: list[dict[str, Any]] = ray.nodes()
         stats["ray_nodes"] = len([n for n in nodes if n.get("Alive")])
         stats["ray_cpus"] = cpus
         remote = ray.remote(num_cpus=1)(_run_on_node)
@@ -451,6 +445,17 @@ def _ray(
     finally:
         if started_here:
             ray.shutdown()
+
+
+def _import_ray() -> Any:
+    try:
+        import ray
+    except ImportError:
+        raise StudyError(
+            "--engine ray needs Ray: install the optional extra (uv sync --extra ray, or "
+            "pip install 'reachassist[ray]')"
+        ) from None
+    return ray
 
 
 def _run_on_node(job: ProtocolJob) -> tuple[str, list[dict[str, Any]]]:
@@ -533,9 +538,13 @@ def run_study(
     """Run (or resume) the study into ``out``; write the summary, report and figures at the end."""
     from tqdm import tqdm
 
-    prepare(spec, out, resume=resume)
     if not (math.isfinite(save_every_s) and 0.0 <= save_every_s <= 3600.0):
         raise StudyError(f"--save-every must be from 0 to 3600 s, got {save_every_s!r}")
+    if engine == "ray":
+        _import_ray()  # before anything is written
+    elif address is not None:
+        raise StudyError("--address is for --engine ray")
+    prepare(spec, out, resume=resume)
     store = ResultStore(out, trial_schema(spec), flush_seconds=save_every_s)
     done = store.done()
     todo = (j for j in jobs(spec) if j.protocol_id not in done)

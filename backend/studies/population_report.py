@@ -36,6 +36,7 @@ RATINGS = (0, 1, 2, 3)
 MEASURES: tuple[tuple[str, str], ...] = (
     ("mean_fa", "functional ability of the assisted trials (0-4)"),
     ("torque_pct", "assistance given (% of the maximum)"),
+    ("torque_nm", "assistance given (N·m)"),
     ("completed_share", "assisted trials completed (share)"),
     ("mean_time_s", "completion time of the completed assisted trials (s)"),
 )
@@ -53,6 +54,7 @@ _COLUMNS = (
     "completion_time_s",
     "fa",
     "torque_pct",
+    "mean_torque_nm",
 )
 
 
@@ -69,6 +71,7 @@ class ProtocolFigures:
     eval_fa: float
     mean_fa: float
     torque_pct: float
+    torque_nm: float
     completed_share: float
     mean_time_s: float
     alternates: bool
@@ -105,6 +108,7 @@ def protocol_figures(out: Path) -> list[ProtocolFigures]:
                 eval_fa=float(evaluation[0]["fa"]) if evaluation else math.nan,
                 mean_fa=_nanmean([r["fa"] for r in assisted]),
                 torque_pct=_nanmean([r["torque_pct"] for r in assisted]),
+                torque_nm=_nanmean([r["mean_torque_nm"] for r in assisted]),
                 completed_share=_nanmean([float(r["completed"]) for r in assisted]),
                 mean_time_s=_nanmean([r["completion_time_s"] for r in done]),
                 alternates=alternates([r["fa"] for r in assisted]),
@@ -315,9 +319,32 @@ def _boxes(
         for patch in bp["boxes"]:
             patch.set_facecolor(f"C{k}")
             patch.set_alpha(0.6)
-        ax.plot([], [], color=f"C{k}", lw=6, alpha=0.6, label=c)
+        ax.plot([], [], color=f"C{k}", lw=6, alpha=0.6, label=controller_words(figs[0].task, c))
     ax.set_xticks(list(RATINGS))
     ax.set_xlabel("reference rating (0 = severe ... 3 = mild)")
+
+
+def task_words(task: str) -> str:
+    """A task as the report names it (its registry label)."""
+    from backend.devices.registry import device_of_task
+
+    return device_of_task(task).task(task).label
+
+
+def controller_words(task: str, controller: str) -> str:
+    """A controller's short name (its registry label before any explanation)."""
+    from backend.devices.registry import device_of_task
+
+    return device_of_task(task).controller(controller).label.split(" (")[0]
+
+
+def param_words(task: str, name: str) -> str:
+    """A swept parameter with its label and unit: ``Maximum assistance tau0 (N·m)``."""
+    from backend.devices.registry import device_of_task
+
+    info = device_of_task(task).params.infos(task)[name]
+    unit = f" ({info.unit})" if info.unit else ""
+    return f"{info.label} {name}{unit}" if name not in info.label else f"{info.label}{unit}"
 
 
 def _save(fig: Any, out: Path, name: str) -> str:
@@ -342,9 +369,9 @@ def write_figures(spec: StudySpec, figs: list[ProtocolFigures], out: Path) -> li
     for j, task in enumerate(tasks):
         ft = [f for f in at if f.task == task]
         _boxes(axes[0][j], ft, spec.controllers[:1], lambda f: f.eval_fa)
-        axes[0][j].set_title(f"{task}: unassisted evaluation trial")
+        axes[0][j].set_title(f"{task_words(task)}: unassisted first trial")
         _boxes(axes[1][j], ft, spec.controllers, lambda f: f.mean_fa)
-        axes[1][j].set_title(f"{task}: assisted trials{where}")
+        axes[1][j].set_title(f"{task_words(task)}: assisted trials{where}")
         for ax in (axes[0][j], axes[1][j]):
             ax.set_ylabel("functional ability (0-4)")
             ax.set_ylim(-0.1, 4.1)
@@ -356,7 +383,7 @@ def write_figures(spec: StudySpec, figs: list[ProtocolFigures], out: Path) -> li
     for j, task in enumerate(tasks):
         ax = axes[0][j]
         _boxes(ax, [f for f in at if f.task == task], spec.controllers, lambda f: f.torque_pct)
-        ax.set_title(f"{task}: assistance given{where}")
+        ax.set_title(f"{task_words(task)}: assistance given{where}")
         ax.set_ylabel("mean assistance while helping (% of the maximum)")
         ax.set_ylim(0, 105)
         ax.grid(axis="y", alpha=0.3)
@@ -386,7 +413,7 @@ def write_figures(spec: StudySpec, figs: list[ProtocolFigures], out: Path) -> li
                     width=width * 0.9,
                     color=f"C{k}",
                     alpha=0.7,
-                    label=c,
+                    label=controller_words(task, c),
                     yerr=np.asarray(errs).T,
                     capsize=3,
                 )
@@ -394,7 +421,7 @@ def write_figures(spec: StudySpec, figs: list[ProtocolFigures], out: Path) -> li
         ax.set_xlabel("reference rating (0 = severe ... 3 = mild)")
         ax.set_ylabel("patients whose assisted trials alternate fail / complete (%)")
         ax.set_ylim(0, 100)
-        ax.set_title(f"{task}{where}")
+        ax.set_title(f"{task_words(task)}{where}")
         ax.grid(axis="y", alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
     names.append(_save(fig, out, "alternation.png"))
@@ -423,7 +450,11 @@ def write_figures(spec: StudySpec, figs: list[ProtocolFigures], out: Path) -> li
             ax.axvline(0.0, color="0.5", lw=1)
             ax.set_yticks(
                 ys,
-                [f"{c['task']}\n{c['controller']} - {c['reference']}" for c in found],
+                [
+                    f"{task_words(c['task'])}\n{controller_words(c['task'], c['controller'])} - "
+                    f"{controller_words(c['task'], c['reference'])}"
+                    for c in found
+                ],
                 fontsize=7,
             )
             ax.set_title(words, fontsize=9)
@@ -457,10 +488,16 @@ def write_figures(spec: StudySpec, figs: list[ProtocolFigures], out: Path) -> li
                         vm = np.array([e["mean"] for e in rows])
                         vlo = np.array([e["ci_low"] for e in rows])
                         vhi = np.array([e["ci_high"] for e in rows])
-                        ax.plot(vx, vm, "o-", color=f"C{k}", label=f"{task}, {c}")
+                        ax.plot(
+                            vx,
+                            vm,
+                            "o-",
+                            color=f"C{k}",
+                            label=f"{task_words(task)}, {controller_words(task, c)}",
+                        )
                         ax.fill_between(vx, vlo, vhi, color=f"C{k}", alpha=0.15)
                         k += 1
-                ax.set_xlabel(axis.name)
+                ax.set_xlabel(param_words(spec.tasks[0], axis.name))
                 ax.set_title(words, fontsize=9)
                 ax.grid(alpha=0.3)
                 if j == 0:
@@ -501,7 +538,9 @@ def write_report(spec: StudySpec, out: Path, stats: RunStats) -> dict[str, Any]:
         "",
         f"{summary['patients']} virtual post-stroke patients (population seed {spec.seed}; "
         'docs/simulator.md, "Populations"), tasks '
-        f"{', '.join(spec.tasks)}, controllers {', '.join(spec.controllers)}, sweep: {sweep}. "
+        f"{', '.join(task_words(t) for t in spec.tasks)}, controllers "
+        f"{', '.join(controller_words(spec.tasks[0], c) for c in spec.controllers)}, "
+        f"sweep: {sweep}. "
         f"{summary['protocols']} protocols of {spec.trials or 10} trials (the first unassisted).",
         "",
         "Patients by reference rating: "
@@ -520,10 +559,12 @@ def write_report(spec: StudySpec, out: Path, stats: RunStats) -> dict[str, Any]:
     rows = []
     for c in summary["conditions"]:
         for r in RATINGS:
+            if not c["evaluation_fa_by_rating"][str(r)].get("n"):
+                continue  # no patient of this rating
             rows.append(
                 (
-                    c["task"],
-                    c["controller"],
+                    task_words(c["task"]),
+                    controller_words(c["task"], c["controller"]),
                     c["sweep_point"] or "-",
                     r,
                     _fmt_dist(c["evaluation_fa_by_rating"][str(r)]),
@@ -564,8 +605,8 @@ def write_report(spec: StudySpec, out: Path, stats: RunStats) -> dict[str, Any]:
             ),
             [
                 (
-                    c["task"],
-                    c["controller"],
+                    task_words(c["task"]),
+                    controller_words(c["task"], c["controller"]),
                     c["sweep_point"] or "-",
                     _fmt_ci(c["mean_fa"]),
                     _fmt_ci(c["torque_pct"], digits=1),
@@ -587,8 +628,8 @@ def write_report(spec: StudySpec, out: Path, stats: RunStats) -> dict[str, Any]:
             ("task", "controller", "sweep", *(f"rating {r} %" for r in RATINGS)),
             [
                 (
-                    c["task"],
-                    c["controller"],
+                    task_words(c["task"]),
+                    controller_words(c["task"], c["controller"]),
                     c["sweep_point"] or "-",
                     *(
                         _fmt_ci(c["alternating_fraction_by_rating"][str(r)], 100.0, 1)
@@ -614,9 +655,10 @@ def write_report(spec: StudySpec, out: Path, stats: RunStats) -> dict[str, Any]:
                 ("task", "sweep", "difference", "measure", "mean [95 % CI]", "n"),
                 [
                     (
-                        c["task"],
+                        task_words(c["task"]),
                         c["sweep_point"] or "-",
-                        f"{c['controller']} - {c['reference']}",
+                        f"{controller_words(c['task'], c['controller'])} - "
+                        f"{controller_words(c['task'], c['reference'])}",
                         c["words"],
                         _fmt_ci(c),
                         c["n"],

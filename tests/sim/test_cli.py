@@ -96,3 +96,13 @@ def test_cohort_list() -> None:
     assert sum(line.strip().startswith("S0") for line in lines) == 8
     assert "seed1-cases: 8 virtual patients" in lines
     assert sum(line.strip().startswith(("C1-", "C2-")) for line in lines) == 8
+
+
+def test_cohort_list_draws_a_population_on_request() -> None:
+    p = run("cohort", "list", "population", "--n", "12", "--seed", "4")
+    assert p.returncode == 0
+    lines = p.stdout.splitlines()
+    assert "population: 12 virtual patients" in lines
+    assert sum(line.strip().startswith("V0") for line in lines) == 12
+    assert p.stdout == run("cohort", "list", "population", "--n", "12", "--seed", "4").stdout
+    assert "population" not in run("cohort", "list").stdout  # only when asked

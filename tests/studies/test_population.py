@@ -202,6 +202,7 @@ def test_a_study_writes_the_trials_with_the_apis_names_a_summary_a_report_and_fi
     assert {c["measure"] for c in comp} == {
         "mean_fa",
         "torque_pct",
+        "torque_nm",
         "completed_share",
         "mean_time_s",
     }
@@ -274,6 +275,45 @@ def test_a_run_killed_half_way_resumes_where_it_stopped(reference: Path, tmp_pat
 # -- Ray ------------------------------------------------------------------------------------------
 
 
+def test_the_local_engine_needs_no_ray_and_the_ray_engine_says_how_to_get_it(
+    tmp_path: Path,
+) -> None:
+    """Ray made unimportable, as on an install without the extra."""
+    prog = (
+        "import sys; sys.modules['ray'] = None; from backend.cli import main; "
+        "sys.exit(main(sys.argv[1:]))"
+    )
+    base = [
+        "study",
+        "population",
+        "--n",
+        "1",
+        "--trials",
+        "1",
+        "--tasks",
+        "table_to_mouth",
+        "--controllers",
+        "fasf_aan",
+        "--quiet",
+    ]
+    r = subprocess.run(
+        [sys.executable, "-c", prog, *base, "--out", str(tmp_path / "a")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert read_trials(tmp_path / "a").num_rows == 1
+    r = subprocess.run(
+        [sys.executable, "-c", prog, *base, "--out", str(tmp_path / "b"), "--engine", "ray"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert r.returncode == 2 and "--extra ray" in r.stderr
+    assert not (tmp_path / "b").exists()  # refused before anything was written
+
+
 def test_the_ray_engine_gives_the_local_engines_rows(reference: Path, tmp_path: Path) -> None:
     out = tmp_path / "ray"
     r = _cli(*SMALL, "--out", str(out), "--quiet", "--engine", "ray")
@@ -291,8 +331,9 @@ def test_a_real_two_node_ray_cluster_gives_the_local_engines_rows(
     from bench.ray_nodes import local_cluster
 
     out = tmp_path / "cluster"
-    with local_cluster(nodes=2) as address:
-        r = _cli(*SMALL, "--out", str(out), "--quiet", "--engine", "ray", "--address", address)
+    with local_cluster(nodes=2):
+        # "auto": the cluster `ray start` made on this machine
+        r = _cli(*SMALL, "--out", str(out), "--quiet", "--engine", "ray", "--address", "auto")
     assert r.returncode == 0, r.stderr[-2000:]
     assert read_trials(out).equals(read_trials(reference))
     run = json.loads((out / "summary.json").read_text())["run"]
