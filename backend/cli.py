@@ -310,6 +310,9 @@ def _study_population(args: argparse.Namespace) -> int:
     except StudyError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        print(f"error: {exc.strerror or exc}: {exc.filename or args.out}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(
             f"\nstopped: the finished protocols are saved in {args.out}; the same command with "

@@ -102,16 +102,23 @@ def main(argv: list[str] | None = None) -> int:
         if not args.skip_engines:
             rows = engines(args.rounds, root)
             result["engines"] = rows
-            print("engine          round  protocols/s  wall s  x local  rows equal")
+            print(
+                "engine          round  protocols/s  wall s  x local  Ray start s  "
+                "protocols/s after start  x local  rows equal"
+            )
             for r in rows:
                 local = next(
                     x["protocols_per_s"]
                     for x in rows
                     if x["label"] == "local" and x["round"] == r["round"]
                 )
+                start = r["extra"].get("ray_init_s", 0.0)
+                after = r["ran"] / max(1e-9, r["wall_s"] - start)
+                r["protocols_per_s_after_start"] = after
                 print(
                     f"{r['label']:<15} {r['round']:>5}  {r['protocols_per_s']:>11.3f}  "
-                    f"{r['wall_s']:>6.1f}  {r['protocols_per_s'] / local:>7.2f}  {r['rows_equal']}"
+                    f"{r['wall_s']:>6.1f}  {r['protocols_per_s'] / local:>7.2f}  {start:>11.1f}  "
+                    f"{after:>23.3f}  {after / local:>7.2f}  {r['rows_equal']}"
                 )
         if not args.skip_cost:
             result["cost"] = []

@@ -43,6 +43,9 @@ from backend.sim.patient import VirtualPatient
 
 #: the largest population a study draws (a bound, as every number here has)
 MAX_PATIENTS = 100_000
+#: changes whenever the sampler draws differently for the same seed (a study records it, and
+#: ``--resume`` refuses to mix two samplers' patients under the same ids)
+POPULATION_VERSION = "pop-2"
 
 
 @dataclass(frozen=True)
@@ -97,20 +100,24 @@ def reference_rating(level: float) -> int:
     return min(3, math.floor(level + 0.5))
 
 
+def _correlated_pair(rng: np.random.Generator, rho: float) -> tuple[float, float]:
+    """Two standard normals with correlation ``rho`` (the 2x2 Cholesky factor written out: plain
+    arithmetic on two draws, so every machine draws the same bits, unlike a LAPACK call)."""
+    a = float(rng.standard_normal())
+    b = float(rng.standard_normal())
+    return a, rho * a + math.sqrt(1.0 - rho * rho) * b
+
+
 def _truncated_age_weight(rng: np.random.Generator, d: PopulationDistribution) -> tuple[int, float]:
-    cov = np.array(
-        [
-            [d.age_sd**2, d.age_weight_corr * d.age_sd * d.weight_sd],
-            [d.age_weight_corr * d.age_sd * d.weight_sd, d.weight_sd**2],
-        ]
-    )
     for _ in range(1000):
-        age, weight = rng.multivariate_normal([d.age_mean, d.weight_mean], cov)
+        za, zw = _correlated_pair(rng, d.age_weight_corr)
+        age = d.age_mean + d.age_sd * za
+        weight = d.weight_mean + d.weight_sd * zw
         if (
             d.age_range[0] <= age <= d.age_range[1]
             and d.weight_range[0] <= weight <= d.weight_range[1]
         ):
-            return round(age), round(float(weight), 1)
+            return round(age), round(weight, 1)
     raise RuntimeError(
         "the age and weight ranges reject every draw"
     )  # not reachable for POST_STROKE
@@ -145,12 +152,11 @@ def draw_patient(seed: int, index: int, d: PopulationDistribution = POST_STROKE)
         f"virtual post-stroke patient {index + 1} of population seed {seed}",
         height=height,
     )
-    z = rng.multivariate_normal(
-        [0.0, 0.0], [[1.0, d.strength_time_corr], [d.strength_time_corr, 1.0]]
-    )
-    f_strength = math.exp(d.strength_time_log_sd * float(z[0]))
-    # a stronger patient is faster: movement time shrinks as strength's factor grows
-    f_time = math.exp(-d.strength_time_log_sd * float(z[1]))
+    # log strength and log movement time correlated strength_time_corr (-0.5): a stronger
+    # patient of a level is also faster
+    z_strength, z_time = _correlated_pair(rng, d.strength_time_corr)
+    f_strength = math.exp(d.strength_time_log_sd * z_strength)
+    f_time = math.exp(d.strength_time_log_sd * z_time)
     f_spas, f_tone, f_path, f_trem = np.exp(d.tone_log_sd * rng.standard_normal(4))
     f_rom = math.exp(d.active_rom_log_sd * float(rng.standard_normal()))
     slacking = min(1.0, max(0.0, base.slacking + d.slacking_sd * float(rng.standard_normal())))

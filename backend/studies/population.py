@@ -22,6 +22,8 @@ patient (common random numbers: their differences are the controllers', paired b
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import itertools
 import json
@@ -31,7 +33,7 @@ import os
 import resource
 import sys
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Generator, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -43,12 +45,19 @@ import pyarrow.parquet as pq
 from backend.devices.declare import ProtocolError, measures_of, python_type
 from backend.devices.play import check_protocol
 from backend.devices.registry import device_of_task
-from backend.sim.population import MAX_PATIENTS, draw_patient, population
+from backend.sim.population import (
+    MAX_PATIENTS,
+    POPULATION_VERSION,
+    POST_STROKE,
+    draw_patient,
+    population,
+)
 
 Engine = Literal["local", "ray"]
 #: a sweep's points, at most (a bound: 3 parameters x 10 values is a thousand points)
 MAX_SWEEP_POINTS = 1000
 MAX_PROTOCOLS = 10_000_000
+MAX_WORKERS = 256
 #: results are written at least this often (protocols, seconds): a stop loses no more
 FLUSH_PROTOCOLS = 32
 FLUSH_SECONDS = 15.0
@@ -131,9 +140,15 @@ class StudySpec:
         names = [a.name for a in self.sweep]
         if len(set(names)) != len(names):
             raise StudyError("a parameter is swept twice")
-        if len(self.points()) > MAX_SWEEP_POINTS:
+        if math.prod(len(a.values) for a in self.sweep) > MAX_SWEEP_POINTS:
             raise StudyError(f"the sweep has more than {MAX_SWEEP_POINTS} points")
-        if self.total > MAX_PROTOCOLS:
+        if (
+            self.n
+            * len(self.tasks)
+            * len(self.controllers)
+            * math.prod(len(a.values) for a in self.sweep)
+            > MAX_PROTOCOLS
+        ):
             raise StudyError(f"the study has more than {MAX_PROTOCOLS} protocols")
         for task in self.tasks:
             if not _known_task(task):
@@ -149,7 +164,7 @@ class StudySpec:
             try:
                 check_protocol(task, controller, self.trials, dict(point))
             except (ProtocolError, KeyError, ValueError) as exc:
-                where = f"{task}, {controller}" + (f", {_point_label(point)}" if point else "")
+                where = f"{task}, {controller}" + (f", {point_label(point)}" if point else "")
                 raise StudyError(f"{where}: {_one_line(exc)}") from None
 
     def to_json(self) -> dict[str, Any]:
@@ -189,8 +204,9 @@ def _one_line(exc: BaseException) -> str:
     return (text[0] if text else type(exc).__name__)[:200]
 
 
-def _point_label(point: Point) -> str:
-    return " ".join(f"{k}={v:g}" for k, v in point)
+def point_label(point: Point) -> str:
+    """``tau0=2.5 k=1.0``: each value exactly (repr), so two values never share a label."""
+    return " ".join(f"{k}={v!r}" for k, v in point)
 
 
 @dataclass(frozen=True)
@@ -217,7 +233,7 @@ def sim_seed(study_seed: int, patient_index: int, task: str) -> int:
 
 
 def protocol_id(patient_id: str, task: str, controller: str, point: Point) -> str:
-    return "|".join((patient_id, task, controller, _point_label(point) or "-"))
+    return "|".join((patient_id, task, controller, point_label(point) or "-"))
 
 
 def jobs(spec: StudySpec) -> Iterator[ProtocolJob]:
@@ -263,6 +279,7 @@ _PROTOCOL_COLUMNS: tuple[tuple[str, pa.DataType], ...] = (
     ("task", pa.string()),
     ("sweep_point", pa.string()),
     ("protocol_status", pa.string()),
+    ("population", pa.string()),
 )
 
 
@@ -293,8 +310,9 @@ def run_one(job: ProtocolJob) -> list[dict[str, Any]]:
         "level": member.level,
         "rating": vp.clinical_rating,
         "task": job.task,
-        "sweep_point": _point_label(job.point),
+        "sweep_point": point_label(job.point),
         "protocol_status": r.status,
+        "population": population_fingerprint(),
         **dict(job.point),
         "device": r.device,
         "controller": r.controller,
@@ -350,7 +368,8 @@ class ResultStore:
         self._last = time.monotonic()
         if not self._pending:
             return
-        table = pa.Table.from_pylist(self._rows, schema=self.schema)
+        rows, self._rows, self._pending = self._rows, [], 0  # never written twice
+        table = pa.Table.from_pylist(rows, schema=self.schema)
         name = f"part-{time.time_ns():020d}-{os.getpid()}-{self._parts:05d}"
         tmp = self.trials_dir / f"{name}.tmp"
         pq.write_table(table, tmp, compression="zstd")
@@ -358,8 +377,6 @@ class ResultStore:
             os.fsync(fh.fileno())
         os.replace(tmp, self.trials_dir / f"{name}.parquet")
         self._parts += 1
-        self._rows = []
-        self._pending = 0
 
 
 def read_trials(out: Path, columns: Sequence[str] | None = None) -> pa.Table:
@@ -381,7 +398,10 @@ def read_trials(out: Path, columns: Sequence[str] | None = None) -> pa.Table:
 # -- the engines ----------------------------------------------------------------------------------
 
 
-def _local(jobs_: Iterable[ProtocolJob], workers: int) -> Iterator[list[dict[str, Any]]]:
+Rows = list[dict[str, Any]]
+
+
+def _local(jobs_: Iterable[ProtocolJob], workers: int) -> Generator[Rows, None, None]:
     """One process a core; at most two protocols a worker in flight (memory stays flat)."""
     it = iter(jobs_)
     if workers == 1:
@@ -408,30 +428,44 @@ def _local(jobs_: Iterable[ProtocolJob], workers: int) -> Iterator[list[dict[str
         pool.shutdown(wait=finished_all, cancel_futures=not finished_all)
 
 
-def _ray(
-    jobs_: Iterable[ProtocolJob], address: str | None, stats: dict[str, Any]
-) -> Iterator[list[dict[str, Any]]]:
-    """The same protocols as Ray tasks (one CPU each), on a running cluster (``address``) or on
-    a local one started for the run."""
+@contextlib.contextmanager
+def _ray_session(address: str | None, stats: dict[str, Any]) -> Iterator[Any]:
+    """Ray, started (no address: a new local Ray for this run, never a cluster found on the
+    machine) or joined (``auto``, ``HOST:PORT``) before anything is written; shut down after."""
     ray = _import_ray()
     started_here = not ray.is_initialized()
+    t0 = time.perf_counter()
     if started_here:
-        # no address: a new local Ray for this run ("local"), never a cluster found on the machine
-        ray.init(
-            address=address or "local",
-            include_dashboard=False,
-            log_to_driver=False,
-            logging_level=logging.WARNING,
-        )
+        try:
+            ray.init(
+                address=address or "local",
+                include_dashboard=False,
+                log_to_driver=False,
+                logging_level=logging.WARNING,
+            )
+        except (ConnectionError, RuntimeError, ValueError, TimeoutError) as exc:
+            where = f"the Ray cluster at {address}" if address else "a local Ray"
+            raise StudyError(f"could not start or join {where}: {_one_line(exc)}") from None
+    stats["ray_init_s"] = time.perf_counter() - t0  # starting or joining Ray (in the wall time)
     try:
-        cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
         nodes: list[dict[str, Any]] = ray.nodes()
         stats["ray_nodes"] = len([n for n in nodes if n.get("Alive")])
-        stats["ray_cpus"] = cpus
-        remote = ray.remote(num_cpus=1)(_run_on_node)
-        it = iter(jobs_)
-        running = [remote.remote(job) for job in itertools.islice(it, 2 * cpus)]
-        per_node: dict[str, int] = {}
+        stats["ray_cpus"] = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        yield ray
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def _ray(
+    ray: Any, jobs_: Iterable[ProtocolJob], stats: dict[str, Any]
+) -> Generator[Rows, None, None]:
+    """The same protocols as Ray tasks (one CPU each), two a CPU of the cluster in flight."""
+    remote = ray.remote(num_cpus=1)(_run_on_node)
+    it = iter(jobs_)
+    running = [remote.remote(job) for job in itertools.islice(it, 2 * stats["ray_cpus"])]
+    per_node: dict[str, int] = {}
+    try:
         while running:
             finished, running = ray.wait(running, num_returns=1)
             for ref in finished:
@@ -443,8 +477,8 @@ def _ray(
                 if nxt is not None:
                     running.append(remote.remote(nxt))
     finally:
-        if started_here:
-            ray.shutdown()
+        for ref in running:  # a stop: what is under way is dropped (--resume reruns it)
+            ray.cancel(ref, force=True)
 
 
 def _import_ray() -> Any:
@@ -467,9 +501,17 @@ def _run_on_node(job: ProtocolJob) -> tuple[str, list[dict[str, Any]]]:
 # -- the study ------------------------------------------------------------------------------------
 
 
+def population_fingerprint() -> str:
+    """The sampler's version and its distribution's figures, hashed: two studies with the same
+    fingerprint and seed have the same patients."""
+    blob = json.dumps({"version": POPULATION_VERSION, **asdict(POST_STROKE)}, sort_keys=True)
+    return f"{POPULATION_VERSION}:{hashlib.sha256(blob.encode()).hexdigest()[:16]}"
+
+
 def _versions(spec: StudySpec) -> dict[str, Any]:
     dev = device_of_task(spec.tasks[0])
     return {
+        "population": population_fingerprint(),
         "sim_model_version": dev.model_version,
         "controller_versions": {c: dev.controller(c).version for c in spec.controllers},
     }
@@ -495,7 +537,7 @@ def prepare(spec: StudySpec, out: Path, *, resume: bool) -> None:
                 "the same --n, --tasks, --controllers, --sweep, --seed and code, or another --out"
             )
         return
-    if out.exists() and any(out.iterdir()):
+    if any(p.name != LOCK_FILE for p in out.iterdir()):
         raise StudyError(f"{out} is not empty and holds no study; give an empty or new --out")
     out.mkdir(parents=True, exist_ok=True)
     members = population(spec.n, spec.seed)
@@ -518,6 +560,20 @@ class RunStats:
         return {**asdict(self), "protocols_per_s": rate}
 
 
+LOCK_FILE = ".lock"
+
+
+@contextlib.contextmanager
+def _exclusive(out: Path) -> Iterator[None]:
+    """Only one run writes into a study's folder at a time (an advisory lock on ``.lock``)."""
+    with (out / LOCK_FILE).open("a") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise StudyError(f"another run is writing into {out}; wait for it or stop it") from None
+        yield
+
+
 def _peak_rss_mb(who: int) -> float:
     """The peak resident memory of this process (or of its largest waited-for child), MB."""
     return resource.getrusage(who).ru_maxrss / 1024.0  # Linux: KiB
@@ -536,22 +592,52 @@ def run_study(
     save_every_s: float = FLUSH_SECONDS,
 ) -> RunStats:
     """Run (or resume) the study into ``out``; write the summary, report and figures at the end."""
-    from tqdm import tqdm
 
     if not (math.isfinite(save_every_s) and 0.0 <= save_every_s <= 3600.0):
         raise StudyError(f"--save-every must be from 0 to 3600 s, got {save_every_s!r}")
-    if engine == "ray":
-        _import_ray()  # before anything is written
-    elif address is not None:
+    spec.check()  # before anything is written
+    if engine != "ray" and address is not None:
         raise StudyError("--address is for --engine ray")
+    if not 1 <= (workers or 1) <= MAX_WORKERS:
+        raise StudyError(f"--workers must be from 1 to {MAX_WORKERS}, got {workers}")
+    if out.exists() and not out.is_dir():
+        raise StudyError(f"--out {out} is a file, not a folder")
+    extra: dict[str, Any] = {}
+    with contextlib.ExitStack() as stack:
+        ray = stack.enter_context(_ray_session(address, extra)) if engine == "ray" else None
+        out.mkdir(parents=True, exist_ok=True)
+        stack.enter_context(_exclusive(out))
+        stats = _run_locked(spec, out, engine, ray, workers, resume, quiet, save_every_s, extra)
+        if report:
+            from backend.studies.population_report import write_report
+
+            write_report(spec, out, stats)
+    return stats
+
+
+def _run_locked(
+    spec: StudySpec,
+    out: Path,
+    engine: Engine,
+    ray: Any,
+    workers: int | None,
+    resume: bool,
+    quiet: bool,
+    save_every_s: float,
+    extra: dict[str, Any],
+) -> RunStats:
+    """The run itself, with DIR held and Ray (if asked) up."""
+    from tqdm import tqdm
+
     prepare(spec, out, resume=resume)
     store = ResultStore(out, trial_schema(spec), flush_seconds=save_every_s)
     done = store.done()
     todo = (j for j in jobs(spec) if j.protocol_id not in done)
-    stats = RunStats(total=spec.total, skipped=len(done), engine=engine)
+    stats = RunStats(total=spec.total, skipped=len(done), engine=engine, extra=extra)
+    fingerprint = population_fingerprint()
     t0 = time.perf_counter()
     n_workers = workers or max(1, os.cpu_count() or 1)
-    results = _local(todo, n_workers) if engine == "local" else _ray(todo, address, stats.extra)
+    results = _local(todo, n_workers) if ray is None else _ray(ray, todo, extra)
     with tqdm(
         total=spec.total,
         initial=len(done),
@@ -562,18 +648,40 @@ def run_study(
         smoothing=0.05,
     ) as bar:
         try:
-            for rows in results:
+            for rows in _checked(results, fingerprint):
                 store.add(rows)
                 stats.ran += 1
                 bar.update(1)
         finally:
+            results.close()  # a stop or an error: the workers' protocols under way are dropped
             store.flush()
     stats.wall_s = time.perf_counter() - t0
-    stats.extra["peak_rss_mb"] = _peak_rss_mb(resource.RUSAGE_SELF)
-    if engine == "local" and n_workers > 1:
-        stats.extra["peak_worker_rss_mb"] = _peak_rss_mb(resource.RUSAGE_CHILDREN)
-    if report:
-        from backend.studies.population_report import write_report
-
-        write_report(spec, out, stats)
+    extra["peak_rss_mb"] = _peak_rss_mb(resource.RUSAGE_SELF)
+    if ray is None and n_workers > 1:
+        extra["peak_worker_rss_mb"] = _peak_rss_mb(resource.RUSAGE_CHILDREN)
     return stats
+
+
+def _checked(results: Iterator[Rows], fingerprint: str) -> Iterator[Rows]:
+    """Each protocol's rows, or a StudyError naming what went wrong (a failed protocol, none
+    of its trials, patients drawn by another sampler on a node with other code)."""
+    while True:
+        try:
+            rows = next(results)
+        except StopIteration:
+            return
+        except StudyError:
+            raise
+        except Exception as exc:
+            raise StudyError(
+                f"a protocol failed ({type(exc).__name__}: {_one_line(exc)}); the protocols "
+                "finished before it are saved: fix the cause, then --resume"
+            ) from exc
+        if not rows:
+            raise StudyError("a protocol ended without a trial")
+        if rows[0]["population"] != fingerprint:
+            raise StudyError(
+                f"a node drew its patients with another sampler ({rows[0]['population']}, here "
+                f"{fingerprint}): every node needs the same ReachAssist version"
+            )
+        yield rows

@@ -13,8 +13,9 @@ by the study's seed). A controller is compared with another by the paired differ
 
 from __future__ import annotations
 
+import json
 import math
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,13 +24,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.stats import bootstrap
 
-from backend.studies.common import md_table, write_json
+from backend.studies.common import md_table
 from backend.studies.seed1 import alternates
 
 if TYPE_CHECKING:
     from backend.studies.population import RunStats, StudySpec
 
 RESAMPLES = 2000
+#: resamples (and jackknife samples) computed at a time: memory ~ batch x patients, not
+#: resamples x patients (2,000 x 100,000 doubles would be 1.6 GB)
+BOOTSTRAP_BATCH = 50
 CONFIDENCE = 0.95
 RATINGS = (0, 1, 2, 3)
 #: the per-protocol measures compared, with their words and units
@@ -55,6 +59,7 @@ _COLUMNS = (
     "fa",
     "torque_pct",
     "mean_torque_nm",
+    "protocol_status",
 )
 
 
@@ -68,6 +73,8 @@ class ProtocolFigures:
     task: str
     controller: str
     sweep_point: str
+    point: tuple[tuple[str, float], ...]
+    status: str
     eval_fa: float
     mean_fa: float
     torque_pct: float
@@ -82,40 +89,48 @@ def _nanmean(xs: Sequence[float]) -> float:
     return float(arr.mean()) if arr.size else math.nan
 
 
-def protocol_figures(out: Path) -> list[ProtocolFigures]:
-    """Each protocol's figures, from the trial rows on disk."""
-    from backend.studies.population import read_trials
+def protocol_figures(out: Path, sweep: Sequence[str] = ()) -> list[ProtocolFigures]:
+    """Each protocol's figures, from the trial rows on disk, one part file at a time (a
+    protocol's rows are all in one part), so memory follows the protocols, not the trials."""
+    import pyarrow.parquet as pq
 
-    table = read_trials(out, _COLUMNS).to_pylist()
-    by_protocol: dict[str, list[dict[str, Any]]] = defaultdict(list)
-    for row in table:
-        by_protocol[row["protocol_id"]].append(row)
+    from backend.studies.population import TRIALS_DIR
+
     figures = []
-    for rows in by_protocol.values():
-        rows.sort(key=lambda r: r["index"])
-        first = rows[0]
-        assisted = [r for r in rows if r["kind"] == "assisted"]
-        evaluation = [r for r in rows if r["kind"] == "evaluation"]
-        done = [r for r in assisted if r["completed"]]
-        figures.append(
-            ProtocolFigures(
-                patient_index=int(first["patient_index"]),
-                rating=int(first["rating"]),
-                level=float(first["level"]),
-                task=first["task"],
-                controller=first["controller"],
-                sweep_point=first["sweep_point"],
-                eval_fa=float(evaluation[0]["fa"]) if evaluation else math.nan,
-                mean_fa=_nanmean([r["fa"] for r in assisted]),
-                torque_pct=_nanmean([r["torque_pct"] for r in assisted]),
-                torque_nm=_nanmean([r["mean_torque_nm"] for r in assisted]),
-                completed_share=_nanmean([float(r["completed"]) for r in assisted]),
-                mean_time_s=_nanmean([r["completion_time_s"] for r in done]),
-                alternates=alternates([r["fa"] for r in assisted]),
-            )
-        )
+    for part in sorted((out / TRIALS_DIR).glob("*.parquet")):
+        table = pq.read_table(part, columns=[*_COLUMNS, *sweep]).to_pylist()
+        by_protocol: dict[str, list[dict[str, Any]]] = defaultdict(list)
+        for row in table:
+            by_protocol[row["protocol_id"]].append(row)
+        figures += [_figures(rows, sweep) for rows in by_protocol.values()]
     figures.sort(key=lambda f: (f.task, f.controller, f.sweep_point, f.patient_index))
     return figures
+
+
+def _figures(rows: list[dict[str, Any]], sweep: Sequence[str]) -> ProtocolFigures:
+    """One protocol's figures from its trial rows."""
+    rows.sort(key=lambda r: r["index"])
+    first = rows[0]
+    assisted = [r for r in rows if r["kind"] == "assisted"]
+    evaluation = [r for r in rows if r["kind"] == "evaluation"]
+    done = [r for r in assisted if r["completed"]]
+    return ProtocolFigures(
+        patient_index=int(first["patient_index"]),
+        rating=int(first["rating"]),
+        level=float(first["level"]),
+        task=first["task"],
+        controller=first["controller"],
+        sweep_point=first["sweep_point"],
+        point=tuple((name, float(first[name])) for name in sweep),
+        status=first["protocol_status"],
+        eval_fa=float(evaluation[0]["fa"]) if evaluation else math.nan,
+        mean_fa=_nanmean([r["fa"] for r in assisted]),
+        torque_pct=_nanmean([r["torque_pct"] for r in assisted]),
+        torque_nm=_nanmean([r["mean_torque_nm"] for r in assisted]),
+        completed_share=_nanmean([float(r["completed"]) for r in assisted]),
+        mean_time_s=_nanmean([r["completion_time_s"] for r in done]),
+        alternates=alternates([r["fa"] for r in assisted]),
+    )
 
 
 def mean_ci(values: Sequence[float], seed: int) -> tuple[float, float, float, int]:
@@ -134,6 +149,7 @@ def mean_ci(values: Sequence[float], seed: int) -> tuple[float, float, float, in
             n_resamples=RESAMPLES,
             confidence_level=CONFIDENCE,
             method=method,
+            batch=BOOTSTRAP_BATCH,
             rng=np.random.default_rng(seed),
         )
         lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
@@ -208,6 +224,7 @@ def summarize(spec: StudySpec, figs: list[ProtocolFigures], stats: RunStats) -> 
         "patients": len(patients),
         "patients_by_rating": ratings,
         "protocols": len(figs),
+        "protocols_by_status": dict(Counter(f.status for f in figs)),
         "run": stats.to_json(),
         "conditions": conditions,
         "controller_comparison": _comparisons(spec, figs),
@@ -220,6 +237,13 @@ def summarize(spec: StudySpec, figs: list[ProtocolFigures], stats: RunStats) -> 
     }
 
 
+def _labels(spec: StudySpec) -> list[str]:
+    """The sweep points' labels in the study's order (its first point is the figures' own)."""
+    from backend.studies.population import point_label
+
+    return [point_label(p) for p in spec.points()]
+
+
 def _comparisons(spec: StudySpec, figs: list[ProtocolFigures]) -> list[dict[str, Any]]:
     """Every other controller against the first, paired by patient, per task and sweep point."""
     if len(spec.controllers) < 2:
@@ -228,7 +252,7 @@ def _comparisons(spec: StudySpec, figs: list[ProtocolFigures]) -> list[dict[str,
     ref = spec.controllers[0]
     out = []
     for task in spec.tasks:
-        for point in sorted({f.sweep_point for f in figs}):
+        for point in _labels(spec):
             for other in spec.controllers[1:]:
                 for name, words in MEASURES:
                     diffs = []
@@ -251,27 +275,29 @@ def _comparisons(spec: StudySpec, figs: list[ProtocolFigures]) -> list[dict[str,
     return out
 
 
-def _point_values(point: str) -> dict[str, float]:
-    if not point:
-        return {}
-    return {k: float(v) for k, v in (p.split("=") for p in point.split())}
-
-
 def _sweep_effect(spec: StudySpec, figs: list[ProtocolFigures]) -> list[dict[str, Any]]:
-    """Each swept parameter's values: the measures' means (over the other parameters' values)."""
+    """Each swept parameter's values: each measure's mean over patients (a patient's figure at a
+    value averaged over the other parameters' values first, so each patient counts once), and
+    the paired difference from the parameter's first value (the same patients and seeds)."""
     out = []
     for axis in spec.sweep:
         for task in spec.tasks:
             for controller in spec.controllers:
+                fs = [f for f in figs if f.task == task and f.controller == controller]
+                per: dict[float, dict[str, dict[int, float]]] = {}
                 for value in axis.values:
-                    fs = [
-                        f
-                        for f in figs
-                        if f.task == task
-                        and f.controller == controller
-                        and _point_values(f.sweep_point).get(axis.name) == value
-                    ]
+                    at = [f for f in fs if dict(f.point).get(axis.name) == value]
+                    per[value] = {}
+                    for name, _ in MEASURES:
+                        by_patient: dict[int, list[float]] = defaultdict(list)
+                        for f in at:
+                            by_patient[f.patient_index].append(getattr(f, name))
+                        per[value][name] = {i: _nanmean(v) for i, v in by_patient.items()}
+                first = axis.values[0]
+                for value in axis.values:
                     for name, words in MEASURES:
+                        now, ref = per[value][name], per[first][name]
+                        diffs = [now[i] - ref[i] for i in now if i in ref]
                         out.append(
                             {
                                 "parameter": axis.name,
@@ -280,7 +306,10 @@ def _sweep_effect(spec: StudySpec, figs: list[ProtocolFigures]) -> list[dict[str
                                 "controller": controller,
                                 "measure": name,
                                 "words": words,
-                                **_ci_dict([getattr(f, name) for f in fs], spec.seed),
+                                **_ci_dict(list(now.values()), spec.seed),
+                                "difference_from_first": (
+                                    _ci_dict(diffs, spec.seed) if value != first else None
+                                ),
                             }
                         )
     return out
@@ -360,7 +389,7 @@ def write_figures(spec: StudySpec, figs: list[ProtocolFigures], out: Path) -> li
     import matplotlib.pyplot as plt
 
     names = []
-    first_point = sorted({f.sweep_point for f in figs})[0] if figs else ""
+    first_point = _labels(spec)[0]
     at = [f for f in figs if f.sweep_point == first_point]
     where = f" ({first_point})" if first_point else ""
     tasks = list(spec.tasks)
@@ -522,12 +551,23 @@ def _fmt_dist(d: dict[str, Any]) -> str:
     return f"{d['median']:.2f} ({d['p25']:.2f}-{d['p75']:.2f}), n={d['n']}"
 
 
+def _json_safe(value: Any) -> Any:
+    """NaN and infinities as null (JSON has neither), recursively."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
+
+
 def write_report(spec: StudySpec, out: Path, stats: RunStats) -> dict[str, Any]:
     """Read the rows, write ``summary.json``, the figures and ``report.md``; return the summary."""
-    figs = protocol_figures(out)
+    figs = protocol_figures(out, [a.name for a in spec.sweep])
     summary = summarize(spec, figs, stats)
     summary["figures"] = write_figures(spec, figs, out)
-    write_json(out / "summary.json", summary)
+    (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
     run = summary["run"]
     sweep = (
         ", ".join(f"{a.name} = {', '.join(f'{v:g}' for v in a.values)}" for a in spec.sweep)
@@ -549,6 +589,10 @@ def write_report(spec: StudySpec, out: Path, stats: RunStats) -> dict[str, Any]:
         "",
         f"This run: {run['ran']} protocols in {run['wall_s']:.0f} s on the {run['engine']} engine "
         f"({run['protocols_per_s']:.3f} protocols/s); {run['skipped']} were already done.",
+        "",
+        "How the protocols ended: "
+        + ", ".join(f"{n} {status}" for status, n in sorted(summary["protocols_by_status"].items()))
+        + " (a protective stop or a stop ends a protocol early; its trials count as they are).",
         "",
         "Figures are medians (interquartile range); intervals are 95 % bootstrap intervals of the "
         "mean over patients (BCa, 2,000 resamples).",

@@ -72,6 +72,9 @@ def test_the_population_follows_table_7_and_its_documented_spread() -> None:
     t7 = np.array([(a, w) for _, a, w in TABLE_7], dtype=float)
     assert abs(ages.mean() - t7[:, 0].mean()) < 3.0
     assert abs(weights.mean() - t7[:, 1].mean()) < 4.0
+    # the ranges trim the tails a little: the spread is Table 7's, a bit narrower
+    assert 0.75 * t7[:, 0].std(ddof=1) < ages.std() < 1.05 * t7[:, 0].std(ddof=1)
+    assert 0.75 * t7[:, 1].std(ddof=1) < weights.std() < 1.05 * t7[:, 1].std(ddof=1)
     assert np.corrcoef(ages, weights)[0, 1] < -0.15  # Table 7's -0.36, narrowed by the ranges
     assert ages.min() >= 25 and ages.max() <= 85
     assert weights.min() >= 50 and weights.max() <= 125
@@ -87,6 +90,26 @@ def test_the_population_follows_table_7_and_its_documented_spread() -> None:
     pace = [np.median([p.movement_time_s for p in by[r]]) for r in range(4)]
     assert strength == sorted(strength)
     assert pace == sorted(pace, reverse=True)
+
+
+def test_within_a_level_a_stronger_patient_is_also_faster() -> None:
+    """The documented correlation of the strength and movement-time factors (-0.5), read back
+    from patients at the scale's ends (level 0 or 3 exactly, where the clip puts many)."""
+    from backend.sim.cohort import CLASSES
+    from backend.sim.models.exoskeleton import holding_torque_nm
+
+    members = [m for m in population(3000, seed=2) if m.level in (0.0, 3.0)]
+    assert len(members) > 300
+    log_s, log_t = [], []
+    for m in members:
+        p, c = m.patient, CLASSES[int(m.level)]
+        slow = 1.0 + 0.2 * max(0.0, min(1.0, (p.age - 30) / 50))
+        log_s.append(
+            math.log(p.strength_nm / (c["strength"] * holding_torque_nm(p.weight_kg, p.height_m)))
+        )
+        log_t.append(math.log(p.movement_time_s / (c["movement_time_s"] * slow)))
+    assert np.corrcoef(log_s, log_t)[0, 1] == pytest.approx(POST_STROKE.strength_time_corr, abs=0.1)
+    assert np.std(log_s) == pytest.approx(POST_STROKE.strength_time_log_sd, rel=0.15)
 
 
 def test_the_reference_rating_is_the_cohorts_rule() -> None:
@@ -272,6 +295,34 @@ def test_a_run_killed_half_way_resumes_where_it_stopped(reference: Path, tmp_pat
     assert read_trials(out).equals(read_trials(reference))
 
 
+def test_a_sweep_on_both_tasks_has_its_columns_its_effect_and_its_figure(tmp_path: Path) -> None:
+    out = tmp_path / "sweep"
+    r = _cli(
+        "--n", "1", "--trials", "2", "--tasks", "pick_and_place,table_to_mouth",
+        "--controllers", "fasf_aan", "--sweep", "tau0=2.5,3.5", "--seed", "1",
+        "--out", str(out), "--quiet",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = read_trials(out).to_pylist()
+    assert len(rows) == 2 * 2 * 2
+    assert {(r["task"], r["tau0"], r["sweep_point"]) for r in rows} == {
+        (t, v, f"tau0={v!r}") for t in ("pick_and_place", "table_to_mouth") for v in (2.5, 3.5)
+    }
+    # a protocol at the sweep point really ran with it: the envelope's limit is tau0
+    for row in rows:
+        assert row["peak_torque_nm"] <= row["tau0"] + 1e-9
+    summary = json.loads((out / "summary.json").read_text())
+    effect = summary["sweep_effect"]
+    assert {(e["task"], e["value"]) for e in effect} == {
+        (t, v) for t in ("pick_and_place", "table_to_mouth") for v in (2.5, 3.5)
+    }
+    assert all(e["difference_from_first"] is None for e in effect if e["value"] == 2.5)
+    assert all(e["difference_from_first"]["n"] == 1 for e in effect if e["value"] == 3.5)
+    assert "sweep.png" in summary["figures"] and (out / "sweep.png").stat().st_size > 5000
+    assert "## The sweep's effect" in (out / "report.md").read_text()
+    assert "NaN" not in (out / "summary.json").read_text()
+
+
 # -- Ray ------------------------------------------------------------------------------------------
 
 
@@ -340,3 +391,18 @@ def test_a_real_two_node_ray_cluster_gives_the_local_engines_rows(
     assert run["extra"]["ray_nodes"] == 2
     per_node = run["extra"]["protocols_per_node"]
     assert len(per_node) == 2 and sum(per_node.values()) == 6
+
+
+def test_one_run_at_a_time_writes_into_a_study_and_a_file_is_no_folder(tmp_path: Path) -> None:
+    import fcntl
+
+    out = tmp_path / "busy"
+    out.mkdir()
+    with (out / ".lock").open("a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as a run under way holds it
+        r = _cli(*SMALL, "--out", str(out), "--quiet")
+    assert r.returncode == 2 and "another run" in r.stderr
+    assert [p.name for p in out.iterdir()] == [".lock"]
+    (tmp_path / "file").write_text("x")
+    r = _cli(*SMALL, "--out", str(tmp_path / "file"), "--quiet")
+    assert r.returncode == 2 and "not a folder" in r.stderr
