@@ -150,6 +150,12 @@ def impairment(level: float) -> dict[str, float]:
     return out
 
 
+def age_slowing(age: float) -> float:
+    """The factor age puts on movement time: a documented, mild effect, from 1 at 30 years to
+    1.2 (+20 %) at 80 and beyond."""
+    return 1.0 + 0.2 * max(0.0, min(1.0, (age - 30) / 50))
+
+
 def exo_patient(
     pid: str,
     age: int,
@@ -162,8 +168,7 @@ def exo_patient(
 ) -> VirtualPatient:
     c = impairment(level)
     height = _height_from_weight(weight) if height is None else height
-    # age slows movement a little (up to +20 % at 80 years), a documented, mild effect
-    slow = 1.0 + 0.2 * max(0.0, min(1.0, (age - 30) / 50))
+    slow = age_slowing(age)
     return VirtualPatient(
         id=pid,
         age=age,

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
 import hashlib
 import itertools
 import json
@@ -123,8 +124,13 @@ class StudySpec:
         ]
 
     @property
+    def point_count(self) -> int:
+        """How many sweep points (counted, not built)."""
+        return math.prod(len(a.values) for a in self.sweep)
+
+    @property
     def total(self) -> int:
-        return self.n * len(self.tasks) * len(self.controllers) * len(self.points())
+        return self.n * len(self.tasks) * len(self.controllers) * self.point_count
 
     def check(self) -> None:
         """Every protocol the study would run is valid (StudyError names the first that is not)."""
@@ -140,15 +146,9 @@ class StudySpec:
         names = [a.name for a in self.sweep]
         if len(set(names)) != len(names):
             raise StudyError("a parameter is swept twice")
-        if math.prod(len(a.values) for a in self.sweep) > MAX_SWEEP_POINTS:
+        if self.point_count > MAX_SWEEP_POINTS:
             raise StudyError(f"the sweep has more than {MAX_SWEEP_POINTS} points")
-        if (
-            self.n
-            * len(self.tasks)
-            * len(self.controllers)
-            * math.prod(len(a.values) for a in self.sweep)
-            > MAX_PROTOCOLS
-        ):
+        if self.total > MAX_PROTOCOLS:
             raise StudyError(f"the study has more than {MAX_PROTOCOLS} protocols")
         for task in self.tasks:
             if not _known_task(task):
@@ -176,19 +176,6 @@ class StudySpec:
             "sweep": [{"name": a.name, "values": list(a.values)} for a in self.sweep],
             "trials": self.trials,
         }
-
-    @classmethod
-    def from_json(cls, data: dict[str, Any]) -> StudySpec:
-        return cls(
-            n=int(data["n"]),
-            seed=int(data["seed"]),
-            tasks=tuple(data["tasks"]),
-            controllers=tuple(data["controllers"]),
-            sweep=tuple(
-                SweepAxis(a["name"], tuple(float(v) for v in a["values"])) for a in data["sweep"]
-            ),
-            trials=data.get("trials"),
-        )
 
 
 def _known_task(task: str) -> bool:
@@ -411,7 +398,7 @@ def _local(jobs_: Iterable[ProtocolJob], workers: int) -> Generator[Rows, None, 
     pool = ProcessPoolExecutor(max_workers=workers)
     finished_all = False
     try:
-        running: set[Future[list[dict[str, Any]]]] = set()
+        running: set[Future[Rows]] = set()
         for job in itertools.islice(it, 2 * workers):
             running.add(pool.submit(run_one, job))
         while running:
@@ -501,6 +488,7 @@ def _run_on_node(job: ProtocolJob) -> tuple[str, list[dict[str, Any]]]:
 # -- the study ------------------------------------------------------------------------------------
 
 
+@functools.cache
 def population_fingerprint() -> str:
     """The sampler's version and its distribution's figures, hashed: two studies with the same
     fingerprint and seed have the same patients."""
@@ -518,8 +506,8 @@ def _versions(spec: StudySpec) -> dict[str, Any]:
 
 
 def prepare(spec: StudySpec, out: Path, *, resume: bool) -> None:
-    """Check the study and DIR; write ``study.json`` and ``patients.parquet`` for a new study."""
-    spec.check()
+    """Check DIR against the (checked) study; write ``study.json`` and ``patients.parquet`` for
+    a new one."""
     study_file = out / STUDY_FILE
     asked = {"spec": spec.to_json(), **_versions(spec)}
     if study_file.exists():
@@ -539,7 +527,6 @@ def prepare(spec: StudySpec, out: Path, *, resume: bool) -> None:
         return
     if any(p.name != LOCK_FILE for p in out.iterdir()):
         raise StudyError(f"{out} is not empty and holds no study; give an empty or new --out")
-    out.mkdir(parents=True, exist_ok=True)
     members = population(spec.n, spec.seed)
     rows = [{"index": i, "level": m.level, **m.patient.to_dict()} for i, m in enumerate(members)]
     pq.write_table(pa.Table.from_pylist(rows), out / PATIENTS_FILE, compression="zstd")
@@ -592,7 +579,6 @@ def run_study(
     save_every_s: float = FLUSH_SECONDS,
 ) -> RunStats:
     """Run (or resume) the study into ``out``; write the summary, report and figures at the end."""
-
     if not (math.isfinite(save_every_s) and 0.0 <= save_every_s <= 3600.0):
         raise StudyError(f"--save-every must be from 0 to 3600 s, got {save_every_s!r}")
     spec.check()  # before anything is written

@@ -84,8 +84,13 @@ class ProtocolFigures:
     alternates: bool
 
 
+def _finite(xs: Sequence[float | None]) -> np.ndarray:
+    """The finite values (a measure is None or NaN where a trial has none)."""
+    return np.asarray([x for x in xs if x is not None and math.isfinite(x)], dtype=float)
+
+
 def _nanmean(xs: Sequence[float]) -> float:
-    arr = np.asarray([x for x in xs if x is not None and math.isfinite(x)], dtype=float)
+    arr = _finite(xs)
     return float(arr.mean()) if arr.size else math.nan
 
 
@@ -136,7 +141,7 @@ def _figures(rows: list[dict[str, Any]], sweep: Sequence[str]) -> ProtocolFigure
 def mean_ci(values: Sequence[float], seed: int) -> tuple[float, float, float, int]:
     """(mean, low, high, n) of the finite values: a 95 % BCa bootstrap interval of the mean
     (percentile where BCa is undefined; the mean itself when every value is the same)."""
-    x = np.asarray([v for v in values if math.isfinite(v)], dtype=float)
+    x = _finite(values)
     if x.size == 0:
         return math.nan, math.nan, math.nan, 0
     m = float(x.mean())
@@ -159,7 +164,7 @@ def mean_ci(values: Sequence[float], seed: int) -> tuple[float, float, float, in
 
 
 def _dist(values: Sequence[float]) -> dict[str, float]:
-    x = np.asarray([v for v in values if math.isfinite(v)], dtype=float)
+    x = _finite(values)
     if not x.size:
         return {"n": 0}
     p10, p25, p50, p75, p90 = np.percentile(x, [10, 25, 50, 75, 90])
@@ -385,10 +390,14 @@ def _save(fig: Any, out: Path, name: str) -> str:
     return name
 
 
-def write_figures(spec: StudySpec, figs: list[ProtocolFigures], out: Path) -> list[str]:
+def write_figures(
+    spec: StudySpec, figs: list[ProtocolFigures], out: Path, summary: dict[str, Any]
+) -> list[str]:
+    """The figures; their intervals are the summary's own (no bootstrap is run twice)."""
     import matplotlib.pyplot as plt
 
     names = []
+    conditions = {(c["task"], c["controller"], c["sweep_point"]): c for c in summary["conditions"]}
     first_point = _labels(spec)[0]
     at = [f for f in figs if f.sweep_point == first_point]
     where = f" ({first_point})" if first_point else ""
@@ -422,16 +431,14 @@ def write_figures(spec: StudySpec, figs: list[ProtocolFigures], out: Path) -> li
     fig, axes = plt.subplots(1, len(tasks), figsize=(5.5 * len(tasks), 4), squeeze=False)
     for j, task in enumerate(tasks):
         ax = axes[0][j]
-        ft = [f for f in at if f.task == task]
         width = 0.8 / max(1, len(spec.controllers))
         for k, c in enumerate(spec.controllers):
             xs, ms, errs = [], [], []
+            by_rating = conditions[(task, c, first_point)]["alternating_fraction_by_rating"]
             for r in RATINGS:
-                m, lo, hi, n = mean_ci(
-                    [float(f.alternates) for f in ft if f.controller == c and f.rating == r],
-                    spec.seed,
-                )
-                if n:
+                d = by_rating[str(r)]
+                m, lo, hi = d["mean"], d["ci_low"], d["ci_high"]
+                if d["n"]:
                     xs.append(r - 0.4 + width * (k + 0.5))
                     ms.append(100 * m)
                     errs.append([100 * (m - lo), 100 * (hi - m)])
@@ -456,7 +463,7 @@ def write_figures(spec: StudySpec, figs: list[ProtocolFigures], out: Path) -> li
     names.append(_save(fig, out, "alternation.png"))
 
     if len(spec.controllers) > 1:
-        comps = _comparisons(spec, at)
+        comps = [c for c in summary["controller_comparison"] if c["sweep_point"] == first_point]
         fig, axes = plt.subplots(
             1,
             len(MEASURES),
@@ -492,7 +499,7 @@ def write_figures(spec: StudySpec, figs: list[ProtocolFigures], out: Path) -> li
         names.append(_save(fig, out, "controllers.png"))
 
     if spec.sweep:
-        effect = _sweep_effect(spec, figs)
+        effect = summary["sweep_effect"]
         fig, axes = plt.subplots(
             len(spec.sweep),
             len(MEASURES),
@@ -566,7 +573,7 @@ def write_report(spec: StudySpec, out: Path, stats: RunStats) -> dict[str, Any]:
     """Read the rows, write ``summary.json``, the figures and ``report.md``; return the summary."""
     figs = protocol_figures(out, [a.name for a in spec.sweep])
     summary = summarize(spec, figs, stats)
-    summary["figures"] = write_figures(spec, figs, out)
+    summary["figures"] = write_figures(spec, figs, out, summary)
     (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
     run = summary["run"]
     sweep = (

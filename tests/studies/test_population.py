@@ -95,7 +95,7 @@ def test_the_population_follows_table_7_and_its_documented_spread() -> None:
 def test_within_a_level_a_stronger_patient_is_also_faster() -> None:
     """The documented correlation of the strength and movement-time factors (-0.5), read back
     from patients at the scale's ends (level 0 or 3 exactly, where the clip puts many)."""
-    from backend.sim.cohort import CLASSES
+    from backend.sim.cohort import CLASSES, age_slowing
     from backend.sim.models.exoskeleton import holding_torque_nm
 
     members = [m for m in population(3000, seed=2) if m.level in (0.0, 3.0)]
@@ -103,7 +103,7 @@ def test_within_a_level_a_stronger_patient_is_also_faster() -> None:
     log_s, log_t = [], []
     for m in members:
         p, c = m.patient, CLASSES[int(m.level)]
-        slow = 1.0 + 0.2 * max(0.0, min(1.0, (p.age - 30) / 50))
+        slow = age_slowing(p.age)
         log_s.append(
             math.log(p.strength_nm / (c["strength"] * holding_torque_nm(p.weight_kg, p.height_m)))
         )
