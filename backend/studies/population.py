@@ -469,6 +469,11 @@ def _ray(
 
 
 def _import_ray() -> Any:
+    # Ray's "uv run" hook (on by default when a parent process is `uv run`, as in `make test`)
+    # would package this folder and start every worker through `uv run` again: workers that
+    # fail to start, and source uploaded to the cluster. The workers are the same venv's
+    # Python on every node (docs/operations.md); an operator may still set the variable to 1.
+    os.environ.setdefault("RAY_ENABLE_UV_RUN_RUNTIME_ENV", "0")
     try:
         import ray
     except ImportError:

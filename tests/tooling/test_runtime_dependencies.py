@@ -1,6 +1,8 @@
 """What the service imports is installed without the dev and native groups (the Docker image
 runs ``uv sync --frozen --no-default-groups``): every third-party import of backend/ maps to a
-distribution in ``uv export --no-default-groups``."""
+distribution in ``uv export --no-default-groups``. An optional extra's package (Ray, for the
+population study's cluster engine) may be imported only inside a function, so that the service
+imports and runs without it; a test of the study checks the message it gives when it is missing."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ import re
 import shutil
 import subprocess
 import sys
+from collections.abc import Iterator
 from importlib.metadata import packages_distributions
 from pathlib import Path
 
@@ -19,7 +22,7 @@ def _canon(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
-def test_backend_imports_only_runtime_dependencies() -> None:
+def _exported(*flags: str) -> set[str]:
     uv = shutil.which("uv")
     assert uv, "uv is missing (make test bootstraps it)"
     out = subprocess.run(
@@ -31,29 +34,47 @@ def test_backend_imports_only_runtime_dependencies() -> None:
             "--no-hashes",
             "--no-header",
             "--no-emit-project",
+            *flags,
         ],
         cwd=ROOT,
         capture_output=True,
         text=True,
         check=True,
     ).stdout
-    runtime = {_canon(line.split("==")[0]) for line in out.splitlines() if "==" in line}
+    return {_canon(line.split("==")[0]) for line in out.splitlines() if "==" in line}
+
+
+def _imports(tree: ast.Module) -> Iterator[tuple[str, bool]]:
+    """Every absolute import's top-level name, and whether it is inside a function."""
+    lazy: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            lazy.update(id(inner) for inner in ast.walk(node) if inner is not node)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module]
+        else:
+            continue
+        for name in names:
+            yield name.split(".")[0], id(node) in lazy
+
+
+def test_backend_imports_only_runtime_dependencies() -> None:
+    runtime = _exported()
+    with_extras = _exported("--all-extras")
+    assert "ray" in with_extras - runtime, "the ray extra is expected to add Ray"
     dists = packages_distributions()
     stdlib = sys.stdlib_module_names
     missing: dict[str, str] = {}
     for path in (ROOT / "backend").rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                names = [node.module]
-            for name in names:
-                top = name.split(".")[0]
-                if top in stdlib or top == "backend":
-                    continue
-                owners = {_canon(d) for d in dists.get(top, [])}
-                assert owners, f"{path}: imports {top}, which no installed distribution provides"
-                if not owners & runtime:
-                    missing[top] = str(path.relative_to(ROOT))
+        for top, in_function in _imports(ast.parse(path.read_text())):
+            if top in stdlib or top == "backend":
+                continue
+            owners = {_canon(d) for d in dists.get(top, [])}
+            assert owners, f"{path}: imports {top}, which no installed distribution provides"
+            if owners & runtime or (in_function and owners & with_extras):
+                continue
+            missing[top] = str(path.relative_to(ROOT))
     assert not missing, f"imported by the service but only in the dev group: {missing}"
