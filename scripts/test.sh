@@ -27,9 +27,20 @@ uv run --frozen ruff format --check .
 uv run --frozen mypy
 (cd frontend && npm run lint --silent)  # Biome: the dashboard's lint and format check
 
+# Two pytest workers (pytest-xdist) on a 2-core machine, or one a core: most tests wait on a
+# server, a browser or a real-time session, so the suite takes ~40 % of its serial time. A file's
+# tests stay on one worker (--dist loadfile: its module fixtures are made once; the Ray tests
+# share one machine-wide cluster file). Every test has its own database, data folder and ports.
+# PYTEST_WORKERS=0 runs the suite in one process.
+WORKERS="${PYTEST_WORKERS:-auto}"
+
 run_pytest() {
   set +e
-  uv run --frozen pytest "$@"
+  if [ "$WORKERS" = "0" ]; then
+    uv run --frozen pytest "$@"
+  else
+    uv run --frozen pytest -n "$WORKERS" --dist loadfile "$@"
+  fi
   local rc=$?
   set -e
   if [ "$rc" -eq 5 ]; then
