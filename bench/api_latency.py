@@ -14,7 +14,10 @@ on the same machine) for ``--seconds``, and the run reads from ``GET /metrics`` 
   one control period late (the loop's own count, before and after the load);
 - each device worker's memory (RSS, and PSS: its share of the pages it has in common with the
   fork server and the other workers) and the CPU share of the loops (the workers' CPU time over
-  the wall time), and the API process's own CPU share.
+  the wall time), and the API process's own CPU share;
+- what the load generator itself used of the same cores (Locust's CPU, ``load CPU``).
+  ``--client fast`` (default) loads with Locust's FastHttpUser, ``--client requests`` with the
+  requests-based HttpUser of the figures before 2026-12-18 (several times the CPU a request).
 
 Targets (issue 15), process runtime with 8 sessions: >= 99.9 % of pacing windows on time, API
 p99 <= 100 ms, no failed request. ``python -m bench.api_latency [--seconds 30]``; prints a table,
@@ -28,6 +31,7 @@ import contextlib
 import csv
 import json
 import os
+import resource
 import secrets
 import subprocess
 import sys
@@ -61,14 +65,21 @@ EE = ["S01", "S02", "S03", "S04"]
 http = httpx.Client(timeout=120.0)
 
 
-def locust(base: str, token: str, sessions: list[int], seconds: int, out: Path) -> dict[str, Any]:
+def locust(
+    base: str, token: str, sessions: list[int], seconds: int, out: Path, client: str
+) -> dict[str, Any]:
+    """Locust's figures of the run, and ``cpu_share``: what Locust itself used of the cores (of
+    one core, over the run; it runs on the same machine as the service)."""
     env = {
         **os.environ,
+        "BENCH_CLIENT": client,
         "BENCH_TOKEN": token,
         "BENCH_SESSIONS": ",".join(map(str, sessions)),
         "BENCH_RATE": str(RATE),
     }
     prefix = out / "locust"
+    used0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.monotonic()
     subprocess.run(
         [
             sys.executable,
@@ -95,6 +106,9 @@ def locust(base: str, token: str, sessions: list[int], seconds: int, out: Path) 
         check=True,
         capture_output=True,
     )
+    wall = time.monotonic() - t0
+    used1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    load_cpu = (used1.ru_utime + used1.ru_stime - used0.ru_utime - used0.ru_stime) / wall
     with open(f"{prefix}_stats.csv", newline="") as f:
         row = next(r for r in csv.DictReader(f) if r["Name"] == "/api/v1/sessions/{id}/trials")
     return {
@@ -104,6 +118,7 @@ def locust(base: str, token: str, sessions: list[int], seconds: int, out: Path) 
         "p50_ms": float(row["50%"]),
         "p99_ms": float(row["99%"]),
         "max_ms": float(row["Max Response Time"]),
+        "cpu_share": load_cpu,
     }
 
 
@@ -238,7 +253,7 @@ class Service(BenchService):
                 raise SystemExit(f"{self.runtime}: sessions did not stop")
             time.sleep(0.2)
 
-    def measure(self, n: int, seconds: int, out: Path) -> Case:
+    def measure(self, n: int, seconds: int, out: Path, client: str) -> Case:
         ids = self.start_sessions(n)
         time.sleep(2.0 if n else 0.0)  # the loops are paced from here on
         pid = self.server.proc.pid
@@ -246,7 +261,7 @@ class Service(BenchService):
         before, cpu0 = pacing(self.base), cpu_s(pid)
         wcpu0 = {w: cpu_s(w) for w in wk}
         t0 = time.monotonic()
-        api = locust(self.base, self.token, ids or [self.done], seconds, out)
+        api = locust(self.base, self.token, ids or [self.done], seconds, out, client)
         wall = time.monotonic() - t0
         after, cpu1 = pacing(self.base), cpu_s(pid)
         wcpu1 = {w: cpu_s(w) for w in wk}
@@ -296,6 +311,12 @@ def main(argv: list[str] | None = None) -> int:
         help="run each server on a fresh PostgreSQL database made with this admin URL "
         "(default: a SQLite file each)",
     )
+    ap.add_argument(
+        "--client",
+        choices=("fast", "requests"),
+        default="fast",
+        help="Locust's user class: FastHttpUser (default) or the requests-based HttpUser",
+    )
     args = ap.parse_args(argv)
     out = HERE / "out"
     out.mkdir(exist_ok=True)
@@ -312,7 +333,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             for n in LOADS:
                 for runtime in RUNTIMES:
-                    cases.append(services[runtime].measure(n, args.seconds, out))
+                    cases.append(services[runtime].measure(n, args.seconds, out, args.client))
                     c = cases[-1]
                     print(f"  measured {runtime}, {n} sessions: p99 {c.api['p99_ms']:.0f} ms, "
                           f"{100 * c.on_time:.2f} % on time", file=sys.stderr)  # fmt: skip
@@ -322,16 +343,17 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "seconds": args.seconds,
         "database": "postgresql" if args.postgres else "sqlite",
+        "client": args.client,
         "target_rate_per_s": USERS * RATE,
         "cpus": os.cpu_count(),
         "cases": [asdict(c) for c in cases],
     }
     (out / "api_latency.json").write_text(json.dumps(result, indent=2))
     print(f"GET /sessions/{{id}}/trials at {USERS * RATE:.0f} req/s, {args.seconds} s each, "
-          f"{os.cpu_count()} CPUs; pacing windows of 5 ms")  # fmt: skip
+          f"{os.cpu_count()} CPUs; 5 ms pacing windows; Locust's {args.client} client")  # fmt: skip
     print(f"{'runtime':8} {'sessions':>8} {'req/s':>6} {'p50 ms':>7} {'p99 ms':>7} "
           f"{'max ms':>7} {'failed':>6} {'on time %':>10} {'worst %':>8} {'lag ms':>7} "
-          f"{'API CPU':>8} {'loops CPU':>9} {'worker RSS/PSS MB':>18}")  # fmt: skip
+          f"{'API CPU':>8} {'loops CPU':>9} {'load CPU':>8} {'worker RSS/PSS MB':>18}")  # fmt: skip
     for c in cases:
         a = c.api
         loops = f"{100 * c.loop_cpu_share:8.1f}%" if c.loop_cpu_share is not None else f"{'-':>9}"
@@ -340,7 +362,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{c.runtime:8} {c.sessions:8d} {a['rate_per_s']:6.1f} {a['p50_ms']:7.1f} "
             f"{a['p99_ms']:7.1f} {a['max_ms']:7.1f} {a['failures']:6d} "
             f"{100 * c.on_time:10.3f} {100 * c.worst_session_on_time:8.3f} "
-            f"{c.worst_lag_ms:7.1f} {100 * c.api_cpu_share:7.1f}% {loops} {mem:>18}"
+            f"{c.worst_lag_ms:7.1f} {100 * c.api_cpu_share:7.1f}% {loops} "
+            f"{100 * a['cpu_share']:7.1f}% {mem:>18}"
         )
     target = next(c for c in cases if c.runtime == "process" and c.sessions == max(LOADS))
     ok = (
