@@ -25,7 +25,7 @@ import numpy as np
 from scipy.stats import bootstrap
 
 from backend.studies.common import md_table
-from backend.studies.seed1 import alternates
+from backend.studies.seed1 import ALTERNATION_STEP, ALTERNATION_SWINGS, alternates
 
 if TYPE_CHECKING:
     from backend.studies.population import RunStats, StudySpec
@@ -81,7 +81,9 @@ class ProtocolFigures:
     torque_nm: float
     completed_share: float
     mean_time_s: float
-    alternates: bool
+    #: 1.0 / 0.0: the assisted trials alternate fail / complete or not; NaN: too few assisted
+    #: trials to tell (fewer than ALTERNATION_SWINGS + 1), so the patient is not counted
+    alternates: float
 
 
 def _finite(xs: Sequence[float | None]) -> np.ndarray:
@@ -134,7 +136,11 @@ def _figures(rows: list[dict[str, Any]], sweep: Sequence[str]) -> ProtocolFigure
         torque_nm=_nanmean([r["mean_torque_nm"] for r in assisted]),
         completed_share=_nanmean([float(r["completed"]) for r in assisted]),
         mean_time_s=_nanmean([r["completion_time_s"] for r in done]),
-        alternates=alternates([r["fa"] for r in assisted]),
+        alternates=(
+            float(alternates([r["fa"] for r in assisted]))
+            if len(assisted) > ALTERNATION_SWINGS
+            else math.nan
+        ),
     )
 
 
@@ -217,9 +223,9 @@ def summarize(spec: StudySpec, figs: list[ProtocolFigures], stats: RunStats) -> 
                     str(r): _dist([f.torque_pct for f in fs if f.rating == r]) for r in RATINGS
                 },
                 **{name: _ci_dict([getattr(f, name) for f in fs], seed) for name, _ in MEASURES},
-                "alternating_fraction": _ci_dict([float(f.alternates) for f in fs], seed),
+                "alternating_fraction": _ci_dict([f.alternates for f in fs], seed),
                 "alternating_fraction_by_rating": {
-                    str(r): _ci_dict([float(f.alternates) for f in fs if f.rating == r], seed)
+                    str(r): _ci_dict([f.alternates for f in fs if f.rating == r], seed)
                     for r in RATINGS
                 },
             }
@@ -328,7 +334,9 @@ def _boxes(
     figs: list[ProtocolFigures],
     controllers: Sequence[str],
     value: Callable[[ProtocolFigures], float],
-) -> None:
+) -> bool:
+    """Box plots by rating, a box a controller; False when there was nothing to draw."""
+    drawn = False
     width = 0.8 / max(1, len(controllers))
     for k, c in enumerate(controllers):
         data = [
@@ -343,6 +351,7 @@ def _boxes(
         keep = [(p, d) for p, d in zip(pos, data, strict=True) if d]
         if not keep:
             continue
+        drawn = True
         bp = ax.boxplot(
             [d for _, d in keep],
             positions=[p for p, _ in keep],
@@ -356,6 +365,19 @@ def _boxes(
         ax.plot([], [], color=f"C{k}", lw=6, alpha=0.6, label=controller_words(figs[0].task, c))
     ax.set_xticks(list(RATINGS))
     ax.set_xlabel("reference rating (0 = severe ... 3 = mild)")
+    return drawn
+
+
+def _say_empty(ax: Any, spec: StudySpec, why: str = "no assisted trials in this study") -> None:
+    """An empty panel says why instead of showing blank axes."""
+    if spec.trials == 1:
+        why += "\n(--trials 1: each protocol is only its unassisted first trial)"
+    ax.text(0.5, 0.5, why, transform=ax.transAxes, ha="center", va="center", color="0.3")
+
+
+def _legend(ax: Any, loc: str, fontsize: int = 8) -> None:
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc=loc, fontsize=fontsize)
 
 
 def task_words(task: str) -> str:
@@ -408,24 +430,28 @@ def write_figures(
         ft = [f for f in at if f.task == task]
         _boxes(axes[0][j], ft, spec.controllers[:1], lambda f: f.eval_fa)
         axes[0][j].set_title(f"{task_words(task)}: unassisted first trial")
-        _boxes(axes[1][j], ft, spec.controllers, lambda f: f.mean_fa)
+        if not _boxes(axes[1][j], ft, spec.controllers, lambda f: f.mean_fa):
+            _say_empty(axes[1][j], spec)
         axes[1][j].set_title(f"{task_words(task)}: assisted trials{where}")
         for ax in (axes[0][j], axes[1][j]):
             ax.set_ylabel("functional ability (0-4)")
             ax.set_ylim(-0.1, 4.1)
             ax.grid(axis="y", alpha=0.3)
-        axes[1][j].legend(loc="upper left", fontsize=8)
+        _legend(axes[1][j], "upper left")
     names.append(_save(fig, out, "fa_by_rating.png"))
 
     fig, axes = plt.subplots(1, len(tasks), figsize=(5.5 * len(tasks), 4), squeeze=False)
     for j, task in enumerate(tasks):
         ax = axes[0][j]
-        _boxes(ax, [f for f in at if f.task == task], spec.controllers, lambda f: f.torque_pct)
+        if not _boxes(
+            ax, [f for f in at if f.task == task], spec.controllers, lambda f: f.torque_pct
+        ):
+            _say_empty(ax, spec)
         ax.set_title(f"{task_words(task)}: assistance given{where}")
         ax.set_ylabel("mean assistance while helping (% of the maximum)")
         ax.set_ylim(0, 105)
         ax.grid(axis="y", alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
+        _legend(ax, "upper right")
     names.append(_save(fig, out, "assistance_by_rating.png"))
 
     fig, axes = plt.subplots(1, len(tasks), figsize=(5.5 * len(tasks), 4), squeeze=False)
@@ -459,7 +485,11 @@ def write_figures(
         ax.set_ylim(0, 100)
         ax.set_title(f"{task_words(task)}{where}")
         ax.grid(axis="y", alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
+        if not ax.get_legend_handles_labels()[0]:
+            _say_empty(
+                ax, spec, f"no patient with {ALTERNATION_SWINGS + 1} or more assisted trials"
+            )
+        _legend(ax, "upper right")
     names.append(_save(fig, out, "alternation.png"))
 
     if len(spec.controllers) > 1:
@@ -672,8 +702,9 @@ def write_report(spec: StudySpec, out: Path, stats: RunStats) -> dict[str, Any]:
         "## Patients who alternate fail / complete",
         "",
         "Seed 1's severe patients alternated between a failed and a completed trial; here a "
-        "patient alternates when the FA of consecutive assisted trials changes by more than 1.0 "
-        "at least twice.",
+        f"patient alternates when the FA of consecutive assisted trials changes by more than "
+        f"{ALTERNATION_STEP:g} at least {ALTERNATION_SWINGS} times; a patient with fewer than "
+        f"{ALTERNATION_SWINGS + 1} assisted trials is not counted.",
         "",
         md_table(
             ("task", "controller", "sweep", *(f"rating {r} %" for r in RATINGS)),

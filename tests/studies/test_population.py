@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -406,3 +407,55 @@ def test_one_run_at_a_time_writes_into_a_study_and_a_file_is_no_folder(tmp_path:
     (tmp_path / "file").write_text("x")
     r = _cli(*SMALL, "--out", str(tmp_path / "file"), "--quiet")
     assert r.returncode == 2 and "not a folder" in r.stderr
+
+
+def _protocol_rows(kinds_fa: list[tuple[str, float]]) -> list[dict[str, Any]]:
+    return [
+        {
+            "index": i,
+            "kind": kind,
+            "fa": fa,
+            "completed": fa >= 2.0,
+            "completion_time_s": 5.0,
+            "torque_pct": 40.0,
+            "mean_torque_nm": 1.0,
+            "patient_index": 1,
+            "rating": 0,
+            "level": 0.2,
+            "task": "table_to_mouth",
+            "controller": "fasf_aan",
+            "sweep_point": "",
+            "protocol_status": "completed",
+        }
+        for i, (kind, fa) in enumerate(kinds_fa, start=1)
+    ]
+
+
+def test_alternation_counts_only_patients_with_enough_assisted_trials_to_show_it() -> None:
+    from backend.studies.population_report import _figures
+
+    swing = [("evaluation", 0.0), ("assisted", 0.0), ("assisted", 3.0), ("assisted", 0.0)]
+    steady = [("evaluation", 0.0), ("assisted", 2.0), ("assisted", 2.1), ("assisted", 2.0)]
+    assert _figures(_protocol_rows(swing), ()).alternates == 1.0
+    assert _figures(_protocol_rows(steady), ()).alternates == 0.0
+    # one or two assisted trials cannot swing twice: not counted (was counted as "no")
+    for short in (swing[:1], swing[:2], swing[:3]):
+        assert math.isnan(_figures(_protocol_rows(short), ()).alternates)
+
+
+def test_a_study_of_one_trial_a_protocol_says_it_has_no_assisted_trials(tmp_path: Path) -> None:
+    out = tmp_path / "one"
+    r = _cli(
+        *("--n", "2", "--trials", "1", "--tasks", "table_to_mouth", "--controllers", "fasf_aan"),
+        *("--seed", "1", "--out", str(out), "--quiet"),
+    )
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    cond = summary["conditions"][0]
+    assert cond["alternating_fraction"]["n"] == 0 and cond["alternating_fraction"]["mean"] is None
+    assert all(d["n"] == 0 for d in cond["alternating_fraction_by_rating"].values())
+    assert sum(d["n"] for d in cond["evaluation_fa_by_rating"].values()) == 2
+    report = (out / "report.md").read_text()
+    assert "is not counted" in report
+    for fig in summary["figures"]:
+        assert (out / fig).stat().st_size > 5000
