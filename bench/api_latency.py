@@ -17,7 +17,7 @@ on the same machine) for ``--seconds``, and the run reads from ``GET /metrics`` 
   the wall time), and the API process's own CPU share;
 - what the load generator itself used of the same cores (Locust's CPU, ``load CPU``).
   ``--client fast`` (default) loads with Locust's FastHttpUser, ``--client requests`` with the
-  requests-based HttpUser of the figures before 2026-12-18 (several times the CPU a request).
+  requests-based HttpUser of the figures before 2026-12-18 (~1.5x the CPU a request).
 
 Targets (issue 15), process runtime with 8 sessions: >= 99.9 % of pacing windows on time, API
 p99 <= 100 ms, no failed request. ``python -m bench.api_latency [--seconds 30]``; prints a table,

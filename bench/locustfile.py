@@ -2,7 +2,7 @@
 
 Environment: ``BENCH_TOKEN`` (bearer), ``BENCH_SESSIONS`` (comma-separated ids), ``BENCH_RATE``
 (requests per second per user), ``BENCH_CLIENT``: ``fast`` (Locust's FastHttpUser, the
-default: geventhttpclient, a few times less CPU a request) or ``requests`` (HttpUser, as the
+default: geventhttpclient, about 1.5x less CPU a request here) or ``requests`` (HttpUser, as the
 figures before 2026-12-18 were made). The load runs on the same cores as the service, so what
 the load generator costs is taken from the service: bench/api_latency.py reports it.
 """

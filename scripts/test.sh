@@ -31,17 +31,26 @@ uv run --frozen mypy
 # server, a browser or a real-time session, so the suite takes ~40 % of its serial time. A file's
 # tests stay on one worker (--dist loadfile: its module fixtures are made once; the Ray tests
 # share one machine-wide cluster file). Every test has its own database, data folder and ports.
-# PYTEST_WORKERS=0 runs the suite in one process.
+# The tests that assert a wall-clock bound (marker "timing": e-stop latency, the watchdogs,
+# pacing, equal log-in times) then run alone, in one process, as they would on a quiet machine.
+# PYTEST_WORKERS=0 runs the whole suite in one process, in one pass.
 WORKERS="${PYTEST_WORKERS:-auto}"
 
 run_pytest() {
   set +e
   if [ "$WORKERS" = "0" ]; then
     uv run --frozen pytest "$@"
+    local rc=$?
   else
-    uv run --frozen pytest -n "$WORKERS" --dist loadfile "$@"
+    uv run --frozen pytest -n "$WORKERS" --dist loadfile -m "not timing" "$@"
+    local rc=$?
+    uv run --frozen pytest -m timing "$@"
+    local rc_timing=$?
+    # "no tests collected" (5) in one pass is fine when the other ran tests
+    if [ "$rc" -eq 5 ] && [ "$rc_timing" -ne 5 ]; then rc=$rc_timing
+    elif [ "$rc" -eq 0 ] && [ "$rc_timing" -ne 5 ]; then rc=$rc_timing
+    fi
   fi
-  local rc=$?
   set -e
   if [ "$rc" -eq 5 ]; then
     echo "pytest collected no tests: failing" >&2

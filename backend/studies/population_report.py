@@ -4,7 +4,8 @@ Per protocol (a patient on a task with a controller at a sweep point): the evalu
 unassisted first trial), the mean FA and mean assistance (% of the maximum) of the assisted
 trials, the share of them completed, their mean completion time, and whether the series of
 assisted trials alternates fail / complete (seed 1's severe pattern, the same rule as the seed-1
-study: an FA change of more than 1.0 between consecutive trials, at least twice).
+study: an FA change of more than 1.0 between consecutive trials, at least twice; a protocol with
+fewer than 3 assisted trials cannot show it and is not counted).
 
 Confidence intervals are 95 % bootstrap intervals (BCa, 2,000 resamples of the patients, seeded
 by the study's seed). A controller is compared with another by the paired difference per patient

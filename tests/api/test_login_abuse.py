@@ -313,6 +313,7 @@ def timing_client(database_url: str, tmp_path: Path) -> Iterator[TestClient]:
         yield c
 
 
+@pytest.mark.timing
 def test_unknown_inactive_and_known_accounts_take_the_same_time(timing_client: TestClient) -> None:
     c = timing_client
     cases = {

@@ -187,6 +187,7 @@ def figures(xs: list[float]) -> str:
     return f"median {statistics.median(xs):.1f} ms, max {max(xs):.1f} ms (n={len(xs)})"
 
 
+@pytest.mark.timing
 @pytest.mark.both_databases
 def test_e_stop_latency_in_the_browser_and_at_the_api(
     page: Page, server: Server, patient: dict[str, Any], request: pytest.FixtureRequest

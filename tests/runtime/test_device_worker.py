@@ -189,6 +189,7 @@ def replay(session: dict[str, Any], until_s: float) -> dict[int, dict[str, np.nd
     return {i: {k: np.concatenate([b[k] for b in bs]) for k in bs[0]} for i, bs in got.items()}
 
 
+@pytest.mark.timing
 def test_kill_9_of_the_api_spools_the_unstored_samples_and_the_restart_imports_them(
     served: Served,
 ) -> None:
@@ -279,6 +280,7 @@ def one_worker_running(served: Served) -> Iterator[tuple[Server, dict[str, str],
         server.stop()
 
 
+@pytest.mark.timing
 @pytest.mark.parametrize(
     ("how", "words"),
     [
@@ -313,6 +315,7 @@ def test_a_worker_that_dies_or_hangs_fails_its_session_in_words_and_frees_the_un
         assert _wait(server, h, nxt["id"], {"completed", "failed"})["status"] == "completed"
 
 
+@pytest.mark.timing
 def test_a_hung_api_sigstop_makes_the_worker_hold_spool_and_exit_and_nothing_is_lost(
     served: Served,
 ) -> None:

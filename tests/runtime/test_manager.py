@@ -288,6 +288,7 @@ def test_recover_marks_running_sessions_interrupted(factory: sessionmaker[OrmSes
     assert status(factory, sid)[0] == "interrupted"
 
 
+@pytest.mark.timing
 def test_speed_and_pacer() -> None:
     assert speed_factor("realtime") == 1.0
     assert speed_factor("as_fast_as_possible") is None

@@ -86,6 +86,7 @@ def test_nothing_holds_a_loop_once_the_e_stop_is_seen() -> None:
     assert pacer.estop_zeroed_at is not None
 
 
+@pytest.mark.timing
 def test_a_slow_speed_reads_the_e_stop_between_slices_of_its_sleep() -> None:
     flag, word = StopFlag(), SharedEstop()
     pacer = Pacer(0.1, flag, word)  # a 5 ms window lasts 50 ms of wall time

@@ -456,6 +456,8 @@ def test_a_study_of_one_trial_a_protocol_says_it_has_no_assisted_trials(tmp_path
     assert all(d["n"] == 0 for d in cond["alternating_fraction_by_rating"].values())
     assert sum(d["n"] for d in cond["evaluation_fa_by_rating"].values()) == 2
     report = (out / "report.md").read_text()
-    assert "is not counted" in report
+    alternation = report.split("## Patients who alternate")[1]
+    row = next(line for line in alternation.splitlines() if line.startswith("| Table to mouth"))
+    assert [c.strip() for c in row.strip("|").split("|")][3:] == ["-"] * 4  # ratings 0-3
     for fig in summary["figures"]:
         assert (out / fig).stat().st_size > 5000

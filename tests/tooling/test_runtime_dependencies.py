@@ -1,8 +1,10 @@
 """What the service imports is installed without the dev and native groups (the Docker image
 runs ``uv sync --frozen --no-default-groups``): every third-party import of backend/ maps to a
-distribution in ``uv export --no-default-groups``. An optional extra's package (Ray, for the
-population study's cluster engine) may be imported only inside a function, so that the service
-imports and runs without it; a test of the study checks the message it gives when it is missing."""
+distribution in ``uv export --no-default-groups``. A package an optional extra names (Ray, for
+the population study's cluster engine; not the packages it pulls in) may be imported only inside
+a function, so that the service imports and runs without it; a test of the study checks the
+message it gives when it is missing. (The check itself reads the installed distributions: it
+runs where ``make test`` installed the extra.)"""
 
 from __future__ import annotations
 
@@ -11,9 +13,12 @@ import re
 import shutil
 import subprocess
 import sys
+import tomllib
 from collections.abc import Iterator
 from importlib.metadata import packages_distributions
 from pathlib import Path
+
+from packaging.requirements import Requirement
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -61,10 +66,21 @@ def _imports(tree: ast.Module) -> Iterator[tuple[str, bool]]:
             yield name.split(".")[0], id(node) in lazy
 
 
+def _extras() -> set[str]:
+    """The distributions the project's optional extras name themselves (not what they pull
+    in: Ray's own dependencies are no licence to import them)."""
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    return {
+        _canon(Requirement(spec).name)
+        for specs in project.get("optional-dependencies", {}).values()
+        for spec in specs
+    }
+
+
 def test_backend_imports_only_runtime_dependencies() -> None:
     runtime = _exported()
-    with_extras = _exported("--all-extras")
-    assert "ray" in with_extras - runtime, "the ray extra is expected to add Ray"
+    extras = _extras()
+    assert "ray" in extras - runtime, "the ray extra is expected to add Ray"
     dists = packages_distributions()
     stdlib = sys.stdlib_module_names
     missing: dict[str, str] = {}
@@ -74,7 +90,7 @@ def test_backend_imports_only_runtime_dependencies() -> None:
                 continue
             owners = {_canon(d) for d in dists.get(top, [])}
             assert owners, f"{path}: imports {top}, which no installed distribution provides"
-            if owners & runtime or (in_function and owners & with_extras):
+            if owners & runtime or (in_function and owners & extras):
                 continue
             missing[top] = str(path.relative_to(ROOT))
     assert not missing, f"imported by the service but only in the dev group: {missing}"
