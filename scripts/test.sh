@@ -47,9 +47,7 @@ run_pytest() {
     uv run --frozen pytest -m timing "$@"
     local rc_timing=$?
     # "no tests collected" (5) in one pass is fine when the other ran tests
-    if [ "$rc" -eq 5 ] && [ "$rc_timing" -ne 5 ]; then rc=$rc_timing
-    elif [ "$rc" -eq 0 ] && [ "$rc_timing" -ne 5 ]; then rc=$rc_timing
-    fi
+    if { [ "$rc" -eq 0 ] || [ "$rc" -eq 5 ]; } && [ "$rc_timing" -ne 5 ]; then rc=$rc_timing; fi
   fi
   set -e
   if [ "$rc" -eq 5 ]; then

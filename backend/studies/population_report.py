@@ -28,6 +28,10 @@ from scipy.stats import bootstrap
 from backend.studies.common import md_table
 from backend.studies.seed1 import ALTERNATION_STEP, ALTERNATION_SWINGS, alternates
 
+#: the fewest assisted trials whose FA can swing ALTERNATION_SWINGS times; a protocol with fewer
+#: cannot show the pattern and is not counted in the alternating fraction
+MIN_ASSISTED_TO_ALTERNATE = ALTERNATION_SWINGS + 1
+
 if TYPE_CHECKING:
     from backend.studies.population import RunStats, StudySpec
 
@@ -83,7 +87,7 @@ class ProtocolFigures:
     completed_share: float
     mean_time_s: float
     #: 1.0 / 0.0: the assisted trials alternate fail / complete or not; NaN: too few assisted
-    #: trials to tell (fewer than ALTERNATION_SWINGS + 1), so the patient is not counted
+    #: trials to tell (fewer than MIN_ASSISTED_TO_ALTERNATE), so the patient is not counted
     alternates: float
 
 
@@ -139,7 +143,7 @@ def _figures(rows: list[dict[str, Any]], sweep: Sequence[str]) -> ProtocolFigure
         mean_time_s=_nanmean([r["completion_time_s"] for r in done]),
         alternates=(
             float(alternates([r["fa"] for r in assisted]))
-            if len(assisted) > ALTERNATION_SWINGS
+            if len(assisted) >= MIN_ASSISTED_TO_ALTERNATE
             else math.nan
         ),
     )
@@ -488,7 +492,7 @@ def write_figures(
         ax.grid(axis="y", alpha=0.3)
         if not ax.get_legend_handles_labels()[0]:
             _say_empty(
-                ax, spec, f"no patient with {ALTERNATION_SWINGS + 1} or more assisted trials"
+                ax, spec, f"no patient with {MIN_ASSISTED_TO_ALTERNATE} or more assisted trials"
             )
         _legend(ax, "upper right")
     names.append(_save(fig, out, "alternation.png"))
@@ -705,7 +709,7 @@ def write_report(spec: StudySpec, out: Path, stats: RunStats) -> dict[str, Any]:
         "Seed 1's severe patients alternated between a failed and a completed trial; here a "
         f"patient alternates when the FA of consecutive assisted trials changes by more than "
         f"{ALTERNATION_STEP:g} at least {ALTERNATION_SWINGS} times; a patient with fewer than "
-        f"{ALTERNATION_SWINGS + 1} assisted trials is not counted.",
+        f"{MIN_ASSISTED_TO_ALTERNATE} assisted trials is not counted.",
         "",
         md_table(
             ("task", "controller", "sweep", *(f"rating {r} %" for r in RATINGS)),

@@ -27,7 +27,8 @@ def _canon(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
-def _exported(*flags: str) -> set[str]:
+def _runtime() -> set[str]:
+    """The distributions the service is installed with (no dev or native group, no extra)."""
     uv = shutil.which("uv")
     assert uv, "uv is missing (make test bootstraps it)"
     out = subprocess.run(
@@ -39,7 +40,6 @@ def _exported(*flags: str) -> set[str]:
             "--no-hashes",
             "--no-header",
             "--no-emit-project",
-            *flags,
         ],
         cwd=ROOT,
         capture_output=True,
@@ -78,7 +78,7 @@ def _extras() -> set[str]:
 
 
 def test_backend_imports_only_runtime_dependencies() -> None:
-    runtime = _exported()
+    runtime = _runtime()
     extras = _extras()
     assert "ray" in extras - runtime, "the ray extra is expected to add Ray"
     dists = packages_distributions()
