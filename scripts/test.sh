@@ -59,7 +59,8 @@ run_pytest() {
 
 run_pytest "$@"
 # the controllers and the safety envelope (property tests included) once more as Python: the
-# loop runs so whenever the compiled build is missing or stale
+# loop runs so whenever the compiled build is missing or stale. In one process, in one pass:
+# these ~150 tests take seconds, less than starting the workers and a second pass would
 if [ "$#" -eq 0 ]; then
-  REACHASSIST_NATIVE=0 REACHASSIST_REQUIRE_NATIVE=0 run_pytest -q tests/controller tests/safety
+  WORKERS=0 REACHASSIST_NATIVE=0 REACHASSIST_REQUIRE_NATIVE=0 run_pytest -q tests/controller tests/safety
 fi

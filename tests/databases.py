@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sqlite3
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -36,6 +37,32 @@ def fresh_database(kind: str, tmp_path: Path) -> Iterator[str]:
         with admin.connect() as conn:
             conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
         admin.dispose()
+
+
+_MIGRATED: dict[str, Path] = {}
+
+
+def migrated_sqlite(url: str, cache: Path) -> None:
+    """Make the (absent or empty) SQLite file of ``url`` a copy of a database migrated to head.
+    The template is migrated once per test process, under ``cache``, and copied with SQLite's
+    backup API: ~5 ms instead of the ~0.35 s of running the migrations. The app still runs
+    ``upgrade_database`` at start-up, which finds nothing to do. PostgreSQL gains nothing from
+    a template database here (copying one took as long as migrating), so it migrates."""
+    from backend.core.config import Settings
+    from backend.core.db import upgrade_database
+
+    target = make_url(url).database
+    assert url.startswith("sqlite") and target, url
+    if "template" not in _MIGRATED:
+        template = cache / "migrated-template.db"
+        upgrade_database(Settings(DATABASE_URL=f"sqlite:///{template}", DATA_DIR=cache))
+        _MIGRATED["template"] = template
+    src, dst = sqlite3.connect(_MIGRATED["template"]), sqlite3.connect(target)
+    try:
+        src.backup(dst)
+    finally:
+        dst.close()
+        src.close()
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])

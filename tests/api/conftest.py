@@ -3,24 +3,38 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from functools import cache
 from pathlib import Path
+from unittest import mock
 
 import pytest
 from fastapi.testclient import TestClient
 
+from backend.core import security
 from backend.core.config import Settings
 from backend.main import create_app
 from backend.services.users import create_user
 from tests.api.helpers import PASSWORD, PATIENT, SECRET
+from tests.databases import migrated_sqlite
 
 #: settings every in-process test app shares (none today: the live view needs no ports)
 TEST_SETTINGS: dict[str, object] = {}
 
 
+@cache
+def _hash_of(password: str) -> str:
+    """One real argon2id hash of each fixture password for the whole test process: the two
+    users of every test's app are made with it instead of hashing twice more (~0.3 s a test
+    here). Logging in verifies it for real; a password a test sets is hashed for real."""
+    return security.hash_password(password)
+
+
 @pytest.fixture
 def ctx(
-    database_url: str, tmp_path: Path
+    database_url: str, tmp_path: Path, tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[tuple[TestClient, dict[str, dict[str, str]], int]]:
+    if database_url.startswith("sqlite"):
+        migrated_sqlite(database_url, tmp_path_factory.getbasetemp())
     app = create_app(
         Settings(
             DATABASE_URL=database_url,
@@ -30,7 +44,10 @@ def ctx(
         )
     )
     with TestClient(app) as c:
-        with app.state.sessionmaker() as db:
+        with (
+            app.state.sessionmaker() as db,
+            mock.patch("backend.services.users.hash_password", _hash_of),
+        ):
             for email in ("t1@c.example", "t2@c.example"):
                 create_user(db, email, PASSWORD, "therapist")
             db.commit()

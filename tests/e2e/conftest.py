@@ -33,8 +33,8 @@ ARGS = [
 
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
     """Every browser test runs against the embedded SQLite database (what ``make run`` serves);
-    those marked ``both_databases`` (a whole session from the form to its results, the live
-    view, the e-stop's path) against PostgreSQL too. What differs between the databases below
+    those marked ``both_databases`` (a whole session from the form to its results, the
+    e-stop's path) against PostgreSQL too. What differs between the databases below
     the API is tested on both by the API, DB and runtime suites."""
     if "server" in metafunc.fixturenames:
         both = metafunc.definition.get_closest_marker("both_databases") is not None

@@ -549,7 +549,9 @@ def _open_from_the_patients_list(page: Page, sid: int) -> dict[str, float]:
     return {k: v - t_open for k, v in opened.items()}
 
 
-@pytest.mark.both_databases
+# SQLite only: the viewer reads the session's recording, not the database, and the e-stop's
+# path on PostgreSQL is test_estop's (the banner, Ctrl+Shift+E, the latency); on both this test
+# alone took ~200 s of CI
 def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     page: Page, server: Server
 ) -> None:
