@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from contextlib import contextmanager
 from functools import cache
 from pathlib import Path
 from unittest import mock
@@ -29,17 +30,21 @@ def _hash_of(password: str) -> str:
     return security.hash_password(password)
 
 
-@pytest.fixture
-def ctx(
-    database_url: str, tmp_path: Path, tmp_path_factory: pytest.TempPathFactory
-) -> Iterator[tuple[TestClient, dict[str, dict[str, str]], int]]:
+Ctx = tuple[TestClient, dict[str, dict[str, str]], int]
+
+
+@contextmanager
+def app_context(database_url: str, data_dir: Path, cache: Path) -> Iterator[Ctx]:
+    """The real app on ``database_url`` (an empty database), with two therapists signed in
+    (``t1``, ``t2``) and one patient of the first. ``cache``: where the migrated SQLite
+    template of this test process lives."""
     if database_url.startswith("sqlite"):
-        migrated_sqlite(database_url, tmp_path_factory.getbasetemp())
+        migrated_sqlite(database_url, cache)
     app = create_app(
         Settings(
             DATABASE_URL=database_url,
             SECRET_KEY=SECRET,
-            DATA_DIR=tmp_path,
+            DATA_DIR=data_dir,
             **TEST_SETTINGS,  # type: ignore[arg-type]
         )
     )
@@ -60,3 +65,11 @@ def ctx(
             h[name] = {"Authorization": f"Bearer {tok.json()['access_token']}"}
         pid = c.post("/api/v1/patients", json=PATIENT, headers=h["t1"]).json()["id"]
         yield c, h, pid
+
+
+@pytest.fixture
+def ctx(
+    database_url: str, tmp_path: Path, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[Ctx]:
+    with app_context(database_url, tmp_path, tmp_path_factory.getbasetemp()) as c:
+        yield c

@@ -10,6 +10,7 @@ import csv
 import hashlib
 import io
 import subprocess
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -21,9 +22,9 @@ from backend.models import AuditEvent
 from backend.reports.data import columns
 from backend.reports.fhir import CODE_SYSTEM, validate_bundle
 from backend.reports.tables import header
+from tests.api.conftest import Ctx, app_context
 from tests.api.helpers import PATIENT, body, wait_for
-
-Ctx = tuple[TestClient, dict[str, dict[str, str]], int]
+from tests.databases import fresh_database
 
 
 def run(*cmd: str) -> str:
@@ -32,10 +33,26 @@ def run(*cmd: str) -> str:
     return r.stdout
 
 
-@pytest.fixture
-def done(ctx: Ctx) -> tuple[Ctx, list[int]]:
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def shared(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[Ctx]:
+    """One app and database of each kind for the module's exports of finished sessions: the
+    tests that use it only read, so their sessions are run once (each test ran its own: ~100 s
+    of the suite). A test that stores something uses ``ctx``, its own app and database."""
+    tmp = tmp_path_factory.mktemp("reports")
+    with (
+        fresh_database(request.param, tmp) as url,
+        app_context(url, tmp, tmp_path_factory.getbasetemp()) as ctx,
+    ):
+        yield ctx
+
+
+@pytest.fixture(scope="module")
+def done(shared: Ctx) -> tuple[Ctx, list[int]]:
     """Two finished table-to-mouth sessions of the patient (the second is compared with the
     first) and one assessment."""
+    ctx = shared
     c, h, pid = ctx
     sids = []
     for seed in (0, 1):
@@ -56,10 +73,15 @@ def done(ctx: Ctx) -> tuple[Ctx, list[int]]:
     return ctx, sids
 
 
-@pytest.fixture
-def laps(ctx: Ctx) -> tuple[Ctx, int]:
-    """A finished circle-tracking session of the patient (three laps of the motion-trend field)."""
-    c, h, pid = ctx
+@pytest.fixture(scope="module")
+def laps(shared: Ctx) -> tuple[Ctx, int]:
+    """A finished circle-tracking session (three laps of the motion-trend field) of a patient
+    of its own, so that ``done``'s patient keeps exactly its two sessions."""
+    c, h, _ = shared
+    r = c.post("/api/v1/patients", json={**PATIENT, "mrn": "LAPS-0001"}, headers=h["t1"])
+    assert r.status_code == 201, r.text
+    pid = r.json()["id"]
+    ctx = (c, h, pid)
     sid = c.post(
         "/api/v1/sessions",
         json=body(
