@@ -22,7 +22,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 
-__all__ = ["SafetyEnvelope", "SafetyLimits", "SafetyStop", "StopKind"]
+__all__ = ["SafetyEnvelope", "SafetyLimits", "SafetyStop", "StopKind", "estop_reason"]
+
+
+def estop_reason(who: str) -> str:
+    """The words of an emergency stop's reason, as the session stores and shows them."""
+    return f"emergency stop by {who}"
 
 
 class StopKind(StrEnum):
@@ -211,7 +216,7 @@ class SafetyEnvelope:
 
     def emergency_stop(self, t: float, who: str = "operator") -> SafetyStop:
         """Latch an emergency stop: zero assistance from the next tick on."""
-        return self._trip(t, StopKind.EMERGENCY_STOP, f"emergency stop by {who}")
+        return self._trip(t, StopKind.EMERGENCY_STOP, estop_reason(who))
 
     def protective_stop(self, t: float, message: str) -> SafetyStop:
         """Latch a protective stop for a reason found outside the envelope (e.g. a full queue)."""

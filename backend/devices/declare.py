@@ -167,13 +167,23 @@ def _is_number(v: object) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 
+def _as_float(v: object) -> float | None:
+    """``v`` as a float, or None: not a number, or an integer too large for a float (JSON
+    allows 400 digits; ``float()`` of it raises OverflowError)."""
+    if not _is_number(v):
+        return None
+    try:
+        return float(v)  # type: ignore[arg-type]
+    except OverflowError:
+        return None
+
+
 def _check_number(info: ParamInfo, v: object, what: str) -> float:
     integer = info.kind == "integer"
-    ok = _is_number(v) and (not integer or float(v).is_integer())  # type: ignore[arg-type]
-    if not ok or not math.isfinite(float(v)):  # type: ignore[arg-type]
+    x = _as_float(v)
+    if x is None or not math.isfinite(x) or (integer and not x.is_integer()):
         kind = "an integer" if integer else "a finite number"
         raise ProtocolError(f"{what} must be {kind}, got {_excerpt(v)}")
-    x = float(v)  # type: ignore[arg-type]
     lo, hi = info.minimum, info.maximum
     below = lo is not None and (x <= lo if info.exclusive_minimum else x < lo)
     above = hi is not None and (x >= hi if info.exclusive_maximum else x > hi)

@@ -61,7 +61,7 @@ from backend.runtime.channel import (
     raise_priority,
 )
 from backend.runtime.live import LiveViews, SessionRecording
-from backend.runtime.pacing import Pacer, SharedEstop, speed_factor
+from backend.runtime.pacing import Pacer, SharedEstop, speed_factor, waits_for_the_writer
 from backend.runtime.procstate import BusyGrace
 from backend.runtime.relay import Action, CommandRelay, RelayedCommand, SettingPayload
 from backend.runtime.spool import read_spool, spools
@@ -385,13 +385,13 @@ class ThreadSessionRun(SessionRun, worker_module.SessionPlayer):
     def _offer(self, item: Message) -> bool:
         """Hand an item to the writer; a full queue is a protective stop.
 
-        In real time (or at a speed factor) the loop never waits. As fast as possible no wall
-        clock is kept and the simulated world may wait for the writer, as it waits for nothing
-        else: up to WRITER_WAIT_S, after which the writer counts as stuck.
+        In real time (or slower) the loop never waits. As fast as possible, or at a factor
+        faster than real time, the simulated world may wait for the writer, as it waits for
+        nothing else: up to WRITER_WAIT_S, after which the writer counts as stuck.
         """
         follow(self.live, self.spec, item)
         try:
-            if self.pacer.factor is None:
+            if waits_for_the_writer(self.pacer.factor):
                 self.writer.queue.put(item, timeout=WRITER_WAIT_S)
             else:
                 self.writer.queue.put_nowait(item)
@@ -786,6 +786,9 @@ class SessionManager:
         self.spool_dir = spool_dir or Path("data") / "spool"
         self.relay: CommandRelay | None = None
         self._runs: dict[int, SessionRun] = {}
+        #: who pressed the emergency stop of a session run here (its loop zeroes the
+        #: assistance at its next tick; the stored status follows when the run has ended)
+        self._estopped: dict[int, str] = {}
         self._lock = threading.Lock()
         self._janitor_stop = threading.Event()
         self._janitor: threading.Thread | None = None
@@ -1153,12 +1156,25 @@ class SessionManager:
         if run is not None:
             run.stop()
 
-    def estop(self, session_id: int, who: str = "operator") -> None:
-        """Zero assistance at the next control tick: here, or relayed to the instance that
-        runs the session."""
-        run = self._elsewhere(session_id, "estop", who)
-        if run is not None:
-            run.estop(who)
+    def estop(self, session_id: int, who: str = "operator") -> bool:
+        """Zero assistance at the next control tick: here (True: in force now), or relayed to
+        the instance that runs the session (False). A session already e-stopped here, whose run
+        is still storing its end, is stopped once more (a harmless repeat, True)."""
+        try:
+            run = self._elsewhere(session_id, "estop", who)
+        except SessionStateError:
+            if session_id in self._estopped:
+                return True
+            raise
+        if run is None:
+            return False
+        self._estopped.setdefault(session_id, who)
+        run.estop(who)
+        return True
+
+    def estop_pressed(self, session_id: int) -> str | None:
+        """Who e-stopped the session here, if anyone did."""
+        return self._estopped.get(session_id)
 
     def live(self, session_id: int) -> LiveStatus:
         run = self._runs.get(session_id)

@@ -21,6 +21,14 @@ from backend.sim.loop import StopFlag
 WHO_BYTES = 256
 
 
+def waits_for_the_writer(factor: float | None) -> bool:
+    """Whether a loop at this speed factor (None: as fast as possible) may wait for its writer
+    instead of a protective stop when the writer falls behind. Faster than real time the world
+    is simulated and nothing moves at that pace, so it may wait (up to ``WRITER_WAIT_S``); in
+    real time or slower the loop keeps the clock, as a real device's would."""
+    return factor is None or factor > 1.0
+
+
 def speed_factor(speed: str) -> float | None:
     """``realtime`` -> 1.0, ``as_fast_as_possible`` -> None, a number -> that factor (> 0)."""
     if speed == "realtime":

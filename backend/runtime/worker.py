@@ -55,7 +55,7 @@ from backend.runtime.channel import (
     WorkerBeat,
     raise_priority,
 )
-from backend.runtime.pacing import Pacer, SharedEstop, speed_factor
+from backend.runtime.pacing import Pacer, SharedEstop, speed_factor, waits_for_the_writer
 from backend.runtime.procstate import BusyGrace
 from backend.runtime.spool import SpoolHeader, write_spool
 from backend.sim import signal_codec
@@ -233,7 +233,7 @@ class Worker(SessionPlayer):
 
     @property
     def _wait_s(self) -> float | None:
-        return WRITER_WAIT_S if self.pacer.factor is None else None
+        return WRITER_WAIT_S if waits_for_the_writer(self.pacer.factor) else None
 
     def _sink(self, trial_index: int, block: dict) -> bool:  # type: ignore[type-arg]
         if len(block["t"]):

@@ -60,7 +60,7 @@ class SessionPoint:
 class Glance:
     latest_arat: float | None
     latest_arat_date: date | None
-    latest_session: SessionPoint | None  # the latest session with a stored trial
+    latest_session: SessionPoint | None  # the latest with a score, else with a stored trial
     latest_session_date: datetime | None  # the latest session of any kind
     severity: Severity | None
     severity_basis: str | None  # what it was derived from, in words
@@ -158,10 +158,20 @@ def glances(db: Db, patients: list[Patient]) -> dict[int, Glance]:
     by_session = _trials_by_session(db, [s.id for s in sessions])
     latest_any: dict[int, Session] = {}
     latest_scored: dict[int, SessionPoint] = {}
+    latest_stored: dict[int, SessionPoint] = {}
     for s in sessions:  # newest first
         latest_any.setdefault(s.patient_id, s)
-        if s.patient_id not in latest_scored and by_session.get(s.id):
-            latest_scored[s.patient_id] = session_point(s, by_session[s.id])
+        if s.patient_id in latest_scored or not by_session.get(s.id):
+            continue
+        stored = session_point(s, by_session[s.id])
+        latest_stored.setdefault(s.patient_id, stored)
+        # a session stopped before any trial was scored (its one trial cut short) says nothing
+        # of the patient: the latest one with a score does (a therapist's walk-through found a
+        # completed session hidden behind the e-stopped ones that followed it)
+        if stored.headline_mean is not None:
+            latest_scored[s.patient_id] = stored
+    for pid, fallback in latest_stored.items():
+        latest_scored.setdefault(pid, fallback)
     out = {}
     for pid in ids:
         a = arat.get(pid)

@@ -8,6 +8,7 @@ from sqlalchemy import Select, func, or_, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session as Db
 
+from backend.devices.kinds import SessionStatus
 from backend.models import Patient, Session, User, utcnow
 from backend.schemas.patient import PatientCreate, PatientPublic, PatientUpdate
 from backend.services.errors import ConflictError, ForbiddenError, NotFoundError, Refusal
@@ -125,6 +126,14 @@ def update_patient(db: Db, user: User, patient_id: int, data: PatientUpdate) -> 
         if changes["therapist_id"] is None:
             raise ConflictError("therapist_id cannot be empty")
         _check_therapist(db, user, changes["therapist_id"])
+        sid = _active_session(db, p.id)
+        if changes["therapist_id"] != p.therapist_id and sid is not None:
+            # the therapist at the arm would lose the session, and its emergency stop, mid-run
+            raise ConflictError(
+                f"the patient's session {sid} is running: handing the patient to another "
+                "therapist would take its emergency stop from the one running it; end the "
+                "session first"
+            )
     for k, v in changes.items():
         if v is None and k not in NULLABLE:
             raise ConflictError(f"{k} cannot be empty")
@@ -133,14 +142,21 @@ def update_patient(db: Db, user: User, patient_id: int, data: PatientUpdate) -> 
     return p
 
 
+def _active_session(db: Db, patient_id: int) -> int | None:
+    """The id of the patient's session that is running or paused, if any."""
+    active = tuple(s.value for s in SessionStatus if s.active)
+    sid = db.scalar(
+        select(Session.id)
+        .where(Session.patient_id == patient_id, Session.status.in_(active))
+        .order_by(Session.id)
+        .limit(1)
+    )
+    return int(sid) if sid is not None else None
+
+
 def archive_patient(db: Db, user: User, patient_id: int) -> Patient:
     p = get_patient(db, user, patient_id)
-    running = db.scalar(
-        select(func.count())
-        .select_from(Session)
-        .where(Session.patient_id == p.id, Session.status.in_(("running", "paused")))
-    )
-    if running:
+    if _active_session(db, p.id) is not None:
         raise ConflictError("the patient has a running session: stop it first")
     if p.archived_at is None:
         p.archived_at = utcnow()

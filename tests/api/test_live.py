@@ -128,3 +128,73 @@ def test_live_socket_authentication_and_refusals(ctx: tuple) -> None:
     with c.websocket_connect(f"/api/v1/sessions/{sid}/live") as ws:
         ws.send_text("not json")
         assert "not authenticated" in ws.receive_json()["error"]
+
+
+def _second_token(c: Any, email: str) -> dict[str, str]:
+    from tests.api.helpers import PASSWORD
+
+    r = c.post("/api/v1/auth/token", data={"username": email, "password": PASSWORD})
+    return {"Authorization": f"Bearer {r.json()['access_token']}"}
+
+
+def test_an_open_stream_ends_when_its_token_does(ctx: tuple) -> None:
+    """Found by an attacker's probe: a status socket opened before a log-out kept streaming
+    for as long as the session ran. The socket and the recording's stream now check their token
+    and the session's access every second (REAUTHORISE_S); a temporary password, refused by
+    every HTTP route, is refused by the socket too."""
+    import threading
+    import time
+
+    from backend.api.routes.live import REAUTHORISE_S
+    from backend.models import User
+
+    c, h, pid = ctx
+    sid = c.post(
+        "/api/v1/sessions", json=body(pid, speed="realtime", trials=10), headers=h["t1"]
+    ).json()["id"]
+    assert c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"]).status_code == 202
+    h2 = _second_token(c, "t1@c.example")
+    with c.websocket_connect(f"/api/v1/sessions/{sid}/live?hz=10", headers=h2) as ws:
+        assert ws.receive_json()["live"] is True
+        assert c.post("/api/v1/auth/logout", headers=h2).status_code == 204
+        after: list[dict[str, Any]] = []
+
+        def drain() -> None:
+            for _ in range(100):
+                after.append(ws.receive_json())
+
+        with pytest.raises(WebSocketDisconnect) as closed:
+            drain()
+        assert closed.value.code == 4401
+        assert "log in" in after[-1]["error"]
+        # at 10 a second, no more than the re-check's interval's worth (and one for the way)
+        assert len(after) <= 10 * REAUTHORISE_S + 3, len(after)
+
+    # the recording's stream, followed while the session runs, ends the same way
+    h3 = _second_token(c, "t1@c.example")
+    source = f"/api/v1/sessions/{sid}/recording/stream"
+
+    def log_out_soon() -> None:
+        time.sleep(1.5)
+        c.post("/api/v1/auth/logout", headers=h3)
+
+    threading.Thread(target=log_out_soon, daemon=True).start()
+    t0 = time.monotonic()
+    r = c.get(source, headers=h3)  # the test client returns once the stream has ended
+    assert r.status_code == 200 and r.content[:4] == b"RRF2"
+    assert time.monotonic() - t0 < 1.5 + 3 * REAUTHORISE_S + 2.0
+    assert c.get(f"/api/v1/sessions/{sid}", headers=h["t1"]).json()["status"] == "running"
+
+    # a password an admin set: the socket answers as the HTTP routes do (403), in words
+    with c.app.state.sessionmaker() as db:
+        user = db.query(User).filter_by(email="t1@c.example").one()
+        user.must_change_password = True
+        db.commit()
+    with c.websocket_connect(f"/api/v1/sessions/{sid}/live", headers=h["t1"]) as ws:
+        err = ws.receive_json()
+        with pytest.raises(WebSocketDisconnect) as closed:
+            ws.receive_json()
+        assert closed.value.code == 4403 and "choose your own password" in err["error"]
+    # its e-stop still answers (the one command a temporary password keeps)
+    r = c.post(f"/api/v1/sessions/{sid}/estop", headers=h["t1"])
+    assert r.status_code == 202 and r.json()["status"] == "e_stopped", r.text

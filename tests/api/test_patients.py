@@ -284,6 +284,11 @@ def test_the_list_shows_each_patient_at_a_glance_and_the_progress_is_by_session_
     assert [p["status"] for p in prog["sessions"]] == ["completed", "stopped"]
     assert prog["sessions"][1]["trials_planned"] == 3
     assert prog["glance"]["latest_session_date"] is not None
+    # the stopped session scored nothing (its trial cut short): the list's latest result is
+    # still the completed session's, not "none yet" (a therapist's walk-through found it hidden)
+    glance = c.get("/api/v1/patients", headers=h["t1"]).json()["items"][0]["glance"]
+    assert glance["latest_session"]["session_id"] == sid, glance
+    assert glance["latest_session"]["headline_mean"] == pytest.approx(fa)
     assert c.get(f"/api/v1/patients/{pid}/progress").status_code == 401
     assert c.get(f"/api/v1/patients/{pid}/progress", headers=h["t2"]).status_code == 404
 

@@ -89,6 +89,8 @@ def test_every_numeric_bound_is_the_api_bound(
     [
         ("table_to_mouth", {"torque_noise_nm": 1e308}, "torque_noise_nm"),
         ("table_to_mouth", {"n_levels": 10**19}, "n_levels"),
+        ("table_to_mouth", {"tau0": 10**400}, "tau0"),  # too large for a float: was a 500
+        ("table_to_mouth", {"n_levels": -(10**400)}, "n_levels"),
         ("table_to_mouth", {"n_levels": 4.5}, "n_levels"),
         ("table_to_mouth", {"rest_s": 1e308}, "rest_s"),
         ("table_to_mouth", {"k": float("nan")}, "k"),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 import time
 from typing import Any
@@ -69,6 +70,31 @@ def test_schema_errors_are_422(ctx: tuple) -> None:
     for bad in ({"speed": 0.0}, {"trials": 0}, {"task": "juggling"}, {"extra": 1}):
         r = c.post("/api/v1/sessions", json=body(pid, **bad), headers=h["t1"])
         assert r.status_code == 422, bad
+    # a 400-digit integer, as JSON allows it (an attacker's probe: float() of it was a 500)
+    raw = json.dumps(body(pid)).replace('"trials": 2', '"params": {"tau0": ' + "9" * 400 + "}")
+    r = c.post(
+        "/api/v1/sessions", content=raw, headers={**h["t1"], "Content-Type": "application/json"}
+    )
+    assert r.status_code == 422 and "tau0 must be a finite number" in r.text, r.text[:300]
+    assert len(r.content) < 500  # the message, not an echo of the number
+
+
+def test_the_fastest_speed_factor_runs_to_its_end(ctx: tuple) -> None:
+    """Found by an attacker's probe: speed 1000 (the top of the range) ended in a protective
+    stop when the writer fell behind. Faster than real time the simulated world waits for its
+    writer, as it does as fast as possible; in real time or slower the loop keeps the clock."""
+    from backend.runtime.pacing import waits_for_the_writer
+
+    assert waits_for_the_writer(None) and waits_for_the_writer(1000.0)
+    assert not waits_for_the_writer(1.0) and not waits_for_the_writer(0.5)
+    c, h, pid = ctx
+    sid = c.post("/api/v1/sessions", json=body(pid, trials=3, speed=1000), headers=h["t1"]).json()[
+        "id"
+    ]
+    assert c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"]).status_code == 202
+    s = wait_for(c, h["t1"], sid, {"completed", "paused", "failed", "stopped"})
+    assert s["status"] == "completed", s
+    assert len(c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json()) == 3
 
 
 def test_estop_of_a_realtime_session(ctx: tuple) -> None:

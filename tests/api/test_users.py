@@ -268,8 +268,25 @@ def test_nothing_logs_a_therapist_out_of_a_running_sessions_emergency_stop(app_c
         assert f"session {sid} running" in r.json()["detail"]
     r = c.post(f"{U}/{tid}/patients/reassign", json={"to_user_id": aid}, headers=h["admin"])
     assert r.status_code == 409 and "emergency stop" in r.json()["detail"]
+    # nor the one patient alone (found by an attacker's probe: the admin's PATCH of the
+    # patient moved the session away from the therapist at the arm, and their e-stop was 404)
+    r = c.patch(f"/api/v1/patients/{pid}", json={"therapist_id": aid}, headers=h["admin"])
+    assert r.status_code == 409 and "emergency stop" in r.json()["detail"], r.text
+    assert c.get(f"/api/v1/patients/{pid}", headers=h["t1"]).json()["therapist_id"] == tid
+    # a change of something else on the patient's record is harmless
+    r = c.patch(f"/api/v1/patients/{pid}", json={"diagnosis": "stroke"}, headers=h["admin"])
+    assert r.status_code == 200, r.text
     # a rename is harmless, and the therapist still has the session and its e-stop
     assert c.patch(f"{U}/{tid}", json={"full_name": "T"}, headers=h["admin"]).status_code == 200
+    r = c.post(f"/api/v1/sessions/{sid}/estop", headers=h["t1"])
+    # the answer says the stop is in force, whether or not the loop has stored its end yet
+    assert r.status_code == 202 and r.json()["status"] == "e_stopped", r.text
+    assert r.json()["status_reason"] == "emergency stop by T"
+    # pressed again, at once and after the session has ended: a harmless repeat, never an error
     assert c.post(f"/api/v1/sessions/{sid}/estop", headers=h["t1"]).status_code == 202
     wait_for(c, h["t1"], sid, {"e_stopped"})
+    r = c.post(f"/api/v1/sessions/{sid}/estop", headers=h["t1"])
+    assert r.status_code == 202 and r.json()["status"] == "e_stopped", r.text
+    r = c.patch(f"/api/v1/patients/{pid}", json={"therapist_id": aid}, headers=h["admin"])
+    assert r.status_code == 200, r.text  # the session has ended: the patient may be handed over
     assert c.patch(f"{U}/{tid}", json={"is_active": False}, headers=h["admin"]).status_code == 200

@@ -222,9 +222,22 @@ def wait_status(
 
 
 def test_a_full_queue_is_a_protective_stop_that_pauses(
-    factory: sessionmaker[OrmSession], manager: Callable[..., SessionManager]
+    factory: sessionmaker[OrmSession],
+    manager: Callable[..., SessionManager],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    sid = configure(factory, cohort="P05", speed="1000")
+    # in real time the loop keeps the clock and never waits for its writer (faster than real
+    # time it may wait: test_the_fastest_speed_factor_runs_to_its_end in tests/api)
+    from backend.runtime import writer
+
+    store_chunk = writer.store_chunk
+
+    def slow_store_chunk(*args: Any, **kw: Any) -> Any:
+        time.sleep(0.5)  # a database that takes half a second a chunk
+        return store_chunk(*args, **kw)
+
+    monkeypatch.setattr(writer, "store_chunk", slow_store_chunk)
+    sid = configure(factory, cohort="P05", speed="realtime")
     mgr = manager(queue_size=1)  # a writer that cannot keep up
     run = mgr.start(sid)
     reason = wait_status(factory, sid, "paused")

@@ -17,7 +17,8 @@ import asyncio
 import hashlib
 import json
 import threading
-from collections.abc import AsyncIterator
+import time
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -39,7 +40,14 @@ from sqlalchemy import select
 from starlette.background import BackgroundTask
 
 from backend.api.denied import audit_bad_token, audit_denied
-from backend.api.deps import CurrentUser, SessionDep, record, signing_key, user_for_token
+from backend.api.deps import (
+    CurrentUser,
+    SessionDep,
+    TokenDep,
+    record,
+    signing_key,
+    user_for_token,
+)
 from backend.api.params import SessionId
 from backend.api.viewer import VIEWER_PATH
 from backend.devices.kinds import IN_PROGRESS
@@ -146,9 +154,13 @@ STREAM_WAIT_FOR_FILE_S = 5.0
 STREAM_CHUNK = 256 * 1024
 
 
-async def _follow(path: Any, growing: Any, slot: StreamSlot) -> AsyncIterator[bytes]:
+async def _follow(
+    path: Any, growing: Any, slot: StreamSlot, allowed: Callable[[], bool]
+) -> AsyncIterator[bytes]:
     """The file's bytes from the start, then what is appended while ``growing()`` says the
-    recording is written; ends when it is closed (or the client leaves)."""
+    recording is written; ends when it is closed, the client leaves, or ``allowed()`` (asked
+    every ``REAUTHORISE_S``) says the viewer may no longer see it."""
+    checked = time.monotonic()
     try:
         waited = 0.0
         while not path.is_file():
@@ -158,6 +170,10 @@ async def _follow(path: Any, growing: Any, slot: StreamSlot) -> AsyncIterator[by
             waited += STREAM_POLL_S
         with open(path, "rb") as f:
             while True:
+                if time.monotonic() - checked >= REAUTHORISE_S:
+                    if not await anyio.to_thread.run_sync(allowed):
+                        return
+                    checked = time.monotonic()
                 data = await anyio.to_thread.run_sync(f.read, STREAM_CHUNK)
                 if data:
                     yield data
@@ -184,7 +200,7 @@ async def _follow(path: Any, growing: Any, slot: StreamSlot) -> AsyncIterator[by
     },
 )
 def stream_recording(
-    request: Request, db: SessionDep, user: CurrentUser, session_id: SessionId
+    request: Request, db: SessionDep, user: CurrentUser, token: TokenDep, session_id: SessionId
 ) -> StreamingResponse:
     """The session's recording for the dashboard's viewer (read-only, same access rule as the
     rest of the API); every viewing is audited."""
@@ -219,8 +235,13 @@ def stream_recording(
     def growing() -> bool:
         return views is not None and views.is_recording(row.id)
 
+    app = request.app
+
+    def allowed() -> bool:
+        return token is not None and still_allowed(app, token, row.id)
+
     return StreamingResponse(
-        _follow(path, growing, slot),
+        _follow(path, growing, slot, allowed),
         media_type="application/octet-stream",
         headers={"X-Accel-Buffering": "no"},  # a proxy must pass it on as it comes
         # a viewer gone before the stream began: its slot is freed all the same
@@ -284,6 +305,26 @@ def _token_from_handshake(ws: WebSocket) -> tuple[str | None, str | None]:
     return None, None
 
 
+#: how often an open stream (the status socket, the recording) checks that its token still
+#: holds and its user may still see the session: a log-out, a deactivation, a password reset
+#: or the patient handed to another therapist ends it within this time
+REAUTHORISE_S = 1.0
+
+
+def still_allowed(app: Any, token: str, session_id: int) -> bool:
+    """The token still holds (not revoked or expired, its user active and past a temporary
+    password) and its user may still see the session."""
+    with app.state.sessionmaker() as db:
+        user = user_for_token(db, token, app.state.secret_key)
+        if user is None or user.must_change_password:
+            return False
+        try:
+            svc.get_session(db, user, session_id)
+        except NotFoundError:
+            return False
+        return True
+
+
 def _authorise(ws: WebSocket, token: str, session_id: int) -> None:
     app = ws.app
     with app.state.sessionmaker() as db:
@@ -291,6 +332,10 @@ def _authorise(ws: WebSocket, token: str, session_id: int) -> None:
         if user is None:
             audit_bad_token(ws)
             raise _RefusedError(4401, "not authenticated: log in again")
+        if user.must_change_password:  # as every HTTP route but the few it names (deps)
+            raise _RefusedError(
+                4403, "choose your own password first: the one you have was set by an admin"
+            )
         try:
             row = svc.get_session(db, user, session_id)
         except NotFoundError as exc:
@@ -361,9 +406,20 @@ async def live(ws: WebSocket, session_id: SessionId, hz: float = Query(10.0)) ->
                     4401, 'not authenticated: send {"token": ...} first or a bearer header'
                 ) from None
         await run_in_threadpool(_authorise, ws, token, session_id)
+        checked = time.monotonic()
+
+        async def still() -> None:
+            nonlocal checked
+            if time.monotonic() - checked < REAUTHORISE_S:
+                return
+            if not await run_in_threadpool(still_allowed, ws.app, token, session_id):
+                raise _RefusedError(4401, "not authenticated any more: log in again")
+            checked = time.monotonic()
+
         manager = ws.app.state.sessions
         run = next((r for r in manager.running() if r.session_id == session_id), None)
         while run is not None and not run.ended.is_set():
+            await still()
             msg = {"session_id": session_id, "live": True, **run.live.snapshot()}
             msg["tick_misses"] = run.misses
             await ws.send_json(msg)
@@ -371,6 +427,7 @@ async def live(ws: WebSocket, session_id: SessionId, hz: float = Query(10.0)) ->
         # not running here: what the database says, once, or every second while another
         # instance runs it (several instances share a PostgreSQL database: docs/operations.md)
         while True:
+            await still()
             msg = await run_in_threadpool(stored_status, ws, session_id)
             await ws.send_json(msg)
             if run is not None or msg["status"] not in ACTIVE:

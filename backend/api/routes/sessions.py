@@ -10,7 +10,9 @@ from sqlalchemy.orm import Session as Db
 
 from backend.api.deps import CurrentUser, SessionDep, record
 from backend.api.params import ActiveFilter, PatientFilter, SessionId
+from backend.devices.kinds import SessionStatus
 from backend.models import User
+from backend.safety import estop_reason
 from backend.schemas.session import (
     SessionChangePublic,
     SessionCreate,
@@ -132,25 +134,30 @@ def _command(
     row = svc.get_session(db, user, session_id)
     db.commit()  # the connection goes back to the pool while the session manager works
     manager = request.app.state.sessions
+    in_force = False
     try:
         if action == "start":
             manager.start(row.id)
         elif action == "estop":
-            manager.estop(row.id, who=user.full_name or user.email)
+            in_force = manager.estop(row.id, who=user.full_name or user.email)
         else:
             getattr(manager, action)(row.id)
     except (SessionStateError, ManagerBusyError) as exc:
         busy = isinstance(exc, ManagerBusyError)
-        record(
-            request,
-            db,
-            user,
-            action=action,
-            resource_type="session",
-            resource_id=str(row.id),
-            outcome="busy" if busy else "refused",
-        )
-        raise _refusal(exc, busy) from None
+        db.refresh(row)
+        if busy or action != "estop" or row.status != SessionStatus.E_STOPPED:
+            record(
+                request,
+                db,
+                user,
+                action=action,
+                resource_type="session",
+                resource_id=str(row.id),
+                outcome="busy" if busy else "refused",
+            )
+            raise _refusal(exc, busy) from None
+        # pressed again after the session ended e-stopped: nothing moves, nothing to refuse
+        in_force = True
     if action == "estop" and background is not None:
         background.add_task(_audit_after_response, request, user.id, row.id)
     else:
@@ -163,7 +170,15 @@ def _command(
             resource_id=str(row.id),
         )
     db.refresh(row)
-    return svc.public(db, row)
+    answer = svc.public(db, row)
+    if in_force and SessionStatus(row.status).active:
+        # the stop is in force (the loop zeroes the assistance at its next tick); the stored
+        # status follows once the run has stored its end, a fraction of a second later
+        who = manager.estop_pressed(row.id) or user.full_name or user.email
+        answer = answer.model_copy(
+            update={"status": SessionStatus.E_STOPPED, "status_reason": estop_reason(who)}
+        )
+    return answer
 
 
 _COMMAND_WORDS = {
