@@ -135,6 +135,18 @@ def _command(
     db.commit()  # the connection goes back to the pool while the session manager works
     manager = request.app.state.sessions
     in_force = False
+
+    def audited(outcome: str = "ok") -> None:
+        record(
+            request,
+            db,
+            user,
+            action=action,
+            resource_type="session",
+            resource_id=str(row.id),
+            outcome=outcome,
+        )
+
     try:
         if action == "start":
             manager.start(row.id)
@@ -146,29 +158,14 @@ def _command(
         busy = isinstance(exc, ManagerBusyError)
         db.refresh(row)
         if busy or action != "estop" or row.status != SessionStatus.E_STOPPED:
-            record(
-                request,
-                db,
-                user,
-                action=action,
-                resource_type="session",
-                resource_id=str(row.id),
-                outcome="busy" if busy else "refused",
-            )
+            audited(outcome="busy" if busy else "refused")
             raise _refusal(exc, busy) from None
         # pressed again after the session ended e-stopped: nothing moves, nothing to refuse
         in_force = True
     if action == "estop" and background is not None:
         background.add_task(_audit_after_response, request, user.id, row.id)
     else:
-        record(
-            request,
-            db,
-            user,
-            action=action,
-            resource_type="session",
-            resource_id=str(row.id),
-        )
+        audited()
     db.refresh(row)
     answer = svc.public(db, row)
     if in_force and SessionStatus(row.status).active:
