@@ -124,6 +124,7 @@ LAYERS: dict[str, Layer] = {
             "backend.devices.declare",
             "backend.devices.registry",
             "backend.reports",
+            "backend.safety",  # the e-stop's words, in the answer that says it is in force
         ),
         never=("backend.models.audit_chain", "backend.sim.signal_codec"),
     ),
