@@ -431,6 +431,9 @@ class ReportProfile:
     clear_change: float = 0.0
     assistance: tuple[str, ...] = ()
     share_of_max: str | None = None
+    #: the measure that is the share of a result's time the device assisted (how long the
+    #: ``share_of_max`` was given: a summary says both, so a short help is not read as a lot)
+    share_of_time: str | None = None
     level: str | None = None
     limit_param: str | None = None
     trial_plot: str | None = None  # "trial_over_time" | "lap_over_time"

@@ -176,6 +176,7 @@ SPEC = register(
             clear_change=0.1,  # on the 0-4 scale
             assistance=("tau_aan_nm", "mean_torque_nm"),
             share_of_max="torque_pct",
+            share_of_time="assisted_time_pct",
             level="ranked_level",
             limit_param="tau0",
             trial_plot="trial_over_time",

@@ -39,6 +39,7 @@ class DeviceReport:
     headline: Column | None
     assistance: tuple[Column, ...]
     share_of_max: Column | None
+    share_of_time: Column | None
     level: Column | None
 
 
@@ -63,5 +64,6 @@ def report_of(device_kind: str) -> DeviceReport:
         headline=col(p.headline),
         assistance=tuple(c for c in (col(n) for n in p.assistance) if c is not None),
         share_of_max=col(p.share_of_max),
+        share_of_time=col(p.share_of_time),
         level=col(p.level),
     )

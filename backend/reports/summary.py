@@ -233,9 +233,19 @@ def summarise(data: SessionData) -> Summary:
                 if changed
                 else f"its maximum ({data.session.torque_limit:.1f} {data.session.torque_unit})"
             )
+            on = [
+                v
+                for v in (
+                    t.number(r.share_of_time.name) for t in assisted if r.share_of_time is not None
+                )
+                if v is not None
+            ]
+            # how long it helped, beside how much: a severe patient's trials can be helped for
+            # a second of two and a half minutes, at 70 % of the maximum (a therapist's reading)
+            when = f" (on average {float(np.mean(on)):.0f} % of each {noun}'s time)" if on else ""
             out.append(
-                f"The device assisted with on average {mean_pct:.1f} % of {maximum} over "
-                f"{_count(len(pct), 'assisted ' + noun)}."
+                f"While it assisted{when}, the device gave on average {mean_pct:.1f} % of "
+                f"{maximum}, over {_count(len(pct), 'assisted ' + noun)}."
             )
         for ch in changed:
             out.append(f"The {ch.label.lower()} was changed during the session: {ch.words}.")
