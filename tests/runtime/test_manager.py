@@ -380,6 +380,10 @@ def test_a_worker_that_never_starts_fails_its_session_in_words(
     assert status(factory, nxt) == ("completed", None)
 
 
+# alone, after the parallel pass: with another worker's tests on the same 2 cores, this test's
+# own process (the service side, beating the heartbeat) was once starved past the worker's
+# 250 ms watchdog, which then held the arm and spooled, as it must (CI, 2026-12-18)
+@pytest.mark.timing
 def test_a_setting_change_reaches_the_loop_in_either_runtime(
     factory: sessionmaker[OrmSession], manager: Callable[..., SessionManager]
 ) -> None:
