@@ -233,13 +233,12 @@ def summarise(data: SessionData) -> Summary:
                 if changed
                 else f"its maximum ({data.session.torque_limit:.1f} {data.session.torque_unit})"
             )
-            on = [
-                v
-                for v in (
-                    t.number(r.share_of_time.name) for t in assisted if r.share_of_time is not None
-                )
-                if v is not None
-            ]
+            on_col = r.share_of_time
+            on = (
+                [v for v in (t.number(on_col.name) for t in assisted) if v is not None]
+                if on_col is not None
+                else []
+            )
             # how long it helped, beside how much: a severe patient's trials can be helped for
             # a second of two and a half minutes, at 70 % of the maximum (a therapist's reading)
             when = f" (on average {float(np.mean(on)):.0f} % of each {noun}'s time)" if on else ""

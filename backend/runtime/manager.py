@@ -1158,8 +1158,8 @@ class SessionManager:
 
     def estop(self, session_id: int, who: str = "operator") -> bool:
         """Zero assistance at the next control tick: here (True: in force now), or relayed to
-        the instance that runs the session (False). A session already e-stopped here, whose run
-        is still storing its end, is stopped once more (a harmless repeat, True)."""
+        the instance that runs the session (False). A session e-stopped here before, whose run has
+        ended meanwhile, answers True as well: a harmless repeat, with nothing left to stop."""
         try:
             run = self._elsewhere(session_id, "estop", who)
         except SessionStateError:
