@@ -35,6 +35,7 @@ from backend.api.routes import (
     trials,
     users,
 )
+from backend.api.routing import OneHopRoute
 from backend.core.config import Settings, get_settings
 from backend.core.db import WRITER_POOL, make_engine, upgrade_database
 
@@ -97,6 +98,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             manager.share(CommandRelay(runtime_engine, instance, manager.take_relayed))
         if settings.session_runtime == "process":  # the fork server loads the loop meanwhile
             threading.Thread(target=warm_workers, name="warm-device-workers", daemon=True).start()
+        app.state.engine = engine
         app.state.sessionmaker = factory
         app.state.sessions = manager
         app.state.live_streams = LiveStreams()
@@ -132,6 +134,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         # service but through its own routes (its metrics are GET /metrics)
         telemetry={"tracing": False, "metrics": False, "logs": False, "auto_configure": False},
     )
+    app.router.route_class = OneHopRoute  # the dashboard's and the viewer's routes too
     app.state.settings = settings
     app.state.metrics = ServiceMetrics(app)
     app.state.metrics.install(app, API_PREFIX)

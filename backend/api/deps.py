@@ -5,33 +5,50 @@ from __future__ import annotations
 import hashlib
 import ipaddress
 import re
-from collections.abc import Iterator
+from collections.abc import AsyncIterator
+from dataclasses import dataclass
 from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Request, status
+from fastapi.concurrency import run_in_threadpool
 from fastapi.security import OAuth2PasswordBearer
 from sqlalchemy.orm import Session
 from starlette.requests import HTTPConnection
 from starlette.responses import Response
 
 from backend.api.denied import audit_bad_token
+from backend.api.routing import Deferred, defer
 from backend.core.audit import audit
 from backend.core.config import Settings
 from backend.models import AuthToken, User
-from backend.services.tokens import active_token
+from backend.services.tokens import active_record, active_token, token_claims
 
 # auto_error off: a request without a token is answered (401) and audited by get_current_token
 oauth2_scheme = OAuth2PasswordBearer(tokenUrl="/api/v1/auth/token", auto_error=False)
 
 
-def get_settings_dep(request: Request) -> Settings:
+# Every request's work that touches the database runs in worker threads, each call one hop
+# from the event loop and back (~0.3 ms of CPU here: bench/README.md, "Where a read's CPU
+# goes"). A request takes one: its route's, which also authenticates the caller
+# (backend.api.routing). The dependencies are coroutines, run on the loop without a hop.
+
+
+async def get_settings_dep(request: Request) -> Settings:
     settings: Settings = request.app.state.settings
     return settings
 
 
-def get_db(request: Request) -> Iterator[Session]:
-    with request.app.state.sessionmaker() as db:
+async def get_db(request: Request) -> AsyncIterator[Session]:
+    """The request's ORM session. Making one does no I/O; closing one that still holds a
+    connection (a transaction left open: rolled back) does, and runs off the event loop."""
+    db: Session = request.app.state.sessionmaker()
+    try:
         yield db
+    finally:
+        if db.in_transaction():
+            await run_in_threadpool(db.close)
+        else:
+            db.close()
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
@@ -59,16 +76,47 @@ def user_for_token(db: Session, token: str, secret_key: str) -> User | None:
     return found[1] if found else None
 
 
-def get_current_token(request: Request, db: SessionDep, token: TokenDep) -> AuthToken:
-    """The record of the caller's token, valid now (401 otherwise; a missing, bad, expired or
-    revoked token is audited as denied, without the token)."""
-    found = active_token(db, token, signing_key(request)) if token else None
-    if found is None:
-        audit_bad_token(request)
-        raise _UNAUTHORISED
-    return found[0]
+@dataclass(frozen=True, slots=True)
+class Caller:
+    """Who is asking: the record of their token, valid now, and its active user (both held
+    here, so the session's identity map keeps them for the route: no second query)."""
+
+    token: AuthToken
+    user: User
 
 
+def _refused(request: HTTPConnection) -> HTTPException:
+    """A missing, bad, expired or revoked token: audited as denied (without the token)."""
+    audit_bad_token(request)
+    return _UNAUTHORISED
+
+
+async def get_caller(request: Request, db: SessionDep, token: TokenDep) -> Deferred[Caller]:
+    """The caller, authenticated: the token's signature and expiry here, on the loop (a bad one
+    is answered 401 at once); its record and user (revoked? active?) in one query, in the
+    route's own worker-thread call (:class:`backend.api.routing.Deferred`)."""
+    claims = token_claims(token, signing_key(request)) if token else None
+    if claims is None:
+        raise await run_in_threadpool(_refused, request)
+
+    def look_up() -> Caller:
+        found = active_record(db, claims)
+        if found is None:
+            raise _refused(request)
+        return Caller(*found)
+
+    return defer(request, look_up)
+
+
+CallerDep = Annotated[Deferred[Caller], Depends(get_caller)]
+
+
+async def get_current_token(request: Request, caller: CallerDep) -> Deferred[AuthToken]:
+    """The record of the caller's token (a temporary password is no bar: log-out uses this)."""
+    return defer(request, lambda: caller.value().token)
+
+
+#: the route's parameter is the record itself (worked out before the route runs)
 CurrentToken = Annotated[AuthToken, Depends(get_current_token)]
 
 
@@ -90,32 +138,38 @@ def _allowed_with_temporary_password(request: Request) -> bool:
     return any(request.method == m and path.endswith(p) for m, p in _WITH_TEMPORARY_PASSWORD)
 
 
-def get_current_user(request: Request, db: SessionDep, record: CurrentToken) -> User:
-    user = db.get(User, record.user_id)  # loaded by the token's lookup: no second query
-    if user is None:
-        audit_bad_token(request)
-        raise _UNAUTHORISED
-    # the connection goes back to the pool between the dependencies and the route: FastAPI
-    # runs them in separate worker-thread calls, and a request that held its connection while
-    # waiting for a thread could exhaust the pool under a burst (the objects stay loaded)
-    db.commit()
-    if user.must_change_password and not _allowed_with_temporary_password(request):
-        raise HTTPException(
-            status.HTTP_403_FORBIDDEN,
-            detail="Choose your own password first: the one you have was set by an admin",
-        )
-    return user
+async def get_current_user(request: Request, caller: CallerDep) -> Deferred[User]:
+    """The caller's user (403 while their password is one an admin set, but for the few
+    things such a user may do)."""
+
+    def user() -> User:
+        user = caller.value().user
+        if user.must_change_password and not _allowed_with_temporary_password(request):
+            raise HTTPException(
+                status.HTTP_403_FORBIDDEN,
+                detail="Choose your own password first: the one you have was set by an admin",
+            )
+        return user
+
+    return defer(request, user)
 
 
+#: the route's parameter is the user itself (worked out before the route runs)
 CurrentUser = Annotated[User, Depends(get_current_user)]
 
 
-def get_admin_user(user: CurrentUser) -> User:
+async def get_admin_user(
+    request: Request, user: Annotated[Deferred[User], Depends(get_current_user)]
+) -> Deferred[User]:
     """The caller, who must be an admin (403 otherwise: the same for every id, so it tells a
     therapist nothing about which users exist)."""
-    if user.role != "admin":
-        raise HTTPException(status.HTTP_403_FORBIDDEN, detail="Only an admin may manage users")
-    return user
+
+    def admin() -> User:
+        if user.value().role != "admin":
+            raise HTTPException(status.HTTP_403_FORBIDDEN, detail="Only an admin may manage users")
+        return user.value()
+
+    return defer(request, admin)
 
 
 AdminUser = Annotated[User, Depends(get_admin_user)]

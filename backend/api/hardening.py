@@ -15,6 +15,8 @@ from pydantic import BaseModel
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from backend.api.routing import settle
+
 #: headers of every API answer (patient data must not sit in a browser's or a proxy's cache)
 API_HEADERS = (
     (b"cache-control", b"no-store"),
@@ -165,7 +167,11 @@ def install(app: FastAPI, prefix: str, max_body_bytes: int) -> None:
     """The handlers (422 without echo, 405 with a true Allow) and the ASGI wrappers."""
 
     @app.exception_handler(RequestValidationError)
-    async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
+    async def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
+        try:  # who asks comes first: a revoked token is a 401 whatever its body
+            await settle(request)
+        except StarletteHTTPException as refused:
+            return await _http(request, refused)
         return JSONResponse(status_code=422, content={"detail": validation_errors(exc)})
 
     @app.exception_handler(StarletteHTTPException)

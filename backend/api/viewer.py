@@ -49,6 +49,9 @@ def install(app: FastAPI) -> None:
     """``GET /viewer/rerun-<version>/<file>`` for the three files, immutable."""
     folder = static_dir()
     problem = check_versions()
+    # what the health check reports, found once (a look-up of the installed packages' metadata
+    # costs more than the rest of a health check)
+    app.state.viewer_url = VIEWER_PATH if problem is None else None
 
     @app.api_route(
         f"{VIEWER_PATH}/{{name}}",

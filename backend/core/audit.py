@@ -6,7 +6,7 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
-from backend.models import AuditEvent
+from backend.models.audit_chain import append
 
 
 def audit(
@@ -20,20 +20,21 @@ def audit(
     client_addr: str | None = None,
     detail: dict[str, Any] | None = None,
 ) -> None:
-    """Add an audit row to ``db`` (committed with the caller's transaction).
+    """Write an audit row in ``db``'s transaction (committed with the caller's transaction:
+    call this last, just before the commit).
 
-    The caller's pending changes are flushed first, so that at commit the audit row is the only
-    thing left to write: the append lock it takes (PostgreSQL) is then held only from that row's
-    insert to the commit, and never while waiting for another row's lock."""
+    The caller's pending changes are flushed first, so that the audit row is the last thing
+    written: the append lock it takes is then held only from that row's insert to the commit,
+    and never while waiting for another row's lock. The row is one Core insert, chained by
+    :func:`backend.models.audit_chain.append`."""
     db.flush()
-    db.add(
-        AuditEvent(
-            user_id=user_id,
-            action=action,
-            resource_type=resource_type,
-            resource_id=resource_id,
-            outcome=outcome,
-            client_addr=client_addr,
-            detail=detail or {},
-        )
+    append(
+        db.connection(),
+        user_id=user_id,
+        action=action,
+        resource_type=resource_type,
+        resource_id=resource_id,
+        outcome=outcome,
+        client_addr=client_addr,
+        detail=detail or {},
     )

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any, TypeVar
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, Select, create_engine, event
 from sqlalchemy.engine import make_url
 
 from backend.core.config import Settings
 
 ROOT = Path(__file__).resolve().parents[2]
+#: a SELECT of any columns, for a function that narrows one and gives back the same kind
+AnySelect = TypeVar("AnySelect", bound="Select[*tuple[Any, ...]]")
 
 
 #: the request engine's pool: one connection for each of the server's worker threads (anyio's

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import secrets
+import time
 from datetime import UTC, datetime, timedelta
-from functools import cache
+from functools import cache, lru_cache
 from typing import Any
 
 import jwt
@@ -82,6 +83,24 @@ def create_access_token(
     return jwt.encode(claims, secret, algorithm=ALGORITHM)
 
 
-def decode_access_token(token: str, secret: str) -> dict[str, Any]:
-    """The token's claims; raises ``jwt.InvalidTokenError`` (expired, forged, malformed)."""
+#: how many verified tokens a process remembers (each ~1 KiB: a few clinics' worth of log-ins)
+VERIFIED_TOKENS = 4096
+
+
+@lru_cache(maxsize=VERIFIED_TOKENS)
+def _verified_claims(token: str, secret: str) -> dict[str, Any]:
+    """The claims of a token whose signature and claims PyJWT has checked, once per token and
+    key (the same bytes under the same key verify the same way every time). A token that fails
+    raises, and is not remembered."""
     return dict(jwt.decode(token, secret, algorithms=[ALGORITHM], options={"require": ["exp"]}))
+
+
+def decode_access_token(token: str, secret: str) -> dict[str, Any]:
+    """The token's claims; raises ``jwt.InvalidTokenError`` (expired, forged, malformed).
+
+    The signature is verified the first time a process sees the token; its expiry, at every
+    call (a remembered token that has expired since is refused as PyJWT refuses it)."""
+    claims = _verified_claims(token, secret)
+    if not isinstance(claims["exp"], int | float) or claims["exp"] <= time.time():
+        raise jwt.ExpiredSignatureError("Signature has expired")
+    return dict(claims)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import event, select, text
+from sqlalchemy import Connection, event, insert, select, text
 from sqlalchemy import inspect as orm_inspect
 from sqlalchemy.orm import Session, UOWTransaction
 
@@ -60,14 +60,46 @@ def _fields(ev: Any) -> dict[str, Any]:
     return {name: getattr(ev, name) for name in FIELDS}
 
 
-def _take_append_lock(db: Session) -> None:
-    conn = db.connection()
+def _take_append_lock(conn: Connection) -> None:
     if conn.dialect.name == "postgresql":
-        conn.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": PG_APPEND_LOCK})
+        conn.execute(_PG_LOCK, {"k": PG_APPEND_LOCK})
     elif conn.dialect.name == "sqlite":
         # a write statement (matching no row) makes this transaction the writer now, before
         # the last row is read; the write lock is held until commit or rollback
-        conn.execute(text("UPDATE audit_event SET id = id WHERE id = -1"))
+        conn.execute(_SQLITE_LOCK)
+
+
+_PG_LOCK = text("SELECT pg_advisory_xact_lock(:k)")
+_SQLITE_LOCK = text("UPDATE audit_event SET id = id WHERE id = -1")
+_HEAD = select(AuditEvent.id, AuditEvent.row_hash).order_by(AuditEvent.id.desc()).limit(1)
+_INSERT = insert(AuditEvent)
+
+
+def _head(conn: Connection) -> tuple[int, str]:
+    """Under the append lock (held to the transaction's end): the next row's id and its
+    ``prev_hash``."""
+    _take_append_lock(conn)
+    row = conn.execute(_HEAD).first()
+    return (row.id + 1, row.row_hash) if row is not None else (1, GENESIS)
+
+
+def _link(fields: dict[str, Any], row_id: int, prev: str) -> dict[str, Any]:
+    """``fields`` made the chain's row ``row_id`` after ``prev``: its id, time (now if unset),
+    detail as the database gives it back (JSON types, string keys) and hashes, in place."""
+    fields["id"] = row_id
+    at = fields.get("at")
+    fields["at"] = utcnow() if at is None else at.astimezone(UTC)
+    fields["detail"] = json.loads(json.dumps(fields.get("detail") or {}))
+    fields["prev_hash"] = prev
+    fields["row_hash"] = row_hash(fields, prev)
+    return fields
+
+
+def append(conn: Connection, **fields: Any) -> None:
+    """Append one row (:data:`FIELDS` but ``id`` and ``at``) to the chain in ``conn``'s
+    transaction: one Core insert, no unit of work (the API's audit rows: one a request)."""
+    row_id, prev = _head(conn)
+    conn.execute(_INSERT, _link(fields, row_id, prev))
 
 
 @event.listens_for(Session, "before_flush")
@@ -76,21 +108,12 @@ def _chain_new_events(db: Session, _flush: UOWTransaction, _instances: object) -
     if not new:
         return
     new.sort(key=lambda o: orm_inspect(o).insert_order or 0)
-    _take_append_lock(db)
-    last = db.connection().execute(
-        select(AuditEvent.id, AuditEvent.row_hash).order_by(AuditEvent.id.desc()).limit(1)
-    )
-    row = last.first()
-    next_id, prev = (row.id + 1, row.row_hash) if row is not None else (1, GENESIS)
+    row_id, prev = _head(db.connection())
     for ev in new:
-        ev.id = next_id
-        ev.at = utcnow() if ev.at is None else ev.at.astimezone(UTC)
-        # what the database gives back: JSON types, string keys
-        ev.detail = json.loads(json.dumps(ev.detail or {}))
-        ev.prev_hash = prev
-        ev.row_hash = row_hash(_fields(ev), prev)
+        for name, value in _link(_fields(ev), row_id, prev).items():
+            setattr(ev, name, value)
         prev = ev.row_hash
-        next_id += 1
+        row_id += 1
 
 
 @dataclass(frozen=True)

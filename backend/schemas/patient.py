@@ -32,7 +32,11 @@ _PROFILE = Field(
 )
 
 
-class PatientBase(InputModel):
+class PatientFields(BaseModel):
+    """A patient's fields, declared once for what is sent (:class:`PatientCreate`, checked as
+    every request body is) and what is answered (:class:`PatientPublic`, read from stored rows
+    without a request body's checks)."""
+
     mrn: str = Field(
         min_length=3,
         max_length=64,
@@ -48,6 +52,10 @@ class PatientBase(InputModel):
     diagnosis: str = Field(default="", max_length=2000)
     onset_months: int = Field(default=0, ge=0, le=600, description="months since onset")
     sim_profile: CohortId | None = _PROFILE
+
+
+class PatientBase(InputModel, PatientFields):
+    """A patient's fields as a request sends them."""
 
     @field_validator("birth_year")
     @classmethod
@@ -79,8 +87,8 @@ class PatientUpdate(InputModel):
         return None if v is None else _past_year(v)
 
 
-class PatientPublic(PatientBase):
-    model_config = ConfigDict(from_attributes=True)
+class PatientPublic(PatientFields):
+    model_config = ConfigDict(from_attributes=True, extra="forbid")
 
     id: int
     therapist_id: int

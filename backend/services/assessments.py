@@ -10,11 +10,11 @@ old and new values."""
 from __future__ import annotations
 
 from datetime import UTC, datetime, time
-from typing import Any
 
-from sqlalchemy import Select, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
+from backend.core.db import AnySelect
 from backend.models import ClinicalAssessment, User, utcnow
 from backend.schemas.assessment import (
     MAX_SCORE,
@@ -31,7 +31,7 @@ class InvalidAssessmentError(ValueError):
     """The entry cannot be stored as asked (its message says why)."""
 
 
-def in_force(stmt: Select[Any]) -> Select[Any]:
+def in_force(stmt: AnySelect) -> AnySelect:
     """Only the entries in force: neither replaced by a correction nor voided."""
     return stmt.where(
         ClinicalAssessment.superseded_at.is_(None), ClinicalAssessment.voided_at.is_(None)

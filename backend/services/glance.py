@@ -14,10 +14,12 @@ Severity is derived, in this order, from:
 from __future__ import annotations
 
 import statistics
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import date, datetime
+from typing import Any, Protocol
 
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session as Db
 
 from backend.devices.kinds import SessionStatus, Severity
@@ -71,7 +73,41 @@ def _scale(unit: str) -> float | None:
     return float(hi) if dash and lo == "0" and hi.isdigit() else None
 
 
-def session_point(s: Session, trials: list[Trial]) -> SessionPoint:
+class TrialScores(Protocol):
+    """What a session's point reads of each of its trials (a stored trial, or a row of
+    :data:`_SCORES`)."""
+
+    @property
+    def kind(self) -> str: ...
+    @property
+    def completed(self) -> bool | None: ...
+    @property
+    def measures(self) -> dict[str, Any] | None: ...
+
+
+class SessionHead(Protocol):
+    """What a session's point reads of the session (a stored session, or a row of
+    :data:`_SESSIONS`)."""
+
+    @property
+    def id(self) -> int: ...
+    @property
+    def patient_id(self) -> int: ...
+    @property
+    def device(self) -> str: ...
+    @property
+    def task(self) -> str: ...
+    @property
+    def status(self) -> str: ...
+    @property
+    def trials(self) -> int: ...
+    @property
+    def started_at(self) -> datetime | None: ...
+    @property
+    def created_at(self) -> datetime: ...
+
+
+def session_point(s: SessionHead, trials: Sequence[TrialScores]) -> SessionPoint:
     spec = device(s.device)
     report = spec.report
     measures = {m.name: m for m in spec.measures}
@@ -123,40 +159,69 @@ def severity_of(
     return None, None
 
 
-def _trials_by_session(db: Db, session_ids: list[int]) -> dict[int, list[Trial]]:
-    """The trials of these sessions, by session, in order (one query)."""
-    out: dict[int, list[Trial]] = {}
+#: what the glance and the progress read of the trials of some sessions (``session_ids``):
+#: their scores, not the whole records (statements built once, run with their values bound:
+#: building a statement costs more than running one, bench/README.md)
+_SCORES = (
+    select(Trial.session_id, Trial.kind, Trial.completed, Trial.measures)
+    .where(Trial.session_id.in_(bindparam("session_ids", expanding=True)))
+    .order_by(Trial.session_id, Trial.index)
+)
+
+
+def _trials_by_session(db: Db, session_ids: list[int]) -> dict[int, list[TrialScores]]:
+    """The trials' scores of these sessions, by session, in order (one query)."""
+    out: dict[int, list[TrialScores]] = {}
     if session_ids:
-        for t in db.scalars(
-            select(Trial)
-            .where(Trial.session_id.in_(session_ids))
-            .order_by(Trial.session_id, Trial.index)
-        ):
+        for t in db.connection().execute(_SCORES, {"session_ids": session_ids}):
             out.setdefault(t.session_id, []).append(t)
     return out
 
 
-def glances(db: Db, patients: list[Patient]) -> dict[int, Glance]:
-    """Each patient's glance, in three queries for the whole page."""
-    ids = [p.id for p in patients]
-    if not ids:
-        return {}
-    arat: dict[int, ClinicalAssessment] = {}
-    for row in db.scalars(
-        in_force(select(ClinicalAssessment))
-        .where(ClinicalAssessment.patient_id.in_(ids), ClinicalAssessment.instrument == "ARAT")
-        .order_by(ClinicalAssessment.assessed_at.desc(), ClinicalAssessment.id.desc())
-    ):
-        arat.setdefault(row.patient_id, row)
-    sessions = list(
-        db.scalars(
-            select(Session)
-            .where(Session.patient_id.in_(ids))
-            .order_by(Session.created_at.desc(), Session.id.desc())
+#: what a glance reads of the ARATs and the sessions of some patients (``patient_ids``), and
+#: the progress of the sessions of one (``patient_id``): rows, no ORM object to build for each
+_ARAT = (
+    in_force(
+        select(
+            ClinicalAssessment.patient_id, ClinicalAssessment.score, ClinicalAssessment.assessed_at
         )
     )
+    .where(
+        ClinicalAssessment.instrument == "ARAT",
+        ClinicalAssessment.patient_id.in_(bindparam("patient_ids", expanding=True)),
+    )
+    .order_by(ClinicalAssessment.assessed_at.desc(), ClinicalAssessment.id.desc())
+)
+_SESSION_HEADS = select(
+    Session.id,
+    Session.patient_id,
+    Session.device,
+    Session.task,
+    Session.status,
+    Session.trials,
+    Session.started_at,
+    Session.created_at,
+)
+_SESSIONS = _SESSION_HEADS.where(
+    Session.patient_id.in_(bindparam("patient_ids", expanding=True))
+).order_by(Session.created_at.desc(), Session.id.desc())
+_PROGRESS = _SESSION_HEADS.where(Session.patient_id == bindparam("patient_id")).order_by(
+    Session.created_at, Session.id
+)
+
+
+def glances(db: Db, ids: Sequence[int]) -> dict[int, Glance]:
+    """Each patient's glance (by id; access already checked), in three queries for the whole
+    page."""
+    if not ids:
+        return {}
+    conn = db.connection()
+    arat: dict[int, Any] = {}
+    for row in conn.execute(_ARAT, {"patient_ids": list(ids)}):
+        arat.setdefault(row.patient_id, row)
+    sessions: Sequence[SessionHead] = conn.execute(_SESSIONS, {"patient_ids": list(ids)}).all()
     by_session = _trials_by_session(db, [s.id for s in sessions])
-    latest_any: dict[int, Session] = {}
+    latest_any: dict[int, SessionHead] = {}
     latest_scored: dict[int, SessionPoint] = {}
     latest_stored: dict[int, SessionPoint] = {}
     for s in sessions:  # newest first
@@ -191,12 +256,8 @@ def glances(db: Db, patients: list[Patient]) -> dict[int, Glance]:
 
 def progress_by_date(db: Db, patient: Patient) -> list[SessionPoint]:
     """One point per session of the patient, oldest first (access already checked)."""
-    sessions = list(
-        db.scalars(
-            select(Session)
-            .where(Session.patient_id == patient.id)
-            .order_by(Session.created_at, Session.id)
-        )
+    sessions: Sequence[SessionHead] = (
+        db.connection().execute(_PROGRESS, {"patient_id": patient.id}).all()
     )
     by_session = _trials_by_session(db, [s.id for s in sessions])
     return [session_point(s, by_session.get(s.id, [])) for s in sessions]

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
+from collections.abc import Mapping, Sequence
+from typing import Any
 
-from sqlalchemy import Select, func, or_, select
+from sqlalchemy import Select, String, bindparam, func, or_, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session as Db
 
+from backend.core.db import AnySelect
 from backend.devices.kinds import SessionStatus
 from backend.models import Patient, Session, User, utcnow
 from backend.schemas.patient import PatientCreate, PatientPublic, PatientUpdate
@@ -33,20 +37,38 @@ _FIELDS = (
 NULLABLE = frozenset({"sim_profile"})
 
 
+#: a patient as the list reads it: the public columns (a row each, no ORM object to build),
+#: and how many match in all (a window over the whole result: one query for the page and its
+#: count)
+_LISTED = select(
+    *(getattr(Patient, f) for f in _FIELDS),
+    Patient.archived_at,
+    func.count().over().label("total"),
+)
+PatientColumns = Mapping[Any, Any]
+
+
+def public_fields(p: PatientColumns) -> dict[str, object]:
+    """The stored patient's public fields (:class:`PatientPublic`'s), as a dict."""
+    data: dict[str, object] = {f: p[f] for f in _FIELDS}
+    data["archived"] = p["archived_at"] is not None
+    return data
+
+
 def public(p: Patient) -> PatientPublic:
-    data = {f: getattr(p, f) for f in _FIELDS}
-    return PatientPublic.model_validate({**data, "archived": p.archived_at is not None})
+    columns = {f: getattr(p, f) for f in (*_FIELDS, "archived_at")}
+    return PatientPublic.model_validate(public_fields(columns))
 
 
-def _visible(user: User) -> Select[Patient]:
-    stmt = select(Patient)
+def _visible(user: User, stmt: AnySelect) -> AnySelect:
+    """``stmt`` narrowed to the patients ``user`` may see."""
     if user.role != "admin":
         stmt = stmt.where(Patient.therapist_id == user.id)
     return stmt
 
 
 def get_patient(db: Db, user: User, patient_id: int) -> Patient:
-    p = db.scalar(_visible(user).where(Patient.id == patient_id))
+    p = db.scalar(_visible(user, select(Patient)).where(Patient.id == patient_id))
     if p is None:  # another therapist's patient answers exactly like a missing one
         exists = db.get(Patient, patient_id) is not None
         refusal = Refusal(
@@ -76,25 +98,66 @@ def search_hash(q: str) -> str:
     return hashlib.sha256(search_term(q).encode()).hexdigest()
 
 
-def list_patients(
-    db: Db, user: User, q: str | None, limit: int, offset: int, include_archived: bool = False
-) -> tuple[list[Patient], int]:
-    stmt = _visible(user)
+@functools.cache
+def _listing(admin: bool, include_archived: bool, search: bool) -> Select[Any]:
+    """The page's statement of one kind, built once (its values bound at each call: the
+    therapist's id ``user_id``, the search's ``pattern``): building a statement costs more
+    than running one (bench/README.md, "Where a read's CPU goes")."""
+    stmt = _LISTED
+    if not admin:
+        stmt = stmt.where(Patient.therapist_id == bindparam("user_id"))
     if not include_archived:
         stmt = stmt.where(Patient.archived_at.is_(None))
-    if q and q.strip():
-        text = search_term(q)  # % and _ are matched as themselves, not as wildcards
+    if search:
+        pattern = bindparam("pattern", type_=String())
         stmt = stmt.where(
             or_(
-                func.lower(Patient.mrn).contains(text, autoescape=True),
-                func.lower(Patient.display_name).contains(text, autoescape=True),
+                func.lower(Patient.mrn).like(pattern, escape=_ESCAPE),
+                func.lower(Patient.display_name).like(pattern, escape=_ESCAPE),
             )
         )
-    total = db.scalar(select(func.count()).select_from(stmt.subquery())) or 0
-    rows = db.scalars(
-        stmt.order_by(Patient.display_name, Patient.id).limit(limit).offset(offset)
-    ).all()
-    return list(rows), int(total)
+    return stmt
+
+
+_ESCAPE = "/"
+
+
+def _pattern(q: str) -> str:
+    """A LIKE pattern that finds ``q``'s search term anywhere, its ``%`` and ``_`` as
+    themselves, not as wildcards."""
+    term = search_term(q)
+    for c in (_ESCAPE, "%", "_"):
+        term = term.replace(c, _ESCAPE + c)
+    return f"%{term}%"
+
+
+def list_patients(
+    db: Db, user: User, q: str | None, limit: int, offset: int, include_archived: bool = False
+) -> tuple[Sequence[PatientColumns], int]:
+    """A page of the patients the user may see, by name, and how many match in all."""
+    search = bool(q and q.strip())
+    stmt = _listing(user.role == "admin", include_archived, search)
+    values: dict[str, object] = {"user_id": user.id, "limit": limit, "offset": offset}
+    if search and q:
+        values["pattern"] = _pattern(q)
+    page = _paged(stmt)
+    rows = db.connection().execute(page, values).mappings().all()
+    if rows:
+        return rows, int(rows[0]["total"])
+    if offset == 0:
+        return rows, 0
+    # a page past the end: the count on its own
+    total = db.scalar(select(func.count()).select_from(stmt.subquery()), values) or 0
+    return rows, int(total)
+
+
+@functools.cache
+def _paged(stmt: Select[Any]) -> Select[Any]:
+    return (
+        stmt.order_by(Patient.display_name, Patient.id)
+        .limit(bindparam("limit"))
+        .offset(bindparam("offset"))
+    )
 
 
 def _check_therapist(db: Db, user: User, therapist_id: int) -> None:

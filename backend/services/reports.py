@@ -30,7 +30,13 @@ from backend.schemas.assessment import MAX_SCORE
 from backend.services.assessments import in_force
 from backend.services.patients import get_patient
 from backend.services.sessions import get_session, highest_limit, list_changes, virtual_patient_of
-from backend.services.trials import signal_units, trial_signals, trials_of, trials_of_patient
+from backend.services.trials import (
+    TrialColumns,
+    signal_units,
+    trial_signals,
+    trials_of,
+    trials_of_patient,
+)
 
 PLOT_POINTS = 3000  # the representative trial's signals are decimated to about this many
 
@@ -56,9 +62,15 @@ def _patient(db: Db, p: Patient) -> PatientInfo:
     )
 
 
-def _trial(t: Trial) -> TrialRow:
+def _trial(t: TrialColumns) -> TrialRow:
     return TrialRow(
-        t.id, t.index, t.device, t.kind, t.completed, t.t_start_s, dict(t.measures or {})
+        t["id"],
+        t["index"],
+        t["device"],
+        t["kind"],
+        t["completed"],
+        t["t_start_s"],
+        dict(t["measures"] or {}),
     )
 
 
@@ -170,9 +182,9 @@ def patient_progress(db: Db, user: User, patient_id: int) -> PatientProgress:
         .order_by(ClinicalAssessment.assessed_at)
     ).all()
     info = _patient(db, p)
-    by_session: dict[int, list[Trial]] = {}
+    by_session: dict[int, list[TrialColumns]] = {}
     for t in trials_of_patient(db, p):
-        by_session.setdefault(t.session_id, []).append(t)
+        by_session.setdefault(t["session_id"], []).append(t)
     data = [
         SessionData(
             patient=info,

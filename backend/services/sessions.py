@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sqlalchemy import func, select
+from sqlalchemy import bindparam, func, select
 from sqlalchemy.orm import Session as Db
 
 from backend.devices.declare import ParamInfo
@@ -91,17 +91,28 @@ def create_session(db: Db, user: User, data: SessionCreate) -> Session:
     return row
 
 
+#: a session by id, for an admin, and for a therapist if the patient is theirs (statements
+#: built once, run with their values bound: building one costs more than running it)
+_SESSION_FOR_ADMIN = select(Session).where(Session.id == bindparam("session_id"))
+_SESSION_FOR_THERAPIST = _SESSION_FOR_ADMIN.join(Patient, Patient.id == Session.patient_id).where(
+    Patient.therapist_id == bindparam("user_id")
+)
+
+
 def get_session(db: Db, user: User, session_id: int) -> Session:
-    row = db.get(Session, session_id)
+    """The session, if its patient is one the user may see (one query; another therapist's
+    session answers exactly like a missing one, and the refusal is audited)."""
+    stmt = _SESSION_FOR_ADMIN if user.role == "admin" else _SESSION_FOR_THERAPIST
+    row = db.scalar(stmt, {"session_id": session_id, "user_id": user.id})
     if row is None:
-        refusal = Refusal(user.id, "session", str(session_id), {"exists": False})
-        raise NotFoundError(f"no session {session_id}", refusal)
-    try:
-        get_patient(db, user, row.patient_id)
-    except NotFoundError:
-        detail = {"patient_id": row.patient_id, "exists": True}
+        hidden = db.get(Session, session_id)
+        detail: dict[str, object] = (
+            {"exists": False}
+            if hidden is None
+            else {"patient_id": hidden.patient_id, "exists": True}
+        )
         refusal = Refusal(user.id, "session", str(session_id), detail)
-        raise NotFoundError(f"no session {session_id}", refusal) from None
+        raise NotFoundError(f"no session {session_id}", refusal)
     return row
 
 

@@ -6,7 +6,7 @@ from datetime import UTC, datetime, timedelta
 from typing import Any
 
 import jwt
-from sqlalchemy import delete, select, update
+from sqlalchemy import bindparam, delete, select, update
 from sqlalchemy.orm import Session
 
 from backend.core.security import create_access_token, decode_access_token, new_token_id
@@ -47,18 +47,26 @@ def token_claims(token: str, secret: str) -> dict[str, Any] | None:
     return claims
 
 
+#: a token's record and its user, by ``jti`` (built once: every request runs it)
+_BY_JTI = (
+    select(AuthToken, User)
+    .join(User, User.id == AuthToken.user_id)
+    .where(AuthToken.jti == bindparam("jti"))
+)
+
+
 def active_token(db: Session, token: str, secret: str) -> tuple[AuthToken, User] | None:
     """The record and the active user of a token that is valid now, or None (bad signature,
     expired, no ``jti``, never issued, revoked, another user's id, user inactive). One indexed
     lookup on ``auth_token.jti`` joined to the user."""
     claims = token_claims(token, secret)
-    if claims is None:
-        return None
-    row = db.execute(
-        select(AuthToken, User)
-        .join(User, User.id == AuthToken.user_id)
-        .where(AuthToken.jti == claims["jti"])
-    ).first()
+    return None if claims is None else active_record(db, claims)
+
+
+def active_record(db: Session, claims: dict[str, Any]) -> tuple[AuthToken, User] | None:
+    """The record and the active user of a well-signed, unexpired token (its claims, from
+    :func:`token_claims`), or None (never issued, revoked, another user's id, user inactive)."""
+    row = db.execute(_BY_JTI, {"jti": claims["jti"]}).first()
     if row is None:
         return None
     record, user = row[0], row[1]

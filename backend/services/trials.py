@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session as Db
 
 from backend.devices.registry import device
@@ -35,31 +38,43 @@ def get_trial(db: Db, user: User, trial_id: int) -> Trial:
     return row
 
 
-def trials_of(db: Db, session: Session) -> list[Trial]:
-    """A session's trials in order (access already checked by the caller)."""
-    return list(
-        db.scalars(select(Trial).where(Trial.session_id == session.id).order_by(Trial.index))
-    )
+#: a stored trial's columns, read as a mapping of column names (a row's attributes would not
+#: do: ``index`` is a tuple's method): lists and reports read them, and building an ORM object
+#: for each cost them more than the query (bench/README.md, "Where a read's CPU goes")
+_TRIAL_COLUMNS = tuple(c.key for c in Trial.__table__.columns if c.key != "created_at")
+_TRIAL_ROWS = select(*(Trial.__table__.c[k] for k in _TRIAL_COLUMNS))
+TrialColumns = Mapping[Any, Any]
 
 
-def session_trials(db: Db, user: User, session_id: int) -> list[Trial]:
+def columns_of(t: Trial) -> TrialColumns:
+    """A loaded trial's columns, as :func:`trials_of` gives them."""
+    return {k: getattr(t, k) for k in _TRIAL_COLUMNS}
+
+
+_OF_SESSION = _TRIAL_ROWS.where(Trial.session_id == bindparam("session_id")).order_by(Trial.index)
+_OF_PATIENT = (
+    _TRIAL_ROWS.join(Session, Session.id == Trial.session_id)
+    .where(Session.patient_id == bindparam("patient_id"))
+    .order_by(Session.created_at, Session.id, Trial.index)
+)
+
+
+def trials_of(db: Db, session: Session) -> Sequence[TrialColumns]:
+    """A session's trials in order, as rows (access already checked by the caller)."""
+    return db.connection().execute(_OF_SESSION, {"session_id": session.id}).mappings().all()
+
+
+def session_trials(db: Db, user: User, session_id: int) -> Sequence[TrialColumns]:
     return trials_of(db, get_session(db, user, session_id))
 
 
-def trials_of_patient(db: Db, patient: Patient) -> list[Trial]:
-    """Every trial of a patient's sessions in one query: oldest session first, then by index
-    (access already checked by the caller)."""
-    return list(
-        db.scalars(
-            select(Trial)
-            .join(Session, Session.id == Trial.session_id)
-            .where(Session.patient_id == patient.id)
-            .order_by(Session.created_at, Session.id, Trial.index)
-        )
-    )
+def trials_of_patient(db: Db, patient: Patient) -> Sequence[TrialColumns]:
+    """Every trial of a patient's sessions in one query, as rows: oldest session first, then
+    by index (access already checked by the caller)."""
+    return db.connection().execute(_OF_PATIENT, {"patient_id": patient.id}).mappings().all()
 
 
-def patient_trials(db: Db, user: User, patient_id: int) -> list[Trial]:
+def patient_trials(db: Db, user: User, patient_id: int) -> Sequence[TrialColumns]:
     return trials_of_patient(db, get_patient(db, user, patient_id))
 
 

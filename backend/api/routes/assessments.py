@@ -5,10 +5,11 @@ the audit trail holds who did it, when, why, and the values before and after."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, Request, status
+from fastapi import HTTPException, Request, status
 
 from backend.api.deps import CurrentUser, SessionDep, record
 from backend.api.params import AssessmentId, PatientId
+from backend.api.routing import api_router
 from backend.schemas.assessment import (
     AssessmentCorrection,
     AssessmentCreate,
@@ -17,7 +18,7 @@ from backend.schemas.assessment import (
 )
 from backend.services import assessments as svc
 
-router = APIRouter(tags=["assessments"])
+router = api_router(tags=["assessments"])
 
 
 @router.get("/patients/{patient_id}/assessments", response_model=list[AssessmentPublic])

@@ -10,7 +10,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
+from fastapi import Depends, HTTPException, Request, Response, status
 from fastapi.security import OAuth2PasswordRequestForm
 from pydantic import BaseModel
 
@@ -23,6 +23,7 @@ from backend.api.deps import (
     record,
     signing_key,
 )
+from backend.api.routing import api_router
 from backend.core.audit import audit
 from backend.core.config import Settings
 from backend.core.security import WeakPasswordError
@@ -31,7 +32,7 @@ from backend.schemas.user import PasswordChange, UserPublic
 from backend.services.tokens import issue_token, revoke_token
 from backend.services.users import WrongPasswordError, authenticate, change_own_password
 
-router = APIRouter(prefix="/auth", tags=["auth"])
+router = api_router(prefix="/auth", tags=["auth"])
 
 
 class Token(BaseModel):

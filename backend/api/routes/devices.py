@@ -5,18 +5,19 @@ from __future__ import annotations
 
 import dataclasses
 
-from fastapi import APIRouter, Request
+from fastapi import Request
 from pydantic import BaseModel, Field
 from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
 from backend.api.deps import CurrentUser, SessionDep
+from backend.api.routing import api_router
 from backend.devices.declare import MeasureField, SignalSpec
 from backend.devices.registry import devices
 from backend.models import Patient, Session, User
 from backend.reports.profiles import report_of
 
-router = APIRouter(prefix="/devices", tags=["devices"])
+router = api_router(prefix="/devices", tags=["devices"])
 
 
 class MeasurePublic(BaseModel):

@@ -1,14 +1,17 @@
 """Liveness of the service (and that its database answers, for the compose health check)."""
 
-from fastapi import APIRouter, Request
+from fastapi import Request
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
 from sqlalchemy import text
 from sqlalchemy.exc import SQLAlchemyError
 
 from backend import __version__, native
+from backend.api.routing import api_router
 
-router = APIRouter(tags=["health"])
+router = api_router(tags=["health"])
+#: the database's answer to a ping
+_PING = text("SELECT 1")
 
 
 class HealthPublic(BaseModel):
@@ -31,8 +34,8 @@ class HealthPublic(BaseModel):
 def read_health(request: Request) -> HealthPublic | JSONResponse:
     """The service answers, reports its version, and its database answers (else 503)."""
     try:
-        with request.app.state.sessionmaker() as db:
-            db.execute(text("SELECT 1"))
+        with request.app.state.engine.connect() as conn:
+            conn.execute(_PING)
     except SQLAlchemyError as exc:
         return JSONResponse(
             status_code=503,
@@ -43,11 +46,9 @@ def read_health(request: Request) -> HealthPublic | JSONResponse:
                 "detail": f"the database does not answer: {type(exc).__name__}",
             },
         )
-    from backend.api.viewer import VIEWER_PATH, check_versions
-
     return HealthPublic(
         status="ok",
         version=__version__,
         compiled_loop=native.status().active,
-        viewer_url=VIEWER_PATH if check_versions() is None else None,
+        viewer_url=getattr(request.app.state, "viewer_url", None),
     )

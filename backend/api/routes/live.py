@@ -25,7 +25,6 @@ from typing import Any, Literal
 import anyio
 import rerun as rr
 from fastapi import (
-    APIRouter,
     HTTPException,
     Query,
     Request,
@@ -49,6 +48,7 @@ from backend.api.deps import (
     user_for_token,
 )
 from backend.api.params import SessionId
+from backend.api.routing import api_router
 from backend.api.viewer import VIEWER_PATH
 from backend.devices.kinds import IN_PROGRESS
 from backend.models import Session, Trial
@@ -57,7 +57,7 @@ from backend.runtime.manager import ACTIVE
 from backend.services import sessions as svc
 from backend.services.errors import NotFoundError
 
-router = APIRouter(prefix="/sessions", tags=["live"])
+router = api_router(prefix="/sessions", tags=["live"])
 
 AUTH_TIMEOUT_S = 5.0
 

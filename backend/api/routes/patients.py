@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Request, status
+from fastapi import Query, Request, status
 
 from backend.api.deps import CurrentUser, SessionDep, record
 from backend.api.params import Offset, PatientId
+from backend.api.routing import api_router
 from backend.schemas.patient import (
     PatientCreate,
     PatientGlancePublic,
@@ -21,7 +22,7 @@ from backend.schemas.patient import (
 from backend.services import glance as glance_svc
 from backend.services import patients as svc
 
-router = APIRouter(prefix="/patients", tags=["patients"])
+router = api_router(prefix="/patients", tags=["patients"])
 
 
 @router.get("", response_model=PatientList)
@@ -38,15 +39,14 @@ def read_patients(
     include_archived: bool = False,
 ) -> PatientList:
     rows, total = svc.list_patients(db, user, q, limit, offset, include_archived)
-    detail: dict[str, object] = {"count": len(rows), "patient_ids": [p.id for p in rows]}
+    ids = [p["id"] for p in rows]
+    detail: dict[str, object] = {"count": len(rows), "patient_ids": ids}
     if q:  # a name or an MRN: its hash only (of the search as run: trimmed, lower case)
         detail["q_sha256"] = svc.search_hash(q)
     record(request, db, user, action="list", resource_type="patient", detail=detail)
-    seen = glance_svc.glances(db, rows)
+    seen = glance_svc.glances(db, ids)
     items = [
-        PatientListItem(
-            **svc.public(p).model_dump(), glance=PatientGlancePublic.model_validate(seen[p.id])
-        )
+        PatientListItem.model_validate({**svc.public_fields(p), "glance": seen[p["id"]]})
         for p in rows
     ]
     return PatientList(items=items, total=total, limit=limit, offset=offset)
@@ -64,7 +64,7 @@ def read_patient_progress(
     return PatientProgressPublic(
         patient_id=p.id,
         sessions=[SessionPointPublic.model_validate(x) for x in points],
-        glance=PatientGlancePublic.model_validate(glance_svc.glances(db, [p])[p.id]),
+        glance=PatientGlancePublic.model_validate(glance_svc.glances(db, [p.id])[p.id]),
     )
 
 

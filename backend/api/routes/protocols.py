@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from fastapi import APIRouter
 from pydantic import BaseModel, Field
 
 from backend.api.deps import CurrentUser
+from backend.api.routing import api_router
 from backend.devices.kinds import CohortId, Controller, Device, Severity, Task
 from backend.services.protocols import protocol_options
 
-router = APIRouter(prefix="/protocols", tags=["sessions"])
+router = api_router(prefix="/protocols", tags=["sessions"])
 
 
 class ParamField(BaseModel):

@@ -7,16 +7,17 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from fastapi import APIRouter, Request
+from fastapi import Request
 from fastapi.responses import Response
 from pydantic import BaseModel, Field
 
 from backend.api.deps import CurrentUser, SessionDep, export, record
 from backend.api.params import PatientId, SessionId
+from backend.api.routing import api_router
 from backend.reports import fhir, pdf, tables
 from backend.services import reports as svc
 
-router = APIRouter(tags=["reports"])
+router = api_router(tags=["reports"])
 
 PDF: dict[int | str, dict[str, Any]] = {200: {"content": {"application/pdf": {}}}}
 

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 from typing import Literal, get_args
 
-from fastapi import APIRouter, BackgroundTasks, HTTPException, Request, status
+from fastapi import BackgroundTasks, HTTPException, Request, status
 from sqlalchemy.orm import Session as Db
 
 from backend.api.deps import CurrentUser, SessionDep, record
 from backend.api.params import ActiveFilter, PatientFilter, SessionId
+from backend.api.routing import api_router
 from backend.devices.kinds import SessionStatus
 from backend.models import User
 from backend.safety import estop_reason
@@ -21,7 +22,7 @@ from backend.schemas.session import (
 )
 from backend.services import sessions as svc
 
-router = APIRouter(prefix="/sessions", tags=["sessions"])
+router = api_router(prefix="/sessions", tags=["sessions"])
 
 Action = Literal["start", "pause", "resume", "stop", "estop"]
 

@@ -3,22 +3,23 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from typing import Annotated, Any, Literal, Union
 
-from fastapi import APIRouter, Query, Request
+from fastapi import Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel, Field, create_model
 
 from backend.api.deps import CurrentUser, SessionDep, export, record
 from backend.api.params import PatientId, SessionId, TrialId
+from backend.api.routing import api_router
 from backend.devices.declare import python_type
 from backend.devices.registry import DeviceSpec, devices
-from backend.models import Trial
 from backend.reports import tables
 from backend.services import trials as svc
 from backend.services.sessions import get_session
 
-router = APIRouter(tags=["trials"])
+router = api_router(tags=["trials"])
 
 
 class TrialBase(BaseModel):
@@ -75,10 +76,10 @@ class EventPublic(BaseModel):
     eps: str
 
 
-def _public(t: Trial) -> TrialBase:
-    model = TRIAL_MODELS[t.device]
-    values = {f: getattr(t, f) for f in _COMMON}
-    measures = t.measures or {}
+def _public(t: svc.TrialColumns) -> TrialBase:
+    model = TRIAL_MODELS[t["device"]]
+    values = {f: t[f] for f in _COMMON}
+    measures = t["measures"] or {}
     values.update({k: measures.get(k) for k in model.model_fields if k not in _COMMON})
     return model.model_validate(values)
 
@@ -87,7 +88,7 @@ def _listed(
     request: Request,
     db: SessionDep,
     user: CurrentUser,
-    rows: list[Trial],
+    rows: Sequence[svc.TrialColumns],
     resource_id: str,
     patient_id: int,
 ) -> list[TrialBase]:
@@ -135,7 +136,7 @@ def read_trial(request: Request, db: SessionDep, user: CurrentUser, trial_id: Tr
         resource_type="trial",
         resource_id=str(t.id),
     )
-    return _public(t)
+    return _public(svc.columns_of(t))
 
 
 class TrialSignalsPublic(BaseModel):

@@ -3,10 +3,11 @@ password, hand a user's patients to another. Every change is audited (never a pa
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, Request, status
+from fastapi import HTTPException, Request, status
 
 from backend.api.deps import AdminUser, SessionDep, record
 from backend.api.params import UserId
+from backend.api.routing import api_router
 from backend.core.security import WeakPasswordError
 from backend.models import User
 from backend.schemas.user import (
@@ -19,7 +20,7 @@ from backend.schemas.user import (
 from backend.services import users as svc
 from backend.services.errors import ConflictError
 
-router = APIRouter(
+router = api_router(
     prefix="/users",
     tags=["users"],
     responses={403: {"description": "only an admin may manage users"}},

@@ -1,0 +1,116 @@
+"""The API's routes: a route whose function is plain (``def``, it does blocking I/O) runs it in
+one worker-thread call, and nothing else of the request leaves the event loop.
+
+Each call into a worker thread is a hop from the event loop to a thread and back, ~0.3 ms of
+the service's CPU on a 2-core box (bench/README.md, "Where a read's CPU goes"). FastAPI runs
+a plain route function in a worker thread, then checks what it returned against the route's
+``response_model`` in a second one (a coroutine's answer is checked on the loop), and runs
+each plain dependency in one of its own: a read paid for six. Here:
+
+- :class:`OneHopRoute` hands FastAPI the function as a coroutine that runs it in a worker
+  thread: the same function, in the same thread pool, with the same signature, its answer
+  checked against the same ``response_model`` and serialised as before;
+- a dependency that needs blocking I/O (authenticating the caller: the token's record and its
+  user) is a coroutine that gives a :class:`Deferred`: the work, done in the route's own
+  worker-thread call just before the route runs, and handed to it as the value (the route's
+  parameter is the user, not the promise). What it can decide without I/O (a token's
+  signature and expiry) it decides at once, on the loop. A request refused for its input
+  (422) has its deferred work done all the same, before the 422 (:func:`settle`): a revoked
+  token is a 401, whatever the body it came with, as when the work ran first.
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+from collections.abc import Callable
+from typing import Any, Generic, TypeVar
+
+from fastapi import APIRouter
+from fastapi.concurrency import run_in_threadpool
+from fastapi.routing import APIRoute
+from starlette.requests import HTTPConnection
+
+T = TypeVar("T")
+
+
+class Deferred(Generic[T]):
+    """A dependency's value that needs blocking I/O: ``work`` runs in the route's worker-thread
+    call, once, when the route is about to run (what it raises, a 401 or a 403, is the
+    request's answer)."""
+
+    __slots__ = ("_done", "_value", "_work")
+
+    def __init__(self, work: Callable[[], T]) -> None:
+        self._work = work
+        self._done = False
+
+    def value(self) -> T:
+        if not self._done:
+            self._value = self._work()
+            self._done = True
+        return self._value
+
+
+def defer(request: HTTPConnection, work: Callable[[], T]) -> Deferred[T]:
+    """``work`` as a :class:`Deferred` of this request (:func:`settle` finds it)."""
+    pending = Deferred(work)
+    request.scope.setdefault(_PENDING, []).append(pending)
+    return pending
+
+
+_PENDING = "reachassist.deferred"
+
+
+async def settle(request: HTTPConnection) -> None:
+    """Do this request's deferred work that has not run (in one worker-thread call): for an
+    answer given without the route, whose work would otherwise never run. Raises what the
+    work raises (a 401, a 403)."""
+    pending = [d for d in request.scope.get(_PENDING, ()) if not d._done]
+    if pending:
+        await run_in_threadpool(lambda: [d.value() for d in pending])
+
+
+def _worked_out(kwargs: dict[str, Any]) -> dict[str, Any]:
+    return {k: v.value() if isinstance(v, Deferred) else v for k, v in kwargs.items()}
+
+
+def _call(endpoint: Callable[..., Any], args: tuple[Any, ...], kwargs: dict[str, Any]) -> Any:
+    return endpoint(*args, **_worked_out(kwargs))
+
+
+def in_one_hop(endpoint: Callable[..., Any]) -> Callable[..., Any]:
+    """A route function as a coroutine that works out its :class:`Deferred` parameters and, for
+    a plain function, runs it, in one worker-thread call (FastAPI reads the parameters, their
+    annotations and the module's names through ``__wrapped__``)."""
+    if not inspect.isfunction(endpoint) or inspect.isasyncgenfunction(endpoint):
+        return endpoint
+    if inspect.iscoroutinefunction(endpoint):
+
+        @functools.wraps(endpoint)
+        async def deferred_first(*args: Any, **kwargs: Any) -> Any:
+            if any(isinstance(v, Deferred) for v in kwargs.values()):
+                kwargs = await run_in_threadpool(_worked_out, kwargs)
+            return await endpoint(*args, **kwargs)
+
+        return deferred_first
+    if inspect.isgeneratorfunction(endpoint):
+        return endpoint
+
+    @functools.wraps(endpoint)
+    async def hop(*args: Any, **kwargs: Any) -> Any:
+        return await run_in_threadpool(_call, endpoint, args, kwargs)
+
+    return hop
+
+
+class OneHopRoute(APIRoute):
+    """An API route whose plain function runs in one worker-thread call (module docstring)."""
+
+    def __init__(self, path: str, endpoint: Callable[..., Any], **kwargs: Any) -> None:
+        super().__init__(path, in_one_hop(endpoint), **kwargs)
+
+
+def api_router(**kwargs: Any) -> APIRouter:
+    """Every router of the API: its routes are :class:`OneHopRoute`\\ s."""
+    return APIRouter(route_class=OneHopRoute, **kwargs)
