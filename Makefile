@@ -60,6 +60,7 @@ format: install  ## apply ruff's and Biome's formatting and fixes
 bench: native  ## controller and simulator benchmarks (figures in bench/README.md)
 	$(UV) run --frozen python -m bench.controller_ticks
 	$(UV) run --frozen python -m bench.sim_loop
+	$(UV) run --frozen python -m bench.request_cost
 	$(UV) run --frozen --group bench python -m bench.api_latency --seconds 30
 	$(UV) run --frozen python -m bench.estop_latency --estops 100
 	$(UV) run --frozen --extra ray python -m bench.population --rounds 2 --n 100

@@ -66,6 +66,7 @@ def _serve(args: argparse.Namespace) -> int:
         port=port,
         log_level=args.log_level,
         log_config=uvicorn_log_config(),
+        access_log=settings.access_log,
         proxy_headers=bool(proxies),
         forwarded_allow_ips=proxies or None,
     )

@@ -91,10 +91,14 @@ def _refused(request: HTTPConnection) -> HTTPException:
     return _UNAUTHORISED
 
 
-async def get_caller(request: Request, db: SessionDep, token: TokenDep) -> Deferred[Caller]:
+async def _caller(request: Request, db: Session, token: str | None) -> Deferred[Caller]:
     """The caller, authenticated: the token's signature and expiry here, on the loop (a bad one
     is answered 401 at once); its record and user (revoked? active?) in one query, in the
-    route's own worker-thread call (:class:`backend.api.routing.Deferred`)."""
+    route's own worker-thread call (:class:`backend.api.routing.Deferred`). Once a request:
+    the user and the token of one request are one look-up's."""
+    found: Deferred[Caller] | None = request.scope.get(_CALLER)
+    if found is not None:
+        return found
     claims = token_claims(token, signing_key(request)) if token else None
     if claims is None:
         raise await run_in_threadpool(_refused, request)
@@ -103,16 +107,23 @@ async def get_caller(request: Request, db: SessionDep, token: TokenDep) -> Defer
         found = active_record(db, claims)
         if found is None:
             raise _refused(request)
+        # the read's transaction ends here (the objects stay loaded): a route that only reads
+        # leaves none open, and the session closes on the loop without another hop
+        db.commit()
         return Caller(*found)
 
-    return defer(request, look_up)
+    request.scope[_CALLER] = caller = defer(request, look_up)
+    return caller
 
 
-CallerDep = Annotated[Deferred[Caller], Depends(get_caller)]
+_CALLER = "reachassist.caller"
 
 
-async def get_current_token(request: Request, caller: CallerDep) -> Deferred[AuthToken]:
+async def get_current_token(
+    request: Request, db: SessionDep, token: TokenDep
+) -> Deferred[AuthToken]:
     """The record of the caller's token (a temporary password is no bar: log-out uses this)."""
+    caller = await _caller(request, db, token)
     return defer(request, lambda: caller.value().token)
 
 
@@ -138,9 +149,10 @@ def _allowed_with_temporary_password(request: Request) -> bool:
     return any(request.method == m and path.endswith(p) for m, p in _WITH_TEMPORARY_PASSWORD)
 
 
-async def get_current_user(request: Request, caller: CallerDep) -> Deferred[User]:
+async def get_current_user(request: Request, db: SessionDep, token: TokenDep) -> Deferred[User]:
     """The caller's user (403 while their password is one an admin set, but for the few
     things such a user may do)."""
+    caller = await _caller(request, db, token)
 
     def user() -> User:
         user = caller.value().user

@@ -77,6 +77,10 @@ class Settings(BaseSettings):
         default="process", validation_alias="SESSION_RUNTIME"
     )
     live_view: bool = Field(default=True, validation_alias="LIVE_VIEW")
+    #: uvicorn's access log (a line a request, paths without their query strings): off by
+    #: default, since every read of patient data is in the audit trail with its user and every
+    #: request in the metrics by route and status, and the line cost ~5 % of a read's CPU
+    access_log: bool = Field(default=False, validation_alias="ACCESS_LOG")
     metrics_token: str | None = Field(default=None, validation_alias="METRICS_TOKEN")
     frontend_dist: Path = Field(
         default=Path(__file__).resolve().parents[2] / "frontend" / "dist",

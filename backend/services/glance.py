@@ -14,7 +14,7 @@ Severity is derived, in this order, from:
 from __future__ import annotations
 
 import statistics
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import date, datetime
 from typing import Any, Protocol
@@ -75,7 +75,7 @@ def _scale(unit: str) -> float | None:
 
 class TrialScores(Protocol):
     """What a session's point reads of each of its trials (a stored trial, or a row of
-    :data:`_SCORES`)."""
+    :data:`_SESSIONS_AND_SCORES`)."""
 
     @property
     def kind(self) -> str: ...
@@ -87,7 +87,7 @@ class TrialScores(Protocol):
 
 class SessionHead(Protocol):
     """What a session's point reads of the session (a stored session, or a row of
-    :data:`_SESSIONS`)."""
+    :data:`_SESSIONS_AND_SCORES`)."""
 
     @property
     def id(self) -> int: ...
@@ -159,27 +159,9 @@ def severity_of(
     return None, None
 
 
-#: what the glance and the progress read of the trials of some sessions (``session_ids``):
-#: their scores, not the whole records (statements built once, run with their values bound:
-#: building a statement costs more than running one, bench/README.md)
-_SCORES = (
-    select(Trial.session_id, Trial.kind, Trial.completed, Trial.measures)
-    .where(Trial.session_id.in_(bindparam("session_ids", expanding=True)))
-    .order_by(Trial.session_id, Trial.index)
-)
-
-
-def _trials_by_session(db: Db, session_ids: list[int]) -> dict[int, list[TrialScores]]:
-    """The trials' scores of these sessions, by session, in order (one query)."""
-    out: dict[int, list[TrialScores]] = {}
-    if session_ids:
-        for t in db.connection().execute(_SCORES, {"session_ids": session_ids}):
-            out.setdefault(t.session_id, []).append(t)
-    return out
-
-
-#: what a glance reads of the ARATs and the sessions of some patients (``patient_ids``), and
-#: the progress of the sessions of one (``patient_id``): rows, no ORM object to build for each
+#: what a glance reads of the ARATs of some patients (``patient_ids``): rows, no ORM object to
+#: build for each (statements built once, run with their values bound: building a statement
+#: costs more than running one, bench/README.md)
 _ARAT = (
     in_force(
         select(
@@ -192,7 +174,9 @@ _ARAT = (
     )
     .order_by(ClinicalAssessment.assessed_at.desc(), ClinicalAssessment.id.desc())
 )
-_SESSION_HEADS = select(
+#: what the glance and the progress read of sessions and their trials, in one query: a row a
+#: trial (its scores, not the whole record), and one for a session with none (trial_id null)
+_SESSIONS_AND_SCORES = select(
     Session.id,
     Session.patient_id,
     Session.device,
@@ -201,17 +185,33 @@ _SESSION_HEADS = select(
     Session.trials,
     Session.started_at,
     Session.created_at,
-)
-_SESSIONS = _SESSION_HEADS.where(
+    Trial.id.label("trial_id"),
+    Trial.kind,
+    Trial.completed,
+    Trial.measures,
+).outerjoin(Trial, Trial.session_id == Session.id)
+_OF_PATIENTS = _SESSIONS_AND_SCORES.where(
     Session.patient_id.in_(bindparam("patient_ids", expanding=True))
-).order_by(Session.created_at.desc(), Session.id.desc())
-_PROGRESS = _SESSION_HEADS.where(Session.patient_id == bindparam("patient_id")).order_by(
-    Session.created_at, Session.id
+).order_by(Session.created_at.desc(), Session.id.desc(), Trial.index)
+_PROGRESS = _SESSIONS_AND_SCORES.where(Session.patient_id == bindparam("patient_id")).order_by(
+    Session.created_at, Session.id, Trial.index
 )
+
+
+def _sessions(rows: Iterable[Any]) -> list[tuple[SessionHead, list[TrialScores]]]:
+    """Rows of :data:`_SESSIONS_AND_SCORES` as sessions (in their order), each with its
+    trials' scores (a row is both: the session's columns and a trial's)."""
+    out: list[tuple[SessionHead, list[TrialScores]]] = []
+    for row in rows:
+        if not out or out[-1][0].id != row.id:
+            out.append((row, []))
+        if row.trial_id is not None:
+            out[-1][1].append(row)
+    return out
 
 
 def glances(db: Db, ids: Sequence[int]) -> dict[int, Glance]:
-    """Each patient's glance (by id; access already checked), in three queries for the whole
+    """Each patient's glance (by id; access already checked), in two queries for the whole
     page."""
     if not ids:
         return {}
@@ -219,16 +219,15 @@ def glances(db: Db, ids: Sequence[int]) -> dict[int, Glance]:
     arat: dict[int, Any] = {}
     for row in conn.execute(_ARAT, {"patient_ids": list(ids)}):
         arat.setdefault(row.patient_id, row)
-    sessions: Sequence[SessionHead] = conn.execute(_SESSIONS, {"patient_ids": list(ids)}).all()
-    by_session = _trials_by_session(db, [s.id for s in sessions])
+    sessions = _sessions(conn.execute(_OF_PATIENTS, {"patient_ids": list(ids)}))
     latest_any: dict[int, SessionHead] = {}
     latest_scored: dict[int, SessionPoint] = {}
     latest_stored: dict[int, SessionPoint] = {}
-    for s in sessions:  # newest first
+    for s, trials in sessions:  # newest first
         latest_any.setdefault(s.patient_id, s)
-        if s.patient_id in latest_scored or not by_session.get(s.id):
+        if s.patient_id in latest_scored or not trials:
             continue
-        stored = session_point(s, by_session[s.id])
+        stored = session_point(s, trials)
         latest_stored.setdefault(s.patient_id, stored)
         # a session stopped before any trial was scored (its one trial cut short) says nothing
         # of the patient: the latest one with a score does (a therapist's walk-through found a
@@ -256,8 +255,5 @@ def glances(db: Db, ids: Sequence[int]) -> dict[int, Glance]:
 
 def progress_by_date(db: Db, patient: Patient) -> list[SessionPoint]:
     """One point per session of the patient, oldest first (access already checked)."""
-    sessions: Sequence[SessionHead] = (
-        db.connection().execute(_PROGRESS, {"patient_id": patient.id}).all()
-    )
-    by_session = _trials_by_session(db, [s.id for s in sessions])
-    return [session_point(s, by_session.get(s.id, [])) for s in sessions]
+    rows = db.connection().execute(_PROGRESS, {"patient_id": patient.id})
+    return [session_point(s, trials) for s, trials in _sessions(rows)]

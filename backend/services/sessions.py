@@ -105,15 +105,19 @@ def get_session(db: Db, user: User, session_id: int) -> Session:
     stmt = _SESSION_FOR_ADMIN if user.role == "admin" else _SESSION_FOR_THERAPIST
     row = db.scalar(stmt, {"session_id": session_id, "user_id": user.id})
     if row is None:
-        hidden = db.get(Session, session_id)
-        detail: dict[str, object] = (
-            {"exists": False}
-            if hidden is None
-            else {"patient_id": hidden.patient_id, "exists": True}
-        )
-        refusal = Refusal(user.id, "session", str(session_id), detail)
-        raise NotFoundError(f"no session {session_id}", refusal)
+        raise session_not_found(db, user, session_id)
     return row
+
+
+def session_not_found(db: Db, user: User, session_id: int) -> NotFoundError:
+    """The answer to a session the user may not see: missing or another therapist's, alike
+    (the refusal, audited, says which)."""
+    hidden = db.get(Session, session_id)
+    detail: dict[str, object] = (
+        {"exists": False} if hidden is None else {"patient_id": hidden.patient_id, "exists": True}
+    )
+    refusal = Refusal(user.id, "session", str(session_id), detail)
+    return NotFoundError(f"no session {session_id}", refusal)
 
 
 def list_sessions(

@@ -14,7 +14,7 @@ from backend.devices.registry import device
 from backend.models import Patient, Session, SignalChunk, Trial, TrialEvent, User
 from backend.services.errors import NotFoundError, Refusal
 from backend.services.patients import get_patient
-from backend.services.sessions import get_session
+from backend.services.sessions import get_session, session_not_found
 from backend.sim.signal_codec import decode
 
 
@@ -57,6 +57,34 @@ _OF_PATIENT = (
     .where(Session.patient_id == bindparam("patient_id"))
     .order_by(Session.created_at, Session.id, Trial.index)
 )
+
+
+#: a session's trials, with the session's patient, if the user may see it: the access check
+#: and the read in one query (no trial: one row of the patient and empty trial columns)
+_VISIBLE_FOR_ADMIN = (
+    select(Session.patient_id.label("patient_of_session"), *_TRIAL_ROWS.selected_columns)
+    .select_from(Session)
+    .outerjoin(Trial, Trial.session_id == Session.id)
+    .where(Session.id == bindparam("session_id"))
+    .order_by(Trial.index)
+)
+_VISIBLE_FOR_THERAPIST = _VISIBLE_FOR_ADMIN.join(Patient, Patient.id == Session.patient_id).where(
+    Patient.therapist_id == bindparam("user_id")
+)
+
+
+def visible_session_trials(
+    db: Db, user: User, session_id: int
+) -> tuple[int, Sequence[TrialColumns]]:
+    """The session's patient and its trials in order, as rows, if the user may see the session
+    (else :func:`backend.services.sessions.session_not_found`'s answer), in one query."""
+    stmt = _VISIBLE_FOR_ADMIN if user.role == "admin" else _VISIBLE_FOR_THERAPIST
+    values = {"session_id": session_id, "user_id": user.id}
+    rows = db.connection().execute(stmt, values).mappings().all()
+    if not rows:
+        raise session_not_found(db, user, session_id)
+    trials = [r for r in rows if r["id"] is not None]
+    return int(rows[0]["patient_of_session"]), trials
 
 
 def trials_of(db: Db, session: Session) -> Sequence[TrialColumns]:

@@ -18,7 +18,7 @@ DEMO = ("demo.therapist@reachassist.example", "reachassist-demo")
 def test_the_access_log_holds_no_query_strings_and_no_tokens(tmp_path: Path) -> None:
     server = Server(
         tmp_path,
-        {"DATA_DIR": str(tmp_path), "LIVE_VIEW": "false"},
+        {"DATA_DIR": str(tmp_path), "LIVE_VIEW": "false", "ACCESS_LOG": "true"},
         args=["--demo", "--log-level", "info"],
     )
     try:
@@ -44,3 +44,16 @@ def test_the_access_log_holds_no_query_strings_and_no_tokens(tmp_path: Path) -> 
     assert "GET /api/v1/patients?…" in log  # the request is logged, its query is not
     assert "DEMO-P07" not in log and "Demo patient" not in log
     assert token not in log  # (the demo password is printed on purpose: demo mode only)
+
+
+def test_the_access_log_is_off_unless_asked_for(tmp_path: Path) -> None:
+    server = Server(
+        tmp_path, {"DATA_DIR": str(tmp_path), "LIVE_VIEW": "false"}, args=["--log-level", "info"]
+    )
+    try:
+        server.wait_healthy()
+        httpx.get(f"{server.base}/api/v1/health").raise_for_status()
+    finally:
+        log = server.output()
+    assert "Uvicorn running" in log or "Application startup complete" in log, log[-2000:]
+    assert '"GET /api/v1/health' not in log

@@ -13,7 +13,6 @@ from backend.schemas.patient import (
     PatientCreate,
     PatientGlancePublic,
     PatientList,
-    PatientListItem,
     PatientProgressPublic,
     PatientPublic,
     PatientUpdate,
@@ -43,13 +42,14 @@ def read_patients(
     detail: dict[str, object] = {"count": len(rows), "patient_ids": ids}
     if q:  # a name or an MRN: its hash only (of the search as run: trimmed, lower case)
         detail["q_sha256"] = svc.search_hash(q)
-    record(request, db, user, action="list", resource_type="patient", detail=detail)
     seen = glance_svc.glances(db, ids)
-    items = [
-        PatientListItem.model_validate({**svc.public_fields(p), "glance": seen[p["id"]]})
-        for p in rows
-    ]
-    return PatientList(items=items, total=total, limit=limit, offset=offset)
+    # the audit row last: its commit ends the request's transaction
+    record(request, db, user, action="list", resource_type="patient", detail=detail)
+    items = [{**svc.public_fields(p), "glance": seen[p["id"]]} for p in rows]
+    # the page in one validation (one call into pydantic's core, not one an item)
+    return PatientList.model_validate(
+        {"items": items, "total": total, "limit": limit, "offset": offset}
+    )
 
 
 @router.get("/{patient_id}/progress", response_model=PatientProgressPublic)
@@ -60,11 +60,12 @@ def read_patient_progress(
     completed of those done; stopped and e-stopped sessions as such), with the glance."""
     p = svc.get_patient(db, user, patient_id)
     points = glance_svc.progress_by_date(db, p)
+    glance = glance_svc.glances(db, [p.id])[p.id]
     record(request, db, user, action="read", resource_type="patient", resource_id=str(p.id))
     return PatientProgressPublic(
         patient_id=p.id,
         sessions=[SessionPointPublic.model_validate(x) for x in points],
-        glance=PatientGlancePublic.model_validate(glance_svc.glances(db, [p.id])[p.id]),
+        glance=PatientGlancePublic.model_validate(glance),
     )
 
 

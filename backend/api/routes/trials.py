@@ -17,7 +17,6 @@ from backend.devices.declare import python_type
 from backend.devices.registry import DeviceSpec, devices
 from backend.reports import tables
 from backend.services import trials as svc
-from backend.services.sessions import get_session
 
 router = api_router(tags=["trials"])
 
@@ -110,9 +109,8 @@ def _listed(
 def read_session_trials(
     request: Request, db: SessionDep, user: CurrentUser, session_id: SessionId
 ) -> list[TrialBase]:
-    session = get_session(db, user, session_id)
-    rows = svc.trials_of(db, session)
-    return _listed(request, db, user, rows, str(session_id), session.patient_id)
+    patient_id, rows = svc.visible_session_trials(db, user, session_id)
+    return _listed(request, db, user, rows, str(session_id), patient_id)
 
 
 @router.get("/patients/{patient_id}/trials", response_model=list[TrialPublic])
