@@ -50,6 +50,11 @@ def _serve(args: argparse.Namespace) -> int:
     # what the service writes (the SQLite file, recordings, the key) is its user's alone
     os.umask(0o077)
     settings = get_settings()
+    if args.demo and settings.environment == "production":
+        # the demo's accounts have a published password: a production service never starts
+        # with them, even on an empty database
+        print("error: serve --demo is refused when ENVIRONMENT is production", file=sys.stderr)
+        return 2
     if not args.no_migrate:
         upgrade_database(settings)
     if args.demo:

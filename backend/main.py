@@ -188,7 +188,9 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             headers={"Retry-After": "1"},
         )
 
-    hardening.install(app, API_PREFIX, settings.max_body_bytes)
+    hardening.install(
+        app, API_PREFIX, settings.max_body_bytes, hsts=settings.environment == "production"
+    )
 
     from backend.api import viewer
 

@@ -23,7 +23,7 @@ from backend.core.config import Settings
 from backend.models import AuthToken, User
 from backend.services.tokens import active_record, active_token, token_claims
 
-# auto_error off: a request without a token is answered (401) and audited by get_current_token
+# auto_error off: a request without a token is answered (401) and audited by _caller
 oauth2_scheme = OAuth2PasswordBearer(tokenUrl="/api/v1/auth/token", auto_error=False)
 
 

@@ -88,22 +88,34 @@ class BodyLimit:
         await self.app(scope, limited_receive, watched_send)
 
 
-class ApiHeaders:
-    """``Cache-Control: no-store`` and ``nosniff`` on every answer under ``prefix``."""
+#: in production, on every answer: browsers reach the service over HTTPS only (the proxy
+#: terminates TLS), for a year, subdomains included
+HSTS = (b"strict-transport-security", b"max-age=31536000; includeSubDomains")
 
-    def __init__(self, app: ASGIApp, prefix: str) -> None:
+
+class ApiHeaders:
+    """``Cache-Control: no-store`` and ``nosniff`` on every answer under ``prefix``; with
+    ``hsts``, Strict-Transport-Security on every answer."""
+
+    def __init__(self, app: ASGIApp, prefix: str, hsts: bool = False) -> None:
         self.app = app
         self.prefix = prefix
+        self.everywhere = (HSTS,) if hsts else ()
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or not scope["path"].startswith(self.prefix):
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        api = scope["path"].startswith(self.prefix)
+        wanted = (*API_HEADERS, *self.everywhere) if api else self.everywhere
+        if not wanted:
             await self.app(scope, receive, send)
             return
 
         async def with_headers(message: Message) -> None:
             if message["type"] == "http.response.start":
                 names = {k.lower() for k, _ in message.get("headers", [])}
-                extra = [(k, v) for k, v in API_HEADERS if k not in names]
+                extra = [(k, v) for k, v in wanted if k not in names]
                 message = {**message, "headers": [*message.get("headers", []), *extra]}
             await send(message)
 
@@ -163,7 +175,7 @@ def allowed_methods(app: FastAPI, scope: Scope) -> list[str]:
     return sorted(methods)
 
 
-def install(app: FastAPI, prefix: str, max_body_bytes: int) -> None:
+def install(app: FastAPI, prefix: str, max_body_bytes: int, *, hsts: bool = False) -> None:
     """The handlers (422 without echo, 405 with a true Allow) and the ASGI wrappers."""
 
     @app.exception_handler(RequestValidationError)
@@ -185,7 +197,7 @@ def install(app: FastAPI, prefix: str, max_body_bytes: int) -> None:
         )
 
     app.add_middleware(BodyLimit, max_bytes=max_body_bytes)
-    app.add_middleware(ApiHeaders, prefix=prefix)
+    app.add_middleware(ApiHeaders, prefix=prefix, hsts=hsts)
 
 
 class Issue(BaseModel):

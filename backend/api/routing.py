@@ -45,6 +45,10 @@ class Deferred(Generic[T]):
         self._work = work
         self._done = False
 
+    @property
+    def done(self) -> bool:
+        return self._done
+
     def value(self) -> T:
         if not self._done:
             self._value = self._work()
@@ -66,7 +70,7 @@ async def settle(request: HTTPConnection) -> None:
     """Do this request's deferred work that has not run (in one worker-thread call): for an
     answer given without the route, whose work would otherwise never run. Raises what the
     work raises (a 401, a 403)."""
-    pending = [d for d in request.scope.get(_PENDING, ()) if not d._done]
+    pending = [d for d in request.scope.get(_PENDING, ()) if not d.done]
     if pending:
         await run_in_threadpool(lambda: [d.value() for d in pending])
 

@@ -13,6 +13,9 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 #: keys published in this project's history: refused wherever they are set
 PUBLIC_SECRETS = frozenset({"development-only-secret-change-me"})
 MIN_SECRET_LENGTH = 32
+#: the fewest different characters a production key may have (a random 32-character key in
+#: base64 has ~25; 'aaaa...' has one)
+MIN_SECRET_DISTINCT = 12
 
 
 class Settings(BaseSettings):
@@ -87,6 +90,15 @@ class Settings(BaseSettings):
         validation_alias="FRONTEND_DIST",
     )
 
+    @field_validator("metrics_token")
+    @classmethod
+    def _no_empty_metrics_token(cls, value: str | None) -> str | None:
+        """An empty ``METRICS_TOKEN`` (Compose's ``${METRICS_TOKEN:-}`` when it is unset) is no
+        token: the metrics then need an admin's bearer token, never nothing at all."""
+        if value is None:
+            return None
+        return value.strip() or None
+
     @field_validator("trusted_proxies")
     @classmethod
     def _proxy_addresses(cls, value: str) -> str:
@@ -116,11 +128,14 @@ class Settings(BaseSettings):
                 "or set a random one"
             )
         if self.environment != "development" and (
-            self.secret_key is None or len(self.secret_key) < MIN_SECRET_LENGTH
+            self.secret_key is None
+            or len(self.secret_key) < MIN_SECRET_LENGTH
+            or len(set(self.secret_key)) < MIN_SECRET_DISTINCT
         ):
             raise ValueError(
                 f"SECRET_KEY must be set to a random value of at least {MIN_SECRET_LENGTH} "
-                "characters when ENVIRONMENT is not development"
+                f"characters (of at least {MIN_SECRET_DISTINCT} different ones: not one character "
+                "repeated) when ENVIRONMENT is not development"
             )
         if self.login_lockout_max_seconds < self.login_lockout_seconds:
             raise ValueError("LOGIN_LOCKOUT_MAX_SECONDS must be >= LOGIN_LOCKOUT_SECONDS")

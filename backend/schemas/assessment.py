@@ -19,9 +19,18 @@ def _iso_text(v: object) -> object:
     return v
 
 
+#: the earliest date an assessment may carry (a date before it is a typing slip, such as
+#: 0001-01-01, that no report can place on an axis)
+EARLIEST = datetime(1900, 1, 1, tzinfo=UTC)
+
+
 def _not_future(when: datetime) -> None:
-    if (when if when.tzinfo else when.replace(tzinfo=UTC)) > datetime.now(UTC):
+    """An assessment's date lies between 1900 and now."""
+    aware = when if when.tzinfo else when.replace(tzinfo=UTC)
+    if aware > datetime.now(UTC):
         raise ValueError("the assessment date is in the future")
+    if aware < EARLIEST:
+        raise ValueError("the assessment date is before 1900: check the year")
 
 
 class _AssessmentIn(InputModel):

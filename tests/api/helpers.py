@@ -10,6 +10,8 @@ from fastapi.testclient import TestClient
 from backend.devices.kinds import SessionStatus
 
 SECRET = "q" * 40
+#: a key production accepts (32+ characters, not one repeated)
+PRODUCTION_KEY = "prod-KEY-0123456789-abcdefghij-klmnopqrst"
 PASSWORD = "a-good-password-1"
 PATIENT = {
     "mrn": "MRN-7",

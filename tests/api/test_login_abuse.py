@@ -105,6 +105,25 @@ def test_a_success_clears_only_that_address_and_account() -> None:
     assert lim.retry_after("a3", "u") == 5
 
 
+def test_an_account_lock_lets_an_address_that_never_failed_try_once() -> None:
+    """Failures from any addresses lock the account; an address that never failed with it may
+    still try (the owner's right password gets in), and its first failure makes it one that
+    failed, refused from then on like the others."""
+    now = [0.0]
+    lim = LoginLimiter(
+        LoginLimits(per_address_account=3, per_account=4, per_address=100, lockout_s=60),
+        clock=lambda: now[0],
+    )
+    for i in range(4):
+        lim.failed(f"10.0.0.{i}", "a@x")
+    assert lim.waits("10.0.0.0", "a@x") == (0.0, 60.0)  # the account's lock, not the address's
+    assert not lim.clean("10.0.0.0", "a@x") and lim.clean("10.0.0.9", "a@x")
+    lim.failed("10.0.0.9", "a@x")  # the one try from a clean address, wrong
+    assert not lim.clean("10.0.0.9", "a@x")
+    assert lim.clean("10.0.0.8", "a@x") and lim.clean("10.0.0.9", "b@x")
+    assert lim.retry_after("10.0.0.9", "a@x") == 60.0
+
+
 def test_old_keys_are_forgotten_and_memory_is_bounded() -> None:
     clock = Clock()
     lim = LoginLimiter(LoginLimits(window_s=10, lockout_max_s=10), clock=clock, max_keys=50)
@@ -250,14 +269,18 @@ def test_trusted_proxy_per_account_and_spray_limits_with_expiring_backoff(
     )
     server = _start(tmp_path, started, env)
 
-    # the account from four addresses (one failure each): locked for everyone, even with the
-    # right password, for the 1 s the 429 names
+    # the account from four addresses (one failure each): locked, for the 1 s the 429 names,
+    # for those addresses even with the right password (a wrong one from any address:
+    # test_an_account_lock_lets_an_address_that_never_failed_try_once)
     for i in range(1, 5):
         assert _post(server, EMAIL, "wrong-password-1", f"10.0.0.{i}").status_code == 401
-    locked = _post(server, EMAIL, PASSWORD, "10.0.0.5")
+    locked = _post(server, EMAIL, PASSWORD, "10.0.0.1")
     assert locked.status_code == 429
     assert locked.headers["Retry-After"] == "1"
     assert "try again in 1 s" in locked.json()["detail"]
+    # the owner from an address that never failed: in, the lock notwithstanding (strangers
+    # failing from elsewhere cannot keep them out)
+    assert _post(server, EMAIL, PASSWORD, "10.0.0.5").status_code == 200
     time.sleep(float(locked.headers["Retry-After"]) + 0.2)
     assert _post(server, EMAIL, PASSWORD, "10.0.0.6").status_code == 200  # it expired
 
@@ -282,8 +305,10 @@ def test_trusted_proxy_per_account_and_spray_limits_with_expiring_backoff(
     server.output()
     rows = _audit_addrs(tmp_path)
     addrs = [a for _, a in rows]
-    assert addrs[:6] == ["10.0.0.1", "10.0.0.2", "10.0.0.3", "10.0.0.4", "10.0.0.5", "10.0.0.6"]
-    assert [o for o, _ in rows[:6]] == ["denied"] * 4 + ["rate_limited", "ok"]
+    assert addrs[:7] == [
+        *("10.0.0.1", "10.0.0.2", "10.0.0.3", "10.0.0.4", "10.0.0.1", "10.0.0.5", "10.0.0.6")
+    ]
+    assert [o for o, _ in rows[:7]] == ["denied"] * 4 + ["rate_limited", "ok", "ok"]
     assert "10.9.9.9" in addrs and "10.9.9.8" in addrs and "127.0.0.1" not in addrs
     assert rows[-1] == ("denied", None)
 

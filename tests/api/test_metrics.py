@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import pytest
 from fastapi.testclient import TestClient
 from prometheus_client.parser import text_string_to_metric_families
 
@@ -91,3 +92,21 @@ def test_a_scraper_token(database_url: str, tmp_path: Path) -> None:
         assert ok.status_code == 200 and "reachassist_sessions_running 0.0" in ok.text
         bad = c.get("/api/v1/metrics", headers={"Authorization": "Bearer scrape-wrong"})
         assert bad.status_code == 401
+
+
+@pytest.mark.parametrize("empty", ["", "   "])
+def test_an_empty_scraper_token_opens_nothing(empty: str, tmp_path: Path) -> None:
+    """The Compose file passes ``METRICS_TOKEN: ${METRICS_TOKEN:-}``: unset, it is an empty
+    string, which matched a request with no token at all (the metrics answered anyone)."""
+    settings = Settings(
+        DATABASE_URL=f"sqlite:///{tmp_path / 'm.db'}",
+        SECRET_KEY=SECRET,
+        DATA_DIR=tmp_path,
+        METRICS_TOKEN=empty,
+        **TEST_SETTINGS,  # type: ignore[arg-type]
+    )
+    assert settings.metrics_token is None
+    with TestClient(create_app(settings)) as c:
+        for headers in ({}, {"Authorization": "Bearer "}, {"Authorization": f"Bearer {empty}"}):
+            r = c.get("/api/v1/metrics", headers=headers)
+            assert r.status_code == 401, (headers, r.status_code)

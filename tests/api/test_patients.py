@@ -220,11 +220,16 @@ def test_assessments(app_client: tuple[TestClient, dict]) -> None:
         {"instrument": "WMFT", "score": 76, "assessed_on": "2026-11-30"},
         {"instrument": "ARAT", "score": 20},  # no date
         {"instrument": "ARAT", "score": 20, "assessed_on": "2999-01-01"},
+        # a typing slip of the year (its report then answered 500)
+        {"instrument": "ARAT", "score": 20, "assessed_on": "0001-01-01"},
+        {"instrument": "ARAT", "score": 20, "assessed_at": "1899-12-31T23:59:59Z"},
     ]
     for body in bad:
         r = c.post(url, json=body, headers=h["t1"])
         assert r.status_code == 422, body
         assert r.json()["detail"]
+    early = c.post(url, json=bad[-2], headers=h["t1"]).json()["detail"]
+    assert "before 1900" in str(early), early
     listed = c.get(url, headers=h["t1"]).json()
     assert [a["score"] for a in listed] == [21]
     assert c.get(url, headers=h["t2"]).status_code == 404

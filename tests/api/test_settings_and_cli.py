@@ -15,6 +15,7 @@ from sqlalchemy import inspect, text
 from backend.core.config import Settings
 from backend.core.db import make_engine, upgrade_database
 from backend.services.demo import DEMO_EMAIL, DEMO_PASSWORD
+from tests.api.helpers import PRODUCTION_KEY
 from tests.serving import Server
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -46,7 +47,7 @@ def test_production_refuses_default_secret(monkeypatch: pytest.MonkeyPatch) -> N
     monkeypatch.delenv("SECRET_KEY", raising=False)
     with pytest.raises(ValidationError, match="SECRET_KEY"):
         Settings()
-    monkeypatch.setenv("SECRET_KEY", "x" * 40)
+    monkeypatch.setenv("SECRET_KEY", PRODUCTION_KEY)
     assert Settings().environment == "production"
     monkeypatch.setenv("ENVIRONMENT", "staging")
     with pytest.raises(ValidationError):
@@ -152,7 +153,7 @@ def test_demo_data_is_refused_in_production(tmp_path: Path) -> None:
         **os.environ,
         "DATA_DIR": str(tmp_path),
         "ENVIRONMENT": "production",
-        "SECRET_KEY": "p" * 40,
+        "SECRET_KEY": PRODUCTION_KEY,
     }
     env.pop("DATABASE_URL", None)
     out = subprocess.run(
@@ -166,6 +167,22 @@ def test_demo_data_is_refused_in_production(tmp_path: Path) -> None:
     assert not (tmp_path / "reachassist.db").exists()  # refused before touching a database
 
 
+def test_serve_demo_is_refused_in_production(tmp_path: Path) -> None:
+    env = {**os.environ, "DATA_DIR": str(tmp_path), "ENVIRONMENT": "production"}
+    env["SECRET_KEY"] = PRODUCTION_KEY
+    env.pop("DATABASE_URL", None)
+    out = subprocess.run(
+        [sys.executable, "-m", "backend.cli", "serve", "--demo", "--port", "1"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=120,
+    )
+    assert out.returncode == 2 and "refused" in out.stderr and "production" in out.stderr
+    assert not (tmp_path / "reachassist.db").exists()  # before any database is touched
+
+
 def test_cli_help_lists_commands() -> None:
     out = subprocess.run(
         [sys.executable, "-m", "backend.cli", "--help"],
@@ -176,3 +193,21 @@ def test_cli_help_lists_commands() -> None:
     ).stdout
     assert "serve" in out
     assert "db" in out
+
+
+def test_production_answers_carry_strict_transport_security(tmp_path: Path) -> None:
+    from fastapi.testclient import TestClient
+
+    from backend.main import create_app
+
+    for env, want in (("production", True), ("development", False)):
+        settings = Settings(
+            DATABASE_URL=f"sqlite:///{tmp_path / (env + '.db')}",
+            DATA_DIR=tmp_path / env,
+            ENVIRONMENT=env,
+            SECRET_KEY=PRODUCTION_KEY,
+        )
+        with TestClient(create_app(settings)) as c:
+            for path in ("/api/v1/health", "/", "/api/v1/auth/me"):
+                hsts = c.get(path).headers.get("strict-transport-security")
+                assert (hsts == "max-age=31536000; includeSubDomains") is want, (env, path, hsts)

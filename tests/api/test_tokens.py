@@ -109,6 +109,8 @@ def test_a_public_or_short_key_is_refused_without_echoing_it(
     for env, key in (
         ("production", None),
         ("production", "short-but-secret-value-42"),
+        ("production", "a" * 64),  # long enough, and one character repeated
+        ("production", "abab" * 16),
         ("production", OLD_PUBLIC_SECRET),
         ("development", OLD_PUBLIC_SECRET),
     ):

@@ -11,6 +11,7 @@ from backend.core.db import make_engine, upgrade_database
 from backend.models import Patient, User
 from backend.services.demo import DEMO_EMAIL, DemoRefusedError, seed_demo
 from backend.services.users import authenticate
+from tests.api.helpers import PRODUCTION_KEY
 
 
 def test_seed_demo_once(database_url: str) -> None:
@@ -34,7 +35,9 @@ def test_seed_demo_once(database_url: str) -> None:
             assert db.scalar(select(func.count()).select_from(User)) == 2
             admin = authenticate(db, demo.admin_email, demo.password)
             assert admin is not None and admin.role == "admin"
-        prod = Settings(DATABASE_URL=database_url, ENVIRONMENT="production", SECRET_KEY="s" * 40)
+        prod = Settings(
+            DATABASE_URL=database_url, ENVIRONMENT="production", SECRET_KEY=PRODUCTION_KEY
+        )
         with Session(engine) as db, pytest.raises(DemoRefusedError, match="production"):
             seed_demo(db, prod)
     finally:

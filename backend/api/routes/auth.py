@@ -102,14 +102,24 @@ class LoginLimiter:
 
     def retry_after(self, addr: str, account: str) -> float:
         """Seconds until a log-in of ``account`` from ``addr`` is accepted again (0: now)."""
+        return max(self.waits(addr, account))
+
+    def waits(self, addr: str, account: str) -> tuple[float, float]:
+        """Seconds until a log-in of ``account`` from ``addr`` is accepted again (0: now): by
+        this address (its own failures with the account, or its spraying of accounts), and by
+        the account's lock from any addresses."""
         now = self._clock()
         with self._lock:
-            waits = [
-                k.locked_until - now
+            own, by_account, by_address = (
+                max(0.0, k.locked_until - now) if (k := self._keys.get(key)) is not None else 0.0
                 for key, _ in self._of(addr, account)
-                if (k := self._keys.get(key)) is not None
-            ]
-        return max([0.0, *waits])
+            )
+        return max(own, by_address), by_account
+
+    def clean(self, addr: str, account: str) -> bool:
+        """``addr`` has not failed with ``account`` (no failure, no lockout, in memory)."""
+        with self._lock:
+            return ("address+account", addr, account) not in self._keys
 
     def failed(self, addr: str, account: str) -> None:
         now = self._clock()
@@ -176,8 +186,9 @@ def login_access_token(
     addr = client_addr(request)
     key_addr = addr or "unknown"
     account = form.username.strip().lower()[:_ACCOUNT_MAX]
-    wait = limiter.retry_after(key_addr, account)
-    if wait > 0:
+    own_wait, account_wait = limiter.waits(key_addr, account)
+
+    def rate_limited(wait: float) -> HTTPException:
         audit(
             db,
             user_id=None,
@@ -187,8 +198,19 @@ def login_access_token(
             client_addr=addr,
         )
         db.commit()
-        raise _locked("Too many failed log-in attempts", wait)
+        return _locked("Too many failed log-in attempts", wait)
+
+    if own_wait > 0:
+        raise rate_limited(max(own_wait, account_wait))
+    # the account locked by failures from other addresses: an address that never failed with
+    # it may still try, so that strangers cannot keep its owner out (docs/security.md); the
+    # right password lets the owner in, a wrong one counts against this address and is refused
+    if account_wait > 0 and not limiter.clean(key_addr, account):
+        raise rate_limited(account_wait)
     user = authenticate(db, form.username, form.password)
+    if user is None and account_wait > 0:
+        limiter.failed(key_addr, account)
+        raise rate_limited(account_wait)
     if user is None:
         limiter.failed(key_addr, account)
         audit(

@@ -18,8 +18,12 @@ router = api_router(tags=["operations"])
 @router.get("/metrics", response_class=Response, responses={200: {"content": {"text/plain": {}}}})
 def metrics(request: Request, db: SessionDep, settings: SettingsDep, token: TokenDep) -> Response:
     given = token or ""
-    scraper = settings.metrics_token is not None and hmac.compare_digest(
-        given.encode(), settings.metrics_token.encode()
+    # no token matches nothing: an empty METRICS_TOKEN is refused by the settings, and a
+    # request without a token is never the scraper's
+    scraper = (
+        bool(given)
+        and bool(settings.metrics_token)
+        and hmac.compare_digest(given.encode(), (settings.metrics_token or "").encode())
     )
     if not scraper:
         user = user_for_token(db, given, signing_key(request)) if given else None
