@@ -99,10 +99,11 @@ def search_hash(q: str) -> str:
 
 
 @functools.cache
-def _listing(admin: bool, include_archived: bool, search: bool) -> Select[Any]:
-    """The page's statement of one kind, built once (its values bound at each call: the
-    therapist's id ``user_id``, the search's ``pattern``): building a statement costs more
-    than running one (bench/README.md, "Where a read's CPU goes")."""
+def _listing(admin: bool, include_archived: bool, search: bool) -> tuple[Select[Any], Select[Any]]:
+    """The page's statements of one kind, built once: what matches, and its page in order
+    (their values bound at each call: the therapist's ``user_id``, the search's ``pattern``,
+    ``limit`` and ``offset``). Building a statement costs more than running one
+    (bench/README.md, "Where a read's CPU goes")."""
     stmt = _LISTED
     if not admin:
         stmt = stmt.where(Patient.therapist_id == bindparam("user_id"))
@@ -116,7 +117,12 @@ def _listing(admin: bool, include_archived: bool, search: bool) -> Select[Any]:
                 func.lower(Patient.display_name).like(pattern, escape=_ESCAPE),
             )
         )
-    return stmt
+    page = (
+        stmt.order_by(Patient.display_name, Patient.id)
+        .limit(bindparam("limit"))
+        .offset(bindparam("offset"))
+    )
+    return stmt, page
 
 
 _ESCAPE = "/"
@@ -135,29 +141,19 @@ def list_patients(
     db: Db, user: User, q: str | None, limit: int, offset: int, include_archived: bool = False
 ) -> tuple[Sequence[PatientColumns], int]:
     """A page of the patients the user may see, by name, and how many match in all."""
-    search = bool(q and q.strip())
-    stmt = _listing(user.role == "admin", include_archived, search)
+    search = q is not None and bool(q.strip())
+    matching, page = _listing(user.role == "admin", include_archived, search)
     values: dict[str, object] = {"user_id": user.id, "limit": limit, "offset": offset}
-    if search and q:
+    if q is not None and search:
         values["pattern"] = _pattern(q)
-    page = _paged(stmt)
     rows = db.connection().execute(page, values).mappings().all()
     if rows:
         return rows, int(rows[0]["total"])
     if offset == 0:
         return rows, 0
     # a page past the end: the count on its own
-    total = db.scalar(select(func.count()).select_from(stmt.subquery()), values) or 0
+    total = db.scalar(select(func.count()).select_from(matching.subquery()), values) or 0
     return rows, int(total)
-
-
-@functools.cache
-def _paged(stmt: Select[Any]) -> Select[Any]:
-    return (
-        stmt.order_by(Patient.display_name, Patient.id)
-        .limit(bindparam("limit"))
-        .offset(bindparam("offset"))
-    )
 
 
 def _check_therapist(db: Db, user: User, therapist_id: int) -> None:

@@ -92,10 +92,6 @@ def trials_of(db: Db, session: Session) -> Sequence[TrialColumns]:
     return db.connection().execute(_OF_SESSION, {"session_id": session.id}).mappings().all()
 
 
-def session_trials(db: Db, user: User, session_id: int) -> Sequence[TrialColumns]:
-    return trials_of(db, get_session(db, user, session_id))
-
-
 def trials_of_patient(db: Db, patient: Patient) -> Sequence[TrialColumns]:
     """Every trial of a patient's sessions in one query, as rows: oldest session first, then
     by index (access already checked by the caller)."""

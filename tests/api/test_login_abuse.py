@@ -253,6 +253,9 @@ def test_rotating_x_forwarded_for_does_not_bypass_the_limits(
     assert {addr for _, addr in rows} == {"127.0.0.1"}  # the socket's peer, never the header
 
 
+# 1 s lockouts, read across several real log-ins (argon2 each): a loaded host outran the lock
+# (CI of 2026-12-22)
+@pytest.mark.timing
 def test_trusted_proxy_per_account_and_spray_limits_with_expiring_backoff(
     server_factory: tuple[Path, list[Server]],
 ) -> None:

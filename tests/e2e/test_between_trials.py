@@ -8,6 +8,7 @@ from __future__ import annotations
 import re
 import time
 
+import pytest
 from playwright.sync_api import Page, expect
 
 from tests.e2e.conftest import api, login, shot
@@ -15,6 +16,9 @@ from tests.e2e.test_dashboard import _settled, _viewer_timing, no_horizontal_ove
 from tests.serving import Server
 
 
+# a change asked during a real-time trial must meet a rest before the session ends: on a loaded
+# host the session ended first (CI of 2026-12-22)
+@pytest.mark.timing
 def test_the_maximum_assistance_changes_for_the_remaining_trials(
     page: Page, server: Server
 ) -> None:

@@ -10,6 +10,7 @@ import math
 import re
 import time
 
+import pytest
 from playwright.sync_api import Page, expect
 
 from tests.e2e.conftest import DEMO_EMAIL, DEMO_PASSWORD, SHOTS, api, login, shot
@@ -78,6 +79,9 @@ def test_presets_by_severity_degrees_and_an_advanced_section(page: Page, server:
     assert s["params"]["onset"] == "auto" and s["params"]["tau0"] == 3.5
 
 
+# a real-time phase's 6 s wait is read from the page and the socket in turn: on a loaded host
+# the page's own steps took longer than the wait (CI of 2026-12-22, twice)
+@pytest.mark.timing
 def test_the_live_page_says_when_assistance_starts(page: Page, server: Server) -> None:
     with api(server) as c:
         pid = c.get("/patients", params={"q": "DEMO-P12"}).json()["items"][0]["id"]
