@@ -102,23 +102,13 @@ def _database(kind: str, name: str, tmp: Path) -> Iterator[str]:
     if kind == "sqlite":
         yield f"sqlite:///{tmp / (name + '.db')}"
         return
-    from sqlalchemy import create_engine, text
-    from sqlalchemy.engine import make_url
+    from bench.api_latency import fresh_database
 
     admin_url = os.environ.get(
         "TEST_POSTGRES_URL", "postgresql+psycopg://postgres:postgres@127.0.0.1:5432/postgres"
     )
-    admin = create_engine(admin_url, isolation_level="AUTOCOMMIT")
-    db = f"reachassist_bench_{name}_{os.getpid()}"
-    with admin.connect() as conn:
-        conn.execute(text(f'DROP DATABASE IF EXISTS "{db}" WITH (FORCE)'))
-        conn.execute(text(f'CREATE DATABASE "{db}"'))
-    try:
-        yield make_url(admin_url).set(database=db).render_as_string(hide_password=False)
-    finally:
-        with admin.connect() as conn:
-            conn.execute(text(f'DROP DATABASE IF EXISTS "{db}" WITH (FORCE)'))
-        admin.dispose()
+    with fresh_database(admin_url) as url:
+        yield url
 
 
 class _Server:
