@@ -9,6 +9,8 @@ from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from typing import Annotated, Any
 
+import anyio
+import anyio.to_thread
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.security import OAuth2PasswordBearer
@@ -40,13 +42,16 @@ async def get_settings_dep(request: Request) -> Settings:
 
 async def get_db(request: Request) -> AsyncIterator[Session]:
     """The request's ORM session. Making one does no I/O; closing one that still holds a
-    connection (a transaction left open: rolled back) does, and runs off the event loop."""
+    connection (a transaction left open: rolled back) does, and runs off the event loop in a
+    thread of its own, never waiting for one of the requests' worker threads: those may all
+    be waiting for a connection, the very one this session holds (FastAPI runs a dependency's
+    exit the same way, for the same reason)."""
     db: Session = request.app.state.sessionmaker()
     try:
         yield db
     finally:
         if db.in_transaction():
-            await run_in_threadpool(db.close)
+            await anyio.to_thread.run_sync(db.close, limiter=anyio.CapacityLimiter(1))
         else:
             db.close()
 

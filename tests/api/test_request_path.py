@@ -4,16 +4,19 @@ checked before anything else answers, and the reads' rows and counts as before."
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 from unittest import mock
 
 import anyio.to_thread
 import jwt
 import pytest
 
+from backend.core import db as db_module
 from backend.core import security
 from backend.models import User
 from backend.services.users import create_user
-from tests.api.conftest import Ctx
+from tests.api.conftest import Ctx, app_context
 from tests.api.helpers import PASSWORD, PATIENT, body
 
 
@@ -113,3 +116,47 @@ def test_the_patients_list_counts_every_match_on_every_page(ctx: Ctx) -> None:
         "limit": 50,
         "offset": 0,
     }
+
+
+def _limit_worker_threads(tokens: int) -> None:
+    anyio.to_thread.current_default_thread_limiter().total_tokens = tokens
+
+
+def test_requests_beyond_the_threads_and_the_connections_never_wait_for_each_other(
+    database_url: str, tmp_path: Path, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    """More requests at once than worker threads and connections (here 2 of each): a request
+    whose session still holds a connection at its end closes it without waiting for a free
+    worker thread, for the threads may all be waiting for that connection (a storm of 100
+    starts and stops against 40 of each once waited past the client's minute). Each answers
+    at once: none waits the pool's timeout."""
+    small = {"pool_size": 2, "max_overflow": 0, "pool_timeout": 5.0}
+    with (
+        mock.patch.dict(db_module.REQUEST_POOL, small),
+        app_context(database_url, tmp_path, tmp_path_factory.getbasetemp()) as (c, h, pid),
+    ):
+        assert c.portal is not None
+        c.portal.call(_limit_worker_threads, 2)
+        try:
+            sids = [
+                c.post("/api/v1/sessions", json=body(pid), headers=h["t1"]).json()["id"]
+                for _ in range(3)
+            ]
+
+            def ask(i: int) -> tuple[int, float]:
+                t0 = time.monotonic()
+                sid = sids[i % len(sids)]
+                if i % 3 == 0:
+                    r = c.get(f"/api/v1/sessions/{sid}", headers=h["t1"])
+                elif i % 3 == 1:
+                    r = c.post(f"/api/v1/sessions/{sid}/pause", headers=h["t1"])
+                else:
+                    r = c.post("/api/v1/sessions", json=body(pid), headers=h["t1"])
+                return r.status_code, time.monotonic() - t0
+
+            with ThreadPoolExecutor(24) as pool:
+                answers = list(pool.map(ask, range(48)))
+        finally:
+            c.portal.call(_limit_worker_threads, 40)
+    assert {code for code, _ in answers} <= {200, 201, 409}, answers
+    assert max(s for _, s in answers) < small["pool_timeout"], answers
