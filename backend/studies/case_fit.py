@@ -26,10 +26,10 @@ from __future__ import annotations
 
 import argparse
 import json
-from concurrent.futures import ProcessPoolExecutor
 
 from backend.devices.play import run_protocol
 from backend.sim.cohort import CASE_FIT_FILE, Seed1Case, seed1_cases
+from backend.studies.workers import study_pool
 
 ZERO_TOLERANCE = 0.05
 
@@ -65,7 +65,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     cases = seed1_cases()
-    with ProcessPoolExecutor(args.workers) as pool:
+    with study_pool(args.workers) as pool:
         fits = list(pool.map(fit, cases, [args.halvings] * len(cases)))
     out = {c.id: f for c, f in zip(cases, fits, strict=True)}
     for c, f in zip(cases, fits, strict=True):

@@ -7,11 +7,13 @@ import json
 import os
 import sys
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any, TypeVar
 
 import matplotlib
+
+from backend.studies.workers import study_pool
 
 matplotlib.use("Agg")
 
@@ -38,7 +40,7 @@ def run_parallel(
                 results[i] = fn(job)
                 bar.update(1)
         else:
-            with ProcessPoolExecutor(max_workers=n) as pool:
+            with study_pool(n) as pool:
                 futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
                 for fut in as_completed(futures):
                     results[futures[fut]] = fut.result()

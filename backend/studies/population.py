@@ -35,7 +35,7 @@ import resource
 import sys
 import time
 from collections.abc import Generator, Iterable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -53,6 +53,7 @@ from backend.sim.population import (
     draw_patient,
     population,
 )
+from backend.studies.workers import study_pool
 
 Engine = Literal["local", "ray"]
 #: a sweep's points, at most (a bound: 3 parameters x 10 values is a thousand points)
@@ -395,7 +396,7 @@ def _local(jobs_: Iterable[ProtocolJob], workers: int) -> Generator[Rows, None, 
         for job in it:
             yield run_one(job)
         return
-    pool = ProcessPoolExecutor(max_workers=workers)
+    pool = study_pool(workers)
     finished_all = False
     try:
         running: set[Future[Rows]] = set()

@@ -3,6 +3,7 @@ engine (a local Ray and a real two-node cluster) row for row the same as the loc
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -293,6 +294,58 @@ def test_a_run_killed_half_way_resumes_where_it_stopped(reference: Path, tmp_pat
     r = _cli(*SMALL, "--out", str(out), "--quiet", "--resume")
     assert r.returncode == 0, r.stderr[-2000:]
     assert f"{6 - len(saved)} protocols run, {len(saved)} already done" in r.stdout
+    assert read_trials(out).equals(read_trials(reference))
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        found += [int(c) for c in (task / "children").read_text().split()]
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads Linux's /proc")
+def test_a_coordinator_killed_alone_takes_its_workers_with_it_and_resume_goes_on(
+    reference: Path, tmp_path: Path
+) -> None:
+    """kill -9 of the run alone (not its process group): its two workers end within 3 s, and
+    ``--resume`` continues at once (no "another run is writing") to the reference's rows."""
+    out = tmp_path / "orphaned"
+    proc = subprocess.Popen(
+        [*CLI, "study", "population", *SMALL, "--out", str(out), "--quiet", "--workers", "2"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 300
+        workers: list[int] = []
+        while len(workers) < 2:  # both workers started (a multiprocessing helper may be a third)
+            assert proc.poll() is None, "the run ended before it was killed"
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+            workers = _children(proc.pid)
+        time.sleep(1.0)  # at work on their protocols
+        assert proc.poll() is None, "the run ended before it was killed"
+        proc.kill()
+        proc.wait()
+        gone_by = time.monotonic() + 3.0
+        while any(_alive(w) for w in workers) and time.monotonic() < gone_by:
+            time.sleep(0.05)
+        assert not [w for w in workers if _alive(w)], "workers outlived their run"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    r = _cli(*SMALL, "--out", str(out), "--quiet", "--resume")
+    assert r.returncode == 0, r.stderr[-2000:]
     assert read_trials(out).equals(read_trials(reference))
 
 
