@@ -18,6 +18,7 @@ if TYPE_CHECKING:
 
     from backend.core.config import Settings
     from backend.devices.play import ProtocolResult
+    from backend.models.audit_chain import Anchor, Verdict
     from backend.sim.patient import VirtualPatient
     from backend.sim.results import TrialRecord
 
@@ -378,8 +379,8 @@ def _users_create(args: argparse.Namespace) -> int:
     return 0
 
 
-def _audit_verify(args: argparse.Namespace) -> int:
-    """Recompute the audit trail's hash chain; exit 1 at the first broken link."""
+def _audit_verdict(anchors: list[Anchor]) -> Verdict | None:
+    """The chain's verdict (through ``anchors``), or None said in words (exit 2)."""
     from sqlalchemy.exc import SQLAlchemyError
     from sqlalchemy.orm import Session
 
@@ -390,12 +391,27 @@ def _audit_verify(args: argparse.Namespace) -> int:
     engine = make_engine(get_settings())
     try:
         with Session(engine) as db:
-            verdict = verify(db)
+            return verify(db, anchors)
     except SQLAlchemyError as exc:
         print(f"error: cannot read the audit trail: {exc}", file=sys.stderr)
-        return 2
+        return None
     finally:
         engine.dispose()
+
+
+def _audit_verify(args: argparse.Namespace) -> int:
+    """Recompute the audit trail's hash chain, through every ``--anchor``; exit 1 at the first
+    broken link or anchor not reached."""
+    from backend.models.audit_chain import Anchor
+
+    try:
+        anchors = [Anchor.parse(a) for a in args.anchor]
+    except ValueError as exc:
+        print(f"error: --anchor: {exc}", file=sys.stderr)
+        return 2
+    verdict = _audit_verdict(anchors)
+    if verdict is None:
+        return 2
     if verdict.broken is not None:
         b = verdict.broken
         print(f"audit trail BROKEN at row {b.row_id}: {b.problem}")
@@ -403,8 +419,38 @@ def _audit_verify(args: argparse.Namespace) -> int:
             print(f"rows up to id {verdict.last_id} verify (row_hash {verdict.last_hash})")
         return 1
     print(f"audit trail intact: {verdict.rows} rows")
+    if anchors:
+        print(f"it reaches the {len(anchors)} anchor(s) given")
     if verdict.last_id is not None:
         print(f"last row: id {verdict.last_id}, row_hash {verdict.last_hash}")
+    return 0
+
+
+def _audit_anchor(args: argparse.Namespace) -> int:
+    """Verify the chain, then print its head (``ID:HASH``) on its own: keep it outside."""
+    from backend.models.audit_chain import Anchor
+
+    verdict = _audit_verdict([])
+    if verdict is None:
+        return 2
+    if verdict.broken is not None:
+        print(
+            f"error: the audit trail is broken at row {verdict.broken.row_id} "
+            f"({verdict.broken.problem}): no anchor for it; see 'reachassist audit verify'",
+            file=sys.stderr,
+        )
+        return 1
+    if verdict.last_id is None:
+        print("error: the audit trail is empty: nothing to anchor yet", file=sys.stderr)
+        return 1
+    assert verdict.last_hash is not None  # a row's
+    print(Anchor(verdict.last_id, verdict.last_hash))
+    print(
+        f"the audit trail's head after {verdict.rows} rows: keep this line outside the "
+        "database (docs/operations.md, 'Audit anchors'); 'reachassist audit verify --anchor "
+        "ID:HASH' checks the trail still reaches it",
+        file=sys.stderr,
+    )
     return 0
 
 
@@ -524,7 +570,20 @@ def build_parser() -> argparse.ArgumentParser:
     av = au_sub.add_parser(
         "verify", help="recompute the hash chain (DATABASE_URL); exit 1 at the first broken link"
     )
+    av.add_argument(
+        "--anchor",
+        action="append",
+        default=[],
+        metavar="ID:HASH",
+        help="a head 'audit anchor' printed earlier, kept outside the database: exit 1 unless "
+        "the chain still passes through it (repeat for more)",
+    )
     av.set_defaults(func=_audit_verify)
+    an = au_sub.add_parser(
+        "anchor",
+        help="verify the chain and print its head (ID:HASH) to keep outside the database",
+    )
+    an.set_defaults(func=_audit_anchor)
 
     st = sub.add_parser("study", help="the papers' experiments and population studies, simulated")
     st_sub = st.add_subparsers(dest="which", required=True)

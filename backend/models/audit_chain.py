@@ -132,8 +132,42 @@ class Verdict:
     broken: Break | None
 
 
-def check(rows: Iterable[Any]) -> Verdict:
-    """Walk rows (objects with :data:`FIELDS`, ``prev_hash``, ``row_hash``) in id order."""
+@dataclass(frozen=True)
+class Anchor:
+    """The chain's head at some moment: its last row's id and ``row_hash``, written as
+    ``ID:HASH``. Kept outside the database (docs/operations.md), it is what someone with the
+    database's rights cannot rewrite: a chain rewritten and recomputed, cut short or emptied no
+    longer reaches it."""
+
+    row_id: int
+    row_hash: str
+
+    def __str__(self) -> str:
+        return f"{self.row_id}:{self.row_hash}"
+
+    @classmethod
+    def parse(cls, text: str) -> Anchor:
+        """``ID:HASH`` as :meth:`__str__` writes it (ValueError, in words, otherwise)."""
+        row_id, sep, digest = text.strip().partition(":")
+        digest = digest.lower()
+        if (
+            not sep
+            or not row_id.isdigit()
+            or not 1 <= len(row_id) <= 19
+            or len(digest) != 64
+            or any(c not in "0123456789abcdef" for c in digest)
+        ):
+            raise ValueError(
+                "an anchor is ID:HASH as 'reachassist audit anchor' prints it (a row id, a "
+                "colon and 64 hexadecimal digits)"
+            )
+        return cls(int(row_id), digest)
+
+
+def check(rows: Iterable[Any], anchors: Iterable[Anchor] = ()) -> Verdict:
+    """Walk rows (objects with :data:`FIELDS`, ``prev_hash``, ``row_hash``) in id order; the
+    chain must pass through every one of ``anchors`` (a head kept outside the database)."""
+    expected = {a.row_id: a.row_hash for a in anchors}
     n = 0
     prev_id: int | None = None
     prev_hash = GENESIS
@@ -151,13 +185,29 @@ def check(rows: Iterable[Any]) -> Verdict:
             return Verdict(n, prev_id, prev_hash, Break(r.id, what))
         if r.row_hash != row_hash(_fields(r), r.prev_hash):
             return Verdict(n, prev_id, prev_hash, Break(r.id, "content changed"))
+        anchored = expected.pop(r.id, None)
+        if anchored is not None and anchored != r.row_hash:
+            return Verdict(
+                n,
+                prev_id,
+                prev_hash,
+                Break(r.id, "rewritten: its hash is not the one in the anchor kept outside"),
+            )
         prev_id, prev_hash = r.id, r.row_hash
+    if expected:
+        unreached = min(expected)
+        return Verdict(
+            n,
+            prev_id,
+            prev_hash if prev_id is not None else None,
+            Break(unreached, "rows removed: the chain no longer reaches the anchor kept outside"),
+        )
     return Verdict(n, prev_id, prev_hash if prev_id is not None else None, None)
 
 
-def verify(db: Session) -> Verdict:
-    """Recompute every row's hash and link, in id order (streamed)."""
+def verify(db: Session, anchors: Iterable[Anchor] = ()) -> Verdict:
+    """Recompute every row's hash and link, in id order (streamed), through ``anchors``."""
     rows = db.execute(
         select(AuditEvent.__table__).order_by(AuditEvent.id).execution_options(yield_per=500)
     )
-    return check(rows)
+    return check(rows, anchors)

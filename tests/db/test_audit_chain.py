@@ -251,3 +251,120 @@ def test_concurrent_processes_do_not_fork_the_chain(engine: Engine, database_url
     assert [p.wait(timeout=120) for p in running] == [0] * procs
     assert [r.id for r in _rows(engine)] == list(range(1, procs * each + 1))
     assert _verify(engine) == (procs * each, None)
+
+
+# -- anchors: the head kept outside the database ---------------------------------------------
+
+
+def _cli(database_url: str, cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "DATABASE_URL": database_url}
+    return subprocess.run(
+        [sys.executable, "-m", "backend.cli", "audit", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=env,
+        timeout=120,
+    )
+
+
+def _as_the_databases_owner(engine: Engine, database_url: str, sql: list[str]) -> None:
+    """Statements run with the audit table's triggers out of the way, as someone with the
+    database's rights (or its file) would: SQLite's dropped, PostgreSQL's disabled."""
+    if engine.dialect.name == "sqlite":
+        path = make_url(database_url).database
+        assert path
+        con = sqlite3.connect(path)
+        names = [
+            n
+            for (n,) in con.execute(
+                "SELECT name FROM sqlite_master WHERE type = 'trigger' AND tbl_name = 'audit_event'"
+            )
+        ]
+        for name in names:
+            con.execute(f"DROP TRIGGER {name}")
+        for stmt in sql:
+            con.execute(stmt)
+        con.commit()
+        con.close()
+    else:
+        with engine.begin() as conn:
+            conn.execute(text("ALTER TABLE audit_event DISABLE TRIGGER USER"))
+            for stmt in sql:
+                conn.execute(text(stmt))
+            conn.execute(text("ALTER TABLE audit_event ENABLE TRIGGER USER"))
+
+
+def _rewritten_and_recomputed(engine: Engine, row_id: int) -> list[str]:
+    """UPDATEs that change row ``row_id``'s detail and recompute its hash and every later row's
+    link and hash, so that the chain verifies on its own."""
+    from backend.models.audit_chain import _fields
+
+    rows = _rows(engine)
+    out, prev = [], rows[row_id - 2].row_hash if row_id > 1 else GENESIS
+    for r in rows[row_id - 1 :]:
+        if r.id == row_id:
+            r.detail = {"i": 1000}
+        fields = _fields(r)
+        new = row_hash(fields, prev)
+        detail = "'{\"i\": 1000}'" if r.id == row_id else None
+        sets = f"prev_hash = '{prev}', row_hash = '{new}'"
+        if detail:
+            cast = detail if engine.dialect.name == "sqlite" else f"CAST({detail} AS json)"
+            sets += f", detail = {cast}"
+        out.append(f"UPDATE audit_event SET {sets} WHERE id = {r.id}")
+        prev = new
+    return out
+
+
+def test_an_anchor_kept_outside_catches_a_rewritten_a_shortened_and_an_emptied_trail(
+    engine: Engine, database_url: str, tmp_path: Path
+) -> None:
+    _write(engine, 6)
+    made = _cli(database_url, tmp_path, "anchor")
+    assert made.returncode == 0, made.stderr
+    anchor = made.stdout.strip()
+    rows = _rows(engine)
+    assert anchor == f"6:{rows[-1].row_hash}"
+    assert "keep this line outside the database" in made.stderr
+    # the trail goes on after the anchor: it still passes through it
+    _write(engine, 2)
+    ok = _cli(database_url, tmp_path, "verify", "--anchor", anchor)
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    assert "intact: 8 rows" in ok.stdout and "reaches the 1 anchor" in ok.stdout
+
+    # row 3 rewritten and the rest recomputed: the chain alone verifies, the anchor does not
+    _as_the_databases_owner(engine, database_url, _rewritten_and_recomputed(engine, 3))
+    assert _cli(database_url, tmp_path, "verify").returncode == 0
+    bad = _cli(database_url, tmp_path, "verify", "--anchor", anchor)
+    assert bad.returncode == 1, bad.stdout + bad.stderr
+    assert "BROKEN at row 6: rewritten" in bad.stdout
+
+    # the last rows deleted, then the whole table emptied
+    _as_the_databases_owner(engine, database_url, ["DELETE FROM audit_event WHERE id >= 5"])
+    assert _cli(database_url, tmp_path, "verify").returncode == 0
+    cut = _cli(database_url, tmp_path, "verify", "--anchor", anchor)
+    assert cut.returncode == 1 and "BROKEN at row 6: rows removed" in cut.stdout, cut.stdout
+    _as_the_databases_owner(engine, database_url, ["DELETE FROM audit_event"])
+    gone = _cli(database_url, tmp_path, "verify", "--anchor", anchor)
+    assert gone.returncode == 1 and "rows removed" in gone.stdout, gone.stdout
+    empty = _cli(database_url, tmp_path, "anchor")
+    assert empty.returncode == 1 and "empty" in empty.stderr
+
+
+@pytest.mark.parametrize("text_", ["6", "six:" + "a" * 64, "6:" + "g" * 64, "6:abc", ""])
+def test_a_malformed_anchor_is_refused_in_words(text_: str) -> None:
+    from backend.models.audit_chain import Anchor
+
+    with pytest.raises(ValueError, match="ID:HASH"):
+        Anchor.parse(text_)
+    assert str(Anchor.parse("12:" + "A" * 64)) == "12:" + "a" * 64
+
+
+def test_no_anchor_is_printed_for_a_broken_trail(
+    engine: Engine, database_url: str, tmp_path: Path
+) -> None:
+    _write(engine, 4)
+    _tamper_behind_the_apps_back(engine, database_url, 2)
+    r = _cli(database_url, tmp_path, "anchor")
+    assert r.returncode == 1 and r.stdout == "" and "broken at row 2" in r.stderr
