@@ -362,6 +362,30 @@ def _migrated_db() -> Iterator[OrmSession]:
         engine.dispose()
 
 
+def _audit_user_change(
+    db: OrmSession, action: str, user_id: int, detail: dict[str, object]
+) -> None:
+    """A user change made on the server's command line, in the audit trail as the API's are
+    (``create`` / ``update`` of the ``user``, the password never): no API user made it, so the
+    row says so and names the operating-system account that ran the command."""
+    import pwd
+
+    from backend.core.audit import audit
+
+    try:
+        os_user = pwd.getpwuid(os.getuid()).pw_name
+    except KeyError:  # an account without a name (a container's bare uid)
+        os_user = f"uid {os.getuid()}"
+    audit(
+        db,
+        user_id=None,
+        action=action,
+        resource_type="user",
+        resource_id=str(user_id),
+        detail={**detail, "via": "command line", "os_user": os_user},
+    )
+
+
 def _users_create(args: argparse.Namespace) -> int:
     from backend.services.users import create_user
 
@@ -371,6 +395,7 @@ def _users_create(args: argparse.Namespace) -> int:
     try:
         with _migrated_db() as db:
             user = create_user(db, args.email, password, args.role, args.name or "")
+            _audit_user_change(db, "create", user.id, {"role": user.role})
             db.commit()
             print(f"created {user.role} {user.email} (id {user.id})")
     except ValueError as exc:
@@ -473,14 +498,20 @@ def _users_change(args: argparse.Namespace) -> int:
     try:
         with _migrated_db() as db:
             user = get_user_by_email(db, args.email)
+            changed: dict[str, object]
             if args.users_command == "deactivate":
                 revoked, done = set_active(db, user, False), "deactivated"
+                changed = {"is_active": False}
             elif args.users_command == "reactivate":
                 revoked, done = set_active(db, user, True), "reactivated"
+                changed = {"is_active": True}
             elif args.users_command == "set-role":
                 revoked, done = set_role(db, user, args.role), f"made {args.role}"
+                changed = {"role": args.role}
             else:
                 revoked, done = set_password(db, user, password), "given a new password"
+                changed = {"password": "(reset)"}
+            _audit_user_change(db, "update", user.id, {**changed, "tokens_revoked": revoked})
             db.commit()
             print(f"{user.email} {done}; {revoked} token(s) revoked")
     except (ValueError, UnknownUserError) as exc:

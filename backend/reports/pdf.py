@@ -43,6 +43,7 @@ from backend.reports.data import (
 )
 from backend.reports.profiles import report_of
 from backend.reports.summary import Summary, amount, stop_words, summarise
+from backend.schemas.assessment import accepted_date
 
 FONT, BOLD = "DejaVuSans", "DejaVuSans-Bold"
 MARGIN = 16 * mm
@@ -463,9 +464,10 @@ def patient_report(progress: PatientProgress) -> bytes:
         else Paragraph("No sessions yet.", st["body"])
     )
     story.append(Paragraph("Clinical assessments (therapist-entered)", st["h2"]))
+    off_chart = [a for a in progress.assessments if not accepted_date(a.assessed_at)]
     arows = [["date", "instrument", "score", "of", "notes"]] + [
         [
-            a.assessed_at.strftime("%Y-%m-%d"),
+            a.assessed_at.date().isoformat() + ("" if accepted_date(a.assessed_at) else " *"),
             a.instrument,
             f"{a.score:g}",
             f"{a.max_score:g}",
@@ -478,6 +480,14 @@ def patient_report(progress: PatientProgress) -> bytes:
         if progress.assessments
         else Paragraph("No assessments entered.", st["body"])
     )
+    if off_chart:
+        story.append(
+            Paragraph(
+                f"* {len(off_chart)} assessment(s) carry a date outside 1900 to today and are "
+                "not on the chart below: correct the date on the patient's page.",
+                st["body"],
+            )
+        )
     if progress.sessions or progress.assessments:
         story.append(
             KeepTogether(
@@ -561,7 +571,8 @@ def _progress_plot(progress: PatientProgress) -> bytes:
         panels.append((mine, r.headline, words))
         if r.share_of_max is not None:
             share.append((mine, r.share_of_max))
-    return plots.progress(panels, share, progress.assessments)
+    charted = [a for a in progress.assessments if accepted_date(a.assessed_at)]
+    return plots.progress(panels, share, charted)
 
 
 #: the most text a table cell shows (a row must fit on a page: a longer note is in the record)

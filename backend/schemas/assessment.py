@@ -24,9 +24,20 @@ def _iso_text(v: object) -> object:
 EARLIEST = datetime(1900, 1, 1, tzinfo=UTC)
 
 
+def _aware(when: datetime) -> datetime:
+    return when if when.tzinfo else when.replace(tzinfo=UTC)
+
+
+def accepted_date(when: datetime) -> bool:
+    """Whether ``when`` is a date the API accepts for an assessment (1900 to now). A stored one
+    that is not (entered before the check, or behind the app's back) is shown as it is and left
+    off the charts: no axis can place it."""
+    return EARLIEST <= _aware(when) <= datetime.now(UTC)
+
+
 def _not_future(when: datetime) -> None:
     """An assessment's date lies between 1900 and now."""
-    aware = when if when.tzinfo else when.replace(tzinfo=UTC)
+    aware = _aware(when)
     if aware > datetime.now(UTC):
         raise ValueError("the assessment date is in the future")
     if aware < EARLIEST:

@@ -401,6 +401,43 @@ def test_reports_of_a_session_without_trials(ctx: Ctx, tmp_path: Path) -> None:
     validate_bundle(c.get(f"/api/v1/patients/{pid}/fhir", headers=h["t1"]).json())
 
 
+def test_a_stored_date_no_axis_can_place_never_breaks_a_report(ctx: Ctx, tmp_path: Path) -> None:
+    """Assessments dated 0001-01-01 and 9999-12-31, stored before the API refused such dates
+    (or behind its back): every output of the patient still answers; the PDF lists them marked,
+    says why they are not on its chart, and charts the rest."""
+    from datetime import datetime
+
+    from backend.models import ClinicalAssessment
+
+    c, h, pid = ctx
+    r = c.post(
+        f"/api/v1/patients/{pid}/assessments",
+        json={"instrument": "ARAT", "score": 33, "assessed_at": "2026-11-02T10:00:00Z"},
+        headers=h["t1"],
+    )
+    assert r.status_code == 201, r.text
+    with c.app.state.sessionmaker() as db:  # type: ignore[attr-defined]
+        for when in (datetime(1, 1, 1), datetime(9999, 12, 31, 23, 59)):
+            db.add(
+                ClinicalAssessment(
+                    patient_id=pid,
+                    instrument="ARAT",
+                    score=10,
+                    assessed_at=when,
+                    assessor_id=r.json()["assessor_id"],
+                )
+            )
+        db.commit()
+    for path in ("report.pdf", "fhir", "progress", "assessments", ""):
+        got = c.get(f"/api/v1/patients/{pid}/{path}".rstrip("/"), headers=h["t1"])
+        assert got.status_code == 200, (path, got.text[:300])
+    pdf = c.get(f"/api/v1/patients/{pid}/report.pdf", headers=h["t1"]).content
+    (tmp_path / "odd.pdf").write_bytes(pdf)
+    text = " ".join(run("pdftotext", "-layout", str(tmp_path / "odd.pdf"), "-").split())
+    assert "0001-01-01 *" in text and "9999-12-31 *" in text and "2026-11-02 ARAT" in text
+    assert "2 assessment(s) carry a date outside 1900 to today and are not on the chart" in text
+
+
 def test_a_stopped_session_has_the_same_trials_on_the_page_and_in_its_pdf(
     ctx: Ctx, tmp_path: Path
 ) -> None:

@@ -22,7 +22,7 @@ from backend.core.security import (
     hash_password,
     verify_password,
 )
-from backend.models import User
+from backend.models import AuditEvent, User
 from backend.services.users import UserExistsError, authenticate, create_user
 
 SECRET = "s" * 40
@@ -102,6 +102,9 @@ def test_cli_users_create_reads_the_password_from_stdin(tmp_path: Path) -> None:
     eng = make_engine(Settings(DATABASE_URL=f"sqlite:///{db}"))
     with Session(eng) as s:
         assert s.scalars(select(User.role)).all() == ["admin"]
+        created = s.scalars(select(AuditEvent)).one()  # the refused second one wrote nothing
+        assert (created.action, created.resource_type, created.user_id) == ("create", "user", None)
+        assert created.detail["role"] == "admin" and created.detail["via"] == "command line"
     eng.dispose()
 
 
@@ -147,4 +150,28 @@ def test_cli_account_changes_revoke_the_users_tokens(tmp_path: Path) -> None:
     assert run("set-password", "t@clinic.example", stdin="short\n").returncode == 2
     unknown = run("deactivate", "nobody@clinic.example")
     assert unknown.returncode == 2 and "no user" in unknown.stderr
+    # every change made, and only those, in the audit trail as the API's are (no password)
+    from backend.models.audit_chain import verify
+
+    with Session(eng) as s:
+        rows = s.scalars(select(AuditEvent).order_by(AuditEvent.id)).all()
+        assert verify(s).broken is None
+    uid = str(state_user_id(eng))
+    assert [(r.action, r.resource_type, r.resource_id, r.user_id) for r in rows] == [
+        ("update", "user", uid, None)
+    ] * 4
+    details = [{k: v for k, v in r.detail.items() if k != "os_user"} for r in rows]
+    assert details == [
+        {"is_active": False, "tokens_revoked": 1, "via": "command line"},
+        {"is_active": True, "tokens_revoked": 0, "via": "command line"},
+        {"role": "admin", "tokens_revoked": 1, "via": "command line"},
+        {"password": "(reset)", "tokens_revoked": 0, "via": "command line"},
+    ]
+    assert all(r.detail["os_user"] for r in rows)
+    assert "second-pass-word-2" not in str([r.detail for r in rows])
     eng.dispose()
+
+
+def state_user_id(eng: Engine) -> int:
+    with Session(eng) as s:
+        return s.scalars(select(User.id)).one()
