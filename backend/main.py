@@ -128,7 +128,10 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         description="Assist-as-needed robotic arm rehabilitation: sessions, trials, scores.",
         lifespan=lifespan,
         openapi_url=f"{API_PREFIX}/openapi.json",
-        docs_url="/docs",
+        # the API reference is the dashboard build's own Swagger UI (_serve_api_docs): FastAPI's
+        # pages load their scripts and fonts from a CDN
+        docs_url=None,
+        redoc_url=None,
         # FastAPI's own OpenTelemetry (spans, metrics, logs of validation errors with their
         # messages) off, whatever the environment says: nothing about a request leaves the
         # service but through its own routes (its metrics are GET /metrics)
@@ -195,6 +198,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     from backend.api import viewer
 
     viewer.install(app)  # ahead of the dashboard's catch-all page route
+    _serve_api_docs(app, settings.frontend_dist)
     _serve_dashboard(app, settings.frontend_dist)
     return app
 
@@ -211,6 +215,45 @@ PAGE_HEADERS = {
     "X-Content-Type-Options": "nosniff",
     "Referrer-Policy": "no-referrer",
 }
+
+
+_API_DOCS_PAGE = """<!doctype html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<title>ReachAssist API reference</title>
+<link rel="icon" href="/api-docs/favicon-32x32.png">
+<link rel="stylesheet" href="/api-docs/swagger-ui.css">
+</head>
+<body>
+<div id="swagger-ui"></div>
+<script src="/api-docs/swagger-ui-bundle.js"></script>
+<script src="/api-docs/init.js"></script>
+</body>
+</html>
+"""
+
+
+def _serve_api_docs(app: FastAPI, dist: Path) -> None:
+    """``/docs``: the API reference (Swagger UI on ``/api/v1/openapi.json``), its files from the
+    dashboard's build (``frontend/dist/api-docs``, from the swagger-ui-dist package): nothing
+    from another origin, under the dashboard page's Content-Security-Policy."""
+    from fastapi.responses import HTMLResponse
+
+    built = (dist / "api-docs" / "swagger-ui-bundle.js").is_file
+
+    @app.get("/docs", include_in_schema=False, response_model=None, name="api_docs")
+    async def api_docs() -> HTMLResponse:
+        if not built():
+            return HTMLResponse(
+                "<!doctype html><title>ReachAssist API reference</title><p>The API reference "
+                "comes with the dashboard's build: run <code>make run</code> (it builds "
+                "<code>frontend/</code>). The schema itself is at "
+                f'<a href="{API_PREFIX}/openapi.json">{API_PREFIX}/openapi.json</a>.</p>',
+                status_code=503,
+                headers=PAGE_HEADERS,
+            )
+        return HTMLResponse(_API_DOCS_PAGE, headers={"Cache-Control": "no-cache", **PAGE_HEADERS})
 
 
 def _serve_dashboard(app: FastAPI, dist: Path) -> None:
