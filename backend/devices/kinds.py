@@ -8,6 +8,10 @@ from __future__ import annotations
 
 from enum import StrEnum
 
+#: a session's speed as a factor of real time: its bounds (a number the API takes, the loop runs)
+SPEED_FACTOR_MIN = 0.1
+SPEED_FACTOR_MAX = 1000.0
+
 
 class Device(StrEnum):
     """A kind of rehabilitation device (one :class:`~backend.devices.registry.DeviceSpec` each)."""

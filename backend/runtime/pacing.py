@@ -15,6 +15,7 @@ import threading
 import time
 from typing import Any
 
+from backend.devices.kinds import SPEED_FACTOR_MAX, SPEED_FACTOR_MIN
 from backend.sim.loop import StopFlag
 
 #: the longest "who" of an e-stop carried in shared memory (an e-mail address is at most 254)
@@ -41,8 +42,10 @@ def speed_factor(speed: str) -> float | None:
         raise ValueError(
             f"speed must be realtime, as_fast_as_possible or a number, got {speed!r}"
         ) from None
-    if not (math.isfinite(factor) and 0.1 <= factor <= 1000.0):
-        raise ValueError(f"a speed factor must lie in [0.1, 1000], got {factor}")
+    if not (math.isfinite(factor) and SPEED_FACTOR_MIN <= factor <= SPEED_FACTOR_MAX):
+        raise ValueError(
+            f"a speed factor must lie in [{SPEED_FACTOR_MIN:g}, {SPEED_FACTOR_MAX:g}], got {factor}"
+        )
     return factor
 
 

@@ -3,11 +3,20 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, Field, field_validator
+from pydantic import BaseModel, Field
 
-from backend.devices.kinds import ChangeStatus, CohortId, Controller, Device, SessionStatus, Task
+from backend.devices.kinds import (
+    SPEED_FACTOR_MAX,
+    SPEED_FACTOR_MIN,
+    ChangeStatus,
+    CohortId,
+    Controller,
+    Device,
+    SessionStatus,
+    Task,
+)
 from backend.schemas.common import MAX_ID, InputModel
 
 
@@ -24,20 +33,20 @@ class SessionCreate(InputModel):
     trials: int | None = Field(
         default=None, ge=1, le=100, description="default 10 (T1 + 9); six laps for circle_tracking"
     )
-    speed: Literal["realtime", "as_fast_as_possible"] | float = "realtime"
+    speed: (
+        Literal["realtime", "as_fast_as_possible"]
+        | Annotated[float, Field(ge=SPEED_FACTOR_MIN, le=SPEED_FACTOR_MAX, strict=True)]
+    ) = Field(
+        default="realtime",
+        description="realtime, as_fast_as_possible, or a factor of real time (a JSON number "
+        f"from {SPEED_FACTOR_MIN:g} to {SPEED_FACTOR_MAX:g}; 2 runs twice as fast)",
+    )
     sim_profile: CohortId | None = Field(
         default=None,
         description="the virtual patient, a cohort id (P07, S01); default: the patient's own "
         "simulated profile",
     )
     seed: int = Field(default=0, ge=0, le=2**31 - 1)
-
-    @field_validator("speed")
-    @classmethod
-    def _factor(cls, v: str | float) -> str | float:
-        if isinstance(v, float | int) and not 0.1 <= float(v) <= 1000.0:
-            raise ValueError("a speed factor must lie in [0.1, 1000]")
-        return v
 
 
 class SessionPublic(BaseModel):

@@ -79,6 +79,30 @@ def test_schema_errors_are_422(ctx: tuple) -> None:
     assert len(r.content) < 500  # the message, not an echo of the number
 
 
+@pytest.mark.parametrize(
+    ("speed", "words"),
+    [
+        ("5", "Input should be a valid number"),
+        (0.05, "greater than or equal to 0.1"),
+        (1000.5, "less than or equal to 1000"),
+        (True, "must not be true"),
+        ("fast", "Input should be 'realtime' or 'as_fast_as_possible'"),
+    ],
+)
+def test_a_speed_is_a_word_or_a_number_in_its_bounds(ctx: tuple, speed: object, words: str) -> None:
+    """The schema says what the API takes (a probe found it unbounded, and the string "5"
+    taken): realtime, as_fast_as_possible, or a JSON number from 0.1 to 1000."""
+    c, h, pid = ctx
+    r = c.post("/api/v1/sessions", json=body(pid, speed=speed), headers=h["t1"])
+    assert r.status_code == 422, r.text
+    assert words in r.text, r.text
+    schema = c.get("/api/v1/openapi.json").json()["components"]["schemas"]["SessionCreate"]
+    number = next(o for o in schema["properties"]["speed"]["anyOf"] if o.get("type") == "number")
+    assert (number["minimum"], number["maximum"]) == (0.1, 1000.0)
+    ok = c.post("/api/v1/sessions", json=body(pid, speed=5), headers=h["t1"])
+    assert ok.status_code == 201 and ok.json()["speed"] == "5.0", ok.text
+
+
 def test_the_fastest_speed_factor_runs_to_its_end(ctx: tuple) -> None:
     """Found by an attacker's probe: speed 1000 (the top of the range) ended in a protective
     stop when the writer fell behind. Faster than real time the simulated world waits for its

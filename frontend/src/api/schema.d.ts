@@ -1889,6 +1889,7 @@ export interface components {
             sim_profile?: components["schemas"]["CohortId"] | null;
             /**
              * Speed
+             * @description realtime, as_fast_as_possible, or a factor of real time (a JSON number from 0.1 to 1000; 2 runs twice as fast)
              * @default realtime
              */
             speed: ("realtime" | "as_fast_as_possible") | number;
