@@ -52,7 +52,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     session is stopped and its data stored.
     """
     from backend.api.routes.auth import LoginLimiter, LoginLimits
-    from backend.api.routes.live import LiveStreams
+    from backend.api.routes.live import STREAM_LIMITS, LiveStreams
     from backend.core.secret import resolve_secret_key
     from backend.core.security import warm_dummy_hash
     from backend.reports.preload import preload
@@ -101,7 +101,12 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         app.state.engine = engine
         app.state.sessionmaker = factory
         app.state.sessions = manager
-        app.state.live_streams = LiveStreams()
+        app.state.live_streams = LiveStreams(
+            "viewers", STREAM_LIMITS.recordings, STREAM_LIMITS.recordings_per_user
+        )
+        app.state.status_sockets = LiveStreams(
+            "live status connections", STREAM_LIMITS.sockets, STREAM_LIMITS.sockets_per_user
+        )
         app.state.login_limiter = LoginLimiter(LoginLimits.of(settings))
         # the ~290 000 objects of start-up (modules, the app, the ORM's metadata) are never
         # scanned by the garbage collector again: a full collection of them took 150-290 ms

@@ -198,3 +198,39 @@ def test_an_open_stream_ends_when_its_token_does(ctx: tuple) -> None:
     # its e-stop still answers (the one command a temporary password keeps)
     r = c.post(f"/api/v1/sessions/{sid}/estop", headers=h["t1"])
     assert r.status_code == 202 and r.json()["status"] == "e_stopped", r.text
+
+
+def test_one_person_may_hold_a_few_status_sockets_and_the_rest_are_refused_in_words(
+    ctx: tuple,
+) -> None:
+    """A therapist's status sockets are bounded (STREAM_LIMITS.sockets_per_user): one more is
+    closed 4429 with words, another therapist still gets theirs, and a closed socket gives its
+    place back."""
+    import contextlib
+
+    from backend.api.routes.live import STREAM_LIMITS
+
+    c, h, pid = ctx
+    sid = c.post(
+        "/api/v1/sessions", json=body(pid, speed="realtime", trials=3), headers=h["t1"]
+    ).json()["id"]
+    assert c.post(f"/api/v1/sessions/{sid}/start", headers=h["t1"]).status_code == 202
+    url = f"/api/v1/sessions/{sid}/live?hz=10"
+    try:
+        with contextlib.ExitStack() as held:
+            for _ in range(STREAM_LIMITS.sockets_per_user):
+                ws = held.enter_context(c.websocket_connect(url, headers=h["t1"]))
+                assert ws.receive_json()["live"] is True
+            with c.websocket_connect(url, headers=h["t1"]) as extra:
+                err = extra.receive_json()
+                with pytest.raises(WebSocketDisconnect) as closed:
+                    extra.receive_json()
+            assert closed.value.code == 4429
+            assert f"you have {STREAM_LIMITS.sockets_per_user} live status" in err["error"]
+            me = c.get("/api/v1/auth/me", headers=h["t1"]).json()["id"]
+            assert c.app.state.status_sockets.held(me) == STREAM_LIMITS.sockets_per_user
+        # all closed: a new one is taken
+        with c.websocket_connect(url, headers=h["t1"]) as again:
+            assert again.receive_json()["live"] is True
+    finally:
+        c.post(f"/api/v1/sessions/{sid}/stop", headers=h["t1"])

@@ -7,6 +7,7 @@ from __future__ import annotations
 import ipaddress
 import os
 import re
+import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -201,19 +202,43 @@ def test_a_viewer_that_leaves_closes_its_stream(
     http.close()
 
 
-def test_a_burst_of_viewers_cannot_pass_the_bound(
+def _open_streams(http: httpx.Client, admin: dict[str, str]) -> float:
+    text = http.get("/metrics", headers=admin).text
+    m = re.search(r"^reachassist_live_view_streams_open (\S+)$", text, re.M)
+    assert m, text
+    return float(m.group(1))
+
+
+def _raw_stream(server: Server, path: str, headers: dict[str, str]) -> socket.socket:
+    """A client that asks for a stream, takes its first bytes, and then never reads again (a
+    small receive buffer: the server's sends stop being taken at once)."""
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    sock.connect(("127.0.0.1", server.port))
+    head = "".join(f"{k}: {v}\r\n" for k, v in headers.items())
+    sock.sendall(f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\n{head}\r\n".encode())
+    first = sock.recv(4096)
+    assert first.startswith(b"HTTP/1.1 200"), first[:200]
+    return sock
+
+
+def test_a_burst_of_one_persons_viewers_cannot_pass_their_bound(
     served: tuple[Server, dict[str, dict[str, str]], int],
 ) -> None:
-    """40 streams asked for at the same moment: at most the bound (32) are served, the rest get
-    429 with Retry-After, and every place is given back when they close."""
+    """40 streams asked for at the same moment by one therapist: at most their own bound (4)
+    are served, the rest get 429 with Retry-After and words, every place is given back when they
+    close, and meanwhile another therapist still gets a stream of their own."""
     import http.client
     from concurrent.futures import ThreadPoolExecutor
+
+    from backend.api.routes.live import STREAM_LIMITS
 
     server, h, pid = served
     http_ = httpx.Client(base_url=server.base + API, headers=h["owner"], timeout=30)
     sid = http_.post("/sessions", json=body(pid, speed="realtime", trials=3)).json()["id"]
     http_.post(f"/sessions/{sid}/start")
     conns: list[http.client.HTTPConnection] = []
+    words: list[str] = []
     lock = threading.Lock()
     barrier = threading.Barrier(40)
 
@@ -226,22 +251,103 @@ def test_a_burst_of_viewers_cannot_pass_the_bound(
             r.read(16)
         else:
             assert r.getheader("Retry-After") == "5"
-            r.read()
+            with lock:
+                words.append(r.read().decode())
         with lock:
             conns.append(c)
         return r.status
 
     with ThreadPoolExecutor(40) as pool:
         codes = list(pool.map(ask, range(40)))
-    assert codes.count(200) <= 32 and codes.count(429) >= 8, sorted(codes)
+    per_user = STREAM_LIMITS.recordings_per_user
+    assert codes.count(200) == per_user and codes.count(429) == 40 - per_user, sorted(codes)
+    assert all(f"you have {per_user} viewers open" in w for w in words), words[:2]
+    assert _open_streams(http_, h["ops"]) == per_user
     for c in conns:
         c.close()
     end = time.monotonic() + 15
-    while True:
-        text = http_.get("/metrics", headers=h["ops"]).text
-        if re.search(r"^reachassist_live_view_streams_open 0\.0$", text, re.M):
-            break
+    while _open_streams(http_, h["ops"]) != 0.0:
         assert time.monotonic() < end, "places were not given back"
         time.sleep(0.2)
     http_.post(f"/sessions/{sid}/stop")
     http_.close()
+
+
+def test_a_reader_that_stops_reading_gives_its_place_back(
+    served: tuple[Server, dict[str, dict[str, str]], int],
+) -> None:
+    """A recording of 64 MB (a long session's) asked for by a client that then never reads: its
+    place is free again within 5 s, and the server goes on answering."""
+    server, h, pid = served
+    http = httpx.Client(base_url=server.base + API, headers=h["owner"], timeout=30)
+    sid = http.post("/sessions", json=body(pid, trials=1)).json()["id"]
+    http.post(f"/sessions/{sid}/start")
+    end = time.monotonic() + 120
+    while http.get(f"/sessions/{sid}").json()["status"] != "completed":
+        assert time.monotonic() < end
+        time.sleep(0.2)
+    rrd = Path(server.log_path).parent / "recordings" / f"session-{sid}.rrd"
+    with rrd.open("ab") as f:  # as long as hours of recording: more than any socket buffers
+        f.write(os.urandom(1 << 20) * 64)
+    sock = _raw_stream(server, f"{API}/sessions/{sid}/recording/stream", h["owner"])
+    stopped = time.monotonic()
+    try:
+        assert _open_streams(http, h["ops"]) == 1.0
+        while _open_streams(http, h["ops"]) != 0.0:
+            assert time.monotonic() - stopped < 5.0, "a reader that stopped kept its place"
+            time.sleep(0.1)
+    finally:
+        sock.close()
+    assert "stopped reading its recording" in server.output()
+    http.close()
+
+
+def test_a_stream_whose_reader_stopped_ends_with_its_log_out(
+    served: tuple[Server, dict[str, dict[str, str]], int],
+) -> None:
+    """A live session's stream held by a client that stopped reading, then logged out (the
+    probe's finding: it kept its place): the place is free within 5 s of the log-out."""
+    server, h, pid = served
+    mine = server.login("owner@c.example", PASSWORD)
+    http = httpx.Client(base_url=server.base + API, timeout=30)
+    sid = http.post("/sessions", json=body(pid, speed="realtime", trials=3), headers=mine).json()[
+        "id"
+    ]
+    http.post(f"/sessions/{sid}/start", headers=mine)
+    time.sleep(1.0)  # its recording has begun
+    sock = _raw_stream(server, f"{API}/sessions/{sid}/recording/stream", mine)
+    try:
+        assert _open_streams(http, h["ops"]) == 1.0
+        assert http.post("/auth/logout", headers=mine).status_code == 204
+        out = time.monotonic()
+        while _open_streams(http, h["ops"]) != 0.0:
+            assert time.monotonic() - out < 5.0, "the stream outlived its log-out"
+            time.sleep(0.1)
+    finally:
+        sock.close()
+    http.post(f"/sessions/{sid}/stop", headers=h["owner"])
+    http.close()
+
+
+def test_one_account_cannot_keep_the_others_out() -> None:
+    """The bounds themselves: one person's cap, the service's for those who hold one already,
+    and never a refusal for someone who holds none."""
+    from backend.api.routes.live import LiveStreams, StreamRefusedError
+
+    streams = LiveStreams("viewers", limit=6, per_user=3)
+    a = [streams.reserve(1) for _ in range(3)]
+    with pytest.raises(StreamRefusedError, match="you have 3 viewers open"):
+        streams.reserve(1)
+    b = [streams.reserve(2) for _ in range(2)] + [streams.reserve(4)]
+    assert streams.open == 6
+    with pytest.raises(StreamRefusedError, match="6 viewers are open on this service"):
+        streams.reserve(2)
+    c = streams.reserve(3)  # holds none: served, full or not
+    with pytest.raises(StreamRefusedError, match="7 viewers are open"):
+        streams.reserve(3)
+    a[0].release()
+    a[0].release()  # once only
+    assert streams.held(1) == 2 and streams.open == 6
+    for slot in (*a[1:], *b, c):
+        slot.release()
+    assert streams.open == 0 and all(streams.held(u) == 0 for u in (1, 2, 3))

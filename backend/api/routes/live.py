@@ -8,17 +8,20 @@ bearer header); ``GET /sessions/{id}/recording.rrd`` downloads the file. No Reru
 set headers on a WebSocket and tokens never go into URLs, so the token comes in one of three ways:
 an ``Authorization: Bearer`` header (scripts), the subprotocols ``["bearer", TOKEN]`` (browsers),
 or a first message ``{"token": TOKEN}`` within 5 s. Refusals close the socket with a code:
-4401 not authenticated, 4404 no such session (or not yours), 4422 a bad ``hz``.
+4401 not authenticated, 4404 no such session (or not yours), 4422 a bad ``hz``, 4429 too many
+open (``STREAM_LIMITS``). A reader that stops reading for ``STALL_S`` loses its stream.
 """
 
 from __future__ import annotations
 
 import asyncio
+import functools
 import hashlib
 import json
+import logging
 import threading
 import time
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -37,6 +40,7 @@ from fastapi.responses import FileResponse, StreamingResponse
 from pydantic import BaseModel, Field
 from sqlalchemy import select
 from starlette.background import BackgroundTask
+from starlette.types import Send
 
 from backend.api.denied import audit_bad_token, audit_denied
 from backend.api.deps import (
@@ -58,6 +62,7 @@ from backend.services import sessions as svc
 from backend.services.errors import NotFoundError
 
 router = api_router(prefix="/sessions", tags=["live"])
+log = logging.getLogger(__name__)
 
 AUTH_TIMEOUT_S = 5.0
 
@@ -211,13 +216,12 @@ def stream_recording(
     live = views is not None and views.is_recording(row.id)
     if not live and not path.is_file():
         raise NotFoundError(f"session {row.id} has no recording (it has not run)")
-    slot = streams.reserve()
-    if slot is None:
+    try:
+        slot = streams.reserve(user.id)
+    except StreamRefusedError as exc:
         raise HTTPException(
-            status.HTTP_429_TOO_MANY_REQUESTS,
-            detail=f"{streams.limit} viewers are open on this service: close one and retry",
-            headers={"Retry-After": "5"},
-        )
+            status.HTTP_429_TOO_MANY_REQUESTS, detail=str(exc), headers={"Retry-After": "5"}
+        ) from None
     try:
         record(
             request,
@@ -240,8 +244,9 @@ def stream_recording(
     def allowed() -> bool:
         return token is not None and still_allowed(app, token, row.id)
 
-    return StreamingResponse(
+    return _FollowedRecording(
         _follow(path, growing, slot, allowed),
+        row.id,
         media_type="application/octet-stream",
         headers={"X-Accel-Buffering": "no"},  # a proxy must pass it on as it comes
         # a viewer gone before the stream began: its slot is freed all the same
@@ -253,34 +258,115 @@ class StreamSlot:
     """One viewer's place among the open streams, given back once (by whichever comes first:
     the stream's end or the response's end)."""
 
-    def __init__(self, streams: LiveStreams) -> None:
+    def __init__(self, streams: LiveStreams, user_id: int) -> None:
         self._streams: LiveStreams | None = streams
+        self.user_id = user_id
 
     def release(self) -> None:
         streams, self._streams = self._streams, None
         if streams is not None:
-            streams.closed()
+            streams.closed(self.user_id)
+
+
+class StreamRefusedError(Exception):
+    """No place for another stream: why, in words (answered 429, or a socket closed 4429)."""
 
 
 class LiveStreams:
-    """How many recording streams are open (bounded: each holds a file and a connection; a
-    place is taken when the request is accepted, so a burst cannot pass the bound)."""
+    """The open streams of one kind (the recordings, or the status sockets), bounded: each holds
+    a connection, a file or a worker-thread call a second. A place is taken when the request is
+    accepted, so a burst cannot pass the bounds:
 
-    def __init__(self, limit: int = 32) -> None:
+    - ``per_user``: one user's streams, at most (several tabs and a second screen fit);
+    - ``limit``: the service's, at most, for a user who holds one already. A user who holds none
+      is never refused: one account cannot keep the others out. The total stays bounded, by
+      ``limit`` and one more per account."""
+
+    def __init__(self, what: str, limit: int, per_user: int) -> None:
+        self.what = what
         self.limit = limit
+        self.per_user = per_user
         self.open = 0
+        self._held: dict[int, int] = {}
         self._lock = threading.Lock()
 
-    def reserve(self) -> StreamSlot | None:
+    def reserve(self, user_id: int) -> StreamSlot:
+        """A place for ``user_id``'s stream (StreamRefusedError in words if there is none)."""
         with self._lock:
-            if self.open >= self.limit:
-                return None
+            held = self._held.get(user_id, 0)
+            if held >= self.per_user:
+                raise StreamRefusedError(
+                    f"you have {held} {self.what} open, the most one person may: close one "
+                    "(another tab or window) and retry"
+                )
+            if held and self.open >= self.limit:
+                raise StreamRefusedError(
+                    f"{self.open} {self.what} are open on this service: close one and retry"
+                )
+            self._held[user_id] = held + 1
             self.open += 1
-        return StreamSlot(self)
+        return StreamSlot(self, user_id)
 
-    def closed(self) -> None:
+    def held(self, user_id: int) -> int:
+        with self._lock:
+            return self._held.get(user_id, 0)
+
+    def closed(self, user_id: int) -> None:
         with self._lock:
             self.open -= 1
+            left = self._held.get(user_id, 0) - 1
+            if left > 0:
+                self._held[user_id] = left
+            else:
+                self._held.pop(user_id, None)
+
+
+@dataclass(frozen=True)
+class StreamLimits:
+    """How many streams of each kind may be open: the service's and one person's. A live page
+    holds one of each (its viewer and its status); a therapist may have a few pages open."""
+
+    recordings: int = 32
+    recordings_per_user: int = 4
+    sockets: int = 64
+    sockets_per_user: int = 8
+
+
+STREAM_LIMITS = StreamLimits()
+
+#: a send the client has not taken within this time ends its stream: a reader that stopped
+#: reading (a frozen tab, a script) gives its place back
+STALL_S = 3.0
+
+
+async def bounded_send(send: Callable[[Any], Awaitable[None]], message: Any) -> None:
+    """``send(message)``, or TimeoutError once the client has left it untaken for
+    :data:`STALL_S`."""
+    with anyio.fail_after(STALL_S):
+        await send(message)
+
+
+class _FollowedRecording(StreamingResponse):
+    """A streamed recording whose reader must keep reading: a chunk left untaken for
+    :data:`STALL_S` ends the response and the connection (the stream's place is given back)."""
+
+    def __init__(self, content: AsyncIterator[bytes], session_id: int, **kwargs: Any) -> None:
+        super().__init__(content, **kwargs)
+        self.session_id = session_id
+
+    async def stream_response(self, send: Send) -> None:
+        try:
+            await super().stream_response(functools.partial(bounded_send, send))
+        except TimeoutError:
+            # the server closes the connection (its log adds that the response did not end)
+            log.warning(
+                "session %s: a viewer stopped reading its recording for %.0f s: stream ended",
+                self.session_id,
+                STALL_S,
+            )
+        finally:
+            if hasattr(self.body_iterator, "aclose"):
+                await self.body_iterator.aclose()  # its place is given back now
 
 
 # -- the live status socket ---------------------------------------------------------------------
@@ -325,7 +411,8 @@ def still_allowed(app: Any, token: str, session_id: int) -> bool:
         return True
 
 
-def _authorise(ws: WebSocket, token: str, session_id: int) -> None:
+def _authorise(ws: WebSocket, token: str, session_id: int) -> int:
+    """The id of the token's user, who may watch the session (audited), or a refusal."""
     app = ws.app
     with app.state.sessionmaker() as db:
         user = user_for_token(db, token, signing_key(ws))
@@ -358,6 +445,7 @@ def _authorise(ws: WebSocket, token: str, session_id: int) -> None:
             resource_type="session",
             resource_id=str(row.id),
         )
+        return user.id
 
 
 def stored_status(ws: WebSocket, session_id: int) -> dict[str, Any]:
@@ -389,6 +477,30 @@ def stored_status(ws: WebSocket, session_id: int) -> dict[str, Any]:
         }
 
 
+async def _push_status(
+    ws: WebSocket, session_id: int, hz: float, still: Callable[[], Awaitable[None]]
+) -> None:
+    """The status ``hz`` times a second while the session runs here; else what the database
+    says, once, or every second while another instance runs it (several instances share a
+    PostgreSQL database: docs/operations.md). A message the reader leaves untaken for
+    :data:`STALL_S` is a TimeoutError."""
+    manager = ws.app.state.sessions
+    run = next((r for r in manager.running() if r.session_id == session_id), None)
+    while run is not None and not run.ended.is_set():
+        await still()
+        msg = {"session_id": session_id, "live": True, **run.live.snapshot()}
+        msg["tick_misses"] = run.misses
+        await bounded_send(ws.send_json, msg)
+        await asyncio.sleep(1.0 / hz)
+    while True:
+        await still()
+        msg = await run_in_threadpool(stored_status, ws, session_id)
+        await bounded_send(ws.send_json, msg)
+        if run is not None or msg["status"] not in ACTIVE:
+            break
+        await asyncio.sleep(1.0)
+
+
 @router.websocket("/{session_id}/live")
 async def live(ws: WebSocket, session_id: SessionId, hz: float = Query(10.0)) -> None:
     """Status, automaton state, trial, latest torque and FA of a session, ``hz`` times a second."""
@@ -405,7 +517,11 @@ async def live(ws: WebSocket, session_id: SessionId, hz: float = Query(10.0)) ->
                 raise _RefusedError(
                     4401, 'not authenticated: send {"token": ...} first or a bearer header'
                 ) from None
-        await run_in_threadpool(_authorise, ws, token, session_id)
+        user_id = await run_in_threadpool(_authorise, ws, token, session_id)
+        try:
+            slot = ws.app.state.status_sockets.reserve(user_id)
+        except StreamRefusedError as exc:
+            raise _RefusedError(4429, str(exc)) from None
         checked = time.monotonic()
 
         async def still() -> None:
@@ -416,23 +532,17 @@ async def live(ws: WebSocket, session_id: SessionId, hz: float = Query(10.0)) ->
                 raise _RefusedError(4401, "not authenticated any more: log in again")
             checked = time.monotonic()
 
-        manager = ws.app.state.sessions
-        run = next((r for r in manager.running() if r.session_id == session_id), None)
-        while run is not None and not run.ended.is_set():
-            await still()
-            msg = {"session_id": session_id, "live": True, **run.live.snapshot()}
-            msg["tick_misses"] = run.misses
-            await ws.send_json(msg)
-            await asyncio.sleep(1.0 / hz)
-        # not running here: what the database says, once, or every second while another
-        # instance runs it (several instances share a PostgreSQL database: docs/operations.md)
-        while True:
-            await still()
-            msg = await run_in_threadpool(stored_status, ws, session_id)
-            await ws.send_json(msg)
-            if run is not None or msg["status"] not in ACTIVE:
-                break
-            await asyncio.sleep(1.0)
+        try:
+            await _push_status(ws, session_id, hz, still)
+        except TimeoutError:  # the reader stopped reading: its place is given back
+            log.warning(
+                "session %s: a status socket's reader stopped reading for %.0f s: closed",
+                session_id,
+                STALL_S,
+            )
+            return
+        finally:
+            slot.release()
         await ws.close(code=1000)
     except _RefusedError as refusal:
         await ws.send_json({"error": refusal.reason, "code": refusal.code})
