@@ -91,6 +91,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             runtime=settings.session_runtime,
             spool_dir=spool_dir(settings.data_dir),
             locks=locks,
+            worker_hold_s=settings.worker_hold_s,
         )
         manager.recover()
         if locks.shared:  # other instances may share the database: relay their commands

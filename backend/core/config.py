@@ -79,6 +79,10 @@ class Settings(BaseSettings):
     session_runtime: Literal["process", "thread"] = Field(
         default="process", validation_alias="SESSION_RUNTIME"
     )
+    #: how long a device worker that hears nothing from the service holds the arm (a
+    #: protective stop the therapist resumes once the service answers again) before it gives
+    #: the session up: it stores what it has to a spool and ends (docs/operations.md)
+    worker_hold_s: float = Field(default=30.0, ge=1.0, le=600.0, validation_alias="WORKER_HOLD_S")
     live_view: bool = Field(default=True, validation_alias="LIVE_VIEW")
     #: uvicorn's access log (a line a request, paths without their query strings): off by
     #: default, since every read of patient data is in the audit trail with its user and every

@@ -22,8 +22,11 @@ from backend.sim.messages import Message
 
 #: the worker expects a heartbeat at least this often (s): the service sends one every 50 ms
 HEARTBEAT_PERIOD_S = 0.05
-#: the worker holds the arm and exits when it has heard nothing from the service for this long
+#: the worker holds the arm (a protective stop) when it has heard nothing from the service for
+#: this long; it gives the session up (spools and exits) only after ``WorkerArgs.hold_s`` more
 HEARTBEAT_TIMEOUT_S = 0.25
+#: how long a worker holds the arm for a silent service before it gives the session up
+WORKER_HOLD_S = 30.0
 #: the service ends a worker it has heard nothing from for this long (hung, e.g. SIGSTOP)
 WORKER_SILENCE_S = 0.4
 #: a silent peer whose threads are runnable (working, or waiting for a CPU the machine gave to
@@ -83,6 +86,7 @@ class WorkerArgs:
     spool_dir: str  # DATA_DIR/spool: where an orphaned worker writes what was not stored
     heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S
     service_pid: int = 0  # whose threads the watchdog looks at when silent (0: silence alone)
+    hold_s: float = WORKER_HOLD_S  # a silent service: the arm held this long, then given up
 
 
 # -- service -> worker ---------------------------------------------------------------------

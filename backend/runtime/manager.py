@@ -45,6 +45,7 @@ from backend.runtime import worker as worker_module
 from backend.runtime.channel import (
     HEARTBEAT_PERIOD_S,
     WORKER_BUSY_GRACE_S,
+    WORKER_HOLD_S,
     WORKER_SILENCE_S,
     WORKER_START_TIMEOUT_S,
     ChangeSetting,
@@ -502,7 +503,10 @@ def worker_end_words(exitcode: int | None) -> str:
             name = "unknown signal"
         return f"the device worker ended by signal {-exitcode} ({name})"
     if exitcode == worker_module.EXIT_SPOOLED:
-        return "the device worker lost the service, held the arm and spooled its data"
+        return (
+            "the device worker did not hear from the service for too long: it held the arm, "
+            "then gave the session up and spooled its data"
+        )
     return f"the device worker exited with code {exitcode} before the session ended"
 
 
@@ -522,6 +526,7 @@ class ProcessSessionRun(SessionRun):
         window: int = QUEUE_SIZE,
         recording: SessionRecording | None = None,
         views: LiveViews | None = None,
+        hold_s: float = WORKER_HOLD_S,
     ) -> None:
         super().__init__(session_id, config, unit)
         self.factory = factory
@@ -542,7 +547,15 @@ class ProcessSessionRun(SessionRun):
         self._estop = SharedEstop(ctx)
         self._conn, self._child = ctx.Pipe(duplex=True)
         self._send_lock = threading.Lock()
-        args = WorkerArgs(session_id, unit, config, window, str(spool_dir), service_pid=os.getpid())
+        args = WorkerArgs(
+            session_id,
+            unit,
+            config,
+            window,
+            str(spool_dir),
+            service_pid=os.getpid(),
+            hold_s=hold_s,
+        )
         self.proc = ctx.Process(
             target=worker_module.main,
             args=(args, self._child, self._estop),
@@ -775,6 +788,7 @@ class SessionManager:
         runtime: Runtime = "process",
         spool_dir: Path | None = None,
         locks: UnitLocks | None = None,
+        worker_hold_s: float = WORKER_HOLD_S,
     ) -> None:
         if runtime not in RUNTIMES:
             raise ValueError(f"SESSION_RUNTIME must be one of {', '.join(RUNTIMES)}")
@@ -784,6 +798,8 @@ class SessionManager:
         self.runtime: Runtime = runtime
         self.locks = locks or UnitLocks(units)
         self.spool_dir = spool_dir or Path("data") / "spool"
+        #: a device worker that hears nothing from this service holds the arm this long
+        self.worker_hold_s = worker_hold_s
         self.relay: CommandRelay | None = None
         self._runs: dict[int, SessionRun] = {}
         #: who pressed the emergency stop of a session run here (its loop zeroes the
@@ -1003,6 +1019,7 @@ class SessionManager:
                 window=self.queue_size,
                 recording=rec,
                 views=self.views,
+                hold_s=self.worker_hold_s,
             )
         else:
             run = ThreadSessionRun(

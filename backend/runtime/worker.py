@@ -9,12 +9,13 @@ envelope; it never touches the database. Three threads:
   put messages into the :class:`Outbox` and never wait on I/O (as fast as possible they may
   wait for the service to store, as the thread runtime waits for its writer);
 - the **listener**: receives the service's commands and heartbeats, sends the worker's beat
-  every 50 ms, and is the **watchdog**: the channel closed (the service died), or no heartbeat
-  for 250 ms from a service that is stopped or all asleep (hung), and it asks the loop for a
-  protective stop (zero assistance, the arm held), after which the worker writes every message
-  the service has not stored to a spool file and exits. A silent service whose threads are
-  runnable (working, or starved of CPU by the machine) has up to 1 s in all
-  (``backend.runtime.procstate``);
+  every 50 ms, and is the **watchdog**. No heartbeat for 250 ms from a service that is stopped
+  or all asleep (hung), or for 1 s from one whose threads are runnable (working, or starved of
+  CPU by the machine: ``backend.runtime.procstate``), and it asks the loop for a protective
+  stop: zero assistance, the arm held, the session paused with the reason in words. A service
+  that answers again finds the session there, its trials kept, for the therapist to resume.
+  One silent for ``WorkerArgs.hold_s`` more (30 s), or whose channel closed (it died), is
+  gone: the worker writes every message it has not stored to a spool file and exits;
 - the **sender**: writes the outbox to the pipe (the only thread that may block on it).
 
 A message leaves the outbox only when the service says it has stored it (``Heartbeat.stored``),
@@ -215,6 +216,8 @@ class Worker(SessionPlayer):
         self.pacer = Pacer(speed_factor(args.config.speed), self.flag, estop)
         self.outbox = Outbox(args.window, self._ending)
         self.orphaned: str | None = None  # why the service counts as gone
+        #: since when the service has been silent past its grace (the arm held), if it is
+        self.unheard_since: float | None = None
         self.t_s = 0.0
         self.done = threading.Event()
         self._listener = threading.Thread(target=self._listen, name="worker-listener", daemon=True)
@@ -320,6 +323,32 @@ class Worker(SessionPlayer):
         self.flag.protective(f"the service stopped answering: {why}")
         self.pacer.resume()  # a paused or held loop runs its protective tick now
 
+    def _hold_for_the_service(self, silent: float) -> None:
+        """The service has not answered: a protective stop (zero assistance, the arm held, the
+        session paused) that the therapist resumes once it answers again."""
+        self.unheard_since = time.monotonic()
+        log.warning(
+            "session %s: no heartbeat for %.0f ms: the arm is held until the service answers "
+            "(up to %.0f s)",
+            self.args.session_id,
+            1e3 * silent,
+            self.args.hold_s,
+        )
+        self.flag.protective(
+            f"the service did not answer for {1e3 * silent:.0f} ms (the computer was too "
+            "busy); the arm was held and the trials so far are kept: resume when ready"
+        )
+
+    def _heard_again(self) -> None:
+        since, self.unheard_since = self.unheard_since, None
+        if since is not None:
+            log.warning(
+                "session %s: the service answers again after %.1f s: the arm stays held until "
+                "the therapist resumes",
+                self.args.session_id,
+                time.monotonic() - since,
+            )
+
     def _handle(self, cmd: Command) -> None:
         match cmd:
             case Heartbeat(stored=n):
@@ -366,6 +395,7 @@ class Worker(SessionPlayer):
                     last_heard = time.monotonic()
                     deadline = last_heard + timeout
                     wait = 0.0
+                    self._heard_again()
             except (EOFError, OSError):
                 self._orphan("the channel to the service closed")
                 return
@@ -379,9 +409,12 @@ class Worker(SessionPlayer):
                 deadline += late
             if now > deadline:
                 silent = now - last_heard
-                if not grace.allows(silent):
-                    self._orphan(f"no heartbeat from the service for {1e3 * silent:.0f} ms")
-                    return
+                if self.unheard_since is not None:
+                    if now - self.unheard_since >= self.args.hold_s:
+                        self._orphan(f"no heartbeat from the service for {1e3 * silent:.0f} ms")
+                        return
+                elif not grace.allows(silent):
+                    self._hold_for_the_service(silent)
                 deadline = now + BUSY_LOOK_S  # working, or waiting for a CPU: look again soon
             if now >= next_beat:
                 self._beat()

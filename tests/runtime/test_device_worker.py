@@ -1,7 +1,7 @@
 """The device worker and its watchdogs, against the real server (``reachassist serve``, process
 runtime, both databases):
 
-1. ``kill -9`` of the API mid-session: the worker hears no heartbeat, holds the arm, spools what
+1. ``kill -9`` of the API mid-session: the worker's channel closes, it holds the arm, spools what
    was not stored and exits; the next start marks the session ``interrupted`` and imports the
    spool, so the stored samples equal those the loop generated up to the safe stop (checked
    against the same protocol replayed here, sample for sample);
@@ -316,32 +316,70 @@ def test_a_worker_that_dies_or_hangs_fails_its_session_in_words_and_frees_the_un
 
 
 @pytest.mark.timing
-def test_a_hung_api_sigstop_makes_the_worker_hold_spool_and_exit_and_nothing_is_lost(
+def test_a_service_that_stops_answering_for_a_while_finds_its_session_held_to_resume(
     served: Served,
 ) -> None:
-    """The API process stopped (SIGSTOP: every thread of it stopped, as hung as a process can
-    be): the worker hears no heartbeat, holds the arm within 250 ms (no grace for a stopped
-    service), spools and exits. Let go again, the service finds its worker gone, ends the session
-    in words and imports the spool: every sample up to the safe stop is stored."""
+    """The API process stopped for 1.5 s (SIGSTOP: as busy as a host can make it, and more):
+    the worker hears no heartbeat, holds the arm within 250 ms (a protective stop) and waits.
+    Let go, the service finds the session paused, in words the therapist reads, its trials so
+    far kept; resumed, it completes every trial (an attacker's probe found such a session
+    ended "failed" after one missed heartbeat)."""
+    with one_worker_running(served) as (server, h, sid, worker):
+        before = served.chunks(sid)
+        os.kill(server.proc.pid, signal.SIGSTOP)
+        try:
+            time.sleep(1.5)
+            assert alive(worker), "the worker gave the session up"
+        finally:
+            os.kill(server.proc.pid, signal.SIGCONT)
+        row = _wait(server, h, sid, {"paused", "failed", "interrupted", "completed"})
+        assert row["status"] == "paused", row
+        reason = row["status_reason"]
+        assert "protective stop" in reason and "the service did not answer for" in reason, row
+        assert "the arm was held" in reason and "resume when ready" in reason, row
+        assert not list((served.data_dir / "spool").glob("*.jsonl"))  # nothing given up
+        assert served.chunks(sid) >= before
+        time.sleep(0.5)  # held: it stays paused until the therapist resumes
+        assert httpx.get(f"{server.base}/api/v1/sessions/{sid}", headers=h).json()["status"] == (
+            "paused"
+        )
+        r = httpx.post(f"{server.base}/api/v1/sessions/{sid}/resume", headers=h)
+        assert r.status_code == 202, r.text
+        done = _wait(server, h, sid, {"completed", "failed", "interrupted", "stopped"})
+        assert done["status"] == "completed", done
+        trials = httpx.get(f"{server.base}/api/v1/sessions/{sid}/trials", headers=h).json()
+        assert [t["index"] for t in trials] == [1, 2, 3]
+        assert "the service answers again" in server.output()
+
+
+@pytest.mark.timing
+def test_a_service_gone_longer_than_the_hold_makes_the_worker_spool_and_exit_and_nothing_is_lost(
+    served: Served,
+) -> None:
+    """The API process stopped for longer than the worker holds the arm for it (WORKER_HOLD_S,
+    2 s here): the worker holds within 250 ms, then gives the session up, spools and exits. Let
+    go again, the service finds its worker gone, ends the session in words and imports the
+    spool: every sample up to the safe stop is stored."""
+    served.env["WORKER_HOLD_S"] = "2"
     with one_worker_running(served) as (server, h, sid, worker):
         spool = served.data_dir / "spool"
         os.kill(server.proc.pid, signal.SIGSTOP)
         try:
             t0 = time.monotonic()
             while alive(worker):
-                assert time.monotonic() - t0 < 5, "the worker did not leave a stopped service"
+                assert time.monotonic() - t0 < 8, "the worker did not leave a stopped service"
                 time.sleep(0.01)
             gone_s = time.monotonic() - t0
             (file,) = spool.glob(f"session-{sid}-*.jsonl")
             header = read_spool(file).header
             assert "no heartbeat from the service for" in header.reason, header.reason
             silent_ms = int(header.reason.split(" for ")[1].split(" ms")[0])
-            assert 250 <= silent_ms < 500, header.reason  # no grace: the service was stopped
-            assert gone_s < 2.0, gone_s  # held, spooled and exited
+            assert 2250 <= silent_ms < 4000, header.reason  # held 2 s after 250 ms, no grace
+            assert 2.0 < gone_s < 5.0, gone_s  # held, then spooled and exited
         finally:
             os.kill(server.proc.pid, signal.SIGCONT)
         row = _wait(server, h, sid, {"failed", "interrupted"})
-        assert "lost the service, held the arm and spooled its data" in row["status_reason"], row
+        assert "it held the arm, then gave the session up and spooled" in row["status_reason"], row
         deadline = time.monotonic() + 10
         while list(spool.glob("*.jsonl")):
             assert time.monotonic() < deadline, "the spool was not imported"
