@@ -21,6 +21,10 @@ RUN uv sync --frozen --no-default-groups --group native && .venv/bin/python scri
 FROM python:3.11-slim
 ENV UV_PYTHON_DOWNLOADS=never UV_COMPILE_BYTECODE=1 PATH=/app/.venv/bin:$PATH \
     FRONTEND_DIST=/app/frontend/dist
+# pg_dump and pg_restore for `reachassist backup` / `restore` on PostgreSQL (docs/operations.md:
+# the client's major version must be at least the server's)
+RUN apt-get update && apt-get install -y --no-install-recommends postgresql-client \
+    && rm -rf /var/lib/apt/lists/*
 RUN pip install --no-cache-dir uv
 WORKDIR /app
 COPY pyproject.toml uv.lock README.md ./

@@ -7,13 +7,16 @@ import contextlib
 import json
 import os
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 from backend.devices.kinds import Task, values
 
+T = TypeVar("T")
+
 if TYPE_CHECKING:
+    from sqlalchemy import Engine
     from sqlalchemy.orm import Session as OrmSession
 
     from backend.core.config import Settings
@@ -406,22 +409,15 @@ def _users_create(args: argparse.Namespace) -> int:
 
 def _audit_verdict(anchors: list[Anchor]) -> Verdict | None:
     """The chain's verdict (through ``anchors``), or None said in words (exit 2)."""
-    from sqlalchemy.exc import SQLAlchemyError
     from sqlalchemy.orm import Session
 
-    from backend.core.config import get_settings
-    from backend.core.db import make_engine
     from backend.models.audit_chain import verify
 
-    engine = make_engine(get_settings())
-    try:
+    def walk(_settings: Settings, engine: Engine) -> Verdict:
         with Session(engine) as db:
             return verify(db, anchors)
-    except SQLAlchemyError as exc:
-        print(f"error: cannot read the audit trail: {exc}", file=sys.stderr)
-        return None
-    finally:
-        engine.dispose()
+
+    return _on_the_database(walk, "cannot read the audit trail: ")
 
 
 def _audit_verify(args: argparse.Namespace) -> int:
@@ -520,6 +516,60 @@ def _users_change(args: argparse.Namespace) -> int:
     return 0
 
 
+def _on_the_database(work: Callable[[Settings, Engine], T], what: str = "") -> T | None:
+    """``work`` on DATABASE_URL's engine (disposed after); what went wrong said in words, with
+    ``what`` before it: None."""
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from backend.backup import BackupError
+    from backend.core.config import get_settings
+    from backend.core.db import make_engine
+
+    settings = get_settings()
+    engine = make_engine(settings)
+    try:
+        return work(settings, engine)
+    except (BackupError, SQLAlchemyError) as exc:
+        print(f"error: {what}{exc}", file=sys.stderr)
+        return None
+    finally:
+        engine.dispose()
+
+
+def _backup(args: argparse.Namespace) -> int:
+    """A backup of the database and DATA_DIR into a new folder (docs/operations.md)."""
+    from backend.backup import backup
+
+    m = _on_the_database(lambda s, e: backup(s, e, Path(args.out), with_key=args.with_key))
+    if m is None:
+        return 1
+    rows = sum(n for t, n in m.rows.items() if t != "alembic_version")
+    print(
+        f"backup written to {args.out}: the {m.database} database ({rows} rows), "
+        f"{len(m.files) - 1} other files, manifest.json with their SHA-256"
+        + ("" if m.with_key else "; the signing key not included (--with-key)")
+    )
+    if m.audit_anchor:
+        print(f"audit anchor at the backup: {m.audit_anchor} (keep it outside, with its log)")
+    return 0
+
+
+def _restore(args: argparse.Namespace) -> int:
+    """A backup brought back into an empty DATABASE_URL and DATA_DIR, then checked."""
+    from backend.backup import restore
+
+    done = _on_the_database(lambda s, e: restore(s, e, Path(args.folder)))
+    if done is None:
+        return 1
+    rows = sum(n for t, n in done.rows.items() if t != "alembic_version")
+    print(
+        f"restored the backup of {done.manifest.created_at}: {rows} rows, as many as it holds; "
+        f"{done.files} files into DATA_DIR; the audit trail verifies"
+        + (" through the backup's anchor" if done.manifest.audit_anchor else "")
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="reachassist", description="ReachAssist rehabilitation session service"
@@ -595,6 +645,23 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "set-role":
             cmd.add_argument("--role", required=True, choices=["therapist", "admin"])
         cmd.set_defaults(func=_users_change)
+
+    bk = sub.add_parser(
+        "backup",
+        help="a consistent copy of the database and DATA_DIR into a new folder (while it runs)",
+    )
+    bk.add_argument("--out", required=True, help="a new (or empty) folder for the backup")
+    bk.add_argument(
+        "--with-key",
+        action="store_true",
+        help="include DATA_DIR's token signing key (keep such a backup as you keep the key)",
+    )
+    bk.set_defaults(func=_backup)
+    rs = sub.add_parser(
+        "restore", help="a backup into an empty DATABASE_URL and DATA_DIR, then checked"
+    )
+    rs.add_argument("folder", help="the backup's folder (with its manifest.json)")
+    rs.set_defaults(func=_restore)
 
     au = sub.add_parser("audit", help="the audit trail")
     au_sub = au.add_subparsers(dest="audit_command", required=True)
