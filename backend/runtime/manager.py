@@ -67,7 +67,7 @@ from backend.runtime.procstate import BusyGrace
 from backend.runtime.relay import Action, CommandRelay, RelayedCommand, SettingPayload
 from backend.runtime.spool import read_spool, spools
 from backend.runtime.units import UnitLocks
-from backend.runtime.writer import SessionWriter, import_spool
+from backend.runtime.writer import SessionWriter, import_spool, join_if_started
 from backend.sim.loop import SettingChange, SettingsBox, StopFlag
 from backend.sim.messages import (
     Chunk,
@@ -355,7 +355,7 @@ class ThreadSessionRun(SessionRun, worker_module.SessionPlayer):
         self._loop.start()
 
     def join(self, timeout: float | None = None) -> None:
-        self._loop.join(timeout)
+        join_if_started(self._loop, timeout)
         self.writer.join(timeout)
 
     def _running(self) -> bool:
@@ -563,6 +563,9 @@ class ProcessSessionRun(SessionRun):
             daemon=True,
         )
         self.beat = WorkerBeat(0, 0, 0.0, False, None)
+        self._pid: int | None = None
+        #: how the worker's process ended (a signal as a negative number), once it has
+        self.exitcode: int | None = None
         self._paused = False
         self.failure: str | None = None  # why the supervisor ended the session
         self.heartbeat_gap_s: float | None = 0.0
@@ -575,11 +578,12 @@ class ProcessSessionRun(SessionRun):
     def start(self) -> None:
         self.writer.start()
         self.proc.start()
+        self._pid = self.proc.pid
         self._child.close()  # the worker's end: only the worker holds it now
         self._supervisor.start()
 
     def join(self, timeout: float | None = None) -> None:
-        self._supervisor.join(timeout)
+        join_if_started(self._supervisor, timeout)
         self.writer.join(timeout)
 
     def _running(self) -> bool:
@@ -607,8 +611,8 @@ class ProcessSessionRun(SessionRun):
 
     @property
     def pid(self) -> int | None:
-        pid: int | None = self.proc.pid
-        return pid
+        """The worker's process id once started (kept after its process object is closed)."""
+        return self._pid
 
     def _command(self, cmd: Command) -> None:
         # the worker gone: the supervisor sees it and ends the session
@@ -635,6 +639,12 @@ class ProcessSessionRun(SessionRun):
         self.writer.ended.wait()
         self._conn.close()
         self._import_spools()
+        # the worker has exited and was waited for: its process object's pipe to the fork
+        # server is closed now, not when the run is forgotten (the service keeps its runs: one
+        # descriptor a session for its life, as the soak found)
+        self.exitcode = self.proc.exitcode
+        with contextlib.suppress(ValueError):
+            self.proc.close()
 
     def _watch(self) -> bool:
         """Heartbeats out, reports in, until the worker has ended; True if it said its end."""

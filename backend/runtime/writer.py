@@ -47,6 +47,13 @@ ACTIVE = tuple(s.value for s in SessionStatus if s.active)
 BATCH = 64
 
 
+def join_if_started(thread: threading.Thread, timeout: float | None) -> None:
+    """Wait for ``thread`` if it was started: a session run whose start failed half-way is in
+    the service's list of runs too, and the service's shutdown must not fail on it."""
+    if thread.ident is not None:
+        thread.join(timeout)
+
+
 class TrialRows:
     """A session's trial rows and chunk numbers, made as its messages arrive."""
 
@@ -242,7 +249,7 @@ class SessionWriter:
         self._thread.start()
 
     def join(self, timeout: float | None = None) -> None:
-        self._thread.join(timeout)
+        join_if_started(self._thread, timeout)
 
     def is_alive(self) -> bool:
         return self._thread.is_alive()

@@ -369,7 +369,7 @@ def start_exo_recording(
 ) -> None:
     """Blueprint, series styles and the static scene of an exoskeleton recording; ``tau0`` (N·m)
     fixes the assistance axis around the session's limit."""
-    rec.send_blueprint(exo_blueprint(tau0, geom))
+    send_blueprint(rec, exo_blueprint(tau0, geom))
     log_exo_styles(rec)
     log_static_arm(rec, geom)
 
@@ -474,7 +474,7 @@ def start_circle_recording(
     """Blueprint, series styles and the target path of a circle-tracking recording;
     ``force_limit_n`` (N) and ``r_s_m`` (m, the free band) fix the plots' axes and draw the band
     around the path."""
-    rec.send_blueprint(circle_blueprint(geom, force_limit_n, r_s_m))
+    send_blueprint(rec, circle_blueprint(geom, force_limit_n, r_s_m))
     log_styles(rec, CIRCLE_STYLES)
     rec.log(
         "world/target",
@@ -552,6 +552,36 @@ def write_circle_rrd(
     finally:
         close_stream(rec)
     return out
+
+
+def send_blueprint(rec: rr.RecordingStream, blueprint: rrb.Blueprint) -> None:
+    """``rec.send_blueprint(blueprint)`` without its leak: rerun-sdk 0.41 builds the blueprint
+    in a stream of its own that it never disconnects, and that stream's two threads (a batcher
+    and its sender) outlive it, one pair a session for the service's life (found by the soak:
+    41 sessions, 80 threads). Here the blueprint's stream is the SDK's own, built the SDK's
+    way, and disconnected once its contents are sent: the same bytes in the file."""
+    import rerun_bindings as bindings
+    from rerun.recording_stream import RecordingStream, get_application_id
+
+    stream = RecordingStream._from_native(
+        bindings.new_blueprint(
+            application_id=get_application_id(recording=rec) or APP_ID,
+            make_default=False,
+            make_thread_default=False,
+            default_enabled=True,
+        )
+    )
+    try:
+        stream.set_time("blueprint", sequence=0)
+        blueprint.to_blueprint()._log_to_stream(stream)
+        storage = stream.memory_recording().storage
+        bindings.send_blueprint(storage, True, True, recording=rec.to_native())
+        del storage
+    finally:
+        stream.flush()
+        stream.disconnect()
+        del stream
+        bindings.flush_and_cleanup_orphaned_recordings()
 
 
 def close_stream(rec: rr.RecordingStream) -> None:

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from backend.runtime.live import LiveSettings, LiveViews
+from backend.sim.messages import Event
 from tests.api.helpers import PASSWORD, PATIENT, body
 from tests.serving import Server, database_with_users
 
@@ -351,3 +352,26 @@ def test_one_account_cannot_keep_the_others_out() -> None:
     for slot in (*a[1:], *b, c):
         slot.release()
     assert streams.open == 0 and all(streams.held(u) == 0 for u in (1, 2, 3))
+
+
+def test_a_recording_leaves_no_thread_behind(tmp_path: Path) -> None:
+    """Each session's recording (its blueprint included) ends with all its threads: the soak
+    found two threads a session left for the service's life (rerun-sdk 0.41's blueprint
+    stream), 80 after 41 sessions."""
+    views = LiveViews(LiveSettings(data_dir=tmp_path, enabled=True))
+
+    def threads() -> int:
+        return len(os.listdir(f"/proc/{os.getpid()}/task"))
+
+    cases = [("table_to_mouth", "P01"), ("circle_tracking", "S01")]
+    for k, (task, profile) in enumerate(cases):  # the SDK's own threads start once
+        views.close(views.open(1000 + k, task, profile, {}))
+    before = threads()
+    for sid in range(1, 9):
+        task, profile = cases[sid % 2]
+        rec = views.open(sid, task, profile, {})
+        assert rec.error is None, rec.error
+        rec.event(Event(0.1, 1, "Q0", "Q1", "start"))
+        views.close(rec)
+    assert threads() <= before, f"{threads() - before} threads more after 8 recordings"
+    views.shutdown()

@@ -373,7 +373,7 @@ def test_a_worker_that_never_starts_fails_its_session_in_words(
         "failed",
         "the device worker did not start within 1 s and was ended",
     )
-    assert run.proc.exitcode == -signal.SIGKILL
+    assert run.exitcode == -signal.SIGKILL
     nxt = configure(factory, trials=1, mrn="NEXT")  # the unit is free again
     mgr.start(nxt)
     mgr.wait(nxt, timeout=120)

@@ -1,0 +1,396 @@
+"""A soak: the real service for a long stretch, as a busy clinic day runs it.
+
+``python -m bench.soak [--minutes 30] [--database sqlite|postgresql]``: 8 real-time sessions
+(4 exoskeleton, 4 end-effector, one on each unit) back to back, each slot starting a new
+session as soon as its last one ends; the API read at 20 requests a second by a therapist's
+pages' mix; the live view watched throughout (recording streams and status sockets of running
+sessions, opened again on the next session). It samples the service, its fork server and every
+device worker, and checks at the end:
+
+- the service's resident memory after the warm-up grows by less than 5 %, and so does each
+  worker's over its life after its own warm-up (and the fork server's);
+- the service's open files and threads stay flat (the last quarter's median no higher than the
+  first quarter's after the warm-up, give or take two);
+- every session ends ``completed`` (none failed), and every stored trial's samples are complete:
+  one sample period apart from its first to its last, nothing missing (no lost chunk);
+- no API request failed.
+
+It prints the figures, writes them as JSON (``--out``), and exits 1 if a check fails. The suite
+runs a 3-minute version (tests/runtime/test_soak.py); bench/README.md has the 30-minute figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import itertools
+import json
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+
+from bench.api_latency import fresh_database, memory_mb, workers
+from bench.service import BenchService
+from tests.databases import POSTGRES_ADMIN_URL
+
+#: one slot a unit: (device, task, controller, virtual patient), four of each device kind
+SLOTS = [
+    ("exoskeleton", "table_to_mouth", "fasf_aan", "P07"),
+    ("exoskeleton", "pick_and_place", "fasf_aan", "P03"),
+    ("exoskeleton", "table_to_mouth", "fasf_aan", "P01"),
+    ("exoskeleton", "pick_and_place", "fasf_aan", "P05"),
+    ("end_effector", "circle_tracking", "motion_trend", "S01"),
+    ("end_effector", "circle_tracking", "motion_trend", "S02"),
+    ("end_effector", "circle_tracking", "motion_trend", "S03"),
+    ("end_effector", "circle_tracking", "motion_trend", "S01"),
+]
+UNITS = 4
+#: a session's trials (laps): short sessions, so that workers start and end all day
+TRIALS = 2
+RSS_GROWTH_MAX = 0.05
+FLAT_SLACK = 2
+SAMPLE_S = 2.0
+#: a worker's first seconds (its imports settle, its first trial begins) are its warm-up
+WORKER_WARM_S = 10.0
+
+
+@dataclass
+class Sample:
+    t: float
+    service_rss_mb: float
+    fork_server_rss_mb: float
+    fds: int
+    threads: int
+
+
+@dataclass
+class WorkerLife:
+    pid: int
+    first_t: float
+    rss_mb: list[tuple[float, float]] = field(default_factory=list)  # (t, RSS)
+
+
+@dataclass
+class Result:
+    minutes: float
+    database: str
+    sessions: int = 0
+    completed: int = 0
+    failed: list[str] = field(default_factory=list)
+    trials_checked: int = 0
+    incomplete_trials: list[str] = field(default_factory=list)
+    requests: int = 0
+    failed_requests: int = 0
+    request_rate: float = 0.0
+    streams_opened: int = 0
+    service_rss_growth: float = 0.0
+    fork_server_rss_growth: float = 0.0
+    worst_worker_rss_growth: float = 0.0
+    workers_seen: int = 0
+    fds_first_last: tuple[float, float] = (0.0, 0.0)
+    threads_first_last: tuple[float, float] = (0.0, 0.0)
+    problems: list[str] = field(default_factory=list)
+
+
+def _status(pid: int) -> tuple[int, int]:
+    """(open files, threads) of a process."""
+    fds = len(list(Path(f"/proc/{pid}/fd").iterdir()))
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("Threads:"):
+            return fds, int(line.split()[1])
+    return fds, 0
+
+
+class Soak:
+    def __init__(self, svc: BenchService, minutes: float, rate: float) -> None:
+        self.svc = svc
+        self.seconds = 60.0 * minutes
+        self.rate = rate
+        self.t0 = time.monotonic()
+        self.end = self.t0 + self.seconds
+        self.warm_s = min(120.0, 0.15 * self.seconds)
+        self.stop = threading.Event()
+        self.lock = threading.Lock()
+        self.current: dict[int, int] = {}  # slot -> running session id
+        self.ended: list[tuple[int, str, str | None]] = []  # (session, status, reason)
+        self.samples: list[Sample] = []
+        self.lives: dict[int, WorkerLife] = {}
+        self.requests = self.failed_requests = self.streams = 0
+        self.errors: list[str] = []
+        self.http = httpx.Client(base_url=f"{svc.base}/api/v1", headers=svc.h, timeout=30)
+
+    def now(self) -> float:
+        return time.monotonic() - self.t0
+
+    # -- the sessions -----------------------------------------------------------------------
+
+    def slot(self, k: int) -> None:
+        device, task, controller, profile = SLOTS[k]
+        patient = self.svc.patient()
+        while time.monotonic() < self.end and not self.stop.is_set():
+            sid = self.svc.create(
+                patient,
+                device=device,
+                task=task,
+                controller=controller,
+                trials=TRIALS,
+                speed="realtime",
+                sim_profile=profile,
+            )
+            self.svc.start(sid)
+            with self.lock:
+                self.current[k] = sid
+            while True:
+                status = self.svc.status(sid)
+                if status not in ("running", "paused", "configured"):
+                    break
+                if time.monotonic() >= self.end + 300:  # a session that never ends
+                    break
+                time.sleep(0.5)
+            row = self.http.get(f"/sessions/{sid}").json()
+            with self.lock:
+                self.current.pop(k, None)
+                self.ended.append((sid, row["status"], row.get("status_reason")))
+
+    # -- the API and the live view ------------------------------------------------------------
+
+    def reads(self) -> None:
+        pages = itertools.cycle(["sessions", "session", "trials", "patients", "me", "devices"])
+        period = 1.0 / self.rate
+        nxt = time.monotonic()
+        while time.monotonic() < self.end:
+            with self.lock:
+                sids = list(self.current.values())
+            sid = sids[self.requests % len(sids)] if sids else None
+            path = {
+                "sessions": "/sessions?limit=50",
+                "session": f"/sessions/{sid}" if sid else "/health",
+                "trials": f"/sessions/{sid}/trials" if sid else "/health",
+                "patients": "/patients?limit=50",
+                "me": "/auth/me",
+                "devices": "/devices",
+            }[next(pages)]
+            try:
+                ok = self.http.get(path).status_code < 400
+            except httpx.HTTPError:
+                ok = False
+            self.requests += 1
+            self.failed_requests += not ok
+            nxt += period
+            time.sleep(max(0.0, nxt - time.monotonic()))
+
+    def watch(self, k: int) -> None:
+        """The recording stream of slot ``k``'s running session, read to its end, then the
+        next session's."""
+        client = httpx.Client(base_url=f"{self.svc.base}/api/v1", headers=self.svc.h, timeout=30)
+        seen: set[int] = set()
+        while time.monotonic() < self.end:
+            with self.lock:
+                sid = self.current.get(k)
+            if sid is None or sid in seen:
+                time.sleep(0.5)
+                continue
+            seen.add(sid)
+            with (
+                contextlib.suppress(httpx.HTTPError),
+                client.stream("GET", f"/sessions/{sid}/recording/stream") as r,
+            ):
+                if r.status_code == 200:
+                    self.streams += 1
+                    for _ in r.iter_bytes():
+                        if time.monotonic() >= self.end:
+                            break
+        client.close()
+
+    def status_socket(self, k: int) -> None:
+        """The live status socket of slot ``k``'s running session, read until it closes."""
+        from websockets.exceptions import WebSocketException
+        from websockets.sync.client import connect
+
+        url = self.svc.base.replace("http", "ws", 1) + "/api/v1/sessions/{}/live"
+        seen: set[int] = set()
+        while time.monotonic() < self.end:
+            with self.lock:
+                sid = self.current.get(k)
+            if sid is None or sid in seen:
+                time.sleep(0.5)
+                continue
+            seen.add(sid)
+            bearer: Any = ["bearer", self.svc.token]  # the token as the second subprotocol
+            with (
+                contextlib.suppress(WebSocketException, OSError, TimeoutError),
+                connect(url.format(sid), subprotocols=bearer) as ws,
+            ):
+                self.streams += 1
+                while time.monotonic() < self.end:
+                    ws.recv(timeout=5)
+
+    # -- the process -----------------------------------------------------------------------
+
+    def sample(self) -> None:
+        pid = self.svc.server.proc.pid
+        forks = [c for c in _children(pid)]
+        while time.monotonic() < self.end:
+            t = self.now()
+            fds, threads = _status(pid)
+            fork_rss = max((memory_mb(f)[0] for f in forks), default=0.0)
+            self.samples.append(Sample(t, memory_mb(pid)[0], fork_rss, fds, threads))
+            for w in workers(pid):
+                life = self.lives.setdefault(w, WorkerLife(w, t))
+                rss = memory_mb(w)[0]
+                if rss:
+                    life.rss_mb.append((t, rss))
+            forks = _children(pid) or forks
+            time.sleep(SAMPLE_S)
+
+    def run(self) -> None:
+        threads = [threading.Thread(target=self.slot, args=(k,), daemon=True) for k in range(8)]
+        threads += [threading.Thread(target=self.reads, daemon=True)]
+        threads += [threading.Thread(target=self.watch, args=(k,), daemon=True) for k in (0, 4)]
+        threads += [
+            threading.Thread(target=self.status_socket, args=(k,), daemon=True) for k in (1, 5)
+        ]
+        threads += [threading.Thread(target=self.sample, daemon=True)]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join(self.seconds + 600)
+
+
+def _children(pid: int) -> list[int]:
+    from bench.api_latency import children
+
+    return children(pid)
+
+
+def _growth(series: list[tuple[float, float]], warm_s: float) -> float | None:
+    """(last - at warm-up) / at warm-up of a (t, value) series, after ``warm_s`` from its start;
+    None for a series too short to say."""
+    if not series:
+        return None
+    start = series[0][0] + warm_s
+    after = [v for t, v in series if t >= start]
+    if len(after) < 3:
+        return None
+    base = statistics.median(after[:3])
+    return (statistics.median(after[-3:]) - base) / base
+
+
+def _complete(http: httpx.Client, sid: int) -> tuple[int, list[str]]:
+    """How many of the session's trials were checked, and those whose samples are not."""
+    bad = []
+    trials = http.get(f"/sessions/{sid}/trials").json()
+    for tr in trials:
+        r = http.get(f"/trials/{tr['id']}/signals")
+        t = np.asarray(r.json()["columns"]["t"]) if r.status_code == 200 else np.array([])
+        steps = np.diff(t)
+        # one sample period apart throughout (the device's own rate): a lost chunk is a gap
+        period = float(np.median(steps)) if len(steps) else 0.0
+        even = np.isclose(steps, period, rtol=1e-6, atol=1e-9)
+        if len(t) < 2 or period <= 0.0 or not even.all():
+            bad.append(
+                f"session {sid} trial {tr['index']}: {len(t)} samples, {int((~even).sum())} gaps"
+            )
+    return len(trials), bad
+
+
+def _judge(s: Soak, result: Result) -> None:
+    """The run's figures into ``result``, and what fails a check into its problems."""
+    result.sessions = len(s.ended)
+    result.completed = sum(status == "completed" for _, status, _ in s.ended)
+    result.failed = [f"{sid}: {st} ({why})" for sid, st, why in s.ended if st != "completed"]
+    for sid, status, _ in s.ended:
+        if status == "completed":
+            n, bad = _complete(s.http, sid)
+            result.trials_checked += n
+            result.incomplete_trials += bad
+    result.requests, result.failed_requests = s.requests, s.failed_requests
+    result.request_rate = s.requests / s.seconds
+    result.streams_opened = s.streams
+    svc_series = [(x.t, x.service_rss_mb) for x in s.samples]
+    fork_series = [(x.t, x.fork_server_rss_mb) for x in s.samples if x.fork_server_rss_mb]
+    result.service_rss_growth = _growth(svc_series, s.warm_s) or 0.0
+    result.fork_server_rss_growth = _growth(fork_series, s.warm_s) or 0.0
+    grown = [_growth(life.rss_mb, WORKER_WARM_S) for life in s.lives.values()]
+    result.worst_worker_rss_growth = max((g for g in grown if g is not None), default=0.0)
+    result.workers_seen = len(s.lives)
+    after = [x for x in s.samples if x.t >= s.warm_s]
+    q = max(1, len(after) // 4)
+    for name in ("fds", "threads"):
+        first = statistics.median(getattr(x, name) for x in after[:q])
+        last = statistics.median(getattr(x, name) for x in after[-q:])
+        setattr(result, f"{name}_first_last", (first, last))
+        if last > first + FLAT_SLACK:
+            result.problems.append(f"the service's {name} grew: {first:g} -> {last:g}")
+    for what, growth in (
+        ("the service's", result.service_rss_growth),
+        ("the fork server's", result.fork_server_rss_growth),
+        ("a worker's (over its life)", result.worst_worker_rss_growth),
+    ):
+        if growth >= RSS_GROWTH_MAX:
+            result.problems.append(f"{what} RSS grew {100 * growth:.1f} %")
+    if result.failed:
+        result.problems.append(f"{len(result.failed)} sessions did not complete")
+    if result.incomplete_trials:
+        result.problems.append(f"{len(result.incomplete_trials)} trials lost samples")
+    if result.failed_requests:
+        result.problems.append(f"{result.failed_requests} API requests failed")
+    if result.sessions < len(SLOTS) or result.trials_checked == 0:
+        result.problems.append("too few sessions ran to say anything")
+
+
+def soak(minutes: float, database: str = "sqlite", rate: float = 20.0) -> Result:
+    """Run the soak for ``minutes`` on a new database of ``database``'s kind."""
+    result = Result(minutes=minutes, database=database)
+    with contextlib.ExitStack() as stack:
+        tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix="reachassist-soak-"))
+        url = None
+        if database == "postgresql":
+            url = stack.enter_context(fresh_database(POSTGRES_ADMIN_URL))
+        svc = BenchService("process", Path(tmp), units=UNITS, database_url=url)
+        stack.callback(svc.stop)
+        s = Soak(svc, minutes, rate)
+        stack.callback(s.http.close)
+        s.run()
+        _judge(s, result)
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=30.0)
+    ap.add_argument("--database", choices=["sqlite", "postgresql"], default="sqlite")
+    ap.add_argument("--rate", type=float, default=20.0, help="API requests a second")
+    ap.add_argument("--out", type=Path, default=Path("bench/out/soak.json"))
+    a = ap.parse_args(argv)
+    r = soak(a.minutes, a.database, a.rate)
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(json.dumps(asdict(r), indent=2) + "\n")
+    print(
+        f"soak of {r.minutes:g} min on {r.database}: {r.sessions} sessions, {r.completed} "
+        f"completed, {r.trials_checked} trials checked ({len(r.incomplete_trials)} incomplete); "
+        f"{r.requests} requests ({r.request_rate:.1f}/s, {r.failed_requests} failed); "
+        f"{r.streams_opened} streams opened"
+    )
+    print(
+        f"RSS growth after warm-up: service {100 * r.service_rss_growth:+.1f} %, fork server "
+        f"{100 * r.fork_server_rss_growth:+.1f} %, worst of {r.workers_seen} workers "
+        f"{100 * r.worst_worker_rss_growth:+.1f} %; open files {r.fds_first_last[0]:g} -> "
+        f"{r.fds_first_last[1]:g}, threads {r.threads_first_last[0]:g} -> "
+        f"{r.threads_first_last[1]:g}"
+    )
+    for p in r.problems:
+        print(f"PROBLEM: {p}")
+    return 1 if r.problems else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
