@@ -57,9 +57,10 @@ UNITS = 4
 TRIALS = 2
 RSS_GROWTH_MAX = 0.05
 FLAT_SLACK = 2
+#: open files and threads come and go with the sessions and streams open at a sample: flat
+#: is the last quarter within this share of the first (a descriptor a session is hundreds)
+FLAT_SHARE = 0.05
 SAMPLE_S = 2.0
-#: a worker's first seconds (its imports settle, its first trial begins) are its warm-up
-WORKER_WARM_S = 10.0
 
 
 @dataclass
@@ -97,6 +98,8 @@ class Result:
     workers_seen: int = 0
     fds_first_last: tuple[float, float] = (0.0, 0.0)
     threads_first_last: tuple[float, float] = (0.0, 0.0)
+    #: the service's RSS (MB) at each tenth of the run: a leak climbs, a warm-up levels off
+    service_rss_by_tenth: list[float] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
 
 
@@ -271,6 +274,16 @@ def _children(pid: int) -> list[int]:
     return children(pid)
 
 
+def _life_growth(series: list[tuple[float, float]]) -> float | None:
+    """A worker's RSS from the middle third of its life to its last third (its first third, the
+    first trial's buffers filling, is its warm-up); None for a life too short to say."""
+    if len(series) < 6:
+        return None
+    third = len(series) // 3
+    base = statistics.median(v for _, v in series[third : 2 * third])
+    return (statistics.median(v for _, v in series[2 * third :]) - base) / base
+
+
 def _growth(series: list[tuple[float, float]], warm_s: float) -> float | None:
     """(last - at warm-up) / at warm-up of a (t, value) series, after ``warm_s`` from its start;
     None for a series too short to say."""
@@ -318,8 +331,10 @@ def _judge(s: Soak, result: Result) -> None:
     svc_series = [(x.t, x.service_rss_mb) for x in s.samples]
     fork_series = [(x.t, x.fork_server_rss_mb) for x in s.samples if x.fork_server_rss_mb]
     result.service_rss_growth = _growth(svc_series, s.warm_s) or 0.0
+    step = max(1, len(svc_series) // 10)
+    result.service_rss_by_tenth = [round(v, 1) for _, v in svc_series[::step]]
     result.fork_server_rss_growth = _growth(fork_series, s.warm_s) or 0.0
-    grown = [_growth(life.rss_mb, WORKER_WARM_S) for life in s.lives.values()]
+    grown = [_life_growth(life.rss_mb) for life in s.lives.values()]
     result.worst_worker_rss_growth = max((g for g in grown if g is not None), default=0.0)
     result.workers_seen = len(s.lives)
     after = [x for x in s.samples if x.t >= s.warm_s]
@@ -328,7 +343,7 @@ def _judge(s: Soak, result: Result) -> None:
         first = statistics.median(getattr(x, name) for x in after[:q])
         last = statistics.median(getattr(x, name) for x in after[-q:])
         setattr(result, f"{name}_first_last", (first, last))
-        if last > first + FLAT_SLACK:
+        if last > first + max(FLAT_SLACK, FLAT_SHARE * first):
             result.problems.append(f"the service's {name} grew: {first:g} -> {last:g}")
     for what, growth in (
         ("the service's", result.service_rss_growth),
@@ -387,6 +402,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{r.fds_first_last[1]:g}, threads {r.threads_first_last[0]:g} -> "
         f"{r.threads_first_last[1]:g}"
     )
+    print("the service's RSS (MB) by tenth of the run:", r.service_rss_by_tenth)
     for p in r.problems:
         print(f"PROBLEM: {p}")
     return 1 if r.problems else 0

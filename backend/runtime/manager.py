@@ -1002,6 +1002,7 @@ class SessionManager:
                 if recording is not None:
                     (self.views.close(recording) if self.views else recording.close())
                 raise
+            self._forget_ended()
             self._runs[session_id] = run
             try:
                 run.start()
@@ -1214,8 +1215,19 @@ class SessionManager:
         return [r for r in list(self._runs.values()) if r.alive]
 
     def all_runs(self) -> list[SessionRun]:
-        """Every session this process has run (for counters)."""
+        """The sessions this process runs and the last :data:`KEEP_ENDED` it ran (counters)."""
         return list(self._runs.values())
+
+    #: how many ended runs the service keeps (their counters in the metrics): a clinic's day of
+    #: sessions must not grow the service's memory (the soak: +11 % in 3 minutes before)
+    KEEP_ENDED = 32
+
+    def _forget_ended(self) -> None:
+        """Drop all but the newest :data:`KEEP_ENDED` ended runs (under the start lock)."""
+        ended = [sid for sid, r in list(self._runs.items()) if r.ended.is_set() and not r.alive]
+        for sid in ended[: max(0, len(ended) - self.KEEP_ENDED)]:
+            self._runs.pop(sid, None)
+            self._estopped.pop(sid, None)
 
     def busy_devices(self) -> dict[str, list[int]]:
         """Device kind -> the ids of the sessions running on its units: this instance's, and

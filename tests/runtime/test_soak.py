@@ -1,0 +1,28 @@
+"""The soak's 3-minute version (bench/soak.py; its 30-minute figures in bench/README.md): 8
+real-time sessions back to back on the real server, the API at 20 requests a second and the live
+view open. Every session completes, no trial loses a sample, no request fails, and the service's
+open files and threads stay flat. Its memory is measured by the long run (3 minutes are mostly
+warm-up); the figures are printed here too."""
+
+from __future__ import annotations
+
+import pytest
+
+from bench.soak import SLOTS, soak
+
+
+@pytest.mark.timing
+def test_three_minutes_of_a_busy_clinic_lose_nothing_and_leak_no_thread_or_file() -> None:
+    r = soak(3.0)
+    print(
+        f"soak: {r.sessions} sessions, RSS growth: service {100 * r.service_rss_growth:+.1f} %, "
+        f"worst worker {100 * r.worst_worker_rss_growth:+.1f} %; by tenth "
+        f"{r.service_rss_by_tenth}"
+    )
+    assert r.sessions >= 2 * len(SLOTS), r.sessions  # every slot ran sessions back to back
+    assert r.failed == [], r.failed
+    assert r.trials_checked >= 2 * r.sessions - len(SLOTS) and r.incomplete_trials == []
+    assert r.requests >= 0.9 * 20 * 180 and r.failed_requests == 0, r.failed_requests
+    assert r.streams_opened >= 4
+    flat = [p for p in r.problems if "fds grew" in p or "threads grew" in p]
+    assert flat == [], flat
