@@ -96,7 +96,11 @@ LAYERS: dict[str, Layer] = {
     "backend.core.audit": Layer(may_import=("backend.core", "backend.models"), never=WEB),
     "backend.schemas": Layer(may_import=("backend.devices.kinds",), never=WEB + DATABASE),
     # the builders: rows in, bytes out; each device's columns, words and profile from its registry
-    "backend.reports": Layer(may_import=("backend.devices",), never=WEB + DATABASE),
+    "backend.reports": Layer(
+        # the dates an assessment may carry: a stored one outside them is left off the charts
+        may_import=("backend.devices", "backend.schemas.assessment"),
+        never=WEB + DATABASE,
+    ),
     "backend.services": Layer(
         may_import=(
             "backend.core",
@@ -131,6 +135,10 @@ LAYERS: dict[str, Layer] = {
     "backend.studies": Layer(
         may_import=("backend.controller", "backend.devices", "backend.sim"), never=WEB + DATABASE
     ),
+    # backups and restores: the database, DATA_DIR's files (the spool's folder) and the trail
+    "backend.backup": Layer(
+        may_import=(ROOT, "backend.core", "backend.models", "backend.runtime.spool"), never=WEB
+    ),
     "backend.main": Layer(may_import=(ROOT,)),  # the app: where the layers are put together
     "backend.cli": Layer(may_import=(ROOT,)),  # the command line: likewise
 }
@@ -157,6 +165,7 @@ LEVELS: dict[str, int] = {
     "backend.services": 4,
     "backend.studies": 4,
     "backend.api": 5,
+    "backend.backup": 5,
     "backend.main": 6,
     "backend.cli": 7,  # serves the app
 }
