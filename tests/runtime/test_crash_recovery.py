@@ -57,7 +57,7 @@ def test_kill_9_mid_session_then_restart(database_url: str, tmp_path: Path) -> N
         h = server.login("crash@c.example", PASSWORD)
         pid = httpx.post(f"{server.base}/api/v1/patients", json=PATIENT, headers=h).json()["id"]
         sid = httpx.post(
-            f"{server.base}/api/v1/sessions", json=body(pid, speed="5", trials=5), headers=h
+            f"{server.base}/api/v1/sessions", json=body(pid, speed=5.0, trials=5), headers=h
         ).json()["id"]
         r = httpx.post(f"{server.base}/api/v1/sessions/{sid}/start", headers=h)
         assert r.status_code == 202, r.text

@@ -196,7 +196,7 @@ def test_kill_9_of_the_api_spools_the_unstored_samples_and_the_restart_imports_t
     server = served.serve()
     try:
         h = server.login(EMAIL, PASSWORD)
-        s = start(server, h, speed="5", trials=5)
+        s = start(server, h, speed=5.0, trials=5)
         sid = s["id"]
         wait_chunks(served, server, sid, 20)
         workers = worker_pids(server)

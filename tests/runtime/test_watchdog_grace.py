@@ -81,34 +81,46 @@ CONFIG = SessionConfig(
 )
 
 
-def orphaned_after(service_pid: int) -> tuple[float, str]:
-    """A worker's listener hearing nothing from ``service_pid``: when it gave up, and why."""
+#: how long the worker holds the arm for a silent service here before it gives the session up
+HOLD_S = 0.5
+
+
+def held_then_left(service_pid: int) -> tuple[float, float, str]:
+    """A worker's listener hearing nothing from ``service_pid``: when it held the arm (a
+    protective stop, the session kept for the therapist), when it then gave the session up,
+    and why."""
     here, there = multiprocessing.Pipe(duplex=True)
-    args = WorkerArgs(1, 1, CONFIG, 8, "/nonexistent", service_pid=service_pid)
+    args = WorkerArgs(1, 1, CONFIG, 8, "/nonexistent", service_pid=service_pid, hold_s=HOLD_S)
     worker = Worker(args, there, SharedEstop(None))
     t0 = time.monotonic()
     listener = threading.Thread(target=worker._listen, daemon=True)
     listener.start()
+    while worker.flag.kind != "protective":  # zero assistance, the arm held
+        assert time.monotonic() - t0 < 10, "the watchdog never acted"
+        time.sleep(0.002)
+    held = time.monotonic() - t0
+    assert worker.orphaned is None and worker.unheard_since is not None  # held, not given up
     listener.join(10)
-    assert not listener.is_alive(), "the watchdog never acted"
-    took = time.monotonic() - t0
+    assert not listener.is_alive(), "the worker never gave the silent service up"
+    left = time.monotonic() - t0
     worker.done.set()
     here.close()
     assert worker.orphaned is not None
-    assert worker.flag.kind == "protective"  # zero assistance, the arm held
-    return took, worker.orphaned
+    return held, left, worker.orphaned
 
 
 @pytest.mark.parametrize("kind", ["asleep", "stopped"])
-def test_a_hung_service_is_left_after_250_ms(kind: str) -> None:
+def test_a_hung_service_is_held_for_after_250_ms_then_left(kind: str) -> None:
     with peer(kind) as pid:
-        took, why = orphaned_after(pid)
+        held, left, why = held_then_left(pid)
     assert "no heartbeat from the service" in why
-    assert HEARTBEAT_TIMEOUT_S <= took < HEARTBEAT_TIMEOUT_S + 0.2, took
+    assert HEARTBEAT_TIMEOUT_S <= held < HEARTBEAT_TIMEOUT_S + 0.2, held
+    assert held + HOLD_S <= left < held + HOLD_S + 0.2, (held, left)
 
 
-def test_a_busy_service_has_a_grace_then_is_left_all_the_same() -> None:
+def test_a_busy_service_has_a_grace_then_is_held_for_all_the_same() -> None:
     with peer("busy") as pid:
-        took, why = orphaned_after(pid)
+        held, left, why = held_then_left(pid)
     assert "no heartbeat from the service" in why
-    assert SERVICE_BUSY_GRACE_S <= took < SERVICE_BUSY_GRACE_S + 0.3, took
+    assert SERVICE_BUSY_GRACE_S <= held < SERVICE_BUSY_GRACE_S + 0.3, held
+    assert held + HOLD_S <= left < held + HOLD_S + 0.3, (held, left)
