@@ -407,15 +407,21 @@ def _users_create(args: argparse.Namespace) -> int:
     return 0
 
 
-def _audit_verdict(anchors: list[Anchor]) -> Verdict | None:
-    """The chain's verdict (through ``anchors``), or None said in words (exit 2)."""
+def _audit_verdict(anchors: list[Anchor], *, on_disk: bool = False) -> Verdict | None:
+    """The chain's verdict (through ``anchors``), or None said in words (exit 2). ``on_disk``:
+    every row it read is on the disk before it is given (a read's audit row may be committed
+    a moment before it is flushed: backend.core.db.relax_commit)."""
     from sqlalchemy.orm import Session
 
+    from backend.core.db import make_durable
     from backend.models.audit_chain import verify
 
     def walk(_settings: Settings, engine: Engine) -> Verdict:
         with Session(engine) as db:
-            return verify(db, anchors)
+            verdict = verify(db, anchors)
+        if on_disk:
+            make_durable(engine)
+        return verdict
 
     return _on_the_database(walk, "cannot read the audit trail: ")
 
@@ -451,7 +457,7 @@ def _audit_anchor(args: argparse.Namespace) -> int:
     """Verify the chain, then print its head (``ID:HASH``) on its own: keep it outside."""
     from backend.models.audit_chain import Anchor
 
-    verdict = _audit_verdict([])
+    verdict = _audit_verdict([], on_disk=True)  # an anchor a power cut cannot take back
     if verdict is None:
         return 2
     if verdict.broken is not None:

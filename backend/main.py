@@ -19,6 +19,7 @@ from sqlalchemy.exc import TimeoutError as SQLAlchemyTimeoutError
 from sqlalchemy.orm import sessionmaker
 
 from backend import __version__, native
+from backend.api.deps import RequestSessions
 from backend.api.hardening import ERROR_RESPONSES
 from backend.api.metrics import ServiceMetrics
 from backend.api.routes import (
@@ -35,9 +36,9 @@ from backend.api.routes import (
     trials,
     users,
 )
-from backend.api.routing import OneHopRoute
+from backend.api.routing import OneHopRoute, mount_flat
 from backend.core.config import Settings, get_settings
-from backend.core.db import WRITER_POOL, make_engine, upgrade_database
+from backend.core.db import WRITER_POOL, make_engine, upgrade_database, wal_sync
 
 API_PREFIX = "/api/v1"
 #: the GIL's switch interval in the service's process and its device workers (Python's: 5 ms)
@@ -79,6 +80,10 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         )
         engine = make_engine(settings)
         factory = sessionmaker(engine, expire_on_commit=False)
+        # the reads' audit rows, committed without waiting for the disk, flushed within 0.5 s
+        disk_sync = wal_sync(engine)
+        if disk_sync is not None:
+            disk_sync.start()
         # the session runtime's own engine: its writers never wait for a request's connection
         runtime_engine = make_engine(settings, WRITER_POOL)
         runtime_factory = sessionmaker(runtime_engine, expire_on_commit=False)
@@ -127,6 +132,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             manager.shutdown()
             runtime_engine.dispose()
             engine.dispose()
+            if disk_sync is not None:
+                disk_sync.stop()
 
     app = FastAPI(
         title="ReachAssist",
@@ -145,20 +152,25 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     )
     app.router.route_class = OneHopRoute  # the dashboard's and the viewer's routes too
     app.state.settings = settings
+    # innermost of the middlewares: a request's ORM session is closed once its answer is out
+    app.add_middleware(RequestSessions)
     app.state.metrics = ServiceMetrics(app)
     app.state.metrics.install(app, API_PREFIX)
-    app.include_router(health.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
-    app.include_router(auth.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
-    app.include_router(users.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
-    app.include_router(patients.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
-    app.include_router(assessments.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
-    app.include_router(sessions.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
-    app.include_router(live.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
-    app.include_router(trials.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
-    app.include_router(devices.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
-    app.include_router(protocols.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
-    app.include_router(reports.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
-    app.include_router(metrics.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
+    for routes in (
+        health,
+        auth,
+        users,
+        patients,
+        assessments,
+        sessions,
+        live,
+        trials,
+        devices,
+        protocols,
+        reports,
+        metrics,
+    ):
+        mount_flat(app, routes.router, prefix=API_PREFIX, responses=ERROR_RESPONSES)
 
     from backend.api import hardening
     from backend.services.errors import ConflictError, ForbiddenError, NotFoundError, Refusal

@@ -5,7 +5,6 @@ from __future__ import annotations
 import hashlib
 import ipaddress
 import re
-from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from typing import Annotated, Any
 
@@ -17,11 +16,13 @@ from fastapi.security import OAuth2PasswordBearer
 from sqlalchemy.orm import Session
 from starlette.requests import HTTPConnection
 from starlette.responses import Response
+from starlette.types import ASGIApp, Receive, Scope, Send
 
 from backend.api.denied import audit_bad_token
-from backend.api.routing import Deferred, defer
-from backend.core.audit import audit
+from backend.api.routing import Deferred, after_route, defer
+from backend.core.audit import READ_ACTIONS, audit
 from backend.core.config import Settings
+from backend.core.db import relax_commit
 from backend.models import AuthToken, User
 from backend.services.tokens import active_record, active_token, token_claims
 
@@ -40,20 +41,56 @@ async def get_settings_dep(request: Request) -> Settings:
     return settings
 
 
-async def get_db(request: Request) -> AsyncIterator[Session]:
-    """The request's ORM session. Making one does no I/O; closing one that still holds a
-    connection (a transaction left open: rolled back) does, and runs off the event loop in a
-    thread of its own, never waiting for one of the requests' worker threads: those may all
-    be waiting for a connection, the very one this session holds (FastAPI runs a dependency's
-    exit the same way, for the same reason)."""
+async def get_db(request: Request) -> Session:
+    """The request's ORM session: one a request (FastAPI keeps a dependency's value for the
+    request), made here without I/O and closed by :class:`RequestSessions` once the answer
+    has gone out. A plain coroutine, not a generator: FastAPI enters and exits a generator
+    dependency through an exit stack of its own, ~5 % of a read's CPU (bench/README.md)."""
+    held: list[Session] | None = request.scope.get(_SESSIONS)
+    if held is None:  # outside RequestSessions (a test's bare app): closed by nobody
+        raise RuntimeError("the request's database session needs RequestSessions installed")
+    if held:
+        return held[0]
     db: Session = request.app.state.sessionmaker()
-    try:
-        yield db
-    finally:
-        if db.in_transaction():
-            await anyio.to_thread.run_sync(db.close, limiter=anyio.CapacityLimiter(1))
-        else:
-            db.close()
+    held.append(db)
+    return db
+
+
+_SESSIONS = "reachassist.db"
+
+
+async def close_session(db: Session) -> None:
+    """Close a request's session. Closing one that holds no connection does no I/O: on the
+    loop. One that still holds a connection (a transaction left open: rolled back) does, and
+    runs off the event loop in a thread of its own, never waiting for one of the requests'
+    worker threads: those may all be waiting for a connection, the very one this session
+    holds. Shielded: a request cancelled (its client gone) still gives its connection back."""
+    if not db.in_transaction():
+        db.close()
+        return
+    with anyio.CancelScope(shield=True):
+        await anyio.to_thread.run_sync(db.close, limiter=anyio.CapacityLimiter(1))
+
+
+class RequestSessions:
+    """ASGI middleware: a place in each request's scope for its ORM session (:func:`get_db`),
+    and the session closed (:func:`close_session`) when the request's answer (a stream's
+    last byte, a WebSocket's close) is done, whatever happened in it."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] not in ("http", "websocket"):
+            await self.app(scope, receive, send)
+            return
+        held: list[Session] = []
+        scope[_SESSIONS] = held
+        try:
+            await self.app(scope, receive, send)
+        finally:
+            for db in held:
+                await close_session(db)
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
@@ -112,13 +149,26 @@ async def _caller(request: Request, db: Session, token: str | None) -> Deferred[
         found = active_record(db, claims)
         if found is None:
             raise _refused(request)
-        # the read's transaction ends here (the objects stay loaded): a route that only reads
-        # leaves none open, and the session closes on the loop without another hop
-        db.commit()
         return Caller(*found)
 
     request.scope[_CALLER] = caller = defer(request, look_up)
+    after_route(request, lambda failed: end_transaction(db, failed))
     return caller
+
+
+def end_transaction(db: Session, failed: bool) -> None:
+    """The request's transaction ended in its route's worker-thread call, once the route is
+    done: the look-up and the route's reads are one transaction (one connection taken from
+    the pool, not two), and the session closes on the loop without another hop. A route that
+    failed has its transaction rolled back; one that succeeded has committed what it changed
+    (with its audit row): what is left open only read, and is committed. ORM changes left
+    unflushed are left as they are, for the session's close to roll back, as before."""
+    if not db.in_transaction():
+        return
+    if failed:
+        db.rollback()
+    elif not (db.new or db.dirty or db.deleted):
+        db.commit()
 
 
 _CALLER = "reachassist.caller"
@@ -219,7 +269,15 @@ def record(
     outcome: str = "ok",
     detail: dict[str, Any] | None = None,
 ) -> None:
-    """Audit what ``user`` did from this request's address, and commit the transaction."""
+    """Audit what ``user`` did from this request's address, and commit the transaction. A
+    read's (:data:`READ_ACTIONS`) commit does not wait for the disk (its row is committed all
+    the same: docs/security.md, "What is audited"); a change's does."""
+    if (
+        action in READ_ACTIONS
+        and not (db.new or db.dirty or db.deleted)
+        and not request.app.state.settings.audit_reads_durable
+    ):
+        relax_commit(db.connection())  # before the audit row: the transaction's first write
     audit(
         db,
         user_id=user.id,

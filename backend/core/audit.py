@@ -8,6 +8,10 @@ from sqlalchemy.orm import Session
 
 from backend.models.audit_chain import append
 
+#: the actions that only read: a request's transaction of one of them writes nothing but its
+#: audit row, committed without waiting for the disk (backend.core.db.relax_commit)
+READ_ACTIONS = frozenset({"read", "list", "view", "watch", "read_changes", "export"})
+
 
 def audit(
     db: Session,

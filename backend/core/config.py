@@ -88,6 +88,9 @@ class Settings(BaseSettings):
     #: default, since every read of patient data is in the audit trail with its user and every
     #: request in the metrics by route and status, and the line cost ~5 % of a read's CPU
     access_log: bool = Field(default=False, validation_alias="ACCESS_LOG")
+    #: a read's audit row on the disk before its answer (an fsync a read); off: committed
+    #: before the answer all the same, on the disk within 0.5 s (docs/security.md)
+    audit_reads_durable: bool = Field(default=False, validation_alias="AUDIT_READS_DURABLE")
     metrics_token: str | None = Field(default=None, validation_alias="METRICS_TOKEN")
     frontend_dist: Path = Field(
         default=Path(__file__).resolve().parents[2] / "frontend" / "dist",

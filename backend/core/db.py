@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import os
+import threading
+import weakref
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
-from sqlalchemy import Engine, Select, create_engine, event
+from sqlalchemy import Connection, Engine, Select, create_engine, event
 from sqlalchemy.engine import make_url
 
 from backend.core.config import Settings
@@ -45,6 +48,18 @@ def make_engine(settings: Settings, pool: Mapping[str, float] | None = None) -> 
             cur.execute("PRAGMA foreign_keys=ON")
             cur.close()
 
+        sync = WalSync(Path(url.database) if url.database and url.database != ":memory:" else None)
+        _WAL_SYNCS[engine] = sync
+
+        @event.listens_for(engine, "checkin")
+        def _synchronous_again(dbapi_conn, record):  # type: ignore[no-untyped-def]
+            # a relaxed commit's connection back in the pool: its next commits wait for the
+            # disk again, and its rows are flushed within WalSync's window
+            if record.info.pop(_RELAXED, False):
+                sync.committed()
+                if dbapi_conn is not None:
+                    dbapi_conn.execute("PRAGMA synchronous=FULL")
+
         return engine
     return create_engine(url, pool_pre_ping=True, hide_parameters=True, **pool)
 
@@ -62,3 +77,105 @@ def upgrade_database(settings: Settings, revision: str = "head") -> None:
         if db and db != ":memory:":
             Path(db).parent.mkdir(parents=True, exist_ok=True)
     command.upgrade(cfg, revision)
+
+
+#: the most a power cut or an OS crash can take of the relaxed commits (:func:`relax_commit`):
+#: SQLite's WAL is flushed by :class:`WalSync` this often; PostgreSQL's WAL writer flushes an
+#: asynchronous commit within 3 x ``wal_writer_delay`` (200 ms by default)
+SYNC_WINDOW_S = 0.5
+#: a pooled connection's info key: its transaction was relaxed (SQLite: restore FULL at checkin)
+_RELAXED = "reachassist.relaxed_commit"
+
+
+def relax_commit(conn: Connection) -> None:
+    """Let ``conn``'s transaction commit without waiting for the disk, if it has written
+    nothing yet (SQLite cannot change it later): for a transaction whose only row will be a
+    read's audit row (docs/security.md, "What is audited"). Committed all the same:
+    visible at once, kept through a crash or kill -9 of the service; on the disk within
+    :data:`SYNC_WINDOW_S` (SQLite, :class:`WalSync`) or 3 x ``wal_writer_delay`` (PostgreSQL's
+    asynchronous commit), so a power cut or an OS crash can lose the audit rows of the reads
+    answered in the last moments before it. The wait saved is an fsync a read (~0.6 ms of the
+    service's CPU on this kind of machine: bench/README.md)."""
+    name = conn.dialect.name
+    if name == "postgresql":
+        conn.exec_driver_sql("SET LOCAL synchronous_commit TO OFF")  # this transaction only
+    elif name == "sqlite":
+        # SQLite refuses the change inside a write transaction (pysqlite begins one at the
+        # first write): a transaction that has written keeps its synchronous commit. The
+        # pool's checkin sets FULL again.
+        driver = conn.connection.driver_connection
+        if driver is not None and not driver.in_transaction:
+            conn.exec_driver_sql("PRAGMA synchronous=NORMAL")
+            conn.info[_RELAXED] = True
+
+
+class WalSync:
+    """A SQLite database's write-ahead log flushed to the disk (fsync) within
+    :data:`SYNC_WINDOW_S` of a relaxed commit (:func:`relax_commit`), by a thread of the
+    service: one fsync for every relaxed commit of the window, instead of one each."""
+
+    def __init__(self, database: Path | None) -> None:
+        self.wal = None if database is None else Path(f"{database}-wal")
+        self._dirty = False
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def committed(self) -> None:
+        """A relaxed commit is done (its frames written to the log, not yet flushed)."""
+        self._dirty = True
+
+    def flush(self, *, always: bool = False) -> None:
+        """fsync the log if a relaxed commit came since the last flush (``always``: anyway)."""
+        if self.wal is None or not (self._dirty or always):
+            return
+        self._dirty = False  # before the fsync: a commit after it marks the next window
+        try:
+            fd = os.open(self.wal, os.O_RDONLY)
+        except FileNotFoundError:  # no log (checkpointed and removed): nothing to flush
+            return
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+    def start(self) -> None:
+        if self.wal is None or self._thread is not None:
+            return
+        self._thread = threading.Thread(target=self._run, name="wal-sync", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5)
+        self.flush()
+
+    def _run(self) -> None:
+        while not self._stop.wait(SYNC_WINDOW_S):
+            try:
+                self.flush()
+            except OSError:  # a disk error: the next window tries again (SQLite reports it too)
+                self._dirty = True
+
+
+_WAL_SYNCS: weakref.WeakKeyDictionary[Engine, WalSync] = weakref.WeakKeyDictionary()
+
+
+def wal_sync(engine: Engine) -> WalSync | None:
+    """The :class:`WalSync` of a SQLite engine made by :func:`make_engine` (else None)."""
+    return _WAL_SYNCS.get(engine)
+
+
+def make_durable(engine: Engine) -> None:
+    """Every commit made so far on ``engine``'s database on the disk, relaxed ones included
+    (before an audit anchor is printed: an anchor must not name a row a power cut can take).
+    SQLite: the log flushed; PostgreSQL: a synchronous commit that has a transaction id, which
+    waits for the log up to its own record, after every earlier commit's."""
+    if engine.dialect.name == "sqlite":
+        url = engine.url
+        if url.database and url.database != ":memory:":
+            WalSync(Path(url.database)).flush(always=True)
+    elif engine.dialect.name == "postgresql":
+        with engine.begin() as conn:
+            conn.exec_driver_sql("SET LOCAL synchronous_commit TO ON")
+            conn.exec_driver_sql("SELECT txid_current()")

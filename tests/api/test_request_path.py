@@ -3,21 +3,27 @@ checked before anything else answers, and the reads' rows and counts as before."
 
 from __future__ import annotations
 
+import os
 import time
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from pathlib import Path
 from unittest import mock
 
 import anyio.to_thread
 import jwt
 import pytest
+from sqlalchemy import Connection, Engine, create_engine, event, select
 
 from backend.core import db as db_module
 from backend.core import security
-from backend.models import User
+from backend.core.db import SYNC_WINDOW_S, make_durable
+from backend.models import AuditEvent, User
 from backend.services.users import create_user
-from tests.api.conftest import Ctx, app_context
+from tests.api.conftest import TEST_SETTINGS, Ctx, app_context
 from tests.api.helpers import PASSWORD, PATIENT, body
+from tests.databases import fresh_database
 
 
 def _worker_calls(ctx: Ctx, method: str, path: str, headers: dict[str, str]) -> tuple[int, int]:
@@ -160,3 +166,156 @@ def test_requests_beyond_the_threads_and_the_connections_never_wait_for_each_oth
             c.portal.call(_limit_worker_threads, 40)
     assert {code for code, _ in answers} <= {200, 201, 409}, answers
     assert max(s for _, s in answers) < small["pool_timeout"], answers
+
+
+@contextmanager
+def _commits(engine: Engine) -> Iterator[list[str]]:
+    """How each commit on ``engine`` is made, read from the database at the commit itself:
+    SQLite's ``synchronous`` (``"1"`` NORMAL, ``"2"`` FULL), PostgreSQL's
+    ``synchronous_commit`` (``"off"``, ``"on"``)."""
+    seen: list[str] = []
+
+    def at_commit(conn: Connection) -> None:
+        driver = conn.connection.driver_connection
+        assert driver is not None
+        cur = driver.cursor()
+        if conn.dialect.name == "sqlite":
+            cur.execute("PRAGMA synchronous")
+        else:
+            cur.execute("SHOW synchronous_commit")
+        seen.append(str(cur.fetchone()[0]))
+        cur.close()
+
+    event.listen(engine, "commit", at_commit)
+    try:
+        yield seen
+    finally:
+        event.remove(engine, "commit", at_commit)
+
+
+_RELAXED = {"1", "off"}
+_DURABLE = {"2", "on"}
+
+
+def test_a_reads_audit_row_is_committed_before_its_answer_and_a_change_waits_for_the_disk(
+    ctx: Ctx,
+) -> None:
+    """A read writes nothing but its audit row: committed before the answer (another connection
+    sees it at once) without waiting for the disk; a change (and its audit row) is committed
+    durably; the pooled connections are durable again after a read (docs/security.md)."""
+    c, h, pid = ctx
+    sid = c.post("/api/v1/sessions", json=body(pid), headers=h["t1"]).json()["id"]
+    engine = c.app.state.engine  # type: ignore[attr-defined]
+    for path in (f"/api/v1/sessions/{sid}/trials", "/api/v1/patients?limit=50"):
+        with _commits(engine) as seen:
+            assert c.get(path, headers=h["t1"]).status_code == 200
+        assert len(seen) == 1 and seen[0] in _RELAXED, (path, seen)
+        with engine.connect() as other:
+            last = other.execute(
+                select(AuditEvent.action, AuditEvent.resource_type)
+                .order_by(AuditEvent.id.desc())
+                .limit(1)
+            ).one()
+        assert tuple(last) == ("list", "trial" if "trials" in path else "patient")
+    with _commits(engine) as seen:
+        r = c.patch(f"/api/v1/patients/{pid}", json={"display_name": "A. B."}, headers=h["t1"])
+        assert r.status_code == 200, r.text
+        new = {**PATIENT, "mrn": "MRN-DUR-1"}
+        assert c.post("/api/v1/patients", json=new, headers=h["t1"]).status_code == 201
+    assert seen and set(seen) <= _DURABLE, seen
+    if engine.dialect.name == "sqlite":  # every pooled connection is FULL again
+        held = [engine.connect() for _ in range(engine.pool.checkedin())]
+        try:
+            levels = {x.exec_driver_sql("PRAGMA synchronous").scalar() for x in held}
+        finally:
+            for x in held:
+                x.close()
+        assert levels == {2}, levels
+
+
+def test_reads_audit_rows_wait_for_the_disk_when_the_clinic_asks(
+    database_url: str, tmp_path: Path, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    with (
+        mock.patch.dict(TEST_SETTINGS, {"AUDIT_READS_DURABLE": True}),
+        app_context(database_url, tmp_path, tmp_path_factory.getbasetemp()) as (c, h, pid),
+        _commits(c.app.state.engine) as seen,  # type: ignore[attr-defined]
+    ):
+        assert c.get(f"/api/v1/patients/{pid}", headers=h["t1"]).status_code == 200
+        assert c.get("/api/v1/patients?limit=50", headers=h["t1"]).status_code == 200
+    assert len(seen) == 2 and set(seen) <= _DURABLE, seen
+
+
+def test_the_log_of_relaxed_commits_reaches_the_disk_within_half_a_second(
+    tmp_path: Path, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    """SQLite: the service's wal-sync thread fsyncs the write-ahead log after a read's relaxed
+    commit, within its 0.5 s window (the real fsync, counted); ``make_durable`` (the audit
+    anchor's) fsyncs it at once."""
+    url = f"sqlite:///{tmp_path / 'reachassist.db'}"
+    synced: list[str] = []
+    real = os.fsync
+
+    def counted(fd: int) -> None:
+        synced.append(os.readlink(f"/proc/self/fd/{fd}"))
+        real(fd)
+
+    with app_context(url, tmp_path, tmp_path_factory.getbasetemp()) as (c, h, pid):
+        wal = str(tmp_path / "reachassist.db-wal")
+        with mock.patch.object(db_module.os, "fsync", counted):
+            time.sleep(SYNC_WINDOW_S * 1.5)  # the window of the fixture's own writes passes
+            synced.clear()
+            assert c.get(f"/api/v1/patients/{pid}", headers=h["t1"]).status_code == 200
+            deadline = time.monotonic() + SYNC_WINDOW_S * 4
+            while wal not in synced and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert wal in synced, synced
+            synced.clear()
+            time.sleep(SYNC_WINDOW_S * 2.5)  # no relaxed commit since: no fsync
+            assert wal not in synced, synced
+            make_durable(c.app.state.engine)  # type: ignore[attr-defined]
+            assert synced == [wal]
+
+
+def test_make_durable_on_postgresql(tmp_path: Path) -> None:
+    """PostgreSQL: a synchronous commit with a transaction id (it waits for the log up to
+    its record, after every asynchronous commit before it)."""
+    with fresh_database("postgresql", tmp_path) as url:
+        engine = create_engine(url)
+        try:
+            with _commits(engine) as seen:
+                make_durable(engine)
+            assert seen == ["on"]
+        finally:
+            engine.dispose()
+
+
+def test_a_request_takes_one_connection_and_gives_it_back_whatever_its_answer(ctx: Ctx) -> None:
+    """The caller's look-up and the route's reads are one transaction on one connection; a
+    route that answers 404 or 403 has its transaction rolled back and its connection back in
+    the pool, as does a read."""
+    c, h, pid = ctx
+    sid = c.post("/api/v1/sessions", json=body(pid), headers=h["t1"]).json()["id"]
+    engine = c.app.state.engine  # type: ignore[attr-defined]
+    checkouts = 0
+
+    def counted(*_args: object) -> None:
+        nonlocal checkouts
+        checkouts += 1
+
+    event.listen(engine, "checkout", counted)
+    try:
+        for path, who, status in (
+            ("/api/v1/auth/me", "t1", 200),
+            (f"/api/v1/sessions/{sid}/trials", "t1", 200),
+            (f"/api/v1/patients/{pid}", "t1", 200),
+            (f"/api/v1/patients/{pid}", "t2", 404),
+            ("/api/v1/users", "t1", 403),
+        ):
+            checkouts = 0
+            assert c.get(path, headers=h[who]).status_code == status, path
+            refused = status == 404  # the refusal's audit row: a transaction of its own
+            assert checkouts == (2 if refused else 1), (path, checkouts)
+            assert engine.pool.checkedout() == 0, path
+    finally:
+        event.remove(engine, "checkout", counted)
