@@ -16,6 +16,7 @@ from sqlalchemy import (
     JSON,
     Boolean,
     CheckConstraint,
+    ColumnElement,
     DateTime,
     Float,
     ForeignKey,
@@ -26,6 +27,7 @@ from sqlalchemy import (
     String,
     Text,
     UniqueConstraint,
+    and_,
     false,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
@@ -176,6 +178,11 @@ class ClinicalAssessment(Base):
     void_reason: Mapped[str | None] = mapped_column(Text, default=None)
 
     patient: Mapped[Patient] = relationship(back_populates="assessments")
+
+    @classmethod
+    def in_force(cls) -> ColumnElement[bool]:
+        """The entries in force: neither replaced by a correction nor voided."""
+        return and_(cls.superseded_at.is_(None), cls.voided_at.is_(None))
 
 
 class Session(Base):

@@ -33,9 +33,7 @@ class InvalidAssessmentError(ValueError):
 
 def in_force(stmt: AnySelect) -> AnySelect:
     """Only the entries in force: neither replaced by a correction nor voided."""
-    return stmt.where(
-        ClinicalAssessment.superseded_at.is_(None), ClinicalAssessment.voided_at.is_(None)
-    )
+    return stmt.where(ClinicalAssessment.in_force())
 
 
 def public(a: ClinicalAssessment) -> AssessmentPublic:

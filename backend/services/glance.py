@@ -14,7 +14,7 @@ Severity is derived, in this order, from:
 from __future__ import annotations
 
 import statistics
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import date, datetime
 from typing import Any, Protocol
@@ -210,15 +210,26 @@ def _sessions(rows: Iterable[Any]) -> list[tuple[SessionHead, list[TrialScores]]
     return out
 
 
-def glances(db: Db, ids: Sequence[int]) -> dict[int, Glance]:
+@dataclass(frozen=True)
+class LatestArat:
+    score: float
+    assessed_at: datetime
+
+
+def glances(
+    db: Db, ids: Sequence[int], arat: Mapping[int, LatestArat] | None = None
+) -> dict[int, Glance]:
     """Each patient's glance (by id; access already checked), in two queries for the whole
-    page."""
+    page, or one when the page's query brought each patient's latest ARAT (``arat``: the
+    patients that have one)."""
     if not ids:
         return {}
     conn = db.connection()
-    arat: dict[int, Any] = {}
-    for row in conn.execute(_ARAT, {"patient_ids": list(ids)}):
-        arat.setdefault(row.patient_id, row)
+    if arat is None:
+        found: dict[int, LatestArat] = {}
+        for row in conn.execute(_ARAT, {"patient_ids": list(ids)}):
+            found.setdefault(row.patient_id, LatestArat(row.score, row.assessed_at))
+        arat = found
     sessions = _sessions(conn.execute(_OF_PATIENTS, {"patient_ids": list(ids)}))
     latest_any: dict[int, SessionHead] = {}
     latest_scored: dict[int, SessionPoint] = {}

@@ -13,7 +13,7 @@ from sqlalchemy.orm import Session as Db
 
 from backend.core.db import AnySelect
 from backend.devices.kinds import SessionStatus
-from backend.models import Patient, Session, User, utcnow
+from backend.models import ClinicalAssessment, Patient, Session, User, utcnow
 from backend.schemas.patient import PatientCreate, PatientPublic, PatientUpdate
 from backend.services.errors import ConflictError, ForbiddenError, NotFoundError, Refusal
 
@@ -40,9 +40,29 @@ NULLABLE = frozenset({"sim_profile"})
 #: a patient as the list reads it: the public columns (a row each, no ORM object to build),
 #: and how many match in all (a window over the whole result: one query for the page and its
 #: count)
+def _latest_arat(column: Any) -> Any:
+    """The patient's latest ARAT in force (its ``column``), a column of the patient's own row."""
+    return (
+        select(column)
+        .where(
+            ClinicalAssessment.patient_id == Patient.id,
+            ClinicalAssessment.instrument == "ARAT",
+            ClinicalAssessment.in_force(),
+        )
+        .order_by(ClinicalAssessment.assessed_at.desc(), ClinicalAssessment.id.desc())
+        .limit(1)
+        .correlate(Patient)
+        .scalar_subquery()
+    )
+
+
+#: a page's rows: the patient's fields, the latest ARAT (for the glance: in the page's own query,
+#: by the database, not a second query with an IN of the page's ids) and the count of matches
 _LISTED = select(
     *(getattr(Patient, f) for f in _FIELDS),
     Patient.archived_at,
+    _latest_arat(ClinicalAssessment.score).label("latest_arat"),
+    _latest_arat(ClinicalAssessment.assessed_at).label("latest_arat_at"),
     func.count().over().label("total"),
 )
 PatientColumns = Mapping[Any, Any]

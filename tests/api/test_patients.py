@@ -278,6 +278,9 @@ def test_the_list_shows_each_patient_at_a_glance_and_the_progress_is_by_session_
     glance = c.get("/api/v1/patients", headers=h["t1"]).json()["items"][0]["glance"]
     assert (glance["severity"], glance["severity_basis"]) == ("moderate", "ARAT 33 of 57")
     assert (glance["latest_arat"], glance["latest_arat_date"]) == (33, "2026-11-02")
+    # the list's glance (its ARAT from the page's own query) is the patient page's (a query)
+    prog = c.get(f"/api/v1/patients/{pid}/progress", headers=h["t1"]).json()
+    assert prog["glance"] == glance
     # a second session, stopped before its end: a point of its own, marked stopped
     second = c.post("/api/v1/sessions", json={**base, "speed": "realtime"}, headers=h["t1"])
     sid2 = second.json()["id"]

@@ -42,7 +42,12 @@ def read_patients(
     detail: dict[str, object] = {"count": len(rows), "patient_ids": ids}
     if q:  # a name or an MRN: its hash only (of the search as run: trimmed, lower case)
         detail["q_sha256"] = svc.search_hash(q)
-    seen = glance_svc.glances(db, ids)
+    latest = {
+        p["id"]: glance_svc.LatestArat(p["latest_arat"], p["latest_arat_at"])
+        for p in rows
+        if p["latest_arat"] is not None
+    }
+    seen = glance_svc.glances(db, ids, latest)
     # the audit row last: its commit ends the request's transaction
     record(request, db, user, action="list", resource_type="patient", detail=detail)
     items = [{**svc.public_fields(p), "glance": seen[p["id"]]} for p in rows]
