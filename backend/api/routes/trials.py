@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal, Union
 
 from fastapi import Query, Request
 from fastapi.responses import Response
-from pydantic import BaseModel, Field, create_model
+from pydantic import BaseModel, Field, TypeAdapter, create_model
 
 from backend.api.deps import CurrentUser, SessionDep, export, record
 from backend.api.params import PatientId, SessionId, TrialId
@@ -75,12 +75,24 @@ class EventPublic(BaseModel):
     eps: str
 
 
-def _public(t: svc.TrialColumns) -> TrialBase:
-    model = TRIAL_MODELS[t["device"]]
+#: each device's measures beyond the common fields (its schema's own fields)
+_MEASURES = {
+    kind: tuple(k for k in model.model_fields if k not in _COMMON)
+    for kind, model in TRIAL_MODELS.items()
+}
+#: a list of trials, whatever their devices, validated in one call into pydantic's core
+_TRIAL_LIST: TypeAdapter[list[TrialBase]] = TypeAdapter(list[TrialPublic])
+
+
+def _fields(t: svc.TrialColumns) -> dict[str, Any]:
     values = {f: t[f] for f in _COMMON}
     measures = t["measures"] or {}
-    values.update({k: measures.get(k) for k in model.model_fields if k not in _COMMON})
-    return model.model_validate(values)
+    values.update({k: measures.get(k) for k in _MEASURES[t["device"]]})
+    return values
+
+
+def _public(t: svc.TrialColumns) -> TrialBase:
+    return TRIAL_MODELS[t["device"]].model_validate(_fields(t))
 
 
 def _listed(
@@ -102,7 +114,7 @@ def _listed(
         resource_id=resource_id,
         detail=detail,
     )
-    return [_public(t) for t in rows]
+    return _TRIAL_LIST.validate_python([_fields(t) for t in rows])
 
 
 @router.get("/sessions/{session_id}/trials", response_model=list[TrialPublic])
