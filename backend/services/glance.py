@@ -13,13 +13,14 @@ Severity is derived, in this order, from:
 
 from __future__ import annotations
 
+import functools
 import statistics
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import date, datetime
 from typing import Any, Protocol
 
-from sqlalchemy import bindparam, select
+from sqlalchemy import Select, bindparam, select
 from sqlalchemy.orm import Session as Db
 
 from backend.devices.kinds import SessionStatus, Severity
@@ -216,21 +217,40 @@ class LatestArat:
     assessed_at: datetime
 
 
-def glances(
-    db: Db, ids: Sequence[int], arat: Mapping[int, LatestArat] | None = None
-) -> dict[int, Glance]:
+@functools.cache
+def _of_page(ids: Select[Any]) -> Select[*tuple[Any, ...]]:
+    """:data:`_SESSIONS_AND_SCORES` of the patients ``ids`` selects (a page's), newest first."""
+    return _SESSIONS_AND_SCORES.where(Session.patient_id.in_(ids)).order_by(
+        Session.created_at.desc(), Session.id.desc(), Trial.index
+    )
+
+
+@dataclass(frozen=True)
+class Page:
+    """A page of patients as its own query selects it: the patients' latest ARATs (those that
+    have one), read with the page, and the statement of its ids with its values."""
+
+    arat: Mapping[int, LatestArat]
+    ids: Select[Any]
+    values: Mapping[str, object]
+
+
+def glances(db: Db, ids: Sequence[int], page: Page | None = None) -> dict[int, Glance]:
     """Each patient's glance (by id; access already checked), in two queries for the whole
-    page, or one when the page's query brought each patient's latest ARAT (``arat``: the
-    patients that have one)."""
+    page; one for a patients ``page`` (its ARATs came with it, and its sessions are those of
+    its own ids' statement: no IN of the page's ids to render at each call)."""
     if not ids:
         return {}
     conn = db.connection()
-    if arat is None:
-        found: dict[int, LatestArat] = {}
+    if page is None:
+        arat: dict[int, LatestArat] = {}
         for row in conn.execute(_ARAT, {"patient_ids": list(ids)}):
-            found.setdefault(row.patient_id, LatestArat(row.score, row.assessed_at))
-        arat = found
-    sessions = _sessions(conn.execute(_OF_PATIENTS, {"patient_ids": list(ids)}))
+            arat.setdefault(row.patient_id, LatestArat(row.score, row.assessed_at))
+        rows = conn.execute(_OF_PATIENTS, {"patient_ids": list(ids)})
+    else:
+        arat = dict(page.arat)
+        rows = conn.execute(_of_page(page.ids), dict(page.values))
+    sessions = _sessions(rows)
     latest_any: dict[int, SessionHead] = {}
     latest_scored: dict[int, SessionPoint] = {}
     latest_stored: dict[int, SessionPoint] = {}

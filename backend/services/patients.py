@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import hashlib
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy import Select, String, bindparam, func, or_, select
@@ -119,11 +120,13 @@ def search_hash(q: str) -> str:
 
 
 @functools.cache
-def _listing(admin: bool, include_archived: bool, search: bool) -> tuple[Select[Any], Select[Any]]:
-    """The page's statements of one kind, built once: what matches, and its page in order
-    (their values bound at each call: the therapist's ``user_id``, the search's ``pattern``,
-    ``limit`` and ``offset``). Building a statement costs more than running one
-    (bench/README.md, "Where a read's CPU goes")."""
+def _listing(
+    admin: bool, include_archived: bool, search: bool
+) -> tuple[Select[Any], Select[Any], Select[Any]]:
+    """The page's statements of one kind, built once: what matches, its page in order, and
+    the ids of that page (their values bound at each call: the therapist's ``user_id``, the
+    search's ``pattern``, ``limit`` and ``offset``). Building a statement costs more than
+    running one (bench/README.md, "Where a read's CPU goes")."""
     stmt = _LISTED
     if not admin:
         stmt = stmt.where(Patient.therapist_id == bindparam("user_id"))
@@ -142,7 +145,7 @@ def _listing(admin: bool, include_archived: bool, search: bool) -> tuple[Select[
         .limit(bindparam("limit"))
         .offset(bindparam("offset"))
     )
-    return stmt, page
+    return stmt, page, page.with_only_columns(Patient.id)
 
 
 _ESCAPE = "/"
@@ -157,23 +160,35 @@ def _pattern(q: str) -> str:
     return f"%{term}%"
 
 
+@dataclass(frozen=True)
+class PatientPage:
+    """A page of patients: its rows, how many match in all, and the statement of its ids with
+    the values it runs with (for what a page shows beside each patient, in one query:
+    ``Session.patient_id.in_(ids)``, no list of ids to send back)."""
+
+    rows: Sequence[PatientColumns]
+    total: int
+    ids: Select[Any]
+    values: Mapping[str, object]
+
+
 def list_patients(
     db: Db, user: User, q: str | None, limit: int, offset: int, include_archived: bool = False
-) -> tuple[Sequence[PatientColumns], int]:
+) -> PatientPage:
     """A page of the patients the user may see, by name, and how many match in all."""
     search = q is not None and bool(q.strip())
-    matching, page = _listing(user.role == "admin", include_archived, search)
+    matching, page, ids = _listing(user.role == "admin", include_archived, search)
     values: dict[str, object] = {"user_id": user.id, "limit": limit, "offset": offset}
     if q is not None and search:
         values["pattern"] = _pattern(q)
     rows = db.connection().execute(page, values).mappings().all()
     if rows:
-        return rows, int(rows[0]["total"])
+        return PatientPage(rows, int(rows[0]["total"]), ids, values)
     if offset == 0:
-        return rows, 0
+        return PatientPage(rows, 0, ids, values)
     # a page past the end: the count on its own
     total = db.scalar(select(func.count()).select_from(matching.subquery()), values) or 0
-    return rows, int(total)
+    return PatientPage(rows, int(total), ids, values)
 
 
 def _check_therapist(db: Db, user: User, therapist_id: int) -> None:

@@ -37,7 +37,8 @@ def read_patients(
     offset: Offset = 0,
     include_archived: bool = False,
 ) -> PatientList:
-    rows, total = svc.list_patients(db, user, q, limit, offset, include_archived)
+    page = svc.list_patients(db, user, q, limit, offset, include_archived)
+    rows, total = page.rows, page.total
     ids = [p["id"] for p in rows]
     detail: dict[str, object] = {"count": len(rows), "patient_ids": ids}
     if q:  # a name or an MRN: its hash only (of the search as run: trimmed, lower case)
@@ -47,7 +48,7 @@ def read_patients(
         for p in rows
         if p["latest_arat"] is not None
     }
-    seen = glance_svc.glances(db, ids, latest)
+    seen = glance_svc.glances(db, ids, glance_svc.Page(latest, page.ids, page.values))
     # the audit row last: its commit ends the request's transaction
     record(request, db, user, action="list", resource_type="patient", detail=detail)
     items = [{**svc.public_fields(p), "glance": seen[p["id"]]} for p in rows]
