@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import functools
 import statistics
+from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import date, datetime
 from typing import Any, Protocol
 
-from sqlalchemy import Select, bindparam, select
+from sqlalchemy import BindParameter, Select, bindparam, func, select
 from sqlalchemy.orm import Session as Db
 
 from backend.devices.kinds import SessionStatus, Severity
@@ -191,9 +192,43 @@ _SESSIONS_AND_SCORES = select(
     Trial.completed,
     Trial.measures,
 ).outerjoin(Trial, Trial.session_id == Session.id)
-_OF_PATIENTS = _SESSIONS_AND_SCORES.where(
-    Session.patient_id.in_(bindparam("patient_ids", expanding=True))
-).order_by(Session.created_at.desc(), Session.id.desc(), Trial.index)
+#: how many of a patient's newest sessions the list reads (with their trials) for the glance:
+#: the latest session, and the latest with a score among them (a session stopped before its
+#: first score is followed by one that has one); a patient with none scored among them, and
+#: older sessions, has those read as well (rarely). The list's cost then follows the page,
+#: not the patients' history (a patient of 30 sessions of 10 trials: 20 rows, not 300).
+GLANCE_SESSIONS = 2
+
+
+def _newest(patients: Any) -> Select[*tuple[Any, ...]]:
+    """:data:`_SESSIONS_AND_SCORES` of the :data:`GLANCE_SESSIONS` newest sessions of each
+    patient of ``patients`` (an ``IN`` operand), newest first."""
+    ranked = (
+        select(
+            Session.id.label("session_id"),
+            func.row_number()
+            .over(
+                partition_by=Session.patient_id,
+                order_by=(Session.created_at.desc(), Session.id.desc()),
+            )
+            .label("newness"),
+        )
+        .where(Session.patient_id.in_(patients))
+        .subquery()
+    )
+    return (
+        _SESSIONS_AND_SCORES.join(ranked, ranked.c.session_id == Session.id)
+        .where(ranked.c.newness <= GLANCE_SESSIONS)
+        .order_by(Session.created_at.desc(), Session.id.desc(), Trial.index)
+    )
+
+
+_IDS: BindParameter[list[int]] = bindparam("patient_ids", expanding=True)
+#: every session of some patients (by id), newest first: for those whose newest say nothing
+_OF_PATIENTS = _SESSIONS_AND_SCORES.where(Session.patient_id.in_(_IDS)).order_by(
+    Session.created_at.desc(), Session.id.desc(), Trial.index
+)
+_NEWEST_OF_PATIENTS = _newest(_IDS)
 _PROGRESS = _SESSIONS_AND_SCORES.where(Session.patient_id == bindparam("patient_id")).order_by(
     Session.created_at, Session.id, Trial.index
 )
@@ -217,12 +252,32 @@ class LatestArat:
     assessed_at: datetime
 
 
+def _latest(
+    sessions: Sequence[tuple[SessionHead, list[TrialScores]]],
+) -> tuple[dict[int, SessionHead], dict[int, SessionPoint], dict[int, SessionPoint]]:
+    """Of ``sessions`` (newest first), by patient: the latest session, the latest with a score,
+    and the latest with a stored trial."""
+    latest_any: dict[int, SessionHead] = {}
+    latest_scored: dict[int, SessionPoint] = {}
+    latest_stored: dict[int, SessionPoint] = {}
+    for s, trials in sessions:  # newest first
+        latest_any.setdefault(s.patient_id, s)
+        if s.patient_id in latest_scored or not trials:
+            continue
+        stored = session_point(s, trials)
+        latest_stored.setdefault(s.patient_id, stored)
+        # a session stopped before any trial was scored (its one trial cut short) says nothing
+        # of the patient: the latest one with a score does (a therapist's walk-through found a
+        # completed session hidden behind the e-stopped ones that followed it)
+        if stored.headline_mean is not None:
+            latest_scored[s.patient_id] = stored
+    return latest_any, latest_scored, latest_stored
+
+
 @functools.cache
-def _of_page(ids: Select[Any]) -> Select[*tuple[Any, ...]]:
-    """:data:`_SESSIONS_AND_SCORES` of the patients ``ids`` selects (a page's), newest first."""
-    return _SESSIONS_AND_SCORES.where(Session.patient_id.in_(ids)).order_by(
-        Session.created_at.desc(), Session.id.desc(), Trial.index
-    )
+def _newest_of_page(ids: Select[Any]) -> Select[*tuple[Any, ...]]:
+    """:func:`_newest` of the patients ``ids`` selects (a page's)."""
+    return _newest(ids)
 
 
 @dataclass(frozen=True)
@@ -238,7 +293,9 @@ class Page:
 def glances(db: Db, ids: Sequence[int], page: Page | None = None) -> dict[int, Glance]:
     """Each patient's glance (by id; access already checked), in two queries for the whole
     page; one for a patients ``page`` (its ARATs came with it, and its sessions are those of
-    its own ids' statement: no IN of the page's ids to render at each call)."""
+    its own ids' statement: no IN of the page's ids to render at each call). Each reads the
+    :data:`GLANCE_SESSIONS` newest sessions of each patient, and only for a patient whose
+    newest say nothing (none scored) every older one, in one more query."""
     if not ids:
         return {}
     conn = db.connection()
@@ -246,25 +303,23 @@ def glances(db: Db, ids: Sequence[int], page: Page | None = None) -> dict[int, G
         arat: dict[int, LatestArat] = {}
         for row in conn.execute(_ARAT, {"patient_ids": list(ids)}):
             arat.setdefault(row.patient_id, LatestArat(row.score, row.assessed_at))
-        rows = conn.execute(_OF_PATIENTS, {"patient_ids": list(ids)})
+        rows = conn.execute(_NEWEST_OF_PATIENTS, {"patient_ids": list(ids)})
     else:
         arat = dict(page.arat)
-        rows = conn.execute(_of_page(page.ids), dict(page.values))
+        rows = conn.execute(_newest_of_page(page.ids), dict(page.values))
     sessions = _sessions(rows)
-    latest_any: dict[int, SessionHead] = {}
-    latest_scored: dict[int, SessionPoint] = {}
-    latest_stored: dict[int, SessionPoint] = {}
-    for s, trials in sessions:  # newest first
-        latest_any.setdefault(s.patient_id, s)
-        if s.patient_id in latest_scored or not trials:
-            continue
-        stored = session_point(s, trials)
-        latest_stored.setdefault(s.patient_id, stored)
-        # a session stopped before any trial was scored (its one trial cut short) says nothing
-        # of the patient: the latest one with a score does (a therapist's walk-through found a
-        # completed session hidden behind the e-stopped ones that followed it)
-        if stored.headline_mean is not None:
-            latest_scored[s.patient_id] = stored
+    latest_any, latest_scored, latest_stored = _latest(sessions)
+    # a patient whose newest sessions all say nothing may have an older one that does
+    read = Counter(s.patient_id for s, _ in sessions)
+    unscored = sorted(
+        pid for pid, n in read.items() if n >= GLANCE_SESSIONS and pid not in latest_scored
+    )
+    if unscored:
+        older = _sessions(conn.execute(_OF_PATIENTS, {"patient_ids": unscored}))
+        _, older_scored, older_stored = _latest(older)
+        latest_scored.update(older_scored)
+        for pid, older_point in older_stored.items():
+            latest_stored.setdefault(pid, older_point)
     for pid, fallback in latest_stored.items():
         latest_scored.setdefault(pid, fallback)
     out = {}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from datetime import UTC, datetime, timedelta
 from typing import Any
 
 import pytest
@@ -11,7 +12,7 @@ from sqlalchemy import select
 
 from backend.core.config import Settings
 from backend.main import create_app
-from backend.models import AuditEvent, Patient, Session
+from backend.models import AuditEvent, Patient, Session, Trial
 from backend.services.users import create_user
 
 SECRET = "p" * 40
@@ -356,3 +357,73 @@ def test_an_assessment_is_corrected_or_voided_keeping_the_original_and_who_chang
         ).all()
     assert [(e.action, e.outcome) for e in events] == [("correct", "ok"), ("void", "ok")]
     assert events[0].detail["score"] == [41, 14] and events[0].detail["reason"] == fix["reason"]
+
+
+def _stored_trials(
+    c: TestClient, sid: int, status: str, created: datetime, measures: list[dict[str, Any]]
+) -> None:
+    """Trials written into a configured session as a played one would have them."""
+    with c.app.state.sessionmaker() as db:  # type: ignore[attr-defined]
+        s = db.get(Session, sid)
+        assert s is not None
+        s.status, s.created_at, s.started_at = status, created, created
+        for i, m in enumerate(measures):
+            db.add(
+                Trial(
+                    session_id=sid,
+                    index=i,
+                    device=s.device,
+                    kind="assisted" if m else "in_progress",
+                    completed=bool(m) or None,
+                    measures=m,
+                    t_start_s=10.0 * i,
+                    controller=s.controller,
+                    controller_version=s.controller_version,
+                    params_hash=s.params_hash,
+                    sim_model_version=s.sim_model_version,
+                    seed=s.seed,
+                )
+            )
+        db.commit()
+
+
+def test_the_list_reads_the_newest_sessions_and_older_ones_only_when_those_say_nothing(
+    app_client: tuple[TestClient, dict],
+) -> None:
+    """The glance reads the two newest sessions of each patient; a patient whose newest
+    sessions have no score (stopped before their first) gets the latest scored one from
+    further back, as the patient page does from the whole history."""
+    c, h = app_client
+    pid = c.post("/api/v1/patients", json={**GOOD, "sim_profile": "P12"}, headers=h["t1"]).json()[
+        "id"
+    ]
+    base = {"patient_id": pid, "device": "exoskeleton", "task": "table_to_mouth"}
+    base |= {"controller": "fasf_aan", "trials": 3, "speed": "as_fast_as_possible"}
+    made = [c.post("/api/v1/sessions", json=base, headers=h["t1"]) for _ in range(4)]
+    assert all(r.status_code == 201 for r in made), [r.text for r in made]
+    sids = [r.json()["id"] for r in made]
+    day = datetime(2026, 11, 1, 9, tzinfo=UTC)
+    scored = [{"fa": 2.0, "torque_pct": 40.0}, {"fa": 3.0, "torque_pct": 20.0}]
+    _stored_trials(c, sids[0], "completed", day, scored)  # the oldest: scored
+    _stored_trials(c, sids[1], "e_stopped", day + timedelta(days=1), [{}])  # no score
+    _stored_trials(c, sids[2], "stopped", day + timedelta(days=2), [{}])  # no score
+    _stored_trials(c, sids[3], "configured", day + timedelta(days=3), [])  # not played
+    glance = c.get("/api/v1/patients", headers=h["t1"]).json()["items"][0]["glance"]
+    assert glance["latest_session"]["session_id"] == sids[0], glance
+    assert glance["latest_session"]["headline_mean"] == pytest.approx(2.5)
+    assert glance["latest_session_date"].startswith("2026-11-04"), glance
+    assert (glance["severity"], glance["severity_basis"]) == (
+        "moderate",
+        "mean functional ability 2.50 of 4 in the latest session",
+    )
+    prog = c.get(f"/api/v1/patients/{pid}/progress", headers=h["t1"]).json()
+    assert prog["glance"] == glance
+    # a newer scored session: found among the newest, the older ones not needed
+    _stored_trials(c, sids[2], "completed", day + timedelta(days=2), [])
+    with c.app.state.sessionmaker() as db:  # type: ignore[attr-defined]
+        t = db.scalars(select(Trial).where(Trial.session_id == sids[2])).one()
+        t.measures, t.kind, t.completed = {"fa": 3.5, "torque_pct": 10.0}, "assisted", True
+        db.commit()
+    glance = c.get("/api/v1/patients", headers=h["t1"]).json()["items"][0]["glance"]
+    assert glance["latest_session"]["session_id"] == sids[2], glance
+    assert glance["severity"] == "mild"
