@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import ipaddress
 import re
@@ -23,8 +24,8 @@ from backend.api.routing import Deferred, after_route, defer
 from backend.core.audit import READ_ACTIONS, audit
 from backend.core.config import Settings
 from backend.core.db import relax_commit
-from backend.models import AuthToken, User
-from backend.services.tokens import active_record, active_token, token_claims
+from backend.models import Actor, AuthToken
+from backend.services.tokens import active_record, active_token, token_claims, token_record
 
 # auto_error off: a request without a token is answered (401) and audited by _caller
 oauth2_scheme = OAuth2PasswordBearer(tokenUrl="/api/v1/auth/token", auto_error=False)
@@ -111,20 +112,18 @@ def signing_key(conn: HTTPConnection) -> str:
     return key
 
 
-def user_for_token(db: Session, token: str, secret_key: str) -> User | None:
+def user_for_token(db: Session, token: str, secret_key: str) -> Actor | None:
     """The active user a bearer token belongs to, or None (invalid, expired, revoked, unknown,
     inactive)."""
-    found = active_token(db, token, secret_key)
-    return found[1] if found else None
+    return active_token(db, token, secret_key)
 
 
 @dataclass(frozen=True, slots=True)
 class Caller:
-    """Who is asking: the record of their token, valid now, and its active user (both held
-    here, so the session's identity map keeps them for the route: no second query)."""
+    """Who is asking: their token's ``jti`` (valid now) and its active user."""
 
-    token: AuthToken
-    user: User
+    jti: str
+    user: Actor
 
 
 def _refused(request: HTTPConnection) -> HTTPException:
@@ -146,10 +145,10 @@ async def _caller(request: Request, db: Session, token: str | None) -> Deferred[
         raise await run_in_threadpool(_refused, request)
 
     def look_up() -> Caller:
-        found = active_record(db, claims)
-        if found is None:
+        user = active_record(db, claims)
+        if user is None:
             raise _refused(request)
-        return Caller(*found)
+        return Caller(claims["jti"], user)
 
     request.scope[_CALLER] = caller = defer(request, look_up)
     after_route(request, lambda failed: end_transaction(db, failed))
@@ -179,7 +178,14 @@ async def get_current_token(
 ) -> Deferred[AuthToken]:
     """The record of the caller's token (a temporary password is no bar: log-out uses this)."""
     caller = await _caller(request, db, token)
-    return defer(request, lambda: caller.value().token)
+
+    def record() -> AuthToken:
+        found = token_record(db, caller.value().jti)
+        if found is None:  # looked up a moment ago in this very transaction
+            raise _refused(request)
+        return found
+
+    return defer(request, record)
 
 
 #: the route's parameter is the record itself (worked out before the route runs)
@@ -204,12 +210,12 @@ def _allowed_with_temporary_password(request: Request) -> bool:
     return any(request.method == m and path.endswith(p) for m, p in _WITH_TEMPORARY_PASSWORD)
 
 
-async def get_current_user(request: Request, db: SessionDep, token: TokenDep) -> Deferred[User]:
+async def get_current_user(request: Request, db: SessionDep, token: TokenDep) -> Deferred[Actor]:
     """The caller's user (403 while their password is one an admin set, but for the few
     things such a user may do)."""
     caller = await _caller(request, db, token)
 
-    def user() -> User:
+    def user() -> Actor:
         user = caller.value().user
         if user.must_change_password and not _allowed_with_temporary_password(request):
             raise HTTPException(
@@ -222,16 +228,16 @@ async def get_current_user(request: Request, db: SessionDep, token: TokenDep) ->
 
 
 #: the route's parameter is the user itself (worked out before the route runs)
-CurrentUser = Annotated[User, Depends(get_current_user)]
+CurrentUser = Annotated[Actor, Depends(get_current_user)]
 
 
 async def get_admin_user(
-    request: Request, user: Annotated[Deferred[User], Depends(get_current_user)]
-) -> Deferred[User]:
+    request: Request, user: Annotated[Deferred[Actor], Depends(get_current_user)]
+) -> Deferred[Actor]:
     """The caller, who must be an admin (403 otherwise: the same for every id, so it tells a
     therapist nothing about which users exist)."""
 
-    def admin() -> User:
+    def admin() -> Actor:
         if user.value().role != "admin":
             raise HTTPException(status.HTTP_403_FORBIDDEN, detail="Only an admin may manage users")
         return user.value()
@@ -239,7 +245,7 @@ async def get_admin_user(
     return defer(request, admin)
 
 
-AdminUser = Annotated[User, Depends(get_admin_user)]
+AdminUser = Annotated[Actor, Depends(get_admin_user)]
 
 #: the ``audit_event.client_addr`` column's width
 CLIENT_ADDR_MAX = 64
@@ -249,8 +255,12 @@ def client_addr(request: HTTPConnection) -> str | None:
     """The client's IP address, validated: the socket's peer, or with ``TRUSTED_PROXIES`` the
     address a trusted proxy forwarded. Anything that is not an IP address is None."""
     host = request.client.host if request.client else None
-    if not host:
-        return None
+    return _valid_addr(host) if host else None
+
+
+@functools.lru_cache(maxsize=1024)
+def _valid_addr(host: str) -> str | None:
+    """``host`` as an IP address's text, or None (parsed once an address: every request asks)."""
     try:
         text = str(ipaddress.ip_address(host))
     except ValueError:
@@ -261,7 +271,7 @@ def client_addr(request: HTTPConnection) -> str | None:
 def record(
     request: HTTPConnection,
     db: Session,
-    user: User,
+    user: Actor,
     *,
     action: str,
     resource_type: str,
@@ -308,7 +318,7 @@ def safe_filename(name: str) -> str:
 def export(
     request: HTTPConnection,
     db: Session,
-    user: User,
+    user: Actor,
     *,
     body: bytes,
     media_type: str,

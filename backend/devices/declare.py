@@ -389,7 +389,18 @@ _TYPES = {"float": float, "int": int, "bool": bool, "str": str}
 
 
 def measures_of(cls: type) -> tuple[MeasureField, ...]:
-    """The result fields of a result dataclass, in order, with their Python type's name."""
+    """The result fields of a result dataclass, in order, with their Python type's name (read
+    once a class: a request's glance and the writer's rows ask for them again and again)."""
+    found = _MEASURES.get(cls)
+    if found is None:
+        found = _MEASURES[cls] = _read_measures(cls)
+    return found
+
+
+_MEASURES: dict[type, tuple[MeasureField, ...]] = {}
+
+
+def _read_measures(cls: type) -> tuple[MeasureField, ...]:
     out = []
     for f in dataclasses.fields(cls):
         info = f.metadata.get("measure")

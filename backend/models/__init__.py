@@ -9,6 +9,8 @@ random seed.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from dataclasses import fields as dataclass_fields
 from datetime import UTC, datetime
 from typing import Any, ClassVar
 
@@ -104,6 +106,30 @@ class User(Base):
         Boolean, default=False, server_default=false()
     )
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+@dataclass(frozen=True, slots=True)
+class Actor:
+    """Who is asking: the caller's user as their token's look-up read it, with the request it
+    came in (a row's values, not an ORM object: no unit of work to build for each request, and
+    nothing a route could change by mistake). What the routes and the services read of the
+    caller; one that changes the caller's own record (a password) loads the :class:`User`."""
+
+    id: int
+    email: str
+    full_name: str
+    role: str
+    is_active: bool
+    must_change_password: bool
+
+    @classmethod
+    def of(cls, user: User) -> Actor:
+        """A user's record as the caller (the command line's and the demo's own)."""
+        return cls(*(getattr(user, c.name) for c in ACTOR_COLUMNS))
+
+
+#: the ``user`` columns an :class:`Actor` is read from, in its fields' order
+ACTOR_COLUMNS = tuple(User.__table__.c[f.name] for f in dataclass_fields(Actor))
 
 
 class Patient(Base):

@@ -15,7 +15,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
 from backend.core.db import AnySelect
-from backend.models import ClinicalAssessment, User, utcnow
+from backend.models import Actor, ClinicalAssessment, utcnow
 from backend.schemas.assessment import (
     MAX_SCORE,
     AssessmentCorrection,
@@ -61,7 +61,7 @@ def public(a: ClinicalAssessment) -> AssessmentPublic:
     )
 
 
-def list_assessments(db: Db, user: User, patient_id: int) -> list[ClinicalAssessment]:
+def list_assessments(db: Db, user: Actor, patient_id: int) -> list[ClinicalAssessment]:
     p = get_patient(db, user, patient_id)
     return list(
         db.scalars(
@@ -73,7 +73,7 @@ def list_assessments(db: Db, user: User, patient_id: int) -> list[ClinicalAssess
 
 
 def create_assessment(
-    db: Db, user: User, patient_id: int, body: AssessmentCreate
+    db: Db, user: Actor, patient_id: int, body: AssessmentCreate
 ) -> ClinicalAssessment:
     p = get_writable_patient(db, user, patient_id)
     a = ClinicalAssessment(
@@ -89,7 +89,7 @@ def create_assessment(
     return a
 
 
-def get_assessment(db: Db, user: User, assessment_id: int, *, write: bool) -> ClinicalAssessment:
+def get_assessment(db: Db, user: Actor, assessment_id: int, *, write: bool) -> ClinicalAssessment:
     """The entry, if the user may see (and with ``write``, change) its patient's record; an
     entry of another therapist's patient answers like a missing one."""
     a = db.get(ClinicalAssessment, assessment_id)
@@ -113,7 +113,7 @@ def _in_force(a: ClinicalAssessment) -> None:
 
 
 def correct_assessment(
-    db: Db, user: User, assessment_id: int, body: AssessmentCorrection
+    db: Db, user: Actor, assessment_id: int, body: AssessmentCorrection
 ) -> tuple[ClinicalAssessment, ClinicalAssessment]:
     """The new entry and the one it replaces (kept, marked superseded)."""
     old = get_assessment(db, user, assessment_id, write=True)
@@ -142,7 +142,7 @@ def correct_assessment(
     return new, old
 
 
-def void_assessment(db: Db, user: User, assessment_id: int, reason: str) -> ClinicalAssessment:
+def void_assessment(db: Db, user: Actor, assessment_id: int, reason: str) -> ClinicalAssessment:
     a = get_assessment(db, user, assessment_id, write=True)
     _in_force(a)
     a.voided_at = utcnow()

@@ -14,7 +14,7 @@ from sqlalchemy.orm import Session as Db
 
 from backend.core.config import Settings
 from backend.devices.kinds import CohortId
-from backend.models import User
+from backend.models import Actor, User
 from backend.schemas.patient import PatientCreate
 from backend.services.patients import create_patient
 from backend.services.users import create_user
@@ -44,7 +44,7 @@ def seed_demo(db: Db, settings: Settings) -> DemoData | None:
         return None
     from backend.sim.cohort import case_patients, seed1
 
-    user = create_user(db, DEMO_EMAIL, DEMO_PASSWORD, "therapist", "Demo Therapist")
+    user = Actor.of(create_user(db, DEMO_EMAIL, DEMO_PASSWORD, "therapist", "Demo Therapist"))
     create_user(db, DEMO_ADMIN_EMAIL, DEMO_PASSWORD, "admin", "Demo Administrator")
     year = datetime.now(UTC).year
     cohort = [*seed1(), *case_patients()]  # the cohort, then seed 1's case studies (Table 8)

@@ -14,7 +14,7 @@ from sqlalchemy.orm import Session as Db
 
 from backend.core.db import AnySelect
 from backend.devices.kinds import SessionStatus
-from backend.models import ClinicalAssessment, Patient, Session, User, utcnow
+from backend.models import Actor, ClinicalAssessment, Patient, Session, User, utcnow
 from backend.schemas.patient import PatientCreate, PatientPublic, PatientUpdate
 from backend.services.errors import ConflictError, ForbiddenError, NotFoundError, Refusal
 
@@ -81,14 +81,14 @@ def public(p: Patient) -> PatientPublic:
     return PatientPublic.model_validate(public_fields(columns))
 
 
-def _visible(user: User, stmt: AnySelect) -> AnySelect:
+def _visible(user: Actor, stmt: AnySelect) -> AnySelect:
     """``stmt`` narrowed to the patients ``user`` may see."""
     if user.role != "admin":
         stmt = stmt.where(Patient.therapist_id == user.id)
     return stmt
 
 
-def get_patient(db: Db, user: User, patient_id: int) -> Patient:
+def get_patient(db: Db, user: Actor, patient_id: int) -> Patient:
     p = db.scalar(_visible(user, select(Patient)).where(Patient.id == patient_id))
     if p is None:  # another therapist's patient answers exactly like a missing one
         exists = db.get(Patient, patient_id) is not None
@@ -99,7 +99,7 @@ def get_patient(db: Db, user: User, patient_id: int) -> Patient:
     return p
 
 
-def get_writable_patient(db: Db, user: User, patient_id: int) -> Patient:
+def get_writable_patient(db: Db, user: Actor, patient_id: int) -> Patient:
     """The patient, for a change: an archived record is read-only until an admin restores it."""
     p = get_patient(db, user, patient_id)
     if p.archived_at is not None:
@@ -173,7 +173,7 @@ class PatientPage:
 
 
 def list_patients(
-    db: Db, user: User, q: str | None, limit: int, offset: int, include_archived: bool = False
+    db: Db, user: Actor, q: str | None, limit: int, offset: int, include_archived: bool = False
 ) -> PatientPage:
     """A page of the patients the user may see, by name, and how many match in all."""
     search = q is not None and bool(q.strip())
@@ -191,7 +191,7 @@ def list_patients(
     return PatientPage(rows, int(total), ids, values)
 
 
-def _check_therapist(db: Db, user: User, therapist_id: int) -> None:
+def _check_therapist(db: Db, user: Actor, therapist_id: int) -> None:
     if user.role != "admin" and therapist_id != user.id:
         raise ConflictError("a therapist can only assign patients to themself")
     t = db.get(User, therapist_id)
@@ -199,7 +199,7 @@ def _check_therapist(db: Db, user: User, therapist_id: int) -> None:
         raise ConflictError(f"no active user {therapist_id} to assign the patient to")
 
 
-def create_patient(db: Db, user: User, data: PatientCreate) -> Patient:
+def create_patient(db: Db, user: Actor, data: PatientCreate) -> Patient:
     therapist_id = data.therapist_id or user.id
     _check_therapist(db, user, therapist_id)
     fields = data.model_dump(exclude={"therapist_id"})
@@ -213,7 +213,7 @@ def create_patient(db: Db, user: User, data: PatientCreate) -> Patient:
     return p
 
 
-def update_patient(db: Db, user: User, patient_id: int, data: PatientUpdate) -> Patient:
+def update_patient(db: Db, user: Actor, patient_id: int, data: PatientUpdate) -> Patient:
     p = get_writable_patient(db, user, patient_id)
     changes = data.model_dump(exclude_unset=True)
     if "therapist_id" in changes:
@@ -248,7 +248,7 @@ def _active_session(db: Db, patient_id: int) -> int | None:
     return int(sid) if sid is not None else None
 
 
-def archive_patient(db: Db, user: User, patient_id: int) -> Patient:
+def archive_patient(db: Db, user: Actor, patient_id: int) -> Patient:
     p = get_patient(db, user, patient_id)
     if _active_session(db, p.id) is not None:
         raise ConflictError("the patient has a running session: stop it first")
@@ -258,7 +258,7 @@ def archive_patient(db: Db, user: User, patient_id: int) -> Patient:
     return p
 
 
-def restore_patient(db: Db, user: User, patient_id: int) -> Patient:
+def restore_patient(db: Db, user: Actor, patient_id: int) -> Patient:
     """An archived record made active again (admins only)."""
     p = get_patient(db, user, patient_id)
     if user.role != "admin":

@@ -11,7 +11,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
 from backend.devices.kinds import SessionStatus
-from backend.models import ClinicalAssessment, Patient, Session, Trial, User
+from backend.models import Actor, ClinicalAssessment, Patient, Session, Trial, User
 from backend.reports.data import (
     AssessmentRow,
     ChangeRow,
@@ -133,7 +133,7 @@ def _representative(db: Db, s: Session, trials: list[TrialRow]) -> TrialSignals 
     )
 
 
-def session_data(db: Db, user: User, session_id: int, *, signals: bool = True) -> SessionData:
+def session_data(db: Db, user: Actor, session_id: int, *, signals: bool = True) -> SessionData:
     s = get_session(db, user, session_id)
     p = get_patient(db, user, s.patient_id)
     trials = [_trial(t) for t in trials_of(db, s)]
@@ -171,7 +171,7 @@ def session_data(db: Db, user: User, session_id: int, *, signals: bool = True) -
     )
 
 
-def patient_progress(db: Db, user: User, patient_id: int) -> PatientProgress:
+def patient_progress(db: Db, user: Actor, patient_id: int) -> PatientProgress:
     p = get_patient(db, user, patient_id)
     sessions = db.scalars(
         select(Session).where(Session.patient_id == p.id).order_by(Session.created_at, Session.id)

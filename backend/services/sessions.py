@@ -8,7 +8,7 @@ from sqlalchemy.orm import Session as Db
 from backend.devices.declare import ParamInfo
 from backend.devices.kinds import ChangeStatus, Controller, Device, SessionStatus, Task
 from backend.devices.registry import DeviceSpec
-from backend.models import Patient, Session, SessionChange, SimProfile, User
+from backend.models import Actor, Patient, Session, SessionChange, SimProfile, User
 from backend.schemas.session import (
     SessionChangePublic,
     SessionCreate,
@@ -49,7 +49,7 @@ def _profile(db: Db, cohort_id: str, spec: DeviceSpec) -> SimProfile:
     return prof
 
 
-def create_session(db: Db, user: User, data: SessionCreate) -> Session:
+def create_session(db: Db, user: Actor, data: SessionCreate) -> Session:
     from backend.devices.declare import ProtocolError
     from backend.devices.play import params_hash
     from backend.devices.registry import device_of_task
@@ -99,7 +99,7 @@ _SESSION_FOR_THERAPIST = _SESSION_FOR_ADMIN.join(Patient, Patient.id == Session.
 )
 
 
-def get_session(db: Db, user: User, session_id: int) -> Session:
+def get_session(db: Db, user: Actor, session_id: int) -> Session:
     """The session, if its patient is one the user may see (one query; another therapist's
     session answers exactly like a missing one, and the refusal is audited)."""
     stmt = _SESSION_FOR_ADMIN if user.role == "admin" else _SESSION_FOR_THERAPIST
@@ -109,7 +109,7 @@ def get_session(db: Db, user: User, session_id: int) -> Session:
     return row
 
 
-def session_not_found(db: Db, user: User, session_id: int) -> NotFoundError:
+def session_not_found(db: Db, user: Actor, session_id: int) -> NotFoundError:
     """The answer to a session the user may not see: missing or another therapist's, alike
     (the refusal, audited, says which)."""
     hidden = db.get(Session, session_id)
@@ -121,7 +121,7 @@ def session_not_found(db: Db, user: User, session_id: int) -> NotFoundError:
 
 
 def list_sessions(
-    db: Db, user: User, patient_id: int | None, *, active: bool = False
+    db: Db, user: Actor, patient_id: int | None, *, active: bool = False
 ) -> list[Session]:
     """The sessions the user may see (of their patients; an admin: all), newest first; with
     ``active`` only those running or paused."""
@@ -215,7 +215,7 @@ class SessionNotActiveError(ValueError):
 
 
 def ask_setting_change(
-    db: Db, user: User, row: Session, data: SettingChangeCreate
+    db: Db, user: Actor, row: Session, data: SettingChangeCreate
 ) -> SessionChange:
     """Store a setting change for the trials to come (checked as a new session's setting would
     be: the device must declare it changeable between trials, the value within its bounds);

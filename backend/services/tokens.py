@@ -10,13 +10,13 @@ from sqlalchemy import bindparam, delete, select, update
 from sqlalchemy.orm import Session
 
 from backend.core.security import create_access_token, decode_access_token, new_token_id
-from backend.models import AuthToken, User
+from backend.models import ACTOR_COLUMNS, Actor, AuthToken, User
 
 #: why a token stopped working (``auth_token.revoked_reason``)
 REASONS = ("logout", "deactivated", "reactivated", "role_changed", "password_changed")
 
 
-def issue_token(db: Session, user: User, secret: str, minutes: int) -> str:
+def issue_token(db: Session, user: User | Actor, secret: str, minutes: int) -> str:
     """A new bearer token for ``user``, recorded (the caller commits). Expired records are
     purged on the way (one indexed delete)."""
     now = datetime.now(UTC)
@@ -47,32 +47,37 @@ def token_claims(token: str, secret: str) -> dict[str, Any] | None:
     return claims
 
 
-#: a token's record and its user, by ``jti`` (built once: every request runs it)
+#: what a request's look-up reads of a token (by ``jti``) and of its user: whether it is revoked,
+#: whose it is, and the user's :class:`~backend.models.Actor` columns (built once: every request
+#: runs it; rows, not ORM objects: bench/README.md, "Third pass")
 _BY_JTI = (
-    select(AuthToken, User)
-    .join(User, User.id == AuthToken.user_id)
+    select(AuthToken.revoked_at, AuthToken.user_id, *ACTOR_COLUMNS)
+    .join_from(AuthToken, User, User.id == AuthToken.user_id)
     .where(AuthToken.jti == bindparam("jti"))
 )
 
 
-def active_token(db: Session, token: str, secret: str) -> tuple[AuthToken, User] | None:
-    """The record and the active user of a token that is valid now, or None (bad signature,
-    expired, no ``jti``, never issued, revoked, another user's id, user inactive). One indexed
-    lookup on ``auth_token.jti`` joined to the user."""
+def active_token(db: Session, token: str, secret: str) -> Actor | None:
+    """The active user of a token that is valid now, or None (bad signature, expired, no
+    ``jti``, never issued, revoked, another user's id, user inactive). One indexed lookup on
+    ``auth_token.jti`` joined to the user."""
     claims = token_claims(token, secret)
     return None if claims is None else active_record(db, claims)
 
 
-def active_record(db: Session, claims: dict[str, Any]) -> tuple[AuthToken, User] | None:
-    """The record and the active user of a well-signed, unexpired token (its claims, from
+def active_record(db: Session, claims: dict[str, Any]) -> Actor | None:
+    """The active user of a well-signed, unexpired token (its claims, from
     :func:`token_claims`), or None (never issued, revoked, another user's id, user inactive)."""
-    row = db.execute(_BY_JTI, {"jti": claims["jti"]}).first()
-    if row is None:
+    row = db.connection().execute(_BY_JTI, {"jti": claims["jti"]}).first()
+    if row is None or row.revoked_at is not None or row.user_id != int(claims["sub"]):
         return None
-    record, user = row[0], row[1]
-    if record.revoked_at is not None or user.id != int(claims["sub"]) or not user.is_active:
-        return None
-    return record, user
+    actor = Actor(*row[2:])
+    return actor if actor.is_active else None
+
+
+def token_record(db: Session, jti: str) -> AuthToken | None:
+    """The record of the token ``jti`` (to revoke it)."""
+    return db.scalar(select(AuthToken).where(AuthToken.jti == jti))
 
 
 def revoke_token(db: Session, record: AuthToken, reason: str = "logout") -> None:

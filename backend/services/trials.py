@@ -11,7 +11,7 @@ from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session as Db
 
 from backend.devices.registry import device
-from backend.models import Patient, Session, SignalChunk, Trial, TrialEvent, User
+from backend.models import Actor, Patient, Session, SignalChunk, Trial, TrialEvent
 from backend.services.errors import NotFoundError, Refusal
 from backend.services.patients import get_patient
 from backend.services.sessions import get_session, session_not_found
@@ -23,7 +23,7 @@ def signal_units(device_kind: str) -> dict[str, str]:
     return {sig.name: sig.unit for sig in device(device_kind).signals}
 
 
-def get_trial(db: Db, user: User, trial_id: int) -> Trial:
+def get_trial(db: Db, user: Actor, trial_id: int) -> Trial:
     row = db.get(Trial, trial_id)
     if row is None:
         refusal = Refusal(user.id, "trial", str(trial_id), {"exists": False})
@@ -74,7 +74,7 @@ _VISIBLE_FOR_THERAPIST = _VISIBLE_FOR_ADMIN.join(Patient, Patient.id == Session.
 
 
 def visible_session_trials(
-    db: Db, user: User, session_id: int
+    db: Db, user: Actor, session_id: int
 ) -> tuple[int, Sequence[TrialColumns]]:
     """The session's patient and its trials in order, as rows, if the user may see the session
     (else :func:`backend.services.sessions.session_not_found`'s answer), in one query."""
@@ -98,7 +98,7 @@ def trials_of_patient(db: Db, patient: Patient) -> Sequence[TrialColumns]:
     return db.connection().execute(_OF_PATIENT, {"patient_id": patient.id}).mappings().all()
 
 
-def patient_trials(db: Db, user: User, patient_id: int) -> Sequence[TrialColumns]:
+def patient_trials(db: Db, user: Actor, patient_id: int) -> Sequence[TrialColumns]:
     return trials_of_patient(db, get_patient(db, user, patient_id))
 
 

@@ -27,7 +27,7 @@ from backend.api.routing import api_router
 from backend.core.audit import audit
 from backend.core.config import Settings
 from backend.core.security import WeakPasswordError
-from backend.models import User
+from backend.models import Actor, User
 from backend.schemas.user import PasswordChange, UserPublic
 from backend.services.tokens import issue_token, revoke_token
 from backend.services.users import WrongPasswordError, authenticate, change_own_password
@@ -314,7 +314,12 @@ def change_password(
         )
 
     try:
-        change_own_password(db, user, body.current_password, body.new_password)
+        own = db.get(User, user.id)  # the caller's record, to change (looked up a moment ago)
+        if own is None:
+            raise HTTPException(
+                status.HTTP_401_UNAUTHORIZED, detail="Not authenticated: log in again"
+            )
+        change_own_password(db, own, body.current_password, body.new_password)
     except WrongPasswordError as exc:
         db.rollback()
         limiter.failed(key_addr, user.email)
@@ -329,5 +334,5 @@ def change_password(
     return Token(access_token=token, expires_in=minutes * 60)
 
 
-def _public(u: User) -> UserPublic:
+def _public(u: User | Actor) -> UserPublic:
     return UserPublic.model_validate(u)

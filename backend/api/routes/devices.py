@@ -14,7 +14,7 @@ from backend.api.deps import CurrentUser, SessionDep
 from backend.api.routing import api_router
 from backend.devices.declare import MeasureField, SignalSpec
 from backend.devices.registry import devices
-from backend.models import Patient, Session, User
+from backend.models import Actor, Patient, Session
 from backend.reports.profiles import report_of
 
 router = api_router(prefix="/devices", tags=["devices"])
@@ -84,7 +84,7 @@ class DevicePublic(BaseModel):
     in_use_by_session: int | None = Field(description="the first of in_use_by_sessions")
 
 
-def _own(db: Db, user: User, ids: list[int]) -> list[int]:
+def _own(db: Db, user: Actor, ids: list[int]) -> list[int]:
     """The sessions among ``ids`` that ``user`` may see (another therapist's are not named)."""
     if user.role == "admin" or not ids:
         return ids

@@ -12,7 +12,7 @@ from backend.api.deps import CurrentUser, SessionDep, record
 from backend.api.params import ActiveFilter, PatientFilter, SessionId
 from backend.api.routing import api_router
 from backend.devices.kinds import SessionStatus
-from backend.models import User
+from backend.models import Actor, User
 from backend.safety import estop_reason
 from backend.schemas.session import (
     SessionChangePublic,
@@ -118,7 +118,7 @@ def _refusal(exc: Exception, busy: bool) -> HTTPException:
 def _command(
     request: Request,
     db: Db,
-    user: User,
+    user: Actor,
     session_id: int,
     action: Action,
     background: BackgroundTasks | None = None,
