@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -51,6 +52,11 @@ class SessionRecording:
     view: viz.DeviceView | None  # what the device's recording draws (its registry entry)
     stream: rr.RecordingStream | None = None
     error: str | None = None
+    #: where the live part begins: the bytes of the file's header, blueprint and static scene,
+    #: written before the first sample (a viewer opening the session late gets these, then the
+    #: live edge: :func:`live_edge`), and when they were written (``time.monotonic()``)
+    preamble_bytes: int = 0
+    opened_at: float = 0.0
     _sent: dict[int, int] = field(default_factory=dict)
     _t_last: dict[int, float] = field(default_factory=dict)
 
@@ -88,6 +94,9 @@ class SessionRecording:
             self._guard("a result", self.view.result, rec.index, rec.t_start, t_end, rec.result)
 
     def close(self) -> None:
+        if self.view is not None and self.error is None:
+            # the file as an ended session's recording: its blueprint shows the whole session
+            self._guard("the recorded view", self.view.finish)
         rec, self.stream = self.stream, None
         if rec is not None:
             viz.close_stream(rec)
@@ -114,7 +123,10 @@ class LiveViews:
             if view is None:
                 raise RuntimeError(f"the {spec.label.lower()} has no recording")
             out.stream = viz.open_stream(f"session-{session_id}", rr.FileSink(str(path)))
-            view.start(out.stream)
+            view.start(out.stream, live=True)
+            out.stream.flush()  # the preamble on the disk, whole, before the first sample
+            out.preamble_bytes = path.stat().st_size
+            out.opened_at = time.monotonic()
         except Exception as exc:
             out.error = f"the recording could not start: {exc}"
             out.close()
@@ -134,6 +146,15 @@ class LiveViews:
             rec = self._open.get(session_id)
         return rec is not None and rec.stream is not None
 
+    def live_part(self, session_id: int) -> tuple[int, float] | None:
+        """Of a session whose recording is being written: its preamble's bytes and when it was
+        written (``time.monotonic()``); None for any other."""
+        with self._lock:
+            rec = self._open.get(session_id)
+        if rec is None or rec.stream is None or rec.preamble_bytes <= 0:
+            return None
+        return rec.preamble_bytes, rec.opened_at
+
     def error(self, session_id: int) -> str | None:
         with self._lock:
             rec = self._open.get(session_id)
@@ -144,3 +165,40 @@ class LiveViews:
             items = list(self._open.values())
         for rec in items:
             self.close(rec)
+
+
+#: how much of a live session a viewer opening it late is sent before the live edge (s): enough
+#: to draw at once, little enough to decode at once (the rest of the session is in its recording)
+LIVE_LEAD_S = 2.0
+#: an .rrd's header: "RRF2", 4 bytes of version, 4 of options; then messages, each a 16-byte
+#: header (kind and length, little-endian u64) and its payload; kind 0 ends the stream
+RRD_HEADER_BYTES = 12
+_MESSAGE_HEADER_BYTES = 16
+_MAX_MESSAGE_BYTES = 256 * 1024 * 1024
+
+
+def live_edge(f: Any, preamble_bytes: int, written_for_s: float, size: int) -> int:
+    """Where a viewer opening a live recording late goes on after its preamble: the start of the
+    first whole message (at or after the preamble) within the last :data:`LIVE_LEAD_S` of it, by
+    the rate the file has grown at since the preamble (``written_for_s`` seconds for ``size`` -
+    ``preamble_bytes`` bytes). ``f``: the file, open for reading (its position is moved). Never
+    beyond the last whole message: the stream goes on from there as the file grows."""
+    grown = size - preamble_bytes
+    if grown <= 0 or written_for_s <= LIVE_LEAD_S:
+        return preamble_bytes
+    target = size - grown / written_for_s * LIVE_LEAD_S
+    at = preamble_bytes
+    while at + _MESSAGE_HEADER_BYTES <= size:
+        f.seek(at)
+        head = f.read(_MESSAGE_HEADER_BYTES)
+        kind = int.from_bytes(head[:8], "little")
+        length = int.from_bytes(head[8:], "little")
+        if kind == 0 or length > _MAX_MESSAGE_BYTES:
+            break  # the end of the stream, or not understood: go on from here
+        if at >= target:
+            return at
+        nxt = at + _MESSAGE_HEADER_BYTES + length
+        if nxt > size:  # being written: the stream goes on from its start
+            return at
+        at = nxt
+    return at

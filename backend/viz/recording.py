@@ -21,6 +21,11 @@ import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
 APP_ID = "reachassist"
+#: what a live view's time series show: the last this many seconds of the session (s). Each frame
+#: then draws a bounded number of points, whatever the session's length (a viewer drawing the
+#: whole session fell further behind as it went on, on a PC without a GPU). The recorded view of
+#: an ended session shows all of it (:meth:`ExoView.finish`, :meth:`CircleView.finish`).
+LIVE_WINDOW_S = 15.0
 STATE_NAMES = {
     0: "Q0 rest",
     1: "Q1 partial adduction (pick)",
@@ -106,8 +111,22 @@ def _panels() -> tuple[rrb.BlueprintPanel, rrb.SelectionPanel, rrb.TimePanel]:
     )
 
 
-def _phase_view(name: str) -> rrb.StateTimelineView:
-    return rrb.StateTimelineView(origin="phase", name=name)
+def _window(live: bool) -> list[rrb.VisibleTimeRange] | None:
+    """The time a view shows: the live window (:data:`LIVE_WINDOW_S` up to the time shown) while
+    the session runs, everything (the default) in its recording."""
+    if not live:
+        return None
+    return [
+        rrb.VisibleTimeRange(
+            "time",
+            start=rrb.TimeRangeBoundary.cursor_relative(seconds=-LIVE_WINDOW_S),
+            end=rrb.TimeRangeBoundary.cursor_relative(),
+        )
+    ]
+
+
+def _phase_view(name: str, live: bool = False) -> rrb.StateTimelineView:
+    return rrb.StateTimelineView(origin="phase", name=name, time_ranges=_window(live))
 
 
 def arm_eye(geom: ArmGeometry | None = None) -> rrb.EyeControls3D:
@@ -126,18 +145,25 @@ def arm_eye(geom: ArmGeometry | None = None) -> rrb.EyeControls3D:
     )
 
 
-def exo_blueprint(tau0: float | None = None, geom: ArmGeometry | None = None) -> rrb.Blueprint:
+def exo_blueprint(
+    tau0: float | None = None, geom: ArmGeometry | None = None, *, live: bool = False
+) -> rrb.Blueprint:
     """Assistance on top (device and patient torque, the limit +-``tau0`` N·m, a fixed axis
-    around it), the phase in words, then the arm, the joint angle (°) and FA per trial (0-4)."""
+    around it), the phase in words, then the arm, the joint angle (°) and FA per trial (0-4);
+    ``live``: the time series show the live window (:data:`LIVE_WINDOW_S`)."""
     span = 1.2 * tau0 if tau0 else None
     assistance = rrb.TimeSeriesView(
         origin="assistance",
         name="Assistance: torque (N·m)",
         axis_y=rrb.ScalarAxis(range=(-span, span)) if span else None,
         plot_legend=_legend(),
+        time_ranges=_window(live),
     )
     angle = rrb.TimeSeriesView(
-        origin="angle", name="Joint angle (°)", plot_legend=rrb.PlotLegend(visible=False)
+        origin="angle",
+        name="Joint angle (°)",
+        plot_legend=rrb.PlotLegend(visible=False),
+        time_ranges=_window(live),
     )
     fa = rrb.TimeSeriesView(
         origin="trials",
@@ -151,7 +177,7 @@ def exo_blueprint(tau0: float | None = None, geom: ArmGeometry | None = None) ->
             rrb.Horizontal(
                 rrb.Spatial3DView(origin="world", name="Arm", eye_controls=arm_eye(geom)),
                 rrb.Vertical(
-                    _phase_view("Phase of the task"),
+                    _phase_view("Phase of the task", live),
                     rrb.Horizontal(angle, fa, column_shares=[3, 2]),
                     row_shares=[5, 6],
                 ),
@@ -365,11 +391,11 @@ def open_stream(recording_id: str, *sinks: object) -> rr.RecordingStream:
 
 
 def start_exo_recording(
-    rec: rr.RecordingStream, geom: ArmGeometry, tau0: float | None = None
+    rec: rr.RecordingStream, geom: ArmGeometry, tau0: float | None = None, *, live: bool = False
 ) -> None:
     """Blueprint, series styles and the static scene of an exoskeleton recording; ``tau0`` (N·m)
-    fixes the assistance axis around the session's limit."""
-    send_blueprint(rec, exo_blueprint(tau0, geom))
+    fixes the assistance axis around the session's limit; ``live``: the live blueprint."""
+    send_blueprint(rec, exo_blueprint(tau0, geom, live=live))
     log_exo_styles(rec)
     log_static_arm(rec, geom)
 
@@ -417,9 +443,12 @@ def circle_blueprint(
     geom: CircleGeometry | None = None,
     force_limit_n: float | None = None,
     r_s_m: float | None = None,
+    *,
+    live: bool = False,
 ) -> rrb.Blueprint:
     """The hand on the circle (its last 2 s as a trail) beside the assistance forces (N, the limit
-    drawn), the distance from the path (mm, the free band ``r_s`` drawn) and the lap."""
+    drawn), the distance from the path (mm, the free band ``r_s`` drawn) and the lap; ``live``:
+    the time series show the live window (:data:`LIVE_WINDOW_S`)."""
     g = geom or CircleGeometry((0.0, 0.5, 0.0), 0.13)
     d_top = max(50.0, 4.0 * r_s_m * 1e3) if r_s_m else None
     trail = rrb.VisibleTimeRange(
@@ -443,14 +472,16 @@ def circle_blueprint(
                     if force_limit_n
                     else None,
                     plot_legend=_legend(),
+                    time_ranges=_window(live),
                 ),
                 rrb.TimeSeriesView(
                     origin="distance",
                     name="Distance from the path (mm)",
                     axis_y=rrb.ScalarAxis(range=(0.0, d_top)) if d_top else None,
                     plot_legend=_legend(),
+                    time_ranges=_window(live),
                 ),
-                _phase_view("Lap"),
+                _phase_view("Lap", live),
                 row_shares=[4, 4, 2],
             ),
             column_shares=[2, 3],
@@ -470,11 +501,13 @@ def start_circle_recording(
     geom: CircleGeometry,
     force_limit_n: float | None = None,
     r_s_m: float | None = None,
+    *,
+    live: bool = False,
 ) -> None:
     """Blueprint, series styles and the target path of a circle-tracking recording;
     ``force_limit_n`` (N) and ``r_s_m`` (m, the free band) fix the plots' axes and draw the band
-    around the path."""
-    send_blueprint(rec, circle_blueprint(geom, force_limit_n, r_s_m))
+    around the path; ``live``: the live blueprint."""
+    send_blueprint(rec, circle_blueprint(geom, force_limit_n, r_s_m, live=live))
     log_styles(rec, CIRCLE_STYLES)
     rec.log(
         "world/target",
@@ -609,8 +642,12 @@ class ExoView:
     geom: ArmGeometry
     tau0: float | None = None
 
-    def start(self, rec: rr.RecordingStream) -> None:
-        start_exo_recording(rec, self.geom, tau0=self.tau0)
+    def start(self, rec: rr.RecordingStream, *, live: bool = False) -> None:
+        start_exo_recording(rec, self.geom, tau0=self.tau0, live=live)
+
+    def finish(self, rec: rr.RecordingStream) -> None:
+        """A live recording at its end: the recorded view's blueprint (the whole session)."""
+        send_blueprint(rec, exo_blueprint(self.tau0, self.geom))
 
     def block(
         self, rec: rr.RecordingStream, s: Mapping[str, NDArray[np.float64]], offset: int
@@ -641,8 +678,12 @@ class CircleView:
     force_limit_n: float | None = None
     r_s_m: float | None = None
 
-    def start(self, rec: rr.RecordingStream) -> None:
-        start_circle_recording(rec, self.geom, self.force_limit_n, self.r_s_m)
+    def start(self, rec: rr.RecordingStream, *, live: bool = False) -> None:
+        start_circle_recording(rec, self.geom, self.force_limit_n, self.r_s_m, live=live)
+
+    def finish(self, rec: rr.RecordingStream) -> None:
+        """A live recording at its end: the recorded view's blueprint (the whole session)."""
+        send_blueprint(rec, circle_blueprint(self.geom, self.force_limit_n, self.r_s_m))
 
     def changed(self, name: str, value: float) -> CircleView:
         """No setting of the circle task changes during a session."""

@@ -7,7 +7,9 @@ from __future__ import annotations
 import ipaddress
 import os
 import re
+import shutil
 import socket
+import subprocess
 import threading
 import time
 from collections.abc import Iterator
@@ -17,7 +19,7 @@ import httpx
 import numpy as np
 import pytest
 
-from backend.runtime.live import LiveSettings, LiveViews
+from backend.runtime.live import LIVE_LEAD_S, LiveSettings, LiveViews, live_edge
 from backend.sim.messages import Event
 from tests.api.helpers import PASSWORD, PATIENT, body
 from tests.serving import Server, database_with_users
@@ -47,6 +49,75 @@ def test_a_recording_is_a_file_written_as_the_session_runs(tmp_path: Path) -> No
     views.close(rec)
     assert not views.is_recording(1)
     assert rec.path.read_bytes()[:4] == b"RRF2"
+
+
+def _rrd_print(data: bytes, tmp: Path) -> str:
+    """What Rerun's own reader makes of a recording's bytes (``rerun rrd print -vvv``): it fails
+    on a stream cut anywhere but between whole messages."""
+    path = tmp / "cut.rrd"
+    path.write_bytes(data)
+    rerun = shutil.which("rerun")
+    assert rerun, "the rerun CLI (rerun-sdk's) is not on PATH"
+    out = subprocess.run(
+        [rerun, "rrd", "print", "-vvv", "--continue-on-error=false", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    return out.stdout
+
+
+def _sample_times(printed: str, entity: str) -> list[float]:
+    """The times (s) of ``entity``'s samples in ``rerun rrd print -vvv``'s text."""
+    times: list[float] = []
+    for part in printed.split("Chunk(")[1:]:
+        if f"entity_path: {entity} " in part:
+            times += [float(x) for x in re.findall(r"┆ PT([0-9.]+)S ", part)]
+    return times
+
+
+def test_a_viewer_opening_a_live_recording_late_gets_its_preamble_then_its_live_edge(
+    tmp_path: Path,
+) -> None:
+    """The live part of a recording: its header, blueprint and static scene (written before the
+    first sample), then only the last LIVE_LEAD_S of it, cut between whole messages; the live
+    blueprint shows a sliding window, and the ended recording's last blueprint the whole."""
+    views = LiveViews(LiveSettings(tmp_path))
+    rec = views.open(1, "table_to_mouth", "P03")
+    part = views.live_part(1)
+    assert part is not None
+    preamble, _ = part
+    assert preamble == rec.path.stat().st_size > 12  # nothing but the preamble yet
+    seconds = 4.0
+    for k in range(int(seconds / 0.1)):
+        rec.block(1, _exo_block(t0=k * 0.1))
+        time.sleep(0.1)
+    rec.stream.flush()  # type: ignore[union-attr]
+    size = rec.path.stat().st_size
+    with open(rec.path, "rb") as f:
+        edge = live_edge(f, preamble, seconds, size)
+        head = rec.path.read_bytes()[:preamble]
+        f.seek(edge)
+        tail = f.read()
+    assert preamble < edge < size
+    cut = _rrd_print(head + tail, tmp_path)
+    times = _sample_times(cut, "/assistance/device")
+    assert times, cut[:2000]
+    # from the live edge (with a block's slack), not from the session's start
+    assert min(times) >= seconds - LIVE_LEAD_S - 0.3, min(times)
+    assert max(times) >= seconds - 0.2
+    assert "/world/shoulder/upper_arm/geom" in cut  # the static scene came with the preamble
+    views.close(rec)
+    assert views.live_part(1) is None
+    whole = _rrd_print(rec.path.read_bytes(), tmp_path)
+    assert min(_sample_times(whole, "/assistance/device")) <= 0.01  # all of it, from its start
+    # two blueprints: the live one (its sliding window), then the recorded view's, activated last
+    assert whole.count("BlueprintActivationCommand") == 2
+    live_bp, rest = whole.split("BlueprintActivationCommand")[:2]
+    recorded_bp = rest.split("StoreInfo {")[-1]  # the last store's: the recorded view's blueprint
+    assert "/VisibleTimeRanges" in live_bp  # the live window (LIVE_WINDOW_S) on the time series
+    assert "/viewport" in recorded_bp and "/VisibleTimeRanges" not in recorded_bp
 
 
 def _proc_address(hex_addr: str) -> str:
@@ -138,6 +209,7 @@ def test_the_stream_follows_a_running_session_and_ends_with_it(
     sid = http.post("/sessions", json=body(pid, speed="realtime", trials=2)).json()["id"]
     assert http.post(f"/sessions/{sid}/start").status_code == 202
     received: list[tuple[float, int]] = []
+    received_bytes: list[bytes] = []
     done = threading.Event()
 
     def read() -> None:
@@ -145,6 +217,7 @@ def test_the_stream_follows_a_running_session_and_ends_with_it(
             assert r.status_code == 200
             for chunk in r.iter_bytes():
                 received.append((time.monotonic(), len(chunk)))
+                received_bytes.append(chunk)
         done.set()
 
     reader = threading.Thread(target=read, daemon=True)
@@ -154,11 +227,46 @@ def test_the_stream_follows_a_running_session_and_ends_with_it(
     assert not done.is_set()
     assert http.post(f"/sessions/{sid}/stop").status_code == 202
     assert done.wait(20), "the stream did not end with the session"
-    streamed = sum(n for _, n in received)
-    size = (Path(server.log_path).parent / "recordings" / f"session-{sid}.rrd").stat().st_size
-    assert streamed == size  # the whole file, nothing lost at the end
+    streamed = b"".join(received_bytes)
+    whole = (Path(server.log_path).parent / "recordings" / f"session-{sid}.rrd").read_bytes()
+    # the file's start (its preamble at least), then every byte from the live edge to the end:
+    # nothing lost at the end (the whole file, if the viewer came before the edge moved on)
+    same = next(
+        (i for i, (a, b) in enumerate(zip(streamed, whole, strict=False)) if a != b), len(streamed)
+    )
+    assert same > 12 and whole.endswith(streamed[same:])
     # the audit says who viewed it
     http.close()
+
+
+def test_a_live_session_opened_late_is_streamed_from_its_live_edge(
+    served: tuple[Server, dict[str, dict[str, str]], int], tmp_path: Path
+) -> None:
+    """Reopening the live page of a running session starts at the live edge, not at its start:
+    the stream's first second holds the preamble and the last LIVE_LEAD_S, not a replay."""
+    server, h, pid = served
+    http = httpx.Client(base_url=server.base + API, headers=h["owner"], timeout=60)
+    sid = http.post("/sessions", json=body(pid, speed="realtime", trials=3)).json()["id"]
+    assert http.post(f"/sessions/{sid}/start").status_code == 202
+    time.sleep(8.0)
+    got: list[bytes] = []
+    with http.stream("GET", f"/sessions/{sid}/recording/stream") as r:
+        assert r.status_code == 200
+        opened = time.monotonic()
+        for chunk in r.iter_bytes():
+            got.append(chunk)
+            if time.monotonic() - opened > 1.0:
+                break
+    path = Path(server.log_path).parent / "recordings" / f"session-{sid}.rrd"
+    now = _sample_times(_rrd_print(path.read_bytes(), tmp_path), "/assistance/device")
+    http.post(f"/sessions/{sid}/stop")
+    http.close()
+    times = _sample_times(_rrd_print(b"".join(got), tmp_path), "/assistance/device")
+    assert times and min(now) < 0.5  # the file: the whole session
+    newest = max(now)
+    assert newest > 3.0, newest  # the session had run for a while
+    # the viewer's first second: samples of the live edge only (a block's slack beside it)
+    assert min(times) >= newest - LIVE_LEAD_S - 2.0, (min(times), newest)
 
 
 def test_others_get_nothing_and_nobody_can_write(

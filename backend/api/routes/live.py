@@ -1,8 +1,10 @@
 """Watching a session: the live status WebSocket, the Rerun viewer's data, the saved recording.
 
-The viewer's data: ``GET /sessions/{id}/recording/stream`` answers the session's ``.rrd`` from its
-start and follows it as the session runs (the dashboard's viewer reads it with ``fetch`` and the
-bearer header); ``GET /sessions/{id}/recording.rrd`` downloads the file. No Rerun server runs.
+The viewer's data: ``GET /sessions/{id}/recording/stream`` answers an ended session's ``.rrd``
+whole, and a running session's from its live edge (the recording's preamble, then its last
+``LIVE_LEAD_S``), following it as the session runs (the dashboard's viewer reads it with
+``fetch`` and the bearer header); ``GET /sessions/{id}/recording.rrd`` downloads the file. No
+Rerun server runs.
 
 ``WS /sessions/{id}/live`` pushes the status panel's data 10-20 times a second. A browser cannot
 set headers on a WebSocket and tokens never go into URLs, so the token comes in one of three ways:
@@ -19,6 +21,7 @@ import functools
 import hashlib
 import json
 import logging
+import os
 import threading
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable
@@ -56,7 +59,7 @@ from backend.api.routing import api_router
 from backend.api.viewer import VIEWER_PATH
 from backend.devices.kinds import IN_PROGRESS
 from backend.models import Session, Trial
-from backend.runtime.live import recording_path
+from backend.runtime.live import live_edge, recording_path
 from backend.runtime.manager import ACTIVE
 from backend.services import sessions as svc
 from backend.services.errors import NotFoundError
@@ -160,11 +163,19 @@ STREAM_CHUNK = 256 * 1024
 
 
 async def _follow(
-    path: Any, growing: Any, slot: StreamSlot, allowed: Callable[[], bool]
+    path: Any,
+    growing: Any,
+    slot: StreamSlot,
+    allowed: Callable[[], bool],
+    live_part: Callable[[], tuple[int, float] | None] = lambda: None,
 ) -> AsyncIterator[bytes]:
     """The file's bytes from the start, then what is appended while ``growing()`` says the
     recording is written; ends when it is closed, the client leaves, or ``allowed()`` (asked
-    every ``REAUTHORISE_S``) says the viewer may no longer see it."""
+    every ``REAUTHORISE_S``) says the viewer may no longer see it. A recording being written
+    (``live_part()``: its preamble's bytes and when they were written) is sent from its live
+    edge: the preamble (header, blueprint, static scene), then its last ``LIVE_LEAD_S``
+    (:func:`backend.runtime.live.live_edge`): a viewer opened late shows the session as it is
+    now, not a replay from its start."""
     checked = time.monotonic()
     try:
         waited = 0.0
@@ -174,6 +185,20 @@ async def _follow(
             await asyncio.sleep(STREAM_POLL_S)
             waited += STREAM_POLL_S
         with open(path, "rb") as f:
+            edge = live_part()
+            if edge is not None:
+                preamble, opened_at = edge
+                data = await anyio.to_thread.run_sync(f.read, preamble)
+                if len(data) == preamble:
+                    yield data
+
+                    def skip() -> None:
+                        size = os.fstat(f.fileno()).st_size
+                        f.seek(live_edge(f, preamble, time.monotonic() - opened_at, size))
+
+                    await anyio.to_thread.run_sync(skip)
+                else:  # shorter than its own preamble: not ours to cut, sent as it is
+                    yield data
             while True:
                 if time.monotonic() - checked >= REAUTHORISE_S:
                     if not await anyio.to_thread.run_sync(allowed):
@@ -199,8 +224,9 @@ async def _follow(
     responses={
         200: {
             "content": {"application/octet-stream": {}},
-            "description": "the session's Rerun recording from its start, followed as it grows "
-            "while the session runs; it ends when the session's recording ends",
+            "description": "the session's Rerun recording: an ended session's whole; a running "
+            "session's from its live edge (its preamble, then its last seconds), followed as it "
+            "grows; it ends when the session's recording ends",
         }
     },
 )
@@ -245,7 +271,7 @@ def stream_recording(
         return token is not None and still_allowed(app, token, row.id)
 
     return _FollowedRecording(
-        _follow(path, growing, slot, allowed),
+        _follow(path, growing, slot, allowed, lambda: views.live_part(row.id) if live else None),
         row.id,
         media_type="application/octet-stream",
         headers={"X-Accel-Buffering": "no"},  # a proxy must pass it on as it comes

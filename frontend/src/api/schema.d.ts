@@ -5504,7 +5504,7 @@ export interface operations {
         };
         requestBody?: never;
         responses: {
-            /** @description the session's Rerun recording from its start, followed as it grows while the session runs; it ends when the session's recording ends */
+            /** @description the session's Rerun recording: an ended session's whole; a running session's from its live edge (its preamble, then its last seconds), followed as it grows; it ends when the session's recording ends */
             200: {
                 headers: {
                     [name: string]: unknown;
