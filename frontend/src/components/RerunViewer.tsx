@@ -1,4 +1,4 @@
-import { useEffect, useRef, useState } from "react";
+import { type MutableRefObject, useEffect, useRef, useState } from "react";
 import { tokenStore } from "../api/client";
 import { RrdFramer } from "../lib/rrd";
 
@@ -183,6 +183,29 @@ export type ViewerTiming = {
   first_frame_ms?: number;
 };
 
+/** What the page may ask of the viewer it shows: go to a time (s of the session's time line) and
+ * play on from there (the live page's "Jump to live"). */
+export interface ViewerControl {
+  seek: (seconds: number) => void;
+}
+
+/** The time (s) the viewer shows, from one of its events (a JSON text), or null: Rerun 0.41's
+ * web viewer fires `{"type": "time_update", "time": ...}` whenever its time point moves. */
+export function viewerTimeOf(message: unknown): number | null {
+  if (typeof message !== "string" || !message.includes('"time_update"')) return null;
+  try {
+    const event = JSON.parse(message) as { type?: string; time?: unknown };
+    return event.type === "time_update" && typeof event.time === "number" && Number.isFinite(event.time)
+      ? event.time / VIEWER_TIME_PER_SECOND
+      : null;
+  } catch {
+    return null;
+  }
+}
+
+/** the viewer's time unit on a duration time line, per second (its events give nanoseconds) */
+export const VIEWER_TIME_PER_SECOND = 1e9;
+
 /** a focus that moves into the viewer this soon after a click in it or a Tab is the user's own */
 const FOCUS_GRACE_MS = 1000;
 
@@ -222,12 +245,20 @@ export function RerunViewer({
   sourceUrl,
   live,
   onTiming,
+  onViewerTime,
+  control,
 }: {
   assetsUrl: string;
   sourceUrl: string;
   live: boolean;
   onTiming?: (t: ViewerTiming) => void;
+  /** the time (s) the viewer shows, each time it moves */
+  onViewerTime?: (seconds: number) => void;
+  /** filled with what the page may ask of this viewer while it is shown */
+  control?: MutableRefObject<ViewerControl | null>;
 }) {
+  const onViewerTimeRef = useRef(onViewerTime);
+  onViewerTimeRef.current = onViewerTime;
   const host = useRef<HTMLElement>(null);
   const [state, setState] = useState<"loading" | "ready" | "error">("loading");
   const [problem, setProblem] = useState<string | null>(null);
@@ -355,7 +386,20 @@ export function RerunViewer({
       setState("ready");
       stream().catch((e: unknown) => fail(String(e instanceof Error ? e.message : e)));
     };
+    if (control)
+      control.current = {
+        seek: (seconds: number) => {
+          const nanos = String(Math.max(0, Math.round(seconds * VIEWER_TIME_PER_SECOND)));
+          for (const h of inst.handlers["msg:custom"] ?? [])
+            h({ type: "time_ctrl", timeline: "time", duration_nanos: nanos, play: true }, []);
+        },
+      };
     inst.onSend = (message: unknown) => {
+      const shownAt = viewerTimeOf(message);
+      if (shownAt !== null) {
+        onViewerTimeRef.current?.(shownAt);
+        return;
+      }
       if (message === "ready") begin();
       else if (
         typeof message === "string" &&
@@ -380,6 +424,7 @@ export function RerunViewer({
     return () => {
       if (el.clientWidth > 0 && el.clientHeight > 0) lastSize = { width: el.clientWidth, height: el.clientHeight };
       cancelled = true;
+      if (control) control.current = null;
       abort.abort();
       disposeInstance(inst);
       el.replaceChildren();
@@ -389,7 +434,7 @@ export function RerunViewer({
         void prewarmViewer(assetsUrl);
       }, 1000);
     };
-  }, [assetsUrl, sourceUrl, onTiming]);
+  }, [assetsUrl, sourceUrl, onTiming, control]);
 
   return (
     <div className="rerun-host">

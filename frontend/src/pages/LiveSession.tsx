@@ -2,7 +2,7 @@ import { useCallback, useEffect, useRef, useState } from "react";
 import { Link, useParams } from "react-router-dom";
 import { api, errorMessage, tokenStore } from "../api/client";
 import { BetweenTrials } from "../components/BetweenTrials";
-import { RerunViewer } from "../components/RerunViewer";
+import { RerunViewer, type ViewerControl } from "../components/RerunViewer";
 import { type LiveMessage, StatusPanel } from "../components/StatusPanel";
 import { profileDetail, STATUS_WORDS, sessionTitle, TERMINAL } from "../lib/format";
 import { useDevice, useSession, useSessionViewer } from "../lib/queries";
@@ -16,6 +16,41 @@ const COMMAND = {
   stop: "/api/v1/sessions/{session_id}/stop",
   estop: "/api/v1/sessions/{session_id}/estop",
 } as const satisfies Record<Action, string>;
+
+/** how often the page works out how far behind the live view is (ms) */
+const LAG_EVERY_MS = 500;
+/** behind by more than this (s), the page says so and offers to jump to live */
+export const LAG_SHOWN_S = 1.0;
+
+/** How far behind the session the live view is (s): the newest sample of the session (the status
+ * stream's time) less the time the viewer shows (its time events); while the viewer shows
+ * nothing yet, the whole session. Worked out every {@link LAG_EVERY_MS}, not at each of the
+ * viewer's frames (a render of the page a frame would cost the thin client's main thread). */
+function useViewerLag(live: boolean, newest: number | null) {
+  const viewerTime = useRef<number | null>(null);
+  const newestRef = useRef(newest);
+  newestRef.current = newest;
+  const [lag, setLag] = useState<number | null>(null);
+  useEffect(() => {
+    viewerTime.current = null;
+    if (!live) {
+      setLag(null);
+      return;
+    }
+    const work = () => {
+      const n = newestRef.current;
+      const v = viewerTime.current;
+      setLag(n == null ? null : Math.max(0, v == null ? n : n - v));
+    };
+    work();
+    const every = setInterval(work, LAG_EVERY_MS);
+    return () => clearInterval(every);
+  }, [live]);
+  const onViewerTime = useCallback((seconds: number) => {
+    viewerTime.current = seconds;
+  }, []);
+  return { lag, onViewerTime };
+}
 
 export function LiveSessionPage() {
   const id = Number(useParams().id);
@@ -32,6 +67,9 @@ export function LiveSessionPage() {
   const ws = useRef<WebSocket | null>(null);
   const estopButton = useRef<HTMLButtonElement>(null);
   const spec = useDevice(session?.device);
+  const viewerControl = useRef<ViewerControl | null>(null);
+  const isLive = viewer?.mode === "live";
+  const { lag, onViewerTime } = useViewerLag(isLive, msg?.t_s ?? null);
   const error = commandError ?? sessionQuery.error?.message ?? null;
   const ready = sessionQuery.isFetched && viewerQuery.isFetched;
   const { refetch: refetchSession } = sessionQuery;
@@ -197,11 +235,31 @@ export function LiveSessionPage() {
         <section className="viewer" aria-label="Rerun viewer">
           {viewer?.viewer_url && viewer.source_url ? (
             <>
+              {isLive ? (
+                <p className="viewer-lag" data-viewer-lag-s={lag == null ? undefined : lag.toFixed(2)} aria-live="off">
+                  {lag != null && lag > LAG_SHOWN_S ? (
+                    <>
+                      <span className="behind">The view is {Math.round(lag)} s behind the session.</span>{" "}
+                      <button
+                        type="button"
+                        className="secondary small"
+                        onClick={() => viewerControl.current?.seek(msg?.t_s ?? 0)}
+                      >
+                        Jump to live
+                      </button>
+                    </>
+                  ) : lag != null ? (
+                    <span className="muted">Live</span>
+                  ) : null}
+                </p>
+              ) : null}
               <RerunViewer
                 key={`${viewer.mode}:${viewer.source_url}`}
                 assetsUrl={viewer.viewer_url}
                 sourceUrl={viewer.source_url}
-                live={viewer.mode === "live"}
+                live={isLive}
+                onViewerTime={onViewerTime}
+                control={viewerControl}
               />
               <p className="hint">
                 {viewer.mode === "live"
