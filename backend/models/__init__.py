@@ -110,9 +110,9 @@ class User(Base):
 
 @dataclass(frozen=True, slots=True)
 class Actor:
-    """Who is asking: the caller's user as their token's look-up read it, with the request it
-    came in (a row's values, not an ORM object: no unit of work to build for each request, and
-    nothing a route could change by mistake). What the routes and the services read of the
+    """Who is asking: the caller's user as their request's token look-up read it (a row's
+    values, not an ORM object: no unit of work to build for each request, and nothing a route
+    could change by mistake). What the routes and the services read of the
     caller; one that changes the caller's own record (a password) loads the :class:`User`."""
 
     id: int

@@ -170,9 +170,8 @@ class LiveViews:
 #: how much of a live session a viewer opening it late is sent before the live edge (s): enough
 #: to draw at once, little enough to decode at once (the rest of the session is in its recording)
 LIVE_LEAD_S = 2.0
-#: an .rrd's header: "RRF2", 4 bytes of version, 4 of options; then messages, each a 16-byte
+#: an .rrd (after its 12-byte header: "RRF2", version, options) is messages, each a 16-byte
 #: header (kind and length, little-endian u64) and its payload; kind 0 ends the stream
-RRD_HEADER_BYTES = 12
 _MESSAGE_HEADER_BYTES = 16
 _MAX_MESSAGE_BYTES = 256 * 1024 * 1024
 

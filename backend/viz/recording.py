@@ -111,18 +111,19 @@ def _panels() -> tuple[rrb.BlueprintPanel, rrb.SelectionPanel, rrb.TimePanel]:
     )
 
 
+def _last(seconds: float) -> rrb.VisibleTimeRange:
+    """The last ``seconds`` of the session's time line up to the time the viewer shows."""
+    return rrb.VisibleTimeRange(
+        "time",
+        start=rrb.TimeRangeBoundary.cursor_relative(seconds=-seconds),
+        end=rrb.TimeRangeBoundary.cursor_relative(),
+    )
+
+
 def _window(live: bool) -> list[rrb.VisibleTimeRange] | None:
     """The time a view shows: the live window (:data:`LIVE_WINDOW_S` up to the time shown) while
     the session runs, everything (the default) in its recording."""
-    if not live:
-        return None
-    return [
-        rrb.VisibleTimeRange(
-            "time",
-            start=rrb.TimeRangeBoundary.cursor_relative(seconds=-LIVE_WINDOW_S),
-            end=rrb.TimeRangeBoundary.cursor_relative(),
-        )
-    ]
+    return [_last(LIVE_WINDOW_S)] if live else None
 
 
 def _phase_view(name: str, live: bool = False) -> rrb.StateTimelineView:
@@ -451,11 +452,7 @@ def circle_blueprint(
     the time series show the live window (:data:`LIVE_WINDOW_S`)."""
     g = geom or CircleGeometry((0.0, 0.5, 0.0), 0.13)
     d_top = max(50.0, 4.0 * r_s_m * 1e3) if r_s_m else None
-    trail = rrb.VisibleTimeRange(
-        "time",
-        start=rrb.TimeRangeBoundary.cursor_relative(seconds=-2.0),
-        end=rrb.TimeRangeBoundary.cursor_relative(),
-    )
+    trail = _last(2.0)
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(

@@ -189,16 +189,15 @@ async def _follow(
             if edge is not None:
                 preamble, opened_at = edge
                 data = await anyio.to_thread.run_sync(f.read, preamble)
-                if len(data) == preamble:
+                if data:
                     yield data
+                if len(data) == preamble:  # (a file shorter than its preamble is not cut)
 
                     def skip() -> None:
                         size = os.fstat(f.fileno()).st_size
                         f.seek(live_edge(f, preamble, time.monotonic() - opened_at, size))
 
                     await anyio.to_thread.run_sync(skip)
-                else:  # shorter than its own preamble: not ours to cut, sent as it is
-                    yield data
             while True:
                 if time.monotonic() - checked >= REAUTHORISE_S:
                     if not await anyio.to_thread.run_sync(allowed):
