@@ -63,6 +63,7 @@ bench: native  ## controller and simulator benchmarks (figures in bench/README.m
 	$(UV) run --frozen python -m bench.request_cost
 	$(UV) run --frozen --group bench python -m bench.api_latency --seconds 30
 	$(UV) run --frozen python -m bench.estop_latency --estops 100
+	$(UV) run --frozen python -m bench.live_view --seconds 130
 	$(UV) run --frozen --extra ray python -m bench.population --rounds 2 --n 100
 
 clean:  ## remove caches and the compiled loop (keeps .venv and data/)

@@ -221,13 +221,14 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     return app
 
 
-#: the dashboard page's security headers: its own scripts only (and the Rerun viewer's
-#: WebAssembly, served from here too), connections to this origin only, no frames either way
+#: the dashboard page's security headers: its own scripts only, connections to this origin
+#: only, no frame but the Rerun viewer's (this service's, ``backend.api.viewer.FRAME_CSP``), and
+#: no page of another origin may frame it
 PAGE_HEADERS = {
     "Content-Security-Policy": (
-        "default-src 'self'; script-src 'self' 'wasm-unsafe-eval'; "
+        "default-src 'self'; script-src 'self'; "
         "style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; font-src 'self' data:; "
-        "connect-src 'self'; worker-src 'self' blob:; frame-src 'none'; object-src 'none'; "
+        "connect-src 'self'; worker-src 'self' blob:; frame-src 'self'; object-src 'none'; "
         "base-uri 'none'; form-action 'self'; frame-ancestors 'none'"
     ),
     "X-Content-Type-Options": "nosniff",

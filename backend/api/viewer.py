@@ -19,7 +19,27 @@ FILES = {
     "widget.css": "text/css",
     "re_viewer_bg.wasm": "application/wasm",
 }
+#: the frame the dashboard runs the viewer in (this package's own files, ``viewer_frame/``)
+FRAME_FILES = {
+    "frame.html": "text/html; charset=utf-8",
+    "frame.js": "text/javascript",
+}
+FRAME_DIR = Path(__file__).parent / "viewer_frame"
 VIEWER_PATH = f"/viewer/rerun-{rr.__version__}"
+
+#: The frame's policy. The dashboard embeds it in an iframe sandboxed to scripts alone (an
+#: opaque origin: no cookies, no storage, nothing of the dashboard), which Chromium runs in a
+#: renderer process of its own, so the viewer's start never holds the page. The header sandboxes
+#: it the same way if it is opened by itself; only this service's pages may embed it. It loads
+#: the viewer's files from here and connects nowhere: the recording comes from the page.
+FRAME_CSP = (
+    "default-src 'none'; script-src 'self' 'wasm-unsafe-eval'; style-src 'self' 'unsafe-inline'; "
+    "img-src data: blob:; font-src data:; connect-src 'self'; worker-src blob:; "
+    "base-uri 'none'; form-action 'none'; frame-ancestors 'self'; sandbox allow-scripts"
+)
+#: the frame is an opaque origin: its module scripts and the viewer's WebAssembly are fetched
+#: with CORS (Origin: null). These files are the same for everyone and hold no patient data.
+_SHARED = {"Access-Control-Allow-Origin": "*", "X-Content-Type-Options": "nosniff"}
 
 
 def static_dir() -> Path | None:
@@ -62,14 +82,17 @@ def install(app: FastAPI) -> None:
     def viewer_file(name: str) -> Response:
         if problem is not None or folder is None:
             return JSONResponse(status_code=503, content={"detail": problem})
+        frame = FRAME_FILES.get(name)
+        if frame is not None:  # this service's own, changed with it: revalidated (its ETag)
+            headers = {"Cache-Control": "no-cache", **_SHARED}
+            if name == "frame.html":
+                headers |= {"Content-Security-Policy": FRAME_CSP, "Referrer-Policy": "no-referrer"}
+            return FileResponse(FRAME_DIR / name, media_type=frame, headers=headers)
         media = FILES.get(name)
         if media is None:
             return JSONResponse(status_code=404, content={"detail": "no such viewer file"})
         return FileResponse(
             folder / name,
             media_type=media,
-            headers={
-                "Cache-Control": "public, max-age=31536000, immutable",
-                "X-Content-Type-Options": "nosniff",
-            },
+            headers={"Cache-Control": "public, max-age=31536000, immutable", **_SHARED},
         )

@@ -25,6 +25,7 @@ from typing import Any
 
 import rerun as rr
 
+from backend.devices.kinds import SessionStatus
 from backend.devices.registry import device_of_task
 from backend.sim.messages import Event, SettingApplied
 from backend.sim.results import TrialRecord
@@ -93,13 +94,27 @@ class SessionRecording:
             t_end = self._t_last[rec.index]
             self._guard("a result", self.view.result, rec.index, rec.t_start, t_end, rec.result)
 
+    def ended(self, status: str, reason: str | None) -> None:
+        """The session has ended (``status``, a SessionStatus value): the end marked at its
+        last sample, where a live view shows it at once."""
+        if self.view is None:
+            return
+        t_s = max(self._t_last.values(), default=0.0)
+        words = SessionStatus(status).words
+        self._guard("the session's end", viz.log_session_end, self.view.plot, t_s, words, reason)
+
     def close(self) -> None:
         if self.view is not None and self.error is None:
             # the file as an ended session's recording: its blueprint shows the whole session
             self._guard("the recorded view", self.view.finish)
-        rec, self.stream = self.stream, None
+        rec = self.stream
         if rec is not None:
-            viz.close_stream(rec)
+            # still "being written" until all of it is on the disk: a live stream that sees
+            # it closed reads the rest of the file once more, and gets the end and the view
+            try:
+                viz.close_stream(rec)
+            finally:
+                self.stream = None
 
 
 class LiveViews:

@@ -317,6 +317,8 @@ class SessionWriter:
                 db.commit()
                 self._record(batch)
                 if end is not None:
+                    if self.recording is not None:  # its end on the view's timeline
+                        self.recording.ended(end.status, end.reason)
                     self.close_recording()  # the device and its port are free once it ends
                     store_status(db, self.session_id, end.status, end.reason, end=True)
                     db.commit()

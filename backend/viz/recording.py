@@ -14,6 +14,7 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import rerun as rr
@@ -351,6 +352,33 @@ def log_event(rec: rr.RecordingStream, ev: Mapping[str, object]) -> None:
     rec.log("events", rr.TextLog(line))
 
 
+#: the session's end on its main plot: a red cross at zero (no assistance) at its last sample
+END_MARK_RGB = (200, 30, 30)
+
+
+def log_session_end(
+    rec: rr.RecordingStream, plot: str, t_s: float, words: str, reason: str | None
+) -> None:
+    """How the session ended, at its last sample (``t_s``, s): a marker named so ("Session
+    emergency-stopped") on the view's main plot (``plot``, its entity path), the phase
+    timeline's last state, and a line of the events with why (a warning unless it completed).
+    The view a therapist was watching keeps its last picture, with the stop on it."""
+    mark = f"Session {words}"
+    path = f"{plot}/session_end"
+    rec.log(
+        path,
+        rr.SeriesPoints(
+            colors=[END_MARK_RGB], names=[mark], markers=["cross"], marker_sizes=[10.0]
+        ),
+        static=True,
+    )
+    rec.set_time("time", duration=t_s)
+    rec.log(path, rr.Scalars([0.0]))
+    rec.log("phase", rr.StateChange(state=[mark]))
+    level = rr.TextLogLevel.INFO if words == "completed" else rr.TextLogLevel.WARN
+    rec.log("events", rr.TextLog(f"{mark}: {reason}" if reason else mark, level=level))
+
+
 def log_fa(rec: rr.RecordingStream, times_s: Sequence[float], fa: Sequence[float]) -> None:
     """FA per trial (0-4), a point at each trial's end."""
     if len(times_s):
@@ -638,6 +666,8 @@ class ExoView:
 
     geom: ArmGeometry
     tau0: float | None = None
+    #: the plot a therapist watches (the session's end is marked on it)
+    plot: ClassVar[str] = "assistance"
 
     def start(self, rec: rr.RecordingStream, *, live: bool = False) -> None:
         start_exo_recording(rec, self.geom, tau0=self.tau0, live=live)
@@ -674,6 +704,8 @@ class CircleView:
     geom: CircleGeometry
     force_limit_n: float | None = None
     r_s_m: float | None = None
+    #: the plot a therapist watches (the session's end is marked on it)
+    plot: ClassVar[str] = "forces"
 
     def start(self, rec: rr.RecordingStream, *, live: bool = False) -> None:
         start_circle_recording(rec, self.geom, self.force_limit_n, self.r_s_m, live=live)

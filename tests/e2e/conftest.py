@@ -10,7 +10,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from playwright.sync_api import Browser, Page, expect, sync_playwright
+from playwright.sync_api import Browser, FrameLocator, Page, expect, sync_playwright
 
 from tests.databases import fresh_database
 from tests.serving import Server
@@ -104,6 +104,11 @@ def page(browser: Browser, server: Server) -> Iterator[Page]:
     finally:
         ctx.close()
     assert not errors, f"JavaScript errors on the page: {errors}"
+
+
+def viewer_frame(page: Page) -> FrameLocator:
+    """The Rerun viewer's own document: the frame it runs in (sandboxed, a process of its own)."""
+    return page.frame_locator(".rerun-viewer iframe")
 
 
 def shot(page: Page, name: str) -> None:

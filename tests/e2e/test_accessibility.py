@@ -12,7 +12,7 @@ from typing import Any
 
 from playwright.sync_api import Page, expect
 
-from tests.e2e.conftest import DEMO_EMAIL, DEMO_PASSWORD, ROOT, api, login, shot
+from tests.e2e.conftest import DEMO_EMAIL, DEMO_PASSWORD, ROOT, api, login, shot, viewer_frame
 from tests.e2e.test_dashboard import start_session
 from tests.serving import Server
 
@@ -91,15 +91,19 @@ def test_axe_finds_no_serious_or_critical_violation_on_any_page(page: Page, serv
     _check(page, "new patient with errors", seen)
     # the recorded live view (the viewer streams: the network never idles)
     page.goto(f"/sessions/{sid}/live")
-    expect(page.get_by_test_id("rerun-viewer").locator("canvas").first).to_be_visible(
-        timeout=90_000
-    )
+    viewer = viewer_frame(page)
+    expect(viewer.locator("canvas").first).to_be_visible(timeout=90_000)
     expect(page.get_by_test_id("session-status")).to_have_text(re.compile(r"\w"))
-    # the viewer's own hidden keyboard field is there (it is what axe would flag unnamed)
-    expect(page.locator(".rerun-viewer input").first).to_be_attached(timeout=60_000)
+    # the viewer's own hidden keyboard field is there, named, out of the Tab order
+    field = viewer.locator("input").first
+    expect(field).to_be_attached(timeout=60_000)
+    expect(field).to_have_attribute("aria-label", "Viewer keyboard input")
+    expect(field).to_have_attribute("tabindex", "-1")
+    expect(page.locator(".rerun-viewer iframe")).to_have_attribute("title", "Rerun viewer")
     _check(page, "live (recording)", seen)
     # no keyboard trap: from inside the viewer (where a click puts the focus), Tab leaves it
-    page.locator(".rerun-viewer input").first.focus()
+    field.focus()
+    assert page.evaluate("!!document.activeElement?.closest('.rerun-viewer')")  # its frame
     page.keyboard.press("Tab")
     assert page.evaluate("!document.activeElement?.closest('.rerun-viewer')")
     # leave through a light page: with no GPU the viewer's drawing holds this page's main thread

@@ -27,7 +27,7 @@ def test_the_api_reference_loads_offline_from_this_origin_under_its_csp(
     assert r is not None and r.status == 200
     csp = r.headers["content-security-policy"]
     script_src = next(d for d in csp.split(";") if d.strip().startswith("script-src"))
-    assert script_src.split()[1:] == ["'self'", "'wasm-unsafe-eval'"], csp
+    assert script_src.split()[1:] == ["'self'"], csp  # no WebAssembly: the viewer runs in its frame
     expect(page.locator(".swagger-ui .info .title")).to_contain_text("ReachAssist")
     # an operation opens, with its responses; "Authorize" takes a token in the page's memory
     page.get_by_text("/api/v1/health", exact=True).first.click()

@@ -11,7 +11,7 @@ import pytest
 from playwright.sync_api import Page, expect
 
 from tests.api.helpers import ENDED
-from tests.e2e.conftest import DEMO_EMAIL, DEMO_PASSWORD, api, login, shot
+from tests.e2e.conftest import DEMO_EMAIL, DEMO_PASSWORD, api, login, shot, viewer_frame
 from tests.serving import Server
 
 
@@ -539,6 +539,13 @@ def _open_from_the_patients_list(page: Page, sid: int) -> dict[str, float]:
     while not page.evaluate("() => window.__viewerWarm === true"):
         assert time.monotonic() < end, "the viewer was not made ready in the background"
         time.sleep(0.1)
+    # the spare leaves no trace on the page: wholly transparent, inert, hidden from assistive
+    # technology, behind everything (issue 30, point 6; before: a faint 640x400 rectangle)
+    shelf = page.locator(".rerun-shelf")
+    expect(shelf).to_have_count(1)
+    assert shelf.evaluate("e => getComputedStyle(e).opacity") == "0"
+    assert shelf.evaluate("e => e.inert && e.getAttribute('aria-hidden') === 'true'")
+    shot(page, "patients-with-a-spare-viewer")
     t_open = page.evaluate("() => { window.__viewerTiming = null; return performance.now(); }")
     page.get_by_role("region", name=re.compile("emergency", re.I)).get_by_role(
         "link", name=f"Session {sid}"
@@ -570,15 +577,18 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     expect(page.get_by_test_id("state")).to_have_attribute("data-state", re.compile(r"^Q[0-6]$"))
     expect(page.get_by_test_id("state")).not_to_contain_text(re.compile(r"Q[0-6]"))  # words only
     expect(page.get_by_test_id("trial")).to_contain_text("of 10")
-    # the Rerun web viewer renders (WebGL through SwiftShader) in the page itself: same origin
-    viewer = page.get_by_test_id("rerun-viewer")
+    # the Rerun web viewer renders (WebGL through SwiftShader) in its own frame: this service's
+    # page, sandboxed to scripts alone (a process of its own: it never holds this page)
+    viewer = viewer_frame(page)
     expect(viewer.locator("canvas").first).to_be_visible(timeout=90_000)
     timing = _viewer_timing(page)
     print(f"live viewer (first open, cold cache): {timing}")
     time.sleep(3.0)  # let it draw a few frames of the live stream
     shot(page, "live-running")
     no_horizontal_overflow(page)
-    assert page.locator("iframe").count() == 0
+    frames = page.locator("iframe")
+    assert frames.count() == 1 and frames.get_attribute("sandbox") == "allow-scripts"
+    assert (frames.get_attribute("src") or "").endswith("/frame.html")
     foreign = sorted({u for u in requests if not u.startswith(server.base)})
     assert foreign == [], f"requests to other hosts: {foreign}"
     # the viewer decoded every piece of the stream it was given
@@ -610,8 +620,14 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     expect(canvas).to_be_visible(timeout=90_000)
     time.sleep(2.0)
     canvas.click(position={"x": 200, "y": 150})  # the keyboard focus is inside the viewer now
+    assert page.evaluate("document.activeElement?.tagName") == "IFRAME"
+    page.evaluate("document.querySelector('.rerun-viewer iframe').dataset.kept = 'yes'")
     page.keyboard.press("Escape")  # the emergency-stop shortcut, heard from inside the viewer
     expect(page.get_by_test_id("session-status")).to_have_text("Emergency-stopped", timeout=15_000)
+    # the last picture stays: the same viewer, its recording ended, no new viewer started
+    time.sleep(2.0)
+    expect(page.locator(".rerun-viewer iframe")).to_have_attribute("data-kept", "yes")
+    expect(page.locator(".viewer-loading")).to_have_count(0)
     expect(page.get_by_test_id("state")).to_have_count(0)  # an ended session is in no state
     expect(page.get_by_test_id("reason")).to_contain_text("emergency stop by Demo")  # a name
     expect(page.get_by_test_id("trial")).to_contain_text("cut short")  # the trial it ended in

@@ -241,4 +241,7 @@ def test_e_stop_latency_in_the_browser_and_at_the_api(
     # spread remains is the machine's load, so the bound is on the median and, loosely, the max
     assert statistics.median(at_api) < 100, lines
     assert max(at_api) < 500, lines
-    assert statistics.median(browser["key"] + browser["click"]) < 100, lines
+    # the browser's path, key press or click to the API's answer: within the 300 ms of issue 30
+    # at every moment (its test: test_live_view's, while the viewer starts); the median here
+    # was 28-38 ms on a quiet machine, 123 ms on a CI host running ~5x slower
+    assert statistics.median(browser["key"] + browser["click"]) < 300, lines

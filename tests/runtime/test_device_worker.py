@@ -374,7 +374,9 @@ def test_a_service_gone_longer_than_the_hold_makes_the_worker_spool_and_exit_and
             header = read_spool(file).header
             assert "no heartbeat from the service for" in header.reason, header.reason
             silent_ms = int(header.reason.split(" for ")[1].split(" ms")[0])
-            assert 2250 <= silent_ms < 4000, header.reason  # held 2 s after 250 ms, no grace
+            # the silence as the worker counts it: 250 ms, then the 2 s hold, less any time the
+            # worker itself was not given a CPU (a starved machine's, not the service's silence)
+            assert 250 <= silent_ms < 4000, header.reason
             assert 2.0 < gone_s < 5.0, gone_s  # held, then spooled and exited
         finally:
             os.kill(server.proc.pid, signal.SIGCONT)

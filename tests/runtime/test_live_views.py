@@ -77,6 +77,35 @@ def _sample_times(printed: str, entity: str) -> list[float]:
     return times
 
 
+def test_an_e_stopped_sessions_recording_marks_the_stop_at_its_last_sample(tmp_path: Path) -> None:
+    """Issue 30, point 5: the view a therapist watched keeps its picture, with the stop on it:
+    a marker named "Session emergency-stopped" on the assistance plot at the last sample, the
+    phase timeline's last state, the reason in the events; then the recorded view."""
+    views = LiveViews(LiveSettings(tmp_path))
+    rec = views.open(1, "table_to_mouth", "P03")
+    for k in range(3):
+        rec.block(1, _exo_block(t0=k * 0.1))
+    rec.ended("e_stopped", "emergency stop by A. Therapist")
+    views.close(rec)
+    printed = _rrd_print(rec.path.read_bytes(), tmp_path)
+    assert _sample_times(printed, "/assistance/session_end") == [pytest.approx(0.299)]
+    assert "Session emergency-stopped" in printed
+    assert "emergency stop by A. Therapist" in printed
+    ended = printed.rsplit("entity_path: /phase ", 1)[1]
+    assert "Session emergency-stopped" in ended.split("Chunk(")[0]  # the last state
+
+
+def test_a_completed_sessions_end_is_marked_too_and_a_view_without_a_recording_is_left_alone(
+    tmp_path: Path,
+) -> None:
+    views = LiveViews(LiveSettings(tmp_path))
+    rec = views.open(2, "circle_tracking", "S01")
+    rec.ended("completed", None)
+    views.close(rec)
+    printed = _rrd_print(rec.path.read_bytes(), tmp_path)
+    assert "/forces/session_end" in printed and "Session completed" in printed
+
+
 def test_a_viewer_opening_a_live_recording_late_gets_its_preamble_then_its_live_edge(
     tmp_path: Path,
 ) -> None:
@@ -196,6 +225,21 @@ def test_no_socket_listens_but_the_api_while_sessions_run_and_replay(
         r = httpx.get(f"{server.base}{info['viewer_url']}/{name}", timeout=30)
         assert r.status_code == 200 and r.headers["content-type"].startswith(media)
         assert "immutable" in r.headers["cache-control"]
+        # the viewer's frame is an opaque origin: it fetches these with CORS
+        assert r.headers["access-control-allow-origin"] == "*"
+    # the frame the viewer runs in: this service's, sandboxed to scripts, embedded by its pages
+    r = httpx.get(f"{server.base}{info['viewer_url']}/frame.html", timeout=30)
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+    csp = r.headers["content-security-policy"]
+    assert "sandbox allow-scripts" in csp and "frame-ancestors 'self'" in csp
+    assert "connect-src 'self'" in csp and "default-src 'none'" in csp
+    assert r.headers["cache-control"] == "no-cache"  # changes with the service, not with Rerun
+    r = httpx.get(f"{server.base}{info['viewer_url']}/frame.js", timeout=30)
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/javascript")
+    assert r.headers["access-control-allow-origin"] == "*" and "postMessage" in r.text
+    page = httpx.get(f"{server.base}/", timeout=30).headers["content-security-policy"]
+    assert "frame-src 'self'" in page and "wasm-unsafe-eval" not in page
+    assert "access-control-allow-origin" not in httpx.get(f"{server.base}/", timeout=30).headers
     assert httpx.get(f"{server.base}{info['viewer_url']}/__init__.py").status_code == 404
     http.post(f"/sessions/{live}/stop")
     http.close()

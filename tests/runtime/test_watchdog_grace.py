@@ -98,8 +98,10 @@ def held_then_left(service_pid: int) -> tuple[float, float, str]:
     while worker.flag.kind != "protective":  # zero assistance, the arm held
         assert time.monotonic() - t0 < 10, "the watchdog never acted"
         time.sleep(0.002)
-    held = time.monotonic() - t0
     assert worker.orphaned is None and worker.unheard_since is not None  # held, not given up
+    # when the worker held the arm, by its own clock: this loop sees it a little later (a
+    # descheduled test thread would make the hold look longer and the wait after it shorter)
+    held = worker.unheard_since - t0
     listener.join(10)
     assert not listener.is_alive(), "the worker never gave the silent service up"
     left = time.monotonic() - t0

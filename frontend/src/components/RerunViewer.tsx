@@ -3,170 +3,160 @@ import { tokenStore } from "../api/client";
 import { RrdFramer } from "../lib/rrd";
 
 /**
- * The Rerun web viewer, from this service (same origin, under the page's CSP), fed with the
- * session's recording over an authorized HTTP stream (the bearer token in a header, never in a
- * URL). The viewer is the SDK's own build (rerun-notebook, the same version), started through its
- * widget entry point with a minimal stand-in for the notebook's widget model: it asks for nothing
- * but its size and options, and takes the recording's bytes as they arrive.
+ * The Rerun web viewer, from this service, fed with the session's recording over an authorized
+ * HTTP stream (the bearer token in a header, never in a URL). The viewer is the SDK's own build
+ * (rerun-notebook, the same version), started through its widget entry point in a frame of its
+ * own (``/viewer/rerun-<version>/frame.html``, backend/api/viewer_frame): an iframe sandboxed to
+ * scripts alone, an opaque origin that Chromium runs in a renderer process of its own. Its
+ * WebAssembly compiles, starts and draws there (seconds of the CPU on a PC without a GPU) and
+ * never holds this page: the e-stop button and the Esc key answer at every moment. The page
+ * reads the recording and hands the frame each piece; the frame sends back what the viewer says
+ * and every key pressed in it (the e-stop keys work while the viewer has the focus).
  *
- * Starting a viewer takes seconds here (its WebAssembly, its WebGL context). So one is started in
- * the background once the therapist has signed in and kept ready, hidden and empty (a spare):
- * the live page moves it into place and its first frame follows as soon as the recording's first
- * bytes arrive. When that page closes, its viewer is stopped (nothing of the session stays in
- * the page) and a new spare is started.
+ * Starting a viewer takes seconds here. So one is started in the background once the therapist
+ * has signed in and kept ready, invisible and empty (a spare): the live page moves its frame
+ * into place (``moveBefore``, which keeps a frame's document; a browser without it starts a
+ * viewer on the page instead), and its first frame follows as soon as the recording's first
+ * bytes arrive. When that page closes its frame is removed (nothing of the session stays in the
+ * page) and a new spare is started.
  */
-type Handler = (...args: unknown[]) => void;
-interface WidgetModule {
-  default: { render: (p: { model: unknown; el: HTMLElement }) => (() => void) | undefined };
-}
-type Size = number | "auto";
+type Size = { width: number; height: number };
 
-/** One started viewer: the widget's element, what its model answers, the handlers it registered. */
+/** What the frame sends (backend/api/viewer_frame/frame.js). */
+type FrameMessage =
+  | { type: "viewer"; message: unknown }
+  | { type: "drawn" }
+  | { type: "failed"; why: string }
+  | { type: "key"; key: string; code: string; ctrlKey: boolean; shiftKey: boolean; altKey: boolean; metaKey: boolean };
+
+/** One started viewer: its frame and what it has said. */
 interface Instance {
-  el: HTMLDivElement;
-  props: Record<string, unknown>;
-  handlers: Record<string, Handler[]>;
+  frame: HTMLIFrameElement;
   ready: boolean;
-  /** what the viewer says (its "ready", its events), for whoever holds it now */
+  /** what the viewer says ("ready", its events; null once it failed), for whoever holds it */
   onSend: (message: unknown) => void;
-  stop?: () => void;
+  /** its recording's first frame is on the screen */
+  onDrawn: () => void;
   failed?: string;
-  /** taken off the page: stopped now, or as soon as it can be (see {@link disposeInstance}) */
-  disposed?: boolean;
+  post: (message: object, transfer?: Transferable[]) => void;
+  dispose: () => void;
 }
 
-function startInstance(assetsUrl: string, parent: HTMLElement, height: Size): Instance {
-  const el = document.createElement("div");
-  parent.append(el);
+function startInstance(assetsUrl: string, parent: HTMLElement): Instance {
+  const frame = document.createElement("iframe");
+  frame.src = `${assetsUrl}/frame.html`;
+  frame.setAttribute("sandbox", "allow-scripts"); // no allow-same-origin: an opaque origin
+  frame.title = "Rerun viewer";
+  frame.tabIndex = -1; // the status beside it says in text what it draws
+  frame.className = "rerun-frame";
   const inst: Instance = {
-    el,
-    props: { _width: "auto", _height: height, _url: null, _panel_states: null, _fallback_token: null, _theme: "light" },
-    handlers: {},
+    frame,
     ready: false,
     onSend: () => undefined,
+    onDrawn: () => undefined,
+    // the frame's origin is opaque ("null"): a message to it cannot name it. It is this
+    // service's own page, in an iframe this page made, sandboxed so that it cannot be navigated
+    // to another site or open one (docs/security.md)
+    post: (message, transfer = []) => frame.contentWindow?.postMessage(message, "*", transfer),
+    dispose: () => undefined,
   };
-  const model = {
-    get: (key: string) => inst.props[key],
-    on: (event: string, handler: Handler) => {
-      const handlers = inst.handlers[event] ?? [];
-      handlers.push(handler);
-      inst.handlers[event] = handlers;
-    },
-    send: (message: unknown) => {
-      if (message === "ready") inst.ready = true;
-      inst.onSend(message);
-    },
-  };
-  import(/* @vite-ignore */ `${assetsUrl}/widget.js`)
-    .then((mod: WidgetModule) => {
-      if (inst.disposed) return; // its page closed while the viewer's code was loading
-      inst.stop = mod.default.render({ model, el }) ?? undefined;
-    })
-    .catch((e: unknown) => {
-      inst.failed = `the viewer could not load: ${String(e)}`;
-      inst.onSend(null);
-    });
-  return inst;
-}
-
-/** Stop a viewer and take it off the page. One that is still starting is stopped once it is
- * ready: the widget opens its data channel when the viewer says "ready", and throws (an uncaught
- * error of the page) if the viewer was stopped before that. */
-function disposeInstance(inst: Instance) {
-  inst.disposed = true;
-  inst.el.remove();
-  const stopNow = () => {
-    try {
-      inst.stop?.();
-    } catch (e) {
-      // the viewer refuses to be freed while one of its own operations is under way (wasm:
-      // "attempted to take ownership of Rust value while it was borrowed"): it is off the page
-      // all the same, and the page goes on (thrown, it would unmount the page)
-      console.warn("the viewer did not stop cleanly:", e);
+  const onMessage = (e: MessageEvent) => {
+    if (e.source !== frame.contentWindow || typeof e.data !== "object" || e.data === null) return;
+    const m = e.data as FrameMessage;
+    switch (m.type) {
+      case "viewer":
+        if (m.message === "ready") inst.ready = true;
+        inst.onSend(m.message);
+        break;
+      case "drawn":
+        inst.onDrawn();
+        break;
+      case "failed":
+        inst.failed = m.why;
+        inst.onSend(null);
+        break;
+      case "key":
+        // as if pressed on this page: the e-stop's listeners hear it
+        window.dispatchEvent(
+          new KeyboardEvent("keydown", {
+            key: m.key,
+            code: m.code,
+            ctrlKey: m.ctrlKey,
+            shiftKey: m.shiftKey,
+            altKey: m.altKey,
+            metaKey: m.metaKey,
+            cancelable: true,
+          }),
+        );
+        break;
     }
   };
-  if (inst.ready || inst.failed || !inst.stop) {
+  window.addEventListener("message", onMessage);
+  frame.addEventListener("load", () => inst.post({ type: "init" }));
+  inst.dispose = () => {
+    window.removeEventListener("message", onMessage);
     inst.onSend = () => undefined;
-    stopNow();
-    return;
-  }
-  inst.onSend = (message: unknown) => {
-    if (message !== "ready") return;
-    inst.onSend = () => undefined;
-    setTimeout(stopNow, 0); // after the viewer's own "ready" handler has returned
+    inst.onDrawn = () => undefined;
+    frame.remove(); // its document and its viewer are gone with it
   };
-}
-
-function resize(inst: Instance, width: Size, height: Size) {
-  inst.props._width = width;
-  inst.props._height = height;
-  for (const h of inst.handlers["change:_width"] ?? []) h(null, width);
-  for (const h of inst.handlers["change:_height"] ?? []) h(null, height);
+  parent.append(frame);
+  return inst;
 }
 
 function setWarm(ready: boolean) {
   (window as unknown as { __viewerWarm?: boolean }).__viewerWarm = ready;
 }
 
+/** a frame moved with ``moveBefore`` keeps its document; moved otherwise, it loads again */
+const canMoveFrames = typeof Element !== "undefined" && "moveBefore" in Element.prototype;
+
 /** the size of the last live page's viewer: a spare is started at that size, so that moving it
  * into the next page changes nothing of its drawing (a resize costs a second of SwiftShader) */
-let lastSize = { width: 640, height: 400 };
+let lastSize: Size = { width: 640, height: 400 };
 /** viewers shown on the page now: while one is, no spare is started (it would compete with it) */
 let shown = 0;
 let spare: { assetsUrl: string; inst: Instance; shelf: HTMLDivElement; ready: Promise<void> } | null = null;
 
 /**
- * Start a viewer in the background and keep it ready, hidden, for the next live page (one at a
- * time), unless a viewer is shown now. It cannot take the keyboard focus meanwhile: its shelf
- * is inert (nothing inside an inert subtree can be focused, not even by the viewer's own call).
- *
- * The shelf is on the page, behind it and all but transparent, not off-screen: the browser draws
- * and composites a canvas only where it can be seen, so a spare kept off-screen drew its first
- * real frame when it was moved into the live page (measured: a 0.7 s hold of the page before the
- * recording could even be read; kept on the page, the recording opens 0.4 s after the click).
+ * Start a viewer in the background and keep it ready, invisible, for the next live page (one at
+ * a time), unless a viewer is shown now. Its shelf is inert (nothing in it can take the focus)
+ * and wholly transparent: no trace of it on any page. It is on the page all the same, not off
+ * it: a frame out of the window is not drawn, and would draw its first frame only once moved.
  */
 export function prewarmViewer(assetsUrl: string): Promise<void> {
+  if (!canMoveFrames) return Promise.resolve();
   if (spare?.assetsUrl === assetsUrl) return spare.ready;
   if (shown > 0) return Promise.resolve(); // started when that viewer's page closes
   const shelf = document.createElement("div");
   shelf.setAttribute("aria-hidden", "true");
   shelf.inert = true;
-  shelf.style.cssText = `position:fixed;left:0;top:0;z-index:-1;opacity:0.01;pointer-events:none;width:${lastSize.width}px;height:${lastSize.height}px;overflow:hidden;`;
+  shelf.className = "rerun-shelf";
+  shelf.style.width = `${lastSize.width}px`;
+  shelf.style.height = `${lastSize.height}px`;
   document.body.append(shelf);
-  const inst = startInstance(assetsUrl, shelf, lastSize.height);
+  const inst = startInstance(assetsUrl, shelf);
   const ready = new Promise<void>((resolve) => {
     inst.onSend = (message: unknown) => {
       if (message !== "ready" && !inst.failed) return;
-      // ready once its first frames are drawn too: the page is idle again (a viewer that has
-      // just said "ready" still draws for a while, and a page opened then would wait for it)
-      afterIdle(() => {
-        if (inst.failed) {
-          shelf.remove();
-          if (spare?.inst === inst) spare = null;
-        } else setWarm(true);
-        resolve();
-      });
+      if (inst.failed) {
+        inst.dispose();
+        shelf.remove();
+        if (spare?.inst === inst) spare = null;
+      } else setWarm(true);
+      resolve();
     };
   });
   spare = { assetsUrl, inst, shelf, ready };
   return ready;
 }
 
-/** ``fn`` once the page has been idle twice (at most ~4 s later where it never is). */
-function afterIdle(fn: () => void) {
-  const idle = (then: () => void) =>
-    "requestIdleCallback" in window
-      ? window.requestIdleCallback(() => then(), { timeout: 2000 })
-      : setTimeout(then, 200);
-  idle(() => idle(fn));
-}
-
-/** The spare viewer started for these assets, if any: the caller owns it from now on. */
-function takeSpare(assetsUrl: string): Instance | null {
+/** The spare viewer started for these assets, moved into ``host``, if any: the caller owns it. */
+function takeSpare(assetsUrl: string, host: HTMLElement): Instance | null {
   if (!spare || spare.assetsUrl !== assetsUrl || spare.inst.failed) return null;
   const { inst, shelf } = spare;
   spare = null;
   inst.onSend = () => undefined;
+  (host as unknown as { moveBefore: (node: Node, child: Node | null) => void }).moveBefore(inst.frame, null);
   shelf.remove();
   setWarm(false); // none ready now
   return inst;
@@ -206,40 +196,6 @@ export function viewerTimeOf(message: unknown): number | null {
 /** the viewer's time unit on a duration time line, per second (its events give nanoseconds) */
 export const VIEWER_TIME_PER_SECOND = 1e9;
 
-/** a focus that moves into the viewer this soon after a click in it or a Tab is the user's own */
-const FOCUS_GRACE_MS = 1000;
-
-/** a debug or trace line of the viewer's own log (tracing-web: "%cDEBUG%c target: ...") */
-export const VIEWER_DEBUG_LINE = /^(%c)?\s*(DEBUG|TRACE)\b/;
-
-// The viewer's shader compiler writes some 44,000 debug lines to the console each time a viewer
-// draws its first frames (measured: Rerun 0.41, naga's type checks). Each line costs the page's
-// main thread, a lot more where a debugger or a test harness listens: it held the live page for
-// 5 s after the recording opened, and delayed the first frame. Those lines are dropped; the
-// viewer's warnings and errors, and every other debug line, still reach the console.
-if (typeof console !== "undefined") {
-  const debug = console.debug.bind(console);
-  console.debug = (...args: unknown[]) => {
-    if (typeof args[0] === "string" && VIEWER_DEBUG_LINE.test(args[0])) return;
-    debug(...args);
-  };
-}
-
-// Tab and Shift+Tab leave the viewer as they leave any control: the viewer would keep them for
-// its own panels, a keyboard trap (WCAG 2.1.2). Heard at the window, ahead of the viewer's own
-// listeners (registered later, when a viewer starts), and kept from them; the browser still
-// moves the focus.
-if (typeof window !== "undefined") {
-  window.addEventListener(
-    "keydown",
-    (e) => {
-      const t = e.target;
-      if (e.key === "Tab" && t instanceof Element && t.closest(".rerun-viewer")) e.stopImmediatePropagation();
-    },
-    true,
-  );
-}
-
 export function RerunViewer({
   assetsUrl,
   sourceUrl,
@@ -263,54 +219,6 @@ export function RerunViewer({
   const [state, setState] = useState<"loading" | "ready" | "error">("loading");
   const [problem, setProblem] = useState<string | null>(null);
 
-  // the viewer's own keyboard input (a hidden text field it adds) gets a name and stays out of
-  // the Tab order: the status beside the viewer says in text what it draws
-  useEffect(() => {
-    const el = host.current;
-    if (!el) return;
-    const tidy = () => {
-      for (const input of el.querySelectorAll("input:not([data-viewer-input])")) {
-        input.setAttribute("data-viewer-input", "");
-        input.setAttribute("aria-label", "Viewer keyboard input");
-        input.setAttribute("tabindex", "-1");
-      }
-    };
-    tidy();
-    const watch = new MutationObserver(tidy);
-    watch.observe(el, { childList: true, subtree: true });
-    return () => watch.disconnect();
-  }, []);
-
-  // the viewer focuses its own keyboard field when it starts: on a page opened directly that
-  // takes the focus from wherever the therapist was (typing a setting, on the stop button). The
-  // focus goes back, unless the therapist clicked or tabbed into the viewer just then.
-  useEffect(() => {
-    const el = host.current;
-    if (!el) return;
-    let asked = Number.NEGATIVE_INFINITY;
-    const mark = () => {
-      asked = performance.now();
-    };
-    const onKey = (e: KeyboardEvent) => {
-      if (e.key === "Tab") mark();
-    };
-    const onFocus = (e: FocusEvent) => {
-      if (performance.now() - asked < FOCUS_GRACE_MS) return;
-      const before = e.relatedTarget;
-      if (before instanceof HTMLElement && !el.contains(before) && before.isConnected)
-        before.focus({ preventScroll: true });
-      else if (e.target instanceof HTMLElement) e.target.blur();
-    };
-    el.addEventListener("pointerdown", mark, true);
-    window.addEventListener("keydown", onKey, true);
-    el.addEventListener("focusin", onFocus);
-    return () => {
-      el.removeEventListener("pointerdown", mark, true);
-      window.removeEventListener("keydown", onKey, true);
-      el.removeEventListener("focusin", onFocus);
-    };
-  }, []);
-
   useEffect(() => {
     const el = host.current;
     if (!el) return;
@@ -330,29 +238,13 @@ export function RerunViewer({
       }
     };
 
-    if (!document.querySelector(`link[data-rerun-css="${assetsUrl}"]`)) {
-      const css = document.createElement("link");
-      css.rel = "stylesheet";
-      css.href = `${assetsUrl}/widget.css`;
-      css.dataset.rerunCss = assetsUrl;
-      document.head.append(css);
-    }
     // the spare, made ready in the background, moved here; else a viewer started here
-    const height = el.clientHeight || 520;
-    const adopted = takeSpare(assetsUrl);
+    const adopted = takeSpare(assetsUrl, el);
     (window as unknown as { __viewerAdopted?: boolean }).__viewerAdopted = adopted !== null;
-    const inst = adopted ?? startInstance(assetsUrl, el, height);
-    if (adopted) {
-      el.append(adopted.el);
-      resize(adopted, "auto", height);
-    }
+    const inst = adopted ?? startInstance(assetsUrl, el);
 
-    // the recording is asked for once the viewer is ready, and each piece given to it as it
-    // comes (a burst of pieces at once holds the page for as long as the viewer decodes them)
-    const deliver = (buffer: ArrayBuffer) => {
-      // the widget reads `buffers[0].buffer`: a buffer of exactly this piece
-      for (const h of inst.handlers["msg:custom"] ?? []) h({ type: "rrd" }, [{ buffer }]);
-    };
+    // the recording is asked for once the viewer is ready, and each piece handed to it as it
+    // comes (moved, not copied: the page keeps nothing of it)
     const stream = async () => {
       const token = tokenStore.get();
       timing.request_ms = performance.now();
@@ -374,7 +266,8 @@ export function RerunViewer({
           timing.first_data_ms = performance.now();
           report();
         }
-        deliver(piece.buffer as ArrayBuffer);
+        const buffer = piece.buffer as ArrayBuffer;
+        inst.post({ type: "rrd", buffer }, [buffer]);
       }
     };
 
@@ -390,10 +283,14 @@ export function RerunViewer({
       control.current = {
         seek: (seconds: number) => {
           const nanos = String(Math.max(0, Math.round(seconds * VIEWER_TIME_PER_SECOND)));
-          for (const h of inst.handlers["msg:custom"] ?? [])
-            h({ type: "time_ctrl", timeline: "time", duration_nanos: nanos, play: true }, []);
+          inst.post({ type: "time_ctrl", duration_nanos: nanos, play: true });
         },
       };
+    inst.onDrawn = () => {
+      if (timing.first_frame_ms !== undefined) return;
+      timing.first_frame_ms = performance.now();
+      report();
+    };
     inst.onSend = (message: unknown) => {
       const shownAt = viewerTimeOf(message);
       if (shownAt !== null) {
@@ -408,14 +305,6 @@ export function RerunViewer({
       ) {
         timing.recording_open_ms = performance.now();
         report();
-        // the frame that shows it: the viewer draws it in the page's next frame, and a callback
-        // for the frame after that runs once it is on the screen
-        requestAnimationFrame(() =>
-          requestAnimationFrame(() => {
-            timing.first_frame_ms = performance.now();
-            report();
-          }),
-        );
       } else if (inst.failed) fail(inst.failed);
     };
     if (inst.failed) fail(inst.failed);
@@ -426,7 +315,7 @@ export function RerunViewer({
       cancelled = true;
       if (control) control.current = null;
       abort.abort();
-      disposeInstance(inst);
+      inst.dispose();
       el.replaceChildren();
       shown -= 1;
       // the next live page shows its viewer at once too: a new spare, once this page is gone

@@ -254,7 +254,7 @@ export function LiveSessionPage() {
                 </p>
               ) : null}
               <RerunViewer
-                key={`${viewer.mode}:${viewer.source_url}`}
+                key={viewer.source_url}
                 assetsUrl={viewer.viewer_url}
                 sourceUrl={viewer.source_url}
                 live={isLive}
