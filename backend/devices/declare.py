@@ -445,6 +445,9 @@ class ReportProfile:
     #: the measure that is the share of a result's time the device assisted (how long the
     #: ``share_of_max`` was given: a summary says both, so a short help is not read as a lot)
     share_of_time: str | None = None
+    #: the measure that is the share of the maximum while the device assisted (said after the
+    #: whole result's ``share_of_max`` and its ``share_of_time``, never instead of them)
+    share_while_on: str | None = None
     level: str | None = None
     limit_param: str | None = None
     trial_plot: str | None = None  # "trial_over_time" | "lap_over_time"

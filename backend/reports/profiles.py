@@ -40,6 +40,7 @@ class DeviceReport:
     assistance: tuple[Column, ...]
     share_of_max: Column | None
     share_of_time: Column | None
+    share_while_on: Column | None
     level: Column | None
 
 
@@ -65,5 +66,6 @@ def report_of(device_kind: str) -> DeviceReport:
         assistance=tuple(c for c in (col(n) for n in p.assistance) if c is not None),
         share_of_max=col(p.share_of_max),
         share_of_time=col(p.share_of_time),
+        share_while_on=col(p.share_while_on),
         level=col(p.level),
     )

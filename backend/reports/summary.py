@@ -214,6 +214,14 @@ def _headline(
     return mean, slope
 
 
+def _average(rows: list[TrialRow], col: Column | None) -> float | None:
+    """The mean of a measure over ``rows`` (those that have it), or None."""
+    if col is None:
+        return None
+    got = [v for v in (t.number(col.name) for t in rows) if v is not None]
+    return float(np.mean(got)) if got else None
+
+
 def summarise(data: SessionData) -> Summary:
     r = report_of(data.session.device)
     noun = r.noun
@@ -233,19 +241,19 @@ def summarise(data: SessionData) -> Summary:
                 if changed
                 else f"its maximum ({data.session.torque_limit:.1f} {data.session.torque_unit})"
             )
-            on_col = r.share_of_time
-            on = (
-                [v for v in (t.number(on_col.name) for t in assisted) if v is not None]
-                if on_col is not None
-                else []
-            )
-            # how long it helped, beside how much: a severe patient's trials can be helped for
-            # a second of two and a half minutes, at 70 % of the maximum (a therapist's reading)
-            when = f" (on average {float(np.mean(on)):.0f} % of each {noun}'s time)" if on else ""
             out.append(
-                f"While it assisted{when}, the device gave on average {mean_pct:.1f} % of "
+                f"Over each {noun} as a whole, the device gave on average {mean_pct:.1f} % of "
                 f"{maximum}, over {_count(len(pct), 'assisted ' + noun)}."
             )
+            # how long it helped and how much while it did: a severe patient's trials can be
+            # helped for a second of two and a half minutes, at 70 % of the maximum
+            on = _average(assisted, r.share_of_time)
+            while_on = _average(assisted, r.share_while_on)
+            if on is not None:
+                out.append(
+                    f"It assisted for {on:.0f} % of each {noun}'s time on average"
+                    + (f", at {while_on:.1f} % of the maximum while it did." if while_on else ".")
+                )
         for ch in changed:
             out.append(f"The {ch.label.lower()} was changed during the session: {ch.words}.")
     forces = [

@@ -392,6 +392,10 @@ class ExoTrials(LoopTask):
         mean_engaged = (
             float(np.mean(np.abs(signals["tau_applied"][engaged]))) if engaged.any() else 0.0
         )
+        # the help over the whole trial: the torque while it assisted, nothing while it did not,
+        # averaged over every sample (one control period each: time-weighted)
+        assistive = np.abs(signals["tau_applied"]) * engaged
+        assistance_nm = float(assistive.mean()) if assistive.size else 0.0
         evaluation = self.autom.evaluation_trial and tr.trial == 1
         unassisted = evaluation or (self.tau_for_trial == 0.0 and not engaged.any())
         result = ExoTrialResult(
@@ -407,12 +411,14 @@ class ExoTrials(LoopTask):
             qom_level=arat_qom_level(q_rms),
             ranked_level=ranked_level(score.fa),
             tau_aan_nm=self.tau_for_trial,
-            mean_torque_nm=mean_engaged,
-            peak_torque_nm=float(applied.max()) if applied.size else 0.0,
-            torque_pct=100.0 * mean_engaged / self.tau0,
-            mean_torque_trial_nm=float(applied.mean()) if applied.size else 0.0,
+            assistance_pct=100.0 * assistance_nm / self.tau0,
+            assistance_nm=assistance_nm,
             assisted_time_s=float(engaged.sum()) * dt,
             assisted_time_pct=100.0 * float(engaged.mean()) if engaged.size else 0.0,
+            torque_pct=100.0 * mean_engaged / self.tau0,
+            mean_torque_nm=mean_engaged,
+            peak_torque_nm=float(applied.max()) if applied.size else 0.0,
+            mean_torque_trial_nm=float(applied.mean()) if applied.size else 0.0,
         )
         phases = [
             {

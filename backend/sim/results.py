@@ -97,31 +97,52 @@ class ExoTrialResult:
         level="advanced",
         source="seed 1 eq. 7",
     )
-    mean_torque_nm: float = measure(
-        "Assistance given", "N·m", "Mean torque while the device assisted.", ".2f"
-    )
-    peak_torque_nm: float = measure(
-        "Peak torque", "N·m", "Largest torque the device applied.", ".2f", level="advanced"
-    )
-    torque_pct: float = measure(
+    assistance_pct: float = measure(
         "Assistance given",
         "% of max",
-        "Mean torque while the device assisted, as a share of the session's maximum assistance.",
+        "The help the trial got: the device's assistive torque averaged over the whole trial "
+        "(nothing while it did not assist), as a share of the maximum assistance.",
         ".1f",
         source="tau0 of seed 1 eq. 7",
     )
-    mean_torque_trial_nm: float = measure(
-        "Mean torque, whole trial",
+    assistance_nm: float = measure(
+        "Assistance given",
         "N·m",
-        "Mean torque over the whole trial.",
+        "The device's assistive torque averaged over the whole trial (nothing while it did not "
+        "assist).",
         ".2f",
-        level="advanced",
     )
     assisted_time_s: float = measure(
         "Assistance on", "s", "How long the device assisted during the trial.", ".1f"
     )
     assisted_time_pct: float = measure(
         "Assistance on", "% of trial", "The share of the trial the device assisted.", ".0f"
+    )
+    torque_pct: float = measure(
+        "Assistance while it assisted",
+        "% of max",
+        "The device's mean torque while it assisted, as a share of the maximum assistance: "
+        'high with a short help too (read it with "Assistance on").',
+        ".1f",
+        source="tau0 of seed 1 eq. 7; seed 1 Table VIII",
+    )
+    mean_torque_nm: float = measure(
+        "Torque while it assisted",
+        "N·m",
+        "The device's mean torque while it assisted.",
+        ".2f",
+        level="advanced",
+    )
+    peak_torque_nm: float = measure(
+        "Peak torque", "N·m", "Largest torque the device applied.", ".2f", level="advanced"
+    )
+    mean_torque_trial_nm: float = measure(
+        "Mean torque, whole trial",
+        "N·m",
+        "The device's mean torque over the movement of the trial, whether it assisted or not "
+        "(what it applies while it does not assist is what keeps it transparent).",
+        ".2f",
+        level="advanced",
     )
 
 

@@ -262,7 +262,7 @@ def test_the_list_shows_each_patient_at_a_glance_and_the_progress_is_by_session_
     assert point["headline_mean"] == pytest.approx(fa) and point["headline_unit"] == "0-4"
     assert point["trials_done"] == 3
     assert point["trials_completed"] == sum(1 for t in trials if t["completed"])
-    pct = [t["torque_pct"] for t in trials if t["kind"] == "assisted"]
+    pct = [t["assistance_pct"] for t in trials if t["kind"] == "assisted"]  # the whole trial
     assert point["assistance_pct"] == pytest.approx(sum(pct) / len(pct))
     want = "severe" if fa < 1.5 else "moderate" if fa < 3 else "mild"
     assert glance["severity"] == want
@@ -403,7 +403,7 @@ def test_the_list_reads_the_newest_sessions_and_older_ones_only_when_those_say_n
     assert all(r.status_code == 201 for r in made), [r.text for r in made]
     sids = [r.json()["id"] for r in made]
     day = datetime(2026, 11, 1, 9, tzinfo=UTC)
-    scored = [{"fa": 2.0, "torque_pct": 40.0}, {"fa": 3.0, "torque_pct": 20.0}]
+    scored = [{"fa": 2.0, "assistance_pct": 40.0}, {"fa": 3.0, "assistance_pct": 20.0}]
     _stored_trials(c, sids[0], "completed", day, scored)  # the oldest: scored
     _stored_trials(c, sids[1], "e_stopped", day + timedelta(days=1), [{}])  # no score
     _stored_trials(c, sids[2], "stopped", day + timedelta(days=2), [{}])  # no score
@@ -422,7 +422,7 @@ def test_the_list_reads_the_newest_sessions_and_older_ones_only_when_those_say_n
     _stored_trials(c, sids[2], "completed", day + timedelta(days=2), [])
     with c.app.state.sessionmaker() as db:  # type: ignore[attr-defined]
         t = db.scalars(select(Trial).where(Trial.session_id == sids[2])).one()
-        t.measures, t.kind, t.completed = {"fa": 3.5, "torque_pct": 10.0}, "assisted", True
+        t.measures, t.kind, t.completed = {"fa": 3.5, "assistance_pct": 10.0}, "assisted", True
         db.commit()
     glance = c.get("/api/v1/patients", headers=h["t1"]).json()["items"][0]["glance"]
     assert glance["latest_session"]["session_id"] == sids[2], glance

@@ -31,25 +31,31 @@ def _insert(conn, sql: str, **values: object) -> int:  # type: ignore[no-untyped
     return int(conn.execute(text("select max(id) from " + sql.split()[2])).scalar())
 
 
+def therapist_and_patient(conn) -> tuple[int, int]:  # type: ignore[no-untyped-def]
+    """A therapist and a patient of theirs, in the columns every revision since 0004 has."""
+    uid = _insert(
+        conn,
+        'insert into "user" (email, full_name, role, hashed_password, is_active, created_at)'
+        " values (:e, 'T', 'therapist', 'x', true, CURRENT_TIMESTAMP)",
+        e="t@c.example",
+    )
+    pid = _insert(
+        conn,
+        "insert into patient (mrn, display_name, birth_year, sex, weight_kg, height_cm,"
+        " affected_side, diagnosis, onset_months, therapist_id, created_at, updated_at)"
+        " values ('M1', 'A B', 1960, 'female', 70, 170, 'left', '', 0, :u,"
+        " CURRENT_TIMESTAMP, CURRENT_TIMESTAMP)",
+        u=uid,
+    )
+    return uid, pid
+
+
 def test_old_trials_keep_every_value(database_url: str) -> None:
     settings = Settings(DATABASE_URL=database_url)
     upgrade_database(settings, "0004_auth_tokens")
     engine = make_engine(settings)
     with engine.begin() as conn:
-        uid = _insert(
-            conn,
-            'insert into "user" (email, full_name, role, hashed_password, is_active, created_at)'
-            " values (:e, 'T', 'therapist', 'x', true, CURRENT_TIMESTAMP)",
-            e="t@c.example",
-        )
-        pid = _insert(
-            conn,
-            "insert into patient (mrn, display_name, birth_year, sex, weight_kg, height_cm,"
-            " affected_side, diagnosis, onset_months, therapist_id, created_at, updated_at)"
-            " values ('M1', 'A B', 1960, 'female', 70, 170, 'left', '', 0, :u,"
-            " CURRENT_TIMESTAMP, CURRENT_TIMESTAMP)",
-            u=uid,
-        )
+        uid, pid = therapist_and_patient(conn)
         sids = {}
         for device, task, ctrl in (
             ("exoskeleton", "table_to_mouth", "fasf_aan"),

@@ -205,3 +205,24 @@ def test_a_finished_session_still_shows_its_view_after_an_e_stop_without_a_reloa
             f"{server.base}/api/v1/sessions/{sid}/viewer", headers=c.headers, timeout=10
         ).json()
         assert r["mode"] == "recording"
+
+
+def test_a_viewer_frame_navigated_away_gets_nothing_more_and_is_closed(
+    page: Page, server: Server, patient: dict[str, Any]
+) -> None:
+    """The sandbox does not stop a frame navigating itself: a document that replaced the viewer's
+    has neither the nonce of its URL nor the channel the recording goes through, and the page
+    closes the viewer as soon as its frame loads a second time (docs/security.md)."""
+    login(page)
+    with api(server) as c:
+        sid = start(c, patient["id"])
+        page.goto(f"/sessions/{sid}/live")
+        expect(viewer_frame(page).locator("canvas").first).to_be_visible(timeout=90_000)
+        (inner,) = [f for f in page.frames if "/frame.html" in f.url]
+        inner.evaluate("() => { location.href = 'about:blank'; }")
+        expect(page.get_by_role("alert")).to_contain_text("the viewer's frame left the viewer")
+        expect(page.locator(".rerun-viewer iframe")).to_have_count(0)
+        # the session itself is untouched: the e-stop and the status still work
+        expect(page.get_by_test_id("session-status")).to_have_text("Running")
+        page.keyboard.press("Escape")
+        assert wait_status(c, sid, {"e_stopped"}) == "e_stopped"

@@ -46,6 +46,7 @@ def trial(i: int, fa: float | None, kind: str = "assisted", level: int | None = 
             index=i, kind=kind, completed=True, completion_time_s=10.0 + i, q_rms=0.3,
             theta_t=0.9, theta_p=0.8, fa=fa, time_level=2, qom_level=2, ranked_level=level,
             tau_aan_nm=0.5, mean_torque_nm=0.6, peak_torque_nm=0.9, torque_pct=17.0,
+            assistance_pct=11.3, assistance_nm=0.4,
             mean_torque_trial_nm=0.4, assisted_time_s=8.0, assisted_time_pct=12.0,
         ),
     )  # fmt: skip
@@ -73,16 +74,18 @@ def test_summary_in_words() -> None:
     assert s.headline is not None and s.headline.name == "fa"
     assert s.mean == pytest.approx(2.75)
     assert s.trend_per_trial == pytest.approx(0.5)
-    assert s.mean_share_pct == pytest.approx(17.0)
+    assert s.mean_share_pct == pytest.approx(11.3)  # the whole trials' help
     assert s.level == 2  # the most frequent ranked level of the assisted trials
     assert s.change_since_previous == pytest.approx(0.75)
     text = " ".join(s.sentences)
-    assert "2.75 of 4, rising (better)" in text and "17.0 % of its maximum (3.5 N·m)" in text
+    assert "2.75 of 4, rising (better)" in text and "11.3 % of its maximum (3.5 N·m)" in text
     # how long it helped beside how much (a therapist read 70 % of the maximum for a second of
     # a two-and-a-half-minute trial as a lot of help)
+    # issue 32: the help over the whole trial first, then how long and how much while it did
     assert (
-        "While it assisted (on average 12 % of each trial's time), the device gave on average "
-        "17.0 % of its maximum (3.5 N·m), over 3 assisted trials." in text
+        "Over each trial as a whole, the device gave on average 11.3 % of its maximum "
+        "(3.5 N·m), over 3 assisted trials. It assisted for 12 % of each trial's time on "
+        "average, at 17.0 % of the maximum while it did." in text
     ), text
     assert "session 3" in text and "+0.75: an improvement" in text
     # a session that ended early is not compared with the previous one (other trials)

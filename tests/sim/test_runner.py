@@ -31,6 +31,7 @@ TRIAL_KEYS = {
     "mean_torque_nm",
     "peak_torque_nm",
     "torque_pct",
+    "assistance_pct",
     "events",
 }
 
@@ -72,6 +73,26 @@ def test_severe_patient_fails_evaluation_and_completes_with_assistance(task: str
     assert first.result.tau_aan_nm == 0.0 and first.result.mean_torque_nm == 0.0
     assert any(t.result.completed for t in assisted)
     assert all(t.result.kind == "assisted" and t.result.tau_aan_nm > 1.0 for t in assisted)
+
+
+def test_assistance_given_is_the_help_over_the_whole_trial() -> None:
+    """Issue 32: "Assistance given" is the device's mean torque over the whole trial as a share
+    of the maximum; the share while it assisted is the second measure, never the larger help: a
+    severe patient helped for part of each trial gets less than the share while it helped."""
+    severe = next(p for p in seed1() if p.clinical_rating == 0)
+    r = run_protocol("table_to_mouth", severe, "fasf_aan", trials=3, seed=0)
+    tau0 = r.to_dict()["params"]["tau0"]
+    first, *assisted = r.trials
+    assert first.result.assistance_pct == 0.0  # the evaluation trial: no help at all
+    for t in assisted:
+        res = t.result
+        # how much while it assisted, times for how long: the help over the whole trial
+        on = res.assisted_time_pct / 100.0
+        assert res.assistance_pct == pytest.approx(res.torque_pct * on)
+        assert res.assistance_nm == pytest.approx(res.mean_torque_nm * on)
+        assert res.assistance_pct == pytest.approx(100.0 * res.assistance_nm / tau0)
+        assert 0.0 < res.assistance_pct < res.torque_pct  # the device did not assist throughout
+        assert res.assisted_time_pct < 100.0
 
 
 def test_result_fields_and_json() -> None:

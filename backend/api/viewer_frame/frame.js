@@ -7,15 +7,19 @@
 // bytes from the page (which reads them over the app's authorized stream) by postMessage, and
 // answers only to the page that embeds it (frame-ancestors 'self': a page of this service).
 //
-// From the page:  {type: "init"}                      who the page is (its origin, from the event)
-//                 {type: "rrd", buffer: ArrayBuffer}  a piece of the recording, whole messages
-//                 {type: "time_ctrl", duration_nanos, play}  go to a time and play on
-// To the page:    {type: "viewer", message}           what the viewer says ("ready", its events)
-//                 {type: "drawn"}                     the recording's first frame is on the screen
-//                 {type: "failed", why}               the viewer could not start
-//                 {type: "key", key, code, ctrlKey, shiftKey, altKey, metaKey}
-//                                                     a key pressed here (the page's e-stop keys
-//                                                     work while the viewer has the focus)
+// The page gives this document a MessageChannel's port, once, in answer to its hello (which
+// carries the nonce of the frame's URL: a document the frame were navigated to has none), and
+// everything goes through that port after.
+// Hello:           {type: "hello", nonce}              to the parent (it holds nothing else)
+// From the page:   {type: "init"} + the port           (on the window, the only such message)
+//                  {type: "rrd", buffer: ArrayBuffer}  a piece of the recording, whole messages
+//                  {type: "time_ctrl", duration_nanos, play}  go to a time and play on
+// To the page:     {type: "viewer", message}           what the viewer says ("ready", its events)
+//                  {type: "drawn"}                     the recording's first frame is on the screen
+//                  {type: "failed", why}               the viewer could not start
+//                  {type: "key", key, code, ctrlKey, shiftKey, altKey, metaKey}
+//                                                      a key pressed here (the page's e-stop keys
+//                                                      work while the viewer has the focus)
 
 // Requests stay on this service: the viewer, left to itself, calls its vendor's telemetry and
 // a release check on a code-hosting site (wrong on a clinic network; the frame's policy would
@@ -44,12 +48,12 @@ HTMLElement.prototype.focus = function focus(options) {
   }
 };
 
-let pageOrigin = null;
+let port = null;
 const outbox = [];
 
 function tell(message) {
-  if (pageOrigin === null) outbox.push(message);
-  else window.parent.postMessage(message, pageOrigin);
+  if (port === null) outbox.push(message);
+  else port.postMessage(message);
 }
 
 // The viewer's shader compiler writes some 44,000 debug lines to the console each time a
@@ -126,17 +130,9 @@ new MutationObserver(() => {
   }
 }).observe(el, { childList: true, subtree: true });
 
-window.addEventListener("message", (e) => {
-  if (e.source !== window.parent || typeof e.data !== "object" || e.data === null) return;
+function onPage(e) {
   const msg = e.data;
-  if (msg.type === "init") {
-    if (pageOrigin === null) {
-      pageOrigin = e.origin;
-      for (const m of outbox.splice(0)) window.parent.postMessage(m, pageOrigin);
-    }
-    return;
-  }
-  if (e.origin !== pageOrigin) return;
+  if (typeof msg !== "object" || msg === null) return;
   if (msg.type === "rrd" && msg.buffer instanceof ArrayBuffer) {
     // the widget reads `buffers[0].buffer`: a buffer of exactly this piece
     for (const h of handlers["msg:custom"] ?? []) h({ type: "rrd" }, [{ buffer: msg.buffer }]);
@@ -144,7 +140,16 @@ window.addEventListener("message", (e) => {
     const ctrl = { type: "time_ctrl", timeline: "time", duration_nanos: msg.duration_nanos, play: !!msg.play };
     for (const h of handlers["msg:custom"] ?? []) h(ctrl, []);
   }
+}
+
+window.addEventListener("message", (e) => {
+  if (port !== null || e.source !== window.parent || e.data?.type !== "init" || !e.ports[0]) return;
+  port = e.ports[0];
+  port.onmessage = onPage;
+  for (const m of outbox.splice(0)) port.postMessage(m);
 });
+// frame-ancestors 'self': the parent is a page of this service
+window.parent.postMessage({ type: "hello", nonce: location.hash.slice(1) }, "*");
 
 import("./widget.js")
   .then((mod) => mod.default.render({ model, el }))

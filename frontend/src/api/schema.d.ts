@@ -1197,6 +1197,16 @@ export interface components {
          */
         ExoskeletonTrialPublic: {
             /**
+             * Assistance Nm
+             * @description Assistance given [N·m]: The device's assistive torque averaged over the whole trial (nothing while it did not assist).
+             */
+            assistance_nm?: number | null;
+            /**
+             * Assistance Pct
+             * @description Assistance given [% of max]: The help the trial got: the device's assistive torque averaged over the whole trial (nothing while it did not assist), as a share of the maximum assistance.
+             */
+            assistance_pct?: number | null;
+            /**
              * Assisted Time Pct
              * @description Assistance on [% of trial]: The share of the trial the device assisted.
              */
@@ -1238,12 +1248,12 @@ export interface components {
             kind: string;
             /**
              * Mean Torque Nm
-             * @description Assistance given [N·m]: Mean torque while the device assisted.
+             * @description Torque while it assisted [N·m]: The device's mean torque while it assisted.
              */
             mean_torque_nm?: number | null;
             /**
              * Mean Torque Trial Nm
-             * @description Mean torque, whole trial [N·m]: Mean torque over the whole trial.
+             * @description Mean torque, whole trial [N·m]: The device's mean torque over the movement of the trial, whether it assisted or not (what it applies while it does not assist is what keeps it transparent).
              */
             mean_torque_trial_nm?: number | null;
             /** Params Hash */
@@ -1298,7 +1308,7 @@ export interface components {
             time_level?: number | null;
             /**
              * Torque Pct
-             * @description Assistance given [% of max]: Mean torque while the device assisted, as a share of the session's maximum assistance.
+             * @description Assistance while it assisted [% of max]: The device's mean torque while it assisted, as a share of the maximum assistance: high with a short help too (read it with "Assistance on").
              */
             torque_pct?: number | null;
         };

@@ -26,8 +26,16 @@ type Size = { width: number; height: number };
 type FrameMessage =
   | { type: "viewer"; message: unknown }
   | { type: "drawn" }
-  | { type: "failed"; why: string }
-  | { type: "key"; key: string; code: string; ctrlKey: boolean; shiftKey: boolean; altKey: boolean; metaKey: boolean };
+  | { type: "failed"; why: unknown }
+  | {
+      type: "key";
+      key: unknown;
+      code: unknown;
+      ctrlKey: unknown;
+      shiftKey: unknown;
+      altKey: unknown;
+      metaKey: unknown;
+    };
 
 /** One started viewer: its frame and what it has said. */
 interface Instance {
@@ -44,25 +52,34 @@ interface Instance {
 
 function startInstance(assetsUrl: string, parent: HTMLElement): Instance {
   const frame = document.createElement("iframe");
-  frame.src = `${assetsUrl}/frame.html`;
+  // The frame's document says hello with this nonce, and only that document gets the channel
+  // (a MessageChannel's port) that everything goes through after: the recording, the viewer's
+  // events, the keys. A document the frame were navigated to (the sandbox does not stop a
+  // frame navigating itself) has neither the nonce nor the port: it gets nothing, and the page
+  // closes the viewer once it sees the frame load a second time.
+  const nonce = crypto.randomUUID();
+  frame.src = `${assetsUrl}/frame.html#${nonce}`;
   frame.setAttribute("sandbox", "allow-scripts"); // no allow-same-origin: an opaque origin
   frame.title = "Rerun viewer";
   frame.tabIndex = -1; // the status beside it says in text what it draws
   frame.className = "rerun-frame";
+  let port: MessagePort | null = null;
+  const queued: [object, Transferable[]][] = [];
   const inst: Instance = {
     frame,
     ready: false,
     onSend: () => undefined,
     onDrawn: () => undefined,
-    // the frame's origin is opaque ("null"): a message to it cannot name it. It is this
-    // service's own page, in an iframe this page made, sandboxed so that it cannot be navigated
-    // to another site or open one (docs/security.md)
-    post: (message, transfer = []) => frame.contentWindow?.postMessage(message, "*", transfer),
+    post: (message, transfer = []) => {
+      if (port) port.postMessage(message, transfer);
+      else queued.push([message, transfer]);
+    },
     dispose: () => undefined,
   };
-  const onMessage = (e: MessageEvent) => {
-    if (e.source !== frame.contentWindow || typeof e.data !== "object" || e.data === null) return;
-    const m = e.data as FrameMessage;
+  const text = (v: unknown) => (typeof v === "string" ? v : "");
+  const onPort = (e: MessageEvent) => {
+    const m = e.data as FrameMessage | null;
+    if (typeof m !== "object" || m === null) return;
     switch (m.type) {
       case "viewer":
         if (m.message === "ready") inst.ready = true;
@@ -72,29 +89,52 @@ function startInstance(assetsUrl: string, parent: HTMLElement): Instance {
         inst.onDrawn();
         break;
       case "failed":
-        inst.failed = m.why;
+        inst.failed = text(m.why) || "the viewer could not start";
         inst.onSend(null);
         break;
       case "key":
         // as if pressed on this page: the e-stop's listeners hear it
         window.dispatchEvent(
           new KeyboardEvent("keydown", {
-            key: m.key,
-            code: m.code,
-            ctrlKey: m.ctrlKey,
-            shiftKey: m.shiftKey,
-            altKey: m.altKey,
-            metaKey: m.metaKey,
+            key: text(m.key),
+            code: text(m.code),
+            ctrlKey: m.ctrlKey === true,
+            shiftKey: m.shiftKey === true,
+            altKey: m.altKey === true,
+            metaKey: m.metaKey === true,
             cancelable: true,
           }),
         );
         break;
     }
   };
-  window.addEventListener("message", onMessage);
-  frame.addEventListener("load", () => inst.post({ type: "init" }));
+  const onHello = (e: MessageEvent) => {
+    const m = e.data as { type?: unknown; nonce?: unknown } | null;
+    if (port || e.source !== frame.contentWindow || m?.type !== "hello" || m.nonce !== nonce) return;
+    const channel = new MessageChannel();
+    port = channel.port1;
+    port.onmessage = onPort;
+    // the frame's origin is opaque ("null"): a message to it cannot name it. This one carries
+    // no data, only the port, to the document that knew the nonce
+    frame.contentWindow?.postMessage({ type: "init" }, "*", [channel.port2]);
+    for (const [message, transfer] of queued.splice(0)) port.postMessage(message, transfer);
+  };
+  window.addEventListener("message", onHello);
+  let loads = 0;
+  frame.addEventListener("load", () => {
+    loads += 1;
+    if (loads === 1) return;
+    // the frame's document was replaced: not the viewer any more; nothing more goes to it
+    port?.close();
+    port = null;
+    inst.failed = "the viewer's frame left the viewer: it was closed (open the page again)";
+    inst.onSend(null);
+    inst.dispose();
+  });
   inst.dispose = () => {
-    window.removeEventListener("message", onMessage);
+    window.removeEventListener("message", onHello);
+    port?.close();
+    port = null;
     inst.onSend = () => undefined;
     inst.onDrawn = () => undefined;
     frame.remove(); // its document and its viewer are gone with it
@@ -232,6 +272,7 @@ export function RerunViewer({
     let viewing = false; // the viewer is ready and its recording asked for
     shown += 1;
     const fail = (why: string) => {
+      abort.abort(); // nothing more of the recording is read for a viewer that is gone
       if (!cancelled) {
         setProblem(why);
         setState("error");
