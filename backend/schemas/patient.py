@@ -128,6 +128,9 @@ class PatientGlancePublic(BaseModel):
     latest_session_date: datetime | None = Field(description="the latest session of any kind")
     severity: Severity | None
     severity_basis: str | None = Field(description="what the severity was derived from")
+    severity_source: Literal["ARAT", "sessions"] | None = Field(
+        description="the latest ARAT, or (none entered) the latest session's functional ability"
+    )
 
 
 class PatientListItem(PatientPublic):

@@ -7,7 +7,7 @@ Only on an empty database (no user yet) and never when ``ENVIRONMENT=production`
 from __future__ import annotations
 
 from dataclasses import dataclass
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session as Db
@@ -15,13 +15,28 @@ from sqlalchemy.orm import Session as Db
 from backend.core.config import Settings
 from backend.devices.kinds import CohortId
 from backend.models import Actor, User
+from backend.schemas.assessment import AratCreate
 from backend.schemas.patient import PatientCreate
+from backend.services.assessments import create_assessment
 from backend.services.patients import create_patient
 from backend.services.users import create_user
 
 DEMO_EMAIL = "demo.therapist@reachassist.example"
 DEMO_PASSWORD = "reachassist-demo"
 DEMO_ADMIN_EMAIL = "demo.admin@reachassist.example"
+
+
+#: a demo patient's ARAT (0-57), one in the band of its virtual patient's reference rating
+#: (0: severe, 0-21; 1 and 2: moderate, 22-42; 3: mild, 43-57), entered two weeks before
+DEMO_ARAT = {0: 12, 1: 27, 2: 38, 3: 49}
+DEMO_ARAT_DAYS_AGO = 14
+#: what a demo patient's arm does, in a clinician's words, by reference rating
+RATING_WORDS = {
+    0: "cannot lift the forearm against gravity",
+    1: "barely lifts the forearm",
+    2: "lifts the forearm and reaches the mouth, slowly",
+    3: "lifts the forearm and a bottle easily",
+}
 
 
 class DemoRefusedError(RuntimeError):
@@ -46,10 +61,16 @@ def seed_demo(db: Db, settings: Settings) -> DemoData | None:
 
     user = Actor.of(create_user(db, DEMO_EMAIL, DEMO_PASSWORD, "therapist", "Demo Therapist"))
     create_user(db, DEMO_ADMIN_EMAIL, DEMO_PASSWORD, "admin", "Demo Administrator")
-    year = datetime.now(UTC).year
+    now = datetime.now(UTC)
+    year = now.year
     cohort = [*seed1(), *case_patients()]  # the cohort, then seed 1's case studies (Table 8)
     for vp in cohort:
-        create_patient(
+        arm = (
+            vp.description
+            if ";" in vp.description or vp.clinical_rating is None
+            else f"{vp.description}; {RATING_WORDS[vp.clinical_rating]}"
+        )
+        patient = create_patient(
             db,
             user,
             PatientCreate(
@@ -60,13 +81,22 @@ def seed_demo(db: Db, settings: Settings) -> DemoData | None:
                 weight_kg=vp.weight_kg,
                 height_cm=round(vp.height_m * 100.0, 1),
                 affected_side="right",
-                diagnosis=(
-                    f"Simulated post-stroke hemiparesis (virtual patient {vp.id}, reference "
-                    f"ARAT-adapted rating {vp.clinical_rating}). {vp.rating_note}"
-                ).strip(),
+                diagnosis=f"{arm[0].upper()}{arm[1:]} (a demo patient: simulated).",
                 onset_months=6,
                 sim_profile=CohortId(vp.id),
             ),
         )
+        if vp.clinical_rating is not None:
+            create_assessment(
+                db,
+                user,
+                patient.id,
+                AratCreate(
+                    instrument="ARAT",
+                    score=DEMO_ARAT[vp.clinical_rating],
+                    assessed_on=(now - timedelta(days=DEMO_ARAT_DAYS_AGO)).date(),
+                    notes="Demo entry: a score in the band of the simulated patient's rating.",
+                ),
+            )
     db.commit()
     return DemoData(DEMO_EMAIL, DEMO_PASSWORD, len(cohort), DEMO_ADMIN_EMAIL)

@@ -19,7 +19,7 @@ from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import date, datetime
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 from sqlalchemy import BindParameter, Select, bindparam, func, select
 from sqlalchemy.orm import Session as Db
@@ -68,6 +68,8 @@ class Glance:
     latest_session_date: datetime | None  # the latest session of any kind
     severity: Severity | None
     severity_basis: str | None  # what it was derived from, in words
+    #: which: the latest ARAT, or the latest session's score (none entered)
+    severity_source: Literal["ARAT", "sessions"] | None = None
 
 
 def _scale(unit: str) -> float | None:
@@ -144,11 +146,17 @@ def session_point(s: SessionHead, trials: Sequence[TrialScores]) -> SessionPoint
 
 
 def severity_of(
-    arat: float | None, latest: SessionPoint | None
+    arat: float | None, latest: SessionPoint | None, arat_on: date | None = None
 ) -> tuple[Severity | None, str | None]:
+    """The severity and what it was derived from, in words: the ARAT's band named (its range,
+    with the day of the score), else the latest session's mean score."""
     if arat is not None:
-        label = next(lab for top, lab in ARAT_BANDS if arat <= top)
-        return label, f"ARAT {arat:g} of 57"
+        low = 0.0
+        for top, lab in ARAT_BANDS:
+            if arat <= top:
+                when = f" on {arat_on.day} {arat_on:%b %Y}" if arat_on else ""
+                return lab, f"ARAT {arat:g} of 57{when} ({lab.value}: {low:g}-{top:g})"
+            low = top + 1
     if latest is not None and latest.headline_mean is not None:
         top = _scale(latest.headline_unit)
         if top and device(latest.device).report.higher_is_better:
@@ -326,7 +334,9 @@ def glances(db: Db, ids: Sequence[int], page: Page | None = None) -> dict[int, G
     for pid in ids:
         a = arat.get(pid)
         point = latest_scored.get(pid)
-        label, basis = severity_of(a.score if a else None, point)
+        label, basis = severity_of(
+            a.score if a else None, point, a.assessed_at.date() if a else None
+        )
         last = latest_any.get(pid)
         out[pid] = Glance(
             latest_arat=a.score if a else None,
@@ -335,6 +345,7 @@ def glances(db: Db, ids: Sequence[int], page: Page | None = None) -> dict[int, G
             latest_session_date=(last.started_at or last.created_at) if last else None,
             severity=label,
             severity_basis=basis,
+            severity_source=None if label is None else "ARAT" if a else "sessions",
         )
     return out
 

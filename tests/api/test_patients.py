@@ -277,7 +277,10 @@ def test_the_list_shows_each_patient_at_a_glance_and_the_progress_is_by_session_
     )
     assert r.status_code == 201
     glance = c.get("/api/v1/patients", headers=h["t1"]).json()["items"][0]["glance"]
-    assert (glance["severity"], glance["severity_basis"]) == ("moderate", "ARAT 33 of 57")
+    assert (glance["severity"], glance["severity_basis"]) == (
+        "moderate",
+        "ARAT 33 of 57 on 2 Nov 2026 (moderate: 22-42)",  # the band named, with the day
+    )
     assert (glance["latest_arat"], glance["latest_arat_date"]) == (33, "2026-11-02")
     # the list's glance (its ARAT from the page's own query) is the patient page's (a query)
     prog = c.get(f"/api/v1/patients/{pid}/progress", headers=h["t1"]).json()

@@ -8,7 +8,7 @@ from sqlalchemy.orm import Session
 
 from backend.core.config import Settings
 from backend.core.db import make_engine, upgrade_database
-from backend.models import Patient, User
+from backend.models import ClinicalAssessment, Patient, User
 from backend.services.demo import DEMO_EMAIL, DemoRefusedError, seed_demo
 from backend.services.users import authenticate
 from tests.api.helpers import PRODUCTION_KEY
@@ -29,7 +29,26 @@ def test_seed_demo_once(database_url: str) -> None:
             assert mrns[:2] == ["DEMO-C1-severe-1-T1", "DEMO-C1-severe-1-T2"]  # the case studies
             assert "DEMO-P01" in mrns and "DEMO-C2-mild-2-T2" in mrns
             case = next(p for p in pts if p.mrn == "DEMO-C2-mild-1-T2")
-            assert case.sim_profile == "C2-mild-1-T2" and "case study" in case.diagnosis
+            assert case.sim_profile == "C2-mild-1-T2"
+            # a clinician's words, no research ones (issue 32, point 3)
+            assert case.diagnosis == (
+                "Right hemiplegia after a stroke; finishes the task, slowly (a demo patient: "
+                "simulated)."
+            )
+            p05 = next(p for p in pts if p.mrn == "DEMO-P05")
+            assert p05.diagnosis.startswith("Right hemiplegia after a stroke; cannot lift the")
+            for p in pts:
+                assert not any(w in p.diagnosis for w in ("paper", "FASF", "rating", "torque"))
+            # each has an ARAT in its simulated patient's band: a fresh install shows severity
+            arats = db.execute(select(ClinicalAssessment.patient_id, ClinicalAssessment.score))
+            score = dict(arats.all())
+            assert set(score) == {p.id for p in pts}
+            assert score[p05.id] <= 21 and score[case.id] >= 22  # severe; moderate (rating 2)
+            from backend.services.glance import glances
+
+            seen = glances(db, [p.id for p in pts])
+            assert seen[p05.id].severity == "severe" and seen[case.id].severity == "moderate"
+            assert (seen[p05.id].severity_basis or "").startswith("ARAT 12 of 57 on ")
             assert all(p.therapist_id == user.id for p in pts)
             assert seed_demo(db, settings) is None  # not twice
             assert db.scalar(select(func.count()).select_from(User)) == 2

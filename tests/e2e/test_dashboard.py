@@ -708,3 +708,32 @@ def test_no_layout_break_at_1280x800_and_1024x768(page: Page, server: Server) ->
     page.get_by_label("Search by MRN or name").focus()
     outline = page.evaluate("getComputedStyle(document.activeElement).outlineStyle")
     assert outline != "none"
+
+
+def test_a_fresh_install_shows_each_demo_patients_severity_with_its_source(
+    page: Page, server: Server
+) -> None:
+    """Issue 32, point 2: the demo patients come with an ARAT each, so the list and each patient
+    page's header say a severity, from which source, with the ARAT's band and day; where the
+    simulated profile's name says another severity (the paper's case names), the page says why."""
+    login(page)
+    table = page.get_by_test_id("patients-table")
+    expect(table).to_contain_text("DEMO-P05")
+    expect(table).not_to_contain_text("not known yet")
+    row = table.locator("tr", has_text="DEMO-P05")
+    expect(row).to_contain_text("Severe")
+    expect(row.get_by_test_id("severity-source")).to_have_text("by ARAT")
+    row.get_by_role("link", name="DEMO-P05").click()
+    line = page.get_by_test_id("patient-severity")
+    expect(line).to_contain_text("Severe")
+    expect(line).to_contain_text(re.compile(r"from the ARAT 12 of 57 on \d+ \w{3} \d{4}"))
+    expect(line).to_contain_text("(severe: 0-21)")
+    expect(page.get_by_test_id("profile-name-note")).to_have_count(0)
+    # the paper's "severe 2" is a moderate patient today (its ARAT: 27 of 57)
+    page.goto("/patients")
+    page.get_by_label("Search by MRN or name").fill("DEMO-C1-severe-2-T1")
+    page.get_by_role("link", name="DEMO-C1-severe-2-T1").click()
+    expect(page.get_by_test_id("patient-severity")).to_contain_text("Moderate")
+    expect(page.get_by_test_id("profile-name-note")).to_contain_text("named after a case")
+    expect(page.locator("dl.facts")).not_to_contain_text("paper")  # the diagnosis in words
+    shot(page, "patient-severity-header")

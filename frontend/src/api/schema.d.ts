@@ -1552,6 +1552,11 @@ export interface components {
              * @description what the severity was derived from
              */
             severity_basis: string | null;
+            /**
+             * Severity Source
+             * @description the latest ARAT, or (none entered) the latest session's functional ability
+             */
+            severity_source: ("ARAT" | "sessions") | null;
         };
         /** PatientList */
         PatientList: {

@@ -40,6 +40,12 @@ type Props = {
   xRange?: [number, number];
 };
 
+const DAY = 86_400;
+/** the steps of a date axis (s): a day, two, a week, two, a month (30 days), a quarter, a year */
+const DAY_STEPS = [DAY, 2 * DAY, 7 * DAY, 14 * DAY, 30 * DAY, 91 * DAY, 365 * DAY];
+const dayLabels = (_u: uPlot, splits: number[]) =>
+  splits.map((s) => new Date(s * 1000).toLocaleDateString(undefined, { day: "numeric", month: "short" }));
+
 export function Chart({
   title,
   x,
@@ -80,7 +86,12 @@ export function Chart({
         ...(y2Range ? { y2: { range: y2Range } } : {}),
       },
       axes: [
-        { label: xLabel, ...(integerX ? { incrs: [1, 2, 5, 10, 20, 50, 100] } : {}) },
+        {
+          label: xLabel,
+          ...(integerX ? { incrs: [1, 2, 5, 10, 20, 50, 100] } : {}),
+          // a date axis: whole days (never the hours of one), labelled as dates
+          ...(timeX ? { incrs: DAY_STEPS, values: dayLabels, space: 70 } : {}),
+        },
         { label: yLabel, scale: "y" },
         ...(y2Label ? [{ label: y2Label, scale: "y2", side: 1 as const, grid: { show: false } }] : []),
       ],

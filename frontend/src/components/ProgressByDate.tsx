@@ -31,7 +31,8 @@ export function ProgressByDate({
     if (!times.length) return null;
     const lo = Math.min(...times),
       hi = Math.max(...times);
-    const pad = Math.max(DAY_S / 2, (hi - lo) * 0.05);
+    // at least a week in view: one date alone, or a few within a day, read on a date axis
+    const pad = Math.max(3.5 * DAY_S, (hi - lo) * 0.05);
     const xRange: [number, number] = [lo - pad, hi + pad];
     const perDevice = devices.flatMap((d) => {
       const mine = scored.filter((p) => p.device === d.id).sort((a, b) => a.when.localeCompare(b.when));

@@ -30,6 +30,9 @@ export const STATUS_WORDS: Record<string, string> = {
   interrupted: "Interrupted",
 };
 
+/** a patient's severity as the dashboard says it (derived: services/glance.py) */
+export const SEVERITY_WORDS: Record<string, string> = { severe: "Severe", moderate: "Moderate", mild: "Mild" };
+
 export const TERMINAL = new Set(["completed", "stopped", "e_stopped", "failed", "interrupted"]);
 
 export function dateTime(iso: string | null | undefined): string {

@@ -3,7 +3,7 @@ import { type FormEvent, useState } from "react";
 import { Link, useParams } from "react-router-dom";
 import { type Assessment, api, download, errorMessage, type Session } from "../api/client";
 import { ProgressByDate } from "../components/ProgressByDate";
-import { dateTime, day, num, STATUS_WORDS, TASK_WORDS, TERMINAL } from "../lib/format";
+import { dateTime, day, num, SEVERITY_WORDS, STATUS_WORDS, TASK_WORDS, TERMINAL } from "../lib/format";
 import { formatted, isScale, measure } from "../lib/measures";
 import {
   keys,
@@ -180,6 +180,34 @@ function AssessmentChange({ a, onSaved }: { a: Assessment; onSaved: () => void }
   );
 }
 
+type Glance = NonNullable<ReturnType<typeof usePatientProgress>["data"]>["glance"];
+
+/** The patient's severity in the page's header, and what it was derived from; where the
+ * simulated profile's name says another (the demo's case names are the paper's), why. */
+function SeverityLine({ glance, profile }: { glance: Glance | null; profile: string | null }) {
+  if (!glance) return null;
+  const named = profile?.match(/severe|moderate|mild/i)?.[0].toLowerCase();
+  return (
+    <p className="severity-line" data-testid="patient-severity">
+      {glance.severity ? (
+        <>
+          <span className={`severity severity-${glance.severity}`}>{SEVERITY_WORDS[glance.severity]}</span>{" "}
+          <span className="muted">from the {glance.severity_basis}</span>
+          {named && named !== glance.severity ? (
+            <span className="muted" data-testid="profile-name-note">
+              {" "}
+              (the simulated profile {profile} is named after a case of the paper it comes from; the severity here is
+              today's)
+            </span>
+          ) : null}
+        </>
+      ) : (
+        <span className="muted">Severity not known yet: enter an ARAT, or run a session.</span>
+      )}
+    </p>
+  );
+}
+
 export function PatientPage() {
   const id = Number(useParams().id);
   const qc = useQueryClient();
@@ -242,6 +270,7 @@ export function PatientPage() {
           </Link>
         </div>
       </div>
+      <SeverityLine glance={progress.data?.glance ?? null} profile={patient.sim_profile ?? null} />
       <dl className="facts">
         <div>
           <dt>Born</dt>

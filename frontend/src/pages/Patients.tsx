@@ -1,11 +1,9 @@
 import { useEffect, useState } from "react";
 import { Link } from "react-router-dom";
-import { day, num } from "../lib/format";
+import { day, num, SEVERITY_WORDS } from "../lib/format";
 import { usePatients } from "../lib/queries";
 
 const PAGE = 25;
-
-const SEVERITY_WORDS: Record<string, string> = { severe: "Severe", moderate: "Moderate", mild: "Mild" };
 
 /** The search as typed, settled for 200 ms (one request per pause, not per key). */
 function useSettled(text: string, ms = 200): string {
@@ -96,9 +94,14 @@ export function PatientsPage() {
                     <td>{p.affected_side}</td>
                     <td>
                       {g.severity ? (
-                        <span className={`severity severity-${g.severity}`} title={`From the ${g.severity_basis}`}>
-                          {SEVERITY_WORDS[g.severity]}
-                        </span>
+                        <>
+                          <span className={`severity severity-${g.severity}`} title={`From the ${g.severity_basis}`}>
+                            {SEVERITY_WORDS[g.severity]}
+                          </span>{" "}
+                          <span className="muted small" data-testid="severity-source">
+                            {g.severity_source === "ARAT" ? "by ARAT" : "by sessions"}
+                          </span>
+                        </>
                       ) : (
                         <span className="muted">not known yet</span>
                       )}
