@@ -152,11 +152,11 @@ def severity_of(
     with the day of the score), else the latest session's mean score."""
     if arat is not None:
         low = 0.0
-        for top, lab in ARAT_BANDS:
-            if arat <= top:
+        for band_top, lab in ARAT_BANDS:
+            if arat <= band_top:
                 when = f" on {arat_on.day} {arat_on:%b %Y}" if arat_on else ""
-                return lab, f"ARAT {arat:g} of 57{when} ({lab.value}: {low:g}-{top:g})"
-            low = top + 1
+                return lab, f"ARAT {arat:g} of 57{when} ({lab.value}: {low:g}-{band_top:g})"
+            low = band_top + 1
     if latest is not None and latest.headline_mean is not None:
         top = _scale(latest.headline_unit)
         if top and device(latest.device).report.higher_is_better:
