@@ -22,25 +22,41 @@ def header(name: str, unit: str) -> str:
     return f"{name} [{unit.translate(ASCII_UNITS)}]" if unit else name
 
 
-def _cell(v: object) -> str:
+#: the digits a CSV keeps beyond a measure's shown precision (".2f": 5 decimals): the
+#: computation's float noise (2.297e-18, 46.37099999998263) goes, what a researcher needs stays
+EXTRA_DECIMALS = 3
+
+
+def _decimals(fmt: str) -> int | None:
+    """The decimals a format spec shows (".2f" -> 2), or None for one that is not fixed-point."""
+    if fmt.startswith(".") and fmt.endswith("f") and fmt[1:-1].isdigit():
+        return int(fmt[1:-1])
+    return None
+
+
+def _cell(v: object, fmt: str = "") -> str:
     if v is None:
         return ""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, float):
-        return repr(v)  # round-trips exactly
+        shown = _decimals(fmt)
+        if shown is None:
+            return repr(v)  # round-trips exactly
+        return repr(round(v, shown + EXTRA_DECIMALS) + 0.0)  # + 0.0: no "-0.0"
     return str(v)
 
 
 def trials_csv(trials: Sequence[TrialRow], session_id: int, device: str) -> bytes:
     """One row per trial (or lap); ``session_id`` and ``trial_id`` first, then the measures of
-    the device's result class by their API names, each header with its unit (``mae_mm [mm]``)."""
+    the device's result class by their API names, each header with its unit (``mae_mm [mm]``),
+    each value to its declared precision and :data:`EXTRA_DECIMALS` more."""
     cols = columns(device)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["session_id", "trial_id", *(header(c.name, c.unit) for c in cols)])
     for t in trials:
-        w.writerow([session_id, t.id, *(_cell(t.value(c.name)) for c in cols)])
+        w.writerow([session_id, t.id, *(_cell(t.value(c.name), c.fmt) for c in cols)])
     return buf.getvalue().encode()
 
 

@@ -249,6 +249,33 @@ def test_trials_csv_headers_carry_units() -> None:
     assert "fa [0-4]" in head and "tau_aan_nm [N.m]" in head
 
 
+def test_trials_csv_values_carry_no_float_noise() -> None:
+    """Issue 32: each measure to its declared precision and three decimals more (a trial's
+    tiny torque of 2.297e-18 N·m is 0; 46.37099999998263 % is 46.371), a whole number as it is."""
+    noisy = replace(
+        TRIALS[0],
+        measures={
+            **TRIALS[0].measures,
+            "mean_torque_trial_nm": 2.297e-18,  # ".2f"
+            "assisted_time_pct": 46.37099999998263,  # ".0f"
+            "q_rms": -1e-12,  # ".3f": not "-0.0"
+            "completion_time_s": 12.345678901,  # ".1f"
+        },
+    )
+    head, row = tables.trials_csv([noisy], 7, "exoskeleton").decode().splitlines()
+    values = dict(zip(head.split(","), row.split(","), strict=True))
+    assert values["mean_torque_trial_nm [N.m]"] == "0.0"
+    assert values["assisted_time_pct [% of trial]"] == "46.371"
+    assert values["q_rms"] == "0.0"
+    assert values["completion_time_s [s]"] == "12.3457"
+    assert values["index"] == "1" and values["completed"] == "true"
+    numbers = [v for v in values.values() if v.replace(".", "").replace("-", "").isdigit()]
+    assert len(numbers) > 10
+    for v in numbers:
+        assert len(v.split(".")[-1]) <= 6, v  # no digits beyond the declared ones and 3 more
+    assert not any("e-" in v for v in values.values() if v[:1].isdigit())
+
+
 def test_trials_csv_of_laps_has_the_laps_columns() -> None:
     rows = tables.trials_csv(LAPS, 8, "end_effector").decode().splitlines()
     head = rows[0].split(",")
