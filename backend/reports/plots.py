@@ -193,10 +193,12 @@ def progress(
 ) -> bytes:
     """Per device, its headline measure over its sessions (each trial a dot, the session's mean
     a line: FA for the exoskeleton, the distance from the path per lap for circle tracking);
-    below, the assistance as % of the maximum beside the therapist's ARAT / WMFT scores."""
-    rows = len(panels) + 1
-    fig = Figure(figsize=(7.0, 2.4 * rows + 0.6))
-    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+    then the assistance given, % of the maximum, on an axis of its own; then the therapist's
+    ARAT / WMFT scores in their points (each its own scale, named: never a share beside a %)."""
+    shares = [(sessions, c) for sessions, c in share if sessions]
+    rows = len(panels) + (1 if shares else 0) + (1 if assessments else 0)
+    fig = Figure(figsize=(7.0, 2.2 * max(rows, 1) + 0.6))
+    axes = list(fig.subplots(max(rows, 1), 1, sharex=True, squeeze=False)[:, 0])
     for ax, (sessions, c, words) in zip(axes, panels, strict=False):
         for s in sessions:
             ys = [t.number(c.name) for t in s.trials]
@@ -213,30 +215,52 @@ def progress(
         _set_scale(ax, c)
         ax.grid(alpha=0.3)
         ax.set_title(words, fontsize=9)
-    last = axes[-1]
-    for (sessions, c), color in zip(share, (RED, ORANGE), strict=False):
-        last.plot(
-            [_when(s) for s in sessions],
-            [_mean([t.number(c.name) for t in s.trials if t.kind == "assisted"]) for s in sessions],
-            "s-",
-            color=color,
-            label=f"{c.label} ({c.unit})",
-        )
-    # the ARAT hollow and larger, the WMFT filled and smaller: on one day neither hides the other
-    for instrument, color, style in (
-        ("ARAT", PURPLE, {"markersize": 10, "markerfacecolor": "none", "markeredgewidth": 1.6}),
-        ("WMFT", GREEN, {"markersize": 5}),
-    ):
-        rows_a = [a for a in assessments if a.instrument == instrument]
-        if rows_a:
-            last.plot(
-                [a.assessed_at for a in rows_a],
-                [100.0 * a.score / a.max_score for a in rows_a],
-                "o:",
+    rest = axes[len(panels) :]
+    if shares:
+        ax = rest.pop(0)
+        for (sessions, c), color in zip(shares, (RED, ORANGE), strict=False):
+            ax.plot(
+                [_when(s) for s in sessions],
+                [
+                    _mean([t.number(c.name) for t in s.trials if t.kind == "assisted"])
+                    for s in sessions
+                ],
+                "s-",
                 color=color,
-                label=f"{instrument} (% of {rows_a[0].max_score:g})",
-                **style,
+                label=f"{c.label} ({c.unit})",
             )
+        ax.set_ylabel("% of the maximum", fontsize=8)
+        ax.set_ylim(0, 105)
+        ax.grid(alpha=0.3)
+        ax.set_title("Assistance given over each assisted trial (session mean)", fontsize=9)
+        if len(shares) > 1:
+            ax.legend(fontsize=7, loc="best")
+    if assessments:
+        ax = rest.pop(0)
+        # the ARAT hollow and larger, the WMFT filled and smaller: on one day neither hides the
+        # other; each in its own points, its maximum named
+        top = 0.0
+        for instrument, color, style in (
+            ("ARAT", PURPLE, {"markersize": 10, "markerfacecolor": "none", "markeredgewidth": 1.6}),
+            ("WMFT", GREEN, {"markersize": 5}),
+        ):
+            rows_a = [a for a in assessments if a.instrument == instrument]
+            if rows_a:
+                top = max(top, rows_a[0].max_score)
+                ax.plot(
+                    [a.assessed_at for a in rows_a],
+                    [a.score for a in rows_a],
+                    "o:",
+                    color=color,
+                    label=f"{instrument} (of {rows_a[0].max_score:g})",
+                    **style,
+                )
+        ax.set_ylabel("score (points)", fontsize=8)
+        ax.set_ylim(0, top * 1.05 if top else 1.0)
+        ax.grid(alpha=0.3)
+        ax.set_title("Clinical scores", fontsize=9)
+        ax.legend(fontsize=7, loc="best")
+    last = axes[-1]
     # the time axis spans what is plotted, a day either side at least, in dates a person reads
     when = [_when(s) for sessions, _, _ in panels for s in sessions]
     when += [a.assessed_at for a in assessments]
@@ -245,12 +269,6 @@ def progress(
         pad = max(timedelta(days=1), (hi - lo) * 0.05)
         last.set_xlim(lo - pad, hi + pad)
         last.xaxis.set_major_formatter(DateFormatter("%d %b %Y"))  # type: ignore[no-untyped-call]
-    last.set_ylabel("% of maximum", fontsize=8)
-    last.set_ylim(0, 105)
-    last.grid(alpha=0.3)
-    last.set_title("Assistance and clinical scores", fontsize=9)
-    if last.get_legend_handles_labels()[0]:
-        last.legend(fontsize=7, loc="best")
     axes[0].figure.suptitle("Progress across sessions", fontsize=10)
     fig.autofmt_xdate()
     fig.tight_layout()

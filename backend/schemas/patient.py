@@ -111,8 +111,9 @@ class SessionPointPublic(BaseModel):
     assistance_pct: float | None = Field(
         description="mean assistance of the assisted trials, % of the session's maximum"
     )
-    trials_done: int
-    trials_completed: int
+    trials_done: int = Field(description="trials (laps) finished, whether completed or not")
+    trials_completed: int = Field(description="of those finished, the ones that completed the task")
+    trials_cut_short: int = Field(description="trials a stop ended before they finished")
     trials_planned: int
 
 

@@ -24,7 +24,7 @@ from typing import Any, Literal, Protocol
 from sqlalchemy import BindParameter, Select, bindparam, func, select
 from sqlalchemy.orm import Session as Db
 
-from backend.devices.kinds import SessionStatus, Severity
+from backend.devices.kinds import IN_PROGRESS, SessionStatus, Severity
 from backend.devices.registry import device
 from backend.models import ClinicalAssessment, Patient, Session, Trial
 from backend.services.assessments import in_force
@@ -57,6 +57,7 @@ class SessionPoint:
     assistance_pct: float | None  # mean assistance of the assisted trials, % of the maximum
     trials_done: int
     trials_completed: int
+    trials_cut_short: int
     trials_planned: int
 
 
@@ -139,8 +140,9 @@ def session_point(s: SessionHead, trials: Sequence[TrialScores]) -> SessionPoint
         headline_unit=head.info.unit if head else "",
         headline_mean=statistics.fmean(values) if values else None,
         assistance_pct=statistics.fmean(pct) if pct else None,
-        trials_done=sum(1 for t in trials if t.completed is not None),
-        trials_completed=sum(1 for t in trials if t.completed),
+        trials_done=sum(1 for t in trials if t.completed is not None and t.kind != IN_PROGRESS),
+        trials_completed=sum(1 for t in trials if t.completed and t.kind != IN_PROGRESS),
+        trials_cut_short=sum(1 for t in trials if t.kind == IN_PROGRESS),
         trials_planned=s.trials,
     )
 

@@ -421,6 +421,11 @@ def test_the_list_reads_the_newest_sessions_and_older_ones_only_when_those_say_n
     )
     prog = c.get(f"/api/v1/patients/{pid}/progress", headers=h["t1"]).json()
     assert prog["glance"] == glance
+    # an e-stopped session's one trial was cut short: none finished, not "0 of 1" (issue 32)
+    points = {p["session_id"]: p for p in prog["sessions"]}
+    cut = points[sids[1]]
+    assert (cut["trials_done"], cut["trials_completed"], cut["trials_cut_short"]) == (0, 0, 1)
+    assert points[sids[0]]["trials_done"] == 2 and points[sids[0]]["trials_cut_short"] == 0
     # a newer scored session: found among the newest, the older ones not needed
     _stored_trials(c, sids[2], "completed", day + timedelta(days=2), [])
     with c.app.state.sessionmaker() as db:  # type: ignore[attr-defined]

@@ -1947,9 +1947,20 @@ export interface components {
             status: components["schemas"]["SessionStatus"];
             /** Task */
             task: string;
-            /** Trials Completed */
+            /**
+             * Trials Completed
+             * @description of those finished, the ones that completed the task
+             */
             trials_completed: number;
-            /** Trials Done */
+            /**
+             * Trials Cut Short
+             * @description trials a stop ended before they finished
+             */
+            trials_cut_short: number;
+            /**
+             * Trials Done
+             * @description trials (laps) finished, whether completed or not
+             */
             trials_done: number;
             /** Trials Planned */
             trials_planned: number;

@@ -97,3 +97,24 @@ export function profileWords(p: { id: string; description: string; clinical_rati
     p.clinical_rating != null ? `; ${RATING_WORDS[p.clinical_rating] ?? `level ${p.clinical_rating}`}` : "";
   return `${p.description}${rating}`;
 }
+
+/** What a session's trials count, as the progress by date gives it. */
+export interface TrialCounts {
+  trials_done: number;
+  trials_completed: number;
+  trials_cut_short: number;
+}
+
+/** A session's trials as a therapist reads them: how many finished and completed, of how many
+ * planned; while it runs, so far; a trial a stop cut short, said so (not "0 of 1"). */
+export function trialsInWords(p: TrialCounts | undefined, planned: number, active: boolean): string {
+  const done = p?.trials_done ?? 0;
+  const completed = p?.trials_completed ?? 0;
+  const cut = p?.trials_cut_short ? `, ${p.trials_cut_short} cut short by the stop` : "";
+  if (active)
+    return done
+      ? `${done} of ${planned} finished so far, ${completed} completed`
+      : `none finished yet, ${planned} planned`;
+  if (!done) return `none finished${cut} (${planned} planned)`;
+  return `${completed} of ${done} completed${cut}${done < planned ? ` (${planned} planned)` : ""}`;
+}

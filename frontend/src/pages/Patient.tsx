@@ -3,7 +3,7 @@ import { type FormEvent, useState } from "react";
 import { Link, useParams } from "react-router-dom";
 import { type Assessment, api, download, errorMessage, type Session } from "../api/client";
 import { ProgressByDate } from "../components/ProgressByDate";
-import { dateTime, day, num, SEVERITY_WORDS, STATUS_WORDS, TASK_WORDS, TERMINAL } from "../lib/format";
+import { dateTime, day, num, SEVERITY_WORDS, STATUS_WORDS, TASK_WORDS, TERMINAL, trialsInWords } from "../lib/format";
 import { formatted, isScale, measure } from "../lib/measures";
 import {
   keys,
@@ -362,7 +362,7 @@ export function PatientPage() {
                   <th>Date</th>
                   <th>Task</th>
                   <th>Assistance</th>
-                  <th title="trials completed of those finished; planned in brackets">Trials completed</th>
+                  <th>Trials</th>
                   <th>Status</th>
                   <th>Mean result</th>
                   <th></th>
@@ -381,10 +381,7 @@ export function PatientPage() {
                       <td title={controllerWords(s.task, s.controller).label}>
                         {controllerWords(s.task, s.controller).short}
                       </td>
-                      <td className="num">
-                        {point ? `${point.trials_completed} of ${point.trials_done}` : "—"}{" "}
-                        <span className="muted">({s.trials} planned)</span>
-                      </td>
+                      <td data-testid="session-trials">{trialsInWords(point, s.trials, !TERMINAL.has(s.status))}</td>
                       <td>{STATUS_WORDS[s.status] ?? s.status}</td>
                       <td>{sessionMean(s)}</td>
                       <td>

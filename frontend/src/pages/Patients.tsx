@@ -117,11 +117,18 @@ export function PatientsPage() {
                     </td>
                     <td>{day(g.latest_session_date)}</td>
                     <td className="num">
-                      {s && s.headline_mean != null
-                        ? scale
-                          ? `${num(s.headline_mean, 2)} of ${scale[1]}`
-                          : `${num(s.headline_mean, 1)} ${s.headline_unit}`
-                        : "—"}
+                      {s && s.headline_mean != null ? (
+                        <>
+                          {scale
+                            ? `${num(s.headline_mean, 2)} of ${scale[1]}`
+                            : `${num(s.headline_mean, 1)} ${s.headline_unit}`}{" "}
+                          <span className="muted small" data-testid="latest-result-measure">
+                            {s.headline?.toLowerCase()}
+                          </span>
+                        </>
+                      ) : (
+                        "—"
+                      )}
                     </td>
                     <td className="num">{s && s.assistance_pct != null ? `${num(s.assistance_pct, 0)} %` : "—"}</td>
                   </tr>
