@@ -21,6 +21,7 @@ from reportlab.pdfgen.canvas import Canvas
 from reportlab.platypus import (
     Image,
     KeepTogether,
+    PageBreak,
     Paragraph,
     SimpleDocTemplate,
     Spacer,
@@ -42,7 +43,7 @@ from backend.reports.data import (
     columns,
 )
 from backend.reports.profiles import report_of
-from backend.reports.summary import Summary, amount, stop_words, summarise
+from backend.reports.summary import LEVEL_WORDS, Summary, amount, stop_words, summarise
 from backend.schemas.assessment import accepted_date
 
 FONT, BOLD = "DejaVuSans", "DejaVuSans-Bold"
@@ -287,8 +288,9 @@ def _trials_done(data: SessionData, noun: str) -> str:
     return text + (f" ({noun} {data.cut_short} cut short)" if data.cut_short is not None else "")
 
 
-def _params_text(s: SessionInfo) -> str:
-    """The session's settings in words, the therapist's first, then the research ones."""
+def _params_text(s: SessionInfo) -> tuple[str, str]:
+    """The session's settings in words: the therapist's, and the research ones (the
+    appendix's)."""
     infos = device(s.device).params.infos(s.task)
     parts: dict[str, list[str]] = {"clinical": [], "advanced": []}
     for name, info in infos.items():
@@ -296,10 +298,8 @@ def _params_text(s: SessionInfo) -> str:
             parts[info.level].append(f"{info.label}: {info.words(s.params[name])}")
     extra = [k for k in s.params if k not in infos]  # a setting no longer declared: as stored
     parts["advanced"] += [f"{k}: {json.dumps(s.params[k])}" for k in sorted(extra)]
-    text = _esc("; ".join(parts["clinical"]) or "the task's own")
-    if parts["advanced"]:
-        text += f". <i>Research settings</i>: {_esc('; '.join(parts['advanced']))}"
-    return text
+    clinical = _esc("; ".join(parts["clinical"]) or "the task's own")
+    return clinical, _esc("; ".join(parts["advanced"]))
 
 
 def _sign(story: list[Any], st: dict[str, ParagraphStyle]) -> None:
@@ -341,6 +341,7 @@ def session_report(data: SessionData) -> bytes:
     clinical = [c for c in cols if c.level == "clinical"]
     advanced = [cols[0], *(c for c in cols if c.level == "advanced")]
     generated = data.generated_at or datetime.now(UTC)
+    settings, research = _params_text(s)
     story: list[Any] = [
         Paragraph(f"Session report: {_esc(p.display_name)} (MRN {_esc(p.mrn)})", st["h1"]),
         Paragraph(
@@ -376,9 +377,7 @@ def session_report(data: SessionData) -> bytes:
             st,
         ),
         Spacer(1, 2 * mm),
-        Paragraph(
-            f"<b>Settings</b>: {_params_text(s)} (settings hash {s.params_hash}).", st["small"]
-        ),
+        Paragraph(f"<b>Settings</b>: {settings}.", st["small"]),
         Paragraph("Summary", st["h2"]),
         *[Paragraph(_esc(x), st["body"]) for x in summary.sentences],
         Paragraph(f"{title}s", st["h2"]),
@@ -389,13 +388,6 @@ def session_report(data: SessionData) -> bytes:
         else Paragraph(f"No {noun} was stored.", st["body"]),
         *_changes(data, st),
     ]
-    if data.trials and len(advanced) > 1:
-        story += [
-            Paragraph("Research detail", st["h2"]),
-            Paragraph(_legend(advanced, data), st["small"]),
-            Spacer(1, 2 * mm),
-            _trial_table(data, advanced, st),
-        ]
     if data.trials and r.headline is not None:
         story.append(
             KeepTogether(
@@ -417,6 +409,21 @@ def session_report(data: SessionData) -> bytes:
             )
         ]
     _sign(story, st)
+    # research detail: an appendix after the signed report, never in a clinician's way
+    appendix: list[Any] = [
+        Paragraph(
+            f"<b>Research settings</b>: {research or 'none'} (settings hash {s.params_hash}).",
+            st["small"],
+        )
+    ]
+    if data.trials and len(advanced) > 1:
+        appendix += [
+            Spacer(1, 2 * mm),
+            Paragraph(_legend(advanced, data), st["small"]),
+            Spacer(1, 2 * mm),
+            _trial_table(data, advanced, st),
+        ]
+    story += [PageBreak(), Paragraph("Appendix: research detail", st["h2"]), *appendix]
     header = (
         f"{p.display_name} - MRN {p.mrn} - session {s.id} - {_when(s.started_at or s.created_at)}"
     )
@@ -438,7 +445,7 @@ def patient_report(progress: PatientProgress) -> bytes:
     rows = [
         [
             *("session", "date", "task", "controller", "status", "results"),
-            *("main result (mean)", "assistance (mean)", "ARAT-adapted level (most often)"),
+            *("main result (mean)", "assistance given (mean)", "how the task went (most often)"),
         ]
     ]
     for sd in progress.sessions:
@@ -455,7 +462,7 @@ def patient_report(progress: PatientProgress) -> bytes:
                 f"{sd.finished} finished {r.noun}s completed",
                 _headline_cell(sm),
                 _assistance_cell(sd, sm),
-                cell(sm.level, "d"),
+                "-" if sm.level is None else f"{sm.level}: {LEVEL_WORDS.get(sm.level, '')}",
             ]
         )
     story.append(

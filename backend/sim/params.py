@@ -56,9 +56,9 @@ class ExoParams(ParamSet):
     )
     k: float = param(
         1.0,
-        "Resistance factor k",
-        "1: the device only helps. 2: above half the functional-ability scale (over 2 of 4) "
-        "it resists instead.",
+        "Resistance when doing well",
+        "1: the device only helps. 2: a patient doing better than half the functional-ability "
+        "scale (over 2 of 4) is resisted instead, the more the better they do.",
         group="assistance",
         source="seed 1 eq. 7",
         minimum=0.0,

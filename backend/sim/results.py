@@ -163,11 +163,16 @@ class CircleLapResult:
     completed: bool = measure("Completed", "", "The hand went once round the circle.", "b")
     lap_time_s: float = measure("Lap time", "s", "Time the lap took.", ".1f")
     subject_mode: str = measure(
-        "Subject behaviour",
+        "How the simulated patient moved",
         "",
-        "The virtual subject's scripted behaviour in this lap: active "
-        "(moves well), poor (strays from the path) or slacking (lets the robot do the work).",
+        "What the simulated patient was set to do in this lap: move well, stray from the path, "
+        "or let the robot do the work.",
         "s",
+        words=(
+            ("active", "moved well"),
+            ("poor", "strayed from the path"),
+            ("slacking", "let the robot do the work"),
+        ),
     )
     mae_mm: float = measure(
         "Mean distance from the path",

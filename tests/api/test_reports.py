@@ -256,7 +256,7 @@ def test_session_report_pdf_of_a_circle_session(laps: tuple[Ctx, int], tmp_path:
     path.write_bytes(r.content)
     text = run("pdftotext", "-layout", str(path), "-")
     flat = " ".join(text.split())
-    for words in ("Circle tracking", "End effector", "Laps", "Lap time", "Subject behaviour"):
+    for words in ("Circle tracking", "End effector", "Laps", "Lap time", "How the simulated"):
         assert words in flat, words
     assert "Mean distance from the path" in flat and "Mean guiding force" in flat
     assert "A representative lap" in flat and "Across laps" in flat

@@ -301,9 +301,10 @@ def test_end_effector_session_pdf(tmp_path: Path) -> None:
     text = _pdf_text(tmp_path, pdf.session_report(SessionData(PATIENT, EE, LAPS)), "ee.pdf")
     assert "MRN-1" in text and "Circle tracking" in text and "End effector" in text
     assert "circle_tracking" not in text and "motion_trend" not in text  # words, not codes
-    for words in ("Laps", "Lap time", "Subject behaviour", "Mean distance from the path"):
+    for words in ("Laps", "Lap time", "How the simulated patient moved", "Mean distance from"):
         assert words in text, words
-    assert "Mean guiding force" in text and "Across laps" in text and "Research detail" in text
+    assert "Mean guiding force" in text and "Across laps" in text
+    assert "Subject behaviour" not in text and "slacking" not in text  # a clinician's words
     for words in ("evaluation", "FA", "Functional ability", "tau_AAN", "Trial 1"):
         assert words not in text, words
     assert "A representative lap" not in text  # no signals were given
@@ -312,8 +313,16 @@ def test_end_effector_session_pdf(tmp_path: Path) -> None:
 def test_exoskeleton_session_pdf(tmp_path: Path) -> None:
     text = _pdf_text(tmp_path, pdf.session_report(SessionData(PATIENT, info(), TRIALS)), "x.pdf")
     assert "Functional ability" in text and "Across trials" in text and "2.50" in text
-    assert "Movement error" in text  # the research detail
-    assert "Lap" not in text and "Subject behaviour" not in text
+    assert "Lap" not in text and "How the simulated patient moved" not in text
+    # the research detail is an appendix after the signed report, not on its first page
+    (tmp_path / "x.pdf").write_bytes(pdf.session_report(SessionData(PATIENT, info(), TRIALS)))
+    first = subprocess.run(
+        ["pdftotext", "-l", "1", str(tmp_path / "x.pdf"), "-"], capture_output=True, text=True
+    ).stdout
+    assert "Research settings" not in first and "Movement error" not in first
+    appendix = text.split("Appendix: research detail", 1)
+    assert len(appendix) == 2 and "Movement error" in appendix[1]
+    assert "Research settings" in appendix[1] and "signature" not in appendix[1]
 
 
 def test_patient_pdf_of_both_devices(tmp_path: Path) -> None:

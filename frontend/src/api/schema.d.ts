@@ -1166,7 +1166,7 @@ export interface components {
             sim_model_version: string;
             /**
              * Subject Mode
-             * @description Subject behaviour: The virtual subject's scripted behaviour in this lap: active (moves well), poor (strays from the path) or slacking (lets the robot do the work).
+             * @description How the simulated patient moved: What the simulated patient was set to do in this lap: move well, stray from the path, or let the robot do the work.
              */
             subject_mode?: string | null;
             /** T Start S */
