@@ -226,3 +226,50 @@ def test_a_viewer_frame_navigated_away_gets_nothing_more_and_is_closed(
         expect(page.get_by_test_id("session-status")).to_have_text("Running")
         page.keyboard.press("Escape")
         assert wait_status(c, sid, {"e_stopped"}) == "e_stopped"
+
+
+#: in the page: when the status badge first reads ``words`` (performance.now()), watched from now
+WATCH_BADGE = """(words) => {
+  window.__badgeAt = null;
+  const badge = document.querySelector('[data-testid=session-status]');
+  new MutationObserver(() => {
+    if (window.__badgeAt == null && badge.textContent === words)
+      window.__badgeAt = performance.now();
+  }).observe(badge, { childList: true, characterData: true, subtree: true });
+}"""
+#: the end of the last answer to a POST of ``path`` (performance.now()), or null
+ANSWERED = """(path) => {
+  const r = performance.getEntriesByType('resource').filter((e) => e.name.endsWith(path));
+  return r.length ? r[r.length - 1].responseEnd : null;
+}"""
+
+
+@pytest.mark.timing
+def test_pause_and_resume_say_so_at_once_and_show_within_300_ms_of_being_taken(
+    page: Page, server: Server, patient: dict[str, Any]
+) -> None:
+    """Issue 32, point 4: the button says "Pausing…" as soon as it is pressed; the status shows
+    "Paused" (then "Running") within 300 ms of the service's answer that the loop has it."""
+    login(page)
+    seen: list[tuple[str, float]] = []
+    with api(server) as c:
+        sid = start(c, patient["id"])
+        page.goto(f"/sessions/{sid}/live")
+        expect(page.get_by_test_id("session-status")).to_have_text("Running")
+        time.sleep(1.0)
+        for button, words, path in (
+            ("Pause", "Paused", f"/sessions/{sid}/pause"),
+            ("Resume", "Running", f"/sessions/{sid}/resume"),
+        ):
+            page.evaluate(WATCH_BADGE, words)
+            page.evaluate("performance.clearResourceTimings()")
+            page.get_by_role("button", name=button, exact=True).click()
+            expect(page.get_by_test_id("session-status")).to_have_text(words)
+            answered = float(page.wait_for_function(ANSWERED, arg=path).json_value())
+            shown = float(page.evaluate("window.__badgeAt"))
+            seen.append((words, shown - answered))
+        c.post(f"/sessions/{sid}/estop")
+    lines = ["pause and resume: the status shown after the service's answer"]
+    lines += [f"  {words}: {ms:.0f} ms" for words, ms in seen]
+    _write(lines)
+    assert all(ms <= 300 for _, ms in seen), lines

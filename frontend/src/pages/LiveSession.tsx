@@ -123,12 +123,17 @@ export function LiveSessionPage() {
     };
   }, [id, ready]);
 
+  // a command sent and not yet seen taken: its button says so at once ("Pausing…")
+  const [pending, setPending] = useState<{ action: Action; from: string | undefined } | null>(null);
   const act = useCallback(
-    async (a: Action) => {
+    async (a: Action, from?: string) => {
       setError(null);
+      setPending({ action: a, from });
       const r = await api.POST(COMMAND[a], { params: { path: { session_id: id } } });
-      if (r.error) setError(errorMessage(r.error, `${a} failed`));
-      else setNotice(a === "estop" ? "Emergency stop sent." : null);
+      if (r.error) {
+        setError(errorMessage(r.error, `${a} failed`));
+        setPending(null);
+      } else setNotice(a === "estop" ? "Emergency stop sent." : null);
       await refresh();
     },
     [id, refresh],
@@ -138,6 +143,16 @@ export function LiveSessionPage() {
 
   const status = msg?.status && session && !TERMINAL.has(session.status) ? msg.status : session?.status;
   const done = status != null && TERMINAL.has(status);
+  // taken: the status moved on from where the command was given (or a few seconds passed)
+  useEffect(() => {
+    if (pending && status !== pending.from) setPending(null);
+  }, [pending, status]);
+  useEffect(() => {
+    if (!pending) return;
+    const t = setTimeout(() => setPending(null), 5000);
+    return () => clearTimeout(t);
+  }, [pending]);
+  const waiting = (a: Action) => pending?.action === a;
   const shown: LiveMessage | null =
     msg ??
     (session
@@ -189,13 +204,13 @@ export function LiveSessionPage() {
           </button>
         ) : null}
         {status === "running" ? (
-          <button type="button" className="secondary" onClick={() => act("pause")}>
-            Pause
+          <button type="button" className="secondary" onClick={() => act("pause", status)} disabled={waiting("pause")}>
+            {waiting("pause") ? "Pausing…" : "Pause"}
           </button>
         ) : null}
         {status === "paused" ? (
-          <button type="button" onClick={() => act("resume")}>
-            Resume
+          <button type="button" onClick={() => act("resume", status)} disabled={waiting("resume")}>
+            {waiting("resume") ? "Resuming…" : "Resume"}
           </button>
         ) : null}
         <button
