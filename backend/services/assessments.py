@@ -95,11 +95,13 @@ def get_assessment(db: Db, user: Actor, assessment_id: int, *, write: bool) -> C
     a = db.get(ClinicalAssessment, assessment_id)
     refusal = Refusal(user.id, "clinical_assessment", str(assessment_id), {"exists": a is not None})
     if a is None:
-        raise NotFoundError(f"no assessment {assessment_id}", refusal)
+        raise NotFoundError(f"assessment {assessment_id} not found, or not one of yours", refusal)
     try:
         (get_writable_patient if write else get_patient)(db, user, a.patient_id)
     except NotFoundError:
-        raise NotFoundError(f"no assessment {assessment_id}", refusal) from None
+        raise NotFoundError(
+            f"assessment {assessment_id} not found, or not one of yours", refusal
+        ) from None
     return a
 
 

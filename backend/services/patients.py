@@ -95,7 +95,7 @@ def get_patient(db: Db, user: Actor, patient_id: int) -> Patient:
         refusal = Refusal(
             user.id, "patient", str(patient_id), {"patient_id": patient_id, "exists": exists}
         )
-        raise NotFoundError(f"no patient {patient_id}", refusal)
+        raise NotFoundError(f"patient {patient_id} not found, or not one of yours", refusal)
     return p
 
 

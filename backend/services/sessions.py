@@ -117,7 +117,7 @@ def session_not_found(db: Db, user: Actor, session_id: int) -> NotFoundError:
         {"exists": False} if hidden is None else {"patient_id": hidden.patient_id, "exists": True}
     )
     refusal = Refusal(user.id, "session", str(session_id), detail)
-    return NotFoundError(f"no session {session_id}", refusal)
+    return NotFoundError(f"session {session_id} not found, or not one of yours", refusal)
 
 
 def list_sessions(

@@ -27,14 +27,14 @@ def get_trial(db: Db, user: Actor, trial_id: int) -> Trial:
     row = db.get(Trial, trial_id)
     if row is None:
         refusal = Refusal(user.id, "trial", str(trial_id), {"exists": False})
-        raise NotFoundError(f"no trial {trial_id}", refusal)
+        raise NotFoundError(f"trial {trial_id} not found, or not one of yours", refusal)
     try:
         get_session(db, user, row.session_id)
     except NotFoundError as exc:
         known = exc.refusal.detail if exc.refusal else {}
         detail = {"session_id": row.session_id, **known, "exists": True}
         refusal = Refusal(user.id, "trial", str(trial_id), detail)
-        raise NotFoundError(f"no trial {trial_id}", refusal) from None
+        raise NotFoundError(f"trial {trial_id} not found, or not one of yours", refusal) from None
     return row
 
 

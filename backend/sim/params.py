@@ -373,7 +373,8 @@ class CircleParams(ParamSet):
     r_s: float = param(
         _MT.r_s,
         "Free band",
-        "Distance from the circle within which no normal force acts (15 mm).",
+        "Distance from the circle within which no normal force acts, in metres (the paper's: "
+        "0.015 m, 15 mm).",
         group="assistance",
         unit="m",
         minimum=0.0,
@@ -382,7 +383,8 @@ class CircleParams(ParamSet):
     r_m: float = param(
         _MT.r_m,
         "Linear band",
-        "Distance up to which the normal force grows linearly (40 mm).",
+        "Distance up to which the normal force grows linearly, in metres (the paper's: 0.040 m, "
+        "40 mm).",
         group="assistance",
         unit="m",
         minimum=0.0,

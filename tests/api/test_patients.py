@@ -136,7 +136,8 @@ def test_another_therapists_patient_is_404_and_admin_sees_all(
     pid = c.post("/api/v1/patients", json=GOOD, headers=h["t1"]).json()["id"]
     for method in ("get", "delete"):
         r = getattr(c, method)(f"/api/v1/patients/{pid}", headers=h["t2"])
-        assert r.status_code == 404 and r.json() == {"detail": f"no patient {pid}"}
+        assert r.status_code == 404
+        assert r.json() == {"detail": f"patient {pid} not found, or not one of yours"}
     assert (
         c.patch(f"/api/v1/patients/{pid}", json={"weight_kg": 80}, headers=h["t2"]).status_code
         == 404
