@@ -1,4 +1,4 @@
-import { type ReactNode, useEffect } from "react";
+import { type ReactNode, useEffect, useRef } from "react";
 import { ErrorBoundary, type FallbackProps } from "react-error-boundary";
 import { Link, Navigate, NavLink, Route, Routes, useLocation } from "react-router-dom";
 import { AuthProvider, rememberPage, useAuth } from "./auth";
@@ -52,6 +52,21 @@ function Shell({ children }: { children: ReactNode }) {
     }, 1000);
     return () => clearTimeout(timer);
   }, [user]);
+  // a new page: the keyboard focus goes to its content (not left on the page's body, where a
+  // screen reader says nothing of the new page), unless the page itself put it somewhere
+  const first = useRef(true);
+  // biome-ignore lint/correctness/useExhaustiveDependencies: on each new page
+  useEffect(() => {
+    if (first.current) {
+      first.current = false;
+      return;
+    }
+    const t = setTimeout(() => {
+      const active = document.activeElement;
+      if (!active || active === document.body) document.getElementById("main")?.focus({ preventScroll: true });
+    }, 0);
+    return () => clearTimeout(t);
+  }, [location.pathname]);
   if (loading)
     return (
       <p className="page muted" role="status">
@@ -66,6 +81,9 @@ function Shell({ children }: { children: ReactNode }) {
   if (forced && location.pathname !== "/password") return <Navigate to="/password" replace />;
   return (
     <>
+      <a className="skip-link" href="#main">
+        Skip to the page's content
+      </a>
       <header className="topbar">
         <Link to="/patients" className="brand">
           ReachAssist
@@ -87,7 +105,7 @@ function Shell({ children }: { children: ReactNode }) {
           Log out
         </button>
       </header>
-      <main className="page">
+      <main className="page" id="main" tabIndex={-1}>
         {/* a page that fails takes only itself down: a new page starts afresh */}
         <ErrorBoundary FallbackComponent={PageFailed} resetKeys={[location.pathname]}>
           {children}

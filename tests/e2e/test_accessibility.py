@@ -193,3 +193,23 @@ def test_axe_is_the_locked_package(tmp_path: Path) -> None:
     lock = json.loads((ROOT / "frontend" / "package-lock.json").read_text())
     version = lock["packages"]["node_modules/axe-core"]["version"]
     assert f"axe v{version}" in AXE.read_text()[:200]
+
+
+def test_a_skip_link_and_the_focus_on_the_new_page_after_navigation(
+    page: Page, server: Server
+) -> None:
+    """Issue 32, point 7: the first Tab of a page reaches "Skip to the page's content"; after a
+    link to another page the keyboard focus is on that page's content, not on its body."""
+    login(page)
+    page.goto("/patients")
+    expect(page.get_by_role("heading", name="Patients")).to_be_visible()
+    page.keyboard.press("Tab")
+    skip = page.get_by_role("link", name="Skip to the page's content")
+    expect(skip).to_be_focused()
+    expect(skip).to_be_in_viewport()
+    page.keyboard.press("Enter")
+    assert page.evaluate("document.activeElement?.id") == "main"
+    page.get_by_role("link", name="DEMO-P03").click()
+    expect(page.get_by_role("heading", name="Demo patient P03")).to_be_visible()
+    page.wait_for_timeout(200)
+    assert page.evaluate("document.activeElement?.id") == "main"
