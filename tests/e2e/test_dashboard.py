@@ -128,7 +128,7 @@ def test_create_patient_run_table_to_mouth_fast_and_see_results(page: Page, serv
         "healthy reference (the ARAT's 0-3 levels of time and of movement quality, combined)."
     )
     expect(page.get_by_test_id("assist-chart").get_by_test_id("chart-explain")).to_contain_text(
-        "the most the device could give in this session, 3.5 N·m (100 %)"
+        "the most the device could give in this session, 3.5 N·m."
     )
     shot(page, "results")
     # every export of the session page downloads (the token goes in a header, not the URL)

@@ -365,7 +365,9 @@ export function PatientPage() {
                   <th>Trials</th>
                   <th>Status</th>
                   <th>Mean result</th>
-                  <th></th>
+                  <th>
+                    <span className="visually-hidden">Open</span>
+                  </th>
                 </tr>
               </thead>
               <tbody>

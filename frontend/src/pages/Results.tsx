@@ -224,7 +224,8 @@ export function ResultsPage() {
     const pick = (name: string | null | undefined) => measure(spec, name);
     const head = pick(spec.summary_measure);
     const assist = spec.assistance_measures.map(pick).filter((m): m is Measure => m !== null);
-    const share = pick(spec.share_measure);
+    // the assistance in its own unit (given first, solid; the maximum set, dashed). The share of
+    // the maximum is the same help scaled: on a second axis its line lay over the first
     const series: Series[] = assist.map((m, k) => ({
       label: m.label,
       values: ts.map((t) => numberOf(t, m.name)),
@@ -233,16 +234,6 @@ export function ResultsPage() {
       points: true,
       dash: k > 0,
     }));
-    if (share)
-      series.push({
-        label: share.label,
-        values: ts.map((t) => numberOf(t, share.name)),
-        color: "#6a1b9a",
-        unit: "%",
-        axis: 1,
-        dash: true,
-        points: true,
-      });
     const units = [...new Set(assist.map((m) => m.unit))].join(", ");
     return {
       x: ts.map((t) => t.index),
@@ -250,7 +241,6 @@ export function ResultsPage() {
       headValues: head ? ts.map((t) => numberOf(t, head.name)) : [],
       series,
       assistLabel: units ? `assistance (${units})` : "assistance",
-      shareLabel: share ? share.unit : undefined,
     };
   }, [trials, spec]);
 
@@ -430,20 +420,16 @@ export function ResultsPage() {
             xLabel={spec.result_noun}
             integerX
             yLabel={figs.assistLabel}
-            y2Label={figs.shareLabel}
             yRange={assistRange(
               session.assistance_max ?? null,
-              figs.series.filter((x) => !x.axis).flatMap((x) => x.values),
+              figs.series.flatMap((x) => x.values),
             )}
-            y2Range={figs.shareLabel ? [0, 100] : undefined}
             explain={
               session.assistance_max
                 ? `From 0 to the most the device could give in this session, ${session.assistance_max} ${session.assistance_unit}${
-                    !figs.shareLabel
-                      ? ""
-                      : changes.some((c) => c.status === "applied")
-                        ? `; the % is of the maximum in force for each ${spec.result_noun} (it was changed: see the table)`
-                        : " (100 %)"
+                    changes.some((c) => c.status === "applied")
+                      ? `; the maximum was changed during the session: see the table`
+                      : ""
                   }.`
                 : undefined
             }
