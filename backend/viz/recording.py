@@ -11,6 +11,7 @@ This module takes plain arrays; it imports neither mujoco nor the simulator.
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -412,10 +413,20 @@ def log_exo_trials(
     log_fa(rec, fa_t, fa_v)
 
 
+#: One thread at a time in the SDK's calls that touch its process-wide registry of streams:
+#: making a stream, building and sending a blueprint, disconnecting one and cleaning up the
+#: orphans. Two threads in them at once (a session starting while another ends: the storm test,
+#: rerun-sdk 0.41) deadlocked the service: one waited in ``flush_and_cleanup_orphaned_recordings``
+#: for the registry, another held it in ``new_blueprint`` waiting for the GIL, and every other
+#: thread, the event loop's included, waited for the GIL.
+SDK_LOCK = threading.RLock()
+
+
 def open_stream(recording_id: str, *sinks: object) -> rr.RecordingStream:
     """A recording stream of this application with the given sinks."""
-    rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
-    rec.set_sinks(*sinks)  # type: ignore[arg-type]
+    with SDK_LOCK:
+        rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
+        rec.set_sinks(*sinks)  # type: ignore[arg-type]
     return rec
 
 
@@ -621,40 +632,42 @@ def send_blueprint(rec: rr.RecordingStream, blueprint: rrb.Blueprint) -> None:
     import rerun_bindings as bindings
     from rerun.recording_stream import RecordingStream, get_application_id
 
-    stream = RecordingStream._from_native(
-        bindings.new_blueprint(
-            application_id=get_application_id(recording=rec) or APP_ID,
-            make_default=False,
-            make_thread_default=False,
-            default_enabled=True,
+    with SDK_LOCK:
+        stream = RecordingStream._from_native(
+            bindings.new_blueprint(
+                application_id=get_application_id(recording=rec) or APP_ID,
+                make_default=False,
+                make_thread_default=False,
+                default_enabled=True,
+            )
         )
-    )
-    try:
-        stream.set_time("blueprint", sequence=0)
-        blueprint.to_blueprint()._log_to_stream(stream)
-        storage = stream.memory_recording().storage
-        bindings.send_blueprint(storage, True, True, recording=rec.to_native())
-        del storage
-    finally:
-        stream.flush()
-        stream.disconnect()
-        del stream
-        bindings.flush_and_cleanup_orphaned_recordings()
+        try:
+            stream.set_time("blueprint", sequence=0)
+            blueprint.to_blueprint()._log_to_stream(stream)
+            storage = stream.memory_recording().storage
+            bindings.send_blueprint(storage, True, True, recording=rec.to_native())
+            del storage
+        finally:
+            stream.flush()
+            stream.disconnect()
+            del stream
+            bindings.flush_and_cleanup_orphaned_recordings()
 
 
 def close_stream(rec: rr.RecordingStream) -> None:
     """Flush, disconnect and drop a stream without leaking its threads (rerun-notes.md, 1)."""
-    try:
-        rec.flush()
-    finally:
-        rec.disconnect()
-        del rec
+    with SDK_LOCK:
         try:
-            import rerun_bindings
+            rec.flush()
+        finally:
+            rec.disconnect()
+            del rec
+            try:
+                import rerun_bindings
 
-            rerun_bindings.flush_and_cleanup_orphaned_recordings()
-        except (ImportError, AttributeError):  # pragma: no cover - older or newer SDKs
-            pass
+                rerun_bindings.flush_and_cleanup_orphaned_recordings()
+            except (ImportError, AttributeError):  # pragma: no cover - older or newer SDKs
+                pass
 
 
 # -- one view per device: what the recording draws and how it logs a device's signals ----------

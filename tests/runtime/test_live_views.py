@@ -527,3 +527,38 @@ def test_a_recording_leaves_no_thread_behind(tmp_path: Path) -> None:
         views.close(rec)
     assert threads() <= before, f"{threads() - before} threads more after 8 recordings"
     views.shutdown()
+
+
+def test_recordings_opened_and_closed_by_many_threads_at_once_do_not_deadlock(
+    tmp_path: Path,
+) -> None:
+    """Sessions start while others end: each opens a stream and sends a blueprint, or sends the
+    recorded view's and closes it, in threads of their own at the same moment. rerun-sdk 0.41's
+    registry of streams deadlocked two of them (and with them the whole service: CI of
+    2026-12-25, the storm test); the SDK's registry calls take turns (viz.SDK_LOCK)."""
+    views = LiveViews(LiveSettings(tmp_path))
+    errors: list[BaseException] = []
+    go = threading.Barrier(8)
+
+    def session(k: int) -> None:
+        try:
+            go.wait(10)
+            for round_ in range(4):
+                sid = 100 * k + round_
+                task = "circle_tracking" if k % 2 else "table_to_mouth"
+                rec = views.open(sid, task, "S01" if k % 2 else "P03")
+                if not k % 2:
+                    rec.block(1, _exo_block())
+                rec.ended("completed", None)
+                views.close(rec)
+                assert rec.error is None, rec.error
+        except BaseException as exc:  # reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=session, args=(k,), daemon=True) for k in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(120)
+    assert not any(t.is_alive() for t in threads), "a recording's open or close never returned"
+    assert errors == []
