@@ -190,6 +190,9 @@ def test_a_finished_session_still_shows_its_view_after_an_e_stop_without_a_reloa
         frame = page.locator(".rerun-viewer iframe")
         expect(viewer_frame(page).locator("canvas").first).to_be_visible(timeout=90_000)
         frame.evaluate("f => { f.dataset.kept = 'yes' }")
+        # at 1280x800, with the e-stop banner shown, the whole view is in the window (point 6)
+        view = page.get_by_test_id("rerun-viewer").bounding_box()
+        assert view and view["y"] >= 0 and view["y"] + view["height"] <= 800, view
         navigations: list[str] = []
         page.on("framenavigated", lambda f: navigations.append(f.url))
         time.sleep(2.0)
