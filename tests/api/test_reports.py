@@ -19,6 +19,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy import select
 
 from backend.models import AuditEvent
+from backend.reports import tables
 from backend.reports.data import columns
 from backend.reports.fhir import CODE_SYSTEM, validate_bundle
 from backend.reports.tables import header
@@ -218,7 +219,8 @@ def test_trials_csv_round_trips_to_the_api(done: tuple[Ctx, list[int]]) -> None:
 def assert_rows_are_the_apis(
     rows: list[dict[str, str]], api: list[dict[str, Any]], device: str
 ) -> None:
-    """Every column of the device's result class, each cell the API's value (exactly)."""
+    """Every column of the device's result class, each cell the API's value: exactly, to the
+    measure's declared precision and EXTRA_DECIMALS more (issue 32: no float noise)."""
     cols = columns(device)
     assert list(rows[0]) == ["session_id", "trial_id", *(header(c.name, c.unit) for c in cols)]
     for row, t in zip(rows, api, strict=True):
@@ -230,7 +232,10 @@ def assert_rows_are_the_apis(
             elif isinstance(want, bool):
                 assert cell == ("true" if want else "false")
             elif isinstance(want, float):
-                assert float(cell) == want, (col.name, cell, want)  # exact: repr round-trips
+                shown = tables._decimals(col.fmt)
+                kept = want if shown is None else round(want, shown + tables.EXTRA_DECIMALS)
+                assert float(cell) == kept, (col.name, cell, want)
+                assert abs(float(cell) - want) <= 10.0 ** -(shown or 0) / 1000, (col.name, cell)
             else:
                 assert cell == str(want)
 
