@@ -27,9 +27,9 @@ DEMO_ADMIN_EMAIL = "demo.admin@reachassist.example"
 
 
 #: a demo patient's ARAT (0-57), one in the band of its virtual patient's reference rating
-#: (0: severe, 0-21; 1 and 2: moderate, 22-42; 3: mild, 43-57), entered two weeks before
+#: (0: severe, 0-21; 1 and 2: moderate, 22-42; 3: mild, 43-57), entered a month before
 DEMO_ARAT = {0: 12, 1: 27, 2: 38, 3: 49}
-DEMO_ARAT_DAYS_AGO = 14
+DEMO_ARAT_DAYS_AGO = 30
 #: what a demo patient's arm does, in a clinician's words, by reference rating
 RATING_WORDS = {
     0: "cannot lift the forearm against gravity",

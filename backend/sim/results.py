@@ -111,6 +111,7 @@ class ExoTrialResult:
         "The device's assistive torque averaged over the whole trial (nothing while it did not "
         "assist).",
         ".2f",
+        level="advanced",  # the same help as the % of the maximum (the charts draw it in N·m)
     )
     assisted_time_s: float = measure(
         "Assistance on", "s", "How long the device assisted during the trial.", ".1f"

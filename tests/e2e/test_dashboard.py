@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import re
 import time
+from datetime import UTC, datetime, timedelta
 from typing import Any
 
 import httpx
 import pytest
 from playwright.sync_api import Page, expect
 
+from backend.devices.declare import measures_of
+from backend.sim.results import CircleLapResult
 from tests.api.helpers import ENDED
 from tests.e2e.conftest import DEMO_EMAIL, DEMO_PASSWORD, api, login, shot, viewer_frame
 from tests.serving import Server
@@ -180,6 +183,12 @@ EXO_WORDS: tuple[str, ...] = (
 EXO_WORDS += ("T1 is the unassisted", "Trial 1", "Assistance set", "joint angle", "N·m")
 
 
+#: a lap's simulated behaviour in the words the results show (its declaration's)
+MODE_WORDS = dict(
+    next(m for m in measures_of(CircleLapResult) if m.name == "subject_mode").info.words
+)
+
+
 def start_session(c: httpx.Client, mrn: str, protocol: str, trials: int, speed: str) -> int:
     """A session of the demo patient ``mrn`` (its virtual patient of the same number for the
     exoskeleton, S01 for the end effector), ``protocol`` as "device/task/controller", started."""
@@ -220,7 +229,7 @@ def test_a_circle_tracking_sessions_results_show_lap_measures(page: Page, server
     table = page.get_by_test_id("trials-table")
     expect(table.locator("tbody tr")).to_have_count(3)
     head = table.locator("thead")
-    for words in ("Lap", "Lap time (s)", "Subject behaviour", "Mean distance from the path (mm)"):
+    for words in ("Lap", "Lap time (s)", "How the simulated", "Mean distance from the path (mm)"):
         expect(head).to_contain_text(words)
     for words in ("Largest distance from the path (mm)", "Mean guiding force (N)"):
         expect(head).to_contain_text(words)
@@ -229,7 +238,7 @@ def test_a_circle_tracking_sessions_results_show_lap_measures(page: Page, server
     for t in laps:  # the numbers are the API's, in the declared formats
         row = table.locator("tbody tr").nth(t["index"] - 1)
         expect(row).to_contain_text(f"L{t['index']}")
-        expect(row).to_contain_text(t["subject_mode"])
+        expect(row).to_contain_text(MODE_WORDS[t["subject_mode"]])  # in words
         expect(row).to_contain_text(f"{t['mae_mm']:.1f}")
         expect(row).to_contain_text(f"{t['anaf_n']:.2f}")
     # the assistance per lap is drawn (the guiding and pushing forces), and the lap's signals
@@ -378,6 +387,8 @@ def test_severity_and_progress_by_session_date_at_a_glance(page: Page, server: S
     """DEMO-P03: an ARAT and a WMFT on one day, a completed and a stopped session. The list
     shows its severity (from the ARAT), latest ARAT and session; the patient page plots one
     point per session by date and both scores on the same time axis, both markers visible."""
+    # yesterday: after the demo's own ARAT (it comes with one, DEMO_ARAT_DAYS_AGO before)
+    day = (datetime.now(UTC) - timedelta(days=1)).replace(hour=9, minute=0, second=0)
     with api(server) as c:
         pid = c.get("/patients", params={"q": "DEMO-P03"}).json()["items"][0]["id"]
         for instrument, score in (("ARAT", 33), ("WMFT", 33)):  # one marker over the other
@@ -386,7 +397,7 @@ def test_severity_and_progress_by_session_date_at_a_glance(page: Page, server: S
                 json={
                     "instrument": instrument,
                     "score": score,
-                    "assessed_at": "2026-12-01T09:00:00Z",
+                    "assessed_at": day.strftime("%Y-%m-%dT%H:%M:%SZ"),
                 },
             )
             assert r.status_code == 201, r.text
@@ -421,7 +432,7 @@ def test_severity_and_progress_by_session_date_at_a_glance(page: Page, server: S
     assert _has_colour(page, "patient-assessments-chart", (0x2E, 0x7D, 0x32)), "no ARAT marker"
     assert _has_colour(page, "patient-assessments-chart", (0xEF, 0x6C, 0x00)), "no WMFT marker"
     expect(page.get_by_test_id("assessments-table")).to_contain_text(
-        re.compile(r"Dec 1, 2026|1 Dec 2026")  # the browser's locale
+        re.compile(rf"{day:%b} {day.day}, {day.year}|{day.day} {day:%b} {day.year}")  # locale
     )
     expect(page.get_by_test_id("assessments-table")).not_to_contain_text("12:00")
     shot(page, "patient-progress-by-date")
@@ -463,7 +474,7 @@ def test_assessments_are_whole_points_on_a_date_and_corrected_or_voided_with_a_r
     shot(page, "patient-assessments-corrected")
     with api(server) as c:
         got = {a["score"]: a["status"] for a in c.get(f"/patients/{pid}/assessments").json()}
-    assert got == {41: "corrected", 14: "voided"}
+    assert got == {41: "corrected", 14: "voided", 38: "current"}  # 38: the demo's own ARAT
 
 
 def test_an_invalid_tau0_is_refused_in_the_form(page: Page, server: Server) -> None:
@@ -588,7 +599,7 @@ def test_live_session_shows_the_rerun_viewer_and_the_emergency_stop_works(
     no_horizontal_overflow(page)
     frames = page.locator("iframe")
     assert frames.count() == 1 and frames.get_attribute("sandbox") == "allow-scripts"
-    assert (frames.get_attribute("src") or "").endswith("/frame.html")
+    assert "/frame.html#" in (frames.get_attribute("src") or "")  # with its nonce
     foreign = sorted({u for u in requests if not u.startswith(server.base)})
     assert foreign == [], f"requests to other hosts: {foreign}"
     # the viewer decoded every piece of the stream it was given
