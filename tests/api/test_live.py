@@ -122,8 +122,12 @@ def test_live_socket_authentication_and_refusals(ctx: tuple) -> None:
     assert "log in" in refused(
         f"/api/v1/sessions/{sid}/live", 4401, headers={"Authorization": "Bearer nonsense"}
     )
-    assert "no session" in refused(f"/api/v1/sessions/{sid}/live", 4404, headers=h["t2"])
-    assert "no session" in refused("/api/v1/sessions/999999/live", 4404, headers=h["t1"])
+    assert "not found, or not one of yours" in refused(
+        f"/api/v1/sessions/{sid}/live", 4404, headers=h["t2"]
+    )
+    assert "not found, or not one of yours" in refused(
+        "/api/v1/sessions/999999/live", 4404, headers=h["t1"]
+    )
     assert "hz" in refused(f"/api/v1/sessions/{sid}/live?hz=50", 4422, headers=h["t1"])
     with c.websocket_connect(f"/api/v1/sessions/{sid}/live") as ws:
         ws.send_text("not json")
