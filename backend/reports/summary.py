@@ -209,7 +209,7 @@ def _headline(
         for k in values:
             m = headline_mean([t for t in data.trials if str(t.value(group.name)) == k], c)
             if m is not None:
-                parts.append(f"{amount(m, c)} ({k})")
+                parts.append(f"{amount(m, c)} ({group.text(k)})")  # the value in words
         out.append(f"By {group.label.lower()}: " + "; ".join(parts) + ".")
     return mean, slope
 

@@ -19,7 +19,7 @@ from tests.api.helpers import PRODUCTION_KEY
 from tests.serving import Server
 
 ROOT = Path(__file__).resolve().parents[2]
-HEAD = "0010_session_change_replaced"
+HEAD = "0011_trial_assistance_pct"
 
 
 def test_defaults_use_embedded_sqlite(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:

@@ -160,7 +160,10 @@ def test_summary_of_laps_in_their_own_words() -> None:
     assert "mean guiding force 3.25 N" in text and "mean pushing force 1.50 N" in text
     assert "-4.00 mm: an improvement" in text  # a smaller distance from the path is better
     assert "By kind: 6.7 mm (assisted); 12.0 mm (unassisted)." in text
-    assert "By subject behaviour: 8.7 mm (active); 6.0 mm (poor)." in text
+    assert (
+        "By how the simulated patient moved: 8.7 mm (moved well); 6.0 mm (strayed from the path)."
+        in text
+    ), text
     for word in ("FA", "functional ability", "ARAT", "evaluation", "trial"):
         assert word not in text, word
 
