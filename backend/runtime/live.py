@@ -100,8 +100,11 @@ class SessionRecording:
         if self.view is None:
             return
         t_s = max(self._t_last.values(), default=0.0)
-        words = SessionStatus(status).words
-        self._guard("the session's end", viz.log_session_end, self.view.plot, t_s, words, reason)
+        end = SessionStatus(status)
+        done = end == SessionStatus.COMPLETED
+        self._guard(
+            "the session's end", viz.log_session_end, self.view.plot, t_s, end.words, reason, done
+        )
 
     def close(self) -> None:
         if self.view is not None and self.error is None:

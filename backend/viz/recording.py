@@ -358,7 +358,12 @@ END_MARK_RGB = (200, 30, 30)
 
 
 def log_session_end(
-    rec: rr.RecordingStream, plot: str, t_s: float, words: str, reason: str | None
+    rec: rr.RecordingStream,
+    plot: str,
+    t_s: float,
+    words: str,
+    reason: str | None,
+    completed: bool,
 ) -> None:
     """How the session ended, at its last sample (``t_s``, s): a marker named so ("Session
     emergency-stopped") on the view's main plot (``plot``, its entity path), the phase
@@ -376,7 +381,7 @@ def log_session_end(
     rec.set_time("time", duration=t_s)
     rec.log(path, rr.Scalars([0.0]))
     rec.log("phase", rr.StateChange(state=[mark]))
-    level = rr.TextLogLevel.INFO if words == "completed" else rr.TextLogLevel.WARN
+    level = rr.TextLogLevel.INFO if completed else rr.TextLogLevel.WARN
     rec.log("events", rr.TextLog(f"{mark}: {reason}" if reason else mark, level=level))
 
 

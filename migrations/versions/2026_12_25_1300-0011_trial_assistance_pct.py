@@ -12,7 +12,7 @@ Create Date: 2026-12-25 13:00:00.000000
 """
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import sqlalchemy as sa
 from alembic import op
@@ -38,7 +38,7 @@ def _whole_trial(m: dict[str, object]) -> dict[str, float] | None:
     return {"assistance_nm": nm * on / 100.0, "assistance_pct": pct * on / 100.0}
 
 
-def _rewrite(change: object) -> None:
+def _rewrite(change: Callable[[dict[str, object]], dict[str, object] | None]) -> None:
     conn = op.get_bind()
     last = 0
     while True:
@@ -52,7 +52,7 @@ def _rewrite(change: object) -> None:
             return
         for tid, measures in rows:
             m = json.loads(measures) if isinstance(measures, str) else dict(measures or {})
-            new = change(m)  # type: ignore[operator]
+            new = change(m)
             if new is not None:
                 conn.execute(sa.update(trial).where(trial.c.id == tid).values(measures=new))
         last = rows[-1][0]
