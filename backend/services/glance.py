@@ -147,18 +147,28 @@ def session_point(s: SessionHead, trials: Sequence[TrialScores]) -> SessionPoint
     )
 
 
+@functools.lru_cache(maxsize=4096)
+def _arat_severity(arat: float, arat_on: date | None) -> tuple[Severity, str] | None:
+    """An ARAT's band and its words (a page of patients asks the same few scores and days
+    again and again: the words are built once each, bench/README.md, "Fourth pass")."""
+    low = 0.0
+    for band_top, lab in ARAT_BANDS:
+        if arat <= band_top:
+            when = f" on {arat_on.day} {arat_on:%b %Y}" if arat_on else ""
+            return lab, f"ARAT {arat:g} of 57{when} ({lab.value}: {low:g}-{band_top:g})"
+        low = band_top + 1
+    return None
+
+
 def severity_of(
     arat: float | None, latest: SessionPoint | None, arat_on: date | None = None
 ) -> tuple[Severity | None, str | None]:
     """The severity and what it was derived from, in words: the ARAT's band named (its range,
     with the day of the score), else the latest session's mean score."""
     if arat is not None:
-        low = 0.0
-        for band_top, lab in ARAT_BANDS:
-            if arat <= band_top:
-                when = f" on {arat_on.day} {arat_on:%b %Y}" if arat_on else ""
-                return lab, f"ARAT {arat:g} of 57{when} ({lab.value}: {low:g}-{band_top:g})"
-            low = band_top + 1
+        found = _arat_severity(arat, arat_on)
+        if found is not None:
+            return found
     if latest is not None and latest.headline_mean is not None:
         top = _scale(latest.headline_unit)
         if top and device(latest.device).report.higher_is_better:
