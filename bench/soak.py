@@ -10,7 +10,9 @@ device worker, and checks at the end:
 - the service's resident memory after the warm-up grows by less than 5 %, and so does each
   worker's over its life after its own warm-up (and the fork server's);
 - the service's open files and threads stay flat (the last quarter's median no higher than the
-  first quarter's after the warm-up, give or take two);
+  first quarter's after the warm-up, give or take two), the database's connections apart: a
+  pool opens one when more requests need one at once than ever before and keeps it, so they
+  step up to a plateau, which must be within what the pools keep (``POOLED_CONNECTIONS``);
 - every session ends ``completed`` (none failed), and every stored trial's samples are complete:
   one sample period apart from its first to its last, nothing missing (no lost chunk);
 - no API request failed.
@@ -25,18 +27,22 @@ import argparse
 import contextlib
 import itertools
 import json
+import os
 import statistics
 import sys
 import tempfile
 import threading
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import httpx
 import numpy as np
+from sqlalchemy import make_url
 
+from backend.core.db import REQUEST_POOL, WRITER_POOL
 from bench.api_latency import fresh_database, memory_mb, workers
 from bench.service import BenchService
 from tests.databases import POSTGRES_ADMIN_URL
@@ -70,6 +76,8 @@ class Sample:
     fork_server_rss_mb: float
     fds: int
     threads: int
+    #: the open files by kind (:func:`fd_kinds`): what grew, when the count does
+    fd_kinds: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -97,6 +105,8 @@ class Result:
     worst_worker_rss_growth: float = 0.0
     workers_seen: int = 0
     fds_first_last: tuple[float, float] = (0.0, 0.0)
+    #: each kind of open file's median over the first and the last quarter (after warm-up)
+    fd_kinds_first_last: dict[str, tuple[float, float]] = field(default_factory=dict)
     threads_first_last: tuple[float, float] = (0.0, 0.0)
     #: the service's RSS (MB) at each tenth of the run: a leak climbs, a warm-up levels off
     service_rss_by_tenth: list[float] = field(default_factory=list)
@@ -112,9 +122,70 @@ def _status(pid: int) -> tuple[int, int]:
     return fds, 0
 
 
+#: a database connection's open file: SQLite's main file, or a socket to PostgreSQL
+DATABASE = "database connection"
+DATABASE_KINDS = (DATABASE, "database wal", "database shm", "database journal")
+#: what the service's pools keep open at most (each its size: a connection over it, the
+#: pool's overflow, is closed when it comes back), and a few more: SQLite keeps the file of a
+#: connection closed while another holds a lock on it, for the next one it opens
+POOLED_CONNECTIONS = int(REQUEST_POOL["pool_size"] + WRITER_POOL["pool_size"]) + 2 * FLAT_SLACK
+
+
+def _without(
+    first: list[Sample], last: list[Sample], kinds: tuple[str, ...]
+) -> tuple[float, float]:
+    """The medians of the open files over ``first`` and ``last``, those of ``kinds`` apart."""
+
+    def rest(x: Sample) -> int:
+        return x.fds - sum(x.fd_kinds.get(k, 0) for k in kinds)
+
+    return statistics.median(map(rest, first)), statistics.median(map(rest, last))
+
+
+def _database_sockets(pid: int, port: int) -> set[str]:
+    """The inodes of ``pid``'s TCP sockets to ``port`` (a PostgreSQL server's connections)."""
+    found = set()
+    for table in ("tcp", "tcp6"):
+        with contextlib.suppress(OSError):
+            for line in Path(f"/proc/{pid}/net/{table}").read_text().splitlines()[1:]:
+                cols = line.split()
+                if int(cols[2].rpartition(":")[2], 16) == port:
+                    found.add(cols[9])
+    return found
+
+
+def fd_kinds(pid: int, database_port: int | None = None) -> dict[str, int]:
+    """A process's open files by kind: a database connection's (SQLite's main file, or a socket
+    to PostgreSQL's ``database_port``), SQLite's ``-wal`` and ``-shm``, a socket, a pipe, an
+    anonymous inode (eventfd, epoll), a recording (``.rrd``), any other file by its suffix."""
+    kinds: Counter[str] = Counter()
+    to_db = _database_sockets(pid, database_port) if database_port else set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:  # closed since the listing
+            continue
+        if target.startswith("socket:[") and target[8:-1] in to_db:
+            kinds[DATABASE] += 1
+        elif target.startswith(("socket:", "pipe:")):
+            kinds[target.partition(":")[0]] += 1
+        elif target.startswith("anon_inode:"):
+            kinds[target.removeprefix("anon_inode:").strip("[]")] += 1
+        elif target.endswith(("-wal", "-shm", "-journal")):
+            kinds["database " + target.rpartition("-")[2]] += 1
+        elif target.endswith((".db", ".sqlite")):
+            kinds[DATABASE] += 1
+        else:
+            kinds[Path(target).suffix or target] += 1
+    return dict(kinds)
+
+
 class Soak:
-    def __init__(self, svc: BenchService, minutes: float, rate: float) -> None:
+    def __init__(
+        self, svc: BenchService, minutes: float, rate: float, database_port: int | None = None
+    ) -> None:
         self.svc = svc
+        self.database_port = database_port  # PostgreSQL's: its connections are sockets
         self.seconds = 60.0 * minutes
         self.rate = rate
         self.t0 = time.monotonic()
@@ -245,7 +316,11 @@ class Soak:
             t = self.now()
             fds, threads = _status(pid)
             fork_rss = max((memory_mb(f)[0] for f in forks), default=0.0)
-            self.samples.append(Sample(t, memory_mb(pid)[0], fork_rss, fds, threads))
+            self.samples.append(
+                Sample(
+                    t, memory_mb(pid)[0], fork_rss, fds, threads, fd_kinds(pid, self.database_port)
+                )
+            )
             for w in workers(pid):
                 life = self.lives.setdefault(w, WorkerLife(w, t))
                 rss = memory_mb(w)[0]
@@ -315,6 +390,40 @@ def _complete(http: httpx.Client, sid: int) -> tuple[int, list[str]]:
     return len(trials), bad
 
 
+def _judge_files(samples: list[Sample], warm_s: float, result: Result) -> None:
+    """The service's open files and threads after ``warm_s``: their figures into ``result``,
+    and what grew into its problems."""
+    after = [x for x in samples if x.t >= warm_s]
+    q = max(1, len(after) // 4)
+    for name in ("fds", "threads"):
+        first = statistics.median(getattr(x, name) for x in after[:q])
+        last = statistics.median(getattr(x, name) for x in after[-q:])
+        setattr(result, f"{name}_first_last", (first, last))
+    for k in sorted({k for x in after for k in x.fd_kinds}):
+        result.fd_kinds_first_last[k] = (
+            statistics.median(x.fd_kinds.get(k, 0) for x in after[:q]),
+            statistics.median(x.fd_kinds.get(k, 0) for x in after[-q:]),
+        )
+    # the database's connections are the pools': a pool opens one when more requests or
+    # writers than ever before need one at once, and keeps it (up to its size), so their
+    # count steps up to a plateau within the pools' sizes (a leak goes past them); the rest
+    # of the open files, and the threads, stay flat
+    flat = {
+        "threads": result.threads_first_last,
+        "fds": _without(after[:q], after[-q:], DATABASE_KINDS),
+    }
+    for name, (first, last) in flat.items():
+        if last > first + max(FLAT_SLACK, FLAT_SHARE * first):
+            what = "open files (the database's apart)" if name == "fds" else name
+            result.problems.append(f"the service's {what} grew: {first:g} -> {last:g}")
+    connections = result.fd_kinds_first_last.get(DATABASE, (0.0, 0.0))[1]
+    if connections > POOLED_CONNECTIONS:
+        result.problems.append(
+            f"the service holds {connections:g} database connections, more than its pools "
+            f"keep ({POOLED_CONNECTIONS})"
+        )
+
+
 def _judge(s: Soak, result: Result) -> None:
     """The run's figures into ``result``, and what fails a check into its problems."""
     result.sessions = len(s.ended)
@@ -337,14 +446,7 @@ def _judge(s: Soak, result: Result) -> None:
     grown = [_life_growth(life.rss_mb) for life in s.lives.values()]
     result.worst_worker_rss_growth = max((g for g in grown if g is not None), default=0.0)
     result.workers_seen = len(s.lives)
-    after = [x for x in s.samples if x.t >= s.warm_s]
-    q = max(1, len(after) // 4)
-    for name in ("fds", "threads"):
-        first = statistics.median(getattr(x, name) for x in after[:q])
-        last = statistics.median(getattr(x, name) for x in after[-q:])
-        setattr(result, f"{name}_first_last", (first, last))
-        if last > first + max(FLAT_SLACK, FLAT_SHARE * first):
-            result.problems.append(f"the service's {name} grew: {first:g} -> {last:g}")
+    _judge_files(s.samples, s.warm_s, result)
     for what, growth in (
         ("the service's", result.service_rss_growth),
         ("the fork server's", result.fork_server_rss_growth),
@@ -372,7 +474,7 @@ def soak(minutes: float, database: str = "sqlite", rate: float = 20.0) -> Result
             url = stack.enter_context(fresh_database(POSTGRES_ADMIN_URL))
         svc = BenchService("process", Path(tmp), units=UNITS, database_url=url)
         stack.callback(svc.stop)
-        s = Soak(svc, minutes, rate)
+        s = Soak(svc, minutes, rate, make_url(url).port or 5432 if url else None)
         stack.callback(s.http.close)
         s.run()
         _judge(s, result)
@@ -403,6 +505,10 @@ def main(argv: list[str] | None = None) -> int:
         f"{r.threads_first_last[1]:g}"
     )
     print("the service's RSS (MB) by tenth of the run:", r.service_rss_by_tenth)
+    print(
+        "its open files by kind (first -> last quarter):",
+        ", ".join(f"{k} {a:g} -> {b:g}" for k, (a, b) in r.fd_kinds_first_last.items()),
+    )
     for p in r.problems:
         print(f"PROBLEM: {p}")
     return 1 if r.problems else 0

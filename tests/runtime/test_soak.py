@@ -1,7 +1,7 @@
 """The soak's 3-minute version (bench/soak.py; its 30-minute figures in bench/README.md): 8
 real-time sessions back to back on the real server, the API at 20 requests a second and the live
 view open. Every session completes, no trial loses a sample, no request fails, and the service's
-open files and threads stay flat. Its memory is measured by the long run (3 minutes are mostly
+open files and threads stay flat (the database's connections within what its pools keep). Its memory is measured by the long run (3 minutes are mostly
 warm-up); the figures are printed here too."""
 
 from __future__ import annotations
@@ -28,5 +28,7 @@ def test_three_minutes_of_a_busy_clinic_lose_nothing_and_leak_no_thread_or_file(
     # behind (16.6/s seen in CI), the load is still there; none may fail
     assert r.requests >= 0.5 * 20 * 180 and r.failed_requests == 0, (r.requests, r.failed_requests)
     assert r.streams_opened >= 4
-    flat = [p for p in r.problems if "fds grew" in p or "threads grew" in p]
+    # open files by kind: what grew, if anything did
+    print("open files (first -> last quarter):", r.fd_kinds_first_last)
+    flat = [p for p in r.problems if " grew: " in p or "database connections" in p]
     assert flat == [], flat
