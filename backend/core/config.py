@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import ipaddress
+import os
 from functools import lru_cache
 from pathlib import Path
 from typing import Literal
+from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 from pydantic import AliasChoices, Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -16,6 +18,27 @@ MIN_SECRET_LENGTH = 32
 #: the fewest different characters a production key may have (a random 32-character key in
 #: base64 has ~25; 'aaaa...' has one)
 MIN_SECRET_DISTINCT = 12
+
+
+def _zone(name: str) -> ZoneInfo | None:
+    try:
+        return ZoneInfo(name)
+    except (ZoneInfoNotFoundError, ValueError):
+        return None
+
+
+def host_time_zone() -> str:
+    """The host's time zone as an IANA name (``TZ``, else what ``/etc/localtime`` links to),
+    else ``UTC``: the clinic's when ``CLINIC_TIME_ZONE`` is not set."""
+    tz = os.environ.get("TZ", "").lstrip(":")
+    if tz and _zone(tz):
+        return tz
+    with_link = Path("/etc/localtime")
+    if with_link.is_symlink():
+        _, found, name = str(with_link.resolve()).partition("/zoneinfo/")
+        if found and _zone(name):
+            return name
+    return "UTC"
 
 
 class Settings(BaseSettings):
@@ -91,6 +114,11 @@ class Settings(BaseSettings):
     #: a read's audit row on the disk before its answer (an fsync a read); off: committed
     #: before the answer all the same, on the disk within 0.5 s (docs/security.md)
     audit_reads_durable: bool = Field(default=False, validation_alias="AUDIT_READS_DURABLE")
+    #: the clinic's time zone (an IANA name: Europe/Paris): every time the reports print and
+    #: the dashboard shows is in it, one zone for all (the host's by default)
+    clinic_time_zone: str = Field(
+        default_factory=host_time_zone, max_length=64, validation_alias="CLINIC_TIME_ZONE"
+    )
     metrics_token: str | None = Field(default=None, validation_alias="METRICS_TOKEN")
     frontend_dist: Path = Field(
         default=Path(__file__).resolve().parents[2] / "frontend" / "dist",
@@ -105,6 +133,21 @@ class Settings(BaseSettings):
         if value is None:
             return None
         return value.strip() or None
+
+    @field_validator("clinic_time_zone")
+    @classmethod
+    def _a_time_zone(cls, value: str) -> str:
+        if _zone(value.strip()) is None:
+            raise ValueError(
+                "CLINIC_TIME_ZONE must be a time zone's IANA name (e.g. Europe/Paris, "
+                "America/New_York, UTC)"
+            )
+        return value.strip()
+
+    @property
+    def clinic_zone(self) -> ZoneInfo:
+        """:attr:`clinic_time_zone` as a time zone."""
+        return ZoneInfo(self.clinic_time_zone)
 
     @field_validator("trusted_proxies")
     @classmethod

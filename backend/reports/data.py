@@ -50,6 +50,12 @@ def is_scale(unit: str) -> bool:
     return lo.isdigit() and hi.isdigit()
 
 
+def scale_top(unit: str) -> float | None:
+    """The top of a score's 0-N scale (``0-4``: 4.0); None for a unit that is not one."""
+    lo, _, hi = unit.partition("-")
+    return float(hi) if lo == "0" and hi.isdigit() else None
+
+
 def columns(device_kind: str) -> tuple[Column, ...]:
     """The device's per-trial columns, in its result class's order."""
     return tuple(Column.of(m) for m in device(device_kind).measures)
@@ -85,6 +91,9 @@ class PatientInfo:
     diagnosis: str
     onset_months: int
     therapist: str
+    #: when the record was last written: the latest its weight and height are known to be
+    #: true (they have no history of their own)
+    recorded_at: datetime | None = None
 
 
 #: the fields every stored trial has besides its device's measures
@@ -100,8 +109,10 @@ class TrialRow:
     device: str
     kind: str
     completed: bool | None
-    t_start_s: float
+    t_start_s: float  # in the session's simulated time
     measures: dict[str, Any] = field(default_factory=dict)
+    #: when it was stored: the clock's time its first samples came (None: not known)
+    stored_at: datetime | None = None
 
     @property
     def cut_short(self) -> bool:

@@ -196,11 +196,22 @@ def _component(c: Column, value: float) -> dict[str, Any]:
     return {"code": _coding(code_of(c.name)), "valueQuantity": _quantity(c.unit, value)}
 
 
+def trial_time(sd: SessionData, t: TrialRow) -> datetime:
+    """When a trial was done, by the clock: when its first samples were stored, within the
+    session's start and end. (Its ``t_start_s`` is the simulation's time, which a session run
+    faster than real time, or paused, takes away from the clock's.)"""
+    s = sd.session
+    start = s.started_at or s.created_at
+    when = t.stored_at or start + timedelta(seconds=t.t_start_s)
+    if s.ended_at is not None:
+        when = min(when, s.ended_at)
+    return max(when, start)
+
+
 def _observation(
     sd: SessionData, t: TrialRow, patient_ref: str, proc_ref: str, device_ref: str
 ) -> dict[str, Any]:
     """The trial's headline measure with the others as components (all from the result class)."""
-    start = sd.session.started_at or sd.session.created_at
     r = report_of(sd.session.device)
     head = r.headline
     assert head is not None
@@ -231,7 +242,7 @@ def _observation(
         "subject": {"reference": patient_ref},
         "partOf": [{"reference": proc_ref}],
         "device": {"reference": device_ref},
-        "effectiveDateTime": _instant(start + timedelta(seconds=t.t_start_s)),
+        "effectiveDateTime": _instant(trial_time(sd, t)),
         "valueQuantity": quantity,
         "component": comps,
     }
@@ -260,7 +271,8 @@ def patient_bundle(progress: PatientProgress) -> dict[str, Any]:
         },
     )
     add(_urn("CodeSystem", "aan-measures"), code_system())
-    when = _instant(progress.generated_at or datetime.now(UTC))
+    # the weight and height as the record holds them, dated when it was last written
+    when = _instant(p.recorded_at or progress.generated_at or datetime.now(UTC))
     for code, display, value, unit in (
         ("29463-7", "Body weight", p.weight_kg, "kg"),
         ("8302-2", "Body height", p.height_cm, "cm"),

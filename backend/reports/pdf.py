@@ -7,7 +7,7 @@ import functools
 import io
 import json
 from collections.abc import Sequence
-from datetime import UTC, datetime
+from datetime import UTC, datetime, tzinfo
 from pathlib import Path
 from typing import Any
 
@@ -92,11 +92,12 @@ def _esc(s: object) -> str:
     return str(s).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
 
 
-def _when(d: datetime | None) -> str:
+def _when(d: datetime | None, zone: tzinfo) -> str:
+    """A time as the clinic reads it, in its time zone, named: "25 Dec 2026, 09:30 CET"."""
     if d is None:
         return "-"
-    d = d if d.tzinfo else d.replace(tzinfo=UTC)
-    return d.strftime("%Y-%m-%d %H:%M UTC")
+    d = (d if d.tzinfo else d.replace(tzinfo=UTC)).astimezone(zone)
+    return f"{d.day} {d:%b %Y, %H:%M %Z}"
 
 
 class _NumberedCanvas(Canvas):  # type: ignore[misc]  # ReportLab ships no types
@@ -235,11 +236,11 @@ def _words_of_change(ch: ChangeRow) -> str:
     return ch.words.rsplit(" from trial ", 1)[0]
 
 
-def _changes(data: SessionData, st: dict[str, ParagraphStyle]) -> list[Any]:
+def _changes(data: SessionData, st: dict[str, ParagraphStyle], zone: tzinfo) -> list[Any]:
     """The settings changed during the session, each with who and when."""
     if not data.changes:
         return []
-    lines = [f"{ch.label}: {ch.words} ({ch.who}, {_when(ch.at)})" for ch in data.changes]
+    lines = [f"{ch.label}: {ch.words} ({ch.who}, {_when(ch.at, zone)})" for ch in data.changes]
     return [
         KeepTogether(
             [
@@ -328,7 +329,7 @@ def _signature(st: dict[str, ParagraphStyle]) -> KeepTogether:
     return KeepTogether([Spacer(1, 6 * mm), t])
 
 
-def session_report(data: SessionData) -> bytes:
+def session_report(data: SessionData, zone: tzinfo) -> bytes:
     """The report of one session: who, what, the trial table, plots, summary, signature."""
     st = _styles()
     s, p = data.session, data.patient
@@ -345,8 +346,8 @@ def session_report(data: SessionData) -> bytes:
     story: list[Any] = [
         Paragraph(f"Session report: {_esc(p.display_name)} (MRN {_esc(p.mrn)})", st["h1"]),
         Paragraph(
-            f"Session date {_when(s.started_at or s.created_at)}; "
-            f"report generated {_when(generated)}",
+            f"Session date {_when(s.started_at or s.created_at, zone)}; "
+            f"report generated {_when(generated, zone)}",
             st["small"],
         ),
         Spacer(1, 3 * mm),
@@ -366,7 +367,7 @@ def session_report(data: SessionData) -> bytes:
                     "Status",
                     stop_words(s.status, s.status_reason),
                 ],
-                ["Started", _when(s.started_at), "Ended", _when(s.ended_at)],
+                ["Started", _when(s.started_at, zone), "Ended", _when(s.ended_at, zone)],
                 [
                     f"{title}s",
                     _trials_done(data, noun),
@@ -386,7 +387,7 @@ def session_report(data: SessionData) -> bytes:
         _trial_table(data, clinical, st)
         if data.trials
         else Paragraph(f"No {noun} was stored.", st["body"]),
-        *_changes(data, st),
+        *_changes(data, st, zone),
     ]
     if data.trials and r.headline is not None:
         story.append(
@@ -424,20 +425,19 @@ def session_report(data: SessionData) -> bytes:
             _trial_table(data, advanced, st),
         ]
     story += [PageBreak(), Paragraph("Appendix: research detail", st["h2"]), *appendix]
-    header = (
-        f"{p.display_name} - MRN {p.mrn} - session {s.id} - {_when(s.started_at or s.created_at)}"
-    )
+    when = _when(s.started_at or s.created_at, zone)
+    header = f"{p.display_name} - MRN {p.mrn} - session {s.id} - {when}"
     return _build(story, header, f"Session {s.id} report - {p.display_name} (MRN {p.mrn})")
 
 
-def patient_report(progress: PatientProgress) -> bytes:
+def patient_report(progress: PatientProgress, zone: tzinfo) -> bytes:
     """Progress across all of a patient's sessions, beside the therapist-entered scores."""
     st = _styles()
     p = progress.patient
     generated = progress.generated_at or datetime.now(UTC)
     story: list[Any] = [
         Paragraph("Rehabilitation progress report", st["h1"]),
-        Paragraph(f"Report generated {_when(generated)}", st["small"]),
+        Paragraph(f"Report generated {_when(generated, zone)}", st["small"]),
         Spacer(1, 3 * mm),
         _patient_block(p, st),
         Paragraph("Sessions", st["h2"]),
@@ -454,7 +454,7 @@ def patient_report(progress: PatientProgress) -> bytes:
         rows.append(
             [
                 str(sd.session.id),
-                _when(sd.session.started_at or sd.session.created_at),
+                _when(sd.session.started_at or sd.session.created_at, zone),
                 _task_label(sd.session.device, sd.session.task),
                 _controller_label(sd.session.device, sd.session.controller),
                 SessionStatus(sd.session.status).words,
@@ -500,7 +500,7 @@ def patient_report(progress: PatientProgress) -> bytes:
             KeepTogether(
                 [
                     Paragraph("Progress over time", st["h2"]),
-                    _image(_progress_plot(progress), WIDTH),
+                    _image(_progress_plot(progress, zone), WIDTH),
                 ]
             )
         )
@@ -564,7 +564,7 @@ def _assistance_cell(sd: SessionData, sm: Summary) -> str:
     return "; ".join(parts) or "-"
 
 
-def _progress_plot(progress: PatientProgress) -> bytes:
+def _progress_plot(progress: PatientProgress, zone: tzinfo) -> bytes:
     """A panel per device the patient trained on (its headline measure), then the assistance as
     % of the maximum beside the clinical scores."""
     panels: list[plots.Panel] = []
@@ -579,7 +579,7 @@ def _progress_plot(progress: PatientProgress) -> bytes:
         if r.share_of_max is not None:
             share.append((mine, r.share_of_max))
     charted = [a for a in progress.assessments if accepted_date(a.assessed_at)]
-    return plots.progress(panels, share, charted)
+    return plots.progress(panels, share, charted, zone)
 
 
 #: the most text a table cell shows (a row must fit on a page: a longer note is in the record)

@@ -9,10 +9,10 @@ import math
 import re
 import textwrap
 from collections.abc import Sequence
-from datetime import datetime, timedelta
+from datetime import datetime, timedelta, tzinfo
 
 from matplotlib.axes import Axes
-from matplotlib.dates import DateFormatter
+from matplotlib.dates import AutoDateLocator, DateFormatter, DayLocator
 from matplotlib.figure import Figure
 
 from backend.reports.data import AssessmentRow, Column, SessionData, TrialRow, TrialSignals
@@ -190,6 +190,7 @@ def progress(
     panels: Sequence[Panel],
     share: Sequence[tuple[Sequence[SessionData], Column]],
     assessments: Sequence[AssessmentRow],
+    zone: tzinfo,
 ) -> bytes:
     """Per device, its headline measure over its sessions (each trial a dot, the session's mean
     a line: FA for the exoskeleton, the distance from the path per lap for circle tracking);
@@ -268,7 +269,12 @@ def progress(
         lo, hi = min(when), max(when)
         pad = max(timedelta(days=1), (hi - lo) * 0.05)
         last.set_xlim(lo - pad, hi + pad)
-        last.xaxis.set_major_formatter(DateFormatter("%d %b %Y"))  # type: ignore[no-untyped-call]
+        # the days as the clinic has them (a session at 23:30 UTC may be the next day there)
+        # a tick a day (never hours: each labelled with its date) over a short span
+        short = (hi - lo) + 2 * pad <= timedelta(days=10)
+        ticks = DayLocator(tz=zone) if short else AutoDateLocator(tz=zone, minticks=3, maxticks=8)  # type: ignore[no-untyped-call]
+        last.xaxis.set_major_locator(ticks)
+        last.xaxis.set_major_formatter(DateFormatter("%d %b %Y", tz=zone))  # type: ignore[no-untyped-call]
     axes[0].figure.suptitle("Progress across sessions", fontsize=10)
     fig.autofmt_xdate()
     fig.tight_layout()

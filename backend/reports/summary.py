@@ -5,13 +5,14 @@ level where the device has one, and the change since the previous session of the
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
 
 import numpy as np
 
 from backend.devices.kinds import ChangeStatus, SessionStatus, values
-from backend.reports.data import Column, SessionData, TrialRow, columns, is_scale
+from backend.reports.data import Column, SessionData, TrialRow, columns, is_scale, scale_top
 from backend.reports.profiles import DeviceReport, report_of
 
 #: what an ARAT-adapted level means (seed 1 Table 4: 0 cannot perform ... 3 normal)
@@ -67,6 +68,17 @@ def swings(values: list[float], step: float) -> int:
     return turns
 
 
+def alternation(done: Sequence[bool], scores: Sequence[float], top: float | None) -> int | None:
+    """Whether a session's assisted trials show that the assistance did not settle: they
+    failed and completed by turns (three changes or more, two failures or more), or their
+    score (on a 0-``top`` scale) swung up and down from one trial to the next. ``done``: each
+    assisted trial completed or not, in order; ``scores``: their scores. The number of changes
+    between failing and completing when it did not settle, else None."""
+    flips = sum(1 for a, b in pairwise(done) if a != b)
+    swinging = top is not None and swings(list(scores), SWING_OF_SCALE * top) >= 2
+    return flips if (flips >= 3 and list(done).count(False) >= 2) or swinging else None
+
+
 def _failures(data: SessionData, r: DeviceReport, out: list[str]) -> tuple[tuple[int, ...], bool]:
     """The trials not completed, and whether the assisted ones alternate (in plain words)."""
     noun = r.noun
@@ -79,13 +91,11 @@ def _failures(data: SessionData, r: DeviceReport, out: list[str]) -> tuple[tuple
         )
     assisted = [t for t in data.trials if t.kind == "assisted" and t.completed is not None]
     done = [bool(t.completed) for t in assisted]
-    flips = sum(1 for a, b in pairwise(done) if a != b)
     c = r.headline
     scores = [v for t in assisted if c is not None and (v := t.number(c.name)) is not None]
-    top = float(c.unit.partition("-")[2]) if c is not None and is_scale(c.unit) else None
-    swinging = top is not None and swings(scores, SWING_OF_SCALE * top) >= 2
-    alternating = (flips >= 3 and done.count(False) >= 2) or swinging
-    if alternating and c is not None:
+    flips = alternation(done, scores, scale_top(c.unit) if c is not None else None)
+    alternating = flips is not None
+    if flips is not None and c is not None:
         shown = ", ".join(_fmt(v, c) for v in scores[:6]) + (", ..." if len(scores) > 6 else "")
         what = (
             f"failed and completed by turns ({flips} changes over {len(assisted)} assisted {noun}s)"

@@ -115,6 +115,11 @@ class SessionPointPublic(BaseModel):
     trials_completed: int = Field(description="of those finished, the ones that completed the task")
     trials_cut_short: int = Field(description="trials a stop ended before they finished")
     trials_planned: int
+    swinging: bool = Field(
+        default=False,
+        description="its assisted trials swung between good and poor from one to the next: "
+        "the assistance did not settle (the results page says so in amber)",
+    )
 
 
 class PatientGlancePublic(BaseModel):

@@ -27,6 +27,8 @@ from sqlalchemy.orm import Session as Db
 from backend.devices.kinds import IN_PROGRESS, SessionStatus, Severity
 from backend.devices.registry import device
 from backend.models import ClinicalAssessment, Patient, Session, Trial
+from backend.reports.data import scale_top
+from backend.reports.summary import alternation
 from backend.services.assessments import in_force
 
 #: the ARAT's bands, (highest score of the band, label)
@@ -59,6 +61,9 @@ class SessionPoint:
     trials_completed: int
     trials_cut_short: int
     trials_planned: int
+    #: the assisted trials swung between good and poor: the assistance did not settle (the
+    #: results page's amber line, :func:`backend.reports.summary.alternation`)
+    swinging: bool = False
 
 
 @dataclass(frozen=True)
@@ -71,11 +76,6 @@ class Glance:
     severity_basis: str | None  # what it was derived from, in words
     #: which: the latest ARAT, or the latest session's score (none entered)
     severity_source: Literal["ARAT", "sessions"] | None = None
-
-
-def _scale(unit: str) -> float | None:
-    lo, dash, hi = unit.partition("-")
-    return float(hi) if dash and lo == "0" and hi.isdigit() else None
 
 
 class TrialScores(Protocol):
@@ -122,6 +122,15 @@ def session_point(s: SessionHead, trials: Sequence[TrialScores]) -> SessionPoint
         for t in trials
         if head is not None and isinstance(v := (t.measures or {}).get(head.name), int | float)
     ]
+    assisted = [t for t in trials if t.kind == "assisted" and t.completed is not None]
+    scores = [
+        float(v)
+        for t in assisted
+        if head is not None and isinstance(v := (t.measures or {}).get(head.name), int | float)
+    ]
+    unsettled = alternation(
+        [bool(t.completed) for t in assisted], scores, scale_top(head.info.unit) if head else None
+    )
     share = report.share_of_max
     pct = [
         float(v)
@@ -144,6 +153,7 @@ def session_point(s: SessionHead, trials: Sequence[TrialScores]) -> SessionPoint
         trials_completed=sum(1 for t in trials if t.completed and t.kind != IN_PROGRESS),
         trials_cut_short=sum(1 for t in trials if t.kind == IN_PROGRESS),
         trials_planned=s.trials,
+        swinging=unsettled is not None,
     )
 
 
@@ -170,7 +180,7 @@ def severity_of(
         if found is not None:
             return found
     if latest is not None and latest.headline_mean is not None:
-        top = _scale(latest.headline_unit)
+        top = scale_top(latest.headline_unit)
         if top and device(latest.device).report.higher_is_better:
             frac = latest.headline_mean / top
             label = next((lab for edge, lab in SCORE_BANDS if frac < edge), Severity.MILD)

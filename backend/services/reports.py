@@ -59,6 +59,7 @@ def _patient(db: Db, p: Patient) -> PatientInfo:
         diagnosis=p.diagnosis or "",
         onset_months=p.onset_months or 0,
         therapist=_name(db, p.therapist_id),
+        recorded_at=p.updated_at or p.created_at,
     )
 
 
@@ -71,6 +72,7 @@ def _trial(t: TrialColumns) -> TrialRow:
         t["completed"],
         t["t_start_s"],
         dict(t["measures"] or {}),
+        t.get("created_at"),
     )
 
 

@@ -48,12 +48,17 @@ TrialColumns = Mapping[Any, Any]
 
 def columns_of(t: Trial) -> TrialColumns:
     """A loaded trial's columns, as :func:`trials_of` gives them."""
-    return {k: getattr(t, k) for k in _TRIAL_COLUMNS}
+    return {k: getattr(t, k) for k in (*_TRIAL_COLUMNS, "created_at")}
 
 
-_OF_SESSION = _TRIAL_ROWS.where(Trial.session_id == bindparam("session_id")).order_by(Trial.index)
+#: what the reports read of a trial: its columns and when it was stored (the clock's time
+#: its first samples came: a FHIR Observation's time, not the simulation's)
+_REPORTED_ROWS = _TRIAL_ROWS.add_columns(Trial.created_at)
+_OF_SESSION = _REPORTED_ROWS.where(Trial.session_id == bindparam("session_id")).order_by(
+    Trial.index
+)
 _OF_PATIENT = (
-    _TRIAL_ROWS.join(Session, Session.id == Trial.session_id)
+    _REPORTED_ROWS.join(Session, Session.id == Trial.session_id)
     .where(Session.patient_id == bindparam("patient_id"))
     .order_by(Session.created_at, Session.id, Trial.index)
 )

@@ -4,7 +4,8 @@ import { Link, Navigate, NavLink, Route, Routes, useLocation } from "react-route
 import { AuthProvider, rememberPage, useAuth } from "./auth";
 import { EmergencyBanner } from "./components/EmergencyBanner";
 import { prewarmViewer } from "./components/RerunViewer";
-import { devicesQuery, queryClient } from "./lib/queries";
+import { setClinicTimeZone } from "./lib/format";
+import { devicesQuery, queryClient, useHealth } from "./lib/queries";
 import { ChangePasswordPage } from "./pages/ChangePassword";
 import { LiveSessionPage } from "./pages/LiveSession";
 import { LoginPage } from "./pages/Login";
@@ -37,21 +38,20 @@ function PageFailed({ error, resetErrorBoundary }: FallbackProps) {
 function Shell({ children }: { children: ReactNode }) {
   const { user, loading, logout } = useAuth();
   const location = useLocation();
+  // the service's facts: the clinic's time zone, every time on every page is shown in it
+  const health = useHealth();
+  if (health.data) setClinicTimeZone(health.data.clinic_time_zone);
+  const viewerUrl = health.data?.viewer_url;
   // once signed in, the live viewer's WebAssembly is made ready in the background (a second
   // after the page settles), so that opening a session's live page shows it at once
   useEffect(() => {
     if (!user) return;
     const timer = setTimeout(() => {
-      fetch("/api/v1/health")
-        .then((r) => r.json())
-        .then((h: { viewer_url?: string | null }) => {
-          if (h.viewer_url) void prewarmViewer(h.viewer_url);
-        })
-        .catch(() => undefined);
+      if (viewerUrl) void prewarmViewer(viewerUrl);
       void queryClient.prefetchQuery(devicesQuery); // the devices' measures and words, for every page
     }, 1000);
     return () => clearTimeout(timer);
-  }, [user]);
+  }, [user, viewerUrl]);
   // a new page: the keyboard focus goes to its content (not left on the page's body, where a
   // screen reader says nothing of the new page), unless the page itself put it somewhere
   const first = useRef(true);
@@ -67,7 +67,7 @@ function Shell({ children }: { children: ReactNode }) {
     }, 0);
     return () => clearTimeout(t);
   }, [location.pathname]);
-  if (loading)
+  if (loading || health.isPending)
     return (
       <p className="page muted" role="status">
         Loading…

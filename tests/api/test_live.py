@@ -85,6 +85,12 @@ def test_live_session_streams_status_and_a_live_viewer_then_estop(ctx: tuple) ->
         c.post(f"/api/v1/sessions/{sid}/estop", headers=h["t1"])
         tail = _messages(ws, {"e_stopped"})
         assert tail[-1]["status"] == "e_stopped" and not tail[-1]["live"]
+        # the socket says the session ended only once the API does: while its end is stored
+        # it says what the API says (running), with how it ended beside it
+        assert all(m["status"] == "running" for m in tail if m["live"]), tail
+        assert {m.get("ending") for m in tail if m["live"]} <= {None, "e_stopped"}
+        got = c.get(f"/api/v1/sessions/{sid}", headers=h["t1"]).json()
+        assert got["status"] == "e_stopped", got
         # the stored status names the trial the stop cut short, not the last finished one
         assert tail[-1]["trial"] == 1 and tail[-1]["cut_short"] is True, tail[-1]
         assert tail[-1]["trials_done"] == 0 and tail[-1]["last_trial_index"] is None

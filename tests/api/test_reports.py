@@ -11,6 +11,7 @@ import hashlib
 import io
 import subprocess
 from collections.abc import Iterator
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -352,9 +353,16 @@ def test_fhir_bundle_validates_and_holds_the_apis_values(done: tuple[Ctx, list[i
     assert arat["referenceRange"][0]["high"]["value"] == 57
     assert {"arat-total", "wmft-fas"} <= {cc["code"] for cc in by_type["CodeSystem"][0]["concept"]}
     n = 0
+    starts = []
     for sid in sids:
+        # each trial dated by the clock, within its session (the sessions ran faster than
+        # real time: their simulated seconds would date trials after the session ended)
+        sess = c.get(f"/api/v1/sessions/{sid}", headers=h["t1"]).json()
+        began, ended = _instant(sess["started_at"]), _instant(sess["ended_at"])
+        starts.append(began)
         for t in c.get(f"/api/v1/sessions/{sid}/trials", headers=h["t1"]).json():
             o = trial_obs[str(t["id"])]
+            assert began <= _instant(o["effectiveDateTime"]) <= ended, (o, sess)
             n += 1
             assert o["code"]["coding"][0]["code"] == "fa-score"
             assert o["valueQuantity"]["value"] == t["fa"]
@@ -374,6 +382,18 @@ def test_fhir_bundle_validates_and_holds_the_apis_values(done: tuple[Ctx, list[i
             assert comp["qom-level"]["valueInteger"] == t["qom_level"]
             assert comp["ranked-level"]["valueInteger"] == t["ranked_level"]
     assert n == len(trial_obs) == 6
+    # the body weight and height as the record holds them, dated when it was written (before
+    # the sessions), not at the export
+    vitals = [
+        o for o in by_type["Observation"] if o["category"][0]["coding"][0]["code"] == "vital-signs"
+    ]
+    assert len(vitals) == 2
+    assert all(_instant(o["effectiveDateTime"]) <= min(starts) for o in vitals), vitals
+
+
+def _instant(text: str) -> datetime:
+    at = datetime.fromisoformat(text.replace("Z", "+00:00"))
+    return at if at.tzinfo else at.replace(tzinfo=UTC)
 
 
 def test_exports_of_another_therapists_patient_are_404_and_need_a_token(

@@ -9,7 +9,9 @@ import subprocess
 from dataclasses import replace
 from datetime import UTC, datetime
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
+from zoneinfo import ZoneInfo
 
 import pytest
 from pydantic import ValidationError
@@ -23,6 +25,7 @@ from backend.reports.data import (
     TrialRow,
 )
 from backend.reports.summary import summarise
+from backend.services.glance import session_point
 
 PATIENT = PatientInfo(1, "MRN-1", "E. F.", 1950, "male", 80.0, 175.0, "left", "stroke", 8, "T")
 WHEN = datetime(2026, 12, 1, 9, 0, tzinfo=UTC)
@@ -148,6 +151,16 @@ def test_failed_trials_and_a_fail_complete_cycle_are_named_in_words() -> None:
     assert not s.alternating and s.failed == (3,)
     text = " ".join(s.sentences)
     assert "1 of 6 trials was not completed (trial 3)." in text and "settle" not in text
+    # the patient page and the list flag the same sessions (the glance's session point)
+    for trials, flagged in ((rows, True), (swing, True), (steady, False)):
+        assert session_point(_head(), trials).swinging is flagged
+
+
+def _head() -> Any:
+    return SimpleNamespace(
+        id=1, patient_id=1, device="exoskeleton", task="table_to_mouth", status="completed",
+        trials=6, started_at=WHEN, created_at=WHEN,
+    )  # fmt: skip
 
 
 def test_summary_of_laps_in_their_own_words() -> None:
@@ -301,7 +314,7 @@ def _pdf_text(tmp_path: Path, body: bytes, name: str) -> str:
 
 
 def test_end_effector_session_pdf(tmp_path: Path) -> None:
-    text = _pdf_text(tmp_path, pdf.session_report(SessionData(PATIENT, EE, LAPS)), "ee.pdf")
+    text = _pdf_text(tmp_path, pdf.session_report(SessionData(PATIENT, EE, LAPS), UTC), "ee.pdf")
     assert "MRN-1" in text and "Circle tracking" in text and "End effector" in text
     assert "circle_tracking" not in text and "motion_trend" not in text  # words, not codes
     for words in ("Laps", "Lap time", "How the simulated patient moved", "Mean distance from"):
@@ -314,11 +327,13 @@ def test_end_effector_session_pdf(tmp_path: Path) -> None:
 
 
 def test_exoskeleton_session_pdf(tmp_path: Path) -> None:
-    text = _pdf_text(tmp_path, pdf.session_report(SessionData(PATIENT, info(), TRIALS)), "x.pdf")
+    text = _pdf_text(
+        tmp_path, pdf.session_report(SessionData(PATIENT, info(), TRIALS), UTC), "x.pdf"
+    )
     assert "Functional ability" in text and "Across trials" in text and "2.50" in text
     assert "Lap" not in text and "How the simulated patient moved" not in text
     # the research detail is an appendix after the signed report, not on its first page
-    (tmp_path / "x.pdf").write_bytes(pdf.session_report(SessionData(PATIENT, info(), TRIALS)))
+    (tmp_path / "x.pdf").write_bytes(pdf.session_report(SessionData(PATIENT, info(), TRIALS), UTC))
     first = subprocess.run(
         ["pdftotext", "-l", "1", str(tmp_path / "x.pdf"), "-"], capture_output=True, text=True
     ).stdout
@@ -328,9 +343,24 @@ def test_exoskeleton_session_pdf(tmp_path: Path) -> None:
     assert "Research settings" in appendix[1] and "signature" not in appendix[1]
 
 
+def test_the_pdfs_times_are_the_clinics_in_its_time_zone(tmp_path: Path) -> None:
+    paris, honolulu = ZoneInfo("Europe/Paris"), ZoneInfo("Pacific/Honolulu")
+    # 09:00 UTC on 1 Dec 2026: 10:00 in Paris; 23:00 the day before in Honolulu
+    text = _pdf_text(tmp_path, pdf.session_report(SessionData(PATIENT, info(), TRIALS), paris), "p")
+    assert "Session date 1 Dec 2026, 10:00 CET" in text and "UTC" not in text
+    text = _pdf_text(
+        tmp_path, pdf.session_report(SessionData(PATIENT, info(), TRIALS), honolulu), "h"
+    )
+    assert "Session date 30 Nov 2026, 23:00 HST" in text
+    body = pdf.patient_report(
+        PatientProgress(PATIENT, [SessionData(PATIENT, info(), TRIALS)]), paris
+    )
+    assert "1 Dec 2026, 10:00 CET" in _pdf_text(tmp_path, body, "q")
+
+
 def test_patient_pdf_of_both_devices(tmp_path: Path) -> None:
     sessions = [SessionData(PATIENT, info(), TRIALS), SessionData(PATIENT, replace(EE, id=8), LAPS)]
-    body = pdf.patient_report(PatientProgress(PATIENT, sessions))
+    body = pdf.patient_report(PatientProgress(PATIENT, sessions), UTC)
     text = " ".join(_pdf_text(tmp_path, body, "p.pdf").split())  # a cell wraps its words
     assert "Functional ability: 2.75 of 4" in text and "Mean distance from the path: 8.0 mm" in text
     assert "of 4 finished laps" in text and "of 4 finished trials" in text

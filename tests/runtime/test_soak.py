@@ -1,8 +1,9 @@
 """The soak's 3-minute version (bench/soak.py; its 30-minute figures in bench/README.md): 8
 real-time sessions back to back on the real server, the API at 20 requests a second and the live
 view open. Every session completes, no trial loses a sample, no request fails, and the service's
-open files and threads stay flat (the database's connections within what its pools keep). Its memory is measured by the long run (3 minutes are mostly
-warm-up); the figures are printed here too."""
+open files and threads stay flat (the database's connections within what its pools keep). Its
+memory is measured by the long run (3 minutes are mostly warm-up); the figures are printed here
+too."""
 
 from __future__ import annotations
 

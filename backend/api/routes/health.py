@@ -24,6 +24,11 @@ class HealthPublic(BaseModel):
         default=None,
         description="where this service serves the Rerun web viewer (None: it cannot)",
     )
+    clinic_time_zone: str = Field(
+        default="UTC",
+        description="the clinic's time zone (IANA name): the dashboard shows every time in it, "
+        "as the reports print them",
+    )
 
 
 @router.get(
@@ -51,4 +56,5 @@ def read_health(request: Request) -> HealthPublic | JSONResponse:
         version=__version__,
         compiled_loop=native.status().active,
         viewer_url=getattr(request.app.state, "viewer_url", None),
+        clinic_time_zone=request.app.state.settings.clinic_time_zone,
     )

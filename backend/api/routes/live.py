@@ -511,9 +511,16 @@ async def _push_status(
     :data:`STALL_S` is a TimeoutError."""
     manager = ws.app.state.sessions
     run = next((r for r in manager.running() if r.session_id == session_id), None)
+    stored = "running"  # what the database says of the session while it runs here
     while run is not None and not run.ended.is_set():
         await still()
         msg = {"session_id": session_id, "live": True, **run.live.snapshot()}
+        if msg["status"] in ACTIVE:
+            stored = msg["status"]
+        else:
+            # the loop has ended and its end is being stored: the API still says running
+            # (or paused) until it is, and so does this socket; ``ending`` says how it ended
+            msg["ending"], msg["status"] = msg["status"], stored
         msg["tick_misses"] = run.misses
         await bounded_send(ws.send_json, msg)
         await asyncio.sleep(1.0 / hz)

@@ -1315,6 +1315,12 @@ export interface components {
         /** HealthPublic */
         HealthPublic: {
             /**
+             * Clinic Time Zone
+             * @description the clinic's time zone (IANA name): the dashboard shows every time in it, as the reports print them
+             * @default UTC
+             */
+            clinic_time_zone: string;
+            /**
              * Compiled Loop
              * @description the 1 kHz loop runs compiled (make native); false: as Python, slower
              */
@@ -1945,6 +1951,12 @@ export interface components {
             /** Session Id */
             session_id: number;
             status: components["schemas"]["SessionStatus"];
+            /**
+             * Swinging
+             * @description its assisted trials swung between good and poor from one to the next: the assistance did not settle (the results page says so in amber)
+             * @default false
+             */
+            swinging: boolean;
             /** Task */
             task: string;
             /**

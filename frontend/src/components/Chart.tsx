@@ -2,6 +2,7 @@
 import { useEffect, useRef } from "react";
 import uPlot from "uplot";
 import "uplot/dist/uPlot.min.css";
+import { timeZone } from "../lib/format";
 
 export type Series = {
   label: string;
@@ -44,7 +45,9 @@ const DAY = 86_400;
 /** the steps of a date axis (s): a day, two, a week, two, a month (30 days), a quarter, a year */
 const DAY_STEPS = [DAY, 2 * DAY, 7 * DAY, 14 * DAY, 30 * DAY, 91 * DAY, 365 * DAY];
 const dayLabels = (_u: uPlot, splits: number[]) =>
-  splits.map((s) => new Date(s * 1000).toLocaleDateString(undefined, { day: "numeric", month: "short" }));
+  splits.map((s) =>
+    new Date(s * 1000).toLocaleDateString(undefined, { day: "numeric", month: "short", timeZone: timeZone() }),
+  );
 
 export function Chart({
   title,

@@ -31,6 +31,9 @@ export type LiveMessage = {
   trials_done?: number;
   /** the last finished trial, whose result `last_trial` is */
   last_trial_index?: number | null;
+  /** the loop has ended so (completed, stopped...) and its end is being stored: `status` is
+   * still the stored one (running or paused) until it is */
+  ending?: string | null;
 };
 
 // What the device gives now, as the device does: Off while paused or ended or with no assistance

@@ -35,11 +35,40 @@ export const SEVERITY_WORDS: Record<string, string> = { severe: "Severe", modera
 
 export const TERMINAL = new Set(["completed", "stopped", "e_stopped", "failed", "interrupted"]);
 
+/** The clinic's time zone (the service's CLINIC_TIME_ZONE, as its reports print times):
+ * every time shown is in it, whatever the zone of the computer showing it. */
+let clinicZone: string | undefined;
+
+/** Set the clinic's time zone (an IANA name); one the browser does not know is ignored. */
+export function setClinicTimeZone(zone: string | null | undefined): void {
+  if (!zone) return;
+  try {
+    new Intl.DateTimeFormat(undefined, { timeZone: zone });
+    clinicZone = zone;
+  } catch {
+    clinicZone = undefined;
+  }
+}
+
+/** The zone times are shown in (the clinic's, else this computer's). */
+export const timeZone = (): string | undefined => clinicZone;
+
+/** The clinic's zone's short name ("CET"), shown beside a time when this computer is elsewhere. */
+function zoneName(d: Date): string {
+  const here = Intl.DateTimeFormat().resolvedOptions().timeZone;
+  if (!clinicZone || clinicZone === here) return "";
+  const part = new Intl.DateTimeFormat(undefined, { timeZone: clinicZone, timeZoneName: "short" })
+    .formatToParts(d)
+    .find((p) => p.type === "timeZoneName");
+  return part ? ` ${part.value}` : "";
+}
+
 export function dateTime(iso: string | null | undefined): string {
   if (!iso) return "—";
   const d = new Date(iso);
-  // a date and a time to the minute, as people write them ("17 Dec 2026, 22:59")
-  return Number.isNaN(d.getTime()) ? iso : d.toLocaleString(undefined, { dateStyle: "medium", timeStyle: "short" });
+  // a date and a time to the minute, as people write them ("17 Dec 2026, 22:59"), the clinic's
+  if (Number.isNaN(d.getTime())) return iso;
+  return d.toLocaleString(undefined, { dateStyle: "medium", timeStyle: "short", timeZone: clinicZone }) + zoneName(d);
 }
 
 /** A range bound as people read it: 4 significant digits (pi -> 3.142). */
@@ -77,10 +106,17 @@ export function profileDetail(s: SessionNames): string {
 /** A date as a date (no invented time of day): "2 Nov 2026". */
 export function day(iso: string | null | undefined): string {
   if (!iso) return "—";
-  const d = new Date(iso.length === 10 ? `${iso}T12:00:00` : iso);
+  // a calendar date (2026-11-02) is that day anywhere; an instant is the clinic's day of it
+  const dateOnly = iso.length === 10;
+  const d = new Date(dateOnly ? `${iso}T12:00:00Z` : iso);
   return Number.isNaN(d.getTime())
     ? iso
-    : d.toLocaleDateString(undefined, { day: "numeric", month: "short", year: "numeric" });
+    : d.toLocaleDateString(undefined, {
+        day: "numeric",
+        month: "short",
+        year: "numeric",
+        timeZone: dateOnly ? "UTC" : clinicZone,
+      });
 }
 
 /** A virtual patient's ARAT-adapted rating (0-3) in words. */

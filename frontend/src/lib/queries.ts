@@ -52,6 +52,17 @@ export const keys = {
 const isId = (id: number) => Number.isInteger(id) && id > 0;
 
 /** The devices of the registry (GET /devices): fixed while the server runs. */
+/** The service's facts for the dashboard: where its viewer is, the clinic's time zone. */
+export const healthQuery = {
+  queryKey: ["health"] as const,
+  queryFn: () => data(api.GET("/api/v1/health"), "The service's status"),
+  staleTime: Number.POSITIVE_INFINITY,
+};
+
+export function useHealth() {
+  return useQuery<Schemas["HealthPublic"], ApiError>(healthQuery);
+}
+
 export const devicesQuery = {
   queryKey: keys.devices,
   queryFn: () => data(api.GET("/api/v1/devices"), "The devices"),

@@ -143,6 +143,9 @@ export function LiveSessionPage() {
 
   const status = msg?.status && session && !TERMINAL.has(session.status) ? msg.status : session?.status;
   const done = status != null && TERMINAL.has(status);
+  // the loop has ended and the service is storing its end: neither running nor yet what it
+  // ended as (the API says so only once it is stored)
+  const ending = !done && msg?.ending ? msg.ending : null;
   // taken: the status moved on from where the command was given (or a few seconds passed)
   useEffect(() => {
     if (pending && status !== pending.from) setPending(null);
@@ -183,7 +186,7 @@ export function LiveSessionPage() {
           )}
         </h1>
         <span className={`badge status-${status}`} data-testid="session-status">
-          {status ? (STATUS_WORDS[status] ?? status) : "…"}
+          {ending ? "Finishing…" : status ? (STATUS_WORDS[status] ?? status) : "…"}
         </span>
       </div>
       <fieldset className="controls" aria-label="Session controls">
@@ -203,12 +206,12 @@ export function LiveSessionPage() {
             Start
           </button>
         ) : null}
-        {status === "running" ? (
+        {status === "running" && !ending ? (
           <button type="button" className="secondary" onClick={() => act("pause", status)} disabled={waiting("pause")}>
             {waiting("pause") ? "Pausing…" : "Pause"}
           </button>
         ) : null}
-        {status === "paused" ? (
+        {status === "paused" && !ending ? (
           <button type="button" onClick={() => act("resume", status)} disabled={waiting("resume")}>
             {waiting("resume") ? "Resuming…" : "Resume"}
           </button>

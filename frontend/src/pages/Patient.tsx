@@ -3,6 +3,7 @@ import { type FormEvent, useState } from "react";
 import { Link, useParams } from "react-router-dom";
 import { type Assessment, api, download, errorMessage, type Session } from "../api/client";
 import { ProgressByDate } from "../components/ProgressByDate";
+import { SwingFlag } from "../components/SwingFlag";
 import { dateTime, day, num, SEVERITY_WORDS, STATUS_WORDS, TASK_WORDS, TERMINAL, trialsInWords } from "../lib/format";
 import { formatted, isScale, measure } from "../lib/measures";
 import {
@@ -239,6 +240,12 @@ export function PatientPage() {
       <>
         {formatted(point.headline_mean, head)}
         {scale} <span className="muted">{head.label.toLowerCase()}</span>
+        {point.swinging && d ? (
+          <>
+            {" "}
+            <SwingFlag noun={d.result_noun} />
+          </>
+        ) : null}
       </>
     );
   };

@@ -1,7 +1,8 @@
 import { useEffect, useState } from "react";
 import { Link } from "react-router-dom";
+import { SwingFlag } from "../components/SwingFlag";
 import { day, num, SEVERITY_WORDS } from "../lib/format";
-import { usePatients } from "../lib/queries";
+import { useDevices, usePatients } from "../lib/queries";
 
 const PAGE = 25;
 
@@ -19,6 +20,8 @@ export function PatientsPage() {
   const [q, setQ] = useState("");
   const [offset, setOffset] = useState(0);
   const query = usePatients(useSettled(q), offset, PAGE);
+  const devices = useDevices().data ?? [];
+  const nounOf = (device: string) => devices.find((d) => d.id === device)?.result_noun ?? "trial";
   const rows = query.data?.items ?? null;
   const total = query.data?.total ?? 0;
   const error = query.error?.message ?? null;
@@ -125,6 +128,12 @@ export function PatientsPage() {
                           <span className="muted small" data-testid="latest-result-measure">
                             {s.headline?.toLowerCase()}
                           </span>
+                          {s.swinging ? (
+                            <>
+                              {" "}
+                              <SwingFlag noun={nounOf(s.device)} />
+                            </>
+                          ) : null}
                         </>
                       ) : (
                         "—"
