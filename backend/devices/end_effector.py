@@ -155,8 +155,8 @@ SPEC = register(
             assistance=("anaf_n", "ataf_n"),
             limit_param="force_limit_n",
             trial_plot="lap_over_time",
-            plot_params=(("center", CIRCLE_CENTER[:2]), ("radius", CIRCLE_RADIUS)),
-            signals=("t", "x", "y", "f_an", "f_at"),
+            plot_params=(("center", CIRCLE_CENTER), ("radius", CIRCLE_RADIUS)),
+            signals=("t", "x", "y", "z", "d", "f_an", "f_at"),
         ),
     )
 )

@@ -130,12 +130,17 @@ def trial_over_time(sig: TrialSignals) -> bytes:
     return _png(fig)
 
 
-def lap_over_time(sig: TrialSignals, center: tuple[float, float], radius: float) -> bytes:
-    """One lap of circle tracking: the hand's path over the circle (left, in mm, equal axes)
-    and the guiding (normal) and pushing (tangential) assistance forces over time (right)."""
-    fig = Figure(figsize=(7.0, 3.4))
-    ax1, ax2 = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.5]})
-    cx, cy = center
+def lap_over_time(sig: TrialSignals, center: tuple[float, float, float], radius: float) -> bytes:
+    """One lap of circle tracking. Above, left: the hand's path seen from above beside the
+    target circle (mm, equal axes); right: its distance from the path over the lap, and how
+    much of it is height above or below the circle's plane (the top view cannot show it: a
+    hand on the circle seen from above may be centimetres under it). Below: the guiding
+    (normal) and pushing (tangential) assistance forces over the lap."""
+    fig = Figure(figsize=(7.0, 5.6))
+    grid = fig.add_gridspec(2, 2, width_ratios=[1, 1.5], height_ratios=[1.25, 1])
+    ax1, ax3 = fig.add_subplot(grid[0, 0]), fig.add_subplot(grid[0, 1])
+    ax2 = fig.add_subplot(grid[1, :])
+    cx, cy, cz = center
     k = [2 * math.pi * i / 360 for i in range(361)]
     ax1.plot(
         [1000 * (cx + radius * math.cos(a)) for a in k],
@@ -156,10 +161,42 @@ def lap_over_time(sig: TrialSignals, center: tuple[float, float], radius: float)
     ax1.set_ylabel("y (mm)")
     ax1.grid(alpha=0.3)
     ax1.legend(fontsize=7, loc="upper right")
-    ax1.set_title(f"Lap {sig.trial_index} ({sig.kind}): the hand's path", fontsize=9)
+    ax1.set_title(f"Lap {sig.trial_index} ({sig.kind}), from above", fontsize=9)
     t = _col(sig, "t")
     t0 = t[0] if t else 0.0
     ts = [v - t0 for v in t]
+    # the distance from the path, and its two parts: out from (or in towards) the circle's
+    # centre, seen from above; and up from (or down to) the circle's level, which the top view
+    # cannot show
+    out = [
+        1000 * (math.hypot(x - cx, y - cy) - radius)
+        for x, y in zip(_col(sig, "x"), _col(sig, "y"), strict=False)
+    ]
+    ax3.plot(ts, [1000 * v for v in _col(sig, "d")], color=BLUE, label="distance from the path")
+    ax3.plot(ts[: len(out)], out, color=ORANGE, linestyle="-.", label="outside (+) / inside (-)")
+    ax3.plot(
+        ts,
+        [1000 * (v - cz) for v in _col(sig, "z")],
+        color=PURPLE,
+        linestyle="--",
+        label="above (+) / below (-)",
+    )
+    ax3.axhline(0.0, color=GREY, linewidth=0.8)
+    ax3.set_xlabel("time in the lap (s)")
+    ax3.set_ylabel("mm off the path")
+    ax3.grid(alpha=0.3)
+    ax3.legend(fontsize=7, loc="best")
+    ax3.set_title("Off the path, and which way", fontsize=9)
+    fig.text(
+        0.5,
+        0.005,
+        f"The path is a level (horizontal) circle of {1000 * radius:.0f} mm radius. Seen from "
+        "above, a hand above or below it looks as if it were on it: the right-hand plot says.",
+        ha="center",
+        va="bottom",
+        fontsize=7,
+        color=GREY,
+    )
     unit = sig.units.get("f_an", "N")
     ax2.plot(ts, _col(sig, "f_an"), color=RED, label="guiding (normal)")
     ax2.plot(ts, _col(sig, "f_at"), color=GREEN, label="pushing (tangential)")
@@ -169,7 +206,7 @@ def lap_over_time(sig: TrialSignals, center: tuple[float, float], radius: float)
     ax2.grid(alpha=0.3)
     ax2.legend(fontsize=7, loc="upper right")
     ax2.set_title("Assistance forces", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
     return _png(fig)
 
 

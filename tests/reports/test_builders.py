@@ -5,6 +5,7 @@ devices (a circle-tracking session in its own words)."""
 from __future__ import annotations
 
 import copy
+import math
 import subprocess
 from dataclasses import replace
 from datetime import UTC, datetime
@@ -364,3 +365,36 @@ def test_patient_pdf_of_both_devices(tmp_path: Path) -> None:
     text = " ".join(_pdf_text(tmp_path, body, "p.pdf").split())  # a cell wraps its words
     assert "Functional ability: 2.75 of 4" in text and "Mean distance from the path: 8.0 mm" in text
     assert "of 4 finished laps" in text and "of 4 finished trials" in text
+
+
+def test_a_lap_plot_shows_a_hand_under_the_circle_as_off_the_path() -> None:
+    """Issue 32, point 6: a hand on the circle seen from above but 60 mm under its plane is 60
+    mm from the path; the lap plot has what it needs to show it (the hand's height and its
+    distance), and draws it."""
+    from backend.devices.registry import device
+    from backend.reports.data import TrialSignals
+    from backend.reports.profiles import report_of
+    from backend.sim.tasks import CIRCLE_CENTER, CIRCLE_RADIUS
+
+    assert {"z", "d"} <= set(device("end_effector").report.signals)
+    cx, cy, cz = CIRCLE_CENTER
+    angles = [2 * 3.14159 * i / 200 for i in range(201)]
+    sig = TrialSignals(
+        trial_index=5,
+        kind="assisted",
+        columns={
+            "t": [i * 0.03 for i in range(201)],
+            "x": [cx + CIRCLE_RADIUS * math.cos(a) for a in angles],
+            "y": [cy + CIRCLE_RADIUS * math.sin(a) for a in angles],
+            "z": [cz - 0.060] * 201,
+            "d": [0.060] * 201,
+            "f_an": [15.0] * 201,
+            "f_at": [0.0] * 201,
+        },
+        units={"f_an": "N", "f_at": "N"},
+        why="",
+    )
+    plot = report_of("end_effector").trial_plot
+    assert plot is not None
+    png = plot(sig)
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000

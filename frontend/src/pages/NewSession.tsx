@@ -269,7 +269,8 @@ export function NewSessionPage() {
               {option.description} Device: {option.device_label}.
             </p>
           </div>
-          <div className="field">
+          {/* a whole row: a controller's name says what it does and is never cut off */}
+          <div className="field wide">
             <label htmlFor="controller">Controller</label>
             <select
               id="controller"
@@ -285,7 +286,7 @@ export function NewSessionPage() {
               ))}
             </select>
           </div>
-          <div className={`field ${errors.profile || errors["profile-confirm"] ? "invalid" : ""}`}>
+          <div className={`field wide ${errors.profile || errors["profile-confirm"] ? "invalid" : ""}`}>
             <label htmlFor="profile">Simulated profile</label>
             <select
               id="profile"
