@@ -11,7 +11,7 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, TypeVar
 
-from backend.devices.kinds import Task, values
+from backend.vocabulary.kinds import Task, values
 
 T = TypeVar("T")
 
@@ -145,11 +145,11 @@ def _parse_param(text: str) -> tuple[str, object]:
 def _simulate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from backend.devices.declare import ProtocolError
     from backend.devices.play import run_protocol
     from backend.devices.registry import device_of_task
     from backend.sim.cohort import by_id
     from backend.sim.loop import LoopHooks
+    from backend.vocabulary.declare import ProtocolError
 
     params = dict(args.param or [])
     try:
@@ -219,7 +219,7 @@ def _fmt(v: object, spec: str) -> str:
 
 
 def _print_result(r: ProtocolResult) -> None:
-    from backend.devices.declare import measures_of
+    from backend.vocabulary.declare import measures_of
 
     print(
         f"{r.task} | patient {r.patient_id} | controller {r.controller} | seed {r.seed} | "
@@ -295,7 +295,8 @@ def _positive_int(text: str) -> int:
 
 
 def _study_population(args: argparse.Namespace) -> int:
-    from backend.studies.population import StudyError, StudySpec, SweepAxis, run_study
+    from backend.studies.population import run_study
+    from backend.studies.population_spec import StudyError, StudySpec, SweepAxis
 
     try:
         spec = StudySpec(

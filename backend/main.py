@@ -19,6 +19,7 @@ from sqlalchemy.exc import TimeoutError as SQLAlchemyTimeoutError
 from sqlalchemy.orm import sessionmaker
 
 from backend import __version__, native
+from backend.api import API_PREFIX
 from backend.api.deps import RequestSessions
 from backend.api.hardening import ERROR_RESPONSES
 from backend.api.metrics import ServiceMetrics
@@ -40,7 +41,6 @@ from backend.api.routing import OneHopRoute, mount_flat
 from backend.core.config import Settings, get_settings
 from backend.core.db import WRITER_POOL, make_engine, upgrade_database, wal_sync
 
-API_PREFIX = "/api/v1"
 #: the GIL's switch interval in the service's process and its device workers (Python's: 5 ms)
 SWITCH_INTERVAL_S = 0.001
 
@@ -58,7 +58,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     from backend.core.security import warm_dummy_hash
     from backend.reports.preload import preload
     from backend.runtime.live import LiveSettings, LiveViews
-    from backend.runtime.manager import SessionManager, warm_workers
+    from backend.runtime.manager import SessionManager
+    from backend.runtime.process_run import warm_workers
     from backend.runtime.relay import CommandRelay
     from backend.runtime.spool import spool_dir
     from backend.runtime.units import UnitLocks

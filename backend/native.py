@@ -80,7 +80,7 @@ def source_files() -> list[Path]:
     # drawn before a protocol, never imported by the loop: editing it leaves the build current
     files = [f for f in files if f.name not in _OUTSIDE_LOOP]
     files.append(_BACKEND / "safety.py")
-    files += [_BACKEND / "devices" / "declare.py", _BACKEND / "devices" / "kinds.py"]
+    files += [_BACKEND / "vocabulary" / "declare.py", _BACKEND / "vocabulary" / "kinds.py"]
     return sorted(files)
 
 

@@ -34,7 +34,13 @@ class BenchService:
     """A server with ``SESSION_RUNTIME=runtime`` and ``units`` units of each device kind."""
 
     def __init__(
-        self, runtime: str, root: Path, *, units: int, database_url: str | None = None
+        self,
+        runtime: str,
+        root: Path,
+        *,
+        units: int,
+        database_url: str | None = None,
+        token_minutes: int | None = None,
     ) -> None:
         self.runtime = runtime
         data = root / runtime
@@ -54,6 +60,8 @@ class BenchService:
                 "SESSION_RUNTIME": runtime,
                 "SIM_DEVICE_UNITS": str(units),
                 "METRICS_TOKEN": METRICS_TOKEN,
+                # a run longer than a token's life (30 min by default) signs in for its length
+                **({"ACCESS_TOKEN_MINUTES": str(token_minutes)} if token_minutes else {}),
             },
         )
         self.server.wait_healthy()

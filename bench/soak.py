@@ -472,7 +472,14 @@ def soak(minutes: float, database: str = "sqlite", rate: float = 20.0) -> Result
         url = None
         if database == "postgresql":
             url = stack.enter_context(fresh_database(POSTGRES_ADMIN_URL))
-        svc = BenchService("process", Path(tmp), units=UNITS, database_url=url)
+        # the run's therapist stays signed in for the whole run (a token lives 30 minutes)
+        svc = BenchService(
+            "process",
+            Path(tmp),
+            units=UNITS,
+            database_url=url,
+            token_minutes=min(720, int(minutes) + 15),
+        )
         stack.callback(svc.stop)
         s = Soak(svc, minutes, rate, make_url(url).port or 5432 if url else None)
         stack.callback(s.http.close)

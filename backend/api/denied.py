@@ -10,6 +10,7 @@ from typing import Any
 
 from starlette.requests import HTTPConnection
 
+from backend.api import API_PREFIX
 from backend.core.audit import audit
 
 log = logging.getLogger(__name__)
@@ -17,8 +18,6 @@ log = logging.getLogger(__name__)
 
 def route_of(conn: HTTPConnection) -> str:
     """The matched route's path template (``/api/v1/patients/{patient_id}``), else ``?``."""
-    from backend.main import API_PREFIX
-
     path = getattr(conn.scope.get("route"), "path", None)
     if not path:
         return "?"

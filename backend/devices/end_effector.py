@@ -8,8 +8,6 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from backend.devices.declare import ParamSet, ReportProfile
-from backend.devices.kinds import Controller, Device, Task
 from backend.devices.registry import (
     ControllerSpec,
     DeviceSpec,
@@ -35,6 +33,8 @@ from backend.sim.plant import EndEffectorPlant
 from backend.sim.results import CircleLapResult
 from backend.sim.tasks import CIRCLE_CENTER, CIRCLE_RADIUS, CircleTask
 from backend.viz.recording import CircleGeometry, CircleView, DeviceView
+from backend.vocabulary.declare import ParamSet, ReportProfile
+from backend.vocabulary.kinds import Controller, Device, Task
 
 
 def _params(p: ParamSet) -> CircleParams:

@@ -11,8 +11,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.controller.automaton import AutomatonParams, TaskAutomaton
-from backend.devices.declare import ParamSet, ReportProfile
-from backend.devices.kinds import Controller, Device, Task
 from backend.devices.registry import (
     ControllerSpec,
     DeviceSpec,
@@ -33,6 +31,8 @@ from backend.sim.plant import ExoskeletonPlant
 from backend.sim.results import ExoTrialResult
 from backend.sim.tasks import exo_task
 from backend.viz.recording import ArmGeometry, DeviceView, ExoView
+from backend.vocabulary.declare import ParamSet, ReportProfile
+from backend.vocabulary.kinds import Controller, Device, Task
 
 #: the mechanical stops (the elbow's lower one is the table) plus this much compliance
 RANGE_TOLERANCE_RAD = math.radians(2.0)

@@ -14,7 +14,6 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from backend.devices.declare import ParamSet, ProtocolError
 from backend.devices.registry import DeviceSpec, device_of_task
 from backend.safety import SafetyEnvelope
 from backend.sim import cohort
@@ -22,6 +21,7 @@ from backend.sim.actuators import FaultInjector
 from backend.sim.loop import LoopHooks, run
 from backend.sim.patient import VirtualPatient
 from backend.sim.results import TrialRecord
+from backend.vocabulary.declare import ParamSet, ProtocolError
 
 #: trials (or laps) a session may have
 TRIALS_RANGE = (1, 100)

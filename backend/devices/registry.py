@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-from backend.devices.declare import (
+from backend.vocabulary.declare import (
     MeasureField,
     ParamSet,
     ProtocolError,

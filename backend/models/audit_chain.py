@@ -23,7 +23,7 @@ from sqlalchemy import Connection, event, insert, select, text
 from sqlalchemy import inspect as orm_inspect
 from sqlalchemy.orm import Session, UOWTransaction
 
-from backend.models import AuditEvent, utcnow
+from backend.models.tables import AuditEvent, utcnow
 
 GENESIS = "0" * 64
 #: the key of PostgreSQL's transaction-level advisory lock that serialises appends

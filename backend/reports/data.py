@@ -1,5 +1,6 @@
 """The rows a report is built from (filled by backend.services.reports from the database), and
-each device's columns, derived from its result class (``backend.devices.declare.measures_of``)."""
+each device's columns, derived from its result class
+(``backend.vocabulary.declare.measures_of``)."""
 
 from __future__ import annotations
 
@@ -7,9 +8,9 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Any
 
-from backend.devices.declare import MeasureField, in_words
-from backend.devices.kinds import IN_PROGRESS
 from backend.devices.registry import device
+from backend.vocabulary.declare import MeasureField, in_words
+from backend.vocabulary.kinds import IN_PROGRESS
 
 
 @dataclass(frozen=True)

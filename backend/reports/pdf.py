@@ -29,7 +29,6 @@ from reportlab.platypus import (
     TableStyle,
 )
 
-from backend.devices.kinds import ChangeStatus, SessionStatus
 from backend.devices.registry import device, devices
 from backend.reports import plots
 from backend.reports.data import (
@@ -45,6 +44,7 @@ from backend.reports.data import (
 from backend.reports.profiles import report_of
 from backend.reports.summary import LEVEL_WORDS, Summary, amount, stop_words, summarise
 from backend.schemas.assessment import accepted_date
+from backend.vocabulary.kinds import ChangeStatus, SessionStatus
 
 FONT, BOLD = "DejaVuSans", "DejaVuSans-Bold"
 MARGIN = 16 * mm

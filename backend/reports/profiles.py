@@ -16,10 +16,10 @@ import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from backend.devices.declare import ReportProfile
 from backend.devices.registry import device
 from backend.reports import plots
 from backend.reports.data import Column, TrialSignals, column
+from backend.vocabulary.declare import ReportProfile
 
 #: the kinds of plot of one representative trial a device's profile may name
 TRIAL_PLOTS: dict[str, Callable[..., bytes]] = {

@@ -11,9 +11,9 @@ from itertools import pairwise
 
 import numpy as np
 
-from backend.devices.kinds import ChangeStatus, SessionStatus, values
 from backend.reports.data import Column, SessionData, TrialRow, columns, is_scale, scale_top
 from backend.reports.profiles import DeviceReport, report_of
+from backend.vocabulary.kinds import ChangeStatus, SessionStatus, values
 
 #: what an ARAT-adapted level means (seed 1 Table 4: 0 cannot perform ... 3 normal)
 LEVEL_WORDS = {

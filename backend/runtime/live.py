@@ -25,11 +25,12 @@ from typing import Any
 
 import rerun as rr
 
-from backend.devices.kinds import SessionStatus
 from backend.devices.registry import device_of_task
-from backend.sim.messages import Event, SettingApplied
+from backend.sim.events import Event
+from backend.sim.messages import SettingApplied
 from backend.sim.results import TrialRecord
 from backend.viz import recording as viz
+from backend.vocabulary.kinds import SessionStatus
 
 log = logging.getLogger(__name__)
 

@@ -15,8 +15,8 @@ import threading
 import time
 from typing import Any
 
-from backend.devices.kinds import SPEED_FACTOR_MAX, SPEED_FACTOR_MIN
 from backend.sim.loop import StopFlag
+from backend.vocabulary.kinds import SPEED_FACTOR_MAX, SPEED_FACTOR_MIN
 
 #: the longest "who" of an e-stop carried in shared memory (an e-mail address is at most 254)
 WHO_BYTES = 256

@@ -20,16 +20,16 @@ from typing import Any
 
 import numpy as np
 
-from backend.devices.declare import result_values
+from backend.sim.events import Event
 from backend.sim.messages import (
     Chunk,
     End,
-    Event,
     Message,
     SettingApplied,
     StatusChange,
     TrialDone,
 )
+from backend.vocabulary.declare import result_values
 
 FORMAT = "reachassist-spool-1"
 

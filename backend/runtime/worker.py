@@ -60,11 +60,11 @@ from backend.runtime.pacing import Pacer, SharedEstop, speed_factor, waits_for_t
 from backend.runtime.procstate import BusyGrace
 from backend.runtime.spool import SpoolHeader, write_spool
 from backend.sim import signal_codec
+from backend.sim.events import Event
 from backend.sim.loop import LoopHooks, SettingChange, SettingsBox, StopFlag
 from backend.sim.messages import (
     Chunk,
     End,
-    Event,
     Message,
     SettingApplied,
     StatusChange,

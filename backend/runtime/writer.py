@@ -24,21 +24,21 @@ from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session as OrmSession
 from sqlalchemy.orm import sessionmaker
 
-from backend.devices.kinds import IN_PROGRESS, ChangeStatus, SessionStatus
 from backend.models import Session, SessionChange, SignalChunk, Trial, TrialEvent, utcnow
 from backend.runtime.channel import SessionConfig
 from backend.runtime.live import LiveViews, SessionRecording
 from backend.runtime.spool import Spool, StoredTrial
 from backend.sim import signal_codec
+from backend.sim.events import Event
 from backend.sim.messages import (
     Chunk,
     End,
-    Event,
     Message,
     SettingApplied,
     StatusChange,
     TrialDone,
 )
+from backend.vocabulary.kinds import IN_PROGRESS, ChangeStatus, SessionStatus
 
 log = logging.getLogger(__name__)
 

@@ -7,8 +7,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from backend.devices.kinds import CohortId, SessionStatus, Severity
 from backend.schemas.common import MAX_ID, InputModel
+from backend.vocabulary.kinds import CohortId, SessionStatus, Severity
 
 Sex = Literal["female", "male", "other", "unknown"]
 Side = Literal["left", "right", "both"]

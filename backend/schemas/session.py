@@ -7,7 +7,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, Field
 
-from backend.devices.kinds import (
+from backend.schemas.common import MAX_ID, InputModel
+from backend.vocabulary.kinds import (
     SPEED_FACTOR_MAX,
     SPEED_FACTOR_MIN,
     ChangeStatus,
@@ -17,7 +18,6 @@ from backend.devices.kinds import (
     SessionStatus,
     Task,
 )
-from backend.schemas.common import MAX_ID, InputModel
 
 
 class SessionCreate(InputModel):

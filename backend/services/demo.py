@@ -13,13 +13,13 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session as Db
 
 from backend.core.config import Settings
-from backend.devices.kinds import CohortId
 from backend.models import Actor, User
 from backend.schemas.assessment import AratCreate
 from backend.schemas.patient import PatientCreate
 from backend.services.assessments import create_assessment
 from backend.services.patients import create_patient
 from backend.services.users import create_user
+from backend.vocabulary.kinds import CohortId
 
 DEMO_EMAIL = "demo.therapist@reachassist.example"
 DEMO_PASSWORD = "reachassist-demo"

@@ -24,12 +24,12 @@ from typing import Any, Literal, Protocol
 from sqlalchemy import BindParameter, Select, bindparam, func, select
 from sqlalchemy.orm import Session as Db
 
-from backend.devices.kinds import IN_PROGRESS, SessionStatus, Severity
 from backend.devices.registry import device
 from backend.models import ClinicalAssessment, Patient, Session, Trial
 from backend.reports.data import scale_top
 from backend.reports.summary import alternation
 from backend.services.assessments import in_force
+from backend.vocabulary.kinds import IN_PROGRESS, SessionStatus, Severity
 
 #: the ARAT's bands, (highest score of the band, label)
 ARAT_BANDS: tuple[tuple[float, Severity], ...] = (

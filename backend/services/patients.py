@@ -13,10 +13,10 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session as Db
 
 from backend.core.db import AnySelect
-from backend.devices.kinds import SessionStatus
 from backend.models import Actor, ClinicalAssessment, Patient, Session, User, utcnow
 from backend.schemas.patient import PatientCreate, PatientPublic, PatientUpdate
 from backend.services.errors import ConflictError, ForbiddenError, NotFoundError, Refusal
+from backend.vocabulary.kinds import SessionStatus
 
 _FIELDS = (
     "id",

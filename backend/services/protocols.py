@@ -12,9 +12,9 @@ import functools
 from dataclasses import dataclass
 from typing import Any
 
-from backend.devices.declare import ProtocolError
 from backend.devices.play import TRIALS_RANGE, Protocol, check_protocol
 from backend.devices.registry import devices
+from backend.vocabulary.declare import ProtocolError
 
 
 @dataclass(frozen=True)

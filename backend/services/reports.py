@@ -10,7 +10,6 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session as Db
 
-from backend.devices.kinds import SessionStatus
 from backend.models import Actor, ClinicalAssessment, Patient, Session, Trial, User
 from backend.reports.data import (
     AssessmentRow,
@@ -37,6 +36,7 @@ from backend.services.trials import (
     trials_of,
     trials_of_patient,
 )
+from backend.vocabulary.kinds import SessionStatus
 
 PLOT_POINTS = 3000  # the representative trial's signals are decimated to about this many
 

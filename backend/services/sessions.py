@@ -5,8 +5,6 @@ from __future__ import annotations
 from sqlalchemy import bindparam, func, select
 from sqlalchemy.orm import Session as Db
 
-from backend.devices.declare import ParamInfo
-from backend.devices.kinds import ChangeStatus, Controller, Device, SessionStatus, Task
 from backend.devices.registry import DeviceSpec
 from backend.models import Actor, Patient, Session, SessionChange, SimProfile, User
 from backend.schemas.session import (
@@ -17,6 +15,8 @@ from backend.schemas.session import (
 )
 from backend.services.errors import NotFoundError, Refusal
 from backend.services.patients import get_patient, get_writable_patient
+from backend.vocabulary.declare import ParamInfo
+from backend.vocabulary.kinds import ChangeStatus, Controller, Device, SessionStatus, Task
 
 #: a session in one of these can still move the arm: what an emergency stop is for
 ACTIVE_STATUSES = tuple(s.value for s in SessionStatus if s.active)
@@ -50,10 +50,10 @@ def _profile(db: Db, cohort_id: str, spec: DeviceSpec) -> SimProfile:
 
 
 def create_session(db: Db, user: Actor, data: SessionCreate) -> Session:
-    from backend.devices.declare import ProtocolError
     from backend.devices.play import params_hash
     from backend.devices.registry import device_of_task
     from backend.services.protocols import validate_protocol
+    from backend.vocabulary.declare import ProtocolError
 
     patient = get_writable_patient(db, user, data.patient_id)
     try:
@@ -221,8 +221,8 @@ def ask_setting_change(
     be: the device must declare it changeable between trials, the value within its bounds);
     the caller hands it to the session's loop. Raises :class:`InvalidSessionError` (the
     setting) or :class:`SessionNotActiveError`."""
-    from backend.devices.declare import ProtocolError
     from backend.devices.registry import device
+    from backend.vocabulary.declare import ProtocolError
 
     if row.status == SessionStatus.CONFIGURED:
         raise SessionNotActiveError(

@@ -12,11 +12,11 @@ from backend.core.security import (
     verify_dummy,
     verify_password,
 )
-from backend.devices.kinds import SessionStatus
 from backend.models import ROLES, Patient, User
 from backend.models import Session as SessionRow
 from backend.services.errors import ConflictError, NotFoundError
 from backend.services.tokens import revoke_user_tokens
+from backend.vocabulary.kinds import SessionStatus
 
 
 class UserExistsError(ValueError):

@@ -5,9 +5,9 @@ tasks that plug into it: :mod:`backend.sim.exo_trials`, :mod:`backend.sim.circle
 protocol is played by name through the device registry: ``backend.devices.play.run_protocol``.
 """
 
-from backend.devices.declare import ProtocolError
 from backend.sim.loop import LoopHooks, StopFlag
 from backend.sim.results import CircleLapResult, ExoTrialResult, TrialRecord
+from backend.vocabulary.declare import ProtocolError
 
 __all__ = [
     "CircleLapResult",

@@ -17,11 +17,11 @@ from mypy_extensions import mypyc_attr
 from numpy.typing import NDArray
 
 from backend.controller.motion_trend import CircleTrajectory, MotionTrendController
-from backend.devices.declare import SignalSpec
 from backend.sim.loop import LoopTask, Measurement, Plant
 from backend.sim.params import CircleParams
 from backend.sim.results import CircleLapResult, TrialRecord
 from backend.sim.tasks import CircleTask
+from backend.vocabulary.declare import SignalSpec
 
 #: the signals a lap records, a row a control period (stored as float64 columns)
 EE_SIGNALS = tuple(

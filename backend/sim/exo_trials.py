@@ -28,12 +28,12 @@ from backend.controller.fasf import (
     ranked_level,
 )
 from backend.controller.fasf_aan import FasfAanController, FasfAanParams
-from backend.devices.declare import ParamSet, SignalSpec
+from backend.sim.events import Event
 from backend.sim.loop import LoopTask, Measurement, Plant
-from backend.sim.messages import Event
 from backend.sim.params import ExoParams
 from backend.sim.results import ExoTrialResult, TrialRecord
 from backend.sim.tasks import ExoTask
+from backend.vocabulary.declare import ParamSet, SignalSpec
 
 STATE_CODE = {f"Q{i}": i for i in range(7)}
 REST_KP = 8.0  # Nm/rad, the device's return to the start pose between trials

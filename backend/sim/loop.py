@@ -33,10 +33,11 @@ import numpy as np
 from mypy_extensions import mypyc_attr
 from numpy.typing import NDArray
 
-from backend.devices.declare import ParamSet
 from backend.safety import SafetyEnvelope, SafetyStop
-from backend.sim.messages import Event, SettingApplied
+from backend.sim.events import Event
+from backend.sim.messages import SettingApplied
 from backend.sim.results import TrialRecord
+from backend.vocabulary.declare import ParamSet
 
 
 class StopFlag:

@@ -1,8 +1,8 @@
 """What the closed loop hands to whoever runs it, as typed messages (no tuples, no string tags).
 
-The loop's hooks receive :class:`Chunk` (new samples), :class:`Event` (an automaton transition),
-a :class:`~backend.sim.results.TrialRecord` (a finished trial) and :class:`SettingApplied` (a
-therapist's change taken between trials); the session runtime puts
+The loop's hooks receive :class:`Chunk` (new samples), :class:`~backend.sim.events.Event` (an
+automaton transition), a :class:`~backend.sim.results.TrialRecord` (a finished trial) and
+:class:`SettingApplied` (a therapist's change taken between trials); the session runtime puts
 them, with :class:`TrialDone`, :class:`StatusChange` and :class:`End`, on its writer's queue and
 the writer dispatches them with ``match``.
 """
@@ -10,13 +10,12 @@ the writer dispatches them with ``match``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
-if TYPE_CHECKING:
-    from backend.sim.results import TrialRecord
+from backend.sim.events import Event
+from backend.sim.results import TrialRecord
 
 
 @dataclass(frozen=True, slots=True)
@@ -28,20 +27,6 @@ class Chunk:
     trial: int
     block: dict[str, NDArray[np.float64]]
     data: bytes | None = None
-
-
-@dataclass(frozen=True, slots=True)
-class Event:
-    """A transition of the task's automaton (seed 1, Table 5): time (s), states and the guard."""
-
-    t: float
-    trial: int
-    from_state: str
-    to_state: str
-    eps: str
-    tau_aan_nm: float | None = None  # set on the event that starts a trial
-    #: on entering a phase: when assistance engages, s after the entry (None: it will not)
-    assist_after_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)

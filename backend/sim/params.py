@@ -21,9 +21,9 @@ from backend.controller.automaton import (
 from backend.controller.fasf import FASFParams
 from backend.controller.fasf_aan import FasfAanParams
 from backend.controller.motion_trend import MotionTrendParams
-from backend.devices.declare import ParamInfo, ParamSet, Preset, param
 from backend.sim.patient import EE_MODES
 from backend.sim.tasks import QOM_TIME_BASES, exo_task
+from backend.vocabulary.declare import ParamInfo, ParamSet, Preset, param
 
 #: the exoskeleton's motors (N·m) and the end effector's (N): the most a command may be
 EXO_DEVICE_LIMIT_NM = 10.0

@@ -4,7 +4,7 @@
 quality, functional ability, assistance); :class:`CircleLapResult` a lap of circle tracking
 (seed 2: path error and assistance forces, eqs. 34-36). The runtime builds these objects, the
 ``trial`` table stores their fields (``measures``), ``GET /sessions/{id}/trials`` serves them and
-the reports print them, all from these declarations (``backend.devices.declare.measures_of``).
+the reports print them, all from these declarations (``backend.vocabulary.declare.measures_of``).
 
 :class:`TrialRecord` is one finished trial as the loop hands it on: its result plus what is
 needed around it (start time, automaton events, phases, the full-rate signals).
@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from backend.devices.declare import measure, result_values
-from backend.devices.kinds import IN_PROGRESS
-from backend.sim.messages import Event
+from backend.sim.events import Event
+from backend.vocabulary.declare import measure, result_values
+from backend.vocabulary.kinds import IN_PROGRESS
 
 #: a trial's kind in words: the service stores IN_PROGRESS until a trial ends
 KIND_WORDS = ((IN_PROGRESS, "not finished"),)

@@ -26,14 +26,15 @@ import numpy as np
 from scipy.stats import bootstrap
 
 from backend.studies.common import md_table
-from backend.studies.seed1 import ALTERNATION_STEP, ALTERNATION_SWINGS, alternates
+from backend.studies.population_spec import TRIALS_DIR, point_label
+from backend.studies.seed1_analysis import ALTERNATION_STEP, ALTERNATION_SWINGS, alternates
 
 #: the fewest assisted trials whose FA can swing ALTERNATION_SWINGS times; a protocol with fewer
 #: cannot show the pattern and is not counted in the alternating fraction
 MIN_ASSISTED_TO_ALTERNATE = ALTERNATION_SWINGS + 1
 
 if TYPE_CHECKING:
-    from backend.studies.population import RunStats, StudySpec
+    from backend.studies.population_spec import RunStats, StudySpec
 
 RESAMPLES = 2000
 #: resamples (and jackknife samples) computed at a time: memory ~ batch x patients, not
@@ -105,8 +106,6 @@ def protocol_figures(out: Path, sweep: Sequence[str] = ()) -> list[ProtocolFigur
     """Each protocol's figures, from the trial rows on disk, one part file at a time (a
     protocol's rows are all in one part), so memory follows the protocols, not the trials."""
     import pyarrow.parquet as pq
-
-    from backend.studies.population import TRIALS_DIR
 
     figures = []
     for part in sorted((out / TRIALS_DIR).glob("*.parquet")):
@@ -255,7 +254,6 @@ def summarize(spec: StudySpec, figs: list[ProtocolFigures], stats: RunStats) -> 
 
 def _labels(spec: StudySpec) -> list[str]:
     """The sweep points' labels in the study's order (its first point is the figures' own)."""
-    from backend.studies.population import point_label
 
     return [point_label(p) for p in spec.points()]
 

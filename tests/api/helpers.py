@@ -7,7 +7,7 @@ from typing import Any
 
 from fastapi.testclient import TestClient
 
-from backend.devices.kinds import SessionStatus
+from backend.vocabulary.kinds import SessionStatus
 
 SECRET = "q" * 40
 #: a key production accepts (32+ characters, not one repeated)

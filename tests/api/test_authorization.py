@@ -31,9 +31,10 @@ from fastapi.routing import APIRoute, APIWebSocketRoute, iter_route_contexts
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
+from backend.api import API_PREFIX
 from backend.api.deps import CurrentUser, SessionDep
 from backend.core.config import Settings
-from backend.main import API_PREFIX, create_app
+from backend.main import create_app
 from backend.models import Patient
 from backend.services.users import create_user
 from tests.api.helpers import PASSWORD, PATIENT, body

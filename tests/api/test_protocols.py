@@ -8,8 +8,8 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from backend.devices.declare import ProtocolError
 from backend.services.protocols import SESSION_LIMITS, protocol_options, validate_protocol
+from backend.vocabulary.declare import ProtocolError
 
 OPTIONS = protocol_options()
 NUMERIC = [

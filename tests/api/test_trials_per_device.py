@@ -3,8 +3,8 @@ error and forces (seed 2, eqs. 34-36), an exoskeleton trial today's fields; neit
 
 from __future__ import annotations
 
-from backend.devices.declare import measures_of
 from backend.sim.results import CircleLapResult, ExoTrialResult
+from backend.vocabulary.declare import measures_of
 from tests.api.helpers import body, wait_for
 
 LAP_FIELDS = {m.name for m in measures_of(CircleLapResult)}

@@ -11,8 +11,8 @@ import httpx
 import pytest
 from playwright.sync_api import Page, expect
 
-from backend.devices.declare import measures_of
 from backend.sim.results import CircleLapResult
+from backend.vocabulary.declare import measures_of
 from tests.api.helpers import ENDED
 from tests.e2e.conftest import DEMO_EMAIL, DEMO_PASSWORD, api, login, shot, viewer_frame
 from tests.serving import Server

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from backend.runtime.live import LIVE_LEAD_S, LiveSettings, LiveViews, live_edge
-from backend.sim.messages import Event
+from backend.sim.events import Event
 from tests.api.helpers import PASSWORD, PATIENT, body
 from tests.serving import Server, database_with_users
 

@@ -27,7 +27,7 @@ from backend.models import (
     TrialEvent,
     User,
 )
-from backend.runtime import manager as manager_module
+from backend.runtime import process_run
 from backend.runtime.manager import (
     RUNTIMES,
     Pacer,
@@ -363,7 +363,7 @@ def test_a_worker_slow_to_start_is_not_taken_for_a_hung_one(
 def test_a_worker_that_never_starts_fails_its_session_in_words(
     factory: sessionmaker[OrmSession], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(manager_module, "WORKER_START_TIMEOUT_S", 1.0)
+    monkeypatch.setattr(process_run, "WORKER_START_TIMEOUT_S", 1.0)
     mgr = SessionManager(factory, runtime="process", spool_dir=tmp_path / "spool")
     sid, run = _stopped_before_its_first_word(factory, mgr)
     t0 = time.monotonic()

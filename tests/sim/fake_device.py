@@ -7,13 +7,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from backend.devices.declare import ParamSet, SignalSpec, measure, param
 from backend.devices.registry import ControllerSpec, DeviceSpec, TaskSpec, register, unregister
 from backend.safety import SafetyLimits
 from backend.sim.actuators import FaultInjector
 from backend.sim.loop import LoopTask, Measurement, Plant
 from backend.sim.patient import VirtualPatient
 from backend.sim.results import TrialRecord
+from backend.vocabulary.declare import ParamSet, SignalSpec, measure, param
 
 KIND = "fake_linear"
 TASK = "fake_reach"

@@ -12,8 +12,8 @@ from backend.controller.automaton import TASKS
 from backend.devices.play import run_protocol
 from backend.devices.registry import device_of_task
 from backend.runtime.manager import LiveStatus, follow
+from backend.sim.events import Event
 from backend.sim.loop import LoopHooks
-from backend.sim.messages import Event
 from backend.sim.params import ExoParams
 
 

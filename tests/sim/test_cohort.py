@@ -98,10 +98,10 @@ def test_end_effector_modes() -> None:
 
 
 def test_the_declared_cohort_ids_are_the_cohorts_patients() -> None:
-    """``devices.kinds.CohortId`` (what the API accepts) names exactly the patients
+    """``vocabulary.kinds.CohortId`` (what the API accepts) names exactly the patients
     ``sim.cohort`` defines, and each resolves."""
-    from backend.devices.kinds import CohortId, values
     from backend.sim.cohort import by_id, seed1, seed1_cases, seed2
+    from backend.vocabulary.kinds import CohortId, values
 
     defined = [p.id for p in (*seed1(), *seed2())] + ["H00"] + [c.id for c in seed1_cases()]
     assert list(values(CohortId)) == defined

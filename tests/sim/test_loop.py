@@ -10,12 +10,12 @@ import time
 import numpy as np
 import pytest
 
-from backend.devices.declare import ProtocolError
 from backend.devices.play import check_protocol, run_protocol
 from backend.devices.registry import device_of_task, devices
 from backend.safety import SafetyEnvelope
 from backend.sim.loop import LoopHooks, StopFlag, run
 from backend.sim.results import TrialRecord
+from backend.vocabulary.declare import ProtocolError
 from tests.sim import fake_device
 from tests.sim.fake_device import LinearPlant, Reach, ReachParams, limits
 

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
-from backend.devices.declare import ProtocolError
 from backend.devices.play import run_protocol
 from backend.sim.actuators import Fault, FaultInjector, FaultKind
 from backend.sim.cohort import seed1
 from backend.sim.loop import LoopHooks, StopFlag
+from backend.vocabulary.declare import ProtocolError
 
 TRIAL_KEYS = {
     "index",

@@ -10,12 +10,13 @@ import math
 import numpy as np
 import pytest
 
-from backend.devices.declare import ProtocolError
 from backend.devices.play import ProtocolResult, run_protocol
+from backend.sim.events import Event
 from backend.sim.loop import LoopHooks, SettingChange, SettingsBox
-from backend.sim.messages import Event, SettingApplied
+from backend.sim.messages import SettingApplied
 from backend.sim.params import ExoParams
 from backend.sim.results import TrialRecord
+from backend.vocabulary.declare import ProtocolError
 
 N_LEVELS = 4  # the FA scale (0-4)
 

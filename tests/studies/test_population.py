@@ -20,13 +20,8 @@ import pytest
 
 from backend.sim.cohort import RATING, TABLE_7, seed1
 from backend.sim.population import POST_STROKE, draw_patient, population, reference_rating
-from backend.studies.population import (
-    StudyError,
-    StudySpec,
-    SweepAxis,
-    read_trials,
-    run_study,
-)
+from backend.studies.population import read_trials, run_study
+from backend.studies.population_spec import StudyError, StudySpec, SweepAxis
 
 CLI = [sys.executable, "-m", "backend.cli"]
 #: a small study: three patients (ratings 3, 0 and 1 with seed 1), two trials, both controllers

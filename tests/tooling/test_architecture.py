@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ast
 import functools
+import graphlib
 import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -64,15 +65,16 @@ LAYERS: dict[str, Layer] = {
     "backend.native": Layer(third_party=()),
     "backend.controller": Layer(never=IMPURE, third_party=NUMERIC),
     "backend.safety": Layer(never=IMPURE, third_party=NUMERIC),
-    "backend.devices.kinds": Layer(third_party=()),
-    "backend.devices.declare": Layer(third_party=()),
+    # the vocabulary every layer shares (its kinds and declarations), below all of them
+    "backend.vocabulary": Layer(third_party=()),
     "backend.devices.registry": Layer(
-        may_import=("backend.devices.declare", "backend.devices.kinds"),
+        may_import=("backend.vocabulary",),
         typing_only=("backend.safety", "backend.sim", "backend.viz"),
         never=WEB + DATABASE,
     ),
     "backend.devices": Layer(  # the device modules and play: the simulator behind the registry
         may_import=(
+            "backend.vocabulary",
             "backend.devices",
             "backend.sim",
             "backend.safety",
@@ -85,20 +87,19 @@ LAYERS: dict[str, Layer] = {
         may_import=(
             "backend.controller",
             "backend.safety",
-            "backend.devices.kinds",
-            "backend.devices.declare",
+            "backend.vocabulary",
         ),
         third_party=(*NUMERIC, "mujoco", "mypy_extensions"),
     ),
     "backend.viz": Layer(never=WEB + DATABASE),
-    "backend.models": Layer(may_import=("backend.devices.kinds",), never=WEB),
+    "backend.models": Layer(may_import=("backend.vocabulary.kinds",), never=WEB),
     "backend.core": Layer(never=WEB),
     "backend.core.audit": Layer(may_import=("backend.core", "backend.models"), never=WEB),
-    "backend.schemas": Layer(may_import=("backend.devices.kinds",), never=WEB + DATABASE),
+    "backend.schemas": Layer(may_import=("backend.vocabulary.kinds",), never=WEB + DATABASE),
     # the builders: rows in, bytes out; each device's columns, words and profile from its registry
     "backend.reports": Layer(
         # the dates an assessment may carry: a stored one outside them is left off the charts
-        may_import=("backend.devices", "backend.schemas.assessment"),
+        may_import=("backend.vocabulary", "backend.devices", "backend.schemas.assessment"),
         never=WEB + DATABASE,
     ),
     "backend.services": Layer(
@@ -106,6 +107,7 @@ LAYERS: dict[str, Layer] = {
             "backend.core",
             "backend.models",
             "backend.schemas",
+            "backend.vocabulary",
             "backend.devices",
             "backend.reports",
             "backend.sim.cohort",
@@ -114,7 +116,14 @@ LAYERS: dict[str, Layer] = {
         never=WEB,
     ),
     "backend.runtime": Layer(
-        may_import=("backend.devices", "backend.sim", "backend.models", "backend.viz"), never=WEB
+        may_import=(
+            "backend.vocabulary",
+            "backend.devices",
+            "backend.sim",
+            "backend.models",
+            "backend.viz",
+        ),
+        never=WEB,
     ),
     "backend.api": Layer(
         may_import=(
@@ -124,8 +133,7 @@ LAYERS: dict[str, Layer] = {
             "backend.schemas",
             "backend.services",
             "backend.runtime",
-            "backend.devices.kinds",
-            "backend.devices.declare",
+            "backend.vocabulary",
             "backend.devices.registry",
             "backend.reports",
             "backend.safety",  # the e-stop's words, in the answer that says it is in force
@@ -133,7 +141,8 @@ LAYERS: dict[str, Layer] = {
         never=("backend.models.audit_chain", "backend.sim.signal_codec"),
     ),
     "backend.studies": Layer(
-        may_import=("backend.controller", "backend.devices", "backend.sim"), never=WEB + DATABASE
+        may_import=("backend.controller", "backend.vocabulary", "backend.devices", "backend.sim"),
+        never=WEB + DATABASE,
     ),
     # backups and restores: the database, DATA_DIR's files (the spool's folder) and the trail
     "backend.backup": Layer(
@@ -150,8 +159,7 @@ LEVELS: dict[str, int] = {
     "backend.safety": 0,
     "backend.viz": 0,
     "backend.native": 0,
-    "backend.devices.kinds": 0,
-    "backend.devices.declare": 0,
+    "backend.vocabulary": 0,
     ROOT: 1,  # the package's __init__, above backend.native only
     "backend.sim": 1,
     "backend.models": 1,
@@ -174,12 +182,7 @@ LEVELS: dict[str, int] = {
 ONLY_IN = {"mujoco": "backend.sim"}
 
 #: (module, what it imports) -> why the code breaks its layer's rule here
-EXCEPTIONS: dict[tuple[str, str], str] = {
-    ("backend.api.denied", "backend.main"): (
-        "route_of reads API_PREFIX from the app module, inside a function because backend.main "
-        "imports backend.api; the prefix belongs in backend.api"
-    ),
-}
+EXCEPTIONS: dict[tuple[str, str], str] = {}
 
 
 # -- finding the imports --------------------------------------------------------------------------
@@ -318,6 +321,37 @@ def violations(
 # -- the tests ------------------------------------------------------------------------------------
 
 
+def circle(table: Mapping[str, Iterable[Import]]) -> list[str]:
+    """A circle of imports among ``table``'s modules (each import counted, wherever it stands:
+    inside a function or under TYPE_CHECKING too), as the modules around it; empty if none."""
+    graph = {
+        module: {imp.name for imp in imps if imp.name in table and imp.name != module}
+        for module, imps in table.items()
+    }
+    try:
+        graphlib.TopologicalSorter(graph).prepare()
+    except graphlib.CycleError as exc:
+        return list(exc.args[1])
+    return []
+
+
+def test_no_module_imports_itself_round_a_circle() -> None:
+    """Issue 33: no circle of imports, however it is hidden (a function-level import, an import
+    under TYPE_CHECKING): the structure drawing of the backend is a tree of levels."""
+    assert circle(backend_imports()) == []
+
+
+def test_the_circle_finder_finds_one() -> None:
+    table = {
+        "backend.a": [Import("backend.b", "module")],
+        "backend.b": [Import("backend.c", "function")],
+        "backend.c": [Import("backend.a", "typing")],
+        "backend.d": [Import("backend.a", "module")],
+    }
+    assert set(circle(table)) == {"backend.a", "backend.b", "backend.c"}
+    assert circle({**table, "backend.c": []}) == []
+
+
 def test_every_backend_module_is_in_a_layer() -> None:
     table = backend_imports()
     assert len(table) > 50
@@ -371,7 +405,7 @@ class Holder:
     def method(self):
         import mujoco
 async def coroutine():
-    from ..devices.kinds import Device
+    from ..vocabulary.kinds import Device
     if TYPE_CHECKING:
         import backend.models
 """
@@ -386,7 +420,7 @@ async def coroutine():
         ("backend.safety", "typing"),
         ("json", "module"),
         ("mujoco", "function"),
-        ("backend.devices.kinds", "function"),
+        ("backend.vocabulary.kinds", "function"),
         ("backend.models", "typing"),
     }
 
@@ -396,8 +430,8 @@ BROKEN = [
     ("backend.controller.fasf", Import("time", "module")),
     ("backend.controller.fasf", Import("sqlalchemy", "module")),
     ("backend.safety", Import("backend.controller.fasf", "module")),
-    ("backend.devices.kinds", Import("numpy", "module")),
-    ("backend.devices.declare", Import("backend.devices.registry", "module")),
+    ("backend.vocabulary.kinds", Import("numpy", "module")),
+    ("backend.vocabulary.declare", Import("backend.devices.registry", "module")),
     ("backend.devices.registry", Import("backend.sim.loop", "module")),
     ("backend.devices.registry", Import("backend.sim.loop", "function")),
     ("backend.sim.loop", Import("backend.models", "module")),
@@ -433,10 +467,12 @@ def test_the_checker_lets_the_allowed_through() -> None:
             Import("backend.controller.lqgi", "module"),
         ],
         "backend.controller.fasf": [Import("numpy.typing", "module"), Import("math", "module")],
-        "backend.api.denied": [Import("backend.main", "function")],  # the listed exception
+        "backend.api.denied": [Import("backend.main", "function")],  # a listed exception
         "backend.main": [Import("backend.api.routes", "module")],
     }
-    assert violations(allowed) == []
+    listed = {("backend.api.denied", "backend.main"): "made up for this test"}
+    assert violations(allowed, exceptions=listed) == []
+    assert len(violations(allowed, exceptions={})) == 1
 
 
 def test_the_checker_reports_a_module_in_no_layer() -> None:

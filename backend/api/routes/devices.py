@@ -12,10 +12,10 @@ from sqlalchemy.orm import Session as Db
 
 from backend.api.deps import CurrentUser, SessionDep
 from backend.api.routing import api_router
-from backend.devices.declare import MeasureField, SignalSpec
 from backend.devices.registry import devices
 from backend.models import Actor, Patient, Session
 from backend.reports.profiles import report_of
+from backend.vocabulary.declare import MeasureField, SignalSpec
 
 router = api_router(prefix="/devices", tags=["devices"])
 

@@ -57,12 +57,12 @@ from backend.api.deps import (
 from backend.api.params import SessionId
 from backend.api.routing import api_router
 from backend.api.viewer import VIEWER_PATH
-from backend.devices.kinds import IN_PROGRESS
 from backend.models import Session, Trial
 from backend.runtime.live import live_edge, recording_path
 from backend.runtime.manager import ACTIVE
 from backend.services import sessions as svc
 from backend.services.errors import NotFoundError
+from backend.vocabulary.kinds import IN_PROGRESS
 
 router = api_router(prefix="/sessions", tags=["live"])
 log = logging.getLogger(__name__)

@@ -8,8 +8,8 @@ from pydantic import BaseModel, Field
 
 from backend.api.deps import CurrentUser
 from backend.api.routing import api_router
-from backend.devices.kinds import CohortId, Controller, Device, Severity, Task
 from backend.services.protocols import protocol_options
+from backend.vocabulary.kinds import CohortId, Controller, Device, Severity, Task
 
 router = api_router(prefix="/protocols", tags=["sessions"])
 

@@ -11,7 +11,6 @@ from sqlalchemy.orm import Session as Db
 from backend.api.deps import CurrentUser, SessionDep, record
 from backend.api.params import ActiveFilter, PatientFilter, SessionId
 from backend.api.routing import api_router
-from backend.devices.kinds import SessionStatus
 from backend.models import Actor, User
 from backend.safety import estop_reason
 from backend.schemas.session import (
@@ -21,6 +20,7 @@ from backend.schemas.session import (
     SettingChangeCreate,
 )
 from backend.services import sessions as svc
+from backend.vocabulary.kinds import SessionStatus
 
 router = api_router(prefix="/sessions", tags=["sessions"])
 

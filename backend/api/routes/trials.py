@@ -13,10 +13,10 @@ from pydantic import BaseModel, Field, TypeAdapter, create_model
 from backend.api.deps import CurrentUser, SessionDep, export, record
 from backend.api.params import PatientId, SessionId, TrialId
 from backend.api.routing import api_router
-from backend.devices.declare import python_type
 from backend.devices.registry import DeviceSpec, devices
 from backend.reports import tables
 from backend.services import trials as svc
+from backend.vocabulary.declare import python_type
 
 router = api_router(tags=["trials"])
 

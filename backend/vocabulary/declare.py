@@ -48,7 +48,7 @@ class Preset:
     """Settings the papers give for a severity of impairment: the session form fills them in
     when the therapist picks the preset (the therapist sees and may change each)."""
 
-    severity: str  # a devices.kinds.Severity value
+    severity: str  # a vocabulary.kinds.Severity value
     label: str
     summary: str  # what it sets, in a therapist's words
     values: tuple[tuple[str, object], ...]  # parameter name -> value (the API's units)
