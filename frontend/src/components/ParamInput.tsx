@@ -4,6 +4,9 @@ import type { ParamField } from "../api/client";
 import { bound } from "../lib/format";
 import { rangeInWords } from "../lib/validation";
 
+/** A choice's words longer than this (characters) do not fit a third of the form's width. */
+const LONG_CHOICE = 28;
+
 /** A default as a person reads it: 4 significant digits (0.698131700798 -> 0.6981). */
 const shownDefault = (v: unknown): string =>
   typeof v === "number" ? bound(v) : Array.isArray(v) ? v.map(shownDefault).join(", ") : String(v);
@@ -86,8 +89,11 @@ export function ParamInput({ field: f, value, error, onChange }: Props) {
     );
   }
   const range = rangeInWords(f);
+  // a choice whose words are long takes a whole row: its selected words are never cut off
+  const wide =
+    f.kind === "choice" && f.choices.some((c) => (f.choice_words[c] ?? c).length > LONG_CHOICE) ? " wide" : "";
   return (
-    <div className={`field param ${error ? "invalid" : ""}`} data-testid={id}>
+    <div className={`field param${wide} ${error ? "invalid" : ""}`} data-testid={id}>
       <label htmlFor={id}>
         {f.label}
         {f.extension ? (

@@ -1,5 +1,5 @@
 import { afterEach, describe, expect, it } from "vitest";
-import { dateTime, day, setClinicTimeZone, timeZone, trialsInWords } from "./format";
+import { clinicToday, dateTime, day, setClinicTimeZone, timeZone, trialsInWords } from "./format";
 
 describe("a session's trials in words (issue 32, point 5)", () => {
   const counts = (done: number, completed: number, cut = 0) => ({
@@ -39,6 +39,14 @@ describe("times in the clinic's time zone", () => {
       setClinicTimeZone(zone);
       expect(day("2026-11-02")).toMatch(/^(2 Nov 2026|Nov 2, 2026)$/);
     }
+  });
+
+  it("gives today's date in the clinic", () => {
+    setClinicTimeZone("UTC");
+    expect(clinicToday()).toBe(new Date().toISOString().slice(0, 10));
+    setClinicTimeZone("Pacific/Kiritimati"); // UTC+14: its day is ahead of or the same as Greenwich's
+    expect(clinicToday() >= new Date().toISOString().slice(0, 10)).toBe(true);
+    expect(clinicToday()).toMatch(/^\d{4}-\d{2}-\d{2}$/);
   });
 
   it("ignores a zone the browser does not know", () => {

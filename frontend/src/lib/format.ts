@@ -50,6 +50,17 @@ export function setClinicTimeZone(zone: string | null | undefined): void {
   }
 }
 
+/** Today's date in the clinic (YYYY-MM-DD; toISOString's is Greenwich's). */
+export function clinicToday(): string {
+  // en-CA writes a date as YYYY-MM-DD
+  return new Intl.DateTimeFormat("en-CA", {
+    timeZone: clinicZone,
+    year: "numeric",
+    month: "2-digit",
+    day: "2-digit",
+  }).format(new Date());
+}
+
 /** The zone times are shown in (the clinic's, else this computer's). */
 export const timeZone = (): string | undefined => clinicZone;
 

@@ -4,7 +4,17 @@ import { Link, useParams } from "react-router-dom";
 import { type Assessment, api, download, errorMessage, type Session } from "../api/client";
 import { ProgressByDate } from "../components/ProgressByDate";
 import { SwingFlag } from "../components/SwingFlag";
-import { dateTime, day, num, SEVERITY_WORDS, STATUS_WORDS, TASK_WORDS, TERMINAL, trialsInWords } from "../lib/format";
+import {
+  clinicToday,
+  dateTime,
+  day,
+  num,
+  SEVERITY_WORDS,
+  STATUS_WORDS,
+  TASK_WORDS,
+  TERMINAL,
+  trialsInWords,
+} from "../lib/format";
 import { formatted, isScale, measure } from "../lib/measures";
 import {
   keys,
@@ -16,17 +26,10 @@ import {
   useSessions,
 } from "../lib/queries";
 
-/** Today's date where the therapist is (YYYY-MM-DD; toISOString's is Greenwich's). */
-function localToday(): string {
-  const d = new Date();
-  const pad = (n: number) => String(n).padStart(2, "0");
-  return `${d.getFullYear()}-${pad(d.getMonth() + 1)}-${pad(d.getDate())}`;
-}
-
 function AssessmentForm({ patientId, onSaved }: { patientId: number; onSaved: () => void }) {
   const [instrument, setInstrument] = useState<"ARAT" | "WMFT">("ARAT");
   const [score, setScore] = useState("");
-  const [date, setDate] = useState(localToday);
+  const [date, setDate] = useState(clinicToday);
   const [notes, setNotes] = useState("");
   const [error, setError] = useState<string | null>(null);
   const max = instrument === "ARAT" ? 57 : 75;
@@ -38,7 +41,7 @@ function AssessmentForm({ patientId, onSaved }: { patientId: number; onSaved: ()
       setError(`${instrument} score must be a whole number of points from 0 to ${max}`);
       return;
     }
-    if (!/^\d{4}-\d{2}-\d{2}$/.test(date) || date > localToday()) {
+    if (!/^\d{4}-\d{2}-\d{2}$/.test(date) || date > clinicToday()) {
       setError("The assessment date must be a date, not in the future");
       return;
     }
@@ -81,7 +84,7 @@ function AssessmentForm({ patientId, onSaved }: { patientId: number; onSaved: ()
       </div>
       <div className="field">
         <label htmlFor="assessed">Date</label>
-        <input id="assessed" type="date" max={localToday()} value={date} onChange={(e) => setDate(e.target.value)} />
+        <input id="assessed" type="date" max={clinicToday()} value={date} onChange={(e) => setDate(e.target.value)} />
       </div>
       <div className="field grow">
         <label htmlFor="notes">Notes</label>
