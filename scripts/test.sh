@@ -36,15 +36,24 @@ uv run --frozen mypy
 # PYTEST_WORKERS=0 runs the whole suite in one process, in one pass.
 WORKERS="${PYTEST_WORKERS:-auto}"
 
+# each pass's JUnit report, for the slowest tests printed at the end (scripts/slowest.py)
+REPORTS="test-artifacts/junit"
+rm -rf "$REPORTS" && mkdir -p "$REPORTS"
+PASS=0
+# at the end of the run, passed or failed: its slowest tests (issue 33: what makes CI slow)
+trap 'uv run --frozen python scripts/slowest.py 15 "$REPORTS"/*.xml || true' EXIT
+
 run_pytest() {
   set +e
+  PASS=$((PASS + 1))
   if [ "$WORKERS" = "0" ]; then
-    uv run --frozen pytest "$@"
+    uv run --frozen pytest --junitxml="$REPORTS/pass-$PASS.xml" "$@"
     local rc=$?
   else
-    uv run --frozen pytest -n "$WORKERS" --dist loadfile -m "not timing" "$@"
+    uv run --frozen pytest -n "$WORKERS" --dist loadfile -m "not timing" \
+      --junitxml="$REPORTS/pass-$PASS-parallel.xml" "$@"
     local rc=$?
-    uv run --frozen pytest -m timing "$@"
+    uv run --frozen pytest -m timing --junitxml="$REPORTS/pass-$PASS-timing.xml" "$@"
     local rc_timing=$?
     # "no tests collected" (5) in one pass is fine when the other ran tests
     if { [ "$rc" -eq 0 ] || [ "$rc" -eq 5 ]; } && [ "$rc_timing" -ne 5 ]; then rc=$rc_timing; fi

@@ -32,7 +32,8 @@ from backend.sim.patient import VirtualPatient
 from backend.sim.plant import EndEffectorPlant
 from backend.sim.results import CircleLapResult
 from backend.sim.tasks import CIRCLE_CENTER, CIRCLE_RADIUS, CircleTask
-from backend.viz.recording import CircleGeometry, CircleView, DeviceView
+from backend.viz.circle import CircleGeometry, CircleView
+from backend.viz.views import DeviceView
 from backend.vocabulary.declare import ParamSet, ReportProfile
 from backend.vocabulary.kinds import Controller, Device, Task
 

@@ -30,7 +30,8 @@ from backend.sim.patient import VirtualPatient
 from backend.sim.plant import ExoskeletonPlant
 from backend.sim.results import ExoTrialResult
 from backend.sim.tasks import exo_task
-from backend.viz.recording import ArmGeometry, DeviceView, ExoView
+from backend.viz.exo import ArmGeometry, ExoView
+from backend.viz.views import DeviceView
 from backend.vocabulary.declare import ParamSet, ReportProfile
 from backend.vocabulary.kinds import Controller, Device, Task
 

@@ -38,7 +38,7 @@ if TYPE_CHECKING:
     from backend.sim.actuators import FaultInjector
     from backend.sim.loop import LoopTask, Plant
     from backend.sim.patient import VirtualPatient
-    from backend.viz.recording import DeviceView
+    from backend.viz.views import DeviceView
 
 #: the modules of the built-in devices (each calls :func:`register` once)
 BUILTIN = ("backend.devices.exoskeleton", "backend.devices.end_effector")

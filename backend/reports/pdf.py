@@ -100,6 +100,12 @@ def _when(d: datetime | None, zone: tzinfo) -> str:
     return f"{d.day} {d:%b %Y, %H:%M %Z}"
 
 
+def _day(d: datetime) -> str:
+    """An assessment's day as the therapist entered it ("25 Nov 2026"): the day it is stored
+    under, whatever the clinic's zone (a day entered is that day's start, UTC)."""
+    return f"{d.day} {d:%b} {d.year:04d}"
+
+
 class _NumberedCanvas(Canvas):  # type: ignore[misc]  # ReportLab ships no types
     """Draws "page i of n" and the running header once every page is known."""
 
@@ -474,7 +480,7 @@ def patient_report(progress: PatientProgress, zone: tzinfo) -> bytes:
     off_chart = [a for a in progress.assessments if not accepted_date(a.assessed_at)]
     arows = [["date", "instrument", "score", "of", "notes"]] + [
         [
-            a.assessed_at.date().isoformat() + ("" if accepted_date(a.assessed_at) else " *"),
+            _day(a.assessed_at) + ("" if accepted_date(a.assessed_at) else " *"),
             a.instrument,
             f"{a.score:g}",
             f"{a.max_score:g}",

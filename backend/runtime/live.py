@@ -30,6 +30,7 @@ from backend.sim.events import Event
 from backend.sim.messages import SettingApplied
 from backend.sim.results import TrialRecord
 from backend.viz import recording as viz
+from backend.viz.views import DeviceView
 from backend.vocabulary.kinds import SessionStatus
 
 log = logging.getLogger(__name__)
@@ -51,7 +52,7 @@ class SessionRecording:
 
     session_id: int
     path: Path
-    view: viz.DeviceView | None  # what the device's recording draws (its registry entry)
+    view: DeviceView | None  # what the device's recording draws (its registry entry)
     stream: rr.RecordingStream | None = None
     error: str | None = None
     #: where the live part begins: the bytes of the file's header, blueprint and static scene,

@@ -40,7 +40,7 @@ EXO_COLUMNS = (
     ("assisted_time_s", sa.Float()),
 )
 DEVICES = ("exoskeleton", "end_effector")
-#: the session's task and controller, checked like its device (backend.devices.kinds)
+#: the session's task and controller, checked like its device (backend.vocabulary.kinds)
 TASKS = ("pick_and_place", "table_to_mouth", "circle_tracking")
 CONTROLLERS = ("fasf_aan", "ranked", "motion_trend", "passive", "none")
 

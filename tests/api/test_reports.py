@@ -459,7 +459,7 @@ def test_a_stored_date_no_axis_can_place_never_breaks_a_report(ctx: Ctx, tmp_pat
     pdf = c.get(f"/api/v1/patients/{pid}/report.pdf", headers=h["t1"]).content
     (tmp_path / "odd.pdf").write_bytes(pdf)
     text = " ".join(run("pdftotext", "-layout", str(tmp_path / "odd.pdf"), "-").split())
-    assert "0001-01-01 *" in text and "9999-12-31 *" in text and "2026-11-02 ARAT" in text
+    assert "1 Jan 0001 *" in text and "31 Dec 9999 *" in text and "2 Nov 2026 ARAT" in text
     assert "2 assessment(s) carry a date outside 1900 to today and are not on the chart" in text
 
 

@@ -266,8 +266,11 @@ def test_the_stream_follows_a_running_session_and_ends_with_it(
 
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
-    time.sleep(2.0)
-    assert len(received) >= 2, received  # bytes keep coming while it runs
+    # bytes keep coming while it runs: two pieces or more (waited for, with a deadline)
+    deadline = time.monotonic() + 30.0
+    while len(received) < 2 and time.monotonic() < deadline and not done.is_set():
+        time.sleep(0.05)
+    assert len(received) >= 2, received
     assert not done.is_set()
     assert http.post(f"/sessions/{sid}/stop").status_code == 202
     assert done.wait(20), "the stream did not end with the session"

@@ -172,7 +172,9 @@ def test_estop_mid_trial_ends_e_stopped_with_data_kept(
     sid = configure(factory, cohort="P05", speed="20")
     mgr = manager()
     run = mgr.start(sid)
-    time.sleep(1.0)  # about 20 s of simulated time: the evaluation trial is running
+    # the evaluation trial under way for 8 simulated seconds (a busy host takes longer: the
+    # condition is waited for, not a time guessed)
+    until(lambda: run.live.t_s >= 8.0, "8 s of the evaluation trial")
     assert run.live.state.startswith("Q")
     mgr.estop(sid, "therapist")
     mgr.wait(sid, timeout=60)
@@ -189,7 +191,7 @@ def test_pause_holds_simulated_time_and_resume_continues(
     sid = configure(factory, cohort="P05", speed="10")
     mgr = manager()
     run = mgr.start(sid)
-    time.sleep(0.6)
+    until(lambda: run.live.t_s >= 3.0, "3 s of the first trial")
     mgr.pause(sid)
     assert status(factory, sid)[0] == "paused"
     time.sleep(0.3)
@@ -207,6 +209,14 @@ def test_pause_holds_simulated_time_and_resume_continues(
     mgr.wait(sid, timeout=60)
     assert status(factory, sid)[0] == "stopped"
     assert run.live.status == "stopped"
+
+
+def until(condition: Callable[[], bool], what: str, timeout: float = 60.0) -> None:
+    """Wait for ``condition`` (polled every 20 ms), failing with ``what`` after ``timeout``."""
+    end = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < end, f"not within {timeout:g} s: {what}"
+        time.sleep(0.02)
 
 
 def wait_status(

@@ -480,15 +480,15 @@ def _protocol_rows(kinds_fa: list[tuple[str, float]]) -> list[dict[str, Any]]:
 
 
 def test_alternation_counts_only_patients_with_enough_assisted_trials_to_show_it() -> None:
-    from backend.studies.population_report import _figures
+    from backend.studies.population_stats import figures_of
 
     swing = [("evaluation", 0.0), ("assisted", 0.0), ("assisted", 3.0), ("assisted", 0.0)]
     steady = [("evaluation", 0.0), ("assisted", 2.0), ("assisted", 2.1), ("assisted", 2.0)]
-    assert _figures(_protocol_rows(swing), ()).alternates == 1.0
-    assert _figures(_protocol_rows(steady), ()).alternates == 0.0
+    assert figures_of(_protocol_rows(swing), ()).alternates == 1.0
+    assert figures_of(_protocol_rows(steady), ()).alternates == 0.0
     # one or two assisted trials cannot swing twice: not counted (was counted as "no")
     for short in (swing[:1], swing[:2], swing[:3]):
-        assert math.isnan(_figures(_protocol_rows(short), ()).alternates)
+        assert math.isnan(figures_of(_protocol_rows(short), ()).alternates)
 
 
 def test_a_study_of_one_trial_a_protocol_says_it_has_no_assisted_trials(tmp_path: Path) -> None:

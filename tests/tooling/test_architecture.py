@@ -341,6 +341,19 @@ def test_no_module_imports_itself_round_a_circle() -> None:
     assert circle(backend_imports()) == []
 
 
+#: the most lines a module of backend/ holds (issue 33: a file longer holds more than one room)
+MAX_LINES = 700
+
+
+def test_no_backend_module_is_longer_than_a_room() -> None:
+    long = {
+        str(p.relative_to(BACKEND.parent)): n
+        for p in BACKEND.rglob("*.py")
+        if (n := len(p.read_text().splitlines())) > MAX_LINES
+    }
+    assert long == {}, f"split by what they do: {long}"
+
+
 def test_the_circle_finder_finds_one() -> None:
     table = {
         "backend.a": [Import("backend.b", "module")],

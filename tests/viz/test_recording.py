@@ -11,10 +11,11 @@ import pyarrow as pa
 import rerun as rr
 from rerun.chunk import RrdReader
 
+from backend.viz import circle, exo
 from backend.viz import recording as viz
 
-GEOM = viz.ArmGeometry(0.30, 0.26, 0.08, (0.0, 0.0, 1.05))
-CIRCLE = viz.CircleGeometry((0.0, 0.5, -0.05), 0.13)
+GEOM = exo.ArmGeometry(0.30, 0.26, 0.08, (0.0, 0.0, 1.05))
+CIRCLE = circle.CircleGeometry((0.0, 0.5, -0.05), 0.13)
 
 
 def _exo_signals(t0: float, n: int = 400) -> dict[str, np.ndarray]:
@@ -88,7 +89,7 @@ def test_exo_recording_has_styles_limits_phase_words_and_a_fixed_axis(tmp_path: 
         {"t": 0.3, "from_state": "Q4", "to_state": "Q5", "eps": "eps12", "trial": 1},
     ]
     trace = viz.TrialTrace(1, 2.5, _exo_signals(0.0), ev)
-    out = viz.write_exo_rrd(tmp_path / "exo.rrd", "t-exo", GEOM, [trace], tau0=3.0)
+    out = exo.write_exo_rrd(tmp_path / "exo.rrd", "t-exo", GEOM, [trace], tau0=3.0)
     rows = _rows(out)
     names = {
         p: _column(rows[(p, True)], "SeriesLines:names")
@@ -126,10 +127,10 @@ def test_live_calls_keep_working_without_the_new_arguments(tmp_path: Path) -> No
     path = tmp_path / "live.rrd"
     rec = viz.open_stream("t-live", rr.FileSink(str(path)))
     try:
-        viz.start_exo_recording(rec, GEOM)
+        exo.start_exo_recording(rec, GEOM)
         s = _exo_signals(0.0)
-        viz.log_exo_block(rec, {k: v[:150] for k, v in s.items()}, 0)
-        viz.log_exo_block(rec, {k: v[150:] for k, v in s.items()}, 150)
+        exo.log_exo_block(rec, {k: v[:150] for k, v in s.items()}, 0)
+        exo.log_exo_block(rec, {k: v[150:] for k, v in s.items()}, 150)
         viz.log_event(rec, {"t": 0.0, "from_state": "Q0", "to_state": "Q4", "trial": 1})
         viz.log_fa(rec, [0.4], [3.0])
     finally:
@@ -139,8 +140,8 @@ def test_live_calls_keep_working_without_the_new_arguments(tmp_path: Path) -> No
     path2 = tmp_path / "live-circle.rrd"
     rec = viz.open_stream("t-live-c", rr.FileSink(str(path2)))
     try:
-        viz.start_circle_recording(rec, CIRCLE)
-        viz.log_circle_block(rec, _circle_signals(0.0), 0)
+        circle.start_circle_recording(rec, CIRCLE)
+        circle.log_circle_block(rec, _circle_signals(0.0), 0)
         viz.log_event(rec, {"t": 0.0, "lap": 1, "mode": "active"})
     finally:
         viz.close_stream(rec)
@@ -151,7 +152,7 @@ def test_live_calls_keep_working_without_the_new_arguments(tmp_path: Path) -> No
 
 def test_circle_recording_draws_forces_limit_and_free_band(tmp_path: Path) -> None:
     lap = viz.TrialTrace(1, None, _circle_signals(0.0), [{"t": 0.0, "lap": 1, "mode": "active"}])
-    out = viz.write_circle_rrd(
+    out = circle.write_circle_rrd(
         tmp_path / "c.rrd", "t-c", CIRCLE, [lap], force_limit_n=40.0, r_s_m=0.015
     )
     rows = _rows(out)
