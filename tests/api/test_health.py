@@ -5,7 +5,9 @@ from __future__ import annotations
 import uuid
 from pathlib import Path
 
+import pytest
 from fastapi.testclient import TestClient
+from pydantic import ValidationError
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 
@@ -16,7 +18,8 @@ from tests.databases import POSTGRES_ADMIN_URL
 
 
 def test_health_reports_status_and_version(database_url: str) -> None:
-    with TestClient(create_app(Settings(DATABASE_URL=database_url))) as client:
+    settings = Settings(DATABASE_URL=database_url, CLINIC_TIME_ZONE="Europe/Paris")
+    with TestClient(create_app(settings)) as client:
         r = client.get("/api/v1/health")
     assert r.status_code == 200
     assert r.json() == {
@@ -24,8 +27,15 @@ def test_health_reports_status_and_version(database_url: str) -> None:
         "version": __version__,
         "compiled_loop": native.status().active,
         "viewer_url": f"/viewer/rerun-{__import__('rerun').__version__}",
+        "clinic_time_zone": "Europe/Paris",  # the dashboard shows every time in it
     }
     assert __version__ == "0.1.0"
+
+
+def test_a_clinic_time_zone_the_service_does_not_know_stops_it_with_words() -> None:
+    with pytest.raises(ValidationError, match="CLINIC_TIME_ZONE must be a time zone's IANA"):
+        Settings(CLINIC_TIME_ZONE="Mars/Olympus_Mons")
+    assert Settings(CLINIC_TIME_ZONE=" UTC ").clinic_zone.key == "UTC"
 
 
 def test_openapi_docs_served(database_url: str) -> None:
