@@ -6,9 +6,7 @@ import argparse
 import json
 import os
 import sys
-from typing import TYPE_CHECKING, TypeVar
-
-T = TypeVar("T")
+from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from backend.core.config import Settings

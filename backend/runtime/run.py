@@ -7,7 +7,6 @@ commands and ends them."""
 
 from __future__ import annotations
 
-import logging
 import threading
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -30,8 +29,6 @@ from backend.sim.messages import (
 from backend.viz.recording import STATE_NAMES
 from backend.vocabulary.declare import result_values
 from backend.vocabulary.kinds import SessionStatus
-
-log = logging.getLogger(__name__)
 
 ACTIVE = tuple(s.value for s in SessionStatus if s.active)
 TERMINAL = tuple(s.value for s in SessionStatus if s.terminal)

@@ -3,7 +3,6 @@ the same loop code as a device worker's, with its writer thread beside it."""
 
 from __future__ import annotations
 
-import logging
 import queue
 import threading
 from typing import Any
@@ -30,8 +29,6 @@ from backend.sim.messages import (
     TrialDone,
 )
 from backend.sim.results import TrialRecord
-
-log = logging.getLogger(__name__)
 
 
 class ThreadSessionRun(SessionRun, worker_module.SessionPlayer):

@@ -38,15 +38,20 @@ export const TERMINAL = new Set(["completed", "stopped", "e_stopped", "failed", 
 /** The clinic's time zone (the service's CLINIC_TIME_ZONE, as its reports print times):
  * every time shown is in it, whatever the zone of the computer showing it. */
 let clinicZone: string | undefined;
+/** Its short name's formatter ("CET"), when this computer is in another zone (else none). */
+let zoneLabel: Intl.DateTimeFormat | null = null;
 
-/** Set the clinic's time zone (an IANA name); one the browser does not know is ignored. */
+/** Set the clinic's time zone (an IANA name); one the browser does not know is ignored. The
+ * page calls it at each render: the formatters are made only when the zone changes. */
 export function setClinicTimeZone(zone: string | null | undefined): void {
-  if (!zone) return;
+  if (!zone || zone === clinicZone) return;
   try {
-    new Intl.DateTimeFormat(undefined, { timeZone: zone });
+    zoneLabel = new Intl.DateTimeFormat(undefined, { timeZone: zone, timeZoneName: "short" });
     clinicZone = zone;
+    if (zone === Intl.DateTimeFormat().resolvedOptions().timeZone) zoneLabel = null;
   } catch {
     clinicZone = undefined;
+    zoneLabel = null;
   }
 }
 
@@ -66,11 +71,7 @@ export const timeZone = (): string | undefined => clinicZone;
 
 /** The clinic's zone's short name ("CET"), shown beside a time when this computer is elsewhere. */
 function zoneName(d: Date): string {
-  const here = Intl.DateTimeFormat().resolvedOptions().timeZone;
-  if (!clinicZone || clinicZone === here) return "";
-  const part = new Intl.DateTimeFormat(undefined, { timeZone: clinicZone, timeZoneName: "short" })
-    .formatToParts(d)
-    .find((p) => p.type === "timeZoneName");
+  const part = zoneLabel?.formatToParts(d).find((p) => p.type === "timeZoneName");
   return part ? ` ${part.value}` : "";
 }
 
