@@ -12,7 +12,7 @@ from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
 from fastapi import FastAPI
-from prometheus_client import CollectorRegistry, Histogram
+from prometheus_client import CollectorRegistry, Histogram, ProcessCollector
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
 from prometheus_client.registry import Collector
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -132,6 +132,9 @@ class ServiceMetrics:
             registry=self.registry,
         )
         self.registry.register(_SessionCollector(app))
+        # the service's own memory, CPU and open files (process_resident_memory_bytes, ...):
+        # what a soak watches, and what an operator alerts on (docs/operations.md)
+        ProcessCollector(registry=self.registry)
 
     def install(self, app: FastAPI, prefix: str) -> None:
         """Time every HTTP request (a plain ASGI middleware: no per-request task or copy)."""

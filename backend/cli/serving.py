@@ -35,8 +35,11 @@ def serve(args: argparse.Namespace) -> int:
     from backend.core.config import get_settings
     from backend.core.db import upgrade_database
     from backend.core.logs import uvicorn_log_config
+    from backend.core.memory import limit_arenas
     from backend.main import create_app
 
+    # before the service's threads exist: fewer malloc arenas, less fragmentation (memory.py)
+    limit_arenas()
     # what the service writes (the SQLite file, recordings, the key) is its user's alone
     os.umask(0o077)
     settings = get_settings()

@@ -31,6 +31,7 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session as OrmSession
 from sqlalchemy.orm import sessionmaker
 
+from backend.core.memory import release_free_memory
 from backend.models import Session, utcnow
 from backend.runtime.channel import (
     WORKER_HOLD_S,
@@ -348,9 +349,11 @@ class SessionManager:
         return run
 
     def _release(self, run: SessionRun) -> None:
-        """The session has ended (its end is stored): its unit is free."""
+        """The session has ended (its end is stored): its unit is free, and the memory its
+        buffers left free in the heaps goes back to the system (backend.core.memory)."""
         self.locks.release(run.config.device, run.unit)
         self.locks.release_session(run.session_id)
+        release_free_memory()
 
     def _end_in_database(self, session_id: int, status: str, reason: str) -> None:
         with self.factory() as db:

@@ -37,6 +37,7 @@ from collections.abc import Callable
 from multiprocessing.connection import Connection
 from pathlib import Path
 
+from backend.core.memory import release_free_memory
 from backend.devices.play import run_protocol
 from backend.devices.registry import devices
 from backend.runtime.channel import (
@@ -124,6 +125,7 @@ class SessionPlayer:
             on_protective_stop=self._on_protective_stop,
             settings=self.settings,
             on_setting=self._on_setting,
+            keep_signals=False,  # the sink has had every sample: the service stores them
         )
         c = config
         try:
@@ -437,6 +439,11 @@ class Worker(SessionPlayer):
             except (BrokenPipeError, EOFError, OSError):
                 self._orphan("the channel to the service closed")
                 return
+            if isinstance(item, Delivery) and isinstance(item.message, TrialDone):
+                # a trial's end freed its buffers (its samples, the result's arrays): their
+                # pages go back here, off the loop's thread, so that the worker's memory is
+                # its first trial's all session long (backend.core.memory)
+                release_free_memory()
 
 
 def main(args: WorkerArgs, conn: Connection, estop: SharedEstop) -> None:

@@ -132,6 +132,9 @@ class LoopHooks:
       (``None``: not timed).
     - ``settings``: the therapist's setting changes (a :class:`SettingsBox`), taken between
       trials; ``on_setting(applied)`` hears each as it is taken (or refused).
+    - ``keep_signals``: False hands on and keeps each finished trial without its whole signals
+      (a session's player: the sink had every sample already, so a worker neither holds a
+      copy of each trial for the session's life nor sends it again).
     """
 
     pace: Callable[[float], None] | None = None
@@ -145,6 +148,7 @@ class LoopHooks:
     tick_budget_s: float | None = None
     settings: SettingsBox | None = None
     on_setting: Callable[[SettingApplied], None] | None = None
+    keep_signals: bool = True
 
 
 class Measurement:
@@ -207,31 +211,47 @@ class Plant:
 
 class SampleRows:
     """A trial's (or lap's) samples: one interleaved row a tick, a column per name (one call to
-    ``extend`` a tick instead of one ``append`` per signal), and how many the sink has had."""
+    ``extend`` a tick instead of one ``append`` per signal), and how many the sink has had.
 
-    __slots__ = ("_rows", "_sent", "names", "width")
+    The buffer keeps its size from one trial to the next: a trial writes over the one before
+    and grows the buffer only past the longest so far, so a session's memory is its longest
+    trial's, reached once, and the loop copies no growing buffer after it (a 4 MB copy is a
+    tick's worth of time)."""
+
+    __slots__ = ("_n", "_rows", "_sent", "names", "width")
 
     def __init__(self, names: tuple[str, ...]) -> None:
         self.names = names
         self.width = len(names)
         self._rows: array[float] = array("d")
+        self._n = 0  # rows of this trial (the buffer may hold more: an earlier trial's)
         self._sent = 0
 
     def reset(self) -> None:
-        self._rows = array("d")
+        self._n = 0
         self._sent = 0
 
     def add(self, row: tuple[float, ...]) -> None:
-        self._rows.extend(row)
+        rows = self._rows
+        w = self.width
+        at = self._n * w
+        if at == len(rows):
+            rows.extend(row)
+        else:
+            for k in range(w):
+                rows[at + k] = row[k]
+        self._n += 1
 
     @property
     def unsent(self) -> int:
         """Rows the sink has not had yet."""
-        return len(self._rows) // self.width - self._sent
+        return self._n - self._sent
 
     def columns(self, start: int = 0) -> dict[str, NDArray[np.float64]]:
         """The signals from row ``start`` on, a contiguous copy per name."""
-        table = np.frombuffer(self._rows, dtype=np.float64).reshape(-1, self.width)[start:]
+        w = self.width
+        table = np.frombuffer(self._rows, dtype=np.float64, count=self._n * w).reshape(-1, w)
+        table = table[start:]
         return {n: table[:, k].copy() for k, n in enumerate(self.names)}
 
     def send(self, sink: Sink | None, key: int) -> bool:
@@ -239,7 +259,7 @@ class SampleRows:
         if sink is None or self.unsent == 0:
             return True
         block = self.columns(self._sent)
-        self._sent = len(self._rows) // self.width
+        self._sent = self._n
         return bool(sink(key, block))
 
 
@@ -306,6 +326,8 @@ class LoopTask:
         """Hand a finished trial on: its last samples first, then the record itself."""
         hooks = self.hooks
         self.samples.send(hooks.sink, self.key)
+        if not hooks.keep_signals:
+            rec = TrialRecord(rec.result, rec.t_start, rec.events, rec.phases, {}, rec.score)
         self.records.append(rec)
         if hooks.on_trial is not None:
             hooks.on_trial(rec)

@@ -49,6 +49,8 @@ def test_metrics_need_an_admin_or_the_scraper_and_report_sessions_and_latency(ct
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/plain")
     m = samples(r.text)
     assert m["reachassist_sessions_running"] == [({}, 0.0)]
+    # the service's own memory (an operator's alert on a slow growth: docs/operations.md)
+    assert m["process_resident_memory_bytes"][0][1] > 10e6
     routes = {lab["route"] for lab, _ in m["reachassist_http_request_duration_seconds_count"]}
     assert "/api/v1/patients/{patient_id}" in routes  # the template, never an id
     assert not any(str(pid) in route.split("/") for route in routes)

@@ -13,6 +13,7 @@ from backend.devices.play import run_protocol
 from backend.sim.actuators import Fault, FaultInjector, FaultKind
 from backend.sim.cohort import seed1
 from backend.sim.loop import LoopHooks, StopFlag
+from backend.sim.results import TrialRecord
 from backend.vocabulary.declare import ProtocolError
 
 TRIAL_KEYS = {
@@ -218,6 +219,35 @@ def test_the_sink_gets_every_sample_of_every_trial(
             assert joined.size == own.size
         else:  # the exoskeleton streams the rest after a trial under that trial too
             assert joined.size > own.size
+
+
+@pytest.mark.parametrize(
+    ("task", "patient", "controller"),
+    [("table_to_mouth", "P07", "fasf_aan"), ("circle_tracking", "S01", "motion_trend")],
+)
+def test_a_session_player_keeps_no_trials_signals_and_gets_the_same_results(
+    task: str, patient: str, controller: str
+) -> None:
+    """``keep_signals=False`` (a device worker): every trial handed on and kept without its
+    whole signals (the sink had them), with the same results and the same samples."""
+    blocks: dict[bool, list[np.ndarray]] = {True: [], False: []}
+    handed: list[TrialRecord] = []
+    runs = {}
+    for keep in (True, False):
+        hooks = LoopHooks(
+            sink=lambda k, b, keep=keep: (
+                blocks[keep].append(b["tau_ref" if "tau_ref" in b else "t"]) or True
+            ),
+            on_trial=handed.append if not keep else None,
+            keep_signals=keep,
+        )
+        runs[keep] = run_protocol(task, patient, controller, trials=3, seed=4, hooks=hooks)
+    kept, lean = runs[True], runs[False]
+    assert [t.measures() for t in lean.trials] == [t.measures() for t in kept.trials]
+    assert all(t.signals for t in kept.trials)
+    assert not any(t.signals for t in lean.trials) and not any(t.signals for t in handed)
+    assert [t.index for t in handed] == [t.index for t in kept.trials]
+    np.testing.assert_array_equal(np.concatenate(blocks[False]), np.concatenate(blocks[True]))
 
 
 @pytest.mark.parametrize(
