@@ -237,9 +237,9 @@ class SafetyEnvelope:
         self,
         t: float,
         stamp: float,
-        positions: Sequence[float],
-        velocities: Sequence[float],
-        efforts: Sequence[float],
+        positions: tuple[float, ...],
+        velocities: tuple[float, ...],
+        efforts: tuple[float, ...],
     ) -> SafetyStop | None:
         """Check one measurement (sampled at ``stamp``, s) at time ``t``; return any stop."""
         if self.stop is not None:
@@ -305,11 +305,11 @@ class SafetyEnvelope:
                         )
                 else:
                     counts[j] = 1
-            self._last_effort = tuple(efforts)
+            self._last_effort = efforts  # a tuple: kept as it is, not copied
         return None
 
     def limit(
-        self, t: float, command: Sequence[float], positions: Sequence[float]
+        self, t: float, command: tuple[float, ...], positions: tuple[float, ...]
     ) -> tuple[float, ...]:
         """The command the plant may apply: zero when stopped, clamped and faded otherwise."""
         if self.stop is not None:

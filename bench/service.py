@@ -97,7 +97,14 @@ class BenchService:
             raise SystemExit(f"{self.runtime}: session {sid} did not start: {r.text[:300]}")
 
     def status(self, sid: int) -> str:
-        return str(http.get(f"{self.base}/api/v1/sessions/{sid}", headers=self.h).json()["status"])
+        """The session's status; a read that met a kept-alive connection the server had just
+        closed (a reset, on a client shared by many threads) is asked again, once."""
+        url = f"{self.base}/api/v1/sessions/{sid}"
+        try:
+            r = http.get(url, headers=self.h)
+        except (httpx.ReadError, httpx.RemoteProtocolError):
+            r = http.get(url, headers=self.h)
+        return str(r.json()["status"])
 
     def stop(self) -> None:
         self.server.stop()

@@ -86,23 +86,21 @@ class AdmittanceModel:
     def reset(self, velocity: ArrayLike = (0.0, 0.0, 0.0)) -> None:
         self._v = _floats3(velocity, "velocity")
 
-    def step(self, force: ArrayLike, dt: float) -> NDArray[np.float64]:
+    def step(self, force: ArrayLike, dt: float) -> Vec3:
         """Advance eq. 6 by ``dt`` (s) under ``force`` = F_ah (N, 3-vector); return xdot (m/s)."""
         require_positive("dt", dt, "s", error=ControllerInputError)
         f = _floats3(force, "force")
         decay = math.exp(-self.damping * dt / self.mass)
         gain = (1.0 - decay) / self.damping
         v = self._v
-        self._v = (
+        self._v = out = (
             decay * v[0] + gain * f[0],  # eq. 6, seed 2
             decay * v[1] + gain * f[1],
             decay * v[2] + gain * f[2],
         )
-        return np.array(self._v)
+        return out
 
-    def orientation_rate(
-        self, theta: ArrayLike, theta_d: ArrayLike, torque: ArrayLike
-    ) -> NDArray[np.float64]:
+    def orientation_rate(self, theta: ArrayLike, theta_d: ArrayLike, torque: ArrayLike) -> Vec3:
         """Angular velocity (rad/s) of the orientation guide (seed 2, eq. 7).
 
         ``theta`` and ``theta_d`` are Euler angles (rad), ``torque`` the human's interaction torque
@@ -114,20 +112,11 @@ class AdmittanceModel:
         thd = _floats3(theta_d, "theta_d")
         tq = _floats3(torque, "torque")
         k, d = self.k_theta, self.d_theta
-        return np.array([(k * (thd[i] - th[i]) + tq[i]) / d for i in range(3)])  # eq. 7
-
-
-_IDENTITY: dict[int, NDArray[np.float64]] = {}
-
-
-def _identity(n: int) -> NDArray[np.float64]:
-    """The n x n identity, made once per size (read-only)."""
-    eye = _IDENTITY.get(n)
-    if eye is None:
-        eye = np.eye(n)
-        eye.setflags(write=False)
-        _IDENTITY[n] = eye
-    return eye
+        return (  # eq. 7
+            (k * (thd[0] - th[0]) + tq[0]) / d,
+            (k * (thd[1] - th[1]) + tq[1]) / d,
+            (k * (thd[2] - th[2]) + tq[2]) / d,
+        )
 
 
 def joint_velocities(
@@ -153,14 +142,22 @@ def joint_velocities(
         raise ControllerInputError(f"jacobian {j.shape} and twist {x.shape} do not match")
     require_nonnegative("damping", damping)
     jjt = j @ j.T
-    # one sum is NaN or infinite if any entry of J (its squares are on the diagonal) or of the
-    # twist is: the common, all-finite case costs two reductions instead of two isfinite masks
-    if not math.isfinite(float(jjt.trace()) + float(x @ x)):
-        raise ControllerInputError("non-finite jacobian or twist")
-    jjt += (damping * damping) * _identity(jjt.shape[0])
-    if damping > 0.0:  # J J^T + lambda^2 I is positive definite: a plain LU solve (LAPACK gesv,
-        # called directly: numpy.linalg.solve's checks cost four times the solve at 6 x 6)
+    n = jjt.shape[0]
+    if damping > 0.0:
+        # + lambda^2 on the diagonal (J J^T is a new array: changed in place); positive definite,
+        # so a plain LU solve (LAPACK gesv, called directly: numpy.linalg.solve's checks cost
+        # four times the solve at 6 x 6)
+        jjt.ravel()[:: n + 1] += damping * damping
         _, _, sol, info = dgesv(jjt, x)
         if info == 0:
-            return np.asarray(j.T @ sol, dtype=np.float64)
+            qd: NDArray[np.float64] = j.T @ sol
+            # a non-finite entry of J or of the twist makes the solution's non-finite (NaN
+            # and infinities propagate through the products and the solve): one check, after
+            if not math.isfinite(float(qd @ qd)):
+                raise ControllerInputError("non-finite jacobian or twist")
+            return qd
+    # one sum is NaN or infinite if any entry of J (its squares are on the diagonal) or of the
+    # twist is
+    if not math.isfinite(float(jjt.trace()) + float(x @ x)):
+        raise ControllerInputError("non-finite jacobian or twist")
     return np.asarray(j.T @ np.linalg.lstsq(jjt, x, rcond=None)[0], dtype=np.float64)

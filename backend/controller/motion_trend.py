@@ -530,8 +530,10 @@ class MotionTrendController:
 
     def step(
         self, p_act: ArrayLike, f_h: ArrayLike, dt: float
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], MotionTrendDiagnostics]:
-        """One control period; see the class docstring. Raises ControllerInputError on bad input."""
+    ) -> tuple[Vec3, Vec3, MotionTrendDiagnostics]:
+        """One control period; see the class docstring. The normal and tangential forces (N, as
+        3-tuples of floats: the loop's own type) and the step's internals. Raises
+        ControllerInputError on bad input."""
         require_positive("dt", dt, "s", error=ControllerInputError)
         p = _vec3(p_act, "p_act")
         fh = _vec3(f_h, "f_h")
@@ -568,7 +570,7 @@ class MotionTrendController:
             f_n = normal_field_magnitude(d, k_ani, prm.r_s, prm.r_m, prm.a)  # eq. 12
             f_n += prm.k_d * self._d_dot  # eq. 13, damping opposes the hand's normal motion
             f_n = max(f_n, 0.0)
-        f_an = np.array((f_n * n[0], f_n * n[1], f_n * n[2]))  # eq. 11
+        f_an = (f_n * n[0], f_n * n[1], f_n * n[2])  # eq. 11
 
         # tangential performance: eqs. 22, 29-33
         f_ht = _dot(fh, v_n)
@@ -588,7 +590,7 @@ class MotionTrendController:
         g = self._g.push(h)  # eq. 32
         k_ati = g * i_tcm  # eq. 33
         f_t = k_ati * prm.f_at_max
-        f_at = np.array((f_t * v_n[0], f_t * v_n[1], f_t * v_n[2]))  # eq. 14
+        f_at = (f_t * v_n[0], f_t * v_n[1], f_t * v_n[2])  # eq. 14
 
         diag = MotionTrendDiagnostics(
             d=d,

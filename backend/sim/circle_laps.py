@@ -52,6 +52,11 @@ EE_SIGNAL_NAMES = tuple(s.name for s in EE_SIGNALS)
 ASSIST_ON_N = 0.2
 
 
+def _norm3(v: tuple[float, ...]) -> float:
+    """|v| of a 3-vector of floats (the sum in the order ``sum`` takes: the same float)."""
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
 class SubjectModes(Protocol):
     """What the task tells the virtual subject (``backend.sim.patient.EndEffectorPatient``)."""
 
@@ -144,8 +149,8 @@ class CircleLaps(LoopTask):
             an, at, diag = self.mt.step(
                 (p[0], p[1], p[2]), (meas.effort[0], meas.effort[1], meas.effort[2]), self.period
             )
-            self.f_an = (float(an[0]), float(an[1]), float(an[2]))
-            self.f_at = (float(at[0]), float(at[1]), float(at[2]))
+            self.f_an = an
+            self.f_at = at
             self.k_ani, self.k_ati = diag.K_ani, diag.K_ati
             self.f_ha, self.f_ht, self.f_htd = diag.F_ha, diag.F_ht, diag.F_htd
         elif self.passive:
@@ -168,8 +173,8 @@ class CircleLaps(LoopTask):
 
     def observe(self, t: float, meas: Measurement, cmd: tuple[float, ...]) -> None:
         total = self.total
-        norm_total = math.sqrt(sum(c * c for c in total))
-        scale = (math.sqrt(sum(c * c for c in cmd)) / norm_total) if norm_total > 0 else 0.0
+        norm_total = _norm3(total)
+        scale = (_norm3(cmd) / norm_total) if norm_total > 0 else 0.0
         pos = self.plant.hand_position()
         p_n, _ = self.traj.closest_floats(pos)
         dist = math.dist(p_n, pos)
@@ -181,8 +186,8 @@ class CircleLaps(LoopTask):
                 pos[1],
                 pos[2],
                 dist,
-                scale * math.sqrt(sum(c * c for c in self.f_an)),
-                scale * math.sqrt(sum(c * c for c in self.f_at)),
+                scale * _norm3(self.f_an),
+                scale * _norm3(self.f_at),
                 self.k_ani,
                 self.k_ati,
                 fh[0],

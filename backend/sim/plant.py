@@ -17,7 +17,7 @@ Sensor noise comes from a seeded generator; faults from a :class:`FaultInjector`
 from __future__ import annotations
 
 import math
-from typing import ClassVar, Protocol
+from typing import ClassVar, Protocol, cast
 
 import mujoco
 import numpy as np
@@ -49,6 +49,7 @@ EXO_U_MAX = 30.0
 EXO_JOINTS = ("shoulder", "elbow")
 JOINT_SPEED_LIMIT = 3.0  # rad/s, end effector
 JOINT_ACCEL_LIMIT = 40.0  # rad/s^2, end effector
+_SITE = mujoco.mjtObj.mjOBJ_SITE
 
 
 def default_exo_gains() -> dict[str, LQGiGains]:
@@ -126,6 +127,7 @@ class ExoskeletonPlant(ExoPlant):
 
     def reset(self) -> None:
         mujoco.mj_resetData(self.model, self.data)
+        self._time = float(self.data.time)
         # the forearm rests on the table: start at the elbow's lower limit
         self.data.qpos[self._qadr[1]] = self.ranges[1][0]
         mujoco.mj_forward(self.model, self.data)
@@ -152,8 +154,7 @@ class ExoskeletonPlant(ExoPlant):
         return float(self.data.qpos[self._qadr[i]]), float(self.data.qvel[self._dof[i]])
 
     def measure(self) -> Measurement:
-        d = self.data
-        t = d.time
+        t = self._time
         faults = self.faults
         last = self._last
         if faults and faults.dropped(t):
@@ -201,7 +202,6 @@ class ExoskeletonPlant(ExoPlant):
 
     def advance(self, dt: float) -> None:
         n = 1 if dt == self.dt else max(1, round(dt / self.dt))
-        d = self.data
         qpos, qvel, bias, applied, ctrl = (
             self._qpos,
             self._qvel,
@@ -219,6 +219,7 @@ class ExoskeletonPlant(ExoPlant):
         qa_e, dof_e = self._qadr[1], self._dof[1]
         balancer = self.balancer_nm
         step = self._step
+        h_step = self.dt
         for k in range(n):
             meas_tau = self._last.effort
             y0 = servo0.step(self._command[0], meas_tau[0])
@@ -230,7 +231,7 @@ class ExoskeletonPlant(ExoPlant):
             # the patient's internal model: the load left after the balancer
             load = bias[dof_i] - (support if i == 1 else 0.0)
             self.human_torque = h = human.torque(
-                d.time, qpos[qa_i], qvel[dof_i], load, self.assistance_hint, self.tau0
+                self._time, qpos[qa_i], qvel[dof_i], load, self.assistance_hint, self.tau0
             )
             applied[dof_i] = h
             # the other joint: the patient's tone holds it near rest
@@ -238,6 +239,7 @@ class ExoskeletonPlant(ExoPlant):
             # the passive spring balancer of the forearm (not a motor: outside the envelope)
             applied[dof_e] += support
             step()
+            self._time += h_step
             if k + 1 < n:
                 self.measure()
 
@@ -296,7 +298,21 @@ class EndEffectorPlant(EEPlant):
         # the Jacobian's rows written in place by mj_jacSite: linear (0-2) and angular (3-5)
         self._jac = np.zeros((6, m.nv))
         self._jacp, self._jacr = self._jac[:3], self._jac[3:]
-        self._ft = self.data.sensor("ft_force").data  # a view, looked up once
+        d = self.data
+        # views of MjData's buffers, fixed for its lifetime, looked up once (each attribute access
+        # of MjData makes a new array): a control period reads them without a call to numpy
+        self._ft = d.sensor("ft_force").data
+        self._ft_rot = d.site_xmat[self._ft_site].reshape(3, 3)
+        self._hand: memoryview[float] = memoryview(d.site_xpos[self._site])
+        self._handle_quat = d.xquat[self._handle]
+        self._handle_rot = d.xmat[self._handle].reshape(3, 3)
+        self._handle_force: memoryview[float] = memoryview(d.xfrc_applied[self._handle])
+        # buffers MuJoCo writes into, and the twist handed to eq. 9, made once
+        self._vel = np.zeros(6)
+        self._vel_view = cast("memoryview[float]", self._vel.data)
+        self._quat_err = np.zeros(3)
+        self._twist = np.zeros(6)
+        self._twist_view = cast("memoryview[float]", self._twist.data)
         self.reset()
 
     def _solve_start_pose(self) -> None:
@@ -319,6 +335,7 @@ class EndEffectorPlant(EEPlant):
 
     def reset(self) -> None:
         mujoco.mj_resetData(self.model, self.data)
+        self._time = float(self.data.time)
         self._solve_start_pose()
         self.admittance.reset()
         self._quat_d = self.data.xquat[self._handle].copy()
@@ -333,32 +350,32 @@ class EndEffectorPlant(EEPlant):
         return float(self.data.time)
 
     def hand_position(self) -> tuple[float, float, float]:
-        x = self.data.site_xpos[self._site]
-        return (float(x[0]), float(x[1]), float(x[2]))
+        x = self._hand
+        return (x[0], x[1], x[2])
 
     def joint_angles(self) -> tuple[float, ...]:
         return tuple(self.data.qpos.tolist())
 
-    def _raw_force(self) -> np.ndarray:
-        d = self.data
-        rot = d.site_xmat[self._ft_site].reshape(3, 3)
-        return np.asarray(rot @ self._ft, dtype=float)
+    def _raw_force(self) -> tuple[float, float, float]:
+        """The force sensor's reading in the world frame (N)."""
+        r = (self._ft_rot @ self._ft).tolist()
+        return (r[0], r[1], r[2])
 
     def measure(self) -> Measurement:
         d = self.data
-        t = float(d.time)
+        t = self._time
         faults = self.faults
         if faults and faults.dropped(t):
             last = self._last
             return Measurement(t, last.stamp, last.position, last.velocity, last.effort)
         # the sensor sees the handle's weight and the parent's force on it: human = tare - R f
-        f = self._tare - self._raw_force()
+        tare, raw = self._tare, self._raw_force()
         n = self._force_noise
-        fh = (float(f[0]) + n(), float(f[1]) + n(), float(f[2]) + n())
+        fh = (tare[0] - raw[0] + n(), tare[1] - raw[1] + n(), tare[2] - raw[2] + n())
         p = self.hand_position()
-        vel = np.zeros(6)
-        mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_SITE, self._site, vel, 0)
-        v = (float(vel[3]), float(vel[4]), float(vel[5]))
+        mujoco.mj_objectVelocity(self.model, d, _SITE, self._site, self._vel, 0)
+        vel = self._vel_view
+        v = (vel[3], vel[4], vel[5])
         if faults:
             fh = (
                 faults.apply(t, "force_x", fh[0]),
@@ -394,12 +411,16 @@ class EndEffectorPlant(EEPlant):
         xdot = self.admittance.step(f_ah, dt)  # eq. 6
         # orientation error as a rotation vector in the world frame (Euler-angle differences are
         # singular with the handle pointing down, where the robot works)
-        res = np.zeros(3)
-        mujoco.mju_subQuat(res, self._quat_d, d.xquat[self._handle])
-        err = d.xmat[self._handle].reshape(3, 3) @ res
-        omega = self.admittance.orientation_rate((0.0, 0.0, 0.0), tuple(err), (0.0, 0.0, 0.0))
+        res = self._quat_err
+        mujoco.mju_subQuat(res, self._quat_d, self._handle_quat)
+        e = (self._handle_rot @ res).tolist()
+        zero = (0.0, 0.0, 0.0)
+        omega = self.admittance.orientation_rate(zero, (e[0], e[1], e[2]), zero)
         mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self._site)
-        qd = joint_velocities(self._jac, np.concatenate([xdot, omega]), damping=0.02)  # eq. 9
+        tw = self._twist_view
+        tw[0], tw[1], tw[2] = xdot
+        tw[3], tw[4], tw[5] = omega
+        qd = joint_velocities(self._jac, self._twist, damping=0.02)  # eq. 9
         # the robot's joint speed and acceleration limits (as a UR5's speedj), on plain floats:
         # six comparisons cost less than one numpy call
         step = JOINT_ACCEL_LIMIT * dt
@@ -419,9 +440,11 @@ class EndEffectorPlant(EEPlant):
         n = max(1, round(dt / self.dt))
         # the hand force is updated at the control rate (125 Hz, far above human bandwidth)
         v = meas.velocity
-        f = self.human.force(float(d.time), self.hand_position(), (v[0], v[1], v[2]), dt)
+        f = self.human.force(self._time, self.hand_position(), (v[0], v[1], v[2]), dt)
         self.human_force = f
-        xf = d.xfrc_applied[self._handle]
+        xf = self._handle_force
         xf[0], xf[1], xf[2] = f
+        h = self.dt
         for _ in range(n):
             self._step()
+            self._time += h

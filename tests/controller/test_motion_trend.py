@@ -35,13 +35,20 @@ def outward(angle: float = 0.0) -> np.ndarray:
     return np.array([math.cos(angle), math.sin(angle), 0.0])
 
 
+def _forces(step: tuple) -> tuple[np.ndarray, np.ndarray, object]:  # type: ignore[type-arg]
+    """A step's normal and tangential forces (3-tuples of floats) as arrays, and its internals."""
+    f_an, f_at, diag = step
+    assert all(isinstance(c, float) for c in (*f_an, *f_at))
+    return np.asarray(f_an), np.asarray(f_at), diag
+
+
 def test_pushing_away_outside_rm_drives_k_ani_to_max() -> None:
     c = controller()
     p = radial_point(0.050)  # 50 mm off the path, beyond R_m
     f_away = tuple(12.0 * outward())  # |F_ha| >= F_ha_max, pointing away from the path
     k = []
     for _ in range(round(6.0 / DT)):
-        f_an, _, diag = c.step(p, f_away, DT)
+        f_an, _, diag = _forces(c.step(p, f_away, DT))
         k.append(diag.K_ani)
     assert k[0] < k[-1]
     assert k[-1] == pytest.approx(400.0, rel=1e-6)  # E_w -> 1, I_nmt -> 2, beta = 1
@@ -65,7 +72,7 @@ def test_pushing_toward_path_halves_k_ani_within_0_2_s() -> None:
     assert diag.beta < 0.5
     # and keeps falling to zero while the trend lasts (beta -> 0 over the 0.4 s window)
     for _ in range(round(0.3 / DT)):
-        f_an, _, diag = c.step(p, f_toward, DT)
+        f_an, _, diag = _forces(c.step(p, f_toward, DT))
     assert diag.K_ani < 1e-6
     assert np.linalg.norm(f_an) < 0.2
 
@@ -75,7 +82,7 @@ def test_hand_on_path_no_tangential_force_k_ati_rises_to_one() -> None:
     p = radial_point(0.0, angle=0.3)
     k = []
     for _ in range(round(5.0 / DT)):
-        f_an, f_at, diag = c.step(p, (0.0, 0.0, 0.0), DT)
+        f_an, f_at, diag = _forces(c.step(p, (0.0, 0.0, 0.0), DT))
         k.append(diag.K_ati)
     assert k[-1] == pytest.approx(1.0, abs=1e-9)
     assert np.linalg.norm(f_an) == 0.0  # inside R_s: no normal force

@@ -75,3 +75,20 @@ def test_end_effector_starts_on_the_circle_and_measures_the_hand_force() -> None
     # admittance: v = F / D_L = 3 / 50 m/s along x once settled; the sensor reads the push
     assert meas.effort[0] == pytest.approx(3.0, abs=0.3)
     assert meas.velocity[0] == pytest.approx(0.06, abs=0.01)
+
+
+def test_the_plants_clock_is_mujocos_to_the_last_bit() -> None:
+    """The plants keep MuJoCo's time themselves (reading ``MjData.time`` costs a binding call
+    a tick): the same sum, so the same float, after a reset and over a long run."""
+    for plant, period in (
+        (ExoskeletonPlant(healthy(), "elbow"), 0.001),
+        (EndEffectorPlant(seed2()[0]), 0.008),
+    ):
+        for _ in range(2):
+            for _ in range(3000):
+                plant.apply((0.0,) * (2 if period == 0.001 else 3))
+                plant.advance(period)
+                assert plant.measure().t == plant.data.time
+            assert plant.data.time > 2.9
+            plant.reset()
+            assert plant.measure().t == plant.data.time == 0.0
