@@ -8,8 +8,8 @@ Side by side in one run (interleaved rounds, median):
 - end effector: the same per 1 ms of simulated time (8 ms admittance period, 8 physics steps);
 - wall time of a 10-trial table-to-mouth protocol for a severe (P05) and a mild (P01) patient.
 
-Exits non-zero if the whole exoskeleton loop costs more than 2.4x physics alone or the end
-effector's more than 2.6x. The targets are for the loop as the service runs it, compiled
+Exits non-zero if the whole exoskeleton loop costs more than 2.0x physics alone or the end
+effector's more than 2.5x (issue 34). The targets are for the loop as the service runs it, compiled
 (``make native``, backend/native.py): without a current build the loop runs as Python and the run
 says so and fails.
 
@@ -37,8 +37,8 @@ from backend.devices.play import run_protocol
 from backend.sim.cohort import by_id
 from backend.sim.plant import EndEffectorPlant, ExoskeletonPlant
 
-EXO_TARGET = 2.4
-EE_TARGET = 2.6
+EXO_TARGET = 2.0
+EE_TARGET = 2.5
 ROOT = Path(__file__).resolve().parent.parent
 
 #: run in a checkout's own interpreter: physics alone and the whole loop, exo and end effector
