@@ -103,6 +103,8 @@ class Result:
     service_rss_growth: float = 0.0
     fork_server_rss_growth: float = 0.0
     worst_worker_rss_growth: float = 0.0
+    #: that worker's RSS (MB) every sample of its life: where in its life it grew
+    worst_worker_rss_mb: list[float] = field(default_factory=list)
     workers_seen: int = 0
     fds_first_last: tuple[float, float] = (0.0, 0.0)
     #: each kind of open file's median over the first and the last quarter (after warm-up)
@@ -443,8 +445,11 @@ def _judge(s: Soak, result: Result) -> None:
     step = max(1, len(svc_series) // 10)
     result.service_rss_by_tenth = [round(v, 1) for _, v in svc_series[::step]]
     result.fork_server_rss_growth = _growth(fork_series, s.warm_s) or 0.0
-    grown = [_life_growth(life.rss_mb) for life in s.lives.values()]
-    result.worst_worker_rss_growth = max((g for g in grown if g is not None), default=0.0)
+    grown = [(g, life) for life in s.lives.values() if (g := _life_growth(life.rss_mb)) is not None]
+    if grown:
+        worst, life = max(grown, key=lambda x: x[0])
+        result.worst_worker_rss_growth = worst
+        result.worst_worker_rss_mb = [round(v, 1) for _, v in life.rss_mb]
     result.workers_seen = len(s.lives)
     _judge_files(s.samples, s.warm_s, result)
     for what, growth in (
@@ -512,6 +517,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{r.threads_first_last[1]:g}"
     )
     print("the service's RSS (MB) by tenth of the run:", r.service_rss_by_tenth)
+    print("the worst worker's RSS (MB) over its life:", r.worst_worker_rss_mb)
     print(
         "its open files by kind (first -> last quarter):",
         ", ".join(f"{k} {a:g} -> {b:g}" for k, (a, b) in r.fd_kinds_first_last.items()),
