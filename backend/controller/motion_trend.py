@@ -36,6 +36,7 @@ __all__ = [
     "PolylineTrajectory",
     "Trajectory",
     "WeightedMovingMean",
+    "norm3",
     "normal_field_magnitude",
 ]
 
@@ -59,7 +60,8 @@ def _dot(a: Vec3, b: Vec3) -> float:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def _norm(a: Vec3) -> float:
+def norm3(a: Vec3) -> float:
+    """|a| of a 3-vector of floats."""
     return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
 
 
@@ -68,7 +70,7 @@ def _cross(a: Vec3, b: Vec3) -> Vec3:
 
 
 def _unit(a: Vec3, name: str) -> Vec3:
-    n = _norm(a)
+    n = norm3(a)
     if not (math.isfinite(n) and n > 0.0):
         raise ControllerParameterError(f"{name} must be a finite non-zero vector")
     return (a[0] / n, a[1] / n, a[2] / n)
@@ -248,7 +250,7 @@ class CircleTrajectory:
         v = (p[0] - c[0], p[1] - c[1], p[2] - c[2])
         h = _dot(v, nz)
         r = (v[0] - h * nz[0], v[1] - h * nz[1], v[2] - h * nz[2])  # in-plane offset
-        rn = _norm(r)
+        rn = norm3(r)
         radial = self._e1 if not rn > 1e-12 else (r[0] / rn, r[1] / rn, r[2] / rn)
         rad = self.radius
         p_n = (c[0] + rad * radial[0], c[1] + rad * radial[1], c[2] + rad * radial[2])
@@ -361,7 +363,7 @@ class PolylineTrajectory:
                     break
                 i, best, q = j, dj, qj
         if self._last is not None and self._last_p is not None:
-            moved = _norm((p[0] - self._last_p[0], p[1] - self._last_p[1], p[2] - self._last_p[2]))
+            moved = norm3((p[0] - self._last_p[0], p[1] - self._last_p[1], p[2] - self._last_p[2]))
             if math.sqrt(best) > self._last_d + moved + 1e-9:
                 # lost track (the walk stopped in a local minimum): re-acquire once
                 i = self._full_scan(p)
@@ -543,7 +545,7 @@ class MotionTrendController:
 
         p_n, v_n = self.trajectory.closest_floats(p)
         diff = (p_n[0] - p[0], p_n[1] - p[1], p_n[2] - p[2])
-        d = _norm(diff)  # eq. 10
+        d = norm3(diff)  # eq. 10
         if d > 1e-9:
             self._n = (diff[0] / d, diff[1] / d, diff[2] / d)  # eq. 15
         n = self._n  # on the path the direction is undefined: keep the previous one

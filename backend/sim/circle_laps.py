@@ -16,7 +16,7 @@ import numpy as np
 from mypy_extensions import mypyc_attr
 from numpy.typing import NDArray
 
-from backend.controller.motion_trend import CircleTrajectory, MotionTrendController
+from backend.controller.motion_trend import CircleTrajectory, MotionTrendController, norm3
 from backend.sim.loop import LoopTask, Measurement, Plant
 from backend.sim.params import CircleParams
 from backend.sim.results import CircleLapResult, TrialRecord
@@ -50,11 +50,6 @@ EE_SIGNAL_NAMES = tuple(s.name for s in EE_SIGNALS)
 #: a force field this strong or more counts as assisting (N): the threshold seed 2's analysis of
 #: the tangential field's fall uses (controllers.md, "falls to zero"); a stray 0.01 N is not help
 ASSIST_ON_N = 0.2
-
-
-def _norm3(v: tuple[float, ...]) -> float:
-    """|v| of a 3-vector of floats (the sum in the order ``sum`` takes: the same float)."""
-    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
 
 class SubjectModes(Protocol):
@@ -173,8 +168,8 @@ class CircleLaps(LoopTask):
 
     def observe(self, t: float, meas: Measurement, cmd: tuple[float, ...]) -> None:
         total = self.total
-        norm_total = _norm3(total)
-        scale = (_norm3(cmd) / norm_total) if norm_total > 0 else 0.0
+        norm_total = norm3(total)
+        scale = (norm3((cmd[0], cmd[1], cmd[2])) / norm_total) if norm_total > 0 else 0.0
         pos = self.plant.hand_position()
         p_n, _ = self.traj.closest_floats(pos)
         dist = math.dist(p_n, pos)
@@ -186,8 +181,8 @@ class CircleLaps(LoopTask):
                 pos[1],
                 pos[2],
                 dist,
-                scale * _norm3(self.f_an),
-                scale * _norm3(self.f_at),
+                scale * norm3(self.f_an),
+                scale * norm3(self.f_at),
                 self.k_ani,
                 self.k_ati,
                 fh[0],

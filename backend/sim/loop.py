@@ -26,7 +26,7 @@ import time
 from array import array
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Final
 
 import numpy as np
@@ -327,7 +327,7 @@ class LoopTask:
         hooks = self.hooks
         self.samples.send(hooks.sink, self.key)
         if not hooks.keep_signals:
-            rec = TrialRecord(rec.result, rec.t_start, rec.events, rec.phases, {}, rec.score)
+            rec = replace(rec, signals={})
         self.records.append(rec)
         if hooks.on_trial is not None:
             hooks.on_trial(rec)
