@@ -94,8 +94,17 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+#: the migrations' own table: copied with the rest, but it holds no clinic data
+_MIGRATIONS_TABLE = "alembic_version"
+
+
 def _tables() -> list[str]:
-    return [t.name for t in Base.metadata.sorted_tables] + ["alembic_version"]
+    return [t.name for t in Base.metadata.sorted_tables] + [_MIGRATIONS_TABLE]
+
+
+def data_rows(rows: dict[str, int]) -> int:
+    """The rows of the clinic's tables among ``rows`` (table -> rows), the migrations' apart."""
+    return sum(n for table, n in rows.items() if table != _MIGRATIONS_TABLE)
 
 
 def _counts(conn: Connection) -> dict[str, int]:
@@ -108,7 +117,7 @@ def _counts(conn: Connection) -> dict[str, int]:
 
 
 def _revision(conn: Connection) -> str | None:
-    if "alembic_version" not in inspect(conn).get_table_names():
+    if _MIGRATIONS_TABLE not in inspect(conn).get_table_names():
         return None
     value = conn.execute(text("SELECT version_num FROM alembic_version")).scalar()
     return None if value is None else str(value)

@@ -227,12 +227,12 @@ def _on_the_database(work: Callable[[Settings, Engine], T], what: str = "") -> T
 
 def backup(args: argparse.Namespace) -> int:
     """A backup of the database and DATA_DIR into a new folder (docs/operations.md)."""
-    from backend.backup import backup
+    from backend.backup import backup, data_rows
 
     m = _on_the_database(lambda s, e: backup(s, e, Path(args.out), with_key=args.with_key))
     if m is None:
         return 1
-    rows = sum(n for t, n in m.rows.items() if t != "alembic_version")
+    rows = data_rows(m.rows)
     print(
         f"backup written to {args.out}: the {m.database} database ({rows} rows), "
         f"{len(m.files) - 1} other files, manifest.json with their SHA-256"
@@ -245,12 +245,12 @@ def backup(args: argparse.Namespace) -> int:
 
 def restore(args: argparse.Namespace) -> int:
     """A backup brought back into an empty DATABASE_URL and DATA_DIR, then checked."""
-    from backend.backup import restore
+    from backend.backup import data_rows, restore
 
     done = _on_the_database(lambda s, e: restore(s, e, Path(args.folder)))
     if done is None:
         return 1
-    rows = sum(n for t, n in done.rows.items() if t != "alembic_version")
+    rows = data_rows(done.rows)
     print(
         f"restored the backup of {done.manifest.created_at}: {rows} rows, as many as it holds; "
         f"{done.files} files into DATA_DIR; the audit trail verifies"

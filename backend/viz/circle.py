@@ -19,14 +19,13 @@ from backend.viz.recording import (
     DEVICE_BLUE,
     LIMIT_GREY,
     TrialTrace,
-    close_stream,
     every,
+    file_recording,
     last,
     legend,
     log_event,
     log_limits,
     log_styles,
-    open_stream,
     panels,
     phase_view,
     send_blueprint,
@@ -184,18 +183,13 @@ def write_circle_rrd(
 ) -> Path:
     """Write an .rrd file of a circle-tracking protocol: the path, the hand, the forces, each
     lap's start (``force_limit_n``, N, and ``r_s_m``, m: see :func:`log_circle_block`)."""
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    rec = open_stream(recording_id, rr.FileSink(str(out)))
-    try:
+    with file_recording(path, recording_id) as rec:
         start_circle_recording(rec, geom, force_limit_n, r_s_m)
         for lap in laps:
             log_circle_block(rec, lap.signals, 0, decimate, force_limit_n, r_s_m)
             for ev in lap.events:
                 log_event(rec, ev)
-    finally:
-        close_stream(rec)
-    return out
+    return Path(path)
 
 
 @dataclass(frozen=True)

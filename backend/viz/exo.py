@@ -18,14 +18,13 @@ from backend.viz.recording import (
     EXO_STYLES,
     FA_GREEN,
     TrialTrace,
-    close_stream,
     every,
+    file_recording,
     legend,
     log_event,
     log_fa,
     log_limits,
     log_styles,
-    open_stream,
     panels,
     phase_view,
     send_blueprint,
@@ -252,15 +251,10 @@ def write_exo_rrd(
     tau0: float | None = None,
 ) -> Path:
     """Write an .rrd file of an exoskeleton protocol (``tau0``: the session's limit, N·m)."""
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    rec = open_stream(recording_id, rr.FileSink(str(out)))
-    try:
+    with file_recording(path, recording_id) as rec:
         start_exo_recording(rec, geom, tau0)
         log_exo_trials(rec, trials, tau0=tau0)
-    finally:
-        close_stream(rec)
-    return out
+    return Path(path)
 
 
 @dataclass(frozen=True)

@@ -13,9 +13,11 @@ It takes plain arrays; it imports neither mujoco nor the simulator.
 
 from __future__ import annotations
 
+import contextlib
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import rerun as rr
@@ -248,6 +250,19 @@ def open_stream(recording_id: str, *sinks: object) -> rr.RecordingStream:
         rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
         rec.set_sinks(*sinks)  # type: ignore[arg-type]
     return rec
+
+
+@contextlib.contextmanager
+def file_recording(path: str | Path, recording_id: str) -> Iterator[rr.RecordingStream]:
+    """A stream written to the .rrd file at ``path`` (its folder made), closed when the block
+    ends, however it ends (:func:`close_stream`)."""
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rec = open_stream(recording_id, rr.FileSink(str(out)))
+    try:
+        yield rec
+    finally:
+        close_stream(rec)
 
 
 def send_blueprint(rec: rr.RecordingStream, blueprint: rrb.Blueprint) -> None:
