@@ -15,6 +15,7 @@ from pathlib import Path
 from fastapi import FastAPI, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.exc import TimeoutError as SQLAlchemyTimeoutError
 from sqlalchemy.orm import sessionmaker
 
@@ -40,6 +41,8 @@ from backend.api.routes import (
 from backend.api.routing import OneHopRoute, mount_flat
 from backend.core.config import Settings, get_settings
 from backend.core.db import WRITER_POOL, make_engine, upgrade_database, wal_sync
+
+log = logging.getLogger(__name__)
 
 #: the GIL's switch interval in the service's process and its device workers (Python's: 5 ms)
 SWITCH_INTERVAL_S = 0.001
@@ -207,6 +210,22 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         return JSONResponse(
             status_code=503,
             content={"detail": "the service is busy: try again in a moment"},
+            headers={"Retry-After": "1"},
+        )
+
+    @app.exception_handler(OperationalError)
+    async def _database_unavailable(request: Request, exc: OperationalError) -> JSONResponse:
+        # the database waited too long for a lock (SQLite's busy timeout, PostgreSQL's lock or
+        # statement timeout) or went away: nothing was written; the client may ask again
+        log.warning(
+            "database error on %s %s: %s",
+            request.method,
+            request.url.path,
+            str(exc.orig).splitlines()[0][:200] if exc.orig is not None else type(exc).__name__,
+        )
+        return JSONResponse(
+            status_code=503,
+            content={"detail": "the database is busy or not answering: try again in a moment"},
             headers={"Retry-After": "1"},
         )
 

@@ -5,6 +5,8 @@ Shared by ``bench.api_latency`` and ``bench.estop_latency``."""
 from __future__ import annotations
 
 import secrets
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +29,30 @@ PATIENT = {
     "height_cm": 178.0,
     "affected_side": "left",
 }
-http = httpx.Client(timeout=60.0)
+#: a kept-alive connection is dropped by the client before the server's 5 s (uvicorn's
+#: ``timeout_keep_alive``): at httpx's default, also 5 s, a request sent as the server closed
+#: the connection met a reset (seen in the soak, on a POST that cannot be asked again blindly)
+KEEPALIVE = httpx.Limits(keepalive_expiry=2.0)
+
+
+def client(**kw: Any) -> httpx.Client:
+    """An HTTP client of the benchmarks: its connections dropped before the server drops them."""
+    return httpx.Client(limits=KEEPALIVE, **kw)
+
+
+http = client(timeout=60.0)
+
+
+def _busy_retried(call: Callable[[], httpx.Response], tries: int = 5) -> httpx.Response:
+    """``call`` asked again while the service answers 503 (busy: the
+    database waited too long for a lock; nothing was written), after its Retry-After."""
+    r = call()
+    for _ in range(tries - 1):
+        if r.status_code != 503:
+            break
+        time.sleep(float(r.headers.get("Retry-After", "1")))
+        r = call()
+    return r
 
 
 class BenchService:
@@ -73,10 +98,12 @@ class BenchService:
     def patient(self) -> int:
         """A new patient (each session of a run has its own)."""
         self._mrn += 1
-        r = http.post(
-            f"{self.base}/api/v1/patients",
-            json={**PATIENT, "mrn": f"BENCH-{self._mrn}"},
-            headers=self.h,
+        r = _busy_retried(
+            lambda: http.post(
+                f"{self.base}/api/v1/patients",
+                json={**PATIENT, "mrn": f"BENCH-{self._mrn}"},
+                headers=self.h,
+            )
         )
         r.raise_for_status()
         return int(r.json()["id"])
@@ -84,15 +111,19 @@ class BenchService:
     def create(self, patient_id: int | None = None, **kw: Any) -> int:
         """A configured session (``kw``: the session's fields); exits the run if refused."""
         pid = self.patient() if patient_id is None else patient_id
-        r = http.post(
-            f"{self.base}/api/v1/sessions", json={"patient_id": pid, **kw}, headers=self.h
+        r = _busy_retried(
+            lambda: http.post(
+                f"{self.base}/api/v1/sessions", json={"patient_id": pid, **kw}, headers=self.h
+            )
         )
         if r.status_code != 201:
             raise SystemExit(f"{self.runtime}: a session was refused: {r.text[:300]}")
         return int(r.json()["id"])
 
     def start(self, sid: int) -> None:
-        r = http.post(f"{self.base}/api/v1/sessions/{sid}/start", headers=self.h)
+        r = _busy_retried(
+            lambda: http.post(f"{self.base}/api/v1/sessions/{sid}/start", headers=self.h)
+        )
         if r.status_code != 202:
             raise SystemExit(f"{self.runtime}: session {sid} did not start: {r.text[:300]}")
 

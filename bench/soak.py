@@ -3,12 +3,13 @@
 ``python -m bench.soak [--minutes 30] [--database sqlite|postgresql]``: 8 real-time sessions
 (4 exoskeleton, 4 end-effector, one on each unit) back to back, each slot starting a new
 session as soon as its last one ends; the API read at 20 requests a second by a therapist's
-pages' mix; the live view watched throughout (recording streams and status sockets of running
-sessions, opened again on the next session). It samples the service, its fork server and every
-device worker, and checks at the end:
+pages' mix (4 pages at once); the live view watched throughout (recording streams and status
+sockets of running sessions, opened again on the next session). It samples the service, its
+fork server and every device worker, and checks at the end:
 
 - the service's resident memory after the warm-up grows by less than 5 %, and so does each
-  worker's over its life after its own warm-up (and the fork server's);
+  worker's over its life after its own warm-up (its session's first trial: the sample buffer
+  then holds a trial; the service's metrics give each session's worker), and the fork server's;
 - the service's open files and threads stay flat (the last quarter's median no higher than the
   first quarter's after the warm-up, give or take two), the database's connections apart: a
   pool opens one when more requests need one at once than ever before and keeps it, so they
@@ -43,8 +44,8 @@ import numpy as np
 from sqlalchemy import make_url
 
 from backend.core.db import REQUEST_POOL, WRITER_POOL
-from bench.api_latency import fresh_database, memory_mb, workers
-from bench.service import BenchService
+from bench.api_latency import fresh_database, memory_mb
+from bench.service import METRICS_TOKEN, BenchService, client
 from tests.databases import POSTGRES_ADMIN_URL
 
 #: one slot a unit: (device, task, controller, virtual patient), four of each device kind
@@ -61,6 +62,8 @@ SLOTS = [
 UNITS = 4
 #: a session's trials (laps): short sessions, so that workers start and end all day
 TRIALS = 2
+#: the therapists' pages reading the API at once (the rate shared among them)
+READERS = 4
 RSS_GROWTH_MAX = 0.05
 FLAT_SLACK = 2
 #: open files and threads come and go with the sessions and streams open at a sample: flat
@@ -82,9 +85,13 @@ class Sample:
 
 @dataclass
 class WorkerLife:
-    pid: int
-    first_t: float
+    """A session's device worker, as the service's metrics report it
+    (``reachassist_device_worker_rss_bytes`` by session), and when the session's first trial was
+    stored: the end of the worker's warm-up (its sample buffer at the session's trial length)."""
+
+    session_id: int
     rss_mb: list[tuple[float, float]] = field(default_factory=list)  # (t, RSS)
+    warm_at: float | None = None
 
 
 @dataclass
@@ -103,8 +110,9 @@ class Result:
     service_rss_growth: float = 0.0
     fork_server_rss_growth: float = 0.0
     worst_worker_rss_growth: float = 0.0
-    #: that worker's RSS (MB) every sample of its life: where in its life it grew
+    #: that worker's RSS (MB) every sample of its life, and the sample its first trial ended
     worst_worker_rss_mb: list[float] = field(default_factory=list)
+    worst_worker_warm_sample: int = 0
     workers_seen: int = 0
     fds_first_last: tuple[float, float] = (0.0, 0.0)
     #: each kind of open file's median over the first and the last quarter (after warm-up)
@@ -201,7 +209,7 @@ class Soak:
         self.lives: dict[int, WorkerLife] = {}
         self.requests = self.failed_requests = self.streams = 0
         self.errors: list[str] = []
-        self.http = httpx.Client(base_url=f"{svc.base}/api/v1", headers=svc.h, timeout=30)
+        self.http = client(base_url=f"{svc.base}/api/v1", headers=svc.h, timeout=30)
 
     def now(self) -> float:
         return time.monotonic() - self.t0
@@ -224,12 +232,16 @@ class Soak:
             self.svc.start(sid)
             with self.lock:
                 self.current[k] = sid
+            polls = 0
             while True:
                 status = self.svc.status(sid)
                 if status not in ("running", "paused", "configured"):
                     break
                 if time.monotonic() >= self.end + 300:  # a session that never ends
                     break
+                polls += 1
+                if polls % 4 == 0:  # every 2 s until the first trial is stored (a page's read)
+                    self._first_trial(sid)
                 time.sleep(0.5)
             row = self.http.get(f"/sessions/{sid}").json()
             with self.lock:
@@ -238,14 +250,22 @@ class Soak:
 
     # -- the API and the live view ------------------------------------------------------------
 
-    def reads(self) -> None:
+    def reads(self, k: int) -> None:
+        """Reader ``k`` of :data:`READERS` (a therapist's page, its own connection), paced at
+        its share of the rate: a slow answer on a loaded host delays that page only."""
         pages = itertools.cycle(["sessions", "session", "trials", "patients", "me", "devices"])
-        period = 1.0 / self.rate
-        nxt = time.monotonic()
+        for _ in range(k):
+            next(pages)
+        period = READERS / self.rate
+        http = client(base_url=f"{self.svc.base}/api/v1", headers=self.svc.h, timeout=30)
+        nxt = time.monotonic() + k * period / READERS
+        n = 0
         while time.monotonic() < self.end:
+            time.sleep(max(0.0, nxt - time.monotonic()))
             with self.lock:
                 sids = list(self.current.values())
-            sid = sids[self.requests % len(sids)] if sids else None
+            sid = sids[n % len(sids)] if sids else None
+            n += 1
             path = {
                 "sessions": "/sessions?limit=50",
                 "session": f"/sessions/{sid}" if sid else "/health",
@@ -255,18 +275,19 @@ class Soak:
                 "devices": "/devices",
             }[next(pages)]
             try:
-                ok = self.http.get(path).status_code < 400
+                ok = http.get(path).status_code < 400
             except httpx.HTTPError:
                 ok = False
-            self.requests += 1
-            self.failed_requests += not ok
+            with self.lock:
+                self.requests += 1
+                self.failed_requests += not ok
             nxt += period
-            time.sleep(max(0.0, nxt - time.monotonic()))
+        http.close()
 
     def watch(self, k: int) -> None:
         """The recording stream of slot ``k``'s running session, read to its end, then the
         next session's."""
-        client = httpx.Client(base_url=f"{self.svc.base}/api/v1", headers=self.svc.h, timeout=30)
+        stream = client(base_url=f"{self.svc.base}/api/v1", headers=self.svc.h, timeout=30)
         seen: set[int] = set()
         while time.monotonic() < self.end:
             with self.lock:
@@ -277,14 +298,14 @@ class Soak:
             seen.add(sid)
             with (
                 contextlib.suppress(httpx.HTTPError),
-                client.stream("GET", f"/sessions/{sid}/recording/stream") as r,
+                stream.stream("GET", f"/sessions/{sid}/recording/stream") as r,
             ):
                 if r.status_code == 200:
                     self.streams += 1
                     for _ in r.iter_bytes():
                         if time.monotonic() >= self.end:
                             break
-        client.close()
+        stream.close()
 
     def status_socket(self, k: int) -> None:
         """The live status socket of slot ``k``'s running session, read until it closes."""
@@ -311,9 +332,45 @@ class Soak:
 
     # -- the process -----------------------------------------------------------------------
 
+    def _life(self, sid: int) -> WorkerLife:
+        with self.lock:
+            return self.lives.setdefault(sid, WorkerLife(sid))
+
+    def _first_trial(self, sid: int) -> None:
+        """Mark the end of session ``sid``'s worker's warm-up once its first trial is stored."""
+        life = self._life(sid)
+        if life.warm_at is not None:
+            return
+        with contextlib.suppress(httpx.HTTPError):
+            r = self.http.get(f"/sessions/{sid}/trials")
+            if r.status_code == 200 and r.json():
+                life.warm_at = self.now()
+
+    def _workers_rss(self, metrics: httpx.Client) -> None:
+        """Every running session's worker RSS, from the service's own metrics."""
+        from prometheus_client.parser import text_string_to_metric_families
+
+        try:
+            r = metrics.get("/metrics")
+        except httpx.HTTPError:
+            return
+        if r.status_code != 200:
+            return
+        t = self.now()
+        for family in text_string_to_metric_families(r.text):
+            if family.name == "reachassist_device_worker_rss_bytes":
+                for sample in family.samples:
+                    sid = int(sample.labels["session_id"])
+                    self._life(sid).rss_mb.append((t, sample.value / 1e6))
+
     def sample(self) -> None:
         pid = self.svc.server.proc.pid
         forks = [c for c in _children(pid)]
+        metrics = client(
+            base_url=f"{self.svc.base}/api/v1",
+            headers={"Authorization": f"Bearer {METRICS_TOKEN}"},
+            timeout=30,
+        )
         while time.monotonic() < self.end:
             t = self.now()
             fds, threads = _status(pid)
@@ -323,17 +380,16 @@ class Soak:
                     t, memory_mb(pid)[0], fork_rss, fds, threads, fd_kinds(pid, self.database_port)
                 )
             )
-            for w in workers(pid):
-                life = self.lives.setdefault(w, WorkerLife(w, t))
-                rss = memory_mb(w)[0]
-                if rss:
-                    life.rss_mb.append((t, rss))
+            self._workers_rss(metrics)
             forks = _children(pid) or forks
             time.sleep(SAMPLE_S)
+        metrics.close()
 
     def run(self) -> None:
         threads = [threading.Thread(target=self.slot, args=(k,), daemon=True) for k in range(8)]
-        threads += [threading.Thread(target=self.reads, daemon=True)]
+        threads += [
+            threading.Thread(target=self.reads, args=(k,), daemon=True) for k in range(READERS)
+        ]
         threads += [threading.Thread(target=self.watch, args=(k,), daemon=True) for k in (0, 4)]
         threads += [
             threading.Thread(target=self.status_socket, args=(k,), daemon=True) for k in (1, 5)
@@ -351,14 +407,19 @@ def _children(pid: int) -> list[int]:
     return children(pid)
 
 
-def _life_growth(series: list[tuple[float, float]]) -> float | None:
-    """A worker's RSS from the middle third of its life to its last third (its first third, the
-    first trial's buffers filling, is its warm-up); None for a life too short to say."""
-    if len(series) < 6:
+def _life_growth(life: WorkerLife) -> float | None:
+    """A worker's RSS from the end of its warm-up (its session's first trial stored: the sample
+    buffer at the session's trial length, the libraries' pages in) to the end of its life, the
+    median of the first and of the last third of those samples; None for a life too short to
+    say (a session that ended before two samples of its second trial)."""
+    if life.warm_at is None:
         return None
-    third = len(series) // 3
-    base = statistics.median(v for _, v in series[third : 2 * third])
-    return (statistics.median(v for _, v in series[2 * third :]) - base) / base
+    after = [v for t, v in life.rss_mb if t >= life.warm_at]
+    if len(after) < 4:
+        return None
+    k = len(after) // 3 or 1
+    base = statistics.median(after[:k])
+    return (statistics.median(after[-k:]) - base) / base
 
 
 def _growth(series: list[tuple[float, float]], warm_s: float) -> float | None:
@@ -415,7 +476,10 @@ def _judge_files(samples: list[Sample], warm_s: float, result: Result) -> None:
         "fds": _without(after[:q], after[-q:], DATABASE_KINDS),
     }
     for name, (first, last) in flat.items():
-        if last > first + max(FLAT_SLACK, FLAT_SHARE * first):
+        # the API's worker threads come and go with the requests in flight (anyio starts one
+        # when all are busy and ends it after 10 s idle): one a reader more either way
+        slack = FLAT_SLACK + (READERS if name == "threads" else 0)
+        if last > first + max(slack, FLAT_SHARE * first):
             what = "open files (the database's apart)" if name == "fds" else name
             result.problems.append(f"the service's {what} grew: {first:g} -> {last:g}")
     connections = result.fd_kinds_first_last.get(DATABASE, (0.0, 0.0))[1]
@@ -445,12 +509,14 @@ def _judge(s: Soak, result: Result) -> None:
     step = max(1, len(svc_series) // 10)
     result.service_rss_by_tenth = [round(v, 1) for _, v in svc_series[::step]]
     result.fork_server_rss_growth = _growth(fork_series, s.warm_s) or 0.0
-    grown = [(g, life) for life in s.lives.values() if (g := _life_growth(life.rss_mb)) is not None]
+    grown = [(g, life) for life in s.lives.values() if (g := _life_growth(life)) is not None]
     if grown:
         worst, life = max(grown, key=lambda x: x[0])
         result.worst_worker_rss_growth = worst
         result.worst_worker_rss_mb = [round(v, 1) for _, v in life.rss_mb]
-    result.workers_seen = len(s.lives)
+        warm = life.warm_at or 0.0
+        result.worst_worker_warm_sample = sum(t < warm for t, _ in life.rss_mb)
+    result.workers_seen = len(grown)
     _judge_files(s.samples, s.warm_s, result)
     for what, growth in (
         ("the service's", result.service_rss_growth),
@@ -517,7 +583,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{r.threads_first_last[1]:g}"
     )
     print("the service's RSS (MB) by tenth of the run:", r.service_rss_by_tenth)
-    print("the worst worker's RSS (MB) over its life:", r.worst_worker_rss_mb)
+    print(
+        "the worst worker's RSS (MB) over its life:",
+        r.worst_worker_rss_mb,
+        f"(its first trial ended at sample {r.worst_worker_warm_sample})",
+    )
     print(
         "its open files by kind (first -> last quarter):",
         ", ".join(f"{k} {a:g} -> {b:g}" for k, (a, b) in r.fd_kinds_first_last.items()),

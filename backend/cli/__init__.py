@@ -131,8 +131,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     st = sub.add_parser("study", help="the papers' experiments and population studies, simulated")
     st_sub = st.add_subparsers(dest="which", required=True)
-    for which in ("seed1", "seed2"):
-        sp = st_sub.add_parser(which, help=f"reproduce {which}'s experiment in simulation")
+    for which, what in (
+        ("seed1", "reproduce seed1's experiment in simulation"),
+        ("seed2", "reproduce seed2's experiment in simulation"),
+        ("response", "each seed-1 patient's FA and time at constant assistance, 0-3.5 N·m"),
+    ):
+        sp = st_sub.add_parser(which, help=what)
         sp.add_argument("--out", required=True, help="folder for the report, figures and data")
         sp.add_argument("--quick", action="store_true", help="a representative subset (<= 60 s)")
         sp.add_argument("--seed", type=int, default=0)

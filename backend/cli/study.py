@@ -1,4 +1,4 @@
-"""The studies' commands: ``study seed1|seed2|case-fit`` and ``study population``."""
+"""The studies' commands: ``study seed1|seed2|response|case-fit`` and ``study population``."""
 
 from __future__ import annotations
 
@@ -12,13 +12,14 @@ if TYPE_CHECKING:
 
 
 def study(args: argparse.Namespace) -> int:
-    from backend.studies import seed1, seed2
+    from backend.studies import response_study, seed1, seed2
 
-    module = {"seed1": seed1, "seed2": seed2}[args.which]
+    module = {"seed1": seed1, "seed2": seed2, "response": response_study}[args.which]
     out = Path(args.out)
-    summary = module.run_study(
-        out, quick=args.quick, seed=args.seed, workers=args.workers, quiet=args.quiet
-    )
+    from backend.studies.common import StudyOptions
+
+    options = StudyOptions(args.quick, args.seed, args.workers, args.quiet)
+    summary = module.run_study(out, options)
     print(f"{args.which}: report, figures, CSV and summary.json written to {out}")
     for name, ok in summary["targets_met"].items():
         value = summary.get(name)

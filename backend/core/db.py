@@ -24,6 +24,10 @@ AnySelect = TypeVar("AnySelect", bound="Select[*tuple[Any, ...]]")
 REQUEST_POOL = {"pool_size": 10, "max_overflow": 30, "pool_timeout": 10.0}
 #: the session writers' own engine: never shared with requests
 WRITER_POOL = {"pool_size": 4, "max_overflow": 28, "pool_timeout": 30.0}
+#: how long a SQLite write waits for another connection's write to commit (pysqlite's default
+#: is 5 s: on a busy host, 8 sessions recording and every read writing its audit row, a write
+#: waited longer and its request failed); past it the request answers 503 (backend.main)
+SQLITE_BUSY_TIMEOUT_S = 30.0
 
 
 def make_engine(settings: Settings, pool: Mapping[str, float] | None = None) -> Engine:
@@ -37,7 +41,10 @@ def make_engine(settings: Settings, pool: Mapping[str, float] | None = None) -> 
         if url.database and url.database != ":memory:":
             Path(url.database).parent.mkdir(parents=True, exist_ok=True)
         engine = create_engine(
-            url, connect_args={"check_same_thread": False}, hide_parameters=True, **pool
+            url,
+            connect_args={"check_same_thread": False, "timeout": SQLITE_BUSY_TIMEOUT_S},
+            hide_parameters=True,
+            **pool,
         )
 
         @event.listens_for(engine, "connect")

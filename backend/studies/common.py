@@ -9,7 +9,7 @@ import sys
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import as_completed
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import matplotlib
 
@@ -19,6 +19,23 @@ matplotlib.use("Agg")
 
 J = TypeVar("J")
 R = TypeVar("R")
+
+
+class StudyOptions(NamedTuple):
+    """How a study is run (``reachassist study seed1|seed2|response``'s options)."""
+
+    #: a representative subset, for a check in a minute (each study says which)
+    quick: bool = False
+    #: the simulation's seed: a study is the same, figure for figure, for a seed
+    seed: int = 0
+    #: processes (None: one a core)
+    workers: int | None = None
+    #: no progress bar
+    quiet: bool = False
+
+
+#: the whole study, seed 0, one process a core, with its progress bar
+FULL_STUDY = StudyOptions()
 
 
 def run_parallel(

@@ -2,6 +2,8 @@
 
 ``reachassist study seed1 --out DIR [--quick]`` writes ``report.md``, PNG figures, ``trials.csv``
 and ``summary.json`` into DIR. The paper's numbers stand beside the simulation's in the report.
+The cohort's response to constant assistance is a study of its own (``study response``,
+:mod:`backend.studies.response_study`).
 """
 
 from __future__ import annotations
@@ -13,8 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from backend.studies.common import run_parallel, write_csv, write_json
-from backend.studies.response import SWEEP_TORQUES, assistance_sweep, check_sweep
+from backend.studies.common import FULL_STUDY, StudyOptions, run_parallel, write_csv, write_json
 from backend.studies.seed1_analysis import (
     EWMA_WEIGHT,
     PAPER,
@@ -88,26 +89,6 @@ def _run(job: Job) -> dict[str, Any]:
     return {"job": job, "status": r.status, "trials": trials, "wall_s": r.wall_time_s}
 
 
-def _sweep(job: tuple[str, str, int]) -> dict[str, Any]:
-    """The constant-assistance sweep of one cohort patient on one task, checked."""
-    from backend.sim.cohort import by_id
-
-    task, pid, seed = job
-    points = assistance_sweep(task, pid, SWEEP_TORQUES, seed)
-    rating = by_id(pid).clinical_rating or 0
-    check = check_sweep(points, rating)
-    return {
-        "task": task,
-        "patient": pid,
-        "rating": rating,
-        "max_fa_step": check.max_fa_step,
-        "max_fa_dip": check.max_fa_dip,
-        "max_time_rise_s": check.max_time_rise_s,
-        "graded": check.graded,
-        "points": [[p.torque_nm, p.completed, p.completion_time_s, p.fa] for p in points],
-    }
-
-
 def _jobs(quick: bool, seed: int) -> list[Job]:
     from backend.sim.cohort import seed1
 
@@ -139,29 +120,13 @@ def _jobs(quick: bool, seed: int) -> list[Job]:
     return sorted(jobs, key=lambda j: order[by_id(j.patient).clinical_rating or 0])
 
 
-def run_study(
-    out: Path,
-    *,
-    quick: bool = False,
-    seed: int = 0,
-    workers: int | None = None,
-    quiet: bool = False,
-) -> dict[str, Any]:
+def run_study(out: Path, options: StudyOptions = FULL_STUDY) -> dict[str, Any]:
     """Run the study, write everything into ``out``; return the summary."""
+    quick, seed, workers, quiet = options
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     results = run_parallel(_run, _jobs(quick, seed), workers=workers, desc="seed1", quiet=quiet)
     summary = analyse(results)
-    sweeps: list[dict[str, Any]] = []
-    if not quick:  # every cohort patient's response to constant assistance (docs/simulator.md)
-        from backend.sim.cohort import seed1 as cohort
-
-        sweep_jobs = [(task, p.id, seed) for task in TASKS for p in cohort()]
-        sweeps = run_parallel(_sweep, sweep_jobs, workers=workers, desc="sweep", quiet=quiet)
-    summary["response_sweep"] = sweeps
-    summary["response_graded_fraction"] = (
-        float(np.mean([r["graded"] for r in sweeps])) if sweeps else None
-    )
     summary.update(
         quick=quick, seed=seed, wall_time_s=time.perf_counter() - t0, targets=TARGETS, paper=PAPER
     )
@@ -184,8 +149,6 @@ def run_study(
         "table8_torque_pct": bool(rows8) and all(r["torque_met"] for r in rows8),
         "table8_time_s": bool(rows8) and all(r["time_met"] for r in rows8),
     }
-    if sweeps:
-        summary["targets_met"]["response_graded_fraction"] = all(r["graded"] for r in sweeps)
     rows = [t for r in results for t in r["trials"]]
     write_csv(out / "trials.csv", rows, TRIAL_COLUMNS)
     drawn = figures(results, out)

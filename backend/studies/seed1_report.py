@@ -6,7 +6,6 @@ from __future__ import annotations
 from typing import Any
 
 from backend.studies.common import md_table
-from backend.studies.response import MAX_FA_STEP
 from backend.studies.seed1_analysis import PAPER_FA_BY_RATING, TARGETS, TASK_LABEL
 
 
@@ -203,39 +202,11 @@ def report_md(
         ),
         "",
     ]
-    if s.get("response_sweep"):
-        lines += [
-            "## Response to constant assistance (every cohort patient)",
-            "",
-            "Trials at 0, 0.5 ... 3.5 N·m held from each phase's start (backend.studies.response):",
-            "FA at each torque, the largest step between neighbouring torques and the bound of",
-            "the patient's class, and whether completion time never rose with more help.",
-            "",
-            md_table(
-                [
-                    "task",
-                    "patient",
-                    "class",
-                    "FA at 0 ... 3.5 N·m",
-                    "largest step",
-                    "bound",
-                    "graded",
-                ],
-                [
-                    (
-                        TASK_LABEL[r["task"]],
-                        r["patient"],
-                        r["rating"],
-                        " ".join(f"{pt[3]:.1f}" for pt in r["points"]),
-                        r["max_fa_step"],
-                        MAX_FA_STEP[r["rating"]],
-                        "yes" if r["graded"] else "no",
-                    )
-                    for r in s["response_sweep"]
-                ],
-            ),
-            "",
-        ]
+    lines += [
+        "The cohort's response to constant assistance (each patient's FA and time to complete at",
+        "0 to 3.5 N·m held) is a study of its own: `reachassist study response --out DIR`.",
+        "",
+    ]
     if s.get("ewma"):
         e = s["ewma"]
         lines += [

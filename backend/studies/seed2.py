@@ -15,7 +15,14 @@ from typing import Any
 
 import numpy as np
 
-from backend.studies.common import md_table, run_parallel, write_csv, write_json
+from backend.studies.common import (
+    FULL_STUDY,
+    StudyOptions,
+    md_table,
+    run_parallel,
+    write_csv,
+    write_json,
+)
 
 MODES = ("active", "poor", "slacking")
 QUICK_SUBJECTS = ("S01", "S07", "S04")
@@ -251,15 +258,10 @@ def _figures(results: list[dict[str, Any]], summary: dict[str, Any], out: Path) 
     return names
 
 
-def run_study(
-    out: Path,
-    *,
-    quick: bool = False,
-    seed: int = 0,
-    workers: int | None = None,
-    quiet: bool = False,
-) -> dict[str, Any]:
+def run_study(out: Path, options: StudyOptions = FULL_STUDY) -> dict[str, Any]:
     from backend.sim.cohort import seed2
+
+    quick, seed, workers, quiet = options
 
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

@@ -73,3 +73,36 @@ def test_health_is_503_when_the_database_goes_away(tmp_path: Path) -> None:
         with admin.connect() as conn:
             conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
         admin.dispose()
+
+
+def test_a_write_that_waits_too_long_for_the_database_is_503_and_writes_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A SQLite write that cannot get the database's lock within the busy timeout (another
+    writer holding it on a loaded host: the soak met it once, as a 500) answers 503 with
+    Retry-After, a short message, nothing written; asked again once the lock is free, it
+    goes through."""
+    import sqlite3
+
+    from backend.core import db as core_db
+    from tests.api.conftest import app_context
+    from tests.api.helpers import PATIENT
+
+    monkeypatch.setattr(core_db, "SQLITE_BUSY_TIMEOUT_S", 0.3)
+    path = tmp_path / "reachassist.db"
+    with app_context(f"sqlite:///{path}", tmp_path, tmp_path / "cache") as (client, h, _):
+        other = sqlite3.connect(path, isolation_level=None)
+        other.execute("BEGIN IMMEDIATE")  # another writer holds the lock
+        try:
+            r = client.post("/api/v1/patients", json={**PATIENT, "mrn": "BUSY-1"}, headers=h["t1"])
+        finally:
+            other.execute("ROLLBACK")
+            other.close()
+        assert r.status_code == 503, r.text
+        assert r.headers["Retry-After"] == "1" and "try again" in r.json()["detail"]
+        assert len(r.content) < 200
+        listed = client.get("/api/v1/patients?q=BUSY-1", headers=h["t1"]).json()
+        assert listed["total"] == 0, listed
+        again = client.post("/api/v1/patients", json={**PATIENT, "mrn": "BUSY-1"}, headers=h["t1"])
+        assert again.status_code == 201, again.text
+        assert client.get("/api/v1/patients?q=BUSY-1", headers=h["t1"]).json()["total"] == 1

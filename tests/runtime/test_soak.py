@@ -25,9 +25,10 @@ def test_three_minutes_of_a_busy_clinic_lose_nothing_and_leak_no_thread_or_file(
     assert r.sessions >= 1.5 * len(SLOTS), r.sessions
     assert r.failed == [], r.failed
     assert r.trials_checked >= 2 * r.sessions - len(SLOTS) and r.incomplete_trials == []
-    # one client paced at 20 a second: on a loaded host its requests take longer and it falls
-    # behind (16.6/s seen in CI), the load is still there; none may fail
-    assert r.requests >= 0.5 * 20 * 180 and r.failed_requests == 0, (r.requests, r.failed_requests)
+    # four pages paced at 5 a second each: one client alone fell behind on a loaded CI host
+    # (16.6/s, then 9.97/s: each request waited for the one before); none may fail
+    print(f"API: {r.requests} requests ({r.request_rate:.1f}/s), {r.failed_requests} failed")
+    assert r.requests >= 0.6 * 20 * 180 and r.failed_requests == 0, (r.requests, r.failed_requests)
     assert r.streams_opened >= 4
     # open files by kind: what grew, if anything did
     print("open files (first -> last quarter):", r.fd_kinds_first_last)

@@ -8,19 +8,20 @@ from pathlib import Path
 import pytest
 
 from backend.studies import seed1, seed2
+from backend.studies.common import StudyOptions
 
 
 @pytest.fixture(scope="module")
 def seed1_quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("seed1")
-    summary = seed1.run_study(out, quick=True, workers=2, quiet=True)
+    summary = seed1.run_study(out, StudyOptions(quick=True, workers=2, quiet=True))
     return out, summary
 
 
 @pytest.fixture(scope="module")
 def seed2_quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("seed2")
-    summary = seed2.run_study(out, quick=True, workers=2, quiet=True)
+    summary = seed2.run_study(out, StudyOptions(quick=True, workers=2, quiet=True))
     return out, summary
 
 

@@ -122,6 +122,8 @@ LAYERS: dict[str, Layer] = {
             "backend.sim",
             "backend.models",
             "backend.viz",
+            # the heap kept to what it uses (standard library only): after each trial, in a worker
+            "backend.core.memory",
         ),
         never=WEB,
     ),
