@@ -86,8 +86,8 @@ class Sample:
 @dataclass
 class WorkerLife:
     """A session's device worker, as the service's metrics report it
-    (``reachassist_device_worker_rss_bytes`` by session), and when the session's first trial was
-    stored: the end of the worker's warm-up (its sample buffer at the session's trial length)."""
+    (``reachassist_device_worker_rss_bytes`` by session), and when the session's first trial
+    ended: the end of the worker's warm-up (its sample buffer at the session's trial length)."""
 
     session_id: int
     rss_mb: list[tuple[float, float]] = field(default_factory=list)  # (t, RSS)
@@ -240,7 +240,7 @@ class Soak:
                 if time.monotonic() >= self.end + 300:  # a session that never ends
                     break
                 polls += 1
-                if polls % 4 == 0:  # every 2 s until the first trial is stored (a page's read)
+                if polls % 4 == 0:  # every 2 s until the first trial has ended (a page's read)
                     self._first_trial(sid)
                 time.sleep(0.5)
             row = self.http.get(f"/sessions/{sid}").json()
@@ -337,13 +337,14 @@ class Soak:
             return self.lives.setdefault(sid, WorkerLife(sid))
 
     def _first_trial(self, sid: int) -> None:
-        """Mark the end of session ``sid``'s worker's warm-up once its first trial is stored."""
+        """Mark the end of session ``sid``'s worker's warm-up once its first trial has ended (a
+        trial is listed from its start, ``in_progress`` until its end)."""
         life = self._life(sid)
         if life.warm_at is not None:
             return
         with contextlib.suppress(httpx.HTTPError):
             r = self.http.get(f"/sessions/{sid}/trials")
-            if r.status_code == 200 and r.json():
+            if r.status_code == 200 and any(t["kind"] != "in_progress" for t in r.json()):
                 life.warm_at = self.now()
 
     def _workers_rss(self, metrics: httpx.Client) -> None:
@@ -408,7 +409,7 @@ def _children(pid: int) -> list[int]:
 
 
 def _life_growth(life: WorkerLife) -> float | None:
-    """A worker's RSS from the end of its warm-up (its session's first trial stored: the sample
+    """A worker's RSS from the end of its warm-up (its session's first trial ended: the sample
     buffer at the session's trial length, the libraries' pages in) to the end of its life, the
     median of the first and of the last third of those samples; None for a life too short to
     say (a session that ended before two samples of its second trial)."""

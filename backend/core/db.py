@@ -9,8 +9,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
-from sqlalchemy import Connection, Engine, Select, create_engine, event
+from sqlalchemy import Connection, Engine, Insert, Select, create_engine, event
 from sqlalchemy.engine import make_url
+from sqlalchemy.orm import DeclarativeBase
 
 from backend.core.config import Settings
 
@@ -69,6 +70,20 @@ def make_engine(settings: Settings, pool: Mapping[str, float] | None = None) -> 
 
         return engine
     return create_engine(url, pool_pre_ping=True, hide_parameters=True, **pool)
+
+
+def insert_unless_present(bind: Connection, table: type[DeclarativeBase], key: str) -> Insert:
+    """An INSERT into ``table`` (a mapped class) that does nothing where a row with the same
+    ``key`` (a unique column) exists already or is being inserted by another transaction (it
+    waits for that one): the race-free half of a get-or-create, on SQLite and PostgreSQL
+    (``ON CONFLICT DO NOTHING``). Add its ``.values(...)``."""
+    if bind.dialect.name == "postgresql":
+        from sqlalchemy.dialects.postgresql import insert as pg_insert
+
+        return pg_insert(table).on_conflict_do_nothing(index_elements=[key])
+    from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+
+    return sqlite_insert(table).on_conflict_do_nothing(index_elements=[key])
 
 
 def upgrade_database(settings: Settings, revision: str = "head") -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from sqlalchemy import bindparam, func, select
 from sqlalchemy.orm import Session as Db
 
+from backend.core.db import insert_unless_present
 from backend.devices.registry import DeviceSpec
 from backend.models import Actor, Patient, Session, SessionChange, SimProfile, User
 from backend.schemas.session import (
@@ -41,11 +42,18 @@ def _profile(db: Db, cohort_id: str, spec: DeviceSpec) -> SimProfile:
             f"virtual patient {vp.id} is not one of the {spec.label.lower()}'s: "
             f"{', '.join(offered)}"
         )
-    prof = db.scalar(select(SimProfile).where(SimProfile.cohort_id == vp.id))
+    stmt = select(SimProfile).where(SimProfile.cohort_id == vp.id)
+    prof = db.scalar(stmt)
     if prof is None:
-        prof = SimProfile(cohort_id=vp.id, parameters=vp.to_dict(), description=vp.description)
-        db.add(prof)
-        db.flush()
+        # the first sessions of a virtual patient, created at the same moment (the soak's
+        # slots starting together): one inserts its row, the others find it (two plain INSERTs
+        # broke the unique cohort id: a 500)
+        insert = insert_unless_present(db.connection(), SimProfile, "cohort_id")
+        db.execute(
+            insert.values(cohort_id=vp.id, parameters=vp.to_dict(), description=vp.description)
+        )
+        prof = db.scalar(stmt)
+        assert prof is not None  # inserted, or present: the unique key holds
     return prof
 
 

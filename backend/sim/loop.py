@@ -209,38 +209,57 @@ class Plant:
         raise NotImplementedError
 
 
+#: rows of one block of :class:`SampleRows` (~1 s of an exoskeleton's samples at 1 kHz)
+BLOCK_ROWS = 1024
+
+
 class SampleRows:
-    """A trial's (or lap's) samples: one interleaved row a tick, a column per name (one call to
-    ``extend`` a tick instead of one ``append`` per signal), and how many the sink has had.
+    """A trial's (or lap's) samples: one interleaved row a tick, a column per name, and how many
+    the sink has had.
 
-    The buffer keeps its size from one trial to the next: a trial writes over the one before
-    and grows the buffer only past the longest so far, so a session's memory is its longest
-    trial's, reached once, and the loop copies no growing buffer after it (a 4 MB copy is a
-    tick's worth of time)."""
+    The rows go into blocks of :data:`BLOCK_ROWS` rows, each made once (zero-filled, so its
+    pages are touched when it is made, not tick by tick) and kept from one trial to the next:
+    a trial writes over the one before and adds a block only past the longest trial so far.
+    A session's memory is its longest trial's, reached once, and a tick never copies a
+    growing buffer (one array grown by ``extend`` was copied whole when it outgrew its place:
+    4 MB, a tick's worth of time, and the old and the new copy both resident until a trim)."""
 
-    __slots__ = ("_n", "_rows", "_sent", "names", "width")
+    __slots__ = ("_at", "_block", "_blocks", "_k", "_n", "_sent", "block_len", "names", "width")
 
     def __init__(self, names: tuple[str, ...]) -> None:
         self.names = names
         self.width = len(names)
-        self._rows: array[float] = array("d")
-        self._n = 0  # rows of this trial (the buffer may hold more: an earlier trial's)
+        self.block_len = BLOCK_ROWS * self.width
+        self._blocks: list[array[float]] = []
+        self._block: array[float] = array("d")  # the block being written
+        self._k = -1  # its index in _blocks
+        self._at = self.block_len  # where the next row goes in it (full: take the next block)
+        self._n = 0  # rows of this trial
         self._sent = 0
 
     def reset(self) -> None:
         self._n = 0
         self._sent = 0
+        self._k = -1
+        self._at = self.block_len
 
     def add(self, row: tuple[float, ...]) -> None:
-        rows = self._rows
-        w = self.width
-        at = self._n * w
-        if at == len(rows):
-            rows.extend(row)
-        else:
-            for k in range(w):
-                rows[at + k] = row[k]
+        at = self._at
+        if at == self.block_len:
+            self._next_block()
+            at = 0
+        block = self._block
+        for k in range(self.width):
+            block[at + k] = row[k]
+        self._at = at + self.width
         self._n += 1
+
+    def _next_block(self) -> None:
+        k = self._k + 1
+        if k == len(self._blocks):
+            self._blocks.append(array("d", bytes(8 * self.block_len)))
+        self._block = self._blocks[k]
+        self._k = k
 
     @property
     def unsent(self) -> int:
@@ -249,10 +268,18 @@ class SampleRows:
 
     def columns(self, start: int = 0) -> dict[str, NDArray[np.float64]]:
         """The signals from row ``start`` on, a contiguous copy per name."""
-        w = self.width
-        table = np.frombuffer(self._rows, dtype=np.float64, count=self._n * w).reshape(-1, w)
-        table = table[start:]
-        return {n: table[:, k].copy() for k, n in enumerate(self.names)}
+        w, n = self.width, self._n
+        parts = []
+        first, last = start // BLOCK_ROWS, (n - 1) // BLOCK_ROWS if n > start else -1
+        for b in range(first, last + 1):
+            lo = start - b * BLOCK_ROWS if b == first else 0
+            hi = n - b * BLOCK_ROWS if b == last else BLOCK_ROWS
+            block = np.frombuffer(self._blocks[b], dtype=np.float64).reshape(-1, w)
+            parts.append(block[lo:hi])
+        table = (
+            parts[0] if len(parts) == 1 else np.concatenate(parts) if parts else np.empty((0, w))
+        )
+        return {name: table[:, k].copy() for k, name in enumerate(self.names)}
 
     def send(self, sink: Sink | None, key: int) -> bool:
         """Give the sink the rows it has not had (under ``key``); False if it refused them."""

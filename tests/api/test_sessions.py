@@ -351,3 +351,43 @@ def test_active_sessions_are_only_the_callers_running_or_paused_ones(ctx: tuple)
             )
         ).all()
     assert any((e.detail or {}).get("active") is True for e in listed)  # the access is audited
+
+
+def test_the_first_two_sessions_of_a_virtual_patient_at_once_share_its_profile(ctx: Any) -> None:
+    """Two sessions of a virtual patient never used before, created at the same moment (the
+    soak's slots starting together): the second waits for the first's profile row and takes
+    it. Before, both inserted one and the second broke the unique cohort id: a 500."""
+    import threading
+
+    from backend.devices.registry import device_of_task
+    from backend.models import SimProfile
+    from backend.services.sessions import _profile
+
+    client, _h, _pid = ctx
+    make = client.app.state.sessionmaker
+    spec = device_of_task("pick_and_place")
+    first, second = make(), make()
+    try:
+        mine = _profile(first, "P09", spec)  # inserted, not yet committed
+        theirs: list[int] = []
+        errors: list[BaseException] = []
+
+        def other() -> None:
+            try:
+                theirs.append(_profile(second, "P09", spec).id)
+                second.commit()
+            except BaseException as exc:
+                errors.append(exc)
+
+        t = threading.Thread(target=other)
+        t.start()
+        time.sleep(0.5)  # the other request is waiting on this one's row
+        first.commit()
+        t.join(20)
+        assert not t.is_alive() and errors == [], errors
+        assert theirs == [mine.id]
+        rows = first.scalars(select(SimProfile).where(SimProfile.cohort_id == "P09")).all()
+        assert len(rows) == 1
+    finally:
+        first.close()
+        second.close()

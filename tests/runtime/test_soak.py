@@ -13,6 +13,8 @@ from bench.soak import SLOTS, soak
 
 
 @pytest.mark.timing
+# a slot, reader or watcher whose thread died (an answer it did not expect) fails the soak
+@pytest.mark.filterwarnings("error::pytest.PytestUnhandledThreadExceptionWarning")
 def test_three_minutes_of_a_busy_clinic_lose_nothing_and_leak_no_thread_or_file() -> None:
     r = soak(3.0)
     print(

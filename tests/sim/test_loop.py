@@ -178,3 +178,33 @@ def test_the_parameter_declarations_are_bounded_and_described() -> None:
                     assert info.maximum is not None and math.isfinite(info.maximum)
                 # the default itself passes the check
                 check_protocol(task.name, spec.controllers[0].name, None, {f.name: f.default})
+
+
+def test_the_sample_buffer_keeps_every_row_across_its_blocks_and_trials() -> None:
+    """SampleRows (issue 31): rows across block boundaries come back exactly, from any row on;
+    a shorter trial after a longer one gives back its own rows only and reuses the blocks."""
+    from backend.sim.loop import BLOCK_ROWS, SampleRows
+
+    names = ("t", "a", "b")
+    rows = SampleRows(names)
+    rng = np.random.default_rng(0)
+    long = rng.normal(size=(3 * BLOCK_ROWS + 17, 3))
+    for r in long:
+        rows.add((float(r[0]), float(r[1]), float(r[2])))
+    for start in (0, 1, BLOCK_ROWS - 1, BLOCK_ROWS, 2 * BLOCK_ROWS + 5, len(long) - 1, len(long)):
+        got = rows.columns(start)
+        for k, name in enumerate(names):
+            assert np.array_equal(got[name], long[start:, k]), (name, start)
+    sent: list[dict[str, np.ndarray]] = []
+    assert rows.send(lambda key, block: sent.append(block) or True, 1) and rows.unsent == 0
+    assert np.array_equal(np.concatenate([b["a"] for b in sent]), long[:, 1])
+    blocks = list(rows._blocks)
+    rows.reset()
+    short = rng.normal(size=(BLOCK_ROWS + 3, 3))
+    for r in short:
+        rows.add((float(r[0]), float(r[1]), float(r[2])))
+    assert rows.unsent == len(short)
+    assert np.array_equal(rows.columns()["b"], short[:, 2])
+    assert rows._blocks == blocks and all(x is y for x, y in zip(rows._blocks, blocks, strict=True))
+    rows.reset()
+    assert rows.columns()["t"].shape == (0,)

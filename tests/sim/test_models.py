@@ -29,6 +29,20 @@ def test_load_reset_step_one_second_no_nan(build) -> None:  # type: ignore[no-un
     assert np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))
 
 
+@pytest.mark.parametrize("build", [exoskeleton_mjcf, end_effector_mjcf])
+def test_collision_detection_is_off_and_no_geom_could_collide(build) -> None:  # type: ignore[no-untyped-def]
+    """Issue 34, point 4 (docs/simulator.md): contacts are off because no geom collides; a
+    geom given a contype later must turn them on again, and this says so."""
+    m = mujoco.MjModel.from_xml_string(build())
+    assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    colliding = [
+        mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g)
+        for g in range(m.ngeom)
+        if m.geom_contype[g] or m.geom_conaffinity[g]
+    ]
+    assert colliding == [], f"these geoms collide: enable contacts in the model ({colliding})"
+
+
 def test_exoskeleton_joints_and_sensors() -> None:
     m = mujoco.MjModel.from_xml_string(exoskeleton_mjcf())
     names = [m.joint(i).name for i in range(m.njnt)]

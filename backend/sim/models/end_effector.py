@@ -82,7 +82,9 @@ def end_effector_mjcf(kv: float = 300.0) -> str:
     )
     return f"""<mujoco model="reachassist_end_effector">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{TIMESTEP}" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <option timestep="{TIMESTEP}" integrator="implicitfast" gravity="0 0 -9.81">
+    <flag contact="disable"/>
+  </option>
   <default><geom contype="0" conaffinity="0"/></default>
   <worldbody>
     <light pos="0 0 2" dir="0 0 -1"/>

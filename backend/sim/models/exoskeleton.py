@@ -92,7 +92,9 @@ def exoskeleton_mjcf(weight_kg: float = 75.0, height_m: float = 1.75) -> str:
     b_izz = BOTTLE_MASS * bottle_r**2 / 2
     return f"""<mujoco model="reachassist_exoskeleton">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{TIMESTEP}" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <option timestep="{TIMESTEP}" integrator="implicitfast" gravity="0 0 -9.81">
+    <flag contact="disable"/>
+  </option>
   <default>
     <geom contype="0" conaffinity="0" rgba="0.85 0.7 0.6 1"/>
     <joint armature="0.002"/>
