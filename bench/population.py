@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -85,7 +86,15 @@ def cost(n: int, root: Path) -> dict[str, Any]:
     args = ["--n", str(n), "--tasks", "pick_and_place,table_to_mouth"]
     run = _study([*args, "--controllers", "fasf_aan", "--seed", "0"], root / f"n{n}")
     minutes_1000 = run["wall_s"] * (1000 / n) / 60.0
-    return {"n": n, **run, "projected_1000_min": minutes_1000}
+    cores = os.cpu_count() or 1  # the local engine runs a process a core
+    per_core_hour = run["ran"] / (run["wall_s"] * cores / 3600.0)
+    return {
+        "n": n,
+        **run,
+        "cores": cores,
+        "protocols_per_core_hour": per_core_hour,
+        "projected_1000_min": minutes_1000,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -129,7 +138,8 @@ def main(argv: list[str] | None = None) -> int:
                 worker_mb = c["extra"].get("peak_worker_rss_mb", float("nan"))
                 print(
                     f"N = {n}: {c['ran']} protocols in {c['wall_s']:.0f} s "
-                    f"({c['protocols_per_s']:.3f}/s); peak memory: study {study_mb:.0f} MB, "
+                    f"({c['protocols_per_s']:.3f}/s, {c['protocols_per_core_hour']:.0f} a "
+                    f"core-hour on {c['cores']} cores); peak memory: study {study_mb:.0f} MB, "
                     f"largest worker {worker_mb:.0f} MB; "
                     f"1,000 patients: {c['projected_1000_min']:.0f} min "
                     f"(target <= {TARGET_1000_MIN:.0f})"

@@ -33,6 +33,46 @@ def downloads(page: Page, *buttons: tuple[str, str, bytes]) -> None:
         assert path is not None and path.read_bytes().startswith(magic), button
 
 
+def test_a_saved_patient_is_not_shown_with_the_values_of_a_read_sent_before_the_save(
+    page: Page, server: Server
+) -> None:
+    """The edit page re-reads the patient as it opens; on a busy host that read can come back
+    after the save and showed the old weight (CI, on PostgreSQL). Here the read is held until
+    the save has gone through, then let in: the page keeps the saved values."""
+    from tests.api.helpers import PATIENT
+
+    with api(server) as c:
+        pid = c.post("/patients", json={**PATIENT, "mrn": "RACE-1", "weight_kg": 64.5}).json()["id"]
+    login(page)
+    page.goto(f"/patients/{pid}")
+    expect(page.get_by_text("64.5 kg")).to_be_visible()
+    held: list[tuple[Any, Any]] = []
+
+    def hold_reads(route: Any) -> None:
+        if route.request.method == "GET":
+            held.append((route, route.fetch()))  # read now (the old record), answered later
+        else:
+            route.continue_()
+
+    page.route(re.compile(rf".*/api/v1/patients/{pid}$"), hold_reads)
+    page.get_by_role("link", name="Edit").click()
+    expect(page.get_by_label("Weight")).to_have_value("64.5")
+    deadline = time.monotonic() + 10
+    while not held and time.monotonic() < deadline:
+        page.wait_for_timeout(50)
+    assert held, "the edit page did not read the patient again"
+    page.get_by_label("Weight").fill("77")
+    page.get_by_role("button", name="Save changes").click()
+    expect(page.get_by_role("heading", name=re.compile("RACE-1"))).to_be_visible()
+    expect(page.get_by_text("77.0 kg")).to_be_visible()
+    route, stale = held.pop(0)
+    route.fulfill(response=stale)  # the read sent before the save arrives now
+    page.wait_for_timeout(1000)
+    expect(page.get_by_text("77.0 kg")).to_be_visible()
+    for route, answer in held:  # the patient's page's own reads, answered now
+        route.fulfill(response=answer)
+
+
 def test_a_wrong_password_shows_an_error_and_the_form_works_by_keyboard(page: Page) -> None:
     page.goto("/patients")  # not logged in: the login page
     expect(page).to_have_url(re.compile(r"/login"))

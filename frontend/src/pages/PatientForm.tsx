@@ -120,6 +120,9 @@ export function PatientFormPage() {
       : await api.POST("/api/v1/patients", { body: { ...body, mrn: form.mrn.trim() } });
     setBusy(false);
     if (r.data) {
+      // a read of the record still on its way (the edit page's refetch on opening, sent before
+      // the save) would land after the saved record and show the old values: cancel it first
+      await qc.cancelQueries({ queryKey: keys.patient(r.data.id), exact: true });
       qc.setQueryData(keys.patient(r.data.id), r.data); // the patient's page shows the saved record
       void qc.invalidateQueries({ queryKey: ["patients"] });
       navigate(`/patients/${r.data.id}`);
