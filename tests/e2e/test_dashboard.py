@@ -43,6 +43,10 @@ def test_a_saved_patient_is_not_shown_with_the_values_of_a_read_sent_before_the_
 
     with api(server) as c:
         pid = c.post("/patients", json={**PATIENT, "mrn": "RACE-1", "weight_kg": 64.5}).json()["id"]
+        # an ARAT, as every patient of this server has one (the severity tests below read all)
+        when = (datetime.now(UTC) - timedelta(days=1)).isoformat()
+        arat = {"instrument": "ARAT", "score": 30, "assessed_at": when}
+        assert c.post(f"/patients/{pid}/assessments", json=arat).status_code == 201
     login(page)
     page.goto(f"/patients/{pid}")
     expect(page.get_by_text("64.5 kg")).to_be_visible()
