@@ -205,13 +205,15 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     async def _forbidden(_request: Request, exc: ForbiddenError) -> JSONResponse:
         return JSONResponse(status_code=403, content={"detail": str(exc)})
 
+    def _try_again(detail: str) -> JSONResponse:
+        """503 with Retry-After: nothing was done, the client may ask again in a moment."""
+        return JSONResponse(
+            status_code=503, content={"detail": detail}, headers={"Retry-After": "1"}
+        )
+
     @app.exception_handler(SQLAlchemyTimeoutError)
     async def _busy(_request: Request, _exc: SQLAlchemyTimeoutError) -> JSONResponse:
-        return JSONResponse(
-            status_code=503,
-            content={"detail": "the service is busy: try again in a moment"},
-            headers={"Retry-After": "1"},
-        )
+        return _try_again("the service is busy: try again in a moment")
 
     @app.exception_handler(OperationalError)
     async def _database_unavailable(request: Request, exc: OperationalError) -> JSONResponse:
@@ -221,13 +223,10 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             "database error on %s %s: %s",
             request.method,
             request.url.path,
-            str(exc.orig).splitlines()[0][:200] if exc.orig is not None else type(exc).__name__,
+            # the first line only (an empty message has none)
+            str(exc.orig).partition("\n")[0][:200] if exc.orig is not None else type(exc).__name__,
         )
-        return JSONResponse(
-            status_code=503,
-            content={"detail": "the database is busy or not answering: try again in a moment"},
-            headers={"Retry-After": "1"},
-        )
+        return _try_again("the database is busy or not answering: try again in a moment")
 
     hardening.install(
         app, API_PREFIX, settings.max_body_bytes, hsts=settings.environment == "production"

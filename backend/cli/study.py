@@ -13,11 +13,10 @@ if TYPE_CHECKING:
 
 def study(args: argparse.Namespace) -> int:
     from backend.studies import response_study, seed1, seed2
+    from backend.studies.common import StudyOptions
 
     module = {"seed1": seed1, "seed2": seed2, "response": response_study}[args.which]
     out = Path(args.out)
-    from backend.studies.common import StudyOptions
-
     options = StudyOptions(args.quick, args.seed, args.workers, args.quiet)
     summary = module.run_study(out, options)
     print(f"{args.which}: report, figures, CSV and summary.json written to {out}")

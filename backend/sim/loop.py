@@ -276,9 +276,9 @@ class SampleRows:
             hi = n - b * BLOCK_ROWS if b == last else BLOCK_ROWS
             block = np.frombuffer(self._blocks[b], dtype=np.float64).reshape(-1, w)
             parts.append(block[lo:hi])
-        table = (
-            parts[0] if len(parts) == 1 else np.concatenate(parts) if parts else np.empty((0, w))
-        )
+        if not parts:  # no row from ``start`` on
+            parts.append(np.empty((0, w)))
+        table = parts[0] if len(parts) == 1 else np.concatenate(parts)
         return {name: table[:, k].copy() for k, name in enumerate(self.names)}
 
     def send(self, sink: Sink | None, key: int) -> bool:

@@ -26,6 +26,7 @@ from backend.studies.response import (
     check_sweep,
 )
 from backend.studies.seed1_analysis import TASK_LABEL, TASKS
+from backend.studies.seed1_figures import RATING_COLOUR
 
 #: ``--quick``: one patient of each class, severe to mild (tests/studies/test_response.py)
 QUICK_PATIENTS = ("P05", "P02", "P07", "P01")
@@ -38,8 +39,6 @@ CSV_COLUMNS = (
     "completion_time_s",
     "fa",
 )
-#: class -> colour of the figures (the seed-1 figures' colours)
-CLASS_COLOUR = {0: "#b2182b", 1: "#ef8a62", 2: "#67a9cf", 3: "#2166ac"}
 
 
 def sweep_one(job: tuple[str, str, int]) -> dict[str, Any]:
@@ -77,7 +76,7 @@ def _figure(sweeps: list[dict[str, Any]], task: str, out: Path) -> str:
         torque = [p[0] for p in r["points"]]
         label = None if r["rating"] in seen else f"class {r['rating']}"
         seen.add(r["rating"])
-        colour = CLASS_COLOUR[r["rating"]]
+        colour = RATING_COLOUR[r["rating"]]
         ax1.plot(torque, [p[3] for p in r["points"]], marker="o", color=colour, label=label)
         # a trial that did not finish is left off the time axis, not drawn at its limit
         times = [p[2] if p[1] else math.nan for p in r["points"]]

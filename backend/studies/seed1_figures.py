@@ -12,6 +12,9 @@ import numpy as np
 from backend.controller.fasf_aan import FasfAanParams
 from backend.studies.seed1_analysis import TASK_LABEL, TASKS, cohort_rows
 
+#: impairment class (the reference rating) -> its colour in every study's figures
+RATING_COLOUR = {0: "#b2182b", 1: "#ef8a62", 2: "#67a9cf", 3: "#2166ac"}
+
 
 def figures(results: list[dict[str, Any]], out: Path) -> list[str]:
     import matplotlib.pyplot as plt
@@ -20,9 +23,7 @@ def figures(results: list[dict[str, Any]], out: Path) -> list[str]:
     rows = [t for t in cohort_rows(results) if t["method"] == "fasf_aan"]
     for task in TASKS:
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
-        for rating, color in zip(
-            (0, 1, 2, 3), ("#b2182b", "#ef8a62", "#67a9cf", "#2166ac"), strict=True
-        ):
+        for rating, color in RATING_COLOUR.items():
             sel = [t for t in rows if t["task"] == task and t["rating"] == rating]
             if not sel:
                 continue
